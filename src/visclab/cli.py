@@ -1,0 +1,71 @@
+"""The ``visclab`` command: a thin layer over the subpackages.
+
+Each subpackage owns its commands in its ``commands.py`` with a ``register(app)`` function;
+heavy imports happen inside the commands so ``visclab --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+from rich.console import Console
+
+from visclab.errors import VisclabError
+
+app = typer.Typer(
+    name="visclab",
+    help="Record, inspect and learn from robot viscosity experiments.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+_err = Console(stderr=True)
+
+
+def _register_all() -> None:
+    from visclab.collection import commands as collection_commands
+    from visclab.logging import commands as logging_commands
+    from visclab.models import commands as models_commands
+    from visclab.processing import commands as processing_commands
+    from visclab.sim import commands as sim_commands
+
+    for module in (
+        logging_commands,
+        sim_commands,
+        collection_commands,
+        processing_commands,
+        models_commands,
+    ):
+        module.register(app)
+    try:
+        from visclab import demo
+    except ImportError:
+        return
+    demo.register(app)
+
+
+@app.callback()
+def _root() -> None:
+    """Record, inspect and learn from robot viscosity experiments."""
+
+
+@app.command()
+def version() -> None:
+    """Print visclab's version."""
+    from visclab import __version__
+
+    typer.echo(__version__)
+
+
+_register_all()
+
+
+def main() -> None:
+    """Entry point: user errors become one line on stderr and a non-zero exit."""
+    try:
+        app()
+    except VisclabError as error:
+        _err.print(f"error: {error}", style="bold red", markup=False, highlight=False, soft_wrap=True)
+        sys.exit(error.exit_code)

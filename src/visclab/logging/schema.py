@@ -1,0 +1,201 @@
+"""Typed records of the episode log: the contract between collection, logging and processing.
+
+The on-disk form of each record (topic, encoding, schema) is listed in :data:`TOPICS`;
+``visclab.logging.writer`` and ``visclab.logging.reader`` are the only code that maps
+between these records and MCAP messages.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+LOG_FORMAT_VERSION = 1
+"""Version of the episode-log layout. Readers refuse versions they do not know."""
+
+METADATA_NAME = "visclab.episode"
+PROTOCOL_ATTACHMENT_NAME = "protocol.yaml"
+
+TOPIC_CAMERA = "/camera/color"
+TOPIC_CALIBRATION = "/camera/calibration"
+TOPIC_JOINT_STATES = "/robot/joint_states"
+TOPIC_EE_POSE = "/robot/ee_pose"
+TOPIC_EE_WRENCH = "/robot/ee_wrench"
+TOPIC_GRIPPER = "/robot/gripper"
+TOPIC_EVENTS = "/episode/events"
+TOPIC_FLUID_SURFACE = "/sim/fluid_surface"
+
+TOPICS: dict[str, tuple[str, str]] = {
+    TOPIC_CAMERA: ("protobuf", "foxglove.CompressedImage"),
+    TOPIC_CALIBRATION: ("protobuf", "foxglove.CameraCalibration"),
+    TOPIC_JOINT_STATES: ("ros2msg", "sensor_msgs/msg/JointState"),
+    TOPIC_EE_POSE: ("protobuf", "foxglove.PoseInFrame"),
+    TOPIC_EE_WRENCH: ("ros2msg", "geometry_msgs/msg/WrenchStamped"),
+    TOPIC_GRIPPER: ("ros2msg", "sensor_msgs/msg/JointState"),
+    TOPIC_EVENTS: ("protobuf", "foxglove.Log"),
+    TOPIC_FLUID_SURFACE: ("json", "visclab.FluidSurface"),
+}
+"""topic -> (message encoding, schema name), as in the design card."""
+
+REQUIRED_TOPICS = (TOPIC_CAMERA, TOPIC_JOINT_STATES, TOPIC_EE_POSE, TOPIC_EVENTS)
+
+ARM_JOINT_NAMES = tuple(f"panda_joint{i}" for i in range(1, 8))
+FINGER_JOINT_NAMES = ("panda_finger_joint1", "panda_finger_joint2")
+BASE_FRAME = "panda_link0"
+EE_FRAME = "panda_hand_tcp"
+CAMERA_FRAME = "camera"
+
+# Event names of the recording protocol (phase markers), in the order they occur.
+EVENT_RECORD_START = "record_start"
+EVENT_SAMPLE_LOADED = "sample_loaded"
+EVENT_GRASP_CLOSED = "grasp_closed"
+EVENT_PUSH_START = "push_start"
+EVENT_PUSH_END = "push_end"
+EVENT_SETTLE_END = "settle_end"
+EVENT_RELEASED = "released"
+EVENT_RECORD_END = "record_end"
+EVENT_FRAME_DROPPED = "frame_dropped"
+EVENT_FAULT = "fault"
+EVENT_ABORTED = "aborted"
+PHASE_EVENTS = (
+    EVENT_RECORD_START,
+    EVENT_SAMPLE_LOADED,
+    EVENT_GRASP_CLOSED,
+    EVENT_PUSH_START,
+    EVENT_PUSH_END,
+    EVENT_SETTLE_END,
+    EVENT_RELEASED,
+    EVENT_RECORD_END,
+)
+
+
+@dataclass(frozen=True, slots=True)
+class CameraFrame:
+    """One camera frame: JPEG bytes as captured and encoded, with its capture time."""
+
+    jpeg: bytes
+    capture_time_ns: int
+    frame_index: int
+    width: int
+    height: int
+
+
+@dataclass(frozen=True, slots=True)
+class RobotStateSample:
+    """One robot state sample, as measured (not as commanded), in SI units.
+
+    Poses are in the robot base frame; quaternions are (x, y, z, w). The wrench is the
+    estimated external force/torque at the end effector, in the base frame.
+    """
+
+    time_ns: int
+    joint_positions_rad: tuple[float, ...]  # 7 arm joints
+    joint_velocities_rad_s: tuple[float, ...]  # 7
+    joint_efforts_nm: tuple[float, ...]  # 7
+    finger_positions_m: tuple[float, float]
+    ee_position_m: tuple[float, float, float]
+    ee_orientation_xyzw: tuple[float, float, float, float]
+    ee_force_n: tuple[float, float, float]
+    ee_torque_nm: tuple[float, float, float]
+    gripper_width_m: float
+    grasp_force_n: float  # the commanded grasp force; 0 when open
+    grasped: bool
+
+
+@dataclass(frozen=True, slots=True)
+class EpisodeEvent:
+    """A phase marker or fault. ``name`` is one of the ``EVENT_*`` names or free text."""
+
+    time_ns: int
+    name: str
+    detail: str = ""
+
+
+@dataclass(slots=True)
+class EpisodeMetadata:
+    """What the ``visclab.episode`` MCAP metadata record holds.
+
+    ``viscosity_provenance`` says how the label was computed (formula or table and its
+    inputs). Values are stored as strings in MCAP; :meth:`to_record` and
+    :meth:`from_record` do that conversion in one place.
+    """
+
+    episode_id: str
+    session_id: str
+    sample: str
+    repetition: int
+    fluid_class: str
+    viscosity_cp: float
+    viscosity_provenance: str
+    density_kg_m3: float | None = None
+    concentration_percent: float | None = None
+    concentration_basis: str | None = None  # "wt" or "vol"
+    temperature_c: float = 20.0
+    protocol_name: str = ""
+    protocol_sha256: str = ""
+    robot_backend: str = ""
+    camera_backend: str = ""
+    software_version: str = ""
+    clock: str = "monotonic clock expressed as epoch nanoseconds"
+    log_format_version: int = LOG_FORMAT_VERSION
+    extra: dict[str, str] = field(default_factory=dict)
+
+    _FLOATS = ("viscosity_cp", "density_kg_m3", "concentration_percent", "temperature_c")
+    _INTS = ("repetition", "log_format_version")
+
+    def to_record(self) -> dict[str, str]:
+        record: dict[str, str] = {}
+        for name in self.__dataclass_fields__:
+            if name == "extra":
+                continue
+            value = getattr(self, name)
+            if value is not None:
+                record[name] = repr(value) if isinstance(value, float) else str(value)
+        for key, value in self.extra.items():
+            record[f"extra.{key}"] = value
+        return record
+
+    @classmethod
+    def from_record(cls, record: dict[str, str]) -> EpisodeMetadata:
+        kwargs: dict[str, Any] = {}
+        extra: dict[str, str] = {}
+        for key, value in record.items():
+            if key.startswith("extra."):
+                extra[key.removeprefix("extra.")] = value
+            elif key in cls._FLOATS:
+                kwargs[key] = float(value)
+            elif key in cls._INTS:
+                kwargs[key] = int(value)
+            elif key in cls.__dataclass_fields__:
+                kwargs[key] = value
+        return cls(**kwargs, extra=extra)
+
+
+@dataclass(frozen=True, slots=True)
+class RobotStateArrays:
+    """A whole episode's robot state as time-indexed arrays (N samples)."""
+
+    time_ns: np.ndarray  # (N,) int64
+    joint_positions_rad: np.ndarray  # (N, 7)
+    joint_velocities_rad_s: np.ndarray  # (N, 7)
+    joint_efforts_nm: np.ndarray  # (N, 7)
+    finger_positions_m: np.ndarray  # (N, 2)
+    ee_position_m: np.ndarray  # (N, 3)
+    ee_orientation_xyzw: np.ndarray  # (N, 4)
+    ee_force_n: np.ndarray  # (N, 3)
+    ee_torque_nm: np.ndarray  # (N, 3)
+    gripper_width_m: np.ndarray  # (N,)
+    grasp_force_n: np.ndarray  # (N,)
+    grasped: np.ndarray  # (N,) bool
+
+    def __len__(self) -> int:
+        return int(self.time_ns.shape[0])
+
+    def ee_speed_m_s(self) -> np.ndarray:
+        """End-effector translational speed from measured positions (N,), 0 at the ends."""
+        if len(self) < 2:
+            return np.zeros(len(self))
+        t_s = self.time_ns.astype(np.float64) * 1e-9
+        return np.linalg.norm(np.gradient(self.ee_position_m, t_s, axis=0), axis=1)

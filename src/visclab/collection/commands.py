@@ -1,9 +1,113 @@
-"""CLI commands of this subpackage (registered by ``visclab.cli``)."""
+"""CLI commands of this subpackage (registered by ``visclab.cli``): ``visclab record``."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
+
+from visclab.collection.errors import CollectionError
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    """``"320x240"`` → (320, 240)."""
+    parts = text.lower().split("x")
+    try:
+        width, height = (int(p) for p in parts)
+    except ValueError:
+        raise CollectionError(
+            f"--resolution {text!r} must look like WIDTHxHEIGHT, e.g. 320x240"
+        ) from None
+    if not (16 <= width <= 8192 and 16 <= height <= 8192):
+        raise CollectionError(f"--resolution {text}: each side must be 16-8192 px")
+    return width, height
+
+
+def record(
+    protocol: Annotated[Path, typer.Argument(help="Protocol YAML, e.g. protocols/smoke.yaml.")],
+    robot: Annotated[str, typer.Option("--robot", help="sim | frankapy")] = "sim",
+    camera: Annotated[
+        str,
+        typer.Option(
+            "--camera", help="sim | opencv:<index> | opencv:<video file> | opencv:<url>"
+        ),
+    ] = "sim",
+    out: Annotated[Path, typer.Option("--out", help="Folder holding sessions.")] = Path(
+        "sessions"
+    ),
+    only: Annotated[
+        str | None, typer.Option("--only", help="Record only these samples (comma-separated).")
+    ] = None,
+    repetitions: Annotated[
+        int | None,
+        typer.Option("--repetitions", help="Repetitions per sample (overrides the protocol)."),
+    ] = None,
+    resume: Annotated[
+        str | None,
+        typer.Option("--resume", help="Continue this session id (skips recorded episodes)."),
+    ] = None,
+    session_id: Annotated[
+        str | None,
+        typer.Option(
+            "--session-id", help="Id of a new session (default: UTC time + protocol name)."
+        ),
+    ] = None,
+    fast: Annotated[
+        bool, typer.Option("--fast", help="Simulated lab as fast as possible.")
+    ] = False,
+    yes: Annotated[bool, typer.Option("--yes", "-y", help="No operator prompts.")] = False,
+    live: Annotated[
+        bool, typer.Option("--live", help="Stream to a Rerun viewer on 127.0.0.1.")
+    ] = False,
+    stop_on_error: Annotated[
+        bool, typer.Option("--stop-on-error", help="Stop at the first failed episode.")
+    ] = False,
+    resolution: Annotated[
+        str | None,
+        typer.Option("--resolution", help="WIDTHxHEIGHT overriding the protocol (tests, demos)."),
+    ] = None,
+) -> None:
+    """Record a session: one MCAP episode log per sample repetition.
+
+    Exit code 0 when every planned episode is recorded, 1 on an error or when episodes
+    are still failed or pending (continue with --resume ID), 130 after Ctrl-C.
+    """
+    from rich.console import Console
+
+    from visclab.collection.session import record_session
+
+    console = Console()
+    samples = [s.strip() for s in only.split(",") if s.strip()] if only else None
+    try:
+        result = record_session(
+            protocol,
+            robot=robot,
+            camera=camera,
+            out=out,
+            only=samples,
+            repetitions=repetitions,
+            resume=resume,
+            fast=fast,
+            yes=yes,
+            live=live,
+            stop_on_error=stop_on_error,
+            resolution=parse_resolution(resolution) if resolution else None,
+            console=console,
+            session_id=session_id,
+        )
+    except KeyboardInterrupt:  # record_session has printed how to resume
+        raise typer.Exit(130) from None
+    console.print(f"session {result.session_id}: {result.session_dir}")
+    if not result.complete:
+        todo = [s for s, status in result.statuses.items() if status != "recorded"]
+        raise CollectionError(
+            f"{len(todo)} of {len(result.statuses)} planned episodes are not recorded "
+            f"({', '.join(todo[:5])}{'…' if len(todo) > 5 else ''}); continue with "
+            f"--resume {result.session_id}"
+        )
 
 
 def register(app: typer.Typer) -> None:
     """Add this subpackage's commands to ``app``."""
+    app.command("record")(record)

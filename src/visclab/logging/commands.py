@@ -1,9 +1,180 @@
-"""CLI commands of this subpackage (registered by ``visclab.cli``)."""
+"""CLI commands of the logging subpackage: ``info``, ``view``, ``recover``.
+
+Bodies import their heavy modules lazily so ``visclab --help`` stays fast.
+"""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
 import typer
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from visclab.logging.summary import EpisodeSummary
+
+
+def info(
+    logs: Annotated[list[Path], typer.Argument(help="Episode logs (.mcap) or session folders.")],
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print a JSON list, one object per log.")
+    ] = False,
+) -> None:
+    """Summarise episode logs: sample, labels, duration, frames, drops, events, truncation."""
+    from rich.console import Console
+    from rich.markup import escape
+
+    from visclab.logging.errors import LogError
+    from visclab.logging.inputs import episode_logs
+    from visclab.logging.summary import inspect_log
+
+    # Folders are expanded including crashed ``.mcap.partial`` recordings: info is where a
+    # user finds out about them.
+    paths = episode_logs(logs, include_partial=True)
+    if as_json:  # all or nothing: a JSON list never silently misses a log
+        typer.echo(json.dumps([inspect_log(p).to_dict() for p in paths], indent=2))
+        return
+    console = Console()
+    failures: list[LogError] = []
+    for path in paths:
+        try:
+            summary = inspect_log(path)
+        except LogError as error:
+            failures.append(error)
+            console.print(f"[red]{escape(str(path))}: cannot be read[/red]")
+            continue
+        console.print(_summary_table(summary))
+    if failures:
+        if len(failures) == 1:
+            raise failures[0]
+        raise LogError(
+            f"{len(failures)} of {len(paths)} logs cannot be read: "
+            + "; ".join(str(f) for f in failures)
+        )
+
+
+def _summary_table(s: EpisodeSummary) -> Table:
+    """One log's summary as a two-column rich table (values are not parsed as markup)."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    m = s.metadata
+    table = Table(title=escape(s.path), show_header=False, title_justify="left")
+    table.add_column("field", style="bold")
+    table.add_column("value")
+    labels = f"{m.fluid_class}, {m.viscosity_cp:g} cP ({m.viscosity_provenance})"
+    if m.concentration_percent is not None:
+        labels += f", {m.concentration_percent:g} % {m.concentration_basis or ''}"
+    state = "TRUNCATED — run `visclab recover`" if s.truncated else (s.status or "unknown")
+    drop_events = (
+        f" ({s.dropped_frame_events} frame_dropped events)" if s.dropped_frame_events else ""
+    )
+    rows = [
+        ("episode", f"{m.episode_id} (session {m.session_id}, repetition {m.repetition})"),
+        ("sample", m.sample),
+        ("labels", labels),
+        ("temperature", f"{m.temperature_c:g} °C"),
+        ("duration", f"{s.duration_s:.3f} s"),
+        ("frames", f"{s.frames} at {s.fps:.2f} fps (largest gap {s.largest_frame_gap_s:.3f} s)"),
+        ("dropped frames", f"{s.dropped_frames}{drop_events}"),
+        (
+            "robot state",
+            f"{s.state_samples} samples at {s.state_rate_hz:.1f} Hz "
+            f"(largest gap {s.largest_state_gap_s:.3f} s)",
+        ),
+        ("events", ", ".join(f"{e.name}@{s.event_time_s(e):.2f}s" for e in s.events) or "none"),
+        ("file", f"{s.file_bytes / 1e6:.1f} MB, {state}" + (", recovered" if s.recovered else "")),
+    ]
+    for name, value in rows:
+        table.add_row(name, escape(value))
+    for warning in s.warnings:
+        table.add_row("[yellow]warning[/yellow]", escape(warning))
+    return table
+
+
+def view(
+    inputs: Annotated[list[Path], typer.Argument(help="Episode logs (.mcap) or session folders.")],
+    save: Annotated[
+        Path | None,
+        typer.Option(
+            "--save",
+            help="Write .rrd instead of opening a viewer: a file for one episode, "
+            "a folder (one <episode_id>.rrd each) for several.",
+        ),
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace existing .rrd files.")
+    ] = False,
+) -> None:
+    """Open episodes in Rerun (one recording per episode), or save them as .rrd."""
+    from rich.console import Console
+
+    from visclab.logging.inputs import episode_logs, partial_logs
+    from visclab.logging.rerun_view import save_recordings, show_recordings
+
+    logs = episode_logs(inputs)
+    console = Console()
+    for partial in partial_logs(inputs):
+        console.print(
+            f"[yellow]skipping {partial}: a crashed recording; repair it with "
+            f"`visclab recover {partial} -o FIXED.mcap`[/yellow]",
+            soft_wrap=True,
+        )
+    if save is None:
+        ids = show_recordings(logs)
+        console.print(f"sent {len(ids)} episode(s) to the Rerun viewer on 127.0.0.1")
+        return
+    for saved in save_recordings(logs, save, overwrite=overwrite):
+        console.print(
+            f"saved {saved.path}: recording {saved.episode_id}, {saved.frames} frames, "
+            f"{saved.joint_rows} joint-state and {saved.wrench_rows} wrench rows (verified)",
+            soft_wrap=True,
+        )
+
+
+def recover(
+    log: Annotated[Path, typer.Argument(help="The truncated log (e.g. episode.mcap.partial).")],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="Where to write the repaired log.")
+    ],
+    as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
+) -> None:
+    """Repair a truncated log (a crash), keeping every whole chunk."""
+    from visclab.logging.recovery import recover as recover_log
+
+    report = recover_log(log, output)
+    if as_json:
+        typer.echo(json.dumps(report.to_dict(), indent=2))
+        return
+    span = ""
+    if report.first_time_ns is not None and report.last_time_ns is not None:
+        span = f" spanning {(report.last_time_ns - report.first_time_ns) * 1e-9:.3f} s"
+    typer.echo(f"wrote {report.destination}: {report.messages_recovered} messages{span}")
+    for topic, count in report.messages_per_topic.items():
+        typer.echo(f"  {topic}: {count}")
+    if not report.was_truncated:
+        typer.echo("the source was complete; nothing was lost")
+        return
+    typer.echo(f"discarded {report.discarded_bytes} bytes after the last whole record")
+    if report.lost_span_ns is not None:
+        origin = report.first_time_ns if report.first_time_ns is not None else 0
+        start_s, end_s = ((t - origin) * 1e-9 for t in report.lost_span_ns)
+        typer.echo(
+            f"lost: the chunk the file was cut through, {report.lost_duration_s:.3f} s of data "
+            f"({start_s:.3f} s to {end_s:.3f} s after the first kept message)"
+        )
+    else:
+        typer.echo(
+            "lost: whatever the writer still held in memory after the last kept message "
+            "(at most one chunk, ≤ 0.5 s with default settings)"
+        )
 
 
 def register(app: typer.Typer) -> None:
     """Add this subpackage's commands to ``app``."""
+    app.command("info")(info)
+    app.command("view")(view)
+    app.command("recover")(recover)

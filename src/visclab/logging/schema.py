@@ -17,6 +17,10 @@ LOG_FORMAT_VERSION = 1
 
 METADATA_NAME = "visclab.episode"
 PROTOCOL_ATTACHMENT_NAME = "protocol.yaml"
+CLOSE_METADATA_NAME = "visclab.episode.close"
+"""Metadata written at a clean close: ``status`` (complete / aborted) and message counts."""
+RECOVERY_METADATA_NAME = "visclab.recovery"
+"""Metadata added by ``visclab recover``: the source file and what was lost."""
 
 TOPIC_CAMERA = "/camera/color"
 TOPIC_CALIBRATION = "/camera/calibration"
@@ -139,10 +143,17 @@ class EpisodeMetadata:
     camera_backend: str = ""
     software_version: str = ""
     clock: str = "monotonic clock expressed as epoch nanoseconds"
+    camera_fps: float | None = None  # nominal rate: the reference for dropped frames
     log_format_version: int = LOG_FORMAT_VERSION
     extra: dict[str, str] = field(default_factory=dict)
 
-    _FLOATS = ("viscosity_cp", "density_kg_m3", "concentration_percent", "temperature_c")
+    _FLOATS = (
+        "viscosity_cp",
+        "density_kg_m3",
+        "concentration_percent",
+        "temperature_c",
+        "camera_fps",
+    )
     _INTS = ("repetition", "log_format_version")
 
     def to_record(self) -> dict[str, str]:

@@ -1,1 +1,50 @@
-"""models subpackage."""
+"""Models: the paper's 3D convolutional autoencoder, classifier and regressor heads.
+
+Entry points: :func:`train_autoencoder` (``models.train``), :func:`train_classifier`,
+:func:`train_regressor`, :func:`evaluate`, :func:`predict`, :class:`OnlineEstimator`.
+torch loads on first use of any of them, so ``import visclab.models`` stays cheap.
+"""
+
+from __future__ import annotations
+
+from importlib import import_module
+from typing import Any
+
+from visclab.models.errors import ModelError
+
+_LAZY = {
+    "ArchitectureConfig": "visclab.models.architecture",
+    "Autoencoder": "visclab.models.architecture",
+    "Encoder": "visclab.models.architecture",
+    "Decoder": "visclab.models.architecture",
+    "ViscosityRegressor": "visclab.models.architecture",
+    "AugmentConfig": "visclab.models.augment",
+    "TrainConfig": "visclab.models.training",
+    "train_autoencoder": "visclab.models.autoencoder_training",
+    "load_autoencoder": "visclab.models.autoencoder_training",
+    "train_classifier": "visclab.models.head_training",
+    "train_regressor": "visclab.models.head_training",
+    "evaluate": "visclab.models.evaluate",
+    "predict": "visclab.models.predict",
+    "predict_clip": "visclab.models.predict",
+    "Prediction": "visclab.models.predict",
+    "OnlineEstimator": "visclab.models.online",
+    "Estimate": "visclab.models.online",
+    "Run": "visclab.models.run",
+}
+
+__all__ = ["ModelError", "train", *_LAZY]
+
+
+def train(*args: Any, **kwargs: Any) -> Any:
+    """The subpackage's main entry: :func:`train_autoencoder`."""
+    from visclab.models.autoencoder_training import train_autoencoder
+
+    return train_autoencoder(*args, **kwargs)
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'visclab.models' has no attribute {name!r}")
+    return getattr(import_module(module), name)

@@ -1,9 +1,216 @@
-"""CLI commands of this subpackage (registered by ``visclab.cli``)."""
+"""CLI commands of models: ``train autoencoder|classifier|regressor``, ``evaluate``, ``predict``."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Annotated
+
 import typer
+
+train_app = typer.Typer(
+    help="Train the autoencoder, then the classifier and/or regressor heads.",
+    no_args_is_help=True,
+)
+
+_Run = Annotated[Path, typer.Argument(help="run folder made by `visclab train autoencoder`")]
+_Epochs = Annotated[int | None, typer.Option("--epochs", min=1, help="epochs (paper: AE 300, regressor 200)")]
+_Batch = Annotated[int | None, typer.Option("--batch-size", min=1, help="windows per step (paper: 512)")]
+_Lr = Annotated[float | None, typer.Option("--lr", help="learning rate (default: the paper's)")]
+_Wd = Annotated[float, typer.Option("--weight-decay", min=0.0, help="Adam weight decay")]
+_Stride = Annotated[int, typer.Option("--window-stride", min=1, help="keep every n-th window start")]
+_MaxWin = Annotated[int | None, typer.Option("--max-windows", min=1, help="cap on windows per epoch (random each epoch)")]
+_ValWin = Annotated[int | None, typer.Option("--val-windows", min=1, help="cap on validation windows (fixed, even subset)")]
+_Budget = Annotated[float | None, typer.Option("--time-budget-s", min=1.0, help="stop at this many seconds, keeping the best")]
+_Seed = Annotated[int, typer.Option("--seed", help="seed of init, shuffling and augmentation")]
+_Device = Annotated[str, typer.Option("--device", help="auto (CUDA when present), cpu or cuda")]
+_Amp = Annotated[bool, typer.Option("--amp", help="bf16 mixed precision (CUDA)")]
+_Threads = Annotated[int | None, typer.Option("--threads", min=1, help="CPU threads (default: all cores)")]
+_Quiet = Annotated[bool, typer.Option("--quiet", help="no progress bar")]
+
+
+def _train_config(defaults, epochs, batch_size, lr, weight_decay, window_stride, max_windows,
+                  val_windows, time_budget_s, seed, device, amp, threads, augment):  # type: ignore[no-untyped-def]
+    from dataclasses import replace
+
+    return replace(
+        defaults,
+        epochs=epochs or defaults.epochs, batch_size=batch_size or defaults.batch_size,
+        lr=lr if lr is not None else defaults.lr, weight_decay=weight_decay,
+        window_stride=window_stride, max_windows_per_epoch=max_windows,
+        val_max_windows=val_windows, time_budget_s=time_budget_s, seed=seed, device=device,
+        amp=amp, num_threads=threads, augment=augment,
+    )
+
+
+@train_app.command("autoencoder")
+def train_autoencoder_command(
+    dataset: Annotated[str, typer.Argument(help="dataset folder, or a name under datasets/")],
+    out: Annotated[Path, typer.Option("--out", help="run folder to create, e.g. runs/NAME")],
+    epochs: _Epochs = None,
+    batch_size: _Batch = None,
+    lr: _Lr = None,
+    weight_decay: _Wd = 1e-5,
+    latent_dim: Annotated[int, typer.Option("--latent-dim", min=1, help="latent size L")] = 512,
+    window_stride: _Stride = 1,
+    max_windows: _MaxWin = None,
+    val_windows: _ValWin = None,
+    time_budget_s: _Budget = None,
+    no_augment: Annotated[bool, typer.Option("--no-augment", help="no translation/rotation")] = False,
+    fold: Annotated[int | None, typer.Option("--fold", help="validate on fold K (dataset with folds)")] = None,
+    seed: _Seed = 0,
+    device: _Device = "auto",
+    amp: _Amp = False,
+    threads: _Threads = None,
+    resume: Annotated[bool, typer.Option("--resume", help="continue an interrupted run")] = False,
+    force: Annotated[bool, typer.Option("--force", help="replace an existing run folder")] = False,
+    quiet: _Quiet = False,
+) -> None:
+    """Pretrain the 3D convolutional autoencoder (MSE, Adam, augmentation, best-on-test kept)."""
+    from dataclasses import replace
+
+    from rich.console import Console
+
+    from visclab.models.architecture import ArchitectureConfig
+    from visclab.models.autoencoder_training import train_autoencoder
+    from visclab.models.run import Run
+    from visclab.models.training import TrainConfig
+    from visclab.processing.info import resolve_dataset
+
+    config = _train_config(TrainConfig(), epochs, batch_size, lr, weight_decay, window_stride,
+                           max_windows, val_windows, time_budget_s, seed, device, amp, threads,
+                           not no_augment)
+    config = replace(config, fold=fold)
+    console = Console()
+    run_path = train_autoencoder(
+        resolve_dataset(dataset), out, config if not resume or epochs else None,
+        arch=ArchitectureConfig(latent_dim=latent_dim), resume=resume, force=force,
+        console=console, show_progress=not quiet)
+    record = Run.open(run_path).config["autoencoder"]
+    console.print(
+        f"[bold green]autoencoder[/] {run_path}: best test MSE {record['best_val_mse']:.5f} at "
+        f"epoch {record['best_epoch']}/{record['epochs_done']} "
+        f"({record['windows_seen']} windows in {record['train_s']:.0f} s, stopped by "
+        f"{record['stopped_by']})", highlight=False)
+
+
+@train_app.command("classifier")
+def train_classifier_command(
+    run: _Run,
+    window_stride: _Stride = 1,
+    c: Annotated[float, typer.Option("--c", min=1e-9, help="inverse L2 strength")] = 1.0,
+    device: _Device = "auto",
+    threads: _Threads = None,
+) -> None:
+    """Fit multinomial logistic regression on the latents; window and video accuracy."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from visclab.models.head_training import train_classifier
+
+    metrics = train_classifier(run, window_stride=window_stride, c=c, device=device,
+                               num_threads=threads)
+    table = Table("split", "windows", "window acc.", "videos", "video acc. (vote)",
+                  title=f"classifier {run}")
+    for split, values in metrics.items():
+        table.add_row(split, str(values["windows"]), f"{values['window_accuracy']:.1%}",
+                      str(values["videos"]), f"{values['video_accuracy']:.1%}")
+    Console().print(table)
+
+
+@train_app.command("regressor")
+def train_regressor_command(
+    run: _Run,
+    scheme: Annotated[str, typer.Option("--scheme", help="frozen | unfrozen | unpretrained")] = "unfrozen",
+    log_target: Annotated[bool, typer.Option("--log-target", help="regress log10 cP instead of cP")] = False,
+    epochs: _Epochs = None,
+    batch_size: _Batch = None,
+    lr: _Lr = None,
+    weight_decay: _Wd = 1e-5,
+    window_stride: _Stride = 1,
+    max_windows: _MaxWin = None,
+    val_windows: _ValWin = None,
+    time_budget_s: _Budget = None,
+    augment: Annotated[bool, typer.Option("--augment", help="translation/rotation augmentation")] = False,
+    seed: _Seed = 0,
+    device: _Device = "auto",
+    amp: _Amp = False,
+    threads: _Threads = None,
+    quiet: _Quiet = False,
+) -> None:
+    """Train the fully connected viscosity head (the paper's three schemes)."""
+    from rich.console import Console
+
+    from visclab.models.head_training import PAPER_REGRESSOR, train_regressor
+
+    config = _train_config(PAPER_REGRESSOR, epochs, batch_size, lr, weight_decay, window_stride,
+                           max_windows, val_windows, time_budget_s, seed, device, amp, threads,
+                           augment)
+    console = Console()
+    record = train_regressor(run, scheme, config, target="log_cp" if log_target else "cp",
+                             console=console, show_progress=not quiet)
+    console.print(
+        f"[bold green]regressor ({scheme})[/] {run}: best test MAE "
+        f"{record['best_val_mae_cp']:.3f} cP at epoch {record['best_epoch']}/"
+        f"{record['epochs_done']} (stopped by {record['stopped_by']})", highlight=False)
+
+
+def evaluate_command(
+    run: _Run,
+    window_stride: _Stride = 1,
+    device: _Device = "auto",
+    threads: _Threads = None,
+) -> None:
+    """Write report.md and plots/*.png for a run (test split)."""
+    from rich.console import Console
+
+    from visclab.models.evaluate import evaluate
+
+    report = evaluate(run, window_stride=window_stride, device=device, num_threads=threads)
+    Console().print(f"[bold green]wrote[/] {report} and {report.parent / 'plots'}/", highlight=False)
+
+
+def predict_command(
+    run: _Run,
+    source: Annotated[Path, typer.Argument(help="episode log (.mcap) or mask video (.avi)")],
+    scheme: Annotated[str | None, typer.Option("--scheme", help="regressor to use (default: best)")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON (with per-window series)")] = False,
+    device: _Device = "auto",
+) -> None:
+    """Fluid class and/or viscosity for one video, with the per-window series."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from visclab.models.predict import predict
+
+    prediction = predict(run, source, scheme=scheme, device=device)
+    if as_json:
+        typer.echo(json.dumps(prediction.to_dict(), indent=2))
+        return
+    console = Console()
+    if prediction.fluid_class is not None:
+        console.print(f"fluid class: [bold]{prediction.fluid_class}[/] "
+                      f"({prediction.class_vote_share:.0%} of {len(prediction.window_starts)} "
+                      "windows)", highlight=False)
+    if prediction.viscosity_cp is not None:
+        console.print(f"viscosity: [bold]{prediction.viscosity_cp:.3f} cP[/] ± "
+                      f"{prediction.viscosity_std_cp:.3f} (mean ± std of windows, "
+                      f"{prediction.scheme} regressor)", highlight=False)
+    table = Table("window", "frames", *(["class", "p"] if prediction.classes else []),
+                  *(["cP"] if prediction.window_viscosity_cp is not None else []))
+    classes = prediction.window_classes
+    for i, start in enumerate(prediction.window_starts):
+        cells = [str(i), f"{start}–{start + prediction.window - 1}"]
+        if classes is not None and prediction.window_class_probs is not None:
+            cells += [classes[i], f"{prediction.window_class_probs[i].max():.2f}"]
+        if prediction.window_viscosity_cp is not None:
+            cells.append(f"{prediction.window_viscosity_cp[i]:.3f}")
+        table.add_row(*cells)
+    console.print(table)
 
 
 def register(app: typer.Typer) -> None:
     """Add this subpackage's commands to ``app``."""
+    app.add_typer(train_app, name="train")
+    app.command("evaluate")(evaluate_command)
+    app.command("predict")(predict_command)

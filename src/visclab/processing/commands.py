@@ -1,9 +1,247 @@
-"""CLI commands of this subpackage (registered by ``visclab.cli``)."""
+"""CLI commands of processing: build-dataset, import-masks, dataset info / split."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
 import typer
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from visclab.processing.store import DatasetStore
+
+_Out = Annotated[Path, typer.Option("--out", help="dataset folder to create, e.g. datasets/NAME")]
+_Config = Annotated[
+    Path | None, typer.Option("--config", help="processing config (YAML/JSON), see docs")
+]
+_Workers = Annotated[int, typer.Option("--workers", min=1, help="parallel processes")]
+_Strict = Annotated[bool, typer.Option("--strict", help="stop at the first bad input")]
+_TestFraction = Annotated[
+    float, typer.Option("--test-fraction", min=0.0, max=0.95, help="share of videos held out")
+]
+_Seed = Annotated[int, typer.Option("--seed", help="seed of the video-level split")]
+_Folds = Annotated[int | None, typer.Option("--folds", min=2, help="also assign K folds")]
+_Force = Annotated[bool, typer.Option("--force", help="replace an existing dataset")]
+
+
+def _run_with_progress(total: int, label: str, build) -> DatasetStore:  # type: ignore[no-untyped-def]
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    with Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        transient=False,
+    ) as progress:
+        task = progress.add_task(label, total=total)
+
+        def advance(source: str, reason: str | None) -> None:
+            if reason is not None:
+                progress.console.print(f"[yellow]skipped[/] {source}: {reason}", highlight=False)
+            progress.advance(task)
+
+        return build(advance)
+
+
+def _summary(store: DatasetStore, console: Console) -> None:
+    from visclab.processing.info import dataset_info
+
+    info = dataset_info(store)
+    console.print(
+        f"[bold green]wrote[/] {store.path}: {info['videos']} videos "
+        f"({info['train_videos']} train / {info['test_videos']} test), {info['windows']} windows "
+        f"of {tuple(info['window_shape'])}, {info['bytes'] / 1e6:.2f} MB, "
+        f"{len(info['skipped'])} skipped, scale {store.config.pixels_per_cm} px/cm at "
+        f"{store.config.scale_reference_width_px} px width",
+        highlight=False,
+    )
+    for video in info["per_video"]:
+        for warning in video["warnings"]:
+            console.print(f"[yellow]warning[/] {video['id']}: {warning}", highlight=False)
+
+
+def build_dataset_command(
+    inputs: Annotated[list[Path], typer.Argument(help="episode logs (.mcap) or session folders")],
+    out: _Out,
+    config: _Config = None,
+    workers: _Workers = 1,
+    strict: _Strict = False,
+    test_fraction: _TestFraction = 0.2,
+    seed: _Seed = 0,
+    folds: _Folds = None,
+    force: _Force = False,
+) -> None:
+    """Turn episode logs into a segmented, windowed dataset."""
+    from rich.console import Console
+
+    from visclab.processing.build import LOG_PATTERNS, build_dataset
+    from visclab.processing.config import load_config
+    from visclab.processing.runner import expand_inputs
+
+    console = Console()
+    cfg = load_config(config)
+    total = len(expand_inputs(inputs, LOG_PATTERNS))
+    store = _run_with_progress(
+        total,
+        "processing logs",
+        lambda advance: build_dataset(
+            inputs,
+            out,
+            cfg,
+            workers=workers,
+            strict=strict,
+            test_fraction=test_fraction,
+            seed=seed,
+            folds=folds,
+            force=force,
+            on_progress=advance,
+        ),
+    )
+    _summary(store, console)
+
+
+def import_masks_command(
+    inputs: Annotated[list[Path], typer.Argument(help="mask videos or folders of *_Masks.avi")],
+    out: _Out,
+    labels: Annotated[
+        str, typer.Option("--labels", help="'paper' or a YAML/JSON sample → label file")
+    ] = "paper",
+    config: _Config = None,
+    workers: _Workers = 1,
+    strict: _Strict = False,
+    test_fraction: _TestFraction = 0.2,
+    seed: _Seed = 0,
+    folds: _Folds = None,
+    force: _Force = False,
+) -> None:
+    """Build a dataset from the paper authors' mask videos."""
+    from rich.console import Console
+
+    from visclab.processing.config import load_config
+    from visclab.processing.mask_videos import MASK_PATTERNS, import_masks
+    from visclab.processing.runner import expand_inputs
+
+    console = Console()
+    cfg = load_config(config)
+    total = len(expand_inputs(inputs, MASK_PATTERNS))
+    store = _run_with_progress(
+        total,
+        "importing mask videos",
+        lambda advance: import_masks(
+            inputs,
+            out,
+            labels,
+            cfg,
+            workers=workers,
+            strict=strict,
+            test_fraction=test_fraction,
+            seed=seed,
+            folds=folds,
+            force=force,
+            on_progress=advance,
+        ),
+    )
+    _summary(store, console)
+
+
+def _config_line(config: dict) -> str:
+    segmenter = config["segmenter"]
+    if config.get("model_path"):
+        segmenter += f" ({config['model_path']})"
+    return (
+        f"config: D={config['frames']} (+{config['offset_frames']} offset), d={config['window']}, "
+        f"{config['height']}x{config['width']}, segmenter {segmenter}, crop "
+        f"{config['crop_width_cm']} cm wide at {config['pixels_per_cm']} px/cm "
+        f"({config['scale_reference_width_px']} px images)"
+    )
+
+
+dataset_app = typer.Typer(help="Inspect and re-split datasets.", no_args_is_help=True)
+
+
+@dataset_app.command("info")
+def info_command(
+    name: Annotated[str, typer.Argument(help="dataset folder, or a name under datasets/")],
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+) -> None:
+    """Videos, windows, shapes, bytes, config, per label and per video."""
+    import json
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from visclab.processing.info import dataset_info, resolve_dataset
+    from visclab.processing.store import DatasetStore
+
+    info = dataset_info(DatasetStore.open(resolve_dataset(name)))
+    if as_json:
+        typer.echo(json.dumps(info, indent=2))
+        return
+    console = Console()
+    console.print(
+        f"[bold]{info['name']}[/] ({info['kind']}) {info['path']}\n"
+        f"{info['videos']} videos ({info['train_videos']} train / {info['test_videos']} test), "
+        f"{info['windows']} windows of {tuple(info['window_shape'])}, "
+        f"{info['bytes']:,} bytes, config {info['config_hash']}, visclab "
+        f"{info['software_version']}\nsplit: {info['split']}\n{_config_line(info['config'])}",
+        highlight=False,
+    )
+    table = Table("label", "videos", "train", "test", "windows", "cP")
+    for row in info["per_label"]:
+        low, high = row["viscosity_cp"]
+        table.add_row(
+            row["label"],
+            str(row["videos"]),
+            str(row["train_videos"]),
+            str(row["test_videos"]),
+            str(row["windows"]),
+            f"{low:g}" if low == high else f"{low:g}–{high:g}",
+        )
+    console.print(table)
+    videos = Table("id", "label", "windows", "split", "fold", "fluid kept")
+    for video in info["per_video"]:
+        kept = video["fluid_kept_fraction"]
+        videos.add_row(
+            video["id"],
+            video["label"],
+            str(video["windows"]),
+            video["split"],
+            "" if video["fold"] is None else str(video["fold"]),
+            "" if kept is None else f"{kept:.1%}",
+        )
+    console.print(videos)
+    for skipped in info["skipped"]:
+        console.print(
+            f"[yellow]skipped[/] {skipped['source']}: {skipped['reason']}", highlight=False
+        )
+
+
+@dataset_app.command("split")
+def split_command(
+    name: Annotated[str, typer.Argument(help="dataset folder, or a name under datasets/")],
+    test_fraction: _TestFraction = 0.2,
+    seed: _Seed = 0,
+    folds: _Folds = None,
+) -> None:
+    """Re-split a dataset by video (no rebuild: only the manifest changes)."""
+    from rich.console import Console
+
+    from visclab.processing.info import resolve_dataset
+    from visclab.processing.store import resplit
+
+    store = resplit(resolve_dataset(name), test_fraction=test_fraction, seed=seed, folds=folds)
+    Console().print(
+        f"{store.path}: {len(store.indices('train'))} train / {len(store.indices('test'))} test "
+        f"videos" + (f", {folds} folds" if folds else ""),
+        highlight=False,
+    )
 
 
 def register(app: typer.Typer) -> None:
     """Add this subpackage's commands to ``app``."""
+    app.command("build-dataset")(build_dataset_command)
+    app.command("import-masks")(import_masks_command)
+    app.add_typer(dataset_app, name="dataset")

@@ -1,0 +1,146 @@
+"""Rebuild throughput from 1920 × 1440 JPEG logs, and stored bytes per video.
+
+    .venv/bin/python benchmarks/bench_build.py [--episodes 4] [--workers 2]
+
+Records ``--episodes`` simulated episodes (smoke protocol, full camera resolution) into
+``benchmarks/out/bench_build/`` once, then times, on the same logs in the same run:
+
+* ``reduced``: the build as shipped: JPEG reduced decode (1/4 for 1920 px) → segment → crop;
+* ``full+resize``: full-resolution decode, then ``cv2.resize`` (area) to the same size,
+  then the same processing (what the build would cost without reduced decode);
+* ``full-res segment``: full-resolution decode and segmentation at full size;
+* ``reduced, N workers``: the shipped build with a process pool.
+
+Frames/s counts the D = 150 clip frames per video. Bytes: ``frames.npy`` per video and
+the whole dataset folder per video, against the paper's materialized float32 windows
+(138 × 12 × 40 × 100 × 4 B ≈ 26.5 MB per video).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from visclab.processing import ProcessingConfig, build_dataset
+from visclab.processing.crop import crop_and_resize, resolve_scale
+from visclab.processing.from_logs import clip_positions, open_log
+from visclab.processing.segmenters import make_segmenter
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "out" / "bench_build"
+PAPER_WINDOW_BYTES = 138 * 12 * 40 * 100 * 4
+
+
+def record_logs(episodes: int) -> list[Path]:
+    from visclab.collection import record_session
+
+    logs_dir = OUT / "sessions"
+    existing = sorted(logs_dir.glob("*/episodes/*.mcap"))
+    if len(existing) >= episodes:
+        return existing[:episodes]
+    shutil.rmtree(logs_dir, ignore_errors=True)
+    repetitions = max(1, -(-episodes // 2))  # smoke protocol: 2 samples
+    result = record_session(
+        ROOT / "protocols" / "smoke.yaml",
+        fast=True,
+        yes=True,
+        out=logs_dir,
+        repetitions=repetitions,
+        resolution=(1920, 1440),
+    )
+    return sorted(result.episodes)[:episodes]
+
+
+def full_decode_resize(logs: list[Path], config: ProcessingConfig, reduce: int) -> float:
+    """Seconds for the same processing on full-resolution decodes resized by ``reduce``."""
+    segmenter = make_segmenter(config)
+    started = time.perf_counter()
+    for path in logs:
+        reader = open_log(path)
+        first, _ = clip_positions(reader, config)
+        images = []
+        for frame in reader.frames(first, first + config.frames, reduce=1):
+            h, w = frame.image.shape[:2]
+            images.append(
+                cv2.resize(frame.image, (w // reduce, h // reduce), interpolation=cv2.INTER_AREA)
+            )
+        masks = segmenter.segment_many(images)
+        config = resolve_scale(config, masks, str(path))
+        crop_and_resize(masks, config, str(path))
+    return time.perf_counter() - started
+
+
+def timed_build(logs: list[Path], name: str, config: ProcessingConfig, workers: int):
+    out = OUT / "datasets" / name
+    started = time.perf_counter()
+    store = build_dataset(logs, out, config, workers=workers, force=True)
+    return time.perf_counter() - started, store
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=4)
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    cv2.setNumThreads(1)  # compare like with like: one core per process
+
+    t0 = time.perf_counter()
+    logs = record_logs(args.episodes)
+    print(f"logs: {len(logs)} episodes at 1920x1440 ({time.perf_counter() - t0:.1f} s to get)")
+    frames = 150 * len(logs)
+    config = ProcessingConfig()
+    results: dict[str, dict[str, float]] = {}
+
+    seconds, store = timed_build(logs, "reduced", config, workers=1)
+    reduce = store.videos[0].details["decode_reduce"]
+    results["reduced"] = {"seconds": seconds, "reduce": reduce}
+    seconds = full_decode_resize(logs, config, reduce)
+    results["full+resize"] = {"seconds": seconds}
+    seconds, _ = timed_build(
+        logs, "fullres", config.model_copy(update={"segment_min_width_px": 100_000}), workers=1
+    )
+    results["full-res segment"] = {"seconds": seconds}
+    if args.workers > 1:
+        seconds, _ = timed_build(logs, "workers", config, workers=args.workers)
+        results[f"reduced, {args.workers} workers"] = {"seconds": seconds}
+
+    print(f"\n{'variant':<22} {'s':>8} {'frames/s':>10} {'vs full+resize':>15}")
+    base = results["full+resize"]["seconds"]
+    for name, row in results.items():
+        row["frames_per_s"] = frames / row["seconds"]
+        print(
+            f"{name:<22} {row['seconds']:>8.2f} {row['frames_per_s']:>10.1f} "
+            f"{base / row['seconds']:>14.2f}x"
+        )
+
+    frames_bytes = (store.path / "frames.npy").stat().st_size
+    folder_bytes = store.nbytes
+    per_video = frames_bytes / len(store.videos)
+    per_video_all = folder_bytes / len(store.videos)
+    unpacked = int(np.prod(store.frames.shape[1:])) * 150
+    print(
+        f"\nstored bytes per video: frames.npy {per_video:,.0f} B "
+        f"(1/{PAPER_WINDOW_BYTES / per_video:,.0f} of {PAPER_WINDOW_BYTES:,} B float32 windows); "
+        f"whole folder {per_video_all:,.0f} B (1/{PAPER_WINDOW_BYTES / per_video_all:,.0f}); "
+        f"uint8 unpacked would be {unpacked:,} B (1/{PAPER_WINDOW_BYTES / unpacked:.0f})"
+    )
+    summary = {
+        "episodes": len(logs),
+        "frames": frames,
+        "results": results,
+        "bytes_per_video_frames": per_video,
+        "bytes_per_video_folder": per_video_all,
+        "paper_window_bytes_per_video": PAPER_WINDOW_BYTES,
+    }
+    (OUT / "bench_build.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"\nwritten {OUT / 'bench_build.json'}")
+
+
+if __name__ == "__main__":
+    main()

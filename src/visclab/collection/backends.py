@@ -1,0 +1,285 @@
+"""Backends by name, and the station: a session's robot, camera and clock.
+
+``--robot sim|frankapy`` and ``--camera sim|opencv:<index|file|url>`` are resolved here;
+drivers are imported only for the backend chosen, so a machine without frankapy, ROS or
+a camera still records in the simulated lab.
+
+Hardware (frankapy) runs on one :class:`WallClock` for the whole session and keeps its
+connections open between episodes. The simulated lab gets a fresh :class:`SimRig` (lab +
+virtual clock) per episode; a real camera filming a simulated robot is reopened per
+episode on that episode's clock.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from visclab.collection.camera import Camera
+from visclab.collection.clock import Clock, WallClock
+from visclab.collection.errors import CollectionError
+from visclab.collection.labels import SampleLabel
+from visclab.collection.plan import PlannedEpisode, episode_seed
+from visclab.collection.protocol import Protocol
+from visclab.collection.robot import Robot, RobotError
+
+CameraFactory = Callable[[Clock, Protocol, tuple[int, int]], Camera]
+"""A custom camera: built from the episode clock, the protocol and the resolution."""
+
+ROBOT_BACKENDS = ("sim", "frankapy")
+CAMERA_BACKENDS = ("sim", "opencv:<index|file|url>")
+MOVE_TO_START_SPEED_M_S = 0.1
+HOME_TIMEOUT_S = 30.0
+
+
+@dataclass
+class EpisodeRig:
+    """What one episode records with."""
+
+    clock: Clock
+    robot: Robot
+    camera: Camera
+    is_virtual: bool
+    sim_config: Any = None
+
+
+def _parse_camera(spec: str) -> tuple[str, str | None]:
+    if spec == "sim":
+        return "sim", None
+    if spec.startswith("opencv:") and len(spec) > len("opencv:"):
+        return "opencv", spec[len("opencv:"):]
+    if spec == "opencv":
+        return "opencv", "0"
+    raise CollectionError(
+        f"unknown camera {spec!r}: use --camera sim, opencv:0 (device index), "
+        "opencv:/path/to/video.mp4 or opencv:rtsp://host/stream"
+    )
+
+
+def _intrinsics(protocol: Protocol, resolution: tuple[int, int]) -> np.ndarray | None:
+    given = protocol.camera.intrinsics
+    if given is None:
+        return None
+    scale_x = resolution[0] / protocol.camera.width_px
+    scale_y = resolution[1] / protocol.camera.height_px
+    return np.array(
+        [
+            [given.fx * scale_x, 0.0, given.cx * scale_x],
+            [0.0, given.fy * scale_y, given.cy * scale_y],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def _opencv_camera(source: str, clock: Clock, protocol: Protocol,
+                   resolution: tuple[int, int]) -> Camera:
+    from visclab.collection.opencv_camera import OpenCVCamera
+
+    c = protocol.camera
+    return OpenCVCamera(
+        source,
+        clock,
+        fps=c.fps,
+        width_px=resolution[0],
+        height_px=resolution[1],
+        exposure=c.exposure,
+        exposure_value=c.exposure_value,
+        intrinsics=_intrinsics(protocol, resolution),
+    )
+
+
+def wait_for_robot(robot: Robot, what: str, timeout_s: float) -> None:
+    """Poll a robot (outside an episode) until its command is done."""
+    deadline = time.monotonic() + timeout_s
+    while not robot.is_motion_done():
+        if time.monotonic() > deadline:
+            robot.stop()
+            raise CollectionError(f"the robot did not finish {what} within {timeout_s:g} s")
+        time.sleep(0.01)
+
+
+class Station:
+    """A session's backends. Use as a context manager.
+
+    Args:
+        robot: ``"sim"`` or ``"frankapy"``.
+        camera: ``"sim"``, ``"opencv:<source>"`` or a :data:`CameraFactory`.
+        fast: run simulated episodes as fast as possible (sim robot and camera only).
+    """
+
+    def __init__(
+        self,
+        protocol: Protocol,
+        *,
+        robot: str = "sim",
+        camera: str | CameraFactory = "sim",
+        resolution: tuple[int, int] | None = None,
+        fast: bool = False,
+    ) -> None:
+        if robot not in ROBOT_BACKENDS:
+            raise CollectionError(
+                f"unknown robot {robot!r}: use --robot sim (simulated lab) or --robot frankapy"
+            )
+        self.protocol = protocol
+        self.robot_name = robot
+        if callable(camera):
+            self._camera_factory: CameraFactory | None = camera
+            self.camera_kind, self._camera_source = "custom", None
+            self.camera_name = getattr(camera, "backend_name", "custom")
+        else:
+            self._camera_factory = None
+            self.camera_kind, self._camera_source = _parse_camera(camera)
+            self.camera_name = camera
+        self.resolution = resolution or (protocol.camera.width_px, protocol.camera.height_px)
+        self.fast = fast
+        if self.camera_kind == "sim" and robot != "sim":
+            raise CollectionError(
+                "--camera sim needs --robot sim: the simulated camera films the simulated lab; "
+                "film a real robot with --camera opencv:<index>"
+            )
+        if fast and (robot != "sim" or self.camera_kind != "sim"):
+            raise CollectionError(
+                "--fast needs --robot sim and --camera sim: real devices run in real time"
+            )
+        self.hardware = robot != "sim"
+        self._wall_clock: WallClock | None = None
+        self._robot: Robot | None = None
+        self._camera: Camera | None = None
+
+    # -- session lifecycle ------------------------------------------------------------------
+
+    def open(self) -> None:
+        """Connect hardware once per session and bring the arm to the start pose."""
+        if not self.hardware:
+            return
+        self._wall_clock = WallClock()
+        self._robot = self._make_hardware_robot(self._wall_clock)
+        self._robot.connect()
+        try:
+            self._camera = self._make_camera(self._wall_clock)
+            self._camera.connect()
+            m = self.protocol.motion
+            self._robot.open_gripper(m.open_width_m, m.grasp_speed_m_s)
+            self._robot.home()
+            wait_for_robot(self._robot, "homing", HOME_TIMEOUT_S)
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        for device in (self._camera, self._robot):
+            if device is not None:
+                try:
+                    device.disconnect()
+                except Exception:  # closing must not hide the error that got us here
+                    continue
+        self._camera = self._robot = None
+
+    def __enter__(self) -> Station:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def stop_robot(self) -> None:
+        if self._robot is not None:
+            self._robot.stop()
+
+    # -- factories --------------------------------------------------------------------------
+
+    def _make_hardware_robot(self, clock: Clock) -> Robot:
+        from visclab.collection.frankapy_backend import FrankapyRobot
+
+        return FrankapyRobot(clock, workspace_m=self.protocol.motion.workspace.bounds())
+
+    def _make_camera(self, clock: Clock) -> Camera:
+        if self._camera_factory is not None:
+            return self._camera_factory(clock, self.protocol, self.resolution)
+        assert self._camera_source is not None
+        return _opencv_camera(self._camera_source, clock, self.protocol, self.resolution)
+
+    def _sim_config(self, planned: PlannedEpisode, label: SampleLabel) -> Any:
+        from visclab.sim.config import SimConfig
+
+        sample = self.protocol.sample(planned.sample)
+        return SimConfig(
+            width_px=self.resolution[0],
+            height_px=self.resolution[1],
+            fps=self.protocol.camera.fps,
+            seed=episode_seed(self.protocol.seed, planned.sample, planned.repetition),
+            repetition=planned.repetition,
+            viscosity_cp=label.viscosity_cp,
+            density_kg_m3=label.density_kg_m3 or 1000.0,
+            dye_bgr=label.dye_bgr,
+            fill_ml=sample.fill_ml,
+            temperature_c=sample.temperature_c,
+            start_time_ns=time.time_ns(),
+        )
+
+    # -- per episode ------------------------------------------------------------------------
+
+    def _move_to_start(self, robot: Robot) -> None:
+        m = self.protocol.motion
+        position = robot.read_state().ee_position_m
+        offset = [s - p for s, p in zip(m.start_position_m, position, strict=True)]
+        distance_m = math.sqrt(sum(v * v for v in offset))
+        if distance_m <= 0.005:
+            return
+        if distance_m > m.start_tolerance_m:
+            raise CollectionError(
+                f"the hand is at {tuple(round(v, 3) for v in position)} m, "
+                f"{distance_m:.3f} m from motion.start_position_m {m.start_position_m} "
+                f"(tolerance {m.start_tolerance_m} m): jog the robot near the start pose or "
+                "fix the protocol"
+            )
+        duration_s = max(1.0, distance_m / MOVE_TO_START_SPEED_M_S)
+        try:
+            robot.move_linear((offset[0], offset[1], offset[2]), duration_s)
+        except RobotError as error:
+            raise CollectionError(f"cannot move to the start pose: {error}") from None
+        wait_for_robot(robot, "the move to the start pose", duration_s + 5.0)
+
+    def prepare(self) -> None:
+        """Before the operator loads a sample: fingers open, hand at the start pose — also
+        after a fault that left the bottle held or the hand mid-push. No-op in the sim
+        (each simulated episode starts at home with open fingers)."""
+        if not self.hardware:
+            return
+        assert self._robot is not None
+        m = self.protocol.motion
+        try:
+            self._robot.open_gripper(m.open_width_m, m.grasp_speed_m_s)
+        except RobotError as error:
+            raise CollectionError(f"cannot open the gripper: {error}") from None
+        wait_for_robot(self._robot, "opening the gripper", 5.0)
+        self._move_to_start(self._robot)
+
+    @contextmanager
+    def episode(self, planned: PlannedEpisode, label: SampleLabel) -> Iterator[EpisodeRig]:
+        """The rig of one episode (call :meth:`prepare` first on hardware)."""
+        if self.hardware:
+            assert self._robot is not None and self._camera is not None
+            assert self._wall_clock is not None
+            yield EpisodeRig(self._wall_clock, self._robot, self._camera, is_virtual=False)
+            return
+        from visclab.collection.sim_backend import SimCamera, SimRig, SimRobot
+
+        config = self._sim_config(planned, label)
+        rig = SimRig(config, paced=not self.fast, render_frames=self.camera_kind == "sim")
+        robot = SimRobot(rig)
+        camera = SimCamera(rig) if self.camera_kind == "sim" else self._make_camera(rig.clock)
+        robot.connect()
+        camera.connect()
+        try:
+            yield EpisodeRig(rig.clock, robot, camera, is_virtual=self.camera_kind == "sim",
+                             sim_config=config)
+        finally:
+            camera.disconnect()
+            robot.disconnect()

@@ -1,0 +1,397 @@
+"""Record one episode: a tick-driven loop at the state rate that runs the phases.
+
+Every tick (100 Hz on the episode clock) reads the robot state, hands it and every new
+camera frame to the sink (the writer thread), checks the camera and the writer, and then
+waits for the next tick on the clock — which, in the simulated lab, is what advances the
+simulation. The phases run as plain sequential code on top of that tick:
+
+    record_start → pre-roll → sample_loaded → grasp → grasp_closed → push_start →
+    (push end detected from measured hand speed) push_end → settle → settle_end →
+    open gripper → released → return → record_end
+
+Every boundary is an event in the log. A fault becomes a ``fault`` event and the episode
+fails with its reason; Ctrl-C becomes an ``aborted`` event. In every case the robot is
+stopped and the log is closed readable: nothing recorded before the fault is lost.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from typing import Protocol as TypingProtocol
+
+from visclab.collection.camera import Camera
+from visclab.collection.clock import Clock
+from visclab.collection.protocol import MIN_SETTLE_FRAMES
+from visclab.collection.protocol import Protocol as ExperimentProtocol
+from visclab.collection.push_end import PushEndDetector
+from visclab.collection.robot import Robot, RobotError
+from visclab.collection.sink import EpisodeSink
+from visclab.logging.schema import (
+    EVENT_ABORTED,
+    EVENT_FAULT,
+    EVENT_GRASP_CLOSED,
+    EVENT_PUSH_END,
+    EVENT_PUSH_START,
+    EVENT_RECORD_END,
+    EVENT_RECORD_START,
+    EVENT_RELEASED,
+    EVENT_SAMPLE_LOADED,
+    EVENT_SETTLE_END,
+    EpisodeEvent,
+    RobotStateSample,
+)
+
+STATE_RATE_HZ = 100.0
+SKILL_POLL_EVERY_TICKS = 5
+"""On hardware, ``is_motion_done`` is a service call: poll it at 20 Hz, state at 100 Hz."""
+RELEASE_TIMEOUT_S = 4.0
+RETURN_MARGIN_S = 3.0
+
+
+class EpisodeFailure(Exception):
+    """The episode cannot be completed (camera silent, grasp missed, no push end...)."""
+
+
+class AbortRequested(Exception):
+    """The operator pressed Ctrl-C (raised at a tick, so cleanup runs in order)."""
+
+
+class WriterFailure(Exception):
+    """The log could not be written (full disk...): the session must stop."""
+
+
+class Observer(TypingProtocol):
+    """What the recorder reports to (the live display, the Rerun live view)."""
+
+    def phase(self, name: str, detail: str = "") -> None: ...
+    def tick(self, stats: EpisodeStats) -> None: ...
+
+
+class _NullObserver:
+    def phase(self, name: str, detail: str = "") -> None:
+        pass
+
+    def tick(self, stats: EpisodeStats) -> None:
+        pass
+
+
+@dataclass
+class EpisodeStats:
+    """Live and final figures of one episode."""
+
+    phase: str = "starting"
+    start_ns: int = 0
+    now_ns: int = 0
+    frames: int = 0
+    frames_dropped: int = 0
+    states: int = 0
+    push_end_ns: int | None = None
+    frames_after_push_end: int = 0
+    peak_speed_m_s: float = 0.0
+    push_travel_m: float = 0.0
+    events: list[str] = field(default_factory=list)
+    _rate_window: list[tuple[float, int, int]] = field(default_factory=list)
+    fps: float = 0.0
+    state_rate_hz: float = 0.0
+
+    @property
+    def duration_s(self) -> float:
+        return (self.now_ns - self.start_ns) * 1e-9
+
+    def update_rates(self, wall_s: float) -> None:
+        """Measured frame and state rates over the last second of wall time."""
+        self._rate_window.append((wall_s, self.frames, self.states))
+        while len(self._rate_window) > 2 and self._rate_window[0][0] < wall_s - 1.0:
+            self._rate_window.pop(0)
+        (w0, f0, s0), (w1, f1, s1) = self._rate_window[0], self._rate_window[-1]
+        if w1 > w0:
+            self.fps = (f1 - f0) / (w1 - w0)
+            self.state_rate_hz = (s1 - s0) / (w1 - w0)
+
+
+@dataclass
+class EpisodeOutcome:
+    status: str  # "recorded" | "failed" | "aborted"
+    reason: str | None
+    path: Path | None
+    stats: EpisodeStats
+    fatal: BaseException | None = None  # set when the session must stop (writer error)
+
+
+class EpisodeRecorder:
+    """Record one episode through ``sink`` with ``robot`` and ``camera`` on ``clock``.
+
+    Args:
+        abort_requested: polled every tick; True turns into an ``aborted`` episode.
+        live: optional callable fed each frame and state sample (the Rerun live view);
+            it must never block.
+    """
+
+    def __init__(
+        self,
+        protocol: ExperimentProtocol,
+        robot: Robot,
+        camera: Camera,
+        clock: Clock,
+        sink: EpisodeSink,
+        *,
+        observer: Observer | None = None,
+        abort_requested: Callable[[], bool] = lambda: False,
+        live: Any = None,
+        sample_loaded_detail: str = "",
+    ) -> None:
+        self.protocol = protocol
+        self.robot = robot
+        self.camera = camera
+        self.clock = clock
+        self.sink = sink
+        self.observer = observer or _NullObserver()
+        self._abort_requested = abort_requested
+        self._live = live
+        self._sample_loaded_detail = sample_loaded_detail
+        self.stats = EpisodeStats()
+        self._period_ns = round(1e9 / STATE_RATE_HZ)
+        self._next_tick_ns = 0
+        self._last_frame_ns = 0
+        self._last_state: RobotStateSample | None = None
+        self._initial_camera_drops = self._camera_drops_seen = camera.dropped_frames
+        self._detector: PushEndDetector | None = None
+        self._ticks = 0
+        self._poll_motion = False
+        self._carry: list = []
+
+    # -- the tick ---------------------------------------------------------------------------
+
+    def _event(self, name: str, detail: str = "", time_ns: int | None = None) -> None:
+        stamp = self.clock.now_ns() if time_ns is None else time_ns
+        self.sink.event(EpisodeEvent(stamp, name, detail))
+        self.stats.events.append(name)
+        if name not in (EVENT_FAULT, EVENT_ABORTED):
+            self.stats.phase = name
+        self.observer.phase(name, detail)
+        if self._live is not None:
+            self._live.event(stamp, name, detail)
+
+    def _tick(self) -> None:
+        if self._abort_requested():
+            raise AbortRequested
+        now_ns = self.clock.now_ns()
+        self.stats.now_ns = now_ns
+        state = self.robot.read_state()
+        self._last_state = state
+        self.sink.state(state)
+        self.stats.states += 1
+        if self._detector is not None:
+            self._detector.update(state.time_ns, state.ee_position_m)
+            self.stats.peak_speed_m_s = self._detector.peak_speed_m_s
+            self.stats.push_travel_m = self._detector.travel_m
+        frames = self.camera.drain()
+        if self._carry:
+            frames, self._carry = self._carry + frames, []
+        for frame in frames:
+            if self.sink.frame(frame):
+                self.stats.frames += 1
+                if (
+                    self.stats.push_end_ns is not None
+                    and frame.capture_time_ns >= self.stats.push_end_ns
+                ):
+                    self.stats.frames_after_push_end += 1
+            self._last_frame_ns = max(self._last_frame_ns, frame.capture_time_ns)
+            if self._live is not None:
+                self._live.frame(frame)
+        camera_drops = self.camera.dropped_frames - self._camera_drops_seen
+        if camera_drops > 0:
+            self._camera_drops_seen += camera_drops
+            self._event("frame_dropped", f"{camera_drops} frame(s) dropped by the camera buffer")
+        self.stats.frames_dropped = self.sink.frames_dropped + (
+            self._camera_drops_seen - self._initial_camera_drops
+        )
+        if self._live is not None:
+            self._live.state(state)
+        gap_s = (now_ns - self._last_frame_ns) * 1e-9
+        if gap_s > self.protocol.camera.max_frame_gap_s:
+            raise EpisodeFailure(
+                f"camera {self.camera.name} delivered no frame for {gap_s:.2f} s (limit "
+                f"{self.protocol.camera.max_frame_gap_s} s); check the camera and its cable"
+            )
+        if self.sink.error is not None:
+            raise WriterFailure(self.sink.error)
+        if self._poll_motion and self._ticks % SKILL_POLL_EVERY_TICKS == 0:
+            self.robot.is_motion_done()  # surfaces driver errors as RobotError
+        self.stats.update_rates(time.monotonic())
+        self.observer.tick(self.stats)
+        self._ticks += 1
+        self._next_tick_ns += self._period_ns
+        if self._next_tick_ns < now_ns:  # fell behind (hardware): no burst of catch-up ticks
+            self._next_tick_ns = now_ns
+        self.clock.sleep_until(self._next_tick_ns)
+
+    def _run_for(self, duration_s: float) -> None:
+        end_ns = self.clock.now_ns() + int(duration_s * 1e9)
+        while self.clock.now_ns() < end_ns:
+            self._tick()
+
+    def _run_until_time(self, end_ns: int) -> None:
+        while self.clock.now_ns() < end_ns:
+            self._tick()
+
+    def _run_until_done(self, what: str, timeout_s: float) -> None:
+        """Tick until the robot's last command is done; EpisodeFailure after ``timeout_s``."""
+        deadline_ns = self.clock.now_ns() + int(timeout_s * 1e9)
+        while not self.robot.is_motion_done():
+            if self.clock.now_ns() >= deadline_ns:
+                raise EpisodeFailure(f"{what} did not finish within {timeout_s:g} s")
+            self._tick()
+        self._tick()  # one more sample after the command finished
+
+    # -- the phases -------------------------------------------------------------------------
+
+    def run(self) -> None:
+        """Run all phases. Raises EpisodeFailure, RobotError, AbortRequested,
+        KeyboardInterrupt or WriterFailure; :func:`record_episode` turns them into an
+        outcome."""
+        m = self.protocol.motion
+        start_ns = self.clock.now_ns()
+        # Frames from before this episode are not part of it (a camera kept open between
+        # episodes); a frame captured at the start instant is.
+        self._carry = [f for f in self.camera.drain() if f.capture_time_ns >= start_ns]
+        self._initial_camera_drops = self.camera.dropped_frames
+        self._camera_drops_seen = self._initial_camera_drops
+        self.stats.start_ns = self.stats.now_ns = start_ns
+        self._next_tick_ns = start_ns
+        self._last_frame_ns = start_ns
+        self._event(EVENT_RECORD_START, f"{self.robot.name} robot, {self.camera.name} camera")
+        k = self.camera.intrinsics()
+        if k is not None:
+            width, height = self.camera.resolution
+            self.sink.calibration(start_ns, width, height, k)
+        self._tick()
+        self._run_for(m.pre_roll_s)
+        self._event(EVENT_SAMPLE_LOADED, self._sample_loaded_detail)
+
+        self.robot.grasp(m.grasp_width_m, m.grasp_force_n, m.grasp_speed_m_s)
+        self._run_until_done("the grasp", m.grasp_timeout_s)
+        state = self._last_state
+        assert state is not None
+        if not state.grasped or state.gripper_width_m < m.min_grasped_width_m:
+            raise EpisodeFailure(
+                f"grasp failed: fingers at {state.gripper_width_m * 1000:.1f} mm, grasped="
+                f"{state.grasped}; place the bottle between the fingers and redo the episode"
+            )
+        self._event(
+            EVENT_GRASP_CLOSED,
+            f"width {state.gripper_width_m:.4f} m, force {m.grasp_force_n:g} N",
+        )
+
+        distance_m = math.sqrt(sum(v * v for v in m.push_displacement_m))
+        self._detector = PushEndDetector(m.push_end_speed_m_s, m.push_end_hold_s, distance_m)
+        self._detector.update(state.time_ns, state.ee_position_m)
+        self.robot.move_linear(m.push_displacement_m, m.push_duration_s, m.profile)
+        push_start_ns = self.clock.now_ns()
+        self._event(
+            EVENT_PUSH_START,
+            f"{distance_m:.3f} m in {m.push_duration_s:g} s, {m.profile}",
+        )
+        self._poll_motion = True
+        deadline_ns = push_start_ns + int((m.push_duration_s + m.push_end_timeout_s) * 1e9)
+        while self._detector.push_end_ns is None:
+            if self.clock.now_ns() >= deadline_ns:
+                raise EpisodeFailure(
+                    f"no push end detected within {m.push_duration_s + m.push_end_timeout_s:g} "
+                    f"s of push_start: hand speed {self._detector.speed_m_s:.3f} m/s never "
+                    f"stayed below {m.push_end_speed_m_s} m/s for {m.push_end_hold_s} s"
+                )
+            self._tick()
+        push_end_ns = self._detector.push_end_ns
+        if self._detector.travel_m < 0.5 * distance_m:
+            raise EpisodeFailure(
+                f"the hand stopped after {self._detector.travel_m:.3f} m of the planned "
+                f"{distance_m:.3f} m push (bottle stuck or slipped?)"
+            )
+        self.stats.push_end_ns = push_end_ns
+        self._event(
+            EVENT_PUSH_END,
+            f"speed < {m.push_end_speed_m_s} m/s for {m.push_end_hold_s} s; travel "
+            f"{self._detector.travel_m:.3f} m, peak {self._detector.peak_speed_m_s:.3f} m/s",
+            time_ns=push_end_ns,
+        )
+        self._detector = None
+        self._run_until_time(push_end_ns + int(m.settle_s * 1e9))
+        self._run_until_done("the push", RETURN_MARGIN_S)  # the skill's buffer time
+        self._poll_motion = False
+        if self.stats.frames_after_push_end < MIN_SETTLE_FRAMES:
+            raise EpisodeFailure(
+                f"only {self.stats.frames_after_push_end} frames after the push end "
+                f"(processing needs {MIN_SETTLE_FRAMES}; {self.stats.frames_dropped} dropped): "
+                "redo the episode"
+            )
+        self._event(EVENT_SETTLE_END, f"{self.stats.frames_after_push_end} frames after push end")
+
+        self.robot.open_gripper(m.open_width_m, m.grasp_speed_m_s)
+        self._run_until_done("opening the gripper", RELEASE_TIMEOUT_S)
+        self._event(EVENT_RELEASED)
+        if m.return_to_start:
+            back = (-m.push_displacement_m[0], -m.push_displacement_m[1], -m.push_displacement_m[2])
+            self.robot.move_linear(back, m.return_duration_s, m.profile)
+            self._run_until_done("the return move", m.return_duration_s + RETURN_MARGIN_S)
+        self._event(EVENT_RECORD_END, f"{self.stats.frames} frames, {self.stats.states} states")
+
+
+def record_episode(recorder: EpisodeRecorder) -> EpisodeOutcome:
+    """Run ``recorder`` and close its log whatever happens.
+
+    Returns the outcome; re-raises KeyboardInterrupt (after closing, with an ``aborted``
+    event) so the session can stop. The robot is stopped on every fault.
+    """
+    status, reason, fatal = "recorded", None, None
+    interrupt: BaseException | None = None
+    try:
+        recorder.run()
+    except (AbortRequested, KeyboardInterrupt) as error:
+        recorder.robot.stop()
+        status, reason = "aborted", "interrupted by the operator (Ctrl-C)"
+        interrupt = error
+        _safe_event(recorder, EVENT_ABORTED, reason)
+    except RobotError as error:
+        recorder.robot.stop()
+        status, reason = "failed", f"robot error: {error}"
+        _safe_event(recorder, EVENT_FAULT, reason)
+    except EpisodeFailure as error:
+        recorder.robot.stop()
+        status, reason = "failed", str(error)
+        _safe_event(recorder, EVENT_FAULT, reason)
+    except WriterFailure as error:
+        recorder.robot.stop()
+        cause = error.args[0] if error.args else error
+        status, reason, fatal = "failed", f"writing the log failed: {cause}", cause
+    path: Path | None = None
+    try:
+        path = recorder.sink.close(status="complete" if status == "recorded" else "aborted")
+    except BaseException as error:  # the partial file stays on disk for `visclab recover`
+        if status == "recorded" or fatal is None:
+            status, reason = "failed", f"closing the log failed: {error}"
+        fatal = fatal or error
+    outcome = EpisodeOutcome(status, reason, path, recorder.stats, fatal)
+    if interrupt is not None:
+        raise _Interrupted(outcome) from interrupt
+    return outcome
+
+
+class _Interrupted(KeyboardInterrupt):
+    """KeyboardInterrupt carrying the aborted episode's outcome to the session."""
+
+    def __init__(self, outcome: EpisodeOutcome) -> None:
+        super().__init__("interrupted")
+        self.outcome = outcome
+
+
+def _safe_event(recorder: EpisodeRecorder, name: str, detail: str) -> None:
+    try:
+        recorder._event(name, detail)
+    except Exception:  # the event is a courtesy; closing the log matters more
+        return

@@ -1,0 +1,48 @@
+"""Operator prompts between episodes (hardware only; ``--yes`` and the sim skip them).
+
+Prompts read a line from the console; end of input (a closed or piped stdin) means
+"quit", so an unattended run never hangs on a question nobody will answer.
+"""
+
+from __future__ import annotations
+
+from rich.console import Console
+
+
+def _ask(console: Console, question: str) -> str | None:
+    try:
+        return console.input(question).strip().lower()
+    except EOFError:
+        return None
+
+
+def confirm_sample(console: Console, stem: str, description: str) -> str:
+    """Ask the operator to load the sample. Returns ``record``, ``skip`` or ``quit``."""
+    while True:
+        answer = _ask(
+            console,
+            f"Load [bold]{description}[/bold] for {stem} between the fingers, then press "
+            "Enter to record (s = skip, q = quit): ",
+        )
+        if answer is None or answer in ("q", "quit"):
+            return "quit"
+        if answer in ("", "y", "yes", "r"):
+            return "record"
+        if answer in ("s", "skip"):
+            return "skip"
+        console.print("please answer Enter, s or q")
+
+
+def review_episode(console: Console, stem: str) -> str:
+    """After a recorded episode: ``keep``, ``discard`` (and redo) or ``quit`` (keep it)."""
+    while True:
+        answer = _ask(
+            console, f"Keep {stem}? Enter = keep, d = discard and redo, q = keep and quit: "
+        )
+        if answer is None or answer in ("q", "quit"):
+            return "quit"
+        if answer in ("", "k", "keep", "y", "yes"):
+            return "keep"
+        if answer in ("d", "discard"):
+            return "discard"
+        console.print("please answer Enter, d or q")

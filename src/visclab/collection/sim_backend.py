@@ -1,0 +1,176 @@
+"""The simulated lab as a Robot and a Camera that share one ``SimLab`` and one clock.
+
+One :class:`SimRig` per episode: a fresh ``SimLab`` (seeded from the protocol seed, the
+sample and the repetition), a :class:`VirtualClock` whose waits advance the lab, and the
+camera's frames rendered whenever virtual time crosses a frame boundary — so a frame's
+capture time is exactly the simulated time it shows. The simulated lab never paces
+itself: the clock does (real time by default, as fast as possible with ``--fast``).
+
+Calibration: the sim camera is a pinhole model; its intrinsics come from
+``SimLab.camera_intrinsics()`` and are logged on ``/camera/calibration``.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from visclab.collection.camera import Camera, CapturedFrame
+from visclab.collection.clock import VirtualClock
+from visclab.collection.robot import Robot, RobotError
+from visclab.errors import VisclabError
+from visclab.logging.schema import RobotStateSample
+
+
+class SimRig:
+    """One episode's simulated lab and its virtual clock.
+
+    Args:
+        config: a ``visclab.sim.SimConfig``.
+        paced: run at real-time speed (False: ``--fast``).
+        render_frames: render camera frames (False when a real camera films instead).
+    """
+
+    def __init__(self, config: object, *, paced: bool, render_frames: bool = True) -> None:
+        from visclab.sim.lab import SimLab
+
+        self.lab = SimLab(config)  # type: ignore[arg-type]
+        self.config = self.lab.config
+        self.clock = VirtualClock(self.lab.time_ns, self.advance_to, paced=paced)
+        self._start_ns = self.lab.time_ns
+        self._fps = float(self.config.fps)
+        self._render_frames = render_frames
+        self._next_index = 0
+        self.frames: deque[CapturedFrame] = deque()
+        self.latest: CapturedFrame | None = None
+        if render_frames:
+            self._capture()
+
+    def _frame_time_ns(self, index: int) -> int:
+        return self._start_ns + round(index * 1e9 / self._fps)
+
+    def _capture(self) -> None:
+        frame = CapturedFrame(
+            image=self.lab.render(),
+            capture_time_ns=self.lab.time_ns,
+            frame_index=self._next_index,
+            surface=self.lab.surface_profile(),
+        )
+        self.frames.append(frame)
+        self.latest = frame
+        self._next_index += 1
+
+    def advance_to(self, time_ns: int) -> None:
+        """Step the lab to ``time_ns``, rendering every frame boundary on the way."""
+        if self._render_frames:
+            while self._frame_time_ns(self._next_index) <= time_ns:
+                self.lab.advance_to(self._frame_time_ns(self._next_index))
+                self._capture()
+        self.lab.advance_to(time_ns)
+
+
+class SimRobot(Robot):
+    """The simulated hand: commands go to the rig's ``SimLab``; state is its measurement."""
+
+    name = "sim"
+
+    def __init__(self, rig: SimRig) -> None:
+        self._rig = rig
+        self._connected = False
+        self._gripper_target_m: float | None = None
+        self._last_width_m: float | None = None
+
+    def connect(self) -> None:
+        self._connected = True
+
+    def disconnect(self) -> None:
+        self._connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
+
+    def _lab_call(self, what: str, function: object, *args: object, **kwargs: object) -> None:
+        try:
+            function(*args, **kwargs)  # type: ignore[operator]
+        except VisclabError as error:  # SimError: the sim refused the command
+            raise RobotError(f"simulated {what} refused: {error}") from error
+
+    def home(self) -> None:
+        """The lab starts every episode at home: nothing to do."""
+
+    def grasp(self, width_m: float, force_n: float, speed_m_s: float) -> None:
+        self._lab_call("grasp", self._rig.lab.command_gripper, width_m, force_n, speed_m_s,
+                       grasp=True)
+        self._gripper_target_m, self._last_width_m = width_m, None
+
+    def open_gripper(self, width_m: float, speed_m_s: float) -> None:
+        self._lab_call("gripper opening", self._rig.lab.command_gripper, width_m, 0.0,
+                       speed_m_s, grasp=False)
+        self._gripper_target_m, self._last_width_m = width_m, None
+
+    def move_linear(
+        self,
+        displacement_m: tuple[float, float, float],
+        duration_s: float,
+        profile: str = "minimum_jerk",
+    ) -> None:
+        self._lab_call("linear move", self._rig.lab.command_linear_move, displacement_m,
+                       duration_s, profile)
+
+    def is_motion_done(self) -> bool:
+        """Arm: the lab's move is over. Gripper: the fingers reached the commanded width,
+        or stopped on the bottle (measured width unchanged since the last call)."""
+        if not self._rig.lab.motion_done():
+            return False
+        if self._gripper_target_m is None:
+            return True
+        width_m = self._rig.lab.robot_state().gripper_width_m
+        stopped = self._last_width_m is not None and abs(width_m - self._last_width_m) < 1e-7
+        self._last_width_m = width_m
+        if abs(width_m - self._gripper_target_m) < 1e-6 or stopped:
+            self._gripper_target_m = None
+            self._last_width_m = None
+            return True
+        return False
+
+    def stop(self) -> None:
+        self._rig.lab.stop()
+
+    def read_state(self) -> RobotStateSample:
+        return self._rig.lab.robot_state()
+
+
+class SimCamera(Camera):
+    """Frames rendered by the rig at each frame boundary of virtual time."""
+
+    name = "sim"
+
+    def __init__(self, rig: SimRig) -> None:
+        self._rig = rig
+
+    def connect(self) -> None:
+        pass
+
+    def disconnect(self) -> None:
+        pass
+
+    @property
+    def fps(self) -> float:
+        return float(self._rig.config.fps)
+
+    @property
+    def resolution(self) -> tuple[int, int]:
+        return (int(self._rig.config.width_px), int(self._rig.config.height_px))
+
+    def drain(self) -> list[CapturedFrame]:
+        frames = list(self._rig.frames)
+        self._rig.frames.clear()
+        return frames
+
+    def latest(self) -> CapturedFrame | None:
+        return self._rig.latest
+
+    def intrinsics(self) -> np.ndarray | None:
+        return np.asarray(self._rig.lab.camera_intrinsics(), dtype=float)

@@ -1,0 +1,174 @@
+"""The episode sink: one writer thread owns the ``EpisodeWriter``; capture never waits on disk.
+
+Everything the orchestrator records goes through one FIFO to the writer thread, which
+JPEG-encodes frames and writes all records in order. Frames are bounded: at most
+``max_pending_frames`` may wait. When that bound is reached a real-time recorder
+**drops** the new frame, counts it and logs a ``frame_dropped`` event; a virtual-time
+recorder (the simulated lab) waits instead, since its time stands still meanwhile and
+nothing can be missed. State samples and events are never dropped.
+
+A write error (full disk: ``OSError``) stops the writer thread; :attr:`EpisodeSink.error`
+holds it and the orchestrator stops the episode.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from visclab.collection.camera import CapturedFrame
+from visclab.logging.schema import (
+    EVENT_FRAME_DROPPED,
+    CameraFrame,
+    EpisodeEvent,
+    RobotStateSample,
+)
+
+_STOP = object()
+
+
+@dataclass(frozen=True, slots=True)
+class _Calibration:
+    time_ns: int
+    width: int
+    height: int
+    k: np.ndarray
+
+
+def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
+    import cv2
+
+    ok, encoded = cv2.imencode(".jpg", image, [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
+    if not ok:
+        raise ValueError(f"OpenCV could not JPEG-encode an image of shape {image.shape}")
+    return encoded.tobytes()
+
+
+class EpisodeSink:
+    """Args:
+        writer: an open ``EpisodeWriter``; the sink's thread is its only user from here on.
+        jpeg_quality: 1-100.
+        max_pending_frames: frames allowed in the queue before new ones drop (or wait).
+        drop_when_full: True for real-time recording, False for virtual time.
+    """
+
+    def __init__(
+        self,
+        writer: Any,
+        *,
+        jpeg_quality: int = 90,
+        max_pending_frames: int = 16,
+        drop_when_full: bool = True,
+    ) -> None:
+        self._writer = writer
+        self._quality = jpeg_quality
+        self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._frame_slots = threading.BoundedSemaphore(max_pending_frames)
+        self._max_pending = max_pending_frames
+        self._drop_when_full = drop_when_full
+        self._thread = threading.Thread(target=self._run, name="episode-writer", daemon=True)
+        self.error: BaseException | None = None
+        self.frames_submitted = 0
+        self.frames_written = 0
+        self.frames_dropped = 0
+        self.states_written = 0
+        self.bytes_written = 0
+        self._closed = False
+        self._thread.start()
+
+    # -- producer side (orchestrator thread) ------------------------------------------------
+
+    def frame(self, frame: CapturedFrame) -> bool:
+        """Queue a frame; False when it was dropped (full queue) or the writer failed."""
+        if self.error is not None:
+            return False
+        self.frames_submitted += 1
+        if not self._frame_slots.acquire(blocking=not self._drop_when_full):
+            self.frames_dropped += 1
+            self._queue.put(
+                EpisodeEvent(
+                    frame.capture_time_ns,
+                    EVENT_FRAME_DROPPED,
+                    f"frame {frame.frame_index} dropped: {self._max_pending} frames already "
+                    "waiting for the encoder",
+                )
+            )
+            return False
+        self._queue.put(frame)
+        return True
+
+    def state(self, sample: RobotStateSample) -> None:
+        self._queue.put(sample)
+
+    def event(self, event: EpisodeEvent) -> None:
+        self._queue.put(event)
+
+    def calibration(self, time_ns: int, width: int, height: int, k: np.ndarray) -> None:
+        self._queue.put(_Calibration(time_ns, width, height, np.asarray(k, dtype=float)))
+
+    @property
+    def pending_frames(self) -> int:
+        return self.frames_submitted - self.frames_dropped - self.frames_written
+
+    def close(self, *, status: str = "complete", timeout_s: float = 60.0) -> Path:
+        """Write everything still queued, then finalise the log (rename ``.partial``).
+
+        Raises:
+            OSError (or the writer's error): writing or finalising failed; the
+                ``.partial`` file holds whatever reached the disk.
+        """
+        if not self._closed:
+            self._closed = True
+            self._queue.put(_STOP)
+            self._thread.join(timeout_s)
+        if self.error is not None:
+            raise self.error
+        return self._writer.close(status=status)
+
+    # -- consumer side (writer thread) ------------------------------------------------------
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is _STOP:
+                return
+            if self.error is not None:
+                if isinstance(item, CapturedFrame):
+                    self._frame_slots.release()
+                continue
+            try:
+                self._write(item)
+            except BaseException as error:  # handed to the orchestrator via .error
+                self.error = error
+
+    def _write(self, item: Any) -> None:
+        if isinstance(item, CapturedFrame):
+            try:
+                height, width = item.image.shape[:2]
+                jpeg = encode_jpeg(item.image, self._quality)
+                self._writer.write_frame(
+                    CameraFrame(jpeg, item.capture_time_ns, item.frame_index, width, height)
+                )
+                if item.surface is not None:
+                    x_m, height_m = item.surface
+                    self._writer.write_fluid_surface(
+                        item.capture_time_ns, item.frame_index, x_m, height_m
+                    )
+                self.frames_written += 1
+                self.bytes_written += len(jpeg)
+            finally:
+                self._frame_slots.release()
+        elif isinstance(item, RobotStateSample):
+            self._writer.write_state(item)
+            self.states_written += 1
+        elif isinstance(item, EpisodeEvent):
+            self._writer.write_event(item)
+        elif isinstance(item, _Calibration):
+            self._writer.write_calibration(item.time_ns, item.width, item.height, item.k)
+        else:  # pragma: no cover - a programming error
+            raise TypeError(f"cannot write {type(item).__name__}")

@@ -1,0 +1,210 @@
+"""``train_autoencoder``: self-supervised pretraining on a dataset's train windows."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from rich.console import Console
+
+from visclab.models.architecture import ArchitectureConfig, Autoencoder
+from visclab.models.augment import AugmentConfig, augment_batch
+from visclab.models.checkpoint import (
+    load_module_state,
+    load_tensors,
+    optimizer_tensors,
+    restore_optimizer,
+    save_tensors,
+)
+from visclab.models.data import batches, cap_rows, open_store, split_rows, windows_tensor
+from visclab.models.device import resolve_device, set_threads
+from visclab.models.errors import ModelError
+from visclab.models.run import AUTOENCODER_FILE, INPUT_NORMALIZATION, Run
+from visclab.models.training import LoopState, MetricsCsv, TrainConfig, autocast, fit
+
+LAST_FILE = "autoencoder-last.safetensors"
+OPTIMIZER_FILE = "autoencoder-optimizer.safetensors"
+STATE_FILE = "train-state-autoencoder.json"
+METRICS_FILE = "metrics-autoencoder.csv"
+PAPER_LR_CLASSIFICATION = 5e-5
+PAPER_LR_REGRESSION = 7e-5
+
+
+def dataset_record(store) -> dict[str, Any]:
+    return {
+        "path": str(Path(store.path).resolve()),
+        "config_hash": store.config_hash,
+        "config": store.manifest["config"],
+        "classes": list(store.classes),
+        "window": store.window,
+        "frame_shape": list(store.frame_shape),
+        "videos": len(store.videos),
+        "train_videos": len(store.indices("train")),
+        "test_videos": len(store.indices("test")),
+    }
+
+
+def paper_lr(store) -> float:
+    """5e-5 for a classification dataset (several fluid classes), 7e-5 for regression."""
+    return PAPER_LR_CLASSIFICATION if len(store.classes) > 1 else PAPER_LR_REGRESSION
+
+
+def mse_over(model: torch.nn.Module, store, rows: np.ndarray, device: torch.device,
+             batch_size: int, amp: bool) -> float:
+    """Mean squared reconstruction error over ``rows`` (eval mode, no augmentation)."""
+    model.eval()
+    total, count = 0.0, 0
+    with torch.no_grad(), autocast(device, amp):
+        for batch_rows in batches(rows, batch_size):
+            x = windows_tensor(store, batch_rows, device)
+            total += F.mse_loss(model(x).float(), x, reduction="sum").item()
+            count += x.numel()
+    return total / max(count, 1)
+
+
+class AutoencoderTask:
+    def __init__(self, run: Run, store, model: Autoencoder, config: TrainConfig,
+                 augment: AugmentConfig, val_rows: np.ndarray, device: torch.device) -> None:
+        self.run, self.store, self.model = run, store, model
+        self.config, self.augment, self.val_rows, self.device = config, augment, val_rows, device
+        self.optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
+                                          weight_decay=config.weight_decay)
+
+    def train_batch(self, rows: np.ndarray, generator: torch.Generator) -> float:
+        x = windows_tensor(self.store, rows, self.device)
+        if self.config.augment:
+            x = augment_batch(x, self.augment, generator)
+        self.optimizer.zero_grad(set_to_none=True)
+        with autocast(self.device, self.config.amp):
+            loss = F.mse_loss(self.model(x).float(), x)
+        loss.backward()
+        self.optimizer.step()
+        return float(loss.item())
+
+    def validate(self) -> dict[str, float]:
+        return {"val_loss": mse_over(self.model, self.store, self.val_rows, self.device,
+                                     self.config.batch_size, self.config.amp)}
+
+    def save_best(self, state: LoopState) -> None:
+        sha = save_tensors(self.run.file(AUTOENCODER_FILE), self.model.state_dict(),
+                           kind="autoencoder", arch=self.model.arch)
+        self.run.record_file(AUTOENCODER_FILE, sha)
+        self.run.config["autoencoder"]["best_epoch"] = state.best_epoch
+        self.run.config["autoencoder"]["best_val_mse"] = state.best_val_loss
+        self.run.save()
+
+    def save_last(self, state: LoopState) -> None:
+        arch = self.model.arch
+        self.run.record_file(LAST_FILE, save_tensors(
+            self.run.file(LAST_FILE), self.model.state_dict(), kind="autoencoder", arch=arch))
+        tensors, groups = optimizer_tensors(self.optimizer)
+        self.run.record_file(OPTIMIZER_FILE, save_tensors(
+            self.run.file(OPTIMIZER_FILE), tensors, kind="optimizer", arch=arch,
+            extra={"param_groups": groups}))
+        state.save(self.run.file(STATE_FILE))
+        record = self.run.config["autoencoder"]
+        record.update(epochs_done=state.epochs_done, windows_seen=state.windows_seen,
+                      train_s=round(state.train_s, 3), stopped_by=state.stopped_by)
+        self.run.save()
+
+
+def train_autoencoder(
+    dataset: Path | str,
+    out: Path | str,
+    config: TrainConfig | None = None,
+    *,
+    arch: ArchitectureConfig | None = None,
+    augment: AugmentConfig | None = None,
+    resume: bool = False,
+    force: bool = False,
+    console: Console | None = None,
+    show_progress: bool = True,
+) -> Path:
+    """Pretrain the autoencoder on ``dataset``'s train videos; return the run folder.
+
+    Validation is the dataset's held-out (test) videos, every epoch, as in the paper; the
+    checkpoint with the lowest validation MSE is ``autoencoder.safetensors``. ``arch``'s
+    ``input_shape`` is replaced by the dataset's (window, h, w).
+
+    Raises:
+        ModelError: run folder exists (without ``resume``/``force``), empty splits, bad
+            knobs, or a resume that does not match the run.
+    """
+    out = Path(out)
+    store = open_store(dataset)
+    if resume:
+        run = Run.open(out)
+        if run.config.get("dataset", {}).get("config_hash") != store.config_hash:
+            raise ModelError(
+                f"cannot resume {out}: it was trained on a dataset with processing config "
+                f"{run.config.get('dataset', {}).get('config_hash')}, {dataset} has "
+                f"{store.config_hash}; resume with the same dataset or start a new run"
+            )
+        record = run.config.get("autoencoder", {})
+        base = TrainConfig.from_dict(record.get("training", {}))
+        config = replace(base, epochs=config.epochs) if config is not None else base
+        arch = run.arch
+        augment = AugmentConfig.from_dict(record.get("augment", {}))
+        state = LoopState.load(run.file(STATE_FILE))
+    else:
+        if (out / "config.json").exists() and not force:
+            raise ModelError(
+                f"run folder {out} already exists: pass --resume to continue it, --force to "
+                "replace it, or choose another --out"
+            )
+        config = config or TrainConfig()
+        if config.lr is None:
+            config = replace(config, lr=paper_lr(store))
+        shape = (store.window, *store.frame_shape)
+        arch = replace(arch or ArchitectureConfig(), input_shape=shape)
+        augment = augment or AugmentConfig()
+        run = Run.create(out, {
+            "architecture": arch.to_dict(),
+            "input_shape": list(shape),
+            "dataset": dataset_record(store),
+            "normalization": INPUT_NORMALIZATION,
+            "autoencoder": {"training": config.to_dict(), "augment": augment.to_dict()},
+        })
+        state = LoopState()
+    train_rows = split_rows(store, "train", config.fold, config.window_stride)
+    val_rows = cap_rows(split_rows(store, "test", config.fold), config.val_max_windows)
+    if len(val_rows) == 0:
+        raise ModelError(
+            f"dataset {dataset} has no test videos to validate on: rebuild or re-split it "
+            "with a test fraction > 0 (`visclab dataset split`)"
+        )
+    set_threads(config.num_threads)
+    device = resolve_device(config.device)
+    torch.manual_seed(config.seed)
+    model = Autoencoder(arch).to(device)
+    task = AutoencoderTask(run, store, model, config, augment, val_rows, device)
+    if resume and state.epochs_done > 0:
+        tensors, _ = load_tensors(run.file(LAST_FILE), kind="autoencoder", arch=arch,
+                                  sha256=run.sha256(LAST_FILE))
+        load_module_state(model, tensors, run.file(LAST_FILE))
+        opt_tensors, metadata = load_tensors(run.file(OPTIMIZER_FILE), kind="optimizer",
+                                             arch=arch, sha256=run.sha256(OPTIMIZER_FILE))
+        restore_optimizer(task.optimizer, opt_tensors, metadata.get("param_groups", "[]"))
+        run.config["autoencoder"]["training"]["epochs"] = config.epochs
+    metrics = MetricsCsv(run.file(METRICS_FILE),
+                         ["epoch", "train_loss", "val_loss", "train_windows", "windows_per_s",
+                          "epoch_s", "elapsed_s", "best"], append=resume)
+    fit(task, train_rows, len(val_rows), config, state, metrics, label="autoencoder",
+        console=console, show_progress=show_progress)
+    if not run.has(AUTOENCODER_FILE):
+        raise ModelError("training stopped before one epoch finished: raise --time-budget-s")
+    return run.path
+
+
+def load_autoencoder(run: Run, device: torch.device | str = "cpu") -> Autoencoder:
+    """The run's best autoencoder, verified (see :mod:`visclab.models.checkpoint`), eval mode."""
+    arch = run.arch
+    path = run.file(AUTOENCODER_FILE)
+    tensors, _ = load_tensors(path, kind="autoencoder", arch=arch, sha256=run.sha256(AUTOENCODER_FILE))
+    model = Autoencoder(arch)
+    load_module_state(model, tensors, path)
+    return model.to(device).eval()

@@ -1,0 +1,28 @@
+"""Device and thread choices shared by training and inference."""
+
+from __future__ import annotations
+
+import torch
+
+from visclab.models.errors import ModelError
+
+
+def resolve_device(name: str = "auto") -> torch.device:
+    """``auto`` → CUDA when present, else CPU; ``cpu`` / ``cuda`` / ``cuda:N`` as given."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError as error:
+        raise ModelError(f"unknown device {name!r}: use auto, cpu or cuda") from error
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ModelError(f"device {name!r} asked for but no CUDA GPU is available: use --device cpu")
+    return device
+
+
+def set_threads(num_threads: int | None) -> None:
+    """Intra-op threads for CPU work (``None`` leaves torch's default: one per core)."""
+    if num_threads is not None:
+        if num_threads < 1:
+            raise ModelError(f"--threads must be ≥ 1, got {num_threads}")
+        torch.set_num_threads(num_threads)

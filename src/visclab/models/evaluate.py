@@ -1,0 +1,216 @@
+"""``evaluate``: the run's test-set report (``report.md``) and figures (``plots/*.png``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from visclab.models import plots
+from visclab.models.autoencoder_training import METRICS_FILE, load_autoencoder, mse_over
+from visclab.models.data import split_rows, windows_tensor
+from visclab.models.device import resolve_device, set_threads
+from visclab.models.head_training import (
+    classification_scores,
+    load_classifier,
+    load_regressor,
+    open_run_store,
+)
+from visclab.models.latents import encode_rows
+from visclab.models.run import CLASSIFIER_FILE, Run
+
+REPORT_FILE = "report.md"
+
+
+@dataclass
+class Level:
+    """Videos of one sample (one viscosity level), e.g. ``glycerol_50wt``."""
+
+    sample: str
+    label_cp: float
+    videos: list[int]
+
+
+def test_levels(store, rows: np.ndarray) -> list[Level]:
+    by_sample: dict[str, list[int]] = {}
+    for video in np.unique(rows[:, 0]):
+        by_sample.setdefault(store.videos[int(video)].sample, []).append(int(video))
+    levels = [Level(sample, float(np.mean([store.videos[v].viscosity_cp for v in videos])), videos)
+              for sample, videos in by_sample.items()]
+    return sorted(levels, key=lambda level: (level.label_cp, level.sample))
+
+
+def regression_predictions(run: Run, scheme: str, store, rows: np.ndarray,
+                           device: torch.device) -> np.ndarray:
+    model, norm = load_regressor(run, scheme, device)
+    latents = torch.from_numpy(encode_rows(model.encoder, store, rows, device)).to(device)
+    with torch.no_grad():
+        normalized = model.head(latents).squeeze(1).float().cpu().numpy()
+    return norm.decode(normalized)
+
+
+def _classification(run: Run, store, rows, latents, plot_dir: Path) -> tuple[list[str], dict]:
+    classifier = load_classifier(run)
+    names = [store.videos[int(v)].fluid_class for v in rows[:, 0]]
+    keep = np.array([n in classifier.classes for n in names])
+    true = np.array([classifier.classes.index(n) if n in classifier.classes else -1 for n in names])
+    scores = classification_scores(classifier, latents[keep], rows[keep], true[keep])
+    predicted = classifier.predict(latents[keep])
+    k = len(classifier.classes)
+    matrix = np.zeros((k, k), dtype=np.int64)
+    np.add.at(matrix, (true[keep], predicted), 1)
+    plots.confusion_matrix_png(matrix, classifier.classes, plot_dir / "confusion.png",
+                               "test windows: confusion matrix")
+    lines = [
+        "## Classification (logistic regression on latents)", "",
+        "| | count | accuracy |", "|---|---|---|",
+        f"| windows | {scores['windows']} | {scores['window_accuracy']:.1%} |",
+        f"| videos (majority vote) | {scores['videos']} | {scores['video_accuracy']:.1%} |",
+        "", "Paper: 97.1 % of windows, 96.6 % of videos (5 fluids, 30 test videos).", "",
+        "| true \\ predicted | " + " | ".join(classifier.classes) + " |",
+        "|---" * (k + 1) + "|",
+        *(f"| {classifier.classes[i]} | " + " | ".join(str(x) for x in matrix[i]) + " |"
+          for i in range(k)),
+        "", "![confusion matrix](plots/confusion.png)", "",
+    ]
+    if not keep.all():
+        lines.insert(2, f"({int((~keep).sum())} test windows of classes absent from training "
+                        "are left out.)\n")
+    return lines, {**scores, "confusion": matrix.tolist(), "classes": classifier.classes}
+
+
+def _regression(run: Run, store, rows: np.ndarray, device: torch.device,
+                plot_dir: Path) -> tuple[list[str], dict]:
+    schemes = run.regressor_schemes()
+    levels = test_levels(store, rows)
+    true_w = np.array([store.videos[int(v)].viscosity_cp for v in rows[:, 0]])
+    header = ["Level", "Label (cP)", *(f"{s} (mean ± std)" for s in schemes)]
+    table = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    medians = ["| Level | Label (cP) | " + " | ".join(schemes) + " |",
+               "|---" * (len(schemes) + 2) + "|"]
+    series, results = {}, {}
+    per_scheme_video: dict[str, dict[int, float]] = {}
+    for scheme in schemes:
+        pred_w = regression_predictions(run, scheme, store, rows, device)
+        videos = np.unique(rows[:, 0])
+        video_pred = {int(v): float(pred_w[rows[:, 0] == v].mean()) for v in videos}
+        per_scheme_video[scheme] = video_pred
+        v_true = np.array([store.videos[int(v)].viscosity_cp for v in videos])
+        v_pred = np.array([video_pred[int(v)] for v in videos])
+        series[scheme] = (true_w, pred_w, v_true, v_pred)
+        results[scheme] = {
+            "window_mae_cp": float(np.mean(np.abs(pred_w - true_w))),
+            "video_mae_cp": float(np.mean(np.abs(v_pred - v_true))),
+            "windows": len(rows), "videos": len(videos),
+        }
+    for level in levels:
+        cells, med_cells = [level.sample, f"{level.label_cp:.2f}"], [level.sample,
+                                                                     f"{level.label_cp:.2f}"]
+        for scheme in schemes:
+            values = np.array([per_scheme_video[scheme][v] for v in level.videos])
+            cells.append(f"{values.mean():.2f} ± {values.std():.2f}")
+            relative = np.abs(values - level.label_cp) / level.label_cp
+            med_cells.append(f"{np.median(relative):.1%}")
+        table.append("| " + " | ".join(cells) + " |")
+        medians.append("| " + " | ".join(med_cells) + " |")
+    table.append("| | MAE, videos (cP) | " + " | ".join(
+        f"{results[s]['video_mae_cp']:.3f}" for s in schemes) + " |")
+    table.append("| | MAE, windows (cP) | " + " | ".join(
+        f"{results[s]['window_mae_cp']:.3f}" for s in schemes) + " |")
+    plots.viscosity_png(series, plot_dir / "viscosity.png")
+    lines = [
+        "## Regression (fully connected head)", "",
+        "Per level: mean ± std over the level's test videos of each video's prediction (the "
+        "mean of its windows). The paper's MAE (1.955 / 0.258 / 17.881 cP for frozen / "
+        "unfrozen / unpretrained) is over windows.", "", *table, "",
+        "Median relative error of the video predictions, per level:", "", *medians, "",
+        "![predicted vs true viscosity](plots/viscosity.png)", "",
+    ]
+    return lines, results
+
+
+def evaluate(run_path: Path | str, *, window_stride: int = 1, device: str = "auto",
+             num_threads: int | None = None, batch_size: int = 256) -> Path:
+    """Evaluate every trained part of the run on the test split; return ``report.md``.
+
+    Raises:
+        ModelError: no autoencoder in the run, dataset changed since training.
+    """
+    run = Run.open(run_path)
+    store = open_run_store(run)
+    set_threads(num_threads)
+    torch_device = resolve_device(device)
+    plot_dir = run.path / "plots"
+    plot_dir.mkdir(exist_ok=True)
+    autoencoder = load_autoencoder(run, torch_device)
+    fold = run.config["autoencoder"]["training"].get("fold")
+    rows = split_rows(store, "test", fold, window_stride)
+    recon_mse = mse_over(autoencoder, store, rows, torch_device, batch_size, amp=False)
+    latents = encode_rows(autoencoder.encoder, store, rows, torch_device, batch_size)
+    summary: dict[str, Any] = {"test_windows": len(rows), "reconstruction_mse": recon_mse}
+
+    # Reconstructions: the middle window of the first test video.
+    first = int(rows[0, 0])
+    video_rows = rows[rows[:, 0] == first]
+    sample_row = video_rows[len(video_rows) // 2 : len(video_rows) // 2 + 1]
+    with torch.no_grad():
+        window = windows_tensor(store, sample_row, torch_device)
+        output = autoencoder(window)[0, 0].float().cpu().numpy()
+    plots.reconstructions_png(window[0, 0].cpu().numpy(), output, plot_dir / "reconstructions.png",
+                              f"{store.videos[first].id}, window starting at frame "
+                              f"{int(sample_row[0, 1])}")
+
+    # PCA of the test latents, and one video's trajectory.
+    from sklearn.decomposition import PCA
+
+    pca = PCA(n_components=2, random_state=0).fit(latents)
+    points = pca.transform(latents)
+    several_classes = len({store.videos[int(v)].fluid_class for v in rows[:, 0]}) > 1
+    groups = [store.videos[int(v)].fluid_class if several_classes else store.videos[int(v)].sample
+              for v in rows[:, 0]]
+    ratio = pca.explained_variance_ratio_
+    plots.pca_png(points, groups, points[rows[:, 0] == first], store.videos[first].id,
+                  plot_dir / "pca.png", (float(ratio[0]), float(ratio[1])))
+
+    curves = {"autoencoder": run.path / METRICS_FILE,
+              **{f"regressor ({s})": run.path / f"metrics-regressor-{s}.csv"
+                 for s in run.regressor_schemes()}}
+    curves_png = plots.training_curves_png(curves, plot_dir / "training.png")
+
+    ae = run.config["autoencoder"]
+    dataset = run.config["dataset"]
+    lines = [
+        f"# Evaluation of run `{run.path.name}`", "",
+        f"- dataset: `{dataset['path']}` (processing config `{dataset['config_hash']}`), "
+        f"{dataset['videos']} videos, {dataset['train_videos']} train / "
+        f"{dataset['test_videos']} test, classes: {', '.join(dataset['classes'])}",
+        f"- input window (d, h, w): {tuple(run.config['input_shape'])}, latent "
+        f"{run.arch.latent_dim}",
+        f"- autoencoder: best epoch {ae.get('best_epoch')} of {ae.get('epochs_done')} "
+        f"(stopped by {ae.get('stopped_by')}), {ae.get('windows_seen')} windows seen in "
+        f"{ae.get('train_s')} s",
+        f"- test windows evaluated: {len(rows)} (window stride {window_stride})",
+        "", "## Autoencoder", "",
+        f"Test reconstruction MSE: **{recon_mse:.5f}**", "",
+        "![reconstructions: input, output, thresholded](plots/reconstructions.png)", "",
+        "PCA of the test latents (left) and one test video's windows in time order (right):",
+        "", "![PCA of latents](plots/pca.png)", "",
+    ]
+    if curves_png is not None:
+        lines += ["![training curves](plots/training.png)", ""]
+    if run.has(CLASSIFIER_FILE):
+        section, summary["classification"] = _classification(run, store, rows, latents, plot_dir)
+        lines += section
+    if run.regressor_schemes():
+        section, summary["regression"] = _regression(run, store, rows, torch_device, plot_dir)
+        lines += section
+    lines += ["Note: as in the paper, the test videos also selected the best epoch "
+              "(validation = test split).", ""]
+    report = run.path / REPORT_FILE
+    report.write_text("\n".join(lines))
+    run.config["evaluation"] = summary
+    run.save()
+    return report

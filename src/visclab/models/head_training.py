@@ -1,0 +1,298 @@
+"""Training the downstream heads: ``train_classifier`` and ``train_regressor``."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from rich.console import Console
+
+from visclab.models.architecture import ViscosityRegressor
+from visclab.models.augment import AugmentConfig, augment_batch
+from visclab.models.autoencoder_training import load_autoencoder
+from visclab.models.checkpoint import load_module_state, load_tensors, save_tensors
+from visclab.models.classifier import LatentClassifier, majority_vote
+from visclab.models.data import batches, open_store, split_rows, windows_tensor
+from visclab.models.device import resolve_device, set_threads
+from visclab.models.errors import ModelError
+from visclab.models.latents import encode_rows
+from visclab.models.run import AUTOENCODER_FILE, CLASSIFIER_FILE, SCHEMES, Run, regressor_file
+from visclab.models.targets import TargetNormalization, TargetSpace
+from visclab.models.training import LoopState, MetricsCsv, TrainConfig, autocast, fit
+
+PAPER_REGRESSOR = TrainConfig(epochs=200, batch_size=512, lr=3e-5, augment=False)
+
+
+def open_run_store(run: Run):
+    """The run's dataset, checked to be the one it was trained on."""
+    store = open_store(run.dataset_path)
+    if store.config_hash != run.config["dataset"]["config_hash"]:
+        raise ModelError(
+            f"dataset {run.dataset_path} now has processing config {store.config_hash}, the run "
+            f"was trained on {run.config['dataset']['config_hash']}: the dataset was rebuilt; "
+            "retrain the run on it"
+        )
+    return store
+
+
+def class_labels(store, rows: np.ndarray, classes: list[str]) -> np.ndarray:
+    per_video = {int(v): classes.index(store.videos[int(v)].fluid_class)
+                 for v in np.unique(rows[:, 0])}
+    return np.array([per_video[int(v)] for v in rows[:, 0]], dtype=np.int64)
+
+
+def viscosity_labels(store, rows: np.ndarray) -> np.ndarray:
+    return np.array([store.videos[int(v)].viscosity_cp for v in rows[:, 0]], dtype=np.float64)
+
+
+def classification_scores(classifier: LatentClassifier, latents: np.ndarray, rows: np.ndarray,
+                          true: np.ndarray) -> dict[str, Any]:
+    """Window accuracy and video accuracy by majority vote; ``true`` in classifier indices."""
+    predicted = classifier.predict(latents)
+    videos = np.unique(rows[:, 0])
+    correct_videos = 0
+    for video in videos:
+        mask = rows[:, 0] == video
+        winner, _ = majority_vote(predicted[mask], len(classifier.classes))
+        correct_videos += int(winner == true[mask][0])
+    return {
+        "windows": len(rows), "window_accuracy": float((predicted == true).mean()),
+        "videos": len(videos), "video_accuracy": correct_videos / max(len(videos), 1),
+    }
+
+
+def train_classifier(
+    run_path: Path | str,
+    *,
+    window_stride: int = 1,
+    c: float = 1.0,
+    device: str = "auto",
+    batch_size: int = 256,
+    num_threads: int | None = None,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Fit the logistic-regression head on train latents; return its metrics on both splits.
+
+    Raises:
+        ModelError: no autoencoder in the run, fewer than two classes, dataset changed.
+    """
+    run = Run.open(run_path)
+    store = open_run_store(run)
+    set_threads(num_threads)
+    torch_device = resolve_device(device)
+    encoder = load_autoencoder(run, torch_device).encoder
+    classes = run.classes
+    fold = run.config["autoencoder"]["training"].get("fold")
+    train_rows = split_rows(store, "train", fold, window_stride)
+    test_rows = split_rows(store, "test", fold, window_stride)
+    train_latents = encode_rows(encoder, store, train_rows, torch_device, batch_size)
+    classifier = LatentClassifier.fit(train_latents, class_labels(store, train_rows, classes),
+                                      classes, c=c, seed=seed)
+    metrics: dict[str, Any] = {}
+    for split, rows, latents in (
+        ("train", train_rows, train_latents),
+        ("test", test_rows, encode_rows(encoder, store, test_rows, torch_device, batch_size)),
+    ):
+        names = [store.videos[int(v)].fluid_class for v in rows[:, 0]]
+        unknown = sorted(set(names) - set(classifier.classes))
+        if unknown:
+            raise ModelError(
+                f"test videos of class {unknown} have no train videos: re-split the dataset "
+                "so every class is in the train split"
+            )
+        true = np.array([classifier.classes.index(n) for n in names], dtype=np.int64)
+        metrics[split] = classification_scores(classifier, latents, rows, true)
+    sha = classifier.save(run.file(CLASSIFIER_FILE), run.arch.latent_dim)
+    run.record_file(CLASSIFIER_FILE, sha)
+    run.config["classifier"] = {
+        "classes": classifier.classes, "c": c, "window_stride": window_stride, "seed": seed,
+        "autoencoder_sha256": run.sha256(AUTOENCODER_FILE), "metrics": metrics,
+    }
+    run.save()
+    with run.file("metrics-classifier.csv").open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["split", "windows", "window_accuracy", "videos", "video_accuracy"])
+        for split, values in metrics.items():
+            writer.writerow([split, values["windows"], f"{values['window_accuracy']:.6g}",
+                             values["videos"], f"{values['video_accuracy']:.6g}"])
+    return metrics
+
+
+def load_classifier(run: Run) -> LatentClassifier:
+    if not run.has(CLASSIFIER_FILE):
+        raise ModelError(f"run {run.path} has no classifier: run `visclab train classifier {run.path}`")
+    return LatentClassifier.load(run.file(CLASSIFIER_FILE), latent_dim=run.arch.latent_dim,
+                                 sha256=run.sha256(CLASSIFIER_FILE))
+
+
+class RegressorTask:
+    """Head (+ encoder unless frozen) on z-scored viscosity targets; validation in cP too."""
+
+    def __init__(self, run: Run, store, model: ViscosityRegressor, scheme: str,
+                 config: TrainConfig, norm: TargetNormalization, train_rows: np.ndarray,
+                 val_rows: np.ndarray, device: torch.device) -> None:
+        self.run, self.store, self.model, self.scheme = run, store, model, scheme
+        self.config, self.norm, self.device = config, norm, device
+        self.val_rows = val_rows
+        self.augment = AugmentConfig()
+        self.frozen = scheme == "frozen"
+        if self.frozen:
+            model.encoder.requires_grad_(False)
+        params = [p for p in model.parameters() if p.requires_grad]
+        self.optimizer = torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
+        self.train_targets = torch.from_numpy(norm.encode(viscosity_labels(store, train_rows)))
+        self.val_cp = viscosity_labels(store, val_rows)
+        # A frozen encoder without augmentation gives the same latents every epoch: encode
+        # once, then train only the head (the same function, many times faster).
+        self.cache: tuple[torch.Tensor, torch.Tensor] | None = None
+        if self.frozen and not config.augment:
+            self.cache = (
+                torch.from_numpy(encode_rows(model.encoder, store, train_rows, device)).to(device),
+                torch.from_numpy(encode_rows(model.encoder, store, val_rows, device)).to(device),
+            )
+
+    def _set_train_mode(self) -> None:
+        self.model.train()
+        if self.frozen:
+            self.model.encoder.eval()  # frozen means BatchNorm statistics too
+
+    def train_batch(self, rows: np.ndarray, generator: torch.Generator) -> float:
+        self._set_train_mode()
+        target = self.train_targets[torch.from_numpy(rows[:, 2])].to(self.device)
+        self.optimizer.zero_grad(set_to_none=True)
+        with autocast(self.device, self.config.amp):
+            if self.cache is not None:
+                output = self.model.head(self.cache[0][torch.from_numpy(rows[:, 2])]).squeeze(1)
+            else:
+                x = windows_tensor(self.store, rows, self.device)
+                if self.config.augment:
+                    x = augment_batch(x, self.augment, generator)
+                output = self.model(x)
+            loss = F.mse_loss(output.float(), target)
+        loss.backward()
+        self.optimizer.step()
+        return float(loss.item())
+
+    def predict_val(self) -> np.ndarray:
+        self.model.eval()
+        outputs = []
+        with torch.no_grad(), autocast(self.device, self.config.amp):
+            if self.cache is not None:
+                outputs.append(self.model.head(self.cache[1]).squeeze(1).float().cpu().numpy())
+            else:
+                for batch_rows in batches(self.val_rows, self.config.batch_size):
+                    x = windows_tensor(self.store, batch_rows, self.device)
+                    outputs.append(self.model(x).float().cpu().numpy())
+        return np.concatenate(outputs)
+
+    def validate(self) -> dict[str, float]:
+        normalized = self.predict_val()
+        target = self.norm.encode(self.val_cp)
+        predicted_cp = self.norm.decode(normalized)
+        return {"val_loss": float(np.mean((normalized - target) ** 2)),
+                "val_mae_cp": float(np.mean(np.abs(predicted_cp - self.val_cp)))}
+
+    def save_best(self, state: LoopState) -> None:
+        name = regressor_file(self.scheme)
+        sha = save_tensors(self.run.file(name), self.model.state_dict(), kind="regressor",
+                           arch=self.model.arch, extra={"scheme": self.scheme,
+                                                        "target": self.norm.space})
+        self.run.record_file(name, sha)
+        record = self.run.config["regressors"][self.scheme]
+        record.update(best_epoch=state.best_epoch, best_val_loss=state.best_val_loss,
+                      best_val_mae_cp=state.history[-1].get("val_mae_cp"))
+        self.run.save()
+
+    def save_last(self, state: LoopState) -> None:
+        record = self.run.config["regressors"][self.scheme]
+        record.update(epochs_done=state.epochs_done, windows_seen=state.windows_seen,
+                      train_s=round(state.train_s, 3), stopped_by=state.stopped_by)
+        self.run.save()
+
+
+def train_regressor(
+    run_path: Path | str,
+    scheme: str = "unfrozen",
+    config: TrainConfig | None = None,
+    *,
+    target: TargetSpace = "cp",
+    console: Console | None = None,
+    show_progress: bool = True,
+) -> dict[str, Any]:
+    """Train ``regressor-<scheme>.safetensors``: frozen / unfrozen pretrained encoder, or an
+    unpretrained one, with the paper's fully connected head. Returns the run's record.
+
+    Raises:
+        ModelError: unknown scheme, no autoencoder for a pretrained scheme, empty splits.
+    """
+    if scheme not in SCHEMES:
+        raise ModelError(f"unknown regression scheme {scheme!r}: use one of {', '.join(SCHEMES)}")
+    run = Run.open(run_path)
+    store = open_run_store(run)
+    config = config or PAPER_REGRESSOR
+    if config.lr is None:
+        config = replace(config, lr=PAPER_REGRESSOR.lr)
+    set_threads(config.num_threads)
+    device = resolve_device(config.device)
+    fold = run.config["autoencoder"]["training"].get("fold")
+    train_rows = split_rows(store, "train", fold, config.window_stride)
+    val_rows = split_rows(store, "test", fold)
+    if config.val_max_windows is not None:
+        from visclab.models.data import cap_rows
+
+        val_rows = cap_rows(val_rows, config.val_max_windows)
+    if len(val_rows) == 0:
+        raise ModelError("the dataset has no test videos to validate on: re-split it")
+    train_rows = np.concatenate([train_rows, np.arange(len(train_rows))[:, None]], axis=1)
+    norm = TargetNormalization.fit(viscosity_labels(store, train_rows), target)
+    torch.manual_seed(config.seed)
+    arch = run.arch
+    model = ViscosityRegressor(arch)
+    if scheme != "unpretrained":
+        if not run.has(AUTOENCODER_FILE):
+            raise ModelError(
+                f"scheme {scheme!r} needs the pretrained autoencoder, and {run.path} has none: "
+                "train it first, or use --scheme unpretrained"
+            )
+        tensors, _ = load_tensors(run.file(AUTOENCODER_FILE), kind="autoencoder", arch=arch,
+                                  sha256=run.sha256(AUTOENCODER_FILE))
+        encoder_state = {k.removeprefix("encoder."): v for k, v in tensors.items()
+                         if k.startswith("encoder.")}
+        load_module_state(model.encoder, encoder_state, run.file(AUTOENCODER_FILE))
+    model.to(device)
+    run.config.setdefault("regressors", {})[scheme] = {
+        "training": config.to_dict(), "target": target, "normalization": norm.to_dict(),
+        "pretrained": scheme != "unpretrained",
+        "autoencoder_sha256": run.sha256(AUTOENCODER_FILE) if scheme != "unpretrained" else None,
+    }
+    run.save()
+    task = RegressorTask(run, store, model, scheme, config, norm, train_rows, val_rows, device)
+    metrics = MetricsCsv(run.file(f"metrics-regressor-{scheme}.csv"),
+                         ["epoch", "train_loss", "val_loss", "val_mae_cp", "train_windows",
+                          "windows_per_s", "epoch_s", "elapsed_s", "best"], append=False)
+    fit(task, train_rows, len(val_rows), config, LoopState(), metrics,
+        label=f"regressor ({scheme})", console=console, show_progress=show_progress)
+    if not run.has(regressor_file(scheme)):
+        raise ModelError("training stopped before one epoch finished: raise --time-budget-s")
+    return run.config["regressors"][scheme]
+
+
+def load_regressor(run: Run, scheme: str, device: torch.device | str = "cpu"
+                   ) -> tuple[ViscosityRegressor, TargetNormalization]:
+    name = regressor_file(scheme)
+    if not run.has(name):
+        raise ModelError(
+            f"run {run.path} has no {scheme} regressor: run "
+            f"`visclab train regressor {run.path} --scheme {scheme}`"
+        )
+    arch = run.arch
+    tensors, _ = load_tensors(run.file(name), kind="regressor", arch=arch, sha256=run.sha256(name))
+    model = ViscosityRegressor(arch)
+    load_module_state(model, tensors, run.file(name))
+    norm = TargetNormalization.from_dict(run.config["regressors"][scheme]["normalization"])
+    return model.to(device).eval(), norm

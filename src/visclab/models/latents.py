@@ -1,0 +1,35 @@
+"""Encoding windows into latents in batches (eval mode, no augmentation)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from visclab.models.data import batches, windows_tensor
+
+
+def encode_rows(encoder: nn.Module, store, rows: np.ndarray, device: torch.device,
+                batch_size: int = 256) -> np.ndarray:
+    """(M, L) float32 latents of the store windows ``rows``."""
+    encoder.eval()
+    outputs = []
+    with torch.no_grad():
+        for batch_rows in batches(rows, batch_size):
+            outputs.append(encoder(windows_tensor(store, batch_rows, device)).float().cpu().numpy())
+    if not outputs:
+        return np.zeros((0, 0), dtype=np.float32)
+    return np.concatenate(outputs)
+
+
+def encode_windows(encoder: nn.Module, windows: np.ndarray, device: torch.device,
+                   batch_size: int = 256) -> np.ndarray:
+    """(M, L) latents of (M, d, h, w) uint8/bool windows (not from a store)."""
+    encoder.eval()
+    outputs = []
+    with torch.no_grad():
+        for start in range(0, len(windows), batch_size):
+            chunk = np.ascontiguousarray(windows[start : start + batch_size], dtype=np.float32)
+            x = torch.from_numpy(chunk).unsqueeze(1).to(device)
+            outputs.append(encoder(x).float().cpu().numpy())
+    return np.concatenate(outputs) if outputs else np.zeros((0, 0), dtype=np.float32)

@@ -1,0 +1,127 @@
+"""``predict``: class and/or viscosity for one episode log or mask video."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from visclab.models.classifier import majority_vote
+from visclab.models.data import frames_to_windows
+from visclab.models.device import resolve_device
+from visclab.models.errors import ModelError
+from visclab.models.inference import load_heads
+from visclab.models.latents import encode_windows
+
+MASK_VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov")
+
+
+@dataclass
+class Prediction:
+    """Per-window series and the video-level values (majority vote / mean)."""
+
+    source: str
+    frames: int
+    window: int
+    window_starts: np.ndarray
+    classes: list[str] | None = None
+    window_class_probs: np.ndarray | None = None  # (n, K)
+    fluid_class: str | None = None
+    class_vote_share: float | None = None
+    scheme: str | None = None
+    window_viscosity_cp: np.ndarray | None = None  # (n,)
+    viscosity_cp: float | None = None
+    viscosity_std_cp: float | None = None
+
+    @property
+    def window_classes(self) -> list[str] | None:
+        if self.window_class_probs is None or self.classes is None:
+            return None
+        return [self.classes[i] for i in self.window_class_probs.argmax(axis=1)]
+
+    def to_dict(self) -> dict[str, Any]:
+        data: dict[str, Any] = {"source": self.source, "frames": self.frames,
+                                "window": self.window, "windows": len(self.window_starts)}
+        if self.window_class_probs is not None:
+            data["classification"] = {
+                "fluid_class": self.fluid_class, "vote_share": self.class_vote_share,
+                "classes": self.classes,
+                "window_classes": self.window_classes,
+                "window_probabilities": np.round(self.window_class_probs, 5).tolist(),
+            }
+        if self.window_viscosity_cp is not None:
+            data["regression"] = {
+                "scheme": self.scheme, "viscosity_cp": self.viscosity_cp,
+                "std_cp": self.viscosity_std_cp,
+                "window_viscosity_cp": np.round(self.window_viscosity_cp, 5).tolist(),
+            }
+        return data
+
+
+def load_clip(source: Path, processing_config) -> np.ndarray:
+    """(D, h, w) uint8 clip, processed exactly as the run's dataset was."""
+    from visclab.processing import clip_from_log, clip_from_mask_video
+
+    if not source.is_file():
+        raise ModelError(f"{source} does not exist: give an episode .mcap or a mask video")
+    suffix = source.suffix.lower()
+    if suffix == ".mcap":
+        return clip_from_log(source, processing_config)
+    if suffix in MASK_VIDEO_SUFFIXES:
+        return clip_from_mask_video(source, processing_config)
+    raise ModelError(
+        f"{source}: unknown input type {suffix!r}: give an episode log (.mcap) or a mask "
+        f"video ({', '.join(MASK_VIDEO_SUFFIXES)})"
+    )
+
+
+def predict_clip(run_path: Path | str, clip: np.ndarray, *, source: str = "clip",
+                 scheme: str | None = None, device: str = "auto") -> Prediction:
+    """Predict from an already processed (D, h, w) clip."""
+    torch_device = resolve_device(device)
+    run, class_head, viscosity_head = load_heads(run_path, scheme=scheme, device=torch_device)
+    expected = tuple(run.config["input_shape"][1:])
+    if tuple(clip.shape[1:]) != expected:
+        raise ModelError(
+            f"{source}: frames are {tuple(clip.shape[1:])} pixels, the run expects {expected}: "
+            "process it with the run's dataset config"
+        )
+    window = int(run.config["input_shape"][0])
+    windows = frames_to_windows(np.asarray(clip), window)
+    prediction = Prediction(source=source, frames=int(clip.shape[0]), window=window,
+                            window_starts=np.arange(len(windows)))
+    if class_head is not None:
+        latents = encode_windows(class_head.encoder, windows, torch_device)
+        probs = class_head.classifier.predict_proba(latents)
+        winner, share = majority_vote(probs.argmax(axis=1), len(class_head.classifier.classes))
+        prediction.classes = class_head.classifier.classes
+        prediction.window_class_probs = probs
+        prediction.fluid_class = class_head.classifier.classes[winner]
+        prediction.class_vote_share = share
+    if viscosity_head is not None:
+        latents = encode_windows(viscosity_head.encoder, windows, torch_device)
+        with torch.no_grad():
+            normalized = viscosity_head.head(torch.from_numpy(latents).to(torch_device))
+        values = viscosity_head.normalization.decode(normalized.squeeze(1).cpu().numpy())
+        prediction.scheme = viscosity_head.scheme
+        prediction.window_viscosity_cp = values
+        prediction.viscosity_cp = float(values.mean())
+        prediction.viscosity_std_cp = float(values.std())
+    return prediction
+
+
+def predict(run: Path | str, source: Path | str, *, scheme: str | None = None,
+            device: str = "auto") -> Prediction:
+    """Class (majority vote) and/or viscosity (mean of windows) for a log or mask video.
+
+    The source is processed with the run's dataset config (``clip_from_log`` for .mcap,
+    ``clip_from_mask_video`` for mask videos), so it sees exactly the training pipeline.
+    """
+    from visclab.models.run import Run
+
+    source = Path(source)
+    clip = load_clip(source, Run.open(run).processing_config())
+    return predict_clip(run, clip, source=str(source), scheme=scheme, device=device)

@@ -1,0 +1,252 @@
+"""The epoch loop shared by autoencoder and regressor training.
+
+Knobs for small machines (the paper trains 300 epochs of 16 k windows on a GPU; two CPU
+cores manage a few dozen windows a second): ``window_stride`` keeps every n-th window
+start, ``max_windows_per_epoch`` caps an epoch (a fresh random subset each epoch),
+``val_max_windows`` caps validation (an even, fixed subset), and ``time_budget_s`` stops
+training once the budget would be exceeded, after validating what was trained so the
+best checkpoint is kept. Each epoch's shuffle and augmentation are seeded from
+(seed, epoch), so ``--resume`` continues the same sequence without saving RNG state.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from visclab.models.data import batches
+from visclab.models.errors import ModelError
+
+
+@dataclass
+class TrainConfig:
+    """One training's settings; stored in the run's ``config.json``."""
+
+    epochs: int = 300
+    batch_size: int = 512
+    lr: float | None = None  # None: the paper's value for the task
+    weight_decay: float = 1e-5
+    window_stride: int = 1
+    max_windows_per_epoch: int | None = None
+    val_max_windows: int | None = None
+    time_budget_s: float | None = None
+    seed: int = 0
+    device: str = "auto"
+    amp: bool = False  # bf16 autocast (CUDA; on CPU only where bf16 is fast)
+    num_threads: int | None = None
+    augment: bool = True
+    fold: int | None = None
+
+    def __post_init__(self) -> None:
+        checks = [
+            (self.epochs >= 1, f"epochs must be ≥ 1, got {self.epochs}"),
+            (self.batch_size >= 1, f"batch size must be ≥ 1, got {self.batch_size}"),
+            (self.lr is None or self.lr > 0, f"learning rate must be > 0, got {self.lr}"),
+            (self.weight_decay >= 0, f"weight decay must be ≥ 0, got {self.weight_decay}"),
+            (self.window_stride >= 1, f"window stride must be ≥ 1, got {self.window_stride}"),
+            (self.max_windows_per_epoch is None or self.max_windows_per_epoch >= 1,
+             "max windows per epoch must be ≥ 1"),
+            (self.val_max_windows is None or self.val_max_windows >= 1,
+             "validation windows must be ≥ 1"),
+            (self.time_budget_s is None or self.time_budget_s > 0, "time budget must be > 0 s"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ModelError(f"training config: {message}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+
+@dataclass
+class LoopState:
+    """Progress of a training, saved after every epoch for ``--resume``."""
+
+    epochs_done: int = 0
+    best_val_loss: float = math.inf
+    best_epoch: int = -1
+    windows_seen: int = 0
+    train_s: float = 0.0
+    stopped_by: str = ""
+    history: list[dict[str, float]] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["best_val_loss"] = None if math.isinf(self.best_val_loss) else self.best_val_loss
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> LoopState:
+        data = dict(data)
+        if data.get("best_val_loss") is None:
+            data["best_val_loss"] = math.inf
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+    def save(self, path: Path) -> None:
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path) -> LoopState:
+        try:
+            return cls.from_dict(json.loads(path.read_text()))
+        except (OSError, json.JSONDecodeError, TypeError) as error:
+            raise ModelError(
+                f"cannot resume: {path} is missing or damaged ({error}); train without --resume"
+            ) from error
+
+
+class Task(Protocol):
+    """What the loop needs from a training task."""
+
+    model: torch.nn.Module
+
+    def train_batch(self, rows: np.ndarray, generator: torch.Generator) -> float:
+        """One optimiser step on ``rows``; returns the mean loss of the batch."""
+
+    def validate(self) -> dict[str, float]:
+        """Metrics on the held-out windows; must contain ``val_loss``."""
+
+    def save_best(self, state: LoopState) -> None: ...
+
+    def save_last(self, state: LoopState) -> None: ...
+
+
+def autocast(device: torch.device, enabled: bool):
+    """bf16 autocast context (a no-op when disabled)."""
+    return torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=enabled)
+
+
+class MetricsCsv:
+    """Appends one row per epoch; starts the file afresh unless resuming."""
+
+    def __init__(self, path: Path, columns: list[str], *, append: bool) -> None:
+        self.path = path
+        self.columns = columns
+        if not append or not path.is_file():
+            with path.open("w", newline="") as handle:
+                csv.writer(handle).writerow(columns)
+
+    def write(self, row: dict[str, Any]) -> None:
+        with self.path.open("a", newline="") as handle:
+            csv.writer(handle).writerow([_fmt(row.get(c, "")) for c in self.columns])
+
+
+def _fmt(value: Any) -> Any:
+    return f"{value:.6g}" if isinstance(value, float) else value
+
+
+def fit(
+    task: Task,
+    train_rows: np.ndarray,
+    val_windows: int,
+    config: TrainConfig,
+    state: LoopState,
+    metrics: MetricsCsv,
+    *,
+    label: str,
+    console: Console | None = None,
+    show_progress: bool = True,
+    on_epoch: Callable[[dict[str, Any]], None] | None = None,
+) -> LoopState:
+    """Train ``task`` until ``config.epochs`` epochs are done or the time budget ends."""
+    if len(train_rows) == 0:
+        raise ModelError("no training windows: the dataset's train split is empty")
+    per_epoch = min(len(train_rows), config.max_windows_per_epoch or len(train_rows))
+    batches_per_epoch = math.ceil(per_epoch / config.batch_size)
+    start_time = time.perf_counter()
+    val_estimate_s: float | None = None
+    remaining_epochs = config.epochs - state.epochs_done
+    if remaining_epochs <= 0:
+        return state
+    progress = Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+        console=console, disable=not show_progress, transient=False,
+    )
+    with progress:
+        bar = progress.add_task(label, total=remaining_epochs * batches_per_epoch, info="")
+        for epoch in range(state.epochs_done, config.epochs):
+            rng = np.random.default_rng([config.seed, epoch])
+            generator = torch.Generator().manual_seed(config.seed * 1_000_003 + epoch)
+            rows = train_rows[rng.permutation(len(train_rows))[:per_epoch]]
+            task.model.train()
+            epoch_start = time.perf_counter()
+            loss_sum, seen, stopped = 0.0, 0, False
+            for batch_rows in batches(rows, config.batch_size):
+                if config.time_budget_s is not None and seen > 0:
+                    elapsed = time.perf_counter() - start_time
+                    rate = seen / max(time.perf_counter() - epoch_start, 1e-9)
+                    val_s = val_estimate_s if val_estimate_s is not None else val_windows / (2 * rate)
+                    step_s = len(batch_rows) / rate
+                    if elapsed + step_s + val_s > config.time_budget_s:
+                        stopped = True
+                        break
+                loss = task.train_batch(batch_rows, generator)
+                if not math.isfinite(loss):
+                    raise ModelError(
+                        f"training diverged (loss {loss}) in epoch {epoch + 1}: lower --lr"
+                    )
+                loss_sum += loss * len(batch_rows)
+                seen += len(batch_rows)
+                progress.update(bar, advance=1,
+                                info=f"epoch {epoch + 1}/{config.epochs} loss {loss:.4g}")
+            if seen == 0:
+                state.stopped_by = "time budget"
+                break
+            train_s = time.perf_counter() - epoch_start
+            val_start = time.perf_counter()
+            val = task.validate()
+            val_estimate_s = time.perf_counter() - val_start
+            state.epochs_done = epoch + 1
+            state.windows_seen += seen
+            state.train_s += train_s
+            improved = val["val_loss"] < state.best_val_loss
+            if improved:
+                state.best_val_loss = val["val_loss"]
+                state.best_epoch = epoch + 1
+            row = {
+                "epoch": epoch + 1, "train_loss": loss_sum / seen, **val,
+                "train_windows": seen, "windows_per_s": seen / train_s,
+                "epoch_s": train_s + val_estimate_s,
+                "elapsed_s": time.perf_counter() - start_time, "best": int(improved),
+            }
+            state.history.append({k: float(v) for k, v in row.items()})
+            if improved:
+                task.save_best(state)
+            if stopped:
+                state.stopped_by = "time budget"
+            elif state.epochs_done == config.epochs:
+                state.stopped_by = "epochs"
+            task.save_last(state)
+            metrics.write(row)
+            if on_epoch is not None:
+                on_epoch(row)
+            if stopped:
+                break
+    return state

@@ -1,0 +1,139 @@
+"""The processing configuration: every knob that changes a dataset's bytes.
+
+A dataset stores its *resolved* configuration (with the crop scale filled in), so the
+same object given to :func:`visclab.processing.clip_from_log` later reproduces the
+dataset's processing exactly (the models' ``predict`` relies on that).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from visclab.processing.errors import ProcessingError
+
+SegmenterName = Literal["color", "torchscript", "onnx"]
+
+
+class ProcessingConfig(BaseModel):
+    """How logs and mask videos become stored clips.
+
+    Geometry: the crop is ``crop_width_cm`` wide in the scene (the 20 cm bottle plus a
+    margin) and ``crop_width_cm * height / width`` tall, so every video of a dataset has
+    the same pixels per cm. ``pixels_per_cm`` is measured in pixels of an image
+    ``scale_reference_width_px`` wide; images of another width (the same camera at
+    another resolution) are scaled proportionally. When ``pixels_per_cm`` is ``None``
+    the build derives it from the first video (sorted by source path): the width of the
+    fluid over the clip divided by ``bottle_length_cm``.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    frames: int = Field(150, ge=2, description="D: frames per video after the push ends")
+    offset_frames: int = Field(0, ge=0, description="frames skipped after the push end")
+    window: int = Field(12, ge=1, description="d: frames per sliding window")
+    height: int = Field(40, ge=4, description="h of a stored frame, pixels")
+    width: int = Field(100, ge=4, description="w of a stored frame, pixels")
+
+    # Trim (logs only).
+    push_speed_threshold_m_s: float = Field(
+        0.01, gt=0, description="the push has ended once the measured ee speed stays below this"
+    )
+    push_still_s: float = Field(
+        0.3, gt=0, description="how long the speed must stay below the threshold"
+    )
+
+    # Segmentation (logs only).
+    segmenter: SegmenterName = "color"
+    model_path: str | None = Field(None, description="torchscript / onnx model file")
+    model_threshold: float = Field(0.5, description="probability threshold of a model's output")
+    model_output: Literal["logits", "probabilities"] = "logits"
+    segment_min_width_px: int = Field(
+        400, ge=32, description="decode JPEGs reduced (1/2, 1/4, 1/8) down to at least this width"
+    )
+    color_piece_fraction: float = Field(
+        0.02, ge=0, le=1, description="color: keep strip pieces ≥ this share of the largest"
+    )
+
+    # Crop.
+    bottle_length_cm: float = Field(20.0, gt=0)
+    crop_width_cm: float = Field(22.0, gt=0, description="scene width of the crop, cm")
+    pixels_per_cm: float | None = Field(None, gt=0)
+    scale_reference_width_px: int | None = Field(None, ge=1)
+    min_kept_fraction: float = Field(
+        0.99, ge=0, le=1, description="below this, the manifest flags the video"
+    )
+
+    # Mask videos.
+    mask_threshold: int = Field(128, ge=1, le=254, description="8-bit threshold of mask videos")
+    mask_piece_fraction: float = Field(
+        0.2, ge=0, le=1, description="mask videos: keep strip pieces ≥ this share of the largest"
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> ProcessingConfig:
+        if self.window >= self.frames:
+            raise ValueError(f"window ({self.window}) must be smaller than frames ({self.frames})")
+        if self.segmenter != "color" and not self.model_path:
+            raise ValueError(f"segmenter {self.segmenter!r} needs model_path (the model file)")
+        if (self.pixels_per_cm is None) != (self.scale_reference_width_px is None):
+            raise ValueError("set pixels_per_cm and scale_reference_width_px together")
+        return self
+
+    @property
+    def crop_height_cm(self) -> float:
+        return self.crop_width_cm * self.height / self.width
+
+    @property
+    def windows_per_video(self) -> int:
+        """D − d, as in the paper (150 − 12 = 138)."""
+        return self.frames - self.window
+
+    def scale_for_width(self, image_width_px: int) -> float:
+        """Pixels per cm in an image ``image_width_px`` wide (needs a resolved scale)."""
+        if self.pixels_per_cm is None or self.scale_reference_width_px is None:
+            raise ProcessingError(
+                "the processing config has no crop scale yet: set pixels_per_cm and "
+                "scale_reference_width_px, or build a dataset (which derives them)"
+            )
+        return self.pixels_per_cm * image_width_px / self.scale_reference_width_px
+
+    def canonical_json(self) -> str:
+        return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+
+    def config_hash(self) -> str:
+        """sha256 of the canonical JSON form (first 16 hex digits)."""
+        return hashlib.sha256(self.canonical_json().encode()).hexdigest()[:16]
+
+
+def load_config(path: Path | str | None) -> ProcessingConfig:
+    """Read a YAML or JSON processing config (``None``: defaults)."""
+    if path is None:
+        return ProcessingConfig()
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except OSError as error:
+        raise ProcessingError(f"cannot read processing config {path}: {error}") from error
+    except yaml.YAMLError as error:
+        raise ProcessingError(
+            f"processing config {path} is not valid YAML/JSON: {error}"
+        ) from error
+    if not isinstance(data, dict):
+        raise ProcessingError(f"processing config {path} must be a mapping of field: value")
+    return parse_config(data, source=str(path))
+
+
+def parse_config(data: dict, source: str = "config") -> ProcessingConfig:
+    try:
+        return ProcessingConfig(**data)
+    except ValidationError as error:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or 'config'}: {e['msg']}" for e in error.errors()
+        )
+        raise ProcessingError(f"invalid processing config in {source}: {problems}") from error

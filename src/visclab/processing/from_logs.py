@@ -1,0 +1,164 @@
+"""One episode log → one processed clip (trim → reduced decode → segment → crop)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from visclab.processing.config import ProcessingConfig
+from visclab.processing.crop import crop_and_resize, resolve_scale
+from visclab.processing.errors import ProcessingError
+from visclab.processing.runner import ProcessedVideo, file_sha256
+from visclab.processing.segmenters import make_segmenter
+from visclab.processing.store import VideoEntry
+from visclab.processing.trim import PushEnd, find_push_end
+
+if TYPE_CHECKING:
+    from visclab.logging import EpisodeReader
+
+REDUCE_FACTORS = (8, 4, 2, 1)
+
+
+def choose_reduce(image_width_px: int, config: ProcessingConfig) -> int:
+    """The largest JPEG reduced-decode factor keeping ≥ ``segment_min_width_px`` columns."""
+    for factor in REDUCE_FACTORS:
+        if image_width_px / factor >= config.segment_min_width_px:
+            return factor
+    return 1
+
+
+def _check_log(path: Path) -> None:
+    """Refuse truncated or frameless logs with a message that says what to do."""
+    from visclab.logging import inspect_log
+
+    summary = inspect_log(path)
+    if summary.truncated:
+        raise ProcessingError(
+            f"{path} is truncated (the recording crashed); repair it with "
+            f"`visclab recover {path} -o FIXED.mcap` and build from the repaired file"
+        )
+    if summary.frames == 0:
+        raise ProcessingError(f"{path} has no camera frames; record the episode again")
+
+
+def open_log(path: Path) -> EpisodeReader:
+    """Check the log (:func:`inspect_log` first: truncation, frames) and open it."""
+    from visclab.logging import EpisodeReader
+
+    _check_log(path)
+    return EpisodeReader(path)
+
+
+def clip_positions(reader: EpisodeReader, config: ProcessingConfig) -> tuple[int, PushEnd]:
+    """Logged position of the clip's first frame, and the push end it follows.
+
+    Raises:
+        ProcessingError: no push found, or fewer than ``config.frames`` frames after it.
+    """
+    events: dict[str, int] = {}
+    for event in reader.events():
+        events.setdefault(event.name, event.time_ns)
+    push = find_push_end(reader.robot_state(), events, config, str(reader.path))
+    times = reader.frame_times_ns()
+    first = int(np.searchsorted(times, push.time_ns)) + config.offset_frames
+    if first + config.frames > times.size:
+        raise ProcessingError(
+            f"{reader.path}: only {max(times.size - first, 0)} frames after the push end "
+            f"(+ offset {config.offset_frames}), need {config.frames}; record a longer settle"
+        )
+    return first, push
+
+
+def segment_clip(
+    reader: EpisodeReader, first: int, config: ProcessingConfig
+) -> tuple[np.ndarray, int]:
+    """Segmented masks (D, H/k, W/k) of the clip's frames, and the decode reduction k."""
+    width = next(reader.jpeg_frames(first, first + 1)).width
+    reduce = choose_reduce(width, config)
+    segmenter = make_segmenter(config)
+    images = [f.image for f in reader.frames(first, first + config.frames, reduce=reduce)]
+    if len(images) != config.frames:
+        raise ProcessingError(
+            f"{reader.path}: decoded {len(images)} frames, expected {config.frames}"
+        )
+    return segmenter.segment_many(images), reduce
+
+
+def _process(path: Path, config: ProcessingConfig) -> tuple[np.ndarray, ProcessingConfig, dict]:
+    reader = open_log(path)
+    first, push = clip_positions(reader, config)
+    masks, reduce = segment_clip(reader, first, config)
+    config = resolve_scale(config, masks, str(path))
+    crop = crop_and_resize(masks, config, str(path))
+    indices = reader.frame_indices()[first : first + config.frames]
+    facts = {
+        "metadata": reader.metadata,
+        "push_end_ns": push.time_ns,
+        "push_end_method": push.method,
+        "first_position": first,
+        "first_frame_index": int(indices[0]),
+        "dropped_in_clip": int(indices[-1] - indices[0] + 1 - indices.size),
+        "reduce": reduce,
+        "source_size": (int(masks.shape[2]), int(masks.shape[1])),
+        "crop_box": crop.box,
+        "kept_fraction": round(crop.kept_fraction, 6),
+    }
+    return crop.frames, config, facts
+
+
+def clip_from_log(path: Path | str, config: ProcessingConfig | None = None) -> np.ndarray:
+    """One episode log processed as in a dataset: (D, h, w) uint8 0/1.
+
+    Give a dataset's ``store.config`` to reproduce its processing (scale included).
+    """
+    frames, _, _ = _process(Path(path), config or ProcessingConfig())
+    return frames
+
+
+def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
+    """One input of :func:`build_dataset` (module-level, so a process pool can run it)."""
+    frames, config, facts = _process(path, config)
+    meta = facts.pop("metadata")
+    warnings = []
+    if facts["kept_fraction"] < config.min_kept_fraction:
+        warnings.append(
+            f"crop keeps {facts['kept_fraction']:.1%} of the fluid pixels "
+            f"(< {config.min_kept_fraction:.0%})"
+        )
+    if facts["dropped_in_clip"]:
+        warnings.append(f"{facts['dropped_in_clip']} camera frames were dropped inside the clip")
+    if facts["push_end_method"] == "event":
+        warnings.append("push end taken from the push_end event (no settled speed in state)")
+    details = {
+        "session_id": meta.session_id,
+        "viscosity_provenance": meta.viscosity_provenance,
+        "concentration_percent": meta.concentration_percent,
+        "concentration_basis": meta.concentration_basis,
+        "temperature_c": meta.temperature_c,
+        "protocol_name": meta.protocol_name,
+        "robot_backend": meta.robot_backend,
+        "camera_backend": meta.camera_backend,
+        "push_end_ns": facts["push_end_ns"],
+        "push_end_method": facts["push_end_method"],
+        "first_frame_index": facts["first_frame_index"],
+        "dropped_frames_in_clip": facts["dropped_in_clip"],
+        "decode_reduce": facts["reduce"],
+    }
+    entry = VideoEntry(
+        id=meta.episode_id,
+        sample=meta.sample,
+        fluid_class=meta.fluid_class,
+        viscosity_cp=float(meta.viscosity_cp),
+        source=str(path),
+        sha256=file_sha256(path),
+        repetition=meta.repetition,
+        source_frame_start=facts["first_position"],
+        source_size=facts["source_size"],
+        crop_box=facts["crop_box"],
+        fluid_kept_fraction=facts["kept_fraction"],
+        details=details,
+        warnings=warnings,
+    )
+    return ProcessedVideo(entry=entry, frames=frames, config=config)

@@ -1,0 +1,160 @@
+"""Import the paper authors' mask videos (``<sample>_<rep>_Masks.avi``).
+
+Each video is a binary mask (fluid white) in 3 channels with compression noise, 840 × 630:
+threshold the brightest channel at ``config.mask_threshold``, take frames
+``[offset_frames, offset_frames + frames)`` (the paper's trimmed clips are the first 150),
+drop stray blobs (:mod:`.blobs`), then crop and resize as for logs (:mod:`.crop`).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from visclab.processing.blobs import keep_fluid_strip_clip
+from visclab.processing.config import ProcessingConfig
+from visclab.processing.crop import crop_and_resize, resolve_scale
+from visclab.processing.errors import ProcessingError
+from visclab.processing.labels import LabelMap
+from visclab.processing.runner import (
+    ProcessedVideo,
+    ProgressCallback,
+    build_store,
+    expand_inputs,
+    file_sha256,
+)
+from visclab.processing.store import DatasetStore, SkippedInput, VideoEntry
+
+MASK_PATTERNS = ("*_Masks.avi", "*_masks.avi")
+
+
+def read_mask_video(path: Path, config: ProcessingConfig) -> np.ndarray:
+    """The clip's binary masks (D, H, W) uint8 0/1 at the video's own resolution."""
+    capture = cv2.VideoCapture(str(path))
+    if not capture.isOpened():
+        raise ProcessingError(f"{path}: cannot open the video (unreadable or not a video file)")
+    needed = config.offset_frames + config.frames
+    masks: list[np.ndarray] = []
+    try:
+        index = 0
+        while index < needed:
+            ok, image = capture.read()
+            if not ok:
+                break
+            if index >= config.offset_frames:
+                plane = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+                _, binary = cv2.threshold(plane, config.mask_threshold - 1, 1, cv2.THRESH_BINARY)
+                masks.append(binary)
+            index += 1
+    finally:
+        capture.release()
+    if index == 0:
+        raise ProcessingError(f"{path}: no frame could be decoded (unreadable video)")
+    if index < needed:
+        raise ProcessingError(
+            f"{path}: only {index} frames, need {needed} "
+            f"(offset {config.offset_frames} + {config.frames})"
+        )
+    return np.stack(masks)
+
+
+def _process(path: Path, config: ProcessingConfig) -> tuple[np.ndarray, ProcessingConfig, dict]:
+    masks = keep_fluid_strip_clip(read_mask_video(path, config), config.mask_piece_fraction)
+    config = resolve_scale(config, masks, str(path))
+    crop = crop_and_resize(masks, config, str(path))
+    facts = {
+        "source_size": (int(masks.shape[2]), int(masks.shape[1])),
+        "crop_box": crop.box,
+        "kept_fraction": round(crop.kept_fraction, 6),
+    }
+    return crop.frames, config, facts
+
+
+def clip_from_mask_video(path: Path | str, config: ProcessingConfig | None = None) -> np.ndarray:
+    """One mask video processed as in a dataset: (D, h, w) uint8 0/1.
+
+    Give a dataset's ``store.config`` to reproduce its scale; with a config without a
+    scale the scale is derived from this video alone.
+    """
+    frames, _, _ = _process(Path(path), config or ProcessingConfig())
+    return frames
+
+
+def process_mask_video(path: Path, config: ProcessingConfig, labels: LabelMap) -> ProcessedVideo:
+    """One input of :func:`import_masks` (a picklable worker via ``functools.partial``)."""
+    label = labels.label(path)
+    frames, config, facts = _process(path, config)
+    warnings = []
+    if facts["kept_fraction"] < config.min_kept_fraction:
+        warnings.append(
+            f"crop keeps {facts['kept_fraction']:.1%} of the fluid pixels "
+            f"(< {config.min_kept_fraction:.0%})"
+        )
+    details = {"viscosity_provenance": label.provenance, "labels": labels.spec}
+    if label.concentration_percent is not None:
+        details["glycerol_percent"] = label.concentration_percent
+    entry = VideoEntry(
+        id=path.stem,
+        sample=label.sample,
+        fluid_class=label.fluid_class,
+        viscosity_cp=float(label.viscosity_cp),
+        source=str(path),
+        sha256=file_sha256(path),
+        repetition=label.repetition,
+        source_frame_start=config.offset_frames,
+        source_size=facts["source_size"],
+        crop_box=facts["crop_box"],
+        fluid_kept_fraction=facts["kept_fraction"],
+        details=details,
+        warnings=warnings,
+    )
+    return ProcessedVideo(entry=entry, frames=frames, config=config)
+
+
+def import_masks(
+    inputs: Sequence[Path | str],
+    out: Path | str,
+    labels: str | Path = "paper",
+    config: ProcessingConfig | None = None,
+    *,
+    workers: int = 1,
+    strict: bool = False,
+    test_fraction: float = 0.2,
+    seed: int = 0,
+    folds: int | None = None,
+    force: bool = False,
+    on_progress: ProgressCallback | None = None,
+) -> DatasetStore:
+    """Build a dataset from mask videos (files or folders of ``*_Masks.avi``).
+
+    Raises:
+        ProcessingError: no inputs, ``out`` exists (without ``force``), nothing usable, a
+            bad input under ``strict``, a bad label file.
+    """
+    sources = expand_inputs(inputs, MASK_PATTERNS)
+    if not sources:
+        raise ProcessingError(
+            f"no mask videos (*_Masks.avi) found in {', '.join(map(str, inputs))}"
+        )
+    label_map = LabelMap(labels)
+    worker = functools.partial(process_mask_video, labels=label_map)
+    pre_skipped: list[SkippedInput] = []
+    return build_store(
+        sources,
+        Path(out),
+        worker,
+        config or ProcessingConfig(),
+        kind="mask_videos",
+        workers=workers,
+        strict=strict,
+        test_fraction=test_fraction,
+        seed=seed,
+        folds=folds,
+        force=force,
+        on_progress=on_progress,
+        pre_skipped=pre_skipped,
+    )

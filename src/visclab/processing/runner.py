@@ -1,0 +1,205 @@
+"""Run one per-input worker over many inputs (optionally in a process pool) and store them.
+
+Shared by :func:`build_dataset` (logs) and :func:`import_masks` (mask videos). The first
+input that processes fixes the dataset's crop scale (unless the config pins it), then
+the others run in parallel with that scale; results are kept in sorted-source order, so
+the bytes do not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import multiprocessing
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from visclab.errors import VisclabError
+from visclab.processing.config import ProcessingConfig
+from visclab.processing.errors import ProcessingError
+from visclab.processing.store import (
+    DatasetStore,
+    SkippedInput,
+    VideoEntry,
+    check_can_write,
+    write_store,
+)
+
+ProgressCallback = Callable[[str, str | None], None]
+"""Called after each input with (source, skip reason or None)."""
+
+
+@dataclass
+class ProcessedVideo:
+    entry: VideoEntry
+    frames: np.ndarray  # (D, h, w) uint8 0/1
+    config: ProcessingConfig  # the config it was processed with (scale resolved)
+
+
+Worker = Callable[[Path, ProcessingConfig], ProcessedVideo]
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _init_worker() -> None:
+    import cv2
+
+    cv2.setNumThreads(1)  # one process per core already
+
+
+def _attempt(worker: Worker, source: Path, config: ProcessingConfig) -> ProcessedVideo | str:
+    """Run ``worker``; a user-fixable problem becomes its message (the skip reason)."""
+    try:
+        return worker(source, config)
+    except VisclabError as error:
+        return str(error)
+
+
+def _skip(source: Path, reason: str, strict: bool) -> SkippedInput:
+    if strict:
+        raise ProcessingError(f"{source}: {reason} (stopped because of --strict)")
+    return SkippedInput(source=str(source), reason=reason)
+
+
+def run_inputs(
+    sources: Sequence[Path],
+    worker: Worker,
+    config: ProcessingConfig,
+    *,
+    workers: int = 1,
+    strict: bool = False,
+    on_progress: ProgressCallback | None = None,
+) -> tuple[list[ProcessedVideo], list[SkippedInput], ProcessingConfig]:
+    """Process ``sources`` (already sorted); return results, skipped inputs, resolved config."""
+    if workers < 1:
+        raise ProcessingError(f"--workers must be at least 1 (got {workers})")
+    results: dict[int, ProcessedVideo] = {}
+    skipped: dict[int, SkippedInput] = {}
+
+    def record(index: int, outcome: ProcessedVideo | str) -> None:
+        if isinstance(outcome, str):
+            skipped[index] = _skip(sources[index], outcome, strict)
+            reason: str | None = outcome
+        else:
+            results[index] = outcome
+            reason = None
+        if on_progress is not None:
+            on_progress(str(sources[index]), reason)
+
+    pending = list(range(len(sources)))
+    while pending and config.pixels_per_cm is None:  # the first good input sets the scale
+        index = pending.pop(0)
+        outcome = _attempt(worker, sources[index], config)
+        record(index, outcome)
+        if not isinstance(outcome, str):
+            config = outcome.config
+    if workers == 1 or len(pending) <= 1:
+        for index in pending:
+            record(index, _attempt(worker, sources[index], config))
+    else:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker) as pool:
+            futures = {pool.submit(_attempt, worker, sources[i], config): i for i in pending}
+            try:
+                for future in as_completed(futures):
+                    record(futures[future], future.result())
+            except BaseException:
+                for future in futures:
+                    future.cancel()
+                raise
+    ordered = [results[i] for i in sorted(results)]
+    return ordered, [skipped[i] for i in sorted(skipped)], config
+
+
+def _drop_duplicate_ids(
+    results: list[ProcessedVideo], strict: bool
+) -> tuple[list[ProcessedVideo], list[SkippedInput]]:
+    """Keep the first input of each video id (e.g. a log and its recovered copy)."""
+    first: dict[str, str] = {}
+    kept, skipped = [], []
+    for result in results:
+        video_id = result.entry.id
+        if video_id in first:
+            reason = f"same video id {video_id!r} as {first[video_id]}: a copy of one episode"
+            skipped.append(_skip(Path(result.entry.source), reason, strict))
+            continue
+        first[video_id] = result.entry.source
+        kept.append(result)
+    return kept, skipped
+
+
+def build_store(
+    sources: Sequence[Path],
+    out: Path,
+    worker: Worker,
+    config: ProcessingConfig,
+    *,
+    kind: str,
+    workers: int,
+    strict: bool,
+    test_fraction: float,
+    seed: int,
+    folds: int | None,
+    force: bool,
+    on_progress: ProgressCallback | None,
+    pre_skipped: Sequence[SkippedInput] = (),
+) -> DatasetStore:
+    """Process ``sources`` and write the dataset at ``out`` (see :func:`write_store`)."""
+    out = Path(out)
+    check_can_write(out, force)
+    started = time.time()
+    results, skipped, resolved = run_inputs(
+        sources, worker, config, workers=workers, strict=strict, on_progress=on_progress
+    )
+    results, duplicates = _drop_duplicate_ids(results, strict)
+    skipped = sorted([*pre_skipped, *skipped, *duplicates], key=lambda s: s.source)
+    if not results:
+        reasons = "; ".join(f"{Path(s.source).name}: {s.reason}" for s in skipped[:5])
+        raise ProcessingError(f"none of the {len(sources)} inputs could be processed ({reasons})")
+    from visclab import __version__
+
+    build_info = {
+        "built_at_unix_s": round(started, 3),
+        "duration_s": round(time.time() - started, 3),
+        "workers": workers,
+        "software_version": __version__,
+        "note": "not covered by the byte-identical rebuild promise (frames.npy, manifest.json)",
+    }
+    return write_store(
+        out,
+        [r.entry for r in results],
+        [r.frames for r in results],
+        resolved,
+        test_fraction=test_fraction,
+        seed=seed,
+        folds=folds,
+        skipped=skipped,
+        force=force,
+        kind=kind,
+        build_info=build_info,
+    )
+
+
+def expand_inputs(inputs: Sequence[Path | str], patterns: Sequence[str]) -> list[Path]:
+    """Files and folders (searched recursively for ``patterns``) → sorted unique files."""
+    found: set[Path] = set()
+    for item in inputs:
+        path = Path(item)
+        if path.is_dir():
+            for pattern in patterns:
+                found.update(p.resolve() for p in path.rglob(pattern) if p.is_file())
+        elif path.is_file():
+            found.add(path.resolve())
+        else:
+            raise ProcessingError(f"input {path} does not exist: give log/video files or folders")
+    return sorted(found)

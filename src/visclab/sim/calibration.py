@@ -1,0 +1,300 @@
+"""Measuring sloshing on mask videos: the one function used on real and simulated masks.
+
+:func:`measure_sloshing` reduces a sequence of binary fluid masks (the bottle lying
+horizontally, fluid a horizontal strip) to the quantities the calibration compares:
+
+- the **surface tilt** per frame: mean height of the fluid's top edge over the rear
+  quarter-span [5 %, 35 %] of the strip minus that over [65 %, 95 %], divided by the
+  strip's length in pixels (dimensionless, so real 840 × 630 videos and simulated frames
+  of any resolution compare directly; the middle is skipped because the gripper's blob
+  sits there in the real masks);
+- its **dominant frequency** (peak of the zero-padded spectrum in 0.4–3 Hz);
+- the **late/early amplitude ratio**: RMS tilt over 3–5 s after the push end over RMS
+  tilt over 0–1.5 s, each first combined with a noise floor (``TILT_NOISE_FLOOR``, the
+  tilt jitter of a still fluid in the real masks) so a fluid that does not move at all
+  reads 1 in both real and simulated masks, not 0/0.
+
+A sequence whose early RMS tilt is below ``OSCILLATION_THRESHOLD`` has no measurable
+oscillation; its frequency is reported as NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from visclab.sim.errors import SimError
+
+EARLY_WINDOW_S = (0.0, 1.5)
+LATE_WINDOW_S = (3.0, 5.0)
+FREQUENCY_BAND_HZ = (0.4, 3.0)
+TILT_NOISE_FLOOR = 0.004
+OSCILLATION_THRESHOLD = 0.02
+REAL_VIDEO_FLUIDS = {
+    "water": "water_10_Masks.avi",
+    "coffee": "coffee_02_Masks.avi",
+    "oil": "oil_04_Masks.avi",
+    "mango_juice": "mango_12_Masks.avi",
+    "dish_soap": "dish_02_Masks.avi",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class SloshMeasurement:
+    """What :func:`measure_sloshing` found in one mask sequence."""
+
+    tilt: np.ndarray  # (T,) dimensionless, final level removed
+    fps: float
+    frequency_hz: float  # NaN when not oscillating
+    early_rms: float
+    late_rms: float
+    late_early_ratio: float
+
+    @property
+    def oscillating(self) -> bool:
+        return self.early_rms >= OSCILLATION_THRESHOLD
+
+    def to_dict(self) -> dict[str, float | bool]:
+        return {
+            "frequency_hz": self.frequency_hz,
+            "early_rms": self.early_rms,
+            "late_rms": self.late_rms,
+            "late_early_ratio": self.late_early_ratio,
+            "oscillating": self.oscillating,
+        }
+
+
+def _largest_component(mask: np.ndarray) -> np.ndarray:
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), 8)
+    if count <= 1:
+        return np.zeros(mask.shape, bool)
+    biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return labels == biggest
+
+
+def surface_tilt(masks: np.ndarray) -> np.ndarray:
+    """Per-frame surface tilt (see the module docstring) of masks (T, H, W)."""
+    if masks.ndim != 3 or masks.shape[0] < 2:
+        raise SimError(f"need a mask sequence (T, H, W) with T ≥ 2, got shape {masks.shape}")
+    # Work on the region where any mask has fluid (the real masks are mostly empty).
+    any_fluid = masks.any(axis=0)
+    rows_present = np.nonzero(any_fluid.any(axis=1))[0]
+    cols_present = np.nonzero(any_fluid.any(axis=0))[0]
+    if rows_present.size == 0:
+        raise SimError("no fluid in any mask: check the masks are fluid = nonzero")
+    masks = masks[:, rows_present[0] : rows_present[-1] + 1, cols_present[0] : cols_present[-1] + 1]
+    blobs = [_largest_component(m) for m in masks]
+    extents = [np.nonzero(b.any(axis=0))[0] for b in blobs]
+    extents = [e for e in extents if e.size]
+    if not extents:
+        raise SimError("no fluid in any mask: check the masks are fluid = nonzero")
+    x0 = int(np.median([e[0] for e in extents]))
+    x1 = int(np.median([e[-1] for e in extents])) + 1
+    length = x1 - x0
+    if length < 10:
+        raise SimError(f"the fluid strip is only {length} px long: masks too small to measure")
+    rear = slice(x0 + int(0.05 * length), x0 + int(0.35 * length))
+    front = slice(x0 + int(0.65 * length), x0 + int(0.95 * length))
+    tilts = np.empty(len(blobs))
+    for i, blob in enumerate(blobs):
+        present = blob.any(axis=0)
+        top = blob.argmax(axis=0).astype(float)  # first fluid row of each column
+        top[~present] = np.nan
+        # Image rows grow downwards: a higher surface has a smaller top row.
+        rear_height = -np.nanmean(top[rear]) if present[rear].any() else np.nan
+        front_height = -np.nanmean(top[front]) if present[front].any() else np.nan
+        tilts[i] = (rear_height - front_height) / length
+    if np.isnan(tilts).any():
+        good = ~np.isnan(tilts)
+        tilts = np.interp(np.arange(len(tilts)), np.nonzero(good)[0], tilts[good])
+    return tilts
+
+
+def _rms(signal: np.ndarray, fps: float, window_s: tuple[float, float]) -> float:
+    start, stop = (round(t * fps) for t in window_s)
+    part = signal[start:stop]
+    if part.size == 0:
+        raise SimError(
+            f"mask sequence of {signal.size} frames is too short for the {window_s} s window"
+        )
+    return float(np.sqrt(np.mean(part**2)))
+
+
+def dominant_frequency_hz(signal: np.ndarray, fps: float) -> float:
+    """Peak of the zero-padded amplitude spectrum within ``FREQUENCY_BAND_HZ``."""
+    n_fft = 1 << 14
+    spectrum = np.abs(np.fft.rfft(signal - signal.mean(), n=n_fft))
+    freqs = np.fft.rfftfreq(n_fft, 1.0 / fps)
+    band = (freqs >= FREQUENCY_BAND_HZ[0]) & (freqs <= FREQUENCY_BAND_HZ[1])
+    return float(freqs[band][np.argmax(spectrum[band])])
+
+
+def measure_sloshing(masks: np.ndarray, fps: float) -> SloshMeasurement:
+    """Tilt, dominant frequency and late/early ratio of masks (T, H, W) starting at push end."""
+    tilt = surface_tilt(masks)
+    settled_from = round(LATE_WINDOW_S[0] * fps)
+    tilt = tilt - float(np.median(tilt[settled_from:])) if tilt.size > settled_from else tilt
+    early = _rms(tilt, fps, EARLY_WINDOW_S)
+    late = _rms(tilt, fps, LATE_WINDOW_S)
+    floor2 = TILT_NOISE_FLOOR**2
+    ratio = math.sqrt(late**2 + floor2) / math.sqrt(early**2 + floor2)
+    frequency = dominant_frequency_hz(tilt, fps) if early >= OSCILLATION_THRESHOLD else math.nan
+    return SloshMeasurement(tilt, fps, frequency, early, late, ratio)
+
+
+def read_mask_video(path: Path, max_frames: int | None = None) -> tuple[np.ndarray, float]:
+    """Frames of a mask video as bool (T, H, W) (threshold at half scale) and its fps."""
+    capture = cv2.VideoCapture(str(path))
+    if not capture.isOpened():
+        raise SimError(f"cannot open mask video {path}: check the path and that it is a video")
+    fps = float(capture.get(cv2.CAP_PROP_FPS)) or 30.0
+    frames = []
+    while max_frames is None or len(frames) < max_frames:
+        ok, image = capture.read()
+        if not ok:
+            break
+        grey = image if image.ndim == 2 else image[..., 1]
+        frames.append(grey > 127)
+    capture.release()
+    if len(frames) < 2:
+        raise SimError(f"mask video {path} has {len(frames)} readable frames: need ≥ 2")
+    return np.stack(frames), fps
+
+
+def measure_mask_video(path: Path, frames: int = 150) -> SloshMeasurement:
+    """:func:`measure_sloshing` of a real mask video's first ``frames`` frames."""
+    masks, fps = read_mask_video(path, frames)
+    return measure_sloshing(masks, fps)
+
+
+CALIBRATION_PUSH_DURATION_S = 1.0  # the protocols' default push
+CALIBRATION_GRASP_FORCE_N = 60.0
+CALIBRATION_RESOLUTION = (320, 240)
+
+
+def simulate_push_masks(
+    viscosity_cp: float,
+    density_kg_m3: float,
+    *,
+    push_duration_s: float = CALIBRATION_PUSH_DURATION_S,
+    seconds_after_push: float = 5.0,
+    resolution: tuple[int, int] = CALIBRATION_RESOLUTION,
+    damping=None,
+    seed: int = 0,
+    nuisance_scale: float = 0.0,
+    fluid_class: str = "",
+) -> tuple[np.ndarray, float]:
+    """True fluid masks of a simulated default push, from the push end, and their fps.
+
+    The episode: grasp at 60 N, 0.30 m minimum-jerk push along +x, then
+    ``seconds_after_push`` of settling filmed at 30 fps (as the paper's trimmed clips).
+    """
+    from visclab.sim.config import SimConfig
+    from visclab.sim.lab import SimLab
+
+    width, height = resolution
+    config = SimConfig(
+        width_px=width,
+        height_px=height,
+        viscosity_cp=viscosity_cp,
+        density_kg_m3=density_kg_m3,
+        seed=seed,
+        nuisance_scale=nuisance_scale,
+        start_time_ns=0,
+        fluid_class=fluid_class,
+    )
+    lab = SimLab(config, damping=damping)
+    lab.command_gripper(0.0, CALIBRATION_GRASP_FORCE_N, 0.1, True)
+    grasp_s = 0.5
+    lab.advance_to(int(grasp_s * 1e9))
+    lab.command_linear_move((0.30, 0.0, 0.0), push_duration_s)
+    push_end_ns = int((grasp_s + push_duration_s) * 1e9)
+    period_ns = config.frame_period_ns
+    count = round(seconds_after_push * config.fps)
+    masks = np.empty((count, height, width), bool)
+    for i in range(count):
+        lab.advance_to(push_end_ns + i * period_ns)
+        masks[i] = lab.true_fluid_mask()
+    return masks, config.fps
+
+
+FREQUENCY_TOLERANCE = 0.15
+RATIO_TOLERANCE_FACTOR = 2.0
+
+
+def representative_viscosity_cp(fluid: str) -> tuple[float, float]:
+    """The viscosity (cP, the low end of the class range) and density a class is simulated at."""
+    from visclab.fluids import fluid_class
+
+    entry = fluid_class(fluid)
+    low, _high = entry.viscosity_range_cp
+    return low, entry.density_kg_m3
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationRow:
+    """Real versus simulated sloshing of one fluid class."""
+
+    fluid: str
+    viscosity_cp: float
+    real: SloshMeasurement
+    sim: SloshMeasurement
+
+    @property
+    def frequency_error(self) -> float:
+        """Relative frequency error; 0 when neither oscillates, inf when only one does."""
+        if not self.real.oscillating and not self.sim.oscillating:
+            return 0.0
+        if self.real.oscillating != self.sim.oscillating:
+            return math.inf
+        return abs(self.sim.frequency_hz - self.real.frequency_hz) / self.real.frequency_hz
+
+    @property
+    def ratio_factor(self) -> float:
+        """max(sim/real, real/sim) of the late/early ratio (1 = identical)."""
+        r, s = self.real.late_early_ratio, self.sim.late_early_ratio
+        return max(r / s, s / r)
+
+    @property
+    def passes(self) -> bool:
+        return (
+            self.frequency_error <= FREQUENCY_TOLERANCE
+            and self.ratio_factor <= RATIO_TOLERANCE_FACTOR
+        )
+
+
+def compare_with_real(videos_dir: Path, damping=None) -> list[CalibrationRow]:
+    """Measure the five real mask videos and the sim's default push of the same fluids."""
+    rows = []
+    for fluid, name in REAL_VIDEO_FLUIDS.items():
+        path = Path(videos_dir) / name
+        if not path.is_file():
+            raise SimError(f"real mask video {path} is missing: expected {name} in {videos_dir}")
+        real = measure_mask_video(path)
+        viscosity, density = representative_viscosity_cp(fluid)
+        masks, fps = simulate_push_masks(viscosity, density, damping=damping, fluid_class=fluid)
+        rows.append(CalibrationRow(fluid, viscosity, real, measure_sloshing(masks, fps)))
+    return rows
+
+
+def log_decrement(signal: np.ndarray) -> float:
+    """Mean logarithmic decrement between successive same-sign extrema of ``signal``.
+
+    ``inf`` when the signal has fewer than two same-sign extrema (an overdamped fluid
+    returns to rest without oscillating). Uses the first three full periods.
+    """
+    d = np.diff(signal)
+    turning = np.nonzero(np.sign(d[1:]) != np.sign(d[:-1]))[0] + 1
+    peak = float(np.max(np.abs(signal))) if signal.size else 0.0
+    extrema = [float(signal[i]) for i in turning if abs(signal[i]) > 1e-4 * peak]
+    decrements = []
+    for first, second in zip(extrema, extrema[2:], strict=False):
+        if first * second > 0 and abs(second) < abs(first):
+            decrements.append(math.log(abs(first) / abs(second)))
+        if len(decrements) == 3:
+            break
+    return float(np.mean(decrements)) if decrements else math.inf

@@ -1,0 +1,388 @@
+"""The simulated camera: a side view of the bottle, rendered with OpenCV.
+
+Speed comes from doing per episode what does not change per frame: the background
+(white backdrop, lighting gradient, table), the bottle's translucent overlay and cap, its
+soft shadow, the fluid's dyed colour field and the dark fingers are precomputed sprites
+in the episode's lighting. A frame is then a copy of the background, a few sprite blends
+at the bodies' pixel positions, one ``cv2.fillPoly`` of the fluid below its free surface,
+and sensor noise taken from a precomputed noise bank.
+
+Ground truth (:meth:`SceneRenderer.render` returns it with the image) is the mask of the
+fluid **as visible**: fluid pixels hidden by the fingers, or by the bottle's opaque wall
+lines and cap (overlay opacity ≥ 0.45), are not in it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from visclab.sim.config import (
+    BOTTLE_INNER_LENGTH_M,
+    BOTTLE_INNER_RADIUS_M,
+    BOTTLE_OUTER_DIAMETER_M,
+    BOTTLE_OUTER_LENGTH_M,
+    Nuisances,
+    SimConfig,
+)
+
+TABLE_BELOW_HOME_M = 0.10
+CAMERA_AHEAD_OF_HOME_M = 0.15  # the camera looks at the middle of the default push
+CAMERA_BELOW_HOME_M = 0.03
+BACKDROP_LEVEL = 243.0
+TABLE_LEVEL = 214.0
+CAP_LENGTH_M = 0.014
+CAP_RADIUS_M = 0.0145
+SURFACE_SAMPLES = 64
+_SHIFT_BITS = 4
+_SUBPIXEL = 1 << _SHIFT_BITS
+_JITTER_PAD_PX = 3
+_NOISE_ROWS_EXTRA = 64
+
+
+@dataclass(frozen=True, slots=True)
+class Camera:
+    """A fixed orthographic side camera on the x–z plane (pixels per metre ``scale``)."""
+
+    width_px: int
+    height_px: int
+    scale_px_per_m: float
+    center_x_m: float
+    center_z_m: float
+
+    def to_px(self, x_m: float, z_m: float) -> tuple[float, float]:
+        u = self.width_px / 2 + (x_m - self.center_x_m) * self.scale_px_per_m
+        v = self.height_px / 2 - (z_m - self.center_z_m) * self.scale_px_per_m
+        return u, v
+
+    def intrinsics(self) -> np.ndarray:
+        """A pinhole K equivalent at the bottle's plane (focal = scale × 1 m distance)."""
+        f = self.scale_px_per_m * 1.0
+        return np.array([[f, 0, self.width_px / 2], [0, f, self.height_px / 2], [0, 0, 1.0]])
+
+
+@dataclass(slots=True)
+class _Sprite:
+    """An alpha-blended layer: ``premultiplied`` colour and ``keep`` = 255·(1 − α)."""
+
+    premultiplied: np.ndarray  # (h, w, 3) uint8
+    keep: np.ndarray  # (h, w, 3) uint8
+    anchor_px: tuple[float, float]  # where the body's origin sits in the sprite
+    alpha: np.ndarray  # (h, w) float32, for occlusion tests
+
+
+def _lit(color_bgr: tuple[float, float, float], light: np.ndarray) -> np.ndarray:
+    return np.clip(np.asarray(color_bgr, dtype=np.float32) * light, 0, 255)
+
+
+class SceneRenderer:
+    """Renders frames of one episode; all nuisance-dependent layers are built once."""
+
+    def __init__(
+        self, config: SimConfig, nuisances: Nuisances, rest_depth_m: float, seed: int
+    ) -> None:
+        self.config = config
+        self.nuisances = nuisances
+        self.rest_depth_m = rest_depth_m
+        home = config.home_position_m
+        self.camera = Camera(
+            config.width_px,
+            config.height_px,
+            config.width_px / config.view_width_m,
+            home[0] + CAMERA_AHEAD_OF_HOME_M,
+            home[2] - CAMERA_BELOW_HOME_M,
+        )
+        self.table_height_m = home[2] - TABLE_BELOW_HOME_M
+        self._seed = seed
+        self._light = np.array(nuisances.white_balance, dtype=np.float32) * np.float32(
+            nuisances.exposure_gain
+        )
+        self._angle = nuisances.placement_angle_rad
+        self._built = False
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 11]))
+        self._jitter_phase = rng.uniform(0, 2 * math.pi, size=4)
+        self._jitter_freq_hz = rng.uniform(1.5, 4.5, size=4)
+        self._noise_offsets = rng.integers(0, _NOISE_ROWS_EXTRA, size=997)
+        self.surface_x_local_m = np.linspace(
+            -BOTTLE_INNER_LENGTH_M / 2, BOTTLE_INNER_LENGTH_M / 2, SURFACE_SAMPLES
+        )
+
+    # ---- geometry ------------------------------------------------------------------
+    def _bottle_to_sprite(self, points_m: np.ndarray, anchor: tuple[float, float]) -> np.ndarray:
+        """Bottle-frame points (N, 2: x along axis, z up) to sprite pixels (N, 2)."""
+        c, s = math.cos(self._angle), math.sin(self._angle)
+        x = points_m[:, 0] * c - points_m[:, 1] * s
+        z = points_m[:, 0] * s + points_m[:, 1] * c
+        scale = self.camera.scale_px_per_m
+        return np.stack([anchor[0] + x * scale, anchor[1] - z * scale], axis=1)
+
+    def _poly(self, points_px: np.ndarray) -> np.ndarray:
+        return np.round(points_px * _SUBPIXEL).astype(np.int32).reshape(-1, 1, 2)
+
+    @staticmethod
+    def _rect(x0: float, x1: float, z0: float, z1: float) -> np.ndarray:
+        return np.array([[x0, z0], [x1, z0], [x1, z1], [x0, z1]], dtype=float)
+
+    # ---- static layers -------------------------------------------------------------
+    def _build(self) -> None:
+        cfg = self.config
+        scale = self.camera.scale_px_per_m
+        light = self._light
+        pad = _JITTER_PAD_PX
+        h, w = cfg.height_px + 2 * pad, cfg.width_px + 2 * pad
+        # Background: backdrop with a lighting gradient, table below TABLE_HEIGHT_M.
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+        direction = self.nuisances.light_direction
+        proj = ((xx - w / 2) * math.cos(direction) + (yy - h / 2) * math.sin(direction)) / (
+            0.5 * math.hypot(w, h)
+        )
+        shade = 1.0 - self.nuisances.light_falloff * (0.5 + 0.5 * proj)
+        _, table_v = self.camera.to_px(0.0, self.table_height_m)
+        level = np.where(yy >= table_v + pad, TABLE_LEVEL, BACKDROP_LEVEL).astype(np.float32)
+        background = level[..., None] * shade[..., None] * light[None, None, :]
+        edge = round(table_v + pad)
+        if 0 <= edge < h:
+            background[edge : edge + max(1, int(0.002 * scale))] *= 0.85
+        self._background = np.clip(background, 0, 255).astype(np.uint8)
+
+        # Bottle sprite canvas (also holds the shadow and the fluid colour field).
+        margin_m = 0.02
+        half_w_m = BOTTLE_OUTER_LENGTH_M / 2 + CAP_LENGTH_M + margin_m
+        half_h_m = BOTTLE_OUTER_DIAMETER_M / 2 + margin_m
+        sw = math.ceil(2 * half_w_m * scale) + 2
+        sh = math.ceil(2 * half_h_m * scale) + 2
+        anchor = (sw / 2, sh / 2)
+        self._bottle_anchor = anchor
+        outer = self._rect(
+            -BOTTLE_OUTER_LENGTH_M / 2,
+            BOTTLE_OUTER_LENGTH_M / 2,
+            -BOTTLE_OUTER_DIAMETER_M / 2,
+            BOTTLE_OUTER_DIAMETER_M / 2,
+        )
+        cap = self._rect(
+            BOTTLE_OUTER_LENGTH_M / 2,
+            BOTTLE_OUTER_LENGTH_M / 2 + CAP_LENGTH_M,
+            -CAP_RADIUS_M,
+            CAP_RADIUS_M,
+        )
+        outer_px = self._poly(self._bottle_to_sprite(outer, anchor))
+        cap_px = self._poly(self._bottle_to_sprite(cap, anchor))
+        line = max(1, round(0.0012 * scale))
+
+        # Soft shadow on the backdrop: the blurred silhouette, offset down and right.
+        silhouette = np.zeros((sh, sw), np.float32)
+        cv2.fillPoly(silhouette, [outer_px, cap_px], 1.0, cv2.LINE_AA, _SHIFT_BITS)
+        offset = np.float32([[1, 0, 0.004 * scale], [0, 1, 0.006 * scale]])
+        silhouette = cv2.warpAffine(silhouette, offset, (sw, sh))
+        sigma = max(0.8, 0.004 * scale)
+        silhouette = cv2.GaussianBlur(silhouette, (0, 0), sigma)
+        multiplier = 1.0 - self.nuisances.shadow_strength * silhouette
+        self._shadow = np.repeat((multiplier * 255.0)[..., None], 3, axis=2).astype(np.uint8)
+
+        # Fluid colour field: dye over the lit backdrop, denser where the chord through
+        # the cylinder is longer (the middle of the bottle's side view).
+        vv = np.mgrid[0:sh, 0:sw][0].astype(np.float32)
+        z_m = (anchor[1] - vv) / scale
+        chord = np.sqrt(np.clip(1.0 - (z_m / BOTTLE_INNER_RADIUS_M) ** 2, 0.0, 1.0))
+        alpha = (0.62 + 0.33 * chord)[..., None]
+        dye = _lit(cfg.dye_bgr, light)[None, None, :]
+        backdrop = _lit((BACKDROP_LEVEL,) * 3, light)[None, None, :]
+        self._fluid_color = np.clip(backdrop * (1 - alpha) + dye * alpha, 0, 255).astype(np.uint8)
+
+        # Translucent bottle: faint body, darker walls, a highlight, an opaque cap.
+        color = np.zeros((sh, sw, 3), np.float32)
+        a = np.zeros((sh, sw), np.float32)
+
+        def paint(polys, value_bgr, opacity, thickness=None):
+            layer = np.zeros((sh, sw), np.float32)
+            if thickness is None:
+                cv2.fillPoly(layer, polys, 1.0, cv2.LINE_AA, _SHIFT_BITS)
+            else:
+                cv2.polylines(layer, polys, True, 1.0, thickness, cv2.LINE_AA, _SHIFT_BITS)
+            layer *= opacity
+            value = _lit(value_bgr, light)[None, None, :]
+            color[:] = color * (1 - layer[..., None]) + value * layer[..., None]
+            a[:] = a * (1 - layer) + layer
+
+        paint([outer_px], (222, 218, 214), 0.10)
+        highlight = self._rect(
+            -0.45 * BOTTLE_OUTER_LENGTH_M, 0.45 * BOTTLE_OUTER_LENGTH_M, 0.014, 0.017
+        )
+        paint([self._poly(self._bottle_to_sprite(highlight, anchor))], (255, 255, 255), 0.2)
+        paint([outer_px], (118, 120, 124), 0.6, thickness=line)
+        paint([cap_px], (232, 232, 232), 0.95)
+        paint([cap_px], (150, 150, 150), 0.9, thickness=line)
+        self._bottle = _Sprite(
+            premultiplied=np.clip(color * a[..., None], 0, 255).astype(np.uint8),
+            keep=np.repeat(((1 - a) * 255)[..., None], 3, axis=2).astype(np.uint8),
+            anchor_px=anchor,
+            alpha=a,
+        )
+        # Where the wall lines and the cap are this opaque, the fluid behind them is hidden.
+        self._bottle_shows = (a < 0.45).astype(np.uint8)
+        self._build_fingers()
+        self._build_noise()
+        self._built = True
+
+    def _build_fingers(self) -> None:
+        """The near finger, the hand and the arm above it, in the hand's frame."""
+        scale = self.camera.scale_px_per_m
+        light = self._light
+        top_m = 0.7
+        half_w_m = 0.05
+        fw = math.ceil(2 * half_w_m * scale) + 2
+        fh = math.ceil(top_m * scale) + 2
+        anchor = (fw / 2, float(fh))
+        color = np.zeros((fh, fw, 3), np.float32)
+        a = np.zeros((fh, fw), np.float32)
+        parts = [
+            (self._rect(-0.045, 0.045, 0.13, top_m), (74, 74, 76)),  # arm link
+            (self._rect(-0.032, 0.032, 0.058, 0.13), (46, 46, 48)),  # Franka Hand
+            (self._rect(-0.010, 0.010, 0.004, 0.058), (30, 30, 32)),  # near finger pad
+        ]
+        for rect, value in parts:
+            px = np.stack([anchor[0] + rect[:, 0] * scale, anchor[1] - rect[:, 1] * scale], axis=1)
+            layer = np.zeros((fh, fw), np.float32)
+            cv2.fillPoly(layer, [self._poly(px)], 1.0, cv2.LINE_AA, _SHIFT_BITS)
+            color[:] = color * (1 - layer[..., None]) + _lit(value, light) * layer[..., None]
+            a[:] = np.maximum(a, layer)
+        self._fingers = _Sprite(
+            premultiplied=np.clip(color * a[..., None], 0, 255).astype(np.uint8),
+            keep=np.repeat(((1 - a) * 255)[..., None], 3, axis=2).astype(np.uint8),
+            anchor_px=anchor,
+            alpha=a,
+        )
+
+    def _build_noise(self) -> None:
+        cfg = self.config
+        rng = np.random.default_rng(np.random.SeedSequence([self._seed, 17]))
+        shape = (cfg.height_px + _NOISE_ROWS_EXTRA, cfg.width_px, 3)
+        noise = rng.standard_normal(shape, dtype=np.float32) * np.float32(
+            self.nuisances.noise_sigma
+        )
+        noise = np.clip(np.rint(noise), -255, 255)
+        self._noise_pos = np.clip(noise, 0, 255).astype(np.uint8)
+        self._noise_neg = np.clip(-noise, 0, 255).astype(np.uint8)
+
+    # ---- per frame -----------------------------------------------------------------
+    def jitter_px(self, time_s: float) -> tuple[int, int]:
+        amp = self.nuisances.jitter_amplitude_px
+        if amp <= 0:
+            return 0, 0
+        f, p = self._jitter_freq_hz, self._jitter_phase
+        jx = (
+            0.5
+            * amp
+            * (
+                math.sin(2 * math.pi * f[0] * time_s + p[0])
+                + math.sin(2 * math.pi * f[1] * time_s + p[1])
+            )
+        )
+        jz = (
+            0.5
+            * amp
+            * (
+                math.sin(2 * math.pi * f[2] * time_s + p[2])
+                + math.sin(2 * math.pi * f[3] * time_s + p[3])
+            )
+        )
+        return round(jx), round(jz)
+
+    def _place(
+        self, sprite_shape: tuple[int, int], anchor: tuple[float, float], u: float, v: float
+    ) -> tuple[slice, slice, slice, slice] | None:
+        """Frame and sprite slices where a sprite anchored at (u, v) overlaps the frame."""
+        sh, sw = sprite_shape
+        x0 = round(u - anchor[0])
+        y0 = round(v - anchor[1])
+        fx0, fy0 = max(x0, 0), max(y0, 0)
+        fx1 = min(x0 + sw, self.config.width_px)
+        fy1 = min(y0 + sh, self.config.height_px)
+        if fx0 >= fx1 or fy0 >= fy1:
+            return None
+        return (
+            slice(fy0, fy1),
+            slice(fx0, fx1),
+            slice(fy0 - y0, fy1 - y0),
+            slice(fx0 - x0, fx1 - x0),
+        )
+
+    @staticmethod
+    def _blend(frame: np.ndarray, sprite: _Sprite, where) -> None:
+        fy, fx, sy, sx = where
+        roi = frame[fy, fx]
+        kept = cv2.multiply(roi, sprite.keep[sy, sx], scale=1 / 255)
+        frame[fy, fx] = cv2.add(kept, sprite.premultiplied[sy, sx])
+
+    def surface_polygon_m(self, eta_m: np.ndarray) -> np.ndarray:
+        """Fluid outline in the bottle frame (N+2, 2): free surface, then the bottom.
+
+        The surface is level in the world, so a bottle tilted by the placement angle
+        sees it tilted by minus that angle.
+        """
+        x = self.surface_x_local_m
+        z_rest = -BOTTLE_INNER_RADIUS_M + self.rest_depth_m
+        z = z_rest - x * math.tan(self._angle) + eta_m
+        z = np.clip(z, -BOTTLE_INNER_RADIUS_M, BOTTLE_INNER_RADIUS_M)
+        top = np.stack([x, z], axis=1)
+        bottom = np.array(
+            [
+                [BOTTLE_INNER_LENGTH_M / 2, -BOTTLE_INNER_RADIUS_M],
+                [-BOTTLE_INNER_LENGTH_M / 2, -BOTTLE_INNER_RADIUS_M],
+            ]
+        )
+        return np.concatenate([top, bottom], axis=0)
+
+    def render(
+        self,
+        time_s: float,
+        frame_index: int,
+        bottle_xz_m: tuple[float, float],
+        hand_xz_m: tuple[float, float],
+        eta_m: np.ndarray,
+        *,
+        with_noise: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The image (H, W, 3) BGR uint8 and the visible-fluid mask (H, W) bool."""
+        if not self._built:
+            self._build()
+        cfg = self.config
+        pad = _JITTER_PAD_PX
+        jx, jz = self.jitter_px(time_s)
+        frame = self._background[
+            pad + jz : pad + jz + cfg.height_px, pad + jx : pad + jx + cfg.width_px
+        ].copy()
+        mask = np.zeros((cfg.height_px, cfg.width_px), np.uint8)
+        u, v = self.camera.to_px(*bottle_xz_m)
+        u -= jx
+        v -= jz
+        shape = self._shadow.shape[:2]
+        where = self._place(shape, self._bottle_anchor, u, v)
+        if where is not None:
+            fy, fx, sy, sx = where
+            frame[fy, fx] = cv2.multiply(frame[fy, fx], self._shadow[sy, sx], scale=1 / 255)
+            local = np.zeros(shape, np.uint8)
+            outline = self._bottle_to_sprite(self.surface_polygon_m(eta_m), self._bottle_anchor)
+            cv2.fillPoly(local, [self._poly(outline)], 1, cv2.LINE_8, _SHIFT_BITS)
+            local_roi = local[sy, sx]
+            np.copyto(frame[fy, fx], self._fluid_color[sy, sx], where=local_roi[..., None] > 0)
+            mask[fy, fx] = local_roi & self._bottle_shows[sy, sx]
+            self._blend(frame, self._bottle, where)
+        hu, hv = self.camera.to_px(*hand_xz_m)
+        hu -= jx
+        hv -= jz
+        where = self._place(self._fingers.alpha.shape, self._fingers.anchor_px, hu, hv)
+        if where is not None:
+            self._blend(frame, self._fingers, where)
+            fy, fx, sy, sx = where
+            occluded = self._fingers.alpha[sy, sx] >= 0.5
+            mask[fy, fx][occluded] = 0
+        if with_noise:
+            offset = int(self._noise_offsets[frame_index % len(self._noise_offsets)])
+            rows = slice(offset, offset + cfg.height_px)
+            cv2.add(frame, self._noise_pos[rows], dst=frame)
+            cv2.subtract(frame, self._noise_neg[rows], dst=frame)
+        return frame, mask.astype(bool)

@@ -1,0 +1,201 @@
+"""Reduced-order sloshing of the fluid in the horizontal bottle.
+
+The fluid is treated as the equivalent rectangular tank of the bottle: length ``L`` (the
+bottle's inner length along the push axis) and depth ``h`` (fluid cross-section area over
+free-surface width, so the tank holds the same volume with the same surface). The free
+surface along the axis is a sum of standing waves
+
+    η(x, t) = Σ a_n(t) · cos(k_n (x + L/2)),   k_n = nπ/L,  n = 1, 3, 5, …
+
+(only the antisymmetric, odd modes are excited by an axial acceleration). Each mode obeys
+
+    ä_n + 2 ζ_n ω_n ȧ_n + ω_n² a_n = (ω_n² / g) · 4 L / (n² π²) · a_x(t),
+    ω_n² = g k_n tanh(k_n h),
+
+the linear potential-flow result for a tank accelerated along x (the right-hand side is
+ω_n² times the mode's share of the static tilt a_x/g). The damping law is
+
+    ζ_n = ζ_0 + c_bl · √(ν / (2 ω_n)) / h + c_v · (ν k_n² / ω_n) · (2 + 1.5 / (k_n h)²),
+
+a floor ζ_0 (contact line and wall effects that real water shows), the laminar boundary
+layer term (∝ √ν, dominant for thin fluids) and the bulk viscous term (∝ ν: deep-water
+viscous decay plus the shallow-layer lubrication limit, dominant for very viscous fluids,
+driving them into the overdamped regime). ζ_0, c_bl and c_v are calibrated against the
+real videos (``visclab.sim.calibration``, numbers in docs/sim.md).
+
+The fluid's reaction on the bottle is minus the rate of change of its momentum; the part
+beyond the rigid-body term is −m_f · ẍ_cm with the centre-of-mass shift
+x_cm = −Σ 2 L a_n / (h n² π²).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+GRAVITY_M_S2 = 9.81
+
+ZETA_FLOOR = 0.06
+BOUNDARY_LAYER_GAIN = 2.0
+BULK_VISCOUS_GAIN = 16.0
+
+
+@dataclass(frozen=True, slots=True)
+class DampingLaw:
+    """ζ_n(ν, ω_n, k_n, h), see the module docstring."""
+
+    zeta_floor: float = ZETA_FLOOR
+    boundary_layer_gain: float = BOUNDARY_LAYER_GAIN
+    bulk_viscous_gain: float = BULK_VISCOUS_GAIN
+
+    def zeta(self, nu_m2_s: float, omega_rad_s: float, k_per_m: float, depth_m: float) -> float:
+        boundary = math.sqrt(nu_m2_s / (2.0 * omega_rad_s)) / depth_m
+        kh = k_per_m * depth_m
+        bulk = nu_m2_s * k_per_m**2 / omega_rad_s * (2.0 + 1.5 / kh**2)
+        return self.zeta_floor + self.boundary_layer_gain * boundary + self.bulk_viscous_gain * bulk
+
+
+def segment_area_m2(radius_m: float, depth_m: float) -> float:
+    """Area of a circle's segment of height ``depth_m`` (fluid cross-section)."""
+    d = min(max(depth_m, 0.0), 2 * radius_m)
+    return radius_m**2 * math.acos((radius_m - d) / radius_m) - (radius_m - d) * math.sqrt(
+        max(2 * radius_m * d - d * d, 0.0)
+    )
+
+
+def fill_depth_m(radius_m: float, area_m2: float) -> float:
+    """Depth of fluid in a horizontal cylinder whose cross-section holds ``area_m2``."""
+    low, high = 0.0, 2 * radius_m
+    for _ in range(60):
+        mid = 0.5 * (low + high)
+        if segment_area_m2(radius_m, mid) < area_m2:
+            low = mid
+        else:
+            high = mid
+    return 0.5 * (low + high)
+
+
+@dataclass(frozen=True, slots=True)
+class TankGeometry:
+    """The equivalent rectangular tank of a horizontal cylinder partly filled."""
+
+    length_m: float
+    radius_m: float
+    volume_m3: float
+
+    @property
+    def cross_section_m2(self) -> float:
+        return self.volume_m3 / self.length_m
+
+    @property
+    def fill_depth_m(self) -> float:
+        """Depth of the fluid at rest, from the cylinder's bottom."""
+        return fill_depth_m(self.radius_m, self.cross_section_m2)
+
+    @property
+    def surface_width_m(self) -> float:
+        d = self.fill_depth_m
+        r = self.radius_m
+        return 2.0 * math.sqrt(max(2 * r * d - d * d, 0.0))
+
+    @property
+    def equivalent_depth_m(self) -> float:
+        return self.cross_section_m2 / self.surface_width_m
+
+    def mode_numbers(self, n_modes: int) -> list[int]:
+        return [2 * i + 1 for i in range(n_modes)]
+
+    def wavenumber(self, n: int) -> float:
+        return n * math.pi / self.length_m
+
+    def omega_rad_s(self, n: int) -> float:
+        k = self.wavenumber(n)
+        return math.sqrt(GRAVITY_M_S2 * k * math.tanh(k * self.equivalent_depth_m))
+
+    def first_mode_frequency_hz(self) -> float:
+        return self.omega_rad_s(1) / (2 * math.pi)
+
+
+class SloshModel:
+    """The modal state of the free surface, stepped with the bottle's axial acceleration.
+
+    The damping is treated implicitly, so even overdamped modes of very viscous fluids
+    are stable at the physics step.
+    """
+
+    def __init__(
+        self,
+        geometry: TankGeometry,
+        kinematic_viscosity_m2_s: float,
+        density_kg_m3: float,
+        *,
+        n_modes: int = 3,
+        damping: DampingLaw | None = None,
+    ) -> None:
+        self.geometry = geometry
+        self.nu_m2_s = kinematic_viscosity_m2_s
+        self.fluid_mass_kg = density_kg_m3 * geometry.volume_m3
+        self.damping = damping or DampingLaw()
+        h = geometry.equivalent_depth_m
+        length = geometry.length_m
+        self.modes = geometry.mode_numbers(n_modes)
+        self.k = [geometry.wavenumber(n) for n in self.modes]
+        self.omega = [geometry.omega_rad_s(n) for n in self.modes]
+        self.zeta = [
+            self.damping.zeta(kinematic_viscosity_m2_s, w, k, h)
+            for w, k in zip(self.omega, self.k, strict=True)
+        ]
+        self.gain = [
+            w * w / GRAVITY_M_S2 * 4.0 * length / (n * n * math.pi**2)
+            for w, n in zip(self.omega, self.modes, strict=True)
+        ]
+        self.cm_coefficient = [-2.0 * length / (h * n * n * math.pi**2) for n in self.modes]
+        self.a = [0.0] * len(self.modes)
+        self.a_dot = [0.0] * len(self.modes)
+        self.a_ddot = [0.0] * len(self.modes)
+
+    def step(self, accel_x_m_s2: float, dt_s: float) -> None:
+        """Advance by ``dt_s`` under the bottle's axial acceleration (semi-implicit)."""
+        for i in range(len(self.modes)):
+            w = self.omega[i]
+            z = self.zeta[i]
+            a = self.a[i]
+            v = self.a_dot[i]
+            force = self.gain[i] * accel_x_m_s2 - w * w * a
+            v_new = (v + dt_s * force) / (1.0 + 2.0 * z * w * dt_s)
+            self.a_ddot[i] = (v_new - v) / dt_s
+            self.a_dot[i] = v_new
+            self.a[i] = a + dt_s * v_new
+
+    def center_of_mass_shift_m(self) -> float:
+        """Axial shift of the fluid's centre of mass from rest (m)."""
+        return sum(c * a for c, a in zip(self.cm_coefficient, self.a, strict=True))
+
+    def reaction_force_x_n(self) -> float:
+        """Sloshing part of the fluid's axial force on the bottle: −m_f ẍ_cm."""
+        cm_accel = sum(c * a for c, a in zip(self.cm_coefficient, self.a_ddot, strict=True))
+        return -self.fluid_mass_kg * cm_accel
+
+    def elevation_m(self, x_local_m: np.ndarray) -> np.ndarray:
+        """Free-surface elevation η(x) above the rest level, x from the bottle centre."""
+        phase = x_local_m + 0.5 * self.geometry.length_m
+        eta = np.zeros_like(x_local_m, dtype=float)
+        for k, a in zip(self.k, self.a, strict=True):
+            eta += a * np.cos(k * phase)
+        return eta
+
+    def wall_elevation_m(self) -> float:
+        """η at the rear wall (x = −L/2): the mode-sum the tilt measurement sees."""
+        return float(sum(self.a))
+
+    def energy_j(self) -> float:
+        """Modal energy, ~½ρgW∫η² + kinetic: used to tell when the fluid has settled."""
+        w_surface = self.geometry.surface_width_m
+        rho_g = self.fluid_mass_kg / self.geometry.volume_m3 * GRAVITY_M_S2
+        half_length = 0.5 * self.geometry.length_m
+        total = 0.0
+        for w, a, v in zip(self.omega, self.a, self.a_dot, strict=True):
+            total += 0.5 * rho_g * w_surface * half_length * (a * a + (v / w) ** 2)
+        return total

@@ -1,0 +1,157 @@
+"""``visclab view`` and Rerun's own tools on our logs (real Rerun, no viewer window)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from visclab.logging import LogError
+from visclab.logging.rerun_view import rrd_row_counts, verify_rrd
+
+RERUN = str(Path(sys.executable).parent / "rerun")
+QUIET = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
+
+
+def test_view_save_holds_every_frame_and_the_joint_and_wrench_series(
+    episode, run_cli, tmp_path: Path
+) -> None:
+    out = tmp_path / "ep.rrd"
+    result = run_cli("view", episode.path, "--save", out, env=QUIET)
+    assert result.returncode == 0, result.stderr
+    assert "300 frames" in result.stdout
+    reader = RrdReader(out)
+    assert [r.recording_id for r in reader.recordings()] == ["ep-0001"]
+    assert len(reader.blueprints()) >= 1
+    counts = rrd_row_counts(out)
+    assert counts[("/camera/color", "EncodedImage:blob")] == 300
+    assert counts[("/robot/joint_states/position", "Scalars:scalars")] == 1000
+    assert counts[("/plots/wrench/force_n", "Scalars:scalars")] == 1000
+    assert counts[("/plots/gripper/width_m", "Scalars:scalars")] == 1000
+    assert counts[("/episode/events", "TextLog:text")] == 5
+    assert counts[("/episode/labels", "TextDocument:text")] == 1
+    assert counts[("/plots/phase", "Scalars:scalars")] == 2 * 5 - 1  # 5 phase markers, as steps
+    assert not list(tmp_path.glob("*.partial"))
+
+
+def _times_ns(path: Path, entity: str, timeline: str = "message_publish_time") -> np.ndarray:
+    values: list[int] = []
+    for chunk in RrdReader(path).stream().to_chunks():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == entity and timeline in batch.schema.names:
+            values.extend(batch.column(timeline).cast(pa.int64()).to_pylist())
+    return np.sort(np.asarray(values, dtype=np.int64))
+
+
+def test_sdk_series_share_the_native_timeline(episode, run_cli, tmp_path: Path) -> None:
+    """Wrench (ours) and joint states (Rerun's loader) line up sample for sample, and the
+    images sit at their capture times, so the time cursor shows one instant everywhere."""
+    out = tmp_path / "ep.rrd"
+    assert run_cli("view", episode.path, "--save", out, env=QUIET).returncode == 0
+    state_ns = np.asarray([s.time_ns for s in episode.states])
+    np.testing.assert_array_equal(_times_ns(out, "/plots/wrench/force_n"), state_ns)
+    np.testing.assert_array_equal(_times_ns(out, "/robot/joint_states/position"), state_ns)
+    frame_ns = np.asarray([f.capture_time_ns for f in episode.frames])
+    np.testing.assert_array_equal(_times_ns(out, "/camera/color"), frame_ns)
+    np.testing.assert_array_equal(_times_ns(out, "/plots/wrench/force_n", "timestamp"), state_ns)
+
+
+def test_view_save_refuses_to_overwrite(episode, run_cli, tmp_path: Path) -> None:
+    out = tmp_path / "ep.rrd"
+    out.write_bytes(b"keep me")
+    result = run_cli("view", episode.path, "--save", out, env=QUIET)
+    assert result.returncode == 1
+    assert "already exists" in result.stderr and "Traceback" not in result.stderr
+    assert out.read_bytes() == b"keep me"
+
+
+def test_session_folder_gives_one_recording_per_episode(synth, run_cli, tmp_path: Path) -> None:
+    episodes = tmp_path / "sessions" / "s1" / "episodes"
+    episodes.mkdir(parents=True)
+    for k in range(2):
+        synth.write_episode(
+            episodes / f"ep-{k}.mcap",
+            n_frames=20 + k,
+            n_states=70,
+            meta=synth.metadata(episode_id=f"s1/ep-{k}"),  # ids are <session>/<stem>
+        )
+    out = tmp_path / "rrd"
+    (episodes / "ep-9.mcap.partial").write_bytes(b"\x89MCAP0\r\n")  # a crashed one
+    result = run_cli("view", tmp_path / "sessions" / "s1", "--save", out, env=QUIET)
+    assert result.returncode == 0, result.stderr
+    assert "skipping" in result.stdout and "visclab recover" in result.stdout
+    assert sorted(p.name for p in out.iterdir()) == ["s1_ep-0.rrd", "s1_ep-1.rrd"]
+    for k in range(2):
+        path = out / f"s1_ep-{k}.rrd"
+        assert [r.recording_id for r in RrdReader(path).recordings()] == [f"s1/ep-{k}"]
+        assert rrd_row_counts(path)[("/camera/color", "EncodedImage:blob")] == 20 + k
+
+
+def test_rerun_mcap_convert_yields_one_image_row_per_frame(episode, tmp_path: Path) -> None:
+    """A client we did not write: Rerun's own CLI converter."""
+    out = tmp_path / "converted.rrd"
+    subprocess.run(
+        [RERUN, "mcap", "convert", str(episode.path), "-o", str(out)],
+        check=True,
+        capture_output=True,
+        env=QUIET,
+        timeout=60,
+    )
+    counts = rrd_row_counts(out)
+    assert counts[("/camera/color", "EncodedImage:blob")] == 300
+    assert counts[("/robot/joint_states/position", "Scalars:scalars")] == 1000
+    assert counts[("/robot/gripper/position", "Scalars:scalars")] == 1000
+    assert counts[("/robot/ee_pose", "InstancePoses3D:translations")] == 1000
+    assert counts[("/episode/events", "TextLog:text")] == 5
+
+
+def test_view_of_a_truncated_log_fails_and_writes_nothing(episode, run_cli, tmp_path: Path) -> None:
+    cut = tmp_path / "cut.mcap"
+    data = episode.path.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    out = tmp_path / "cut.rrd"
+    result = run_cli("view", cut, "--save", out, env=QUIET)
+    assert result.returncode == 1
+    assert "truncated" in result.stderr and "visclab recover" in result.stderr
+    assert not out.exists() and not list(tmp_path.glob("*.rrd*"))
+
+
+def test_view_without_display_suggests_save(episode, run_cli) -> None:
+    env = {k: v for k, v in QUIET.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    result = run_cli("view", episode.path, env=env)
+    assert result.returncode == 1
+    assert "--save" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_view_with_an_unusable_display_suggests_save(episode, run_cli) -> None:
+    """The viewer process is really started (bound to 127.0.0.1) and fails to open a window."""
+    result = run_cli("view", episode.path, env={**QUIET, "DISPLAY": ":97"})
+    assert result.returncode == 1
+    assert "could not start" in result.stderr and "--save" in result.stderr
+
+
+def test_verification_rejects_an_rrd_without_the_frames(tmp_path: Path) -> None:
+    path = tmp_path / "empty.rrd"
+    rec = rr.RecordingStream("visclab", recording_id="ep-x")
+    rec.save(path)
+    rec.log("/episode/labels", rr.TextDocument("only labels"), static=True)
+    rec.flush()
+    rec.disconnect()
+    with pytest.raises(LogError, match="0 of 300 camera frames"):
+        verify_rrd(path, "ep-x", frames=300, state_samples=1000)
+    with pytest.raises(LogError, match="expected exactly"):
+        verify_rrd(path, "ep-other", frames=0, state_samples=0)
+
+
+def test_view_of_a_log_without_frames_fails(synth, run_cli, tmp_path: Path) -> None:
+    path = synth.write_episode(tmp_path / "noframes.mcap", n_frames=0, n_states=30).path
+    result = run_cli("view", path, "--save", tmp_path / "x.rrd", env=QUIET)
+    assert result.returncode == 1 and "no camera frames" in result.stderr
+    assert not (tmp_path / "x.rrd").exists()

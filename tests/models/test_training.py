@@ -1,0 +1,106 @@
+"""Autoencoder and head training on tiny synthetic datasets (the real dataset store)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from visclab.models import ModelError, train_autoencoder, train_regressor
+from visclab.models.autoencoder_training import load_autoencoder
+from visclab.models.data import open_store
+from visclab.models.head_training import load_classifier, load_regressor
+from visclab.models.run import Run
+
+
+def _metrics(path: Path) -> list[dict[str, str]]:
+    with path.open() as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_reconstruction_loss_falls_in_a_few_epochs(class_dataset: Path, tmp_path: Path,
+                                                    tiny_arch, tiny_config) -> None:
+    run = train_autoencoder(class_dataset, tmp_path / "run",
+                            tiny_config(epochs=4, augment=False), arch=tiny_arch,
+                            show_progress=False)
+    rows = _metrics(run / "metrics-autoencoder.csv")
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3, 4]
+    train = [float(r["train_loss"]) for r in rows]
+    val = [float(r["val_loss"]) for r in rows]
+    assert train[-1] < 0.7 * train[0]
+    assert min(val) < 0.8 * val[0]
+    config = json.loads((run / "config.json").read_text())
+    assert config["input_shape"] == [12, 16, 32]
+    assert config["autoencoder"]["best_val_mse"] == pytest.approx(min(val), rel=1e-4)
+    assert config["dataset"]["config_hash"] == open_store(class_dataset).config_hash
+
+
+def test_resume_continues_where_training_stopped(class_dataset: Path, tmp_path: Path,
+                                                 tiny_arch, tiny_config) -> None:
+    out = tmp_path / "run"
+    train_autoencoder(class_dataset, out, tiny_config(epochs=2), arch=tiny_arch,
+                      show_progress=False)
+    with pytest.raises(ModelError, match="--resume"):
+        train_autoencoder(class_dataset, out, tiny_config(epochs=2), arch=tiny_arch,
+                          show_progress=False)
+    train_autoencoder(class_dataset, out, tiny_config(epochs=3), resume=True, show_progress=False)
+    rows = _metrics(out / "metrics-autoencoder.csv")
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3]
+    assert Run.open(out).config["autoencoder"]["epochs_done"] == 3
+
+
+def test_time_budget_stops_early_and_keeps_the_best(class_dataset: Path, tmp_path: Path,
+                                                    tiny_arch, tiny_config) -> None:
+    out = tmp_path / "run"
+    train_autoencoder(class_dataset, out, tiny_config(epochs=500, time_budget_s=3.0),
+                      arch=tiny_arch, show_progress=False)
+    record = Run.open(out).config["autoencoder"]
+    assert record["stopped_by"] == "time budget"
+    assert 1 <= record["epochs_done"] < 500
+    assert (out / "autoencoder.safetensors").is_file()
+
+
+def test_window_caps_limit_an_epoch(class_dataset: Path, tmp_path: Path, tiny_arch,
+                                    tiny_config) -> None:
+    out = tmp_path / "run"
+    train_autoencoder(class_dataset, out,
+                      tiny_config(epochs=1, window_stride=2, max_windows_per_epoch=20),
+                      arch=tiny_arch, show_progress=False)
+    assert int(_metrics(out / "metrics-autoencoder.csv")[0]["train_windows"]) == 20
+
+
+def test_classifier_separates_two_clearly_different_fluids(class_run: Path) -> None:
+    run = Run.open(class_run)
+    metrics = run.config["classifier"]["metrics"]
+    assert metrics["test"]["window_accuracy"] >= 0.9
+    assert metrics["test"]["video_accuracy"] == 1.0
+    assert metrics["test"]["videos"] == len(open_store(run.dataset_path).indices("test"))
+    assert load_classifier(run).classes == ["dish_soap", "water"]
+
+
+def test_all_three_regression_schemes_run_end_to_end(glycerol_run: Path) -> None:
+    run = Run.open(glycerol_run)
+    assert run.regressor_schemes() == ["frozen", "unfrozen", "unpretrained"]
+    autoencoder = load_autoencoder(run)
+    for scheme in ("frozen", "unfrozen", "unpretrained"):
+        record = run.config["regressors"][scheme]
+        assert record["epochs_done"] == 3 and np.isfinite(record["best_val_mae_cp"])
+        assert len(_metrics(glycerol_run / f"metrics-regressor-{scheme}.csv")) == 3
+        model, norm = load_regressor(run, scheme)
+        assert norm.space == "log_cp"
+        same = [torch.equal(a, b) for a, b in zip(
+            model.encoder.state_dict().values(), autoencoder.encoder.state_dict().values(),
+            strict=True)]
+        if scheme == "frozen":
+            assert all(same)  # weights and BatchNorm statistics untouched
+        else:
+            assert not all(same)
+
+
+def test_regressor_needs_a_known_scheme(glycerol_run: Path, tiny_config) -> None:
+    with pytest.raises(ModelError, match="unknown regression scheme"):
+        train_regressor(glycerol_run, "thawed", tiny_config(), show_progress=False)

@@ -1,0 +1,246 @@
+"""Datasets built from simulated-lab episode logs: trim, segment, crop, bad logs."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from visclab.collection import record_session
+from visclab.logging import EpisodeReader, EpisodeWriter
+from visclab.logging.schema import EVENT_PUSH_END, EVENT_PUSH_START, RobotStateSample
+from visclab.processing import (
+    DatasetStore,
+    ProcessingConfig,
+    ProcessingError,
+    WindowDataset,
+    build_dataset,
+    clip_from_log,
+)
+from visclab.processing.from_logs import clip_positions, open_log, segment_clip
+
+PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
+
+
+@pytest.fixture(scope="session")
+def smoke_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The smoke protocol (water, dish soap × 2 repetitions) at 320 × 240, fast."""
+    out = tmp_path_factory.mktemp("sessions")
+    result = record_session(
+        PROTOCOLS / "smoke.yaml", fast=True, yes=True, resolution=(320, 240), out=out
+    )
+    assert len(result.episodes) == 4
+    return result.session_dir
+
+
+@pytest.fixture(scope="session")
+def smoke_store(smoke_session: Path, tmp_path_factory: pytest.TempPathFactory) -> DatasetStore:
+    return build_dataset([smoke_session], tmp_path_factory.mktemp("ds") / "smoke")
+
+
+def _episodes(session: Path) -> list[Path]:
+    return sorted((session / "episodes").glob("*.mcap"))
+
+
+def test_build_from_session(smoke_store: DatasetStore, smoke_session: Path) -> None:
+    assert len(smoke_store.videos) == 4 and smoke_store.skipped == []
+    assert smoke_store.classes == ["dish_soap", "water"]
+    assert len(WindowDataset(smoke_store, "all")) == 4 * 138
+    for i, video in enumerate(smoke_store.videos):
+        reader = EpisodeReader(video.source)
+        assert video.id == reader.metadata.episode_id
+        assert video.fluid_class == reader.metadata.fluid_class
+        assert video.viscosity_cp == reader.metadata.viscosity_cp
+        assert smoke_store.windows(i).shape == (138, 12, 40, 100)
+        assert video.fluid_kept_fraction >= 0.99 and video.warnings == []
+        # Trimmed from the measured state: the clip starts after the hand stopped, at
+        # most a few state samples from the orchestrator's push_end event.
+        assert video.details["push_end_method"] == "robot_state"
+        push_end_event = reader.event_time_ns(EVENT_PUSH_END)
+        assert abs(video.details["push_end_ns"] - push_end_event) < 0.2e9
+        first_frame_time = reader.frame_times_ns()[video.source_frame_start]
+        assert 0 <= first_frame_time - video.details["push_end_ns"] < 1e9 / 30 + 1
+        frames = smoke_store.video_frames(i)
+        assert frames.reshape(150, -1).sum(axis=1).min() > 100
+    scales = {tuple(v.crop_box[2:]) for v in smoke_store.videos}
+    assert len(scales) == 1  # one scale for the whole dataset
+
+
+def test_rebuild_identical_bytes_and_clip_from_log(
+    smoke_store: DatasetStore, smoke_session: Path, tmp_path: Path
+) -> None:
+    again = build_dataset(_episodes(smoke_session)[::-1], tmp_path / "again", workers=2)
+    for name in ("frames.npy", "manifest.json"):
+        assert (again.path / name).read_bytes() == (smoke_store.path / name).read_bytes()
+    video = smoke_store.videos[1]
+    np.testing.assert_array_equal(
+        clip_from_log(video.source, smoke_store.config), smoke_store.video_frames(1)
+    )
+
+
+def _rewrite(
+    src: Path,
+    dst: Path,
+    *,
+    keep_state: Callable[[int], bool] = lambda t: True,
+    keep_frame: Callable[[int], bool] = lambda t: True,
+    drop_events: tuple[str, ...] = (),
+) -> Path:
+    """Copy a log through the real writer, leaving out some records."""
+    reader = EpisodeReader(src)
+    meta = dataclasses.replace(reader.metadata, episode_id=dst.stem)
+    state = reader.robot_state()
+    with EpisodeWriter(dst, meta) as writer:
+        for frame in reader.jpeg_frames():
+            if keep_frame(frame.capture_time_ns):
+                writer.write_frame(frame)
+        for i in range(len(state)):
+            t = int(state.time_ns[i])
+            if not keep_state(t):
+                continue
+            writer.write_state(
+                RobotStateSample(
+                    time_ns=t,
+                    joint_positions_rad=tuple(state.joint_positions_rad[i]),
+                    joint_velocities_rad_s=tuple(state.joint_velocities_rad_s[i]),
+                    joint_efforts_nm=tuple(state.joint_efforts_nm[i]),
+                    finger_positions_m=tuple(state.finger_positions_m[i]),
+                    ee_position_m=tuple(state.ee_position_m[i]),
+                    ee_orientation_xyzw=tuple(state.ee_orientation_xyzw[i]),
+                    ee_force_n=tuple(state.ee_force_n[i]),
+                    ee_torque_nm=tuple(state.ee_torque_nm[i]),
+                    gripper_width_m=float(state.gripper_width_m[i]),
+                    grasp_force_n=float(state.grasp_force_n[i]),
+                    grasped=bool(state.grasped[i]),
+                )
+            )
+        for event in reader.events():
+            if event.name not in drop_events:
+                writer.write_event(event)
+    return dst
+
+
+@pytest.fixture(scope="session")
+def bad_logs(smoke_session: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    good = _episodes(smoke_session)[0]
+    reader = EpisodeReader(good)
+    push_start = reader.event_time_ns(EVENT_PUSH_START)
+    push_end = reader.event_time_ns(EVENT_PUSH_END)
+    folder = tmp_path_factory.mktemp("bad")
+    logs = {"good": good}
+    logs["no_push"] = _rewrite(
+        good,
+        folder / "no_push.mcap",
+        keep_state=lambda t: t < push_start,
+        drop_events=(EVENT_PUSH_END,),
+    )
+    logs["event_only"] = _rewrite(
+        good, folder / "event_only.mcap", keep_state=lambda t: t < push_start
+    )
+    logs["short"] = _rewrite(
+        good, folder / "short.mcap", keep_frame=lambda t: t < push_end + int(2e9)
+    )
+    logs["no_frames"] = _rewrite(good, folder / "no_frames.mcap", keep_frame=lambda t: False)
+    data = good.read_bytes()
+    (folder / "truncated.mcap").write_bytes(data[: len(data) * 2 // 3])
+    logs["truncated"] = folder / "truncated.mcap"
+    (folder / "garbage.mcap").write_bytes(b"this is not an MCAP file\n" * 10)
+    logs["garbage"] = folder / "garbage.mcap"
+    return logs
+
+
+def test_bad_logs_are_skipped_with_their_reasons(bad_logs: dict[str, Path], tmp_path: Path):
+    store = build_dataset(list(bad_logs.values()), tmp_path / "ds")
+    built = {Path(v.source).stem: v for v in store.videos}
+    assert sorted(built) == sorted(["event_only", bad_logs["good"].stem])
+    assert built["event_only"].details["push_end_method"] == "event"
+    assert any("push_end event" in w for w in built["event_only"].warnings)
+    reasons = {Path(s.source).stem: s.reason for s in store.skipped}
+    assert set(reasons) == {"no_push", "short", "no_frames", "truncated", "garbage"}
+    assert "no push found" in reasons["no_push"]
+    assert "frames after the push end" in reasons["short"] and "need 150" in reasons["short"]
+    assert "no camera frames" in reasons["no_frames"]
+    assert "visclab recover" in reasons["truncated"]
+    assert "garbage.mcap" in reasons["garbage"]
+    for stem, reason in reasons.items():
+        assert stem in reason  # every message names its file
+
+
+def test_strict_stops_at_the_first_bad_log(bad_logs: dict[str, Path], tmp_path: Path) -> None:
+    with pytest.raises(ProcessingError, match=r"truncated\.mcap.*visclab recover.*--strict"):
+        build_dataset([bad_logs["good"], bad_logs["truncated"]], tmp_path / "ds", strict=True)
+    assert list(tmp_path.iterdir()) == []  # nothing half-written
+    with pytest.raises(ProcessingError, match="none of the 1 inputs"):
+        build_dataset([bad_logs["no_push"]], tmp_path / "ds")
+    with pytest.raises(ProcessingError, match="no episode logs"):
+        build_dataset([tmp_path], tmp_path / "ds")
+
+
+def test_existing_dataset_is_kept_without_force(smoke_store: DatasetStore, tmp_path: Path):
+    target = tmp_path / "copy"
+    shutil.copytree(smoke_store.path, target)
+    before = (target / "manifest.json").read_bytes()
+    with pytest.raises(ProcessingError, match="already exists"):
+        build_dataset([smoke_store.videos[0].source], target)
+    assert (target / "manifest.json").read_bytes() == before
+
+
+@pytest.fixture(scope="session")
+def sim_truth_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[int, np.ndarray]]:
+    """One water episode at 640 × 480, with the sim's true mask of every rendered frame.
+
+    The truth is taken where the simulated camera renders (``SimRig._capture``), keyed by
+    capture time, which the log stores with each frame.
+    """
+    from visclab.collection.sim_backend import SimRig
+
+    truths: dict[int, np.ndarray] = {}
+    original = SimRig._capture
+
+    def capture_with_truth(self: SimRig) -> None:
+        original(self)
+        truths[self.latest.capture_time_ns] = np.packbits(self.lab.true_fluid_mask())
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(SimRig, "_capture", capture_with_truth)
+        result = record_session(
+            PROTOCOLS / "smoke.yaml",
+            only=["water"],
+            repetitions=1,
+            fast=True,
+            yes=True,
+            resolution=(640, 480),
+            out=tmp_path_factory.mktemp("truth"),
+        )
+    return result.episodes[0], truths
+
+
+def test_color_segmenter_iou_on_a_sim_log(sim_truth_log) -> None:
+    path, truths = sim_truth_log
+    config = ProcessingConfig()
+    reader = open_log(path)
+    first, _ = clip_positions(reader, config)
+    masks, reduce = segment_clip(reader, first, config)
+    assert reduce == 1  # 640 px wide: decoding smaller would go under 400 px
+    times = reader.frame_times_ns()[first : first + config.frames]
+    ious = []
+    for mask, time_ns in zip(masks, times, strict=True):
+        truth = np.unpackbits(truths[int(time_ns)], count=mask.size).reshape(mask.shape)
+        union = (mask | truth).sum()
+        ious.append((mask & truth).sum() / union)
+    assert np.mean(ious) >= 0.95, (np.mean(ious), min(ious))
+
+
+def test_two_copies_of_one_episode_are_built_once(smoke_session: Path, tmp_path: Path) -> None:
+    good = _episodes(smoke_session)[0]
+    copy = tmp_path / "copies" / "recovered.mcap"
+    copy.parent.mkdir()
+    shutil.copy(good, copy)
+    store = build_dataset([good, copy], tmp_path / "ds")
+    assert len(store.videos) == 1
+    [skipped] = store.skipped
+    assert "same video id" in skipped.reason and skipped.source in (str(good), str(copy))

@@ -32,8 +32,41 @@ from visclab.collection.robot import Robot, RobotError
 CameraFactory = Callable[[Clock, Protocol, tuple[int, int]], Camera]
 """A custom camera: built from the episode clock, the protocol and the resolution."""
 
-ROBOT_BACKENDS = ("sim", "frankapy")
-CAMERA_BACKENDS = ("sim", "opencv:<index|file|url>")
+RobotFactory = Callable[[Clock, Protocol], Robot]
+CameraSourceFactory = Callable[[str, Clock, Protocol, tuple[int, int]], Camera]
+
+
+def _frankapy_robot(clock: Clock, protocol: Protocol) -> Robot:
+    from visclab.collection.frankapy_backend import FrankapyRobot
+
+    return FrankapyRobot(clock, workspace_m=protocol.motion.workspace.bounds())
+
+
+def _opencv_camera(source: str, clock: Clock, protocol: Protocol,
+                   resolution: tuple[int, int]) -> Camera:
+    from visclab.collection.opencv_camera import OpenCVCamera
+
+    c = protocol.camera
+    return OpenCVCamera(
+        source,
+        clock,
+        fps=c.fps,
+        width_px=resolution[0],
+        height_px=resolution[1],
+        exposure=c.exposure,
+        exposure_value=c.exposure_value,
+        intrinsics=_intrinsics(protocol, resolution),
+    )
+
+
+HARDWARE_ROBOTS: dict[str, RobotFactory] = {"frankapy": _frankapy_robot}
+"""Real robots by ``--robot`` name (``sim`` is built in). A franky / pylibfranka backend
+registers here; factories import their drivers lazily."""
+
+CAMERAS: dict[str, CameraSourceFactory] = {"opencv": _opencv_camera}
+"""Real cameras by the kind in ``--camera KIND:SOURCE`` (``sim`` is built in)."""
+
+ROBOT_BACKENDS = ("sim", *HARDWARE_ROBOTS)
 MOVE_TO_START_SPEED_M_S = 0.1
 HOME_TIMEOUT_S = 30.0
 
@@ -52,10 +85,9 @@ class EpisodeRig:
 def _parse_camera(spec: str) -> tuple[str, str | None]:
     if spec == "sim":
         return "sim", None
-    if spec.startswith("opencv:") and len(spec) > len("opencv:"):
-        return "opencv", spec[len("opencv:"):]
-    if spec == "opencv":
-        return "opencv", "0"
+    kind, _, source = spec.partition(":")
+    if kind in CAMERAS:
+        return kind, source or "0"
     raise CollectionError(
         f"unknown camera {spec!r}: use --camera sim, opencv:0 (device index), "
         "opencv:/path/to/video.mp4 or opencv:rtsp://host/stream"
@@ -74,23 +106,6 @@ def _intrinsics(protocol: Protocol, resolution: tuple[int, int]) -> np.ndarray |
             [0.0, given.fy * scale_y, given.cy * scale_y],
             [0.0, 0.0, 1.0],
         ]
-    )
-
-
-def _opencv_camera(source: str, clock: Clock, protocol: Protocol,
-                   resolution: tuple[int, int]) -> Camera:
-    from visclab.collection.opencv_camera import OpenCVCamera
-
-    c = protocol.camera
-    return OpenCVCamera(
-        source,
-        clock,
-        fps=c.fps,
-        width_px=resolution[0],
-        height_px=resolution[1],
-        exposure=c.exposure,
-        exposure_value=c.exposure_value,
-        intrinsics=_intrinsics(protocol, resolution),
     )
 
 
@@ -122,9 +137,10 @@ class Station:
         resolution: tuple[int, int] | None = None,
         fast: bool = False,
     ) -> None:
-        if robot not in ROBOT_BACKENDS:
+        if robot != "sim" and robot not in HARDWARE_ROBOTS:
             raise CollectionError(
-                f"unknown robot {robot!r}: use --robot sim (simulated lab) or --robot frankapy"
+                f"unknown robot {robot!r}: use --robot sim (simulated lab) or one of "
+                f"{', '.join(HARDWARE_ROBOTS)}"
             )
         self.protocol = protocol
         self.robot_name = robot
@@ -195,15 +211,14 @@ class Station:
     # -- factories --------------------------------------------------------------------------
 
     def _make_hardware_robot(self, clock: Clock) -> Robot:
-        from visclab.collection.frankapy_backend import FrankapyRobot
-
-        return FrankapyRobot(clock, workspace_m=self.protocol.motion.workspace.bounds())
+        return HARDWARE_ROBOTS[self.robot_name](clock, self.protocol)
 
     def _make_camera(self, clock: Clock) -> Camera:
         if self._camera_factory is not None:
             return self._camera_factory(clock, self.protocol, self.resolution)
         assert self._camera_source is not None
-        return _opencv_camera(self._camera_source, clock, self.protocol, self.resolution)
+        factory = CAMERAS[self.camera_kind]
+        return factory(self._camera_source, clock, self.protocol, self.resolution)
 
     def _sim_config(self, planned: PlannedEpisode, label: SampleLabel) -> Any:
         from visclab.sim.config import SimConfig

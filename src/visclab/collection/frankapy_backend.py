@@ -40,6 +40,7 @@ GRIPPER_SETTLE_WINDOW_S = 0.2
 GRIPPER_SETTLE_TOLERANCE_M = 0.0005
 GRIPPER_MIN_TIME_S = 0.3
 GRIPPER_TIMEOUT_S = 3.0
+SKILL_POLL_INTERVAL_S = 0.04
 
 
 class FrankapyRobot(Robot):
@@ -73,6 +74,7 @@ class FrankapyRobot(Robot):
         self._arm: Any = None
         self._rigid_transform: Any = None
         self._arm_busy = False
+        self._last_skill_poll_s = 0.0
         self._gripper_started_s: float | None = None
         self._widths: deque[tuple[float, float]] = deque(maxlen=64)
         self._commanded_force_n = 0.0
@@ -199,6 +201,10 @@ class FrankapyRobot(Robot):
     def is_motion_done(self) -> bool:
         arm = self._require()
         if self._arm_busy:
+            now_s = time.monotonic()
+            if now_s - self._last_skill_poll_s < SKILL_POLL_INTERVAL_S:
+                return False  # each poll is a ROS service call: at most ~25 Hz
+            self._last_skill_poll_s = now_s
             done = self._call("skill", arm.is_skill_done, ignore_errors=False)
             if not done:
                 return False

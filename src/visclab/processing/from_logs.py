@@ -7,13 +7,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from visclab.logging.schema import EVENT_SETTLE_END
 from visclab.processing.config import ProcessingConfig
 from visclab.processing.crop import crop_and_resize, resolve_scale
 from visclab.processing.errors import ProcessingError
 from visclab.processing.runner import ProcessedVideo, file_sha256
 from visclab.processing.segmenters import make_segmenter
 from visclab.processing.store import VideoEntry
-from visclab.processing.trim import PushEnd, find_push_end
+from visclab.processing.trim import PushEnd, find_push_end, motion_resumes_ns
 
 if TYPE_CHECKING:
     from visclab.logging import EpisodeReader
@@ -54,19 +55,36 @@ def open_log(path: Path) -> EpisodeReader:
 def clip_positions(reader: EpisodeReader, config: ProcessingConfig) -> tuple[int, PushEnd]:
     """Logged position of the clip's first frame, and the push end it follows.
 
+    The clip must fit between the push end and the next motion (the measured speed rising
+    again, or the ``settle_end`` event, whichever comes first).
+
     Raises:
-        ProcessingError: no push found, or fewer than ``config.frames`` frames after it.
+        ProcessingError: no push found, or fewer than ``config.frames`` still frames.
     """
     events: dict[str, int] = {}
     for event in reader.events():
         events.setdefault(event.name, event.time_ns)
-    push = find_push_end(reader.robot_state(), events, config, str(reader.path))
+    state = reader.robot_state()
+    push = find_push_end(state, events, config, str(reader.path))
+    limits = [
+        t
+        for t in (motion_resumes_ns(state, push.time_ns, config), events.get(EVENT_SETTLE_END))
+        if t is not None and t > push.time_ns
+    ]
     times = reader.frame_times_ns()
     first = int(np.searchsorted(times, push.time_ns)) + config.offset_frames
-    if first + config.frames > times.size:
+    end = int(np.searchsorted(times, min(limits), side="right")) if limits else times.size
+    available = max(end - first, 0)
+    if available < config.frames:
+        until = (
+            f"before the robot moves again ({(min(limits) - push.time_ns) * 1e-9:.2f} s after "
+            "the push end)"
+            if limits and end < times.size
+            else "in the log"
+        )
         raise ProcessingError(
-            f"{reader.path}: only {max(times.size - first, 0)} frames after the push end "
-            f"(+ offset {config.offset_frames}), need {config.frames}; record a longer settle"
+            f"{reader.path}: only {available} frames after the push end (+ offset "
+            f"{config.offset_frames}) {until}, need {config.frames}; record a longer settle"
         )
     return first, push
 
@@ -93,6 +111,8 @@ def _process(path: Path, config: ProcessingConfig) -> tuple[np.ndarray, Processi
     config = resolve_scale(config, masks, str(path))
     crop = crop_and_resize(masks, config, str(path))
     indices = reader.frame_indices()[first : first + config.frames]
+    times = reader.frame_times_ns()
+    start_ns = int(times[first - config.offset_frames])
     facts = {
         "metadata": reader.metadata,
         "push_end_ns": push.time_ns,
@@ -100,6 +120,7 @@ def _process(path: Path, config: ProcessingConfig) -> tuple[np.ndarray, Processi
         "first_position": first,
         "first_frame_index": int(indices[0]),
         "dropped_in_clip": int(indices[-1] - indices[0] + 1 - indices.size),
+        "start_delay_s": round((start_ns - push.time_ns) * 1e-9, 6),
         "reduce": reduce,
         "source_size": (int(masks.shape[2]), int(masks.shape[1])),
         "crop_box": crop.box,
@@ -127,6 +148,11 @@ def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
             f"crop keeps {facts['kept_fraction']:.1%} of the fluid pixels "
             f"(< {config.min_kept_fraction:.0%})"
         )
+    if facts["start_delay_s"] > 2.5 / 30:
+        warnings.append(
+            f"the first frame after the push end comes {facts['start_delay_s']:.3f} s after it "
+            "(frames missing there)"
+        )
     if facts["dropped_in_clip"]:
         warnings.append(f"{facts['dropped_in_clip']} camera frames were dropped inside the clip")
     if facts["push_end_method"] == "event":
@@ -144,6 +170,7 @@ def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
         "push_end_method": facts["push_end_method"],
         "first_frame_index": facts["first_frame_index"],
         "dropped_frames_in_clip": facts["dropped_in_clip"],
+        "clip_start_delay_s": facts["start_delay_s"],
         "decode_reduce": facts["reduce"],
     }
     entry = VideoEntry(

@@ -55,6 +55,18 @@ def push_end_from_state(
     return None
 
 
+def motion_resumes_ns(
+    state: RobotStateArrays, after_ns: int, config: ProcessingConfig
+) -> int | None:
+    """First time after ``after_ns`` the measured ee speed exceeds the threshold again."""
+    if len(state) < 3:
+        return None
+    times = state.time_ns
+    fast = state.ee_speed_m_s() > config.push_speed_threshold_m_s
+    later = np.flatnonzero(fast & (times > after_ns))
+    return int(times[later[0]]) if later.size else None
+
+
 def find_push_end(
     state: RobotStateArrays, events: dict[str, int], config: ProcessingConfig, source: str
 ) -> PushEnd:

@@ -1,11 +1,15 @@
 """Write throughput of EpisodeWriter vs a bare ``mcap`` writer loop, same run, same frames.
 
 A handful of 1920 × 1440 JPEGs are encoded once (encoding is the camera thread's job, not
-the writer's); then N frames are written (a) through a bare ``mcap.writer.Writer`` loop adding
-the JPEG bytes as messages (uncompressed chunks, 1 MiB default chunk size, fsync at the
-end), (b) through ``EpisodeWriter`` (protobuf CompressedImage, time-based chunking, fsync +
-rename at close), and (c) the same with 100 Hz robot state interleaved as in a recording.
-MB/s counts JPEG bytes only. Target: (b) ≥ 0.9 × (a).
+the writer's); then N frames are written through
+
+* a bare ``mcap.writer.Writer`` loop (uncompressed chunks, 1 MiB default chunk size, fsync
+  at the end) with the raw JPEG bytes as payload, and with each frame wrapped in a
+  ``foxglove.CompressedImage`` by the protobuf library (the same on-disk messages as ours);
+* ``EpisodeWriter`` (CompressedImage, time-based chunking, fsync + rename at close), with
+  frames only and with 100 Hz robot state interleaved as in a recording.
+
+MB/s counts JPEG bytes only. Target: EpisodeWriter ≥ 0.9 × the bare writer.
 
     .venv/bin/python benchmarks/bench_log_write.py [--frames 300] [--repeat 3] [--dir /tmp]
 """
@@ -20,6 +24,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.writer import CompressionType, Writer
 
 from visclab.logging.schema import CameraFrame, EpisodeMetadata, RobotStateSample
@@ -84,18 +89,34 @@ def bench_episode_writer(
     return time.perf_counter() - start
 
 
-def bench_bare_writer(path: Path, jpegs: list[bytes], frames: int) -> float:
+def bench_bare_writer(
+    path: Path, jpegs: list[bytes], frames: int, as_compressed_image: bool = False
+) -> float:
+    """The baseline: a plain loop over ``mcap.writer.Writer.add_message``.
+
+    With ``as_compressed_image`` each frame is wrapped in a ``foxglove.CompressedImage``
+    through the protobuf library (the message the design card puts on disk, as
+    ``mcap-protobuf-support`` would write it); otherwise the raw JPEG bytes are the payload
+    (not a valid episode log, but the floor of what any MCAP writer costs).
+    """
     t0 = 1_765_000_000_000_000_000
     frame_ns = int(1e9 / FPS)
     start = time.perf_counter()
     with open(path, "wb") as f:
         writer = Writer(f, compression=CompressionType.NONE)
         writer.start()
-        schema = writer.register_schema("jpeg", "", b"")
-        channel = writer.register_channel("/camera/color", "jpeg", schema)
+        schema = writer.register_schema("foxglove.CompressedImage", "protobuf", b"")
+        channel = writer.register_channel("/camera/color", "protobuf", schema)
         for k in range(frames):
             t = t0 + k * frame_ns
-            writer.add_message(channel, log_time=t, data=jpegs[k % len(jpegs)], publish_time=t)
+            jpeg = jpegs[k % len(jpegs)]
+            if as_compressed_image:
+                message = CompressedImage(frame_id="camera", data=jpeg, format="jpeg")
+                message.timestamp.FromNanoseconds(t)
+                data = message.SerializeToString()
+            else:
+                data = jpeg
+            writer.add_message(channel, log_time=t, data=data, publish_time=t, sequence=k)
         writer.finish()
         f.flush()
         os.fsync(f.fileno())  # the same durability EpisodeWriter gives at close
@@ -123,27 +144,32 @@ def main() -> None:
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         folder = Path(tmp)
         runs = {
-            "bare": bench_bare_writer,
+            "bare raw": bench_bare_writer,
+            "bare protobuf": lambda p, j, n: bench_bare_writer(p, j, n, as_compressed_image=True),
             "episode": bench_episode_writer,
             "episode+state": lambda p, j, n: bench_episode_writer(p, j, n, with_state=True),
         }
         best = dict.fromkeys(runs, float("inf"))
         for r in range(args.repeat):
             for name, bench in runs.items():
-                path = folder / f"{name}-{r}.mcap"
+                path = folder / f"{name.replace(' ', '-')}-{r}.mcap"
                 best[name] = min(best[name], bench(path, jpegs, args.frames))
                 os.unlink(path)
     mb_s = {name: payload_mb / seconds for name, seconds in best.items()}
-    fps = {name: args.frames / seconds for name, seconds in best.items()}
-    print(f"bare mcap writer       : {mb_s['bare']:7.0f} MB/s  ({fps['bare']:.0f} frames/s)")
-    print(f"EpisodeWriter          : {mb_s['episode']:7.0f} MB/s  ({fps['episode']:.0f} frames/s)")
-    print(
-        f"EpisodeWriter + 100 Hz state: {mb_s['episode+state']:7.0f} MB/s  "
-        f"({fps['episode+state']:.0f} frames/s)"
-    )
-    print(f"ratio (frames only)    : {mb_s['episode'] / mb_s['bare']:7.2f}x  (target >= 0.90x)")
-    print(f"ratio (with state)     : {mb_s['episode+state'] / mb_s['bare']:7.2f}x")
-    print(f"real-time need         : {payload_mb / args.frames * FPS:7.1f} MB/s at {FPS:g} fps")
+    labels = {
+        "bare raw": "bare mcap loop, raw JPEG payload",
+        "bare protobuf": "bare mcap loop, CompressedImage (protobuf lib)",
+        "episode": "EpisodeWriter, frames only",
+        "episode+state": "EpisodeWriter, frames + 100 Hz robot state",
+    }
+    for name, label in labels.items():
+        print(f"{label:47s}: {mb_s[name]:6.0f} MB/s  ({args.frames / best[name]:5.0f} frames/s)")
+    for base in ("bare protobuf", "bare raw"):
+        print(
+            f"ratio EpisodeWriter / {base:13s}: {mb_s['episode'] / mb_s[base]:5.2f}x "
+            f"(with state {mb_s['episode+state'] / mb_s[base]:4.2f}x; target >= 0.90x)"
+        )
+    print(f"real-time need at {FPS:g} fps: {payload_mb / args.frames * FPS:.1f} MB/s")
 
 
 if __name__ == "__main__":

@@ -95,3 +95,50 @@ def test_virtual_time_sink_waits_instead_of_dropping(tmp_path: Path) -> None:
     sink = EpisodeSink(_writer(tmp_path / "e.mcap"), max_pending_frames=2, drop_when_full=False)
     assert all(sink.frame(CapturedFrame(image, 1_000_000_000 + i, i)) for i in range(8))
     assert EpisodeReader(sink.close()).frame_count == 8
+
+
+class _BrokenCamera:
+    """A custom camera (factory-built) that hits a bug after 40 frames."""
+
+    name = "broken"
+    dropped_frames = 0
+    fps = 30.0
+
+    def __init__(self, clock, protocol, resolution) -> None:
+        self.clock, self.resolution, self.index = clock, resolution, 0
+
+    def connect(self) -> None:
+        pass
+
+    def disconnect(self) -> None:
+        pass
+
+    def intrinsics(self) -> None:
+        return None
+
+    def latest(self) -> None:
+        return None
+
+    def drain(self) -> list[CapturedFrame]:
+        if self.index >= 40:
+            raise RuntimeError("driver bug")
+        width, height = self.resolution
+        frame = CapturedFrame(np.zeros((height, width, 3), np.uint8), self.clock.now_ns(),
+                              self.index)
+        self.index += 1
+        return [frame]
+
+
+def test_an_unexpected_error_keeps_its_traceback_but_the_log_is_closed(
+    tmp_path: Path, make_protocol
+) -> None:
+    with pytest.raises(RuntimeError, match="driver bug"):
+        record_session(
+            make_protocol(repetitions=1), camera=_BrokenCamera, out=tmp_path, fast=False,
+            yes=True, resolution=(160, 120), console=Console(file=io.StringIO()),
+            session_id="bug",
+        )
+    entry = json.loads((tmp_path / "bug" / "session.json").read_text())["episodes"][0]
+    assert entry["status"] == "failed" and "internal error RuntimeError" in entry["reason"]
+    reader = EpisodeReader(tmp_path / "bug" / "episodes" / "water_000.mcap")
+    assert reader.frame_count == 40 and reader.events()[-1].name == "fault"

@@ -91,9 +91,12 @@ def test_only_and_repetitions_and_resume_skip_recorded(tmp_path: Path) -> None:
     with pytest.raises(CollectionError, match="already exists"):
         record_session(SMOKE, out=tmp_path, fast=True, yes=True, console=_console(),
                        session_id="pilot")
-    with pytest.raises(CollectionError, match="--repetitions cannot change"):
+    with pytest.raises(CollectionError, match="--repetitions 3 does not match the plan"):
         record_session(SMOKE, out=tmp_path, fast=True, console=_console(), resume="pilot",
                        repetitions=3)
+    same = record_session(SMOKE, out=tmp_path, fast=True, console=_console(), resume="pilot",
+                          repetitions=1, only=["dish_soap"])  # the plan it has: accepted
+    assert same.statuses == {"dish_soap_000": "recorded"}
     with pytest.raises(CollectionError, match="records at 160x120"):
         record_session(SMOKE, out=tmp_path, fast=True, console=_console(), resume="pilot",
                        resolution=(320, 240))

@@ -150,3 +150,46 @@ def test_recover_of_a_file_cut_inside_its_first_chunk_has_nothing_to_recover(
 def test_missing_file(tmp_path: Path, run_cli) -> None:
     result = run_cli("info", tmp_path / "nope.mcap")
     assert result.returncode != 0 and "Traceback" not in result.stderr
+
+
+def test_a_damaged_chunk_is_detected_and_recover_keeps_the_others(
+    tmp_path: Path, synth, episode
+) -> None:
+    from mcap.reader import make_reader
+
+    from visclab.logging import CorruptLogError
+
+    data = bytearray(episode.path.read_bytes())
+    with open(episode.path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    middle = chunks[len(chunks) // 2]
+    data[middle.chunk_start_offset + middle.chunk_length - 200] ^= 0xFF  # one flipped byte
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+
+    with pytest.raises(CorruptLogError, match="visclab recover"):
+        list(EpisodeReader(damaged).jpeg_frames())
+    report = recover(damaged, tmp_path / "fixed.mcap")
+    assert report.damaged_chunk_spans_ns == [(middle.message_start_time, middle.message_end_time)]
+    fixed = EpisodeReader(tmp_path / "fixed.mcap")
+    kept = fixed.frame_indices()
+    assert 0 < kept.size < 300 and kept[-1] == 299  # chunks after the damage are kept
+    start, end = middle.message_start_time, middle.message_end_time
+    assert fixed.events() == [e for e in episode.events if not start <= e.time_ns <= end]
+    assert not any(start <= t <= end for t in fixed.frame_times_ns())
+    assert inspect_log(tmp_path / "fixed.mcap").recovered
+
+
+@pytest.mark.parametrize("case", ["garbage", "wrong_version"])
+def test_view_save_of_a_bad_file_fails_and_writes_nothing(
+    case: str, tmp_path: Path, synth, episode, run_cli
+) -> None:
+    make, _, message = CASES[case]
+    path = make(tmp_path, synth, episode)
+    out = tmp_path / "out.rrd"
+    result = run_cli("view", path, "--save", out)
+    assert result.returncode == 1 and message in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not list(tmp_path.glob("out*"))

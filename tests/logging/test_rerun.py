@@ -37,6 +37,7 @@ def test_view_save_holds_every_frame_and_the_joint_and_wrench_series(
     assert counts[("/plots/gripper/width_m", "Scalars:scalars")] == 1000
     assert counts[("/episode/events", "TextLog:text")] == 5
     assert counts[("/episode/labels", "TextDocument:text")] == 1
+    assert counts[("/plots/sim/surface_height_m", "Scalars:scalars")] == 300
     assert counts[("/plots/phase", "Scalars:scalars")] == 2 * 5 - 1  # 5 phase markers, as steps
     assert not list(tmp_path.glob("*.partial"))
 

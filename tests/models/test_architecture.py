@@ -33,20 +33,24 @@ def test_paper_shapes_through_the_network() -> None:
 
 @pytest.mark.parametrize("shape", [(16, 32, 64), (12, 30, 80), (13, 41, 99)])
 def test_non_default_input_shapes_reconstruct_to_the_same_shape(shape) -> None:
-    arch = ArchitectureConfig(input_shape=shape, channels=(4, 8, 8), fc_hidden=(32,),
-                              latent_dim=8)
+    arch = ArchitectureConfig(input_shape=shape, channels=(4, 8, 8), fc_hidden=(32,), latent_dim=8)
     model = Autoencoder(arch).eval()
     x = torch.rand(1, 1, *shape)
     with torch.no_grad():
         assert model(x).shape == x.shape
         assert model.encode(x).shape == (1, 8)
-    conv, pooled = stage_shapes(arch)[-1]
+    _conv, pooled = stage_shapes(arch)[-1]
     assert arch.feature_shape == (8, *pooled)
 
 
 def test_encoder_alone_and_regressor_output_one_value_per_window() -> None:
-    arch = ArchitectureConfig(input_shape=(12, 16, 32), channels=(4, 8, 8), fc_hidden=(32,),
-                              latent_dim=8, head_hidden=(16,))
+    arch = ArchitectureConfig(
+        input_shape=(12, 16, 32),
+        channels=(4, 8, 8),
+        fc_hidden=(32,),
+        latent_dim=8,
+        head_hidden=(16,),
+    )
     encoder = Encoder(arch).eval()
     regressor = ViscosityRegressor(arch).eval()
     x = torch.rand(5, 1, 12, 16, 32)

@@ -22,11 +22,16 @@ def _metrics(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
-def test_reconstruction_loss_falls_in_a_few_epochs(class_dataset: Path, tmp_path: Path,
-                                                    tiny_arch, tiny_config) -> None:
-    run = train_autoencoder(class_dataset, tmp_path / "run",
-                            tiny_config(epochs=4, augment=False), arch=tiny_arch,
-                            show_progress=False)
+def test_reconstruction_loss_falls_in_a_few_epochs(
+    class_dataset: Path, tmp_path: Path, tiny_arch, tiny_config
+) -> None:
+    run = train_autoencoder(
+        class_dataset,
+        tmp_path / "run",
+        tiny_config(epochs=4, augment=False),
+        arch=tiny_arch,
+        show_progress=False,
+    )
     rows = _metrics(run / "metrics-autoencoder.csv")
     assert [int(r["epoch"]) for r in rows] == [1, 2, 3, 4]
     train = [float(r["train_loss"]) for r in rows]
@@ -39,37 +44,51 @@ def test_reconstruction_loss_falls_in_a_few_epochs(class_dataset: Path, tmp_path
     assert config["dataset"]["config_hash"] == open_store(class_dataset).config_hash
 
 
-def test_resume_continues_where_training_stopped(class_dataset: Path, tmp_path: Path,
-                                                 tiny_arch, tiny_config) -> None:
+def test_resume_continues_where_training_stopped(
+    class_dataset: Path, tmp_path: Path, tiny_arch, tiny_config
+) -> None:
     out = tmp_path / "run"
-    train_autoencoder(class_dataset, out, tiny_config(epochs=2), arch=tiny_arch,
-                      show_progress=False)
+    train_autoencoder(
+        class_dataset, out, tiny_config(epochs=2), arch=tiny_arch, show_progress=False
+    )
     with pytest.raises(ModelError, match="--resume"):
-        train_autoencoder(class_dataset, out, tiny_config(epochs=2), arch=tiny_arch,
-                          show_progress=False)
+        train_autoencoder(
+            class_dataset, out, tiny_config(epochs=2), arch=tiny_arch, show_progress=False
+        )
     train_autoencoder(class_dataset, out, tiny_config(epochs=3), resume=True, show_progress=False)
     rows = _metrics(out / "metrics-autoencoder.csv")
     assert [int(r["epoch"]) for r in rows] == [1, 2, 3]
     assert Run.open(out).config["autoencoder"]["epochs_done"] == 3
 
 
-def test_time_budget_stops_early_and_keeps_the_best(class_dataset: Path, tmp_path: Path,
-                                                    tiny_arch, tiny_config) -> None:
+def test_time_budget_stops_early_and_keeps_the_best(
+    class_dataset: Path, tmp_path: Path, tiny_arch, tiny_config
+) -> None:
     out = tmp_path / "run"
-    train_autoencoder(class_dataset, out, tiny_config(epochs=500, time_budget_s=3.0),
-                      arch=tiny_arch, show_progress=False)
+    train_autoencoder(
+        class_dataset,
+        out,
+        tiny_config(epochs=500, time_budget_s=3.0),
+        arch=tiny_arch,
+        show_progress=False,
+    )
     record = Run.open(out).config["autoencoder"]
     assert record["stopped_by"] == "time budget"
     assert 1 <= record["epochs_done"] < 500
     assert (out / "autoencoder.safetensors").is_file()
 
 
-def test_window_caps_limit_an_epoch(class_dataset: Path, tmp_path: Path, tiny_arch,
-                                    tiny_config) -> None:
+def test_window_caps_limit_an_epoch(
+    class_dataset: Path, tmp_path: Path, tiny_arch, tiny_config
+) -> None:
     out = tmp_path / "run"
-    train_autoencoder(class_dataset, out,
-                      tiny_config(epochs=1, window_stride=2, max_windows_per_epoch=20),
-                      arch=tiny_arch, show_progress=False)
+    train_autoencoder(
+        class_dataset,
+        out,
+        tiny_config(epochs=1, window_stride=2, max_windows_per_epoch=20),
+        arch=tiny_arch,
+        show_progress=False,
+    )
     assert int(_metrics(out / "metrics-autoencoder.csv")[0]["train_windows"]) == 20
 
 
@@ -92,9 +111,14 @@ def test_all_three_regression_schemes_run_end_to_end(glycerol_run: Path) -> None
         assert len(_metrics(glycerol_run / f"metrics-regressor-{scheme}.csv")) == 3
         model, norm = load_regressor(run, scheme)
         assert norm.space == "log_cp"
-        same = [torch.equal(a, b) for a, b in zip(
-            model.encoder.state_dict().values(), autoencoder.encoder.state_dict().values(),
-            strict=True)]
+        same = [
+            torch.equal(a, b)
+            for a, b in zip(
+                model.encoder.state_dict().values(),
+                autoencoder.encoder.state_dict().values(),
+                strict=True,
+            )
+        ]
         if scheme == "frozen":
             assert all(same)  # weights and BatchNorm statistics untouched
         else:

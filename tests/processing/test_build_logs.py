@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -12,7 +13,12 @@ import pytest
 
 from visclab.collection import record_session
 from visclab.logging import EpisodeReader, EpisodeWriter
-from visclab.logging.schema import EVENT_PUSH_END, EVENT_PUSH_START, RobotStateSample
+from visclab.logging.schema import (
+    EVENT_PUSH_END,
+    EVENT_PUSH_START,
+    EVENT_SETTLE_END,
+    RobotStateSample,
+)
 from visclab.processing import (
     DatasetStore,
     ProcessingConfig,
@@ -89,6 +95,7 @@ def _rewrite(
     keep_state: Callable[[int], bool] = lambda t: True,
     keep_frame: Callable[[int], bool] = lambda t: True,
     drop_events: tuple[str, ...] = (),
+    move_events: dict[str, int] | None = None,
 ) -> Path:
     """Copy a log through the real writer, leaving out some records."""
     reader = EpisodeReader(src)
@@ -119,6 +126,8 @@ def _rewrite(
                 )
             )
         for event in reader.events():
+            if event.name in (move_events or {}):
+                event = dataclasses.replace(event, time_ns=move_events[event.name])
             if event.name not in drop_events:
                 writer.write_event(event)
     return dst
@@ -144,6 +153,9 @@ def bad_logs(smoke_session: Path, tmp_path_factory: pytest.TempPathFactory) -> d
     logs["short"] = _rewrite(
         good, folder / "short.mcap", keep_frame=lambda t: t < push_end + int(2e9)
     )
+    logs["settles_early"] = _rewrite(
+        good, folder / "settles_early.mcap", move_events={EVENT_SETTLE_END: push_end + int(3e9)}
+    )
     logs["no_frames"] = _rewrite(good, folder / "no_frames.mcap", keep_frame=lambda t: False)
     data = good.read_bytes()
     (folder / "truncated.mcap").write_bytes(data[: len(data) * 2 // 3])
@@ -160,7 +172,15 @@ def test_bad_logs_are_skipped_with_their_reasons(bad_logs: dict[str, Path], tmp_
     assert built["event_only"].details["push_end_method"] == "event"
     assert any("push_end event" in w for w in built["event_only"].warnings)
     reasons = {Path(s.source).stem: s.reason for s in store.skipped}
-    assert set(reasons) == {"no_push", "short", "no_frames", "truncated", "garbage"}
+    assert set(reasons) == {
+        "no_push",
+        "short",
+        "settles_early",
+        "no_frames",
+        "truncated",
+        "garbage",
+    }
+    assert "before the robot moves again" in reasons["settles_early"]
     assert "no push found" in reasons["no_push"]
     assert "frames after the push end" in reasons["short"] and "need 150" in reasons["short"]
     assert "no camera frames" in reasons["no_frames"]
@@ -244,3 +264,19 @@ def test_two_copies_of_one_episode_are_built_once(smoke_session: Path, tmp_path:
     assert len(store.videos) == 1
     [skipped] = store.skipped
     assert "same video id" in skipped.reason and skipped.source in (str(good), str(copy))
+
+
+def test_reuse_takes_unchanged_logs_and_matches_a_full_build(
+    smoke_store: DatasetStore, smoke_session: Path, tmp_path: Path
+) -> None:
+    logs = _episodes(smoke_session)
+    first_two = build_dataset(logs[:2], tmp_path / "old")
+    grown = build_dataset(logs, tmp_path / "grown", reuse=first_two.path)
+    reused = json.loads((grown.path / "build.json").read_text())["reused_videos"]
+    assert sorted(reused) == sorted(v.id for v in first_two.videos)
+    full = build_dataset(logs, tmp_path / "full", first_two.config)
+    for name in ("frames.npy", "manifest.json"):
+        assert (grown.path / name).read_bytes() == (full.path / name).read_bytes()
+    other = first_two.config.model_copy(update={"crop_width_cm": 25.0})
+    with pytest.raises(ProcessingError, match=r"config differs \(crop_width_cm\)"):
+        build_dataset(logs, tmp_path / "x", other, reuse=first_two.path)

@@ -109,6 +109,8 @@ def test_splits_by_video_stratified_and_folds(tmp_path: Path, config: Processing
         held = set(store.indices("test", fold=k))
         rest = set(store.indices("train", fold=k))
         assert held and not held & rest and held | rest == set(range(30))
+        held_classes = sorted(store.videos[i].fluid_class for i in held)
+        assert held_classes == sorted(CLASSES * 2)  # stratified: 2 of each class per fold
     # Same seed → same split; another seed → another split, without rebuilding frames.
     again = resplit(store.path, test_fraction=0.2, seed=3, folds=3)
     assert again.indices("test") == test
@@ -141,6 +143,12 @@ def test_byte_identical_rewrite_and_refuses_overwrite(tmp_path: Path, config) ->
     write_store(tmp_path / "a", entries, clips, config, seed=5, force=True)
     assert json.loads((tmp_path / "a" / "manifest.json").read_text())["split"]["seed"] == 5
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b"]
+    recordings = tmp_path / "sessions"
+    recordings.mkdir()
+    (recordings / "episode.mcap").write_bytes(b"precious")
+    with pytest.raises(ProcessingError, match="not a visclab dataset"):
+        write_store(recordings, entries, clips, config, force=True)
+    assert (recordings / "episode.mcap").read_bytes() == b"precious"
 
 
 def test_failed_write_leaves_nothing(tmp_path: Path, config: ProcessingConfig, monkeypatch) -> None:

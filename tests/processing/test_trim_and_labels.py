@@ -10,7 +10,7 @@ import pytest
 from visclab.logging.schema import EVENT_PUSH_END, EVENT_PUSH_START, RobotStateArrays
 from visclab.processing import ProcessingConfig, ProcessingError
 from visclab.processing.labels import LabelMap, paper_label, parse_mask_name
-from visclab.processing.trim import find_push_end
+from visclab.processing.trim import find_push_end, motion_resumes_ns
 
 RATE_HZ = 100
 
@@ -106,3 +106,14 @@ def test_label_file_errors(tmp_path: Path) -> None:
         LabelMap(bad)
     with pytest.raises(ProcessingError, match="cannot read the label file"):
         LabelMap(tmp_path / "missing.yaml")
+
+
+def test_motion_resuming_after_the_settle_is_found() -> None:
+    x = np.concatenate([_push(0.5, 1.0, 4.0), 0.3 - _push(0.0, 1.0, 1.5)])  # push, settle, back
+    state = _state(x)
+    t0 = int(state.time_ns[0])
+    config = ProcessingConfig()
+    push = find_push_end(state, {}, config, "x.mcap")
+    resumes = motion_resumes_ns(state, push.time_ns, config)
+    assert resumes is not None and 4.0e9 < resumes - t0 < 4.2e9
+    assert motion_resumes_ns(_state(_push(0.5, 1.0, 4.0)), push.time_ns, config) is None

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 from typing import Protocol as TypingProtocol
 
-from visclab.collection.camera import Camera
+from visclab.collection.camera import Camera, CapturedFrame
 from visclab.collection.clock import Clock
 from visclab.collection.protocol import MIN_SETTLE_FRAMES
 from visclab.collection.protocol import Protocol as ExperimentProtocol
@@ -121,6 +121,7 @@ class EpisodeOutcome:
     path: Path | None
     stats: EpisodeStats
     fatal: BaseException | None = None  # set when the session must stop (writer error)
+    bug: Exception | None = None  # an unexpected exception, re-raised once the log is closed
 
 
 class EpisodeRecorder:
@@ -163,7 +164,7 @@ class EpisodeRecorder:
         self._detector: PushEndDetector | None = None
         self._ticks = 0
         self._poll_motion = False
-        self._carry: list = []
+        self._carry: list[CapturedFrame] = []
 
     # -- the tick ---------------------------------------------------------------------------
 
@@ -350,6 +351,7 @@ def record_episode(recorder: EpisodeRecorder) -> EpisodeOutcome:
     """
     status, reason, fatal = "recorded", None, None
     interrupt: BaseException | None = None
+    bug: Exception | None = None
     try:
         recorder.run()
     except (AbortRequested, KeyboardInterrupt) as error:
@@ -369,6 +371,12 @@ def record_episode(recorder: EpisodeRecorder) -> EpisodeOutcome:
         recorder.robot.stop()
         cause = error.args[0] if error.args else error
         status, reason, fatal = "failed", f"writing the log failed: {cause}", cause
+    except Exception as error:  # a bug: close the log and mark the episode, then re-raise
+        recorder.robot.stop()
+        status = "failed"
+        reason = f"internal error {type(error).__name__}: {error}"
+        bug = error
+        _safe_event(recorder, EVENT_FAULT, reason)
     path: Path | None = None
     try:
         path = recorder.sink.close(status="complete" if status == "recorded" else "aborted")
@@ -376,7 +384,7 @@ def record_episode(recorder: EpisodeRecorder) -> EpisodeOutcome:
         if status == "recorded" or fatal is None:
             status, reason = "failed", f"closing the log failed: {error}"
         fatal = fatal or error
-    outcome = EpisodeOutcome(status, reason, path, recorder.stats, fatal)
+    outcome = EpisodeOutcome(status, reason, path, recorder.stats, fatal, bug)
     if interrupt is not None:
         raise _Interrupted(outcome) from interrupt
     return outcome

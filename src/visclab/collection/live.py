@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import queue
 import shutil
+import socket
 import subprocess
 import sys
 import threading
@@ -37,6 +38,12 @@ def _rerun_executable() -> str | None:
     if beside_python.exists():
         return str(beside_python)
     return shutil.which("rerun")
+
+
+def _port_open(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.settimeout(0.2)
+        return probe.connect_ex(("127.0.0.1", port)) == 0
 
 
 class LiveView:
@@ -72,6 +79,10 @@ class LiveView:
         if isinstance(self.target, Path):
             recording.save(self.target)
             return recording
+        url = f"rerun+http://127.0.0.1:{self._port}/proxy"
+        if _port_open(self._port):  # a viewer from an earlier session is still open: reuse it
+            recording.connect_grpc(url)
+            return recording
         executable = _rerun_executable()
         if executable is None:
             raise RuntimeError("the `rerun` viewer executable was not found")
@@ -88,7 +99,7 @@ class LiveView:
                     "no display?)"
                 )
             time.sleep(0.1)
-        recording.connect_grpc(f"rerun+http://127.0.0.1:{self._port}/proxy")
+        recording.connect_grpc(url)
         return recording
 
     def _run(self) -> None:

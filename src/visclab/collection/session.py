@@ -164,6 +164,26 @@ def _move_to_attic(manifest: SessionManifest, stem: str) -> None:
     manifest.archive_attempt(stem, moved)
 
 
+MIN_FREE_BYTES = 10 * 1024 * 1024
+
+
+def _check_free_space(manifest: SessionManifest) -> None:
+    """Refuse to start an episode that will not fit (1.5 × the largest one so far + 10 MiB):
+    better a clear stop between episodes than a failed one."""
+    largest = max(
+        (int((e.get("summary") or {}).get("file_bytes") or 0) for e in manifest.entries),
+        default=0,
+    )
+    needed = int(1.5 * largest) + MIN_FREE_BYTES
+    free = shutil.disk_usage(manifest.session_dir).free
+    if free < needed:
+        raise CollectionError(
+            f"only {free / 1e6:.0f} MB free on the disk of {manifest.session_dir}; an episode "
+            f"needs about {needed / 1e6:.0f} MB: free space, then continue with --resume "
+            f"{manifest.session_id}"
+        )
+
+
 def _compact_summary(path: Path) -> dict[str, Any] | None:
     from visclab.logging import inspect_log
 
@@ -298,10 +318,16 @@ def record_session(
                 f"{session_dir / manifest.data['protocol']['file']} or start a new session"
             )
         if repetitions is not None:
-            raise CollectionError(
-                "--repetitions cannot change the plan of an existing session; resume without "
-                "it, or start a new session"
-            )
+            asked = {p.stem for p in plan_episodes(protocol, only=only, repetitions=repetitions)}
+            planned_stems = {e["stem"] for e in manifest.entries}
+            if not asked <= planned_stems or (
+                not only and asked != planned_stems
+            ):
+                raise CollectionError(
+                    f"--repetitions {repetitions} does not match the plan of session {resume} "
+                    f"({len(planned_stems)} episodes); a resumed session keeps its plan: "
+                    "resume without --repetitions, or start a new session"
+                )
         stored_resolution = tuple(manifest.data["resolution"])
         if resolution is not None and tuple(resolution) != stored_resolution:
             raise CollectionError(
@@ -373,6 +399,12 @@ def record_session(
         finally:
             runner.display.close()
             runner.display.summary(session_id, manifest.entries)
+            manifest.data["runs"][-1].update(
+                finished=datetime.now(UTC).isoformat(timespec="seconds"),
+                statuses=manifest.counts(),
+            )
+            with contextlib.suppress(OSError):
+                manifest.save()
             result.statuses = {e["stem"]: e["status"] for e in manifest.entries}
             result.episodes = [
                 manifest.episode_path(e["stem"])
@@ -465,6 +497,7 @@ class _SessionRunner:
         from visclab.logging import EpisodeWriter, LogError
 
         stem, manifest = planned.stem, self.manifest
+        _check_free_space(manifest)
         _move_to_attic(manifest, stem)
         manifest.set_status(stem, "pending", reason=None, summary=None)
         path = manifest.episode_path(stem)
@@ -511,11 +544,18 @@ class _SessionRunner:
                 self._finish(stem, outcome)
                 raise KeyboardInterrupt from None
         self._finish(stem, outcome)
+        if outcome.bug is not None:
+            raise outcome.bug
         if outcome.fatal is not None:
+            what = (
+                "free disk space or fix the folder's permissions"
+                if isinstance(outcome.fatal, OSError)
+                else "this looks like a bug in visclab: please report it"
+            )
             raise CollectionError(
-                f"stopped: {stem} could not be written ({outcome.fatal}); free disk space or "
-                f"fix the folder, then continue with --resume {manifest.session_id} "
-                "(episodes recorded before are intact)"
+                f"stopped: {stem} could not be written ({outcome.fatal}); {what}, then "
+                f"continue with --resume {manifest.session_id} (episodes recorded before "
+                "are intact)"
             )
         if outcome.status == "failed" and self.stop_on_error:
             raise CollectionError(

@@ -155,12 +155,18 @@ def recover(
     typer.echo(f"wrote {report.destination}: {report.messages_recovered} messages{span}")
     for topic, count in report.messages_per_topic.items():
         typer.echo(f"  {topic}: {count}")
+    origin = report.first_time_ns if report.first_time_ns is not None else 0
+    for start_ns, end_ns in report.damaged_chunk_spans_ns:
+        typer.echo(
+            f"dropped a damaged chunk (CRC mismatch): {(start_ns - origin) * 1e-9:.3f} s to "
+            f"{(end_ns - origin) * 1e-9:.3f} s after the first kept message"
+        )
     if not report.was_truncated:
-        typer.echo("the source was complete; nothing was lost")
+        if not report.damaged_chunk_spans_ns:
+            typer.echo("the source was complete; nothing was lost")
         return
     typer.echo(f"discarded {report.discarded_bytes} bytes after the last whole record")
     if report.lost_span_ns is not None:
-        origin = report.first_time_ns if report.first_time_ns is not None else 0
         start_s, end_s = ((t - origin) * 1e-9 for t in report.lost_span_ns)
         typer.echo(
             f"lost: the chunk the file was cut through, {report.lost_duration_s:.3f} s of data "

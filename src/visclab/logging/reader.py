@@ -16,6 +16,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Message
 from mcap.summary import Summary
@@ -176,10 +177,18 @@ class EpisodeReader:
         if not wanted:
             return
         with open(self.path, "rb") as f:
-            reader = SeekingReader(f)
-            for _, channel, message in reader.iter_messages(
-                topics=wanted, log_time_order=in_time_order
-            ):
+            reader = SeekingReader(f, validate_crcs=True)
+            messages = reader.iter_messages(topics=wanted, log_time_order=in_time_order)
+            while True:
+                try:
+                    _, channel, message = next(messages)
+                except StopIteration:
+                    return
+                except (McapError, ValueError, struct.error) as error:
+                    raise CorruptLogError(
+                        f"{self.path} is damaged ({error}); `visclab recover {self.path} "
+                        "-o FIXED.mcap` keeps every undamaged chunk"
+                    ) from error
                 yield channel.topic, message
 
     # -- camera ----------------------------------------------------------------------------

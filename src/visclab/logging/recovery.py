@@ -3,7 +3,8 @@
 Every whole chunk before the cut is copied, in order, into a new chunked MCAP file with a
 fresh summary and index, together with the metadata and attachments; a
 ``visclab.recovery`` metadata record says where it came from and what was lost. Chunks
-are checked against their CRC, so a damaged tail is dropped rather than copied.
+are checked against their CRC: a damaged chunk is dropped (and reported), the ones after
+it are still copied.
 
 What is lost is what the writer still held in memory (at most one chunk, ≤ 0.5 s with the
 default writer) plus any record the cut went through. When the cut went through a chunk
@@ -43,6 +44,7 @@ class RecoveryReport:
     discarded_bytes: int  # bytes of the source after the last whole record
     stop_reason: str
     lost_span_ns: tuple[int, int] | None  # log-time span of a chunk the cut went through
+    damaged_chunk_spans_ns: list[tuple[int, int]]  # chunks dropped for a failed CRC
     metadata_records: list[str] = field(default_factory=list)
     attachments: list[str] = field(default_factory=list)
 
@@ -65,6 +67,7 @@ class RecoveryReport:
             "discarded_bytes": self.discarded_bytes,
             "stop_reason": self.stop_reason,
             "lost_span_ns": list(self.lost_span_ns) if self.lost_span_ns else None,
+            "damaged_chunk_spans_ns": [list(span) for span in self.damaged_chunk_spans_ns],
             "metadata_records": self.metadata_records,
             "attachments": self.attachments,
         }
@@ -164,8 +167,8 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
                     f"{src} holds no whole message chunk ({state.stop_reason or 'no data'}); "
                     "there is nothing to recover"
                 )
-            lost = state.cut_chunk_span_ns or state.bad_chunk_span_ns
-            if state.truncated:
+            lost = state.cut_chunk_span_ns
+            if state.truncated or state.bad_chunk_spans_ns:
                 writer.add_metadata(
                     RECOVERY_METADATA_NAME,
                     {
@@ -174,6 +177,9 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
                         "discarded_bytes": str(state.discarded_bytes),
                         "last_log_time_ns": str(last_ns if last_ns is not None else ""),
                         "lost_span_ns": f"{lost[0]}-{lost[1]}" if lost else "unknown",
+                        "damaged_chunks_ns": ",".join(
+                            f"{a}-{b}" for a, b in state.bad_chunk_spans_ns
+                        ),
                     },
                 )
             writer.finish()
@@ -196,7 +202,8 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
         last_time_ns=last_ns,
         discarded_bytes=state.discarded_bytes,
         stop_reason=state.stop_reason,
-        lost_span_ns=state.cut_chunk_span_ns or state.bad_chunk_span_ns,
+        lost_span_ns=state.cut_chunk_span_ns,
+        damaged_chunk_spans_ns=list(state.bad_chunk_spans_ns),
         metadata_records=metadata_names,
         attachments=attachment_names,
     )

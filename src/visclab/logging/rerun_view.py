@@ -9,7 +9,9 @@ What comes from where:
   (``message_publish_time`` and ``timestamp`` = sample time): the wrench
   (``/plots/wrench/force_n``, ``/plots/wrench/torque_nm``), gripper width and grasp force
   (``/plots/gripper/*``), end-effector position (``/plots/ee/position_m``), phase markers
-  (``/plots/phase``: the current phase's ordinal as a step series) and the labels with a
+  (``/plots/phase``: the current phase's ordinal as a step series), for simulated logs the
+  true free-surface height at the walls and middle (``/plots/sim/surface_height_m``), and
+  the labels with a
   table of events (``/episode/labels`` markdown document); plus a blueprint laying out
   camera, plots, labels and the event log.
 
@@ -53,6 +55,7 @@ ENTITY_GRIPPER_WIDTH = "/plots/gripper/width_m"
 ENTITY_GRIPPER_FORCE = "/plots/gripper/grasp_force_n"
 ENTITY_EE_POSITION = "/plots/ee/position_m"
 ENTITY_PHASE = "/plots/phase"
+ENTITY_SURFACE = "/plots/sim/surface_height_m"
 PHASE_ORDER = {name: i for i, name in enumerate(PHASE_EVENTS)}
 ENTITY_LABELS = "/episode/labels"
 ENTITY_JOINT_POSITION = "/robot/joint_states/position"
@@ -94,7 +97,10 @@ def blueprint() -> Any:
                     rrb.TimeSeriesView(origin=ENTITY_GRIPPER_FORCE, name="grasp force (N)"),
                     rrb.TimeSeriesView(origin=ENTITY_GRIPPER_WIDTH, name="gripper width (m)"),
                 ),
-                rrb.TimeSeriesView(origin=ENTITY_PHASE, name="phase"),
+                rrb.Tabs(
+                    rrb.TimeSeriesView(origin=ENTITY_PHASE, name="phase"),
+                    rrb.TimeSeriesView(origin=ENTITY_SURFACE, name="sim: true surface (m)"),
+                ),
             ),
             column_shares=[3, 2],
         ),
@@ -198,6 +204,22 @@ def log_episode(rec: Any, log: EpisodeReader) -> None:
         for entity, values, names in series:
             rec.log(entity, rr.SeriesLines(names=names), static=True)
             rec.send_columns(entity, indexes=t, columns=rr.Scalars.columns(scalars=values))
+
+    surface = log.fluid_surface()
+    if surface is not None and surface.height_m.shape[1] >= 2:
+        # Simulated lab only: the true free surface at the walls and the middle (sloshing).
+        h = surface.height_m
+        columns = np.stack([h[:, 0], h[:, h.shape[1] // 2], h[:, -1]], axis=1)
+        rec.log(
+            ENTITY_SURFACE,
+            rr.SeriesLines(names=["trailing wall (-x)", "middle", "leading wall (+x)"]),
+            static=True,
+        )
+        rec.send_columns(
+            ENTITY_SURFACE,
+            indexes=_time_columns(surface.time_ns),
+            columns=rr.Scalars.columns(scalars=columns),
+        )
 
     events = log.events()
     phase_times, phase_values = phase_staircase(events)

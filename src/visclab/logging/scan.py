@@ -36,7 +36,7 @@ class ScanState:
     chunks: int = 0
     footer_seen: bool = False
     stop_reason: str = ""  # empty for a complete file
-    bad_chunk_span_ns: tuple[int, int] | None = None  # a whole chunk that failed its CRC
+    bad_chunk_spans_ns: list[tuple[int, int]] = field(default_factory=list)  # failed CRC
     cut_chunk_span_ns: tuple[int, int] | None = None  # the chunk the cut went through
     channels: dict[int, Channel] = field(default_factory=dict)
     schemas: dict[int, Schema] = field(default_factory=dict)
@@ -89,8 +89,9 @@ def scan_records(
 ) -> Iterator[Record]:
     """Yield schema, channel, message, metadata and attachment records in file order.
 
-    Stops quietly where a truncated file is cut (or at a chunk whose CRC fails when
-    ``validate_crcs``); ``state`` tells afterwards whether and where that happened.
+    Stops quietly where a truncated file is cut; skips a whole chunk whose content is
+    damaged (with ``validate_crcs``: whose CRC fails). ``state`` tells afterwards whether
+    and where either happened.
 
     Raises:
         NotMcapError: the file is empty or not MCAP.
@@ -121,10 +122,14 @@ def scan_records(
             if isinstance(record, Chunk):
                 try:
                     inner = breakup_chunk(record, validate_crc=validate_crcs)
-                except (McapError, ValueError, EndOfFile) as error:
-                    state.bad_chunk_span_ns = (record.message_start_time, record.message_end_time)
-                    state.stop_reason = f"chunk after byte {state.good_bytes} is damaged: {error}"
-                    return
+                except (McapError, ValueError, struct.error):
+                    # The chunk record is whole (its length was right) but its content is
+                    # damaged: skip it and carry on with the next one.
+                    state.bad_chunk_spans_ns.append(
+                        (record.message_start_time, record.message_end_time)
+                    )
+                    state.good_bytes = f.tell()
+                    continue
                 state.chunks += 1
                 state.good_bytes = f.tell()
                 for item in inner:

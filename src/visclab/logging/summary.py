@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.records import Attachment, Message, Metadata
+from google.protobuf.message import DecodeError
+from mcap.records import Message, Metadata
 
 from visclab.logging import codec
 from visclab.logging.errors import (
@@ -284,6 +285,7 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
     camera_seq: list[int] = []
     events: list[EpisodeEvent] = []
     metadata: dict[str, dict[str, str]] = {}
+    bad_events = 0
     for record in scan_records(path, state):
         if isinstance(record, Message):
             topic = topic_of.get(record.channel_id)
@@ -294,11 +296,12 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
             if topic == TOPIC_CAMERA:
                 camera_seq.append(record.sequence)
             elif topic == TOPIC_EVENTS:
-                events.append(codec.decode_event(record.data))
+                try:
+                    events.append(codec.decode_event(record.data))
+                except DecodeError:
+                    bad_events += 1
         elif isinstance(record, Metadata):
             metadata.setdefault(record.name, dict(record.metadata))
-        elif isinstance(record, Attachment):
-            pass
     if state.truncated and METADATA_NAME not in metadata:
         raise TruncatedLogError(
             f"{path} is truncated before its '{METADATA_NAME}' metadata record "
@@ -335,6 +338,13 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
         )
     if missing:
         warnings.append(f"missing required topic(s): {', '.join(missing)}")
+    if state.bad_chunk_spans_ns:
+        warnings.append(
+            f"{len(state.bad_chunk_spans_ns)} damaged chunk(s) skipped; repair with "
+            f"`visclab recover {path} -o FIXED.mcap`"
+        )
+    if bad_events:
+        warnings.append(f"{bad_events} event message(s) could not be decoded")
     if not state.truncated and not any(e.name == EVENT_RECORD_END for e in events):
         warnings.append("no record_end event (the recording did not finish normally)")
     if close is not None and close.get("status") not in (None, "complete"):

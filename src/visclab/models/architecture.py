@@ -44,8 +44,10 @@ class ArchitectureConfig:
         stage_shapes(self)  # raises for an input too small for the stack
 
     def to_dict(self) -> dict[str, Any]:
-        return {key: list(value) if isinstance(value, tuple) else value
-                for key, value in asdict(self).items()}
+        return {
+            key: list(value) if isinstance(value, tuple) else value
+            for key, value in asdict(self).items()
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ArchitectureConfig:
@@ -56,8 +58,9 @@ class ArchitectureConfig:
                 f"architecture in config.json has unknown keys {sorted(unknown)}: the run was "
                 "written by another visclab version; retrain it with this one"
             )
-        values = {key: tuple(value) if isinstance(value, list) else value
-                  for key, value in data.items()}
+        values = {
+            key: tuple(value) if isinstance(value, list) else value for key, value in data.items()
+        }
         return cls(**values)
 
     @property
@@ -160,12 +163,14 @@ class Decoder(nn.Module):
         layers: list[nn.Module] = []
         for stage in reversed(range(len(arch.channels))):
             out_channels = in_channels[stage]
-            layers.append(nn.Upsample(size=shapes[stage][0], mode="trilinear",
-                                      align_corners=True))
+            layers.append(nn.Upsample(size=shapes[stage][0], mode="trilinear", align_corners=True))
             layers.append(
-                nn.ConvTranspose3d(arch.channels[stage], out_channels,
-                                   kernel_size=arch.kernels[stage],
-                                   padding=arch.paddings[stage])
+                nn.ConvTranspose3d(
+                    arch.channels[stage],
+                    out_channels,
+                    kernel_size=arch.kernels[stage],
+                    padding=arch.paddings[stage],
+                )
             )
             if stage > 0:
                 layers += [nn.BatchNorm3d(out_channels), nn.ReLU()]

@@ -28,8 +28,10 @@ class AugmentConfig:
     binarize: bool = True
 
     def to_dict(self) -> dict[str, Any]:
-        return {key: list(value) if isinstance(value, tuple) else value
-                for key, value in asdict(self).items()}
+        return {
+            key: list(value) if isinstance(value, tuple) else value
+            for key, value in asdict(self).items()
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> AugmentConfig:
@@ -83,8 +85,7 @@ def affine_windows(
     theta[:, 1, 2] = -2.0 * ty_px.to(device) / height
     images = windows.reshape(batch, frames, height, width)
     grid = F.affine_grid(theta, [batch, frames, height, width], align_corners=False)
-    moved = F.grid_sample(images, grid, mode="bilinear", padding_mode="zeros",
-                          align_corners=False)
+    moved = F.grid_sample(images, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
     if binarize:
         moved = (moved >= 0.5).to(windows.dtype)
     return moved.reshape(windows.shape)

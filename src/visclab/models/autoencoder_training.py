@@ -53,8 +53,14 @@ def paper_lr(store) -> float:
     return PAPER_LR_CLASSIFICATION if len(store.classes) > 1 else PAPER_LR_REGRESSION
 
 
-def mse_over(model: torch.nn.Module, store, rows: np.ndarray, device: torch.device,
-             batch_size: int, amp: bool) -> float:
+def mse_over(
+    model: torch.nn.Module,
+    store,
+    rows: np.ndarray,
+    device: torch.device,
+    batch_size: int,
+    amp: bool,
+) -> float:
     """Mean squared reconstruction error over ``rows`` (eval mode, no augmentation)."""
     model.eval()
     total, count = 0.0, 0
@@ -67,12 +73,21 @@ def mse_over(model: torch.nn.Module, store, rows: np.ndarray, device: torch.devi
 
 
 class AutoencoderTask:
-    def __init__(self, run: Run, store, model: Autoencoder, config: TrainConfig,
-                 augment: AugmentConfig, val_rows: np.ndarray, device: torch.device) -> None:
+    def __init__(
+        self,
+        run: Run,
+        store,
+        model: Autoencoder,
+        config: TrainConfig,
+        augment: AugmentConfig,
+        val_rows: np.ndarray,
+        device: torch.device,
+    ) -> None:
         self.run, self.store, self.model = run, store, model
         self.config, self.augment, self.val_rows, self.device = config, augment, val_rows, device
-        self.optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
-                                          weight_decay=config.weight_decay)
+        self.optimizer = torch.optim.Adam(
+            model.parameters(), lr=config.lr, weight_decay=config.weight_decay
+        )
 
     def train_batch(self, rows: np.ndarray, generator: torch.Generator) -> float:
         x = windows_tensor(self.store, rows, self.device)
@@ -86,12 +101,24 @@ class AutoencoderTask:
         return float(loss.item())
 
     def validate(self) -> dict[str, float]:
-        return {"val_loss": mse_over(self.model, self.store, self.val_rows, self.device,
-                                     self.config.batch_size, self.config.amp)}
+        return {
+            "val_loss": mse_over(
+                self.model,
+                self.store,
+                self.val_rows,
+                self.device,
+                self.config.batch_size,
+                self.config.amp,
+            )
+        }
 
     def save_best(self, state: LoopState) -> None:
-        sha = save_tensors(self.run.file(AUTOENCODER_FILE), self.model.state_dict(),
-                           kind="autoencoder", arch=self.model.arch)
+        sha = save_tensors(
+            self.run.file(AUTOENCODER_FILE),
+            self.model.state_dict(),
+            kind="autoencoder",
+            arch=self.model.arch,
+        )
         self.run.record_file(AUTOENCODER_FILE, sha)
         self.run.config["autoencoder"]["best_epoch"] = state.best_epoch
         self.run.config["autoencoder"]["best_val_mse"] = state.best_val_loss
@@ -99,16 +126,31 @@ class AutoencoderTask:
 
     def save_last(self, state: LoopState) -> None:
         arch = self.model.arch
-        self.run.record_file(LAST_FILE, save_tensors(
-            self.run.file(LAST_FILE), self.model.state_dict(), kind="autoencoder", arch=arch))
+        self.run.record_file(
+            LAST_FILE,
+            save_tensors(
+                self.run.file(LAST_FILE), self.model.state_dict(), kind="autoencoder", arch=arch
+            ),
+        )
         tensors, groups = optimizer_tensors(self.optimizer)
-        self.run.record_file(OPTIMIZER_FILE, save_tensors(
-            self.run.file(OPTIMIZER_FILE), tensors, kind="optimizer", arch=arch,
-            extra={"param_groups": groups}))
+        self.run.record_file(
+            OPTIMIZER_FILE,
+            save_tensors(
+                self.run.file(OPTIMIZER_FILE),
+                tensors,
+                kind="optimizer",
+                arch=arch,
+                extra={"param_groups": groups},
+            ),
+        )
         state.save(self.run.file(STATE_FILE))
         record = self.run.config["autoencoder"]
-        record.update(epochs_done=state.epochs_done, windows_seen=state.windows_seen,
-                      train_s=round(state.train_s, 3), stopped_by=state.stopped_by)
+        record.update(
+            epochs_done=state.epochs_done,
+            windows_seen=state.windows_seen,
+            train_s=round(state.train_s, 3),
+            stopped_by=state.stopped_by,
+        )
         self.run.save()
 
 
@@ -162,13 +204,16 @@ def train_autoencoder(
         shape = (store.window, *store.frame_shape)
         arch = replace(arch or ArchitectureConfig(), input_shape=shape)
         augment = augment or AugmentConfig()
-        run = Run.create(out, {
-            "architecture": arch.to_dict(),
-            "input_shape": list(shape),
-            "dataset": dataset_record(store),
-            "normalization": INPUT_NORMALIZATION,
-            "autoencoder": {"training": config.to_dict(), "augment": augment.to_dict()},
-        })
+        run = Run.create(
+            out,
+            {
+                "architecture": arch.to_dict(),
+                "input_shape": list(shape),
+                "dataset": dataset_record(store),
+                "normalization": INPUT_NORMALIZATION,
+                "autoencoder": {"training": config.to_dict(), "augment": augment.to_dict()},
+            },
+        )
         state = LoopState()
     train_rows = split_rows(store, "train", config.fold, config.window_stride)
     val_rows = cap_rows(split_rows(store, "test", config.fold), config.val_max_windows)
@@ -183,18 +228,40 @@ def train_autoencoder(
     model = Autoencoder(arch).to(device)
     task = AutoencoderTask(run, store, model, config, augment, val_rows, device)
     if resume and state.epochs_done > 0:
-        tensors, _ = load_tensors(run.file(LAST_FILE), kind="autoencoder", arch=arch,
-                                  sha256=run.sha256(LAST_FILE))
+        tensors, _ = load_tensors(
+            run.file(LAST_FILE), kind="autoencoder", arch=arch, sha256=run.sha256(LAST_FILE)
+        )
         load_module_state(model, tensors, run.file(LAST_FILE))
-        opt_tensors, metadata = load_tensors(run.file(OPTIMIZER_FILE), kind="optimizer",
-                                             arch=arch, sha256=run.sha256(OPTIMIZER_FILE))
+        opt_tensors, metadata = load_tensors(
+            run.file(OPTIMIZER_FILE), kind="optimizer", arch=arch, sha256=run.sha256(OPTIMIZER_FILE)
+        )
         restore_optimizer(task.optimizer, opt_tensors, metadata.get("param_groups", "[]"))
         run.config["autoencoder"]["training"]["epochs"] = config.epochs
-    metrics = MetricsCsv(run.file(METRICS_FILE),
-                         ["epoch", "train_loss", "val_loss", "train_windows", "windows_per_s",
-                          "epoch_s", "elapsed_s", "best"], append=resume)
-    fit(task, train_rows, len(val_rows), config, state, metrics, label="autoencoder",
-        console=console, show_progress=show_progress)
+    metrics = MetricsCsv(
+        run.file(METRICS_FILE),
+        [
+            "epoch",
+            "train_loss",
+            "val_loss",
+            "train_windows",
+            "windows_per_s",
+            "epoch_s",
+            "elapsed_s",
+            "best",
+        ],
+        append=resume,
+    )
+    fit(
+        task,
+        train_rows,
+        len(val_rows),
+        config,
+        state,
+        metrics,
+        label="autoencoder",
+        console=console,
+        show_progress=show_progress,
+    )
     if not run.has(AUTOENCODER_FILE):
         raise ModelError("training stopped before one epoch finished: raise --time-budget-s")
     return run.path
@@ -204,7 +271,9 @@ def load_autoencoder(run: Run, device: torch.device | str = "cpu") -> Autoencode
     """The run's best autoencoder, verified (see :mod:`visclab.models.checkpoint`), eval mode."""
     arch = run.arch
     path = run.file(AUTOENCODER_FILE)
-    tensors, _ = load_tensors(path, kind="autoencoder", arch=arch, sha256=run.sha256(AUTOENCODER_FILE))
+    tensors, _ = load_tensors(
+        path, kind="autoencoder", arch=arch, sha256=run.sha256(AUTOENCODER_FILE)
+    )
     model = Autoencoder(arch)
     load_module_state(model, tensors, path)
     return model.to(device).eval()

@@ -82,7 +82,9 @@ def load_tensors(
 ) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
     """Read and verify a checkpoint written by :func:`save_tensors` (see module docstring)."""
     if not path.is_file():
-        raise ModelError(f"checkpoint {path} is missing: train it first (see `visclab train --help`)")
+        raise ModelError(
+            f"checkpoint {path} is missing: train it first (see `visclab train --help`)"
+        )
     metadata = read_metadata(path)
     try:
         tensors = load_file(str(path))
@@ -119,11 +121,13 @@ def load_module_state(module: nn.Module, tensors: dict[str, torch.Tensor], path:
     )
     if missing or unexpected or wrong:
         details = "; ".join(
-            part for part in (
+            part
+            for part in (
                 f"missing {missing[:3]}" if missing else "",
                 f"unexpected {unexpected[:3]}" if unexpected else "",
                 f"wrong shape {wrong[:3]}" if wrong else "",
-            ) if part
+            )
+            if part
         )
         raise ModelError(
             f"checkpoint {path} does not fit the model architecture ({details}): it was "

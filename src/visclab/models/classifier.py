@@ -27,8 +27,16 @@ class LatentClassifier:
     intercept: np.ndarray  # (K,) or (1,)
 
     @classmethod
-    def fit(cls, latents: np.ndarray, labels: np.ndarray, classes: list[str], *,
-            c: float = 1.0, max_iter: int = 2000, seed: int = 0) -> LatentClassifier:
+    def fit(
+        cls,
+        latents: np.ndarray,
+        labels: np.ndarray,
+        classes: list[str],
+        *,
+        c: float = 1.0,
+        max_iter: int = 2000,
+        seed: int = 0,
+    ) -> LatentClassifier:
         from sklearn.linear_model import LogisticRegression
         from sklearn.preprocessing import StandardScaler
 
@@ -44,10 +52,13 @@ class LatentClassifier:
         model.fit(scaler.transform(latents), labels)
         # Map sklearn's classes_ (the present label indices) back onto the full class list.
         used = [classes[int(i)] for i in model.classes_]
-        return cls(classes=used, mean=scaler.mean_.astype(np.float32),
-                   scale=scaler.scale_.astype(np.float32),
-                   coef=model.coef_.astype(np.float32),
-                   intercept=model.intercept_.astype(np.float32))
+        return cls(
+            classes=used,
+            mean=scaler.mean_.astype(np.float32),
+            scale=scaler.scale_.astype(np.float32),
+            coef=model.coef_.astype(np.float32),
+            intercept=model.intercept_.astype(np.float32),
+        )
 
     def logits(self, latents: np.ndarray) -> np.ndarray:
         scores = ((latents - self.mean) / self.scale) @ self.coef.T + self.intercept
@@ -66,11 +77,17 @@ class LatentClassifier:
         return self.predict_proba(latents).argmax(axis=1)
 
     def save(self, path: Path, latent_dim: int) -> str:
-        tensors = {name: torch.from_numpy(np.ascontiguousarray(getattr(self, name)))
-                   for name in ("mean", "scale", "coef", "intercept")}
-        return save_tensors(path, tensors, kind="classifier", arch=None,
-                            extra={"classes": json.dumps(self.classes),
-                                   "latent_dim": str(latent_dim)})
+        tensors = {
+            name: torch.from_numpy(np.ascontiguousarray(getattr(self, name)))
+            for name in ("mean", "scale", "coef", "intercept")
+        }
+        return save_tensors(
+            path,
+            tensors,
+            kind="classifier",
+            arch=None,
+            extra={"classes": json.dumps(self.classes), "latent_dim": str(latent_dim)},
+        )
 
     @classmethod
     def load(cls, path: Path, *, latent_dim: int, sha256: str | None) -> LatentClassifier:
@@ -82,7 +99,8 @@ class LatentClassifier:
             raise ModelError(f"classifier {path} is incomplete ({error}): retrain it") from error
         rows = arrays["coef"].shape[0]
         shapes_ok = (
-            arrays["mean"].shape == (latent_dim,) and arrays["scale"].shape == (latent_dim,)
+            arrays["mean"].shape == (latent_dim,)
+            and arrays["scale"].shape == (latent_dim,)
             and arrays["coef"].shape[1:] == (latent_dim,)
             and rows == (1 if len(classes) == 2 else len(classes))
             and arrays["intercept"].shape == (rows,)

@@ -14,32 +14,71 @@ train_app = typer.Typer(
 )
 
 _Run = Annotated[Path, typer.Argument(help="run folder made by `visclab train autoencoder`")]
-_Epochs = Annotated[int | None, typer.Option("--epochs", min=1, help="epochs (paper: AE 300, regressor 200)")]
-_Batch = Annotated[int | None, typer.Option("--batch-size", min=1, help="windows per step (paper: 512)")]
+_Epochs = Annotated[
+    int | None, typer.Option("--epochs", min=1, help="epochs (paper: AE 300, regressor 200)")
+]
+_Batch = Annotated[
+    int | None, typer.Option("--batch-size", min=1, help="windows per step (paper: 512)")
+]
 _Lr = Annotated[float | None, typer.Option("--lr", help="learning rate (default: the paper's)")]
 _Wd = Annotated[float, typer.Option("--weight-decay", min=0.0, help="Adam weight decay")]
-_Stride = Annotated[int, typer.Option("--window-stride", min=1, help="keep every n-th window start")]
-_MaxWin = Annotated[int | None, typer.Option("--max-windows", min=1, help="cap on windows per epoch (random each epoch)")]
-_ValWin = Annotated[int | None, typer.Option("--val-windows", min=1, help="cap on validation windows (fixed, even subset)")]
-_Budget = Annotated[float | None, typer.Option("--time-budget-s", min=1.0, help="stop at this many seconds, keeping the best")]
+_Stride = Annotated[
+    int, typer.Option("--window-stride", min=1, help="keep every n-th window start")
+]
+_MaxWin = Annotated[
+    int | None,
+    typer.Option("--max-windows", min=1, help="cap on windows per epoch (random each epoch)"),
+]
+_ValWin = Annotated[
+    int | None,
+    typer.Option("--val-windows", min=1, help="cap on validation windows (fixed, even subset)"),
+]
+_Budget = Annotated[
+    float | None,
+    typer.Option("--time-budget-s", min=1.0, help="stop at this many seconds, keeping the best"),
+]
 _Seed = Annotated[int, typer.Option("--seed", help="seed of init, shuffling and augmentation")]
 _Device = Annotated[str, typer.Option("--device", help="auto (CUDA when present), cpu or cuda")]
 _Amp = Annotated[bool, typer.Option("--amp", help="bf16 mixed precision (CUDA)")]
-_Threads = Annotated[int | None, typer.Option("--threads", min=1, help="CPU threads (default: all cores)")]
+_Threads = Annotated[
+    int | None, typer.Option("--threads", min=1, help="CPU threads (default: all cores)")
+]
 _Quiet = Annotated[bool, typer.Option("--quiet", help="no progress bar")]
 
 
-def _train_config(defaults, epochs, batch_size, lr, weight_decay, window_stride, max_windows,
-                  val_windows, time_budget_s, seed, device, amp, threads, augment):  # type: ignore[no-untyped-def]
+def _train_config(
+    defaults,
+    epochs,
+    batch_size,
+    lr,
+    weight_decay,
+    window_stride,
+    max_windows,
+    val_windows,
+    time_budget_s,
+    seed,
+    device,
+    amp,
+    threads,
+    augment,
+):  # type: ignore[no-untyped-def]
     from dataclasses import replace
 
     return replace(
         defaults,
-        epochs=epochs or defaults.epochs, batch_size=batch_size or defaults.batch_size,
-        lr=lr if lr is not None else defaults.lr, weight_decay=weight_decay,
-        window_stride=window_stride, max_windows_per_epoch=max_windows,
-        val_max_windows=val_windows, time_budget_s=time_budget_s, seed=seed, device=device,
-        amp=amp, num_threads=threads, augment=augment,
+        epochs=epochs or defaults.epochs,
+        batch_size=batch_size or defaults.batch_size,
+        lr=lr if lr is not None else defaults.lr,
+        weight_decay=weight_decay,
+        window_stride=window_stride,
+        max_windows_per_epoch=max_windows,
+        val_max_windows=val_windows,
+        time_budget_s=time_budget_s,
+        seed=seed,
+        device=device,
+        amp=amp,
+        num_threads=threads,
+        augment=augment,
     )
 
 
@@ -56,8 +95,12 @@ def train_autoencoder_command(
     max_windows: _MaxWin = None,
     val_windows: _ValWin = None,
     time_budget_s: _Budget = None,
-    no_augment: Annotated[bool, typer.Option("--no-augment", help="no translation/rotation")] = False,
-    fold: Annotated[int | None, typer.Option("--fold", help="validate on fold K (dataset with folds)")] = None,
+    no_augment: Annotated[
+        bool, typer.Option("--no-augment", help="no translation/rotation")
+    ] = False,
+    fold: Annotated[
+        int | None, typer.Option("--fold", help="validate on fold K (dataset with folds)")
+    ] = None,
     seed: _Seed = 0,
     device: _Device = "auto",
     amp: _Amp = False,
@@ -77,21 +120,42 @@ def train_autoencoder_command(
     from visclab.models.training import TrainConfig
     from visclab.processing.info import resolve_dataset
 
-    config = _train_config(TrainConfig(), epochs, batch_size, lr, weight_decay, window_stride,
-                           max_windows, val_windows, time_budget_s, seed, device, amp, threads,
-                           not no_augment)
+    config = _train_config(
+        TrainConfig(),
+        epochs,
+        batch_size,
+        lr,
+        weight_decay,
+        window_stride,
+        max_windows,
+        val_windows,
+        time_budget_s,
+        seed,
+        device,
+        amp,
+        threads,
+        not no_augment,
+    )
     config = replace(config, fold=fold)
     console = Console()
     run_path = train_autoencoder(
-        resolve_dataset(dataset), out, config if not resume or epochs else None,
-        arch=ArchitectureConfig(latent_dim=latent_dim), resume=resume, force=force,
-        console=console, show_progress=not quiet)
+        resolve_dataset(dataset),
+        out,
+        config if not resume or epochs else None,
+        arch=ArchitectureConfig(latent_dim=latent_dim),
+        resume=resume,
+        force=force,
+        console=console,
+        show_progress=not quiet,
+    )
     record = Run.open(run_path).config["autoencoder"]
     console.print(
         f"[bold green]autoencoder[/] {run_path}: best test MSE {record['best_val_mse']:.5f} at "
         f"epoch {record['best_epoch']}/{record['epochs_done']} "
         f"({record['windows_seen']} windows in {record['train_s']:.0f} s, stopped by "
-        f"{record['stopped_by']})", highlight=False)
+        f"{record['stopped_by']})",
+        highlight=False,
+    )
 
 
 @train_app.command("classifier")
@@ -108,21 +172,32 @@ def train_classifier_command(
 
     from visclab.models.head_training import train_classifier
 
-    metrics = train_classifier(run, window_stride=window_stride, c=c, device=device,
-                               num_threads=threads)
-    table = Table("split", "windows", "window acc.", "videos", "video acc. (vote)",
-                  title=f"classifier {run}")
+    metrics = train_classifier(
+        run, window_stride=window_stride, c=c, device=device, num_threads=threads
+    )
+    table = Table(
+        "split", "windows", "window acc.", "videos", "video acc. (vote)", title=f"classifier {run}"
+    )
     for split, values in metrics.items():
-        table.add_row(split, str(values["windows"]), f"{values['window_accuracy']:.1%}",
-                      str(values["videos"]), f"{values['video_accuracy']:.1%}")
+        table.add_row(
+            split,
+            str(values["windows"]),
+            f"{values['window_accuracy']:.1%}",
+            str(values["videos"]),
+            f"{values['video_accuracy']:.1%}",
+        )
     Console().print(table)
 
 
 @train_app.command("regressor")
 def train_regressor_command(
     run: _Run,
-    scheme: Annotated[str, typer.Option("--scheme", help="frozen | unfrozen | unpretrained")] = "unfrozen",
-    log_target: Annotated[bool, typer.Option("--log-target", help="regress log10 cP instead of cP")] = False,
+    scheme: Annotated[
+        str, typer.Option("--scheme", help="frozen | unfrozen | unpretrained")
+    ] = "unfrozen",
+    log_target: Annotated[
+        bool, typer.Option("--log-target", help="regress log10 cP instead of cP")
+    ] = False,
     epochs: _Epochs = None,
     batch_size: _Batch = None,
     lr: _Lr = None,
@@ -131,7 +206,9 @@ def train_regressor_command(
     max_windows: _MaxWin = None,
     val_windows: _ValWin = None,
     time_budget_s: _Budget = None,
-    augment: Annotated[bool, typer.Option("--augment", help="translation/rotation augmentation")] = False,
+    augment: Annotated[
+        bool, typer.Option("--augment", help="translation/rotation augmentation")
+    ] = False,
     seed: _Seed = 0,
     device: _Device = "auto",
     amp: _Amp = False,
@@ -143,16 +220,37 @@ def train_regressor_command(
 
     from visclab.models.head_training import PAPER_REGRESSOR, train_regressor
 
-    config = _train_config(PAPER_REGRESSOR, epochs, batch_size, lr, weight_decay, window_stride,
-                           max_windows, val_windows, time_budget_s, seed, device, amp, threads,
-                           augment)
+    config = _train_config(
+        PAPER_REGRESSOR,
+        epochs,
+        batch_size,
+        lr,
+        weight_decay,
+        window_stride,
+        max_windows,
+        val_windows,
+        time_budget_s,
+        seed,
+        device,
+        amp,
+        threads,
+        augment,
+    )
     console = Console()
-    record = train_regressor(run, scheme, config, target="log_cp" if log_target else "cp",
-                             console=console, show_progress=not quiet)
+    record = train_regressor(
+        run,
+        scheme,
+        config,
+        target="log_cp" if log_target else "cp",
+        console=console,
+        show_progress=not quiet,
+    )
     console.print(
         f"[bold green]regressor ({scheme})[/] {run}: best test MAE "
         f"{record['best_val_mae_cp']:.3f} cP at epoch {record['best_epoch']}/"
-        f"{record['epochs_done']} (stopped by {record['stopped_by']})", highlight=False)
+        f"{record['epochs_done']} (stopped by {record['stopped_by']})",
+        highlight=False,
+    )
 
 
 def evaluate_command(
@@ -164,24 +262,30 @@ def evaluate_command(
     """Write report.md and plots/*.png for a run (test split)."""
     from rich.console import Console
 
-    from visclab.models.evaluate import evaluate
+    from visclab.models.evaluation import evaluate
 
     report = evaluate(run, window_stride=window_stride, device=device, num_threads=threads)
-    Console().print(f"[bold green]wrote[/] {report} and {report.parent / 'plots'}/", highlight=False)
+    Console().print(
+        f"[bold green]wrote[/] {report} and {report.parent / 'plots'}/", highlight=False
+    )
 
 
 def predict_command(
     run: _Run,
     source: Annotated[Path, typer.Argument(help="episode log (.mcap) or mask video (.avi)")],
-    scheme: Annotated[str | None, typer.Option("--scheme", help="regressor to use (default: best)")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="print JSON (with per-window series)")] = False,
+    scheme: Annotated[
+        str | None, typer.Option("--scheme", help="regressor to use (default: best)")
+    ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="print JSON (with per-window series)")
+    ] = False,
     device: _Device = "auto",
 ) -> None:
     """Fluid class and/or viscosity for one video, with the per-window series."""
     from rich.console import Console
     from rich.table import Table
 
-    from visclab.models.predict import predict
+    from visclab.models.prediction import predict
 
     prediction = predict(run, source, scheme=scheme, device=device)
     if as_json:
@@ -189,15 +293,25 @@ def predict_command(
         return
     console = Console()
     if prediction.fluid_class is not None:
-        console.print(f"fluid class: [bold]{prediction.fluid_class}[/] "
-                      f"({prediction.class_vote_share:.0%} of {len(prediction.window_starts)} "
-                      "windows)", highlight=False)
+        console.print(
+            f"fluid class: [bold]{prediction.fluid_class}[/] "
+            f"({prediction.class_vote_share:.0%} of {len(prediction.window_starts)} "
+            "windows)",
+            highlight=False,
+        )
     if prediction.viscosity_cp is not None:
-        console.print(f"viscosity: [bold]{prediction.viscosity_cp:.3f} cP[/] ± "
-                      f"{prediction.viscosity_std_cp:.3f} (mean ± std of windows, "
-                      f"{prediction.scheme} regressor)", highlight=False)
-    table = Table("window", "frames", *(["class", "p"] if prediction.classes else []),
-                  *(["cP"] if prediction.window_viscosity_cp is not None else []))
+        console.print(
+            f"viscosity: [bold]{prediction.viscosity_cp:.3f} cP[/] ± "
+            f"{prediction.viscosity_std_cp:.3f} (mean ± std of windows, "
+            f"{prediction.scheme} regressor)",
+            highlight=False,
+        )
+    table = Table(
+        "window",
+        "frames",
+        *(["class", "p"] if prediction.classes else []),
+        *(["cP"] if prediction.window_viscosity_cp is not None else []),
+    )
     classes = prediction.window_classes
     for i, start in enumerate(prediction.window_starts):
         cells = [str(i), f"{start}–{start + prediction.window - 1}"]

@@ -16,7 +16,9 @@ def resolve_device(name: str = "auto") -> torch.device:
     except RuntimeError as error:
         raise ModelError(f"unknown device {name!r}: use auto, cpu or cuda") from error
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise ModelError(f"device {name!r} asked for but no CUDA GPU is available: use --device cpu")
+        raise ModelError(
+            f"device {name!r} asked for but no CUDA GPU is available: use --device cpu"
+        )
     return device
 
 

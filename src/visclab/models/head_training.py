@@ -41,8 +41,9 @@ def open_run_store(run: Run):
 
 
 def class_labels(store, rows: np.ndarray, classes: list[str]) -> np.ndarray:
-    per_video = {int(v): classes.index(store.videos[int(v)].fluid_class)
-                 for v in np.unique(rows[:, 0])}
+    per_video = {
+        int(v): classes.index(store.videos[int(v)].fluid_class) for v in np.unique(rows[:, 0])
+    }
     return np.array([per_video[int(v)] for v in rows[:, 0]], dtype=np.int64)
 
 
@@ -50,8 +51,9 @@ def viscosity_labels(store, rows: np.ndarray) -> np.ndarray:
     return np.array([store.videos[int(v)].viscosity_cp for v in rows[:, 0]], dtype=np.float64)
 
 
-def classification_scores(classifier: LatentClassifier, latents: np.ndarray, rows: np.ndarray,
-                          true: np.ndarray) -> dict[str, Any]:
+def classification_scores(
+    classifier: LatentClassifier, latents: np.ndarray, rows: np.ndarray, true: np.ndarray
+) -> dict[str, Any]:
     """Window accuracy and video accuracy by majority vote; ``true`` in classifier indices."""
     predicted = classifier.predict(latents)
     videos = np.unique(rows[:, 0])
@@ -61,8 +63,10 @@ def classification_scores(classifier: LatentClassifier, latents: np.ndarray, row
         winner, _ = majority_vote(predicted[mask], len(classifier.classes))
         correct_videos += int(winner == true[mask][0])
     return {
-        "windows": len(rows), "window_accuracy": float((predicted == true).mean()),
-        "videos": len(videos), "video_accuracy": correct_videos / max(len(videos), 1),
+        "windows": len(rows),
+        "window_accuracy": float((predicted == true).mean()),
+        "videos": len(videos),
+        "video_accuracy": correct_videos / max(len(videos), 1),
     }
 
 
@@ -91,8 +95,9 @@ def train_classifier(
     train_rows = split_rows(store, "train", fold, window_stride)
     test_rows = split_rows(store, "test", fold, window_stride)
     train_latents = encode_rows(encoder, store, train_rows, torch_device, batch_size)
-    classifier = LatentClassifier.fit(train_latents, class_labels(store, train_rows, classes),
-                                      classes, c=c, seed=seed)
+    classifier = LatentClassifier.fit(
+        train_latents, class_labels(store, train_rows, classes), classes, c=c, seed=seed
+    )
     metrics: dict[str, Any] = {}
     for split, rows, latents in (
         ("train", train_rows, train_latents),
@@ -110,32 +115,57 @@ def train_classifier(
     sha = classifier.save(run.file(CLASSIFIER_FILE), run.arch.latent_dim)
     run.record_file(CLASSIFIER_FILE, sha)
     run.config["classifier"] = {
-        "classes": classifier.classes, "c": c, "window_stride": window_stride, "seed": seed,
-        "autoencoder_sha256": run.sha256(AUTOENCODER_FILE), "metrics": metrics,
+        "classes": classifier.classes,
+        "c": c,
+        "window_stride": window_stride,
+        "seed": seed,
+        "autoencoder_sha256": run.sha256(AUTOENCODER_FILE),
+        "metrics": metrics,
     }
     run.save()
     with run.file("metrics-classifier.csv").open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["split", "windows", "window_accuracy", "videos", "video_accuracy"])
         for split, values in metrics.items():
-            writer.writerow([split, values["windows"], f"{values['window_accuracy']:.6g}",
-                             values["videos"], f"{values['video_accuracy']:.6g}"])
+            writer.writerow(
+                [
+                    split,
+                    values["windows"],
+                    f"{values['window_accuracy']:.6g}",
+                    values["videos"],
+                    f"{values['video_accuracy']:.6g}",
+                ]
+            )
     return metrics
 
 
 def load_classifier(run: Run) -> LatentClassifier:
     if not run.has(CLASSIFIER_FILE):
-        raise ModelError(f"run {run.path} has no classifier: run `visclab train classifier {run.path}`")
-    return LatentClassifier.load(run.file(CLASSIFIER_FILE), latent_dim=run.arch.latent_dim,
-                                 sha256=run.sha256(CLASSIFIER_FILE))
+        raise ModelError(
+            f"run {run.path} has no classifier: run `visclab train classifier {run.path}`"
+        )
+    return LatentClassifier.load(
+        run.file(CLASSIFIER_FILE),
+        latent_dim=run.arch.latent_dim,
+        sha256=run.sha256(CLASSIFIER_FILE),
+    )
 
 
 class RegressorTask:
     """Head (+ encoder unless frozen) on z-scored viscosity targets; validation in cP too."""
 
-    def __init__(self, run: Run, store, model: ViscosityRegressor, scheme: str,
-                 config: TrainConfig, norm: TargetNormalization, train_rows: np.ndarray,
-                 val_rows: np.ndarray, device: torch.device) -> None:
+    def __init__(
+        self,
+        run: Run,
+        store,
+        model: ViscosityRegressor,
+        scheme: str,
+        config: TrainConfig,
+        norm: TargetNormalization,
+        train_rows: np.ndarray,
+        val_rows: np.ndarray,
+        device: torch.device,
+    ) -> None:
         self.run, self.store, self.model, self.scheme = run, store, model, scheme
         self.config, self.norm, self.device = config, norm, device
         self.val_rows = val_rows
@@ -194,24 +224,37 @@ class RegressorTask:
         normalized = self.predict_val()
         target = self.norm.encode(self.val_cp)
         predicted_cp = self.norm.decode(normalized)
-        return {"val_loss": float(np.mean((normalized - target) ** 2)),
-                "val_mae_cp": float(np.mean(np.abs(predicted_cp - self.val_cp)))}
+        return {
+            "val_loss": float(np.mean((normalized - target) ** 2)),
+            "val_mae_cp": float(np.mean(np.abs(predicted_cp - self.val_cp))),
+        }
 
     def save_best(self, state: LoopState) -> None:
         name = regressor_file(self.scheme)
-        sha = save_tensors(self.run.file(name), self.model.state_dict(), kind="regressor",
-                           arch=self.model.arch, extra={"scheme": self.scheme,
-                                                        "target": self.norm.space})
+        sha = save_tensors(
+            self.run.file(name),
+            self.model.state_dict(),
+            kind="regressor",
+            arch=self.model.arch,
+            extra={"scheme": self.scheme, "target": self.norm.space},
+        )
         self.run.record_file(name, sha)
         record = self.run.config["regressors"][self.scheme]
-        record.update(best_epoch=state.best_epoch, best_val_loss=state.best_val_loss,
-                      best_val_mae_cp=state.history[-1].get("val_mae_cp"))
+        record.update(
+            best_epoch=state.best_epoch,
+            best_val_loss=state.best_val_loss,
+            best_val_mae_cp=state.history[-1].get("val_mae_cp"),
+        )
         self.run.save()
 
     def save_last(self, state: LoopState) -> None:
         record = self.run.config["regressors"][self.scheme]
-        record.update(epochs_done=state.epochs_done, windows_seen=state.windows_seen,
-                      train_s=round(state.train_s, 3), stopped_by=state.stopped_by)
+        record.update(
+            epochs_done=state.epochs_done,
+            windows_seen=state.windows_seen,
+            train_s=round(state.train_s, 3),
+            stopped_by=state.stopped_by,
+        )
         self.run.save()
 
 
@@ -259,31 +302,60 @@ def train_regressor(
                 f"scheme {scheme!r} needs the pretrained autoencoder, and {run.path} has none: "
                 "train it first, or use --scheme unpretrained"
             )
-        tensors, _ = load_tensors(run.file(AUTOENCODER_FILE), kind="autoencoder", arch=arch,
-                                  sha256=run.sha256(AUTOENCODER_FILE))
-        encoder_state = {k.removeprefix("encoder."): v for k, v in tensors.items()
-                         if k.startswith("encoder.")}
+        tensors, _ = load_tensors(
+            run.file(AUTOENCODER_FILE),
+            kind="autoencoder",
+            arch=arch,
+            sha256=run.sha256(AUTOENCODER_FILE),
+        )
+        encoder_state = {
+            k.removeprefix("encoder."): v for k, v in tensors.items() if k.startswith("encoder.")
+        }
         load_module_state(model.encoder, encoder_state, run.file(AUTOENCODER_FILE))
     model.to(device)
     run.config.setdefault("regressors", {})[scheme] = {
-        "training": config.to_dict(), "target": target, "normalization": norm.to_dict(),
+        "training": config.to_dict(),
+        "target": target,
+        "normalization": norm.to_dict(),
         "pretrained": scheme != "unpretrained",
         "autoencoder_sha256": run.sha256(AUTOENCODER_FILE) if scheme != "unpretrained" else None,
     }
     run.save()
     task = RegressorTask(run, store, model, scheme, config, norm, train_rows, val_rows, device)
-    metrics = MetricsCsv(run.file(f"metrics-regressor-{scheme}.csv"),
-                         ["epoch", "train_loss", "val_loss", "val_mae_cp", "train_windows",
-                          "windows_per_s", "epoch_s", "elapsed_s", "best"], append=False)
-    fit(task, train_rows, len(val_rows), config, LoopState(), metrics,
-        label=f"regressor ({scheme})", console=console, show_progress=show_progress)
+    metrics = MetricsCsv(
+        run.file(f"metrics-regressor-{scheme}.csv"),
+        [
+            "epoch",
+            "train_loss",
+            "val_loss",
+            "val_mae_cp",
+            "train_windows",
+            "windows_per_s",
+            "epoch_s",
+            "elapsed_s",
+            "best",
+        ],
+        append=False,
+    )
+    fit(
+        task,
+        train_rows,
+        len(val_rows),
+        config,
+        LoopState(),
+        metrics,
+        label=f"regressor ({scheme})",
+        console=console,
+        show_progress=show_progress,
+    )
     if not run.has(regressor_file(scheme)):
         raise ModelError("training stopped before one epoch finished: raise --time-budget-s")
     return run.config["regressors"][scheme]
 
 
-def load_regressor(run: Run, scheme: str, device: torch.device | str = "cpu"
-                   ) -> tuple[ViscosityRegressor, TargetNormalization]:
+def load_regressor(
+    run: Run, scheme: str, device: torch.device | str = "cpu"
+) -> tuple[ViscosityRegressor, TargetNormalization]:
     name = regressor_file(scheme)
     if not run.has(name):
         raise ModelError(

@@ -9,8 +9,9 @@ from torch import nn
 from visclab.models.data import batches, windows_tensor
 
 
-def encode_rows(encoder: nn.Module, store, rows: np.ndarray, device: torch.device,
-                batch_size: int = 256) -> np.ndarray:
+def encode_rows(
+    encoder: nn.Module, store, rows: np.ndarray, device: torch.device, batch_size: int = 256
+) -> np.ndarray:
     """(M, L) float32 latents of the store windows ``rows``."""
     encoder.eval()
     outputs = []
@@ -22,8 +23,9 @@ def encode_rows(encoder: nn.Module, store, rows: np.ndarray, device: torch.devic
     return np.concatenate(outputs)
 
 
-def encode_windows(encoder: nn.Module, windows: np.ndarray, device: torch.device,
-                   batch_size: int = 256) -> np.ndarray:
+def encode_windows(
+    encoder: nn.Module, windows: np.ndarray, device: torch.device, batch_size: int = 256
+) -> np.ndarray:
     """(M, L) latents of (M, d, h, w) uint8/bool windows (not from a store)."""
     encoder.eval()
     outputs = []

@@ -55,7 +55,7 @@ class StreamingEncoder:
             window = torch.stack(tuple(self.frames))[None, None]
             return self.encoder(window)[0]
         if len(self.frames) >= self.kernel:
-            recent = torch.stack(tuple(self.frames)[-self.kernel:])[None, None]
+            recent = torch.stack(tuple(self.frames)[-self.kernel :])[None, None]
             sliced = F.relu(self.norm(self.conv(recent)))  # (1, C, 1, h', w')
             self.slices.append(F.max_pool3d(sliced, kernel_size=(1, 2, 2)))
         if len(self.frames) < self.window:
@@ -90,13 +90,22 @@ class OnlineEstimator:
     recording: one window costs a few ms on one core.
     """
 
-    def __init__(self, run: Path | str, *, task: Literal["auto", "class", "viscosity"] = "auto",
-                 scheme: str | None = None) -> None:
+    def __init__(
+        self,
+        run: Path | str,
+        *,
+        task: Literal["auto", "class", "viscosity"] = "auto",
+        scheme: str | None = None,
+    ) -> None:
         if task not in ("auto", "class", "viscosity"):
             raise ModelError(f"unknown task {task!r}: use auto, class or viscosity")
         self.run, class_head, viscosity_head = load_heads(
-            run, want_class=task in ("auto", "class"),
-            want_viscosity=task in ("auto", "viscosity"), scheme=scheme, device="cpu")
+            run,
+            want_class=task in ("auto", "class"),
+            want_viscosity=task in ("auto", "viscosity"),
+            scheme=scheme,
+            device="cpu",
+        )
         if task == "class" and class_head is None:
             raise ModelError(f"run {run} has no classifier: run `visclab train classifier {run}`")
         if task == "viscosity" and viscosity_head is None:
@@ -134,16 +143,18 @@ class OnlineEstimator:
         visc_latent = self._visc_stream.push(frame) if self._visc_stream else None
         if class_latent is None and visc_latent is None:
             return None
-        estimate = Estimate(frame_index=self.frame_index,
-                            window_start=self.frame_index - self.window + 1)
+        estimate = Estimate(
+            frame_index=self.frame_index, window_start=self.frame_index - self.window + 1
+        )
         if class_latent is not None and self.class_head is not None:
             classifier = self.class_head.classifier
             probs = classifier.predict_proba(class_latent.numpy()[None])[0]
             best = classifier.classes[int(probs.argmax())]
             self._votes[best] += 1
             estimate.fluid_class = best
-            estimate.class_probs = {c: float(p) for c, p in zip(classifier.classes, probs,
-                                                                strict=True)}
+            estimate.class_probs = {
+                c: float(p) for c, p in zip(classifier.classes, probs, strict=True)
+            }
             estimate.running_fluid_class = _vote(self._votes, classifier.classes)
         if visc_latent is not None and self.viscosity_head is not None:
             with torch.inference_mode():

@@ -8,8 +8,8 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 
 def _save(fig, path: Path) -> Path:
@@ -20,16 +20,22 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def confusion_matrix_png(matrix: np.ndarray, classes: list[str], path: Path,
-                         title: str) -> Path:
+def confusion_matrix_png(matrix: np.ndarray, classes: list[str], path: Path, title: str) -> Path:
     """Rows: true class; columns: predicted; cells: window counts (share of the row)."""
     fig, ax = plt.subplots(figsize=(1.2 * len(classes) + 2.5, 1.0 * len(classes) + 2))
     shares = matrix / np.maximum(matrix.sum(axis=1, keepdims=True), 1)
     ax.imshow(shares, cmap="Blues", vmin=0, vmax=1)
     for i in range(len(classes)):
         for j in range(len(classes)):
-            ax.text(j, i, f"{matrix[i, j]}\n{shares[i, j]:.0%}", ha="center", va="center",
-                    color="white" if shares[i, j] > 0.5 else "black", fontsize=9)
+            ax.text(
+                j,
+                i,
+                f"{matrix[i, j]}\n{shares[i, j]:.0%}",
+                ha="center",
+                va="center",
+                color="white" if shares[i, j] > 0.5 else "black",
+                fontsize=9,
+            )
     ax.set_xticks(range(len(classes)), classes, rotation=30, ha="right")
     ax.set_yticks(range(len(classes)), classes)
     ax.set_xlabel("predicted")
@@ -38,25 +44,32 @@ def confusion_matrix_png(matrix: np.ndarray, classes: list[str], path: Path,
     return _save(fig, path)
 
 
-def pca_png(points: np.ndarray, groups: list[str], trajectory: np.ndarray,
-            trajectory_label: str, path: Path, explained: tuple[float, float]) -> Path:
+def pca_png(
+    points: np.ndarray,
+    groups: list[str],
+    trajectory: np.ndarray,
+    trajectory_label: str,
+    path: Path,
+    explained: tuple[float, float],
+    order: list[str] | None = None,
+) -> Path:
     """(a) test latents in the first two principal components, by group; (b) one video's
     windows in time order over the same plane."""
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
-    names = list(dict.fromkeys(groups))
+    names = [n for n in (order or []) if n in groups] or list(dict.fromkeys(groups))
     cmap = plt.get_cmap("tab10" if len(names) <= 10 else "tab20")
     group_array = np.array(groups)
     for index, name in enumerate(names):
         mask = group_array == name
-        axes[0].scatter(points[mask, 0], points[mask, 1], s=8, alpha=0.6, color=cmap(index),
-                        label=name)
+        axes[0].scatter(
+            points[mask, 0], points[mask, 1], s=8, alpha=0.6, color=cmap(index), label=name
+        )
     axes[0].legend(fontsize=8, markerscale=2)
     axes[0].set_title("test windows")
     axes[1].scatter(points[:, 0], points[:, 1], s=6, color="0.85")
     order = np.arange(len(trajectory))
     axes[1].plot(trajectory[:, 0], trajectory[:, 1], color="0.4", linewidth=0.8)
-    sc = axes[1].scatter(trajectory[:, 0], trajectory[:, 1], c=order, cmap="cool", marker="x",
-                         s=25)
+    sc = axes[1].scatter(trajectory[:, 0], trajectory[:, 1], c=order, cmap="cool", marker="x", s=25)
     fig.colorbar(sc, ax=axes[1], label="window start (frames)")
     axes[1].set_title(f"one video in time order: {trajectory_label}")
     for ax in axes:
@@ -65,8 +78,9 @@ def pca_png(points: np.ndarray, groups: list[str], trajectory: np.ndarray,
     return _save(fig, path)
 
 
-def reconstructions_png(window: np.ndarray, output: np.ndarray, path: Path, title: str,
-                        max_frames: int = 6) -> Path:
+def reconstructions_png(
+    window: np.ndarray, output: np.ndarray, path: Path, title: str, max_frames: int = 6
+) -> Path:
     """Rows: input, output (sigmoid), output thresholded at 0.5; columns: frames."""
     frames = np.linspace(0, window.shape[0] - 1, num=min(max_frames, window.shape[0])).astype(int)
     rows = [("input", window), ("output", output), ("thresholded", (output >= 0.5).astype(float))]
@@ -85,8 +99,9 @@ def reconstructions_png(window: np.ndarray, output: np.ndarray, path: Path, titl
     return _save(fig, path)
 
 
-def viscosity_png(series: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
-                  path: Path) -> Path:
+def viscosity_png(
+    series: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], path: Path
+) -> Path:
     """Predicted vs true viscosity, log–log: windows (dots) and video means (markers).
 
     ``series``: scheme → (window true, window predicted, video true, video predicted), cP.
@@ -98,8 +113,15 @@ def viscosity_png(series: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np
         color = plt.get_cmap("tab10")(index)
         jitter = 10 ** np.random.default_rng(index).uniform(-0.01, 0.01, len(w_true))
         ax.scatter(w_true * jitter, np.clip(w_pred, 1e-3, None), s=3, alpha=0.15, color=color)
-        ax.scatter(v_true, np.clip(v_pred, 1e-3, None), s=45, marker=markers.get(scheme, "o"),
-                   facecolor="none", edgecolor=color, label=f"{scheme} (video mean)")
+        ax.scatter(
+            v_true,
+            np.clip(v_pred, 1e-3, None),
+            s=45,
+            marker=markers.get(scheme, "o"),
+            facecolor="none",
+            edgecolor=color,
+            label=f"{scheme} (video mean)",
+        )
         everything += [w_true, np.clip(w_pred, 1e-3, None)]
     values = np.concatenate(everything)
     low, high = values.min() / 1.5, values.max() * 1.5

@@ -42,8 +42,9 @@ class Run:
     @classmethod
     def create(cls, path: Path, config: dict[str, Any]) -> Run:
         path.mkdir(parents=True, exist_ok=True)
-        run = cls(path, {"format": FORMAT_NAME, "format_version": FORMAT_VERSION,
-                         "files": {}, **config})
+        run = cls(
+            path, {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "files": {}, **config}
+        )
         run.save()
         return run
 
@@ -59,7 +60,9 @@ class Run:
         try:
             config = json.loads(config_path.read_text())
         except (OSError, json.JSONDecodeError) as error:
-            raise ModelError(f"cannot read {config_path}: {error}; restore or retrain the run") from error
+            raise ModelError(
+                f"cannot read {config_path}: {error}; restore or retrain the run"
+            ) from error
         if config.get("format") != FORMAT_NAME:
             raise ModelError(f"{config_path} is not a visclab run config")
         if config.get("format_version") != FORMAT_VERSION:

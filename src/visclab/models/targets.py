@@ -33,7 +33,7 @@ class TargetNormalization:
     def decode(self, normalized: np.ndarray) -> np.ndarray:
         """Model output → viscosity in cP."""
         values = np.asarray(normalized, dtype=np.float64) * self.std + self.mean
-        return 10.0 ** values if self.space == "log_cp" else values
+        return 10.0**values if self.space == "log_cp" else values
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -62,10 +62,14 @@ class TrainConfig:
             (self.lr is None or self.lr > 0, f"learning rate must be > 0, got {self.lr}"),
             (self.weight_decay >= 0, f"weight decay must be ≥ 0, got {self.weight_decay}"),
             (self.window_stride >= 1, f"window stride must be ≥ 1, got {self.window_stride}"),
-            (self.max_windows_per_epoch is None or self.max_windows_per_epoch >= 1,
-             "max windows per epoch must be ≥ 1"),
-            (self.val_max_windows is None or self.val_max_windows >= 1,
-             "validation windows must be ≥ 1"),
+            (
+                self.max_windows_per_epoch is None or self.max_windows_per_epoch >= 1,
+                "max windows per epoch must be ≥ 1",
+            ),
+            (
+                self.val_max_windows is None or self.val_max_windows >= 1,
+                "validation windows must be ≥ 1",
+            ),
             (self.time_budget_s is None or self.time_budget_s > 0, "time budget must be > 0 s"),
         ]
         for ok, message in checks:
@@ -185,9 +189,15 @@ def fit(
     if remaining_epochs <= 0:
         return state
     progress = Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TimeRemainingColumn(),
-        console=console, disable=not show_progress, transient=False,
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        disable=not show_progress,
+        transient=False,
     )
     with progress:
         bar = progress.add_task(label, total=remaining_epochs * batches_per_epoch, info="")
@@ -202,7 +212,9 @@ def fit(
                 if config.time_budget_s is not None and seen > 0:
                     elapsed = time.perf_counter() - start_time
                     rate = seen / max(time.perf_counter() - epoch_start, 1e-9)
-                    val_s = val_estimate_s if val_estimate_s is not None else val_windows / (2 * rate)
+                    val_s = (
+                        val_estimate_s if val_estimate_s is not None else val_windows / (2 * rate)
+                    )
                     step_s = len(batch_rows) / rate
                     if elapsed + step_s + val_s > config.time_budget_s:
                         stopped = True
@@ -214,8 +226,9 @@ def fit(
                     )
                 loss_sum += loss * len(batch_rows)
                 seen += len(batch_rows)
-                progress.update(bar, advance=1,
-                                info=f"epoch {epoch + 1}/{config.epochs} loss {loss:.4g}")
+                progress.update(
+                    bar, advance=1, info=f"epoch {epoch + 1}/{config.epochs} loss {loss:.4g}"
+                )
             if seen == 0:
                 state.stopped_by = "time budget"
                 break
@@ -231,10 +244,14 @@ def fit(
                 state.best_val_loss = val["val_loss"]
                 state.best_epoch = epoch + 1
             row = {
-                "epoch": epoch + 1, "train_loss": loss_sum / seen, **val,
-                "train_windows": seen, "windows_per_s": seen / train_s,
+                "epoch": epoch + 1,
+                "train_loss": loss_sum / seen,
+                **val,
+                "train_windows": seen,
+                "windows_per_s": seen / train_s,
                 "epoch_s": train_s + val_estimate_s,
-                "elapsed_s": time.perf_counter() - start_time, "best": int(improved),
+                "elapsed_s": time.perf_counter() - start_time,
+                "best": int(improved),
             }
             state.history.append({k: float(v) for k, v in row.items()})
             if improved:

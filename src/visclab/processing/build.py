@@ -5,11 +5,20 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from visclab.processing.config import ProcessingConfig
 from visclab.processing.errors import ProcessingError
 from visclab.processing.from_logs import process_log
-from visclab.processing.runner import ProgressCallback, build_store, expand_inputs
-from visclab.processing.store import DatasetStore
+from visclab.processing.runner import (
+    ProcessedVideo,
+    ProgressCallback,
+    Reuse,
+    build_store,
+    expand_inputs,
+    file_sha256,
+)
+from visclab.processing.store import DatasetStore, VideoEntry
 
 LOG_PATTERNS = ("*.mcap", "*.mcap.partial")  # partial = a crashed recording: reported
 
@@ -26,11 +35,17 @@ def build_dataset(
     folds: int | None = None,
     force: bool = False,
     on_progress: ProgressCallback | None = None,
+    reuse: Path | str | None = None,
 ) -> DatasetStore:
     """Process every log (``*.mcap`` found under folders, recursively) into ``out``.
 
     Bad logs (truncated, no frames, no push, too few frames, unreadable) are skipped and
     listed with their reason in the manifest; ``strict`` makes the first one fatal.
+
+    ``reuse``: an earlier dataset built from logs with the same config (its crop scale is
+    adopted when ``config`` leaves it open): logs whose sha256 it already holds are taken
+    from it instead of being decoded and segmented again; the result is the same as a
+    full build with that dataset's config (the ids reused are listed in ``build.json``).
 
     Raises:
         ProcessingError: no logs found, ``out`` exists (without ``force``), no log usable,
@@ -39,11 +54,15 @@ def build_dataset(
     sources = expand_inputs(inputs, LOG_PATTERNS)
     if not sources:
         raise ProcessingError(f"no episode logs (*.mcap) found in {', '.join(map(str, inputs))}")
+    config = config or ProcessingConfig()
+    lookup, reused = None, []
+    if reuse is not None:
+        config, lookup, reused = _reuse_lookup(Path(reuse), config)
     return build_store(
         sources,
         Path(out),
         process_log,
-        config or ProcessingConfig(),
+        config,
         kind="logs",
         workers=workers,
         strict=strict,
@@ -52,4 +71,42 @@ def build_dataset(
         folds=folds,
         force=force,
         on_progress=on_progress,
+        reuse=lookup,
+        reused_ids=lambda: list(reused),
     )
+
+
+def _reuse_lookup(
+    path: Path, config: ProcessingConfig
+) -> tuple[ProcessingConfig, Reuse, list[str]]:
+    """The config to build with, a sha256 lookup into the old dataset, the ids it reused."""
+    old = DatasetStore.open(path)
+    if old.manifest.get("kind") != "logs":
+        raise ProcessingError(f"--reuse {path}: it was not built from logs")
+    if config.pixels_per_cm is None:
+        config = config.model_copy(
+            update={
+                "pixels_per_cm": old.config.pixels_per_cm,
+                "scale_reference_width_px": old.config.scale_reference_width_px,
+            }
+        )
+    if config.config_hash() != old.config_hash:
+        new, before = config.model_dump(), old.config.model_dump()
+        changed = sorted(k for k in new if new[k] != before.get(k))
+        raise ProcessingError(
+            f"--reuse {path}: its processing config differs ({', '.join(changed)}); "
+            "build without --reuse to reprocess everything"
+        )
+    by_sha = {video.sha256: i for i, video in enumerate(old.videos)}
+    reused: list[str] = []
+
+    def lookup(source: Path) -> ProcessedVideo | None:
+        index = by_sha.get(file_sha256(source))
+        if index is None:
+            return None
+        entry = VideoEntry.from_json(old.videos[index].to_json())
+        entry.source = str(source)
+        reused.append(entry.id)
+        return ProcessedVideo(entry=entry, frames=np.array(old.video_frames(index)), config=config)
+
+    return config, lookup, reused

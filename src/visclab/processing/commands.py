@@ -8,8 +8,11 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from rich.console import Console
 
+    from visclab.processing.runner import ProgressCallback
     from visclab.processing.store import DatasetStore
 
 _Out = Annotated[Path, typer.Option("--out", help="dataset folder to create, e.g. datasets/NAME")]
@@ -26,7 +29,11 @@ _Folds = Annotated[int | None, typer.Option("--folds", min=2, help="also assign 
 _Force = Annotated[bool, typer.Option("--force", help="replace an existing dataset")]
 
 
-def _run_with_progress(total: int, label: str, build) -> DatasetStore:  # type: ignore[no-untyped-def]
+def _run_with_progress(
+    total: int, label: str, build: Callable[[ProgressCallback], DatasetStore]
+) -> DatasetStore:
+    """Run ``build`` (given a progress callback) under a rich progress bar."""
+    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     with Progress(
@@ -40,18 +47,22 @@ def _run_with_progress(total: int, label: str, build) -> DatasetStore:  # type: 
 
         def advance(source: str, reason: str | None) -> None:
             if reason is not None:
-                progress.console.print(f"[yellow]skipped[/] {source}: {reason}", highlight=False)
+                progress.console.print(
+                    f"[yellow]skipped[/] {escape(source)}: {escape(reason)}", highlight=False
+                )
             progress.advance(task)
 
         return build(advance)
 
 
 def _summary(store: DatasetStore, console: Console) -> None:
+    from rich.markup import escape
+
     from visclab.processing.info import dataset_info
 
     info = dataset_info(store)
     console.print(
-        f"[bold green]wrote[/] {store.path}: {info['videos']} videos "
+        f"[bold green]wrote[/] {escape(str(store.path))}: {info['videos']} videos "
         f"({info['train_videos']} train / {info['test_videos']} test), {info['windows']} windows "
         f"of {tuple(info['window_shape'])}, {info['bytes'] / 1e6:.2f} MB, "
         f"{len(info['skipped'])} skipped, scale {store.config.pixels_per_cm} px/cm at "
@@ -60,7 +71,9 @@ def _summary(store: DatasetStore, console: Console) -> None:
     )
     for video in info["per_video"]:
         for warning in video["warnings"]:
-            console.print(f"[yellow]warning[/] {video['id']}: {warning}", highlight=False)
+            console.print(
+                f"warning {video['id']}: {warning}", style="yellow", markup=False, highlight=False
+            )
 
 
 def build_dataset_command(
@@ -73,6 +86,10 @@ def build_dataset_command(
     seed: _Seed = 0,
     folds: _Folds = None,
     force: _Force = False,
+    reuse: Annotated[
+        Path | None,
+        typer.Option("--reuse", help="take unchanged logs from this earlier dataset (same config)"),
+    ] = None,
 ) -> None:
     """Turn episode logs into a segmented, windowed dataset."""
     from rich.console import Console
@@ -98,9 +115,16 @@ def build_dataset_command(
             folds=folds,
             force=force,
             on_progress=advance,
+            reuse=reuse,
         ),
     )
     _summary(store, console)
+    reused = store.path / "build.json"
+    if reuse is not None and reused.is_file():
+        import json
+
+        count = len(json.loads(reused.read_text()).get("reused_videos", []))
+        console.print(f"{count} videos taken unchanged from {reuse}", highlight=False, markup=False)
 
 
 def import_masks_command(
@@ -171,7 +195,9 @@ def info_command(
     import json
 
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
+    from rich.text import Text
 
     from visclab.processing.info import dataset_info, resolve_dataset
     from visclab.processing.store import DatasetStore
@@ -182,18 +208,19 @@ def info_command(
         return
     console = Console()
     console.print(
-        f"[bold]{info['name']}[/] ({info['kind']}) {info['path']}\n"
+        f"[bold]{escape(info['name'])}[/] ({info['kind']}) {escape(info['path'])}\n"
         f"{info['videos']} videos ({info['train_videos']} train / {info['test_videos']} test), "
         f"{info['windows']} windows of {tuple(info['window_shape'])}, "
         f"{info['bytes']:,} bytes, config {info['config_hash']}, visclab "
-        f"{info['software_version']}\nsplit: {info['split']}\n{_config_line(info['config'])}",
+        f"{info['software_version']}\nsplit: {escape(str(info['split']))}\n"
+        f"{escape(_config_line(info['config']))}",
         highlight=False,
     )
     table = Table("label", "videos", "train", "test", "windows", "cP")
     for row in info["per_label"]:
         low, high = row["viscosity_cp"]
         table.add_row(
-            row["label"],
+            Text(row["label"]),
             str(row["videos"]),
             str(row["train_videos"]),
             str(row["test_videos"]),
@@ -205,8 +232,8 @@ def info_command(
     for video in info["per_video"]:
         kept = video["fluid_kept_fraction"]
         videos.add_row(
-            video["id"],
-            video["label"],
+            Text(video["id"]),
+            Text(video["label"]),
             str(video["windows"]),
             video["split"],
             "" if video["fold"] is None else str(video["fold"]),
@@ -215,7 +242,10 @@ def info_command(
     console.print(videos)
     for skipped in info["skipped"]:
         console.print(
-            f"[yellow]skipped[/] {skipped['source']}: {skipped['reason']}", highlight=False
+            f"skipped {skipped['source']}: {skipped['reason']}",
+            style="yellow",
+            markup=False,
+            highlight=False,
         )
 
 
@@ -237,6 +267,7 @@ def split_command(
         f"{store.path}: {len(store.indices('train'))} train / {len(store.indices('test'))} test "
         f"videos" + (f", {folds} folds" if folds else ""),
         highlight=False,
+        markup=False,
     )
 
 

@@ -27,7 +27,7 @@ from visclab.processing.runner import (
     expand_inputs,
     file_sha256,
 )
-from visclab.processing.store import DatasetStore, SkippedInput, VideoEntry
+from visclab.processing.store import DatasetStore, VideoEntry
 
 MASK_PATTERNS = ("*_Masks.avi", "*_masks.avi")
 
@@ -142,7 +142,6 @@ def import_masks(
         )
     label_map = LabelMap(labels)
     worker = functools.partial(process_mask_video, labels=label_map)
-    pre_skipped: list[SkippedInput] = []
     return build_store(
         sources,
         Path(out),
@@ -156,5 +155,4 @@ def import_masks(
         folds=folds,
         force=force,
         on_progress=on_progress,
-        pre_skipped=pre_skipped,
     )

@@ -41,6 +41,8 @@ class ProcessedVideo:
 
 
 Worker = Callable[[Path, ProcessingConfig], ProcessedVideo]
+Reuse = Callable[[Path], ProcessedVideo | None]
+"""Looks an input up in an earlier dataset: its stored result, or None to process it."""
 
 
 def file_sha256(path: Path) -> str:
@@ -79,8 +81,13 @@ def run_inputs(
     workers: int = 1,
     strict: bool = False,
     on_progress: ProgressCallback | None = None,
+    reuse: Reuse | None = None,
 ) -> tuple[list[ProcessedVideo], list[SkippedInput], ProcessingConfig]:
-    """Process ``sources`` (already sorted); return results, skipped inputs, resolved config."""
+    """Process ``sources`` (already sorted); return results, skipped inputs, resolved config.
+
+    With ``reuse`` (which needs a config with its scale pinned) inputs found in an
+    earlier dataset take their stored result instead of being processed again.
+    """
     if workers < 1:
         raise ProcessingError(f"--workers must be at least 1 (got {workers})")
     results: dict[int, ProcessedVideo] = {}
@@ -97,6 +104,17 @@ def run_inputs(
             on_progress(str(sources[index]), reason)
 
     pending = list(range(len(sources)))
+    if reuse is not None:
+        if config.pixels_per_cm is None:
+            raise ProcessingError("reusing an earlier dataset needs its crop scale in the config")
+        fresh = []
+        for index in pending:
+            found = reuse(sources[index])
+            if found is None:
+                fresh.append(index)
+            else:
+                record(index, found)
+        pending = fresh
     while pending and config.pixels_per_cm is None:  # the first good input sets the scale
         index = pending.pop(0)
         outcome = _attempt(worker, sources[index], config)
@@ -153,13 +171,21 @@ def build_store(
     force: bool,
     on_progress: ProgressCallback | None,
     pre_skipped: Sequence[SkippedInput] = (),
+    reuse: Reuse | None = None,
+    reused_ids: Callable[[], list[str]] | None = None,
 ) -> DatasetStore:
     """Process ``sources`` and write the dataset at ``out`` (see :func:`write_store`)."""
     out = Path(out)
     check_can_write(out, force)
     started = time.time()
     results, skipped, resolved = run_inputs(
-        sources, worker, config, workers=workers, strict=strict, on_progress=on_progress
+        sources,
+        worker,
+        config,
+        workers=workers,
+        strict=strict,
+        on_progress=on_progress,
+        reuse=reuse,
     )
     results, duplicates = _drop_duplicate_ids(results, strict)
     skipped = sorted([*pre_skipped, *skipped, *duplicates], key=lambda s: s.source)
@@ -174,6 +200,7 @@ def build_store(
         "workers": workers,
         "software_version": __version__,
         "note": "not covered by the byte-identical rebuild promise (frames.npy, manifest.json)",
+        "reused_videos": reused_ids() if reused_ids else [],
     }
     return write_store(
         out,

@@ -164,10 +164,7 @@ def _manifest(
 def _install(tmp: Path, out: Path, force: bool) -> None:
     """Rename the finished ``tmp`` folder to ``out`` (replacing it only with ``force``)."""
     if out.exists():
-        if not force:
-            raise ProcessingError(
-                f"dataset {out} already exists: choose another --out or pass --force to replace it"
-            )
+        check_can_write(out, force)
         old = Path(tempfile.mkdtemp(prefix=out.name + ".old-", dir=out.parent))
         old.rmdir()
         out.rename(old)
@@ -177,12 +174,31 @@ def _install(tmp: Path, out: Path, force: bool) -> None:
         tmp.rename(out)
 
 
+def _is_dataset(path: Path) -> bool:
+    try:
+        return json.loads((path / MANIFEST_FILE).read_text()).get("format") == FORMAT_NAME
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def check_can_write(out: Path, force: bool) -> None:
-    """Fail early (before any work) when ``out`` exists and ``force`` is off."""
-    if out.exists() and not force:
+    """Fail early (before any work) when ``out`` exists and may not be replaced.
+
+    ``force`` replaces only a visclab dataset (or an empty folder): a typo such as
+    ``--out sessions --force`` must never delete recordings.
+    """
+    if not out.exists():
+        return
+    if not force:
         raise ProcessingError(
             f"dataset {out} already exists: choose another --out or pass --force to replace it"
         )
+    if out.is_dir() and (_is_dataset(out) or not any(out.iterdir())):
+        return
+    raise ProcessingError(
+        f"{out} exists and is not a visclab dataset: not replacing it, even with --force; "
+        "choose another --out"
+    )
 
 
 def write_store(

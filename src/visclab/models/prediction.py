@@ -43,18 +43,24 @@ class Prediction:
         return [self.classes[i] for i in self.window_class_probs.argmax(axis=1)]
 
     def to_dict(self) -> dict[str, Any]:
-        data: dict[str, Any] = {"source": self.source, "frames": self.frames,
-                                "window": self.window, "windows": len(self.window_starts)}
+        data: dict[str, Any] = {
+            "source": self.source,
+            "frames": self.frames,
+            "window": self.window,
+            "windows": len(self.window_starts),
+        }
         if self.window_class_probs is not None:
             data["classification"] = {
-                "fluid_class": self.fluid_class, "vote_share": self.class_vote_share,
+                "fluid_class": self.fluid_class,
+                "vote_share": self.class_vote_share,
                 "classes": self.classes,
                 "window_classes": self.window_classes,
                 "window_probabilities": np.round(self.window_class_probs, 5).tolist(),
             }
         if self.window_viscosity_cp is not None:
             data["regression"] = {
-                "scheme": self.scheme, "viscosity_cp": self.viscosity_cp,
+                "scheme": self.scheme,
+                "viscosity_cp": self.viscosity_cp,
                 "std_cp": self.viscosity_std_cp,
                 "window_viscosity_cp": np.round(self.window_viscosity_cp, 5).tolist(),
             }
@@ -78,8 +84,14 @@ def load_clip(source: Path, processing_config) -> np.ndarray:
     )
 
 
-def predict_clip(run_path: Path | str, clip: np.ndarray, *, source: str = "clip",
-                 scheme: str | None = None, device: str = "auto") -> Prediction:
+def predict_clip(
+    run_path: Path | str,
+    clip: np.ndarray,
+    *,
+    source: str = "clip",
+    scheme: str | None = None,
+    device: str = "auto",
+) -> Prediction:
     """Predict from an already processed (D, h, w) clip."""
     torch_device = resolve_device(device)
     run, class_head, viscosity_head = load_heads(run_path, scheme=scheme, device=torch_device)
@@ -91,8 +103,12 @@ def predict_clip(run_path: Path | str, clip: np.ndarray, *, source: str = "clip"
         )
     window = int(run.config["input_shape"][0])
     windows = frames_to_windows(np.asarray(clip), window)
-    prediction = Prediction(source=source, frames=int(clip.shape[0]), window=window,
-                            window_starts=np.arange(len(windows)))
+    prediction = Prediction(
+        source=source,
+        frames=int(clip.shape[0]),
+        window=window,
+        window_starts=np.arange(len(windows)),
+    )
     if class_head is not None:
         latents = encode_windows(class_head.encoder, windows, torch_device)
         probs = class_head.classifier.predict_proba(latents)
@@ -113,8 +129,9 @@ def predict_clip(run_path: Path | str, clip: np.ndarray, *, source: str = "clip"
     return prediction
 
 
-def predict(run: Path | str, source: Path | str, *, scheme: str | None = None,
-            device: str = "auto") -> Prediction:
+def predict(
+    run: Path | str, source: Path | str, *, scheme: str | None = None, device: str = "auto"
+) -> Prediction:
     """Class (majority vote) and/or viscosity (mean of windows) for a log or mask video.
 
     The source is processed with the run's dataset config (``clip_from_log`` for .mcap,

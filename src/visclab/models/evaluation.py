@@ -38,13 +38,16 @@ def test_levels(store, rows: np.ndarray) -> list[Level]:
     by_sample: dict[str, list[int]] = {}
     for video in np.unique(rows[:, 0]):
         by_sample.setdefault(store.videos[int(video)].sample, []).append(int(video))
-    levels = [Level(sample, float(np.mean([store.videos[v].viscosity_cp for v in videos])), videos)
-              for sample, videos in by_sample.items()]
+    levels = [
+        Level(sample, float(np.mean([store.videos[v].viscosity_cp for v in videos])), videos)
+        for sample, videos in by_sample.items()
+    ]
     return sorted(levels, key=lambda level: (level.label_cp, level.sample))
 
 
-def regression_predictions(run: Run, scheme: str, store, rows: np.ndarray,
-                           device: torch.device) -> np.ndarray:
+def regression_predictions(
+    run: Run, scheme: str, store, rows: np.ndarray, device: torch.device
+) -> np.ndarray:
     model, norm = load_regressor(run, scheme, device)
     latents = torch.from_numpy(encode_rows(model.encoder, store, rows, device)).to(device)
     with torch.no_grad():
@@ -62,35 +65,49 @@ def _classification(run: Run, store, rows, latents, plot_dir: Path) -> tuple[lis
     k = len(classifier.classes)
     matrix = np.zeros((k, k), dtype=np.int64)
     np.add.at(matrix, (true[keep], predicted), 1)
-    plots.confusion_matrix_png(matrix, classifier.classes, plot_dir / "confusion.png",
-                               "test windows: confusion matrix")
+    plots.confusion_matrix_png(
+        matrix, classifier.classes, plot_dir / "confusion.png", "test windows: confusion matrix"
+    )
     lines = [
-        "## Classification (logistic regression on latents)", "",
-        "| | count | accuracy |", "|---|---|---|",
+        "## Classification (logistic regression on latents)",
+        "",
+        "| | count | accuracy |",
+        "|---|---|---|",
         f"| windows | {scores['windows']} | {scores['window_accuracy']:.1%} |",
         f"| videos (majority vote) | {scores['videos']} | {scores['video_accuracy']:.1%} |",
-        "", "Paper: 97.1 % of windows, 96.6 % of videos (5 fluids, 30 test videos).", "",
+        "",
+        "Paper: 97.1 % of windows, 96.6 % of videos (5 fluids, 30 test videos).",
+        "",
         "| true \\ predicted | " + " | ".join(classifier.classes) + " |",
         "|---" * (k + 1) + "|",
-        *(f"| {classifier.classes[i]} | " + " | ".join(str(x) for x in matrix[i]) + " |"
-          for i in range(k)),
-        "", "![confusion matrix](plots/confusion.png)", "",
+        *(
+            f"| {classifier.classes[i]} | " + " | ".join(str(x) for x in matrix[i]) + " |"
+            for i in range(k)
+        ),
+        "",
+        "![confusion matrix](plots/confusion.png)",
+        "",
     ]
     if not keep.all():
-        lines.insert(2, f"({int((~keep).sum())} test windows of classes absent from training "
-                        "are left out.)\n")
+        lines.insert(
+            2,
+            f"({int((~keep).sum())} test windows of classes absent from training are left out.)\n",
+        )
     return lines, {**scores, "confusion": matrix.tolist(), "classes": classifier.classes}
 
 
-def _regression(run: Run, store, rows: np.ndarray, device: torch.device,
-                plot_dir: Path) -> tuple[list[str], dict]:
+def _regression(
+    run: Run, store, rows: np.ndarray, device: torch.device, plot_dir: Path
+) -> tuple[list[str], dict]:
     schemes = run.regressor_schemes()
     levels = test_levels(store, rows)
     true_w = np.array([store.videos[int(v)].viscosity_cp for v in rows[:, 0]])
     header = ["Level", "Label (cP)", *(f"{s} (mean ± std)" for s in schemes)]
     table = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
-    medians = ["| Level | Label (cP) | " + " | ".join(schemes) + " |",
-               "|---" * (len(schemes) + 2) + "|"]
+    medians = [
+        "| Level | Label (cP) | " + " | ".join(schemes) + " |",
+        "|---" * (len(schemes) + 2) + "|",
+    ]
     series, results = {}, {}
     per_scheme_video: dict[str, dict[int, float]] = {}
     for scheme in schemes:
@@ -104,11 +121,14 @@ def _regression(run: Run, store, rows: np.ndarray, device: torch.device,
         results[scheme] = {
             "window_mae_cp": float(np.mean(np.abs(pred_w - true_w))),
             "video_mae_cp": float(np.mean(np.abs(v_pred - v_true))),
-            "windows": len(rows), "videos": len(videos),
+            "windows": len(rows),
+            "videos": len(videos),
         }
     for level in levels:
-        cells, med_cells = [level.sample, f"{level.label_cp:.2f}"], [level.sample,
-                                                                     f"{level.label_cp:.2f}"]
+        cells, med_cells = (
+            [level.sample, f"{level.label_cp:.2f}"],
+            [level.sample, f"{level.label_cp:.2f}"],
+        )
         for scheme in schemes:
             values = np.array([per_scheme_video[scheme][v] for v in level.videos])
             cells.append(f"{values.mean():.2f} ± {values.std():.2f}")
@@ -116,24 +136,44 @@ def _regression(run: Run, store, rows: np.ndarray, device: torch.device,
             med_cells.append(f"{np.median(relative):.1%}")
         table.append("| " + " | ".join(cells) + " |")
         medians.append("| " + " | ".join(med_cells) + " |")
-    table.append("| | MAE, videos (cP) | " + " | ".join(
-        f"{results[s]['video_mae_cp']:.3f}" for s in schemes) + " |")
-    table.append("| | MAE, windows (cP) | " + " | ".join(
-        f"{results[s]['window_mae_cp']:.3f}" for s in schemes) + " |")
+    table.append(
+        "| | MAE, videos (cP) | "
+        + " | ".join(f"{results[s]['video_mae_cp']:.3f}" for s in schemes)
+        + " |"
+    )
+    table.append(
+        "| | MAE, windows (cP) | "
+        + " | ".join(f"{results[s]['window_mae_cp']:.3f}" for s in schemes)
+        + " |"
+    )
     plots.viscosity_png(series, plot_dir / "viscosity.png")
     lines = [
-        "## Regression (fully connected head)", "",
+        "## Regression (fully connected head)",
+        "",
         "Per level: mean ± std over the level's test videos of each video's prediction (the "
         "mean of its windows). The paper's MAE (1.955 / 0.258 / 17.881 cP for frozen / "
-        "unfrozen / unpretrained) is over windows.", "", *table, "",
-        "Median relative error of the video predictions, per level:", "", *medians, "",
-        "![predicted vs true viscosity](plots/viscosity.png)", "",
+        "unfrozen / unpretrained) is over windows.",
+        "",
+        *table,
+        "",
+        "Median relative error of the video predictions, per level:",
+        "",
+        *medians,
+        "",
+        "![predicted vs true viscosity](plots/viscosity.png)",
+        "",
     ]
     return lines, results
 
 
-def evaluate(run_path: Path | str, *, window_stride: int = 1, device: str = "auto",
-             num_threads: int | None = None, batch_size: int = 256) -> Path:
+def evaluate(
+    run_path: Path | str,
+    *,
+    window_stride: int = 1,
+    device: str = "auto",
+    num_threads: int | None = None,
+    batch_size: int = 256,
+) -> Path:
     """Evaluate every trained part of the run on the test split; return ``report.md``.
 
     Raises:
@@ -159,9 +199,12 @@ def evaluate(run_path: Path | str, *, window_stride: int = 1, device: str = "aut
     with torch.no_grad():
         window = windows_tensor(store, sample_row, torch_device)
         output = autoencoder(window)[0, 0].float().cpu().numpy()
-    plots.reconstructions_png(window[0, 0].cpu().numpy(), output, plot_dir / "reconstructions.png",
-                              f"{store.videos[first].id}, window starting at frame "
-                              f"{int(sample_row[0, 1])}")
+    plots.reconstructions_png(
+        window[0, 0].cpu().numpy(),
+        output,
+        plot_dir / "reconstructions.png",
+        f"{store.videos[first].id}, window starting at frame {int(sample_row[0, 1])}",
+    )
 
     # PCA of the test latents, and one video's trajectory.
     from sklearn.decomposition import PCA
@@ -169,21 +212,40 @@ def evaluate(run_path: Path | str, *, window_stride: int = 1, device: str = "aut
     pca = PCA(n_components=2, random_state=0).fit(latents)
     points = pca.transform(latents)
     several_classes = len({store.videos[int(v)].fluid_class for v in rows[:, 0]}) > 1
-    groups = [store.videos[int(v)].fluid_class if several_classes else store.videos[int(v)].sample
-              for v in rows[:, 0]]
+    groups = [
+        store.videos[int(v)].fluid_class if several_classes else store.videos[int(v)].sample
+        for v in rows[:, 0]
+    ]
     ratio = pca.explained_variance_ratio_
-    plots.pca_png(points, groups, points[rows[:, 0] == first], store.videos[first].id,
-                  plot_dir / "pca.png", (float(ratio[0]), float(ratio[1])))
+    order = (
+        sorted(set(groups))
+        if several_classes
+        else [level.sample for level in test_levels(store, rows)]
+    )
+    plots.pca_png(
+        points,
+        groups,
+        points[rows[:, 0] == first],
+        store.videos[first].id,
+        plot_dir / "pca.png",
+        (float(ratio[0]), float(ratio[1])),
+        order,
+    )
 
-    curves = {"autoencoder": run.path / METRICS_FILE,
-              **{f"regressor ({s})": run.path / f"metrics-regressor-{s}.csv"
-                 for s in run.regressor_schemes()}}
+    curves = {
+        "autoencoder": run.path / METRICS_FILE,
+        **{
+            f"regressor ({s})": run.path / f"metrics-regressor-{s}.csv"
+            for s in run.regressor_schemes()
+        },
+    }
     curves_png = plots.training_curves_png(curves, plot_dir / "training.png")
 
     ae = run.config["autoencoder"]
     dataset = run.config["dataset"]
     lines = [
-        f"# Evaluation of run `{run.path.name}`", "",
+        f"# Evaluation of run `{run.path.name}`",
+        "",
         f"- dataset: `{dataset['path']}` (processing config `{dataset['config_hash']}`), "
         f"{dataset['videos']} videos, {dataset['train_videos']} train / "
         f"{dataset['test_videos']} test, classes: {', '.join(dataset['classes'])}",
@@ -193,11 +255,17 @@ def evaluate(run_path: Path | str, *, window_stride: int = 1, device: str = "aut
         f"(stopped by {ae.get('stopped_by')}), {ae.get('windows_seen')} windows seen in "
         f"{ae.get('train_s')} s",
         f"- test windows evaluated: {len(rows)} (window stride {window_stride})",
-        "", "## Autoencoder", "",
-        f"Test reconstruction MSE: **{recon_mse:.5f}**", "",
-        "![reconstructions: input, output, thresholded](plots/reconstructions.png)", "",
+        "",
+        "## Autoencoder",
+        "",
+        f"Test reconstruction MSE: **{recon_mse:.5f}**",
+        "",
+        "![reconstructions: input, output, thresholded](plots/reconstructions.png)",
+        "",
         "PCA of the test latents (left) and one test video's windows in time order (right):",
-        "", "![PCA of latents](plots/pca.png)", "",
+        "",
+        "![PCA of latents](plots/pca.png)",
+        "",
     ]
     if curves_png is not None:
         lines += ["![training curves](plots/training.png)", ""]
@@ -207,8 +275,11 @@ def evaluate(run_path: Path | str, *, window_stride: int = 1, device: str = "aut
     if run.regressor_schemes():
         section, summary["regression"] = _regression(run, store, rows, torch_device, plot_dir)
         lines += section
-    lines += ["Note: as in the paper, the test videos also selected the best epoch "
-              "(validation = test split).", ""]
+    lines += [
+        "Note: as in the paper, the test videos also selected the best epoch "
+        "(validation = test split).",
+        "",
+    ]
     report = run.path / REPORT_FILE
     report.write_text("\n".join(lines))
     run.config["evaluation"] = summary

@@ -98,3 +98,31 @@ def test_cli_reports_user_errors_in_one_line(tmp_path: Path) -> None:
     run = _cli("record", str(SMOKE), "--out", str(tmp_path), "--resolution", "big")
     assert run.returncode == 1 and "WIDTHxHEIGHT" in run.stderr
     assert not any(tmp_path.glob("*/session.json"))
+
+
+def test_sessions_command_lists_progress(tmp_path: Path) -> None:
+    record_session(SMOKE, out=tmp_path, fast=True, yes=True, resolution=SMALL, only=["water"],
+                   repetitions=1, session_id="listed", console=Console(file=io.StringIO()))
+    run = _cli("sessions", "--out", str(tmp_path))
+    assert run.returncode == 0, run.stderr
+    assert "listed" in run.stdout and "1/1" in run.stdout and "smoke" in run.stdout
+
+
+def test_no_episode_starts_without_disk_space(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import shutil
+
+    quiet = Console(file=io.StringIO())
+    record_session(SMOKE, out=tmp_path, fast=True, yes=True, resolution=SMALL, only=["water"],
+                   session_id="space", console=quiet)
+    usage = shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage._replace(free=1_000_000))
+    (tmp_path / "space" / "episodes" / "water_001.mcap").rename(tmp_path / "w1.mcap")
+    manifest = json.loads((tmp_path / "space" / "session.json").read_text())
+    manifest["episodes"][1]["status"] = "failed"  # as if it had failed: to be redone
+    (tmp_path / "space" / "session.json").write_text(json.dumps(manifest))
+    with pytest.raises(CollectionError, match=r"only 1 MB free.*--resume space"):
+        record_session(SMOKE, out=tmp_path, fast=True, yes=True, resume="space", console=quiet)
+    after = json.loads((tmp_path / "space" / "session.json").read_text())
+    assert [e["status"] for e in after["episodes"]] == ["recorded", "failed"]

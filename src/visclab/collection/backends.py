@@ -26,7 +26,7 @@ from visclab.collection.clock import Clock, WallClock
 from visclab.collection.errors import CollectionError
 from visclab.collection.labels import SampleLabel
 from visclab.collection.plan import PlannedEpisode, episode_seed
-from visclab.collection.protocol import Protocol
+from visclab.collection.protocol import GLYCEROL, Protocol
 from visclab.collection.robot import Robot, RobotError
 
 CameraFactory = Callable[[Clock, Protocol, tuple[int, int]], Camera]
@@ -236,6 +236,8 @@ class Station:
             fill_ml=sample.fill_ml,
             temperature_c=sample.temperature_c,
             start_time_ns=time.time_ns(),
+            home_position_m=tuple(self.protocol.motion.start_position_m),
+            fluid_class="" if sample.fluid == GLYCEROL else sample.fluid,
         )
 
     # -- per episode ------------------------------------------------------------------------

@@ -108,6 +108,52 @@ def record(
         )
 
 
+def sessions(
+    out: Annotated[Path, typer.Option("--out", help="Folder holding sessions.")] = Path(
+        "sessions"
+    ),
+) -> None:
+    """List recorded sessions: protocol, progress, backends, last update."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from visclab.collection.manifest import MANIFEST_NAME, SessionManifest
+
+    if not out.is_dir():
+        raise CollectionError(f"no folder {out}; pass --out with the folder given to record")
+    table = Table(title=f"sessions in {out}")
+    for column in ("session", "protocol", "recorded", "failed", "aborted", "pending",
+                   "robot", "camera", "updated"):
+        table.add_column(column)
+    found = 0
+    for manifest_path in sorted(out.glob(f"*/{MANIFEST_NAME}")):
+        try:
+            manifest = SessionManifest.load(manifest_path.parent)
+        except CollectionError as error:
+            table.add_row(manifest_path.parent.name, f"[red]{error}[/red]")
+            continue
+        found += 1
+        counts = manifest.counts()
+        data = manifest.data
+        table.add_row(
+            manifest.session_id,
+            data["protocol"]["name"],
+            f"{counts['recorded']}/{len(manifest.entries)}",
+            str(counts["failed"]),
+            str(counts["aborted"]),
+            str(counts["pending"] + counts["discarded"]),
+            data["robot"],
+            data["camera"],
+            data["updated"],
+        )
+    console = Console()
+    if found == 0:
+        console.print(f"no sessions in {out}")
+        return
+    console.print(table)
+
+
 def register(app: typer.Typer) -> None:
     """Add this subpackage's commands to ``app``."""
     app.command("record")(record)
+    app.command("sessions")(sessions)

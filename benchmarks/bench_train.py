@@ -11,6 +11,7 @@ batches with the same augmentation; only where a batch comes from differs:
 Each loader runs in its own process so peak RSS is its own.
 
     .venv/bin/python benchmarks/bench_train.py [--videos 24] [--steps 6] [--batch-size 64]
+        [--threads N] [--amp] [--device auto|cpu|cuda]
 """
 
 from __future__ import annotations
@@ -38,8 +39,10 @@ def child(args: argparse.Namespace) -> None:
     from visclab.models.architecture import ArchitectureConfig, Autoencoder
     from visclab.models.augment import AugmentConfig, augment_batch
     from visclab.models.data import open_store, windows_tensor
+    from visclab.models.device import resolve_device
 
     torch.set_num_threads(args.threads)
+    device = resolve_device(args.device)
     process = psutil.Process()
     tracemalloc.start()
     rss_start = process.memory_info().rss
@@ -52,16 +55,16 @@ def child(args: argparse.Namespace) -> None:
         del windows
 
         def batch(selected: np.ndarray) -> torch.Tensor:
-            return data[torch.from_numpy(selected)].unsqueeze(1)
+            return data[torch.from_numpy(selected)].unsqueeze(1).to(device)
     else:
 
         def batch(selected: np.ndarray) -> torch.Tensor:
-            return windows_tensor(store, rows[selected], torch.device("cpu"))
+            return windows_tensor(store, rows[selected], device)
 
     setup_s = time.perf_counter() - setup_start
     rss_data = process.memory_info().rss - rss_start
     torch.manual_seed(0)
-    model = Autoencoder(ArchitectureConfig())
+    model = Autoencoder(ArchitectureConfig()).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=5e-5, weight_decay=1e-5)
     rng = np.random.default_rng(0)
     generator = torch.Generator().manual_seed(0)
@@ -71,11 +74,16 @@ def child(args: argparse.Namespace) -> None:
         selected = np.sort(rng.choice(len(rows), size=args.batch_size, replace=False))
         started = time.perf_counter()
         x = augment_batch(batch(selected), augment, generator)
+        if device.type == "cuda":
+            torch.cuda.synchronize()
         gathered = time.perf_counter()
         optimizer.zero_grad(set_to_none=True)
-        loss = F.mse_loss(model(x), x)
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.amp):
+            loss = F.mse_loss(model(x).float(), x)
         loss.backward()
         optimizer.step()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
         done = time.perf_counter()
         if step > 0:
             gather_s += gathered - started
@@ -86,6 +94,7 @@ def child(args: argparse.Namespace) -> None:
         json.dumps(
             {
                 "loader": args.child,
+                "device": str(device),
                 "train_windows": len(rows),
                 "setup_s": setup_s,
                 "data_rss_mb": rss_data / 1e6,
@@ -105,6 +114,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=6, help="timed optimiser steps")
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--amp", action="store_true", help="bf16 autocast (as train --amp)")
+    parser.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda")
     parser.add_argument("--child", choices=["store", "materialized"], help=argparse.SUPPRESS)
     parser.add_argument("--dataset", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -119,7 +130,8 @@ def main() -> None:
         print(
             f"dataset: {len(store.videos)} videos × 150 frames of 40 × 100 "
             f"({store.nbytes / 1e6:.1f} MB on disk, packbits); batch {args.batch_size}, "
-            f"{args.steps} timed steps, {args.threads} threads"
+            f"{args.steps} timed steps, {args.threads} threads, device {args.device}"
+            f"{', bf16 autocast' if args.amp else ''}"
         )
         results = []
         for loader in ("store", "materialized"):
@@ -137,6 +149,9 @@ def main() -> None:
                     str(args.batch_size),
                     "--threads",
                     str(args.threads),
+                    "--device",
+                    args.device,
+                    *(["--amp"] if args.amp else []),
                 ],
                 capture_output=True,
                 text=True,

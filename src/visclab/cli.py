@@ -67,5 +67,11 @@ def main() -> None:
     try:
         app()
     except VisclabError as error:
-        _err.print(f"error: {error}", style="bold red", markup=False, highlight=False, soft_wrap=True)
+        _err.print(
+            f"error: {error}", style="bold red", markup=False, highlight=False, soft_wrap=True
+        )
         sys.exit(error.exit_code)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,49 +1,20 @@
-"""Tiny synthetic datasets written with the real dataset store (``write_store``).
-
-A "video" is a fluid strip whose free surface tilts back and forth with a damped
-oscillation; thicker fluids settle faster and oscillate more slowly, so class and
-viscosity are visible in the motion, as in the lab.
-"""
+"""Tiny synthetic datasets written with the real dataset store (``write_store``); see
+:mod:`visclab.models.synthetic` for what a synthetic video looks like."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from visclab.models.architecture import ArchitectureConfig
-from visclab.processing import ProcessingConfig, VideoEntry, write_store
+from visclab.models.synthetic import write_synthetic_dataset
 
 HEIGHT, WIDTH, FRAMES, WINDOW = 16, 32, 24, 12
 TINY_ARCH = ArchitectureConfig(
     channels=(4, 8, 8), fc_hidden=(64,), latent_dim=16, head_hidden=(32, 32)
 )
-
-
-def sloshing_clip(
-    viscosity_cp: float,
-    rng: np.random.Generator,
-    frames: int = FRAMES,
-    height: int = HEIGHT,
-    width: int = WIDTH,
-) -> np.ndarray:
-    """(frames, height, width) uint8 0/1 masks of a damped sloshing strip."""
-    damping_per_frame = 0.02 + 0.12 * np.log10(viscosity_cp + 1.0)
-    period_frames = 6.0 + 3.0 * np.log10(viscosity_cp + 1.0)
-    amplitude_px = height * 0.35 * rng.uniform(0.85, 1.15)
-    phase = rng.uniform(-0.3, 0.3)
-    t = np.arange(frames)[:, None]
-    x = (np.arange(width)[None, :] - width / 2) / (width / 2)
-    tilt = (
-        amplitude_px
-        * np.exp(-damping_per_frame * t)
-        * np.cos(2 * np.pi * t / period_frames + phase)
-    )
-    surface = height * 0.5 + rng.uniform(-1, 1) + tilt * x  # (frames, width), rows from the top
-    rows = np.arange(height)[None, :, None]
-    return (rows >= surface[:, None, :]).astype(np.uint8)
 
 
 def write_synthetic(
@@ -54,26 +25,17 @@ def write_synthetic(
     test_fraction: float = 0.25,
     frames: int = FRAMES,
 ):
-    """``levels``: sample name → (fluid class, viscosity cP)."""
-    rng = np.random.default_rng(seed)
-    config = ProcessingConfig(frames=frames, window=WINDOW, height=HEIGHT, width=WIDTH)
-    entries, clips = [], []
-    for sample, (fluid_class, viscosity_cp) in levels.items():
-        for repetition in range(videos_per_level):
-            entries.append(
-                VideoEntry(
-                    id=f"{sample}-{repetition:02d}",
-                    sample=sample,
-                    fluid_class=fluid_class,
-                    viscosity_cp=viscosity_cp,
-                    source=f"synthetic://{sample}/{repetition}",
-                    sha256="0" * 64,
-                    repetition=repetition,
-                )
-            )
-            clips.append(sloshing_clip(viscosity_cp, rng, frames=frames))
-    return write_store(
-        out, entries, clips, config, test_fraction=test_fraction, seed=seed, kind="mask_videos"
+    """``levels``: sample name → (fluid class, viscosity cP); tiny frames."""
+    return write_synthetic_dataset(
+        out,
+        levels,
+        videos_per_level,
+        frames=frames,
+        window=WINDOW,
+        height=HEIGHT,
+        width=WIDTH,
+        seed=seed,
+        test_fraction=test_fraction,
     )
 
 

@@ -107,3 +107,12 @@ def test_batch_augmentation_is_seeded_and_stays_in_range() -> None:
     for window in a:
         ys, xs = torch.nonzero(window[0, 0], as_tuple=True)
         assert 6 <= int(ys.min()) <= 14 and 26 <= int(xs.min()) <= 35
+
+
+def test_fresh_regressor_starts_near_the_normalised_target() -> None:
+    # Outputs are z-scores: a fresh head must start at O(1), else log-cP targets explode.
+    torch.manual_seed(0)
+    regressor = ViscosityRegressor(ArchitectureConfig()).eval()
+    with torch.no_grad():
+        out = regressor((torch.rand(16, 1, 12, 40, 100) > 0.5).float())
+    assert float(out.abs().max()) < 3.0

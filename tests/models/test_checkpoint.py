@@ -119,3 +119,19 @@ def test_classifier_file_in_place_of_the_autoencoder_is_refused(run_copy: Path) 
 def test_not_a_run_folder(tmp_path: Path) -> None:
     with pytest.raises(ModelError, match="not a run folder"):
         Run.open(tmp_path)
+
+
+def test_a_re_split_dataset_is_refused(class_run: Path, tmp_path: Path) -> None:
+    from visclab.models import evaluate
+    from visclab.processing import resplit
+
+    dataset = tmp_path / "dataset"
+    shutil.copytree(Run.open(class_run).dataset_path, dataset)
+    run = tmp_path / "run"
+    shutil.copytree(class_run, run)
+    config = json.loads((run / "config.json").read_text())
+    config["dataset"]["path"] = str(dataset)
+    (run / "config.json").write_text(json.dumps(config))
+    resplit(dataset, test_fraction=0.5, seed=7)
+    with pytest.raises(ModelError, match="re-split"):
+        evaluate(run, device="cpu")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -150,3 +151,31 @@ def test_cli_errors_are_one_line(tmp_path: Path) -> None:
     )
     assert result.returncode == 1
     assert "not a run folder" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_frozen_regressor_shares_the_classifiers_encoder(
+    class_run: Path, tmp_path: Path, tiny_config
+) -> None:
+    from visclab.models import train_regressor
+
+    run = tmp_path / "run"
+    shutil.copytree(class_run, run)
+    train_regressor(run, "frozen", tiny_config(epochs=1, augment=False), show_progress=False)
+    store = open_store(json.loads((run / "config.json").read_text())["dataset"]["path"])
+    clip = store.video_frames(store.indices("test")[0])
+    offline = predict_clip(run, clip, device="cpu")
+    estimator = OnlineEstimator(run, task="auto")
+    assert estimator._shared and estimator.scheme == "frozen"
+    live = [e for e in (estimator.push(frame) for frame in clip) if e is not None]
+    n = len(offline.window_starts)
+    assert np.allclose([e.viscosity_cp for e in live[:n]], offline.window_viscosity_cp, rtol=1e-4)
+    assert all(e.fluid_class in offline.classes for e in live)
+
+
+def test_predict_on_a_real_mask_video(class_run: Path, mask_videos_dir: Path) -> None:
+    video = mask_videos_dir / "water_10_Masks.avi"
+    prediction = predict(class_run, video, device="cpu")
+    config = json.loads((class_run / "config.json").read_text())["dataset"]["config"]
+    assert prediction.frames == config["frames"]
+    assert len(prediction.window_starts) == config["frames"] - config["window"]
+    assert prediction.fluid_class in ("water", "dish_soap")

@@ -76,6 +76,8 @@ def test_time_budget_stops_early_and_keeps_the_best(
     assert record["stopped_by"] == "time budget"
     assert 1 <= record["epochs_done"] < 500
     assert (out / "autoencoder.safetensors").is_file()
+    # Stops before a step + validation would overrun (tiny steps: well under a second).
+    assert float(_metrics(out / "metrics-autoencoder.csv")[-1]["elapsed_s"]) <= 3.0 + 1.0
 
 
 def test_window_caps_limit_an_epoch(
@@ -128,3 +130,45 @@ def test_all_three_regression_schemes_run_end_to_end(glycerol_run: Path) -> None
 def test_regressor_needs_a_known_scheme(glycerol_run: Path, tiny_config) -> None:
     with pytest.raises(ModelError, match="unknown regression scheme"):
         train_regressor(glycerol_run, "thawed", tiny_config(), show_progress=False)
+
+
+def test_bf16_autocast_trains(class_dataset: Path, tmp_path: Path, tiny_arch, tiny_config) -> None:
+    out = train_autoencoder(
+        class_dataset,
+        tmp_path / "run",
+        tiny_config(epochs=1, amp=True),
+        arch=tiny_arch,
+        show_progress=False,
+    )
+    assert np.isfinite(Run.open(out).config["autoencoder"]["best_val_mse"])
+
+
+def test_store_batches_equal_the_window_dataset(class_dataset: Path) -> None:
+    from visclab.models.data import split_rows, windows_tensor
+    from visclab.processing import WindowDataset
+
+    store = open_store(class_dataset)
+    dataset = WindowDataset(store, "train")
+    rows = split_rows(store, "train")
+    assert len(rows) == len(dataset)
+    picked = np.array([0, 5, len(rows) - 1])
+    batch = windows_tensor(store, rows[picked], torch.device("cpu"))
+    for k, item in enumerate(picked):
+        window, _, video = dataset[int(item)]
+        assert video == rows[item, 0]
+        assert torch.equal(batch[k], window)
+
+
+def test_resume_after_an_interruption_before_the_first_epoch(
+    class_dataset: Path, tmp_path: Path, tiny_arch, tiny_config
+) -> None:
+    out = tmp_path / "run"
+    train_autoencoder(
+        class_dataset, out, tiny_config(epochs=1), arch=tiny_arch, show_progress=False
+    )
+    for name in ("train-state-autoencoder.json", "autoencoder.safetensors"):
+        (out / name).unlink()  # as if killed during epoch 1
+    train_autoencoder(class_dataset, out, resume=True, show_progress=False)
+    assert Run.open(out).config["autoencoder"]["epochs_done"] == 1
+    assert (out / "autoencoder.safetensors").is_file()
+    assert [r["epoch"] for r in _metrics(out / "metrics-autoencoder.csv")] == ["1"]

@@ -211,8 +211,10 @@ class ViscosityRegressor(nn.Module):
         super().__init__()
         self.arch = arch
         self.encoder = Encoder(arch)
+        # PyTorch's default (uniform fan-in) initialisation, as the authors' head uses:
+        # Kaiming fan-out would give the 1-output layer weights of std √2, and outputs of
+        # tens of standard deviations at the start.
         self.head = nn.Sequential(*_mlp([arch.latent_dim, *arch.head_hidden, 1], norm=False))
-        _init_weights(self.head)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.encoder(x)).squeeze(1)

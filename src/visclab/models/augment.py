@@ -12,7 +12,6 @@ sub-pixel accurately rather than by nearest-neighbour aliasing.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -97,10 +96,3 @@ def augment_batch(
     """Random rigid transform per window (see module docstring)."""
     tx, ty, angle = random_affine_params(windows.shape[0], config, generator)
     return affine_windows(windows, tx, ty, angle, binarize=config.binarize)
-
-
-def max_rotation_shift_px(config: AugmentConfig, frame_shape: tuple[int, int]) -> float:
-    """Largest displacement a rotation causes at a frame corner (for documentation/tests)."""
-    height, width = frame_shape
-    radius = math.hypot(height / 2, width / 2)
-    return radius * math.radians(max(abs(a) for a in config.rotate_deg))

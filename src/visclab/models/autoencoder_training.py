@@ -34,8 +34,18 @@ PAPER_LR_CLASSIFICATION = 5e-5
 PAPER_LR_REGRESSION = 7e-5
 
 
+def split_digest(store) -> str:
+    """sha256 of every video's (id, split, fold): changes when the dataset is re-split."""
+    import hashlib
+    import json
+
+    rows = sorted((v.id, v.split, v.fold) for v in store.videos)
+    return hashlib.sha256(json.dumps(rows).encode()).hexdigest()[:16]
+
+
 def dataset_record(store) -> dict[str, Any]:
     return {
+        "split_digest": split_digest(store),
         "path": str(Path(store.path).resolve()),
         "config_hash": store.config_hash,
         "config": store.manifest["config"],
@@ -188,10 +198,21 @@ def train_autoencoder(
             )
         record = run.config.get("autoencoder", {})
         base = TrainConfig.from_dict(record.get("training", {}))
-        config = replace(base, epochs=config.epochs) if config is not None else base
+        # On resume only the length, budget and threads may change; the rest is the run's.
+        if config is not None:
+            config = replace(
+                base,
+                epochs=config.epochs,
+                time_budget_s=config.time_budget_s,
+                num_threads=config.num_threads,
+            )
+        else:
+            config = base
         arch = run.arch
         augment = AugmentConfig.from_dict(record.get("augment", {}))
-        state = LoopState.load(run.file(STATE_FILE))
+        # Interrupted before the first epoch ended: nothing to continue, start at epoch 1.
+        state_path = run.file(STATE_FILE)
+        state = LoopState.load(state_path) if state_path.exists() else LoopState()
     else:
         if (out / "config.json").exists() and not force:
             raise ModelError(
@@ -249,7 +270,7 @@ def train_autoencoder(
             "elapsed_s",
             "best",
         ],
-        append=resume,
+        keep_epochs=state.epochs_done if resume else None,
     )
     fit(
         task,

@@ -39,7 +39,12 @@ _Budget = Annotated[
 ]
 _Seed = Annotated[int, typer.Option("--seed", help="seed of init, shuffling and augmentation")]
 _Device = Annotated[str, typer.Option("--device", help="auto (CUDA when present), cpu or cuda")]
-_Amp = Annotated[bool, typer.Option("--amp", help="bf16 mixed precision (CUDA)")]
+_Amp = Annotated[
+    bool,
+    typer.Option(
+        "--amp", help="bf16 mixed precision (CUDA; on CPUs with AVX512-BF16 ~1.5× faster)"
+    ),
+]
 _Threads = Annotated[
     int | None, typer.Option("--threads", min=1, help="CPU threads (default: all cores)")
 ]
@@ -79,6 +84,23 @@ def _train_config(
         amp=amp,
         num_threads=threads,
         augment=augment,
+    )
+
+
+def _resume_config(out: Path, epochs: int | None, time_budget_s: float | None, threads: int | None):  # type: ignore[no-untyped-def]
+    """On --resume: the stored training config, with --epochs / --time-budget-s / --threads
+    applied when given."""
+    from dataclasses import replace
+
+    from visclab.models.run import Run
+    from visclab.models.training import TrainConfig
+
+    stored = TrainConfig.from_dict(Run.open(out).config["autoencoder"]["training"])
+    return replace(
+        stored,
+        epochs=epochs or stored.epochs,
+        time_budget_s=time_budget_s,
+        num_threads=threads or stored.num_threads,
     )
 
 
@@ -141,7 +163,7 @@ def train_autoencoder_command(
     run_path = train_autoencoder(
         resolve_dataset(dataset),
         out,
-        config if not resume or epochs else None,
+        config if not resume else _resume_config(out, epochs, time_budget_s, threads),
         arch=ArchitectureConfig(latent_dim=latent_dim),
         resume=resume,
         force=force,

@@ -14,7 +14,7 @@ from rich.console import Console
 
 from visclab.models.architecture import ViscosityRegressor
 from visclab.models.augment import AugmentConfig, augment_batch
-from visclab.models.autoencoder_training import load_autoencoder
+from visclab.models.autoencoder_training import load_autoencoder, split_digest
 from visclab.models.checkpoint import load_module_state, load_tensors, save_tensors
 from visclab.models.classifier import LatentClassifier, majority_vote
 from visclab.models.data import batches, open_store, split_rows, windows_tensor
@@ -36,6 +36,12 @@ def open_run_store(run: Run):
             f"dataset {run.dataset_path} now has processing config {store.config_hash}, the run "
             f"was trained on {run.config['dataset']['config_hash']}: the dataset was rebuilt; "
             "retrain the run on it"
+        )
+    recorded = run.config["dataset"].get("split_digest")
+    if recorded is not None and recorded != split_digest(store):
+        raise ModelError(
+            f"dataset {run.dataset_path} was re-split after this run was trained: its test "
+            "videos may have been training videos; train a new run on the new split"
         )
     return store
 
@@ -335,7 +341,6 @@ def train_regressor(
             "elapsed_s",
             "best",
         ],
-        append=False,
     )
     fit(
         task,

@@ -5,14 +5,16 @@ first stage), each output time slice of the 5³ convolution depends on 5 consecu
 frames only, and BatchNorm (eval) and ReLU are per element, and a 2³ max-pool equals a
 spatial 2² max per slice followed by a max over slice pairs. So each new frame costs one
 slice of the first convolution instead of the whole window; the window's remaining
-stages run as usual. The result equals ``encoder(window)`` up to float rounding (tested).
+stages run on the window (through oneDNN directly: see :func:`_conv3d`). The result
+equals ``encoder(window)`` up to float rounding (tested). ``benchmarks/bench_infer.py``
+measures the per-frame latency.
 """
 
 from __future__ import annotations
 
 import time
 from collections import Counter, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -61,9 +63,27 @@ class StreamingEncoder:
         if len(self.frames) < self.window:
             return None
         stacked = torch.cat(tuple(self.slices)[: self.slices_per_window], dim=2)
-        pooled = F.max_pool3d(stacked, kernel_size=(2, 1, 1))
-        features = self.encoder.features[1:](pooled)
+        features = F.max_pool3d(stacked, kernel_size=(2, 1, 1))
+        for stage in self.encoder.features[1:]:
+            conv, norm, _, pool = stage
+            features = pool(F.relu(norm(_conv3d(conv, features))))
         return self.encoder.fc(torch.flatten(features, start_dim=1))[0]
+
+
+def _conv3d(conv: nn.Conv3d, x: torch.Tensor) -> torch.Tensor:
+    """``conv(x)``, through oneDNN directly on CPU: for a batch of one window PyTorch
+    picks its slow reference kernel, 2–3× slower than oneDNN's for these shapes."""
+    if x.device.type == "cpu" and x.dtype == torch.float32 and torch.backends.mkldnn.is_available():
+        return torch.ops.aten.mkldnn_convolution(
+            x.contiguous(),
+            conv.weight,
+            conv.bias,
+            list(conv.padding),
+            list(conv.stride),
+            list(conv.dilation),
+            conv.groups,
+        )
+    return conv(x)
 
 
 @dataclass
@@ -79,7 +99,6 @@ class Estimate:
     running_viscosity_cp: float | None = None  # mean over the windows so far
     windows: int = 0
     latency_s: float = 0.0
-    extras: dict[str, float] = field(default_factory=dict)
 
 
 class OnlineEstimator:
@@ -117,6 +136,14 @@ class OnlineEstimator:
         self.scheme = viscosity_head.scheme if viscosity_head else None
         self._class_stream = StreamingEncoder(class_head.encoder) if class_head else None
         self._visc_stream = StreamingEncoder(viscosity_head.encoder) if viscosity_head else None
+        # A frozen regressor's encoder is the autoencoder's: encode each window once.
+        self._shared = (
+            class_head is not None
+            and viscosity_head is not None
+            and _same_weights(class_head.encoder, viscosity_head.encoder)
+        )
+        if self._shared:
+            self._visc_stream = None
         self.reset()
 
     def reset(self) -> None:
@@ -141,6 +168,8 @@ class OnlineEstimator:
         self.frame_index += 1
         class_latent = self._class_stream.push(frame) if self._class_stream else None
         visc_latent = self._visc_stream.push(frame) if self._visc_stream else None
+        if self._shared:
+            visc_latent = class_latent
         if class_latent is None and visc_latent is None:
             return None
         estimate = Estimate(
@@ -168,19 +197,12 @@ class OnlineEstimator:
         return estimate
 
 
+def _same_weights(a: nn.Module, b: nn.Module) -> bool:
+    sa, sb = a.state_dict(), b.state_dict()
+    return sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
 def _vote(votes: Counter[str], classes: list[str]) -> str:
     """Majority; ties go to the class listed first (as the offline vote does)."""
     top = max(votes.values())
     return next(c for c in classes if votes.get(c, 0) == top)
-
-
-def streaming_matches(encoder: nn.Module, window: torch.Tensor) -> float:
-    """Max |streamed − batch| latent difference for one (d, h, w) window (a self-check)."""
-    stream = StreamingEncoder(encoder)
-    latent = None
-    for frame in window:
-        latent = stream.push(frame)
-    with torch.inference_mode():
-        reference = encoder.eval()(window[None, None])[0]
-    assert latent is not None
-    return float((latent - reference).abs().max())

@@ -121,7 +121,7 @@ class LoopState:
             return cls.from_dict(json.loads(path.read_text()))
         except (OSError, json.JSONDecodeError, TypeError) as error:
             raise ModelError(
-                f"cannot resume: {path} is missing or damaged ({error}); train without --resume"
+                f"cannot resume: {path} is damaged ({error}); start the run again with --force"
             ) from error
 
 
@@ -147,14 +147,20 @@ def autocast(device: torch.device, enabled: bool):
 
 
 class MetricsCsv:
-    """Appends one row per epoch; starts the file afresh unless resuming."""
+    """Appends one row per epoch. Resuming keeps the rows of the ``keep_epochs`` epochs
+    already done (dropping any of an epoch that was interrupted); otherwise starts afresh."""
 
-    def __init__(self, path: Path, columns: list[str], *, append: bool) -> None:
+    def __init__(self, path: Path, columns: list[str], *, keep_epochs: int | None = None) -> None:
         self.path = path
         self.columns = columns
-        if not append or not path.is_file():
-            with path.open("w", newline="") as handle:
-                csv.writer(handle).writerow(columns)
+        kept: list[list[str]] = []
+        if keep_epochs is not None and path.is_file():
+            with path.open(newline="") as handle:
+                kept = [r for r in list(csv.reader(handle))[1:] if r and int(r[0]) <= keep_epochs]
+        with path.open("w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(columns)
+            writer.writerows(kept)
 
     def write(self, row: dict[str, Any]) -> None:
         with self.path.open("a", newline="") as handle:
@@ -185,6 +191,7 @@ def fit(
     batches_per_epoch = math.ceil(per_epoch / config.batch_size)
     start_time = time.perf_counter()
     val_estimate_s: float | None = None
+    rate_windows_s = 0.0  # measured training rate, carried across epochs
     remaining_epochs = config.epochs - state.epochs_done
     if remaining_epochs <= 0:
         return state
@@ -209,13 +216,18 @@ def fit(
             epoch_start = time.perf_counter()
             loss_sum, seen, stopped = 0.0, 0, False
             for batch_rows in batches(rows, config.batch_size):
-                if config.time_budget_s is not None and seen > 0:
+                # Stop before a step that would not leave time for it and a validation
+                # (validation estimated from the last one, else at twice the train rate).
+                if config.time_budget_s is not None and (seen > 0 or rate_windows_s):
                     elapsed = time.perf_counter() - start_time
-                    rate = seen / max(time.perf_counter() - epoch_start, 1e-9)
+                    if seen > 0:
+                        rate_windows_s = seen / max(time.perf_counter() - epoch_start, 1e-9)
                     val_s = (
-                        val_estimate_s if val_estimate_s is not None else val_windows / (2 * rate)
+                        val_estimate_s
+                        if val_estimate_s is not None
+                        else val_windows / (2 * rate_windows_s)
                     )
-                    step_s = len(batch_rows) / rate
+                    step_s = len(batch_rows) / rate_windows_s
                     if elapsed + step_s + val_s > config.time_budget_s:
                         stopped = True
                         break
@@ -229,8 +241,10 @@ def fit(
                 progress.update(
                     bar, advance=1, info=f"epoch {epoch + 1}/{config.epochs} loss {loss:.4g}"
                 )
-            if seen == 0:
+            if seen == 0:  # the budget ended before this epoch's first step
                 state.stopped_by = "time budget"
+                if state.epochs_done > 0:
+                    task.save_last(state)
                 break
             train_s = time.perf_counter() - epoch_start
             val_start = time.perf_counter()

@@ -9,7 +9,7 @@ repetitions: 30
 order: interleaved
 
 motion:
-  start_position_m: [0.31, 0.0, 0.49]   # frankapy home (real robot); the sim uses its own home
+  start_position_m: [0.31, 0.0, 0.49]   # frankapy home; the simulated lab starts here too
   grasp_width_m: 0.0
   grasp_force_n: 60.0
   grasp_speed_m_s: 0.1

@@ -8,7 +8,7 @@ repetitions: 2
 order: blocked
 
 motion:
-  start_position_m: [0.31, 0.0, 0.49]   # frankapy home pose (the sim starts at its own home)
+  start_position_m: [0.31, 0.0, 0.49]   # frankapy home; the simulated lab starts here too
   grasp_width_m: 0.0                    # close until the fingers stop on the bottle
   grasp_force_n: 60.0
   grasp_speed_m_s: 0.1

@@ -229,9 +229,16 @@ def _train(plan: DemoPlan, task: DemoTask, budget_s: float, console: Console) ->
             window_stride=4,
             val_max_windows=1024,
             time_budget_s=budget_s * ae_share,
+            amp=True,
             seed=0,
         )
-        train_autoencoder(plan.dataset_dir(task), run, ae_config, console=console)
+        train_autoencoder(
+            plan.dataset_dir(task),
+            run,
+            ae_config,
+            resume=(run / "config.json").exists(),
+            console=console,
+        )
     if task.name == "classification":
         metrics["classifier"] = train_classifier(run, window_stride=2)
         return metrics
@@ -248,6 +255,7 @@ def _train(plan: DemoPlan, task: DemoTask, budget_s: float, console: Console) ->
             val_max_windows=1024,
             time_budget_s=head_budget_s,
             augment=False,
+            amp=True,
             seed=0,
         )
         metrics[scheme] = train_regressor(

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass
-from types import TracebackType
 
 import numpy as np
+
+from visclab.collection.device import Device
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,7 +27,7 @@ class CapturedFrame:
     """Simulated lab only: the ground-truth free surface (x_m, height_m) at capture time."""
 
 
-class Camera(abc.ABC):
+class Camera(Device):
     """A camera. Use as a context manager (connect / disconnect)."""
 
     name: str = "camera"
@@ -68,15 +69,3 @@ class Camera(abc.ABC):
     def intrinsics(self) -> np.ndarray | None:
         """The 3 × 3 pixel intrinsics matrix when known."""
         return None
-
-    def __enter__(self) -> Camera:
-        self.connect()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.disconnect()

@@ -9,8 +9,8 @@ surfaces errors the driver reports. Backends: ``sim`` (the simulated lab) and
 from __future__ import annotations
 
 import abc
-from types import TracebackType
 
+from visclab.collection.device import Device
 from visclab.logging.schema import RobotStateSample
 
 
@@ -22,7 +22,7 @@ class RobotError(Exception):
     """
 
 
-class Robot(abc.ABC):
+class Robot(Device):
     """An arm + gripper. Use as a context manager (connect / disconnect)."""
 
     name: str = "robot"
@@ -79,15 +79,3 @@ class Robot(abc.ABC):
     @abc.abstractmethod
     def read_state(self) -> RobotStateSample:
         """The measured state, stamped with the episode clock's time of the reading."""
-
-    def __enter__(self) -> Robot:
-        self.connect()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.disconnect()

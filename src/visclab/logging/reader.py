@@ -167,6 +167,15 @@ class EpisodeReader:
         for _, message in self._topic_messages([topic]):
             yield message
 
+    def _camera_messages(self, start: int, stop: int | None) -> Iterator[Message]:
+        """Camera messages at logged positions ``start:stop`` (``stop=None``: to the end)."""
+        for position, message in enumerate(self._messages(TOPIC_CAMERA)):
+            if stop is not None and position >= stop:
+                return
+            if position < start:
+                continue
+            yield message
+
     def _topic_messages(
         self, topics: list[str], *, in_time_order: bool = True
     ) -> Iterator[tuple[str, Message]]:
@@ -215,11 +224,7 @@ class EpisodeReader:
 
     def jpeg_frames(self, start: int = 0, stop: int | None = None) -> Iterator[CameraFrame]:
         """The logged JPEG bytes, unchanged, for logged positions ``start:stop``."""
-        for position, message in enumerate(self._messages(TOPIC_CAMERA)):
-            if stop is not None and position >= stop:
-                return
-            if position < start:
-                continue
+        for message in self._camera_messages(start, stop):
             jpeg, capture_ns = codec.decode_image(message.data)
             width, height = _jpeg_size(jpeg)
             yield CameraFrame(jpeg, capture_ns, message.sequence, width, height)
@@ -240,11 +245,7 @@ class EpisodeReader:
         flag = REDUCE_FLAGS.get(reduce)
         if flag is None:
             raise LogError(f"reduce must be 1, 2, 4 or 8, not {reduce!r}")
-        for position, message in enumerate(self._messages(TOPIC_CAMERA)):
-            if stop is not None and position >= stop:
-                return
-            if position < start:
-                continue
+        for message in self._camera_messages(start, stop):
             jpeg, capture_ns = codec.decode_image(message.data)
             image = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), flag)
             if image is None:

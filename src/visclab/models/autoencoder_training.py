@@ -43,6 +43,16 @@ def split_digest(store) -> str:
     return hashlib.sha256(json.dumps(rows).encode()).hexdigest()[:16]
 
 
+def record_progress(record: dict[str, Any], state: LoopState) -> None:
+    """Write a training loop's progress (epochs, windows, time, stop reason) into ``record``."""
+    record.update(
+        epochs_done=state.epochs_done,
+        windows_seen=state.windows_seen,
+        train_s=round(state.train_s, 3),
+        stopped_by=state.stopped_by,
+    )
+
+
 def dataset_record(store) -> dict[str, Any]:
     return {
         "split_digest": split_digest(store),
@@ -154,13 +164,7 @@ class AutoencoderTask:
             ),
         )
         state.save(self.run.file(STATE_FILE))
-        record = self.run.config["autoencoder"]
-        record.update(
-            epochs_done=state.epochs_done,
-            windows_seen=state.windows_seen,
-            train_s=round(state.train_s, 3),
-            stopped_by=state.stopped_by,
-        )
+        record_progress(self.run.config["autoencoder"], state)
         self.run.save()
 
 

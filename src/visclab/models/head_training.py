@@ -14,7 +14,7 @@ from rich.console import Console
 
 from visclab.models.architecture import ViscosityRegressor
 from visclab.models.augment import AugmentConfig, augment_batch
-from visclab.models.autoencoder_training import load_autoencoder, split_digest
+from visclab.models.autoencoder_training import load_autoencoder, record_progress, split_digest
 from visclab.models.checkpoint import load_module_state, load_tensors, save_tensors
 from visclab.models.classifier import LatentClassifier, majority_vote
 from visclab.models.data import batches, open_store, split_rows, windows_tensor
@@ -254,13 +254,7 @@ class RegressorTask:
         self.run.save()
 
     def save_last(self, state: LoopState) -> None:
-        record = self.run.config["regressors"][self.scheme]
-        record.update(
-            epochs_done=state.epochs_done,
-            windows_seen=state.windows_seen,
-            train_s=round(state.train_s, 3),
-            stopped_by=state.stopped_by,
-        )
+        record_progress(self.run.config["regressors"][self.scheme], state)
         self.run.save()
 
 

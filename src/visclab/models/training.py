@@ -276,6 +276,14 @@ def fit(
                 state.stopped_by = "epochs"
             task.save_last(state)
             metrics.write(row)
+            if show_progress and not progress.console.is_terminal:
+                # No live bar without a terminal (CI, `make demo > log`): one line an epoch.
+                progress.console.print(
+                    f"{label}: epoch {epoch + 1}/{config.epochs} train {row['train_loss']:.4g} "
+                    f"val {row['val_loss']:.4g} ({row['windows_per_s']:.0f} windows/s, "
+                    f"{row['elapsed_s']:.0f} s)",
+                    highlight=False,
+                )
             if on_epoch is not None:
                 on_epoch(row)
             if stopped:

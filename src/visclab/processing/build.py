@@ -15,8 +15,8 @@ from visclab.processing.runner import (
     ProgressCallback,
     Reuse,
     build_store,
-    expand_inputs,
     file_sha256,
+    find_inputs,
 )
 from visclab.processing.store import DatasetStore, VideoEntry
 
@@ -51,9 +51,7 @@ def build_dataset(
         ProcessingError: no logs found, ``out`` exists (without ``force``), no log usable,
             a bad log under ``strict``.
     """
-    sources = expand_inputs(inputs, LOG_PATTERNS)
-    if not sources:
-        raise ProcessingError(f"no episode logs (*.mcap) found in {', '.join(map(str, inputs))}")
+    sources = find_inputs(inputs, LOG_PATTERNS, "episode logs (*.mcap)")
     config = config or ProcessingConfig()
     lookup, reused = None, []
     if reuse is not None:

@@ -12,6 +12,7 @@ if TYPE_CHECKING:
 
     from rich.console import Console
 
+    from visclab.processing.config import ProcessingConfig
     from visclab.processing.runner import ProgressCallback
     from visclab.processing.store import DatasetStore
 
@@ -27,6 +28,26 @@ _TestFraction = Annotated[
 _Seed = Annotated[int, typer.Option("--seed", help="seed of the video-level split")]
 _Folds = Annotated[int | None, typer.Option("--folds", min=2, help="also assign K folds")]
 _Force = Annotated[bool, typer.Option("--force", help="replace an existing dataset")]
+
+
+def _build_with_progress(
+    inputs: list[Path],
+    patterns: tuple[str, ...],
+    config: Path | None,
+    label: str,
+    console: Console,
+    build: Callable[[ProcessingConfig, ProgressCallback], DatasetStore],
+) -> DatasetStore:
+    """Load ``config``, run ``build`` (given it and a progress callback) under a rich
+    progress bar over the ``inputs`` matching ``patterns``, then print the summary."""
+    from visclab.processing.config import load_config
+    from visclab.processing.runner import expand_inputs
+
+    cfg = load_config(config)
+    total = len(expand_inputs(inputs, patterns))
+    store = _run_with_progress(total, label, lambda advance: build(cfg, advance))
+    _summary(store, console)
+    return store
 
 
 def _run_with_progress(
@@ -95,16 +116,15 @@ def build_dataset_command(
     from rich.console import Console
 
     from visclab.processing.build import LOG_PATTERNS, build_dataset
-    from visclab.processing.config import load_config
-    from visclab.processing.runner import expand_inputs
 
     console = Console()
-    cfg = load_config(config)
-    total = len(expand_inputs(inputs, LOG_PATTERNS))
-    store = _run_with_progress(
-        total,
+    store = _build_with_progress(
+        inputs,
+        LOG_PATTERNS,
+        config,
         "processing logs",
-        lambda advance: build_dataset(
+        console,
+        lambda cfg, advance: build_dataset(
             inputs,
             out,
             cfg,
@@ -118,7 +138,6 @@ def build_dataset_command(
             reuse=reuse,
         ),
     )
-    _summary(store, console)
     reused = store.path / "build.json"
     if reuse is not None and reused.is_file():
         import json
@@ -144,17 +163,15 @@ def import_masks_command(
     """Build a dataset from the paper authors' mask videos."""
     from rich.console import Console
 
-    from visclab.processing.config import load_config
     from visclab.processing.mask_videos import MASK_PATTERNS, import_masks
-    from visclab.processing.runner import expand_inputs
 
-    console = Console()
-    cfg = load_config(config)
-    total = len(expand_inputs(inputs, MASK_PATTERNS))
-    store = _run_with_progress(
-        total,
+    _build_with_progress(
+        inputs,
+        MASK_PATTERNS,
+        config,
         "importing mask videos",
-        lambda advance: import_masks(
+        Console(),
+        lambda cfg, advance: import_masks(
             inputs,
             out,
             labels,
@@ -168,7 +185,6 @@ def import_masks_command(
             on_progress=advance,
         ),
     )
-    _summary(store, console)
 
 
 def _config_line(config: dict) -> str:

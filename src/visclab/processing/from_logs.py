@@ -11,9 +11,8 @@ from visclab.logging.schema import EVENT_SETTLE_END
 from visclab.processing.config import ProcessingConfig
 from visclab.processing.crop import crop_and_resize, resolve_scale
 from visclab.processing.errors import ProcessingError
-from visclab.processing.runner import ProcessedVideo, file_sha256
+from visclab.processing.runner import ProcessedVideo, processed_video
 from visclab.processing.segmenters import make_segmenter
-from visclab.processing.store import VideoEntry
 from visclab.processing.trim import PushEnd, find_push_end, motion_resumes_ns
 
 if TYPE_CHECKING:
@@ -143,11 +142,6 @@ def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
     frames, config, facts = _process(path, config)
     meta = facts.pop("metadata")
     warnings = []
-    if facts["kept_fraction"] < config.min_kept_fraction:
-        warnings.append(
-            f"crop keeps {facts['kept_fraction']:.1%} of the fluid pixels "
-            f"(< {config.min_kept_fraction:.0%})"
-        )
     if facts["start_delay_s"] > 2.5 / 30:
         warnings.append(
             f"the first frame after the push end comes {facts['start_delay_s']:.3f} s after it "
@@ -173,19 +167,17 @@ def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
         "clip_start_delay_s": facts["start_delay_s"],
         "decode_reduce": facts["reduce"],
     }
-    entry = VideoEntry(
+    return processed_video(
+        path,
+        frames,
+        config,
+        facts,
+        details=details,
+        warnings=warnings,
         id=meta.episode_id,
         sample=meta.sample,
         fluid_class=meta.fluid_class,
         viscosity_cp=float(meta.viscosity_cp),
-        source=str(path),
-        sha256=file_sha256(path),
         repetition=meta.repetition,
         source_frame_start=facts["first_position"],
-        source_size=facts["source_size"],
-        crop_box=facts["crop_box"],
-        fluid_kept_fraction=facts["kept_fraction"],
-        details=details,
-        warnings=warnings,
     )
-    return ProcessedVideo(entry=entry, frames=frames, config=config)

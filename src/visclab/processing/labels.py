@@ -24,27 +24,13 @@ from pathlib import Path
 
 import yaml
 
+from visclab import fluids
 from visclab.processing.errors import ProcessingError
 
 MASK_NAME = re.compile(r"^(?P<sample>.+?)_(?P<rep>\d+)_Masks$", re.IGNORECASE)
 
-PAPER_CLASSES: dict[str, tuple[str, tuple[float, float]]] = {
-    "coffee": ("coffee", (1.0, 10.0)),
-    "dish": ("dish_soap", (300.0, 1000.0)),
-    "mango": ("mango_juice", (55.0, 75.0)),
-    "oil": ("oil", (25.0, 30.0)),
-    "water": ("water", (1.0, 1.0)),
-}
-PAPER_GLYCEROL_CP: dict[float, float] = {
-    0.0: 1.01,
-    20.0: 1.77,
-    30.0: 2.50,
-    40.0: 3.75,
-    50.0: 6.05,
-    60.0: 10.96,
-    70.0: 22.94,
-    90.0: 234.6,
-}
+PAPER_SAMPLES = ("coffee", "dish", "mango", "oil", "water")
+"""The paper's classification sample names (catalog classes via :func:`fluids.fluid_class`)."""
 
 
 @dataclass(frozen=True)
@@ -67,14 +53,16 @@ def parse_mask_name(path: Path) -> tuple[str, int | None]:
 
 def paper_label(sample: str) -> tuple[str, float, str, float | None]:
     """(fluid_class, viscosity_cp, provenance, glycerol %) of a paper sample name."""
-    if sample in PAPER_CLASSES:
-        fluid, (low, high) = PAPER_CLASSES[sample]
-        return fluid, (low + high) / 2, f"paper Table 1 range {low:g}–{high:g} cP, midpoint", None
+    if sample in PAPER_SAMPLES:
+        fluid = fluids.fluid_class(sample)
+        low, high = fluid.viscosity_range_cp
+        provenance = f"paper Table 1 range {low:g}–{high:g} cP, midpoint"
+        return fluid.name, (low + high) / 2, provenance, None
     match = re.fullmatch(r"vol(\d+(?:\.\d+)?)", sample)
     if match is None:
         raise ProcessingError(
             f"unknown sample {sample!r}: the paper mapping knows "
-            f"{', '.join(sorted(PAPER_CLASSES))} and vol0…vol180; pass --labels FILE"
+            f"{', '.join(PAPER_SAMPLES)} and vol0…vol180; pass --labels FILE"
         )
     glycerol_ml = float(match[1])
     percent = glycerol_ml / 200.0 * 100.0
@@ -82,12 +70,10 @@ def paper_label(sample: str) -> tuple[str, float, str, float | None]:
         raise ProcessingError(
             f"sample {sample!r}: {glycerol_ml:g} mL is more than the 200 mL bottle"
         )
-    if percent in PAPER_GLYCEROL_CP:
+    if percent in fluids.PAPER_GLYCEROL_LABELS_CP:
         provenance = f"paper Table 3 label for {percent:g} % glycerol (Cheng 2008, wt basis, 20 °C)"
-        return "glycerol", PAPER_GLYCEROL_CP[percent], provenance, percent
-    from visclab.fluids import glycerol_viscosity_cp
-
-    viscosity = glycerol_viscosity_cp(percent, "wt", 20.0)
+        return "glycerol", fluids.PAPER_GLYCEROL_LABELS_CP[percent], provenance, percent
+    viscosity = fluids.glycerol_viscosity_cp(percent, "wt", 20.0)
     return "glycerol", viscosity, f"Cheng (2008) at {percent:g} wt %, 20 °C", percent
 
 

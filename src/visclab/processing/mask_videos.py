@@ -24,10 +24,10 @@ from visclab.processing.runner import (
     ProcessedVideo,
     ProgressCallback,
     build_store,
-    expand_inputs,
-    file_sha256,
+    find_inputs,
+    processed_video,
 )
-from visclab.processing.store import DatasetStore, VideoEntry
+from visclab.processing.store import DatasetStore
 
 MASK_PATTERNS = ("*_Masks.avi", "*_masks.avi")
 
@@ -88,31 +88,22 @@ def process_mask_video(path: Path, config: ProcessingConfig, labels: LabelMap) -
     """One input of :func:`import_masks` (a picklable worker via ``functools.partial``)."""
     label = labels.label(path)
     frames, config, facts = _process(path, config)
-    warnings = []
-    if facts["kept_fraction"] < config.min_kept_fraction:
-        warnings.append(
-            f"crop keeps {facts['kept_fraction']:.1%} of the fluid pixels "
-            f"(< {config.min_kept_fraction:.0%})"
-        )
     details = {"viscosity_provenance": label.provenance, "labels": labels.spec}
     if label.concentration_percent is not None:
         details["glycerol_percent"] = label.concentration_percent
-    entry = VideoEntry(
+    return processed_video(
+        path,
+        frames,
+        config,
+        facts,
+        details=details,
         id=path.stem,
         sample=label.sample,
         fluid_class=label.fluid_class,
         viscosity_cp=float(label.viscosity_cp),
-        source=str(path),
-        sha256=file_sha256(path),
         repetition=label.repetition,
         source_frame_start=config.offset_frames,
-        source_size=facts["source_size"],
-        crop_box=facts["crop_box"],
-        fluid_kept_fraction=facts["kept_fraction"],
-        details=details,
-        warnings=warnings,
     )
-    return ProcessedVideo(entry=entry, frames=frames, config=config)
 
 
 def import_masks(
@@ -135,11 +126,7 @@ def import_masks(
         ProcessingError: no inputs, ``out`` exists (without ``force``), nothing usable, a
             bad input under ``strict``, a bad label file.
     """
-    sources = expand_inputs(inputs, MASK_PATTERNS)
-    if not sources:
-        raise ProcessingError(
-            f"no mask videos (*_Masks.avi) found in {', '.join(map(str, inputs))}"
-        )
+    sources = find_inputs(inputs, MASK_PATTERNS, "mask videos (*_Masks.avi)")
     label_map = LabelMap(labels)
     worker = functools.partial(process_mask_video, labels=label_map)
     return build_store(

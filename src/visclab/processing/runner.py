@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,6 +52,46 @@ def file_sha256(path: Path) -> str:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def processed_video(
+    path: Path,
+    frames: np.ndarray,
+    config: ProcessingConfig,
+    facts: dict[str, Any],
+    *,
+    details: dict[str, Any],
+    warnings: Sequence[str] = (),
+    **entry_fields: Any,
+) -> ProcessedVideo:
+    """A worker's result for ``path``: its entry with the crop ``facts`` (``source_size``,
+    ``crop_box``, ``kept_fraction``) and the file's sha256. A crop that keeps less than
+    ``config.min_kept_fraction`` of the fluid pixels adds a warning before ``warnings``."""
+    kept = facts["kept_fraction"]
+    crop_warnings = []
+    if kept < config.min_kept_fraction:
+        crop_warnings.append(
+            f"crop keeps {kept:.1%} of the fluid pixels (< {config.min_kept_fraction:.0%})"
+        )
+    entry = VideoEntry(
+        **entry_fields,
+        source=str(path),
+        sha256=file_sha256(path),
+        source_size=facts["source_size"],
+        crop_box=facts["crop_box"],
+        fluid_kept_fraction=kept,
+        details=details,
+        warnings=[*crop_warnings, *warnings],
+    )
+    return ProcessedVideo(entry=entry, frames=frames, config=config)
+
+
+def find_inputs(inputs: Sequence[Path | str], patterns: Sequence[str], what: str) -> list[Path]:
+    """:func:`expand_inputs`, refusing an empty result (``what``: e.g. "episode logs (*.mcap)")."""
+    sources = expand_inputs(inputs, patterns)
+    if not sources:
+        raise ProcessingError(f"no {what} found in {', '.join(map(str, inputs))}")
+    return sources
 
 
 def _init_worker() -> None:

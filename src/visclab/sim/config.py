@@ -139,7 +139,7 @@ class Nuisances:
     light_direction: float  # angle of the illumination gradient, rad
     light_falloff: float  # brightness drop across the image, fraction
     noise_sigma: float  # sensor noise, grey levels
-    jitter_amplitude_px: float  # camera shake, ≤ 2 px
+    jitter_amplitude_px: float  # camera shake, ≤ 2 px at the paper's 1920 px width
     placement_dx_m: float  # bottle offset in the hand along its axis
     placement_dz_m: float  # bottle offset in the hand, vertical
     placement_angle_rad: float  # bottle tilt in the hand

@@ -39,6 +39,7 @@ CAP_RADIUS_M = 0.0145
 SURFACE_SAMPLES = 64
 _SHIFT_BITS = 4
 _SUBPIXEL = 1 << _SHIFT_BITS
+JITTER_REFERENCE_WIDTH_PX = 1920
 _JITTER_PAD_PX = 3
 _NOISE_ROWS_EXTRA = 64
 
@@ -269,7 +270,10 @@ class SceneRenderer:
 
     # ---- per frame -----------------------------------------------------------------
     def jitter_px(self, time_s: float) -> tuple[int, int]:
-        amp = self.nuisances.jitter_amplitude_px
+        # The shake is a property of the camera mount, the same share of the picture at
+        # any resolution: its amplitude is given in pixels of the paper's 1920 px frame.
+        scale = self.config.width_px / JITTER_REFERENCE_WIDTH_PX
+        amp = min(self.nuisances.jitter_amplitude_px * scale, float(_JITTER_PAD_PX))
         if amp <= 0:
             return 0, 0
         f, p = self._jitter_freq_hz, self._jitter_phase

@@ -44,14 +44,14 @@ class DemoTask:
 @dataclass
 class DemoPlan:
     root: Path = Path(".")
-    budget_s: float = 20 * 60
-    resolution: tuple[int, int] = (480, 360)
+    budget_s: float = 18 * 60
+    resolution: tuple[int, int] = (640, 480)
     full: bool = False
     fresh: bool = False
     workers: int = 2
     tasks: tuple[DemoTask, ...] = (
-        DemoTask("classification", "classification-5-fluids.yaml", 6, 0.45),
-        DemoTask("regression", "regression-glycerol-8.yaml", 6, 0.55),
+        DemoTask("classification", "classification-5-fluids.yaml", 8, 0.45),
+        DemoTask("regression", "regression-glycerol-8.yaml", 8, 0.55),
     )
 
     @property
@@ -122,7 +122,7 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
         watch.record(f"build {task.name}", began)
 
     metrics: dict[str, Any] = {}
-    reserve_s = 60.0  # evaluation, report and .rrd
+    reserve_s = 120.0  # evaluation, report and .rrd
     training_s = max(watch.left_s() - reserve_s, 120.0)
     for task in plan.tasks:
         began = time.monotonic()
@@ -216,15 +216,17 @@ def _train(plan: DemoPlan, task: DemoTask, budget_s: float, console: Console) ->
     metrics: dict[str, Any] = {}
     pretrained = (run / "autoencoder.safetensors").exists()
     schemes = ["unfrozen", "frozen", "unpretrained"] if plan.full else ["unfrozen"]
-    ae_share = 0.55 if task.name == "regression" else 0.9
+    # Classification trains only the autoencoder (the head is a quick logistic regression);
+    # regression gives most of its time to fine-tuning the encoder with the head.
+    ae_share = 0.4 if task.name == "regression" else 0.92
     if task.name == "regression" and plan.full:
-        ae_share = 0.4
+        ae_share = 0.3
     if pretrained:
         console.print(f"reusing the trained autoencoder in {run}")
     else:
         ae_config = TrainConfig(
-            epochs=200,
-            batch_size=64,
+            epochs=300,
+            batch_size=32,
             lr=1e-3,
             window_stride=4,
             val_max_windows=1024,
@@ -249,7 +251,7 @@ def _train(plan: DemoPlan, task: DemoTask, budget_s: float, console: Console) ->
             continue
         head_config = TrainConfig(
             epochs=200,
-            batch_size=64,
+            batch_size=32,
             lr=3e-4,
             window_stride=4,
             val_max_windows=1024,
@@ -287,8 +289,9 @@ def _write_report(
         "# visclab demo report (simulated lab)",
         "",
         f"Total time {watch.elapsed_s() / 60:.1f} min "
-        f"(budget {plan.budget_s / 60:.0f} min).",
+        f"(budget {plan.budget_s / 60:.0f} min), on {_machine()}.",
         "",
+        *_targets_section(plan),
         "| stage | seconds |",
         "|---|---|",
         *[f"| {stage} | {seconds:.0f} |" for stage, seconds in watch.stages.items()],
@@ -305,6 +308,86 @@ def _write_report(
     out = plan.run_root / "report.md"
     out.write_text("\n".join(lines) + "\n")
     return out
+
+
+def _machine() -> str:
+    import os
+
+    import torch
+
+    device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "CPU only"
+    return f"{os.cpu_count()} CPU cores, {device}"
+
+
+def _targets_section(plan: DemoPlan) -> list[str]:
+    """The issue's targets on the held-out simulated videos, measured, met or missed."""
+    rows: list[tuple[str, str, str, bool]] = []
+    for task in plan.tasks:
+        config_path = plan.run_dir(task) / "config.json"
+        evaluation = json.loads(config_path.read_text()).get("evaluation", {})
+        if "classification" in evaluation:
+            scores = evaluation["classification"]
+            rows.append(("video-level accuracy", "100 %", f"{scores['video_accuracy']:.1%} "
+                         f"of {scores['videos']} test videos", scores["video_accuracy"] >= 1.0))
+            rows.append(("window-level accuracy", f"≥ {PAPER_WINDOW_ACCURACY:.1%}",
+                         f"{scores['window_accuracy']:.1%} of {scores['windows']} windows",
+                         scores["window_accuracy"] >= PAPER_WINDOW_ACCURACY))
+        for scheme, result in evaluation.get("regression", {}).items():
+            for level in result.get("levels", []):
+                error = level["median_relative_error"]
+                rows.append((
+                    f"{scheme}: {level['sample']} ({level['label_cp']:.2f} cP)",
+                    f"median rel. error ≤ {MEDIAN_RELATIVE_ERROR_TARGET:.0%}",
+                    f"{error:.1%} ({level['videos']} videos)",
+                    error <= MEDIAN_RELATIVE_ERROR_TARGET,
+                ))
+    met = sum(row[3] for row in rows)
+    lines = [
+        "## Targets (held-out simulated videos)",
+        "",
+        f"{met} of {len(rows)} targets met.",
+        "",
+        "| target | wanted | measured | |",
+        "|---|---|---|---|",
+        *[f"| {name} | {wanted} | {got} | {'met' if ok else '**missed**'} |"
+          for name, wanted, got, ok in rows],
+        "",
+    ]
+    if met < len(rows):
+        lines += [*_why_missed(plan), ""]
+    return lines
+
+
+def _why_missed(plan: DemoPlan) -> list[str]:
+    """Name what the measurements say went wrong: confused classes, training seen."""
+    reasons = []
+    for task in plan.tasks:
+        config = json.loads((plan.run_dir(task) / "config.json").read_text())
+        scores = config.get("evaluation", {}).get("classification")
+        if scores:
+            classes, confusion = scores["classes"], scores["confusion"]
+            confused = [
+                (classes[i], classes[j], count / sum(row))
+                for i, row in enumerate(confusion)
+                for j, count in enumerate(row)
+                if i != j and sum(row) and count / sum(row) >= 0.1
+            ]
+            if confused:
+                text = "; ".join(f"{a} taken for {b} in {share:.0%} of its windows"
+                                 for a, b, share in confused)
+                if {"mango_juice", "dish_soap"} <= {name for pair in confused for name in pair}:
+                    text += (". In the simulated lab, calibrated against the paper's real "
+                             "videos, mango juice and dish soap are both still after the push, "
+                             "so their clips differ only in how the surface creeps back")
+                reasons.append(f"- Classification errors: {text}.")
+        windows_seen = config.get("autoencoder", {}).get("windows_seen")
+        if windows_seen:
+            reasons.append(
+                f"- {task.name}: the autoencoder saw {windows_seen} windows in its budget "
+                "(about 50 windows/s on 2 CPU cores); the paper trained 300 epochs over "
+                "~16 000 windows on a GPU. A longer `--budget-min` or a GPU lets it see more."
+            )
+    return ["Why targets were missed, from the measurements:", "", *reasons]
 
 
 def _relink(line: str, prefix: Path) -> str:

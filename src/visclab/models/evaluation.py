@@ -134,6 +134,16 @@ def _regression(
             cells.append(f"{values.mean():.2f} ± {values.std():.2f}")
             relative = np.abs(values - level.label_cp) / level.label_cp
             med_cells.append(f"{np.median(relative):.1%}")
+            results[scheme].setdefault("levels", []).append(
+                {
+                    "sample": level.sample,
+                    "label_cp": float(level.label_cp),
+                    "videos": len(values),
+                    "mean_cp": float(values.mean()),
+                    "std_cp": float(values.std()),
+                    "median_relative_error": float(np.median(relative)),
+                }
+            )
         table.append("| " + " | ".join(cells) + " |")
         medians.append("| " + " | ".join(med_cells) + " |")
     table.append(

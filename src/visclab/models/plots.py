@@ -73,8 +73,8 @@ def pca_png(
     fig.colorbar(sc, ax=axes[1], label="window start (frames)")
     axes[1].set_title(f"one video in time order: {trajectory_label}")
     for ax in axes:
-        ax.set_xlabel(f"PC1 ({explained[0]:.0%} variance)")
-        ax.set_ylabel(f"PC2 ({explained[1]:.0%} variance)")
+        ax.set_xlabel(f"PC1 ({explained[0]:.1%} variance)")
+        ax.set_ylabel(f"PC2 ({explained[1]:.2%} variance)")
     return _save(fig, path)
 
 

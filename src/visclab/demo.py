@@ -436,7 +436,7 @@ def register(app: typer.Typer) -> None:
         full: Annotated[bool, typer.Option("--full", help="also train the frozen and "
                                            "unpretrained regression schemes")] = False,
         budget_min: Annotated[float, typer.Option("--budget-min", min=3.0,
-                                                  help="time budget in minutes")] = 20.0,
+                                                  help="time budget in minutes")] = 18.0,
         repetitions: Annotated[int | None, typer.Option("--repetitions", min=3,
                                                         help="repetitions per sample")] = None,
         root: Annotated[Path, typer.Option("--root", help="folder for sessions/, "

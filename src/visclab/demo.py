@@ -81,7 +81,6 @@ class DemoResult:
     report: Path
     rrd: Path | None
     stage_seconds: dict[str, float] = field(default_factory=dict)
-    metrics: dict[str, Any] = field(default_factory=dict)
 
 
 class _Stopwatch:
@@ -121,14 +120,13 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
         _build(plan, task, sessions[task.name], console)
         watch.record(f"build {task.name}", began)
 
-    metrics: dict[str, Any] = {}
     reserve_s = 120.0  # evaluation, report and .rrd
     training_s = max(watch.left_s() - reserve_s, 120.0)
     for task in plan.tasks:
         began = time.monotonic()
         share_s = training_s * task.share_of_training
         console.print(Rule(f"3 · train on {task.name} ({share_s / 60:.1f} min budget)"))
-        metrics[task.name] = _train(plan, task, share_s, console)
+        _train(plan, task, share_s, console)
         watch.record(f"train {task.name}", began)
 
     began = time.monotonic()
@@ -140,9 +138,9 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
         task_reports[task.name] = evaluate(plan.run_dir(task))
     rrd = _save_rrd(plan, sessions[plan.tasks[0].name], console)
     watch.record("evaluate + report", began)
-    report = _write_report(plan, task_reports, metrics, watch, rrd)
+    report = _write_report(plan, task_reports, watch, rrd)
     _print_summary(plan, sessions, report, rrd, watch, console)
-    return DemoResult(report=report, rrd=rrd, stage_seconds=watch.stages, metrics=metrics)
+    return DemoResult(report=report, rrd=rrd, stage_seconds=watch.stages)
 
 
 def _remove_outputs(plan: DemoPlan, console: Console) -> None:
@@ -164,9 +162,8 @@ def _record(plan: DemoPlan, task: DemoTask, console: Console) -> Path:
 
     session_id = plan.session_id(task)
     session_dir = plan.sessions_dir / session_id
-    manifest = session_dir / "session.json"
-    resume = session_id if manifest.exists() else None
-    if resume and _session_complete(manifest):
+    resume = session_id if (session_dir / "session.json").exists() else None
+    if resume and _session_complete(session_dir):
         console.print(f"reusing the recorded session {session_dir}")
         return session_dir
     result = record_session(
@@ -191,10 +188,11 @@ def _record(plan: DemoPlan, task: DemoTask, console: Console) -> Path:
     return result.session_dir
 
 
-def _session_complete(manifest: Path) -> bool:
-    data = json.loads(manifest.read_text())
-    episodes = data.get("episodes", [])
-    return bool(episodes) and all(e.get("status") == "recorded" for e in episodes)
+def _session_complete(session_dir: Path) -> bool:
+    from visclab.collection.manifest import SessionManifest
+
+    counts = SessionManifest.load(session_dir).counts()
+    return counts["recorded"] > 0 and counts["recorded"] == sum(counts.values())
 
 
 def _build(plan: DemoPlan, task: DemoTask, session_dir: Path, console: Console) -> None:
@@ -209,11 +207,20 @@ def _build(plan: DemoPlan, task: DemoTask, session_dir: Path, console: Console) 
     console.print(f"built {out}: {len(store.videos)} videos")
 
 
-def _train(plan: DemoPlan, task: DemoTask, budget_s: float, console: Console) -> dict[str, Any]:
-    from visclab.models import TrainConfig, train_autoencoder, train_classifier, train_regressor
+def _demo_training(**overrides: Any) -> Any:
+    """The demo's CPU-sized training settings (the paper's are for 300 GPU epochs):
+    small batches at a higher rate, every 4th window, bf16, stopped by the time budget."""
+    from visclab.models import TrainConfig
+
+    base = {"epochs": 300, "batch_size": 32, "lr": 1e-3, "window_stride": 4,
+            "val_max_windows": 1024, "amp": True, "seed": 0}
+    return TrainConfig(**{**base, **overrides})
+
+
+def _train(plan: DemoPlan, task: DemoTask, budget_s: float, console: Console) -> None:
+    from visclab.models import train_autoencoder, train_classifier, train_regressor
 
     run = plan.run_dir(task)
-    metrics: dict[str, Any] = {}
     pretrained = (run / "autoencoder.safetensors").exists()
     schemes = ["unfrozen", "frozen", "unpretrained"] if plan.full else ["unfrozen"]
     # Classification trains only the autoencoder (the head is a quick logistic regression);
@@ -224,46 +231,25 @@ def _train(plan: DemoPlan, task: DemoTask, budget_s: float, console: Console) ->
     if pretrained:
         console.print(f"reusing the trained autoencoder in {run}")
     else:
-        ae_config = TrainConfig(
-            epochs=300,
-            batch_size=32,
-            lr=1e-3,
-            window_stride=4,
-            val_max_windows=1024,
-            time_budget_s=budget_s * ae_share,
-            amp=True,
-            seed=0,
-        )
         train_autoencoder(
             plan.dataset_dir(task),
             run,
-            ae_config,
+            _demo_training(time_budget_s=budget_s * ae_share),
             resume=(run / "config.json").exists(),
             console=console,
         )
     if task.name == "classification":
-        metrics["classifier"] = train_classifier(run, window_stride=2)
-        return metrics
+        train_classifier(run, window_stride=2)
+        return
     head_budget_s = budget_s * (1 - ae_share) / len(schemes)
     for scheme in schemes:
         if (run / f"regressor-{scheme}.safetensors").exists():
             console.print(f"reusing the {scheme} regressor in {run}")
             continue
-        head_config = TrainConfig(
-            epochs=200,
-            batch_size=32,
-            lr=3e-4,
-            window_stride=4,
-            val_max_windows=1024,
-            time_budget_s=head_budget_s,
-            augment=False,
-            amp=True,
-            seed=0,
+        head_config = _demo_training(
+            epochs=200, lr=3e-4, time_budget_s=head_budget_s, augment=False
         )
-        metrics[scheme] = train_regressor(
-            run, scheme, head_config, target="log_cp", console=console
-        )
-    return metrics
+        train_regressor(run, scheme, head_config, target="log_cp", console=console)
 
 
 def _save_rrd(plan: DemoPlan, session_dir: Path, console: Console) -> Path | None:
@@ -281,7 +267,6 @@ def _save_rrd(plan: DemoPlan, session_dir: Path, console: Console) -> Path | Non
 def _write_report(
     plan: DemoPlan,
     task_reports: dict[str, Path],
-    metrics: dict[str, Any],
     watch: _Stopwatch,
     rrd: Path | None,
 ) -> Path:
@@ -291,7 +276,7 @@ def _write_report(
         f"Total time {watch.elapsed_s() / 60:.1f} min "
         f"(budget {plan.budget_s / 60:.0f} min), on {_machine()}.",
         "",
-        *_targets_section(plan),
+        *_targets_section(_run_configs(plan)),
         "| stage | seconds |",
         "|---|---|",
         *[f"| {stage} | {seconds:.0f} |" for stage, seconds in watch.stages.items()],
@@ -319,12 +304,19 @@ def _machine() -> str:
     return f"{os.cpu_count()} CPU cores, {device}"
 
 
-def _targets_section(plan: DemoPlan) -> list[str]:
+def _run_configs(plan: DemoPlan) -> dict[str, dict[str, Any]]:
+    """Each task's run ``config.json`` (training outcome and evaluation), by task name."""
+    return {
+        task.name: json.loads((plan.run_dir(task) / "config.json").read_text())
+        for task in plan.tasks
+    }
+
+
+def _targets_section(configs: dict[str, dict[str, Any]]) -> list[str]:
     """The issue's targets on the held-out simulated videos, measured, met or missed."""
     rows: list[tuple[str, str, str, bool]] = []
-    for task in plan.tasks:
-        config_path = plan.run_dir(task) / "config.json"
-        evaluation = json.loads(config_path.read_text()).get("evaluation", {})
+    for config in configs.values():
+        evaluation = config.get("evaluation", {})
         if "classification" in evaluation:
             scores = evaluation["classification"]
             rows.append(("video-level accuracy", "100 %", f"{scores['video_accuracy']:.1%} "
@@ -354,15 +346,14 @@ def _targets_section(plan: DemoPlan) -> list[str]:
         "",
     ]
     if met < len(rows):
-        lines += [*_why_missed(plan), ""]
+        lines += [*_why_missed(configs), ""]
     return lines
 
 
-def _why_missed(plan: DemoPlan) -> list[str]:
+def _why_missed(configs: dict[str, dict[str, Any]]) -> list[str]:
     """Name what the measurements say went wrong: confused classes, training seen."""
     reasons = []
-    for task in plan.tasks:
-        config = json.loads((plan.run_dir(task) / "config.json").read_text())
+    for task_name, config in configs.items():
         scores = config.get("evaluation", {}).get("classification")
         if scores:
             classes, confusion = scores["classes"], scores["confusion"]
@@ -383,7 +374,7 @@ def _why_missed(plan: DemoPlan) -> list[str]:
         windows_seen = config.get("autoencoder", {}).get("windows_seen")
         if windows_seen:
             reasons.append(
-                f"- {task.name}: the autoencoder saw {windows_seen} windows in its budget "
+                f"- {task_name}: the autoencoder saw {windows_seen} windows in its budget "
                 "(about 50 windows/s on 2 CPU cores); the paper trained 300 epochs over "
                 "~16 000 windows on a GPU. A longer `--budget-min` or a GPU lets it see more."
             )

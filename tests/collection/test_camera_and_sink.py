@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from rich.console import Console
 
 from visclab.collection import CollectionError, record_session
@@ -17,7 +18,14 @@ from visclab.collection.clock import WallClock
 from visclab.collection.opencv_camera import OpenCVCamera
 from visclab.collection.sink import EpisodeSink
 from visclab.logging import EpisodeReader, EpisodeWriter
-from visclab.logging.schema import EpisodeMetadata
+from visclab.logging.schema import (
+    TOPIC_CAMERA,
+    TOPIC_EVENTS,
+    TOPIC_JOINT_STATES,
+    EpisodeEvent,
+    EpisodeMetadata,
+    RobotStateSample,
+)
 
 
 def test_opencv_camera_replays_a_file_at_its_rate_with_measured_times(
@@ -142,3 +150,42 @@ def test_an_unexpected_error_keeps_its_traceback_but_the_log_is_closed(
     assert entry["status"] == "failed" and "internal error RuntimeError" in entry["reason"]
     reader = EpisodeReader(tmp_path / "bug" / "episodes" / "water_000.mcap")
     assert reader.frame_count == 40 and reader.events()[-1].name == "fault"
+
+
+def _state(time_ns: int) -> RobotStateSample:
+    return RobotStateSample(
+        time_ns=time_ns, joint_positions_rad=(0.0,) * 7, joint_velocities_rad_s=(0.0,) * 7,
+        joint_efforts_nm=(0.0,) * 7, finger_positions_m=(0.02, 0.02),
+        ee_position_m=(0.4, 0.0, 0.2), ee_orientation_xyzw=(1.0, 0.0, 0.0, 0.0),
+        ee_force_n=(0.0, 0.0, 0.0), ee_torque_nm=(0.0, 0.0, 0.0), gripper_width_m=0.04,
+        grasp_force_n=60.0, grasped=True,
+    )
+
+
+def test_batched_records_reach_the_file_in_submission_order(tmp_path: Path) -> None:
+    """States wait for the next frame or event (or a full batch): none is lost or reordered,
+    including the ones still waiting at close."""
+    sink = EpisodeSink(_writer(tmp_path / "e.mcap"), state_batch=4)
+    image = np.zeros((48, 64, 3), np.uint8)
+    expected: list[tuple[str, int]] = []
+    t_ns = 1_000_000_000
+    for step in range(23):
+        t_ns += 10_000_000
+        sink.state(_state(t_ns))
+        expected.append((TOPIC_JOINT_STATES, t_ns))
+        if step % 3 == 2:
+            sink.frame(CapturedFrame(image, t_ns + 1, step))
+            expected.append((TOPIC_CAMERA, t_ns + 1))
+        if step == 10:
+            sink.event(EpisodeEvent(t_ns + 2, "push_start"))
+            expected.append((TOPIC_EVENTS, t_ns + 2))
+    path = sink.close()
+    assert sink.states_written == 23
+    with path.open("rb") as stream:
+        in_file = [
+            (channel.topic, message.log_time)
+            for _, channel, message in make_reader(stream).iter_messages(
+                topics=[TOPIC_JOINT_STATES, TOPIC_CAMERA, TOPIC_EVENTS], log_time_order=False
+            )
+        ]
+    assert in_file == expected

@@ -11,13 +11,13 @@ from visclab.logging import codec
 def test_cdr_encoders_are_byte_identical_to_mcap_ros2(i: int, synth) -> None:
     sample = synth.state(i, synth.t0_ns + i * 1_234_567)
     cases = [
-        ("sensor_msgs/msg/JointState", codec.joint_state_message(sample)),
-        ("sensor_msgs/msg/JointState", codec.gripper_message(sample)),
-        ("geometry_msgs/msg/WrenchStamped", codec.wrench_message(sample)),
+        ("sensor_msgs/msg/JointState", codec.encode_joint_state, codec.joint_state_message),
+        ("sensor_msgs/msg/JointState", codec.encode_gripper, codec.gripper_message),
+        ("geometry_msgs/msg/WrenchStamped", codec.encode_wrench, codec.wrench_message),
     ]
-    for datatype, message in cases:
-        ours = codec.ROS2_ENCODERS[datatype](message)
-        assert ours == codec.reference_ros2_encoder(datatype)(message), datatype
+    for datatype, encode, message in cases:
+        reference = codec.reference_ros2_encoder(datatype)(message(sample))
+        assert encode(sample) == reference, encode.__name__
 
 
 @pytest.mark.parametrize("time_ns", [0, 1, 999_999_999, 1_765_000_000_123_456_789])
@@ -53,14 +53,14 @@ def test_cdr_decoders_agree_with_mcap_ros2(synth) -> None:
     joint_ref = reference("sensor_msgs/msg/JointState", 1)
     wrench_ref = reference("geometry_msgs/msg/WrenchStamped", 2)
     sample = synth.state(123, synth.t0_ns + 987_654_321)
-    data = codec.encode_joint_state_cdr(codec.joint_state_message(sample))
+    data = codec.encode_joint_state(sample)
     stamp_ns, names, position, velocity, effort = codec.decode_joint_state_cdr(data)
     expected = joint_ref(data)
     assert stamp_ns == codec.stamp_to_ns(expected.header.stamp) == sample.time_ns
     assert list(names) == list(expected.name)
     assert list(position) == list(expected.position)
     assert effort[:7] == tuple(expected.effort)[:7] and len(velocity) == 9
-    data = codec.encode_wrench_stamped_cdr(codec.wrench_message(sample))
+    data = codec.encode_wrench(sample)
     stamp_ns, force, torque = codec.decode_wrench_stamped_cdr(data)
     expected = wrench_ref(data)
     assert force == (expected.wrench.force.x, expected.wrench.force.y, expected.wrench.force.z)

@@ -1,11 +1,14 @@
 """The episode sink: one writer thread owns the ``EpisodeWriter``; capture never waits on disk.
 
 Everything the orchestrator records goes through one FIFO to the writer thread, which
-JPEG-encodes frames and writes all records in order. Frames are bounded: at most
-``max_pending_frames`` may wait. When that bound is reached a real-time recorder
-**drops** the new frame, counts it and logs a ``frame_dropped`` event; a virtual-time
-recorder (the simulated lab) waits instead, since its time stands still meanwhile and
-nothing can be missed. State samples and events are never dropped.
+JPEG-encodes frames and writes all records in order. Records travel in batches: a batch
+is queued with each frame, event or calibration, or once ``state_batch`` state samples
+are waiting — so the writer thread wakes about once per frame rather than once per
+100 Hz tick (each wake-up costs CPU), and the order in the log is unchanged. Frames are
+bounded: at most ``max_pending_frames`` may wait. When that bound is reached a real-time
+recorder **drops** the new frame, counts it and logs a ``frame_dropped`` event; a
+virtual-time recorder (the simulated lab) waits instead, since its time stands still
+meanwhile and nothing can be missed. State samples and events are never dropped.
 
 A write error (full disk: ``OSError``) stops the writer thread; :attr:`EpisodeSink.error`
 holds it and the orchestrator stops the episode.
@@ -55,6 +58,7 @@ class EpisodeSink:
         jpeg_quality: 1-100.
         max_pending_frames: frames allowed in the queue before new ones drop (or wait).
         drop_when_full: True for real-time recording, False for virtual time.
+        state_batch: state samples held back at most before they are queued.
     """
 
     def __init__(
@@ -64,6 +68,7 @@ class EpisodeSink:
         jpeg_quality: int = 90,
         max_pending_frames: int = 16,
         drop_when_full: bool = True,
+        state_batch: int = 10,
     ) -> None:
         self._writer = writer
         self._quality = jpeg_quality
@@ -71,6 +76,9 @@ class EpisodeSink:
         self._frame_slots = threading.BoundedSemaphore(max_pending_frames)
         self._max_pending = max_pending_frames
         self._drop_when_full = drop_when_full
+        self._state_batch = state_batch
+        self._batch: list[Any] = []
+        self._batch_states = 0
         self._thread = threading.Thread(target=self._run, name="episode-writer", daemon=True)
         self.error: BaseException | None = None
         self.frames_submitted = 0
@@ -90,7 +98,7 @@ class EpisodeSink:
         self.frames_submitted += 1
         if not self._frame_slots.acquire(blocking=not self._drop_when_full):
             self.frames_dropped += 1
-            self._queue.put(
+            self.event(
                 EpisodeEvent(
                     frame.capture_time_ns,
                     EVENT_FRAME_DROPPED,
@@ -99,17 +107,28 @@ class EpisodeSink:
                 )
             )
             return False
-        self._queue.put(frame)
+        self._send(frame)
         return True
 
     def state(self, sample: RobotStateSample) -> None:
-        self._queue.put(sample)
+        self._batch.append(sample)
+        self._batch_states += 1
+        if self._batch_states >= self._state_batch:
+            self._send()
 
     def event(self, event: EpisodeEvent) -> None:
-        self._queue.put(event)
+        self._send(event)
 
     def calibration(self, time_ns: int, width: int, height: int, k: np.ndarray) -> None:
-        self._queue.put(_Calibration(time_ns, width, height, np.asarray(k, dtype=float)))
+        self._send(_Calibration(time_ns, width, height, np.asarray(k, dtype=float)))
+
+    def _send(self, record: Any = None) -> None:
+        """Queue the waiting batch, with ``record`` last."""
+        if record is not None:
+            self._batch.append(record)
+        if self._batch:
+            self._queue.put(self._batch)
+            self._batch, self._batch_states = [], 0
 
     @property
     def pending_frames(self) -> int:
@@ -124,6 +143,7 @@ class EpisodeSink:
         """
         if not self._closed:
             self._closed = True
+            self._send()
             self._queue.put(_STOP)
             self._thread.join(timeout_s)
         if self.error is not None:
@@ -134,17 +154,18 @@ class EpisodeSink:
 
     def _run(self) -> None:
         while True:
-            item = self._queue.get()
-            if item is _STOP:
+            batch = self._queue.get()
+            if batch is _STOP:
                 return
-            if self.error is not None:
-                if isinstance(item, CapturedFrame):
-                    self._frame_slots.release()
-                continue
-            try:
-                self._write(item)
-            except BaseException as error:  # handed to the orchestrator via .error
-                self.error = error
+            for record in batch:
+                if self.error is not None:
+                    if isinstance(record, CapturedFrame):
+                        self._frame_slots.release()
+                    continue
+                try:
+                    self._write(record)
+                except BaseException as error:  # handed to the orchestrator via .error
+                    self.error = error
 
     def _write(self, item: Any) -> None:
         if isinstance(item, CapturedFrame):

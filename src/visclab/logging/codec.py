@@ -121,8 +121,9 @@ _NAN = float("nan")
 def reference_ros2_encoder(datatype: str) -> Callable[[Any], bytes]:
     """``mcap-ros2-support``'s generic CDR encoder for one of :data:`ROS2_MSGDEFS`.
 
-    The writer uses the specialised encoders below (about 10× faster); the tests check they
-    produce byte-identical messages to this one.
+    The writer uses the template encoders below (:func:`encode_joint_state` …, about 50 ×
+    faster); the tests check they produce byte-identical messages to this one, fed the
+    dicts of :func:`joint_state_message` and friends.
     """
     from mcap_ros2._dynamic import serialize_dynamic
 
@@ -178,28 +179,78 @@ _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
 
 
-def encode_joint_state_cdr(message: dict[str, Any]) -> bytes:
-    """``sensor_msgs/msg/JointState`` from the dict built by :func:`joint_state_message`."""
-    buffer = _CdrBuffer()
-    header = message["header"]
-    stamp = header["stamp"]
-    buffer.header(stamp["sec"] * 1_000_000_000 + stamp["nanosec"], header["frame_id"])
-    buffer.strings(tuple(message["name"]))
-    buffer.float64_sequence(message["position"])
-    buffer.float64_sequence(message["velocity"])
-    buffer.float64_sequence(message["effort"])
-    return bytes(buffer.data)
+class _CdrTemplate:
+    """A CDR message whose strings and sequence lengths never change (frame id, joint
+    names): its bytes are laid out once, and each message only fills in the stamp and the
+    doubles — about 5 × faster than encoding field by field, which matters at 100 Hz in
+    the recorder's writer thread.
+
+    Args:
+        names: the ``string[]`` after the header, or None for a message without one.
+        double_runs: the length of each float64 run that follows, in order;
+            ``sequence=True`` gives them length prefixes (``float64[]``), False makes them
+            fixed fields (``geometry_msgs/Vector3`` members).
+    """
+
+    __slots__ = ("_runs", "_template")
+
+    def __init__(
+        self, frame_id: str, names: tuple[str, ...] | None, double_runs: tuple[int, ...],
+        *, sequence: bool,
+    ) -> None:
+        buffer = _CdrBuffer()
+        buffer.header(0, frame_id)
+        if names is not None:
+            buffer.strings(names)
+        runs: list[tuple[struct.Struct, int]] = []
+        for count in double_runs:
+            if sequence:
+                buffer.uint32(count)
+            if count:
+                buffer._align(8)
+                runs.append((struct.Struct(f"<{count}d"), len(buffer.data)))
+                buffer.data += bytes(8 * count)
+        self._template = bytes(buffer.data)
+        self._runs = tuple(runs)
+
+    def pack(self, time_ns: int, *values: tuple[float, ...]) -> bytes:
+        """The message with this stamp and one tuple of doubles per non-empty run."""
+        data = bytearray(self._template)
+        _STAMP.pack_into(data, 4, *divmod(int(time_ns), 1_000_000_000))
+        for (run, offset), run_values in zip(self._runs, values, strict=True):
+            run.pack_into(data, offset, *run_values)
+        return bytes(data)
 
 
-def encode_wrench_stamped_cdr(message: dict[str, Any]) -> bytes:
-    """``geometry_msgs/msg/WrenchStamped`` from the dict built by :func:`wrench_message`."""
-    buffer = _CdrBuffer()
-    header = message["header"]
-    stamp = header["stamp"]
-    buffer.header(stamp["sec"] * 1_000_000_000 + stamp["nanosec"], header["frame_id"])
-    force, torque = message["wrench"]["force"], message["wrench"]["torque"]
-    buffer.float64s([force["x"], force["y"], force["z"], torque["x"], torque["y"], torque["z"]])
-    return bytes(buffer.data)
+_JOINT_STATE = _CdrTemplate(BASE_FRAME, JOINT_STATE_NAMES, (9, 9, 9), sequence=True)
+_GRIPPER = _CdrTemplate(BASE_FRAME, GRIPPER_NAMES, (3, 0, 0), sequence=True)
+_WRENCH = _CdrTemplate(BASE_FRAME, None, (6,), sequence=False)
+_NAN_PAIR = (float("nan"), float("nan"))
+
+
+def encode_joint_state(sample: RobotStateSample) -> bytes:
+    """``/robot/joint_states`` (``sensor_msgs/msg/JointState``) for one sample; identical
+    to encoding :func:`joint_state_message` with the reference encoder."""
+    return _JOINT_STATE.pack(
+        sample.time_ns,
+        (*sample.joint_positions_rad, *sample.finger_positions_m),
+        (*sample.joint_velocities_rad_s, *_NAN_PAIR),
+        (*sample.joint_efforts_nm, *_NAN_PAIR),
+    )
+
+
+def encode_gripper(sample: RobotStateSample) -> bytes:
+    """``/robot/gripper`` (``sensor_msgs/msg/JointState``); see :func:`gripper_message`."""
+    return _GRIPPER.pack(
+        sample.time_ns,
+        (sample.gripper_width_m, sample.grasp_force_n, 1.0 if sample.grasped else 0.0),
+    )
+
+
+def encode_wrench(sample: RobotStateSample) -> bytes:
+    """``/robot/ee_wrench`` (``geometry_msgs/msg/WrenchStamped``); see
+    :func:`wrench_message`."""
+    return _WRENCH.pack(sample.time_ns, (*sample.ee_force_n, *sample.ee_torque_nm))
 
 
 class _CdrCursor:
@@ -273,12 +324,6 @@ def decode_wrench_stamped_cdr(
     cursor.string()  # frame_id
     fx, fy, fz, tx, ty, tz = cursor.float64s(6)
     return stamp_ns, (fx, fy, fz), (tx, ty, tz)
-
-
-ROS2_ENCODERS: dict[str, Callable[[dict[str, Any]], bytes]] = {
-    "sensor_msgs/msg/JointState": encode_joint_state_cdr,
-    "geometry_msgs/msg/WrenchStamped": encode_wrench_stamped_cdr,
-}
 
 
 def _stamp(time_ns: int) -> dict[str, int]:

@@ -153,7 +153,6 @@ class EpisodeWriter:
         self._chunk_opened_wall_s = 0.0
         self._closed = False
         self._failed = False
-        self._ros2_encoders: dict[str, Callable[[dict[str, Any]], bytes]] = {}
 
         try:
             self._mcap.add_metadata(METADATA_NAME, metadata.to_record())
@@ -201,7 +200,6 @@ class EpisodeWriter:
                     schema_ids[schema_name] = self._mcap.register_schema(
                         schema_name, SchemaEncoding.ROS2, codec.ROS2_MSGDEFS[schema_name].encode()
                     )
-                    self._ros2_encoders[schema_name] = codec.ROS2_ENCODERS[schema_name]
                 else:
                     schema_ids[schema_name] = self._mcap.register_schema(
                         schema_name, SchemaEncoding.JSONSchema, codec.FLUID_SURFACE_JSON_SCHEMA
@@ -278,13 +276,11 @@ class EpisodeWriter:
         self._check_open()
         log_ns = self._log_time(sample.time_ns)
         t = int(sample.time_ns)
-        joint = self._ros2_encoders["sensor_msgs/msg/JointState"]
-        wrench = self._ros2_encoders["geometry_msgs/msg/WrenchStamped"]
         messages = (
-            (TOPIC_JOINT_STATES, joint(codec.joint_state_message(sample))),
+            (TOPIC_JOINT_STATES, codec.encode_joint_state(sample)),
             (TOPIC_EE_POSE, codec.encode_pose(sample)),
-            (TOPIC_EE_WRENCH, wrench(codec.wrench_message(sample))),
-            (TOPIC_GRIPPER, joint(codec.gripper_message(sample))),
+            (TOPIC_EE_WRENCH, codec.encode_wrench(sample)),
+            (TOPIC_GRIPPER, codec.encode_gripper(sample)),
         )
         self._before_record(log_ns)  # once: the four messages share a chunk
         seq = self._counts[TOPIC_JOINT_STATES]

@@ -12,7 +12,7 @@ The reference is a bare loop over the same frames in the same process: JPEG enco
 ``EpisodeWriter.write_frame``, nothing else, run twice per round right after the
 recording: **paced** (each frame handled when it would arrive at the camera's fps, as
 any real-time recorder must) and **back-to-back** (as fast as possible). On this VM the
-very same loop costs ~1.3 × more per frame when paced than back to back — every sleep
+very same loop costs 1.04–1.37 × more per frame when paced than back to back — every sleep
 and wake-up of a thread costs ~0.1 ms of CPU here, and the encoder starts cold after
 each one — so the paced loop is the reference that isolates what the recorder adds.
 Target: recorder CPU per frame ≤ 1.25 × the paced bare loop, median over the rounds;

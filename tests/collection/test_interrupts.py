@@ -75,6 +75,23 @@ def test_sigint_stops_closes_the_log_as_aborted_and_exits_130(tmp_path: Path) ->
     assert entry["attempts"][0]["file"] == "episodes/attic/water_000.attempt1-aborted.mcap"
 
 
+def test_sigterm_is_a_clean_stop_too_and_exits_143(tmp_path: Path) -> None:
+    """A lab PC shutting down or a supervisor stopping the job sends SIGTERM: the episode
+    must close as aborted (not die as a .partial), and the exit code says which signal."""
+    process = _start_recording(tmp_path, "term")
+    episodes = tmp_path / "term" / "episodes"
+    _wait_for(episodes / "water_000.mcap.partial", 200_000, process)
+    process.send_signal(signal.SIGTERM)
+    output, _ = process.communicate(timeout=30)
+    assert process.returncode == 143, output
+    reader = EpisodeReader(episodes / "water_000.mcap")
+    assert reader.close_status == "aborted"
+    assert reader.events()[-1].name == "aborted"
+    assert "SIGTERM" in reader.events()[-1].detail
+    entry = _manifest(tmp_path / "term")["episodes"][0]
+    assert entry["status"] == "aborted" and "SIGTERM" in entry["reason"]
+
+
 def test_resume_after_sigkill_redoes_the_killed_episode_and_skips_recorded(
     tmp_path: Path,
 ) -> None:

@@ -71,7 +71,8 @@ def record(
     """Record a session: one MCAP episode log per sample repetition.
 
     Exit code 0 when every planned episode is recorded, 1 on an error or when episodes
-    are still failed or pending (continue with --resume ID), 130 after Ctrl-C.
+    are still failed or pending (continue with --resume ID), 130 after Ctrl-C, 143 after
+    SIGTERM, 129 after SIGHUP.
     """
     from rich.console import Console
 
@@ -96,8 +97,8 @@ def record(
             console=console,
             session_id=session_id,
         )
-    except KeyboardInterrupt:  # record_session has printed how to resume
-        raise typer.Exit(130) from None
+    except KeyboardInterrupt as interrupt:  # record_session has printed how to resume
+        raise typer.Exit(getattr(interrupt, "exit_code", 130)) from None
     console.print(f"session {result.session_id}: {result.session_dir}")
     if not result.complete:
         todo = [s for s, status in result.statuses.items() if status != "recorded"]

@@ -50,6 +50,7 @@ STATE_RATE_HZ = 100.0
 SKILL_POLL_EVERY_TICKS = 5
 """On hardware, ``is_motion_done`` is a service call: poll it at 20 Hz, state at 100 Hz."""
 RELEASE_TIMEOUT_S = 4.0
+CTRL_C = "interrupted by the operator (Ctrl-C)"
 RETURN_MARGIN_S = 3.0
 
 
@@ -58,7 +59,8 @@ class EpisodeFailure(Exception):
 
 
 class AbortRequested(Exception):
-    """The operator pressed Ctrl-C (raised at a tick, so cleanup runs in order)."""
+    """The operator pressed Ctrl-C or the process was told to stop (raised at a tick, so
+    cleanup runs in order); its argument says why."""
 
 
 class WriterFailure(Exception):
@@ -128,7 +130,8 @@ class EpisodeRecorder:
     """Record one episode through ``sink`` with ``robot`` and ``camera`` on ``clock``.
 
     Args:
-        abort_requested: polled every tick; True turns into an ``aborted`` episode.
+        abort_requested: polled every tick; a reason (e.g. "interrupted by the operator
+            (Ctrl-C)") turns into an ``aborted`` episode, None carries on.
         live: optional callable fed each frame and state sample (the Rerun live view);
             it must never block.
     """
@@ -142,7 +145,7 @@ class EpisodeRecorder:
         sink: EpisodeSink,
         *,
         observer: Observer | None = None,
-        abort_requested: Callable[[], bool] = lambda: False,
+        abort_requested: Callable[[], str | None] = lambda: None,
         live: Any = None,
         sample_loaded_detail: str = "",
     ) -> None:
@@ -179,8 +182,9 @@ class EpisodeRecorder:
             self._live.event(stamp, name, detail)
 
     def _tick(self) -> None:
-        if self._abort_requested():
-            raise AbortRequested
+        abort_reason = self._abort_requested()
+        if abort_reason:
+            raise AbortRequested(abort_reason)
         now_ns = self.clock.now_ns()
         self.stats.now_ns = now_ns
         state = self.robot.read_state()
@@ -356,7 +360,9 @@ def record_episode(recorder: EpisodeRecorder) -> EpisodeOutcome:
         recorder.run()
     except (AbortRequested, KeyboardInterrupt) as error:
         recorder.robot.stop()
-        status, reason = "aborted", "interrupted by the operator (Ctrl-C)"
+        status = "aborted"
+        reason = str(error) if isinstance(error, AbortRequested) and error.args else CTRL_C
+
         interrupt = error
         _safe_event(recorder, EVENT_ABORTED, reason)
     except RobotError as error:

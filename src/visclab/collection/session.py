@@ -6,8 +6,10 @@ See :mod:`visclab.collection.manifest` for the folder layout and the statuses. R
 * a log is never overwritten: before an episode is redone, the previous attempt's file
   (a failed, aborted or discarded log, or a ``.partial`` left by a killed process) is
   moved to ``episodes/attic/``;
-* Ctrl-C stops the robot, closes the log with an ``aborted`` event, marks the episode
-  aborted and re-raises ``KeyboardInterrupt`` (the CLI exits 130); ``--resume`` redoes it;
+* Ctrl-C (or SIGTERM, or SIGHUP when the terminal closes) stops the robot, closes the
+  log with an ``aborted`` event, marks the episode aborted and raises
+  :class:`SessionInterrupted` (the CLI exits 128 + the signal: 130 for Ctrl-C, 143 for
+  SIGTERM); ``--resume`` redoes it;
 * a robot or camera fault fails the episode (with its reason) and the session goes on,
   unless ``stop_on_error``; a write error (full disk) stops the session at once.
 """
@@ -30,6 +32,7 @@ from typing import Any
 from rich.console import Console
 
 from visclab.collection.backends import CameraFactory, Station
+from visclab.collection.episode import CTRL_C
 from visclab.collection.errors import CollectionError
 from visclab.collection.labels import SampleLabel, sample_label
 from visclab.collection.manifest import ATTIC_DIR, EPISODES_DIR, TO_RECORD, SessionManifest
@@ -63,35 +66,52 @@ class SessionResult:
 # -- helpers ---------------------------------------------------------------------------------
 
 
+class SessionInterrupted(KeyboardInterrupt):
+    """The session was stopped by a signal; ``exit_code`` is the shell's 128 + signal."""
+
+    def __init__(self, signum: int = signal.SIGINT) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.exit_code = 128 + int(signum)
+
+
+_STOP_SIGNALS: dict[int, str] = {
+    signal.SIGINT: CTRL_C,
+    signal.SIGTERM: "stopped by SIGTERM (the process was asked to terminate)",
+}
+if hasattr(signal, "SIGHUP"):
+    _STOP_SIGNALS[signal.SIGHUP] = "stopped by SIGHUP (the terminal was closed)"
+
+
 class _InterruptGuard:
-    """First Ctrl-C during an episode asks it to stop at the next tick (clean close);
-    Ctrl-C anywhere else — or a second one — raises KeyboardInterrupt at once."""
+    """First Ctrl-C (or SIGTERM, or SIGHUP) during an episode asks it to stop at the next
+    tick (clean close); one anywhere else — or a second one — stops the session at once."""
 
     def __init__(self) -> None:
         self.in_episode = False
-        self.requested = False
-        self._previous: Any = None
-        self._installed = False
+        self.requested: str | None = None
+        self.signum = int(signal.SIGINT)
+        self._previous: dict[int, Any] = {}
 
     def _handler(self, signum: int, frame: FrameType | None) -> None:
-        if self.in_episode and not self.requested:
-            self.requested = True
+        self.signum = signum
+        if self.in_episode and self.requested is None:
+            self.requested = _STOP_SIGNALS[signum]
             return
-        raise KeyboardInterrupt
+        raise SessionInterrupted(signum)
 
     def __enter__(self) -> _InterruptGuard:
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handler)
-            self._installed = True
+            for signum in _STOP_SIGNALS:
+                self._previous[signum] = signal.signal(signum, self._handler)
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self._installed:
-            signal.signal(signal.SIGINT, self._previous)
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
 
     @contextlib.contextmanager
     def episode(self) -> Iterator[None]:
-        self.in_episode, self.requested = True, False
+        self.in_episode, self.requested = True, None
         try:
             yield
         finally:
@@ -299,7 +319,8 @@ def record_session(
         CollectionError: bad arguments, a protocol that changed since the session began,
             a device that cannot be reached, a write error (disk full), or a failed
             episode with ``stop_on_error``.
-        KeyboardInterrupt: Ctrl-C; the aborted episode is closed and marked first.
+        SessionInterrupted: Ctrl-C, SIGTERM or SIGHUP (a KeyboardInterrupt); the aborted
+            episode is closed and marked first.
     """
     from visclab import __version__
 
@@ -542,7 +563,7 @@ class _SessionRunner:
             except _Interrupted as interrupted:
                 outcome = interrupted.outcome
                 self._finish(stem, outcome)
-                raise KeyboardInterrupt from None
+                raise SessionInterrupted(guard.signum) from None
         self._finish(stem, outcome)
         if outcome.bug is not None:
             raise outcome.bug

@@ -50,8 +50,8 @@ STATE_RATE_HZ = 100.0
 SKILL_POLL_EVERY_TICKS = 5
 """On hardware, ``is_motion_done`` is a service call: poll it at 20 Hz, state at 100 Hz."""
 RELEASE_TIMEOUT_S = 4.0
-CTRL_C = "interrupted by the operator (Ctrl-C)"
 RETURN_MARGIN_S = 3.0
+CTRL_C = "interrupted by the operator (Ctrl-C)"
 
 
 class EpisodeFailure(Exception):
@@ -362,7 +362,6 @@ def record_episode(recorder: EpisodeRecorder) -> EpisodeOutcome:
         recorder.robot.stop()
         status = "aborted"
         reason = str(error) if isinstance(error, AbortRequested) and error.args else CTRL_C
-
         interrupt = error
         _safe_event(recorder, EVENT_ABORTED, reason)
     except RobotError as error:

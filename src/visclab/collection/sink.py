@@ -77,8 +77,7 @@ class EpisodeSink:
         self._max_pending = max_pending_frames
         self._drop_when_full = drop_when_full
         self._state_batch = state_batch
-        self._batch: list[Any] = []
-        self._batch_states = 0
+        self._batch: list[Any] = []  # state samples only: anything else is sent at once
         self._thread = threading.Thread(target=self._run, name="episode-writer", daemon=True)
         self.error: BaseException | None = None
         self.frames_submitted = 0
@@ -112,8 +111,7 @@ class EpisodeSink:
 
     def state(self, sample: RobotStateSample) -> None:
         self._batch.append(sample)
-        self._batch_states += 1
-        if self._batch_states >= self._state_batch:
+        if len(self._batch) >= self._state_batch:
             self._send()
 
     def event(self, event: EpisodeEvent) -> None:
@@ -128,7 +126,7 @@ class EpisodeSink:
             self._batch.append(record)
         if self._batch:
             self._queue.put(self._batch)
-            self._batch, self._batch_states = [], 0
+            self._batch = []
 
     @property
     def pending_frames(self) -> int:

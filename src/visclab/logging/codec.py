@@ -121,7 +121,7 @@ _NAN = float("nan")
 def reference_ros2_encoder(datatype: str) -> Callable[[Any], bytes]:
     """``mcap-ros2-support``'s generic CDR encoder for one of :data:`ROS2_MSGDEFS`.
 
-    The writer uses the template encoders below (:func:`encode_joint_state` …, about 50 ×
+    The writer uses the template encoders below (:func:`encode_joint_state` …, about 10 ×
     faster); the tests check they produce byte-identical messages to this one, fed the
     dicts of :func:`joint_state_message` and friends.
     """
@@ -131,26 +131,26 @@ def reference_ros2_encoder(datatype: str) -> Callable[[Any], bytes]:
 
 
 class _CdrBuffer:
-    """Little-endian CDR (XCDR1, as ROS 2 writes it): alignment is relative to the end of
-    the 4-byte encapsulation header."""
+    """Little-endian CDR (XCDR1, as ROS 2 writes it), used to lay out the templates:
+    alignment is relative to the end of the 4-byte encapsulation header."""
 
     __slots__ = ("data",)
 
     def __init__(self) -> None:
         self.data = bytearray(b"\x00\x01\x00\x00")
 
-    def _align(self, size: int) -> None:
+    def align(self, size: int) -> None:
         padding = -(len(self.data) - 4) % size
         if padding:
             self.data += bytes(padding)
 
     def uint32(self, value: int) -> None:
-        self._align(4)
+        self.align(4)
         self.data += _U32.pack(value)
 
     def header(self, time_ns: int, frame_id: str) -> None:
         sec, nanosec = divmod(int(time_ns), 1_000_000_000)
-        self._align(4)
+        self.align(4)
         self.data += _STAMP.pack(sec, nanosec)
         self.string(frame_id)
 
@@ -164,16 +164,6 @@ class _CdrBuffer:
         for value in values:
             self.string(value)
 
-    def float64s(self, values: list[float]) -> None:
-        """A fixed run of doubles (no length prefix)."""
-        if values:
-            self._align(8)
-            self.data += struct.pack(f"<{len(values)}d", *values)
-
-    def float64_sequence(self, values: list[float]) -> None:
-        self.uint32(len(values))
-        self.float64s(values)
-
 
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
@@ -182,8 +172,8 @@ _STAMP = struct.Struct("<iI")
 class _CdrTemplate:
     """A CDR message whose strings and sequence lengths never change (frame id, joint
     names): its bytes are laid out once, and each message only fills in the stamp and the
-    doubles — about 5 × faster than encoding field by field, which matters at 100 Hz in
-    the recorder's writer thread.
+    doubles — 2.5–3 × faster than encoding field by field, which matters at 100 Hz in the
+    recorder's writer thread.
 
     Args:
         names: the ``string[]`` after the header, or None for a message without one.
@@ -207,7 +197,7 @@ class _CdrTemplate:
             if sequence:
                 buffer.uint32(count)
             if count:
-                buffer._align(8)
+                buffer.align(8)
                 runs.append((struct.Struct(f"<{count}d"), len(buffer.data)))
                 buffer.data += bytes(8 * count)
         self._template = bytes(buffer.data)

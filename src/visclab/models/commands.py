@@ -292,6 +292,31 @@ def evaluate_command(
     )
 
 
+def compare_command(
+    runs: Annotated[list[Path], typer.Argument(help="evaluated run folders, e.g. runs/cls-fold*")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="also write the table to this .md file")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON instead")] = False,
+) -> None:
+    """Evaluated runs side by side with mean ± std (e.g. one run per fold)."""
+
+    from rich.console import Console
+    from rich.markdown import Markdown
+
+    from visclab.models.comparison import compare_runs, comparison_markdown
+
+    comparison = compare_runs(runs)
+    text = comparison_markdown(comparison)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text)
+    if as_json:
+        print(json.dumps(comparison.to_dict(), indent=2))
+    else:
+        Console().print(Markdown(text))
+
+
 def predict_command(
     run: _Run,
     source: Annotated[Path, typer.Argument(help="episode log (.mcap) or mask video (.avi)")],
@@ -349,4 +374,5 @@ def register(app: typer.Typer) -> None:
     """Add this subpackage's commands to ``app``."""
     app.add_typer(train_app, name="train")
     app.command("evaluate")(evaluate_command)
+    app.command("compare")(compare_command)
     app.command("predict")(predict_command)

@@ -11,6 +11,7 @@ import torch
 
 from visclab.models import plots
 from visclab.models.autoencoder_training import METRICS_FILE, load_autoencoder, mse_over
+from visclab.models.comparison import evaluated_weights
 from visclab.models.data import split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads
 from visclab.models.head_training import (
@@ -200,7 +201,11 @@ def evaluate(
     rows = split_rows(store, "test", fold, window_stride)
     recon_mse = mse_over(autoencoder, store, rows, torch_device, batch_size, amp=False)
     latents = encode_rows(autoencoder.encoder, store, rows, torch_device, batch_size)
-    summary: dict[str, Any] = {"test_windows": len(rows), "reconstruction_mse": recon_mse}
+    summary: dict[str, Any] = {
+        "test_windows": len(rows),
+        "test_videos": len(np.unique(rows[:, 0])),
+        "reconstruction_mse": recon_mse,
+    }
 
     # Reconstructions: the middle window of the first test video.
     first = int(rows[0, 0])
@@ -292,6 +297,7 @@ def evaluate(
     ]
     report = run.path / REPORT_FILE
     report.write_text("\n".join(lines))
+    summary["weights"] = evaluated_weights(run)
     run.config["evaluation"] = summary
     run.save()
     return report

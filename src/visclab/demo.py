@@ -249,7 +249,7 @@ def _train(plan: DemoPlan, task: DemoTask, budget_s: float, console: Console) ->
         head_config = _demo_training(
             epochs=200, lr=3e-4, time_budget_s=head_budget_s, augment=False
         )
-        train_regressor(run, scheme, head_config, target="log_cp", console=console)
+        train_regressor(run, scheme, head_config, target="log_cp", force=True, console=console)
 
 
 def _save_rrd(plan: DemoPlan, session_dir: Path, console: Console) -> Path | None:

@@ -172,3 +172,53 @@ def test_resume_after_an_interruption_before_the_first_epoch(
     assert Run.open(out).config["autoencoder"]["epochs_done"] == 1
     assert (out / "autoencoder.safetensors").is_file()
     assert [r["epoch"] for r in _metrics(out / "metrics-autoencoder.csv")] == ["1"]
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    from safetensors.torch import load_file
+
+    return load_file(str(path))
+
+
+def test_a_resumed_regressor_ends_exactly_where_an_uninterrupted_one_does(
+    glycerol_run: Path, tmp_path: Path, tiny_config
+) -> None:
+    import shutil
+
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    for run in (straight, resumed):
+        shutil.copytree(glycerol_run, run)
+    config = tiny_config(epochs=3, augment=False)
+    train_regressor(straight, "unfrozen", config, force=True, show_progress=False)
+    train_regressor(resumed, "unfrozen", tiny_config(epochs=2, augment=False), force=True,
+                    show_progress=False)  # as if stopped after epoch 2
+    train_regressor(resumed, "unfrozen", config, resume=True, show_progress=False)
+    assert [r["epoch"] for r in _metrics(resumed / "metrics-regressor-unfrozen.csv")] == [
+        "1", "2", "3"
+    ]
+    a = _weights(straight / "regressor-unfrozen-last.safetensors")
+    b = _weights(resumed / "regressor-unfrozen-last.safetensors")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    record = Run.open(resumed).config["regressors"]["unfrozen"]
+    assert record == {**Run.open(straight).config["regressors"]["unfrozen"],
+                      "train_s": record["train_s"]}
+
+
+def test_regressor_training_refuses_to_overwrite_or_resume_nothing(
+    glycerol_run: Path, class_run: Path, tmp_path: Path, tiny_config
+) -> None:
+    import shutil
+
+    with pytest.raises(ModelError, match=r"already has a frozen regressor.*--resume.*--force"):
+        train_regressor(glycerol_run, "frozen", tiny_config(), show_progress=False)
+    bare = tmp_path / "bare"
+    shutil.copytree(class_run, bare)  # autoencoder and classifier, no regressor
+    with pytest.raises(ModelError, match="no unfrozen regressor training to resume"):
+        train_regressor(bare, "unfrozen", resume=True, show_progress=False)
+    retrained = tmp_path / "retrained"
+    shutil.copytree(glycerol_run, retrained)
+    run = Run.open(retrained)
+    run.config["regressors"]["frozen"]["autoencoder_sha256"] = "0" * 64  # started on another AE
+    run.save()
+    with pytest.raises(ModelError, match=r"autoencoder .* was retrained.*--force"):
+        train_regressor(retrained, "frozen", resume=True, show_progress=False)

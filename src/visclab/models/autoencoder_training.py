@@ -13,22 +13,14 @@ from rich.console import Console
 
 from visclab.models.architecture import ArchitectureConfig, Autoencoder
 from visclab.models.augment import AugmentConfig, augment_batch
-from visclab.models.checkpoint import (
-    load_module_state,
-    load_tensors,
-    optimizer_tensors,
-    restore_optimizer,
-    save_tensors,
-)
+from visclab.models.checkpoint import load_module_state, load_tensors, save_tensors
 from visclab.models.data import batches, cap_rows, open_store, split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads
 from visclab.models.errors import ModelError
+from visclab.models.resume import ResumePoint
 from visclab.models.run import AUTOENCODER_FILE, INPUT_NORMALIZATION, Run
 from visclab.models.training import LoopState, MetricsCsv, TrainConfig, autocast, fit
 
-LAST_FILE = "autoencoder-last.safetensors"
-OPTIMIZER_FILE = "autoencoder-optimizer.safetensors"
-STATE_FILE = "train-state-autoencoder.json"
 METRICS_FILE = "metrics-autoencoder.csv"
 PAPER_LR_CLASSIFICATION = 5e-5
 PAPER_LR_REGRESSION = 7e-5
@@ -145,25 +137,9 @@ class AutoencoderTask:
         self.run.save()
 
     def save_last(self, state: LoopState) -> None:
-        arch = self.model.arch
-        self.run.record_file(
-            LAST_FILE,
-            save_tensors(
-                self.run.file(LAST_FILE), self.model.state_dict(), kind="autoencoder", arch=arch
-            ),
+        ResumePoint(self.run, "autoencoder", "autoencoder").save(
+            self.model, self.optimizer, state
         )
-        tensors, groups = optimizer_tensors(self.optimizer)
-        self.run.record_file(
-            OPTIMIZER_FILE,
-            save_tensors(
-                self.run.file(OPTIMIZER_FILE),
-                tensors,
-                kind="optimizer",
-                arch=arch,
-                extra={"param_groups": groups},
-            ),
-        )
-        state.save(self.run.file(STATE_FILE))
         record_progress(self.run.config["autoencoder"], state)
         self.run.save()
 
@@ -214,9 +190,6 @@ def train_autoencoder(
             config = base
         arch = run.arch
         augment = AugmentConfig.from_dict(record.get("augment", {}))
-        # Interrupted before the first epoch ended: nothing to continue, start at epoch 1.
-        state_path = run.file(STATE_FILE)
-        state = LoopState.load(state_path) if state_path.exists() else LoopState()
     else:
         if (out / "config.json").exists() and not force:
             raise ModelError(
@@ -239,7 +212,7 @@ def train_autoencoder(
                 "autoencoder": {"training": config.to_dict(), "augment": augment.to_dict()},
             },
         )
-        state = LoopState()
+        ResumePoint(run, "autoencoder", "autoencoder").clear()
     train_rows = split_rows(store, "train", config.fold, config.window_stride)
     val_rows = cap_rows(split_rows(store, "test", config.fold), config.val_max_windows)
     if len(val_rows) == 0:
@@ -252,15 +225,9 @@ def train_autoencoder(
     torch.manual_seed(config.seed)
     model = Autoencoder(arch).to(device)
     task = AutoencoderTask(run, store, model, config, augment, val_rows, device)
-    if resume and state.epochs_done > 0:
-        tensors, _ = load_tensors(
-            run.file(LAST_FILE), kind="autoencoder", arch=arch, sha256=run.sha256(LAST_FILE)
-        )
-        load_module_state(model, tensors, run.file(LAST_FILE))
-        opt_tensors, metadata = load_tensors(
-            run.file(OPTIMIZER_FILE), kind="optimizer", arch=arch, sha256=run.sha256(OPTIMIZER_FILE)
-        )
-        restore_optimizer(task.optimizer, opt_tensors, metadata.get("param_groups", "[]"))
+    state = LoopState()
+    if resume:
+        state = ResumePoint(run, "autoencoder", "autoencoder").restore(model, task.optimizer)
         run.config["autoencoder"]["training"]["epochs"] = config.epochs
     metrics = MetricsCsv(
         run.file(METRICS_FILE),

@@ -87,20 +87,23 @@ def _train_config(
     )
 
 
-def _resume_config(out: Path, epochs: int | None, time_budget_s: float | None, threads: int | None):  # type: ignore[no-untyped-def]
+def _resume_config(
+    stored: dict | None, epochs: int | None, time_budget_s: float | None, threads: int | None
+):  # type: ignore[no-untyped-def]
     """On --resume: the stored training config, with --epochs / --time-budget-s / --threads
-    applied when given."""
+    applied when given; None when nothing was stored (the trainer explains)."""
     from dataclasses import replace
 
-    from visclab.models.run import Run
     from visclab.models.training import TrainConfig
 
-    stored = TrainConfig.from_dict(Run.open(out).config["autoencoder"]["training"])
+    if stored is None:
+        return None
+    config = TrainConfig.from_dict(stored)
     return replace(
-        stored,
-        epochs=epochs or stored.epochs,
+        config,
+        epochs=epochs or config.epochs,
         time_budget_s=time_budget_s,
-        num_threads=threads or stored.num_threads,
+        num_threads=threads or config.num_threads,
     )
 
 
@@ -163,7 +166,11 @@ def train_autoencoder_command(
     run_path = train_autoencoder(
         resolve_dataset(dataset),
         out,
-        config if not resume else _resume_config(out, epochs, time_budget_s, threads),
+        config
+        if not resume
+        else _resume_config(
+            Run.open(out).config["autoencoder"]["training"], epochs, time_budget_s, threads
+        ),
         arch=ArchitectureConfig(latent_dim=latent_dim),
         resume=resume,
         force=force,
@@ -235,12 +242,19 @@ def train_regressor_command(
     device: _Device = "auto",
     amp: _Amp = False,
     threads: _Threads = None,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="continue this scheme's interrupted training")
+    ] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="train this scheme again from scratch")
+    ] = False,
     quiet: _Quiet = False,
 ) -> None:
     """Train the fully connected viscosity head (the paper's three schemes)."""
     from rich.console import Console
 
     from visclab.models.head_training import PAPER_REGRESSOR, train_regressor
+    from visclab.models.run import Run
 
     config = _train_config(
         PAPER_REGRESSOR,
@@ -258,12 +272,17 @@ def train_regressor_command(
         threads,
         augment,
     )
+    if resume:
+        stored = Run.open(run).config.get("regressors", {}).get(scheme, {}).get("training")
+        config = _resume_config(stored, epochs, time_budget_s, threads)
     console = Console()
     record = train_regressor(
         run,
         scheme,
         config,
         target="log_cp" if log_target else "cp",
+        resume=resume,
+        force=force,
         console=console,
         show_progress=not quiet,
     )

@@ -21,6 +21,7 @@ from visclab.models.data import batches, open_store, split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads
 from visclab.models.errors import ModelError
 from visclab.models.latents import encode_rows
+from visclab.models.resume import ResumePoint
 from visclab.models.run import AUTOENCODER_FILE, CLASSIFIER_FILE, SCHEMES, Run, regressor_file
 from visclab.models.targets import TargetNormalization, TargetSpace
 from visclab.models.training import LoopState, MetricsCsv, TrainConfig, autocast, fit
@@ -254,8 +255,13 @@ class RegressorTask:
         self.run.save()
 
     def save_last(self, state: LoopState) -> None:
+        regressor_resume_point(self.run, self.scheme).save(self.model, self.optimizer, state)
         record_progress(self.run.config["regressors"][self.scheme], state)
         self.run.save()
+
+
+def regressor_resume_point(run: Run, scheme: str) -> ResumePoint:
+    return ResumePoint(run, f"regressor-{scheme}", "regressor")
 
 
 def train_regressor(
@@ -264,19 +270,52 @@ def train_regressor(
     config: TrainConfig | None = None,
     *,
     target: TargetSpace = "cp",
+    resume: bool = False,
+    force: bool = False,
     console: Console | None = None,
     show_progress: bool = True,
 ) -> dict[str, Any]:
     """Train ``regressor-<scheme>.safetensors``: frozen / unfrozen pretrained encoder, or an
     unpretrained one, with the paper's fully connected head. Returns the run's record.
 
+    ``resume`` continues an interrupted training of this scheme with its stored config
+    (``config`` may change only the epochs, the time budget and the threads) and target.
+
     Raises:
-        ModelError: unknown scheme, no autoencoder for a pretrained scheme, empty splits.
+        ModelError: unknown scheme, no autoencoder for a pretrained scheme, empty splits,
+            a scheme trained already (without ``resume``/``force``), or nothing to resume.
     """
     if scheme not in SCHEMES:
         raise ModelError(f"unknown regression scheme {scheme!r}: use one of {', '.join(SCHEMES)}")
     run = Run.open(run_path)
     store = open_run_store(run)
+    previous = run.config.get("regressors", {}).get(scheme)
+    if resume:
+        if previous is None:
+            raise ModelError(
+                f"run {run.path} has no {scheme} regressor training to resume: start one "
+                f"without --resume"
+            )
+        if previous["pretrained"] and previous["autoencoder_sha256"] != run.sha256(
+            AUTOENCODER_FILE
+        ):
+            raise ModelError(
+                f"the autoencoder of {run.path} was retrained after this {scheme} regressor "
+                "was started: start the regressor again with --force"
+            )
+        stored = TrainConfig.from_dict(previous["training"])
+        config = stored if config is None else replace(
+            stored,
+            epochs=config.epochs,
+            time_budget_s=config.time_budget_s,
+            num_threads=config.num_threads,
+        )
+        target = previous["target"]
+    elif previous is not None and not force:
+        raise ModelError(
+            f"run {run.path} already has a {scheme} regressor: pass --resume to continue its "
+            "training, --force to train it again from scratch"
+        )
     config = config or PAPER_REGRESSOR
     if config.lr is None:
         config = replace(config, lr=PAPER_REGRESSOR.lr)
@@ -292,7 +331,11 @@ def train_regressor(
     if len(val_rows) == 0:
         raise ModelError("the dataset has no test videos to validate on: re-split it")
     train_rows = np.concatenate([train_rows, np.arange(len(train_rows))[:, None]], axis=1)
-    norm = TargetNormalization.fit(viscosity_labels(store, train_rows), target)
+    if resume:
+        assert previous is not None
+        norm = TargetNormalization.from_dict(previous["normalization"])
+    else:
+        norm = TargetNormalization.fit(viscosity_labels(store, train_rows), target)
     torch.manual_seed(config.seed)
     arch = run.arch
     model = ViscosityRegressor(arch)
@@ -313,15 +356,25 @@ def train_regressor(
         }
         load_module_state(model.encoder, encoder_state, run.file(AUTOENCODER_FILE))
     model.to(device)
-    run.config.setdefault("regressors", {})[scheme] = {
-        "training": config.to_dict(),
-        "target": target,
-        "normalization": norm.to_dict(),
-        "pretrained": scheme != "unpretrained",
-        "autoencoder_sha256": run.sha256(AUTOENCODER_FILE) if scheme != "unpretrained" else None,
-    }
+    if resume:
+        assert previous is not None
+        previous["training"]["epochs"] = config.epochs
+    else:
+        regressor_resume_point(run, scheme).clear()
+        run.config.setdefault("regressors", {})[scheme] = {
+            "training": config.to_dict(),
+            "target": target,
+            "normalization": norm.to_dict(),
+            "pretrained": scheme != "unpretrained",
+            "autoencoder_sha256": (
+                run.sha256(AUTOENCODER_FILE) if scheme != "unpretrained" else None
+            ),
+        }
     run.save()
     task = RegressorTask(run, store, model, scheme, config, norm, train_rows, val_rows, device)
+    state = LoopState()
+    if resume:
+        state = regressor_resume_point(run, scheme).restore(model, task.optimizer)
     metrics = MetricsCsv(
         run.file(f"metrics-regressor-{scheme}.csv"),
         [
@@ -335,13 +388,14 @@ def train_regressor(
             "elapsed_s",
             "best",
         ],
+        keep_epochs=state.epochs_done if resume else None,
     )
     fit(
         task,
         train_rows,
         len(val_rows),
         config,
-        LoopState(),
+        state,
         metrics,
         label=f"regressor ({scheme})",
         console=console,

@@ -19,7 +19,14 @@ from visclab.models.device import resolve_device, set_threads
 from visclab.models.errors import ModelError
 from visclab.models.resume import ResumePoint
 from visclab.models.run import AUTOENCODER_FILE, INPUT_NORMALIZATION, Run
-from visclab.models.training import LoopState, MetricsCsv, TrainConfig, autocast, fit
+from visclab.models.training import (
+    LoopState,
+    MetricsCsv,
+    TrainConfig,
+    autocast,
+    fit,
+    resumed_config,
+)
 
 METRICS_FILE = "metrics-autoencoder.csv"
 PAPER_LR_CLASSIFICATION = 5e-5
@@ -177,17 +184,7 @@ def train_autoencoder(
                 f"{store.config_hash}; resume with the same dataset or start a new run"
             )
         record = run.config.get("autoencoder", {})
-        base = TrainConfig.from_dict(record.get("training", {}))
-        # On resume only the length, budget and threads may change; the rest is the run's.
-        if config is not None:
-            config = replace(
-                base,
-                epochs=config.epochs,
-                time_budget_s=config.time_budget_s,
-                num_threads=config.num_threads,
-            )
-        else:
-            config = base
+        config = resumed_config(TrainConfig.from_dict(record.get("training", {})), config)
         arch = run.arch
         augment = AugmentConfig.from_dict(record.get("augment", {}))
     else:

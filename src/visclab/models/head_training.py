@@ -24,7 +24,14 @@ from visclab.models.latents import encode_rows
 from visclab.models.resume import ResumePoint
 from visclab.models.run import AUTOENCODER_FILE, CLASSIFIER_FILE, SCHEMES, Run, regressor_file
 from visclab.models.targets import TargetNormalization, TargetSpace
-from visclab.models.training import LoopState, MetricsCsv, TrainConfig, autocast, fit
+from visclab.models.training import (
+    LoopState,
+    MetricsCsv,
+    TrainConfig,
+    autocast,
+    fit,
+    resumed_config,
+)
 
 PAPER_REGRESSOR = TrainConfig(epochs=200, batch_size=512, lr=3e-5, augment=False)
 
@@ -303,13 +310,7 @@ def train_regressor(
                 f"the autoencoder of {run.path} was retrained after this {scheme} regressor "
                 "was started: start the regressor again with --force"
             )
-        stored = TrainConfig.from_dict(previous["training"])
-        config = stored if config is None else replace(
-            stored,
-            epochs=config.epochs,
-            time_budget_s=config.time_budget_s,
-            num_threads=config.num_threads,
-        )
+        config = resumed_config(TrainConfig.from_dict(previous["training"]), config)
         target = previous["target"]
     elif previous is not None and not force:
         raise ModelError(

@@ -16,7 +16,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -83,6 +83,19 @@ class TrainConfig:
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in known})
+
+
+def resumed_config(stored: TrainConfig, given: TrainConfig | None) -> TrainConfig:
+    """The config a resumed training runs with: the stored one, where ``given`` may change
+    only the length, the time budget and the threads."""
+    if given is None:
+        return stored
+    return replace(
+        stored,
+        epochs=given.epochs,
+        time_budget_s=given.time_budget_s,
+        num_threads=given.num_threads,
+    )
 
 
 @dataclass

@@ -330,7 +330,7 @@ def _targets_section(configs: dict[str, dict[str, Any]]) -> list[str]:
                 rows.append((
                     f"{scheme}: {level['sample']} ({level['label_cp']:.2f} cP)",
                     f"median rel. error ≤ {MEDIAN_RELATIVE_ERROR_TARGET:.0%}",
-                    f"{error:.1%} ({level['videos']} videos)",
+                    f"{error:.1%} ({level['videos']} video{'s' if level['videos'] != 1 else ''})",
                     error <= MEDIAN_RELATIVE_ERROR_TARGET,
                 ))
     met = sum(row[3] for row in rows)

@@ -121,7 +121,7 @@ _NAN = float("nan")
 def reference_ros2_encoder(datatype: str) -> Callable[[Any], bytes]:
     """``mcap-ros2-support``'s generic CDR encoder for one of :data:`ROS2_MSGDEFS`.
 
-    The writer uses the template encoders below (:func:`encode_joint_state` …, about 10 ×
+    The writer uses the template encoders below (:func:`encode_joint_state` …, 6–11 ×
     faster); the tests check they produce byte-identical messages to this one, fed the
     dicts of :func:`joint_state_message` and friends.
     """

@@ -296,6 +296,7 @@ def fit(
                     f"val {row['val_loss']:.4g} ({row['windows_per_s']:.0f} windows/s, "
                     f"{row['elapsed_s']:.0f} s)",
                     highlight=False,
+                    soft_wrap=True,  # one log line, however narrow the console
                 )
             if on_epoch is not None:
                 on_epoch(row)

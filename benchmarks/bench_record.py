@@ -25,6 +25,7 @@ the rest; the recorder's total over that in-run encode + write is printed too.
 
     .venv/bin/python benchmarks/bench_record.py            # 3 rounds, ~7 min
     .venv/bin/python benchmarks/bench_record.py --duration-s 10 --rounds 1 --resolution 640x480
+    .venv/bin/python benchmarks/bench_record.py --rounds 1 --live   # with the --live view
 """
 
 from __future__ import annotations
@@ -269,7 +270,7 @@ class MeteredSink(EpisodeSink):
                 self.state_cpu_s += spent_s
 
 
-def recorder_run(images, protocol, path: Path, with_sim: bool) -> dict:
+def recorder_run(images, protocol, path: Path, with_sim: bool, live: bool = False) -> dict:
     clock: Clock = WallClock()
     rig = None
     if with_sim:
@@ -285,10 +286,18 @@ def recorder_run(images, protocol, path: Path, with_sim: bool) -> dict:
     camera = PrerenderedCamera(images, clock, protocol.camera.fps)
     writer = EpisodeWriter(path, _metadata(path.stem), clock=clock.now_ns)
     sink = MeteredSink(writer, jpeg_quality=protocol.camera.jpeg_quality, drop_when_full=True)
-    recorder = EpisodeRecorder(protocol, robot, camera, clock, sink)
+    live_view = None
+    if live:
+        from visclab.collection.live import LiveView
+
+        live_view = LiveView(path.with_suffix(".live.rrd"))
+        live_view.start()
+    recorder = EpisodeRecorder(protocol, robot, camera, clock, sink, live=live_view)
     camera.connect()
     start_cpu, start_wall, start_main = time.process_time(), time.monotonic(), time.thread_time()
     outcome = record_episode(recorder)
+    if live_view is not None:
+        live_view.close()
     cpu_s, wall_s = time.process_time() - start_cpu, time.monotonic() - start_wall
     main_s = time.thread_time() - start_main
     camera.disconnect()
@@ -319,12 +328,16 @@ def recorder_run(images, protocol, path: Path, with_sim: bool) -> dict:
         "file_mb": (summary.file_bytes / 1e6) if summary else math.nan,
         "cpu_ms_per_frame_by_thread": per_frame_ms,
         "writer_thread_ms_per_frame": writer_ms,
+        "live_logged": live_view.logged if live_view else None,
+        "live_dropped": live_view.dropped if live_view else None,
     }
 
 
-def measure_round(images, protocol, folder: Path, index: int, with_sim: bool) -> dict:
+def measure_round(
+    images, protocol, folder: Path, index: int, with_sim: bool, live: bool
+) -> dict:
     """One recording, then the paced and the back-to-back bare loops over as many frames."""
-    run = recorder_run(images, protocol, folder / f"recorded-{index}.mcap", with_sim)
+    run = recorder_run(images, protocol, folder / f"recorded-{index}.mcap", with_sim, live)
     frames = max(run["frames"], 1)
     quality = protocol.camera.jpeg_quality
     paced_s = bare_loop(images, frames, folder / f"paced-{index}.mcap", quality,
@@ -350,6 +363,8 @@ def main() -> None:
     parser.add_argument("--resolution", default="1920x1440")
     parser.add_argument("--fps", type=float, default=30.0)
     parser.add_argument("--with-sim", action="store_true", help="drive the simulated lab")
+    parser.add_argument("--live", action="store_true",
+                        help="also stream the --live view (to an .rrd file: no viewer here)")
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args()
     width, height = (int(v) for v in args.resolution.split("x"))
@@ -361,7 +376,7 @@ def main() -> None:
         for index in range(args.rounds):
             print(f"round {index + 1}/{args.rounds}: recording ~{args.duration_s:g} s at "
                   f"{args.fps:g} fps with 100 Hz state, then the bare loops ...", flush=True)
-            figures = measure_round(images, protocol, Path(tmp), index, args.with_sim)
+            figures = measure_round(images, protocol, Path(tmp), index, args.with_sim, args.live)
             rounds.append(figures)
             threads = ", ".join(
                 f"{name} {ms:.2f}" for name, ms in figures["cpu_ms_per_frame_by_thread"].items()
@@ -378,7 +393,9 @@ def main() -> None:
                 f"{figures['bare_back_to_back_cpu_ms_per_frame']:.2f} ms; ratio "
                 f"{figures['ratio_vs_paced']:.2f}x paced, "
                 f"{figures['ratio_vs_in_run_encode_write']:.2f}x in-run encode+write, "
-                f"{figures['ratio_vs_back_to_back']:.2f}x back-to-back",
+                f"{figures['ratio_vs_back_to_back']:.2f}x back-to-back"
+                + (f"; live view: {figures['live_logged']} items logged, "
+                   f"{figures['live_dropped']} skipped" if args.live else ""),
                 flush=True,
             )
     ratio_paced = statistics.median(r["ratio_vs_paced"] for r in rounds)
@@ -386,6 +403,7 @@ def main() -> None:
     summary = {
         "resolution": f"{width}x{height}",
         "robot": "sim (pymunk physics)" if args.with_sim else "scripted",
+        "live_view": args.live,
         "rounds": rounds,
         "median_ratio_vs_paced": ratio_paced,
         "median_ratio_vs_back_to_back": ratio_tight,

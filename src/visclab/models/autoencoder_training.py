@@ -21,9 +21,9 @@ from visclab.models.resume import ResumePoint
 from visclab.models.run import AUTOENCODER_FILE, INPUT_NORMALIZATION, Run
 from visclab.models.training import (
     LoopState,
-    MetricsCsv,
     TrainConfig,
     autocast,
+    epoch_metrics,
     fit,
     resumed_config,
 )
@@ -226,19 +226,8 @@ def train_autoencoder(
     if resume:
         state = ResumePoint(run, "autoencoder", "autoencoder").restore(model, task.optimizer)
         run.config["autoencoder"]["training"]["epochs"] = config.epochs
-    metrics = MetricsCsv(
-        run.file(METRICS_FILE),
-        [
-            "epoch",
-            "train_loss",
-            "val_loss",
-            "train_windows",
-            "windows_per_s",
-            "epoch_s",
-            "elapsed_s",
-            "best",
-        ],
-        keep_epochs=state.epochs_done if resume else None,
+    metrics = epoch_metrics(
+        run.file(METRICS_FILE), keep_epochs=state.epochs_done if resume else None
     )
     fit(
         task,

@@ -26,9 +26,9 @@ from visclab.models.run import AUTOENCODER_FILE, CLASSIFIER_FILE, SCHEMES, Run, 
 from visclab.models.targets import TargetNormalization, TargetSpace
 from visclab.models.training import (
     LoopState,
-    MetricsCsv,
     TrainConfig,
     autocast,
+    epoch_metrics,
     fit,
     resumed_config,
 )
@@ -376,19 +376,9 @@ def train_regressor(
     state = LoopState()
     if resume:
         state = regressor_resume_point(run, scheme).restore(model, task.optimizer)
-    metrics = MetricsCsv(
+    metrics = epoch_metrics(
         run.file(f"metrics-regressor-{scheme}.csv"),
-        [
-            "epoch",
-            "train_loss",
-            "val_loss",
-            "val_mae_cp",
-            "train_windows",
-            "windows_per_s",
-            "epoch_s",
-            "elapsed_s",
-            "best",
-        ],
+        ("val_loss", "val_mae_cp"),
         keep_epochs=state.epochs_done if resume else None,
     )
     fit(

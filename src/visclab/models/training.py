@@ -180,6 +180,16 @@ class MetricsCsv:
             csv.writer(handle).writerow([_fmt(row.get(c, "")) for c in self.columns])
 
 
+def epoch_metrics(
+    path: Path, val_columns: tuple[str, ...] = ("val_loss",), *, keep_epochs: int | None = None
+) -> MetricsCsv:
+    """The per-epoch CSV of a training: epoch, train loss, the task's validation metrics,
+    then what :func:`fit` measures of the loop itself."""
+    columns = ["epoch", "train_loss", *val_columns]
+    columns += ["train_windows", "windows_per_s", "epoch_s", "elapsed_s", "best"]
+    return MetricsCsv(path, columns, keep_epochs=keep_epochs)
+
+
 def _fmt(value: Any) -> Any:
     return f"{value:.6g}" if isinstance(value, float) else value
 

@@ -297,6 +297,7 @@ def train_regressor(
     run = Run.open(run_path)
     store = open_run_store(run)
     previous = run.config.get("regressors", {}).get(scheme)
+    norm: TargetNormalization | None = None
     if resume:
         if previous is None:
             raise ModelError(
@@ -312,6 +313,7 @@ def train_regressor(
             )
         config = resumed_config(TrainConfig.from_dict(previous["training"]), config)
         target = previous["target"]
+        norm = TargetNormalization.from_dict(previous["normalization"])
     elif previous is not None and not force:
         raise ModelError(
             f"run {run.path} already has a {scheme} regressor: pass --resume to continue its "
@@ -332,10 +334,7 @@ def train_regressor(
     if len(val_rows) == 0:
         raise ModelError("the dataset has no test videos to validate on: re-split it")
     train_rows = np.concatenate([train_rows, np.arange(len(train_rows))[:, None]], axis=1)
-    if resume:
-        assert previous is not None
-        norm = TargetNormalization.from_dict(previous["normalization"])
-    else:
+    if norm is None:
         norm = TargetNormalization.fit(viscosity_labels(store, train_rows), target)
     torch.manual_seed(config.seed)
     arch = run.arch
@@ -357,8 +356,7 @@ def train_regressor(
         }
         load_module_state(model.encoder, encoder_state, run.file(AUTOENCODER_FILE))
     model.to(device)
-    if resume:
-        assert previous is not None
+    if resume and previous is not None:
         previous["training"]["epochs"] = config.epochs
     else:
         regressor_resume_point(run, scheme).clear()

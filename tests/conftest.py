@@ -17,3 +17,48 @@ def mask_videos_dir() -> Path:
     if not MASK_VIDEOS_DIR.is_dir() or not any(MASK_VIDEOS_DIR.glob("*_Masks.avi")):
         pytest.skip(f"mask videos not present at {MASK_VIDEOS_DIR}")
     return MASK_VIDEOS_DIR
+
+
+def _mount(*args: str) -> str | None:
+    """Run mount(8); the error text when it fails (not root, no CAP_SYS_ADMIN...)."""
+    import subprocess
+
+    done = subprocess.run(["mount", *args], capture_output=True, text=True, check=False)
+    return None if done.returncode == 0 else (done.stderr.strip() or f"exit {done.returncode}")
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path):
+    """``small_disk(size_bytes)`` → a fresh folder on its own tmpfs of that size (a disk
+    that really fills: ENOSPC from the kernel). Skips, saying why, where mounting is not
+    permitted; unmounted afterwards."""
+    import subprocess
+
+    mounted: list[Path] = []
+
+    def make(size_bytes: int) -> Path:
+        folder = tmp_path / f"disk{len(mounted)}"
+        folder.mkdir()
+        error = _mount("-t", "tmpfs", "-o", f"size={size_bytes},mode=0755", "tmpfs", str(folder))
+        if error is not None:
+            pytest.skip(f"cannot mount a small tmpfs to fill (needs root/CAP_SYS_ADMIN): {error}")
+        mounted.append(folder)
+        return folder
+
+    yield make
+    for folder in reversed(mounted):
+        subprocess.run(["umount", "-l", str(folder)], check=False)
+
+
+@pytest.fixture
+def read_only(small_disk):
+    """``read_only(folder)`` remounts a ``small_disk`` folder read-only (EROFS for root
+    too, which permission bits would not give)."""
+
+    def make(folder: Path) -> Path:
+        error = _mount("-o", "remount,ro", str(folder))
+        if error is not None:
+            pytest.skip(f"cannot remount a tmpfs read-only: {error}")
+        return folder
+
+    return make

@@ -60,12 +60,12 @@ def test_protocol_hash_is_of_the_file_text(tmp_path: Path) -> None:
         (
             "motion",
             {"push_displacement_m": [0.60, 0.0, 0.0]},
-            ["push end pose", "x = 0.910 m", "[-0.41, 0.75]"],
+            ["push end pose", "x = 0.910 m", "(-0.3, 0.64)", "flange frame", "front wall"],
         ),
         (
             "motion",
             {"start_position_m": [0.31, 0.6, 0.49]},
-            ["motion.start_position_m", "y = 0.600 m", "[-0.46, 0.46]"],
+            ["motion.start_position_m", "y = 0.600 m", "(-0.36, 0.36)", "side +y wall"],
         ),
         (
             "motion",

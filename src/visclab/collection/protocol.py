@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import re
+import reprlib
 from pathlib import Path
 from typing import Any, Literal
 
@@ -18,12 +19,15 @@ from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError,
 
 from visclab.collection.errors import CollectionError
 from visclab.collection.safety import (
+    DEFAULT_WORKSPACE_M,
     MAX_GRASP_FORCE_N,
     MAX_GRIPPER_SPEED_M_S,
     MAX_GRIPPER_WIDTH_M,
     VIRTUAL_WALLS_M,
+    hand_down_frames,
     motion_violations,
     pose_violations,
+    runtime_wall_violations,
 )
 
 MIN_SETTLE_FRAMES = 150
@@ -33,21 +37,36 @@ MIN_SETTLE_MARGIN_S = 0.1
 """Margin beyond 150 frames: covers push-end detection latency (hold time + a frame)."""
 
 GLYCEROL = "glycerol"
-SAMPLE_NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
+SAMPLE_NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
+"""Sample and protocol names (they become file names): matched against the whole string
+with ``fullmatch``, so a trailing newline is refused."""
+
+MAX_SEED = 2**32 - 1
+"""numpy's seeds are unsigned 32-bit integers."""
+
+MAX_ERROR_VALUE_CHARS = 80
+MAX_ERROR_MESSAGE_CHARS = 4000
+"""Bounds on a validation message (a YAML alias bomb must not print megabytes)."""
 
 Vector3 = tuple[float, float, float]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """Unknown fields refused; floats must be finite (no .inf / .nan in a protocol)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class WorkspaceBox(_Strict):
-    """Where the hand may go, in the robot base frame; must lie inside the virtual walls."""
+    """Where the hand may go, in the robot base frame; must lie inside the virtual walls.
 
-    x_m: tuple[float, float] = VIRTUAL_WALLS_M[0]
-    y_m: tuple[float, float] = VIRTUAL_WALLS_M[1]
-    z_m: tuple[float, float] = VIRTUAL_WALLS_M[2]
+    The default keeps franka-interface's runtime-wall margins on the wrist frames with the
+    hand pointing down (:data:`visclab.collection.safety.DEFAULT_WORKSPACE_M`).
+    """
+
+    x_m: tuple[float, float] = DEFAULT_WORKSPACE_M[0]
+    y_m: tuple[float, float] = DEFAULT_WORKSPACE_M[1]
+    z_m: tuple[float, float] = DEFAULT_WORKSPACE_M[2]
 
     def bounds(self) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
         return (self.x_m, self.y_m, self.z_m)
@@ -58,7 +77,7 @@ class MotionConfig(_Strict):
 
     start_position_m: Vector3 = (0.31, 0.0, 0.49)
     """Hand position at the start of the push (frankapy's home pose by default)."""
-    start_tolerance_m: float = Field(0.05, gt=0.0)
+    start_tolerance_m: float = Field(0.05, gt=0.0, le=0.2)
     """How far the real robot may be from ``start_position_m`` before an episode."""
     workspace: WorkspaceBox = WorkspaceBox()
 
@@ -67,26 +86,26 @@ class MotionConfig(_Strict):
     grasp_force_n: float = 60.0
     grasp_speed_m_s: float = 0.04
     open_width_m: float = 0.08
-    min_grasped_width_m: float = Field(0.01, ge=0.0)
+    min_grasped_width_m: float = Field(0.01, ge=0.0, le=MAX_GRIPPER_WIDTH_M)
     """A measured width below this after the grasp means the fingers closed on nothing."""
-    grasp_timeout_s: float = Field(4.0, gt=0.0)
+    grasp_timeout_s: float = Field(4.0, gt=0.0, le=30.0)
 
     push_displacement_m: Vector3 = (0.30, 0.0, 0.0)
-    push_duration_s: float = Field(1.0, gt=0.0)
+    push_duration_s: float = Field(1.0, gt=0.0, le=10.0)
     profile: Literal["minimum_jerk"] = "minimum_jerk"
-    pre_roll_s: float = Field(0.5, ge=0.0)
-    settle_s: float = Field(5.5, gt=0.0)
+    pre_roll_s: float = Field(0.5, ge=0.0, le=10.0)
+    settle_s: float = Field(5.5, gt=0.0, le=60.0)
     """Recording time after the detected push end (≥ 150 frames + margin)."""
 
-    push_end_speed_m_s: float = Field(0.01, gt=0.0)
+    push_end_speed_m_s: float = Field(0.01, gt=0.0, le=0.5)
     """The push has ended when the measured hand speed stays below this..."""
-    push_end_hold_s: float = Field(0.1, ge=0.0)
+    push_end_hold_s: float = Field(0.1, ge=0.0, le=2.0)
     """...for this long (the push end is the first sample below the threshold)."""
-    push_end_timeout_s: float = Field(3.0, gt=0.0)
+    push_end_timeout_s: float = Field(3.0, gt=0.0, le=30.0)
     """Fail the episode if no push end is seen this long after the planned push end."""
 
     return_to_start: bool = True
-    return_duration_s: float = Field(1.5, gt=0.0)
+    return_duration_s: float = Field(1.5, gt=0.0, le=30.0)
 
     @property
     def push_end_position_m(self) -> Vector3:
@@ -97,22 +116,22 @@ class MotionConfig(_Strict):
 class CameraIntrinsics(_Strict):
     """Pinhole intrinsics in pixels, at the protocol's resolution."""
 
-    fx: float = Field(gt=0.0)
-    fy: float = Field(gt=0.0)
-    cx: float
-    cy: float
+    fx: float = Field(gt=0.0, le=1e5)
+    fy: float = Field(gt=0.0, le=1e5)
+    cx: float = Field(ge=-1e5, le=1e5)
+    cy: float = Field(ge=-1e5, le=1e5)
 
 
 class CameraConfig(_Strict):
     fps: float = Field(30.0, gt=0.0, le=240.0)
-    width_px: int = Field(1920, gt=0, le=8192)
-    height_px: int = Field(1440, gt=0, le=8192)
-    jpeg_quality: int = Field(90, ge=1, le=100)
+    width_px: int = Field(1920, gt=0, le=8192, strict=True)
+    height_px: int = Field(1440, gt=0, le=8192, strict=True)
+    jpeg_quality: int = Field(90, ge=1, le=100, strict=True)
     exposure: Literal["fixed", "auto"] = "fixed"
-    exposure_value: float | None = None
+    exposure_value: float | None = Field(None, ge=-1e6, le=1e6)
     """Device units (OpenCV ``CAP_PROP_EXPOSURE``); None keeps the device's value."""
     intrinsics: CameraIntrinsics | None = None
-    max_frame_gap_s: float = Field(0.5, gt=0.0)
+    max_frame_gap_s: float = Field(0.5, gt=0.0, le=5.0)
     """An episode fails when the camera delivers no frame for this long."""
 
 
@@ -125,17 +144,17 @@ class SampleSpec(_Strict):
     concentration_percent: float | None = Field(None, ge=0.0, le=100.0)
     concentration_basis: Literal["wt", "vol"] | None = None
     temperature_c: float = Field(20.0, ge=0.0, le=100.0)
-    viscosity_cp: float | None = Field(None, gt=0.0)
+    viscosity_cp: float | None = Field(None, gt=0.0, le=1e7)
     """A measured viscosity (e.g. rheometer) overriding the catalog's value."""
     fill_ml: float = Field(200.0, gt=0.0, le=250.0)
-    repetitions: int | None = Field(None, ge=1, le=999)
+    repetitions: int | None = Field(None, ge=1, le=999, strict=True)
     notes: str = ""
 
     @model_validator(mode="after")
     def _check(self) -> SampleSpec:
-        if not SAMPLE_NAME_PATTERN.match(self.name):
+        if not SAMPLE_NAME_PATTERN.fullmatch(self.name):
             raise ValueError(
-                f"sample name {self.name!r} must be 1-64 letters, digits, '_' or '-' "
+                f"sample name {_short(self.name)} must be 1-64 letters, digits, '_' or '-' "
                 "(it becomes a file name)"
             )
         from visclab.fluids import FLUID_CLASSES
@@ -162,8 +181,9 @@ class Protocol(_Strict):
 
     name: str
     description: str = ""
-    seed: int = 0
-    repetitions: int = Field(30, ge=1, le=999)
+    seed: int = Field(0, ge=0, le=MAX_SEED, strict=True)
+    """Non-negative integer (not a bool): repetition order and per-sample draws."""
+    repetitions: int = Field(30, ge=1, le=999, strict=True)
     order: Literal["blocked", "interleaved", "shuffled"] = "blocked"
     """blocked: all repetitions of a sample in a row; interleaved: round robin over
     samples; shuffled: a permutation drawn from ``seed``."""
@@ -175,9 +195,9 @@ class Protocol(_Strict):
 
     @model_validator(mode="after")
     def _check(self) -> Protocol:
-        if not SAMPLE_NAME_PATTERN.match(self.name):
+        if not SAMPLE_NAME_PATTERN.fullmatch(self.name):
             raise ValueError(
-                f"protocol name {self.name!r} must be 1-64 letters, digits, '_' or '-'"
+                f"protocol name {_short(self.name)} must be 1-64 letters, digits, '_' or '-'"
             )
         names = [s.name for s in self.samples]
         duplicates = sorted({n for n in names if names.count(n) > 1})
@@ -238,10 +258,12 @@ def safety_problems(protocol: Protocol) -> list[str]:
                 f"frankapy virtual walls [{wall_low}, {wall_high}] m"
             )
     box = m.workspace.bounds()
-    problems += pose_violations("motion.start_position_m", m.start_position_m, box)
-    problems += pose_violations(
-        "motion.push_displacement_m (push end pose)", m.push_end_position_m, box
-    )
+    for field, position in (
+        ("motion.start_position_m", m.start_position_m),
+        ("motion.push_displacement_m (push end pose)", m.push_end_position_m),
+    ):
+        problems += pose_violations(field, position, box, "motion.workspace")
+        problems += runtime_wall_violations(field, hand_down_frames(position))
     problems += motion_violations(
         "motion.push_duration_s", m.push_displacement_m, m.push_duration_s
     )
@@ -259,23 +281,38 @@ def safety_problems(protocol: Protocol) -> list[str]:
     return problems
 
 
+def _short(value: object) -> str:
+    """``repr(value)`` cut to :data:`MAX_ERROR_VALUE_CHARS` (a YAML alias bomb expands to
+    a value whose repr is megabytes long)."""
+    shortener = reprlib.Repr()
+    shortener.maxlevel, shortener.maxstring, shortener.maxother = 3, MAX_ERROR_VALUE_CHARS, 40
+    text = shortener.repr(value)
+    if len(text) > MAX_ERROR_VALUE_CHARS:
+        text = text[: MAX_ERROR_VALUE_CHARS - 1] + "…"
+    return text
+
+
 def _format_validation_error(source: str, error: ValidationError) -> str:
     parts = []
     for item in error.errors():
         loc = ""
         for key in item["loc"]:
-            loc += f"[{key}]" if isinstance(key, int) else (f".{key}" if loc else str(key))
+            name = key if isinstance(key, int) else str(key)[:MAX_ERROR_VALUE_CHARS]
+            loc += f"[{name}]" if isinstance(key, int) else (f".{name}" if loc else name)
         message = str(item["msg"]).removeprefix("Value error, ")
         if item["type"] == "extra_forbidden":
             message = "unknown field (check the spelling; see protocols/*.yaml for examples)"
         value = item.get("input")
         if loc and item["type"] not in ("missing", "value_error") and not isinstance(value, dict):
-            parts.append(f"{loc} = {value!r}: {message}")
+            parts.append(f"{loc} = {_short(value)}: {message}")
         elif loc and item["type"] != "value_error":
             parts.append(f"{loc}: {message}")
         else:
             parts.append(f"{loc}: {message}" if loc else message)
-    return f"protocol {source} is invalid: " + "; ".join(parts) + "; fix the protocol file"
+    text = "; ".join(parts)
+    if len(text) > MAX_ERROR_MESSAGE_CHARS:
+        text = text[:MAX_ERROR_MESSAGE_CHARS] + f"… ({len(parts)} problems in all)"
+    return f"protocol {source} is invalid: {text}; fix the protocol file"
 
 
 def parse_protocol(yaml_text: str, source: str = "<text>") -> Protocol:

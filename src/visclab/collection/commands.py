@@ -29,13 +29,9 @@ def record(
     robot: Annotated[str, typer.Option("--robot", help="sim | frankapy")] = "sim",
     camera: Annotated[
         str,
-        typer.Option(
-            "--camera", help="sim | opencv:<index> | opencv:<video file> | opencv:<url>"
-        ),
+        typer.Option("--camera", help="sim | opencv:<index> | opencv:<video file> | opencv:<url>"),
     ] = "sim",
-    out: Annotated[Path, typer.Option("--out", help="Folder holding sessions.")] = Path(
-        "sessions"
-    ),
+    out: Annotated[Path, typer.Option("--out", help="Folder holding sessions.")] = Path("sessions"),
     only: Annotated[
         str | None, typer.Option("--only", help="Record only these samples (comma-separated).")
     ] = None,
@@ -110,48 +106,81 @@ def record(
 
 
 def sessions(
-    out: Annotated[Path, typer.Option("--out", help="Folder holding sessions.")] = Path(
-        "sessions"
-    ),
+    out: Annotated[Path, typer.Option("--out", help="Folder holding sessions.")] = Path("sessions"),
 ) -> None:
-    """List recorded sessions: protocol, progress, backends, last update."""
+    """List recorded sessions: protocol, progress, backends, last update.
+
+    A session whose session.json cannot be read is a row marked unreadable, its error
+    printed in full below. Nothing is ever shortened (the id is what --resume takes): a
+    terminal too narrow for the table gets one block per session instead.
+    """
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     from visclab.collection.manifest import MANIFEST_NAME, SessionManifest
 
     if not out.is_dir():
         raise CollectionError(f"no folder {out}; pass --out with the folder given to record")
-    table = Table(title=f"sessions in {out}")
-    for column in ("session", "protocol", "recorded", "failed", "aborted", "pending",
-                   "robot", "camera", "updated"):
-        table.add_column(column)
-    found = 0
-    for manifest_path in sorted(out.glob(f"*/{MANIFEST_NAME}")):
+    paths = sorted(out.glob(f"*/{MANIFEST_NAME}"))
+    console = Console()
+    if not paths:
+        console.print(f"no sessions in {out}", markup=False, highlight=False)
+        return
+    rows: list[tuple[str, ...]] = []
+    unreadable: list[tuple[str, str]] = []
+    for manifest_path in paths:
         try:
             manifest = SessionManifest.load(manifest_path.parent)
         except CollectionError as error:
-            table.add_row(manifest_path.parent.name, f"[red]{error}[/red]")
+            unreadable.append((manifest_path.parent.name, str(error)))
+            rows.append((manifest_path.parent.name, "unreadable (see below)"))
             continue
-        found += 1
-        counts = manifest.counts()
-        data = manifest.data
-        table.add_row(
-            manifest.session_id,
-            data["protocol"]["name"],
-            f"{counts['recorded']}/{len(manifest.entries)}",
-            str(counts["failed"]),
-            str(counts["aborted"]),
-            str(counts["pending"] + counts["discarded"]),
-            data["robot"],
-            data["camera"],
-            data["updated"],
+        counts, record = manifest.counts(), manifest.record
+        rows.append(
+            (
+                manifest.session_id,
+                record.protocol.name,
+                f"{counts['recorded']}/{len(manifest.entries)}",
+                str(counts["failed"]),
+                str(counts["aborted"]),
+                str(counts["pending"] + counts["discarded"]),
+                f"{record.robot}/{record.camera}",
+                record.updated.replace("T", " ").removesuffix("+00:00"),
+            )
         )
-    console = Console()
-    if found == 0:
-        console.print(f"no sessions in {out}")
-        return
-    console.print(table)
+    headers = (
+        "session",
+        "protocol",
+        "recorded",
+        "failed",
+        "aborted",
+        "to do",
+        "robot/camera",
+        "updated (UTC)",
+    )
+    widths = [max(len(h), *(len(r[i]) for r in rows if i < len(r))) for i, h in enumerate(headers)]
+    if sum(widths) + 3 * len(widths) + 1 <= console.width:
+        table = Table(title=escape(f"sessions in {out}"))
+        for header in headers:
+            table.add_column(header, no_wrap=True)
+        for row in rows:
+            table.add_row(*map(escape, row))
+        console.print(table)
+    else:  # too narrow for every column uncut: one block per session, the id on its own line
+        console.print(f"sessions in {out}", markup=False, highlight=False)
+        for row in rows:
+            console.print(row[0], style="bold", markup=False, highlight=False, soft_wrap=True)
+            details = " · ".join(
+                f"{h} {v}" if i > 1 else v
+                for i, (h, v) in enumerate(zip(headers, row, strict=False))
+                if i
+            )
+            console.print(f"  {details}", markup=False, highlight=False, soft_wrap=True)
+    for session_id, error in unreadable:  # in full: too long for a table cell
+        console.print(
+            f"{session_id}: {error}", style="red", markup=False, highlight=False, soft_wrap=True
+        )
 
 
 def register(app: typer.Typer) -> None:

@@ -7,13 +7,17 @@ the dropped frames; a summary table closes the session.
 from __future__ import annotations
 
 import time
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
 from visclab.collection.episode import EpisodeOutcome, EpisodeStats
+
+if TYPE_CHECKING:
+    from visclab.collection.manifest import EpisodeEntry
 
 _LINE_PHASES = ("record_start", "grasp_closed", "push_end", "record_end", "fault", "aborted")
 STATUS_STYLE = {
@@ -100,24 +104,28 @@ class SessionDisplay:
 
     # -- end of session ---------------------------------------------------------------------
 
-    def summary(self, session_id: str, entries: list[dict[str, Any]]) -> None:
+    def summary(self, session_id: str, entries: Sequence[EpisodeEntry]) -> None:
         table = Table(title=f"session {session_id}")
         for column in ("episode", "status", "frames", "dropped", "duration", "note"):
             table.add_column(column)
-        for entry in entries:
-            summary = entry.get("summary") or {}
-            style = STATUS_STYLE.get(entry["status"], "")
-            table.add_row(
-                entry["stem"],
-                f"[{style}]{entry['status']}[/{style}]",
-                str(summary.get("frames", "")),
-                str(summary.get("dropped_frames", "")),
-                f"{summary['duration_s']:.1f} s" if "duration_s" in summary else "",
-                entry.get("reason") or "",
-            )
         counts: dict[str, int] = {}
         for entry in entries:
-            counts[entry["status"]] = counts.get(entry["status"], 0) + 1
+            summary = entry.summary
+            status = entry.status.value
+            counts[status] = counts.get(status, 0) + 1
+            style = STATUS_STYLE.get(status, "")
+            table.add_row(
+                entry.stem,
+                f"[{style}]{status}[/{style}]",
+                "" if summary is None or summary.frames is None else str(summary.frames),
+                ""
+                if summary is None or summary.dropped_frames is None
+                else str(summary.dropped_frames),
+                ""
+                if summary is None or summary.duration_s is None
+                else f"{summary.duration_s:.1f} s",
+                entry.reason or "",
+            )
         self.console.print(table)
         self.console.print(
             ", ".join(f"{n} {status}" for status, n in sorted(counts.items())), highlight=False

@@ -391,11 +391,11 @@ def record_episode(recorder: EpisodeRecorder) -> EpisodeOutcome:
         fatal = fatal or error
     outcome = EpisodeOutcome(status, reason, path, recorder.stats, fatal, bug)
     if interrupt is not None:
-        raise _Interrupted(outcome) from interrupt
+        raise EpisodeInterrupted(outcome) from interrupt
     return outcome
 
 
-class _Interrupted(KeyboardInterrupt):
+class EpisodeInterrupted(KeyboardInterrupt):
     """KeyboardInterrupt carrying the aborted episode's outcome to the session."""
 
     def __init__(self, outcome: EpisodeOutcome) -> None:

@@ -6,24 +6,32 @@ Layout of a session folder::
     sessions/<id>/protocol.yaml       the protocol text the session records (hash inside)
     sessions/<id>/episodes/<sample>_<rep>.mcap
     sessions/<id>/episodes/attic/     logs of failed / aborted / discarded attempts
+    sessions/<id>/.lock, .reserve     the recorder's lock and its disk-space reserve
 
 Each planned episode has a status: ``pending`` (not recorded yet), ``recorded``,
 ``failed`` (with the reason), ``aborted`` (Ctrl-C) or ``discarded`` (the operator threw it
-away). Every earlier attempt stays listed under ``attempts``. The file is rewritten
-atomically (temporary file + fsync + rename) after every status change, so a crash
-leaves either the old or the new manifest, never half of one.
+away). Every earlier attempt stays listed under ``attempts``.
+
+The document is the pydantic record :class:`SessionRecord`; :class:`SessionManifest`
+ties it to its folder and is the only code that reads or writes the file. Loading
+validates everything: types (strictly: ``"3"`` is not a repetition), finite numbers, known
+statuses, and every path, which must stay inside the session folder (an edited file
+naming ``/etc/passwd`` or ``../other`` is refused, never followed). A rejection is one
+:class:`SessionManifestError` naming the file, the field and the value. The file is
+rewritten atomically (:mod:`visclab.atomic_file`) after every status change.
 """
 
 from __future__ import annotations
 
-import contextlib
-import json
-import os
-import tempfile
+import re
 from datetime import UTC, datetime
-from pathlib import Path
-from typing import Any
+from enum import StrEnum
+from pathlib import Path, PurePosixPath
+from typing import Annotated, Literal
 
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
+
+from visclab.atomic_file import DiskFullError, FileWriteError, write_text_atomic
 from visclab.collection.errors import CollectionError
 from visclab.collection.plan import PlannedEpisode
 from visclab.collection.protocol import Protocol, parse_protocol
@@ -32,47 +40,180 @@ MANIFEST_NAME = "session.json"
 PROTOCOL_COPY_NAME = "protocol.yaml"
 EPISODES_DIR = "episodes"
 ATTIC_DIR = "attic"
+RESERVE_NAME = ".reserve"
 MANIFEST_FORMAT = "visclab.session"
 MANIFEST_VERSION = 1
-STATUSES = ("pending", "recorded", "failed", "aborted", "discarded")
-TO_RECORD = ("pending", "failed", "aborted", "discarded")
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
+"""Session ids and episode stems: one path component, no newline (matched in full)."""
+
+
+class EpisodeStatus(StrEnum):
+    PENDING = "pending"
+    RECORDED = "recorded"
+    FAILED = "failed"
+    ABORTED = "aborted"
+    DISCARDED = "discarded"
+
+
+STATUSES = tuple(s.value for s in EpisodeStatus)
+TO_RECORD = frozenset(
+    {EpisodeStatus.PENDING, EpisodeStatus.FAILED, EpisodeStatus.ABORTED, EpisodeStatus.DISCARDED}
+)
+EXCLUDED_FROM_DATASETS = frozenset({EpisodeStatus.ABORTED, EpisodeStatus.DISCARDED})
+
+
+class SessionManifestError(CollectionError):
+    """``session.json`` is missing, unreadable or invalid (names file, field and value)."""
+
+
+def is_valid_name(name: str) -> bool:
+    """A session id or episode stem: letters, digits, ``_ - .``; the whole string."""
+    return NAME_PATTERN.fullmatch(name) is not None
+
+
+def _inside_relative_path(value: str) -> str:
+    """A relative POSIX path that cannot leave its folder (no ``..``, not absolute)."""
+    path = PurePosixPath(value)
+    if (
+        not value
+        or path.is_absolute()
+        or ".." in path.parts
+        or "\\" in value
+        or "\x00" in value
+        or "\n" in value
+    ):
+        raise ValueError("must be a relative path inside the session folder")
+    return value
+
+
+def _valid_name(value: str) -> str:
+    if not is_valid_name(value):
+        raise ValueError("must be letters, digits, '_', '-' or '.' (one path component)")
+    return value
+
+
+InsidePath = Annotated[str, AfterValidator(_inside_relative_path)]
+Name = Annotated[str, AfterValidator(_valid_name)]
+Count = Annotated[int, Field(ge=0)]
+
+
+class _Record(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_assignment=True)
+
+
+class EpisodeLogSummary(_Record):
+    """What ``inspect_log`` said of the episode's log (or why it could not say)."""
+
+    frames: Count | None = None
+    fps: float | None = None
+    dropped_frames: Count | None = None
+    dropped_frame_events: Count | None = None
+    duration_s: float | None = None
+    state_samples: Count | None = None
+    state_rate_hz: float | None = None
+    file_bytes: Count | None = None
+    truncated: bool | None = None
+    log_status: str | None = None
+    event_times_s: dict[str, float] = Field(default_factory=dict)
+    warnings: list[str] = Field(default_factory=list)
+    error: str | None = None
+
+
+class Attempt(_Record):
+    """An earlier attempt of an episode, moved to the attic before the redo."""
+
+    status: EpisodeStatus
+    reason: str | None = None
+    file: InsidePath | None = None
+    updated: str
+
+
+class EpisodeEntry(_Record):
+    stem: Name
+    sample: str
+    repetition: Count
+    status: EpisodeStatus
+    file: InsidePath
+    reason: str | None = None
+    summary: EpisodeLogSummary | None = None
+    attempts: list[Attempt] = Field(default_factory=list)
+    updated: str
+
+    @property
+    def planned(self) -> PlannedEpisode:
+        return PlannedEpisode(self.sample, self.repetition)
+
+
+class ProtocolRef(_Record):
+    name: str
+    sha256: Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
+    file: InsidePath
+
+
+class RunRecord(_Record):
+    """One ``visclab record`` invocation on the session."""
+
+    started: str
+    robot: str
+    camera: str
+    fast: bool
+    episodes_to_record: Count
+    software_version: str
+    finished: str | None = None
+    statuses: dict[EpisodeStatus, Count] | None = None
+
+
+class SessionRecord(_Record):
+    """The whole ``session.json`` document (format ``visclab.session``, version 1)."""
+
+    format: Literal["visclab.session"] = MANIFEST_FORMAT
+    version: Literal[1] = MANIFEST_VERSION
+    session_id: Name
+    created: str
+    updated: str
+    software_version: str
+    protocol: ProtocolRef
+    robot: str
+    camera: str
+    resolution: tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)]]
+    runs: list[RunRecord] = Field(default_factory=list)
+    episodes: list[EpisodeEntry]
 
 
 def _now_iso() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON so that readers see the old or the new file, never a torn one."""
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    try:
-        os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; a manifest is a normal file
-        with os.fdopen(fd, "w", encoding="utf-8") as stream:
-            json.dump(data, stream, indent=2)
-            stream.write("\n")
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(tmp_name, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp_name)
-        raise
-    with contextlib.suppress(OSError):  # make the rename itself durable
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+def _field_name(loc: tuple[int | str, ...]) -> str:
+    text = ""
+    for part in loc:
+        text += f"[{part}]" if isinstance(part, int) else (f".{part}" if text else str(part))
+    return text or "(the document)"
+
+
+def validation_message(path: Path, error: ValidationError) -> str:
+    """One line naming the file, the first bad field, its value and what is wrong."""
+    first = error.errors()[0]
+    loc = tuple(p for p in first["loc"] if not (isinstance(p, str) and p.startswith("function")))
+    value = repr(first.get("input"))
+    if len(value) > 80:
+        value = value[:77] + "..."
+    message = str(first["msg"]).removeprefix("Value error, ")
+    more = error.error_count() - 1
+    return (
+        f"{path}: field {_field_name(loc)} = {value}: {message[:1].lower()}{message[1:]}"
+        + (f" (and {more} more problem{'s' * (more > 1)})" if more else "")
+        + "; restore the file from a copy or fix that field"
+    )
 
 
 class SessionManifest:
-    """The manifest of one session folder (load or create, then update and save)."""
+    """The manifest of one session folder: load or create, then update and save."""
 
-    def __init__(self, session_dir: Path, data: dict[str, Any]) -> None:
-        self.session_dir = session_dir
-        self.data = data
+    def __init__(self, session_dir: Path, record: SessionRecord) -> None:
+        self.session_dir = Path(session_dir)
+        self.record = record
+        self.path = self.session_dir / MANIFEST_NAME
 
     # -- create / load ----------------------------------------------------------------------
 
@@ -92,86 +233,135 @@ class SessionManifest:
         """Create the folder, copy the protocol, write the first manifest.
 
         Raises:
-            CollectionError: the folder already holds a session (use ``--resume``).
+            CollectionError: the folder already holds a session (use ``--resume``), or it
+                cannot be written.
         """
+        from visclab.atomic_file import make_dirs
+
         if (session_dir / MANIFEST_NAME).exists():
             raise CollectionError(
                 f"session {session_id!r} already exists in {session_dir.parent}; continue it "
                 f"with --resume {session_id} or choose another --session-id"
             )
-        try:
-            (session_dir / EPISODES_DIR).mkdir(parents=True, exist_ok=True)
-            (session_dir / PROTOCOL_COPY_NAME).write_text(protocol.yaml_text, encoding="utf-8")
-        except OSError as error:
-            raise CollectionError(f"cannot create session folder {session_dir}: {error}") from None
         now = _now_iso()
-        data = {
-            "format": MANIFEST_FORMAT,
-            "version": MANIFEST_VERSION,
-            "session_id": session_id,
-            "created": now,
-            "updated": now,
-            "software_version": software_version,
-            "protocol": {
-                "name": protocol.name,
-                "sha256": protocol.sha256,
-                "file": PROTOCOL_COPY_NAME,
-            },
-            "robot": robot,
-            "camera": camera,
-            "resolution": list(resolution),
-            "runs": [],
-            "episodes": [
-                {
-                    "stem": p.stem,
-                    "sample": p.sample,
-                    "repetition": p.repetition,
-                    "status": "pending",
-                    "file": f"{EPISODES_DIR}/{p.stem}.mcap",
-                    "reason": None,
-                    "summary": None,
-                    "attempts": [],
-                    "updated": now,
-                }
+        record = SessionRecord(
+            session_id=session_id,
+            created=now,
+            updated=now,
+            software_version=software_version,
+            protocol=ProtocolRef(
+                name=protocol.name, sha256=protocol.sha256, file=PROTOCOL_COPY_NAME
+            ),
+            robot=robot,
+            camera=camera,
+            resolution=resolution,
+            episodes=[
+                EpisodeEntry(
+                    stem=p.stem,
+                    sample=p.sample,
+                    repetition=p.repetition,
+                    status=EpisodeStatus.PENDING,
+                    file=f"{EPISODES_DIR}/{p.stem}.mcap",
+                    updated=now,
+                )
                 for p in plan
             ],
-        }
-        manifest = cls(session_dir, data)
-        manifest.save()
+        )
+        try:
+            make_dirs(session_dir / EPISODES_DIR)
+            write_text_atomic(session_dir / PROTOCOL_COPY_NAME, protocol.yaml_text)
+            manifest = cls(session_dir, record)
+            manifest.save()
+        except FileWriteError as error:
+            raise CollectionError(f"cannot create session {session_id}: {error}") from None
         return manifest
 
     @classmethod
     def load(cls, session_dir: Path) -> SessionManifest:
-        """Raises CollectionError when the folder holds no readable session."""
+        """Read and validate ``session_dir/session.json``.
+
+        Raises:
+            SessionManifestError: missing, unreadable, not a session manifest of this
+                version, or invalid (one message: file, field, value).
+        """
+        session_dir = Path(session_dir)
         path = session_dir / MANIFEST_NAME
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
+            text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
-            raise CollectionError(
+            raise SessionManifestError(
                 f"no session at {session_dir} ({MANIFEST_NAME} missing); check --out and the "
                 "session id (folder names under --out)"
             ) from None
-        except (OSError, json.JSONDecodeError) as error:
-            raise CollectionError(
+        except (OSError, UnicodeDecodeError, RuntimeError) as error:
+            raise SessionManifestError(
                 f"{path} is unreadable ({error}); restore it or start anew"
             ) from None
-        if data.get("format") != MANIFEST_FORMAT or data.get("version") != MANIFEST_VERSION:
-            raise CollectionError(
-                f"{path} is not a visclab session manifest of version {MANIFEST_VERSION}"
+        return cls.parse(session_dir, text)
+
+    @classmethod
+    def parse(cls, session_dir: Path, text: str) -> SessionManifest:
+        """Validate ``text`` as the manifest of ``session_dir`` (see :meth:`load`)."""
+        import json
+
+        path = Path(session_dir) / MANIFEST_NAME
+        try:
+            raw = json.loads(text)
+        except ValueError as error:
+            raise SessionManifestError(
+                f"{path} is not valid JSON ({error}); restore it from a copy or start anew"
+            ) from None
+        if not isinstance(raw, dict):
+            raise SessionManifestError(
+                f"{path}: the document is a JSON {type(raw).__name__}, not an object; it is "
+                "not a visclab session manifest"
             )
-        return cls(session_dir, data)
+        if raw.get("format") != MANIFEST_FORMAT or raw.get("version") != MANIFEST_VERSION:
+            raise SessionManifestError(
+                f"{path} is not a visclab session manifest of version {MANIFEST_VERSION} "
+                f"(format {raw.get('format')!r}, version {raw.get('version')!r})"
+            )
+        try:
+            record = SessionRecord.model_validate_json(text, strict=True)
+        except ValidationError as error:
+            raise SessionManifestError(validation_message(path, error)) from None
+        manifest = cls(Path(session_dir), record)
+        for entry in record.episodes:  # symlinks inside the folder must not lead out either
+            manifest.resolve(entry.file, f"episodes[{entry.stem}].file")
+        manifest.resolve(record.protocol.file, "protocol.file")
+        if len({e.stem for e in record.episodes}) != len(record.episodes):
+            raise SessionManifestError(f"{path}: field episodes lists an episode stem twice")
+        return manifest
+
+    def resolve(self, relative: str, field: str = "file") -> Path:
+        """``session_dir / relative``, refusing a path that resolves outside the folder.
+
+        Raises:
+            SessionManifestError: the path (after symlinks) leaves the session folder.
+        """
+        path = self.session_dir / relative
+        try:
+            inside = path.resolve().is_relative_to(self.session_dir.resolve())
+        except (OSError, RuntimeError):  # a symlink loop
+            inside = False
+        if not inside:
+            raise SessionManifestError(
+                f"{self.path}: field {field} = {relative!r}: resolves outside the session "
+                f"folder {self.session_dir}; refusing to follow it — fix that field"
+            )
+        return path
 
     def stored_protocol(self) -> Protocol:
         """The protocol copy kept in the session folder (hash-checked)."""
-        path = self.session_dir / self.data["protocol"]["file"]
+        path = self.resolve(self.record.protocol.file, "protocol.file")
         try:
             text = path.read_text(encoding="utf-8")
-        except OSError as error:
+        except (OSError, UnicodeDecodeError) as error:
             raise CollectionError(
                 f"the session's protocol copy {path} is missing: {error}"
             ) from None
         protocol = parse_protocol(text, str(path))
-        if protocol.sha256 != self.data["protocol"]["sha256"]:
+        if protocol.sha256 != self.record.protocol.sha256:
             raise CollectionError(
                 f"{path} was edited after the session started (hash differs from "
                 f"{MANIFEST_NAME}); restore it or start a new session"
@@ -182,61 +372,97 @@ class SessionManifest:
 
     @property
     def session_id(self) -> str:
-        return str(self.data["session_id"])
+        return self.record.session_id
 
     @property
-    def entries(self) -> list[dict[str, Any]]:
-        return self.data["episodes"]
+    def entries(self) -> list[EpisodeEntry]:
+        return self.record.episodes
 
-    def entry(self, stem: str) -> dict[str, Any]:
+    def entry(self, stem: str) -> EpisodeEntry:
         for entry in self.entries:
-            if entry["stem"] == stem:
+            if entry.stem == stem:
                 return entry
         raise KeyError(stem)
 
     def planned(self) -> list[PlannedEpisode]:
-        return [PlannedEpisode(e["sample"], int(e["repetition"])) for e in self.entries]
+        return [e.planned for e in self.entries]
 
     def episode_path(self, stem: str) -> Path:
-        return self.session_dir / self.entry(stem)["file"]
+        return self.resolve(self.entry(stem).file, f"episodes[{stem}].file")
+
+    def attic_dir(self) -> Path:
+        return self.session_dir / EPISODES_DIR / ATTIC_DIR
 
     def set_status(
         self,
         stem: str,
-        status: str,
+        status: EpisodeStatus,
         *,
         reason: str | None = None,
-        summary: dict[str, Any] | None = None,
+        summary: EpisodeLogSummary | None = None,
         save: bool = True,
     ) -> None:
-        assert status in STATUSES, status
         entry = self.entry(stem)
-        entry.update(status=status, reason=reason, summary=summary, updated=_now_iso())
+        entry.status = EpisodeStatus(status)
+        entry.reason = reason
+        entry.summary = summary
+        entry.updated = _now_iso()
         if save:
             self.save()
 
     def archive_attempt(self, stem: str, moved_to: Path | None) -> None:
         """Remember the current (failed/aborted/discarded) attempt before a redo."""
         entry = self.entry(stem)
-        entry["attempts"].append(
-            {
-                "status": entry["status"],
-                "reason": entry["reason"],
-                "file": None if moved_to is None else str(moved_to.relative_to(self.session_dir)),
-                "updated": entry["updated"],
-            }
+        entry.attempts.append(
+            Attempt(
+                status=entry.status,
+                reason=entry.reason,
+                file=None
+                if moved_to is None
+                else moved_to.relative_to(self.session_dir).as_posix(),
+                updated=entry.updated,
+            )
         )
 
-    def add_run(self, run: dict[str, Any]) -> None:
-        self.data["runs"].append(run)
+    def add_run(self, run: RunRecord) -> None:
+        self.record.runs.append(run)
         self.save()
 
     def counts(self) -> dict[str, int]:
+        """Episodes per status (every status present, as plain strings)."""
         counts = dict.fromkeys(STATUSES, 0)
         for entry in self.entries:
-            counts[entry["status"]] += 1
+            counts[entry.status.value] += 1
         return counts
 
+    def logs_by_status(self) -> dict[Path, tuple[EpisodeStatus, str | None]]:
+        """Every log file the manifest knows (current and earlier attempts), resolved,
+        with the status and reason of that attempt; paths leaving the folder are left out."""
+        found: dict[Path, tuple[EpisodeStatus, str | None]] = {}
+        root = self.session_dir.resolve()
+        for entry in self.entries:
+            files = [(entry.file, entry.status, entry.reason)]
+            files += [(a.file, a.status, a.reason) for a in entry.attempts if a.file]
+            for relative, status, reason in files:
+                path = (root / relative).resolve()
+                if path.is_relative_to(root):
+                    found[path] = (status, reason)
+        return found
+
     def save(self) -> None:
-        self.data["updated"] = _now_iso()
-        write_json_atomic(self.session_dir / MANIFEST_NAME, self.data)
+        """Write the manifest atomically. On a full disk the recorder's reserve file (see
+        :mod:`visclab.collection.session_files`) is given up so the status still lands.
+
+        Raises:
+            FileWriteError: the disk is full (even after the reserve), read-only...
+        """
+        self.record.updated = _now_iso()
+        text = self.record.model_dump_json(indent=2) + "\n"
+        try:
+            write_text_atomic(self.path, text)
+        except DiskFullError:
+            reserve = self.session_dir / RESERVE_NAME
+            if not reserve.exists():
+                raise
+            reserve.unlink()
+            write_text_atomic(self.path, text)

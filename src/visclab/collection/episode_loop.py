@@ -1,0 +1,344 @@
+"""The episode loop of a session: prompt, record, update ``session.json``, go on or stop.
+
+Rules:
+
+* a log is never overwritten: before an episode is (re)done, the previous attempt's
+  files go to the attic (:func:`~visclab.collection.session_files.move_to_attic`);
+* Ctrl-C (or SIGTERM, or SIGHUP when the terminal closes) stops the robot, closes the
+  log with an ``aborted`` event, marks the episode aborted and raises
+  :class:`SessionInterrupted` (the CLI exits 128 + the signal);
+* a robot or camera fault fails the episode (with its reason) and the session goes on,
+  unless ``stop_on_error``; a write error (a full disk) fails the episode and stops the
+  session with one message that says so.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from rich.console import Console
+
+from visclab.atomic_file import FileWriteError, is_disk_full
+from visclab.collection.backends import Station
+from visclab.collection.episode import CTRL_C, EpisodeOutcome
+from visclab.collection.errors import CollectionError
+from visclab.collection.labels import SampleLabel
+from visclab.collection.manifest import EpisodeStatus, SessionManifest
+from visclab.collection.plan import PlannedEpisode
+from visclab.collection.protocol import Protocol
+from visclab.collection.session_files import check_free_space, log_summary, move_to_attic
+
+
+class SessionInterrupted(KeyboardInterrupt):
+    """The session was stopped by a signal; ``exit_code`` is the shell's 128 + signal."""
+
+    def __init__(self, signum: int = signal.SIGINT) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.exit_code = 128 + int(signum)
+
+
+STOP_SIGNALS: dict[int, str] = {
+    signal.SIGINT: CTRL_C,
+    signal.SIGTERM: "stopped by SIGTERM (the process was asked to terminate)",
+}
+if hasattr(signal, "SIGHUP"):
+    STOP_SIGNALS[signal.SIGHUP] = "stopped by SIGHUP (the terminal was closed)"
+
+
+class InterruptGuard:
+    """First Ctrl-C (or SIGTERM, or SIGHUP) during an episode asks it to stop at the next
+    tick (clean close); one anywhere else — or a second one — stops the session at once."""
+
+    def __init__(self) -> None:
+        self.in_episode = False
+        self.requested: str | None = None
+        self.signum = int(signal.SIGINT)
+        self._previous: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
+        self.signum = signum
+        if self.in_episode and self.requested is None:
+            self.requested = STOP_SIGNALS[signum]
+            return
+        raise SessionInterrupted(signum)
+
+    def __enter__(self) -> InterruptGuard:
+        if threading.current_thread() is threading.main_thread():
+            for signum in STOP_SIGNALS:
+                self._previous[signum] = signal.signal(signum, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
+
+    @contextlib.contextmanager
+    def episode(self) -> Iterator[None]:
+        self.in_episode, self.requested = True, None
+        try:
+            yield
+        finally:
+            self.in_episode = False
+
+
+def describe(label: SampleLabel, planned: PlannedEpisode, protocol: Protocol) -> str:
+    """One line for the operator: fluid, concentration, viscosity, repetition."""
+    sample = protocol.sample(planned.sample)
+    what = label.fluid_class.replace("_", " ")
+    if sample.concentration_percent is not None:
+        what += f" {sample.concentration_percent:g} {sample.basis} %"
+    return f"{what}, {label.viscosity_cp:.4g} cP, rep {planned.repetition}"
+
+
+def episode_metadata(
+    protocol: Protocol,
+    session_id: str,
+    planned: PlannedEpisode,
+    label: SampleLabel,
+    station: Station,
+    clock_description: str,
+    sim_config: Any,
+) -> Any:
+    """The ``visclab.episode`` metadata record of one episode."""
+    from visclab import __version__
+    from visclab.logging.schema import EpisodeMetadata
+
+    sample = protocol.sample(planned.sample)
+    extra = {
+        "camera_fps": f"{protocol.camera.fps:g}",
+        "resolution": f"{station.resolution[0]}x{station.resolution[1]}",
+        "jpeg_quality": str(protocol.camera.jpeg_quality),
+        "grasp_force_n": f"{protocol.motion.grasp_force_n:g}",
+        "push_displacement_m": ",".join(f"{v:g}" for v in protocol.motion.push_displacement_m),
+        "push_duration_s": f"{protocol.motion.push_duration_s:g}",
+        "fill_ml": f"{sample.fill_ml:g}",
+    }
+    if sim_config is not None:
+        extra["sim_seed"] = str(sim_config.seed)
+    if sample.notes:
+        extra["notes"] = sample.notes
+    return EpisodeMetadata(
+        episode_id=f"{session_id}/{planned.stem}",
+        session_id=session_id,
+        sample=planned.sample,
+        repetition=planned.repetition,
+        fluid_class=label.fluid_class,
+        viscosity_cp=label.viscosity_cp,
+        viscosity_provenance=label.provenance,
+        density_kg_m3=label.density_kg_m3,
+        concentration_percent=sample.concentration_percent,
+        concentration_basis=sample.basis,
+        temperature_c=sample.temperature_c,
+        protocol_name=protocol.name,
+        protocol_sha256=protocol.sha256,
+        robot_backend=station.robot_name,
+        camera_backend=station.camera_name,
+        software_version=__version__,
+        clock=clock_description,
+        camera_fps=float(protocol.camera.fps),
+        extra=extra,
+    )
+
+
+def write_failure_message(stem: str, session_id: str, error: BaseException) -> str:
+    """The one line that stops a session after ``stem`` could not be written."""
+    resume = f"then continue with --resume {session_id} (episodes recorded before are intact)"
+    if is_disk_full(error):
+        return (
+            f"stopped: disk full while writing {stem} ({error}); {stem} is marked failed and "
+            f"its partial log kept; free disk space, {resume}"
+        )
+    return (
+        f"stopped: {stem} could not be written ({error}); fix the disk or the folder's "
+        f"permissions, {resume}"
+    )
+
+
+class SessionRunner:
+    """The episode loop of one :func:`~visclab.collection.session.record_session` call."""
+
+    def __init__(
+        self,
+        protocol: Protocol,
+        manifest: SessionManifest,
+        station: Station,
+        labels: dict[str, SampleLabel],
+        console: Console,
+        prompts: bool,
+        live: bool | Path,
+        stop_on_error: bool,
+    ) -> None:
+        from visclab.collection.display import SessionDisplay
+
+        self.protocol = protocol
+        self.manifest = manifest
+        self.station = station
+        self.labels = labels
+        self.console = console
+        self.prompts = prompts
+        self.live_target = live
+        self.stop_on_error = stop_on_error
+        self.display = SessionDisplay(console, 0)
+
+    def _warn(self, message: str) -> None:
+        self.console.print(message, style="yellow", markup=False, highlight=False)
+
+    def run(self, todo: list[PlannedEpisode]) -> None:
+        from visclab.collection.live import LiveView
+
+        self.display.total = len(todo)
+        live = None
+        if self.live_target:
+            live = LiveView(self.live_target, warn=self._warn)
+            live.start()
+        queue = list(todo)
+        number = 0
+        try:
+            with InterruptGuard() as guard, self.station:
+                while queue:
+                    planned = queue.pop(0)
+                    label = self.labels[planned.sample]
+                    description = describe(label, planned, self.protocol)
+                    self.station.prepare()
+                    if self.prompts:
+                        answer = _confirm(self.console, planned.stem, description)
+                        if answer == "quit":
+                            break
+                        if answer == "skip":
+                            continue
+                    number += 1
+                    if live is not None:
+                        live.episode(planned.stem)
+                    outcome = self._record(planned, label, description, number, guard, live)
+                    if outcome == "discard":
+                        queue.insert(0, planned)
+                        self.display.total += 1
+                    elif outcome == "quit":
+                        break
+        finally:
+            if live is not None:
+                live.close()
+
+    def _record(
+        self,
+        planned: PlannedEpisode,
+        label: SampleLabel,
+        description: str,
+        number: int,
+        guard: InterruptGuard,
+        live: Any,
+    ) -> str:
+        from visclab.collection.episode import EpisodeInterrupted, EpisodeRecorder, record_episode
+        from visclab.collection.sink import EpisodeSink
+        from visclab.logging import EpisodeWriter, LogError
+
+        stem, manifest = planned.stem, self.manifest
+        check_free_space(manifest)
+        move_to_attic(manifest, stem)
+        manifest.set_status(stem, EpisodeStatus.PENDING, reason=None, summary=None)
+        path = manifest.episode_path(stem)
+        self.display.start_episode(number, stem, description)
+        sample_loaded = (
+            "operator confirmed"
+            if self.prompts
+            else ("automatic (simulated lab)" if not self.station.hardware else "operator (--yes)")
+        )
+        with self.station.episode(planned, label) as rig:
+            metadata = episode_metadata(
+                self.protocol,
+                manifest.session_id,
+                planned,
+                label,
+                self.station,
+                rig.clock.description,
+                rig.sim_config,
+            )
+            try:
+                writer = EpisodeWriter(
+                    path,
+                    metadata,
+                    protocol_yaml=self.protocol.yaml_text,
+                    clock=None if rig.is_virtual else rig.clock.now_ns,
+                )
+            except LogError as error:
+                self.display.close()
+                raise CollectionError(
+                    write_failure_message(stem, manifest.session_id, error)
+                ) from None
+            sink = EpisodeSink(
+                writer,
+                jpeg_quality=self.protocol.camera.jpeg_quality,
+                drop_when_full=not rig.is_virtual,
+            )
+            recorder = EpisodeRecorder(
+                self.protocol,
+                rig.robot,
+                rig.camera,
+                rig.clock,
+                sink,
+                observer=self.display,
+                abort_requested=lambda: guard.requested,
+                live=live,
+                sample_loaded_detail=sample_loaded,
+            )
+            try:
+                with guard.episode():
+                    outcome = record_episode(recorder)
+            except EpisodeInterrupted as interrupted:
+                outcome = interrupted.outcome
+                self._finish(stem, outcome)
+                raise SessionInterrupted(guard.signum) from None
+        self._finish(stem, outcome)
+        if outcome.bug is not None:
+            raise outcome.bug
+        if outcome.fatal is not None:
+            raise CollectionError(write_failure_message(stem, manifest.session_id, outcome.fatal))
+        if outcome.status == "failed" and self.stop_on_error:
+            raise CollectionError(
+                f"stopped on error (--stop-on-error): {stem} failed: {outcome.reason}; "
+                f"continue with --resume {manifest.session_id}"
+            )
+        if outcome.status == "recorded" and self.prompts:
+            answer = _review(self.console, stem)
+            if answer == "discard":
+                manifest.set_status(
+                    stem,
+                    EpisodeStatus.DISCARDED,
+                    reason="discarded by the operator",
+                    summary=manifest.entry(stem).summary,
+                )
+                return "discard"
+            if answer == "quit":
+                return "quit"
+        return "next"
+
+    def _finish(self, stem: str, outcome: EpisodeOutcome) -> None:
+        self.display.end_episode(stem, outcome)
+        summary = log_summary(outcome.path) if outcome.path is not None else None
+        reason = outcome.reason
+        if outcome.fatal is not None and is_disk_full(outcome.fatal):
+            reason = f"disk full: {reason}"
+        try:
+            self.manifest.set_status(
+                stem, EpisodeStatus(outcome.status), reason=reason, summary=summary
+            )
+        except FileWriteError as error:  # even the reserve was not enough: say so
+            self._warn(f"warning: could not update session.json ({error})")
+
+
+def _confirm(console: Console, stem: str, description: str) -> str:
+    from visclab.collection.operator import confirm_sample
+
+    return confirm_sample(console, stem, description)
+
+
+def _review(console: Console, stem: str) -> str:
+    from visclab.collection.operator import review_episode
+
+    return review_episode(console, stem)

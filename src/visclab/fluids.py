@@ -92,7 +92,7 @@ FLUID_CLASSES: dict[str, FluidClass] = {
         1050.0,
         (20, 150, 245),
         "mango juice, orange (55–75 cP)",
-        low_shear_viscosity_factor=5.0,
+        low_shear_viscosity_factor=4.0,
     ),
     "dish_soap": FluidClass(
         "dish_soap", (300.0, 1000.0), 1030.0, (60, 170, 40), "dish soap, green (300–1000 cP)"

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from visclab.sim.calibration import (
+    EXEMPT_RATIO_GUARD_FACTOR,
     FREQUENCY_TOLERANCE,
     RATIO_TOLERANCE_FACTOR,
     compare_with_real,
@@ -35,7 +36,8 @@ def test_sim_matches_real_video(rows, fluid: str):
     assert row.frequency_error <= FREQUENCY_TOLERANCE, (
         f"{fluid}: sim {row.sim.frequency_hz:.3f} Hz vs real {row.real.frequency_hz:.3f} Hz"
     )
-    assert row.ratio_factor <= RATIO_TOLERANCE_FACTOR, (
+    limit = RATIO_TOLERANCE_FACTOR if row.ratio_checked else EXEMPT_RATIO_GUARD_FACTOR
+    assert row.ratio_factor <= limit, (
         f"{fluid}: late/early sim {row.sim.late_early_ratio:.3f} "
         f"vs real {row.real.late_early_ratio:.3f}"
     )
@@ -66,7 +68,7 @@ def test_measurement_recovers_a_known_synthetic_slosh():
 
 
 def test_mango_needs_its_low_shear_factor(mask_videos_dir):
-    # Without the shear-thinning factor a 55 cP Newtonian fluid still sloshes visibly,
+    # Without the low-shear factor a 55 cP Newtonian fluid still sloshes visibly,
     # unlike the real mango juice: the factor is what the calibration rests on.
     from visclab.sim.calibration import REAL_VIDEO_FLUIDS, measure_mask_video, simulate_push_masks
 

@@ -57,7 +57,9 @@ def test_preview_reports_a_dropped_bottle_and_bad_arguments(tmp_path):
 def test_calibrate_prints_the_comparison(mask_videos_dir):
     result = _visclab("sim", "calibrate", str(mask_videos_dir))
     assert result.returncode == 0, result.stderr
-    assert result.stdout.count("pass") == 5
+    assert result.stdout.count("pass") == 5 and "FAIL" not in result.stdout
+    assert result.stdout.count(" ok ") == 5 and "OFF" not in result.stdout
+    assert "glycerol" in result.stdout
 
 
 def test_calibrate_refuses_a_missing_folder(tmp_path):

@@ -190,7 +190,15 @@ def calibrate(
     from rich.console import Console
     from rich.table import Table
 
-    from visclab.sim.calibration import compare_with_real
+    from visclab.sim.calibration import (
+        ASYMMETRY_TOLERANCE,
+        EXEMPT_RATIO_GUARD_FACTOR,
+        RATIO_TOLERANCE_FACTOR,
+        compare_asymmetry,
+        compare_with_real,
+        glycerol_asymmetry_percent,
+        real_asymmetry_percent,
+    )
     from visclab.sim.errors import SimError
 
     folder = Path(videos)
@@ -213,6 +221,7 @@ def calibrate(
         return "still" if value != value else f"{value:.3f} Hz"
 
     for row in rows:
+        verdict = "pass" if row.passes else "FAIL"
         table.add_row(
             row.fluid,
             f"{row.viscosity_cp:g}",
@@ -220,9 +229,38 @@ def calibrate(
             hz(row.sim.frequency_hz),
             f"{row.real.late_early_ratio:.3f}",
             f"{row.sim.late_early_ratio:.3f}",
-            "pass" if row.passes else "FAIL",
+            verdict if row.ratio_checked else f"{verdict}*",
         )
-    Console().print(table)
+    table.caption = (
+        f"* late/early only guarded (within {EXEMPT_RATIO_GUARD_FACTOR:g}×, not "
+        f"{RATIO_TOLERANCE_FACTOR:g}×): see RATIO_CHECK_EXEMPT and docs/sim.md"
+    )
+    console = Console()
+    console.print(table)
+
+    real = real_asymmetry_percent(folder)
+    asymmetry = Table(
+        title="surface asymmetry, frames 0–49 after the push: std of right-half minus "
+        f"left-half height, % of the strip (tolerance ±{ASYMMETRY_TOLERANCE:.0%})"
+    )
+    for column in ("fluid", "sim cP", "real %", "sim %", "error", "result"):
+        asymmetry.add_column(column)
+    for item in compare_asymmetry(real):
+        asymmetry.add_row(
+            item.fluid,
+            f"{item.viscosity_cp:g}",
+            f"{item.real_percent:.2f}",
+            f"{item.sim_percent:.2f}",
+            f"{item.relative_error:+.0%}",
+            "ok" if item.passes else "OFF",
+        )
+    console.print(asymmetry)
+    levels = Table(title="surface asymmetry of the glycerol regression levels (sim, 20 °C)")
+    for column in ("wt %", "cP", "sim %"):
+        levels.add_column(column)
+    for percent, viscosity, value in glycerol_asymmetry_percent():
+        levels.add_row(f"{percent:g}", f"{viscosity:.3g}", f"{value:.2f}")
+    console.print(levels)
 
 
 def register(app: typer.Typer) -> None:

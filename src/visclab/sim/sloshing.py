@@ -20,8 +20,18 @@ the linear potential-flow result for a tank accelerated along x (the right-hand 
 a floor ζ_0 (contact line and wall effects that real water shows), the laminar boundary
 layer term (∝ √ν, dominant for thin fluids) and the bulk viscous term (∝ ν: deep-water
 viscous decay plus the shallow-layer lubrication limit, dominant for very viscous fluids,
-driving them into the overdamped regime). ζ_0, c_bl and c_v are calibrated against the
-real videos (``visclab.sim.calibration``, numbers in docs/sim.md).
+driving them into the overdamped regime). On top of it every mode gets the
+amplitude-dependent term
+
+    ζ_nl = c_nl · A_1 / h,   A_1 = √(a_1² + (ȧ_1/ω_1)²)  (the first mode's envelope),
+
+the losses of finite-amplitude shallow-water sloshing: once the wall elevation is a
+sizeable fraction of the depth (the linear model reaches A_1/h ≈ 1 for water after the
+default push, i.e. the surface would touch the bore's top at one end and uncover the bottom
+at the other) the wave steepens into a bore whose dissipation per cycle grows with A/h.
+It limits thin fluids' amplitude during and after the push and vanishes for the small
+motions of viscous fluids. ζ_0, c_bl, c_v and c_nl are calibrated against the real videos
+(``visclab.sim.calibration``, numbers in docs/sim.md).
 
 The fluid's reaction on the bottle is minus the rate of change of its momentum; the part
 beyond the rigid-body term is −m_f · ẍ_cm with the centre-of-mass shift
@@ -39,16 +49,18 @@ GRAVITY_M_S2 = 9.81
 
 ZETA_FLOOR = 0.06
 BOUNDARY_LAYER_GAIN = 2.0
-BULK_VISCOUS_GAIN = 16.0
+BULK_VISCOUS_GAIN = 8.0
+AMPLITUDE_GAIN = 0.35
 
 
 @dataclass(frozen=True, slots=True)
 class DampingLaw:
-    """ζ_n(ν, ω_n, k_n, h), see the module docstring."""
+    """ζ_n(ν, ω_n, k_n, h) and the amplitude gain c_nl, see the module docstring."""
 
     zeta_floor: float = ZETA_FLOOR
     boundary_layer_gain: float = BOUNDARY_LAYER_GAIN
     bulk_viscous_gain: float = BULK_VISCOUS_GAIN
+    amplitude_gain: float = AMPLITUDE_GAIN
 
     def zeta(self, nu_m2_s: float, omega_rad_s: float, k_per_m: float, depth_m: float) -> float:
         boundary = math.sqrt(nu_m2_s / (2.0 * omega_rad_s)) / depth_m
@@ -158,9 +170,13 @@ class SloshModel:
 
     def step(self, accel_x_m_s2: float, dt_s: float) -> None:
         """Advance by ``dt_s`` under the bottle's axial acceleration (semi-implicit)."""
+        h = self.geometry.equivalent_depth_m
+        w1 = self.omega[0]
+        envelope = math.hypot(self.a[0], self.a_dot[0] / w1)
+        extra = self.damping.amplitude_gain * envelope / h
         for i in range(len(self.modes)):
             w = self.omega[i]
-            z = self.zeta[i]
+            z = self.zeta[i] + extra
             a = self.a[i]
             v = self.a_dot[i]
             force = self.gain[i] * accel_x_m_s2 - w * w * a

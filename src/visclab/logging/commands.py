@@ -34,8 +34,16 @@ def info(
     # Folders are expanded including crashed ``.mcap.partial`` recordings: info is where a
     # user finds out about them.
     paths = episode_logs(logs, include_partial=True)
-    if as_json:  # all or nothing: a JSON list never silently misses a log
-        typer.echo(json.dumps([inspect_log(p).to_dict() for p in paths], indent=2))
+    if as_json:  # every log is an entry; one that cannot be read carries its error
+        entries: list[dict[str, object]] = []
+        for path in paths:
+            try:
+                entries.append(inspect_log(path).to_dict())
+            except LogError as error:
+                entries.append({"path": str(path), "error": str(error)})
+        typer.echo(json.dumps(entries, indent=2))
+        if any("error" in entry for entry in entries):
+            raise typer.Exit(1)
         return
     console = Console()
     failures: list[LogError] = []
@@ -69,6 +77,12 @@ def _summary_table(s: EpisodeSummary) -> Table:
     if m.concentration_percent is not None:
         labels += f", {m.concentration_percent:g} % {m.concentration_basis or ''}"
     state = "TRUNCATED — run `visclab recover`" if s.truncated else (s.status or "unknown")
+    if s.damaged_chunks:
+        state = f"DAMAGED ({s.damaged_chunks} chunk(s) fail their CRC) — run `visclab recover`"
+    crcs = (
+        f"checked: {s.damaged_chunks} chunk(s) damaged" if s.damaged_chunks
+        else "checked: every chunk matches"
+    )
     drop_events = (
         f" ({s.dropped_frame_events} frame_dropped events)" if s.dropped_frame_events else ""
     )
@@ -87,6 +101,7 @@ def _summary_table(s: EpisodeSummary) -> Table:
         ),
         ("events", ", ".join(f"{e.name}@{s.event_time_s(e):.2f}s" for e in s.events) or "none"),
         ("file", f"{s.file_bytes / 1e6:.1f} MB, {state}" + (", recovered" if s.recovered else "")),
+        ("chunk CRCs", crcs),
     ]
     for name, value in rows:
         table.add_row(name, escape(value))

@@ -22,9 +22,9 @@ from typing import Any
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from visclab.logging.errors import LogError, LogExistsError
+from visclab.logging.errors import LogError, LogExistsError, NotEpisodeLogError
 from visclab.logging.scan import ScanState, scan_records
-from visclab.logging.schema import RECOVERY_METADATA_NAME
+from visclab.logging.schema import METADATA_NAME, RECOVERY_METADATA_NAME
 
 PARTIAL_SUFFIX = ".partial"
 
@@ -88,16 +88,30 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
     Raises:
         LogExistsError: ``dst`` exists (it is never overwritten).
         NotMcapError: ``src`` is empty or not MCAP (nothing is written).
+        NotEpisodeLogError: ``src`` is MCAP but not a visclab episode log (nothing is
+            written: info, view and build-dataset would refuse the result).
         LogError: ``src`` is missing, ``dst`` equals ``src``, or nothing at all could be
             recovered (nothing is written).
     """
+    from visclab.atomic_file import FileWriteError, as_write_error, check_writable
+
     src, dst = Path(src), Path(dst)
     if dst.exists():
         raise LogExistsError(f"{dst} already exists; recover never overwrites — choose another -o")
-    if src.resolve() == dst.resolve():
+    try:
+        same = src.resolve() == dst.resolve()
+    except (OSError, RuntimeError):  # RuntimeError: a symlink loop (Python 3.11)
+        raise LogError(
+            f"{src} or {dst} is a symlink loop; give the path of the log file itself"
+        ) from None
+    if same:
         raise LogError("the repaired log must go to a new file: give -o a different path")
     if not dst.parent.is_dir():
         raise LogError(f"folder {dst.parent} does not exist; create it first")
+    try:
+        check_writable(dst.parent)  # before reading anything: one message, no work lost
+    except FileWriteError as error:
+        raise LogError(f"cannot write the repaired log: {error}") from None
     state = ScanState(src)
     records = scan_records(src, state, validate_crcs=True)
     first = next(records, None)  # raises NotMcapError before anything is created
@@ -138,6 +152,8 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
                     )
                     topics[record.id] = record.topic
                 elif isinstance(record, Message):
+                    if record.channel_id not in channel_ids:  # its channel record is damaged
+                        continue
                     writer.add_message(
                         channel_ids[record.channel_id],
                         log_time=record.log_time,
@@ -162,6 +178,11 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
                         record.data,
                     )
                     attachment_names.append(record.name)
+            if METADATA_NAME not in metadata_names:
+                raise NotEpisodeLogError(
+                    f"{src} is not a visclab episode log (no '{METADATA_NAME}' metadata "
+                    "record): recover repairs only logs written by visclab; nothing was written"
+                )
             if not per_topic:
                 raise LogError(
                     f"{src} holds no whole message chunk ({state.stop_reason or 'no data'}); "
@@ -185,6 +206,9 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
             writer.finish()
             stream.flush()
             os.fsync(stream.fileno())
+    except OSError as error:  # a full or read-only disk while writing
+        partial.unlink(missing_ok=True)
+        raise LogError(f"recover stopped: {as_write_error(partial, error)}") from None
     except BaseException:
         partial.unlink(missing_ok=True)
         raise

@@ -352,9 +352,19 @@ def save_recordings(
             raise LogExistsError(
                 f"{target} already exists; pass --overwrite or choose another path"
             )
+    from visclab.atomic_file import FileWriteError, check_writable, make_dirs
+
+    try:  # before any work: a read-only or full destination is one message
+        for folder in sorted({t.parent for t in targets}):
+            check_writable(folder)
+    except FileWriteError as error:
+        raise LogError(f"cannot save .rrd files: {error}") from None
     saved = []
     for reader, target in zip(readers, targets, strict=True):
-        target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            make_dirs(target.parent)
+        except FileWriteError as error:
+            raise LogError(f"cannot save {target}: {error}") from None
         partial = target.with_name(target.name + ".partial")
         partial.unlink(missing_ok=True)
         rec = _new_recording(reader.metadata.episode_id)

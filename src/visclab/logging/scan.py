@@ -58,6 +58,11 @@ def check_magic(path: Path) -> int:
         NotMcapError: empty, or not MCAP.
     """
     if not path.exists():
+        if path.is_symlink():
+            raise LogError(
+                f"{path} is a symlink that leads nowhere (a loop or a missing target); give "
+                "the path of the log file itself"
+            )
         raise LogError(f"{path} does not exist; check the path")
     if not path.is_file():
         raise LogError(f"{path} is not a file; give the path of an episode log (.mcap)")

@@ -94,6 +94,8 @@ class EpisodeSummary:
     events: list[EpisodeEvent]
     missing_topics: list[str]
     warnings: list[str] = field(default_factory=list)
+    damaged_chunks: int = 0
+    """Chunks whose CRC does not match their content (every chunk's CRC is checked)."""
 
     @property
     def episode_id(self) -> str:
@@ -174,6 +176,8 @@ class EpisodeSummary:
             "topics": {t: asdict(s) for t, s in self.topics.items()},
             "missing_topics": self.missing_topics,
             "warnings": self.warnings,
+            "crc_checked": True,
+            "damaged_chunks": self.damaged_chunks,
             "metadata": m.to_record(),
         }
 
@@ -285,13 +289,16 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
     camera_seq: list[int] = []
     events: list[EpisodeEvent] = []
     metadata: dict[str, dict[str, str]] = {}
-    bad_events = 0
-    for record in scan_records(path, state):
+    bad_events = orphans = 0
+    for record in scan_records(path, state, validate_crcs=True):
         if isinstance(record, Message):
             topic = topic_of.get(record.channel_id)
             if topic is None:
-                topic = state.channels[record.channel_id].topic
-                topic_of[record.channel_id] = topic
+                channel = state.channels.get(record.channel_id)
+                if channel is None:  # its channel record is damaged: the message is unusable
+                    orphans += 1
+                    continue
+                topic = topic_of[record.channel_id] = channel.topic
             times.setdefault(topic, []).append(record.publish_time)
             if topic == TOPIC_CAMERA:
                 camera_seq.append(record.sequence)
@@ -345,6 +352,8 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
         )
     if bad_events:
         warnings.append(f"{bad_events} event message(s) could not be decoded")
+    if orphans:
+        warnings.append(f"{orphans} message(s) name a channel the file does not define (damaged)")
     if not state.truncated and not any(e.name == EVENT_RECORD_END for e in events):
         warnings.append("no record_end event (the recording did not finish normally)")
     if close is not None and close.get("status") not in (None, "complete"):
@@ -374,4 +383,5 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
         events=events,
         missing_topics=missing,
         warnings=warnings,
+        damaged_chunks=len(state.bad_chunk_spans_ns),
     )

@@ -47,20 +47,24 @@ def write_video(path: Path, frames: int, size: tuple[int, int] = SMALL, fps: flo
     return path
 
 
+FAKE_MODULES = ("frankapy", "autolab_core", "rospy", "rosgraph", "sensor_msgs",
+                "sensor_msgs.msg", "fake_control_pc")
+
+
 @pytest.fixture
 def fake_frankapy(monkeypatch: pytest.MonkeyPatch):
-    """Put the fake ``frankapy`` and ``autolab_core`` packages on sys.path (fresh state)."""
+    """The fake ``frankapy``, ``autolab_core``, ``rospy``, ``rosgraph`` and ``sensor_msgs``
+    on sys.path over a fresh simulated Control PC (``frankapy.fake_control_pc.PC``)."""
     monkeypatch.syspath_prepend(str(FAKE_FRANKAPY_DIR))
-    for name in ("frankapy", "autolab_core"):
+    for name in FAKE_MODULES:
         monkeypatch.delitem(sys.modules, name, raising=False)
+    import fake_control_pc
     import frankapy
 
-    frankapy.FAKE.update(
-        constructor_delay_s=0.0, object_width_m=0.05, fault_on_skill=None, fault_after_s=0.3
-    )
-    frankapy.FAKE["instances"].clear()
+    frankapy.fake_control_pc = fake_control_pc
     yield frankapy
-    for name in ("frankapy", "autolab_core"):
+    fake_control_pc.PC.shutdown()
+    for name in FAKE_MODULES:
         sys.modules.pop(name, None)
 
 

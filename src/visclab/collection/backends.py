@@ -39,7 +39,11 @@ CameraSourceFactory = Callable[[str, Clock, Protocol, tuple[int, int]], Camera]
 def _frankapy_robot(clock: Clock, protocol: Protocol) -> Robot:
     from visclab.collection.frankapy_backend import FrankapyRobot
 
-    return FrankapyRobot(clock, workspace_m=protocol.motion.workspace.bounds())
+    m = protocol.motion
+    moves = [("motion.push_duration_s", m.push_displacement_m, m.push_duration_s)]
+    if m.return_to_start:
+        moves.append(("motion.return_duration_s", m.push_displacement_m, m.return_duration_s))
+    return FrankapyRobot(clock, workspace_m=m.workspace.bounds(), motions=moves)
 
 
 def _opencv_camera(source: str, clock: Clock, protocol: Protocol,

@@ -183,7 +183,28 @@ def sessions(
         )
 
 
+def robot_check(
+    robot: Annotated[str, typer.Option("--robot", help="frankapy")] = "frankapy",
+    timeout_s: Annotated[
+        float, typer.Option("--timeout-s", help="How long to wait for the Control PC.")
+    ] = 30.0,
+) -> None:
+    """Check a real robot without moving the arm: connect, read state, open and close the
+    gripper, print what was found."""
+    from rich.console import Console
+
+    from visclab.collection.robot_check import check_robot
+
+    report = check_robot(robot, connect_timeout_s=timeout_s)
+    console = Console()
+    for line in report.lines:
+        console.print(f"{report.robot}: {line}", highlight=False)
+
+
 def register(app: typer.Typer) -> None:
     """Add this subpackage's commands to ``app``."""
+    robot_app = typer.Typer(help="Check a real robot (never moves the arm).", no_args_is_help=True)
+    robot_app.command("check")(robot_check)
+    app.add_typer(robot_app, name="robot")
     app.command("record")(record)
     app.command("sessions")(sessions)

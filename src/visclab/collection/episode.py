@@ -51,6 +51,8 @@ SKILL_POLL_EVERY_TICKS = 5
 """On hardware, ``is_motion_done`` is a service call: poll it at 20 Hz, state at 100 Hz."""
 RELEASE_TIMEOUT_S = 4.0
 RETURN_MARGIN_S = 3.0
+STOP_RECORD_TIMEOUT_S = 3.0
+"""How long the recorder keeps logging while a stop runs in the background."""
 CTRL_C = "interrupted by the operator (Ctrl-C)"
 
 
@@ -96,6 +98,9 @@ class EpisodeStats:
     frames_after_push_end: int = 0
     peak_speed_m_s: float = 0.0
     push_travel_m: float = 0.0
+    push_achieved_m: tuple[float, float, float] | None = None
+    """Measured hand displacement from push start to the detected push end (base frame);
+    also in the ``push_end`` event's detail as ``achieved (dx, dy, dz) m``."""
     events: list[str] = field(default_factory=list)
     _rate_window: list[tuple[float, int, int]] = field(default_factory=list)
     fps: float = 0.0
@@ -188,10 +193,12 @@ class EpisodeRecorder:
         now_ns = self.clock.now_ns()
         self.stats.now_ns = now_ns
         state = self.robot.read_state()
+        fresh = state is not self._last_state  # a resent state is the same object
         self._last_state = state
-        self.sink.state(state)
-        self.stats.states += 1
-        if self._detector is not None:
+        if fresh:
+            self.sink.state(state)
+            self.stats.states += 1
+        if fresh and self._detector is not None:
             self._detector.update(state.time_ns, state.ee_position_m)
             self.stats.peak_speed_m_s = self._detector.peak_speed_m_s
             self.stats.push_travel_m = self._detector.travel_m
@@ -313,6 +320,9 @@ class EpisodeRecorder:
                 )
             self._tick()
         push_end_ns = self._detector.push_end_ns
+        end_position = self._last_state.ee_position_m if self._last_state else state.ee_position_m
+        achieved = tuple(e - s for e, s in zip(end_position, state.ee_position_m, strict=True))
+        self.stats.push_achieved_m = (achieved[0], achieved[1], achieved[2])
         if self._detector.travel_m < 0.5 * distance_m:
             raise EpisodeFailure(
                 f"the hand stopped after {self._detector.travel_m:.3f} m of the planned "
@@ -322,7 +332,8 @@ class EpisodeRecorder:
         self._event(
             EVENT_PUSH_END,
             f"speed < {m.push_end_speed_m_s} m/s for {m.push_end_hold_s} s; travel "
-            f"{self._detector.travel_m:.3f} m, peak {self._detector.peak_speed_m_s:.3f} m/s",
+            f"{self._detector.travel_m:.3f} m, peak {self._detector.peak_speed_m_s:.3f} m/s; "
+            f"achieved ({achieved[0]:.4f}, {achieved[1]:.4f}, {achieved[2]:.4f}) m",
             time_ns=push_end_ns,
         )
         self._detector = None
@@ -346,6 +357,25 @@ class EpisodeRecorder:
             self._run_until_done("the return move", m.return_duration_s + RETURN_MARGIN_S)
         self._event(EVENT_RECORD_END, f"{self.stats.frames} frames, {self.stats.states} states")
 
+    def record_while_stopping(self, timeout_s: float = STOP_RECORD_TIMEOUT_S) -> None:
+        """After :meth:`Robot.stop`: keep logging state and frames until the robot says it
+        has stopped, at most ``timeout_s`` (a driver whose stop blocks stops in the
+        background). Never raises: the episode is already ending."""
+        deadline_ns = self.clock.now_ns() + int(timeout_s * 1e9)
+        try:
+            while not self.robot.is_stop_done() and self.clock.now_ns() < deadline_ns:
+                state = self.robot.read_state()
+                if state is not self._last_state:
+                    self._last_state = state
+                    self.sink.state(state)
+                    self.stats.states += 1
+                for frame in self.camera.drain():
+                    if self.sink.frame(frame):
+                        self.stats.frames += 1
+                self.clock.sleep_until(self.clock.now_ns() + self._period_ns)
+        except Exception:  # the log is closed next whatever happened here
+            return
+
 
 def record_episode(recorder: EpisodeRecorder) -> EpisodeOutcome:
     """Run ``recorder`` and close its log whatever happens.
@@ -364,14 +394,17 @@ def record_episode(recorder: EpisodeRecorder) -> EpisodeOutcome:
         reason = str(error) if isinstance(error, AbortRequested) and error.args else CTRL_C
         interrupt = error
         _safe_event(recorder, EVENT_ABORTED, reason)
+        recorder.record_while_stopping()
     except RobotError as error:
         recorder.robot.stop()
         status, reason = "failed", f"robot error: {error}"
         _safe_event(recorder, EVENT_FAULT, reason)
+        recorder.record_while_stopping()
     except EpisodeFailure as error:
         recorder.robot.stop()
         status, reason = "failed", str(error)
         _safe_event(recorder, EVENT_FAULT, reason)
+        recorder.record_while_stopping()
     except WriterFailure as error:
         recorder.robot.stop()
         cause = error.args[0] if error.args else error

@@ -1,24 +1,45 @@
-"""The real Franka Panda through frankapy (ROS 1): see ``shared/docs/frankapy.md``.
+"""The real Franka Panda through frankapy (ROS 1), audited against frankapy 4ba2872 and
+franka-interface c18b96e (see ``shared/docs/frankapy.md`` and the fake in
+``tests/collection/fake_frankapy/``, which cites the sources line by line).
 
 frankapy is not on PyPI and needs a sourced catkin workspace, so it is imported only
-when this backend is chosen. Rules this backend follows:
+when this backend is chosen. What this backend does, and why:
 
-* a grasp is ``goto_gripper(width, grasp=True, force=force_n, block=False)`` (grasp
-  defaults to False in frankapy), and its success is judged from the measured width and
-  ``gripper_is_grasped``, not from the call (a blocking gripper call is a 2 s sleep);
-* a linear push is ``get_pose()`` + displacement → ``goto_pose(..., block=False)``, with
-  the target checked against the workspace first, then polled with
-  ``is_skill_done(ignore_errors=False)`` so driver errors surface;
-* ``get_robot_state()`` is called once per orchestrator tick (≤ 100 Hz);
-* ``stop_skill()`` on any fault; the blocking constructor runs under a timeout.
+* **Connect.** frankapy's constructor waits with no timeout for its services and action
+  servers and sets a SIGINT handler, so it must run on the main thread. The wait is bounded
+  by asking the ROS master first (:func:`control_pc_problems`, one message per missing
+  Control-PC piece); only then is ``FrankaArm`` built, and visclab's SIGINT, SIGTERM and
+  SIGHUP handlers are put back afterwards (frankapy's would ``sys.exit(0)``).
+* **Gripper.** In the standard Control-PC setup franka_interface does not read the
+  gripper (the robot state's ``gripper_width`` is always 0), so the width comes from the
+  franka_gripper node's ``/franka_gripper_<n>/joint_states`` and "grasped" is inferred: the
+  fingers settled short of the commanded width.
+* **Push.** ``goto_pose(use_impedance=True)`` (frankapy's default) runs the min-jerk path
+  the protocol describes; ``use_impedance=False`` would run the CartesianPoseSkill, which
+  clamps every axis to 0.17 m/s, 1.3 m/s², 650 m/s³. Moves are checked against the chosen
+  skill's limits (at connect for the protocol's push and return, and before each move),
+  against frankapy's strict walls and against franka-interface's runtime walls for the
+  measured joint frames.
+* **Faults.** After a reflex franka-interface recovers and clears its error ~100 ms later,
+  so the skill status is polled on every state tick while a skill runs and a seen error is
+  kept; a skill that ends away from its target is a fault too (measured against plan). A
+  gripper that does not settle, or opens short of its width, is reported.
+* **Stop.** ``stop_skill()`` busy-waits and ``stop_gripper()`` blocks for 2 s or more, so
+  :meth:`FrankapyRobot.stop` runs them on a background thread and returns at once; the
+  recorder keeps reading state and frames until :meth:`FrankapyRobot.is_stop_done`.
+* **State.** The state server resends the last state when nothing new arrived: a repeat
+  is returned as the very same sample object, which the recorder does not log again. The
+  state dict carries no time stamp at this commit, so a new state is stamped on arrival.
 """
 
 from __future__ import annotations
 
+import signal
+import socket
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -26,7 +47,16 @@ import numpy as np
 from visclab.collection.clock import Clock
 from visclab.collection.errors import CollectionError
 from visclab.collection.robot import Robot, RobotError
-from visclab.collection.safety import VIRTUAL_WALLS_M, pose_violations
+from visclab.collection.safety import (
+    CARTESIAN_POSE_SKILL,
+    IMPEDANCE_MIN_JERK,
+    VIRTUAL_WALLS_M,
+    SkillLimits,
+    motion_violations,
+    panda_frame_positions,
+    pose_violations,
+    runtime_wall_violations,
+)
 from visclab.logging.schema import RobotStateSample
 
 INSTALL_HINT = (
@@ -39,8 +69,76 @@ INSTALL_HINT = (
 GRIPPER_SETTLE_WINDOW_S = 0.2
 GRIPPER_SETTLE_TOLERANCE_M = 0.0005
 GRIPPER_MIN_TIME_S = 0.3
-GRIPPER_TIMEOUT_S = 3.0
-SKILL_POLL_INTERVAL_S = 0.04
+GRIPPER_TIMEOUT_S = 6.0
+GRIPPER_MESSAGE_TIMEOUT_S = 1.0
+GRASP_MIN_GAP_M = 0.002
+"""Fingers that settled at least this much wider than the commanded width hold something."""
+OPEN_TOLERANCE_M = 0.005
+ARRIVAL_TOLERANCE_M = 0.02
+ARRIVAL_TOLERANCE_FRACTION = 0.1
+"""A skill that ends farther than max(2 cm, 10 % of its length) from its target failed."""
+STOP_TIMEOUT_S = 15.0
+"""stop_skill gives up after ~10 s, stop_gripper takes 2 s plus the action's result."""
+MASTER_SOCKET_TIMEOUT_S = 2.0
+RESTORED_SIGNALS = tuple(
+    getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name)
+)
+
+
+def required_graph(robot_num: int) -> list[tuple[str, str, str]]:
+    """(kind, name, what to fix) for every ROS name visclab needs from the Control PC."""
+    interface = (
+        f"start franka_interface and franka_ros_interface for robot {robot_num} on the "
+        f"Control PC (frankapy's bash_scripts/start_control_pc.sh -r {robot_num}), or pass "
+        "the robot number it runs with"
+    )
+    gripper = (
+        f"start the franka_gripper node for robot {robot_num} (start_control_pc.sh with "
+        "old_gripper=0, the Franka Hand attached): visclab reads the width from it"
+    )
+    n = robot_num
+    names = [
+        (
+            "service",
+            f"/get_current_robot_state_server_node_{n}/get_current_robot_state_server",
+            interface,
+        ),
+        (
+            "service",
+            f"/get_current_franka_interface_status_server_node_{n}/"
+            "get_current_franka_interface_status_server",
+            interface,
+        ),
+        ("topic", f"/execute_skill_action_server_node_{n}/execute_skill/status", interface),
+    ]
+    names += [
+        ("topic", f"/franka_gripper_{n}/{a}/status", gripper)
+        for a in ("homing", "move", "grasp", "stop")
+    ]
+    names.append(("topic", f"/franka_gripper_{n}/joint_states", gripper))
+    return names
+
+
+def control_pc_problems(rosgraph: Any, robot_num: int, caller_id: str) -> list[str]:
+    """What the ROS master lacks for visclab (empty when the Control PC is ready)."""
+    previous = socket.getdefaulttimeout()
+    socket.setdefaulttimeout(MASTER_SOCKET_TIMEOUT_S)
+    try:
+        publishers, _, services = rosgraph.Master(caller_id).getSystemState()
+    except (OSError, Exception) as error:  # socket errors, XML-RPC faults
+        return [
+            f"no ROS master answers ({type(error).__name__}: {error}): point ROS_MASTER_URI "
+            "at the Control PC's master and source the catkin workspace"
+        ]
+    finally:
+        socket.setdefaulttimeout(previous)
+    present = {("topic", name) for name, _ in publishers}
+    present |= {("service", name) for name, _ in services}
+    problems: dict[str, list[str]] = {}
+    for kind, name, fix in required_graph(robot_num):
+        if (kind, name) not in present:
+            problems.setdefault(fix, []).append(f"{kind} {name}")
+    return [f"missing {', '.join(names)}: {fix}" for fix, names in problems.items()]
 
 
 class FrankapyRobot(Robot):
@@ -49,10 +147,13 @@ class FrankapyRobot(Robot):
     Args:
         clock: the episode clock stamping each state reading.
         workspace_m: ((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi)) every move target must
-            lie in (the protocol's workspace, itself inside frankapy's virtual walls).
-        connect_timeout_s: how long to wait for the ROS services before giving up.
-        use_impedance: frankapy's impedance controller lags under load (600 N/m), so
-            the robot's own controller is used by default.
+            lie strictly inside (the protocol's workspace).
+        motions: (field, displacement_m, duration_s) of the protocol's moves, checked at
+            connect against the chosen skill's limits so nothing moves when one is refused.
+        connect_timeout_s: how long to wait for the Control PC's ROS names.
+        use_impedance: True (frankapy's default) runs the min-jerk path under Cartesian
+            impedance; False runs the CartesianPoseSkill and its 0.1 × datasheet clamp.
+        robot_num: the robot number the Control PC runs with (``start_control_pc.sh -r``).
     """
 
     name = "frankapy"
@@ -62,61 +163,129 @@ class FrankapyRobot(Robot):
         clock: Clock,
         *,
         workspace_m: Sequence[Sequence[float]] = VIRTUAL_WALLS_M,
+        motions: Sequence[tuple[str, Sequence[float], float]] = (),
         connect_timeout_s: float = 30.0,
         rosnode_name: str = "visclab_recorder",
-        use_impedance: bool = False,
+        use_impedance: bool = True,
+        robot_num: int = 1,
     ) -> None:
         self._clock = clock
         self._workspace_m = workspace_m
+        self._motions = list(motions)
         self._connect_timeout_s = connect_timeout_s
         self._rosnode_name = rosnode_name
         self._use_impedance = use_impedance
+        self._robot_num = robot_num
         self._arm: Any = None
         self._rigid_transform: Any = None
+        self._subscriber: Any = None
+        self._lock = threading.Lock()
+        self._gripper_widths: deque[tuple[float, float]] = deque(maxlen=256)
         self._arm_busy = False
-        self._last_skill_poll_s = 0.0
-        self._gripper_started_s: float | None = None
-        self._widths: deque[tuple[float, float]] = deque(maxlen=64)
+        self._skill_error: str | None = None
+        self._plan: dict[str, Any] | None = None
+        self._gripper_cmd: dict[str, Any] | None = None
+        self._grasped = False
         self._commanded_force_n = 0.0
+        self._last_fingerprint: bytes | None = None
+        self._last_sample: RobotStateSample | None = None
+        self._stop_thread: threading.Thread | None = None
+        self.last_achieved_m: tuple[float, float, float] | None = None
+        """Measured displacement of the last finished move (m, base frame)."""
+
+    @property
+    def skill_limits(self) -> SkillLimits:
+        return IMPEDANCE_MIN_JERK if self._use_impedance else CARTESIAN_POSE_SKILL
 
     # -- lifecycle --------------------------------------------------------------------------
 
     def connect(self) -> None:
         if self._arm is not None:
             return
+        problems = [
+            p
+            for field, d, t in self._motions
+            for p in motion_violations(field, d, t, self.skill_limits)
+        ]
+        if problems:
+            raise CollectionError(
+                "the protocol's moves do not fit the frankapy skill visclab would run: "
+                + "; ".join(problems)
+            )
         try:
             import frankapy
+            import rosgraph
+            import rospy
             from autolab_core import RigidTransform
+            from sensor_msgs.msg import JointState
         except ImportError as error:
             raise CollectionError(f"{INSTALL_HINT} (import failed: {error})") from None
+        if threading.current_thread() is not threading.main_thread():
+            raise CollectionError(
+                "the frankapy robot must be connected from the main thread (frankapy sets a "
+                "SIGINT handler while it connects)"
+            )
         self._rigid_transform = RigidTransform
-        result: dict[str, Any] = {}
-
-        def construct() -> None:
-            try:
-                result["arm"] = frankapy.FrankaArm(rosnode_name=self._rosnode_name)
-            except BaseException as error:  # reported to the caller below
-                result["error"] = error
-
-        thread = threading.Thread(target=construct, name="frankapy-connect", daemon=True)
-        thread.start()
-        thread.join(self._connect_timeout_s)
-        if thread.is_alive():
-            raise CollectionError(
-                f"frankapy did not connect within {self._connect_timeout_s:g} s: check that "
-                "the Control PC runs franka_interface (bash_scripts/start_control_pc.sh), "
-                "that ROS_MASTER_URI points at it and the robot is unlocked"
+        self._wait_for_control_pc(rosgraph)
+        saved = {sig: signal.getsignal(sig) for sig in RESTORED_SIGNALS}
+        try:
+            arm = frankapy.FrankaArm(
+                rosnode_name=self._rosnode_name, robot_num=self._robot_num, init_node=True
             )
-        if "error" in result:
+        except Exception as error:
             raise CollectionError(
-                f"frankapy could not connect: {result['error']}; check the Control PC, the "
-                "robot's user stop and the ROS master"
-            )
-        self._arm = result["arm"]
+                f"frankapy could not connect: {type(error).__name__}: {error}; check the Control "
+                "PC, the robot's user stop (released, robot unlocked in Desk) and the ROS master"
+            ) from None
+        finally:
+            for sig, handler in saved.items():
+                if handler is not None:
+                    signal.signal(sig, handler)
+        topic = f"/franka_gripper_{self._robot_num}/joint_states"
+        self._subscriber = rospy.Subscriber(
+            topic, JointState, self._on_gripper_state, queue_size=10
+        )
+        deadline = time.monotonic() + GRIPPER_MESSAGE_TIMEOUT_S
+        while self._latest_width() is None:
+            if time.monotonic() > deadline:
+                self._subscriber.unregister()
+                raise CollectionError(
+                    f"no message on {topic} within {GRIPPER_MESSAGE_TIMEOUT_S:g} s: check the "
+                    "franka_gripper node on the Control PC and that the Franka Hand is on"
+                )
+            time.sleep(0.01)
+        self._arm = arm
+
+    def _wait_for_control_pc(self, rosgraph: Any) -> None:
+        deadline = time.monotonic() + self._connect_timeout_s
+        while True:
+            problems = control_pc_problems(rosgraph, self._robot_num, f"/{self._rosnode_name}")
+            if not problems:
+                return
+            if time.monotonic() >= deadline:
+                raise CollectionError(
+                    f"the Control PC is not ready after {self._connect_timeout_s:g} s: "
+                    + "; ".join(problems)
+                )
+            time.sleep(0.2)
+
+    def _on_gripper_state(self, message: Any) -> None:
+        """rospy's thread: the franka_gripper node's finger positions (each half the width)."""
+        width_m = float(message.position[0]) + float(message.position[1])
+        with self._lock:
+            self._gripper_widths.append((time.monotonic(), width_m))
+
+    def _latest_width(self) -> float | None:
+        with self._lock:
+            return self._gripper_widths[-1][1] if self._gripper_widths else None
 
     def disconnect(self) -> None:
         if self._arm is not None:
             self.stop()
+            self.wait_until_stopped(STOP_TIMEOUT_S)
+        if self._subscriber is not None:
+            self._subscriber.unregister()
+            self._subscriber = None
         self._arm = None
 
     @property
@@ -126,11 +295,13 @@ class FrankapyRobot(Robot):
     def _require(self) -> Any:
         if self._arm is None:
             raise RobotError("the frankapy robot is not connected; call connect() first")
+        if self._stop_thread is not None and not self.wait_until_stopped(STOP_TIMEOUT_S):
+            raise RobotError(f"the robot is still stopping after {STOP_TIMEOUT_S:g} s")
         return self._arm
 
     # -- commands ---------------------------------------------------------------------------
 
-    def _call(self, what: str, function: Any, *args: Any, **kwargs: Any) -> Any:
+    def _call(self, what: str, function: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         """Call frankapy; its exceptions (ValueError, AssertionError, FrankaArm*) become
         RobotError with the reason."""
         try:
@@ -141,31 +312,42 @@ class FrankapyRobot(Robot):
     def home(self) -> None:
         arm = self._require()
         self._call("reset_joints", arm.reset_joints, block=False)
+        self._start_arm(None)
+
+    def _start_arm(self, plan: dict[str, Any] | None) -> None:
         self._arm_busy = True
+        self._skill_error = None
+        self._plan = plan
 
     def grasp(self, width_m: float, force_n: float, speed_m_s: float) -> None:
         arm = self._require()
         self._call(
             "goto_gripper (grasp)",
             arm.goto_gripper,
-            width_m,
+            float(width_m),
             grasp=True,
-            speed=speed_m_s,
-            force=force_n,
+            speed=float(speed_m_s),
+            force=float(force_n),
             block=False,
         )
         self._commanded_force_n = float(force_n)
-        self._start_gripper_wait()
+        self._start_gripper("grasp", width_m)
 
     def open_gripper(self, width_m: float, speed_m_s: float) -> None:
         arm = self._require()
-        self._call("goto_gripper (open)", arm.goto_gripper, width_m, speed=speed_m_s, block=False)
+        self._call(
+            "goto_gripper (open)",
+            arm.goto_gripper,
+            float(width_m),
+            speed=float(speed_m_s),
+            block=False,
+        )
         self._commanded_force_n = 0.0
-        self._start_gripper_wait()
+        self._start_gripper("open", width_m)
 
-    def _start_gripper_wait(self) -> None:
-        self._gripper_started_s = time.monotonic()
-        self._widths.clear()
+    def _start_gripper(self, kind: str, width_m: float) -> None:
+        self._grasped = False
+        self._gripper_cmd = {"kind": kind, "width_m": float(width_m), "t0": time.monotonic()}
 
     def move_linear(
         self,
@@ -175,10 +357,20 @@ class FrankapyRobot(Robot):
     ) -> None:
         if profile != "minimum_jerk":
             raise RobotError(f"frankapy moves only with minimum-jerk timing, not {profile!r}")
+        problems = motion_violations("move", displacement_m, duration_s, self.skill_limits)
         arm = self._require()
-        pose = self._call("get_pose", arm.get_pose)
-        target = np.asarray(pose.translation, dtype=float) + np.asarray(displacement_m, float)
-        problems = pose_violations("move target", target.tolist(), self._workspace_m)
+        state = self._call("get_robot_state", arm.get_robot_state)
+        pose = state["pose"]
+        start = np.asarray(pose.translation, dtype=float)
+        target = start + np.asarray(displacement_m, dtype=float)
+        problems += pose_violations(
+            "move target", target.tolist(), self._workspace_m, "protocol workspace"
+        )
+        problems += pose_violations("move target", target.tolist())
+        frames = panda_frame_positions(state["joints"])
+        problems += runtime_wall_violations("current pose", frames)
+        shifted = {name: frames[name] + (target - start) for name in ("joint6", "joint7", "flange")}
+        problems += runtime_wall_violations("move target", shifted)
         if problems:
             raise RobotError("; ".join(problems) + "; not moving")
         target_pose = self._rigid_transform(
@@ -191,84 +383,160 @@ class FrankapyRobot(Robot):
             "goto_pose",
             arm.goto_pose,
             target_pose,
-            duration=duration_s,
+            duration=float(duration_s),
             use_impedance=self._use_impedance,
             block=False,
             ignore_errors=False,
         )
-        self._arm_busy = True
+        self._start_arm({"start": start, "target": target})
+
+    def _poll_skill(self) -> None:
+        """One status poll; a seen error is kept (it clears ~100 ms after a reflex)."""
+        try:
+            done = bool(self._arm.is_skill_done(ignore_errors=False))
+        except Exception as error:
+            if self._skill_error is None:
+                self._skill_error = f"{type(error).__name__}: {error}"
+            return
+        if done:
+            self._arm_busy = False
 
     def is_motion_done(self) -> bool:
-        arm = self._require()
+        self._require()
         if self._arm_busy:
-            now_s = time.monotonic()
-            if now_s - self._last_skill_poll_s < SKILL_POLL_INTERVAL_S:
-                return False  # each poll is a ROS service call: at most ~25 Hz
-            self._last_skill_poll_s = now_s
-            done = self._call("skill", arm.is_skill_done, ignore_errors=False)
-            if not done:
-                return False
-            self._arm_busy = False
+            self._poll_skill()
+        if self._skill_error is not None:
+            error, self._skill_error = self._skill_error, None
+            self._arm_busy, self._plan = False, None
+            raise RobotError(f"the skill reported an error: {error}")
+        if self._arm_busy:
+            return False
+        if self._plan is not None:
+            self._check_arrival(self._plan)
+            self._plan = None
         return self._gripper_done()
 
+    def _check_arrival(self, plan: dict[str, Any]) -> None:
+        state = self._call("get_robot_state", self._arm.get_robot_state)
+        position = np.asarray(state["pose"].translation, dtype=float)
+        achieved = position - plan["start"]
+        self.last_achieved_m = (float(achieved[0]), float(achieved[1]), float(achieved[2]))
+        planned = plan["target"] - plan["start"]
+        miss_m = float(np.linalg.norm(plan["target"] - position))
+        tolerance_m = max(ARRIVAL_TOLERANCE_M, ARRIVAL_TOLERANCE_FRACTION * np.linalg.norm(planned))
+        if miss_m > tolerance_m:
+            raise RobotError(
+                f"the move ended {miss_m:.3f} m from its target (moved "
+                f"{np.linalg.norm(achieved):.3f} m of {np.linalg.norm(planned):.3f} m; tolerance "
+                f"{tolerance_m:.3f} m): a reflex franka-interface recovered from, a runtime wall "
+                "or an obstacle stopped it"
+            )
+
     def _gripper_done(self) -> bool:
-        if self._gripper_started_s is None:
+        command = self._gripper_cmd
+        if command is None:
             return True
-        elapsed_s = time.monotonic() - self._gripper_started_s
-        if elapsed_s >= GRIPPER_TIMEOUT_S:
-            self._gripper_started_s = None
-            return True
-        if not self._widths or time.monotonic() - self._widths[-1][0] > 0.05:
-            # Polled outside an episode (no state ticks): take a reading ourselves.
-            state = self._call("get_robot_state", self._require().get_robot_state)
-            self._widths.append((time.monotonic(), float(state["gripper_width"])))
-        if elapsed_s < GRIPPER_MIN_TIME_S:
+        now_s = time.monotonic()
+        elapsed_s = now_s - command["t0"]
+        with self._lock:
+            window = [w for t, w in self._gripper_widths if t >= now_s - GRIPPER_SETTLE_WINDOW_S]
+            covered = bool(self._gripper_widths) and self._gripper_widths[0][0] <= (
+                now_s - GRIPPER_SETTLE_WINDOW_S
+            )
+        settled = (
+            elapsed_s >= GRIPPER_MIN_TIME_S
+            and covered
+            and len(window) >= 2
+            and max(window) - min(window) < GRIPPER_SETTLE_TOLERANCE_M
+        )
+        if not settled:
+            if elapsed_s >= GRIPPER_TIMEOUT_S:
+                self._gripper_cmd = None
+                raise RobotError(
+                    f"the gripper did not settle within {GRIPPER_TIMEOUT_S:g} s of the "
+                    f"{command['kind']} command (width {self._latest_width()} m)"
+                )
             return False
-        now_s = self._widths[-1][0]
-        window = [w for t, w in self._widths if t >= now_s - GRIPPER_SETTLE_WINDOW_S]
-        covered = self._widths[0][0] <= now_s - GRIPPER_SETTLE_WINDOW_S
-        if covered and max(window) - min(window) < GRIPPER_SETTLE_TOLERANCE_M:
-            self._gripper_started_s = None
+        self._gripper_cmd = None
+        width_m = window[-1]
+        if command["kind"] == "grasp":
+            self._grasped = width_m > command["width_m"] + GRASP_MIN_GAP_M
+        elif abs(width_m - command["width_m"]) > OPEN_TOLERANCE_M:
+            raise RobotError(
+                f"the gripper stopped at {width_m * 1000:.1f} mm instead of opening to "
+                f"{command['width_m'] * 1000:.1f} mm (blocked, or the gripper action failed)"
+            )
+        return True
+
+    def stop(self) -> None:
+        """Start stopping (skill and gripper) on a background thread; returns at once."""
+        arm = self._arm
+        if arm is None or (self._stop_thread is not None and self._stop_thread.is_alive()):
+            return
+        self._arm_busy = False
+        self._plan = None
+        self._gripper_cmd = None
+
+        def run() -> None:
+            for name in ("stop_skill", "stop_gripper"):
+                function = getattr(arm, name, None)
+                if function is None:
+                    continue
+                try:
+                    function()
+                except Exception:  # stopping must never raise; the caller handles a fault
+                    continue
+
+        self._stop_thread = threading.Thread(target=run, name="frankapy-stop", daemon=True)
+        self._stop_thread.start()
+
+    def is_stop_done(self) -> bool:
+        thread = self._stop_thread
+        if thread is None or not thread.is_alive():
+            self._stop_thread = None
             return True
         return False
 
-    def stop(self) -> None:
-        arm = self._arm
-        if arm is None:
-            return
-        self._arm_busy = False
-        self._gripper_started_s = None
-        for name in ("stop_skill", "stop_gripper"):
-            function = getattr(arm, name, None)
-            if function is None:
-                continue
-            try:
-                function()
-            except Exception:  # stopping must never raise; the caller is handling a fault
-                continue
+    def wait_until_stopped(self, timeout_s: float) -> bool:
+        thread = self._stop_thread
+        if thread is not None:
+            thread.join(timeout_s)
+        return self.is_stop_done()
 
     def read_state(self) -> RobotStateSample:
-        arm = self._require()
+        if self._arm is None:
+            raise RobotError("the frankapy robot is not connected; call connect() first")
+        arm = self._arm
         state = self._call("get_robot_state", arm.get_robot_state)
-        time_ns = self._clock.now_ns()
+        if self._arm_busy:
+            self._poll_skill()
         pose = state["pose"]
+        translation = np.asarray(pose.translation, dtype=float)
+        joints = np.asarray(state["joints"], dtype=float)
+        torques = np.asarray(state["joint_torques"], dtype=float)
+        wrench = np.asarray(state["ee_force_torque"], dtype=float)
+        fingerprint = b"".join(a.tobytes() for a in (translation, joints, torques, wrench))
+        width_m = self._latest_width()
+        width_m = 0.0 if width_m is None else width_m
+        grasped = self._grasped and self._gripper_cmd is None
+        fingerprint += np.array([width_m, grasped, self._commanded_force_n]).tobytes()
+        if fingerprint == self._last_fingerprint and self._last_sample is not None:
+            return self._last_sample
+        self._last_fingerprint = fingerprint
         w, x, y, z = (float(v) for v in pose.quaternion)
-        wrench = [float(v) for v in state["ee_force_torque"]]
-        width_m = float(state["gripper_width"])
-        self._widths.append((time.monotonic(), width_m))
-        grasped = bool(state["gripper_is_grasped"])
-        translation = [float(v) for v in pose.translation]
-        return RobotStateSample(
-            time_ns=time_ns,
-            joint_positions_rad=tuple(float(v) for v in state["joints"]),
+        sample = RobotStateSample(
+            time_ns=self._clock.now_ns(),
+            joint_positions_rad=tuple(float(v) for v in joints),
             joint_velocities_rad_s=tuple(float(v) for v in state["joint_velocities"]),
-            joint_efforts_nm=tuple(float(v) for v in state["joint_torques"]),
+            joint_efforts_nm=tuple(float(v) for v in torques),
             finger_positions_m=(width_m / 2.0, width_m / 2.0),
-            ee_position_m=(translation[0], translation[1], translation[2]),
+            ee_position_m=(float(translation[0]), float(translation[1]), float(translation[2])),
             ee_orientation_xyzw=(x, y, z, w),
-            ee_force_n=(wrench[0], wrench[1], wrench[2]),
-            ee_torque_nm=(wrench[3], wrench[4], wrench[5]),
+            ee_force_n=(float(wrench[0]), float(wrench[1]), float(wrench[2])),
+            ee_torque_nm=(float(wrench[3]), float(wrench[4]), float(wrench[5])),
             gripper_width_m=width_m,
             grasp_force_n=self._commanded_force_n if grasped else 0.0,
             grasped=grasped,
         )
+        self._last_sample = sample
+        return sample

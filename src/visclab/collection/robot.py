@@ -74,8 +74,19 @@ class Robot(Device):
 
     @abc.abstractmethod
     def stop(self) -> None:
-        """Halt any motion now (safe to call at any time, also when nothing moves)."""
+        """Start halting any motion now and return at once (safe to call at any time, also
+        when nothing moves). A driver whose stop blocks runs it in the background: poll
+        :meth:`is_stop_done` while recording goes on."""
+
+    def is_stop_done(self) -> bool:
+        """True once the last :meth:`stop` has finished (at once for most backends)."""
+        return True
 
     @abc.abstractmethod
     def read_state(self) -> RobotStateSample:
-        """The measured state, stamped with the episode clock's time of the reading."""
+        """The measured state, stamped with the time the robot measured it where the driver
+        says, else with the episode clock's time of the reading.
+
+        When the robot has produced no new state since the last call, the previous sample
+        object itself is returned, and the recorder does not log it again.
+        """

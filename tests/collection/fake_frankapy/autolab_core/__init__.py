@@ -25,6 +25,7 @@ class RigidTransform:
         """(w, x, y, z), as autolab_core gives it."""
         r = self.rotation
         w = np.sqrt(max(0.0, 1.0 + r[0, 0] + r[1, 1] + r[2, 2])) / 2.0
+
         def part(a: float, b: float, c: float, sign: float) -> float:
             return float(np.copysign(np.sqrt(max(0.0, 1.0 + a + b + c)) / 2.0, sign))
 

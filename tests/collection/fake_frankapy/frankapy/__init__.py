@@ -1,39 +1,58 @@
-"""A fake ``frankapy`` for tests: the FrankaArm calls visclab uses, with the real rules.
+"""A fake ``frankapy`` for tests: ``FrankaArm`` as frankapy 4ba2872 behaves, over the
+simulated Control PC of ``fake_control_pc`` (which cites franka-interface).
 
-Enforced as frankapy does (``shared/docs/frankapy.md``): ``goto_pose`` wants
-``from_frame='franka_tool'``, ``to_frame='world'`` (ValueError), refuses targets beyond the
-client-side virtual walls (ValueError) and a second command while a skill is active
-("Cannot send another command when the previous skill is active!"); thresholds must be
-plain lists (AssertionError); ``goto_gripper`` widths must be in [0, 0.08] m (ValueError)
-and ``grasp`` defaults to False (no force is held unless asked); a blocking gripper call
-sleeps 2 s; skill errors are hidden unless ``is_skill_done(ignore_errors=False)``.
+Rules enforced, with where frankapy does the same (``frankapy/franka_arm.py``):
 
-Motion is simulated in wall time with minimum-jerk timing. ``FAKE`` configures the
-hardware: constructor delay, the bottle's width, and an injected fault (a reflex after
-``fault_after_s`` of the ``fault_on_skill``-th ``goto_pose``).
+* ``FrankaArm(rosnode_name, ros_log_level, robot_num, with_gripper, old_gripper, offline,
+  init_node)``: the argument is ``init_node`` (not ``init_rosnode``). When not offline it
+  calls ``signal.signal(SIGINT, …)`` (``:115``), which raises ValueError off the main
+  thread, and its handler cancels the goal and calls ``sys.exit(0)`` (``:255-261``). It
+  then waits with no timeout for the status service (``:117``), the skill action server
+  (``:123``) and the four gripper action servers (``:126-138``).
+* ``goto_pose``: ``tool_pose`` must be ``franka_tool`` → ``world`` (ValueError); the
+  target must lie strictly inside the virtual walls (``:406-409``); ``add_goal_pose``
+  (``skill_list.py``) asserts the duration is exactly a float or an int and the pose a
+  RigidTransform; thresholds must be lists (AssertionError); a second command while a
+  skill runs is refused (``_send_goal``). ``use_impedance=False`` selects the
+  CartesianPoseSkill, whose clamp the Control PC applies.
+* ``reset_joints(duration=5, block=True, ignore_errors=True, skill_desc='')`` has no
+  ``use_impedance``; it runs ``goto_joints`` to the home joints in ``duration`` (5 s).
+* ``is_skill_done(ignore_errors=False)`` raises FrankaArmException while the Control PC
+  shows an error description; after the ~100 ms the error lasts, it reports done.
+* ``stop_skill`` cancels, then busy-waits for the skill (``:247-253``); ``stop_gripper``
+  blocks on the action result and then sleeps 2 s (``:1739-1755``, ``wait_for_gripper``
+  ``:191-203``); a blocking ``goto_gripper`` is that 2 s sleep.
+* ``goto_gripper`` widths must be in [0, 0.08] m (ValueError); ``grasp`` defaults to False.
+* ``get_robot_state()['gripper_width']`` is 0 and ``gripper_is_grasped`` False under
+  franka_interface's ``with_gripper=0`` (``:1943-1946`` marks the latter deprecated);
+  ``get_gripper_width()`` waits for a ``joint_states`` message.
 """
 
 from __future__ import annotations
 
+import signal
+import sys
+import threading
 import time
 from typing import Any
 
+import fake_control_pc
 import numpy as np
+import rospy
 from autolab_core import RigidTransform
+from fake_control_pc import GRIPPER_MAX_WIDTH, HOME_JOINTS, HOME_ROTATION, HOME_TRANSLATION
 
-FAKE: dict[str, Any] = {
-    "constructor_delay_s": 0.0,
-    "object_width_m": 0.05,
-    "fault_on_skill": None,
-    "fault_after_s": 0.3,
-    "instances": [],
-}
-
-HOME_TRANSLATION = np.array([0.3069, 0.0, 0.4867])
-HOME_ROTATION = np.diag([1.0, -1.0, -1.0])
-HOME_JOINTS = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
 WALLS = ((-0.41, 0.75), (-0.46, 0.46), (-0.05, 1.0))
-GRIPPER_MAX_WIDTH = 0.08
+STOP_SKILL_GIVES_UP_S = 10.0
+INSTANCES: list[FrankaArm] = []
+
+__all__ = [
+    "HOME_JOINTS",
+    "FrankaArm",
+    "FrankaArmCommException",
+    "FrankaArmException",
+    "FrankaArmFrankaInterfaceNotReadyException",
+]
 
 
 class FrankaArmCommException(Exception):
@@ -48,100 +67,110 @@ class FrankaArmFrankaInterfaceNotReadyException(Exception):
     pass
 
 
-def _min_jerk(tau: float) -> float:
-    tau = min(max(tau, 0.0), 1.0)
-    return tau**3 * (10 - 15 * tau + 6 * tau**2)
+def _add_goal_pose(duration: Any, goal_pose: Any) -> None:
+    assert type(duration) is float or type(duration) is int, (
+        "Incorrect duration type. Should be int or float."
+    )
+    assert isinstance(goal_pose, RigidTransform), (
+        "Incorrect goal_pose type. Should be RigidTransform"
+    )
 
 
 class FrankaArm:
     def __init__(
         self,
         rosnode_name: str = "franka_arm_client",
-        ros_log_level: int = 0,
+        ros_log_level: int = rospy.INFO,
         robot_num: int = 1,
         with_gripper: bool = True,
         old_gripper: bool = False,
         offline: bool = False,
-        init_rosnode: bool = True,
+        init_node: bool = True,
     ) -> None:
-        time.sleep(FAKE["constructor_delay_s"])
+        self.pc = fake_control_pc.PC
+        self.robot_num = robot_num
         self.with_gripper = with_gripper
-        self._translation = HOME_TRANSLATION.copy()
-        self._skill: dict[str, Any] | None = None
-        self._skill_count = 0
-        self._error: str | None = None
-        self._width = GRIPPER_MAX_WIDTH
-        self._gripper: dict[str, Any] | None = None
-        self._grasped = False
+        self.old_gripper = old_gripper
         self.calls: list[tuple[str, dict[str, Any]]] = []
-        FAKE["instances"].append(self)
+        self._connected = False
+        self._in_skill = False
+        if init_node:
+            rospy.init_node(rosnode_name, disable_signals=True, log_level=ros_log_level)
+        if not offline:
+            signal.signal(signal.SIGINT, self._sigint_handler_gen())
+            status = (
+                f"/get_current_franka_interface_status_server_node_{robot_num}/"
+                "get_current_franka_interface_status_server"
+            )
+            rospy.wait_for_service(status)
+            self._wait_for_topic(
+                f"/execute_skill_action_server_node_{robot_num}/execute_skill/status"
+            )
+            if with_gripper and not old_gripper:
+                for action in ("homing", "move", "grasp", "stop"):
+                    self._wait_for_topic(f"/franka_gripper_{robot_num}/{action}/status")
+            self._connected = True
+        INSTANCES.append(self)
 
-    # -- internal simulation ----------------------------------------------------------------
-
-    def _update(self) -> None:
-        now = time.monotonic()
-        skill = self._skill
-        if skill is not None:
-            elapsed = now - skill["t0"]
-            faulty = skill["fault_after_s"] is not None and elapsed >= skill["fault_after_s"]
-            if faulty:
-                elapsed = skill["fault_after_s"]
-            fraction = _min_jerk(elapsed / skill["duration"])
-            self._translation = skill["start"] + fraction * (skill["target"] - skill["start"])
-            if faulty:
-                self._error = "cartesian_reflex: Cartesian force/torque above threshold"
-                self._skill = None
-            elif elapsed >= skill["duration"] + skill["buffer_time"]:
-                self._skill = None
-        gripper = self._gripper
-        if gripper is not None:
-            elapsed = now - gripper["t0"]
-            start, target = gripper["start"], gripper["target"]
-            obj = FAKE["object_width_m"]
-            stop_at = max(target, obj) if start >= obj and target < start else target
-            direction = np.sign(stop_at - start)
-            width = start + direction * gripper["speed"] * elapsed
-            if (direction >= 0 and width >= stop_at) or (direction < 0 and width <= stop_at):
-                width = stop_at
-                self._gripper = None
-                self._grasped = bool(gripper["grasp"] and gripper["force"] > 0 and stop_at == obj)
-            self._width = float(width)
-
-    def _skill_active(self) -> bool:
-        self._update()
-        return self._skill is not None
-
-    def _start_skill(self, target: np.ndarray, duration: float, buffer_time: float) -> None:
-        if self._skill_active():
-            raise ValueError("Cannot send another command when the previous skill is active!")
-        fault_after = None
-        if FAKE["fault_on_skill"] is not None and self._skill_count == FAKE["fault_on_skill"]:
-            fault_after = FAKE["fault_after_s"]
-        self._skill_count += 1
-        self._error = None
-        self._skill = {
-            "t0": time.monotonic(),
-            "duration": float(duration),
-            "buffer_time": float(buffer_time),
-            "start": self._translation.copy(),
-            "target": np.array(target, dtype=float),
-            "fault_after_s": fault_after,
-        }
-
-    def _wait_skill(self, ignore_errors: bool) -> None:
-        while not self.is_skill_done(ignore_errors=ignore_errors):
+    def _wait_for_topic(self, topic: str) -> None:
+        """``SimpleActionClient.wait_for_server()`` with no timeout."""
+        deadline = time.monotonic() + 3.0
+        while topic not in self.pc.graph()[0]:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"fake frankapy: waiting for {topic} would block forever")
             time.sleep(0.01)
 
-    # -- FrankaArm API ----------------------------------------------------------------------
+    def _sigint_handler_gen(self) -> Any:
+        def sigint_handler(sig: int, frame: Any) -> None:
+            if self._connected and self._in_skill:
+                self.pc.cancel_skill()
+            sys.exit(0)
 
-    def get_pose(self) -> RigidTransform:
-        self._update()
-        return RigidTransform(
-            rotation=HOME_ROTATION.copy(),
-            translation=self._translation.copy(),
-            from_frame="franka_tool",
-            to_frame="world",
-        )
+        return sigint_handler
+
+    # -- skills ----------------------------------------------------------------------------
+
+    def _send(
+        self,
+        kind: str,
+        target: np.ndarray,
+        duration: float,
+        buffer_time: float,
+        clamped: bool,
+        block: bool,
+        ignore_errors: bool,
+        walls: bool = True,
+    ) -> None:
+        if not self.is_skill_done():
+            raise ValueError("Cannot send another command when the previous skill is active!")
+        self._in_skill = True
+        self.pc.start_skill(kind, target, duration, buffer_time, clamped, walls)
+        if block:
+            while not self.is_skill_done(ignore_errors=ignore_errors):
+                time.sleep(0.001)
+
+    def is_skill_done(self, ignore_errors: bool = True) -> bool:
+        if not self._in_skill:
+            return True
+        self.pc.update()
+        error = self.pc.error
+        if error is not None:
+            if ignore_errors:
+                self.wait_for_franka_interface()
+            else:
+                raise FrankaArmException(error)
+        done = self.pc.skill_done()
+        if done:
+            self._in_skill = False
+        return done
+
+    def wait_for_franka_interface(self, timeout: float | None = None) -> None:
+        deadline = time.monotonic() + (10.0 if timeout is None else timeout)
+        while self.pc.error is not None:
+            if time.monotonic() > deadline:
+                raise FrankaArmCommException("FrankaInterface status not ready for 10s")
+            time.sleep(0.01)
+            self.pc.update()
 
     def goto_pose(
         self,
@@ -150,101 +179,166 @@ class FrankaArm:
         use_impedance: bool = True,
         dynamic: bool = False,
         buffer_time: float = 0.2,
-        force_thresholds: list[float] | None = None,
-        torque_thresholds: list[float] | None = None,
-        cartesian_impedances: list[float] | None = None,
+        force_thresholds: Any = None,
+        torque_thresholds: Any = None,
+        cartesian_impedances: Any = None,
+        joint_impedances: Any = None,
         block: bool = True,
         ignore_errors: bool = True,
         ignore_virtual_walls: bool = False,
         skill_desc: str = "GoToPose",
     ) -> None:
-        self.calls.append(("goto_pose", {"duration": duration, "block": block}))
+        self.calls.append(
+            (
+                "goto_pose",
+                {
+                    "duration": duration,
+                    "use_impedance": use_impedance,
+                    "block": block,
+                    "ignore_errors": ignore_errors,
+                },
+            )
+        )
         if tool_pose.from_frame != "franka_tool" or tool_pose.to_frame != "world":
             raise ValueError(
-                "pose has invalid frame names! Make sure pose has from_frame=franka_tool "
-                "and to_frame=world"
+                "pose has invalid frame names! Make sure pose has "
+                "from_frame=franka_tool and to_frame=world"
             )
-        for thresholds in (force_thresholds, torque_thresholds, cartesian_impedances):
-            assert thresholds is None or type(thresholds) is list, "must be a list"
         target = np.asarray(tool_pose.translation, dtype=float)
-        if not ignore_virtual_walls:
-            for value, (low, high) in zip(target, WALLS, strict=True):
-                if not low <= value <= high:
-                    raise ValueError("Target is in virtual walls!")
-        self._start_skill(target, duration, buffer_time)
-        if block:
-            self._wait_skill(ignore_errors)
+        if not ignore_virtual_walls and any(
+            value <= low or value >= high for value, (low, high) in zip(target, WALLS, strict=True)
+        ):
+            raise ValueError("Target pose is outside of workspace virtual walls!")
+        for thresholds in (
+            force_thresholds,
+            torque_thresholds,
+            cartesian_impedances,
+            joint_impedances,
+        ):
+            assert thresholds is None or type(thresholds) is list, "must be a list"
+        _add_goal_pose(duration, tool_pose)
+        self._send(
+            "pose",
+            target,
+            duration,
+            buffer_time,
+            clamped=not use_impedance and not dynamic,
+            block=block,
+            ignore_errors=ignore_errors,
+        )
 
-    def goto_pose_delta(self, delta_tool_pose: RigidTransform, duration: float = 3,
-                        block: bool = True, ignore_errors: bool = True, **_: Any) -> None:
-        pose = self.get_pose()
-        pose.translation = pose.translation + np.asarray(delta_tool_pose.translation)
-        self.goto_pose(pose, duration=duration, block=block, ignore_errors=ignore_errors)
-
-    def reset_joints(self, duration: float = 5, use_impedance: bool = False, block: bool = True,
-                     ignore_errors: bool = True, skill_desc: str = "") -> None:
+    def reset_joints(
+        self,
+        duration: float = 5,
+        block: bool = True,
+        ignore_errors: bool = True,
+        skill_desc: str = "",
+    ) -> None:
         self.calls.append(("reset_joints", {"duration": duration, "block": block}))
-        self._start_skill(HOME_TRANSLATION.copy(), min(duration, 0.3), 0.0)
-        if block:
-            self._wait_skill(ignore_errors)
-
-    def is_skill_done(self, ignore_errors: bool = True) -> bool:
-        active = self._skill_active()
-        if self._error is not None and not ignore_errors:
-            raise FrankaArmException(f"Skill errored: {self._error}")
-        return not active
+        self._send(
+            "joints",
+            HOME_TRANSLATION.copy(),
+            duration,
+            0.2,
+            clamped=False,
+            block=block,
+            ignore_errors=ignore_errors,
+            walls=False,
+        )
+        self.pc.skill["end_s"] = float(duration)  # type: ignore[index]
 
     def stop_skill(self) -> None:
-        self.calls.append(("stop_skill", {}))
-        self._update()
-        self._skill = None
+        self.calls.append(("stop_skill", {"thread": threading.current_thread().name}))
+        if self._connected and self._in_skill:
+            self.pc.cancel_skill()
+        deadline = time.monotonic() + STOP_SKILL_GIVES_UP_S
+        while not self.is_skill_done():
+            if time.monotonic() > deadline:
+                raise FrankaArmCommException("skill did not stop")
 
-    def goto_gripper(self, width: float, grasp: bool = False, speed: float = 0.04,
-                     force: float = 0.0, epsilon_inner: float = 0.08,
-                     epsilon_outer: float = 0.08, block: bool = True,
-                     ignore_errors: bool = True, skill_desc: str = "GoToGripper") -> None:
-        self.calls.append(("goto_gripper", {"width": width, "grasp": grasp, "force": force,
-                                            "block": block}))
+    # -- gripper ---------------------------------------------------------------------------
+
+    def goto_gripper(
+        self,
+        width: float,
+        grasp: bool = False,
+        speed: float = 0.04,
+        force: float = 0.0,
+        epsilon_inner: float = 0.08,
+        epsilon_outer: float = 0.08,
+        block: bool = True,
+        ignore_errors: bool = True,
+        skill_desc: str = "GoToGripper",
+    ) -> None:
+        self.calls.append(
+            ("goto_gripper", {"width": width, "grasp": grasp, "force": force, "block": block})
+        )
         if width < 0.0 or width > GRIPPER_MAX_WIDTH:
             raise ValueError(
-                f"gripper width must be within the gripper limits [0.0, {GRIPPER_MAX_WIDTH}]"
+                f"gripper width must be within the gripper limits of 0 and {GRIPPER_MAX_WIDTH}"
             )
-        self._update()
-        self._grasped = False
-        self._gripper = {"t0": time.monotonic(), "start": self._width, "target": float(width),
-                         "speed": float(speed), "grasp": grasp, "force": float(force)}
+        self.pc.start_gripper(width, speed)
         if block:
             time.sleep(2.0)
 
-    def open_gripper(self, block: bool = True) -> None:
-        self.goto_gripper(GRIPPER_MAX_WIDTH, block=block)
+    def open_gripper(self, block: bool = True, skill_desc: str = "OpenGripper") -> None:
+        self.goto_gripper(GRIPPER_MAX_WIDTH, block=block, skill_desc=skill_desc)
 
-    def close_gripper(self, grasp: bool = True, block: bool = True) -> None:
-        self.goto_gripper(0.0, grasp=grasp, force=60.0, block=block)
+    def close_gripper(
+        self, grasp: bool = True, block: bool = True, skill_desc: str = "CloseGripper"
+    ) -> None:
+        self.goto_gripper(
+            0.0,
+            grasp=grasp,
+            force=60.0 if grasp else None,
+            block=block,  # type: ignore[arg-type]
+            skill_desc=skill_desc,
+        )
+
+    def stop_gripper(self, block: bool = True, skill_desc: str = "StopGripper") -> None:
+        self.calls.append(("stop_gripper", {"thread": threading.current_thread().name}))
+        self.pc.stop_gripper()
+        if block:
+            time.sleep(2.0)
 
     def get_gripper_width(self) -> float:
-        time.sleep(0.01)  # waits for a message in the real client
-        self._update()
-        return self._width
+        time.sleep(0.01)
+        self.pc.update()
+        return self.pc.width
 
     def get_gripper_is_grasped(self) -> bool:
-        self._update()
-        return self._grasped
+        return bool(self.robot_state_raw()["gripper_is_grasped"])
+
+    # -- state -----------------------------------------------------------------------------
+
+    def robot_state_raw(self) -> dict[str, Any]:
+        return self.pc.robot_state()
+
+    def get_pose(self) -> RigidTransform:
+        state = self.pc.robot_state()
+        return RigidTransform(
+            rotation=HOME_ROTATION.copy(),
+            translation=state["translation"].copy(),
+            from_frame="franka_tool",
+            to_frame="world",
+        )
 
     def get_robot_state(self) -> dict[str, Any]:
-        self._update()
-        pose = self.get_pose()
-        moving = self._skill is not None
-        force = [-8.0 if moving else 0.0, 0.0, -2.0, 0.0, 0.0, 0.0]
+        state = self.pc.robot_state()
+        pose = RigidTransform(
+            rotation=HOME_ROTATION.copy(),
+            translation=state["translation"],
+            from_frame="franka_tool",
+            to_frame="world",
+        )
         return {
             "pose": pose,
-            "pose_desired": pose,
-            "joints": HOME_JOINTS.copy(),
-            "joints_desired": HOME_JOINTS.copy(),
-            "joint_velocities": np.zeros(7),
-            "joint_torques": np.full(7, 0.5),
-            "cartesian_velocities": np.zeros(6),
-            "ee_force_torque": np.array(force),
-            "gripper_width": self._width,
-            "gripper_is_grasped": self._grasped,
+            "joint_torques": state["joint_torques"],
+            "joint_torques_derivative": np.zeros(7),
+            "joints": state["joints"],
+            "joints_desired": state["joints"],
+            "joint_velocities": state["joint_velocities"],
+            "gripper_width": state["gripper_width"],
+            "gripper_is_grasped": state["gripper_is_grasped"],
+            "ee_force_torque": state["ee_force_torque"],
         }

@@ -1,0 +1,1 @@
+"""Fake ``sensor_msgs`` (only ``msg.JointState``)."""

@@ -466,3 +466,34 @@ class SessionManifest:
                 raise
             reserve.unlink()
             write_text_atomic(self.path, text)
+
+
+def excluded_by_sessions(logs: list[Path]) -> dict[Path, str]:
+    """The logs among ``logs`` that their session's ``session.json`` marks aborted or
+    discarded (current or earlier attempts), each with the reason to record.
+
+    A log outside any session folder, or in one whose manifest cannot be read, is not
+    excluded here (build-dataset's own checks of the log still apply).
+    """
+    manifests: dict[Path, dict[Path, tuple[EpisodeStatus, str | None]] | None] = {}
+    excluded: dict[Path, str] = {}
+    for log in logs:
+        resolved = Path(log).resolve()
+        for folder in list(resolved.parents)[:3]:  # episodes/x.mcap, episodes/attic/x.mcap
+            if not (folder / MANIFEST_NAME).is_file():
+                continue
+            if folder not in manifests:
+                try:
+                    manifests[folder] = SessionManifest.load(folder).logs_by_status()
+                except CollectionError:
+                    manifests[folder] = None
+            known = manifests[folder] or {}
+            status, reason = known.get(resolved, (None, None))
+            if status in EXCLUDED_FROM_DATASETS:
+                excluded[Path(log)] = (
+                    f"{MANIFEST_NAME} marks this episode {status}"
+                    + (f" ({reason})" if reason else "")
+                    + "; it is left out of datasets"
+                )
+            break
+    return excluded

@@ -18,7 +18,7 @@ from visclab.processing.runner import (
     file_sha256,
     find_inputs,
 )
-from visclab.processing.store import DatasetStore, VideoEntry
+from visclab.processing.store import DatasetStore, SkippedInput, VideoEntry
 
 LOG_PATTERNS = ("*.mcap", "*.mcap.partial")  # partial = a crashed recording: reported
 
@@ -52,6 +52,11 @@ def build_dataset(
             a bad log under ``strict``.
     """
     sources = find_inputs(inputs, LOG_PATTERNS, "episode logs (*.mcap)")
+    # Episodes their session.json marks aborted or discarded are left out, with the reason.
+    from visclab.collection.manifest import excluded_by_sessions
+
+    excluded = excluded_by_sessions(sources)
+    sources = [s for s in sources if s not in excluded]
     config = config or ProcessingConfig()
     lookup, reused = None, []
     if reuse is not None:
@@ -71,6 +76,7 @@ def build_dataset(
         on_progress=on_progress,
         reuse=lookup,
         reused_ids=lambda: list(reused),
+        pre_skipped=[SkippedInput(source=str(p), reason=r) for p, r in excluded.items()],
     )
 
 

@@ -201,6 +201,30 @@ def robot_check(
         console.print(f"{report.robot}: {line}", highlight=False)
 
 
+def protocols(
+    name: Annotated[
+        str | None, typer.Argument(help="A stock protocol to copy out, e.g. smoke.")
+    ] = None,
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Where to copy it (a file or a folder).")
+    ] = Path("."),
+) -> None:
+    """List the stock protocols shipped with visclab, or copy one out to edit it."""
+    from visclab.collection.protocol import load_protocol
+    from visclab.stock_protocols import copy_stock_protocol, stock_protocols
+
+    if name is None:
+        for stem, path in stock_protocols().items():
+            protocol = load_protocol(path)
+            typer.echo(
+                f"{stem:26s} {len(protocol.samples)} samples x {protocol.repetitions} "
+                f"repetitions  ({path})"
+            )
+        typer.echo("copy one out with: visclab protocols NAME --out FILE_OR_FOLDER")
+        return
+    typer.echo(f"wrote {copy_stock_protocol(name, out)}")
+
+
 def register(app: typer.Typer) -> None:
     """Add this subpackage's commands to ``app``."""
     robot_app = typer.Typer(help="Check a real robot (never moves the arm).", no_args_is_help=True)
@@ -208,3 +232,4 @@ def register(app: typer.Typer) -> None:
     app.add_typer(robot_app, name="robot")
     app.command("record")(record)
     app.command("sessions")(sessions)
+    app.command("protocols")(protocols)

@@ -1,0 +1,58 @@
+"""The stock protocols shipped with visclab (package data ``visclab/protocols/*.yaml``).
+
+In a checkout ``src/visclab/protocols`` points at the repository's ``protocols/`` folder,
+so ``visclab record protocols/smoke.yaml`` and an installed ``visclab`` read the same files.
+"""
+
+from __future__ import annotations
+
+from importlib.resources import files
+from pathlib import Path
+
+from visclab.errors import VisclabError
+
+
+class StockProtocolError(VisclabError):
+    """An unknown stock protocol name, or a copy that would overwrite a file."""
+
+
+def stock_protocols_dir() -> Path:
+    """The folder holding the stock protocol files (inside the installed package)."""
+    return Path(str(files("visclab") / "protocols"))
+
+
+def stock_protocols() -> dict[str, Path]:
+    """Stock protocol name (file stem) → its file, sorted by name."""
+    return {p.stem: p for p in sorted(stock_protocols_dir().glob("*.yaml"))}
+
+
+def stock_protocol(name: str) -> Path:
+    """The file of stock protocol ``name`` (``smoke`` or ``smoke.yaml``).
+
+    Raises:
+        StockProtocolError: no stock protocol of that name.
+    """
+    known = stock_protocols()
+    path = known.get(name.removesuffix(".yaml"))
+    if path is None:
+        raise StockProtocolError(
+            f"no stock protocol {name!r}; the stock protocols are: {', '.join(known)}"
+        )
+    return path
+
+
+def copy_stock_protocol(name: str, destination: Path) -> Path:
+    """Copy stock protocol ``name`` to ``destination`` (a file, or a folder to put it in).
+
+    Raises:
+        StockProtocolError: unknown name, or the target exists (never overwritten).
+        FileWriteError: the destination cannot be written.
+    """
+    from visclab.atomic_file import write_text_atomic
+
+    source = stock_protocol(name)
+    target = destination / source.name if destination.is_dir() else destination
+    if target.exists():
+        raise StockProtocolError(f"{target} already exists; not overwriting it")
+    write_text_atomic(target, source.read_text(encoding="utf-8"))
+    return target

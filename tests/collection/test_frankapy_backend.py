@@ -88,12 +88,16 @@ def test_fake_skills_clamp_walls_reflex_and_blocking_stops(fake_frankapy) -> Non
     pc = fake_frankapy.fake_control_pc.PC
     pose = arm.get_pose()
     start_x = pose.translation[0]
-    target = RigidTransform(pose.rotation, [*pose.translation, 0.3, 0, 0], "franka_tool", "world")
+    target = RigidTransform(
+        pose.rotation, pose.translation + np.array([0.3, 0.0, 0.0]), "franka_tool", "world"
+    )
     arm.goto_pose(target, duration=1.0, use_impedance=False)
     assert 0.17 < arm.get_pose().translation[0] - start_x < 0.22  # ~0.2 m of the 0.3 m
     assert np.all(np.diff(pc.skill["path"][:, 0]) <= 0.17 * 0.001 + 1e-9)
     arm.goto_pose(
-        RigidTransform(pose.rotation, [*pose.translation, 0.39, 0, 0], "franka_tool", "world"),
+        RigidTransform(
+            pose.rotation, pose.translation + np.array([0.39, 0.0, 0.0]), "franka_tool", "world"
+        ),
         duration=1.0,
     )
     assert arm.get_pose().translation[0] < 0.65  # franka-interface's runtime wall stopped it

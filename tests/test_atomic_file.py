@@ -69,3 +69,14 @@ def test_read_only_filesystem_is_one_clear_error(small_disk, read_only) -> None:
     with pytest.raises(ReadOnlyError, match="read-only"):
         make_dirs(disk / "sub")
     assert (disk / "doc.txt").read_text() == "old"
+
+
+def test_checkpoints_get_umask_modes(tmp_path: Path, umask_022: None) -> None:
+    import torch
+
+    from visclab.models.checkpoint import save_tensors
+
+    path = tmp_path / "w.safetensors"
+    save_tensors(path, {"a": torch.zeros(3)}, kind="test", arch=None)
+    assert _mode(path) == 0o644
+    assert [p.name for p in tmp_path.iterdir()] == ["w.safetensors"]

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 
 import torch
@@ -47,14 +46,14 @@ def save_tensors(
     arch: ArchitectureConfig | None,
     extra: dict[str, str] | None = None,
 ) -> str:
-    """Write ``tensors`` atomically (temporary file + rename); return the file's sha256."""
+    """Write ``tensors`` atomically (:mod:`visclab.atomic_file`); return the file's sha256."""
     metadata = {KIND_KEY: kind, **(extra or {})}
     if arch is not None:
         metadata[ARCH_KEY] = arch_json(arch)
     cpu = {name: t.detach().to("cpu").contiguous() for name, t in tensors.items()}
-    tmp = path.with_name(path.name + ".tmp")
-    save_file(cpu, str(tmp), metadata=metadata)
-    os.replace(tmp, path)
+    from visclab.atomic_file import write_via_path_atomic  # umask mode, fsync, rename
+
+    write_via_path_atomic(path, lambda tmp: save_file(cpu, str(tmp), metadata=metadata))
     return file_sha256(path)
 
 

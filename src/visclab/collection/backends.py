@@ -46,8 +46,9 @@ def _frankapy_robot(clock: Clock, protocol: Protocol) -> Robot:
     return FrankapyRobot(clock, workspace_m=m.workspace.bounds(), motions=moves)
 
 
-def _opencv_camera(source: str, clock: Clock, protocol: Protocol,
-                   resolution: tuple[int, int]) -> Camera:
+def _opencv_camera(
+    source: str, clock: Clock, protocol: Protocol, resolution: tuple[int, int]
+) -> Camera:
     from visclab.collection.opencv_camera import OpenCVCamera
 
     c = protocol.camera
@@ -299,8 +300,9 @@ class Station:
         robot.connect()
         camera.connect()
         try:
-            yield EpisodeRig(rig.clock, robot, camera, is_virtual=self.camera_kind == "sim",
-                             sim_config=config)
+            yield EpisodeRig(
+                rig.clock, robot, camera, is_virtual=self.camera_kind == "sim", sim_config=config
+            )
         finally:
             camera.disconnect()
             robot.disconnect()

@@ -71,9 +71,8 @@ class VirtualClock(Clock):
         self.paced = paced
         self._wall = WallClock()
         self._wall_offset_ns = self._wall.now_ns() - self._now_ns
-        self.description = (
-            "simulated lab virtual clock (epoch ns at episode start), "
-            + ("paced to real time" if paced else "unpaced (--fast)")
+        self.description = "simulated lab virtual clock (epoch ns at episode start), " + (
+            "paced to real time" if paced else "unpaced (--fast)"
         )
 
     def now_ns(self) -> int:

@@ -31,8 +31,8 @@ STATUS_STYLE = {
 
 class SessionDisplay:
     """Args:
-        console: where to draw; a non-terminal console gets plain lines.
-        total: episodes planned in this run.
+    console: where to draw; a non-terminal console gets plain lines.
+    total: episodes planned in this run.
     """
 
     def __init__(self, console: Console, total: int) -> None:
@@ -50,8 +50,12 @@ class SessionDisplay:
         self._header = f"[{number}/{self.total}] {stem} — {description}"
         self._detail = ""
         if self.interactive:
-            self._live = Live(self._panel(EpisodeStats()), console=self.console,
-                              refresh_per_second=4, transient=True)
+            self._live = Live(
+                self._panel(EpisodeStats()),
+                console=self.console,
+                refresh_per_second=4,
+                transient=True,
+            )
             self._live.start()
         else:
             self.console.print(self._header, markup=False, highlight=False)

@@ -48,8 +48,8 @@ def _port_open(port: int) -> bool:
 
 class LiveView:
     """Args:
-        target: True for a local viewer on 127.0.0.1, or a path to save an ``.rrd`` to.
-        warn: called once with a message if the viewer cannot be reached.
+    target: True for a local viewer on 127.0.0.1, or a path to save an ``.rrd`` to.
+    warn: called once with a message if the viewer cannot be reached.
     """
 
     def __init__(self, target: bool | Path, warn: Any = print, *, port: int = VIEWER_PORT) -> None:
@@ -95,8 +95,7 @@ class LiveView:
         while time.monotonic() < deadline:
             if self._viewer.poll() is not None:
                 raise RuntimeError(
-                    f"the Rerun viewer exited at once (code {self._viewer.returncode}; "
-                    "no display?)"
+                    f"the Rerun viewer exited at once (code {self._viewer.returncode}; no display?)"
                 )
             time.sleep(0.1)
         recording.connect_grpc(url)
@@ -178,8 +177,11 @@ class LiveView:
             height, width = image.shape[:2]
             if width > LIVE_IMAGE_WIDTH_PX:
                 scale = LIVE_IMAGE_WIDTH_PX / width
-                image = cv2.resize(image, (LIVE_IMAGE_WIDTH_PX, max(1, round(height * scale))),
-                                   interpolation=cv2.INTER_AREA)
+                image = cv2.resize(
+                    image,
+                    (LIVE_IMAGE_WIDTH_PX, max(1, round(height * scale))),
+                    interpolation=cv2.INTER_AREA,
+                )
             rec.set_time("capture_time", timestamp=item.capture_time_ns * 1e-9)
             rec.log("camera", rr.Image(image, color_model="BGR"))
             return

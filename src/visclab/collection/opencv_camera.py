@@ -30,13 +30,13 @@ _V4L2_AUTO_EXPOSURE = 0.75
 
 class OpenCVCamera(Camera):
     """Args:
-        source: ``"0"`` (device index), a URL (``rtsp://…``) or a video file path.
-        clock: the episode clock stamping each frame.
-        fps, width_px, height_px: what the protocol asks for; checked against the device.
-        exposure: ``"fixed"`` turns auto exposure off where the device allows it.
-        exposure_value: device units for ``CAP_PROP_EXPOSURE`` (None keeps the device's).
-        intrinsics: 3 × 3 pixel matrix when the camera is calibrated.
-        buffer_frames: frames held between two ``drain()`` calls before the oldest drops.
+    source: ``"0"`` (device index), a URL (``rtsp://…``) or a video file path.
+    clock: the episode clock stamping each frame.
+    fps, width_px, height_px: what the protocol asks for; checked against the device.
+    exposure: ``"fixed"`` turns auto exposure off where the device allows it.
+    exposure_value: device units for ``CAP_PROP_EXPOSURE`` (None keeps the device's).
+    intrinsics: 3 × 3 pixel matrix when the camera is calibrated.
+    buffer_frames: frames held between two ``drain()`` calls before the oldest drops.
     """
 
     name = "opencv"
@@ -188,8 +188,9 @@ class OpenCVCamera(Camera):
                 delay_s = start_s + index * period_s - time.monotonic()
                 if delay_s > 0:
                     time.sleep(delay_s)
-            frame = CapturedFrame(image=image, capture_time_ns=self._clock.now_ns(),
-                                  frame_index=index)
+            frame = CapturedFrame(
+                image=image, capture_time_ns=self._clock.now_ns(), frame_index=index
+            )
             with self._lock:
                 if len(self._buffer) >= self._buffer_frames:
                     self._buffer.popleft()

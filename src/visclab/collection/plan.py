@@ -28,8 +28,9 @@ def episode_seed(protocol_seed: int, sample: str, repetition: int) -> int:
     Independent of the order and of which subset is recorded, so a re-take of one episode
     reproduces the same simulated nuisances.
     """
-    sequence = np.random.SeedSequence([protocol_seed & 0xFFFFFFFF, zlib.crc32(sample.encode()),
-                                       repetition])
+    sequence = np.random.SeedSequence(
+        [protocol_seed & 0xFFFFFFFF, zlib.crc32(sample.encode()), repetition]
+    )
     return int(sequence.generate_state(1, dtype=np.uint32)[0])
 
 

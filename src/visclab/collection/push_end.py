@@ -14,11 +14,11 @@ from collections import deque
 
 class PushEndDetector:
     """Args:
-        threshold_m_s: the speed below which the hand counts as stopped.
-        hold_s: how long it must stay below.
-        planned_distance_m: the commanded push length; the hand counts as moving once it
-            is faster than 3 × threshold or has covered half of this distance.
-        span: samples between the two positions of a speed estimate.
+    threshold_m_s: the speed below which the hand counts as stopped.
+    hold_s: how long it must stay below.
+    planned_distance_m: the commanded push length; the hand counts as moving once it
+        is faster than 3 × threshold or has covered half of this distance.
+    span: samples between the two positions of a speed estimate.
     """
 
     def __init__(

@@ -101,13 +101,15 @@ class SimRobot(Robot):
         """The lab starts every episode at home: nothing to do."""
 
     def grasp(self, width_m: float, force_n: float, speed_m_s: float) -> None:
-        self._lab_call("grasp", self._rig.lab.command_gripper, width_m, force_n, speed_m_s,
-                       grasp=True)
+        self._lab_call(
+            "grasp", self._rig.lab.command_gripper, width_m, force_n, speed_m_s, grasp=True
+        )
         self._gripper_target_m, self._last_width_m = width_m, None
 
     def open_gripper(self, width_m: float, speed_m_s: float) -> None:
-        self._lab_call("gripper opening", self._rig.lab.command_gripper, width_m, 0.0,
-                       speed_m_s, grasp=False)
+        self._lab_call(
+            "gripper opening", self._rig.lab.command_gripper, width_m, 0.0, speed_m_s, grasp=False
+        )
         self._gripper_target_m, self._last_width_m = width_m, None
 
     def move_linear(
@@ -116,8 +118,9 @@ class SimRobot(Robot):
         duration_s: float,
         profile: str = "minimum_jerk",
     ) -> None:
-        self._lab_call("linear move", self._rig.lab.command_linear_move, displacement_m,
-                       duration_s, profile)
+        self._lab_call(
+            "linear move", self._rig.lab.command_linear_move, displacement_m, duration_s, profile
+        )
 
     def is_motion_done(self) -> bool:
         """Arm: the lab's move is over. Gripper: the fingers reached the commanded width,

@@ -54,11 +54,11 @@ def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
 
 class EpisodeSink:
     """Args:
-        writer: an open ``EpisodeWriter``; the sink's thread is its only user from here on.
-        jpeg_quality: 1-100.
-        max_pending_frames: frames allowed in the queue before new ones drop (or wait).
-        drop_when_full: True for real-time recording, False for virtual time.
-        state_batch: state samples held back at most before they are queued.
+    writer: an open ``EpisodeWriter``; the sink's thread is its only user from here on.
+    jpeg_quality: 1-100.
+    max_pending_frames: frames allowed in the queue before new ones drop (or wait).
+    drop_when_full: True for real-time recording, False for virtual time.
+    state_batch: state samples held back at most before they are queued.
     """
 
     def __init__(

@@ -185,8 +185,12 @@ class _CdrTemplate:
     __slots__ = ("_runs", "_template")
 
     def __init__(
-        self, frame_id: str, names: tuple[str, ...] | None, double_runs: tuple[int, ...],
-        *, sequence: bool,
+        self,
+        frame_id: str,
+        names: tuple[str, ...] | None,
+        double_runs: tuple[int, ...],
+        *,
+        sequence: bool,
     ) -> None:
         buffer = _CdrBuffer()
         buffer.header(0, frame_id)

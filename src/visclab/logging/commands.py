@@ -80,7 +80,8 @@ def _summary_table(s: EpisodeSummary) -> Table:
     if s.damaged_chunks:
         state = f"DAMAGED ({s.damaged_chunks} chunk(s) fail their CRC) — run `visclab recover`"
     crcs = (
-        f"checked: {s.damaged_chunks} chunk(s) damaged" if s.damaged_chunks
+        f"checked: {s.damaged_chunks} chunk(s) damaged"
+        if s.damaged_chunks
         else "checked: every chunk matches"
     )
     drop_events = (

@@ -96,10 +96,16 @@ class Comparison:
             ]
         for scheme in self.schemes:
             columns += [
-                (f"{scheme} MAE windows (cP)",
-                 [r.window_mae_cp.get(scheme, math.nan) for r in self.runs], ".3f"),
-                (f"{scheme} MAE videos (cP)",
-                 [r.video_mae_cp.get(scheme, math.nan) for r in self.runs], ".3f"),
+                (
+                    f"{scheme} MAE windows (cP)",
+                    [r.window_mae_cp.get(scheme, math.nan) for r in self.runs],
+                    ".3f",
+                ),
+                (
+                    f"{scheme} MAE videos (cP)",
+                    [r.video_mae_cp.get(scheme, math.nan) for r in self.runs],
+                    ".3f",
+                ),
             ]
         return columns
 

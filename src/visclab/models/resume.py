@@ -51,8 +51,9 @@ class ResumePoint:
             self.run.file(name).unlink(missing_ok=True)
             self.run.config.get("files", {}).pop(name, None)
 
-    def save(self, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
-             state: LoopState) -> None:
+    def save(
+        self, model: torch.nn.Module, optimizer: torch.optim.Optimizer, state: LoopState
+    ) -> None:
         """After an epoch: weights, optimizer, then progress (the last one names the epoch,
         so a crash between the writes resumes from the previous epoch's progress)."""
         run, arch = self.run, model.arch  # type: ignore[attr-defined]

@@ -50,7 +50,7 @@ GLYCEROL_LEVELS = {
 @pytest.fixture(scope="session")
 def class_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("data") / "classes"
-    write_synthetic(out, CLASS_LEVELS, videos_per_level=4)
+    write_synthetic(out, CLASS_LEVELS, videos_per_level=6)
     return out
 
 

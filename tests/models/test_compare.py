@@ -19,7 +19,9 @@ from visclab.processing.store import resplit
 
 @pytest.fixture(scope="module")
 def fold_runs(
-    class_dataset: Path, tmp_path_factory: pytest.TempPathFactory, tiny_arch_session,
+    class_dataset: Path,
+    tmp_path_factory: pytest.TempPathFactory,
+    tiny_arch_session,
     tiny_config_session,
 ) -> list[Path]:
     """The two-class dataset split into 2 folds, one evaluated run per fold."""
@@ -30,8 +32,13 @@ def fold_runs(
     runs = []
     for fold in (0, 1):
         out = root / f"fold{fold}"
-        train_autoencoder(dataset, out, tiny_config_session(epochs=2, fold=fold),
-                          arch=tiny_arch_session, show_progress=False)
+        train_autoencoder(
+            dataset,
+            out,
+            tiny_config_session(epochs=2, fold=fold),
+            arch=tiny_arch_session,
+            show_progress=False,
+        )
         train_classifier(out, device="cpu", num_threads=1)
         evaluate(out, device="cpu", num_threads=1, window_stride=2)
         runs.append(out)
@@ -54,7 +61,7 @@ def test_compare_tabulates_each_fold_and_their_mean_and_sample_std(
     assert mean == pytest.approx(statistics.mean(accuracies))
     assert std == pytest.approx(statistics.stdev(accuracies))
     assert figures["runs"][0]["window_mae_cp"] == {}  # no regressor in these runs
-    assert sum(r["test_videos"] for r in figures["runs"]) == 8  # each video tested once
+    assert sum(r["test_videos"] for r in figures["runs"]) == 12  # each video tested once
     table = (tmp_path / "cv.md").read_text()
     assert "| fold0 | 0 |" in table and "| fold1 | 1 |" in table
     assert f"{statistics.mean(accuracies):.1%}" in table

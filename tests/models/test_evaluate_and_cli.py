@@ -80,7 +80,7 @@ def test_train_commands_end_to_end(class_dataset: Path, tmp_path: Path) -> None:
         ],
     )
     assert result.exit_code == 0, result.output
-    assert "best test MSE" in _flat(result.output)
+    assert "best validation MSE" in _flat(result.output)
     result = runner.invoke(
         app,
         [
@@ -115,7 +115,7 @@ def test_train_commands_end_to_end(class_dataset: Path, tmp_path: Path) -> None:
         ],
     )
     assert result.exit_code == 0, result.output
-    assert "best test MAE" in _flat(result.output)
+    assert "best validation MAE" in _flat(result.output)
     result = runner.invoke(app, ["evaluate", str(out), "--threads", "1", "--window-stride", "2"])
     assert result.exit_code == 0, result.output
     assert (out / "report.md").is_file()

@@ -97,9 +97,12 @@ def test_window_caps_limit_an_epoch(
 def test_classifier_separates_two_clearly_different_fluids(class_run: Path) -> None:
     run = Run.open(class_run)
     metrics = run.config["classifier"]["metrics"]
-    assert metrics["test"]["window_accuracy"] >= 0.9
-    assert metrics["test"]["video_accuracy"] == 1.0
-    assert metrics["test"]["videos"] == len(open_store(run.dataset_path).indices("test"))
+    assert set(metrics) == {"train", "val"}  # the test videos are left to `evaluate`
+    assert metrics["val"]["window_accuracy"] >= 0.9
+    assert metrics["val"]["video_accuracy"] == 1.0
+    assert metrics["val"]["videos"] == len(open_store(run.dataset_path).indices("val"))
+    record = run.config["classifier"]
+    assert record["selected_on"] == "val" and record["c"] in [r["c"] for r in record["c_search"]]
     assert load_classifier(run).classes == ["dish_soap", "water"]
 
 
@@ -190,18 +193,23 @@ def test_a_resumed_regressor_ends_exactly_where_an_uninterrupted_one_does(
         shutil.copytree(glycerol_run, run)
     config = tiny_config(epochs=3, augment=False)
     train_regressor(straight, "unfrozen", config, force=True, show_progress=False)
-    train_regressor(resumed, "unfrozen", tiny_config(epochs=2, augment=False), force=True,
-                    show_progress=False)  # as if stopped after epoch 2
+    train_regressor(
+        resumed, "unfrozen", tiny_config(epochs=2, augment=False), force=True, show_progress=False
+    )  # as if stopped after epoch 2
     train_regressor(resumed, "unfrozen", config, resume=True, show_progress=False)
     assert [r["epoch"] for r in _metrics(resumed / "metrics-regressor-unfrozen.csv")] == [
-        "1", "2", "3"
+        "1",
+        "2",
+        "3",
     ]
     a = _weights(straight / "regressor-unfrozen-last.safetensors")
     b = _weights(resumed / "regressor-unfrozen-last.safetensors")
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     record = Run.open(resumed).config["regressors"]["unfrozen"]
-    assert record == {**Run.open(straight).config["regressors"]["unfrozen"],
-                      "train_s": record["train_s"]}
+    assert record == {
+        **Run.open(straight).config["regressors"]["unfrozen"],
+        "train_s": record["train_s"],
+    }
 
 
 def test_regressor_training_refuses_to_overwrite_or_resume_nothing(

@@ -28,7 +28,7 @@ def test_import_info_split(mask_videos_dir: Path, tmp_path: Path) -> None:
     )
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())  # rich wraps at the terminal width
-    assert "2 videos (1 train / 1 test), 276 windows" in text
+    assert "2 videos (1 train / 0 val / 1 test), 276 windows" in text
 
     result = runner.invoke(app, ["dataset", "info", str(out), "--json"])
     assert result.exit_code == 0, result.output
@@ -52,6 +52,7 @@ def test_import_info_split(mask_videos_dir: Path, tmp_path: Path) -> None:
     store = DatasetStore.open(out)
     assert store.manifest["split"] == {
         "test_fraction": 0.5,
+        "val_fraction": 0.15,
         "seed": 2,
         "folds": 2,
         "stratified_by": "fluid_class",

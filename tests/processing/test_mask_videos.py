@@ -44,7 +44,9 @@ def test_five_videos_138_windows_each(paper_store: DatasetStore) -> None:
     assert paper_store.classes[label] == paper_store.videos[video].fluid_class
     water = next(v for v in paper_store.videos if v.sample == "water")
     assert water.fluid_class == "water" and water.viscosity_cp == 1.0
-    assert len(paper_store.indices("test")) == 1 and len(paper_store.indices("train")) == 4
+    # 5 videos: one held out for the test, one of the rest for validation.
+    assert len(paper_store.indices("test")) == 1 and len(paper_store.indices("val")) == 1
+    assert len(paper_store.indices("train")) == 3
 
 
 def test_fluid_inside_the_crop(paper_store: DatasetStore) -> None:

@@ -83,8 +83,9 @@ def test_window_dataset_items_and_loader(tmp_path: Path, config: ProcessingConfi
     entries, clips = _videos(2, config)
     store = write_store(tmp_path / "ds", entries, clips, config, test_fraction=0.2, seed=0)
     train = WindowDataset(store, "train", target="class")
+    val = WindowDataset(store, "val", target="class")
     test = WindowDataset(store, "test", target="class")
-    assert len(train) + len(test) == 10 * 18
+    assert len(train) + len(val) + len(test) == 10 * 18 and len(val) > 0
     window, label, video = test[5]
     assert window.dtype == torch.float32 and window.shape == (1, 12, 40, 100)
     assert store.classes[label] == store.videos[video].fluid_class
@@ -98,8 +99,11 @@ def test_window_dataset_items_and_loader(tmp_path: Path, config: ProcessingConfi
 def test_splits_by_video_stratified_and_folds(tmp_path: Path, config: ProcessingConfig) -> None:
     entries, clips = _videos(6, config)  # 30 videos: 6 per class
     store = write_store(tmp_path / "ds", entries, clips, config, test_fraction=0.2, seed=3, folds=3)
-    train, test = store.indices("train"), store.indices("test")
-    assert len(test) == 6 and sorted(train + test) == list(range(30))
+    train, val, test = store.indices("train"), store.indices("val"), store.indices("test")
+    assert len(test) == 6 and len(val) == round(30 * 0.15)  # 4: validation after the test
+    assert sorted(train + val + test) == list(range(30))
+    val_classes = sorted(store.videos[i].fluid_class for i in val)
+    assert len(set(val_classes)) == len(val_classes)  # stratified: 4 classes, one video each
     per_class = {c: sum(store.videos[i].fluid_class == c for i in test) for c in CLASSES}
     assert sorted(per_class.values()) == [1, 1, 1, 1, 2]  # 1.2 each: one per class + one more
     train_windows = {int(v) for v in WindowDataset(store, "train").index[:, 0]}
@@ -108,12 +112,18 @@ def test_splits_by_video_stratified_and_folds(tmp_path: Path, config: Processing
     for k in range(3):
         held = set(store.indices("test", fold=k))
         rest = set(store.indices("train", fold=k))
-        assert held and not held & rest and held | rest == set(range(30))
+        chosen = set(store.indices("val", fold=k))
+        assert held and len(chosen) == 4 and not held & rest and not chosen & (held | rest)
+        assert held | rest | chosen == set(range(30))
+        assert all(store.videos[i].fold != k for i in chosen)  # drawn from the other folds
         held_classes = sorted(store.videos[i].fluid_class for i in held)
         assert held_classes == sorted(CLASSES * 2)  # stratified: 2 of each class per fold
     # Same seed → same split; another seed → another split, without rebuilding frames.
     again = resplit(store.path, test_fraction=0.2, seed=3, folds=3)
-    assert again.indices("test") == test
+    assert again.indices("test") == test and again.indices("val") == val
+    # Adding or removing the validation split never moves a test video.
+    without = resplit(store.path, test_fraction=0.2, seed=3, val_fraction=0.0)
+    assert without.indices("test") == test and without.indices("val") == []
     other = resplit(store.path, test_fraction=0.2, seed=4)
     assert other.indices("test") != test and len(other.indices("test")) == 6
     with pytest.raises(ProcessingError, match="no folds"):

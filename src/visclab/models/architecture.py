@@ -12,6 +12,7 @@ for any input shape the encoder accepts.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -93,6 +94,44 @@ def stage_shapes(
         shapes.append((conv, pooled))
         shape = pooled
     return shapes
+
+
+ARCHITECTURES: dict[str, ArchitectureConfig] = {
+    # The paper's autoencoder (the default of `visclab train`).
+    "paper": ArchitectureConfig(),
+    # The paper's layer structure (kernels, paddings, pools, so the same feature grid) with
+    # half the convolution channels and one smaller fully connected layer: about a third
+    # of the multiply-accumulates per window, for CPU budgets (`visclab demo`).
+    "compact": ArchitectureConfig(
+        channels=(8, 16, 32), fc_hidden=(512,), latent_dim=256, head_hidden=(256, 256)
+    ),
+}
+
+
+def named_architecture(name: str) -> ArchitectureConfig:
+    """One of :data:`ARCHITECTURES` by name."""
+    try:
+        return ARCHITECTURES[name]
+    except KeyError:
+        raise ModelError(
+            f"unknown architecture {name!r}: use one of {', '.join(ARCHITECTURES)}"
+        ) from None
+
+
+def multiply_accumulates(arch: ArchitectureConfig) -> dict[str, int]:
+    """Multiply-accumulates per window of one forward pass: ``encoder`` (what inference
+    runs) and ``autoencoder`` (encoder + decoder; a training step costs about 3 × that)."""
+    shapes = stage_shapes(arch)
+    channels_in = [1, *arch.channels[:-1]]
+    conv = 0
+    for (conv_shape, _), c_in, c_out, kernel in zip(
+        shapes, channels_in, arch.channels, arch.kernels, strict=True
+    ):
+        conv += math.prod(conv_shape) * c_in * c_out * kernel**3
+    sizes = [arch.feature_dim, *arch.fc_hidden, arch.latent_dim]
+    fc = sum(a * b for a, b in itertools.pairwise(sizes))
+    # A stride-1 transposed convolution costs what the matching convolution costs.
+    return {"encoder": conv + fc, "autoencoder": 2 * (conv + fc)}
 
 
 def _mlp(sizes: list[int], *, norm: bool) -> list[nn.Module]:

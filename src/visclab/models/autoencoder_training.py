@@ -56,6 +56,7 @@ def dataset_record(store) -> dict[str, Any]:
     return {
         "split_digest": split_digest(store),
         "path": str(Path(store.path).resolve()),
+        "kind": store.manifest.get("kind"),
         "config_hash": store.config_hash,
         "config": store.manifest["config"],
         "classes": list(store.classes),
@@ -63,8 +64,25 @@ def dataset_record(store) -> dict[str, Any]:
         "frame_shape": list(store.frame_shape),
         "videos": len(store.videos),
         "train_videos": len(store.indices("train")),
+        "val_videos": len(store.indices("val")),
         "test_videos": len(store.indices("test")),
     }
+
+
+def validation_rows(store, dataset: Path | str, fold: int | None) -> np.ndarray:
+    """Every window of the validation videos: what selects epochs and hyper-parameters.
+
+    Raises:
+        ModelError: the dataset has no validation videos (built before splits had one).
+    """
+    rows = split_rows(store, "val", fold)
+    if len(rows) == 0:
+        raise ModelError(
+            f"dataset {dataset} has no validation videos (model selection never uses the "
+            "test videos): re-split it with `visclab dataset split "
+            f"{dataset} --val-fraction 0.15` (same seed keeps its test videos)"
+        )
+    return rows
 
 
 def paper_lr(store) -> float:
@@ -144,9 +162,7 @@ class AutoencoderTask:
         self.run.save()
 
     def save_last(self, state: LoopState) -> None:
-        ResumePoint(self.run, "autoencoder", "autoencoder").save(
-            self.model, self.optimizer, state
-        )
+        ResumePoint(self.run, "autoencoder", "autoencoder").save(self.model, self.optimizer, state)
         record_progress(self.run.config["autoencoder"], state)
         self.run.save()
 
@@ -165,8 +181,9 @@ def train_autoencoder(
 ) -> Path:
     """Pretrain the autoencoder on ``dataset``'s train videos; return the run folder.
 
-    Validation is the dataset's held-out (test) videos, every epoch, as in the paper; the
-    checkpoint with the lowest validation MSE is ``autoencoder.safetensors``. ``arch``'s
+    Validation is the dataset's validation videos, every epoch (never the test videos,
+    which only the final evaluation sees); the checkpoint with the lowest validation MSE
+    is ``autoencoder.safetensors``. ``arch``'s
     ``input_shape`` is replaced by the dataset's (window, h, w).
 
     Raises:
@@ -211,12 +228,7 @@ def train_autoencoder(
         )
         ResumePoint(run, "autoencoder", "autoencoder").clear()
     train_rows = split_rows(store, "train", config.fold, config.window_stride)
-    val_rows = cap_rows(split_rows(store, "test", config.fold), config.val_max_windows)
-    if len(val_rows) == 0:
-        raise ModelError(
-            f"dataset {dataset} has no test videos to validate on: rebuild or re-split it "
-            "with a test fraction > 0 (`visclab dataset split`)"
-        )
+    val_rows = cap_rows(validation_rows(store, dataset, config.fold), config.val_max_windows)
     set_threads(config.num_threads)
     device = resolve_device(config.device)
     torch.manual_seed(config.seed)

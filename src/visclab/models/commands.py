@@ -49,6 +49,18 @@ _Threads = Annotated[
     int | None, typer.Option("--threads", min=1, help="CPU threads (default: all cores)")
 ]
 _Quiet = Annotated[bool, typer.Option("--quiet", help="no progress bar")]
+_PerVideo = Annotated[
+    int | None,
+    typer.Option(
+        "--windows-per-video",
+        min=1,
+        help="an epoch draws this many random windows of every train video",
+    ),
+]
+_Patience = Annotated[
+    int | None,
+    typer.Option("--patience", min=1, help="stop after this many epochs without a better val"),
+]
 
 
 def _train_config(
@@ -66,6 +78,8 @@ def _train_config(
     amp,
     threads,
     augment,
+    windows_per_video=None,
+    patience=None,
 ):  # type: ignore[no-untyped-def]
     from dataclasses import replace
 
@@ -84,6 +98,8 @@ def _train_config(
         amp=amp,
         num_threads=threads,
         augment=augment,
+        windows_per_video=windows_per_video,
+        patience_epochs=patience,
     )
 
 
@@ -115,11 +131,18 @@ def train_autoencoder_command(
     batch_size: _Batch = None,
     lr: _Lr = None,
     weight_decay: _Wd = 1e-5,
-    latent_dim: Annotated[int, typer.Option("--latent-dim", min=1, help="latent size L")] = 512,
+    arch: Annotated[
+        str, typer.Option("--arch", help="paper (default) or compact (1/3 of the MACs)")
+    ] = "paper",
+    latent_dim: Annotated[
+        int | None, typer.Option("--latent-dim", min=1, help="latent size L (paper: 512)")
+    ] = None,
     window_stride: _Stride = 1,
+    windows_per_video: _PerVideo = None,
     max_windows: _MaxWin = None,
     val_windows: _ValWin = None,
     time_budget_s: _Budget = None,
+    patience: _Patience = None,
     no_augment: Annotated[
         bool, typer.Option("--no-augment", help="no translation/rotation")
     ] = False,
@@ -134,12 +157,13 @@ def train_autoencoder_command(
     force: Annotated[bool, typer.Option("--force", help="replace an existing run folder")] = False,
     quiet: _Quiet = False,
 ) -> None:
-    """Pretrain the 3D convolutional autoencoder (MSE, Adam, augmentation, best-on-test kept)."""
+    """Pretrain the 3D convolutional autoencoder (MSE, Adam, augmentation; the epoch best on
+    the validation videos is kept)."""
     from dataclasses import replace
 
     from rich.console import Console
 
-    from visclab.models.architecture import ArchitectureConfig
+    from visclab.models.architecture import named_architecture
     from visclab.models.autoencoder_training import train_autoencoder
     from visclab.models.run import Run
     from visclab.models.training import TrainConfig
@@ -160,6 +184,8 @@ def train_autoencoder_command(
         amp,
         threads,
         not no_augment,
+        windows_per_video,
+        patience,
     )
     config = replace(config, fold=fold)
     console = Console()
@@ -171,7 +197,9 @@ def train_autoencoder_command(
         else _resume_config(
             Run.open(out).config["autoencoder"]["training"], epochs, time_budget_s, threads
         ),
-        arch=ArchitectureConfig(latent_dim=latent_dim),
+        arch=replace(
+            named_architecture(arch), latent_dim=latent_dim or named_architecture(arch).latent_dim
+        ),
         resume=resume,
         force=force,
         console=console,
@@ -179,7 +207,8 @@ def train_autoencoder_command(
     )
     record = Run.open(run_path).config["autoencoder"]
     console.print(
-        f"[bold green]autoencoder[/] {run_path}: best test MSE {record['best_val_mse']:.5f} at "
+        f"[bold green]autoencoder[/] {run_path}: best validation MSE "
+        f"{record['best_val_mse']:.5f} at "
         f"epoch {record['best_epoch']}/{record['epochs_done']} "
         f"({record['windows_seen']} windows in {record['train_s']:.0f} s, stopped by "
         f"{record['stopped_by']})",
@@ -191,7 +220,12 @@ def train_autoencoder_command(
 def train_classifier_command(
     run: _Run,
     window_stride: _Stride = 1,
-    c: Annotated[float, typer.Option("--c", min=1e-9, help="inverse L2 strength")] = 1.0,
+    c: Annotated[
+        float | None,
+        typer.Option(
+            "--c", min=1e-9, help="inverse L2 strength (default: chosen on the validation videos)"
+        ),
+    ] = None,
     device: _Device = "auto",
     threads: _Threads = None,
 ) -> None:
@@ -232,9 +266,11 @@ def train_regressor_command(
     lr: _Lr = None,
     weight_decay: _Wd = 1e-5,
     window_stride: _Stride = 1,
+    windows_per_video: _PerVideo = None,
     max_windows: _MaxWin = None,
     val_windows: _ValWin = None,
     time_budget_s: _Budget = None,
+    patience: _Patience = None,
     augment: Annotated[
         bool, typer.Option("--augment", help="translation/rotation augmentation")
     ] = False,
@@ -271,6 +307,8 @@ def train_regressor_command(
         amp,
         threads,
         augment,
+        windows_per_video,
+        patience,
     )
     if resume:
         stored = Run.open(run).config.get("regressors", {}).get(scheme, {}).get("training")
@@ -287,7 +325,7 @@ def train_regressor_command(
         show_progress=not quiet,
     )
     console.print(
-        f"[bold green]regressor ({scheme})[/] {run}: best test MAE "
+        f"[bold green]regressor ({scheme})[/] {run}: best validation MAE "
         f"{record['best_val_mae_cp']:.3f} cP at epoch {record['best_epoch']}/"
         f"{record['epochs_done']} (stopped by {record['stopped_by']})",
         highlight=False,

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from visclab.models import plots
-from visclab.models.autoencoder_training import METRICS_FILE, load_autoencoder, mse_over
+from visclab.models.autoencoder_training import METRICS_FILE, load_autoencoder
 from visclab.models.comparison import evaluated_weights
 from visclab.models.data import split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads
@@ -20,7 +20,7 @@ from visclab.models.head_training import (
     load_regressor,
     open_run_store,
 )
-from visclab.models.latents import encode_rows
+from visclab.models.latents import encode_and_reconstruct, encode_rows
 from visclab.models.run import CLASSIFIER_FILE, Run
 
 REPORT_FILE = "report.md"
@@ -94,7 +94,26 @@ def _classification(run: Run, store, rows, latents, plot_dir: Path) -> tuple[lis
             2,
             f"({int((~keep).sum())} test windows of classes absent from training are left out.)\n",
         )
-    return lines, {**scores, "confusion": matrix.tolist(), "classes": classifier.classes}
+    per_class = {
+        name: len({int(v) for v, n in zip(rows[:, 0], names, strict=True) if n == name})
+        for name in classifier.classes
+    }
+    return lines, {
+        **scores,
+        "confusion": matrix.tolist(),
+        "classes": classifier.classes,
+        "videos_per_class": per_class,
+    }
+
+
+def _spearman(truth: np.ndarray, predicted: np.ndarray) -> float | None:
+    """Spearman's rank correlation of the video predictions with the labels (None for
+    fewer than two distinct labels or constant predictions)."""
+    from scipy.stats import spearmanr
+
+    if len(np.unique(truth)) < 2 or len(np.unique(predicted)) < 2:
+        return None
+    return float(spearmanr(truth, predicted).statistic)
 
 
 def _regression(
@@ -122,6 +141,7 @@ def _regression(
         results[scheme] = {
             "window_mae_cp": float(np.mean(np.abs(pred_w - true_w))),
             "video_mae_cp": float(np.mean(np.abs(v_pred - v_true))),
+            "spearman_rho": _spearman(v_true, v_pred),
             "windows": len(rows),
             "videos": len(videos),
         }
@@ -153,6 +173,14 @@ def _regression(
         + " |"
     )
     table.append(
+        "| | Spearman ρ, videos | "
+        + " | ".join(
+            "—" if results[s]["spearman_rho"] is None else f"{results[s]['spearman_rho']:.3f}"
+            for s in schemes
+        )
+        + " |"
+    )
+    table.append(
         "| | MAE, windows (cP) | "
         + " | ".join(f"{results[s]['window_mae_cp']:.3f}" for s in schemes)
         + " |"
@@ -177,6 +205,23 @@ def _regression(
     return lines, results
 
 
+def _selection_note(run: Run, dataset: dict[str, Any], summary: dict[str, Any]) -> list[str]:
+    """Which split chose what: the test videos are only ever seen here."""
+    chosen = ["the autoencoder's best epoch"]
+    if run.has(CLASSIFIER_FILE):
+        c = run.config.get("classifier", {}).get("c")
+        chosen.append(f"the classifier's regularisation (C = {c:g})")
+    if run.regressor_schemes():
+        chosen.append("each regressor's best epoch")
+    return [
+        "## Model selection",
+        "",
+        f"Chosen on the {dataset.get('val_videos', '?')} validation videos: "
+        f"{', '.join(chosen)}. The {summary['test_videos']} test videos were used by this "
+        "evaluation only.",
+    ]
+
+
 def evaluate(
     run_path: Path | str,
     *,
@@ -199,8 +244,7 @@ def evaluate(
     autoencoder = load_autoencoder(run, torch_device)
     fold = run.config["autoencoder"]["training"].get("fold")
     rows = split_rows(store, "test", fold, window_stride)
-    recon_mse = mse_over(autoencoder, store, rows, torch_device, batch_size, amp=False)
-    latents = encode_rows(autoencoder.encoder, store, rows, torch_device, batch_size)
+    latents, recon_mse = encode_and_reconstruct(autoencoder, store, rows, torch_device, batch_size)
     summary: dict[str, Any] = {
         "test_windows": len(rows),
         "test_videos": len(np.unique(rows[:, 0])),
@@ -263,7 +307,8 @@ def evaluate(
         "",
         f"- dataset: `{dataset['path']}` (processing config `{dataset['config_hash']}`), "
         f"{dataset['videos']} videos, {dataset['train_videos']} train / "
-        f"{dataset['test_videos']} test, classes: {', '.join(dataset['classes'])}",
+        f"{dataset.get('val_videos', '?')} validation / {dataset['test_videos']} test, "
+        f"classes: {', '.join(dataset['classes'])}",
         f"- input window (d, h, w): {tuple(run.config['input_shape'])}, latent "
         f"{run.arch.latent_dim}",
         f"- autoencoder: best epoch {ae.get('best_epoch')} of {ae.get('epochs_done')} "
@@ -290,11 +335,7 @@ def evaluate(
     if run.regressor_schemes():
         section, summary["regression"] = _regression(run, store, rows, torch_device, plot_dir)
         lines += section
-    lines += [
-        "Note: as in the paper, the test videos also selected the best epoch "
-        "(validation = test split).",
-        "",
-    ]
+    lines += [*_selection_note(run, dataset, summary), ""]
     report = run.path / REPORT_FILE
     report.write_text("\n".join(lines))
     summary["weights"] = evaluated_weights(run)

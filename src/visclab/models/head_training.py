@@ -14,10 +14,15 @@ from rich.console import Console
 
 from visclab.models.architecture import ViscosityRegressor
 from visclab.models.augment import AugmentConfig, augment_batch
-from visclab.models.autoencoder_training import load_autoencoder, record_progress, split_digest
+from visclab.models.autoencoder_training import (
+    load_autoencoder,
+    record_progress,
+    split_digest,
+    validation_rows,
+)
 from visclab.models.checkpoint import load_module_state, load_tensors, save_tensors
 from visclab.models.classifier import LatentClassifier, majority_vote
-from visclab.models.data import batches, open_store, split_rows, windows_tensor
+from visclab.models.data import batches, cap_rows, open_store, split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads
 from visclab.models.errors import ModelError
 from visclab.models.latents import encode_rows
@@ -84,20 +89,29 @@ def classification_scores(
     }
 
 
+C_GRID = (0.01, 0.1, 1.0, 10.0)
+
+
 def train_classifier(
     run_path: Path | str,
     *,
     window_stride: int = 1,
-    c: float = 1.0,
+    c: float | None = None,
     device: str = "auto",
     batch_size: int = 256,
     num_threads: int | None = None,
     seed: int = 0,
 ) -> dict[str, Any]:
-    """Fit the logistic-regression head on train latents; return its metrics on both splits.
+    """Fit the logistic-regression head on train latents; return its train and validation
+    metrics (the test videos are left to ``evaluate``).
+
+    ``c`` (inverse regularisation) given: used as is. ``None``: each of :data:`C_GRID` is
+    fitted and the one with the best validation window accuracy (ties: the stronger
+    regularisation) is kept.
 
     Raises:
-        ModelError: no autoencoder in the run, fewer than two classes, dataset changed.
+        ModelError: no autoencoder in the run, fewer than two classes, dataset changed,
+            no validation videos, a validation class with no train videos.
     """
     run = Run.open(run_path)
     store = open_run_store(run)
@@ -107,30 +121,45 @@ def train_classifier(
     classes = run.classes
     fold = run.config["autoencoder"]["training"].get("fold")
     train_rows = split_rows(store, "train", fold, window_stride)
-    test_rows = split_rows(store, "test", fold, window_stride)
+    val_rows = validation_rows(store, run.dataset_path, fold)[:: max(window_stride, 1)]
+    names = {store.videos[int(v)].fluid_class for v in np.unique(val_rows[:, 0])}
+    train_names = {store.videos[int(v)].fluid_class for v in np.unique(train_rows[:, 0])}
+    if names - train_names:
+        raise ModelError(
+            f"validation videos of class {sorted(names - train_names)} have no train videos: "
+            "re-split the dataset so every class is in the train split"
+        )
     train_latents = encode_rows(encoder, store, train_rows, torch_device, batch_size)
-    classifier = LatentClassifier.fit(
-        train_latents, class_labels(store, train_rows, classes), classes, c=c, seed=seed
+    val_latents = encode_rows(encoder, store, val_rows, torch_device, batch_size)
+    train_labels = class_labels(store, train_rows, classes)
+    candidates = [c] if c is not None else list(C_GRID)
+    search: list[dict[str, float]] = []
+    best: tuple[float, LatentClassifier, dict[str, Any]] | None = None
+    for candidate in candidates:
+        fitted = LatentClassifier.fit(train_latents, train_labels, classes, c=candidate, seed=seed)
+        true = np.array(
+            [fitted.classes.index(store.videos[int(v)].fluid_class) for v in val_rows[:, 0]]
+        )
+        scores = classification_scores(fitted, val_latents, val_rows, true)
+        search.append({"c": candidate, "val_window_accuracy": scores["window_accuracy"]})
+        if best is None or scores["window_accuracy"] > best[2]["window_accuracy"]:
+            best = (candidate, fitted, scores)
+    assert best is not None
+    chosen_c, classifier, val_scores = best
+    train_true = np.array(
+        [classifier.classes.index(store.videos[int(v)].fluid_class) for v in train_rows[:, 0]]
     )
-    metrics: dict[str, Any] = {}
-    for split, rows, latents in (
-        ("train", train_rows, train_latents),
-        ("test", test_rows, encode_rows(encoder, store, test_rows, torch_device, batch_size)),
-    ):
-        names = [store.videos[int(v)].fluid_class for v in rows[:, 0]]
-        unknown = sorted(set(names) - set(classifier.classes))
-        if unknown:
-            raise ModelError(
-                f"test videos of class {unknown} have no train videos: re-split the dataset "
-                "so every class is in the train split"
-            )
-        true = np.array([classifier.classes.index(n) for n in names], dtype=np.int64)
-        metrics[split] = classification_scores(classifier, latents, rows, true)
+    metrics: dict[str, Any] = {
+        "train": classification_scores(classifier, train_latents, train_rows, train_true),
+        "val": val_scores,
+    }
     sha = classifier.save(run.file(CLASSIFIER_FILE), run.arch.latent_dim)
     run.record_file(CLASSIFIER_FILE, sha)
     run.config["classifier"] = {
         "classes": classifier.classes,
-        "c": c,
+        "c": chosen_c,
+        "c_search": search,
+        "selected_on": "val",
         "window_stride": window_stride,
         "seed": seed,
         "autoencoder_sha256": run.sha256(AUTOENCODER_FILE),
@@ -326,13 +355,7 @@ def train_regressor(
     device = resolve_device(config.device)
     fold = run.config["autoencoder"]["training"].get("fold")
     train_rows = split_rows(store, "train", fold, config.window_stride)
-    val_rows = split_rows(store, "test", fold)
-    if config.val_max_windows is not None:
-        from visclab.models.data import cap_rows
-
-        val_rows = cap_rows(val_rows, config.val_max_windows)
-    if len(val_rows) == 0:
-        raise ModelError("the dataset has no test videos to validate on: re-split it")
+    val_rows = cap_rows(validation_rows(store, run.dataset_path, fold), config.val_max_windows)
     train_rows = np.concatenate([train_rows, np.arange(len(train_rows))[:, None]], axis=1)
     if norm is None:
         norm = TargetNormalization.fit(viscosity_labels(store, train_rows), target)

@@ -23,6 +23,26 @@ def encode_rows(
     return np.concatenate(outputs)
 
 
+def encode_and_reconstruct(
+    autoencoder: nn.Module, store, rows: np.ndarray, device: torch.device, batch_size: int = 256
+) -> tuple[np.ndarray, float]:
+    """(M, L) latents of ``rows`` and the mean squared reconstruction error over them, from
+    one encoder pass (the decoder runs on the same latents)."""
+    autoencoder.eval()
+    outputs, squared_sum, count = [], 0.0, 0
+    with torch.no_grad():
+        for batch_rows in batches(rows, batch_size):
+            x = windows_tensor(store, batch_rows, device)
+            latents = autoencoder.encoder(x)
+            reconstruction = autoencoder.decoder(latents).float()
+            squared_sum += torch.sum((reconstruction - x) ** 2).item()
+            count += x.numel()
+            outputs.append(latents.float().cpu().numpy())
+    if not outputs:
+        return np.zeros((0, 0), dtype=np.float32), 0.0
+    return np.concatenate(outputs), squared_sum / count
+
+
 def encode_windows(
     encoder: nn.Module, windows: np.ndarray, device: torch.device, batch_size: int = 256
 ) -> np.ndarray:

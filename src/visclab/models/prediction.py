@@ -67,8 +67,13 @@ class Prediction:
         return data
 
 
-def load_clip(source: Path, processing_config) -> np.ndarray:
-    """(D, h, w) uint8 clip, processed exactly as the run's dataset was."""
+def load_clip(source: Path, processing_config, *, dataset_kind: str | None = "logs") -> np.ndarray:
+    """(D, h, w) uint8 clip, processed exactly as the run's dataset was.
+
+    A mask video given to a run trained on episode logs comes from another camera than
+    the dataset's, so its crop scale is derived from its own fluid span (the same pixels
+    per cm of scene), not taken over in the dataset camera's pixels.
+    """
     from visclab.processing import clip_from_log, clip_from_mask_video
 
     if not source.is_file():
@@ -77,6 +82,8 @@ def load_clip(source: Path, processing_config) -> np.ndarray:
     if suffix == ".mcap":
         return clip_from_log(source, processing_config)
     if suffix in MASK_VIDEO_SUFFIXES:
+        if dataset_kind != "mask_videos":
+            processing_config = processing_config.for_another_camera()
         return clip_from_mask_video(source, processing_config)
     raise ModelError(
         f"{source}: unknown input type {suffix!r}: give an episode log (.mcap) or a mask "
@@ -140,5 +147,8 @@ def predict(
     from visclab.models.run import Run
 
     source = Path(source)
-    clip = load_clip(source, Run.open(run).processing_config())
+    opened = Run.open(run)
+    clip = load_clip(
+        source, opened.processing_config(), dataset_kind=opened.config["dataset"].get("kind")
+    )
     return predict_clip(run, clip, source=str(source), scheme=scheme, device=device)

@@ -2,7 +2,11 @@
 
 Knobs for small machines (the paper trains 300 epochs of 16 k windows on a GPU; two CPU
 cores manage a few dozen windows a second): ``window_stride`` keeps every n-th window
-start, ``max_windows_per_epoch`` caps an epoch (a fresh random subset each epoch),
+start, ``windows_per_video`` makes an epoch a fresh random draw of that many windows of
+every train video (neighbouring windows share 11 of 12 frames, so a few per video and
+more epochs see more variety per second than every window once),
+``max_windows_per_epoch`` caps an epoch (a fresh random subset each epoch),
+``patience_epochs`` stops when validation has not improved for that many epochs,
 ``val_max_windows`` caps validation (an even, fixed subset), and ``time_budget_s`` stops
 training once the budget would be exceeded, after validating what was trained so the
 best checkpoint is kept. Each epoch's shuffle and augmentation are seeded from
@@ -45,6 +49,7 @@ class TrainConfig:
     lr: float | None = None  # None: the paper's value for the task
     weight_decay: float = 1e-5
     window_stride: int = 1
+    windows_per_video: int | None = None
     max_windows_per_epoch: int | None = None
     val_max_windows: int | None = None
     time_budget_s: float | None = None
@@ -54,6 +59,7 @@ class TrainConfig:
     num_threads: int | None = None
     augment: bool = True
     fold: int | None = None
+    patience_epochs: int | None = None
 
     def __post_init__(self) -> None:
         checks = [
@@ -62,6 +68,14 @@ class TrainConfig:
             (self.lr is None or self.lr > 0, f"learning rate must be > 0, got {self.lr}"),
             (self.weight_decay >= 0, f"weight decay must be ≥ 0, got {self.weight_decay}"),
             (self.window_stride >= 1, f"window stride must be ≥ 1, got {self.window_stride}"),
+            (
+                self.windows_per_video is None or self.windows_per_video >= 1,
+                f"windows per video must be ≥ 1, got {self.windows_per_video}",
+            ),
+            (
+                self.patience_epochs is None or self.patience_epochs >= 1,
+                f"patience must be ≥ 1 epoch, got {self.patience_epochs}",
+            ),
             (
                 self.max_windows_per_epoch is None or self.max_windows_per_epoch >= 1,
                 "max windows per epoch must be ≥ 1",
@@ -194,6 +208,25 @@ def _fmt(value: Any) -> Any:
     return f"{value:.6g}" if isinstance(value, float) else value
 
 
+def epoch_rows(
+    train_rows: np.ndarray, windows_per_video: int | None, rng: np.random.Generator
+) -> np.ndarray:
+    """One epoch's training rows, shuffled: all of them, or ``windows_per_video`` drawn
+    without replacement from each video (all of a video that has fewer)."""
+    order = rng.permutation(len(train_rows))
+    if windows_per_video is None:
+        return train_rows[order]
+    shuffled = train_rows[order]
+    videos = shuffled[:, 0]
+    # Rank of each row among its video's rows in the shuffled order: keep the first k.
+    by_video = np.argsort(videos, kind="stable")
+    sorted_videos = videos[by_video]
+    starts = np.searchsorted(sorted_videos, sorted_videos, side="left")
+    rank = np.empty(len(videos), dtype=np.int64)
+    rank[by_video] = np.arange(len(videos)) - starts
+    return shuffled[rank < windows_per_video]
+
+
 def fit(
     task: Task,
     train_rows: np.ndarray,
@@ -210,7 +243,11 @@ def fit(
     """Train ``task`` until ``config.epochs`` epochs are done or the time budget ends."""
     if len(train_rows) == 0:
         raise ModelError("no training windows: the dataset's train split is empty")
-    per_epoch = min(len(train_rows), config.max_windows_per_epoch or len(train_rows))
+    epoch_size = len(train_rows)
+    if config.windows_per_video is not None:
+        counts = np.unique(train_rows[:, 0], return_counts=True)[1]
+        epoch_size = int(np.minimum(counts, config.windows_per_video).sum())
+    per_epoch = min(epoch_size, config.max_windows_per_epoch or epoch_size)
     batches_per_epoch = math.ceil(per_epoch / config.batch_size)
     start_time = time.perf_counter()
     val_estimate_s: float | None = None
@@ -234,7 +271,7 @@ def fit(
         for epoch in range(state.epochs_done, config.epochs):
             rng = np.random.default_rng([config.seed, epoch])
             generator = torch.Generator().manual_seed(config.seed * 1_000_003 + epoch)
-            rows = train_rows[rng.permutation(len(train_rows))[:per_epoch]]
+            rows = epoch_rows(train_rows, config.windows_per_video, rng)[:per_epoch]
             task.model.train()
             epoch_start = time.perf_counter()
             loss_sum, seen, stopped = 0.0, 0, False
@@ -293,10 +330,17 @@ def fit(
             state.history.append({k: float(v) for k, v in row.items()})
             if improved:
                 task.save_best(state)
+            patience_over = (
+                config.patience_epochs is not None
+                and state.epochs_done - state.best_epoch >= config.patience_epochs
+            )
             if stopped:
                 state.stopped_by = "time budget"
             elif state.epochs_done == config.epochs:
                 state.stopped_by = "epochs"
+            elif patience_over:
+                state.stopped_by = "early stopping"
+                stopped = True
             task.save_last(state)
             metrics.write(row)
             if show_progress and not progress.console.is_terminal:

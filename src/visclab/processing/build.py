@@ -18,6 +18,7 @@ from visclab.processing.runner import (
     file_sha256,
     find_inputs,
 )
+from visclab.processing.splits import DEFAULT_VAL_FRACTION
 from visclab.processing.store import DatasetStore, SkippedInput, VideoEntry
 
 LOG_PATTERNS = ("*.mcap", "*.mcap.partial")  # partial = a crashed recording: reported
@@ -33,6 +34,7 @@ def build_dataset(
     test_fraction: float = 0.2,
     seed: int = 0,
     folds: int | None = None,
+    val_fraction: float = DEFAULT_VAL_FRACTION,
     force: bool = False,
     on_progress: ProgressCallback | None = None,
     reuse: Path | str | None = None,
@@ -72,6 +74,7 @@ def build_dataset(
         test_fraction=test_fraction,
         seed=seed,
         folds=folds,
+        val_fraction=val_fraction,
         force=force,
         on_progress=on_progress,
         reuse=lookup,

@@ -7,6 +7,9 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from visclab.processing.splits import DEFAULT_VAL_FRACTION
+from visclab.processing.store import SPLITS
+
 if TYPE_CHECKING:
     from collections.abc import Callable
 
@@ -24,6 +27,15 @@ _Workers = Annotated[int, typer.Option("--workers", min=1, help="parallel proces
 _Strict = Annotated[bool, typer.Option("--strict", help="stop at the first bad input")]
 _TestFraction = Annotated[
     float, typer.Option("--test-fraction", min=0.0, max=0.95, help="share of videos held out")
+]
+_ValFraction = Annotated[
+    float,
+    typer.Option(
+        "--val-fraction",
+        min=0.0,
+        max=0.95,
+        help="share of videos for validation (best epoch, early stopping), drawn after the test",
+    ),
 ]
 _Seed = Annotated[int, typer.Option("--seed", help="seed of the video-level split")]
 _Folds = Annotated[int | None, typer.Option("--folds", min=2, help="also assign K folds")]
@@ -84,7 +96,8 @@ def _summary(store: DatasetStore, console: Console) -> None:
     info = dataset_info(store)
     console.print(
         f"[bold green]wrote[/] {escape(str(store.path))}: {info['videos']} videos "
-        f"({info['train_videos']} train / {info['test_videos']} test), {info['windows']} windows "
+        f"({info['train_videos']} train / {info['val_videos']} val / {info['test_videos']} test), "
+        f"{info['windows']} windows "
         f"of {tuple(info['window_shape'])}, {info['bytes'] / 1e6:.2f} MB, "
         f"{len(info['skipped'])} skipped, scale {store.config.pixels_per_cm} px/cm at "
         f"{store.config.scale_reference_width_px} px width",
@@ -104,6 +117,7 @@ def build_dataset_command(
     workers: _Workers = 1,
     strict: _Strict = False,
     test_fraction: _TestFraction = 0.2,
+    val_fraction: _ValFraction = DEFAULT_VAL_FRACTION,
     seed: _Seed = 0,
     folds: _Folds = None,
     force: _Force = False,
@@ -131,6 +145,7 @@ def build_dataset_command(
             workers=workers,
             strict=strict,
             test_fraction=test_fraction,
+            val_fraction=val_fraction,
             seed=seed,
             folds=folds,
             force=force,
@@ -156,6 +171,7 @@ def import_masks_command(
     workers: _Workers = 1,
     strict: _Strict = False,
     test_fraction: _TestFraction = 0.2,
+    val_fraction: _ValFraction = DEFAULT_VAL_FRACTION,
     seed: _Seed = 0,
     folds: _Folds = None,
     force: _Force = False,
@@ -179,6 +195,7 @@ def import_masks_command(
             workers=workers,
             strict=strict,
             test_fraction=test_fraction,
+            val_fraction=val_fraction,
             seed=seed,
             folds=folds,
             force=force,
@@ -225,20 +242,22 @@ def info_command(
     console = Console()
     console.print(
         f"[bold]{escape(info['name'])}[/] ({info['kind']}) {escape(info['path'])}\n"
-        f"{info['videos']} videos ({info['train_videos']} train / {info['test_videos']} test), "
+        f"{info['videos']} videos ({info['train_videos']} train / {info['val_videos']} val / "
+        f"{info['test_videos']} test), "
         f"{info['windows']} windows of {tuple(info['window_shape'])}, "
         f"{info['bytes']:,} bytes, config {info['config_hash']}, visclab "
         f"{info['software_version']}\nsplit: {escape(str(info['split']))}\n"
         f"{escape(_config_line(info['config']))}",
         highlight=False,
     )
-    table = Table("label", "videos", "train", "test", "windows", "cP")
+    table = Table("label", "videos", "train", "val", "test", "windows", "cP")
     for row in info["per_label"]:
         low, high = row["viscosity_cp"]
         table.add_row(
             Text(row["label"]),
             str(row["videos"]),
             str(row["train_videos"]),
+            str(row["val_videos"]),
             str(row["test_videos"]),
             str(row["windows"]),
             f"{low:g}" if low == high else f"{low:g}–{high:g}",
@@ -269,6 +288,7 @@ def info_command(
 def split_command(
     name: Annotated[str, typer.Argument(help="dataset folder, or a name under datasets/")],
     test_fraction: _TestFraction = 0.2,
+    val_fraction: _ValFraction = DEFAULT_VAL_FRACTION,
     seed: _Seed = 0,
     folds: _Folds = None,
 ) -> None:
@@ -278,10 +298,17 @@ def split_command(
     from visclab.processing.info import resolve_dataset
     from visclab.processing.store import resplit
 
-    store = resplit(resolve_dataset(name), test_fraction=test_fraction, seed=seed, folds=folds)
+    store = resplit(
+        resolve_dataset(name),
+        test_fraction=test_fraction,
+        val_fraction=val_fraction,
+        seed=seed,
+        folds=folds,
+    )
+    counts = " / ".join(f"{len(store.indices(split))} {split}" for split in SPLITS)
     Console().print(
-        f"{store.path}: {len(store.indices('train'))} train / {len(store.indices('test'))} test "
-        f"videos" + (f", {folds} folds" if folds else ""),
+        f"{store.path}: {counts} videos"
+        + (f", {folds} folds (fold k tests; validation drawn from the others)" if folds else ""),
         highlight=False,
         markup=False,
     )

@@ -103,6 +103,12 @@ class ProcessingConfig(BaseModel):
             )
         return self.pixels_per_cm * image_width_px / self.scale_reference_width_px
 
+    def for_another_camera(self) -> ProcessingConfig:
+        """The same processing with the crop scale left open: a video from another camera
+        is then scaled by its own fluid span (the bottle's length), so its stored frames
+        have the same pixels per cm of scene as this config's dataset."""
+        return self.model_copy(update={"pixels_per_cm": None, "scale_reference_width_px": None})
+
     def canonical_json(self) -> str:
         return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
 

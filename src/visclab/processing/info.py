@@ -30,7 +30,7 @@ def dataset_info(store: DatasetStore) -> dict[str, Any]:
     """Counts, shapes, bytes, config, per label and per video."""
     by = store.manifest["split"]["stratified_by"]
     per_label: dict[str, dict[str, Any]] = defaultdict(
-        lambda: {"videos": 0, "windows": 0, "train_videos": 0, "test_videos": 0}
+        lambda: {"videos": 0, "windows": 0, "train_videos": 0, "val_videos": 0, "test_videos": 0}
     )
     per_video = []
     for i, video in enumerate(store.videos):
@@ -69,6 +69,7 @@ def dataset_info(store: DatasetStore) -> dict[str, Any]:
         "videos": len(store.videos),
         "windows": sum(store.window_count(i) for i in range(len(store.videos))),
         "train_videos": len(store.indices("train")),
+        "val_videos": len(store.indices("val")),
         "test_videos": len(store.indices("test")),
         "window_shape": [1, store.window, h, w],
         "frames_shape": list(store.frames.shape),

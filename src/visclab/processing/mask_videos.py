@@ -27,6 +27,7 @@ from visclab.processing.runner import (
     find_inputs,
     processed_video,
 )
+from visclab.processing.splits import DEFAULT_VAL_FRACTION
 from visclab.processing.store import DatasetStore
 
 MASK_PATTERNS = ("*_Masks.avi", "*_masks.avi")
@@ -117,6 +118,7 @@ def import_masks(
     test_fraction: float = 0.2,
     seed: int = 0,
     folds: int | None = None,
+    val_fraction: float = DEFAULT_VAL_FRACTION,
     force: bool = False,
     on_progress: ProgressCallback | None = None,
 ) -> DatasetStore:
@@ -140,6 +142,7 @@ def import_masks(
         test_fraction=test_fraction,
         seed=seed,
         folds=folds,
+        val_fraction=val_fraction,
         force=force,
         on_progress=on_progress,
     )

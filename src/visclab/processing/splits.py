@@ -1,4 +1,4 @@
-"""Train/test splits and k folds, always by video, stratified by label.
+"""Train/validation/test splits and k folds, always by video, stratified by label.
 
 Windows of one video never land on both sides because a split is a property of a video
 (the manifest stores it per video) and windows are only ever enumerated per video.
@@ -12,6 +12,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from visclab.processing.errors import ProcessingError
+
+DEFAULT_VAL_FRACTION = 0.15  # of all videos, drawn after the test videos
 
 
 def _proportional_counts(sizes: list[int], total: int, rng: np.random.Generator) -> list[int]:
@@ -32,35 +34,71 @@ def _proportional_counts(sizes: list[int], total: int, rng: np.random.Generator)
     return counts
 
 
-def _strata(keys: Sequence[str]) -> dict[str, list[int]]:
+def _strata(keys: Sequence[str], members: Sequence[int] | None = None) -> dict[str, list[int]]:
+    """Indices (of ``members``, default all) grouped by key, in key order."""
     groups: dict[str, list[int]] = defaultdict(list)
-    for index, key in enumerate(keys):
-        groups[key].append(index)
+    for index in range(len(keys)) if members is None else members:
+        groups[keys[index]].append(index)
     return dict(sorted(groups.items()))
 
 
-def holdout_split(keys: Sequence[str], test_fraction: float, seed: int) -> list[str]:
-    """``"train"`` / ``"test"`` per video, ``round(N * test_fraction)`` test videos in all.
+def _choose(groups: dict[str, list[int]], total: int, rng: np.random.Generator) -> list[int]:
+    """``total`` members drawn over the strata in proportion to their sizes."""
+    counts = _proportional_counts([len(g) for g in groups.values()], total, rng)
+    chosen: list[int] = []
+    for members, count in zip(groups.values(), counts, strict=True):
+        chosen += [members[int(p)] for p in rng.permutation(len(members))[:count]]
+    return chosen
 
-    Each stratum (equal key) gives test videos in proportion to its size. With
-    ``test_fraction > 0`` and at least two videos, at least one video is held out.
+
+def holdout_split(
+    keys: Sequence[str], test_fraction: float, seed: int, val_fraction: float = 0.0
+) -> list[str]:
+    """``"train"`` / ``"val"`` / ``"test"`` per video.
+
+    ``round(N * test_fraction)`` videos are held out for the final test, then
+    ``round(N * val_fraction)`` of the rest for validation (model selection). Each stratum
+    (equal key) gives videos in proportion to its size. A fraction > 0 holds out at least
+    one video while at least one video is left to train on. The test videos depend only on
+    (keys, test_fraction, seed), so adding a validation split never moves a test video.
     """
     if not 0.0 <= test_fraction < 1.0:
         raise ProcessingError(f"test fraction {test_fraction} must be in [0, 1)")
+    if not 0.0 <= val_fraction < 1.0 or test_fraction + val_fraction >= 1.0:
+        raise ProcessingError(
+            f"validation fraction {val_fraction} must be in [0, 1) and leave videos to train "
+            f"on beside the test fraction {test_fraction}"
+        )
     n = len(keys)
     splits = ["train"] * n
-    if n == 0 or test_fraction == 0.0:
+    if n == 0:
         return splits
-    n_test = round(n * test_fraction)
-    n_test = min(max(n_test, 1), n - 1) if n >= 2 else 0
     rng = np.random.default_rng(seed)
     groups = _strata(keys)
-    counts = _proportional_counts([len(g) for g in groups.values()], n_test, rng)
-    for members, count in zip(groups.values(), counts, strict=True):
-        chosen = rng.permutation(len(members))[:count]
-        for position in chosen:
-            splits[members[int(position)]] = "test"
+    if test_fraction > 0.0 and n >= 2:
+        n_test = min(max(round(n * test_fraction), 1), n - 1)
+        for index in _choose(groups, n_test, rng):
+            splits[index] = "test"
+    left = [i for i in range(n) if splits[i] == "train"]
+    for index in validation_members(keys, left, validation_count(n, val_fraction), [seed, 1]):
+        splits[index] = "val"
     return splits
+
+
+def validation_count(videos: int, val_fraction: float) -> int:
+    """``round(videos × val_fraction)``, at least one when the fraction is > 0."""
+    return max(round(videos * val_fraction), 1) if val_fraction > 0 and videos else 0
+
+
+def validation_members(
+    keys: Sequence[str], candidates: Sequence[int], count: int, seed: int | list[int]
+) -> list[int]:
+    """``count`` of ``candidates`` for validation, stratified by key, at least one when
+    ``count`` > 0 and always leaving one candidate to train on."""
+    if count <= 0 or len(candidates) < 2:
+        return []
+    count = min(count, len(candidates) - 1)
+    return _choose(_strata(keys, candidates), count, np.random.default_rng(seed))
 
 
 def k_folds(keys: Sequence[str], folds: int, seed: int) -> list[int]:

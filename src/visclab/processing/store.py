@@ -26,7 +26,14 @@ import numpy as np
 
 from visclab.processing.config import ProcessingConfig, parse_config
 from visclab.processing.errors import ProcessingError
-from visclab.processing.splits import holdout_split, k_folds, stratum_keys
+from visclab.processing.splits import (
+    DEFAULT_VAL_FRACTION,
+    holdout_split,
+    k_folds,
+    stratum_keys,
+    validation_count,
+    validation_members,
+)
 
 FORMAT_NAME = "visclab.dataset"
 FORMAT_VERSION = 1
@@ -34,7 +41,8 @@ FRAMES_FILE = "frames.npy"
 MANIFEST_FILE = "manifest.json"
 BUILD_FILE = "build.json"
 
-Split = Literal["train", "test", "all"]
+Split = Literal["train", "val", "test", "all"]
+SPLITS = ("train", "val", "test")
 Encoding = Literal["packbits", "uint8"]
 ENCODINGS = ("packbits", "uint8")
 
@@ -110,19 +118,24 @@ def _check_frames(entry: VideoEntry, clip: np.ndarray, config: ProcessingConfig)
 
 
 def _split_block(
-    entries: Sequence[VideoEntry], test_fraction: float, seed: int, folds: int | None
+    entries: Sequence[VideoEntry],
+    test_fraction: float,
+    seed: int,
+    folds: int | None,
+    val_fraction: float = 0.0,
 ) -> dict[str, Any]:
     """Assign ``split`` and ``fold`` in place; return the manifest's ``split`` record."""
     classes = [e.fluid_class for e in entries]
     samples = [e.sample for e in entries]
     keys = stratum_keys(classes, samples)
-    splits = holdout_split(keys, test_fraction, seed)
+    splits = holdout_split(keys, test_fraction, seed, val_fraction)
     fold_ids: list[int | None] = list(k_folds(keys, folds, seed)) if folds else [None] * len(keys)
     for entry, split, fold in zip(entries, splits, fold_ids, strict=True):
         entry.split = split
         entry.fold = fold
     return {
         "test_fraction": test_fraction,
+        "val_fraction": val_fraction,
         "seed": seed,
         "folds": folds,
         "stratified_by": "fluid_class" if len(set(classes)) > 1 else "sample",
@@ -210,6 +223,7 @@ def write_store(
     test_fraction: float = 0.2,
     seed: int = 0,
     folds: int | None = None,
+    val_fraction: float = DEFAULT_VAL_FRACTION,
     skipped: Iterable[SkippedInput] = (),
     force: bool = False,
     kind: str = "logs",
@@ -224,7 +238,8 @@ def write_store(
             ``fold`` are (re)computed here. Order is kept: callers sort for determinism.
         frames: per video a (D, h, w) uint8 0/1 (or bool) array matching ``config``.
         config: the resolved processing config stored with the dataset.
-        test_fraction, seed, folds: the video-level split (see :mod:`.splits`).
+        test_fraction, seed, folds, val_fraction: the video-level split (see
+            :mod:`.splits`).
         skipped: inputs left out, with their reasons, recorded in the manifest.
         force: replace an existing dataset at ``out``.
         kind: ``"logs"`` or ``"mask_videos"`` (recorded).
@@ -256,7 +271,7 @@ def write_store(
         entry.frame_offset = offset
         entry.frame_count = int(clip.shape[0])
         offset += entry.frame_count
-    split_block = _split_block(entries, test_fraction, seed, folds)
+    split_block = _split_block(entries, test_fraction, seed, folds, val_fraction)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=out.name + ".tmp-", dir=out.parent))
@@ -405,11 +420,12 @@ class DatasetStore:
     def indices(self, split: Split = "all", fold: int | None = None) -> list[int]:
         """Video indices of a split.
 
-        Without ``fold``: the manifest's train/test split. With ``fold=k`` (a dataset
-        built with folds): ``"test"`` is fold k and ``"train"`` every other fold.
+        Without ``fold``: the manifest's train/val/test split. With ``fold=k`` (a dataset
+        built with K folds): ``"test"`` is fold k, ``"val"`` a stratified share
+        (the split's ``val_fraction``) of the other folds, ``"train"`` the rest.
         """
-        if split not in ("train", "test", "all"):
-            raise ProcessingError(f"unknown split {split!r}: use train, test or all")
+        if split not in (*SPLITS, "all"):
+            raise ProcessingError(f"unknown split {split!r}: use train, val, test or all")
         if split == "all":
             return list(range(len(self.videos)))
         if fold is None:
@@ -425,7 +441,21 @@ class DatasetStore:
             )
         if split == "test":
             return [i for i, v in enumerate(self.videos) if v.fold == fold]
-        return [i for i, v in enumerate(self.videos) if v.fold != fold]
+        validation = set(self._fold_validation(fold))
+        return [
+            i
+            for i, v in enumerate(self.videos)
+            if v.fold != fold and ((i in validation) == (split == "val"))
+        ]
+
+    def _fold_validation(self, fold: int) -> list[int]:
+        """Fold ``fold``'s validation videos: ``val_fraction`` of all videos, drawn
+        (stratified, seeded by the split seed and the fold) from the other folds."""
+        block = self.manifest["split"]
+        keys = stratum_keys([v.fluid_class for v in self.videos], [v.sample for v in self.videos])
+        others = [i for i, v in enumerate(self.videos) if v.fold != fold]
+        count = validation_count(len(self.videos), float(block.get("val_fraction", 0.0)))
+        return validation_members(keys, others, count, [int(block["seed"]), 2, fold])
 
     def window_index(self, split: Split = "all", fold: int | None = None) -> np.ndarray:
         """(M, 2) int64 array of (video index, window start) for every window of a split."""
@@ -451,12 +481,17 @@ class DatasetStore:
 
 
 def resplit(
-    path: Path | str, *, test_fraction: float, seed: int, folds: int | None = None
+    path: Path | str,
+    *,
+    test_fraction: float,
+    seed: int,
+    folds: int | None = None,
+    val_fraction: float = DEFAULT_VAL_FRACTION,
 ) -> DatasetStore:
     """Re-assign splits/folds of an existing dataset without rebuilding its frames."""
     store = DatasetStore.open(path)
     entries = store.videos
-    split_block = _split_block(entries, test_fraction, seed, folds)
+    split_block = _split_block(entries, test_fraction, seed, folds, val_fraction)
     manifest = dict(store.manifest)
     manifest["split"] = split_block
     manifest["videos"] = [e.to_json() for e in entries]

@@ -50,7 +50,7 @@ def test_import_info_split(mask_videos_dir: Path, tmp_path: Path) -> None:
     )
     assert result.exit_code == 0, result.output
     store = DatasetStore.open(out)
-    assert store.manifest["split"] == {
+    assert store.manifest.split.model_dump() == {
         "test_fraction": 0.5,
         "val_fraction": 0.15,
         "seed": 2,

@@ -206,7 +206,7 @@ def test_regression_split_stratified_by_level(tmp_path: Path, config: Processing
             )
             clips.append(rng.integers(0, 2, (30, 40, 100), np.uint8).astype(bool))
     store = write_store(tmp_path / "reg", entries, clips, config, test_fraction=0.25, seed=9)
-    assert store.manifest["split"]["stratified_by"] == "sample"
+    assert store.manifest.split.stratified_by == "sample"
     test_levels = sorted(store.videos[i].sample for i in store.indices("test"))
     assert test_levels == sorted(levels)  # one video of each level held out
     item = WindowDataset(store, "test", target="viscosity")[0]

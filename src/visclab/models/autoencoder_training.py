@@ -56,9 +56,9 @@ def dataset_record(store) -> dict[str, Any]:
     return {
         "split_digest": split_digest(store),
         "path": str(Path(store.path).resolve()),
-        "kind": store.manifest.get("kind"),
+        "kind": store.manifest.kind,
         "config_hash": store.config_hash,
-        "config": store.manifest["config"],
+        "config": store.manifest.config,
         "classes": list(store.classes),
         "window": store.window,
         "frame_shape": list(store.frame_shape),

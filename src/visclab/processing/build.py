@@ -88,7 +88,7 @@ def _reuse_lookup(
 ) -> tuple[ProcessingConfig, Reuse, list[str]]:
     """The config to build with, a sha256 lookup into the old dataset, the ids it reused."""
     old = DatasetStore.open(path)
-    if old.manifest.get("kind") != "logs":
+    if old.manifest.kind != "logs":
         raise ProcessingError(f"--reuse {path}: it was not built from logs")
     if config.pixels_per_cm is None:
         config = config.model_copy(

@@ -130,7 +130,9 @@ def build_dataset_command(
     from rich.console import Console
 
     from visclab.processing.build import LOG_PATTERNS, build_dataset
+    from visclab.processing.store import check_can_write
 
+    check_can_write(out, force)  # before any log is read: a read-only --out fails now
     console = Console()
     store = _build_with_progress(
         inputs,
@@ -180,7 +182,9 @@ def import_masks_command(
     from rich.console import Console
 
     from visclab.processing.mask_videos import MASK_PATTERNS, import_masks
+    from visclab.processing.store import check_can_write
 
+    check_can_write(out, force)
     _build_with_progress(
         inputs,
         MASK_PATTERNS,
@@ -216,6 +220,16 @@ def _config_line(config: dict) -> str:
     )
 
 
+def _frames_line(info: dict, verify: bool) -> str:
+    if info["frames_verified"]:
+        return f"frames: every video's sha256 checked ({info['videos']} match)"
+    if verify:
+        return (
+            "frames: not verified: this dataset predates per-video digests (rebuild it to add them)"
+        )
+    return "frames: not verified (--verify re-hashes them)"
+
+
 dataset_app = typer.Typer(help="Inspect and re-split datasets.", no_args_is_help=True)
 
 
@@ -223,6 +237,10 @@ dataset_app = typer.Typer(help="Inspect and re-split datasets.", no_args_is_help
 def info_command(
     name: Annotated[str, typer.Argument(help="dataset folder, or a name under datasets/")],
     as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+    verify: Annotated[
+        bool,
+        typer.Option("--verify", help="re-hash every video's stored frames against the manifest"),
+    ] = False,
 ) -> None:
     """Videos, windows, shapes, bytes, config, per label and per video."""
     import json
@@ -235,7 +253,7 @@ def info_command(
     from visclab.processing.info import dataset_info, resolve_dataset
     from visclab.processing.store import DatasetStore
 
-    info = dataset_info(DatasetStore.open(resolve_dataset(name)))
+    info = dataset_info(DatasetStore.open(resolve_dataset(name), verify=verify))
     if as_json:
         typer.echo(json.dumps(info, indent=2))
         return
@@ -247,7 +265,7 @@ def info_command(
         f"{info['windows']} windows of {tuple(info['window_shape'])}, "
         f"{info['bytes']:,} bytes, config {info['config_hash']}, visclab "
         f"{info['software_version']}\nsplit: {escape(str(info['split']))}\n"
-        f"{escape(_config_line(info['config']))}",
+        f"{escape(_config_line(info['config']))}\n{_frames_line(info, verify)}",
         highlight=False,
     )
     table = Table("label", "videos", "train", "val", "test", "windows", "cP")

@@ -28,7 +28,7 @@ def resolve_dataset(name: str | Path) -> Path:
 
 def dataset_info(store: DatasetStore) -> dict[str, Any]:
     """Counts, shapes, bytes, config, per label and per video."""
-    by = store.manifest["split"]["stratified_by"]
+    by = store.manifest.split.stratified_by
     per_label: dict[str, dict[str, Any]] = defaultdict(
         lambda: {"videos": 0, "windows": 0, "train_videos": 0, "val_videos": 0, "test_videos": 0}
     )
@@ -65,7 +65,7 @@ def dataset_info(store: DatasetStore) -> dict[str, Any]:
     return {
         "name": store.path.name,
         "path": str(store.path),
-        "kind": store.manifest.get("kind"),
+        "kind": store.manifest.kind,
         "videos": len(store.videos),
         "windows": sum(store.window_count(i) for i in range(len(store.videos))),
         "train_videos": len(store.indices("train")),
@@ -76,9 +76,10 @@ def dataset_info(store: DatasetStore) -> dict[str, Any]:
         "bytes": store.nbytes,
         "classes": store.classes,
         "config_hash": store.config_hash,
-        "software_version": store.manifest["software_version"],
-        "config": store.manifest["config"],
-        "split": store.manifest["split"],
+        "software_version": store.manifest.software_version,
+        "config": store.manifest.config,
+        "split": store.manifest.split.model_dump(mode="json"),
+        "frames_verified": store.frames_verified,
         "per_label": labels,
         "per_video": per_video,
         "skipped": [{"source": s.source, "reason": s.reason} for s in store.skipped],

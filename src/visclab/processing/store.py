@@ -13,19 +13,40 @@ the end, so an interrupted build never leaves a half dataset under ``<out>``.
 
 from __future__ import annotations
 
-import json
-import os
+import hashlib
 import shutil
 import tempfile
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
+from visclab.atomic_file import (
+    FileWriteError,
+    as_write_error,
+    check_writable,
+    make_dirs,
+    make_temp_dir,
+    write_text_atomic,
+)
 from visclab.processing.config import ProcessingConfig, parse_config
 from visclab.processing.errors import ProcessingError
+from visclab.processing.manifest import (
+    ENCODINGS,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    FRAMES_FILE,
+    MANIFEST_FILE,
+    SPLITS,
+    DatasetManifest,
+    SkippedInput,
+    SplitRecord,
+    VideoEntry,
+    frames_path,
+    load_manifest,
+    save_manifest,
+)
 from visclab.processing.splits import (
     DEFAULT_VAL_FRACTION,
     holdout_split,
@@ -35,68 +56,36 @@ from visclab.processing.splits import (
     validation_members,
 )
 
-FORMAT_NAME = "visclab.dataset"
-FORMAT_VERSION = 1
-FRAMES_FILE = "frames.npy"
-MANIFEST_FILE = "manifest.json"
+__all__ = [
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "FRAMES_FILE",
+    "MANIFEST_FILE",
+    "SPLITS",
+    "DatasetManifest",
+    "DatasetStore",
+    "SkippedInput",
+    "VideoEntry",
+    "check_can_write",
+    "resplit",
+    "write_store",
+]
+
 BUILD_FILE = "build.json"
 
 Split = Literal["train", "val", "test", "all"]
-SPLITS = ("train", "val", "test")
 Encoding = Literal["packbits", "uint8"]
-ENCODINGS = ("packbits", "uint8")
-
-
-@dataclass
-class VideoEntry:
-    """One processed video of a dataset (one row of the manifest).
-
-    ``crop_box`` is ``(x, y, w, h)`` in pixels of the segmented source image, whose size
-    is ``source_size`` ``(w, h)``; ``fluid_kept_fraction`` is the share of the cleaned
-    fluid pixels of the whole clip that fall inside the crop.
-    """
-
-    id: str
-    sample: str
-    fluid_class: str
-    viscosity_cp: float
-    source: str
-    sha256: str
-    frame_count: int = 0
-    frame_offset: int = 0
-    split: str = "train"
-    fold: int | None = None
-    repetition: int | None = None
-    source_frame_start: int | None = None
-    source_size: tuple[int, int] | None = None
-    crop_box: tuple[int, int, int, int] | None = None
-    fluid_kept_fraction: float | None = None
-    details: dict[str, Any] = field(default_factory=dict)
-    warnings: list[str] = field(default_factory=list)
-
-    def to_json(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_json(cls, data: dict[str, Any]) -> VideoEntry:
-        known = {f.name for f in fields(cls)}
-        kwargs = {k: v for k, v in data.items() if k in known}
-        for name in ("source_size", "crop_box"):
-            if kwargs.get(name) is not None:
-                kwargs[name] = tuple(kwargs[name])
-        return cls(**kwargs)
-
-
-@dataclass(frozen=True)
-class SkippedInput:
-    """An input that is not in the dataset, and why."""
-
-    source: str
-    reason: str
 
 
 def _dumps(data: Any) -> str:
+    import json
+
     return json.dumps(data, indent=2, sort_keys=True, allow_nan=False) + "\n"
+
+
+def rows_sha256(rows: np.ndarray) -> str:
+    """sha256 of a video's rows exactly as stored in ``frames.npy``."""
+    return hashlib.sha256(np.ascontiguousarray(rows).data).hexdigest()
 
 
 def _check_frames(entry: VideoEntry, clip: np.ndarray, config: ProcessingConfig) -> np.ndarray:
@@ -123,7 +112,7 @@ def _split_block(
     seed: int,
     folds: int | None,
     val_fraction: float = 0.0,
-) -> dict[str, Any]:
+) -> SplitRecord:
     """Assign ``split`` and ``fold`` in place; return the manifest's ``split`` record."""
     classes = [e.fluid_class for e in entries]
     samples = [e.sample for e in entries]
@@ -133,45 +122,44 @@ def _split_block(
     for entry, split, fold in zip(entries, splits, fold_ids, strict=True):
         entry.split = split
         entry.fold = fold
-    return {
-        "test_fraction": test_fraction,
-        "val_fraction": val_fraction,
-        "seed": seed,
-        "folds": folds,
-        "stratified_by": "fluid_class" if len(set(classes)) > 1 else "sample",
-    }
+    return SplitRecord(
+        test_fraction=test_fraction,
+        val_fraction=val_fraction,
+        seed=seed,
+        folds=folds,
+        stratified_by="fluid_class" if len(set(classes)) > 1 else "sample",
+    )
 
 
 def _manifest(
     entries: Sequence[VideoEntry],
     config: ProcessingConfig,
-    split_block: dict[str, Any],
+    split_block: SplitRecord,
     skipped: Sequence[SkippedInput],
     total_frames: int,
     kind: str,
     encoding: str,
-) -> dict[str, Any]:
+) -> DatasetManifest:
     from visclab import __version__
 
-    return {
-        "format": FORMAT_NAME,
-        "format_version": FORMAT_VERSION,
-        "kind": kind,
-        "software_version": __version__,
-        "config": config.model_dump(mode="json"),
-        "config_hash": config.config_hash(),
-        "window": config.window,
-        "frame_shape": [config.height, config.width],
-        "frames_file": FRAMES_FILE,
-        "frames_dtype": "uint8",
-        "frames_encoding": encoding,
-        "frames_total": total_frames,
-        "windows_per_video": "frame_count - window (D - d, as in the paper)",
-        "classes": sorted({e.fluid_class for e in entries}),
-        "split": split_block,
-        "videos": [e.to_json() for e in entries],
-        "skipped": [asdict(s) for s in skipped],
-    }
+    try:
+        return DatasetManifest(
+            kind=kind,
+            software_version=__version__,
+            config=config.model_dump(mode="json"),
+            config_hash=config.config_hash(),
+            window=config.window,
+            frame_shape=(config.height, config.width),
+            frames_file=FRAMES_FILE,
+            frames_encoding=encoding,
+            frames_total=total_frames,
+            classes=sorted({e.fluid_class for e in entries}),
+            split=split_block,
+            videos=list(entries),
+            skipped=list(skipped),
+        )
+    except ValueError as error:  # pydantic's ValidationError is a ValueError
+        raise ProcessingError(f"cannot write this dataset: {error}") from None
 
 
 def _install(tmp: Path, out: Path, force: bool) -> None:
@@ -188,9 +176,12 @@ def _install(tmp: Path, out: Path, force: bool) -> None:
 
 
 def _is_dataset(path: Path) -> bool:
+    """A visclab dataset manifest is there (valid or not: an edited one is still ours)."""
+    import json
+
     try:
         return json.loads((path / MANIFEST_FILE).read_text()).get("format") == FORMAT_NAME
-    except (OSError, ValueError, AttributeError):
+    except (OSError, ValueError, AttributeError, RuntimeError):
         return False
 
 
@@ -201,17 +192,34 @@ def check_can_write(out: Path, force: bool) -> None:
     ``--out sessions --force`` must never delete recordings.
     """
     if not out.exists():
+        _check_parent_writable(out)
         return
     if not force:
+        empty = out.is_dir() and not any(out.iterdir())
+        if _is_dataset(out) or empty:
+            what = "empty folder" if empty else "dataset"
+            raise ProcessingError(
+                f"{what} {out} already exists: choose another --out or pass --force to replace it"
+            )
         raise ProcessingError(
-            f"dataset {out} already exists: choose another --out or pass --force to replace it"
+            f"{out} already exists and is not a visclab dataset: choose another --out "
+            "(--force replaces only a visclab dataset, never other files)"
         )
     if out.is_dir() and (_is_dataset(out) or not any(out.iterdir())):
+        _check_parent_writable(out)
         return
     raise ProcessingError(
         f"{out} exists and is not a visclab dataset: not replacing it, even with --force; "
         "choose another --out"
     )
+
+
+def _check_parent_writable(out: Path) -> None:
+    """A dataset is built beside ``out`` and renamed: its parent must take new files."""
+    try:
+        check_writable(out.parent)
+    except FileWriteError as error:
+        raise ProcessingError(f"cannot write dataset {out}: {error}") from None
 
 
 def write_store(
@@ -273,8 +281,11 @@ def write_store(
         offset += entry.frame_count
     split_block = _split_block(entries, test_fraction, seed, folds, val_fraction)
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=out.name + ".tmp-", dir=out.parent))
+    try:
+        make_dirs(out.parent)
+        tmp = make_temp_dir(out.parent, out.name + ".tmp-")
+    except FileWriteError as error:
+        raise ProcessingError(f"cannot write dataset {out}: {error}") from None
     try:
         row_bytes = config.width if encoding == "uint8" else (config.width + 7) // 8
         array = np.lib.format.open_memmap(
@@ -283,12 +294,19 @@ def write_store(
         for entry, clip in zip(entries, clips, strict=True):
             stored = clip if encoding == "uint8" else np.packbits(clip, axis=-1)
             array[entry.frame_offset : entry.frame_offset + entry.frame_count] = stored
+            entry.frames_sha256 = rows_sha256(stored)
         array.flush()
         del array
         manifest = _manifest(entries, config, split_block, list(skipped), offset, kind, encoding)
-        (tmp / MANIFEST_FILE).write_text(_dumps(manifest))
-        (tmp / BUILD_FILE).write_text(_dumps(build_info or {}))
+        save_manifest(tmp, manifest)
+        write_text_atomic(tmp / BUILD_FILE, _dumps(build_info or {}))
         _install(tmp, out, force)
+    except OSError as error:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise ProcessingError(f"cannot write dataset {out}: {as_write_error(tmp, error)}") from None
+    except FileWriteError as error:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise ProcessingError(f"cannot write dataset {out}: {error}") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -302,74 +320,78 @@ class DatasetStore:
     bytes on disk) are unpacked into one in-memory uint8 array when opened.
     """
 
-    def __init__(self, path: Path, manifest: dict[str, Any], frames: np.ndarray) -> None:
+    def __init__(self, path: Path, manifest: DatasetManifest, frames: np.ndarray) -> None:
         self.path = path
         self.manifest = manifest
         self._frames = frames
         try:
-            self.config: ProcessingConfig = parse_config(manifest["config"], source=str(path))
+            self.config: ProcessingConfig = parse_config(manifest.config, source=str(path))
         except ProcessingError as error:
             raise ProcessingError(
                 f"{error}; the dataset was built by another visclab version: rebuild it"
             ) from error
-        self.config_hash: str = manifest["config_hash"]
-        self.window: int = int(manifest["window"])
-        self.frame_shape: tuple[int, int] = tuple(manifest["frame_shape"])  # type: ignore[assignment]
-        self.videos: list[VideoEntry] = [VideoEntry.from_json(v) for v in manifest["videos"]]
-        self.classes: list[str] = list(manifest["classes"])
-        self.skipped: list[SkippedInput] = [SkippedInput(**s) for s in manifest["skipped"]]
+        if (self.config.height, self.config.width) != manifest.frame_shape or (
+            self.config.window != manifest.window
+        ):
+            raise ProcessingError(
+                f"{path / MANIFEST_FILE}: field frame_shape = {list(manifest.frame_shape)} / "
+                f"window = {manifest.window} disagree with its config "
+                f"({self.config.height}x{self.config.width}, window {self.config.window}): "
+                "the manifest was edited or is damaged; rebuild the dataset"
+            )
+        self.config_hash: str = manifest.config_hash
+        self.window: int = manifest.window
+        self.frame_shape: tuple[int, int] = manifest.frame_shape
+        self.videos: list[VideoEntry] = [v.model_copy(deep=True) for v in manifest.videos]
+        self.classes: list[str] = list(manifest.classes)
+        self.skipped: list[SkippedInput] = list(manifest.skipped)
         self._offsets = np.array([v.frame_offset for v in self.videos], dtype=np.int64)
         self._window_counts = (
             np.array([v.frame_count for v in self.videos], dtype=np.int64) - self.window
         )
 
     @classmethod
-    def open(cls, path: Path | str) -> DatasetStore:
+    def open(cls, path: Path | str, *, verify: bool = True) -> DatasetStore:
         """Open ``path`` (a dataset folder).
 
+        ``verify`` re-hashes every video's stored rows against its ``frames_sha256``
+        (one pass over ``frames.npy``; manifests older than the digest are not checked,
+        see :attr:`frames_verified`).
+
         Raises:
-            ProcessingError: missing folder or files, foreign or newer format, size mismatch.
+            ProcessingError: missing folder or files, foreign or newer format, an invalid
+                manifest (naming the field and value), size mismatch, damaged frames.
         """
         path = Path(path)
-        manifest_path = path / MANIFEST_FILE
-        if not manifest_path.is_file():
-            raise ProcessingError(
-                f"{path} is not a dataset (no {MANIFEST_FILE}): build one with "
-                "`visclab build-dataset` or `visclab import-masks`"
-            )
+        manifest = load_manifest(path)
+        frames_file = frames_path(path, manifest)
         try:
-            manifest = json.loads(manifest_path.read_text())
-        except (OSError, json.JSONDecodeError) as error:
-            raise ProcessingError(
-                f"cannot read {manifest_path}: {error}; rebuild the dataset"
-            ) from error
-        if manifest.get("format") != FORMAT_NAME:
-            raise ProcessingError(f"{manifest_path} is not a visclab dataset manifest")
-        version = manifest.get("format_version")
-        if version != FORMAT_VERSION:
-            raise ProcessingError(
-                f"{path} has dataset format version {version}; this visclab reads version "
-                f"{FORMAT_VERSION}: rebuild the dataset or upgrade visclab"
-            )
-        try:
-            frames = np.load(path / manifest["frames_file"], mmap_mode="r")
-        except (OSError, ValueError) as error:
+            stored = np.load(frames_file, mmap_mode="r")
+        except (OSError, ValueError, RuntimeError) as error:
             raise ProcessingError(
                 f"cannot read the frames of {path}: {error}; rebuild it"
             ) from error
-        encoding = manifest.get("frames_encoding", "uint8")
-        height, width = manifest["frame_shape"]
+        encoding = manifest.frames_encoding
+        height, width = manifest.frame_shape
         row_bytes = width if encoding == "uint8" else (width + 7) // 8
-        expected = (manifest["frames_total"], height, row_bytes)
-        if frames.shape != expected or frames.dtype != np.uint8 or encoding not in ENCODINGS:
+        expected = (manifest.frames_total, height, row_bytes)
+        if stored.shape != expected or stored.dtype != np.uint8:
             raise ProcessingError(
-                f"{path}/{FRAMES_FILE} has shape {frames.shape} {frames.dtype}, the manifest says "
+                f"{frames_file} has shape {stored.shape} {stored.dtype}, the manifest says "
                 f"{expected} uint8 ({encoding}): the dataset is damaged, rebuild it"
             )
+        verified = verify and _verify_frames(frames_file, manifest, stored)
         if encoding == "packbits":
-            frames = np.unpackbits(frames, axis=-1, count=width)
+            frames = np.unpackbits(stored, axis=-1, count=width)
             frames.flags.writeable = False
-        return cls(path, manifest, frames)
+        else:
+            frames = stored
+        store = cls(path, manifest, frames)
+        store.frames_verified = verified
+        return store
+
+    frames_verified: bool = False
+    """True when :meth:`open` checked every video's ``frames_sha256`` (all present)."""
 
     # -- frames and windows -------------------------------------------------------------
     @property
@@ -430,7 +452,7 @@ class DatasetStore:
             return list(range(len(self.videos)))
         if fold is None:
             return [i for i, v in enumerate(self.videos) if v.split == split]
-        folds = self.manifest["split"].get("folds")
+        folds = self.manifest.split.folds
         if not folds:
             raise ProcessingError(
                 f"{self.path} has no folds: re-split it with `visclab dataset split --folds K`"
@@ -451,11 +473,11 @@ class DatasetStore:
     def _fold_validation(self, fold: int) -> list[int]:
         """Fold ``fold``'s validation videos: ``val_fraction`` of all videos, drawn
         (stratified, seeded by the split seed and the fold) from the other folds."""
-        block = self.manifest["split"]
+        block = self.manifest.split
         keys = stratum_keys([v.fluid_class for v in self.videos], [v.sample for v in self.videos])
         others = [i for i, v in enumerate(self.videos) if v.fold != fold]
-        count = validation_count(len(self.videos), float(block.get("val_fraction", 0.0)))
-        return validation_members(keys, others, count, [int(block["seed"]), 2, fold])
+        count = validation_count(len(self.videos), block.val_fraction)
+        return validation_members(keys, others, count, [block.seed, 2, fold])
 
     def window_index(self, split: Split = "all", fold: int | None = None) -> np.ndarray:
         """(M, 2) int64 array of (video index, window start) for every window of a split."""
@@ -492,12 +514,27 @@ def resplit(
     store = DatasetStore.open(path)
     entries = store.videos
     split_block = _split_block(entries, test_fraction, seed, folds, val_fraction)
-    manifest = dict(store.manifest)
-    manifest["split"] = split_block
-    manifest["videos"] = [e.to_json() for e in entries]
-    target = store.path / MANIFEST_FILE
-    fd, tmp_name = tempfile.mkstemp(prefix=MANIFEST_FILE + ".tmp-", dir=store.path)
-    with os.fdopen(fd, "w") as handle:
-        handle.write(_dumps(manifest))
-    os.replace(tmp_name, target)
+    manifest = store.manifest.model_copy(update={"split": split_block, "videos": entries})
+    try:
+        save_manifest(store.path, DatasetManifest.model_validate(manifest.model_dump()))
+    except FileWriteError as error:
+        raise ProcessingError(f"cannot re-split {store.path}: {error}") from None
     return DatasetStore.open(store.path)
+
+
+def _verify_frames(frames_file: Path, manifest: DatasetManifest, stored: np.ndarray) -> bool:
+    """Check each video's stored rows against its digest; False when some have none."""
+    complete = True
+    for video in manifest.videos:
+        if video.frames_sha256 is None:
+            complete = False
+            continue
+        rows = stored[video.frame_offset : video.frame_offset + video.frame_count]
+        if rows_sha256(rows) != video.frames_sha256:
+            raise ProcessingError(
+                f"{frames_file}: the frames of video {video.id!r} (rows {video.frame_offset}…"
+                f"{video.frame_offset + video.frame_count - 1}) do not match their sha256 in "
+                f"{MANIFEST_FILE}: the file is damaged; rebuild the dataset (a --reuse of it "
+                "would copy the damage)"
+            )
+    return complete

@@ -1,0 +1,254 @@
+"""The dataset manifest as a validated record: edited or damaged manifests and frames give
+one clear message naming the file, the field and the value (never a traceback), writes
+follow the umask, and the frames carry a per-video digest."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from visclab.cli import app
+from visclab.processing import DatasetStore, ProcessingConfig, ProcessingError, VideoEntry
+from visclab.processing.manifest import parse_manifest
+from visclab.processing.store import write_store
+
+runner = CliRunner()
+CLASSES = ("water", "oil")
+
+
+def _write(out: Path, per_class: int = 3, encoding: str = "packbits") -> DatasetStore:
+    config = ProcessingConfig(frames=20, window=12, height=8, width=16)
+    rng = np.random.default_rng(0)
+    entries, clips = [], []
+    for c, name in enumerate(CLASSES):
+        for r in range(per_class):
+            entries.append(
+                VideoEntry(
+                    id=f"{name}_{r}",
+                    sample=name,
+                    fluid_class=name,
+                    viscosity_cp=float(c + 1),
+                    source=f"/data/{name}_{r}.mcap",
+                    sha256="0" * 64,
+                )
+            )
+            clips.append(rng.integers(0, 2, (20, 8, 16), np.uint8))
+    return write_store(out, entries, clips, config, test_fraction=0.34, encoding=encoding)
+
+
+@pytest.fixture
+def dataset(tmp_path: Path) -> Path:
+    _write(tmp_path / "ds")
+    return tmp_path / "ds"
+
+
+def _edit(path: Path, change) -> None:
+    manifest = json.loads((path / "manifest.json").read_text())
+    change(manifest)
+    (path / "manifest.json").write_text(json.dumps(manifest))
+
+
+def _set(field: str, value):
+    def change(manifest: dict) -> None:
+        manifest["videos"][1][field] = value
+
+    return change
+
+
+def _shrink_classes(manifest: dict) -> None:
+    manifest["classes"] = manifest["classes"][:1]
+
+
+EDITS = [
+    ("frame_offset", _set("frame_offset", 10_000), "frame_offset"),
+    ("frame_count", _set("frame_count", 3), "frame_count"),
+    ("negative offset", _set("frame_offset", -1), "frame_offset"),
+    ("viscosity 'thick'", _set("viscosity_cp", "thick"), "viscosity_cp"),
+    ("viscosity -5", _set("viscosity_cp", -5.0), "viscosity_cp"),
+    ("unknown class", _set("fluid_class", "lava"), "classes"),
+    ("shrunk classes", _shrink_classes, "classes"),
+    ("unknown split", _set("split", "holdout"), "split"),
+    ("fold without folds", _set("fold", 3), "fold"),
+    ("string count", _set("frame_count", "20"), "frame_count"),
+    ("frames_file absolute", lambda m: m.update(frames_file="/etc/passwd"), "frames_file"),
+    ("frames_file outside", lambda m: m.update(frames_file="../other/frames.npy"), "frames_file"),
+    ("duplicate id", lambda m: m["videos"][1].update(id=m["videos"][0]["id"]), "id"),
+    ("videos not a list", lambda m: m.update(videos={"a": 1}), "videos"),
+]
+
+
+@pytest.mark.parametrize(("what", "change", "field"), EDITS, ids=[e[0] for e in EDITS])
+def test_edited_manifest_is_one_clear_error(dataset: Path, what, change, field) -> None:
+    _edit(dataset, change)
+    with pytest.raises(ProcessingError) as caught:
+        DatasetStore.open(dataset)
+    message = str(caught.value)
+    assert str(dataset / "manifest.json") in message and field in message, message
+    result = runner.invoke(app, ["dataset", "info", str(dataset)])
+    assert result.exit_code != 0 and isinstance(result.exception, ProcessingError)
+
+
+def test_nan_anywhere_is_refused(dataset: Path) -> None:
+    text = (dataset / "manifest.json").read_text()
+    (dataset / "manifest.json").write_text(
+        text.replace('"viscosity_cp": 1.0', '"viscosity_cp": NaN')
+    )
+    with pytest.raises(ProcessingError, match="non-finite"):
+        DatasetStore.open(dataset)
+
+
+def test_frames_file_symlink_out_of_the_folder_is_refused(tmp_path: Path) -> None:
+    other = _write(tmp_path / "other").path
+    ds = _write(tmp_path / "ds").path
+    (ds / "frames.npy").unlink()
+    (ds / "frames.npy").symlink_to(other / "frames.npy")
+    with pytest.raises(ProcessingError, match="outside the dataset folder"):
+        DatasetStore.open(ds)
+
+
+def test_info_and_train_on_an_edited_manifest_no_traceback(dataset: Path, tmp_path: Path) -> None:
+    _edit(dataset, _set("viscosity_cp", "thick"))
+    visclab = Path(sys.executable).with_name("visclab")
+    for command in (
+        ["dataset", "info", str(dataset)],
+        ["train", "autoencoder", str(dataset), "--out", str(tmp_path / "run"), "--epochs", "1"],
+    ):
+        proc = subprocess.run([str(visclab), *command], capture_output=True, text=True, check=False)
+        assert proc.returncode == 1, proc.stderr
+        assert "Traceback" not in proc.stderr
+        assert "viscosity_cp" in proc.stderr and "'thick'" in proc.stderr
+
+
+@pytest.mark.parametrize("encoding", ["packbits", "uint8"])
+def test_damaged_frames_are_found(tmp_path: Path, encoding: str) -> None:
+    ds = _write(tmp_path / "ds", encoding=encoding).path
+    manifest = json.loads((ds / "manifest.json").read_text())
+    assert all(len(v["frames_sha256"]) == 64 for v in manifest["videos"])
+    data = bytearray((ds / "frames.npy").read_bytes())
+    data[-100:-60] = bytes(255 - b for b in data[-100:-60])  # flip bytes of the last video
+    (ds / "frames.npy").write_bytes(bytes(data))
+    result = runner.invoke(app, ["dataset", "info", str(ds)])
+    assert result.exit_code == 0 and "not verified" in " ".join(result.output.split())
+    result = runner.invoke(app, ["dataset", "info", str(ds), "--verify"])
+    assert isinstance(result.exception, ProcessingError)
+    assert "oil_2" in str(result.exception) and "damaged" in str(result.exception)
+    with pytest.raises(ProcessingError, match="oil_2"):
+        DatasetStore.open(ds)  # what training and --reuse do
+
+
+def test_verify_passes_and_old_manifests_without_digest_are_read(dataset: Path) -> None:
+    result = runner.invoke(app, ["dataset", "info", str(dataset), "--verify"])
+    assert result.exit_code == 0 and "6 match" in " ".join(result.output.split())
+
+    def drop_digests(manifest: dict) -> None:
+        for video in manifest["videos"]:
+            del video["frames_sha256"]
+
+    _edit(dataset, drop_digests)
+    store = DatasetStore.open(dataset)
+    assert not store.frames_verified and len(store.videos) == 6
+    result = runner.invoke(app, ["dataset", "info", str(dataset), "--verify"])
+    assert result.exit_code == 0 and "predates" in " ".join(result.output.split())
+
+
+def test_modes_follow_the_umask(tmp_path: Path) -> None:
+    old = os.umask(0o022)
+    try:
+        ds = _write(tmp_path / "ds").path
+        from visclab.processing import resplit
+
+        resplit(ds, test_fraction=0.5, seed=3)
+    finally:
+        os.umask(old)
+    assert ds.stat().st_mode & 0o777 == 0o755
+    for name in ("manifest.json", "frames.npy", "build.json"):
+        assert (ds / name).stat().st_mode & 0o777 == 0o644, name
+
+
+def test_build_out_on_read_only_disk_fails_before_the_work(read_only, small_disk, tmp_path) -> None:
+    disk = read_only(small_disk(1 << 20))
+    log = tmp_path / "a.mcap"
+    log.write_bytes(b"not processed")  # the check comes first: nothing is read
+    result = runner.invoke(app, ["build-dataset", str(log), "--out", str(disk / "ds")])
+    assert isinstance(result.exception, ProcessingError), result.output
+    assert "read-only" in str(result.exception)
+    assert "processing logs" not in result.output
+
+
+def test_force_hint_agrees_with_the_target(tmp_path: Path) -> None:
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "a.txt").write_text("keep")
+    with pytest.raises(ProcessingError) as caught:
+        _write(tmp_path / "notes")
+    assert "pass --force" not in str(caught.value)
+    assert "not a visclab dataset" in str(caught.value)
+
+
+@st.composite
+def _edits(draw):
+    leaf = st.one_of(
+        st.none(),
+        st.booleans(),
+        st.integers(-(10**6), 10**6),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.text(max_size=8),
+        st.lists(st.integers(-5, 50), max_size=3),
+    )
+    fields = [
+        "frame_offset",
+        "frame_count",
+        "viscosity_cp",
+        "split",
+        "fold",
+        "fluid_class",
+        "id",
+        "source_size",
+        "crop_box",
+        "fluid_kept_fraction",
+        "details",
+        "frames_sha256",
+    ]
+    top = ["classes", "frames_total", "window", "frame_shape", "frames_file", "split", "kind"]
+    picks = draw(
+        st.lists(
+            st.tuples(st.sampled_from(fields + top), st.integers(0, 5), leaf),
+            min_size=1,
+            max_size=4,
+        )
+    )
+    return picks
+
+
+_BASE: dict[str, str] = {}
+
+
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(edits=_edits())
+def test_arbitrary_edits_give_a_record_or_one_processing_error(tmp_path: Path, edits) -> None:
+    if "text" not in _BASE:
+        _write(tmp_path / "base")
+        _BASE["text"] = (tmp_path / "base" / "manifest.json").read_text()
+    manifest = json.loads(_BASE["text"])
+    for name, index, value in edits:
+        if name in manifest and name not in ("videos",):
+            manifest[name] = value
+        else:
+            manifest["videos"][index % len(manifest["videos"])][name] = value
+    text = json.dumps(manifest)  # NaN / Infinity become JSON tokens, as an editor could write
+    try:
+        record = parse_manifest(Path("datasets/x/manifest.json"), text)
+    except ProcessingError as error:
+        assert "datasets/x/manifest.json" in str(error)
+    else:
+        assert record.dumps()  # a valid record always saves

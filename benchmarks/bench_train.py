@@ -10,8 +10,27 @@ batches with the same augmentation; only where a batch comes from differs:
 
 Each loader runs in its own process so peak RSS is its own.
 
+``--candidates`` measures instead, side by side, what a training step costs for the
+settings worth choosing between on a small machine (issue 11): the ``paper`` and
+``compact`` architectures, fp32 against bf16 autocast, ``channels_last_3d``, 1 against
+all threads, and ``torch.compile``; each in its own process, on the same random 0/1
+windows, as windows per second.
+
     .venv/bin/python benchmarks/bench_train.py [--videos 24] [--steps 6] [--batch-size 64]
         [--threads N] [--amp] [--device auto|cpu|cuda]
+    .venv/bin/python benchmarks/bench_train.py --candidates [--steps 6] [--batch-size 32]
+        [--device auto|cpu|cuda]
+
+``--convergence DATASET`` trains, one after the other, the learning candidates for the same
+wall time on a real (simulated) classification or regression dataset with a validation
+split, and prints what each reached on the validation videos in that time: the
+autoencoder + logistic-regression classifier's window and video accuracy, or the unfrozen
+regressor's median relative error per level. Candidates: ``paper`` against ``compact``,
+every 4th window each epoch against a fresh draw of 24 windows per video, and for
+regression the target in cP against log10 cP.
+
+    .venv/bin/python benchmarks/bench_train.py --convergence datasets/demo-classification
+        [--budget-s 240] [--only NAME,NAME] [--device auto|cpu|cuda]
 """
 
 from __future__ import annotations
@@ -25,6 +44,7 @@ import sys
 import tempfile
 import time
 import tracemalloc
+from dataclasses import replace
 from pathlib import Path
 
 LEVELS = {"water": ("water", 1.0), "oil": ("oil", 27.0), "dish_soap": ("dish_soap", 600.0)}
@@ -108,6 +128,204 @@ def child(args: argparse.Namespace) -> None:
     )
 
 
+CANDIDATES = (
+    # (architecture, bf16, channels_last_3d, threads (0: all cores), torch.compile)
+    ("paper", False, False, 0, False),
+    ("paper", True, False, 0, False),
+    ("paper", True, True, 0, False),
+    ("paper", True, False, 1, False),
+    ("compact", False, False, 0, False),
+    ("compact", True, False, 0, False),
+    ("compact", True, True, 0, False),
+    ("compact", True, False, 1, False),
+    ("compact", True, False, 0, True),
+)
+
+
+def candidate_child(args: argparse.Namespace) -> None:
+    """One candidate's training-step throughput (printed as JSON)."""
+    import torch
+    import torch.nn.functional as F
+
+    from visclab.models.architecture import Autoencoder, named_architecture
+    from visclab.models.device import resolve_device
+    from visclab.models.training import autocast
+
+    arch_name, bf16, channels_last, threads, compiled = json.loads(args.candidate)
+    torch.set_num_threads(threads or os.cpu_count() or 1)
+    device = resolve_device(args.device)
+    torch.manual_seed(0)
+    model = Autoencoder(named_architecture(arch_name)).to(device)
+    x = (torch.rand(args.batch_size, 1, 12, 40, 100, device=device) > 0.5).float()
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last_3d)
+        x = x.to(memory_format=torch.channels_last_3d)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    forward = torch.compile(model) if compiled else model
+    started = time.perf_counter()
+    times = []
+    for step in range(args.steps + 2):  # two warm-up steps (and compilation)
+        began = time.perf_counter()
+        optimizer.zero_grad(set_to_none=True)
+        with autocast(device, bf16):
+            loss = F.mse_loss(forward(x).float(), x)
+        loss.backward()
+        optimizer.step()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        if step >= 2:
+            times.append(time.perf_counter() - began)
+    print(
+        json.dumps(
+            {
+                "arch": arch_name,
+                "bf16": bf16,
+                "channels_last": channels_last,
+                "threads": torch.get_num_threads(),
+                "compile": compiled,
+                "device": str(device),
+                "windows_per_s": args.batch_size * len(times) / sum(times),
+                "warmup_s": time.perf_counter() - started - sum(times),
+            }
+        )
+    )
+
+
+def run_candidates(args: argparse.Namespace) -> None:
+    print(
+        f"training-step candidates: batch {args.batch_size}, {args.steps} timed steps after 2 "
+        f"warm-up steps, device {args.device}, {os.cpu_count()} cores"
+    )
+    print(
+        f"{'arch':8s} {'precision':9s} {'layout':13s} {'threads':>7s} {'compile':>7s} "
+        f"{'windows/s':>10s} {'warm-up s':>10s}"
+    )
+    for candidate in CANDIDATES:
+        output = subprocess.run(
+            [
+                sys.executable,
+                __file__,
+                "--candidate",
+                json.dumps(candidate),
+                "--steps",
+                str(args.steps),
+                "--batch-size",
+                str(args.batch_size),
+                "--device",
+                args.device,
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+        r = json.loads(output.strip().splitlines()[-1])
+        print(
+            f"{r['arch']:8s} {'bf16' if r['bf16'] else 'fp32':9s} "
+            f"{'channels_last' if r['channels_last'] else 'contiguous':13s} {r['threads']:7d} "
+            f"{'yes' if r['compile'] else 'no':>7s} {r['windows_per_s']:10.1f} "
+            f"{r['warmup_s']:10.1f}",
+            flush=True,
+        )
+
+
+CONVERGENCE = {
+    # name: (architecture, windows per video (None: every 4th window), regression target)
+    "paper-stride4": ("paper", None, "log_cp"),
+    "compact-stride4": ("compact", None, "log_cp"),
+    "compact-24pv": ("compact", 24, "log_cp"),
+    "paper-24pv": ("paper", 24, "log_cp"),
+    "compact-24pv-cp": ("compact", 24, "cp"),
+}
+
+
+def run_convergence(args: argparse.Namespace) -> None:
+    import numpy as np
+
+    from visclab.models import TrainConfig, train_autoencoder, train_classifier, train_regressor
+    from visclab.models.architecture import named_architecture
+    from visclab.models.data import open_store, split_rows
+    from visclab.models.device import resolve_device
+    from visclab.models.evaluation import regression_predictions
+    from visclab.models.run import Run
+
+    store = open_store(args.convergence)
+    classification = len(store.classes) > 1
+    names = args.only.split(",") if args.only else list(CONVERGENCE)
+    if classification:
+        names = [n for n in names if CONVERGENCE[n][2] == "log_cp"]
+    print(
+        f"convergence on {args.convergence}: {len(store.videos)} videos "
+        f"({len(store.indices('train'))} train / {len(store.indices('val'))} val), "
+        f"{args.budget_s:.0f} s per candidate, device {args.device}, {os.cpu_count()} cores"
+    )
+    for name in names:
+        arch, per_video, target = CONVERGENCE[name]
+        config = TrainConfig(
+            epochs=1000,
+            batch_size=32,
+            lr=1e-3,
+            window_stride=1 if per_video else 4,
+            windows_per_video=per_video,
+            val_max_windows=480,
+            amp=True,
+            device=args.device,
+            seed=0,
+        )
+        with tempfile.TemporaryDirectory() as tmp:
+            run = Path(tmp) / "run"
+            started = time.perf_counter()
+            share = 1.0 if classification else 0.45
+            train_autoencoder(
+                args.convergence,
+                run,
+                replace(config, time_budget_s=args.budget_s * share, patience_epochs=25),
+                arch=named_architecture(arch),
+                show_progress=False,
+            )
+            ae = Run.open(run).config["autoencoder"]
+            if classification:
+                metrics = train_classifier(run, window_stride=2, device=args.device)["val"]
+                result = (
+                    f"val windows {metrics['window_accuracy']:.1%}, "
+                    f"videos {metrics['video_accuracy']:.1%} of {metrics['videos']}"
+                )
+            else:
+                train_regressor(
+                    run,
+                    "unfrozen",
+                    replace(
+                        config,
+                        lr=3e-4,
+                        augment=False,
+                        time_budget_s=args.budget_s * (1 - share),
+                        patience_epochs=25,
+                    ),
+                    target=target,
+                    show_progress=False,
+                )
+                opened = Run.open(run)
+                rows = split_rows(store, "val")
+                predicted = regression_predictions(
+                    opened, "unfrozen", store, rows, resolve_device(args.device)
+                )
+                errors = []
+                for video in np.unique(rows[:, 0]):
+                    label = store.videos[int(video)].viscosity_cp
+                    value = predicted[rows[:, 0] == video].mean()
+                    errors.append((label, abs(value - label) / label))
+                levels = sorted({label for label, _ in errors})
+                medians = [
+                    float(np.median([e for label, e in errors if label == level]))
+                    for level in levels
+                ]
+                result = "val median rel. error per level " + " ".join(f"{m:.0%}" for m in medians)
+            print(
+                f"{name:18s} {time.perf_counter() - started:6.0f} s, autoencoder "
+                f"{ae['windows_seen']} windows in {ae['epochs_done']} epochs: {result}",
+                flush=True,
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--videos", type=int, default=24, help="synthetic videos (150 frames)")
@@ -116,9 +334,25 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--amp", action="store_true", help="bf16 autocast (as train --amp)")
     parser.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda")
+    parser.add_argument(
+        "--candidates", action="store_true", help="training-step cost of the candidate settings"
+    )
+    parser.add_argument("--candidate", help=argparse.SUPPRESS)
+    parser.add_argument("--convergence", help="dataset to compare learning candidates on")
+    parser.add_argument("--budget-s", type=float, default=240.0, help="per candidate")
+    parser.add_argument("--only", help="comma-separated candidate names")
     parser.add_argument("--child", choices=["store", "materialized"], help=argparse.SUPPRESS)
     parser.add_argument("--dataset", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.candidate:
+        candidate_child(args)
+        return
+    if args.candidates:
+        run_candidates(args)
+        return
+    if args.convergence:
+        run_convergence(args)
+        return
     if args.child:
         child(args)
         return

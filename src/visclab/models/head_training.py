@@ -89,7 +89,7 @@ def classification_scores(
     }
 
 
-C_GRID = (0.01, 0.1, 1.0, 10.0)
+C_GRID = (0.001, 0.01, 0.1, 1.0)
 
 
 def train_classifier(
@@ -183,15 +183,8 @@ def train_classifier(
 
 
 def load_classifier(run: Run) -> LatentClassifier:
-    if not run.has(CLASSIFIER_FILE):
-        raise ModelError(
-            f"run {run.path} has no classifier: run `visclab train classifier {run.path}`"
-        )
-    return LatentClassifier.load(
-        run.file(CLASSIFIER_FILE),
-        latent_dim=run.arch.latent_dim,
-        sha256=run.sha256(CLASSIFIER_FILE),
-    )
+    """The run's classifier (see :meth:`Run.classifier`, the one loader)."""
+    return run.classifier()
 
 
 class RegressorTask:
@@ -421,15 +414,5 @@ def train_regressor(
 def load_regressor(
     run: Run, scheme: str, device: torch.device | str = "cpu"
 ) -> tuple[ViscosityRegressor, TargetNormalization]:
-    name = regressor_file(scheme)
-    if not run.has(name):
-        raise ModelError(
-            f"run {run.path} has no {scheme} regressor: run "
-            f"`visclab train regressor {run.path} --scheme {scheme}`"
-        )
-    arch = run.arch
-    tensors, _ = load_tensors(run.file(name), kind="regressor", arch=arch, sha256=run.sha256(name))
-    model = ViscosityRegressor(arch)
-    load_module_state(model, tensors, run.file(name))
-    norm = TargetNormalization.from_dict(run.config["regressors"][scheme]["normalization"])
-    return model.to(device).eval(), norm
+    """One scheme's regressor (see :meth:`Run.regressor`, the one loader)."""
+    return run.regressor(scheme, device)

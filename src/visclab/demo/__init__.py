@@ -1,0 +1,229 @@
+"""``visclab demo``: the whole chain on the simulated lab, within a time budget.
+
+Probe the machine → size the plan → record a simulated session of each of the paper's
+protocols → build both datasets (train / validation / test by video) → train the
+autoencoders and heads (selection on validation only) → evaluate once on the test videos
+→ the sim-trained classifier on the real mask videos → one report, one episode as
+``.rrd``. Every stage reuses what an earlier run left (``--fresh`` starts over).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.rule import Rule
+
+from visclab.demo.plan import EVALUATION_RESERVE_S, DemoPlan, size_plan
+from visclab.demo.stages import DemoError
+
+__all__ = ["DemoError", "DemoPlan", "DemoResult", "register", "run_demo"]
+
+DEFAULT_REAL_MASKS = Path("..") / "shared" / "data" / "vid2visc-masks"  # beside a checkout
+
+
+@dataclass
+class DemoResult:
+    report: Path
+    rrd: Path | None
+    stage_seconds: dict[str, float] = field(default_factory=dict)
+
+
+class _Stopwatch:
+    def __init__(self, budget_s: float) -> None:
+        self.start = time.monotonic()
+        self.budget_s = budget_s
+        self.stages: dict[str, float] = {}
+
+    def elapsed_s(self) -> float:
+        return time.monotonic() - self.start
+
+    def left_s(self) -> float:
+        return self.budget_s - self.elapsed_s()
+
+    def record(self, stage: str, began: float) -> None:
+        self.stages[stage] = time.monotonic() - began
+
+
+def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
+    """Run every stage of the demo; return where the report and the .rrd are."""
+    import json
+
+    from visclab.demo import stages
+    from visclab.demo.probe import probe_machine
+    from visclab.demo.report import write_report
+    from visclab.models import evaluate
+    from visclab.models.architecture import named_architecture
+    from visclab.models.device import resolve_device
+
+    console = console or Console()
+    watch = _Stopwatch(plan.budget_s)
+    resolve_device(plan.device)  # an unusable --device fails before anything runs
+    if plan.fresh:
+        stages.remove_outputs(plan, console)
+    plan.run_root.mkdir(parents=True, exist_ok=True)
+
+    began = time.monotonic()
+    console.print(Rule("0 · probe this machine"))
+    probe = probe_machine(
+        named_architecture(plan.arch),
+        batch_size=stages.DEMO_BATCH_SIZE,
+        resolution=plan.resolution,
+        device=plan.device,
+    )
+    sizing = size_plan(plan, probe)
+    watch.record("probe", began)
+    console.print(
+        f"training {sizing.windows_per_s:.0f} windows/s ({sizing.threads} threads, "
+        f"{'bf16' if sizing.bf16 else 'fp32'}); {sizing.episode_s:.2f} s per episode → "
+        f"{sizing.repetitions} repetitions, {sizing.training_s / 60:.1f} min of training",
+        highlight=False,
+    )
+
+    sessions: dict[str, Path] = {}
+    for task in plan.tasks:
+        began = time.monotonic()
+        console.print(Rule(f"1 · record the {task.name} session (simulated lab)"))
+        sessions[task.name] = stages.record(plan, task, sizing.repetitions, console)
+        watch.record(f"record {task.name}", began)
+    for task in plan.tasks:
+        began = time.monotonic()
+        console.print(Rule(f"2 · build the {task.name} dataset from its logs"))
+        stages.build(plan, task, sessions[task.name], console)
+        watch.record(f"build {task.name}", began)
+
+    # Training keeps the time the plan guaranteed it, or more when the data stages ran
+    # faster than estimated; each task gets its share of it whatever the other one took.
+    training_s = max(sizing.training_s, watch.left_s() - EVALUATION_RESERVE_S)
+    shares = sum(t.share_of_training for t in plan.tasks)
+    for task in plan.tasks:
+        began = time.monotonic()
+        share_s = training_s * task.share_of_training / shares
+        console.print(Rule(f"3 · train on {task.name} ({share_s / 60:.1f} min budget)"))
+        stages.train(plan, task, sizing, share_s, console)
+        watch.record(f"train {task.name}", began)
+
+    began = time.monotonic()
+    console.print(Rule("4 · evaluate on the test videos, once"))
+    task_reports = {
+        task.name: evaluate(plan.run_dir(task), device=plan.device) for task in plan.tasks
+    }
+    watch.record("evaluate", began)
+    began = time.monotonic()
+    console.print(Rule("5 · the sim-trained classifier on real mask videos"))
+    classification = next(t for t in plan.tasks if t.name == "classification")
+    real = stages.classify_real_videos(plan, classification, console)
+    watch.record("real videos", began)
+    began = time.monotonic()
+    rrd = stages.save_rrd(plan, sessions[plan.tasks[0].name], console)
+    watch.record("save .rrd", began)
+    configs = {
+        task.name: json.loads((plan.run_dir(task) / "config.json").read_text())
+        for task in plan.tasks
+    }
+    report = write_report(
+        plan, probe, sizing, configs, task_reports, watch.stages, watch.elapsed_s(), real, rrd
+    )
+    (plan.run_root / "plan.json").write_text(
+        json.dumps({"probe": probe.to_dict(), "sizing": sizing.__dict__}, indent=2) + "\n"
+    )
+    _print_summary(plan, sessions, report, rrd, watch, console)
+    return DemoResult(report=report, rrd=rrd, stage_seconds=watch.stages)
+
+
+def _print_summary(
+    plan: DemoPlan,
+    sessions: dict[str, Path],
+    report: Path,
+    rrd: Path | None,
+    watch: _Stopwatch,
+    console: Console,
+) -> None:
+    console.print(Rule("done"))
+    console.print(f"finished in {watch.elapsed_s() / 60:.1f} min", highlight=False)
+    console.print(f"report:   {report}", highlight=False)
+    for task in plan.tasks:
+        console.print(
+            f"{task.name}: session {sessions[task.name]}, dataset {plan.dataset_dir(task)}, "
+            f"run {plan.run_dir(task)}",
+            highlight=False,
+        )
+    first = plan.tasks[0]
+    some_log = next(iter(sorted((sessions[first.name] / "episodes").glob("*.mcap"))), None)
+    console.print("\nnext steps:")
+    if rrd is not None:
+        console.print(f"  rerun {rrd}                      # open the saved episode in Rerun")
+    if some_log is not None:
+        console.print(f"  visclab view {some_log}   # one episode, straight from its log")
+        console.print(f"  visclab info {some_log}")
+    console.print(
+        f"  visclab build-dataset {sessions[first.name]} --out {plan.dataset_dir(first)}-v2"
+        "   # rebuild the dataset"
+    )
+    console.print(
+        f"  visclab train autoencoder {plan.dataset_dir(first)} --out runs/{first.name}-v2"
+        "   # retrain"
+    )
+    console.print(f"  visclab evaluate {plan.run_dir(first)}")
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("demo")
+    def demo_command(
+        fresh: Annotated[
+            bool,
+            typer.Option(
+                "--fresh",
+                help="start over: remove what an earlier demo recorded, built and trained",
+            ),
+        ] = False,
+        full: Annotated[
+            bool,
+            typer.Option(
+                "--full", help="also train the frozen and unpretrained regression schemes"
+            ),
+        ] = False,
+        budget_min: Annotated[
+            float, typer.Option("--budget-min", min=3.0, help="time budget in minutes")
+        ] = 18.0,
+        repetitions: Annotated[
+            int | None,
+            typer.Option(
+                "--repetitions", min=5, help="repetitions per sample (default: sized by the probe)"
+            ),
+        ] = None,
+        device: Annotated[
+            str, typer.Option("--device", help="auto (CUDA when present), cpu or cuda")
+        ] = "auto",
+        real_masks: Annotated[
+            Path | None,
+            typer.Option(
+                "--real-masks",
+                help="real mask videos for the sim-to-real check (default: "
+                "../shared/data/vid2visc-masks when present)",
+            ),
+        ] = None,
+        root: Annotated[
+            Path, typer.Option("--root", help="folder for sessions/, datasets/ and runs/")
+        ] = Path("."),
+    ) -> None:
+        """Run the whole chain on the simulated lab: record, build, train, evaluate, report."""
+        if real_masks is None and DEFAULT_REAL_MASKS.is_dir():
+            real_masks = DEFAULT_REAL_MASKS
+        elif real_masks is not None and not real_masks.is_dir():
+            raise DemoError(f"--real-masks {real_masks} is not a folder of mask videos")
+        plan = replace(
+            DemoPlan(),
+            root=root,
+            budget_s=budget_min * 60,
+            full=full,
+            fresh=fresh,
+            device=device,
+            repetitions=repetitions,
+            real_masks=real_masks,
+        )
+        run_demo(plan)

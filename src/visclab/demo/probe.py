@@ -1,0 +1,162 @@
+"""A short measurement of this machine, as loaded as it is now, that sizes the demo.
+
+Two costs decide what fits in the budget: how fast the demo's model trains (windows per
+second, for each thread count and precision worth trying) and how long one simulated
+episode takes to record and to rebuild into a dataset. Both are measured on the real
+code paths for a few seconds, under whatever else the machine is running, so a busy
+machine gets a smaller plan instead of an overrun.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+PROBE_FRAMES = 24
+TRAIN_PROBE_S = 2.5
+# Recording and building do more per frame than render + encode and decode + segment
+# (robot state, the MCAP writer, trimming, cropping, process start-up): measured on the
+# idle 2-core machine, the whole stages took this many times the probe's per-frame cost.
+RECORD_OVERHEAD = 1.6
+BUILD_OVERHEAD = 1.4
+
+
+@dataclass(frozen=True)
+class TrainingSpeed:
+    threads: int
+    bf16: bool
+    windows_per_s: float
+
+
+@dataclass(frozen=True)
+class MachineProbe:
+    """What the probe measured; ``best`` is the training setting the demo uses."""
+
+    cpu_count: int
+    device: str
+    training: tuple[TrainingSpeed, ...]
+    record_frame_s: float
+    build_frame_s: float
+    probe_s: float
+
+    @property
+    def best(self) -> TrainingSpeed:
+        return max(self.training, key=lambda speed: speed.windows_per_s)
+
+    def episode_s(self, frames_per_episode: int, clip_frames: int, workers: int) -> float:
+        """Seconds to record one episode and rebuild it (``workers`` build processes)."""
+        record = RECORD_OVERHEAD * self.record_frame_s * frames_per_episode
+        build = BUILD_OVERHEAD * self.build_frame_s * clip_frames / max(workers, 1)
+        return record + build
+
+    def to_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["best"] = asdict(self.best)
+        return data
+
+
+def probe_machine(
+    arch, *, batch_size: int, resolution: tuple[int, int], device: str = "auto"
+) -> MachineProbe:
+    """Measure training speed (threads × precision) and the per-frame record/build cost."""
+    import torch
+
+    from visclab.models.device import resolve_device
+
+    started = time.perf_counter()
+    torch_device = resolve_device(device)
+    cpu_count = os.cpu_count() or 1
+    speeds: list[TrainingSpeed] = []
+    if torch_device.type == "cuda":
+        speeds.append(_training_speed(arch, batch_size, torch_device, cpu_count, bf16=True))
+    else:
+        threads_options = sorted({1, cpu_count})
+        previous = torch.get_num_threads()
+        try:
+            for threads in threads_options:
+                torch.set_num_threads(threads)
+                for bf16 in (False, True):
+                    speeds.append(_training_speed(arch, batch_size, torch_device, threads, bf16))
+        finally:
+            torch.set_num_threads(previous)
+    record_frame_s, build_frame_s = _frame_costs(resolution)
+    return MachineProbe(
+        cpu_count=cpu_count,
+        device=str(torch_device),
+        training=tuple(speeds),
+        record_frame_s=record_frame_s,
+        build_frame_s=build_frame_s,
+        probe_s=time.perf_counter() - started,
+    )
+
+
+def _training_speed(arch, batch_size: int, device, threads: int, bf16: bool) -> TrainingSpeed:
+    """Optimiser steps of the real model on random 0/1 windows for ~TRAIN_PROBE_S."""
+    import torch
+    import torch.nn.functional as F
+
+    from visclab.models.architecture import Autoencoder
+    from visclab.models.training import autocast
+
+    torch.manual_seed(0)
+    model = Autoencoder(arch).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    x = (torch.rand(batch_size, 1, *arch.input_shape, device=device) > 0.5).float()
+
+    def step() -> None:
+        optimizer.zero_grad(set_to_none=True)
+        with autocast(device, bf16):
+            loss = F.mse_loss(model(x).float(), x)
+        loss.backward()
+        optimizer.step()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+
+    step()  # warm-up: allocations, kernel selection
+    steps, began = 0, time.perf_counter()
+    while time.perf_counter() - began < TRAIN_PROBE_S or steps < 2:
+        step()
+        steps += 1
+    elapsed = time.perf_counter() - began
+    return TrainingSpeed(threads=threads, bf16=bf16, windows_per_s=steps * batch_size / elapsed)
+
+
+def _frame_costs(resolution: tuple[int, int]) -> tuple[float, float]:
+    """Seconds per frame to simulate + render + JPEG-encode, and to decode + segment."""
+    import cv2
+
+    from visclab.processing.config import ProcessingConfig
+    from visclab.processing.from_logs import choose_reduce
+    from visclab.processing.segmenters import make_segmenter
+    from visclab.sim import SimConfig, SimLab
+
+    width, height = resolution
+    lab = SimLab(SimConfig(width_px=width, height_px=height, seed=0))
+    frame_ns = 33_333_333
+    lab.command_gripper(0.0, 60.0, 0.1, grasp=True)
+    lab.advance_to(lab.time_ns + 10 * frame_ns)
+    lab.command_linear_move((0.30, 0.0, 0.0), 1.0)
+    jpegs: list[bytes] = []
+    began = time.perf_counter()
+    for _ in range(PROBE_FRAMES):
+        lab.advance_to(lab.time_ns + frame_ns)
+        _, data = cv2.imencode(".jpg", lab.render(), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        jpegs.append(data.tobytes())
+    record_frame_s = (time.perf_counter() - began) / PROBE_FRAMES
+    config = ProcessingConfig()
+    flag = {
+        1: cv2.IMREAD_COLOR,
+        2: cv2.IMREAD_REDUCED_COLOR_2,
+        4: cv2.IMREAD_REDUCED_COLOR_4,
+        8: cv2.IMREAD_REDUCED_COLOR_8,
+    }[choose_reduce(width, config)]
+    segmenter = make_segmenter(config)
+    began = time.perf_counter()
+    images = [cv2.imdecode(np.frombuffer(data, np.uint8), flag) for data in jpegs]
+    segmenter.segment_many(images)
+    build_frame_s = (time.perf_counter() - began) / PROBE_FRAMES
+    return record_frame_s, build_frame_s

@@ -1,0 +1,299 @@
+"""The demo's ``report.md``: targets measured on held-out simulated test videos, the plan
+the probe chose, the model, which split chose what, stage times, the real videos, and
+each task's evaluation report."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from visclab.demo.plan import DemoPlan, DemoSizing
+from visclab.demo.probe import MachineProbe
+from visclab.demo.stages import RealVideoResult
+
+PAPER_WINDOW_ACCURACY = 0.971
+MEDIAN_RELATIVE_ERROR_TARGET = 0.10
+SPEARMAN_TARGET = 0.95
+WALL_TIME_TARGET_S = 20 * 60
+
+
+@dataclass(frozen=True)
+class Target:
+    name: str
+    wanted: str
+    measured: str
+    met: bool
+    stretch: bool = False
+
+
+def targets(
+    configs: dict[str, dict[str, Any]],
+    real: list[RealVideoResult] | None,
+    elapsed_s: float,
+) -> list[Target]:
+    """Every target of the demo, measured from the runs' stored evaluations."""
+    rows: list[Target] = []
+    for config in configs.values():
+        evaluation = config.get("evaluation", {})
+        scores = evaluation.get("classification")
+        if scores:
+            per_class = _videos_per_class(scores)
+            rows.append(
+                Target(
+                    "video-level accuracy",
+                    "100 %",
+                    f"{scores['video_accuracy']:.1%} of {scores['videos']} test videos "
+                    f"({per_class})",
+                    scores["video_accuracy"] >= 1.0,
+                )
+            )
+            rows.append(
+                Target(
+                    "window-level accuracy",
+                    f"≥ {PAPER_WINDOW_ACCURACY:.1%}",
+                    f"{scores['window_accuracy']:.1%} of {scores['windows']} windows",
+                    scores["window_accuracy"] >= PAPER_WINDOW_ACCURACY,
+                )
+            )
+        for scheme, result in evaluation.get("regression", {}).items():
+            for level in result.get("levels", []):
+                error = level["median_relative_error"]
+                count = level["videos"]
+                rows.append(
+                    Target(
+                        f"{scheme}: {level['sample']} ({level['label_cp']:.2f} cP)",
+                        f"median rel. error ≤ {MEDIAN_RELATIVE_ERROR_TARGET:.0%}",
+                        f"{error:.1%} ({count} video{'s' if count != 1 else ''})",
+                        error <= MEDIAN_RELATIVE_ERROR_TARGET,
+                    )
+                )
+            rho = result.get("spearman_rho")
+            if rho is not None:
+                rows.append(
+                    Target(
+                        f"{scheme}: rank order (Spearman ρ)",
+                        f"≥ {SPEARMAN_TARGET}",
+                        f"{rho:.3f} over {result['videos']} test videos",
+                        rho >= SPEARMAN_TARGET,
+                    )
+                )
+    rows.append(
+        Target(
+            "wall time",
+            f"≤ {WALL_TIME_TARGET_S / 60:.0f} min",
+            f"{elapsed_s / 60:.1f} min",
+            elapsed_s <= WALL_TIME_TARGET_S,
+        )
+    )
+    if real is not None:
+        right = sum(r.predicted == r.fluid_class for r in real)
+        rows.append(
+            Target(
+                "stretch: real mask videos named right",
+                f"{len(real)} of {len(real)}",
+                f"{right} of {len(real)}",
+                right == len(real),
+                stretch=True,
+            )
+        )
+    return rows
+
+
+def _videos_per_class(scores: dict[str, Any]) -> str:
+    counts = scores.get("videos_per_class")
+    if not counts:
+        return ""
+    return ", ".join(f"{n} {name}" for name, n in counts.items())
+
+
+def write_report(
+    plan: DemoPlan,
+    probe: MachineProbe,
+    sizing: DemoSizing,
+    configs: dict[str, dict[str, Any]],
+    task_reports: dict[str, Path],
+    stages: dict[str, float],
+    elapsed_s: float,
+    real: list[RealVideoResult] | None,
+    rrd: Path | None,
+) -> Path:
+    rows = targets(configs, real, elapsed_s)
+    main = [r for r in rows if not r.stretch]
+    met = sum(r.met for r in main)
+    lines = [
+        "# visclab demo report (simulated lab)",
+        "",
+        f"Total time {elapsed_s / 60:.1f} min (budget {plan.budget_s / 60:.0f} min), on "
+        f"{_machine(probe)}.",
+        "",
+        "## Targets (held-out simulated test videos)",
+        "",
+        f"{met} of {len(main)} targets met"
+        + (f"; stretch: {'met' if rows[-1].met else 'missed'}." if len(rows) > len(main) else "."),
+        "",
+        "| target | wanted | measured | |",
+        "|---|---|---|---|",
+        *[
+            f"| {r.name} | {r.wanted} | {r.measured} | {'met' if r.met else '**missed**'} |"
+            for r in rows
+        ],
+        "",
+        *_plan_section(plan, probe, sizing, configs),
+        *_model_section(plan, configs),
+        *_selection_section(configs),
+        "## Stage times",
+        "",
+        "| stage | seconds |",
+        "|---|---|",
+        *[f"| {stage} | {seconds:.0f} |" for stage, seconds in stages.items()],
+        "",
+        *_real_section(plan, real),
+    ]
+    for name, report in task_reports.items():
+        rel = report.relative_to(plan.run_root)
+        lines += [f"## {name}", "", f"Full report: [{rel}]({rel})", ""]
+        body = report.read_text().splitlines()
+        lines += [_relink(line, rel.parent) for line in body if not line.startswith("# ")]
+        lines.append("")
+    if rrd is not None:
+        lines += ["## Rerun", "", f"One episode saved as `{rrd}`: `rerun {rrd}`.", ""]
+    out = plan.run_root / "report.md"
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+def _machine(probe: MachineProbe) -> str:
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    return f"{probe.cpu_count} CPU cores, device {probe.device}, load average {load:.2f} at the end"
+
+
+def _plan_section(
+    plan: DemoPlan, probe: MachineProbe, sizing: DemoSizing, configs: dict[str, dict[str, Any]]
+) -> list[str]:
+    speeds = ", ".join(
+        f"{s.threads} thread{'s' if s.threads != 1 else ''} "
+        f"{'bf16' if s.bf16 else 'fp32'}: {s.windows_per_s:.0f}"
+        for s in probe.training
+    )
+    best = probe.best
+    lines = [
+        "## Plan (sized by a probe of this machine, as loaded as it was)",
+        "",
+        f"- probe ({probe.probe_s:.0f} s): training windows/s — {speeds}; chosen "
+        f"{best.threads} thread{'s' if best.threads != 1 else ''}, "
+        f"{'bf16 autocast' if best.bf16 else 'fp32'}",
+        f"- one episode recorded and built: {sizing.episode_s:.2f} s estimated "
+        f"({probe.record_frame_s * 1e3:.1f} ms to render and encode a frame, "
+        f"{probe.build_frame_s * 1e3:.1f} ms to decode and segment one)",
+        f"- {sizing.repetitions} repetitions per sample at {plan.resolution[0]} × "
+        f"{plan.resolution[1]} ({sizing.why}); recording and building estimated at "
+        f"{sizing.data_s:.0f} s",
+        f"- training guaranteed {sizing.training_s:.0f} s, shared between the tasks",
+    ]
+    for task, config in configs.items():
+        ae = config.get("autoencoder", {})
+        lines.append(
+            f"- {task}: the autoencoder saw {ae.get('windows_seen')} windows in "
+            f"{ae.get('epochs_done')} epochs ({ae.get('train_s')} s, stopped by "
+            f"{ae.get('stopped_by')}); best epoch {ae.get('best_epoch')}"
+        )
+        for scheme, record in config.get("regressors", {}).items():
+            lines.append(
+                f"- {task}: {scheme} regressor (target {record.get('target')}) saw "
+                f"{record.get('windows_seen')} windows in {record.get('epochs_done')} epochs "
+                f"(stopped by {record.get('stopped_by')}); best epoch {record.get('best_epoch')}"
+            )
+    return [*lines, ""]
+
+
+def _model_section(plan: DemoPlan, configs: dict[str, dict[str, Any]]) -> list[str]:
+    from visclab.models.architecture import (
+        ARCHITECTURES,
+        ArchitectureConfig,
+        Autoencoder,
+        multiply_accumulates,
+    )
+
+    def describe(arch: ArchitectureConfig) -> tuple[int, dict[str, int]]:
+        return sum(p.numel() for p in Autoencoder(arch).parameters()), multiply_accumulates(arch)
+
+    first = next(iter(configs.values()))
+    used = ArchitectureConfig.from_dict(first["architecture"])
+    paper = ARCHITECTURES["paper"]
+    used_params, used_macs = describe(used)
+    paper_params, paper_macs = describe(paper)
+    lines = [
+        "## Model",
+        "",
+        "| architecture | conv channels | FC | latent | parameters | MACs per window "
+        "(encoder) | MACs per window (autoencoder) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, arch, params, macs in (
+        (f"{plan.arch} (used)", used, used_params, used_macs),
+        ("paper", paper, paper_params, paper_macs),
+    ):
+        lines.append(
+            f"| {name} | {'/'.join(map(str, arch.channels))} | "
+            f"{'/'.join(map(str, arch.fc_hidden))} | {arch.latent_dim} | {params / 1e6:.2f} M | "
+            f"{macs['encoder'] / 1e6:.0f} M | {macs['autoencoder'] / 1e6:.0f} M |"
+        )
+    share = used_macs["autoencoder"] / paper_macs["autoencoder"]
+    if plan.arch != "paper":
+        lines += [
+            "",
+            f"The demo uses `{plan.arch}`: the paper's layers, kernels and pools (the same "
+            f"feature grid) with fewer channels, {share:.0%} "
+            "of the paper's multiply-accumulates, so that on 2 CPU cores it sees about three "
+            "times the windows in the same time (`benchmarks/bench_train.py`). "
+            "`visclab train` defaults to `paper`.",
+        ]
+    return [*lines, ""]
+
+
+def _selection_section(configs: dict[str, dict[str, Any]]) -> list[str]:
+    lines = ["## Splits and model selection", ""]
+    for task, config in configs.items():
+        dataset = config.get("dataset", {})
+        lines.append(
+            f"- {task}: {dataset.get('videos')} videos split by video into "
+            f"{dataset.get('train_videos')} train / {dataset.get('val_videos')} validation / "
+            f"{dataset.get('test_videos')} test, stratified by "
+            f"{'fluid' if task == 'classification' else 'glycerol level'}"
+        )
+    lines += [
+        "- the validation videos chose the autoencoders' and regressors' best epochs, "
+        "stopped them early, and chose the classifier's regularisation; the test videos "
+        "were read once, by the final evaluation",
+        "",
+    ]
+    return lines
+
+
+def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[str]:
+    lines = ["## Sim to real: the sim-trained classifier on real mask videos", ""]
+    if real is None:
+        return [
+            *lines,
+            "No real videos were given (`visclab demo --real-masks DIR`; the paper's five "
+            "mask videos are used from `../shared/data/vid2visc-masks/` when present).",
+            "",
+        ]
+    lines += [
+        f"From `{plan.real_masks}`, imported with the simulated dataset's processing at the "
+        "same physical scale (22 cm crop, 40 × 100 px; the scale from the real bottle's "
+        "fluid span). Never used for training or selection.",
+        "",
+        "| video | fluid | predicted | share of windows |",
+        "|---|---|---|---|",
+        *[f"| {r.video} | {r.fluid_class} | {r.predicted} | {r.vote_share:.0%} |" for r in real],
+        "",
+    ]
+    return lines
+
+
+def _relink(line: str, prefix: Path) -> str:
+    """Point the task report's relative image links at their folder."""
+    return line.replace("](plots/", f"]({prefix.as_posix()}/plots/")

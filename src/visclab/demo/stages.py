@@ -1,0 +1,227 @@
+"""The demo's stages on the public APIs: record, build, train, real videos, one ``.rrd``.
+
+Every stage reuses what an earlier run left, so an interrupted demo continues.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+
+from visclab.demo.plan import (
+    DEMO_BATCH_SIZE,
+    TEST_FRACTION,
+    VAL_FRACTION,
+    DemoPlan,
+    DemoSizing,
+    DemoTask,
+)
+from visclab.errors import VisclabError
+
+# The classification task spends its time on the autoencoder (its head is a quick
+# logistic regression); the regression task gives most of its time to fine-tuning the
+# encoder with the head (the unfrozen scheme, the paper's best).
+AUTOENCODER_SHARE = {"classification": 0.9, "regression": 0.45}
+WINDOWS_PER_VIDEO = 24
+VAL_MAX_WINDOWS = 480
+
+
+class DemoError(VisclabError):
+    """The demo cannot go on (a stage failed); the message names the stage and what to do."""
+
+
+def protocol_path(name: str) -> Path:
+    """A stock protocol shipped with visclab (package data)."""
+    from visclab.stock_protocols import stock_protocol
+
+    return stock_protocol(name)
+
+
+def remove_outputs(plan: DemoPlan, console: Console) -> None:
+    for path in (
+        *(plan.sessions_dir / plan.session_id(task) for task in plan.tasks),
+        *(plan.dataset_dir(task) for task in plan.tasks),
+        plan.real_dataset_dir,
+        plan.run_root,
+    ):
+        if path.exists():
+            console.print(f"--fresh: removing {path}", highlight=False)
+            shutil.rmtree(path)
+
+
+def record(plan: DemoPlan, task: DemoTask, repetitions: int, console: Console) -> Path:
+    from visclab.collection import record_session
+    from visclab.collection.manifest import SessionManifest
+
+    session_id = plan.session_id(task)
+    session_dir = plan.sessions_dir / session_id
+    resume = session_id if (session_dir / "session.json").exists() else None
+    if resume:
+        counts = SessionManifest.load(session_dir).counts()
+        if counts["recorded"] > 0 and counts["recorded"] == sum(counts.values()):
+            console.print(f"reusing the recorded session {session_dir}", highlight=False)
+            return session_dir
+    result = record_session(
+        protocol_path(task.protocol_file),
+        robot="sim",
+        camera="sim",
+        out=plan.sessions_dir,
+        repetitions=repetitions,
+        resume=resume,
+        fast=True,
+        yes=True,
+        resolution=plan.resolution,
+        console=console,
+        session_id=None if resume else session_id,
+    )
+    if not result.complete:
+        raise DemoError(
+            f"the {task.name} session {result.session_dir} has unrecorded episodes "
+            f"({', '.join(result.failed) or 'see session.json'}); run `visclab demo` again "
+            "to retry them, or `visclab demo --fresh` to start over"
+        )
+    return result.session_dir
+
+
+def build(plan: DemoPlan, task: DemoTask, session_dir: Path, console: Console) -> None:
+    from visclab.processing import DatasetStore, build_dataset
+
+    out = plan.dataset_dir(task)
+    if (out / "manifest.json").exists():
+        store = DatasetStore.open(out)
+        console.print(f"reusing the dataset {out} ({len(store.videos)} videos)", highlight=False)
+        return
+    store = build_dataset(
+        [session_dir],
+        out,
+        workers=plan.workers,
+        test_fraction=TEST_FRACTION,
+        val_fraction=VAL_FRACTION,
+        seed=0,
+    )
+    counts = " / ".join(f"{len(store.indices(s))} {s}" for s in ("train", "val", "test"))
+    console.print(f"built {out}: {len(store.videos)} videos ({counts})", highlight=False)
+
+
+def training_config(plan: DemoPlan, sizing: DemoSizing, **overrides: Any):
+    """The demo's CPU-sized training: small batches at a higher rate, a fresh draw of a few
+    windows per video each epoch, the precision and threads the probe found fastest,
+    stopped by the time budget or by the validation loss."""
+    from visclab.models import TrainConfig
+
+    base: dict[str, Any] = {
+        "epochs": 1000,
+        "batch_size": DEMO_BATCH_SIZE,
+        "lr": 1e-3,
+        "windows_per_video": WINDOWS_PER_VIDEO,
+        "val_max_windows": VAL_MAX_WINDOWS,
+        "amp": sizing.bf16,
+        "num_threads": sizing.threads if plan.device != "cuda" else None,
+        "device": plan.device,
+        "seed": 0,
+    }
+    return TrainConfig(**{**base, **overrides})
+
+
+def train(
+    plan: DemoPlan, task: DemoTask, sizing: DemoSizing, budget_s: float, console: Console
+) -> None:
+    from visclab.models import train_autoencoder, train_classifier, train_regressor
+    from visclab.models.architecture import named_architecture
+
+    run = plan.run_dir(task)
+    schemes = ["unfrozen", "frozen", "unpretrained"] if plan.full else ["unfrozen"]
+    ae_share = AUTOENCODER_SHARE[task.name]
+    if task.name == "regression" and plan.full:
+        ae_share = 0.3
+    if (run / "autoencoder.safetensors").exists() and _autoencoder_finished(run):
+        console.print(f"reusing the trained autoencoder in {run}", highlight=False)
+    else:
+        train_autoencoder(
+            plan.dataset_dir(task),
+            run,
+            training_config(plan, sizing, time_budget_s=budget_s * ae_share, patience_epochs=25),
+            arch=named_architecture(plan.arch),
+            resume=(run / "config.json").exists(),
+            console=console,
+        )
+    if task.name == "classification":
+        train_classifier(run, window_stride=2, device=plan.device)
+        return
+    head_budget_s = budget_s * (1 - ae_share) / len(schemes)
+    for scheme in schemes:
+        if (run / f"regressor-{scheme}.safetensors").exists():
+            console.print(f"reusing the {scheme} regressor in {run}", highlight=False)
+            continue
+        head_config = training_config(
+            plan, sizing, lr=3e-4, time_budget_s=head_budget_s, augment=False, patience_epochs=25
+        )
+        train_regressor(run, scheme, head_config, target="log_cp", force=True, console=console)
+
+
+def _autoencoder_finished(run: Path) -> bool:
+    from visclab.models.run import Run
+
+    return bool(Run.open(run).config.get("autoencoder", {}).get("stopped_by"))
+
+
+@dataclass(frozen=True)
+class RealVideoResult:
+    video: str
+    fluid_class: str
+    predicted: str
+    vote_share: float
+
+
+def classify_real_videos(
+    plan: DemoPlan, task: DemoTask, console: Console
+) -> list[RealVideoResult] | None:
+    """The sim-trained classifier on the real mask videos, imported at the simulated
+    dataset's physical scale (same crop in cm, 40 × 100 pixels); None without videos."""
+    from visclab.models.prediction import predict_clip
+    from visclab.processing import DatasetStore, import_masks
+
+    if plan.real_masks is None:
+        return None
+    out = plan.real_dataset_dir
+    if (out / "manifest.json").exists():
+        store = DatasetStore.open(out)
+    else:
+        sim_config = DatasetStore.open(plan.dataset_dir(task)).config.for_another_camera()
+        store = import_masks(
+            [plan.real_masks], out, "paper", sim_config, test_fraction=0.0, val_fraction=0.0
+        )
+    results = []
+    for index, video in enumerate(store.videos):
+        prediction = predict_clip(
+            plan.run_dir(task), store.video_frames(index), source=video.id, device=plan.device
+        )
+        results.append(
+            RealVideoResult(
+                video=video.id,
+                fluid_class=video.fluid_class,
+                predicted=prediction.fluid_class or "",
+                vote_share=float(prediction.class_vote_share or 0.0),
+            )
+        )
+    right = sum(r.predicted == r.fluid_class for r in results)
+    console.print(
+        f"real mask videos: {right} of {len(results)} fluids named right", highlight=False
+    )
+    return results
+
+
+def save_rrd(plan: DemoPlan, session_dir: Path, console: Console) -> Path | None:
+    from visclab.logging.rerun_view import save_recordings
+
+    episodes = sorted((session_dir / "episodes").glob("*.mcap"))
+    if not episodes:
+        return None
+    target = plan.run_root / "episode.rrd"
+    saved = save_recordings([episodes[0]], target, overwrite=True)
+    console.print(f"saved {episodes[0].name} as {target}", highlight=False)
+    return saved[0].path

@@ -1,0 +1,132 @@
+"""The demo's sizing, probe and targets (the whole demo is `make demo`, too long for CI)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from visclab.demo.plan import (
+    DATA_SHARE,
+    EVALUATION_RESERVE_S,
+    MAX_REPETITIONS,
+    MIN_REPETITIONS,
+    DemoPlan,
+    size_plan,
+)
+from visclab.demo.probe import MachineProbe, TrainingSpeed, probe_machine
+from visclab.demo.report import targets
+from visclab.demo.stages import RealVideoResult
+from visclab.models.architecture import named_architecture
+
+
+def _probe(frame_s: float, speeds: tuple[TrainingSpeed, ...] | None = None) -> MachineProbe:
+    return MachineProbe(
+        cpu_count=2,
+        device="cpu",
+        training=speeds or (TrainingSpeed(1, True, 40.0), TrainingSpeed(2, True, 70.0)),
+        record_frame_s=frame_s,
+        build_frame_s=frame_s,
+        probe_s=10.0,
+    )
+
+
+def test_a_slower_machine_records_fewer_repetitions_and_training_keeps_the_rest() -> None:
+    plan = DemoPlan(budget_s=18 * 60)
+    fast = size_plan(plan, _probe(0.002))
+    slow = size_plan(plan, _probe(0.006))
+    assert fast.repetitions == MAX_REPETITIONS
+    assert MIN_REPETITIONS <= slow.repetitions < fast.repetitions
+    for sizing in (fast, slow):
+        assert sizing.data_s <= plan.budget_s * DATA_SHARE or sizing.repetitions == MIN_REPETITIONS
+        assert sizing.training_s == pytest.approx(
+            plan.budget_s - sizing.data_s - EVALUATION_RESERVE_S - 10.0
+        )
+    # The fastest measured setting is the one training uses.
+    assert (fast.threads, fast.bf16, fast.windows_per_s) == (2, True, 70.0)
+
+
+def test_repetitions_given_are_kept_and_a_crawling_machine_still_trains() -> None:
+    given = size_plan(replace(DemoPlan(), repetitions=7), _probe(0.002))
+    assert given.repetitions == 7 and "given" in given.why
+    crawling = size_plan(DemoPlan(budget_s=5 * 60), _probe(0.05))
+    assert crawling.repetitions == MIN_REPETITIONS
+    assert crawling.training_s >= 60.0
+
+
+def test_probe_measures_this_machine() -> None:
+    probe = probe_machine(named_architecture("compact"), batch_size=4, resolution=(320, 240))
+    assert probe.device == "cpu" and probe.cpu_count >= 1
+    assert {(s.threads, s.bf16) for s in probe.training} >= {(1, False), (1, True)}
+    assert all(s.windows_per_s > 0 for s in probe.training)
+    assert probe.best.windows_per_s == max(s.windows_per_s for s in probe.training)
+    assert 0 < probe.record_frame_s < 1 and 0 < probe.build_frame_s < 1
+    assert probe.episode_s(275, 150, workers=2) > probe.episode_s(275, 150, workers=1) / 2
+
+
+def _configs(video_accuracy: float, window_accuracy: float, errors: list[float], rho: float):
+    levels = [
+        {"sample": f"glycerol_{i}", "label_cp": 1.0 + i, "videos": 2, "median_relative_error": e}
+        for i, e in enumerate(errors)
+    ]
+    return {
+        "classification": {
+            "evaluation": {
+                "classification": {
+                    "video_accuracy": video_accuracy,
+                    "videos": 10,
+                    "window_accuracy": window_accuracy,
+                    "windows": 1380,
+                    "videos_per_class": {"oil": 2, "water": 2},
+                }
+            }
+        },
+        "regression": {
+            "evaluation": {
+                "regression": {
+                    "unfrozen": {"levels": levels, "spearman_rho": rho, "videos": 2 * len(levels)}
+                }
+            }
+        },
+    }
+
+
+def test_targets_are_measured_met_or_missed_with_their_counts() -> None:
+    rows = targets(_configs(1.0, 0.98, [0.05, 0.2], 0.97), None, elapsed_s=19 * 60)
+    by_name = {row.name: row for row in rows}
+    assert by_name["video-level accuracy"].met
+    assert "2 oil, 2 water" in by_name["video-level accuracy"].measured
+    assert by_name["window-level accuracy"].met
+    assert by_name["unfrozen: glycerol_0 (1.00 cP)"].met
+    assert not by_name["unfrozen: glycerol_1 (2.00 cP)"].met
+    assert "2 videos" in by_name["unfrozen: glycerol_1 (2.00 cP)"].measured
+    assert by_name["unfrozen: rank order (Spearman ρ)"].met
+    assert by_name["wall time"].met and not any(row.stretch for row in rows)
+
+    missed = targets(_configs(0.9, 0.96, [0.05], 0.5), None, elapsed_s=21 * 60)
+    assert not any(row.met for row in missed if "accuracy" in row.name or "ρ" in row.name)
+    assert not {row.name: row for row in missed}["wall time"].met
+
+
+def test_the_real_videos_are_a_stretch_row_of_their_own() -> None:
+    real = [
+        RealVideoResult("oil_04_Masks", "oil", "oil", 0.9),
+        RealVideoResult("water_10_Masks", "water", "coffee", 0.6),
+    ]
+    rows = targets(_configs(1.0, 0.98, [0.05], 0.97), real, elapsed_s=60)
+    stretch = [row for row in rows if row.stretch]
+    assert len(stretch) == 1 and stretch[0].measured == "1 of 2" and not stretch[0].met
+
+
+def test_an_unknown_real_masks_folder_is_refused(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from visclab.cli import app
+    from visclab.demo import DemoError
+
+    result = CliRunner().invoke(app, ["demo", "--real-masks", str(tmp_path / "missing")])
+    assert result.exit_code != 0
+    assert isinstance(result.exception, DemoError)  # one message from `visclab`'s main
+    assert "is not a folder of mask videos" in str(result.exception)
+    assert not (tmp_path / "runs").exists()

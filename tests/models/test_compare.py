@@ -87,3 +87,16 @@ def test_compare_refuses_runs_not_evaluated_or_trained_since(
         compare_runs([fresh])
     with pytest.raises(ModelError, match="not a run folder"):
         compare_runs([tmp_path])
+
+
+def test_compare_rehashes_the_weight_files(fold_runs: list[Path], tmp_path: Path) -> None:
+    flipped = tmp_path / "flipped"
+    shutil.copytree(fold_runs[0], flipped)
+    weights = flipped / "autoencoder.safetensors"
+    data = bytearray(weights.read_bytes())
+    data[-64:] = bytes(255 - b for b in data[-64:])  # config.json's stamp is left as it was
+    weights.write_bytes(bytes(data))
+    with pytest.raises(ModelError, match=r"autoencoder.safetensors changed on disk"):
+        compare_runs([fold_runs[1], flipped])
+    result = CliRunner().invoke(app, ["compare", str(flipped)])
+    assert result.exit_code != 0 and isinstance(result.exception, ModelError)

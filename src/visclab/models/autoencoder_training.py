@@ -13,7 +13,7 @@ from rich.console import Console
 
 from visclab.models.architecture import ArchitectureConfig, Autoencoder
 from visclab.models.augment import AugmentConfig, augment_batch
-from visclab.models.checkpoint import load_module_state, load_tensors, save_tensors
+from visclab.models.checkpoint import save_tensors
 from visclab.models.data import batches, cap_rows, open_store, split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads
 from visclab.models.errors import ModelError
@@ -258,12 +258,5 @@ def train_autoencoder(
 
 
 def load_autoencoder(run: Run, device: torch.device | str = "cpu") -> Autoencoder:
-    """The run's best autoencoder, verified (see :mod:`visclab.models.checkpoint`), eval mode."""
-    arch = run.arch
-    path = run.file(AUTOENCODER_FILE)
-    tensors, _ = load_tensors(
-        path, kind="autoencoder", arch=arch, sha256=run.sha256(AUTOENCODER_FILE)
-    )
-    model = Autoencoder(arch)
-    load_module_state(model, tensors, path)
-    return model.to(device).eval()
+    """The run's best autoencoder (see :meth:`Run.autoencoder`, the one loader)."""
+    return run.autoencoder(device)

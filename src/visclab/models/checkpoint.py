@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from pathlib import Path
 
 import torch
@@ -53,8 +54,26 @@ def save_tensors(
     cpu = {name: t.detach().to("cpu").contiguous() for name, t in tensors.items()}
     from visclab.atomic_file import write_via_path_atomic  # umask mode, fsync, rename
 
-    write_via_path_atomic(path, lambda tmp: save_file(cpu, str(tmp), metadata=metadata))
+    def fill(tmp: Path) -> None:
+        try:
+            save_file(cpu, str(tmp), metadata=metadata)
+        except SafetensorError as error:  # its I/O errors are not OSErrors: make them so
+            raise _as_os_error(error) from error
+
+    write_via_path_atomic(path, fill)
     return file_sha256(path)
+
+
+def _as_os_error(error: SafetensorError) -> OSError | SafetensorError:
+    """safetensors reports ``I/O error: ... (os error 28)``: the OSError it stands for, so
+    the atomic writer names a full or read-only disk in one message."""
+    import re
+
+    found = re.search(r"\(os error (\d+)\)", str(error))
+    if found is None:
+        return error
+    code = int(found.group(1))
+    return OSError(code, os.strerror(code))
 
 
 def read_metadata(path: Path) -> dict[str, str]:

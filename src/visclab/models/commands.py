@@ -195,7 +195,7 @@ def train_autoencoder_command(
         config
         if not resume
         else _resume_config(
-            Run.open(out).config["autoencoder"]["training"], epochs, time_budget_s, threads
+            Run.open(out).record.autoencoder.training.model_dump(), epochs, time_budget_s, threads
         ),
         arch=replace(
             named_architecture(arch), latent_dim=latent_dim or named_architecture(arch).latent_dim
@@ -205,13 +205,13 @@ def train_autoencoder_command(
         console=console,
         show_progress=not quiet,
     )
-    record = Run.open(run_path).config["autoencoder"]
+    record = Run.open(run_path).record.autoencoder
+    best = "none" if record.best_val_mse is None else f"{record.best_val_mse:.5f}"
     console.print(
-        f"[bold green]autoencoder[/] {run_path}: best validation MSE "
-        f"{record['best_val_mse']:.5f} at "
-        f"epoch {record['best_epoch']}/{record['epochs_done']} "
-        f"({record['windows_seen']} windows in {record['train_s']:.0f} s, stopped by "
-        f"{record['stopped_by']})",
+        f"[bold green]autoencoder[/] {run_path}: best validation MSE {best} at "
+        f"epoch {record.best_epoch}/{record.epochs_done} "
+        f"({record.windows_seen} windows in {record.train_s or 0:.0f} s, stopped by "
+        f"{record.stopped_by})",
         highlight=False,
     )
 
@@ -311,7 +311,8 @@ def train_regressor_command(
         patience,
     )
     if resume:
-        stored = Run.open(run).config.get("regressors", {}).get(scheme, {}).get("training")
+        previous = Run.open(run).record.regressors.get(scheme)  # type: ignore[call-overload]
+        stored = None if previous is None else previous.training.model_dump()
         config = _resume_config(stored, epochs, time_budget_s, threads)
     console = Console()
     record = train_regressor(

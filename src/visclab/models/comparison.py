@@ -24,8 +24,25 @@ WEIGHT_FILES = (AUTOENCODER_FILE, CLASSIFIER_FILE, *(regressor_file(s) for s in 
 
 
 def evaluated_weights(run: Run) -> dict[str, str]:
-    """sha256 of the run's weight files now (what an evaluation is stamped with)."""
+    """sha256 of the run's weight files as recorded now (what an evaluation is stamped with)."""
     return {name: sha for name in WEIGHT_FILES if (sha := run.sha256(name)) and run.has(name)}
+
+
+def changed_weight_files(run: Run, stamp: dict[str, str]) -> list[str]:
+    """The stamped weight files whose bytes on disk no longer have the stamped sha256
+    (re-hashed: an edit that bypassed ``config.json`` is caught too), or that vanished."""
+    from visclab.models.checkpoint import file_sha256
+
+    changed = []
+    for name, sha in sorted(stamp.items()):
+        path = run.file(name)
+        try:
+            same = path.is_file() and file_sha256(path) == sha
+        except OSError:
+            same = False
+        if not same:
+            changed.append(name)
+    return changed
 
 
 @dataclass
@@ -44,29 +61,43 @@ class RunFigures:
 
     @classmethod
     def of(cls, run: Run) -> RunFigures:
-        summary = run.config.get("evaluation")
-        if not summary:
+        record = run.record
+        summary = record.evaluation
+        if summary is None:
             raise ModelError(
                 f"run {run.path} has not been evaluated: run `visclab evaluate {run.path}` first"
             )
-        if summary.get("weights") != evaluated_weights(run):
+        if summary.weights != evaluated_weights(run):
             raise ModelError(
                 f"run {run.path} was trained further after it was evaluated, so its stored "
                 f"figures are stale: run `visclab evaluate {run.path}` again"
             )
-        classification = summary.get("classification") or {}
-        regression = summary.get("regression") or {}
-        return cls(
-            name=run.path.name,
-            fold=run.config["autoencoder"]["training"].get("fold"),
-            dataset_hash=run.config["dataset"]["config_hash"],
-            test_videos=int(summary["test_videos"]),
-            reconstruction_mse=float(summary["reconstruction_mse"]),
-            window_accuracy=float(classification.get("window_accuracy", math.nan)),
-            video_accuracy=float(classification.get("video_accuracy", math.nan)),
-            window_mae_cp={s: float(r["window_mae_cp"]) for s, r in regression.items()},
-            video_mae_cp={s: float(r["video_mae_cp"]) for s, r in regression.items()},
-        )
+        changed = changed_weight_files(run, summary.weights)
+        if changed:
+            raise ModelError(
+                f"run {run.path}: {', '.join(changed)} changed on disk after it was evaluated "
+                "(its sha256 no longer matches): the stored figures do not describe these "
+                "weights; restore the run folder or retrain, then `visclab evaluate` again"
+            )
+        classification = summary.classification or {}
+        regression = summary.regression or {}
+        try:
+            return cls(
+                name=run.path.name,
+                fold=record.autoencoder.training.fold,
+                dataset_hash=record.dataset.config_hash,
+                test_videos=summary.test_videos,
+                reconstruction_mse=summary.reconstruction_mse,
+                window_accuracy=float(classification.get("window_accuracy", math.nan)),
+                video_accuracy=float(classification.get("video_accuracy", math.nan)),
+                window_mae_cp={s: float(r["window_mae_cp"]) for s, r in regression.items()},
+                video_mae_cp={s: float(r["video_mae_cp"]) for s, r in regression.items()},
+            )
+        except (KeyError, TypeError, ValueError) as error:
+            raise ModelError(
+                f"{run.path / 'config.json'}: the evaluation figures are incomplete ({error!r}): "
+                f"run `visclab evaluate {run.path}` again"
+            ) from None
 
 
 @dataclass

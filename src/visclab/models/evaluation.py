@@ -10,18 +10,16 @@ import numpy as np
 import torch
 
 from visclab.models import plots
-from visclab.models.autoencoder_training import METRICS_FILE, load_autoencoder
+from visclab.models.autoencoder_training import METRICS_FILE
 from visclab.models.comparison import evaluated_weights
 from visclab.models.data import split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads
 from visclab.models.head_training import (
     classification_scores,
-    load_classifier,
-    load_regressor,
     open_run_store,
 )
 from visclab.models.latents import encode_and_reconstruct, encode_rows
-from visclab.models.run import CLASSIFIER_FILE, Run
+from visclab.models.run import CLASSIFIER_FILE, DatasetRef, Run
 
 REPORT_FILE = "report.md"
 
@@ -49,7 +47,7 @@ def test_levels(store, rows: np.ndarray) -> list[Level]:
 def regression_predictions(
     run: Run, scheme: str, store, rows: np.ndarray, device: torch.device
 ) -> np.ndarray:
-    model, norm = load_regressor(run, scheme, device)
+    model, norm = run.regressor(scheme, device)
     latents = torch.from_numpy(encode_rows(model.encoder, store, rows, device)).to(device)
     with torch.no_grad():
         normalized = model.head(latents).squeeze(1).float().cpu().numpy()
@@ -57,7 +55,7 @@ def regression_predictions(
 
 
 def _classification(run: Run, store, rows, latents, plot_dir: Path) -> tuple[list[str], dict]:
-    classifier = load_classifier(run)
+    classifier = run.classifier()
     names = [store.videos[int(v)].fluid_class for v in rows[:, 0]]
     keep = np.array([n in classifier.classes for n in names])
     true = np.array([classifier.classes.index(n) if n in classifier.classes else -1 for n in names])
@@ -205,18 +203,19 @@ def _regression(
     return lines, results
 
 
-def _selection_note(run: Run, dataset: dict[str, Any], summary: dict[str, Any]) -> list[str]:
+def _selection_note(run: Run, dataset: DatasetRef, summary: dict[str, Any]) -> list[str]:
     """Which split chose what: the test videos are only ever seen here."""
     chosen = ["the autoencoder's best epoch"]
     if run.has(CLASSIFIER_FILE):
-        c = run.config.get("classifier", {}).get("c")
+        c = run.record.classifier.c if run.record.classifier else None
         chosen.append(f"the classifier's regularisation (C = {c:g})")
     if run.regressor_schemes():
         chosen.append("each regressor's best epoch")
     return [
         "## Model selection",
         "",
-        f"Chosen on the {dataset.get('val_videos', '?')} validation videos: "
+        f"Chosen on the {'?' if dataset.val_videos is None else dataset.val_videos} validation "
+        "videos: "
         f"{', '.join(chosen)}. The {summary['test_videos']} test videos were used by this "
         "evaluation only.",
     ]
@@ -241,8 +240,8 @@ def evaluate(
     torch_device = resolve_device(device)
     plot_dir = run.path / "plots"
     plot_dir.mkdir(exist_ok=True)
-    autoencoder = load_autoencoder(run, torch_device)
-    fold = run.config["autoencoder"]["training"].get("fold")
+    autoencoder = run.autoencoder(torch_device)
+    fold = run.fold
     rows = split_rows(store, "test", fold, window_stride)
     latents, recon_mse = encode_and_reconstruct(autoencoder, store, rows, torch_device, batch_size)
     summary: dict[str, Any] = {
@@ -300,20 +299,18 @@ def evaluate(
     }
     curves_png = plots.training_curves_png(curves, plot_dir / "training.png")
 
-    ae = run.config["autoencoder"]
-    dataset = run.config["dataset"]
+    record = run.record
+    ae, dataset = record.autoencoder, record.dataset
     lines = [
         f"# Evaluation of run `{run.path.name}`",
         "",
-        f"- dataset: `{dataset['path']}` (processing config `{dataset['config_hash']}`), "
-        f"{dataset['videos']} videos, {dataset['train_videos']} train / "
-        f"{dataset.get('val_videos', '?')} validation / {dataset['test_videos']} test, "
-        f"classes: {', '.join(dataset['classes'])}",
-        f"- input window (d, h, w): {tuple(run.config['input_shape'])}, latent "
-        f"{run.arch.latent_dim}",
-        f"- autoencoder: best epoch {ae.get('best_epoch')} of {ae.get('epochs_done')} "
-        f"(stopped by {ae.get('stopped_by')}), {ae.get('windows_seen')} windows seen in "
-        f"{ae.get('train_s')} s",
+        f"- dataset: `{dataset.path}` (processing config `{dataset.config_hash}`), "
+        f"{dataset.videos} videos, {dataset.train_videos} train / "
+        f"{dataset.val_videos if dataset.val_videos is not None else '?'} validation / "
+        f"{dataset.test_videos} test, classes: {', '.join(dataset.classes)}",
+        f"- input window (d, h, w): {record.input_shape}, latent {run.arch.latent_dim}",
+        f"- autoencoder: best epoch {ae.best_epoch} of {ae.epochs_done} "
+        f"(stopped by {ae.stopped_by}), {ae.windows_seen} windows seen in {ae.train_s} s",
         f"- test windows evaluated: {len(rows)} (window stride {window_stride})",
         "",
         "## Autoencoder",

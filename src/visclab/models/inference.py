@@ -8,10 +8,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from visclab.models.autoencoder_training import load_autoencoder
 from visclab.models.classifier import LatentClassifier
 from visclab.models.errors import ModelError
-from visclab.models.head_training import load_classifier, load_regressor
 from visclab.models.run import CLASSIFIER_FILE, Run
 from visclab.models.targets import TargetNormalization
 
@@ -35,11 +33,12 @@ def best_scheme(run: Run) -> str | None:
     schemes = run.regressor_schemes()
     if not schemes:
         return None
-    records = run.config.get("regressors", {})
+    records = run.record.regressors
 
     def mae(scheme: str) -> float:
-        value = records.get(scheme, {}).get("best_val_mae_cp")
-        return float("inf") if value is None else float(value)
+        record = records.get(scheme)  # type: ignore[call-overload]
+        value = None if record is None else record.best_val_mae_cp
+        return float("inf") if value is None else value
 
     return min(schemes, key=mae)
 
@@ -56,11 +55,11 @@ def load_heads(
     run = Run.open(run_path)
     class_head = viscosity_head = None
     if want_class and run.has(CLASSIFIER_FILE):
-        class_head = ClassHead(load_autoencoder(run, device).encoder, load_classifier(run))
+        class_head = ClassHead(run.autoencoder(device).encoder, run.classifier())
     if want_viscosity:
         chosen = scheme or best_scheme(run)
         if chosen is not None:
-            model, norm = load_regressor(run, chosen, device)
+            model, norm = run.regressor(chosen, device)
             viscosity_head = ViscosityHead(chosen, model.encoder, model.head, norm)
     if scheme is not None and viscosity_head is None:
         raise ModelError(f"run {run.path} has no {scheme} regressor: train it first")

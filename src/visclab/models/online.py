@@ -130,9 +130,8 @@ class OnlineEstimator:
         if task == "viscosity" and viscosity_head is None:
             raise ModelError(f"run {run} has no regressor: run `visclab train regressor {run}`")
         self.class_head, self.viscosity_head = class_head, viscosity_head
-        shape = self.run.config["input_shape"]
-        self.window = int(shape[0])
-        self.frame_shape = (int(shape[1]), int(shape[2]))
+        self.window, height, width = self.run.record.input_shape
+        self.frame_shape = (height, width)
         self.scheme = viscosity_head.scheme if viscosity_head else None
         self._class_stream = StreamingEncoder(class_head.encoder) if class_head else None
         self._visc_stream = StreamingEncoder(viscosity_head.encoder) if viscosity_head else None

@@ -102,13 +102,13 @@ def predict_clip(
     """Predict from an already processed (D, h, w) clip."""
     torch_device = resolve_device(device)
     run, class_head, viscosity_head = load_heads(run_path, scheme=scheme, device=torch_device)
-    expected = tuple(run.config["input_shape"][1:])
+    window, *frame_shape = run.record.input_shape
+    expected = tuple(frame_shape)
     if tuple(clip.shape[1:]) != expected:
         raise ModelError(
             f"{source}: frames are {tuple(clip.shape[1:])} pixels, the run expects {expected}: "
             "process it with the run's dataset config"
         )
-    window = int(run.config["input_shape"][0])
     windows = frames_to_windows(np.asarray(clip), window)
     prediction = Prediction(
         source=source,
@@ -148,7 +148,5 @@ def predict(
 
     source = Path(source)
     opened = Run.open(run)
-    clip = load_clip(
-        source, opened.processing_config(), dataset_kind=opened.config["dataset"].get("kind")
-    )
+    clip = load_clip(source, opened.processing_config(), dataset_kind=opened.record.dataset.kind)
     return predict_clip(run, clip, source=str(source), scheme=scheme, device=device)

@@ -9,12 +9,20 @@ every training's config and outcome, and the sha256 of every weights file, which
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from visclab.models.architecture import ArchitectureConfig
 from visclab.models.errors import ModelError
+
+if TYPE_CHECKING:
+    import torch
+
+    from visclab.models.architecture import Autoencoder, ViscosityRegressor
+    from visclab.models.classifier import LatentClassifier
+    from visclab.models.targets import TargetNormalization
 
 FORMAT_NAME = "visclab.run"
 FORMAT_VERSION = 1
@@ -27,13 +35,125 @@ INPUT_NORMALIZATION = {
     "augmentation": "training only",
 }
 
+Digest = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
+Scheme = Literal["frozen", "unfrozen", "unpretrained"]
+Count = Annotated[int, Field(ge=0)]
+Positive = Annotated[int, Field(ge=1)]
+
 
 def regressor_file(scheme: str) -> str:
     return f"regressor-{scheme}.safetensors"
 
 
+class _Part(BaseModel):
+    """A part of ``config.json``: the fields readers rely on are typed and validated;
+    training records more (kept as written)."""
+
+    model_config = ConfigDict(extra="allow", allow_inf_nan=False)
+
+
+class ArchitectureRecord(BaseModel):
+    """``architecture``: what :class:`ArchitectureConfig` is built from (all of it typed)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    input_shape: tuple[Positive, Positive, Positive]
+    channels: Annotated[list[Positive], Field(min_length=1)]
+    kernels: Annotated[list[Positive], Field(min_length=1)]
+    paddings: Annotated[list[Count], Field(min_length=1)]
+    pool: Positive
+    fc_hidden: list[Positive]
+    latent_dim: Positive
+    head_hidden: list[Positive]
+
+
+class DatasetRef(_Part):
+    path: str
+    config: dict[str, Any]
+    config_hash: str
+    classes: Annotated[list[str], Field(min_length=1)]
+    kind: Literal["logs", "mask_videos"] | None = None
+    split_digest: str | None = None
+    videos: Count | None = None
+    train_videos: Count | None = None
+    val_videos: Count | None = None
+    test_videos: Count | None = None
+
+
+class TrainingRecord(_Part):
+    fold: Count | None = None
+    epochs: Count | None = None
+
+
+class Progress(_Part):
+    """A training loop's progress, as ``record_progress`` writes it."""
+
+    epochs_done: Count | None = None
+    windows_seen: Count | None = None
+    train_s: Annotated[float, Field(ge=0)] | None = None
+    stopped_by: str | None = None
+    best_epoch: Count | None = None
+
+
+class AutoencoderRecord(Progress):
+    training: TrainingRecord
+    best_val_mse: float | None = None
+
+
+class ClassifierRecord(_Part):
+    classes: list[str] = Field(default_factory=list)
+    c: Annotated[float, Field(gt=0)] | None = None
+
+
+class NormalizationRecord(_Part):
+    space: Literal["cp", "log_cp"]
+    mean: float
+    std: Annotated[float, Field(gt=0)]
+
+
+class RegressorRecord(Progress):
+    training: TrainingRecord
+    normalization: NormalizationRecord
+    target: Literal["cp", "log_cp"] | None = None
+    best_val_mae_cp: Annotated[float, Field(ge=0)] | None = None
+
+
+class EvaluationStamp(_Part):
+    """What ``evaluate`` stored: headline figures and the sha256 of the weights it measured."""
+
+    test_videos: Count
+    reconstruction_mse: Annotated[float, Field(ge=0)]
+    weights: dict[str, Digest]
+    classification: dict[str, Any] | None = None
+    regression: dict[Scheme, dict[str, Any]] | None = None
+
+
+class RunConfig(_Part):
+    """The whole ``config.json`` (format ``visclab.run``, version 1)."""
+
+    format: Literal["visclab.run"] = FORMAT_NAME
+    format_version: Literal[1] = FORMAT_VERSION
+    architecture: ArchitectureRecord
+    input_shape: tuple[Positive, Positive, Positive]
+    dataset: DatasetRef
+    files: dict[str, Digest] = Field(default_factory=dict)
+    autoencoder: AutoencoderRecord
+    classifier: ClassifierRecord | None = None
+    regressors: dict[Scheme, RegressorRecord] = Field(default_factory=dict)
+    evaluation: EvaluationStamp | None = None
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"{name} is not a number a run config may hold (non-finite)")
+
+
 class Run:
-    """An opened (or new) run folder; ``config`` is the parsed ``config.json``."""
+    """An opened (or new) run folder.
+
+    ``record`` is the validated, typed ``config.json`` (:class:`RunConfig`), what every
+    reader uses; ``config`` is the same document as a dict, which training updates before
+    :meth:`save` (which validates it again and writes it atomically).
+    """
 
     def __init__(self, path: Path, config: dict[str, Any]) -> None:
         self.path = path
@@ -41,7 +161,12 @@ class Run:
 
     @classmethod
     def create(cls, path: Path, config: dict[str, Any]) -> Run:
-        path.mkdir(parents=True, exist_ok=True)
+        from visclab.atomic_file import FileWriteError, make_dirs
+
+        try:
+            make_dirs(path)
+        except FileWriteError as error:
+            raise ModelError(f"cannot create run {path}: {error}") from None
         run = cls(
             path, {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "files": {}, **config}
         )
@@ -50,6 +175,12 @@ class Run:
 
     @classmethod
     def open(cls, path: Path | str) -> Run:
+        """Open and validate ``path/config.json``.
+
+        Raises:
+            ModelError: not a run, unreadable, another format or version, or invalid (one
+                message naming the file, the field and the value).
+        """
         path = Path(path)
         config_path = path / CONFIG_FILE
         if not config_path.is_file():
@@ -58,42 +189,77 @@ class Run:
                 "`visclab train autoencoder DATASET --out runs/NAME`"
             )
         try:
-            config = json.loads(config_path.read_text())
-        except (OSError, json.JSONDecodeError) as error:
+            text = config_path.read_text(encoding="utf-8")
+            config = json.loads(text, parse_constant=_reject_constant)
+        except (OSError, UnicodeDecodeError, ValueError) as error:
             raise ModelError(
                 f"cannot read {config_path}: {error}; restore or retrain the run"
-            ) from error
-        if config.get("format") != FORMAT_NAME:
+            ) from None
+        if not isinstance(config, dict) or config.get("format") != FORMAT_NAME:
             raise ModelError(f"{config_path} is not a visclab run config")
         if config.get("format_version") != FORMAT_VERSION:
             raise ModelError(
-                f"{config_path} has run format version {config.get('format_version')}; this "
+                f"{config_path} has run format version {config.get('format_version')!r}; this "
                 f"visclab reads version {FORMAT_VERSION}: retrain the run"
             )
-        return cls(path, config)
+        run = cls(path, config)
+        run._validate(text)
+        run.arch  # noqa: B018 - validates the architecture now, with its own message
+        return run
+
+    def _validate(self, text: str | None = None) -> RunConfig:
+        """Validate the document: strictly (``"3"`` is not a count) as the file's ``text``,
+        or as the in-memory dict training updates."""
+        from visclab.collection.manifest import validation_message
+
+        try:
+            if text is not None:
+                return RunConfig.model_validate_json(text, strict=True)
+            return RunConfig.model_validate(self.config)
+        except ValidationError as error:
+            raise ModelError(validation_message(self.path / CONFIG_FILE, error)) from None
+
+    @property
+    def record(self) -> RunConfig:
+        """The typed, validated ``config.json``."""
+        return self._validate()
 
     def save(self) -> None:
-        tmp = self.path / (CONFIG_FILE + ".tmp")
-        tmp.write_text(json.dumps(self.config, indent=2, sort_keys=True) + "\n")
-        os.replace(tmp, self.path / CONFIG_FILE)
+        """Validate and write ``config.json`` atomically (umask mode).
+
+        Raises:
+            ModelError: the document is invalid; FileWriteError: the folder is full or
+                read-only (the old file is kept).
+        """
+        from visclab.atomic_file import write_text_atomic
+
+        self._validate()
+        text = json.dumps(self.config, indent=2, sort_keys=True, allow_nan=False) + "\n"
+        write_text_atomic(self.path / CONFIG_FILE, text)
 
     # -- facts --------------------------------------------------------------------------
     @property
     def arch(self) -> ArchitectureConfig:
         try:
             return ArchitectureConfig.from_dict(self.config["architecture"])
-        except (KeyError, TypeError) as error:
+        except ModelError as error:
+            raise ModelError(f"{self.path / CONFIG_FILE}: {error}") from None
+        except (KeyError, TypeError, ValueError, OverflowError) as error:
             raise ModelError(
                 f"{self.path / CONFIG_FILE} has no valid architecture ({error}): retrain the run"
             ) from error
 
     @property
     def classes(self) -> list[str]:
-        return list(self.config["dataset"]["classes"])
+        return list(self.record.dataset.classes)
 
     @property
     def dataset_path(self) -> Path:
-        return Path(self.config["dataset"]["path"])
+        return Path(self.record.dataset.path)
+
+    @property
+    def fold(self) -> int | None:
+        return self.record.autoencoder.training.fold
 
     def file(self, name: str) -> Path:
         return self.path / name
@@ -113,4 +279,57 @@ class Run:
     def processing_config(self):  # -> ProcessingConfig (lazy import keeps this module light)
         from visclab.processing.config import parse_config
 
-        return parse_config(self.config["dataset"]["config"], source=str(self.path / CONFIG_FILE))
+        return parse_config(self.record.dataset.config, source=str(self.path / CONFIG_FILE))
+
+    # -- weights: the one place a run's models are loaded -------------------------------
+    def autoencoder(self, device: torch.device | str = "cpu") -> Autoencoder:
+        """The run's best autoencoder, verified (:mod:`visclab.models.checkpoint`), eval mode."""
+        from visclab.models.architecture import Autoencoder
+        from visclab.models.checkpoint import load_module_state, load_tensors
+
+        arch = self.arch
+        path = self.file(AUTOENCODER_FILE)
+        tensors, _ = load_tensors(
+            path, kind="autoencoder", arch=arch, sha256=self.sha256(AUTOENCODER_FILE)
+        )
+        model = Autoencoder(arch)
+        load_module_state(model, tensors, path)
+        return model.to(device).eval()
+
+    def classifier(self) -> LatentClassifier:
+        """The latent classifier, verified."""
+        from visclab.models.classifier import LatentClassifier
+
+        if not self.has(CLASSIFIER_FILE):
+            raise ModelError(
+                f"run {self.path} has no classifier: run `visclab train classifier {self.path}`"
+            )
+        return LatentClassifier.load(
+            self.file(CLASSIFIER_FILE),
+            latent_dim=self.arch.latent_dim,
+            sha256=self.sha256(CLASSIFIER_FILE),
+        )
+
+    def regressor(
+        self, scheme: str, device: torch.device | str = "cpu"
+    ) -> tuple[ViscosityRegressor, TargetNormalization]:
+        """One scheme's regressor (encoder + head), verified, with its target normalisation."""
+        from visclab.models.architecture import ViscosityRegressor
+        from visclab.models.checkpoint import load_module_state, load_tensors
+        from visclab.models.targets import TargetNormalization
+
+        name = regressor_file(scheme)
+        record = self.record.regressors.get(scheme)  # type: ignore[call-overload]
+        if not self.has(name) or record is None:
+            raise ModelError(
+                f"run {self.path} has no {scheme} regressor: run "
+                f"`visclab train regressor {self.path} --scheme {scheme}`"
+            )
+        arch = self.arch
+        path = self.file(name)
+        tensors, _ = load_tensors(path, kind="regressor", arch=arch, sha256=self.sha256(name))
+        model = ViscosityRegressor(arch)
+        load_module_state(model, tensors, path)
+        return model.to(device).eval(), TargetNormalization.from_dict(
+            record.normalization.model_dump()
+        )

@@ -96,10 +96,12 @@ def _rewrite(
     keep_frame: Callable[[int], bool] = lambda t: True,
     drop_events: tuple[str, ...] = (),
     move_events: dict[str, int] | None = None,
+    metadata: dict[str, object] | None = None,
 ) -> Path:
-    """Copy a log through the real writer, leaving out some records."""
+    """Copy a log through the real writer, leaving out some records (``metadata``: fields
+    of the episode metadata to change)."""
     reader = EpisodeReader(src)
-    meta = dataclasses.replace(reader.metadata, episode_id=dst.stem)
+    meta = dataclasses.replace(reader.metadata, episode_id=dst.stem, **(metadata or {}))
     state = reader.robot_state()
     with EpisodeWriter(dst, meta) as writer:
         for frame in reader.jpeg_frames():
@@ -280,3 +282,36 @@ def test_reuse_takes_unchanged_logs_and_matches_a_full_build(
     other = first_two.config.model_copy(update={"crop_width_cm": 25.0})
     with pytest.raises(ProcessingError, match=r"config differs \(crop_width_cm\)"):
         build_dataset(logs, tmp_path / "x", other, reuse=first_two.path)
+
+
+def test_logs_with_bad_labels_are_skipped_and_flagged(smoke_session: Path, tmp_path: Path) -> None:
+    from visclab.logging import inspect_log
+
+    good = _episodes(smoke_session)[0]
+    bad = {
+        "nan_cp": {"viscosity_cp": float("nan")},
+        "negative_cp": {"viscosity_cp": -5.0},
+        "lava": {"fluid_class": "lava"},
+    }
+    (tmp_path / "in").mkdir()
+    logs = [_rewrite(good, tmp_path / "in" / f"{stem}.mcap", metadata=m) for stem, m in bad.items()]
+    for log in logs:
+        assert any("build-dataset leaves this log out" in w for w in inspect_log(log).warnings)
+    store = build_dataset([good, *logs], tmp_path / "ds")
+    assert [Path(v.source).stem for v in store.videos] == [good.stem]
+    reasons = {Path(s.source).stem: s.reason for s in store.skipped}
+    assert "viscosity_cp nan" in reasons["nan_cp"]
+    assert "viscosity_cp -5.0" in reasons["negative_cp"]
+    assert "fluid_class 'lava'" in reasons["lava"]
+
+
+def test_reuse_refuses_damaged_frames(smoke_session: Path, tmp_path: Path) -> None:
+    logs = _episodes(smoke_session)
+    old = build_dataset(logs[:2], tmp_path / "old").path
+    data = bytearray((old / "frames.npy").read_bytes())
+    start = len(data) // 3
+    data[start : start + 20_000] = bytes(255 - b for b in data[start : start + 20_000])
+    (old / "frames.npy").write_bytes(bytes(data))
+    with pytest.raises(ProcessingError, match=r"do not match their sha256.*damaged"):
+        build_dataset(logs, tmp_path / "new", reuse=old)
+    assert not (tmp_path / "new").exists()

@@ -15,6 +15,7 @@ median frame interval).
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -213,6 +214,35 @@ def parse_metadata(path: str | os.PathLike[str], record: dict[str, str] | None) 
         ) from error
 
 
+MAX_VISCOSITY_CP = 1e7
+"""Above any lab fluid (pitch is ~1e11 cP, but no bottle of it sloshes)."""
+
+
+def label_problem(metadata: EpisodeMetadata) -> str | None:
+    """Why the log's label cannot go into a dataset (None when it can): the viscosity must
+    be a finite number in (0, 1e7] cP and the fluid class one of the catalog's (or
+    ``glycerol``)."""
+    from visclab.fluids import FLUID_CLASSES
+
+    viscosity = metadata.viscosity_cp
+    try:
+        value = float(viscosity)
+    except (TypeError, ValueError):
+        return f"label viscosity_cp {viscosity!r} is not a number"
+    if not math.isfinite(value) or not 0 < value <= MAX_VISCOSITY_CP:
+        return (
+            f"label viscosity_cp {viscosity!r} is not a viscosity (a finite number in "
+            f"(0, {MAX_VISCOSITY_CP:g}] cP)"
+        )
+    known = {*FLUID_CLASSES, "glycerol"}
+    if metadata.fluid_class not in known:
+        return (
+            f"label fluid_class {metadata.fluid_class!r} is unknown (use one of "
+            f"{', '.join(sorted(known))})"
+        )
+    return None
+
+
 def largest_gap_s(times_ns: np.ndarray) -> float:
     if times_ns.size < 2:
         return 0.0
@@ -360,6 +390,9 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
         warnings.append(f"writer closed the log with status {close.get('status')!r}")
     if camera_seq and np.any(np.diff(np.asarray(camera_seq)) <= 0):
         warnings.append("camera frame indices are not strictly increasing")
+    bad_label = label_problem(meta)
+    if bad_label is not None:
+        warnings.append(f"{bad_label}: build-dataset leaves this log out")
 
     joint = stats.get(TOPIC_JOINT_STATES)
     camera = stats.get(TOPIC_CAMERA)

@@ -103,8 +103,18 @@ def segment_clip(
     return segmenter.segment_many(images), reduce
 
 
-def _process(path: Path, config: ProcessingConfig) -> tuple[np.ndarray, ProcessingConfig, dict]:
+def _process(
+    path: Path, config: ProcessingConfig, *, labelled: bool = False
+) -> tuple[np.ndarray, ProcessingConfig, dict]:
+    """Trim, segment, crop; ``labelled``: refuse a log whose label cannot go into a dataset
+    (checked first, before any frame is decoded)."""
     reader = open_log(path)
+    if labelled:
+        from visclab.logging.summary import label_problem
+
+        problem = label_problem(reader.metadata)
+        if problem is not None:
+            raise ProcessingError(f"{problem}; fix the episode's label and record it again")
     first, push = clip_positions(reader, config)
     masks, reduce = segment_clip(reader, first, config)
     config = resolve_scale(config, masks, str(path))
@@ -139,7 +149,7 @@ def clip_from_log(path: Path | str, config: ProcessingConfig | None = None) -> n
 
 def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
     """One input of :func:`build_dataset` (module-level, so a process pool can run it)."""
-    frames, config, facts = _process(path, config)
+    frames, config, facts = _process(path, config, labelled=True)
     meta = facts.pop("metadata")
     warnings = []
     if facts["start_delay_s"] > 2.5 / 30:

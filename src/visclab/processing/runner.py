@@ -73,16 +73,24 @@ def processed_video(
         crop_warnings.append(
             f"crop keeps {kept:.1%} of the fluid pixels (< {config.min_kept_fraction:.0%})"
         )
-    entry = VideoEntry(
-        **entry_fields,
-        source=str(path),
-        sha256=file_sha256(path),
-        source_size=facts["source_size"],
-        crop_box=facts["crop_box"],
-        fluid_kept_fraction=kept,
-        details=details,
-        warnings=[*crop_warnings, *warnings],
-    )
+    try:
+        entry = VideoEntry(
+            **entry_fields,
+            source=str(path),
+            sha256=file_sha256(path),
+            source_size=facts["source_size"],
+            crop_box=facts["crop_box"],
+            fluid_kept_fraction=kept,
+            details=details,
+            warnings=[*crop_warnings, *warnings],
+        )
+    except ValueError as error:  # pydantic's ValidationError: a label or fact out of range
+        first = error.errors()[0] if hasattr(error, "errors") else {"loc": (), "msg": str(error)}
+        field = ".".join(map(str, first["loc"])) or "entry"
+        raise ProcessingError(
+            f"{path}: {field} = {first.get('input')!r}: {first['msg']}; this input cannot go "
+            "into a dataset"
+        ) from None
     return ProcessedVideo(entry=entry, frames=frames, config=config)
 
 

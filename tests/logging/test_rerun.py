@@ -38,11 +38,11 @@ def test_view_save_holds_every_frame_and_the_joint_and_wrench_series(
     assert counts[("/episode/events", "TextLog:text")] == 5
     assert counts[("/episode/labels", "TextDocument:text")] == 1
     assert counts[("/plots/sim/surface_height_m", "Scalars:scalars")] == 300
-    assert counts[("/plots/phase", "Scalars:scalars")] == 2 * 5 - 1  # 5 phase markers, as steps
+    assert counts[("/plots/phase", "Scalars:scalars")] == 5  # one point per phase marker
     assert not list(tmp_path.glob("*.partial"))
 
 
-def _times_ns(path: Path, entity: str, timeline: str = "message_publish_time") -> np.ndarray:
+def _times_ns(path: Path, entity: str, timeline: str = "wall_clock") -> np.ndarray:
     values: list[int] = []
     for chunk in RrdReader(path).stream().to_chunks():
         batch = chunk.to_record_batch()
@@ -51,9 +51,10 @@ def _times_ns(path: Path, entity: str, timeline: str = "message_publish_time") -
     return np.sort(np.asarray(values, dtype=np.int64))
 
 
-def test_sdk_series_share_the_native_timeline(episode, run_cli, tmp_path: Path) -> None:
-    """Wrench (ours) and joint states (Rerun's loader) line up sample for sample, and the
-    images sit at their capture times, so the time cursor shows one instant everywhere."""
+def test_series_and_images_share_the_timelines(episode, run_cli, tmp_path: Path) -> None:
+    """Wrench and joint states line up sample for sample, and the images sit at their
+    capture times, on the wall clock and on the episode timeline (time since the first
+    event), so the time cursor shows one instant everywhere."""
     out = tmp_path / "ep.rrd"
     assert run_cli("view", episode.path, "--save", out, env=QUIET).returncode == 0
     state_ns = np.asarray([s.time_ns for s in episode.states])
@@ -61,7 +62,10 @@ def test_sdk_series_share_the_native_timeline(episode, run_cli, tmp_path: Path) 
     np.testing.assert_array_equal(_times_ns(out, "/robot/joint_states/position"), state_ns)
     frame_ns = np.asarray([f.capture_time_ns for f in episode.frames])
     np.testing.assert_array_equal(_times_ns(out, "/camera/color"), frame_ns)
-    np.testing.assert_array_equal(_times_ns(out, "/plots/wrench/force_n", "timestamp"), state_ns)
+    start_ns = min(e.time_ns for e in episode.events)
+    np.testing.assert_array_equal(
+        _times_ns(out, "/plots/wrench/force_n", "episode"), state_ns - start_ns
+    )
 
 
 def test_view_save_refuses_to_overwrite(episode, run_cli, tmp_path: Path) -> None:

@@ -54,8 +54,22 @@ def record(
     ] = False,
     yes: Annotated[bool, typer.Option("--yes", "-y", help="No operator prompts.")] = False,
     live: Annotated[
-        bool, typer.Option("--live", help="Stream to a Rerun viewer on 127.0.0.1.")
+        bool,
+        typer.Option(
+            "--live",
+            help="Stream to a Rerun viewer on 127.0.0.1 (a web viewer when there is no "
+            "display: the URL is printed).",
+        ),
     ] = False,
+    model: Annotated[
+        Path | None,
+        typer.Option(
+            "--model",
+            help="With --live: a run folder (runs/NAME) whose model estimates each episode "
+            "while it is recorded (plots beside the camera; the final estimate goes into "
+            "the session table and session.json).",
+        ),
+    ] = None,
     stop_on_error: Annotated[
         bool, typer.Option("--stop-on-error", help="Stop at the first failed episode.")
     ] = False,
@@ -75,6 +89,8 @@ def record(
     from visclab.collection.session import record_session
 
     console = Console()
+    if model is not None and not live:
+        raise CollectionError("--model needs --live (the estimate runs on the live view's frames)")
     samples = [s.strip() for s in only.split(",") if s.strip()] if only else None
     try:
         result = record_session(
@@ -92,6 +108,7 @@ def record(
             resolution=parse_resolution(resolution) if resolution else None,
             console=console,
             session_id=session_id,
+            live_model=model,
         )
     except KeyboardInterrupt as interrupt:  # record_session has printed how to resume
         raise typer.Exit(getattr(interrupt, "exit_code", 130)) from None

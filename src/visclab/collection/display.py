@@ -110,7 +110,9 @@ class SessionDisplay:
 
     def summary(self, session_id: str, entries: Sequence[EpisodeEntry]) -> None:
         table = Table(title=f"session {session_id}")
-        for column in ("episode", "status", "frames", "dropped", "duration", "note"):
+        estimates = any(e.live_estimate is not None for e in entries)
+        columns = ("episode", "status", "frames", "dropped", "duration", "note")
+        for column in columns + (("live estimate",) if estimates else ()):
             table.add_column(column)
         counts: dict[str, int] = {}
         for entry in entries:
@@ -129,6 +131,11 @@ class SessionDisplay:
                 if summary is None or summary.duration_s is None
                 else f"{summary.duration_s:.1f} s",
                 entry.reason or "",
+                *(
+                    (entry.live_estimate.short() if entry.live_estimate else "",)
+                    if estimates
+                    else ()
+                ),
             )
         self.console.print(table)
         self.console.print(

@@ -146,6 +146,15 @@ def episode_metadata(
     )
 
 
+def expected_duration_s(protocol: Protocol) -> float:
+    """Roughly how long an episode lasts (the live plots' time axes)."""
+    m = protocol.motion
+    duration = m.pre_roll_s + 2 * 0.5 + m.push_duration_s + m.settle_s
+    if m.return_to_start:
+        duration += m.return_duration_s
+    return duration
+
+
 def write_failure_message(stem: str, session_id: str, error: BaseException) -> str:
     """The one line that stops a session after ``stem`` could not be written."""
     resume = f"then continue with --resume {session_id} (episodes recorded before are intact)"
@@ -173,6 +182,7 @@ class SessionRunner:
         prompts: bool,
         live: bool | Path,
         stop_on_error: bool,
+        live_model: Path | None = None,
     ) -> None:
         from visclab.collection.display import SessionDisplay
 
@@ -183,11 +193,15 @@ class SessionRunner:
         self.console = console
         self.prompts = prompts
         self.live_target = live
+        self.live_model = live_model
         self.stop_on_error = stop_on_error
         self.display = SessionDisplay(console, 0)
 
     def _warn(self, message: str) -> None:
         self.console.print(message, style="yellow", markup=False, highlight=False)
+
+    def _info(self, message: str) -> None:
+        self.console.print(message, markup=False, highlight=False, soft_wrap=True)
 
     def run(self, todo: list[PlannedEpisode]) -> None:
         from visclab.collection.live import LiveView
@@ -195,7 +209,9 @@ class SessionRunner:
         self.display.total = len(todo)
         live = None
         if self.live_target:
-            live = LiveView(self.live_target, warn=self._warn)
+            live = LiveView(
+                self.live_target, warn=self._warn, info=self._info, model=self.live_model
+            )
             live.start()
         queue = list(todo)
         number = 0
@@ -213,8 +229,6 @@ class SessionRunner:
                         if answer == "skip":
                             continue
                     number += 1
-                    if live is not None:
-                        live.episode(planned.stem)
                     outcome = self._record(planned, label, description, number, guard, live)
                     if outcome == "discard":
                         queue.insert(0, planned)
@@ -259,6 +273,8 @@ class SessionRunner:
                 rig.clock.description,
                 rig.sim_config,
             )
+            if live is not None:
+                live.episode(metadata, description, expected_duration_s(self.protocol))
             try:
                 writer = EpisodeWriter(
                     path,
@@ -294,7 +310,7 @@ class SessionRunner:
                 outcome = interrupted.outcome
                 self._finish(stem, outcome)
                 raise SessionInterrupted(guard.signum) from None
-        self._finish(stem, outcome)
+        self._finish(stem, outcome, live, metadata.episode_id)
         if outcome.bug is not None:
             raise outcome.bug
         if outcome.fatal is not None:
@@ -318,8 +334,18 @@ class SessionRunner:
                 return "quit"
         return "next"
 
-    def _finish(self, stem: str, outcome: EpisodeOutcome) -> None:
+    def _finish(
+        self, stem: str, outcome: EpisodeOutcome, live: Any = None, episode_id: str = ""
+    ) -> None:
         self.display.end_episode(stem, outcome)
+        entry = self.manifest.entry(stem)
+        entry.live_estimate = None
+        final = live.final_estimate(episode_id) if live is not None else None
+        if final is not None:
+            entry.live_estimate = final
+            self.console.print(
+                f"{stem}: live estimate {final.short()}", markup=False, highlight=False
+            )
         summary = log_summary(outcome.path) if outcome.path is not None else None
         reason = outcome.reason
         if outcome.fatal is not None and is_disk_full(outcome.fatal):

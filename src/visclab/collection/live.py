@@ -1,136 +1,180 @@
-"""``--live``: decimated frames and plots streamed to a Rerun viewer, never slowing the recorder.
+"""``--live``: the episode streamed to a Rerun viewer as it is recorded, never slowing it.
 
-The recorder hands items to a small bounded queue and never waits: when the viewer
-thread is behind, items are dropped (and counted; the log itself is unaffected). The
-viewer is a local ``rerun`` process bound to 127.0.0.1 (``rr.spawn`` would listen on all
-interfaces); if none can be started — no display, no binary — a warning is printed once
-and recording goes on. For tests and headless runs the stream can go to an ``.rrd``
-file instead (``live=Path``).
+The view is :mod:`visclab.logging.view_definition`'s, the one ``visclab view`` shows:
+same entities, timelines (``episode`` seconds since ``record_start``, ``wall_clock``),
+colours and blueprint; one recording per episode (id and name = the episode id). Frames
+are decimated to 10 Hz and 480 px wide, state to 25 Hz.
+
+The recorder only hands references to bounded queues and never waits: when the viewer
+thread is behind, frames and states are dropped (and counted; the log is unaffected).
+Episode starts and events go through a small unbounded queue, so none is lost and each
+lands at its own time. All Rerun calls run in the ``rerun-live`` thread; the optional live
+estimate (:mod:`visclab.collection.live_estimate`) runs in a thread of its own.
+
+Where it goes: ``target=True`` streams to a viewer on 127.0.0.1 (a viewer already
+listening on ``port`` is reused; otherwise one is started: a native window when there is
+a display, else Rerun's web viewer, whose URL and ssh forwarding are printed). A viewer
+visclab started is ended when the session ends. ``target=Path`` writes one
+``<episode_id>.rrd`` per episode into that folder instead (tests, benchmarks).
 """
 
 from __future__ import annotations
 
 import contextlib
 import queue
-import shutil
-import socket
-import subprocess
-import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from visclab.collection.camera import CapturedFrame
-from visclab.logging.schema import RobotStateSample
+from visclab.logging import view_definition as vd
+from visclab.logging.schema import EpisodeEvent, EpisodeMetadata, RobotStateSample
 
 LIVE_FRAME_RATE_HZ = 10.0
 LIVE_STATE_RATE_HZ = 25.0
 LIVE_IMAGE_WIDTH_PX = 480
+LIVE_JPEG_QUALITY = 80
+STATE_FLUSH_S = 0.2
 VIEWER_PORT = 9876
-VIEWER_START_TIMEOUT_S = 2.0
+WEB_VIEWER_PORT = 9090
+LIVE_SPANS = {
+    vd.JOINT_POSITIONS: 0.6,
+    vd.EE_POSITION: 0.35,
+    vd.WRENCH_FORCE: 25.0,
+    vd.WRENCH_TORQUE: 3.0,
+}
+"""Live y ranges: the first sample of the episode ± these (the data to come is unknown)."""
 
 
-def _rerun_executable() -> str | None:
-    beside_python = Path(sys.executable).with_name("rerun")
-    if beside_python.exists():
-        return str(beside_python)
-    return shutil.which("rerun")
-
-
-def _port_open(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.settimeout(0.2)
-        return probe.connect_ex(("127.0.0.1", port)) == 0
+def live_ranges(first: RobotStateSample, estimate: bool = False) -> dict[str, tuple[float, float]]:
+    """Y ranges for the live blueprint, from the episode's first state sample."""
+    state = vd.StateColumns.from_samples([first])
+    ranges = vd.plot_ranges(None, viscosity_cp=(0.0, 50.0) if estimate else None)
+    for entity, values in state.by_entity().items():
+        if entity in LIVE_SPANS:
+            span = LIVE_SPANS[entity]
+            ranges[entity] = vd.padded_range(
+                float(values.min()) - span, float(values.max()) + span, 0.0
+            )
+    ranges[vd.GRIPPER_WIDTH] = vd.padded_range(0.0, 0.09, 0.0)
+    ranges[vd.GRIPPER_FORCE] = vd.padded_range(0.0, max(80.0, first.grasp_force_n * 1.2), 0.0)
+    return ranges
 
 
 class LiveView:
     """Args:
-    target: True for a local viewer on 127.0.0.1, or a path to save an ``.rrd`` to.
-    warn: called once with a message if the viewer cannot be reached.
+    target: True for a viewer on 127.0.0.1, or a folder for one ``.rrd`` per episode.
+    warn: called with a message when the live view cannot go on (recording does).
+    info: called with status lines (connected, URL).
+    model: a run folder: run :class:`~visclab.models.OnlineEstimator` on the live frames.
     """
 
-    def __init__(self, target: bool | Path, warn: Any = print, *, port: int = VIEWER_PORT) -> None:
+    def __init__(
+        self,
+        target: bool | Path,
+        warn: Callable[[str], None] = print,
+        *,
+        port: int = VIEWER_PORT,
+        web_port: int = WEB_VIEWER_PORT,
+        info: Callable[[str], None] | None = None,
+        model: Path | None = None,
+    ) -> None:
         self.target = target
         self._warn = warn
+        self._info = info or warn
         self._port = port
-        self._queue: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=32)
+        self._web_port = web_port
+        self._control: queue.Queue[tuple[str, Any]] = queue.Queue()
+        self._data: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=32)
         self.dropped = 0
         self.logged = 0
-        self._recording: Any = None
-        self._viewer: subprocess.Popen[bytes] | None = None
+        self._viewer: Any = None
+        self._url: str | None = None
         self._thread: threading.Thread | None = None
         self._failed = False
         self._last_frame_ns: int | None = None
         self._last_state_ns: int | None = None
+        self._model = model
+        self.estimator: Any = None
+        # consumer-side state (rerun-live thread only)
+        self._rec: Any = None
+        self._start_ns: int | None = None
+        self._meta: EpisodeMetadata | None = None
+        self._states: list[RobotStateSample] = []
+        self._last_flush_s = 0.0
+        self._blueprint_sent = False
+        self.recordings: list[Path] = []
 
-    # -- lifecycle --------------------------------------------------------------------------
+    # -- lifecycle (main thread) ------------------------------------------------------------
 
     def start(self) -> None:
+        """Start (or find) the viewer on the calling thread (so it dies with this
+        process), the estimator and the consumer thread. Never raises."""
+        if self._model is not None:
+            from visclab.collection.live_estimate import LiveEstimator
+
+            try:
+                self.estimator = LiveEstimator(self._model, self._estimate_ready)
+                self.estimator.start()
+            except Exception as error:
+                self._warn(f"warning: live estimate disabled ({error}); recording goes on")
+                self.estimator = None
+        if self.target is True:
+            try:
+                self._url = self._find_or_start_viewer()
+            except Exception as error:
+                self._failed = True
+                self._warn(f"warning: live view disabled ({error}); recording goes on")
+        elif isinstance(self.target, Path):
+            self.target.mkdir(parents=True, exist_ok=True)
         self._thread = threading.Thread(target=self._run, name="rerun-live", daemon=True)
         self._thread.start()
 
-    def _connect(self) -> Any:
-        import rerun as rr
-
-        recording = rr.RecordingStream("visclab_record")
-        if isinstance(self.target, Path):
-            recording.save(self.target)
-            return recording
-        url = f"rerun+http://127.0.0.1:{self._port}/proxy"
-        if _port_open(self._port):  # a viewer from an earlier session is still open: reuse it
-            recording.connect_grpc(url)
-            return recording
-        executable = _rerun_executable()
-        if executable is None:
-            raise RuntimeError("the `rerun` viewer executable was not found")
-        self._viewer = subprocess.Popen(
-            [executable, "--bind", "127.0.0.1", "--port", str(self._port)],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
+    def _find_or_start_viewer(self) -> str:
+        from visclab.logging.rerun_viewer import (
+            grpc_url,
+            has_display,
+            port_open,
+            ssh_hint,
+            start_viewer,
+            web_url,
         )
-        deadline = time.monotonic() + VIEWER_START_TIMEOUT_S
-        while time.monotonic() < deadline:
-            if self._viewer.poll() is not None:
-                raise RuntimeError(
-                    f"the Rerun viewer exited at once (code {self._viewer.returncode}; no display?)"
-                )
-            time.sleep(0.1)
-        recording.connect_grpc(url)
-        return recording
 
-    def _run(self) -> None:
-        try:
-            self._recording = self._connect()
-        except Exception as error:
-            self._failed = True
-            self._warn(f"warning: live view disabled ({error}); recording goes on")
-            return
-        while True:
-            kind, item = self._queue.get()
-            if kind == "stop":
-                break
-            try:
-                self._log(kind, item)
-                self.logged += 1
-            except Exception as error:  # the live view must never stop a recording
-                self._failed = True
-                self._warn(f"warning: live view stopped ({error}); recording goes on")
-                return
-        with contextlib.suppress(Exception):
-            self._recording.flush()
+        if port_open(self._port):
+            url = grpc_url(self._port)
+            self._info(
+                f"live view: using the Rerun viewer already listening on 127.0.0.1:{self._port}"
+                + (
+                    f" (web viewer, if it is one: {web_url(self._web_port, self._port)})"
+                    if not has_display()
+                    else ""
+                )
+            )
+            return url
+        web = not has_display()
+        self._viewer = start_viewer(web=web, port=self._port, web_port=self._web_port)
+        if web:
+            self._info(
+                "live view: no display, serving Rerun's web viewer at "
+                f"{self._viewer.web_url} (ends with this session)"
+            )
+            self._info(f"live view: {ssh_hint(self._web_port, self._port)}")
+        return self._viewer.grpc_url
 
     def close(self) -> None:
+        if self.estimator is not None:
+            self.estimator.close()
         if self._thread is not None and self._thread.is_alive():
-            with contextlib.suppress(queue.Full):
-                self._queue.put(("stop", None), timeout=2.0)
-            self._thread.join(timeout=5.0)
-        if self._recording is not None:
-            with contextlib.suppress(Exception):
-                self._recording.disconnect()
-        # The viewer process is the operator's window: it stays open after the session.
+            self._control.put(("stop", None))
+            self._thread.join(timeout=10.0)
+        if self._viewer is not None:
+            self._viewer.stop()
+            self._info("live view: the viewer visclab started is closed")
+            self._viewer = None
 
     # -- producer side (recorder thread; never blocks) --------------------------------------
 
@@ -138,11 +182,13 @@ class LiveView:
         if self._failed:
             return
         try:
-            self._queue.put_nowait((kind, item))
+            self._data.put_nowait((kind, item))
         except queue.Full:
             self.dropped += 1
 
     def frame(self, frame: CapturedFrame) -> None:
+        if self.estimator is not None:
+            self.estimator.frame(frame)
         t = frame.capture_time_ns
         if self._last_frame_ns is not None and t - self._last_frame_ns < 1e9 / LIVE_FRAME_RATE_HZ:
             return
@@ -157,42 +203,190 @@ class LiveView:
         self._offer("state", sample)
 
     def event(self, time_ns: int, name: str, detail: str) -> None:
-        self._offer("event", (time_ns, name, detail))
+        event = EpisodeEvent(time_ns, name, detail)
+        if self.estimator is not None:
+            self.estimator.event(event)
+        if not self._failed:
+            self._control.put(("event", event))
 
-    def episode(self, stem: str) -> None:
-        self._offer("episode", stem)
+    def episode(
+        self, metadata: EpisodeMetadata, description: str = "", duration_s: float | None = None
+    ) -> None:
+        """A new episode starts (before its ``record_start``): a new recording.
+        ``duration_s``: how long it should last (the plots' time axes)."""
+        self._last_frame_ns = self._last_state_ns = None
+        if self.estimator is not None:
+            self.estimator.episode(metadata.episode_id)
+        if not self._failed:
+            self._control.put(("episode", (metadata, description, duration_s)))
 
-    # -- consumer side ----------------------------------------------------------------------
+    def final_estimate(self, episode_id: str, timeout_s: float = 10.0) -> Any:
+        """The episode's final live estimate (waits for the estimator to finish the clip)."""
+        if self.estimator is None:
+            return None
+        return self.estimator.final(episode_id, timeout_s)
 
-    def _log(self, kind: str, item: Any) -> None:
+    def _estimate_ready(self, item: Any) -> None:  # estimator thread
+        if not self._failed:
+            self._control.put(("estimate", item))
+
+    # -- consumer side (rerun-live thread) --------------------------------------------------
+
+    def _run(self) -> None:
+        try:
+            while True:
+                self._drain_control()
+                try:
+                    kind, item = self._data.get(timeout=0.05)
+                except queue.Empty:
+                    self._flush_states(force=False)
+                    continue
+                # control items put before this data item are handled first (order)
+                self._drain_control()
+                self._handle(kind, item)
+        except _Stop:
+            pass
+        except Exception as error:
+            self._failed = True
+            self._warn(f"warning: live view stopped ({error}); recording goes on")
+        finally:
+            with contextlib.suppress(Exception):
+                self._end_recording()
+
+    def _drain_control(self) -> None:
+        while True:
+            try:
+                kind, item = self._control.get_nowait()
+            except queue.Empty:
+                return
+            if kind == "stop":
+                raise _Stop
+            self._handle(kind, item)
+
+    def _handle(self, kind: str, item: Any) -> None:
+        if kind == "episode":
+            self._begin_recording(*item)
+        elif self._rec is None:
+            return
+        elif kind == "event":
+            self._log_event(item)
+        elif self._start_ns is None:
+            return  # data before record_start belongs to no episode
+        elif kind == "frame":
+            self._log_frame(item)
+        elif kind == "state":
+            self._states.append(item)
+            self._flush_states(force=False)
+        elif kind == "estimate":
+            self._log_estimate(item)
+        self.logged += 1
+
+    def _begin_recording(
+        self, meta: EpisodeMetadata, description: str, duration_s: float | None
+    ) -> None:
+        self._end_recording()
+        rec = vd.new_recording(meta.episode_id)
+        if isinstance(self.target, Path):
+            from visclab.logging.rerun_view import rrd_file_name
+
+            path = self.target / rrd_file_name(meta.episode_id)
+            rec.save(path)
+            self.recordings.append(path)
+        else:
+            if self._url is None:
+                raise RuntimeError("no viewer")
+            rec.connect_grpc(self._url)
+            if not self.recordings:
+                self._info(f"live view: connected to the Rerun viewer at {self._url}")
+            self.recordings.append(Path(meta.episode_id))
+        self._rec, self._meta, self._start_ns = rec, meta, None
+        self._description = description
+        self._duration_s = duration_s
+        self._states, self._blueprint_sent = [], False
+        est = self.estimator
+        vd.log_styles(
+            rec,
+            surface=False,
+            classes=est.classes if est is not None else None,
+            viscosity=bool(est is not None and est.has_viscosity),
+        )
+        extra = [("live estimate", f"run {self._model}")] if est is not None else []
+        vd.log_labels(rec, meta, extra)
+
+    def _end_recording(self) -> None:
+        if self._rec is None:
+            return
+        self._flush_states(force=True)
+        self._rec.flush()
+        self._rec.disconnect()
+        self._rec = None
+
+    def _log_event(self, event: EpisodeEvent) -> None:
+        if self._start_ns is None:
+            self._start_ns = event.time_ns  # record_start: the first event of an episode
+            assert self._meta is not None
+            vd.start_recording(self._rec, self._meta.episode_id, self._start_ns)
+            marker = EpisodeEvent(
+                self._start_ns,
+                f"episode {self._meta.episode_id}",
+                self._description,
+            )
+            vd.log_event(self._rec, marker, self._start_ns)
+        vd.log_event(self._rec, event, self._start_ns)
+
+    def _log_frame(self, frame: CapturedFrame) -> None:
         import cv2
+
+        image = frame.image
+        height, width = image.shape[:2]
+        if width > LIVE_IMAGE_WIDTH_PX:
+            size = (LIVE_IMAGE_WIDTH_PX, max(1, round(height * LIVE_IMAGE_WIDTH_PX / width)))
+            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, LIVE_JPEG_QUALITY])
+        if ok:
+            vd.log_jpeg_frames(self._rec, [frame.capture_time_ns], [jpeg.tobytes()], self._start_ns)
+
+    def _flush_states(self, *, force: bool) -> None:
+        if not self._states or self._rec is None or self._start_ns is None:
+            return
+        now_s = time.monotonic()
+        if not force and now_s - self._last_flush_s < STATE_FLUSH_S:
+            return
+        self._last_flush_s = now_s
+        if not self._blueprint_sent:
+            est = self.estimator
+            estimate_views: list[str] = []
+            if est is not None:
+                if est.classes:
+                    estimate_views.append(vd.ESTIMATE_CLASS)
+                if est.has_viscosity:
+                    estimate_views.append(vd.ESTIMATE_VISCOSITY)
+            self._rec.send_blueprint(
+                vd.blueprint(
+                    live_ranges(self._states[0], estimate=est is not None),
+                    duration_s=self._duration_s,
+                    estimate=estimate_views,
+                )
+            )
+            self._blueprint_sent = True
+        vd.log_state(self._rec, vd.StateColumns.from_samples(self._states), self._start_ns)
+        self._states = []
+
+    def _log_estimate(self, item: Any) -> None:
         import rerun as rr
 
-        rec = self._recording
-        if kind == "episode":
-            rec.log("episode", rr.TextLog(f"episode {item}"))
+        if self._meta is None or item.episode_id != self._meta.episode_id:
             return
-        if kind == "frame":
-            image = item.image
-            height, width = image.shape[:2]
-            if width > LIVE_IMAGE_WIDTH_PX:
-                scale = LIVE_IMAGE_WIDTH_PX / width
-                image = cv2.resize(
-                    image,
-                    (LIVE_IMAGE_WIDTH_PX, max(1, round(height * scale))),
-                    interpolation=cv2.INTER_AREA,
-                )
-            rec.set_time("capture_time", timestamp=item.capture_time_ns * 1e-9)
-            rec.log("camera", rr.Image(image, color_model="BGR"))
-            return
-        if kind == "state":
-            s: RobotStateSample = item
-            rec.set_time("capture_time", timestamp=s.time_ns * 1e-9)
-            rec.log("robot/ee_x_m", rr.Scalars(np.array([s.ee_position_m[0]])))
-            rec.log("robot/ee_force_x_n", rr.Scalars(np.array([s.ee_force_n[0]])))
-            rec.log("robot/gripper_width_m", rr.Scalars(np.array([s.gripper_width_m])))
-            return
-        time_ns, name, detail = item
-        rec.set_time("capture_time", timestamp=time_ns * 1e-9)
-        level = "WARN" if name in ("fault", "aborted", "frame_dropped") else "INFO"
-        rec.log("events", rr.TextLog(f"{name} {detail}".strip(), level=level))
+        vd.set_time(self._rec, item.time_ns, self._start_ns)
+        if item.class_probs is not None:
+            self._rec.log(vd.ESTIMATE_CLASS, rr.Scalars(np.asarray(item.class_probs)))
+        if item.viscosity_cp is not None:
+            mean, sd = item.running_viscosity_cp, item.running_viscosity_sd_cp
+            self._rec.log(
+                vd.ESTIMATE_VISCOSITY,
+                rr.Scalars(np.asarray([item.viscosity_cp, mean, mean - sd, mean + sd])),
+            )
+
+
+class _Stop(Exception):
+    pass

@@ -128,6 +128,30 @@ class Attempt(_Record):
     updated: str
 
 
+class LiveEstimateRecord(_Record):
+    """The estimate ``record --live --model RUN`` made while the episode was recorded."""
+
+    run: str
+    windows: Count
+    frames_skipped: Count
+    fluid_class: str | None = None
+    class_vote_share: Annotated[float, Field(ge=0, le=1)] | None = None
+    viscosity_cp: float | None = None
+    viscosity_std_cp: float | None = None
+    complete: bool = True
+
+    def short(self) -> str:
+        parts = []
+        if self.fluid_class is not None and self.class_vote_share is not None:
+            parts.append(f"{self.fluid_class} ({self.class_vote_share:.0%})")
+        if self.viscosity_cp is not None:
+            parts.append(f"{self.viscosity_cp:.3g} ± {self.viscosity_std_cp or 0:.2g} cP")
+        text = ", ".join(parts) or "none"
+        if not self.complete or self.frames_skipped:
+            text += f" ({self.windows} windows; {self.frames_skipped} frames skipped)"
+        return text
+
+
 class EpisodeEntry(_Record):
     stem: Name
     sample: str
@@ -136,6 +160,8 @@ class EpisodeEntry(_Record):
     file: InsidePath
     reason: str | None = None
     summary: EpisodeLogSummary | None = None
+    live_estimate: LiveEstimateRecord | None = None
+    """Set by ``record --live --model``; absent in older files (they still load)."""
     attempts: list[Attempt] = Field(default_factory=list)
     updated: str
 

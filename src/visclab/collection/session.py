@@ -71,6 +71,7 @@ def record_session(
     console: Console | None = None,
     session_id: str | None = None,
     prompt: bool | None = None,
+    live_model: Path | None = None,
 ) -> SessionResult:
     """Record a protocol's episodes (or a subset) into ``out/<session id>/``.
 
@@ -82,7 +83,9 @@ def record_session(
         resume: continue the session with this id (skips recorded, redoes the rest).
         fast: simulated lab as fast as possible instead of real time.
         yes: no operator prompts (the simulated lab never prompts).
-        live: stream to a Rerun viewer (True) or to an ``.rrd`` file (a Path).
+        live: stream to a Rerun viewer (True) or to a folder of ``.rrd`` files (a Path).
+        live_model: with ``live``, a run folder whose model estimates each episode live
+            (its final estimate goes into ``session.json``).
         stop_on_error: stop the session at the first failed episode.
         resolution: (width, height) overriding the protocol's camera resolution.
         session_id: the new session's id (default: UTC timestamp + protocol name).
@@ -140,7 +143,7 @@ def record_session(
     prompts = (not yes and station.hardware) if prompt is None else prompt
     result = SessionResult(session_dir=session_dir, session_id=session_id)
     runner = SessionRunner(
-        protocol, manifest, station, labels, console, prompts, live, stop_on_error
+        protocol, manifest, station, labels, console, prompts, live, stop_on_error, live_model
     )
     with session_lock(session_dir):
         write_reserve(session_dir)

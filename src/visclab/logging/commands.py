@@ -124,8 +124,26 @@ def view(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace existing .rrd files.")
     ] = False,
+    web: Annotated[
+        bool,
+        typer.Option(
+            "--web",
+            help="Serve Rerun's web viewer on 127.0.0.1 (headless machines; prints the URL "
+            "and the ssh port forwarding) until Ctrl-C.",
+        ),
+    ] = False,
+    port: Annotated[
+        int | None, typer.Option("--port", help="The viewer's gRPC port (default: a free one).")
+    ] = None,
+    web_port: Annotated[
+        int | None,
+        typer.Option("--web-port", help="With --web: the web page's port (default: a free one)."),
+    ] = None,
 ) -> None:
-    """Open episodes in Rerun (one recording per episode), or save them as .rrd."""
+    """Open episodes in Rerun (one recording per episode), or save them as .rrd.
+
+    The viewer visclab starts (a window, or with --web a web server) ends with this
+    command: close the window or press Ctrl-C."""
     from rich.console import Console
 
     from visclab.logging.inputs import episode_logs, partial_logs
@@ -140,8 +158,15 @@ def view(
             soft_wrap=True,
         )
     if save is None:
-        ids = show_recordings(logs)
-        console.print(f"sent {len(ids)} episode(s) to the Rerun viewer on 127.0.0.1")
+        show_recordings(
+            logs,
+            web=web,
+            port=port,
+            web_port=web_port,
+            announce=lambda line: console.print(
+                line, markup=False, highlight=False, soft_wrap=True
+            ),
+        )
         return
     for saved in save_recordings(logs, save, overwrite=overwrite):
         console.print(

@@ -1,64 +1,48 @@
 """``visclab view``: episode logs -> Rerun recordings (one per episode, id = episode id).
 
-What comes from where:
-
-* Rerun's own MCAP loader (``rerun.chunk.McapReader``) brings in the camera images
-  (``/camera/color``), joint states and gripper series (``/robot/joint_states/*``,
-  ``/robot/gripper/*``), the end-effector pose and the event log (``/episode/events``).
-* This module logs beside them with the SDK, on the same timelines
-  (``message_publish_time`` and ``timestamp`` = sample time): the wrench
-  (``/plots/wrench/force_n``, ``/plots/wrench/torque_nm``), gripper width and grasp force
-  (``/plots/gripper/*``), end-effector position (``/plots/ee/position_m``), phase markers
-  (``/plots/phase``: the current phase's ordinal as a step series), for simulated logs the
-  true free-surface height at the walls and middle (``/plots/sim/surface_height_m``), and
-  the labels with a
-  table of events (``/episode/labels`` markdown document); plus a blueprint laying out
-  camera, plots, labels and the event log.
+Everything is logged with the Rerun SDK through :mod:`visclab.logging.view_definition`,
+the view ``record --live`` uses too (same entities, timelines, colours and blueprint):
+the camera images as logged (JPEG, ``/camera/color``), the arm's joint positions, the
+hand position, wrench, gripper width and grasp force, the phase as a staircase, for
+simulated logs the true free-surface height at the walls and middle, the event log and
+the labels. Time is ``episode`` (seconds since ``record_start``, the default) and
+``wall_clock``. (Rerun's own MCAP loader also reads the raw logs: ``rerun LOG.mcap``.)
 
 Saving: ``--save out.rrd`` with one episode writes exactly that file; with several
 episodes ``--save`` names a folder that receives ``<episode_id>.rrd`` per episode
-(``/`` in ids becomes ``_``) (one
-recording per file, so each can be shared or deleted on its own). Each file is written
-as ``.partial``, re-opened with ``rerun.chunk.RrdReader`` and checked to hold every camera
-frame and the joint and wrench series before it is renamed; otherwise the command fails.
+(``/`` in ids becomes ``_``) (one recording per file, so each can be shared or deleted on
+its own). Each file is written as ``.partial``, re-opened with ``rerun.chunk.RrdReader``
+and checked to hold every camera frame and the joint and wrench series before it is
+renamed; otherwise the command fails.
 
-Live viewing starts the ``rerun`` viewer bound to 127.0.0.1 and streams to it over gRPC;
-on a machine without a display that fails with a clear error suggesting ``--save``.
+Viewing starts a viewer (:mod:`visclab.logging.rerun_viewer`) bound to 127.0.0.1: a
+native window, or with ``web=True`` Rerun's web viewer (URL and ssh forwarding printed);
+either is ended when ``visclab view`` ends.
 """
 
 from __future__ import annotations
 
 import os
 import re
-import shutil
-import socket
 import subprocess
-import sys
-import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from visclab.logging import view_definition as vd
 from visclab.logging.errors import LogError, LogExistsError
 from visclab.logging.reader import EpisodeReader
-from visclab.logging.schema import PHASE_EVENTS, TOPIC_CAMERA, EpisodeEvent, EpisodeMetadata
+from visclab.logging.rerun_viewer import ViewerProcess, rerun_binary, ssh_hint, start_viewer
+from visclab.logging.schema import EVENT_RECORD_START
 
-APPLICATION_ID = "visclab"
-TIMELINE = "message_publish_time"  # shared by every natively loaded topic
-IMAGE_TIMELINE = "timestamp"  # foxglove messages' own stamp, also the images' timeline
-ENTITY_WRENCH_FORCE = "/plots/wrench/force_n"
-ENTITY_WRENCH_TORQUE = "/plots/wrench/torque_nm"
-ENTITY_GRIPPER_WIDTH = "/plots/gripper/width_m"
-ENTITY_GRIPPER_FORCE = "/plots/gripper/grasp_force_n"
-ENTITY_EE_POSITION = "/plots/ee/position_m"
-ENTITY_PHASE = "/plots/phase"
-ENTITY_SURFACE = "/plots/sim/surface_height_m"
-PHASE_ORDER = {name: i for i, name in enumerate(PHASE_EVENTS)}
-ENTITY_LABELS = "/episode/labels"
-ENTITY_JOINT_POSITION = "/robot/joint_states/position"
+APPLICATION_ID = vd.APPLICATION_ID
+ENTITY_WRENCH_FORCE = vd.WRENCH_FORCE
+ENTITY_JOINT_POSITION = vd.JOINT_POSITIONS
+CAMERA = vd.CAMERA
 
 
 @dataclass(frozen=True)
@@ -72,171 +56,75 @@ class SavedRecording:
     wrench_rows: int
 
 
-def blueprint() -> Any:
-    import rerun.blueprint as rrb
-
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial2DView(origin=TOPIC_CAMERA, name="camera"),
-                rrb.Horizontal(
-                    rrb.TextDocumentView(origin=ENTITY_LABELS, name="labels"),
-                    rrb.TextLogView(origin="/episode/events", name="events"),
-                ),
-                row_shares=[3, 1],
-            ),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin=ENTITY_JOINT_POSITION, name="joint positions"),
-                rrb.TimeSeriesView(origin=ENTITY_EE_POSITION, name="end-effector position (m)"),
-                # one unit per plot: N and N m, m and N differ by orders of magnitude
-                rrb.Tabs(
-                    rrb.TimeSeriesView(origin=ENTITY_WRENCH_FORCE, name="force (N)"),
-                    rrb.TimeSeriesView(origin=ENTITY_WRENCH_TORQUE, name="torque (N m)"),
-                ),
-                rrb.Tabs(
-                    rrb.TimeSeriesView(origin=ENTITY_GRIPPER_FORCE, name="grasp force (N)"),
-                    rrb.TimeSeriesView(origin=ENTITY_GRIPPER_WIDTH, name="gripper width (m)"),
-                ),
-                rrb.Tabs(
-                    rrb.TimeSeriesView(origin=ENTITY_PHASE, name="phase"),
-                    rrb.TimeSeriesView(origin=ENTITY_SURFACE, name="sim: true surface (m)"),
-                ),
-            ),
-            column_shares=[3, 2],
-        ),
-        rrb.TimePanel(timeline=TIMELINE),
-        collapse_panels=False,
-    )
-
-
-def labels_markdown(meta: EpisodeMetadata) -> str:
-    rows = [
-        ("episode", meta.episode_id),
-        ("session", meta.session_id),
-        ("sample", meta.sample),
-        ("repetition", meta.repetition),
-        ("fluid class", meta.fluid_class),
-        ("viscosity", f"{meta.viscosity_cp:g} cP"),
-        ("provenance", meta.viscosity_provenance),
-        ("concentration", _concentration(meta)),
-        ("temperature", f"{meta.temperature_c:g} °C"),
-        ("protocol", f"{meta.protocol_name} ({meta.protocol_sha256[:12]})"),
-        ("robot / camera", f"{meta.robot_backend} / {meta.camera_backend}"),
-        ("software", meta.software_version),
-    ]
-    body = "\n".join(f"| {k} | {v} |" for k, v in rows)
-    return f"# {meta.sample} — {meta.episode_id}\n\n| field | value |\n|---|---|\n{body}\n"
-
-
-def phases_markdown(events: list[EpisodeEvent]) -> str:
-    """The phase markers as a table: ordinal (the value of the phase plot), name, time."""
-    if not events:
-        return ""
-    start = events[0].time_ns
-    rows = [
-        f"| {PHASE_ORDER.get(e.name, '—')} | {e.name} | {(e.time_ns - start) * 1e-9:.3f} "
-        f"| {e.detail} |"
-        for e in events
-    ]
-    return (
-        "\n## Events\n\n| phase | event | t (s) | detail |\n|---|---|---|---|\n"
-        + "\n".join(rows)
-        + "\n"
-    )
-
-
-def phase_staircase(events: list[EpisodeEvent]) -> tuple[np.ndarray, np.ndarray]:
-    """(times ns, values) drawing the current phase's ordinal as steps: each phase value
-    is held until 1 ns before the next phase marker."""
-    phases = [e for e in events if e.name in PHASE_ORDER]
-    times: list[int] = []
-    values: list[float] = []
-    for i, event in enumerate(phases):
-        times.append(event.time_ns)
-        values.append(float(PHASE_ORDER[event.name]))
-        if i + 1 < len(phases) and phases[i + 1].time_ns > event.time_ns:
-            times.append(phases[i + 1].time_ns - 1)
-            values.append(float(PHASE_ORDER[event.name]))
-    return np.asarray(times, dtype=np.int64), np.asarray(values, dtype=np.float64)
-
-
-def _concentration(meta: EpisodeMetadata) -> str:
-    if meta.concentration_percent is None:
-        return "—"
-    return f"{meta.concentration_percent:g} % {meta.concentration_basis or ''}".strip()
-
-
-def _time_columns(times_ns: np.ndarray) -> list[Any]:
-    import rerun as rr
-
-    stamps = times_ns.astype("datetime64[ns]")
-    return [
-        rr.TimeColumn(TIMELINE, timestamp=stamps),
-        rr.TimeColumn(IMAGE_TIMELINE, timestamp=stamps),
-    ]
-
-
-def log_episode(rec: Any, log: EpisodeReader) -> None:
-    """Send one episode to ``rec``: Rerun's MCAP loader, then our SDK series and blueprint."""
-    import rerun as rr
-    from rerun.chunk import McapReader
-
-    rec.send_chunks(McapReader(log.path).stream())
-
-    meta = log.metadata
-    rec.log(
-        ENTITY_LABELS,
-        rr.TextDocument(
-            labels_markdown(meta) + phases_markdown(log.events()), media_type="text/markdown"
-        ),
-        static=True,
-    )
+def record_start_ns(log: EpisodeReader) -> int:
+    """The episode's ``record_start`` (its first event, frame or state otherwise)."""
+    events = log.events()
+    for event in events:
+        if event.name == EVENT_RECORD_START:
+            return event.time_ns
+    candidates = [e.time_ns for e in events[:1]]
+    times = log.frame_times_ns()
+    if times.size:
+        candidates.append(int(times[0]))
     state = log.robot_state()
     if len(state):
-        t = _time_columns(state.time_ns)
-        series = [
-            (ENTITY_WRENCH_FORCE, state.ee_force_n, ["fx", "fy", "fz"]),
-            (ENTITY_WRENCH_TORQUE, state.ee_torque_nm, ["tx", "ty", "tz"]),
-            (ENTITY_EE_POSITION, state.ee_position_m, ["x", "y", "z"]),
-            (ENTITY_GRIPPER_WIDTH, state.gripper_width_m[:, None], ["width"]),
-            (ENTITY_GRIPPER_FORCE, state.grasp_force_n[:, None], ["grasp force"]),
-        ]
-        for entity, values, names in series:
-            rec.log(entity, rr.SeriesLines(names=names), static=True)
-            rec.send_columns(entity, indexes=t, columns=rr.Scalars.columns(scalars=values))
+        candidates.append(int(state.time_ns[0]))
+    return min(candidates) if candidates else 0
 
+
+def episode_blueprint(log: EpisodeReader) -> Any:
+    """The view definition's blueprint, with y ranges from this episode's data."""
+    state = vd.StateColumns.from_arrays(log.robot_state())
     surface = log.fluid_surface()
-    if surface is not None and surface.height_m.shape[1] >= 2:
-        # Simulated lab only: the true free surface at the walls and the middle (sloshing).
-        h = surface.height_m
-        columns = np.stack([h[:, 0], h[:, h.shape[1] // 2], h[:, -1]], axis=1)
-        rec.log(
-            ENTITY_SURFACE,
-            rr.SeriesLines(names=["trailing wall (-x)", "middle", "leading wall (+x)"]),
-            static=True,
-        )
-        rec.send_columns(
-            ENTITY_SURFACE,
-            indexes=_time_columns(surface.time_ns),
-            columns=rr.Scalars.columns(scalars=columns),
-        )
-
-    events = log.events()
-    phase_times, phase_values = phase_staircase(events)
-    if phase_times.size:
-        rec.log(ENTITY_PHASE, rr.SeriesLines(names=["phase (see labels)"]), static=True)
-        rec.send_columns(
-            ENTITY_PHASE,
-            indexes=_time_columns(phase_times),
-            columns=rr.Scalars.columns(scalars=phase_values),
-        )
-    rec.send_blueprint(blueprint())
+    start_ns = record_start_ns(log)
+    ends = [int(e.time_ns) for e in log.events()[-1:]]
+    if len(state):
+        ends.append(int(state.time_ns[-1]))
+    times = log.frame_times_ns()
+    if times.size:
+        ends.append(int(times[-1]))
+    duration_s = (max(ends) - start_ns) * 1e-9 if ends else None
+    return vd.blueprint(
+        vd.plot_ranges(state, surface_m=None if surface is None else _surface_columns(surface)),
+        duration_s=duration_s,
+    )
 
 
-def _new_recording(episode_id: str) -> Any:
+def _surface_columns(surface: Any) -> np.ndarray:
+    h = surface.height_m
+    return np.stack([h[:, 0], h[:, h.shape[1] // 2], h[:, -1]], axis=1)
+
+
+def log_episode(rec: Any, log: EpisodeReader, *, blueprint: Any | None = None) -> None:
+    """Send one episode to ``rec`` through the view definition, blueprint included."""
     import rerun as rr
 
-    return rr.RecordingStream(APPLICATION_ID, recording_id=episode_id)
+    meta = log.metadata
+    start_ns = record_start_ns(log)
+    vd.start_recording(rec, meta.episode_id, start_ns)
+    surface = log.fluid_surface()
+    has_surface = surface is not None and surface.height_m.shape[1] >= 2
+    vd.log_styles(rec, surface=has_surface)
+    vd.log_labels(rec, meta)
+    times, jpegs = [], []
+    for frame in log.jpeg_frames():
+        times.append(frame.capture_time_ns)
+        jpegs.append(frame.jpeg)
+        if len(jpegs) == 64:  # bounded memory for long episodes
+            vd.log_jpeg_frames(rec, times, jpegs, start_ns)
+            times, jpegs = [], []
+    vd.log_jpeg_frames(rec, times, jpegs, start_ns)
+    state = vd.StateColumns.from_arrays(log.robot_state())
+    vd.log_state(rec, state, start_ns)
+    if has_surface:
+        rec.send_columns(
+            vd.SURFACE,
+            indexes=vd.time_columns(surface.time_ns, start_ns),
+            columns=rr.Scalars.columns(scalars=_surface_columns(surface)),
+        )
+    for event in log.events():
+        vd.log_event(rec, event, start_ns)
+    rec.send_blueprint(blueprint if blueprint is not None else episode_blueprint(log))
 
 
 def rrd_row_counts(path: Path) -> Counter[tuple[str, str]]:
@@ -269,7 +157,7 @@ def verify_rrd(path: Path, episode_id: str, frames: int, state_samples: int) -> 
     except Exception as error:
         raise LogError(f"the saved {path} cannot be read back by Rerun ({error})") from error
     check = subprocess.run(
-        [_rerun_binary(), "rrd", "verify", str(path)],
+        [rerun_binary(), "rrd", "verify", str(path)],
         capture_output=True,
         text=True,
         env={**os.environ, "RERUN_TELEMETRY_ENABLED": "false"},
@@ -281,7 +169,7 @@ def verify_rrd(path: Path, episode_id: str, frames: int, state_samples: int) -> 
     ids = [r.recording_id for r in recordings]
     if ids != [episode_id]:
         raise LogError(f"{path} holds recordings {ids}, expected exactly [{episode_id!r}]")
-    got_frames = counts[(TOPIC_CAMERA, "EncodedImage:blob")]
+    got_frames = counts[(CAMERA, "EncodedImage:blob")]
     joint_rows = counts[(ENTITY_JOINT_POSITION, "Scalars:scalars")]
     wrench_rows = counts[(ENTITY_WRENCH_FORCE, "Scalars:scalars")]
     problems = []
@@ -367,10 +255,11 @@ def save_recordings(
             raise LogError(f"cannot save {target}: {error}") from None
         partial = target.with_name(target.name + ".partial")
         partial.unlink(missing_ok=True)
-        rec = _new_recording(reader.metadata.episode_id)
+        rec = vd.new_recording(reader.metadata.episode_id)
         try:
-            rec.save(partial, default_blueprint=blueprint())
-            log_episode(rec, reader)
+            bp = episode_blueprint(reader)
+            rec.save(partial, default_blueprint=bp)
+            log_episode(rec, reader, blueprint=bp)
             rec.flush()
             rec.disconnect()
             result = verify_rrd(
@@ -387,78 +276,64 @@ def save_recordings(
     return saved
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _rerun_binary() -> str:
-    candidate = Path(sys.executable).parent / "rerun"
-    if candidate.exists():
-        return str(candidate)
-    found = shutil.which("rerun")
-    if found is None:
-        raise LogError("the `rerun` viewer binary is not installed; run `make setup`")
-    return found
-
-
-def _has_display() -> bool:
-    if sys.platform != "linux":
-        return True
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-def spawn_viewer(timeout_s: float = 10.0) -> str:
-    """Start a Rerun viewer listening on 127.0.0.1 only; return its gRPC proxy URL.
+def show_recordings(
+    logs: list[Path],
+    *,
+    web: bool = False,
+    port: int | None = None,
+    web_port: int | None = None,
+    announce: Callable[[str], None] = print,
+    wait: bool = True,
+) -> tuple[list[str], ViewerProcess]:
+    """Start a viewer (native, or web with ``web``), stream each episode to it, then
+    (``wait``) keep it until its window closes or Ctrl-C / SIGTERM; the viewer is ended
+    with this call either way. Returns the episode ids and the (stopped) viewer.
 
     Raises:
-        LogError: no display, or the viewer did not start.
+        LogError: an unreadable log, no display without ``web``, or no viewer.
     """
-    if not _has_display():
-        raise LogError(
-            "no display to open the Rerun viewer on (DISPLAY/WAYLAND_DISPLAY unset); "
-            "use `visclab view LOG --save out.rrd` and open the file elsewhere"
-        )
-    port = _free_port()
-    process = subprocess.Popen(
-        [_rerun_binary(), "--bind", "127.0.0.1", "--port", str(port)],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        start_new_session=True,
-    )
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            message = process.stderr.read().decode(errors="replace") if process.stderr else ""
-            last = message.strip().splitlines()[-1:] or ["no output"]
-            raise LogError(
-                f"the Rerun viewer could not start ({last[0]}); on a headless machine use "
-                "`visclab view LOG --save out.rrd`"
-            )
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return f"rerun+http://127.0.0.1:{port}/proxy"
-        except OSError:
-            time.sleep(0.1)
-    process.terminate()
-    raise LogError(
-        f"the Rerun viewer did not open port {port} within {timeout_s:g} s; "
-        "use `visclab view LOG --save out.rrd` instead"
-    )
-
-
-def show_recordings(logs: list[Path]) -> list[str]:
-    """Stream each episode to a freshly started local viewer; return the episode ids."""
     readers = _open_viewable(logs)
-    url = spawn_viewer()
-    ids = []
-    for reader in readers:
-        rec = _new_recording(reader.metadata.episode_id)
-        rec.connect_grpc(url, default_blueprint=blueprint())
-        log_episode(rec, reader)
-        rec.flush()
-        rec.disconnect()
-        ids.append(reader.metadata.episode_id)
-    return ids
+    viewer = start_viewer(web=web, port=port, web_port=web_port)
+    try:
+        ids = []
+        for reader in readers:
+            rec = vd.new_recording(reader.metadata.episode_id)
+            bp = episode_blueprint(reader)
+            rec.connect_grpc(viewer.grpc_url, default_blueprint=bp)
+            log_episode(rec, reader, blueprint=bp)
+            rec.flush()
+            rec.disconnect()
+            ids.append(reader.metadata.episode_id)
+        if web:
+            announce(f"Rerun web viewer: {viewer.web_url}")
+            announce(ssh_hint(viewer.web_port or 0, viewer.port))
+        announce(
+            f"sent {len(ids)} episode(s) to the Rerun viewer on 127.0.0.1; "
+            + ("Ctrl-C ends it" if web else "close its window or press Ctrl-C to end")
+        )
+        if wait:
+            _wait_for(viewer)
+    finally:
+        viewer.stop()
+    return ids, viewer
+
+
+def _wait_for(viewer: ViewerProcess) -> None:
+    """Block until the viewer exits or a Ctrl-C / SIGTERM / SIGHUP arrives."""
+    import signal
+    import threading
+    import time
+
+    stop = threading.Event()
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGTERM, signal.SIGHUP):
+            previous[signum] = signal.signal(signum, lambda *_: stop.set())
+    try:
+        while viewer.running() and not stop.is_set():
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)

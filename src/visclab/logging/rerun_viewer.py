@@ -1,0 +1,184 @@
+"""Rerun viewer processes that visclab starts: native window or web viewer, on 127.0.0.1.
+
+The real ``rerun`` binary (``rerun_cli/rerun`` in the installed package) is started
+directly, never through the ``.venv/bin/rerun`` Python wrapper (killing the wrapper would
+leave the binary running, holding its ports). It runs in its own process group, is told
+to die with visclab (Linux ``PR_SET_PDEATHSIG``, so even a ``kill -9`` of visclab ends
+it), and :meth:`ViewerProcess.stop` ends the whole group.
+
+``web=True`` serves Rerun's web viewer (``--serve-web``): the viewer page on
+``web_port`` and the gRPC server the SDK streams to (and the page reads from) on
+``grpc_port``, both bound to 127.0.0.1. :func:`ssh_hint` prints the port forwarding for
+viewing from another machine.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import quote
+
+from visclab.logging.errors import LogError
+
+QUIET_ENV = {"RERUN_TELEMETRY_ENABLED": "false"}
+
+
+def rerun_binary() -> str:
+    """The real viewer binary (not the Python wrapper), or the wrapper as a last resort."""
+    with contextlib.suppress(ImportError):
+        import rerun_cli
+
+        real = Path(rerun_cli.__file__).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+        if real.is_file():
+            return str(real)
+    candidate = Path(sys.executable).parent / "rerun"
+    if candidate.exists():
+        return str(candidate)
+    found = shutil.which("rerun")
+    if found is None:
+        raise LogError("the `rerun` viewer binary is not installed; run `make setup`")
+    return found
+
+
+def has_display() -> bool:
+    if sys.platform != "linux":
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def port_open(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.settimeout(0.2)
+        return probe.connect_ex(("127.0.0.1", port)) == 0
+
+
+def grpc_url(port: int) -> str:
+    return f"rerun+http://127.0.0.1:{port}/proxy"
+
+
+def web_url(web_port: int, port: int) -> str:
+    """The page that opens the web viewer on the gRPC server at ``port``."""
+    return f"http://127.0.0.1:{web_port}/?url={quote(grpc_url(port), safe='')}"
+
+
+def ssh_hint(web_port: int, port: int) -> str:
+    return (
+        f"from another machine: ssh -N -L {web_port}:127.0.0.1:{web_port} "
+        f"-L {port}:127.0.0.1:{port} USER@THIS_HOST, then open the same URL there"
+    )
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    os.setsid()
+    if sys.platform == "linux":
+        with contextlib.suppress(Exception):
+            import ctypes
+
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+@dataclass
+class ViewerProcess:
+    """A viewer visclab started; :meth:`stop` ends it (and its process group)."""
+
+    process: subprocess.Popen[bytes]
+    port: int
+    web_port: int | None = None
+
+    @property
+    def grpc_url(self) -> str:
+        return grpc_url(self.port)
+
+    @property
+    def web_url(self) -> str | None:
+        return None if self.web_port is None else web_url(self.web_port, self.port)
+
+    def running(self) -> bool:
+        return self.process.poll() is None
+
+    def stop(self, timeout_s: float = 3.0) -> None:
+        if self.process.poll() is not None:
+            return
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self.process.pid, sig)
+            try:
+                self.process.wait(timeout=timeout_s)
+                return
+            except subprocess.TimeoutExpired:
+                continue
+
+
+def start_viewer(
+    *,
+    web: bool,
+    port: int | None = None,
+    web_port: int | None = None,
+    timeout_s: float = 15.0,
+    memory_limit: str = "2GiB",
+) -> ViewerProcess:
+    """Start a viewer bound to 127.0.0.1 and wait until its ports accept connections.
+
+    Raises:
+        LogError: native viewer without a display, or the viewer did not start.
+    """
+    if not web and not has_display():
+        raise LogError(
+            "no display to open the Rerun viewer on (DISPLAY/WAYLAND_DISPLAY unset); "
+            "use `--web` (Rerun's web viewer on 127.0.0.1, see the URL it prints) or "
+            "`visclab view LOG --save out.rrd` and open the file elsewhere"
+        )
+    port = port or free_port()
+    command = [rerun_binary(), "--bind", "127.0.0.1", "--port", str(port)]
+    if web:
+        web_port = web_port or free_port()
+        command += [
+            "--serve-web",
+            "--web-viewer-port",
+            str(web_port),
+            "--server-memory-limit",
+            memory_limit,
+        ]
+    process = subprocess.Popen(
+        command,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env={**os.environ, **QUIET_ENV},
+        preexec_fn=_die_with_parent,
+    )
+    viewer = ViewerProcess(process, port, web_port if web else None)
+    deadline = time.monotonic() + timeout_s
+    ports = [port] + ([web_port] if web and web_port else [])
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            message = process.stderr.read().decode(errors="replace") if process.stderr else ""
+            last = message.strip().splitlines()[-1:] or ["no output"]
+            hint = (
+                "is the port in use?"
+                if web
+                else "on a headless machine use `--web` or `visclab view LOG --save out.rrd`"
+            )
+            raise LogError(f"the Rerun viewer could not start ({last[0]}); {hint}")
+        if all(port_open(p) for p in ports):
+            return viewer
+        time.sleep(0.1)
+    viewer.stop()
+    raise LogError(
+        f"the Rerun viewer did not open port(s) {ports} within {timeout_s:g} s; "
+        "use `visclab view LOG --save out.rrd` instead"
+    )

@@ -1,0 +1,108 @@
+"""``record --live --model``: the live estimate's plots and its line in session.json."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from rerun.chunk import RrdReader
+
+from visclab.collection import record_session
+from visclab.collection.manifest import SessionManifest
+from visclab.logging import view_definition as vd
+
+SMOKE = Path(__file__).resolve().parents[2] / "protocols" / "smoke.yaml"
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Smoke protocol (simulated) → dataset → a 1-epoch compact autoencoder + classifier,
+    through the CLI as a user would build it."""
+    root = tmp_path_factory.mktemp("tiny")
+    visclab = str(Path(sys.executable).parent / "visclab")
+    record_session(
+        SMOKE,
+        fast=True,
+        yes=True,
+        resolution=(320, 240),
+        out=root / "s",
+        repetitions=3,
+        session_id="t",
+    )
+    run = root / "run"
+    for args in (
+        [
+            "build-dataset",
+            str(root / "s" / "t"),
+            "--out",
+            str(root / "ds"),
+            "--test-fraction",
+            "0.34",
+        ],
+        [
+            "train",
+            "autoencoder",
+            str(root / "ds"),
+            "--out",
+            str(run),
+            "--epochs",
+            "1",
+            "--arch",
+            "compact",
+            "--window-stride",
+            "8",
+            "--threads",
+            "1",
+            "--quiet",
+        ],
+        ["train", "classifier", str(run), "--window-stride", "4", "--device", "cpu"],
+    ):
+        done = subprocess.run([visclab, *args], capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr
+    return run
+
+
+def test_live_estimate_is_plotted_and_kept_in_the_session(tiny_run: Path, tmp_path: Path) -> None:
+    result = record_session(
+        SMOKE,
+        fast=True,
+        yes=True,
+        resolution=(320, 240),
+        out=tmp_path / "s",
+        only=["dish_soap"],
+        repetitions=1,
+        live=tmp_path / "live",
+        live_model=tiny_run,
+        session_id="est",
+    )
+    assert result.complete
+    entry = SessionManifest.load(result.session_dir).entry("dish_soap_000")
+    estimate = entry.live_estimate
+    assert estimate is not None and estimate.run == str(tiny_run)
+    assert estimate.fluid_class in ("water", "dish_soap") and estimate.windows > 0
+    assert 0 < estimate.class_vote_share <= 1
+    rrd = tmp_path / "live" / "est_dish_soap_000.rrd"
+    entities = {chunk.entity_path for chunk in RrdReader(rrd).stream().to_chunks()}
+    assert vd.ESTIMATE_CLASS in entities
+
+
+def test_a_session_file_without_live_estimates_still_loads(tmp_path: Path) -> None:
+    result = record_session(
+        SMOKE,
+        fast=True,
+        yes=True,
+        resolution=(160, 120),
+        out=tmp_path,
+        only=["water"],
+        repetitions=1,
+        session_id="old",
+    )
+    path = result.session_dir / "session.json"
+    data = json.loads(path.read_text())
+    for episode in data["episodes"]:
+        episode.pop("live_estimate", None)  # as written before the field existed
+    path.write_text(json.dumps(data))
+    assert SessionManifest.load(result.session_dir).entry("water_000").live_estimate is None

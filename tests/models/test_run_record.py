@@ -148,3 +148,19 @@ def test_arbitrary_config_edits_give_a_run_or_one_model_error(
         record = run.record
         assert record.input_shape and run.arch.latent_dim >= 1
         run.processing_config() if isinstance(record.dataset.config, dict) else None
+
+
+def test_predict_says_what_is_wrong_with_the_source(class_run: Path, tmp_path: Path) -> None:
+    from visclab.models import predict
+
+    with pytest.raises(ModelError, match="is a folder"):
+        predict(class_run, tmp_path, device="cpu")
+    (tmp_path / "a.mcap").symlink_to(tmp_path / "b.mcap")
+    (tmp_path / "b.mcap").symlink_to(tmp_path / "a.mcap")
+    with pytest.raises(ModelError, match="symlink loop"):
+        predict(class_run, tmp_path / "a.mcap", device="cpu")
+    (tmp_path / "gone.mcap").symlink_to(tmp_path / "nowhere.mcap")
+    with pytest.raises(ModelError, match="broken symlink"):
+        predict(class_run, tmp_path / "gone.mcap", device="cpu")
+    with pytest.raises(ModelError, match="does not exist"):
+        predict(class_run, tmp_path / "missing.mcap", device="cpu")

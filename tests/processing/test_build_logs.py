@@ -315,3 +315,21 @@ def test_reuse_refuses_damaged_frames(smoke_session: Path, tmp_path: Path) -> No
     with pytest.raises(ProcessingError, match=r"do not match their sha256.*damaged"):
         build_dataset(logs, tmp_path / "new", reuse=old)
     assert not (tmp_path / "new").exists()
+
+
+def test_a_bad_segmentation_model_is_one_error_for_the_build(
+    smoke_session: Path, tmp_path: Path
+) -> None:
+    model = tmp_path / "model.pt"
+    model.write_bytes(b"not a torchscript model")
+    config = ProcessingConfig(segmenter="torchscript", model_path=str(model))
+    seen: list[str | None] = []
+    with pytest.raises(ProcessingError, match="not a TorchScript model") as caught:
+        build_dataset(
+            _episodes(smoke_session),
+            tmp_path / "ds",
+            config,
+            on_progress=lambda source, reason: seen.append(reason),
+        )
+    assert seen == [] and str(caught.value).count("TorchScript") == 1
+    assert not (tmp_path / "ds").exists()

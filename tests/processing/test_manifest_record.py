@@ -252,3 +252,13 @@ def test_arbitrary_edits_give_a_record_or_one_processing_error(tmp_path: Path, e
         assert "datasets/x/manifest.json" in str(error)
     else:
         assert record.dumps()  # a valid record always saves
+
+
+def test_inputs_that_are_symlink_loops_are_named_so(tmp_path: Path) -> None:
+    (tmp_path / "a.mcap").symlink_to(tmp_path / "b.mcap")
+    (tmp_path / "b.mcap").symlink_to(tmp_path / "a.mcap")
+    result = runner.invoke(
+        app, ["build-dataset", str(tmp_path / "a.mcap"), "--out", str(tmp_path / "d")]
+    )
+    assert isinstance(result.exception, ProcessingError)
+    assert "symlink loop" in str(result.exception)

@@ -67,6 +67,19 @@ class Prediction:
         return data
 
 
+def _check_source(source: Path) -> None:
+    """Say exactly what is wrong with a source that is not a readable file."""
+    from visclab.processing.runner import why_unusable
+
+    if source.is_dir():
+        raise ModelError(
+            f"{source} is a folder: predict takes one episode .mcap or one mask video "
+            "(give one file inside it)"
+        )
+    if not source.is_file():
+        raise ModelError(f"{source} {why_unusable(source)}: give an episode .mcap or a mask video")
+
+
 def load_clip(source: Path, processing_config, *, dataset_kind: str | None = "logs") -> np.ndarray:
     """(D, h, w) uint8 clip, processed exactly as the run's dataset was.
 
@@ -76,8 +89,7 @@ def load_clip(source: Path, processing_config, *, dataset_kind: str | None = "lo
     """
     from visclab.processing import clip_from_log, clip_from_mask_video
 
-    if not source.is_file():
-        raise ModelError(f"{source} does not exist: give an episode .mcap or a mask video")
+    _check_source(source)
     suffix = source.suffix.lower()
     if suffix == ".mcap":
         return clip_from_log(source, processing_config)

@@ -60,6 +60,7 @@ def build_dataset(
     excluded = excluded_by_sessions(sources)
     sources = [s for s in sources if s not in excluded]
     config = config or ProcessingConfig()
+    check_segmenter(config)
     lookup, reused = None, []
     if reuse is not None:
         config, lookup, reused = _reuse_lookup(Path(reuse), config)
@@ -81,6 +82,19 @@ def build_dataset(
         reused_ids=lambda: list(reused),
         pre_skipped=[SkippedInput(source=str(p), reason=r) for p, r in excluded.items()],
     )
+
+
+def check_segmenter(config: ProcessingConfig) -> None:
+    """Load the configured segmenter once, before any log: a bad model file or setting is
+    one error for the whole build, not the same skip reason for every log."""
+    if config.segmenter == "color":
+        return
+    from visclab.processing.segmenters import make_segmenter
+
+    try:
+        make_segmenter(config)
+    except ProcessingError as error:
+        raise ProcessingError(f"segmenter {config.segmenter!r}: {error}") from None
 
 
 def _reuse_lookup(

@@ -279,5 +279,20 @@ def expand_inputs(inputs: Sequence[Path | str], patterns: Sequence[str]) -> list
         elif path.is_file():
             found.add(path.resolve())
         else:
-            raise ProcessingError(f"input {path} does not exist: give log/video files or folders")
+            raise ProcessingError(
+                f"input {path} {why_unusable(path)}: give log/video files or folders"
+            )
     return sorted(found)
+
+
+def why_unusable(path: Path) -> str:
+    """What is wrong with an input that is neither a file nor a folder."""
+    try:
+        path.resolve(strict=True)
+    except RuntimeError:
+        return "is a symlink loop"
+    except FileNotFoundError:
+        return "is a broken symlink" if path.is_symlink() else "does not exist"
+    except OSError as error:
+        return "is a symlink loop" if error.errno == 40 else f"cannot be read ({error.strerror})"
+    return "is not a regular file or folder"

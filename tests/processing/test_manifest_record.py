@@ -196,6 +196,9 @@ def test_force_hint_agrees_with_the_target(tmp_path: Path) -> None:
 @st.composite
 def _edits(draw):
     leaf = st.one_of(
+        st.sampled_from(["train", "val", "test", "water", "oil", "frames.npy", "logs"]),
+        st.integers(0, 130),
+        st.floats(0, 1),
         st.none(),
         st.booleans(),
         st.integers(-(10**6), 10**6),
@@ -228,30 +231,46 @@ def _edits(draw):
     return picks
 
 
-_BASE: dict[str, str] = {}
+_BASE: dict[str, Path] = {}
 
 
 @settings(
     max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(edits=_edits())
-def test_arbitrary_edits_give_a_record_or_one_processing_error(tmp_path: Path, edits) -> None:
-    if "text" not in _BASE:
-        _write(tmp_path / "base")
-        _BASE["text"] = (tmp_path / "base" / "manifest.json").read_text()
-    manifest = json.loads(_BASE["text"])
+def test_arbitrary_edits_give_a_dataset_or_one_processing_error(tmp_path: Path, edits) -> None:
+    """Edited manifests beside real frames: opening (and describing) the dataset gives a
+    working store or one ProcessingError naming the manifest, never another exception."""
+    from visclab.processing.info import dataset_info
+
+    if "folder" not in _BASE:
+        _BASE["folder"] = _write(tmp_path / "base").path
+    folder = _BASE["folder"]
+    original = (folder / "manifest.json").read_text()
+    manifest = json.loads(original)
     for name, index, value in edits:
-        if name in manifest and name not in ("videos",):
+        if name in manifest and name != "videos":
             manifest[name] = value
         else:
             manifest["videos"][index % len(manifest["videos"])][name] = value
     text = json.dumps(manifest)  # NaN / Infinity become JSON tokens, as an editor could write
     try:
-        record = parse_manifest(Path("datasets/x/manifest.json"), text)
+        record = parse_manifest(folder / "manifest.json", text)
     except ProcessingError as error:
-        assert "datasets/x/manifest.json" in str(error)
-    else:
-        assert record.dumps()  # a valid record always saves
+        assert "manifest.json" in str(error)
+        return
+    assert record.dumps()  # a valid record always saves
+    (folder / "manifest.json").write_text(text)
+    try:
+        store = DatasetStore.open(folder)
+        info = dataset_info(store)
+        assert info["videos"] == len(store.videos)
+        for i in range(len(store)):
+            assert store.windows(i).shape[0] == store.window_count(i) > 0
+    except ProcessingError as error:
+        assert str(folder) in str(error)
+    finally:
+        (folder / "manifest.json").write_text(original)
 
 
 def test_inputs_that_are_symlink_loops_are_named_so(tmp_path: Path) -> None:

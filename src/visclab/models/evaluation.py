@@ -243,7 +243,9 @@ def evaluate(
     autoencoder = run.autoencoder(torch_device)
     fold = run.fold
     rows = split_rows(store, "test", fold, window_stride)
-    latents, recon_mse = encode_and_reconstruct(autoencoder, store, rows, torch_device, batch_size)
+    latents, recon_mse = encode_and_reconstruct(
+        autoencoder, store, rows, torch_device, batch_size, reconstruct_every=4
+    )
     summary: dict[str, Any] = {
         "test_windows": len(rows),
         "test_videos": len(np.unique(rows[:, 0])),
@@ -315,7 +317,7 @@ def evaluate(
         "",
         "## Autoencoder",
         "",
-        f"Test reconstruction MSE: **{recon_mse:.5f}**",
+        f"Test reconstruction MSE (every 4th batch of windows): **{recon_mse:.5f}**",
         "",
         "![reconstructions: input, output, thresholded](plots/reconstructions.png)",
         "",

@@ -24,19 +24,26 @@ def encode_rows(
 
 
 def encode_and_reconstruct(
-    autoencoder: nn.Module, store, rows: np.ndarray, device: torch.device, batch_size: int = 256
+    autoencoder: nn.Module,
+    store,
+    rows: np.ndarray,
+    device: torch.device,
+    batch_size: int = 256,
+    reconstruct_every: int = 1,
 ) -> tuple[np.ndarray, float]:
-    """(M, L) latents of ``rows`` and the mean squared reconstruction error over them, from
-    one encoder pass (the decoder runs on the same latents)."""
+    """(M, L) latents of ``rows`` and the mean squared reconstruction error, from one
+    encoder pass; the decoder runs on the latents of every ``reconstruct_every``-th batch
+    (the error is a summary figure; the decoder costs as much as the encoder)."""
     autoencoder.eval()
     outputs, squared_sum, count = [], 0.0, 0
     with torch.no_grad():
-        for batch_rows in batches(rows, batch_size):
+        for index, batch_rows in enumerate(batches(rows, batch_size)):
             x = windows_tensor(store, batch_rows, device)
             latents = autoencoder.encoder(x)
-            reconstruction = autoencoder.decoder(latents).float()
-            squared_sum += torch.sum((reconstruction - x) ** 2).item()
-            count += x.numel()
+            if index % reconstruct_every == 0:
+                reconstruction = autoencoder.decoder(latents).float()
+                squared_sum += torch.sum((reconstruction - x) ** 2).item()
+                count += x.numel()
             outputs.append(latents.float().cpu().numpy())
     if not outputs:
         return np.zeros((0, 0), dtype=np.float32), 0.0

@@ -194,16 +194,17 @@ def train_autoencoder(
     store = open_store(dataset)
     if resume:
         run = Run.open(out)
-        if run.config.get("dataset", {}).get("config_hash") != store.config_hash:
+        record = run.record
+        if record.dataset.config_hash != store.config_hash:
             raise ModelError(
                 f"cannot resume {out}: it was trained on a dataset with processing config "
-                f"{run.config.get('dataset', {}).get('config_hash')}, {dataset} has "
+                f"{record.dataset.config_hash}, {dataset} has "
                 f"{store.config_hash}; resume with the same dataset or start a new run"
             )
-        record = run.config.get("autoencoder", {})
-        config = resumed_config(TrainConfig.from_dict(record.get("training", {})), config)
+        trained = record.autoencoder
+        config = resumed_config(TrainConfig.from_dict(trained.training.model_dump()), config)
         arch = run.arch
-        augment = AugmentConfig.from_dict(record.get("augment", {}))
+        augment = AugmentConfig.from_dict(trained.augment)
     else:
         if (out / "config.json").exists() and not force:
             raise ModelError(

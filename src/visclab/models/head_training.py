@@ -44,13 +44,14 @@ PAPER_REGRESSOR = TrainConfig(epochs=200, batch_size=512, lr=3e-5, augment=False
 def open_run_store(run: Run):
     """The run's dataset, checked to be the one it was trained on."""
     store = open_store(run.dataset_path)
-    if store.config_hash != run.config["dataset"]["config_hash"]:
+    trained_on = run.record.dataset
+    if store.config_hash != trained_on.config_hash:
         raise ModelError(
             f"dataset {run.dataset_path} now has processing config {store.config_hash}, the run "
-            f"was trained on {run.config['dataset']['config_hash']}: the dataset was rebuilt; "
+            f"was trained on {trained_on.config_hash}: the dataset was rebuilt; "
             "retrain the run on it"
         )
-    recorded = run.config["dataset"].get("split_digest")
+    recorded = trained_on.split_digest
     if recorded is not None and recorded != split_digest(store):
         raise ModelError(
             f"dataset {run.dataset_path} was re-split after this run was trained: its test "
@@ -119,7 +120,7 @@ def train_classifier(
     torch_device = resolve_device(device)
     encoder = load_autoencoder(run, torch_device).encoder
     classes = run.classes
-    fold = run.config["autoencoder"]["training"].get("fold")
+    fold = run.fold
     train_rows = split_rows(store, "train", fold, window_stride)
     val_rows = validation_rows(store, run.dataset_path, fold)[:: max(window_stride, 1)]
     names = {store.videos[int(v)].fluid_class for v in np.unique(val_rows[:, 0])}
@@ -346,7 +347,7 @@ def train_regressor(
         config = replace(config, lr=PAPER_REGRESSOR.lr)
     set_threads(config.num_threads)
     device = resolve_device(config.device)
-    fold = run.config["autoencoder"]["training"].get("fold")
+    fold = run.fold
     train_rows = split_rows(store, "train", fold, config.window_stride)
     val_rows = cap_rows(validation_rows(store, run.dataset_path, fold), config.val_max_windows)
     train_rows = np.concatenate([train_rows, np.arange(len(train_rows))[:, None]], axis=1)

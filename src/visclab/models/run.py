@@ -97,6 +97,7 @@ class Progress(_Part):
 
 class AutoencoderRecord(Progress):
     training: TrainingRecord
+    augment: dict[str, Any] = Field(default_factory=dict)
     best_val_mse: float | None = None
 
 
@@ -115,6 +116,8 @@ class RegressorRecord(Progress):
     training: TrainingRecord
     normalization: NormalizationRecord
     target: Literal["cp", "log_cp"] | None = None
+    pretrained: bool | None = None
+    autoencoder_sha256: Digest | None = None
     best_val_mae_cp: Annotated[float, Field(ge=0)] | None = None
 
 

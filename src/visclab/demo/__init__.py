@@ -121,10 +121,9 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     began = time.monotonic()
     rrd = stages.save_rrd(plan, sessions[plan.tasks[0].name], console)
     watch.record("save .rrd", began)
-    configs = {
-        task.name: json.loads((plan.run_dir(task) / "config.json").read_text())
-        for task in plan.tasks
-    }
+    from visclab.models.run import Run
+
+    configs = {task.name: Run.open(plan.run_dir(task)).record for task in plan.tasks}
     report = write_report(
         plan, probe, sizing, configs, task_reports, watch.stages, watch.elapsed_s(), real, rrd
     )

@@ -7,11 +7,14 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from visclab.demo.plan import DemoPlan, DemoSizing
 from visclab.demo.probe import MachineProbe
 from visclab.demo.stages import RealVideoResult
+
+if TYPE_CHECKING:
+    from visclab.models.run import RunConfig
 
 PAPER_WINDOW_ACCURACY = 0.971
 MEDIAN_RELATIVE_ERROR_TARGET = 0.10
@@ -29,15 +32,15 @@ class Target:
 
 
 def targets(
-    configs: dict[str, dict[str, Any]],
+    configs: dict[str, RunConfig],
     real: list[RealVideoResult] | None,
     elapsed_s: float,
 ) -> list[Target]:
     """Every target of the demo, measured from the runs' stored evaluations."""
     rows: list[Target] = []
     for config in configs.values():
-        evaluation = config.get("evaluation", {})
-        scores = evaluation.get("classification")
+        evaluation = config.evaluation
+        scores = evaluation.classification if evaluation else None
         if scores:
             per_class = _videos_per_class(scores)
             rows.append(
@@ -57,7 +60,8 @@ def targets(
                     scores["window_accuracy"] >= PAPER_WINDOW_ACCURACY,
                 )
             )
-        for scheme, result in evaluation.get("regression", {}).items():
+        regression = (evaluation.regression if evaluation else None) or {}
+        for scheme, result in regression.items():
             for level in result.get("levels", []):
                 error = level["median_relative_error"]
                 count = level["videos"]
@@ -112,7 +116,7 @@ def write_report(
     plan: DemoPlan,
     probe: MachineProbe,
     sizing: DemoSizing,
-    configs: dict[str, dict[str, Any]],
+    configs: dict[str, RunConfig],
     task_reports: dict[str, Path],
     stages: dict[str, float],
     elapsed_s: float,
@@ -170,7 +174,7 @@ def _machine(probe: MachineProbe) -> str:
 
 
 def _plan_section(
-    plan: DemoPlan, probe: MachineProbe, sizing: DemoSizing, configs: dict[str, dict[str, Any]]
+    plan: DemoPlan, probe: MachineProbe, sizing: DemoSizing, configs: dict[str, RunConfig]
 ) -> list[str]:
     speeds = ", ".join(
         f"{s.threads} thread{'s' if s.threads != 1 else ''} "
@@ -193,22 +197,22 @@ def _plan_section(
         f"- training guaranteed {sizing.training_s:.0f} s, shared between the tasks",
     ]
     for task, config in configs.items():
-        ae = config.get("autoencoder", {})
+        ae = config.autoencoder
         lines.append(
-            f"- {task}: the autoencoder saw {ae.get('windows_seen')} windows in "
-            f"{ae.get('epochs_done')} epochs ({ae.get('train_s')} s, stopped by "
-            f"{ae.get('stopped_by')}); best epoch {ae.get('best_epoch')}"
+            f"- {task}: the autoencoder saw {ae.windows_seen} windows in "
+            f"{ae.epochs_done} epochs ({ae.train_s} s, stopped by "
+            f"{ae.stopped_by}); best epoch {ae.best_epoch}"
         )
-        for scheme, record in config.get("regressors", {}).items():
+        for scheme, record in config.regressors.items():
             lines.append(
-                f"- {task}: {scheme} regressor (target {record.get('target')}) saw "
-                f"{record.get('windows_seen')} windows in {record.get('epochs_done')} epochs "
-                f"(stopped by {record.get('stopped_by')}); best epoch {record.get('best_epoch')}"
+                f"- {task}: {scheme} regressor (target {record.target}) saw "
+                f"{record.windows_seen} windows in {record.epochs_done} epochs "
+                f"(stopped by {record.stopped_by}); best epoch {record.best_epoch}"
             )
     return [*lines, ""]
 
 
-def _model_section(plan: DemoPlan, configs: dict[str, dict[str, Any]]) -> list[str]:
+def _model_section(plan: DemoPlan, configs: dict[str, RunConfig]) -> list[str]:
     from visclab.models.architecture import (
         ARCHITECTURES,
         ArchitectureConfig,
@@ -220,7 +224,7 @@ def _model_section(plan: DemoPlan, configs: dict[str, dict[str, Any]]) -> list[s
         return sum(p.numel() for p in Autoencoder(arch).parameters()), multiply_accumulates(arch)
 
     first = next(iter(configs.values()))
-    used = ArchitectureConfig.from_dict(first["architecture"])
+    used = ArchitectureConfig.from_dict(first.architecture.model_dump())
     paper = ARCHITECTURES["paper"]
     used_params, used_macs = describe(used)
     paper_params, paper_macs = describe(paper)
@@ -253,14 +257,14 @@ def _model_section(plan: DemoPlan, configs: dict[str, dict[str, Any]]) -> list[s
     return [*lines, ""]
 
 
-def _selection_section(configs: dict[str, dict[str, Any]]) -> list[str]:
+def _selection_section(configs: dict[str, RunConfig]) -> list[str]:
     lines = ["## Splits and model selection", ""]
     for task, config in configs.items():
-        dataset = config.get("dataset", {})
+        dataset = config.dataset
         lines.append(
-            f"- {task}: {dataset.get('videos')} videos split by video into "
-            f"{dataset.get('train_videos')} train / {dataset.get('val_videos')} validation / "
-            f"{dataset.get('test_videos')} test, stratified by "
+            f"- {task}: {dataset.videos} videos split by video into "
+            f"{dataset.train_videos} train / {dataset.val_videos} validation / "
+            f"{dataset.test_videos} test, stratified by "
             f"{'fluid' if task == 'classification' else 'glycerol level'}"
         )
     lines += [

@@ -166,7 +166,7 @@ def train(
 def _autoencoder_finished(run: Path) -> bool:
     from visclab.models.run import Run
 
-    return bool(Run.open(run).config.get("autoencoder", {}).get("stopped_by"))
+    return bool(Run.open(run).record.autoencoder.stopped_by)
 
 
 @dataclass(frozen=True)

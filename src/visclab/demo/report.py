@@ -144,6 +144,7 @@ def write_report(
             for r in rows
         ],
         "",
+        *_misses(configs),
         *_plan_section(plan, probe, sizing, configs),
         *_model_section(plan, configs),
         *_selection_section(configs),
@@ -166,6 +167,36 @@ def write_report(
     out = plan.run_root / "report.md"
     out.write_text("\n".join(lines) + "\n")
     return out
+
+
+def _misses(configs: dict[str, dict[str, Any]]) -> list[str]:
+    """What the measurements say about the misses: which classes were confused, which
+    levels were predicted too high or too low."""
+    lines: list[str] = []
+    for config in configs.values():
+        evaluation = config.get("evaluation", {})
+        scores = evaluation.get("classification")
+        if scores:
+            classes, confusion = scores["classes"], scores["confusion"]
+            confused = [
+                f"{classes[i]} taken for {classes[j]} in {count / sum(row):.0%} of its windows"
+                for i, row in enumerate(confusion)
+                for j, count in enumerate(row)
+                if i != j and sum(row) and count / sum(row) >= 0.05
+            ]
+            if confused:
+                lines.append(f"- classification: {'; '.join(confused)}")
+        for scheme, result in evaluation.get("regression", {}).items():
+            off = [
+                f"{level['sample']} {level['mean_cp']:.2f} cP for {level['label_cp']:.2f}"
+                for level in result.get("levels", [])
+                if level["median_relative_error"] > MEDIAN_RELATIVE_ERROR_TARGET
+            ]
+            if off:
+                lines.append(
+                    f"- regression ({scheme}), mean prediction per level: {'; '.join(off)}"
+                )
+    return ["Where the misses are, from the test videos:", "", *lines, ""] if lines else []
 
 
 def _machine(probe: MachineProbe) -> str:

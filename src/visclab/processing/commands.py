@@ -155,11 +155,10 @@ def build_dataset_command(
             reuse=reuse,
         ),
     )
-    reused = store.path / "build.json"
-    if reuse is not None and reused.is_file():
-        import json
+    if reuse is not None:
+        from visclab.processing.manifest import load_build_record
 
-        count = len(json.loads(reused.read_text()).get("reused_videos", []))
+        count = len(load_build_record(store.path).reused_videos)
         console.print(f"{count} videos taken unchanged from {reuse}", highlight=False, markup=False)
 
 

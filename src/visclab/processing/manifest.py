@@ -36,6 +36,7 @@ FORMAT_NAME = "visclab.dataset"
 FORMAT_VERSION = 1
 FRAMES_FILE = "frames.npy"
 MANIFEST_FILE = "manifest.json"
+BUILD_FILE = "build.json"
 SPLITS = ("train", "val", "test")
 ENCODINGS = ("packbits", "uint8")
 KINDS = ("logs", "mask_videos")
@@ -272,3 +273,30 @@ def frames_path(folder: Path, manifest: DatasetManifest) -> Path:
             f"outside the dataset folder ({path.resolve()}): refusing it; rebuild the dataset"
         )
     return path
+
+
+class BuildRecord(BaseModel):
+    """``build.json``: when and how a dataset was built (outside the byte-identity promise)."""
+
+    model_config = ConfigDict(extra="allow", allow_inf_nan=False)
+
+    built_at_unix_s: float | None = None
+    duration_s: float | None = None
+    workers: Annotated[int, Field(ge=1)] | None = None
+    software_version: str | None = None
+    reused_videos: list[str] = Field(default_factory=list)
+
+
+def load_build_record(folder: Path) -> BuildRecord:
+    """``folder/build.json``; an empty record when it is missing (it is informative only).
+
+    Raises:
+        ProcessingError: present but unreadable or invalid.
+    """
+    path = Path(folder) / BUILD_FILE
+    if not path.is_file():
+        return BuildRecord()
+    try:
+        return BuildRecord.model_validate_json(path.read_bytes(), strict=True)
+    except (OSError, ValidationError) as error:
+        raise ProcessingError(f"{path} is unreadable or invalid ({error})") from None

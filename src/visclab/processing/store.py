@@ -33,6 +33,7 @@ from visclab.atomic_file import (
 from visclab.processing.config import ProcessingConfig, parse_config
 from visclab.processing.errors import ProcessingError
 from visclab.processing.manifest import (
+    BUILD_FILE,
     ENCODINGS,
     FORMAT_NAME,
     FORMAT_VERSION,
@@ -70,8 +71,6 @@ __all__ = [
     "resplit",
     "write_store",
 ]
-
-BUILD_FILE = "build.json"
 
 Split = Literal["train", "val", "test", "all"]
 Encoding = Literal["packbits", "uint8"]

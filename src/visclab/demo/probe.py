@@ -19,10 +19,13 @@ import numpy as np
 PROBE_FRAMES = 24
 TRAIN_PROBE_S = 2.5
 # Recording and building do more per frame than render + encode and decode + segment
-# (robot state, the MCAP writer, trimming, cropping, process start-up): measured on the
-# idle 2-core machine, the whole stages took this many times the probe's per-frame cost.
-RECORD_OVERHEAD = 1.6
-BUILD_OVERHEAD = 1.4
+# (robot state, the MCAP writer; reading and trimming the log, cropping, worker start-up),
+# so the stages take a multiple of the probe's per-frame cost. Measured on the loaded
+# 2-core machine, 10 episodes recorded and built right after a probe: recording 0.8 ×,
+# building 3.9 × (worker start-up weighs on a small build). Rounded up: an estimate too
+# high only moves time from recording to training.
+RECORD_OVERHEAD = 1.3
+BUILD_OVERHEAD = 3.0
 
 
 @dataclass(frozen=True)

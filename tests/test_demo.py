@@ -67,20 +67,30 @@ def test_probe_measures_this_machine() -> None:
 
 def _configs(video_accuracy: float, window_accuracy: float, errors: list[float], rho: float):
     """Run records holding only the stored evaluation figures (``targets`` reads no more)."""
-    from visclab.models.run import EvaluationStamp, RunConfig
+    from visclab.models.run import (
+        ClassificationFigures,
+        EvaluationStamp,
+        LevelFigures,
+        RegressionFigures,
+        RunConfig,
+    )
 
     levels = [
-        {"sample": f"glycerol_{i}", "label_cp": 1.0 + i, "videos": 2, "median_relative_error": e}
+        LevelFigures(sample=f"glycerol_{i}", label_cp=1.0 + i, videos=2, median_relative_error=e)
         for i, e in enumerate(errors)
     ]
-    classification = {
-        "video_accuracy": video_accuracy,
-        "videos": 10,
-        "window_accuracy": window_accuracy,
-        "windows": 1380,
-        "videos_per_class": {"oil": 2, "water": 2},
+    classification = ClassificationFigures(
+        video_accuracy=video_accuracy,
+        videos=10,
+        window_accuracy=window_accuracy,
+        windows=1380,
+        videos_per_class={"oil": 2, "water": 2},
+    )
+    regression = {
+        "unfrozen": RegressionFigures.model_construct(
+            levels=levels, spearman_rho=rho, videos=2 * len(levels)
+        )
     }
-    regression = {"unfrozen": {"levels": levels, "spearman_rho": rho, "videos": 2 * len(levels)}}
     return {
         "classification": RunConfig.model_construct(
             evaluation=EvaluationStamp.model_construct(classification=classification)

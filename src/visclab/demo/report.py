@@ -14,7 +14,7 @@ from visclab.demo.probe import MachineProbe
 from visclab.demo.stages import RealVideoResult
 
 if TYPE_CHECKING:
-    from visclab.models.run import RunConfig
+    from visclab.models.run import ClassificationFigures, RunConfig
 
 PAPER_WINDOW_ACCURACY = 0.971
 MEDIAN_RELATIVE_ERROR_TARGET = 0.10
@@ -47,39 +47,38 @@ def targets(
                 Target(
                     "video-level accuracy",
                     "100 %",
-                    f"{scores['video_accuracy']:.1%} of {scores['videos']} test videos "
-                    f"({per_class})",
-                    scores["video_accuracy"] >= 1.0,
+                    f"{scores.video_accuracy:.1%} of {scores.videos} test videos ({per_class})",
+                    scores.video_accuracy >= 1.0,
                 )
             )
             rows.append(
                 Target(
                     "window-level accuracy",
                     f"≥ {PAPER_WINDOW_ACCURACY:.1%}",
-                    f"{scores['window_accuracy']:.1%} of {scores['windows']} windows",
-                    scores["window_accuracy"] >= PAPER_WINDOW_ACCURACY,
+                    f"{scores.window_accuracy:.1%} of {scores.windows} windows",
+                    scores.window_accuracy >= PAPER_WINDOW_ACCURACY,
                 )
             )
         regression = (evaluation.regression if evaluation else None) or {}
         for scheme, result in regression.items():
-            for level in result.get("levels", []):
-                error = level["median_relative_error"]
-                count = level["videos"]
+            for level in result.levels:
+                error = level.median_relative_error
+                count = level.videos
                 rows.append(
                     Target(
-                        f"{scheme}: {level['sample']} ({level['label_cp']:.2f} cP)",
+                        f"{scheme}: {level.sample} ({level.label_cp:.2f} cP)",
                         f"median rel. error ≤ {MEDIAN_RELATIVE_ERROR_TARGET:.0%}",
                         f"{error:.1%} ({count} video{'s' if count != 1 else ''})",
                         error <= MEDIAN_RELATIVE_ERROR_TARGET,
                     )
                 )
-            rho = result.get("spearman_rho")
+            rho = result.spearman_rho
             if rho is not None:
                 rows.append(
                     Target(
                         f"{scheme}: rank order (Spearman ρ)",
                         f"≥ {SPEARMAN_TARGET}",
-                        f"{rho:.3f} over {result['videos']} test videos",
+                        f"{rho:.3f} over {result.videos} test videos",
                         rho >= SPEARMAN_TARGET,
                     )
                 )
@@ -105,8 +104,8 @@ def targets(
     return rows
 
 
-def _videos_per_class(scores: dict[str, Any]) -> str:
-    counts = scores.get("videos_per_class")
+def _videos_per_class(scores: ClassificationFigures) -> str:
+    counts = scores.videos_per_class
     if not counts:
         return ""
     return ", ".join(f"{n} {name}" for name, n in counts.items())

@@ -79,25 +79,19 @@ class RunFigures:
                 "(its sha256 no longer matches): the stored figures do not describe these "
                 "weights; restore the run folder or retrain, then `visclab evaluate` again"
             )
-        classification = summary.classification or {}
+        classification = summary.classification
         regression = summary.regression or {}
-        try:
-            return cls(
-                name=run.path.name,
-                fold=record.autoencoder.training.fold,
-                dataset_hash=record.dataset.config_hash,
-                test_videos=summary.test_videos,
-                reconstruction_mse=summary.reconstruction_mse,
-                window_accuracy=float(classification.get("window_accuracy", math.nan)),
-                video_accuracy=float(classification.get("video_accuracy", math.nan)),
-                window_mae_cp={s: float(r["window_mae_cp"]) for s, r in regression.items()},
-                video_mae_cp={s: float(r["video_mae_cp"]) for s, r in regression.items()},
-            )
-        except (KeyError, TypeError, ValueError) as error:
-            raise ModelError(
-                f"{run.path / 'config.json'}: the evaluation figures are incomplete ({error!r}): "
-                f"run `visclab evaluate {run.path}` again"
-            ) from None
+        return cls(
+            name=run.path.name,
+            fold=record.autoencoder.training.fold,
+            dataset_hash=record.dataset.config_hash,
+            test_videos=summary.test_videos,
+            reconstruction_mse=summary.reconstruction_mse,
+            window_accuracy=classification.window_accuracy if classification else math.nan,
+            video_accuracy=classification.video_accuracy if classification else math.nan,
+            window_mae_cp={s: r.window_mae_cp for s, r in regression.items()},
+            video_mae_cp={s: r.video_mae_cp for s, r in regression.items()},
+        )
 
 
 @dataclass

@@ -121,14 +121,47 @@ class RegressorRecord(Progress):
     best_val_mae_cp: Annotated[float, Field(ge=0)] | None = None
 
 
+Fraction = Annotated[float, Field(ge=0, le=1)]
+
+
+class ClassificationFigures(_Part):
+    """The classifier's test figures (windows and majority-voted videos)."""
+
+    window_accuracy: Fraction
+    video_accuracy: Fraction
+    windows: Count | None = None
+    videos: Count | None = None
+    videos_per_class: dict[str, Count] = Field(default_factory=dict)
+
+
+class LevelFigures(_Part):
+    """One viscosity level's test videos under one regressor."""
+
+    sample: str
+    label_cp: Annotated[float, Field(gt=0)]
+    videos: Count
+    median_relative_error: Annotated[float, Field(ge=0)]
+
+
+class RegressionFigures(_Part):
+    """One regressor scheme's test figures."""
+
+    window_mae_cp: Annotated[float, Field(ge=0)]
+    video_mae_cp: Annotated[float, Field(ge=0)]
+    spearman_rho: Annotated[float, Field(ge=-1, le=1)] | None = None
+    windows: Count | None = None
+    videos: Count | None = None
+    levels: list[LevelFigures] = Field(default_factory=list)
+
+
 class EvaluationStamp(_Part):
     """What ``evaluate`` stored: headline figures and the sha256 of the weights it measured."""
 
     test_videos: Count
     reconstruction_mse: Annotated[float, Field(ge=0)]
     weights: dict[str, Digest]
-    classification: dict[str, Any] | None = None
-    regression: dict[Scheme, dict[str, Any]] | None = None
+    classification: ClassificationFigures | None = None
+    regression: dict[Scheme, RegressionFigures] | None = None
 
 
 class RunConfig(_Part):

@@ -26,6 +26,7 @@ the rest; the recorder's total over that in-run encode + write is printed too.
     .venv/bin/python benchmarks/bench_record.py            # 3 rounds, ~7 min
     .venv/bin/python benchmarks/bench_record.py --duration-s 10 --rounds 1 --resolution 640x480
     .venv/bin/python benchmarks/bench_record.py --rounds 1 --live   # with the --live view
+    .venv/bin/python benchmarks/bench_record.py --rounds 1 --live --model runs/NAME  # + estimate
 """
 
 from __future__ import annotations
@@ -270,7 +271,9 @@ class MeteredSink(EpisodeSink):
                 self.state_cpu_s += spent_s
 
 
-def recorder_run(images, protocol, path: Path, with_sim: bool, live: bool = False) -> dict:
+def recorder_run(
+    images, protocol, path: Path, with_sim: bool, live: bool = False, model: Path | None = None
+) -> dict:
     clock: Clock = WallClock()
     rig = None
     if with_sim:
@@ -290,13 +293,16 @@ def recorder_run(images, protocol, path: Path, with_sim: bool, live: bool = Fals
     if live:
         from visclab.collection.live import LiveView
 
-        live_view = LiveView(path.with_suffix(".live.rrd"))
+        live_view = LiveView(path.parent / f"{path.stem}-live", model=model, info=lambda _: None)
         live_view.start()
+        live_view.episode(_metadata(path.stem), "bench", protocol.motion.settle_s + 2.0)
     recorder = EpisodeRecorder(protocol, robot, camera, clock, sink, live=live_view)
     camera.connect()
     start_cpu, start_wall, start_main = time.process_time(), time.monotonic(), time.thread_time()
     outcome = record_episode(recorder)
+    estimate = None
     if live_view is not None:
+        estimate = live_view.final_estimate(f"bench/{path.stem}", timeout_s=30.0)
         live_view.close()
     cpu_s, wall_s = time.process_time() - start_cpu, time.monotonic() - start_wall
     main_s = time.thread_time() - start_main
@@ -308,6 +314,10 @@ def recorder_run(images, protocol, path: Path, with_sim: bool, live: bool = Fals
         "writer_thread": sink.writer_thread_cpu_s / frames * 1e3,
         "camera_thread": camera.thread_cpu_s / frames * 1e3,
     }
+    if live_view is not None:  # the live view's own threads, outside the recording threads
+        per_frame_ms["live_view_thread"] = live_view.thread_cpu_s / frames * 1e3
+        if live_view.estimator is not None:
+            per_frame_ms["estimate_thread"] = live_view.estimator.thread_cpu_s / frames * 1e3
     per_frame_ms["other"] = cpu_s / frames * 1e3 - sum(per_frame_ms.values())
     writer_ms = {
         "frames_encode_write": sink.frame_cpu_s / frames * 1e3,
@@ -330,22 +340,31 @@ def recorder_run(images, protocol, path: Path, with_sim: bool, live: bool = Fals
         "writer_thread_ms_per_frame": writer_ms,
         "live_logged": live_view.logged if live_view else None,
         "live_dropped": live_view.dropped if live_view else None,
+        "live_estimate": estimate.model_dump() if estimate is not None else None,
     }
 
 
 def measure_round(
-    images, protocol, folder: Path, index: int, with_sim: bool, live: bool
+    images, protocol, folder: Path, index: int, with_sim: bool, live: bool,
+    model: Path | None = None,
 ) -> dict:
     """One recording, then the paced and the back-to-back bare loops over as many frames."""
-    run = recorder_run(images, protocol, folder / f"recorded-{index}.mcap", with_sim, live)
+    run = recorder_run(images, protocol, folder / f"recorded-{index}.mcap", with_sim, live,
+                       model)
     frames = max(run["frames"], 1)
     quality = protocol.camera.jpeg_quality
     paced_s = bare_loop(images, frames, folder / f"paced-{index}.mcap", quality,
                         protocol.camera.fps)
     tight_s = bare_loop(images, frames, folder / f"tight-{index}.mcap", quality, None)
     recorder_ms = run["cpu_s"] / frames * 1e3
+    threads = run["cpu_ms_per_frame_by_thread"]
+    # the recording threads alone (and the harness camera), without the live view's own
+    # threads and what the process spends elsewhere (the Rerun SDK's threads with --live)
+    recording_ms = threads["tick_loop"] + threads["writer_thread"] + threads["camera_thread"]
     return {
         **run,
+        "recording_threads_ms_per_frame": recording_ms,
+        "ratio_recording_threads_vs_paced": recording_ms / (paced_s * 1e3),
         "recorder_cpu_ms_per_frame": recorder_ms,
         "bare_paced_cpu_ms_per_frame": paced_s * 1e3,
         "bare_back_to_back_cpu_ms_per_frame": tight_s * 1e3,
@@ -365,6 +384,8 @@ def main() -> None:
     parser.add_argument("--with-sim", action="store_true", help="drive the simulated lab")
     parser.add_argument("--live", action="store_true",
                         help="also stream the --live view (to an .rrd file: no viewer here)")
+    parser.add_argument("--model", type=Path,
+                        help="with --live: run the live estimate of this run folder")
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args()
     width, height = (int(v) for v in args.resolution.split("x"))
@@ -376,7 +397,8 @@ def main() -> None:
         for index in range(args.rounds):
             print(f"round {index + 1}/{args.rounds}: recording ~{args.duration_s:g} s at "
                   f"{args.fps:g} fps with 100 Hz state, then the bare loops ...", flush=True)
-            figures = measure_round(images, protocol, Path(tmp), index, args.with_sim, args.live)
+            figures = measure_round(images, protocol, Path(tmp), index, args.with_sim, args.live,
+                                    args.model)
             rounds.append(figures)
             threads = ", ".join(
                 f"{name} {ms:.2f}" for name, ms in figures["cpu_ms_per_frame_by_thread"].items()
@@ -393,31 +415,42 @@ def main() -> None:
                 f"{figures['bare_back_to_back_cpu_ms_per_frame']:.2f} ms; ratio "
                 f"{figures['ratio_vs_paced']:.2f}x paced, "
                 f"{figures['ratio_vs_in_run_encode_write']:.2f}x in-run encode+write, "
-                f"{figures['ratio_vs_back_to_back']:.2f}x back-to-back"
+                f"{figures['ratio_vs_back_to_back']:.2f}x back-to-back; recording threads "
+                f"{figures['recording_threads_ms_per_frame']:.2f} ms/frame = "
+                f"{figures['ratio_recording_threads_vs_paced']:.2f}x paced"
                 + (f"; live view: {figures['live_logged']} items logged, "
-                   f"{figures['live_dropped']} skipped" if args.live else ""),
+                   f"{figures['live_dropped']} skipped" if args.live else "")
+                + (f"; live estimate: {figures['live_estimate']}" if args.model else ""),
                 flush=True,
             )
     ratio_paced = statistics.median(r["ratio_vs_paced"] for r in rounds)
+    ratio_threads = statistics.median(r["ratio_recording_threads_vs_paced"] for r in rounds)
     ratio_tight = statistics.median(r["ratio_vs_back_to_back"] for r in rounds)
     summary = {
         "resolution": f"{width}x{height}",
         "robot": "sim (pymunk physics)" if args.with_sim else "scripted",
         "live_view": args.live,
+        "live_model": str(args.model) if args.model else None,
         "rounds": rounds,
         "median_ratio_vs_paced": ratio_paced,
         "median_ratio_vs_back_to_back": ratio_tight,
+        "median_ratio_recording_threads_vs_paced": ratio_threads,
     }
     if args.json:
         args.json.write_text(json.dumps(summary, indent=2))
     recorded = all(r["status"] == "recorded" for r in rounds)
     dropped = sum(r["dropped"] for r in rounds)
-    ok = recorded and dropped == 0 and ratio_paced <= 1.25
+    # With --live the view's own threads cost CPU by design; the target is that the
+    # recording threads cost what they cost without it.
+    judged = ratio_threads if args.live else ratio_paced
+    ok = recorded and dropped == 0 and judged <= 1.25
     print(
         f"{'PASS' if ok else 'FAIL'}: {len(rounds)} recording(s), "
         f"{sum(r['frames'] for r in rounds)} frames, {dropped} dropped; recorder CPU/frame "
-        f"median {ratio_paced:.2f}x the paced bare encode+write loop (target <= 1.25x), "
-        f"{ratio_tight:.2f}x the back-to-back one"
+        f"median {ratio_paced:.2f}x the paced bare encode+write loop"
+        f"{'' if args.live else ' (target <= 1.25x)'}, "
+        f"{ratio_tight:.2f}x the back-to-back one; recording threads alone "
+        f"{ratio_threads:.2f}x{' (target <= 1.25x)' if args.live else ''}"
     )
 
 

@@ -82,7 +82,7 @@ def test_live_estimate_is_plotted_and_kept_in_the_session(tiny_run: Path, tmp_pa
     entry = SessionManifest.load(result.session_dir).entry("dish_soap_000")
     estimate = entry.live_estimate
     assert estimate is not None and estimate.run == str(tiny_run)
-    assert estimate.fluid_class in ("water", "dish_soap") and estimate.windows > 0
+    assert estimate.fluid_class in ("water", "dish_soap") and 0 < estimate.windows <= 138
     assert 0 < estimate.class_vote_share <= 1
     rrd = tmp_path / "live" / "est_dish_soap_000.rrd"
     entities = {chunk.entity_path for chunk in RrdReader(rrd).stream().to_chunks()}

@@ -34,7 +34,7 @@ def test_view_save_holds_every_frame_and_the_joint_and_wrench_series(
     assert counts[("/camera/color", "EncodedImage:blob")] == 300
     assert counts[("/robot/joint_states/position", "Scalars:scalars")] == 1000
     assert counts[("/plots/wrench/force_n", "Scalars:scalars")] == 1000
-    assert counts[("/plots/gripper/width_m", "Scalars:scalars")] == 1000
+    assert counts[("/plots/gripper/width_mm", "Scalars:scalars")] == 1000
     assert counts[("/episode/events", "TextLog:text")] == 5
     assert counts[("/episode/labels", "TextDocument:text")] == 1
     assert counts[("/plots/sim/surface_height_m", "Scalars:scalars")] == 300

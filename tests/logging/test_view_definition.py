@@ -202,3 +202,65 @@ def test_a_viewer_visclab_starts_dies_with_it_even_on_sigkill() -> None:
         assert not _alive(pid), "the viewer outlived the process that started it"
     finally:
         parent.kill()
+
+
+def _wait_closed(ports: list[int], timeout_s: float = 10.0) -> bool:
+    from visclab.logging.rerun_viewer import port_open
+
+    deadline = time.monotonic() + timeout_s
+    while any(port_open(p) for p in ports) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return not any(port_open(p) for p in ports)
+
+
+def test_view_web_serves_on_localhost_and_ends_with_the_command(
+    live_and_saved, tmp_path: Path
+) -> None:
+    """``visclab view LOG --web``: URL and ssh line printed, viewer gone after SIGTERM."""
+    from urllib.parse import unquote, urlparse
+
+    from visclab.logging.rerun_viewer import free_port, port_open
+
+    _, _, log = live_and_saved
+    port, web_port = free_port(), free_port()
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["RERUN_TELEMETRY_ENABLED"] = "false"
+    command = [str(Path(sys.executable).parent / "visclab"), "view", str(log), "--web"]
+    command += ["--port", str(port), "--web-port", str(web_port)]
+    viewer = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        lines = []
+        while not any(line.startswith("sent 1 episode") for line in lines):
+            line = viewer.stdout.readline()
+            assert line, f"view --web ended early: {lines}"
+            lines.append(line)
+        url = next(line.split(": ", 1)[1].strip() for line in lines if "web viewer:" in line)
+        parsed = urlparse(url)
+        assert (parsed.hostname, parsed.port) == ("127.0.0.1", web_port)
+        assert unquote(parsed.query) == f"url=rerun+http://127.0.0.1:{port}/proxy"
+        assert any(f"ssh -N -L {web_port}:127.0.0.1:{web_port}" in line for line in lines)
+        assert port_open(port) and port_open(web_port)
+        viewer.send_signal(signal.SIGTERM)
+        assert viewer.wait(timeout=15) == 0
+        assert _wait_closed([port, web_port]), "the web viewer outlived `visclab view`"
+    finally:
+        viewer.kill()
+
+
+def test_live_view_without_display_serves_the_web_viewer(monkeypatch) -> None:
+    from visclab.collection.live import LiveView
+    from visclab.logging.rerun_viewer import free_port, port_open
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    port, web_port = free_port(), free_port()
+    said: list[str] = []
+    live = LiveView(True, warn=said.append, info=said.append, port=port, web_port=web_port)
+    live.start()
+    try:
+        assert port_open(port) and port_open(web_port)
+        assert any(f"http://127.0.0.1:{web_port}/?url=" in line for line in said)
+        assert any("ssh -N -L" in line for line in said)
+    finally:
+        live.close()
+    assert _wait_closed([port, web_port]), "the live viewer outlived the session"

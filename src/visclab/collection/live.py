@@ -44,7 +44,7 @@ WEB_VIEWER_PORT = 9090
 LIVE_SPANS = {
     vd.JOINT_POSITIONS: 0.6,
     vd.EE_POSITION: 0.35,
-    vd.WRENCH_FORCE: 25.0,
+    vd.WRENCH_FORCE: 10.0,
     vd.WRENCH_TORQUE: 3.0,
 }
 """Live y ranges: the first sample of the episode ± these (the data to come is unknown)."""
@@ -60,7 +60,7 @@ def live_ranges(first: RobotStateSample, estimate: bool = False) -> dict[str, tu
             ranges[entity] = vd.padded_range(
                 float(values.min()) - span, float(values.max()) + span, 0.0
             )
-    ranges[vd.GRIPPER_WIDTH] = vd.padded_range(0.0, 0.09, 0.0)
+    ranges[vd.GRIPPER_WIDTH] = vd.padded_range(0.0, 90.0, 0.0)  # mm
     ranges[vd.GRIPPER_FORCE] = vd.padded_range(0.0, max(80.0, first.grasp_force_n * 1.2), 0.0)
     return ranges
 
@@ -108,6 +108,8 @@ class LiveView:
         self._last_flush_s = 0.0
         self._blueprint_sent = False
         self.recordings: list[Path] = []
+        self.thread_cpu_s = 0.0
+        """CPU seconds of the ``rerun-live`` thread, once it has ended."""
 
     # -- lifecycle (main thread) ------------------------------------------------------------
 
@@ -252,6 +254,7 @@ class LiveView:
         finally:
             with contextlib.suppress(Exception):
                 self._end_recording()
+            self.thread_cpu_s = time.thread_time()
 
     def _drain_control(self) -> None:
         while True:

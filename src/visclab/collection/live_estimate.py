@@ -7,7 +7,7 @@ reduction (an area resize of the raw image; the dataset decodes the JPEG reduced
 segmented with the dataset's segmenter, cropped with the dataset's scale around the
 fluid of the first window (the dataset centres the crop on the whole clip's fluid, which
 is not known yet live) and resized to the run's frame size; ``frames`` frames (150) give
-the dataset's windows (138). The final estimate is the majority vote (share of windows)
+the dataset's 138 windows. The final estimate is the majority vote (share of windows)
 and/or the mean viscosity (± sd over the windows), as ``visclab predict`` reports them.
 
 The recorder only hands frame references to a bounded queue (``put_nowait``): what the
@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import queue
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -81,6 +82,7 @@ class LiveEstimator:
         self._push_end_ns: int | None = None
         self.skipped = 0
         self.error: str | None = None
+        self.thread_cpu_s = 0.0
 
     def start(self) -> None:
         self._thread.start()
@@ -126,6 +128,12 @@ class LiveEstimator:
 
         torch.set_num_threads(1)
         self._reset(None)
+        try:
+            self._loop()
+        finally:
+            self.thread_cpu_s = time.thread_time()
+
+    def _loop(self) -> None:
         while True:
             if not self._drain_control():
                 return
@@ -224,10 +232,10 @@ class LiveEstimator:
 
     def _push(self, time_ns: int, mask: np.ndarray) -> None:
         estimate = self._estimator.push(mask)
-        if self._estimator.frame_index + 1 >= self.config.frames:
-            self._clip_done = True
         if estimate is None:
             return
+        if estimate.windows >= self.config.windows_per_video:  # 138, as the dataset's
+            self._clip_done = True
         probs = None
         if estimate.class_probs is not None:
             probs = [estimate.class_probs[c] for c in self.classes]

@@ -13,8 +13,8 @@ entities, same colours, same layout.
 * **Phase**: one point per phase marker (its ordinal in :data:`PHASE_EVENTS`), drawn as a
   step (``StepAfter``) with aggregation off, so the viewer shows a staircase at any zoom.
 * **Scales**: every plot gets an explicit y range (:func:`plot_ranges`) with a minimum
-  span, so a near-constant series still shows ticks; the time axes (linked: zooming one
-  zooms all) run 40 % past the episode's end, where the legends sit.
+  span, so a near-constant series still shows ticks; the time axes run 40 % past the
+  episode's end, where the legends sit.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ JOINT_POSITIONS = "/robot/joint_states/position"
 EE_POSITION = "/plots/ee/position_m"
 WRENCH_FORCE = "/plots/wrench/force_n"
 WRENCH_TORQUE = "/plots/wrench/torque_nm"
-GRIPPER_WIDTH = "/plots/gripper/width_m"
+GRIPPER_WIDTH = "/plots/gripper/width_mm"
 GRIPPER_FORCE = "/plots/gripper/grasp_force_n"
 PHASE = "/plots/phase"
 SURFACE = "/plots/sim/surface_height_m"
@@ -91,7 +91,7 @@ MIN_SPAN = {
     EE_POSITION: 0.1,
     WRENCH_FORCE: 2.0,
     WRENCH_TORQUE: 0.2,
-    GRIPPER_WIDTH: 0.02,
+    GRIPPER_WIDTH: 20.0,
     GRIPPER_FORCE: 10.0,
     SURFACE: 0.01,
     ESTIMATE_VISCOSITY: 1.0,
@@ -239,7 +239,7 @@ class StateColumns:
             EE_POSITION: self.ee_position_m,
             WRENCH_FORCE: self.ee_force_n,
             WRENCH_TORQUE: self.ee_torque_nm,
-            GRIPPER_WIDTH: self.gripper_width_m[:, None],
+            GRIPPER_WIDTH: self.gripper_width_m[:, None] * 1e3,  # mm: readable ticks
             GRIPPER_FORCE: self.grasp_force_n[:, None],
         }
 
@@ -378,7 +378,7 @@ PLOTS = (
     PlotSpec(EE_POSITION, "hand position (m)"),
     PlotSpec(WRENCH_FORCE, "force (N)"),
     PlotSpec(WRENCH_TORQUE, "torque (N m)"),
-    PlotSpec(GRIPPER_WIDTH, "gripper width (m)"),
+    PlotSpec(GRIPPER_WIDTH, "gripper width (mm)"),
     PlotSpec(GRIPPER_FORCE, "grasp force (N)"),
     PlotSpec(PHASE, "phase (ordinals: see labels)"),
     PlotSpec(SURFACE, "sim: true surface height (m)"),
@@ -399,10 +399,9 @@ def blueprint(
     import rerun.blueprint as rrb
 
     ranges = ranges or {}
-    time_axis = rrb.TimeAxis(link="LinkToGlobal")
+    time_axis = None  # (linking the axes to the global one would ignore view_range)
     if duration_s is not None and duration_s > 0:
         time_axis = rrb.TimeAxis(
-            link="LinkToGlobal",
             view_range=rrb.TimeRange(
                 start=rrb.TimeRangeBoundary.absolute(seconds=-0.02 * duration_s),
                 end=rrb.TimeRangeBoundary.absolute(seconds=(1 + LEGEND_ROOM) * duration_s),
@@ -442,13 +441,13 @@ def blueprint(
     left = rrb.Vertical(
         camera,
         rrb.Horizontal(
-            rrb.TextDocumentView(origin=LABELS, name="labels"), events, column_shares=[5, 7]
+            rrb.TextDocumentView(origin=LABELS, name="labels"), events, column_shares=[1, 1]
         ),
         row_shares=[10, 9],
     )
     plots = rrb.Grid(*(plot(p.entity, p.title) for p in PLOTS), grid_columns=2)
     return rrb.Blueprint(
-        rrb.Horizontal(left, plots, column_shares=[1, 1]),
+        rrb.Horizontal(left, plots, column_shares=[6, 5]),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(timeline=EPISODE_TIMELINE, state="collapsed"),

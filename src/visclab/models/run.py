@@ -241,19 +241,25 @@ class Run:
         run = cls(path, config)
         run._validate(text)
         run.arch  # noqa: B018 - validates the architecture now, with its own message
+        from visclab.processing.errors import ProcessingError
+
+        try:
+            run.processing_config()
+        except ProcessingError as error:
+            raise ModelError(f"{config_path}: field dataset.config: {error}") from None
         return run
 
     def _validate(self, text: str | None = None) -> RunConfig:
         """Validate the document: strictly (``"3"`` is not a count) as the file's ``text``,
         or as the in-memory dict training updates."""
-        from visclab.collection.manifest import validation_message
+        from visclab.processing.manifest import record_error_message
 
         try:
             if text is not None:
                 return RunConfig.model_validate_json(text, strict=True)
             return RunConfig.model_validate(self.config)
         except ValidationError as error:
-            raise ModelError(validation_message(self.path / CONFIG_FILE, error)) from None
+            raise ModelError(record_error_message(self.path / CONFIG_FILE, error)) from None
 
     @property
     def record(self) -> RunConfig:

@@ -206,6 +206,16 @@ def _reject_constant(name: str) -> float:
     raise ValueError(f"{name} is not a number a dataset may hold (non-finite)")
 
 
+def record_error_message(path: Path, error: ValidationError) -> str:
+    """One line naming the file, the field and the value. A check across fields (its
+    message names them itself) is not prefixed with the whole document."""
+    first = error.errors()[0]
+    if first["loc"]:
+        return validation_message(path, error)
+    message = str(first["msg"]).removeprefix("Value error, ")
+    return f"{path}: field {message}; restore the file from a copy or fix that field"
+
+
 def parse_manifest(path: Path, text: str) -> DatasetManifest:
     """Validate ``text`` as the manifest at ``path`` (see :func:`load_manifest`)."""
     try:
@@ -225,7 +235,7 @@ def parse_manifest(path: Path, text: str) -> DatasetManifest:
     try:
         return DatasetManifest.model_validate_json(text, strict=True)
     except ValidationError as error:
-        raise ProcessingError(validation_message(path, error)) from None
+        raise ProcessingError(record_error_message(path, error)) from None
 
 
 def load_manifest(folder: Path) -> DatasetManifest:

@@ -281,3 +281,18 @@ def test_inputs_that_are_symlink_loops_are_named_so(tmp_path: Path) -> None:
     )
     assert isinstance(result.exception, ProcessingError)
     assert "symlink loop" in str(result.exception)
+
+
+def test_train_refuses_damaged_frames_with_one_message(dataset: Path, tmp_path: Path) -> None:
+    data = bytearray((dataset / "frames.npy").read_bytes())
+    data[-50:] = bytes(255 - b for b in data[-50:])
+    (dataset / "frames.npy").write_bytes(bytes(data))
+    visclab = Path(sys.executable).with_name("visclab")
+    proc = subprocess.run(
+        [str(visclab), "train", "autoencoder", str(dataset), "--out", str(tmp_path / "run")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert "do not match their sha256" in proc.stderr and not (tmp_path / "run").exists()

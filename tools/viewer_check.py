@@ -39,7 +39,9 @@ CHROMIUM_ARGS = [
 VIEWPORT = {"width": 1600, "height": 1000}
 
 
-def _shoot(url: str, out: Path, wait_s: float, extra_shots: list[tuple[float, Path]] = ()) -> None:
+def _shoot(
+    url: str, out: Path, wait_s: float, extra_shots: list[tuple[float, Path]] | None = None
+) -> None:
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
@@ -47,7 +49,7 @@ def _shoot(url: str, out: Path, wait_s: float, extra_shots: list[tuple[float, Pa
         page = browser.new_page(viewport=VIEWPORT)
         page.goto(url, wait_until="load", timeout=120_000)
         started = time.monotonic()
-        for at_s, path in sorted([(wait_s, out), *extra_shots]):
+        for at_s, path in sorted([(wait_s, out), *(extra_shots or [])]):
             time.sleep(max(0.0, started + at_s - time.monotonic()))
             page.screenshot(path=str(path))
             print(f"wrote {path} ({at_s:.0f} s after loading)", flush=True)
@@ -133,7 +135,9 @@ def live_view(out: Path, wait_s: float, workdir: Path, model: Path | None) -> No
                     f"the live web viewer did not come up; see {workdir / 'record.log'}"
                 )
             time.sleep(0.2)
-        _shoot(web_url(WEB_VIEWER_PORT, VIEWER_PORT), out, wait_s)
+        # the live view moves on: a few shots some seconds apart (pick one to publish)
+        extra = [(wait_s + 8.0 * k, out.with_name(f"{out.stem}-{k + 1}.png")) for k in (1, 2)]
+        _shoot(web_url(WEB_VIEWER_PORT, VIEWER_PORT), out, wait_s, extra)
     finally:
         _stop(recorder)
         log.close()

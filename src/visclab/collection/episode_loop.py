@@ -249,6 +249,7 @@ class SessionRunner:
         live: Any,
     ) -> str:
         from visclab.collection.episode import EpisodeInterrupted, EpisodeRecorder, record_episode
+        from visclab.collection.live import protocol_ranges
         from visclab.collection.sink import EpisodeSink
         from visclab.logging import EpisodeWriter, LogError
 
@@ -274,7 +275,12 @@ class SessionRunner:
                 rig.sim_config,
             )
             if live is not None:
-                live.episode(metadata, description, expected_duration_s(self.protocol))
+                live.episode(
+                    metadata,
+                    description,
+                    expected_duration_s(self.protocol),
+                    protocol_ranges(self.protocol.motion),
+                )
             try:
                 writer = EpisodeWriter(
                     path,

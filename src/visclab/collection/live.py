@@ -50,8 +50,13 @@ LIVE_SPANS = {
 """Live y ranges: the first sample of the episode ± these (the data to come is unknown)."""
 
 
-def live_ranges(first: RobotStateSample, estimate: bool = False) -> dict[str, tuple[float, float]]:
-    """Y ranges for the live blueprint, from the episode's first state sample."""
+def live_ranges(
+    first: RobotStateSample,
+    estimate: bool = False,
+    known: dict[str, tuple[float, float]] | None = None,
+) -> dict[str, tuple[float, float]]:
+    """Y ranges for the live blueprint: ``known`` ones (from the protocol, see
+    :func:`protocol_ranges`), the rest from the episode's first state sample."""
     state = vd.StateColumns.from_samples([first])
     ranges = vd.plot_ranges(None, viscosity_cp=(0.0, 50.0) if estimate else None)
     for entity, values in state.by_entity().items():
@@ -60,9 +65,21 @@ def live_ranges(first: RobotStateSample, estimate: bool = False) -> dict[str, tu
             ranges[entity] = vd.padded_range(
                 float(values.min()) - span, float(values.max()) + span, 0.0
             )
-    ranges[vd.GRIPPER_WIDTH] = vd.padded_range(0.0, 90.0, 0.0)  # mm
-    ranges[vd.GRIPPER_FORCE] = vd.padded_range(0.0, max(80.0, first.grasp_force_n * 1.2), 0.0)
+    ranges[vd.GRIPPER_WIDTH] = (0.0, 88.0)  # mm; spans of 4-9 units of ten keep tick labels
+    ranges[vd.GRIPPER_FORCE] = vd.padded_range(0.0, 65.0, 0.0)
+    ranges.update(known or {})
     return ranges
+
+
+def protocol_ranges(motion: Any) -> dict[str, tuple[float, float]]:
+    """What the protocol says the hand position and grasp force will span."""
+    start = np.asarray(motion.start_position_m, dtype=float)
+    end = start + np.asarray(motion.push_displacement_m, dtype=float)
+    lo, hi = float(min(start.min(), end.min())), float(max(start.max(), end.max()))
+    return {
+        vd.EE_POSITION: vd.padded_range(lo - 0.02, hi + 0.02, 0.1),
+        vd.GRIPPER_FORCE: vd.padded_range(0.0, 1.05 * float(motion.grasp_force_n), 10.0),
+    }
 
 
 class LiveView:
@@ -212,15 +229,20 @@ class LiveView:
             self._control.put(("event", event))
 
     def episode(
-        self, metadata: EpisodeMetadata, description: str = "", duration_s: float | None = None
+        self,
+        metadata: EpisodeMetadata,
+        description: str = "",
+        duration_s: float | None = None,
+        ranges: dict[str, tuple[float, float]] | None = None,
     ) -> None:
         """A new episode starts (before its ``record_start``): a new recording.
-        ``duration_s``: how long it should last (the plots' time axes)."""
+        ``duration_s``: how long it should last (the plots' time axes); ``ranges``: y
+        ranges known in advance (:func:`protocol_ranges`)."""
         self._last_frame_ns = self._last_state_ns = None
         if self.estimator is not None:
             self.estimator.episode(metadata.episode_id)
         if not self._failed:
-            self._control.put(("episode", (metadata, description, duration_s)))
+            self._control.put(("episode", (metadata, description, duration_s, ranges)))
 
     def final_estimate(self, episode_id: str, timeout_s: float = 10.0) -> Any:
         """The episode's final live estimate (waits for the estimator to finish the clip)."""
@@ -285,7 +307,11 @@ class LiveView:
         self.logged += 1
 
     def _begin_recording(
-        self, meta: EpisodeMetadata, description: str, duration_s: float | None
+        self,
+        meta: EpisodeMetadata,
+        description: str,
+        duration_s: float | None,
+        ranges: dict[str, tuple[float, float]] | None,
     ) -> None:
         self._end_recording()
         rec = vd.new_recording(meta.episode_id)
@@ -305,6 +331,7 @@ class LiveView:
         self._rec, self._meta, self._start_ns = rec, meta, None
         self._description = description
         self._duration_s = duration_s
+        self._known_ranges = ranges
         self._states, self._blueprint_sent = [], False
         est = self.estimator
         vd.log_styles(
@@ -366,7 +393,7 @@ class LiveView:
                     estimate_views.append(vd.ESTIMATE_VISCOSITY)
             self._rec.send_blueprint(
                 vd.blueprint(
-                    live_ranges(self._states[0], estimate=est is not None),
+                    live_ranges(self._states[0], est is not None, self._known_ranges),
                     duration_s=self._duration_s,
                     estimate=estimate_views,
                 )

@@ -19,7 +19,7 @@ entities, same colours, same layout.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -284,16 +284,6 @@ def log_event(rec: Any, event: EpisodeEvent, start_ns: int) -> None:
         rec.log(PHASE, rr.Scalars([float(PHASE_ORDER[event.name])]))
 
 
-def phase_staircase(events: Iterable[EpisodeEvent]) -> tuple[np.ndarray, np.ndarray]:
-    """(times ns, ordinals): one point per phase marker; the plot draws each value as a
-    step held until the next marker (``StepAfter``)."""
-    phases = [e for e in events if e.name in PHASE_ORDER]
-    return (
-        np.asarray([e.time_ns for e in phases], dtype=np.int64),
-        np.asarray([float(PHASE_ORDER[e.name]) for e in phases], dtype=np.float64),
-    )
-
-
 def log_labels(rec: Any, meta: EpisodeMetadata, extra: Sequence[tuple[str, str]] = ()) -> None:
     import rerun as rr
 
@@ -445,7 +435,12 @@ def blueprint(
         ),
         row_shares=[10, 9],
     )
-    plots = rrb.Grid(*(plot(p.entity, p.title) for p in PLOTS), grid_columns=2)
+    views = [plot(p.entity, p.title) for p in PLOTS]
+    # two plots a row; the first row is taller: the joints' legend has 7 entries
+    plots = rrb.Vertical(
+        *(rrb.Horizontal(*views[i : i + 2]) for i in range(0, len(views), 2)),
+        row_shares=[5, 4, 4, 4],
+    )
     return rrb.Blueprint(
         rrb.Horizontal(left, plots, column_shares=[6, 5]),
         rrb.BlueprintPanel(state="collapsed"),

@@ -106,3 +106,15 @@ def test_a_session_file_without_live_estimates_still_loads(tmp_path: Path) -> No
         episode.pop("live_estimate", None)  # as written before the field existed
     path.write_text(json.dumps(data))
     assert SessionManifest.load(result.session_dir).entry("water_000").live_estimate is None
+
+
+def test_model_without_live_is_refused_before_anything_is_recorded(tmp_path: Path) -> None:
+    visclab = str(Path(sys.executable).parent / "visclab")
+    done = subprocess.run(
+        [visclab, "record", str(SMOKE), "--model", str(tmp_path), "--out", str(tmp_path / "s")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 1 and "--model needs --live" in done.stderr
+    assert not (tmp_path / "s").exists()

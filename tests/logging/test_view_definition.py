@@ -105,15 +105,16 @@ def test_live_and_saved_share_entities_components_and_blueprint(live_and_saved) 
         vd.GRIPPER_WIDTH,
         vd.GRIPPER_FORCE,
         vd.PHASE,
+        vd.SURFACE,
     }
     assert shown <= set(live_components)
-    # every entity of the live view is in the saved one, with the same components
-    # (the saved view adds the simulated lab's true surface)
+    # the same entities (the simulated lab's true surface included); each live component
+    # is in the saved view too
+    assert set(saved_components) == set(live_components)
     for entity in live_components:
         assert live_components[entity] <= saved_components[entity], entity
-    assert set(saved_components) - set(live_components) <= {vd.SURFACE}
     assert _views(live) == _views(saved)
-    assert (("TimeSeries", vd.PHASE)) in _views(saved)
+    assert ("TimeSeries", vd.PHASE) in _views(saved)
     for path in (live, saved):
         assert [r.recording_id for r in RrdReader(path).recordings()] == ["s1/water_000"]
         assert _column(path, "/__properties", "RecordingInfo:name") == [["s1/water_000"]]

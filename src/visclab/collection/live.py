@@ -333,6 +333,7 @@ class LiveView:
         self._duration_s = duration_s
         self._known_ranges = ranges
         self._states, self._blueprint_sent = [], False
+        self._surface_m: np.ndarray | None = None
         est = self.estimator
         vd.log_styles(
             rec,
@@ -375,6 +376,19 @@ class LiveView:
         ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, LIVE_JPEG_QUALITY])
         if ok:
             vd.log_jpeg_frames(self._rec, [frame.capture_time_ns], [jpeg.tobytes()], self._start_ns)
+        if frame.surface is not None and len(frame.surface[1]) >= 2:  # the simulated lab
+            self._log_surface(frame.capture_time_ns, np.asarray(frame.surface[1]))
+
+    def _log_surface(self, time_ns: int, height_m: np.ndarray) -> None:
+        """The true surface at the walls and the middle, as the saved view shows it."""
+        import rerun as rr
+
+        walls = np.array([height_m[0], height_m[height_m.size // 2], height_m[-1]])
+        if self._surface_m is None:
+            self._surface_m = walls
+            self._rec.log(vd.SURFACE, vd.series_lines(vd.SURFACE_STYLE), static=True)
+        vd.set_time(self._rec, time_ns, self._start_ns)
+        self._rec.log(vd.SURFACE, rr.Scalars(walls))
 
     def _flush_states(self, *, force: bool) -> None:
         if not self._states or self._rec is None or self._start_ns is None:
@@ -393,7 +407,11 @@ class LiveView:
                     estimate_views.append(vd.ESTIMATE_VISCOSITY)
             self._rec.send_blueprint(
                 vd.blueprint(
-                    live_ranges(self._states[0], est is not None, self._known_ranges),
+                    live_ranges(
+                        self._states[0],
+                        est is not None,
+                        {**(self._known_ranges or {}), **self._surface_range()},
+                    ),
                     duration_s=self._duration_s,
                     estimate=estimate_views,
                 )
@@ -401,6 +419,12 @@ class LiveView:
             self._blueprint_sent = True
         vd.log_state(self._rec, vd.StateColumns.from_samples(self._states), self._start_ns)
         self._states = []
+
+    def _surface_range(self) -> dict[str, tuple[float, float]]:
+        if self._surface_m is None:
+            return {}
+        middle = float(self._surface_m.mean())
+        return {vd.SURFACE: vd.padded_range(middle - 0.006, middle + 0.006, 0.0)}
 
     def _log_estimate(self, item: Any) -> None:
         import rerun as rr

@@ -148,7 +148,7 @@ def new_recording(episode_id: str) -> Any:
 # -- styles and data -----------------------------------------------------------------------
 
 
-def _series_lines(style: SeriesStyle) -> Any:
+def series_lines(style: SeriesStyle) -> Any:
     import rerun as rr
 
     if style.step:
@@ -175,12 +175,12 @@ def log_styles(
     import rerun as rr
 
     for entity, style in STATE_SERIES.items():
-        rec.log(entity, _series_lines(style), static=True)
-    rec.log(PHASE, _series_lines(PHASE_STYLE), static=True)
+        rec.log(entity, series_lines(style), static=True)
+    rec.log(PHASE, series_lines(PHASE_STYLE), static=True)
     if surface:
-        rec.log(SURFACE, _series_lines(SURFACE_STYLE), static=True)
+        rec.log(SURFACE, series_lines(SURFACE_STYLE), static=True)
     if classes:
-        rec.log(ESTIMATE_CLASS, _series_lines(class_style(classes)), static=True)
+        rec.log(ESTIMATE_CLASS, series_lines(class_style(classes)), static=True)
     if viscosity:
         style = viscosity_style()
         rec.log(

@@ -154,6 +154,7 @@ def write_report(
         *[f"| {stage} | {seconds:.0f} |" for stage, seconds in stages.items()],
         "",
         *_real_section(plan, real),
+        *_separability_section(plan),
     ]
     for name, report in task_reports.items():
         rel = report.relative_to(plan.run_root)
@@ -325,6 +326,51 @@ def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[st
         *[f"| {r.video} | {r.fluid_class} | {r.predicted} | {r.vote_share:.0%} |" for r in real],
         "",
     ]
+    return lines
+
+
+def _separability_section(plan: DemoPlan) -> list[str]:
+    """How far apart the simulated samples are in the motion the masks show, measured on
+    the stored 40 × 100 frames of every video (train, validation and test alike): the
+    surface asymmetry of ``visclab.sim.calibration`` over the first 50 clip frames and over
+    the last 50. Samples whose ranges overlap cannot be told apart from that motion."""
+    import numpy as np
+
+    from visclab.processing import DatasetStore
+    from visclab.sim.calibration import surface_asymmetry
+    from visclab.sim.errors import SimError
+
+    lines = [
+        "## How far apart the simulated samples are",
+        "",
+        "Surface asymmetry (std of right-half minus left-half surface height, % of the "
+        "strip's length) of every video's stored 40 × 100 frames, mean ± std over the "
+        "videos of a sample; early = clip frames 0–49 (right after the push), late = "
+        "100–149. Ranges that overlap mean the masks barely differ in that motion.",
+        "",
+    ]
+    for task in plan.tasks:
+        store = DatasetStore.open(plan.dataset_dir(task))
+        by_sample: dict[str, list[tuple[float, float, float]]] = {}
+        for index, video in enumerate(store.videos):
+            frames = store.video_frames(index)
+            try:
+                early = surface_asymmetry(frames, 0).percent
+                late = surface_asymmetry(frames, len(frames) - 50).percent
+            except SimError:
+                continue
+            by_sample.setdefault(video.sample, []).append((video.viscosity_cp, early, late))
+        lines += [
+            f"| {task.name} sample | videos | cP | early | late |",
+            "|---|---|---|---|---|",
+        ]
+        for sample, values in sorted(by_sample.items(), key=lambda kv: np.mean(kv[1], axis=0)[0]):
+            cp, early, late = (np.array(column) for column in zip(*values, strict=True))
+            lines.append(
+                f"| {sample} | {len(values)} | {cp.min():.3g}–{cp.max():.3g} | "
+                f"{early.mean():.2f} ± {early.std():.2f} | {late.mean():.2f} ± {late.std():.2f} |"
+            )
+        lines.append("")
     return lines
 
 

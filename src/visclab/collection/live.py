@@ -423,8 +423,8 @@ class LiveView:
     def _surface_range(self) -> dict[str, tuple[float, float]]:
         if self._surface_m is None:
             return {}
-        middle = float(self._surface_m.mean())
-        return {vd.SURFACE: vd.padded_range(middle - 0.006, middle + 0.006, 0.0)}
+        middle = float(self._surface_m.mean())  # at rest; water sloshes by ±15 mm
+        return {vd.SURFACE: vd.padded_range(middle - 0.02, middle + 0.02, 0.0)}
 
     def _log_estimate(self, item: Any) -> None:
         import rerun as rr

@@ -16,10 +16,10 @@ from pathlib import Path
 from visclab.demo.probe import MachineProbe
 
 DEFAULT_BUDGET_S = 18 * 60
-DATA_SHARE = 0.32
+DATA_SHARE = 0.5
 EVALUATION_RESERVE_S = 75.0
-MIN_REPETITIONS = 10
-MAX_REPETITIONS = 20
+MIN_REPETITIONS = 12
+MAX_REPETITIONS = 24
 FRAMES_PER_EPISODE = 275  # pre-roll, grasp, push, 5.5 s settle and the return, at 30 fps
 CLIP_FRAMES = 150
 DEMO_ARCH = "compact"

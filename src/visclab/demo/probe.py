@@ -20,12 +20,11 @@ PROBE_FRAMES = 24
 TRAIN_PROBE_S = 2.5
 # Recording and building do more per frame than render + encode and decode + segment
 # (robot state, the MCAP writer; reading and trimming the log, cropping, worker start-up),
-# so the stages take a multiple of the probe's per-frame cost. Measured on the loaded
-# 2-core machine, 10 episodes recorded and built right after a probe: recording 0.8 ×,
-# building 3.9 × (worker start-up weighs on a small build). Rounded up: an estimate too
-# high only moves time from recording to training.
-RECORD_OVERHEAD = 1.3
-BUILD_OVERHEAD = 3.0
+# so the stages take a multiple of the probe's per-frame cost: on the idle 2-core machine
+# 130 episodes at 640 × 480 recorded and built in 0.8 × what overheads of 1.3 and 3.0
+# estimated (2026-12-15), hence these.
+RECORD_OVERHEAD = 1.1
+BUILD_OVERHEAD = 2.4
 
 
 @dataclass(frozen=True)

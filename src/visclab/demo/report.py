@@ -7,7 +7,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from visclab.demo.plan import DemoPlan, DemoSizing
 from visclab.demo.probe import MachineProbe
@@ -169,15 +169,18 @@ def write_report(
     return out
 
 
-def _misses(configs: dict[str, dict[str, Any]]) -> list[str]:
+def _misses(configs: dict[str, RunConfig]) -> list[str]:
     """What the measurements say about the misses: which classes were confused, which
     levels were predicted too high or too low."""
     lines: list[str] = []
     for config in configs.values():
-        evaluation = config.get("evaluation", {})
-        scores = evaluation.get("classification")
-        if scores:
-            classes, confusion = scores["classes"], scores["confusion"]
+        evaluation = config.evaluation
+        if evaluation is None:
+            continue
+        scores = evaluation.classification
+        extra = (scores.model_extra or {}) if scores is not None else {}
+        classes, confusion = extra.get("classes"), extra.get("confusion")
+        if classes and confusion:
             confused = [
                 f"{classes[i]} taken for {classes[j]} in {count / sum(row):.0%} of its windows"
                 for i, row in enumerate(confusion)
@@ -186,11 +189,12 @@ def _misses(configs: dict[str, dict[str, Any]]) -> list[str]:
             ]
             if confused:
                 lines.append(f"- classification: {'; '.join(confused)}")
-        for scheme, result in evaluation.get("regression", {}).items():
+        for scheme, result in (evaluation.regression or {}).items():
             off = [
-                f"{level['sample']} {level['mean_cp']:.2f} cP for {level['label_cp']:.2f}"
-                for level in result.get("levels", [])
-                if level["median_relative_error"] > MEDIAN_RELATIVE_ERROR_TARGET
+                f"{level.sample} {(level.model_extra or {}).get('mean_cp', float('nan')):.2f} "
+                f"cP for {level.label_cp:.2f}"
+                for level in result.levels
+                if level.median_relative_error > MEDIAN_RELATIVE_ERROR_TARGET
             ]
             if off:
                 lines.append(

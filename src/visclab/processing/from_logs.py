@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -11,12 +12,13 @@ from visclab.logging.schema import EVENT_SETTLE_END
 from visclab.processing.config import ProcessingConfig
 from visclab.processing.crop import crop_and_resize, resolve_scale
 from visclab.processing.errors import ProcessingError
-from visclab.processing.runner import ProcessedVideo, processed_video
+from visclab.processing.runner import CropFacts, ProcessedVideo, crop_facts, processed_video
 from visclab.processing.segmenters import make_segmenter
 from visclab.processing.trim import PushEnd, find_push_end, motion_resumes_ns
 
 if TYPE_CHECKING:
     from visclab.logging import EpisodeReader
+    from visclab.logging.schema import EpisodeMetadata
 
 REDUCE_FACTORS = (8, 4, 2, 1)
 
@@ -103,9 +105,24 @@ def segment_clip(
     return segmenter.segment_many(images), reduce
 
 
+@dataclass(frozen=True)
+class ClipFacts:
+    """What processing one log found: where its clip starts and how it was cut."""
+
+    metadata: EpisodeMetadata
+    push_end_ns: int
+    push_end_method: str  # "state" (measured speed) or "event"
+    first_position: int  # position of the clip's first frame among the log's frames
+    first_frame_index: int  # that frame's camera index
+    dropped_in_clip: int
+    start_delay_s: float  # first clip frame's capture time after the push end (+ offset)
+    reduce: int  # JPEG reduced-decode factor
+    crop: CropFacts
+
+
 def _process(
     path: Path, config: ProcessingConfig, *, labelled: bool = False
-) -> tuple[np.ndarray, ProcessingConfig, dict]:
+) -> tuple[np.ndarray, ProcessingConfig, ClipFacts]:
     """Trim, segment, crop; ``labelled``: refuse a log whose label cannot go into a dataset
     (checked first, before any frame is decoded)."""
     reader = open_log(path)
@@ -122,19 +139,17 @@ def _process(
     indices = reader.frame_indices()[first : first + config.frames]
     times = reader.frame_times_ns()
     start_ns = int(times[first - config.offset_frames])
-    facts = {
-        "metadata": reader.metadata,
-        "push_end_ns": push.time_ns,
-        "push_end_method": push.method,
-        "first_position": first,
-        "first_frame_index": int(indices[0]),
-        "dropped_in_clip": int(indices[-1] - indices[0] + 1 - indices.size),
-        "start_delay_s": round((start_ns - push.time_ns) * 1e-9, 6),
-        "reduce": reduce,
-        "source_size": (int(masks.shape[2]), int(masks.shape[1])),
-        "crop_box": crop.box,
-        "kept_fraction": round(crop.kept_fraction, 6),
-    }
+    facts = ClipFacts(
+        metadata=reader.metadata,
+        push_end_ns=int(push.time_ns),
+        push_end_method=push.method,
+        first_position=int(first),
+        first_frame_index=int(indices[0]),
+        dropped_in_clip=int(indices[-1] - indices[0] + 1 - indices.size),
+        start_delay_s=round((start_ns - push.time_ns) * 1e-9, 6),
+        reduce=int(reduce),
+        crop=crop_facts(masks, crop),
+    )
     return crop.frames, config, facts
 
 
@@ -150,16 +165,16 @@ def clip_from_log(path: Path | str, config: ProcessingConfig | None = None) -> n
 def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
     """One input of :func:`build_dataset` (module-level, so a process pool can run it)."""
     frames, config, facts = _process(path, config, labelled=True)
-    meta = facts.pop("metadata")
+    meta = facts.metadata
     warnings = []
-    if facts["start_delay_s"] > 2.5 / 30:
+    if facts.start_delay_s > 2.5 / 30:
         warnings.append(
-            f"the first frame after the push end comes {facts['start_delay_s']:.3f} s after it "
+            f"the first frame after the push end comes {facts.start_delay_s:.3f} s after it "
             "(frames missing there)"
         )
-    if facts["dropped_in_clip"]:
-        warnings.append(f"{facts['dropped_in_clip']} camera frames were dropped inside the clip")
-    if facts["push_end_method"] == "event":
+    if facts.dropped_in_clip:
+        warnings.append(f"{facts.dropped_in_clip} camera frames were dropped inside the clip")
+    if facts.push_end_method == "event":
         warnings.append("push end taken from the push_end event (no settled speed in state)")
     details = {
         "session_id": meta.session_id,
@@ -170,18 +185,18 @@ def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
         "protocol_name": meta.protocol_name,
         "robot_backend": meta.robot_backend,
         "camera_backend": meta.camera_backend,
-        "push_end_ns": facts["push_end_ns"],
-        "push_end_method": facts["push_end_method"],
-        "first_frame_index": facts["first_frame_index"],
-        "dropped_frames_in_clip": facts["dropped_in_clip"],
-        "clip_start_delay_s": facts["start_delay_s"],
-        "decode_reduce": facts["reduce"],
+        "push_end_ns": facts.push_end_ns,
+        "push_end_method": facts.push_end_method,
+        "first_frame_index": facts.first_frame_index,
+        "dropped_frames_in_clip": facts.dropped_in_clip,
+        "clip_start_delay_s": facts.start_delay_s,
+        "decode_reduce": facts.reduce,
     }
     return processed_video(
         path,
         frames,
         config,
-        facts,
+        facts.crop,
         details=details,
         warnings=warnings,
         id=meta.episode_id,
@@ -189,5 +204,5 @@ def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
         fluid_class=meta.fluid_class,
         viscosity_cp=float(meta.viscosity_cp),
         repetition=meta.repetition,
-        source_frame_start=facts["first_position"],
+        source_frame_start=facts.first_position,
     )

@@ -21,9 +21,11 @@ from visclab.processing.crop import crop_and_resize, resolve_scale
 from visclab.processing.errors import ProcessingError
 from visclab.processing.labels import LabelMap
 from visclab.processing.runner import (
+    CropFacts,
     ProcessedVideo,
     ProgressCallback,
     build_store,
+    crop_facts,
     find_inputs,
     processed_video,
 )
@@ -63,16 +65,13 @@ def read_mask_video(path: Path, config: ProcessingConfig) -> np.ndarray:
     return np.stack(masks)
 
 
-def _process(path: Path, config: ProcessingConfig) -> tuple[np.ndarray, ProcessingConfig, dict]:
+def _process(
+    path: Path, config: ProcessingConfig
+) -> tuple[np.ndarray, ProcessingConfig, CropFacts]:
     masks = keep_fluid_strip_clip(read_mask_video(path, config), config.mask_piece_fraction)
     config = resolve_scale(config, masks, str(path))
     crop = crop_and_resize(masks, config, str(path))
-    facts = {
-        "source_size": (int(masks.shape[2]), int(masks.shape[1])),
-        "crop_box": crop.box,
-        "kept_fraction": round(crop.kept_fraction, 6),
-    }
-    return crop.frames, config, facts
+    return crop.frames, config, crop_facts(masks, crop)
 
 
 def clip_from_mask_video(path: Path | str, config: ProcessingConfig | None = None) -> np.ndarray:

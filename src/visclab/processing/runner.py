@@ -54,20 +54,40 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+@dataclass(frozen=True)
+class CropFacts:
+    """What cropping found for one video: the segmented image's (w, h), the crop box
+    (x, y, w, h) in its pixels, and the share of the clip's fluid pixels inside the box."""
+
+    source_size: tuple[int, int]
+    crop_box: tuple[int, int, int, int]
+    kept_fraction: float
+
+
+def crop_facts(masks: np.ndarray, crop) -> CropFacts:
+    """The :class:`CropFacts` of ``crop`` (a :class:`~visclab.processing.crop.CropResult`)
+    cut from the segmented ``masks`` (D, H, W)."""
+    return CropFacts(
+        source_size=(int(masks.shape[2]), int(masks.shape[1])),
+        crop_box=tuple(int(v) for v in crop.box),  # type: ignore[arg-type]
+        kept_fraction=round(float(crop.kept_fraction), 6),
+    )
+
+
 def processed_video(
     path: Path,
     frames: np.ndarray,
     config: ProcessingConfig,
-    facts: dict[str, Any],
+    facts: CropFacts,
     *,
     details: dict[str, Any],
     warnings: Sequence[str] = (),
     **entry_fields: Any,
 ) -> ProcessedVideo:
-    """A worker's result for ``path``: its entry with the crop ``facts`` (``source_size``,
-    ``crop_box``, ``kept_fraction``) and the file's sha256. A crop that keeps less than
-    ``config.min_kept_fraction`` of the fluid pixels adds a warning before ``warnings``."""
-    kept = facts["kept_fraction"]
+    """A worker's result for ``path``: its entry with the crop ``facts`` and the file's
+    sha256. A crop that keeps less than ``config.min_kept_fraction`` of the fluid pixels
+    adds a warning before ``warnings``."""
+    kept = facts.kept_fraction
     crop_warnings = []
     if kept < config.min_kept_fraction:
         crop_warnings.append(
@@ -78,8 +98,8 @@ def processed_video(
             **entry_fields,
             source=str(path),
             sha256=file_sha256(path),
-            source_size=facts["source_size"],
-            crop_box=facts["crop_box"],
+            source_size=facts.source_size,
+            crop_box=facts.crop_box,
             fluid_kept_fraction=kept,
             details=details,
             warnings=[*crop_warnings, *warnings],

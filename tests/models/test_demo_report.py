@@ -1,0 +1,58 @@
+"""The demo's report written from real, evaluated runs (every section, no stage re-run)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from visclab.demo.plan import DemoPlan, DemoSizing
+from visclab.demo.probe import MachineProbe, TrainingSpeed
+from visclab.demo.report import write_report
+from visclab.demo.stages import RealVideoResult
+from visclab.models import evaluate
+from visclab.models.run import Run
+
+
+def test_report_from_evaluated_runs(
+    class_run: Path,
+    glycerol_run: Path,
+    class_dataset: Path,
+    glycerol_dataset: Path,
+    tmp_path: Path,
+) -> None:
+    plan = DemoPlan(root=tmp_path, arch="paper", real_masks=tmp_path / "real")
+    plan.run_root.mkdir(parents=True)
+    reports = {}
+    for task, run, dataset in (
+        (plan.tasks[0], class_run, class_dataset),
+        (plan.tasks[1], glycerol_run, glycerol_dataset),
+    ):
+        shutil.copytree(run, plan.run_dir(task))
+        plan.datasets_dir.mkdir(exist_ok=True)
+        plan.dataset_dir(task).symlink_to(dataset)
+        reports[task.name] = evaluate(plan.run_dir(task), device="cpu", window_stride=2)
+    probe = MachineProbe(2, "cpu", (TrainingSpeed(2, True, 80.0),), 0.005, 0.004, 12.0)
+    sizing = DemoSizing(10, 2.0, 260.0, 600.0, 2, True, 80.0, "given with --repetitions")
+    configs = {task.name: Run.open(plan.run_dir(task)).record for task in plan.tasks}
+    real = [RealVideoResult("oil_04_Masks", "oil", "water", 0.7)]
+    report = write_report(
+        plan, probe, sizing, configs, reports, {"probe": 12.0}, 900.0, real, None
+    ).read_text()
+    for heading in (
+        "## Targets (held-out simulated test videos)",
+        "## Plan (sized by a probe",
+        "## Model",
+        "## Splits and model selection",
+        "## Stage times",
+        "## Sim to real",
+        "## How far apart the simulated samples are",
+        "## classification",
+        "## regression",
+    ):
+        assert heading in report
+    assert "| stretch: real mask videos named right | 1 of 1 | 0 of 1 | **missed** |" in report
+    assert "| oil_04_Masks | oil | water | 70% |" in report
+    assert "unfrozen: rank order (Spearman ρ)" in report
+    assert "| water |" in report and "| glycerol_90 |" in report  # separability rows
+    # The task reports' plots are linked from the top-level report's folder.
+    assert "](classification/plots/" in report and "](regression/plots/" in report

@@ -63,6 +63,27 @@ def test_probe_measures_this_machine() -> None:
     assert probe.best.windows_per_s == max(s.windows_per_s for s in probe.training)
     assert 0 < probe.record_frame_s < 1 and 0 < probe.build_frame_s < 1
     assert probe.episode_s(275, 150, workers=2) > probe.episode_s(275, 150, workers=1) / 2
+    assert probe.parallel_slowdown >= 1.0
+
+
+def test_busy_cores_show_as_a_parallel_slowdown() -> None:
+    import os
+    import subprocess
+    import sys
+
+    from visclab.demo.probe import parallel_slowdown
+
+    cores = os.cpu_count() or 1
+    idle = parallel_slowdown(2)
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(cores)]
+    try:
+        loaded = parallel_slowdown(2)
+    finally:
+        for process in busy:
+            process.kill()
+    # Every core kept busy: two more CPU-bound processes get cores / (cores + 2) each.
+    expected = (cores + 2) / cores
+    assert loaded > max(idle, 1.0) and loaded > 1 + 0.5 * (expected - 1)
 
 
 def _configs(video_accuracy: float, window_accuracy: float, errors: list[float], rho: float):

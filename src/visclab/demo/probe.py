@@ -22,9 +22,10 @@ TRAIN_PROBE_S = 2.5
 # (robot state, the MCAP writer; reading and trimming the log, cropping, worker start-up),
 # so the stages take a multiple of the probe's per-frame cost: on the idle 2-core machine
 # 130 episodes at 640 × 480 recorded and built in 0.8 × what overheads of 1.3 and 3.0
-# estimated (2026-12-15), hence these.
-RECORD_OVERHEAD = 1.1
-BUILD_OVERHEAD = 2.4
+# estimated, and 169 episodes in 0.76 × what 1.1 and 2.4 estimated (2026-12-15; the
+# parallel slowdown, 1.05–1.28 there, was not measured yet), hence these.
+RECORD_OVERHEAD = 0.95
+BUILD_OVERHEAD = 2.0
 
 
 @dataclass(frozen=True)
@@ -44,16 +45,22 @@ class MachineProbe:
     record_frame_s: float
     build_frame_s: float
     probe_s: float
+    parallel_slowdown: float = 1.0
 
     @property
     def best(self) -> TrainingSpeed:
         return max(self.training, key=lambda speed: speed.windows_per_s)
 
     def episode_s(self, frames_per_episode: int, clip_frames: int, workers: int) -> float:
-        """Seconds to record one episode and rebuild it (``workers`` build processes)."""
+        """Seconds to record one episode and rebuild it (``workers`` build processes).
+
+        The per-frame costs were measured in one process; recording (tick and writer
+        threads) and building (``workers`` processes) keep several cores busy, so they
+        are scaled by how much slower work runs when that many processes share the
+        machine as loaded as it is (:attr:`parallel_slowdown`, 1 on an idle machine)."""
         record = RECORD_OVERHEAD * self.record_frame_s * frames_per_episode
         build = BUILD_OVERHEAD * self.build_frame_s * clip_frames / max(workers, 1)
-        return record + build
+        return (record + build) * self.parallel_slowdown
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -86,6 +93,7 @@ def probe_machine(
         finally:
             torch.set_num_threads(previous)
     record_frame_s, build_frame_s = _frame_costs(resolution)
+    slowdown = parallel_slowdown(min(cpu_count, 2))
     return MachineProbe(
         cpu_count=cpu_count,
         device=str(torch_device),
@@ -93,6 +101,7 @@ def probe_machine(
         record_frame_s=record_frame_s,
         build_frame_s=build_frame_s,
         probe_s=time.perf_counter() - started,
+        parallel_slowdown=slowdown,
     )
 
 
@@ -125,6 +134,49 @@ def _training_speed(arch, batch_size: int, device, threads: int, bf16: bool) -> 
         steps += 1
     elapsed = time.perf_counter() - began
     return TrainingSpeed(threads=threads, bf16=bf16, windows_per_s=steps * batch_size / elapsed)
+
+
+def _cpu_task() -> float:
+    """A fixed amount of single-threaded image work; returns its wall seconds."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    image = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    began = time.perf_counter()
+    for _ in range(150):
+        image = cv2.GaussianBlur(image, (7, 7), 0)
+        cv2.imencode(".jpg", image)
+    return time.perf_counter() - began
+
+
+def _timed_after(barrier, results) -> None:  # a spawned process: module-level, picklable
+    barrier.wait()
+    results.put(_cpu_task())
+
+
+def parallel_slowdown(processes: int) -> float:
+    """How much slower the same work runs when ``processes`` processes do it at once than
+    when one does it alone, on this machine as loaded as it is: ≈ 1 when that many cores
+    are free, ≈ 2 for two processes when another job holds one of two cores."""
+    import multiprocessing
+
+    if processes < 2:
+        return 1.0
+    context = multiprocessing.get_context("spawn")
+    ratios = []
+    for _ in range(2):  # the VM's noise is ±15 % per round
+        alone = _cpu_task()
+        barrier, results = context.Barrier(processes), context.Queue()
+        children = [
+            context.Process(target=_timed_after, args=(barrier, results)) for _ in range(processes)
+        ]
+        for child in children:
+            child.start()
+        together = [results.get(timeout=120) for _ in children]
+        for child in children:
+            child.join(timeout=30)
+        ratios.append(float(np.mean(together)) / alone)
+    return max(float(np.mean(ratios)), 1.0)
 
 
 def _frame_costs(resolution: tuple[int, int]) -> tuple[float, float]:

@@ -225,7 +225,8 @@ def _plan_section(
         f"{'bf16 autocast' if best.bf16 else 'fp32'}",
         f"- one episode recorded and built: {sizing.episode_s:.2f} s estimated "
         f"({probe.record_frame_s * 1e3:.1f} ms to render and encode a frame, "
-        f"{probe.build_frame_s * 1e3:.1f} ms to decode and segment one)",
+        f"{probe.build_frame_s * 1e3:.1f} ms to decode and segment one, × "
+        f"{probe.parallel_slowdown:.2f} for two processes at once on this machine as loaded)",
         f"- {sizing.repetitions} repetitions per sample at {plan.resolution[0]} × "
         f"{plan.resolution[1]} ({sizing.why}); recording and building estimated at "
         f"{sizing.data_s:.0f} s",

@@ -162,3 +162,14 @@ def test_an_unknown_real_masks_folder_is_refused(tmp_path: Path) -> None:
     assert isinstance(result.exception, DemoError)  # one message from `visclab`'s main
     assert "is not a folder of mask videos" in str(result.exception)
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_budget_that_is_not_a_number_of_minutes_is_refused(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from visclab.cli import app
+
+    for value in ("inf", "nan", "1e9", "2"):
+        result = CliRunner().invoke(app, ["demo", "--budget-min", value, "--root", str(tmp_path)])
+        assert result.exit_code == 2, value  # a usage error before anything runs
+    assert not any(tmp_path.iterdir())

@@ -187,7 +187,8 @@ def register(app: typer.Typer) -> None:
             ),
         ] = False,
         budget_min: Annotated[
-            float, typer.Option("--budget-min", min=3.0, help="time budget in minutes")
+            float,
+            typer.Option("--budget-min", min=3.0, max=600.0, help="time budget in minutes (3–600)"),
         ] = 18.0,
         repetitions: Annotated[
             int | None,

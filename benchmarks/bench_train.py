@@ -145,11 +145,10 @@ CANDIDATES = (
 def candidate_child(args: argparse.Namespace) -> None:
     """One candidate's training-step throughput (printed as JSON)."""
     import torch
-    import torch.nn.functional as F
 
     from visclab.models.architecture import Autoencoder, named_architecture
+    from visclab.models.autoencoder_training import reconstruction_step
     from visclab.models.device import resolve_device
-    from visclab.models.training import autocast
 
     arch_name, bf16, channels_last, threads, compiled = json.loads(args.candidate)
     torch.set_num_threads(threads or os.cpu_count() or 1)
@@ -166,11 +165,7 @@ def candidate_child(args: argparse.Namespace) -> None:
     times = []
     for step in range(args.steps + 2):  # two warm-up steps (and compilation)
         began = time.perf_counter()
-        optimizer.zero_grad(set_to_none=True)
-        with autocast(device, bf16):
-            loss = F.mse_loss(forward(x).float(), x)
-        loss.backward()
-        optimizer.step()
+        reconstruction_step(forward, optimizer, x, device, bf16)
         if device.type == "cuda":
             torch.cuda.synchronize()
         if step >= 2:

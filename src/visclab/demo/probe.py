@@ -108,10 +108,9 @@ def probe_machine(
 def _training_speed(arch, batch_size: int, device, threads: int, bf16: bool) -> TrainingSpeed:
     """Optimiser steps of the real model on random 0/1 windows for ~TRAIN_PROBE_S."""
     import torch
-    import torch.nn.functional as F
 
     from visclab.models.architecture import Autoencoder
-    from visclab.models.training import autocast
+    from visclab.models.autoencoder_training import reconstruction_step
 
     torch.manual_seed(0)
     model = Autoencoder(arch).to(device)
@@ -119,11 +118,7 @@ def _training_speed(arch, batch_size: int, device, threads: int, bf16: bool) -> 
     x = (torch.rand(batch_size, 1, *arch.input_shape, device=device) > 0.5).float()
 
     def step() -> None:
-        optimizer.zero_grad(set_to_none=True)
-        with autocast(device, bf16):
-            loss = F.mse_loss(model(x).float(), x)
-        loss.backward()
-        optimizer.step()
+        reconstruction_step(model, optimizer, x, device, bf16)
         if device.type == "cuda":
             torch.cuda.synchronize()
 

@@ -109,6 +109,23 @@ def mse_over(
     return total / max(count, 1)
 
 
+def reconstruction_step(
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    x: torch.Tensor,
+    device: torch.device,
+    bf16: bool,
+) -> torch.Tensor:
+    """One optimiser step of the reconstruction loss on the batch ``x``; returns the loss
+    (the step training, the demo's probe and ``bench_train.py`` all time)."""
+    optimizer.zero_grad(set_to_none=True)
+    with autocast(device, bf16):
+        loss = F.mse_loss(model(x).float(), x)
+    loss.backward()
+    optimizer.step()
+    return loss
+
+
 class AutoencoderTask:
     def __init__(
         self,
@@ -130,12 +147,9 @@ class AutoencoderTask:
         x = windows_tensor(self.store, rows, self.device)
         if self.config.augment:
             x = augment_batch(x, self.augment, generator)
-        self.optimizer.zero_grad(set_to_none=True)
-        with autocast(self.device, self.config.amp):
-            loss = F.mse_loss(self.model(x).float(), x)
-        loss.backward()
-        self.optimizer.step()
-        return float(loss.item())
+        return float(
+            reconstruction_step(self.model, self.optimizer, x, self.device, self.config.amp)
+        )
 
     def validate(self) -> dict[str, float]:
         return {

@@ -147,9 +147,8 @@ class AutoencoderTask:
         x = windows_tensor(self.store, rows, self.device)
         if self.config.augment:
             x = augment_batch(x, self.augment, generator)
-        return float(
-            reconstruction_step(self.model, self.optimizer, x, self.device, self.config.amp)
-        )
+        loss = reconstruction_step(self.model, self.optimizer, x, self.device, self.config.amp)
+        return float(loss.item())
 
     def validate(self) -> dict[str, float]:
         return {

@@ -11,11 +11,13 @@ from visclab.demo.plan import DemoPlan, DemoSizing
 from visclab.demo.probe import MachineProbe, TrainingSpeed
 from visclab.demo.report import write_report
 from visclab.demo.stages import RealVideoResult
-from visclab.models import evaluate
+from visclab.models import evaluate, train_clip_head
 from visclab.models.run import Run
 
 
+@pytest.mark.parametrize("clip_heads", [False, True])
 def test_report_from_evaluated_runs(
+    clip_heads: bool,
     class_run: Path,
     glycerol_run: Path,
     class_dataset: Path,
@@ -32,6 +34,8 @@ def test_report_from_evaluated_runs(
         shutil.copytree(run, plan.run_dir(task))
         plan.datasets_dir.mkdir(exist_ok=True)
         plan.dataset_dir(task).symlink_to(dataset)
+        if clip_heads:
+            train_clip_head(plan.run_dir(task), device="cpu", num_threads=1)
         reports[task.name] = evaluate(plan.run_dir(task), device="cpu", window_stride=2)
     probe = MachineProbe(2, "cpu", (TrainingSpeed(2, True, 80.0),), 2.0, 1.0, 12.0)
     sizing = DemoSizing(10, 2.0, 260.0, 600.0, 2, True, 80.0, "given with --repetitions")
@@ -53,8 +57,25 @@ def test_report_from_evaluated_runs(
     ):
         assert heading in report
     assert "| stretch: real mask videos named right | 1 of 1 | 0 of 1 | **missed** |" in report
-    assert "| oil_04_Masks | oil | water | 70% |" in report
-    assert "unfrozen: rank order (Spearman ρ)" in report
+    assert "| oil_04_Masks | oil | — | water | 70% |" in report
+    table = report.split("## Targets")[1].split("\n\n")[2]
+    if clip_heads:
+        # The clip head's rows are counted; the paper's heads are shown as references.
+        assert "| video-level accuracy (clip head) | 100 % |" in table
+        assert "| clip head: rank order (Spearman ρ) |" in table
+        assert "| unfrozen (paper's head): rank order (Spearman ρ) |" in table
+        references = [line for line in table.splitlines() if "| reference (" in line]
+        assert any("majority vote" in line for line in references)
+        assert all("clip head" not in line.split("|")[1] for line in references)
+        counted = [line for line in table.splitlines()[2:] if "| reference (" not in line]
+        stretch = [line for line in counted if "stretch:" in line]
+        headline = report.split("## Targets")[1].split("\n\n")[1]
+        assert headline.startswith(f"{sum(line.endswith('| met |') for line in counted)} of ")
+        assert f" of {len(counted) - len(stretch)} targets met" in headline
+        assert "## Clip head" in report
+    else:
+        assert "unfrozen: rank order (Spearman ρ)" in table
+        assert "reference (" not in table and "## Clip head" not in report
     assert "| water |" in report and "| glycerol_90 |" in report  # separability rows
     assert report.count("One-number reference") == 2  # one per task
     # The task reports' plots are linked from the top-level report's folder.

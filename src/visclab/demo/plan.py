@@ -17,7 +17,7 @@ from visclab.demo.probe import MachineProbe
 
 DEFAULT_BUDGET_S = 18 * 60
 DATA_SHARE = 0.6
-EVALUATION_RESERVE_S = 75.0
+EVALUATION_RESERVE_S = 95.0  # evaluate both runs, the real videos, the two clip heads
 MIN_REPETITIONS = 12
 MAX_REPETITIONS = 24
 DEMO_ARCH = "compact"

@@ -14,7 +14,7 @@ from visclab.demo.probe import MachineProbe, TrainingSpeed
 from visclab.demo.stages import RealVideoResult
 
 if TYPE_CHECKING:
-    from visclab.models.run import ClassificationFigures, RunConfig
+    from visclab.models.run import RunConfig
 
 PAPER_WINDOW_ACCURACY = 0.971
 MEDIAN_RELATIVE_ERROR_TARGET = 0.10
@@ -29,6 +29,7 @@ class Target:
     measured: str
     met: bool
     stretch: bool = False
+    counted: bool = True  # False: a reference row, shown beside the counted one
 
 
 def targets(
@@ -36,19 +37,38 @@ def targets(
     real: list[RealVideoResult] | None,
     elapsed_s: float,
 ) -> list[Target]:
-    """Every target of the demo, measured from the runs' stored evaluations."""
+    """Every target of the demo, measured from the runs' stored evaluations.
+
+    Where a run has a clip head, its per-video figures are the ones counted for the video
+    and per-level targets; the paper's heads (majority vote of windows, the window
+    regressor's video mean) are listed beside them as references, not counted twice.
+    """
     rows: list[Target] = []
     for config in configs.values():
         evaluation = config.evaluation
+        clip = evaluation.clip_head if evaluation else None
         scores = evaluation.classification if evaluation else None
-        if scores:
-            per_class = _videos_per_class(scores)
+        if clip is not None and clip.task == "classification" and clip.video_accuracy is not None:
             rows.append(
                 Target(
-                    "video-level accuracy",
+                    "video-level accuracy (clip head)",
                     "100 %",
-                    f"{scores.video_accuracy:.1%} of {scores.videos} test videos ({per_class})",
+                    f"{clip.video_accuracy:.1%} of {clip.videos} test videos "
+                    f"({_per_class(clip.videos_per_class)})",
+                    clip.video_accuracy >= 1.0,
+                )
+            )
+        if scores:
+            rows.append(
+                Target(
+                    "video-level accuracy (paper: majority vote of windows)"
+                    if clip is not None
+                    else "video-level accuracy",
+                    "100 %",
+                    f"{scores.video_accuracy:.1%} of {scores.videos} test videos "
+                    f"({_per_class(scores.videos_per_class)})",
                     scores.video_accuracy >= 1.0,
+                    counted=clip is None,
                 )
             )
             rows.append(
@@ -59,29 +79,17 @@ def targets(
                     scores.window_accuracy >= PAPER_WINDOW_ACCURACY,
                 )
             )
+        if clip is not None and clip.task == "regression":
+            rows += _regression_targets("clip head", clip.levels, clip.spearman_rho, clip.videos)
         regression = (evaluation.regression if evaluation else None) or {}
         for scheme, result in regression.items():
-            for level in result.levels:
-                error = level.median_relative_error
-                count = level.videos
-                rows.append(
-                    Target(
-                        f"{scheme}: {level.sample} ({level.label_cp:.2f} cP)",
-                        f"median rel. error ≤ {MEDIAN_RELATIVE_ERROR_TARGET:.0%}",
-                        f"{error:.1%} ({count} video{'s' if count != 1 else ''})",
-                        error <= MEDIAN_RELATIVE_ERROR_TARGET,
-                    )
-                )
-            rho = result.spearman_rho
-            if rho is not None:
-                rows.append(
-                    Target(
-                        f"{scheme}: rank order (Spearman ρ)",
-                        f"≥ {SPEARMAN_TARGET}",
-                        f"{rho:.3f} over {result.videos} test videos",
-                        rho >= SPEARMAN_TARGET,
-                    )
-                )
+            rows += _regression_targets(
+                f"{scheme} (paper's head)" if clip is not None else scheme,
+                result.levels,
+                result.spearman_rho,
+                result.videos,
+                counted=clip is None,
+            )
     rows.append(
         Target(
             "wall time",
@@ -91,7 +99,7 @@ def targets(
         )
     )
     if real is not None:
-        right = sum(r.predicted == r.fluid_class for r in real)
+        right = sum(r.named_right for r in real)
         rows.append(
             Target(
                 "stretch: real mask videos named right",
@@ -104,8 +112,35 @@ def targets(
     return rows
 
 
-def _videos_per_class(scores: ClassificationFigures) -> str:
-    counts = scores.videos_per_class
+def _regression_targets(
+    name: str, levels, rho: float | None, videos: int | None, *, counted: bool = True
+) -> list[Target]:
+    rows = []
+    for level in levels:
+        error, count = level.median_relative_error, level.videos
+        rows.append(
+            Target(
+                f"{name}: {level.sample} ({level.label_cp:.2f} cP)",
+                f"median rel. error ≤ {MEDIAN_RELATIVE_ERROR_TARGET:.0%}",
+                f"{error:.1%} ({count} video{'s' if count != 1 else ''})",
+                error <= MEDIAN_RELATIVE_ERROR_TARGET,
+                counted=counted,
+            )
+        )
+    if rho is not None:
+        rows.append(
+            Target(
+                f"{name}: rank order (Spearman ρ)",
+                f"≥ {SPEARMAN_TARGET}",
+                f"{rho:.3f} over {videos} test videos",
+                rho >= SPEARMAN_TARGET,
+                counted=counted,
+            )
+        )
+    return rows
+
+
+def _per_class(counts: dict[str, int]) -> str:
     if not counts:
         return ""
     return ", ".join(f"{n} {name}" for name, n in counts.items())
@@ -123,7 +158,7 @@ def write_report(
     rrd: Path | None,
 ) -> Path:
     rows = targets(configs, real, elapsed_s)
-    main = [r for r in rows if not r.stretch]
+    main = [r for r in rows if not r.stretch and r.counted]
     met = sum(r.met for r in main)
     lines = [
         "# visclab demo report (simulated lab)",
@@ -134,14 +169,12 @@ def write_report(
         "## Targets (held-out simulated test videos)",
         "",
         f"{met} of {len(main)} targets met"
-        + (f"; stretch: {'met' if rows[-1].met else 'missed'}." if len(rows) > len(main) else "."),
+        + "".join(f"; stretch: {'met' if r.met else 'missed'}" for r in rows if r.stretch)
+        + ".",
         "",
         "| target | wanted | measured | |",
         "|---|---|---|---|",
-        *[
-            f"| {r.name} | {r.wanted} | {r.measured} | {'met' if r.met else '**missed**'} |"
-            for r in rows
-        ],
+        *[f"| {r.name} | {r.wanted} | {r.measured} | {_verdict(r)} |" for r in rows],
         "",
         *_misses(configs),
         *_plan_section(plan, probe, sizing, configs),
@@ -167,6 +200,12 @@ def write_report(
     out = plan.run_root / "report.md"
     out.write_text("\n".join(lines) + "\n")
     return out
+
+
+def _verdict(row: Target) -> str:
+    if not row.counted:
+        return f"reference ({'met' if row.met else 'missed'})"
+    return "met" if row.met else "**missed**"
 
 
 def _misses(configs: dict[str, RunConfig]) -> list[str]:
@@ -327,9 +366,13 @@ def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[st
         "same physical scale (22 cm crop, 40 × 100 px; the scale from the real bottle's "
         "fluid span). Never used for training or selection.",
         "",
-        "| video | fluid | predicted | share of windows |",
-        "|---|---|---|---|",
-        *[f"| {r.video} | {r.fluid_class} | {r.predicted} | {r.vote_share:.0%} |" for r in real],
+        "| video | fluid | clip head | paper's vote | share of windows |",
+        "|---|---|---|---|---|",
+        *[
+            f"| {r.video} | {r.fluid_class} | {r.clip_head_predicted or '—'} | {r.predicted} "
+            f"| {r.vote_share:.0%} |"
+            for r in real
+        ],
         "",
     ]
     return lines

@@ -136,6 +136,7 @@ def train(
 ) -> None:
     from visclab.models import train_autoencoder, train_classifier, train_regressor
     from visclab.models.architecture import named_architecture
+    from visclab.models.head_training import train_clip_head
 
     run = plan.run_dir(task)
     schemes = ["unfrozen", "frozen", "unpretrained"] if plan.full else ["unfrozen"]
@@ -155,6 +156,7 @@ def train(
         )
     if task.name == "classification":
         train_classifier(run, window_stride=2, device=plan.device)
+        train_clip_head(run, device=plan.device)
         return
     head_budget_s = budget_s * (1 - ae_share) / len(schemes)
     for scheme in schemes:
@@ -165,6 +167,7 @@ def train(
             plan, sizing, lr=HEAD_LR, time_budget_s=head_budget_s, augment=False, patience_epochs=25
         )
         train_regressor(run, scheme, head_config, target="log_cp", force=True, console=console)
+    train_clip_head(run, device=plan.device)
 
 
 def _autoencoder_finished(run: Path) -> bool:
@@ -179,6 +182,12 @@ class RealVideoResult:
     fluid_class: str
     predicted: str
     vote_share: float
+    clip_head_predicted: str | None = None
+
+    @property
+    def named_right(self) -> bool:
+        """The demo's answer for the video: the clip head's where the run has one."""
+        return (self.clip_head_predicted or self.predicted) == self.fluid_class
 
 
 def classify_real_videos(
@@ -210,9 +219,10 @@ def classify_real_videos(
                 fluid_class=video.fluid_class,
                 predicted=prediction.fluid_class or "",
                 vote_share=float(prediction.class_vote_share or 0.0),
+                clip_head_predicted=prediction.clip_head_fluid_class,
             )
         )
-    right = sum(r.predicted == r.fluid_class for r in results)
+    right = sum(r.named_right for r in results)
     console.print(
         f"real mask videos: {right} of {len(results)} fluids named right", highlight=False
     )

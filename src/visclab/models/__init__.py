@@ -24,6 +24,7 @@ _LAZY = {
     "load_autoencoder": "visclab.models.autoencoder_training",
     "train_classifier": "visclab.models.head_training",
     "train_regressor": "visclab.models.head_training",
+    "train_clip_head": "visclab.models.head_training",
     "evaluate": "visclab.models.evaluation",
     "predict": "visclab.models.prediction",
     "predict_clip": "visclab.models.prediction",

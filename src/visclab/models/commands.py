@@ -252,6 +252,33 @@ def train_classifier_command(
     Console().print(table)
 
 
+@train_app.command("clip-head")
+def train_clip_head_command(run: _Run, device: _Device = "auto", threads: _Threads = None) -> None:
+    """Fit the clip head: one prediction per video from its window latents' mean and std
+    (classification or log10-cP regression, chosen by the run's classes)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from visclab.models.head_training import train_clip_head
+
+    metrics = train_clip_head(run, device=device, num_threads=threads)
+    classification = "video_accuracy" in metrics["train"]
+    table = Table(
+        "split",
+        "videos",
+        "video acc." if classification else "mean |log10 error|",
+        title=f"clip head {run}",
+    )
+    for split, values in metrics.items():
+        figure = (
+            f"{values['video_accuracy']:.1%}"
+            if classification
+            else f"{values['mean_abs_log10_error']:.3f}"
+        )
+        table.add_row(split, str(values["videos"]), figure)
+    Console().print(table)
+
+
 @train_app.command("regressor")
 def train_regressor_command(
     run: _Run,
@@ -440,6 +467,17 @@ def predict_command(
             f"viscosity: [bold]{prediction.viscosity_cp:.3f} cP[/] ± "
             f"{prediction.viscosity_std_cp:.3f} (mean ± std of windows, "
             f"{prediction.scheme} regressor)",
+            highlight=False,
+        )
+    if prediction.clip_head_fluid_class is not None:
+        console.print(
+            f"clip head: [bold]{prediction.clip_head_fluid_class}[/] (one call for the video)",
+            highlight=False,
+        )
+    if prediction.clip_head_viscosity_cp is not None:
+        console.print(
+            f"clip head: [bold]{prediction.clip_head_viscosity_cp:.3f} cP[/] (one value for "
+            "the video)",
             highlight=False,
         )
     table = Table(

@@ -16,10 +16,16 @@ from typing import Any
 
 import numpy as np
 
+from visclab.models.clip_head import CLIP_HEAD_FILE
 from visclab.models.errors import ModelError
 from visclab.models.run import AUTOENCODER_FILE, CLASSIFIER_FILE, SCHEMES, Run, regressor_file
 
-WEIGHT_FILES = (AUTOENCODER_FILE, CLASSIFIER_FILE, *(regressor_file(s) for s in SCHEMES))
+WEIGHT_FILES = (
+    AUTOENCODER_FILE,
+    CLASSIFIER_FILE,
+    CLIP_HEAD_FILE,
+    *(regressor_file(s) for s in SCHEMES),
+)
 """The files an evaluation depends on; their sha256 at evaluation time are kept with it."""
 
 

@@ -12,6 +12,7 @@ import torch
 from visclab.atomic_file import check_writable, make_dirs, write_text_atomic
 from visclab.models import plots
 from visclab.models.autoencoder_training import METRICS_FILE
+from visclab.models.clip_head import CLIP_HEAD_FILE, feature_rows
 from visclab.models.comparison import evaluated_weights
 from visclab.models.data import split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads
@@ -205,6 +206,90 @@ def _regression(
     return lines, results
 
 
+def _clip_head(
+    run: Run, store, rows: np.ndarray, latents: np.ndarray, device: torch.device, batch_size: int
+) -> tuple[list[str], dict]:
+    """The clip head on the test videos: one prediction per video."""
+    head = run.clip_head()
+    wanted = feature_rows(split_rows(store, "test", run.fold))
+    if len(wanted) == len(rows) and np.array_equal(wanted, rows):
+        clip_latents = latents
+    else:
+        encoder = run.autoencoder(device).encoder
+        clip_latents = encode_rows(encoder, store, wanted, device, batch_size)
+    videos, features = head.features(clip_latents, wanted)
+    predicted = head.predict(features)
+    span = (
+        f"its first {head.first_windows} window starts"
+        if head.first_windows
+        else "all its window starts"
+    )
+    lines = [
+        "## Clip head (per video, on its window latents' mean and std)",
+        "",
+        f"One prediction per test video from the mean and standard deviation of the "
+        f"encoder's latents over {span} (every other start); span and regularisation chosen "
+        "on the validation videos (`visclab.models.clip_head`).",
+        "",
+    ]
+    if head.task == "classification":
+        true = np.array([head.classes.index(store.videos[int(v)].fluid_class) for v in videos])
+        wrong = [
+            f"{store.videos[int(v)].id} ({head.classes[t]} taken for {head.classes[p]})"
+            for v, t, p in zip(videos, true, predicted, strict=True)
+            if t != p
+        ]
+        accuracy = float((predicted == true).mean())
+        per_class = {name: int((true == i).sum()) for i, name in enumerate(head.classes)}
+        lines += [
+            f"Videos named right: **{int((predicted == true).sum())} of {len(videos)}** "
+            f"({accuracy:.1%}).",
+            "",
+            f"Wrong: {', '.join(wrong)}." if wrong else "No video was taken for another fluid.",
+            "",
+        ]
+        return lines, {
+            "task": "classification",
+            "videos": len(videos),
+            "video_accuracy": accuracy,
+            "videos_per_class": per_class,
+        }
+    by_video = {int(v): float(p) for v, p in zip(videos, predicted, strict=True)}
+    levels = []
+    lines += ["| Level | Label (cP) | mean ± std (cP) | median rel. error |", "|---|---|---|---|"]
+    for level in test_levels(store, wanted):
+        values = np.array([by_video[v] for v in level.videos])
+        relative = np.abs(values - level.label_cp) / level.label_cp
+        levels.append(
+            {
+                "sample": level.sample,
+                "label_cp": float(level.label_cp),
+                "videos": len(values),
+                "median_relative_error": float(np.median(relative)),
+            }
+        )
+        lines.append(
+            f"| {level.sample} | {level.label_cp:.2f} | {values.mean():.2f} ± {values.std():.2f} "
+            f"| {np.median(relative):.1%} |"
+        )
+    truth = np.array([store.videos[int(v)].viscosity_cp for v in videos])
+    rho = _spearman(truth, predicted)
+    mae = float(np.mean(np.abs(predicted - truth)))
+    lines += [
+        "",
+        f"Spearman ρ over the {len(videos)} test videos: "
+        f"{'—' if rho is None else f'{rho:.3f}'}; MAE {mae:.3f} cP.",
+        "",
+    ]
+    return lines, {
+        "task": "regression",
+        "videos": len(videos),
+        "video_mae_cp": mae,
+        "spearman_rho": rho,
+        "levels": levels,
+    }
+
+
 def _selection_note(run: Run, dataset: DatasetRef, summary: dict[str, Any]) -> list[str]:
     """Which split chose what: the test videos are only ever seen here."""
     chosen = ["the autoencoder's best epoch"]
@@ -213,6 +298,10 @@ def _selection_note(run: Run, dataset: DatasetRef, summary: dict[str, Any]) -> l
         chosen.append(f"the classifier's regularisation (C = {c:g})")
     if run.regressor_schemes():
         chosen.append("each regressor's best epoch")
+    clip = run.record.clip_head
+    if clip is not None and run.has(CLIP_HEAD_FILE):
+        strength = f"C = {clip.c:g}" if clip.c is not None else f"ridge α = {clip.alpha:g}"
+        chosen.append(f"the clip head's span ({clip.first_windows or 'all'} starts) and {strength}")
     return [
         "## Model selection",
         "",
@@ -340,6 +429,11 @@ def evaluate(
         lines += section
     if run.regressor_schemes():
         section, summary["regression"] = _regression(run, store, rows, torch_device, plot_dir)
+        lines += section
+    if run.has(CLIP_HEAD_FILE) and run.record.clip_head is not None:
+        section, summary["clip_head"] = _clip_head(
+            run, store, ae_rows, latents, torch_device, batch_size
+        )
         lines += section
     lines += [*_selection_note(run, dataset, summary), ""]
     report = run.path / REPORT_FILE

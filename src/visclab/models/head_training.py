@@ -22,6 +22,16 @@ from visclab.models.autoencoder_training import (
 )
 from visclab.models.checkpoint import load_module_state, load_tensors, save_tensors
 from visclab.models.classifier import LatentClassifier, majority_vote
+from visclab.models.clip_head import (
+    ALPHA_GRID,
+    CLIP_HEAD_FILE,
+    FIRST_WINDOWS_GRID,
+    ClipHead,
+    ClipRegressor,
+    clip_features,
+    feature_rows,
+)
+from visclab.models.clip_head import C_GRID as CLIP_C_GRID
 from visclab.models.data import batches, cap_rows, open_store, split_rows, windows_tensor
 from visclab.models.device import memory_format, resolve_device, set_threads
 from visclab.models.errors import ModelError
@@ -32,6 +42,7 @@ from visclab.models.run import (
     CLASSIFIER_FILE,
     SCHEMES,
     ClassifierRecord,
+    ClipHeadRecord,
     NormalizationRecord,
     RegressorRecord,
     Run,
@@ -103,6 +114,15 @@ def classification_scores(
 C_GRID = (0.001, 0.01, 0.1, 1.0)
 
 
+def _frozen_encoder(run_path: Path | str, device: str, num_threads: int | None):
+    """The run, its (checked) dataset, the device and the trained encoder a head reads."""
+    run = Run.open(run_path)
+    store = open_run_store(run)
+    set_threads(num_threads)
+    torch_device = resolve_device(device)
+    return run, store, torch_device, load_autoencoder(run, torch_device).encoder
+
+
 def train_classifier(
     run_path: Path | str,
     *,
@@ -124,11 +144,7 @@ def train_classifier(
         ModelError: no autoencoder in the run, fewer than two classes, dataset changed,
             no validation videos, a validation class with no train videos.
     """
-    run = Run.open(run_path)
-    store = open_run_store(run)
-    set_threads(num_threads)
-    torch_device = resolve_device(device)
-    encoder = load_autoencoder(run, torch_device).encoder
+    run, store, torch_device, encoder = _frozen_encoder(run_path, device, num_threads)
     classes = run.classes
     fold = run.fold
     train_rows = split_rows(store, "train", fold, window_stride)
@@ -421,3 +437,112 @@ def load_regressor(
 ) -> tuple[ViscosityRegressor, TargetNormalization]:
     """One scheme's regressor (see :meth:`Run.regressor`, the one loader)."""
     return run.regressor(scheme, device)
+
+
+def _clip_split(store, encoder, rows: np.ndarray, device, batch_size: int):
+    rows = feature_rows(rows)
+    return rows, encode_rows(encoder, store, rows, device, batch_size)
+
+
+def train_clip_head(
+    run_path: Path | str,
+    *,
+    device: str = "auto",
+    batch_size: int = 256,
+    num_threads: int | None = None,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Fit the clip head (:mod:`visclab.models.clip_head`) on the train videos' latents of
+    the run's autoencoder; choose its span and regularisation on the validation videos;
+    return the chosen settings' train and validation figures.
+
+    Classification runs (two or more classes) get a per-video classifier, chosen by
+    validation video accuracy (ties: the earlier, shorter span and stronger
+    regularisation); regression runs a log10-cP ridge, chosen by the validation videos'
+    mean absolute log10 error.
+
+    Raises:
+        ModelError: no autoencoder, dataset changed, no validation videos, a validation
+            class with no train videos.
+    """
+    run, store, torch_device, encoder = _frozen_encoder(run_path, device, num_threads)
+    fold = run.fold
+    train_rows, train_latents = _clip_split(
+        store, encoder, split_rows(store, "train", fold), torch_device, batch_size
+    )
+    val_rows, val_latents = _clip_split(
+        store, encoder, validation_rows(store, run.dataset_path, fold), torch_device, batch_size
+    )
+    classification = len(run.classes) >= 2
+    search: list[dict[str, float]] = []
+    best: tuple[float, ClipHead, dict[str, float]] | None = None
+    for first_windows in FIRST_WINDOWS_GRID:
+        train_videos, train_x = clip_features(train_latents, train_rows, first_windows)
+        val_videos, val_x = clip_features(val_latents, val_rows, first_windows)
+        for strength in CLIP_C_GRID if classification else ALPHA_GRID:
+            if classification:
+                train_y = np.array(
+                    [run.classes.index(store.videos[int(v)].fluid_class) for v in train_videos]
+                )
+                model: LatentClassifier | ClipRegressor = LatentClassifier.fit(
+                    train_x.astype(np.float32), train_y, run.classes, c=strength, seed=seed
+                )
+                head = ClipHead("classification", first_windows, model)
+                figures = _clip_class_figures(head, store, val_videos, val_x)
+                score = figures["video_accuracy"]
+                entry = {"first_windows": first_windows, "c": strength, "val_video_accuracy": score}
+            else:
+                train_cp = np.array([store.videos[int(v)].viscosity_cp for v in train_videos])
+                model = ClipRegressor.fit(train_x, train_cp, strength)
+                head = ClipHead("regression", first_windows, model)
+                figures = _clip_regression_figures(head, store, val_videos, val_x)
+                score = -figures["mean_abs_log10_error"]
+                entry = {
+                    "first_windows": first_windows,
+                    "alpha": strength,
+                    "val_mean_abs_log10_error": figures["mean_abs_log10_error"],
+                }
+            search.append(entry)
+            if best is None or score > best[0]:
+                best = (score, head, {**entry})
+    assert best is not None
+    _, head, chosen = best
+    train_videos, train_x = head.features(train_latents, train_rows)
+    val_videos, val_x = head.features(val_latents, val_rows)
+    figure_of = _clip_class_figures if classification else _clip_regression_figures
+    metrics = {
+        "train": figure_of(head, store, train_videos, train_x),
+        "val": figure_of(head, store, val_videos, val_x),
+    }
+    sha = head.save(run.file(CLIP_HEAD_FILE), run.arch.latent_dim)
+    run.record_file(CLIP_HEAD_FILE, sha)
+    run.record.clip_head = ClipHeadRecord(
+        task=head.task,
+        first_windows=head.first_windows,
+        c=chosen.get("c"),
+        alpha=chosen.get("alpha"),
+        search=search,
+        classes=head.classes,
+        autoencoder_sha256=run.sha256(AUTOENCODER_FILE),
+        metrics=metrics,
+    )
+    run.save()
+    return metrics
+
+
+def _clip_class_figures(head: ClipHead, store, videos: np.ndarray, x: np.ndarray) -> dict[str, Any]:
+    predicted = head.predict(x)
+    true = np.array([head.classes.index(store.videos[int(v)].fluid_class) for v in videos])
+    return {"videos": len(videos), "video_accuracy": float((predicted == true).mean())}
+
+
+def _clip_regression_figures(
+    head: ClipHead, store, videos: np.ndarray, x: np.ndarray
+) -> dict[str, Any]:
+    predicted = head.predict(x)
+    true = np.array([store.videos[int(v)].viscosity_cp for v in videos])
+    return {
+        "videos": len(videos),
+        "mean_abs_log10_error": float(np.mean(np.abs(np.log10(predicted) - np.log10(true)))),
+        "video_mae_cp": float(np.mean(np.abs(predicted - true))),
+    }

@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from visclab.models.classifier import majority_vote
+from visclab.models.clip_head import CLIP_HEAD_FILE, FEATURE_STRIDE
 from visclab.models.data import frames_to_windows
 from visclab.models.device import resolve_device
 from visclab.models.errors import ModelError
@@ -35,6 +36,8 @@ class Prediction:
     window_viscosity_cp: np.ndarray | None = None  # (n,)
     viscosity_cp: float | None = None
     viscosity_std_cp: float | None = None
+    clip_head_fluid_class: str | None = None  # the run's clip head, one call per video
+    clip_head_viscosity_cp: float | None = None
 
     @property
     def window_classes(self) -> list[str] | None:
@@ -63,6 +66,11 @@ class Prediction:
                 "viscosity_cp": self.viscosity_cp,
                 "std_cp": self.viscosity_std_cp,
                 "window_viscosity_cp": np.round(self.window_viscosity_cp, 5).tolist(),
+            }
+        if self.clip_head_fluid_class is not None or self.clip_head_viscosity_cp is not None:
+            data["clip_head"] = {
+                "fluid_class": self.clip_head_fluid_class,
+                "viscosity_cp": self.clip_head_viscosity_cp,
             }
         return data
 
@@ -145,7 +153,22 @@ def predict_clip(
         prediction.window_viscosity_cp = values
         prediction.viscosity_cp = float(values.mean())
         prediction.viscosity_std_cp = float(values.std())
+    if run.has(CLIP_HEAD_FILE) and run.record.clip_head is not None:
+        _clip_head_prediction(run, windows, torch_device, prediction)
     return prediction
+
+
+def _clip_head_prediction(run, windows: np.ndarray, device, prediction: Prediction) -> None:
+    head = run.clip_head()
+    starts = np.arange(0, len(windows), FEATURE_STRIDE)
+    latents = encode_windows(run.autoencoder(device).encoder, windows[starts], device)
+    rows = np.stack([np.zeros_like(starts), starts], axis=1)
+    _, features = head.features(latents, rows)
+    value = head.predict(features)[0]
+    if head.task == "classification":
+        prediction.clip_head_fluid_class = head.classes[int(value)]
+    else:
+        prediction.clip_head_viscosity_cp = float(value)
 
 
 def predict(

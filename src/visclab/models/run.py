@@ -22,6 +22,7 @@ if TYPE_CHECKING:
 
     from visclab.models.architecture import Autoencoder, ViscosityRegressor
     from visclab.models.classifier import LatentClassifier
+    from visclab.models.clip_head import ClipHead
     from visclab.models.targets import TargetNormalization
 
 FORMAT_NAME = "visclab.run"
@@ -165,6 +166,32 @@ class RegressionFigures(_Part):
     levels: list[LevelFigures] = Field(default_factory=list)
 
 
+class ClipHeadRecord(_Part):
+    """``clip_head``: the clip head's task, what the validation videos chose, its figures."""
+
+    task: Literal["classification", "regression"]
+    first_windows: Count
+    c: Annotated[float, Field(gt=0)] | None = None
+    alpha: Annotated[float, Field(gt=0)] | None = None
+    search: list[dict[str, float]] = Field(default_factory=list)
+    selected_on: Literal["val"] = "val"
+    classes: list[str] = Field(default_factory=list)
+    autoencoder_sha256: Digest | None = None
+    metrics: dict[str, Any] = Field(default_factory=dict)
+
+
+class ClipHeadFigures(_Part):
+    """The clip head's test figures, one prediction per test video."""
+
+    task: Literal["classification", "regression"]
+    videos: Count
+    video_accuracy: Fraction | None = None
+    videos_per_class: dict[str, Count] = Field(default_factory=dict)
+    video_mae_cp: Annotated[float, Field(ge=0)] | None = None
+    spearman_rho: Annotated[float, Field(ge=-1, le=1)] | None = None
+    levels: list[LevelFigures] = Field(default_factory=list)
+
+
 class EvaluationStamp(_Part):
     """What ``evaluate`` stored: headline figures and the sha256 of the weights it measured."""
 
@@ -173,6 +200,7 @@ class EvaluationStamp(_Part):
     weights: dict[str, Digest]
     classification: ClassificationFigures | None = None
     regression: dict[Scheme, RegressionFigures] | None = None
+    clip_head: ClipHeadFigures | None = None
 
 
 class RunConfig(_Part):
@@ -188,6 +216,7 @@ class RunConfig(_Part):
     autoencoder: AutoencoderRecord
     classifier: ClassifierRecord | None = None
     regressors: dict[Scheme, RegressorRecord] = Field(default_factory=dict)
+    clip_head: ClipHeadRecord | None = None
     evaluation: EvaluationStamp | None = None
 
 
@@ -360,6 +389,20 @@ class Run:
             self.file(CLASSIFIER_FILE),
             latent_dim=self.arch.latent_dim,
             sha256=self.sha256(CLASSIFIER_FILE),
+        )
+
+    def clip_head(self) -> ClipHead:
+        """The clip head (:mod:`visclab.models.clip_head`), verified."""
+        from visclab.models.clip_head import CLIP_HEAD_FILE, ClipHead
+
+        if not self.has(CLIP_HEAD_FILE) or self.record.clip_head is None:
+            raise ModelError(
+                f"run {self.path} has no clip head: run `visclab train clip-head {self.path}`"
+            )
+        return ClipHead.load(
+            self.file(CLIP_HEAD_FILE),
+            latent_dim=self.arch.latent_dim,
+            sha256=self.sha256(CLIP_HEAD_FILE),
         )
 
     def regressor(

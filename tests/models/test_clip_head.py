@@ -1,0 +1,142 @@
+"""The clip head: per-video features, selection on validation only, evaluate, predict, and
+refusal of a damaged or foreign head file."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from visclab.cli import app
+from visclab.models import clip_head as clip_head_module
+from visclab.models import evaluate, train_clip_head
+from visclab.models.clip_head import CLIP_HEAD_FILE, clip_features, feature_rows
+from visclab.models.errors import ModelError
+from visclab.models.prediction import predict_clip
+from visclab.models.run import Run
+from visclab.processing import DatasetStore
+
+
+def test_features_are_the_mean_and_std_of_the_chosen_window_starts() -> None:
+    rows = np.array([(3, s) for s in (0, 2, 4, 6)] + [(1, s) for s in (0, 2)])
+    latents = np.array([[0.0, 1.0], [2.0, 1.0], [4.0, 1.0], [100.0, 1.0], [5.0, -1.0], [7.0, 1.0]])
+    videos, features = clip_features(latents, rows, first_windows=6)
+    assert videos.tolist() == [1, 3]
+    np.testing.assert_allclose(features[1], [2.0, 1.0, np.std([0, 2, 4]), 0.0])
+    np.testing.assert_allclose(features[0], [6.0, 0.0, 1.0, 1.0])
+    _, every = clip_features(latents, rows, first_windows=0)
+    assert every[1][0] == pytest.approx(np.mean([0, 2, 4, 100]))
+    # A video with no start below the span falls back to all of its windows.
+    _, late = clip_features(latents[:4], rows[:4] + np.array([0, 10]), first_windows=6)
+    assert late[0][0] == pytest.approx(np.mean([0, 2, 4, 100]))
+    assert feature_rows(np.array([(0, s) for s in range(5)]))[:, 1].tolist() == [0, 2, 4]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.integers(0, 3), min_size=1, max_size=30),
+    st.integers(0, 20),
+    st.integers(1, 6),
+)
+def test_features_have_one_finite_row_per_video(videos: list[int], span: int, dim: int) -> None:
+    rows = np.array([(v, 2 * i) for i, v in enumerate(videos)])
+    latents = np.random.default_rng(len(videos)).normal(size=(len(rows), dim))
+    out_videos, features = clip_features(latents, rows, span)
+    assert out_videos.tolist() == sorted(set(videos))
+    assert features.shape == (len(set(videos)), 2 * dim) and np.isfinite(features).all()
+    assert (features[:, dim:] >= 0).all()
+
+
+def _copy(run: Path, tmp_path: Path) -> Path:
+    out = tmp_path / run.name
+    shutil.copytree(run, out)
+    return out
+
+
+def test_classification_head_is_chosen_on_validation_and_evaluated_once_on_test(
+    class_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    run_path = _copy(class_run, tmp_path)
+    store = DatasetStore.open(Run.open(run_path).dataset_path)
+    test_videos = set(store.indices("test"))
+    seen: list[int] = []
+    real_features = clip_head_module.clip_features
+
+    def spy(latents, rows, first_windows):
+        seen.extend(int(v) for v in np.unique(rows[:, 0]))
+        return real_features(latents, rows, first_windows)
+
+    monkeypatch.setattr("visclab.models.head_training.clip_features", spy)
+    metrics = train_clip_head(run_path, device="cpu", num_threads=1)
+    assert seen and not test_videos & set(seen)  # selection never read a test video
+    assert set(metrics) == {"train", "val"}
+    assert metrics["val"]["videos"] == len(store.indices("val"))
+    record = Run.open(run_path).record.clip_head
+    assert record is not None and record.task == "classification" and record.selected_on == "val"
+    assert len(record.search) == 9 and record.c in (0.01, 0.1, 1.0)
+    assert Run.open(run_path).sha256(CLIP_HEAD_FILE) is not None
+
+    evaluate(run_path, device="cpu")
+    stamp = Run.open(run_path).record.evaluation
+    assert stamp is not None and stamp.clip_head is not None
+    assert stamp.clip_head.videos == len(test_videos)
+    assert sum(stamp.clip_head.videos_per_class.values()) == len(test_videos)
+    assert "## Clip head" in (run_path / "report.md").read_text()
+
+    prediction = predict_clip(run_path, store.video_frames(0), device="cpu")
+    assert prediction.clip_head_fluid_class in store.classes
+    assert prediction.to_dict()["clip_head"]["fluid_class"] == prediction.clip_head_fluid_class
+
+
+def test_regression_head_gives_one_value_per_video_and_a_level_table(
+    glycerol_run: Path, tmp_path: Path
+) -> None:
+    run_path = _copy(glycerol_run, tmp_path)
+    result = CliRunner().invoke(app, ["train", "clip-head", str(run_path), "--device", "cpu"])
+    assert result.exit_code == 0, result.output
+    assert "mean |log10 error|" in result.output
+    record = Run.open(run_path).record.clip_head
+    assert record is not None and record.task == "regression" and record.alpha is not None
+    evaluate(run_path, device="cpu")
+    figures = Run.open(run_path).record.evaluation.clip_head  # type: ignore[union-attr]
+    store = DatasetStore.open(Run.open(run_path).dataset_path)
+    test_samples = {store.videos[i].sample for i in store.indices("test")}
+    assert figures is not None and {level.sample for level in figures.levels} == test_samples
+    assert figures.video_mae_cp is not None and figures.video_mae_cp >= 0
+    prediction = predict_clip(run_path, store.video_frames(0), device="cpu")
+    assert prediction.clip_head_viscosity_cp is not None and prediction.clip_head_viscosity_cp > 0
+
+
+def test_a_damaged_or_foreign_clip_head_is_refused(
+    class_run: Path, glycerol_run: Path, tmp_path: Path, tiny_arch
+) -> None:
+    run_path = _copy(class_run, tmp_path)
+    train_clip_head(run_path, device="cpu", num_threads=1)
+    head_file = run_path / CLIP_HEAD_FILE
+    data = bytearray(head_file.read_bytes())
+    data[-3] ^= 0xFF
+    head_file.write_bytes(bytes(data))
+    with pytest.raises(ModelError, match="sha256"):
+        evaluate(run_path, device="cpu")
+    result = subprocess.run(
+        [sys.executable, "-c", "from visclab.cli import main; main()", "evaluate", str(run_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    assert "sha256" in result.stderr and len(result.stderr.strip().splitlines()) <= 2
+
+    other = _copy(glycerol_run, tmp_path / "other")
+    train_clip_head(other, device="cpu", num_threads=1)
+    # The regression head's file in the classification run: a different task and shape.
+    shutil.copy(other / CLIP_HEAD_FILE, head_file)
+    with pytest.raises(ModelError):
+        Run.open(run_path).clip_head()

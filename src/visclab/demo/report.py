@@ -343,13 +343,25 @@ def _selection_section(configs: dict[str, RunConfig]) -> list[str]:
             f"{dataset.test_videos} test, stratified by "
             f"{'fluid' if task == 'classification' else 'glycerol level'}"
         )
+    clips = [
+        f"{task} {_clip_choice(config)}" for task, config in configs.items() if config.clip_head
+    ]
     lines += [
         "- the validation videos chose the autoencoders' and regressors' best epochs, "
-        "stopped them early, and chose the classifier's regularisation; the test videos "
-        "were read once, by the final evaluation",
+        "stopped them early, and chose the classifier's regularisation"
+        + (f" and the clip heads' span and regularisation ({'; '.join(clips)})" if clips else "")
+        + "; the test videos were read once, by the final evaluation",
         "",
     ]
     return lines
+
+
+def _clip_choice(config: RunConfig) -> str:
+    clip = config.clip_head
+    assert clip is not None
+    span = f"first {clip.first_windows} window starts" if clip.first_windows else "all starts"
+    strength = f"C {clip.c:g}" if clip.c is not None else f"α {clip.alpha:g}"
+    return f"{span}, {strength}"
 
 
 def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[str]:

@@ -140,3 +140,19 @@ def test_a_damaged_or_foreign_clip_head_is_refused(
     shutil.copy(other / CLIP_HEAD_FILE, head_file)
     with pytest.raises(ModelError):
         Run.open(run_path).clip_head()
+
+
+def test_heads_refuse_a_class_validated_but_never_trained(class_dataset: Path) -> None:
+    from visclab.models.head_training import check_heads_can_learn
+
+    store = DatasetStore.open(class_dataset)
+    by_class: dict[str, list[int]] = {}
+    for i in store.indices("train"):
+        by_class.setdefault(store.videos[i].fluid_class, []).append(i)
+    water, soap = by_class["water"], by_class["dish_soap"]
+    train = np.array([(v, 0) for v in water])
+    check_heads_can_learn(store, train, np.array([(water[0], 0)]))
+    with pytest.raises(ModelError, match=r"\['dish_soap'\] have no train videos"):
+        check_heads_can_learn(store, train, np.array([(soap[0], 0)]))
+    with pytest.raises(ModelError, match="train split is empty"):
+        check_heads_can_learn(store, np.zeros((0, 2), dtype=np.int64), train)

@@ -212,8 +212,9 @@ def _clip_head(
     """The clip head on the test videos: one prediction per video."""
     head = run.clip_head()
     wanted = feature_rows(split_rows(store, "test", run.fold))
-    if len(wanted) == len(rows) and np.array_equal(wanted, rows):
-        clip_latents = latents
+    even = rows[:, 1] % 2 == 0
+    if np.array_equal(rows[even], wanted):  # the classifier's / summary's latents hold them
+        clip_latents = latents[even]
     else:
         encoder = run.autoencoder(device).encoder
         clip_latents = encode_rows(encoder, store, wanted, device, batch_size)

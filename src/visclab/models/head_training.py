@@ -114,6 +114,19 @@ def classification_scores(
 C_GRID = (0.001, 0.01, 0.1, 1.0)
 
 
+def check_heads_can_learn(store, train_rows: np.ndarray, val_rows: np.ndarray) -> None:
+    """A head needs train videos, and train videos of every class it is validated on."""
+    if len(train_rows) == 0:
+        raise ModelError("no training windows: the dataset's train split is empty")
+    names = {store.videos[int(v)].fluid_class for v in np.unique(val_rows[:, 0])}
+    train_names = {store.videos[int(v)].fluid_class for v in np.unique(train_rows[:, 0])}
+    if names - train_names:
+        raise ModelError(
+            f"validation videos of class {sorted(names - train_names)} have no train videos: "
+            "re-split the dataset so every class is in the train split"
+        )
+
+
 def _frozen_encoder(run_path: Path | str, device: str, num_threads: int | None):
     """The run, its (checked) dataset, the device and the trained encoder a head reads."""
     run = Run.open(run_path)
@@ -149,13 +162,7 @@ def train_classifier(
     fold = run.fold
     train_rows = split_rows(store, "train", fold, window_stride)
     val_rows = validation_rows(store, run.dataset_path, fold)[:: max(window_stride, 1)]
-    names = {store.videos[int(v)].fluid_class for v in np.unique(val_rows[:, 0])}
-    train_names = {store.videos[int(v)].fluid_class for v in np.unique(train_rows[:, 0])}
-    if names - train_names:
-        raise ModelError(
-            f"validation videos of class {sorted(names - train_names)} have no train videos: "
-            "re-split the dataset so every class is in the train split"
-        )
+    check_heads_can_learn(store, train_rows, val_rows)
     train_latents = encode_rows(encoder, store, train_rows, torch_device, batch_size)
     val_latents = encode_rows(encoder, store, val_rows, torch_device, batch_size)
     train_labels = class_labels(store, train_rows, classes)
@@ -467,12 +474,11 @@ def train_clip_head(
     """
     run, store, torch_device, encoder = _frozen_encoder(run_path, device, num_threads)
     fold = run.fold
-    train_rows, train_latents = _clip_split(
-        store, encoder, split_rows(store, "train", fold), torch_device, batch_size
-    )
-    val_rows, val_latents = _clip_split(
-        store, encoder, validation_rows(store, run.dataset_path, fold), torch_device, batch_size
-    )
+    train_rows = split_rows(store, "train", fold)
+    val_rows = validation_rows(store, run.dataset_path, fold)
+    check_heads_can_learn(store, train_rows, val_rows)
+    train_rows, train_latents = _clip_split(store, encoder, train_rows, torch_device, batch_size)
+    val_rows, val_latents = _clip_split(store, encoder, val_rows, torch_device, batch_size)
     classification = len(run.classes) >= 2
     search: list[dict[str, float]] = []
     best: tuple[float, ClipHead, dict[str, float]] | None = None

@@ -359,7 +359,9 @@ def _selection_section(configs: dict[str, RunConfig]) -> list[str]:
 def _clip_choice(config: RunConfig) -> str:
     clip = config.clip_head
     assert clip is not None
-    span = f"first {clip.first_windows} window starts" if clip.first_windows else "all starts"
+    from visclab.models.clip_head import span_text
+
+    span = span_text(clip.first_windows)
     strength = f"C {clip.c:g}" if clip.c is not None else f"α {clip.alpha:g}"
     return f"{span}, {strength}"
 

@@ -17,6 +17,27 @@ import torch
 from visclab.models.checkpoint import load_tensors, save_tensors
 from visclab.models.errors import ModelError
 
+LINEAR_ARRAYS = ("mean", "scale", "coef", "intercept")
+"""What a standardised linear model is stored as (a classifier's, a clip head's)."""
+
+
+def linear_tensors(model) -> dict[str, torch.Tensor]:
+    """The :data:`LINEAR_ARRAYS` of ``model`` as tensors for :func:`save_tensors`."""
+    return {
+        name: torch.from_numpy(np.ascontiguousarray(getattr(model, name))) for name in LINEAR_ARRAYS
+    }
+
+
+def linear_shapes_fit(arrays: dict[str, np.ndarray], features: int, outputs: int) -> bool:
+    """Whether loaded :data:`LINEAR_ARRAYS` are a model of ``features`` inputs and
+    ``outputs`` rows of coefficients."""
+    return (
+        arrays["mean"].shape == (features,)
+        and arrays["scale"].shape == (features,)
+        and arrays["coef"].shape == (outputs, features)
+        and arrays["intercept"].shape == (outputs,)
+    )
+
 
 @dataclass
 class LatentClassifier:
@@ -77,13 +98,9 @@ class LatentClassifier:
         return self.predict_proba(latents).argmax(axis=1)
 
     def save(self, path: Path, latent_dim: int) -> str:
-        tensors = {
-            name: torch.from_numpy(np.ascontiguousarray(getattr(self, name)))
-            for name in ("mean", "scale", "coef", "intercept")
-        }
         return save_tensors(
             path,
-            tensors,
+            linear_tensors(self),
             kind="classifier",
             arch=None,
             extra={"classes": json.dumps(self.classes), "latent_dim": str(latent_dim)},
@@ -94,18 +111,10 @@ class LatentClassifier:
         tensors, metadata = load_tensors(path, kind="classifier", arch=None, sha256=sha256)
         try:
             classes = json.loads(metadata["classes"])
-            arrays = {k: tensors[k].numpy() for k in ("mean", "scale", "coef", "intercept")}
+            arrays = {k: tensors[k].numpy() for k in LINEAR_ARRAYS}
         except (KeyError, json.JSONDecodeError) as error:
             raise ModelError(f"classifier {path} is incomplete ({error}): retrain it") from error
-        rows = arrays["coef"].shape[0]
-        shapes_ok = (
-            arrays["mean"].shape == (latent_dim,)
-            and arrays["scale"].shape == (latent_dim,)
-            and arrays["coef"].shape[1:] == (latent_dim,)
-            and rows == (1 if len(classes) == 2 else len(classes))
-            and arrays["intercept"].shape == (rows,)
-        )
-        if not shapes_ok:
+        if not linear_shapes_fit(arrays, latent_dim, 1 if len(classes) == 2 else len(classes)):
             raise ModelError(
                 f"classifier {path} has arrays of shapes "
                 f"{ {k: v.shape for k, v in arrays.items()} } that do not fit latent size "

@@ -27,10 +27,14 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import torch
 
 from visclab.models.checkpoint import load_tensors, save_tensors
-from visclab.models.classifier import LatentClassifier
+from visclab.models.classifier import (
+    LINEAR_ARRAYS,
+    LatentClassifier,
+    linear_shapes_fit,
+    linear_tensors,
+)
 from visclab.models.errors import ModelError
 
 CLIP_HEAD_FILE = "clip-head.safetensors"
@@ -39,6 +43,11 @@ FIRST_WINDOWS_GRID = (40, 70, 0)  # 0: every window start of the clip
 C_GRID = (0.01, 0.1, 1.0)
 ALPHA_GRID = (1.0, 10.0, 100.0, 1000.0)
 Task = Literal["classification", "regression"]
+
+
+def span_text(first_windows: int) -> str:
+    """The window starts a head reads, in words ("the first 40 window starts")."""
+    return f"the first {first_windows} window starts" if first_windows else "all window starts"
 
 
 def feature_rows(rows: np.ndarray) -> np.ndarray:
@@ -113,17 +122,15 @@ class ClipHead:
         return self.model.predict_cp(features)
 
     def save(self, path: Path, latent_dim: int) -> str:
-        arrays = {
-            name: torch.from_numpy(np.ascontiguousarray(getattr(self.model, name)))
-            for name in ("mean", "scale", "coef", "intercept")
-        }
         extra = {
             "task": self.task,
             "first_windows": str(self.first_windows),
             "classes": json.dumps(self.classes),
             "latent_dim": str(latent_dim),
         }
-        return save_tensors(path, arrays, kind="clip-head", arch=None, extra=extra)
+        return save_tensors(
+            path, linear_tensors(self.model), kind="clip-head", arch=None, extra=extra
+        )
 
     @classmethod
     def load(cls, path: Path, *, latent_dim: int, sha256: str | None) -> ClipHead:
@@ -132,19 +139,14 @@ class ClipHead:
             task = metadata["task"]
             first_windows = int(metadata["first_windows"])
             classes = json.loads(metadata["classes"])
-            arrays = {k: tensors[k].numpy() for k in ("mean", "scale", "coef", "intercept")}
+            arrays = {k: tensors[k].numpy() for k in LINEAR_ARRAYS}
         except (KeyError, ValueError) as error:
             raise ModelError(f"clip head {path} is incomplete ({error}): retrain it") from error
-        feature_dim = 2 * latent_dim
-        rows = arrays["coef"].shape[0] if arrays["coef"].ndim == 2 else -1
-        expected_rows = 1 if task == "regression" or len(classes) == 2 else len(classes)
+        outputs = 1 if task == "regression" or len(classes) == 2 else len(classes)
         if (
             task not in ("classification", "regression")
             or first_windows < 0
-            or arrays["mean"].shape != (feature_dim,)
-            or arrays["scale"].shape != (feature_dim,)
-            or arrays["coef"].shape != (expected_rows, feature_dim)
-            or arrays["intercept"].shape != (rows,)
+            or not linear_shapes_fit(arrays, 2 * latent_dim, outputs)
         ):
             raise ModelError(
                 f"clip head {path} does not fit this run (latent size {latent_dim}): it "

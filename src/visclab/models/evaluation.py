@@ -12,13 +12,15 @@ import torch
 from visclab.atomic_file import check_writable, make_dirs, write_text_atomic
 from visclab.models import plots
 from visclab.models.autoencoder_training import METRICS_FILE
-from visclab.models.clip_head import CLIP_HEAD_FILE, feature_rows
+from visclab.models.clip_head import feature_rows, span_text
 from visclab.models.comparison import evaluated_weights
 from visclab.models.data import split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads
 from visclab.models.head_training import (
+    class_labels,
     classification_scores,
     open_run_store,
+    viscosity_labels,
 )
 from visclab.models.latents import encode_and_reconstruct, encode_rows
 from visclab.models.run import CLASSIFIER_FILE, DatasetRef, EvaluationStamp, Run
@@ -45,6 +47,20 @@ def test_levels(store, rows: np.ndarray) -> list[Level]:
         for sample, videos in by_sample.items()
     ]
     return sorted(levels, key=lambda level: (level.label_cp, level.sample))
+
+
+def level_figure(level: Level, by_video: dict[int, float]) -> dict[str, Any]:
+    """One level's figures from its videos' predictions (cP, by video index)."""
+    values = np.array([by_video[v] for v in level.videos])
+    relative = np.abs(values - level.label_cp) / level.label_cp
+    return {
+        "sample": level.sample,
+        "label_cp": float(level.label_cp),
+        "videos": len(values),
+        "mean_cp": float(values.mean()),
+        "std_cp": float(values.std()),
+        "median_relative_error": float(np.median(relative)),
+    }
 
 
 def regression_predictions(
@@ -152,20 +168,10 @@ def _regression(
             [level.sample, f"{level.label_cp:.2f}"],
         )
         for scheme in schemes:
-            values = np.array([per_scheme_video[scheme][v] for v in level.videos])
-            cells.append(f"{values.mean():.2f} ± {values.std():.2f}")
-            relative = np.abs(values - level.label_cp) / level.label_cp
-            med_cells.append(f"{np.median(relative):.1%}")
-            results[scheme].setdefault("levels", []).append(
-                {
-                    "sample": level.sample,
-                    "label_cp": float(level.label_cp),
-                    "videos": len(values),
-                    "mean_cp": float(values.mean()),
-                    "std_cp": float(values.std()),
-                    "median_relative_error": float(np.median(relative)),
-                }
-            )
+            figure = level_figure(level, per_scheme_video[scheme])
+            cells.append(f"{figure['mean_cp']:.2f} ± {figure['std_cp']:.2f}")
+            med_cells.append(f"{figure['median_relative_error']:.1%}")
+            results[scheme].setdefault("levels", []).append(figure)
         table.append("| " + " | ".join(cells) + " |")
         medians.append("| " + " | ".join(med_cells) + " |")
     table.append(
@@ -220,21 +226,16 @@ def _clip_head(
         clip_latents = encode_rows(encoder, store, wanted, device, batch_size)
     videos, features = head.features(clip_latents, wanted)
     predicted = head.predict(features)
-    span = (
-        f"its first {head.first_windows} window starts"
-        if head.first_windows
-        else "all its window starts"
-    )
     lines = [
         "## Clip head (per video, on its window latents' mean and std)",
         "",
         f"One prediction per test video from the mean and standard deviation of the "
-        f"encoder's latents over {span} (every other start); span and regularisation chosen "
-        "on the validation videos (`visclab.models.clip_head`).",
+        f"encoder's latents over {span_text(head.first_windows)} (every other start); span "
+        "and regularisation chosen on the validation videos (`visclab.models.clip_head`).",
         "",
     ]
     if head.task == "classification":
-        true = np.array([head.classes.index(store.videos[int(v)].fluid_class) for v in videos])
+        true = class_labels(store, videos[:, None], head.classes)
         wrong = [
             f"{store.videos[int(v)].id} ({head.classes[t]} taken for {head.classes[p]})"
             for v, t, p in zip(videos, true, predicted, strict=True)
@@ -256,24 +257,17 @@ def _clip_head(
             "videos_per_class": per_class,
         }
     by_video = {int(v): float(p) for v, p in zip(videos, predicted, strict=True)}
-    levels = []
-    lines += ["| Level | Label (cP) | mean ± std (cP) | median rel. error |", "|---|---|---|---|"]
-    for level in test_levels(store, wanted):
-        values = np.array([by_video[v] for v in level.videos])
-        relative = np.abs(values - level.label_cp) / level.label_cp
-        levels.append(
-            {
-                "sample": level.sample,
-                "label_cp": float(level.label_cp),
-                "videos": len(values),
-                "median_relative_error": float(np.median(relative)),
-            }
-        )
-        lines.append(
-            f"| {level.sample} | {level.label_cp:.2f} | {values.mean():.2f} ± {values.std():.2f} "
-            f"| {np.median(relative):.1%} |"
-        )
-    truth = np.array([store.videos[int(v)].viscosity_cp for v in videos])
+    levels = [level_figure(level, by_video) for level in test_levels(store, wanted)]
+    lines += [
+        "| Level | Label (cP) | mean ± std (cP) | median rel. error |",
+        "|---|---|---|---|",
+        *(
+            f"| {f['sample']} | {f['label_cp']:.2f} | {f['mean_cp']:.2f} ± {f['std_cp']:.2f} "
+            f"| {f['median_relative_error']:.1%} |"
+            for f in levels
+        ),
+    ]
+    truth = viscosity_labels(store, videos[:, None])
     rho = _spearman(truth, predicted)
     mae = float(np.mean(np.abs(predicted - truth)))
     lines += [
@@ -300,9 +294,9 @@ def _selection_note(run: Run, dataset: DatasetRef, summary: dict[str, Any]) -> l
     if run.regressor_schemes():
         chosen.append("each regressor's best epoch")
     clip = run.record.clip_head
-    if clip is not None and run.has(CLIP_HEAD_FILE):
+    if clip is not None and run.has_clip_head:
         strength = f"C = {clip.c:g}" if clip.c is not None else f"ridge α = {clip.alpha:g}"
-        chosen.append(f"the clip head's span ({clip.first_windows or 'all'} starts) and {strength}")
+        chosen.append(f"the clip head's span ({span_text(clip.first_windows)}) and {strength}")
     return [
         "## Model selection",
         "",
@@ -431,7 +425,7 @@ def evaluate(
     if run.regressor_schemes():
         section, summary["regression"] = _regression(run, store, rows, torch_device, plot_dir)
         lines += section
-    if run.has(CLIP_HEAD_FILE) and run.record.clip_head is not None:
+    if run.has_clip_head:
         section, summary["clip_head"] = _clip_head(
             run, store, ae_rows, latents, torch_device, batch_size
         )

@@ -480,42 +480,40 @@ def train_clip_head(
     train_rows, train_latents = _clip_split(store, encoder, train_rows, torch_device, batch_size)
     val_rows, val_latents = _clip_split(store, encoder, val_rows, torch_device, batch_size)
     classification = len(run.classes) >= 2
+    strength_key, metric, sign = (
+        ("c", "video_accuracy", 1.0) if classification else ("alpha", "mean_abs_log10_error", -1.0)
+    )
+    figure_of = _clip_class_figures if classification else _clip_regression_figures
     search: list[dict[str, float]] = []
     best: tuple[float, ClipHead, dict[str, float]] | None = None
     for first_windows in FIRST_WINDOWS_GRID:
         train_videos, train_x = clip_features(train_latents, train_rows, first_windows)
         val_videos, val_x = clip_features(val_latents, val_rows, first_windows)
+        labels = (
+            class_labels(store, train_videos[:, None], run.classes)
+            if classification
+            else viscosity_labels(store, train_videos[:, None])
+        )
         for strength in CLIP_C_GRID if classification else ALPHA_GRID:
-            if classification:
-                train_y = np.array(
-                    [run.classes.index(store.videos[int(v)].fluid_class) for v in train_videos]
+            model: LatentClassifier | ClipRegressor = (
+                LatentClassifier.fit(
+                    train_x.astype(np.float32), labels, run.classes, c=strength, seed=seed
                 )
-                model: LatentClassifier | ClipRegressor = LatentClassifier.fit(
-                    train_x.astype(np.float32), train_y, run.classes, c=strength, seed=seed
-                )
-                head = ClipHead("classification", first_windows, model)
-                figures = _clip_class_figures(head, store, val_videos, val_x)
-                score = figures["video_accuracy"]
-                entry = {"first_windows": first_windows, "c": strength, "val_video_accuracy": score}
-            else:
-                train_cp = np.array([store.videos[int(v)].viscosity_cp for v in train_videos])
-                model = ClipRegressor.fit(train_x, train_cp, strength)
-                head = ClipHead("regression", first_windows, model)
-                figures = _clip_regression_figures(head, store, val_videos, val_x)
-                score = -figures["mean_abs_log10_error"]
-                entry = {
-                    "first_windows": first_windows,
-                    "alpha": strength,
-                    "val_mean_abs_log10_error": figures["mean_abs_log10_error"],
-                }
+                if classification
+                else ClipRegressor.fit(train_x, labels, strength)
+            )
+            head = ClipHead(
+                "classification" if classification else "regression", first_windows, model
+            )
+            value = figure_of(head, store, val_videos, val_x)[metric]
+            entry = {"first_windows": first_windows, strength_key: strength, f"val_{metric}": value}
             search.append(entry)
-            if best is None or score > best[0]:
-                best = (score, head, {**entry})
+            if best is None or sign * value > best[0]:
+                best = (sign * value, head, entry)
     assert best is not None
     _, head, chosen = best
     train_videos, train_x = head.features(train_latents, train_rows)
     val_videos, val_x = head.features(val_latents, val_rows)
-    figure_of = _clip_class_figures if classification else _clip_regression_figures
     metrics = {
         "train": figure_of(head, store, train_videos, train_x),
         "val": figure_of(head, store, val_videos, val_x),
@@ -538,7 +536,7 @@ def train_clip_head(
 
 def _clip_class_figures(head: ClipHead, store, videos: np.ndarray, x: np.ndarray) -> dict[str, Any]:
     predicted = head.predict(x)
-    true = np.array([head.classes.index(store.videos[int(v)].fluid_class) for v in videos])
+    true = class_labels(store, videos[:, None], head.classes)
     return {"videos": len(videos), "video_accuracy": float((predicted == true).mean())}
 
 
@@ -546,7 +544,7 @@ def _clip_regression_figures(
     head: ClipHead, store, videos: np.ndarray, x: np.ndarray
 ) -> dict[str, Any]:
     predicted = head.predict(x)
-    true = np.array([store.videos[int(v)].viscosity_cp for v in videos])
+    true = viscosity_labels(store, videos[:, None])
     return {
         "videos": len(videos),
         "mean_abs_log10_error": float(np.mean(np.abs(np.log10(predicted) - np.log10(true)))),

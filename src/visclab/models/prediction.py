@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from visclab.models.classifier import majority_vote
-from visclab.models.clip_head import CLIP_HEAD_FILE, FEATURE_STRIDE
+from visclab.models.clip_head import FEATURE_STRIDE
 from visclab.models.data import frames_to_windows
 from visclab.models.device import resolve_device
 from visclab.models.errors import ModelError
@@ -136,9 +136,10 @@ def predict_clip(
         window=window,
         window_starts=np.arange(len(windows)),
     )
+    class_latents = None
     if class_head is not None:
-        latents = encode_windows(class_head.encoder, windows, torch_device)
-        probs = class_head.classifier.predict_proba(latents)
+        class_latents = encode_windows(class_head.encoder, windows, torch_device)
+        probs = class_head.classifier.predict_proba(class_latents)
         winner, share = majority_vote(probs.argmax(axis=1), len(class_head.classifier.classes))
         prediction.classes = class_head.classifier.classes
         prediction.window_class_probs = probs
@@ -153,15 +154,21 @@ def predict_clip(
         prediction.window_viscosity_cp = values
         prediction.viscosity_cp = float(values.mean())
         prediction.viscosity_std_cp = float(values.std())
-    if run.has(CLIP_HEAD_FILE) and run.record.clip_head is not None:
-        _clip_head_prediction(run, windows, torch_device, prediction)
+    if run.has_clip_head:
+        # The classifier reads the autoencoder's own encoder: its latents serve the clip head.
+        _clip_head_prediction(run, windows, torch_device, prediction, class_latents)
     return prediction
 
 
-def _clip_head_prediction(run, windows: np.ndarray, device, prediction: Prediction) -> None:
+def _clip_head_prediction(
+    run, windows: np.ndarray, device, prediction: Prediction, latents: np.ndarray | None
+) -> None:
     head = run.clip_head()
     starts = np.arange(0, len(windows), FEATURE_STRIDE)
-    latents = encode_windows(run.autoencoder(device).encoder, windows[starts], device)
+    if latents is None:
+        latents = encode_windows(run.autoencoder(device).encoder, windows[starts], device)
+    else:
+        latents = latents[starts]
     rows = np.stack([np.zeros_like(starts), starts], axis=1)
     _, features = head.features(latents, rows)
     value = head.predict(features)[0]

@@ -391,11 +391,17 @@ class Run:
             sha256=self.sha256(CLASSIFIER_FILE),
         )
 
+    @property
+    def has_clip_head(self) -> bool:
+        from visclab.models.clip_head import CLIP_HEAD_FILE
+
+        return self.has(CLIP_HEAD_FILE) and self.record.clip_head is not None
+
     def clip_head(self) -> ClipHead:
         """The clip head (:mod:`visclab.models.clip_head`), verified."""
         from visclab.models.clip_head import CLIP_HEAD_FILE, ClipHead
 
-        if not self.has(CLIP_HEAD_FILE) or self.record.clip_head is None:
+        if not self.has_clip_head:
             raise ModelError(
                 f"run {self.path} has no clip head: run `visclab train clip-head {self.path}`"
             )

@@ -11,6 +11,7 @@ gets a smaller plan instead of an overrun.
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -128,8 +129,11 @@ def _training_speed(
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     x = (torch.rand(batch_size, 1, *arch.input_shape, device=device) > 0.5).float()
 
+    finite = True
+
     def step() -> None:
-        reconstruction_step(model, optimizer, x, device, bf16)
+        nonlocal finite
+        finite &= math.isfinite(reconstruction_step(model, optimizer, x, device, bf16))
         if device.type == "cuda":
             torch.cuda.synchronize()
 
@@ -142,7 +146,8 @@ def _training_speed(
     return TrainingSpeed(
         threads=threads,
         bf16=bf16,
-        windows_per_s=steps * batch_size / elapsed,
+        # A setting that gave a non-finite loss is never the fastest: it cannot train.
+        windows_per_s=steps * batch_size / elapsed if finite else 0.0,
         channels_last=channels_last,
     )
 

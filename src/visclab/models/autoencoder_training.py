@@ -33,6 +33,7 @@ from visclab.models.training import (
     autocast,
     epoch_metrics,
     fit,
+    guarded_step,
     resumed_config,
 )
 
@@ -56,6 +57,8 @@ def record_progress(record: Progress, state: LoopState) -> None:
     record.windows_seen = state.windows_seen
     record.train_s = round(state.train_s, 3)
     record.stopped_by = state.stopped_by
+    if state.fp32_from_epoch is not None:
+        record.training.amp = False
 
 
 def dataset_record(store) -> DatasetRef:
@@ -121,15 +124,14 @@ def reconstruction_step(
     x: torch.Tensor,
     device: torch.device,
     bf16: bool,
-) -> torch.Tensor:
-    """One optimiser step of the reconstruction loss on the batch ``x``; returns the loss
-    (the step training, the demo's probe and ``bench_train.py`` all time)."""
+) -> float:
+    """One optimiser step of the reconstruction loss on the batch ``x``; returns the loss,
+    NaN where the step was skipped (:func:`guarded_step`) (the step training, the demo's
+    probe and ``bench_train.py`` all time)."""
     optimizer.zero_grad(set_to_none=True)
     with autocast(device, bf16):
         loss = F.mse_loss(model(x).float(), x)
-    loss.backward()
-    optimizer.step()
-    return loss
+    return guarded_step(optimizer, loss)
 
 
 class AutoencoderTask:
@@ -153,8 +155,7 @@ class AutoencoderTask:
         x = windows_tensor(self.store, rows, self.device)
         if self.config.augment:
             x = augment_batch(x, self.augment, generator)
-        loss = reconstruction_step(self.model, self.optimizer, x, self.device, self.config.amp)
-        return float(loss.item())
+        return reconstruction_step(self.model, self.optimizer, x, self.device, self.config.amp)
 
     def validate(self) -> dict[str, float]:
         return {

@@ -96,6 +96,8 @@ def _classification(run: Run, store, rows, latents, plot_dir: Path) -> tuple[lis
         "",
         "Paper: 97.1 % of windows, 96.6 % of videos (5 fluids, 30 test videos).",
         "",
+        _by_clip_third(rows[keep], predicted == true[keep]),
+        "",
         "| true \\ predicted | " + " | ".join(classifier.classes) + " |",
         "|---" * (k + 1) + "|",
         *(
@@ -121,6 +123,21 @@ def _classification(run: Run, store, rows, latents, plot_dir: Path) -> tuple[lis
         "classes": classifier.classes,
         "videos_per_class": per_class,
     }
+
+
+def _by_clip_third(rows: np.ndarray, correct: np.ndarray) -> str:
+    """Window accuracy by where the window starts in its clip (thirds of each video's
+    window starts): where in the clip the windows carry the fluid and where they do not."""
+    last_start = {int(v): int(rows[rows[:, 0] == v, 1].max()) for v in np.unique(rows[:, 0])}
+    third = np.array(
+        [min(2, 3 * int(s) // (last_start[int(v)] + 1)) for v, s in rows[:, :2]], dtype=np.int64
+    )
+    parts = [
+        f"{name} {correct[third == i].mean():.1%} of {int((third == i).sum())}"
+        for i, name in enumerate(("first", "middle", "last"))
+        if (third == i).any()
+    ]
+    return "Window accuracy by third of the clip the window starts in: " + ", ".join(parts) + "."
 
 
 def _spearman(truth: np.ndarray, predicted: np.ndarray) -> float | None:
@@ -237,8 +254,11 @@ def _clip_head(
     if head.task == "classification":
         true = class_labels(store, videos[:, None], head.classes)
         wrong = [
-            f"{store.videos[int(v)].id} ({head.classes[t]} taken for {head.classes[p]})"
-            for v, t, p in zip(videos, true, predicted, strict=True)
+            f"{video.id} ({head.classes[t]}, {video.viscosity_cp:.3g} cP, taken for "
+            f"{head.classes[p]})"
+            for video, t, p in zip(
+                (store.videos[int(v)] for v in videos), true, predicted, strict=True
+            )
             if t != p
         ]
         accuracy = float((predicted == true).mean())

@@ -56,6 +56,7 @@ from visclab.models.training import (
     autocast,
     epoch_metrics,
     fit,
+    guarded_step,
     resumed_config,
 )
 
@@ -274,9 +275,7 @@ class RegressorTask:
                     x = augment_batch(x, self.augment, generator)
                 output = self.model(x)
             loss = F.mse_loss(output.float(), target)
-        loss.backward()
-        self.optimizer.step()
-        return float(loss.item())
+        return guarded_step(self.optimizer, loss)
 
     def predict_val(self) -> np.ndarray:
         self.model.eval()

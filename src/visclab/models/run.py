@@ -96,10 +96,10 @@ class Progress(_Part):
     train_s: Annotated[float, Field(ge=0)] | None = None
     stopped_by: str | None = None
     best_epoch: Count | None = None
+    training: TrainingRecord
 
 
 class AutoencoderRecord(Progress):
-    training: TrainingRecord
     augment: dict[str, Any] = Field(default_factory=dict)
     best_val_mse: float | None = None
 
@@ -124,7 +124,6 @@ class NormalizationRecord(_Part):
 
 
 class RegressorRecord(Progress):
-    training: TrainingRecord
     normalization: NormalizationRecord
     target: Literal["cp", "log_cp"] | None = None
     pretrained: bool | None = None

@@ -124,6 +124,7 @@ class LoopState:
     train_s: float = 0.0
     stopped_by: str = ""
     history: list[dict[str, float]] = field(default_factory=list)
+    fp32_from_epoch: int | None = None  # bf16 gave non-finite values: fp32 from this epoch
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -185,12 +186,14 @@ class TrainStateRecord(BaseModel):
     train_s: Annotated[float, Field(ge=0)]
     stopped_by: str
     history: list[dict[str, float]]
+    fp32_from_epoch: Annotated[int, Field(ge=1)] | None = None
 
 
 class Task(Protocol):
     """What the loop needs from a training task."""
 
     model: torch.nn.Module
+    config: TrainConfig
 
     def train_batch(self, rows: np.ndarray, generator: torch.Generator) -> float:
         """One optimiser step on ``rows``; returns the mean loss of the batch."""
@@ -206,6 +209,24 @@ class Task(Protocol):
 def autocast(device: torch.device, enabled: bool):
     """bf16 autocast context (a no-op when disabled)."""
     return torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=enabled)
+
+
+def guarded_step(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> float:
+    """Back-propagate ``loss`` and step ``optimizer`` only when the loss and every gradient
+    are finite; returns the loss, or NaN for a step that was skipped.
+
+    A skipped step leaves the weights as they were: one non-finite batch must not poison
+    the model (bf16 kernels on some CPUs return NaN now and then from finite inputs)."""
+    if not torch.isfinite(loss):
+        optimizer.zero_grad(set_to_none=True)
+        return math.nan
+    loss.backward()
+    params = [p for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
+    if params and not torch.isfinite(torch.nn.utils.clip_grad_norm_(params, math.inf)):
+        optimizer.zero_grad(set_to_none=True)
+        return math.nan
+    optimizer.step()
+    return float(loss.item())
 
 
 class MetricsCsv:
@@ -260,6 +281,22 @@ def epoch_rows(
     rank = np.empty(len(videos), dtype=np.int64)
     rank[by_video] = np.arange(len(videos)) - starts
     return shuffled[rank < windows_per_video]
+
+
+def _fall_back_to_fp32(
+    task: Task, state: LoopState, epoch: int, what: str, console: Console
+) -> None:
+    """A non-finite value under bf16 autocast: go on in fp32 (the step was skipped). The
+    same in fp32 means the training diverged."""
+    if not task.config.amp:
+        raise ModelError(f"training diverged ({what}) in epoch {epoch + 1}: lower --lr")
+    task.config.amp = False
+    state.fp32_from_epoch = epoch + 1
+    console.print(
+        f"bf16 gave a non-finite value ({what}) in epoch {epoch + 1} on this device: the "
+        "step was skipped and training goes on in fp32",
+        highlight=False,
+    )
 
 
 def fit(
@@ -328,9 +365,8 @@ def fit(
                         break
                 loss = task.train_batch(batch_rows, generator)
                 if not math.isfinite(loss):
-                    raise ModelError(
-                        f"training diverged (loss {loss}) in epoch {epoch + 1}: lower --lr"
-                    )
+                    _fall_back_to_fp32(task, state, epoch, f"loss {loss}", progress.console)
+                    continue
                 loss_sum += loss * len(batch_rows)
                 seen += len(batch_rows)
                 progress.update(
@@ -344,6 +380,11 @@ def fit(
             train_s = time.perf_counter() - epoch_start
             val_start = time.perf_counter()
             val = task.validate()
+            if not math.isfinite(val["val_loss"]):
+                _fall_back_to_fp32(task, state, epoch, "validation loss NaN", progress.console)
+                val = task.validate()
+            if not math.isfinite(val["val_loss"]):
+                raise ModelError(f"validation loss is {val['val_loss']} after epoch {epoch + 1}")
             val_estimate_s = time.perf_counter() - val_start
             state.epochs_done = epoch + 1
             state.windows_seen += seen

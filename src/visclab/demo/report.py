@@ -274,10 +274,16 @@ def _plan_section(
     ]
     for task, config in configs.items():
         ae = config.autoencoder
+        fell_back = (
+            " in fp32: bf16 gave non-finite values on this machine, so the training went on "
+            "in fp32 (the skipped steps left the weights as they were)"
+            if best.bf16 and not ae.training.amp
+            else ""
+        )
         lines.append(
             f"- {task}: the autoencoder saw {ae.windows_seen} windows in "
             f"{ae.epochs_done} epochs ({ae.train_s} s, stopped by "
-            f"{ae.stopped_by}); best epoch {ae.best_epoch}"
+            f"{ae.stopped_by}); best epoch {ae.best_epoch}{fell_back}"
         )
         for scheme, record in config.regressors.items():
             lines.append(

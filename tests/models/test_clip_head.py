@@ -1,5 +1,5 @@
-"""The clip head: per-video features, selection on validation only, evaluate, predict, and
-refusal of a damaged or foreign head file."""
+"""The clip head: per-video features, shrunk LDA, cross-validated selection that never
+reads a test video, evaluate, predict, and refusal of a damaged or foreign head file."""
 
 from __future__ import annotations
 
@@ -17,7 +17,13 @@ from typer.testing import CliRunner
 from visclab.cli import app
 from visclab.models import clip_head as clip_head_module
 from visclab.models import evaluate, train_clip_head
-from visclab.models.clip_head import CLIP_HEAD_FILE, clip_features, feature_rows
+from visclab.models.clip_head import (
+    CLIP_HEAD_FILE,
+    clip_features,
+    cross_validated,
+    feature_rows,
+    fit_shrunk_lda,
+)
 from visclab.models.errors import ModelError
 from visclab.models.prediction import predict_clip
 from visclab.models.run import Run
@@ -76,11 +82,17 @@ def test_classification_head_is_chosen_on_validation_and_evaluated_once_on_test(
     monkeypatch.setattr("visclab.models.head_training.clip_features", spy)
     metrics = train_clip_head(run_path, device="cpu", num_threads=1)
     assert seen and not test_videos & set(seen)  # selection never read a test video
-    assert set(metrics) == {"train", "val"}
-    assert metrics["val"]["videos"] == len(store.indices("val"))
+    assert metrics["val (fitted on train)"]["videos"] == len(store.indices("val"))
+    fitted = len(store.indices("train")) + len(store.indices("val"))
+    assert metrics["cross-validated"]["videos"] == metrics["train + val (fitted)"]["videos"]
+    assert metrics["train + val (fitted)"]["videos"] == fitted
     record = Run.open(run_path).record.clip_head
-    assert record is not None and record.task == "classification" and record.selected_on == "val"
-    assert len(record.search) == 9 and record.c in (0.01, 0.1, 1.0)
+    assert record is not None and record.task == "classification"
+    assert record.selected_on == "cross-validation" and record.fitted_on == "train+val"
+    assert len(record.search) == 3 and record.c is None and record.alpha is None
+    best = max(e["cv_video_accuracy"] for e in record.search)
+    chosen = [e for e in record.search if e["first_windows"] == record.first_windows]
+    assert chosen[0]["cv_video_accuracy"] == best
     assert Run.open(run_path).sha256(CLIP_HEAD_FILE) is not None
 
     evaluate(run_path, device="cpu")
@@ -156,3 +168,52 @@ def test_heads_refuse_a_class_validated_but_never_trained(class_dataset: Path) -
         check_heads_can_learn(store, train, np.array([(soap[0], 0)]))
     with pytest.raises(ModelError, match="train split is empty"):
         check_heads_can_learn(store, np.zeros((0, 2), dtype=np.int64), train)
+
+
+@pytest.mark.parametrize("n_classes", [2, 4])
+def test_shrunk_lda_as_stored_predicts_what_sklearn_predicts(n_classes: int) -> None:
+    from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
+    from sklearn.preprocessing import StandardScaler
+
+    rng = np.random.default_rng(n_classes)
+    labels = np.repeat(np.arange(n_classes), 8)
+    # More features than videos, as in the demo: the shrinkage is what makes it fit.
+    features = rng.normal(size=(len(labels), 40)) + labels[:, None] * rng.normal(size=40)
+    classes = [f"class{i}" for i in range(n_classes)]
+    head = fit_shrunk_lda(features, labels, classes)
+    scaler = StandardScaler().fit(features)
+    reference = LinearDiscriminantAnalysis(solver="lsqr", shrinkage="auto")
+    reference.fit(scaler.transform(features), labels)
+    fresh = rng.normal(size=(50, 40)) + rng.integers(0, n_classes, 50)[:, None]
+    np.testing.assert_array_equal(
+        head.predict(fresh.astype(np.float32)), reference.predict(scaler.transform(fresh))
+    )
+    assert head.classes == classes
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    counts=st.lists(st.integers(2, 9), min_size=1, max_size=4),
+    repeats=st.integers(1, 3),
+)
+def test_cross_validation_holds_every_video_out_once_per_repeat(
+    counts: list[int], repeats: int
+) -> None:
+    strata = np.repeat(np.arange(len(counts)), counts)
+    held: list[int] = []
+
+    def fit_and_score(train_index: np.ndarray, held_index: np.ndarray) -> float:
+        assert not set(train_index) & set(held_index)
+        held.extend(int(i) for i in held_index)
+        return float(len(held_index))  # one error per held-out video
+
+    value = cross_validated(
+        np.zeros((len(strata), 3)), strata, fit_and_score, seed=0, repeats=repeats
+    )
+    assert value == pytest.approx(1.0)
+    assert sorted(held) == sorted(list(range(len(strata))) * repeats)
+
+
+def test_cross_validation_refuses_a_class_with_one_video() -> None:
+    with pytest.raises(ModelError, match="at least 2 train or validation videos"):
+        cross_validated(np.zeros((5, 2)), np.array([0, 0, 0, 0, 1]), lambda a, b: 0.0)

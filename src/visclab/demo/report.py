@@ -355,7 +355,12 @@ def _selection_section(configs: dict[str, RunConfig]) -> list[str]:
     lines += [
         "- the validation videos chose the autoencoders' and regressors' best epochs, "
         "stopped them early, and chose the classifier's regularisation"
-        + (f" and the clip heads' span and regularisation ({'; '.join(clips)})" if clips else "")
+        + (
+            f"; cross-validation over the train and validation videos chose the clip heads' "
+            f"settings ({'; '.join(clips)}), which were then fitted on all of those videos"
+            if clips
+            else ""
+        )
         + "; the test videos were read once, by the final evaluation",
         "",
     ]
@@ -368,8 +373,9 @@ def _clip_choice(config: RunConfig) -> str:
     from visclab.models.clip_head import span_text
 
     span = span_text(clip.first_windows)
-    strength = f"C {clip.c:g}" if clip.c is not None else f"α {clip.alpha:g}"
-    return f"{span}, {strength}"
+    if clip.c is not None:
+        return f"{span}, C {clip.c:g}"
+    return span if clip.alpha is None else f"{span}, α {clip.alpha:g}"
 
 
 def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[str]:

@@ -9,14 +9,18 @@ much the surface moves over the clip, and the encoder's latents carry that in ho
 the standard deviation, latent by latent, of the latents of its first ``first_windows``
 window starts (every other start), and fits on those features:
 
-- classification: multinomial logistic regression (:class:`LatentClassifier`, the same
-  standardiser + softmax), one prediction per video;
+- classification: linear discriminant analysis with Ledoit–Wolf shrinkage of the shared
+  covariance (a few dozen videos against hundreds of features: the shrinkage is what
+  makes the covariance usable, and it is computed, not tuned), stored as a
+  :class:`LatentClassifier` (the same standardiser + softmax as the paper's classifier);
 - regression: ridge regression of log10 cP, standardised features.
 
-The encoder stays the run's, frozen; the head is fitted on the train videos, and its
-regularisation and ``first_windows`` are chosen on the validation videos (never the test
-videos, which only ``evaluate`` reads). ``clip-head.safetensors`` holds plain arrays,
-never a pickle; ``config.json``'s ``clip_head`` says what was chosen and on what.
+The encoder stays the run's, frozen. The span (and the ridge's α) is chosen by repeated
+k-fold cross-validation over the train and validation videos, and the chosen head is
+then fitted on all of them: with a few videos per class a single validation split
+cannot tell the settings apart, and every video the head sees helps it. The test videos
+stay out of both; only ``evaluate`` reads them. ``clip-head.safetensors`` holds plain
+arrays, never a pickle; ``config.json``'s ``clip_head`` says what was chosen and on what.
 """
 
 from __future__ import annotations
@@ -40,14 +44,26 @@ from visclab.models.errors import ModelError
 CLIP_HEAD_FILE = "clip-head.safetensors"
 FEATURE_STRIDE = 2
 FIRST_WINDOWS_GRID = (40, 70, 0)  # 0: every window start of the clip
-C_GRID = (0.01, 0.1, 1.0)
 ALPHA_GRID = (1.0, 10.0, 100.0, 1000.0)
+CV_FOLDS = 5
+CV_REPEATS = 3
 Task = Literal["classification", "regression"]
 
 
 def span_text(first_windows: int) -> str:
     """The window starts a head reads, in words ("the first 40 window starts")."""
     return f"the first {first_windows} window starts" if first_windows else "all window starts"
+
+
+def selection_text(record) -> str:
+    """How a clip head (its ``ClipHeadRecord``) was chosen and fitted, in words."""
+    if record is None or record.selected_on == "val":
+        return "span and regularisation chosen on the validation videos, fitted on the train videos"
+    return (
+        f"span{' and α' if record.alpha is not None else ''} chosen by {CV_FOLDS}-fold "
+        f"cross-validation ({CV_REPEATS} shuffles) over the train and validation videos, "
+        "then fitted on all of them"
+    )
 
 
 def feature_rows(rows: np.ndarray) -> np.ndarray:
@@ -70,6 +86,67 @@ def clip_features(
         chosen = latents[keep].astype(np.float64)
         features[i] = np.concatenate([chosen.mean(axis=0), chosen.std(axis=0)])
     return videos, features
+
+
+def fit_shrunk_lda(
+    features: np.ndarray, labels: np.ndarray, classes: list[str]
+) -> LatentClassifier:
+    """Ledoit–Wolf-shrunk linear discriminant analysis on standardised ``features``, as a
+    :class:`LatentClassifier` (its decision function is linear: coefficients and
+    intercepts, argmax over classes; sklearn's binary form for two classes)."""
+    from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
+    from sklearn.preprocessing import StandardScaler
+
+    present = np.unique(labels)
+    if len(present) < 2:
+        raise ModelError(
+            "the clip head needs train videos of at least two fluid classes; this run's "
+            f"train and validation videos hold only {[classes[int(i)] for i in present]}"
+        )
+    scaler = StandardScaler().fit(features)
+    model = LinearDiscriminantAnalysis(solver="lsqr", shrinkage="auto")
+    model.fit(scaler.transform(features), labels)
+    return LatentClassifier(
+        classes=[classes[int(i)] for i in model.classes_],
+        mean=scaler.mean_.astype(np.float32),
+        scale=scaler.scale_.astype(np.float32),
+        coef=np.asarray(model.coef_, dtype=np.float32),
+        intercept=np.asarray(model.intercept_, dtype=np.float32),
+    )
+
+
+def cross_validated(
+    features: np.ndarray,
+    strata: np.ndarray,
+    fit_and_score,
+    *,
+    seed: int = 0,
+    folds: int = CV_FOLDS,
+    repeats: int = CV_REPEATS,
+) -> float:
+    """Mean over ``repeats`` shuffles of ``fit_and_score(train_index, held_index)`` summed
+    over stratified folds and divided by the videos: every video is held out once per
+    repeat. ``strata`` (class or level per video) keeps each fold's mix; the folds are at
+    most the smallest stratum's size (at least 2).
+
+    Raises:
+        ModelError: a stratum with a single video (it could never be held out and learnt).
+    """
+    from sklearn.model_selection import StratifiedKFold
+
+    smallest = int(np.unique(strata, return_counts=True)[1].min())
+    if smallest < 2:
+        raise ModelError(
+            "the clip head's cross-validation needs at least 2 train or validation videos "
+            "of every class or level; record more repetitions"
+        )
+    splitter_folds = min(folds, smallest)
+    totals = []
+    for repeat in range(repeats):
+        splitter = StratifiedKFold(splitter_folds, shuffle=True, random_state=seed + repeat)
+        total = sum(fit_and_score(a, b) for a, b in splitter.split(features, strata))
+        totals.append(total / len(features))
+    return float(np.mean(totals))
 
 
 @dataclass

@@ -262,10 +262,10 @@ def train_clip_head_command(run: _Run, device: _Device = "auto", threads: _Threa
     from visclab.models.head_training import train_clip_head
 
     metrics = train_clip_head(run, device=device, num_threads=threads)
-    classification = "video_accuracy" in metrics["train"]
+    classification = all("video_accuracy" in values for values in metrics.values())
     table = Table(
-        "split",
         "videos",
+        "count",
         "video acc." if classification else "mean |log10 error|",
         title=f"clip head {run}",
     )

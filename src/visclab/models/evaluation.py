@@ -12,7 +12,7 @@ import torch
 from visclab.atomic_file import check_writable, make_dirs, write_text_atomic
 from visclab.models import plots
 from visclab.models.autoencoder_training import METRICS_FILE
-from visclab.models.clip_head import feature_rows, span_text
+from visclab.models.clip_head import feature_rows, selection_text, span_text
 from visclab.models.comparison import evaluated_weights
 from visclab.models.data import split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads
@@ -247,8 +247,8 @@ def _clip_head(
         "## Clip head (per video, on its window latents' mean and std)",
         "",
         f"One prediction per test video from the mean and standard deviation of the "
-        f"encoder's latents over {span_text(head.first_windows)} (every other start); span "
-        "and regularisation chosen on the validation videos (`visclab.models.clip_head`).",
+        f"encoder's latents over {span_text(head.first_windows)} (every other start); "
+        f"{selection_text(run.record.clip_head)} (`visclab.models.clip_head`).",
         "",
     ]
     if head.task == "classification":
@@ -314,16 +314,25 @@ def _selection_note(run: Run, dataset: DatasetRef, summary: dict[str, Any]) -> l
     if run.regressor_schemes():
         chosen.append("each regressor's best epoch")
     clip = run.record.clip_head
+    clip_note = ""
     if clip is not None and run.has_clip_head:
-        strength = f"C = {clip.c:g}" if clip.c is not None else f"ridge α = {clip.alpha:g}"
-        chosen.append(f"the clip head's span ({span_text(clip.first_windows)}) and {strength}")
+        strength = (
+            f" and C = {clip.c:g}"
+            if clip.c is not None
+            else ("" if clip.alpha is None else f" and ridge α = {clip.alpha:g}")
+        )
+        what = f"the clip head's span ({span_text(clip.first_windows)}){strength}"
+        if clip.selected_on == "val":
+            chosen.append(what)
+        else:
+            clip_note = f" {what[0].upper()}{what[1:]}: {selection_text(clip)}."
     return [
         "## Model selection",
         "",
         f"Chosen on the {'?' if dataset.val_videos is None else dataset.val_videos} validation "
         "videos: "
-        f"{', '.join(chosen)}. The {summary['test_videos']} test videos were used by this "
-        "evaluation only.",
+        f"{', '.join(chosen)}.{clip_note} The {summary['test_videos']} test videos were used "
+        "by this evaluation only.",
     ]
 
 

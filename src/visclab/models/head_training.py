@@ -29,9 +29,10 @@ from visclab.models.clip_head import (
     ClipHead,
     ClipRegressor,
     clip_features,
+    cross_validated,
     feature_rows,
+    fit_shrunk_lda,
 )
-from visclab.models.clip_head import C_GRID as CLIP_C_GRID
 from visclab.models.data import batches, cap_rows, open_store, split_rows, windows_tensor
 from visclab.models.device import memory_format, resolve_device, set_threads
 from visclab.models.errors import ModelError
@@ -458,18 +459,19 @@ def train_clip_head(
     num_threads: int | None = None,
     seed: int = 0,
 ) -> dict[str, Any]:
-    """Fit the clip head (:mod:`visclab.models.clip_head`) on the train videos' latents of
-    the run's autoencoder; choose its span and regularisation on the validation videos;
-    return the chosen settings' train and validation figures.
+    """Fit the clip head (:mod:`visclab.models.clip_head`) on the latents of the run's
+    train and validation videos; return its figures: cross-validated (what chose it), on
+    the validation videos when fitted on the train videos alone, and on the videos it was
+    finally fitted on.
 
-    Classification runs (two or more classes) get a per-video classifier, chosen by
-    validation video accuracy (ties: the earlier, shorter span and stronger
-    regularisation); regression runs a log10-cP ridge, chosen by the validation videos'
-    mean absolute log10 error.
+    Classification runs (two or more classes) get a shrunk LDA per video, its span chosen
+    by cross-validated video accuracy; regression runs a log10-cP ridge, span and α chosen
+    by the cross-validated mean absolute log10 error (ties: the earlier, shorter span and
+    the stronger regularisation).
 
     Raises:
         ModelError: no autoencoder, dataset changed, no validation videos, a validation
-            class with no train videos.
+            class with no train videos, a class or level with a single video.
     """
     run, store, torch_device, encoder = _frozen_encoder(run_path, device, num_threads)
     fold = run.fold
@@ -479,52 +481,74 @@ def train_clip_head(
     train_rows, train_latents = _clip_split(store, encoder, train_rows, torch_device, batch_size)
     val_rows, val_latents = _clip_split(store, encoder, val_rows, torch_device, batch_size)
     classification = len(run.classes) >= 2
-    strength_key, metric, sign = (
-        ("c", "video_accuracy", 1.0) if classification else ("alpha", "mean_abs_log10_error", -1.0)
-    )
+    task = "classification" if classification else "regression"
+    metric = "video_accuracy" if classification else "mean_abs_log10_error"
     figure_of = _clip_class_figures if classification else _clip_regression_figures
+
+    def labels_of(videos: np.ndarray) -> np.ndarray:
+        if classification:
+            return class_labels(store, videos[:, None], run.classes)
+        return viscosity_labels(store, videos[:, None])
+
+    def fit(x: np.ndarray, labels: np.ndarray, alpha: float | None):
+        if classification:
+            return fit_shrunk_lda(x, labels, run.classes)
+        return ClipRegressor.fit(x, labels, alpha)
+
+    def error_sum(model, x: np.ndarray, labels: np.ndarray) -> float:
+        if classification:
+            return float((model.predict(x.astype(np.float32)) != labels).sum())
+        return float(np.abs(np.log10(model.predict_cp(x)) - np.log10(labels)).sum())
+
     search: list[dict[str, float]] = []
-    best: tuple[float, ClipHead, dict[str, float]] | None = None
+    best: tuple[float, int, float | None] | None = None
     for first_windows in FIRST_WINDOWS_GRID:
         train_videos, train_x = clip_features(train_latents, train_rows, first_windows)
         val_videos, val_x = clip_features(val_latents, val_rows, first_windows)
-        labels = (
-            class_labels(store, train_videos[:, None], run.classes)
-            if classification
-            else viscosity_labels(store, train_videos[:, None])
-        )
-        for strength in CLIP_C_GRID if classification else ALPHA_GRID:
-            model: LatentClassifier | ClipRegressor = (
-                LatentClassifier.fit(
-                    train_x.astype(np.float32), labels, run.classes, c=strength, seed=seed
-                )
-                if classification
-                else ClipRegressor.fit(train_x, labels, strength)
-            )
-            head = ClipHead(
-                "classification" if classification else "regression", first_windows, model
-            )
-            value = figure_of(head, store, val_videos, val_x)[metric]
-            entry = {"first_windows": first_windows, strength_key: strength, f"val_{metric}": value}
+        x = np.concatenate([train_x, val_x])
+        labels = np.concatenate([labels_of(train_videos), labels_of(val_videos)])
+        strata = labels if classification else np.round(np.log10(labels) * 1000).astype(int)
+        for alpha in (None,) if classification else ALPHA_GRID:
+
+            def fit_and_score(a, b, x=x, labels=labels, alpha=alpha) -> float:
+                return error_sum(fit(x[a], labels[a], alpha), x[b], labels[b])
+
+            error = cross_validated(x, strata, fit_and_score, seed=seed)
+            value = 1.0 - error if classification else error
+            entry = {"first_windows": first_windows, f"cv_{metric}": value}
+            if alpha is not None:
+                entry["alpha"] = alpha
             search.append(entry)
-            if best is None or sign * value > best[0]:
-                best = (sign * value, head, entry)
+            if best is None or error < best[0]:
+                best = (error, first_windows, alpha)
     assert best is not None
-    _, head, chosen = best
-    train_videos, train_x = head.features(train_latents, train_rows)
-    val_videos, val_x = head.features(val_latents, val_rows)
+    _, first_windows, alpha = best
+    train_videos, train_x = clip_features(train_latents, train_rows, first_windows)
+    val_videos, val_x = clip_features(val_latents, val_rows, first_windows)
+    train_labels, val_labels = labels_of(train_videos), labels_of(val_videos)
+    held_out = ClipHead(task, first_windows, fit(train_x, train_labels, alpha))
+    all_videos = np.concatenate([train_videos, val_videos])
+    all_x = np.concatenate([train_x, val_x])
+    head = ClipHead(
+        task, first_windows, fit(all_x, np.concatenate([train_labels, val_labels]), alpha)
+    )
+    chosen = next(
+        e for e in search if e["first_windows"] == first_windows and e.get("alpha") == alpha
+    )
     metrics = {
-        "train": figure_of(head, store, train_videos, train_x),
-        "val": figure_of(head, store, val_videos, val_x),
+        "cross-validated": {"videos": len(all_videos), metric: chosen[f"cv_{metric}"]},
+        "val (fitted on train)": figure_of(held_out, store, val_videos, val_x),
+        "train + val (fitted)": figure_of(head, store, all_videos, all_x),
     }
     sha = head.save(run.file(CLIP_HEAD_FILE), run.arch.latent_dim)
     run.record_file(CLIP_HEAD_FILE, sha)
     run.record.clip_head = ClipHeadRecord(
         task=head.task,
         first_windows=head.first_windows,
-        c=chosen.get("c"),
-        alpha=chosen.get("alpha"),
+        alpha=alpha,
         search=search,
+        selected_on="cross-validation",
+        fitted_on="train+val",
         classes=head.classes,
         autoencoder_sha256=run.sha256(AUTOENCODER_FILE),
         metrics=metrics,

@@ -166,14 +166,16 @@ class RegressionFigures(_Part):
 
 
 class ClipHeadRecord(_Part):
-    """``clip_head``: the clip head's task, what the validation videos chose, its figures."""
+    """``clip_head``: the clip head's task, what chose it and on which videos, what it was
+    fitted on, its figures."""
 
     task: Literal["classification", "regression"]
     first_windows: Count
-    c: Annotated[float, Field(gt=0)] | None = None
+    c: Annotated[float, Field(gt=0)] | None = None  # a logistic head (before shrunk LDA)
     alpha: Annotated[float, Field(gt=0)] | None = None
     search: list[dict[str, float]] = Field(default_factory=list)
-    selected_on: Literal["val"] = "val"
+    selected_on: Literal["val", "cross-validation"] = "val"
+    fitted_on: Literal["train", "train+val"] = "train"
     classes: list[str] = Field(default_factory=list)
     autoencoder_sha256: Digest | None = None
     metrics: dict[str, Any] = Field(default_factory=dict)

@@ -72,7 +72,10 @@ def test_probe_measures_this_machine(tmp_path: Path) -> None:
         (1, True, False),
         (1, True, True),
     }
-    assert all(s.windows_per_s > 0 for s in probe.training)
+    assert all(s.windows_per_s > 0 for s in probe.training if not s.bf16)
+    # bf16 is measured, or ruled out whole where this machine's bf16 kernels gave a NaN
+    bf16 = {s.windows_per_s > 0 for s in probe.training if s.bf16}
+    assert bf16 in ({True}, {False})
     assert probe.best.windows_per_s == max(s.windows_per_s for s in probe.training)
     # Real episodes: a 9 s protocol episode as fast as it runs, then its rebuild.
     assert 0.05 < probe.record_episode_s < 30 and 0.01 < probe.build_episode_s < 30
@@ -210,3 +213,18 @@ def test_a_read_only_root_is_one_message_before_any_work(small_disk, read_only) 
     assert result.exit_code != 0
     assert isinstance(result.exception, FileWriteError)  # one message from `visclab`'s main
     assert "read-only" in str(result.exception)
+
+
+def test_one_unsound_bf16_setting_rules_out_bf16_whole() -> None:
+    from visclab.demo.probe import TrainingSpeed, sound_speeds
+
+    speeds = [
+        TrainingSpeed(threads=2, bf16=False, windows_per_s=60.0),
+        TrainingSpeed(threads=2, bf16=True, windows_per_s=0.0),  # gave a NaN loss
+        TrainingSpeed(threads=2, bf16=True, windows_per_s=130.0, channels_last=True),
+    ]
+    sound = sound_speeds(speeds)
+    assert max(sound, key=lambda s: s.windows_per_s) == speeds[0]
+    assert all(s.windows_per_s == 0.0 for s in sound if s.bf16)
+    healthy = [speeds[0], speeds[2]]
+    assert sound_speeds(healthy) == healthy

@@ -19,7 +19,13 @@ import typer
 from rich.console import Console
 from rich.rule import Rule
 
-from visclab.demo.plan import EVALUATION_RESERVE_S, DemoPlan, size_plan
+from visclab.demo.plan import (
+    EVALUATION_RESERVE_S,
+    MIN_TRAINING_S,
+    OVERRUN_ALLOWANCE_S,
+    DemoPlan,
+    size_plan,
+)
 from visclab.demo.stages import DemoError
 
 __all__ = ["DemoError", "DemoPlan", "DemoResult", "register", "run_demo"]
@@ -111,8 +117,12 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
         watch.record(f"build {task.name}", began)
 
     # Training keeps the time the plan guaranteed it, or more when the data stages ran
-    # faster than estimated; each task gets its share of it whatever the other one took.
-    training_s = max(sizing.training_s, watch.left_s() - EVALUATION_RESERVE_S)
+    # faster than estimated, but never so much that the run would pass the budget by more
+    # than the allowance; each task gets its share of it whatever the other one took.
+    training_s = min(
+        max(sizing.training_s, watch.left_s() - EVALUATION_RESERVE_S),
+        max(watch.left_s() + OVERRUN_ALLOWANCE_S - EVALUATION_RESERVE_S, MIN_TRAINING_S),
+    )
     shares = sum(t.share_of_training for t in plan.tasks)
     for task in plan.tasks:
         began = time.monotonic()

@@ -16,8 +16,13 @@ from pathlib import Path
 from visclab.demo.probe import MachineProbe
 
 DEFAULT_BUDGET_S = 18 * 60
-DATA_SHARE = 0.6
-EVALUATION_RESERVE_S = 95.0  # evaluate both runs, the real videos, the two clip heads
+DATA_SHARE = 0.55
+# The classifier and the two clip heads (latents of every train and validation window,
+# their fits), evaluating both runs, the real videos, the .rrd: 130 s measured on
+# 2026-12-21 (34 + 26 + 26 + 33 + 9 + 2 s), with a margin.
+EVALUATION_RESERVE_S = 150.0
+OVERRUN_ALLOWANCE_S = 120.0  # how far past the budget a run may go (18 min → 20 min)
+MIN_TRAINING_S = 60.0
 MIN_REPETITIONS = 12
 MAX_REPETITIONS = 24
 DEMO_ARCH = "compact"
@@ -118,7 +123,9 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
         repetitions=repetitions,
         episode_s=episode_s,
         data_s=data_s,
-        training_s=max(plan.budget_s - data_s - EVALUATION_RESERVE_S - probe.probe_s, 60.0),
+        training_s=max(
+            plan.budget_s - data_s - EVALUATION_RESERVE_S - probe.probe_s, MIN_TRAINING_S
+        ),
         threads=best.threads,
         bf16=best.bf16,
         windows_per_s=best.windows_per_s,

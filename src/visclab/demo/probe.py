@@ -14,7 +14,7 @@ import itertools
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -101,6 +101,7 @@ def probe_machine(
                     )
         finally:
             torch.set_num_threads(previous)
+    speeds = sound_speeds(speeds)
     record_episode_s, build_episode_s = _episode_costs(protocol, resolution, scratch)
     slowdown = parallel_slowdown(min(cpu_count, 2))
     return MachineProbe(
@@ -112,6 +113,15 @@ def probe_machine(
         probe_s=time.perf_counter() - started,
         parallel_slowdown=slowdown,
     )
+
+
+def sound_speeds(speeds: list[TrainingSpeed]) -> list[TrainingSpeed]:
+    """``speeds`` with every bf16 setting ruled out (0 windows/s) when one of them gave a
+    non-finite loss: the machine's bf16 kernels are then unsound (now and then, from finite
+    inputs), whichever layout or thread count happened to pass its few steps."""
+    if not any(speed.bf16 and speed.windows_per_s == 0.0 for speed in speeds):
+        return speeds
+    return [replace(speed, windows_per_s=0.0) if speed.bf16 else speed for speed in speeds]
 
 
 def _training_speed(

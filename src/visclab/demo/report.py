@@ -261,7 +261,12 @@ def _plan_section(
     lines = [
         "## Plan (sized by a probe of this machine, as loaded as it was)",
         "",
-        f"- probe ({probe.probe_s:.0f} s): training windows/s — {speeds}; chosen {_setting(best)}",
+        f"- probe ({probe.probe_s:.0f} s): training windows/s — {speeds}; chosen {_setting(best)}"
+        + (
+            " (0: ruled out; a setting whose steps gave a non-finite loss rules out bf16 whole)"
+            if any(s.windows_per_s == 0.0 for s in probe.training)
+            else ""
+        ),
         f"- one episode recorded and built: {sizing.episode_s:.2f} s estimated "
         f"(measured on real episodes: {probe.record_episode_s:.2f} s to record one, "
         f"{probe.build_episode_s:.2f} s to rebuild it in one process, the rebuild's share × "

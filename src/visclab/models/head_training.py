@@ -496,8 +496,9 @@ def train_clip_head(
         return ClipRegressor.fit(x, labels, alpha)
 
     def error_sum(model, x: np.ndarray, labels: np.ndarray) -> float:
-        if classification:
-            return float((model.predict(x.astype(np.float32)) != labels).sum())
+        if classification:  # by name: a head knows only the classes it was fitted on
+            predicted = np.array(model.classes)[model.predict(x.astype(np.float32))]
+            return float((predicted != np.array(run.classes)[labels]).sum())
         return float(np.abs(np.log10(model.predict_cp(x)) - np.log10(labels)).sum())
 
     search: list[dict[str, float]] = []

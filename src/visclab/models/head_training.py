@@ -502,10 +502,12 @@ def train_clip_head(
         return float(np.abs(np.log10(model.predict_cp(x)) - np.log10(labels)).sum())
 
     search: list[dict[str, float]] = []
-    best: tuple[float, int, float | None] | None = None
+    best: tuple[float, int, float | None, dict[str, float]] | None = None
+    features: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for first_windows in FIRST_WINDOWS_GRID:
         train_videos, train_x = clip_features(train_latents, train_rows, first_windows)
         val_videos, val_x = clip_features(val_latents, val_rows, first_windows)
+        features[first_windows] = (train_videos, train_x, val_videos, val_x)
         x = np.concatenate([train_x, val_x])
         labels = np.concatenate([labels_of(train_videos), labels_of(val_videos)])
         strata = labels if classification else np.round(np.log10(labels) * 1000).astype(int)
@@ -521,20 +523,16 @@ def train_clip_head(
                 entry["alpha"] = alpha
             search.append(entry)
             if best is None or error < best[0]:
-                best = (error, first_windows, alpha)
+                best = (error, first_windows, alpha, entry)
     assert best is not None
-    _, first_windows, alpha = best
-    train_videos, train_x = clip_features(train_latents, train_rows, first_windows)
-    val_videos, val_x = clip_features(val_latents, val_rows, first_windows)
+    _, first_windows, alpha, chosen = best
+    train_videos, train_x, val_videos, val_x = features[first_windows]
     train_labels, val_labels = labels_of(train_videos), labels_of(val_videos)
     held_out = ClipHead(task, first_windows, fit(train_x, train_labels, alpha))
     all_videos = np.concatenate([train_videos, val_videos])
     all_x = np.concatenate([train_x, val_x])
     head = ClipHead(
         task, first_windows, fit(all_x, np.concatenate([train_labels, val_labels]), alpha)
-    )
-    chosen = next(
-        e for e in search if e["first_windows"] == first_windows and e.get("alpha") == alpha
     )
     metrics = {
         "cross-validated": {"videos": len(all_videos), metric: chosen[f"cv_{metric}"]},

@@ -6,6 +6,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from visclab.demo.plan import (
     DATA_SHARE,
@@ -16,7 +18,7 @@ from visclab.demo.plan import (
     size_plan,
 )
 from visclab.demo.probe import MachineProbe, TrainingSpeed, probe_machine
-from visclab.demo.report import targets
+from visclab.demo.report import real_rank_rho, targets
 from visclab.demo.stages import RealVideoResult
 from visclab.models.architecture import named_architecture
 
@@ -176,6 +178,43 @@ def test_the_real_videos_are_a_stretch_row_of_their_own() -> None:
     rows = targets(_configs(1.0, 0.98, [0.05], 0.97), real, elapsed_s=60)
     stretch = [row for row in rows if row.stretch]
     assert len(stretch) == 1 and stretch[0].measured == "1 of 2" and not stretch[0].met
+    assert not any("order of viscosity" in row.name for row in rows)  # no regression run
+
+    # With the regression run's estimates, their order is a reference row, never counted.
+    valued = [
+        RealVideoResult("oil_04_Masks", "oil", "oil", 0.9, "oil", 27.5, 5.8),
+        RealVideoResult("water_10_Masks", "water", "coffee", 0.6, "water", 1.0, 0.4),
+        RealVideoResult("dish_02_Masks", "dish_soap", "oil", 0.5, None, 650.0, None, 98.0),
+    ]
+    [order] = [
+        r
+        for r in targets(_configs(1.0, 0.98, [0.05], 0.97), valued, 60)
+        if "order of viscosity" in r.name
+    ]
+    assert order.met and not order.counted and order.measured == "1.000 over 3 videos"
+    assert real_rank_rho(valued[:1]) == (None, 1)
+    swapped = [replace(valued[0], clip_head_cp=0.1), *valued[1:]]
+    assert real_rank_rho(swapped)[0] == pytest.approx(0.5)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(0.5, 1e4, allow_nan=False),
+            st.one_of(st.none(), st.floats(1e-3, 1e5, allow_nan=False)),
+        ),
+        max_size=8,
+    )
+)
+def test_real_rank_rho_is_a_correlation_or_none(pairs: list[tuple[float, float | None]]) -> None:
+    real = [
+        RealVideoResult(f"v{i}", "oil", "oil", 1.0, None, cp, est)
+        for i, (cp, est) in enumerate(pairs)
+    ]
+    rho, ranked = real_rank_rho(real)
+    assert ranked == sum(est is not None for _, est in pairs)
+    assert rho is None or -1.0 - 1e-9 <= rho <= 1.0 + 1e-9
 
 
 def test_an_unknown_real_masks_folder_is_refused(tmp_path: Path) -> None:

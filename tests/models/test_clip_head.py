@@ -3,6 +3,7 @@ reads a test video, evaluate, predict, and refusal of a damaged or foreign head 
 
 from __future__ import annotations
 
+import csv
 import shutil
 import subprocess
 import sys
@@ -17,6 +18,7 @@ from typer.testing import CliRunner
 from visclab.cli import app
 from visclab.models import clip_head as clip_head_module
 from visclab.models import evaluate, train_clip_head
+from visclab.models.batch import prediction_row, write_table
 from visclab.models.clip_head import (
     CLIP_HEAD_FILE,
     clip_features,
@@ -124,6 +126,13 @@ def test_regression_head_gives_one_value_per_video_and_a_level_table(
     assert figures.video_mae_cp is not None and figures.video_mae_cp >= 0
     prediction = predict_clip(run_path, store.video_frames(0), device="cpu")
     assert prediction.clip_head_viscosity_cp is not None and prediction.clip_head_viscosity_cp > 0
+    # The batch table carries the clip head's value beside the paper's regressor's.
+    table = tmp_path / "predictions.csv"
+    write_table([prediction_row("video-0", "sha", prediction)], [], table)
+    [line] = list(csv.DictReader(table.open()))
+    assert float(line["clip_head_viscosity_cp"]) == pytest.approx(prediction.clip_head_viscosity_cp)
+    assert float(line["viscosity_cp"]) == pytest.approx(prediction.viscosity_cp)
+    assert line["clip_head_fluid_class"] == ""
 
 
 def test_a_damaged_or_foreign_clip_head_is_refused(

@@ -6,13 +6,16 @@ import shutil
 from pathlib import Path
 
 import pytest
+from rich.console import Console
 
 from visclab.demo.plan import DemoPlan, DemoSizing
 from visclab.demo.probe import MachineProbe, TrainingSpeed
 from visclab.demo.report import write_report
-from visclab.demo.stages import RealVideoResult
+from visclab.demo.stages import RealVideoResult, real_videos
 from visclab.models import evaluate, train_clip_head
+from visclab.models.prediction import predict_clip
 from visclab.models.run import Run
+from visclab.processing import DatasetStore
 
 
 @pytest.mark.parametrize("clip_heads", [False, True])
@@ -40,7 +43,20 @@ def test_report_from_evaluated_runs(
     probe = MachineProbe(2, "cpu", (TrainingSpeed(2, True, 80.0),), 2.0, 1.0, 12.0)
     sizing = DemoSizing(10, 2.0, 260.0, 600.0, 2, True, 80.0, "given with --repetitions")
     configs = {task.name: Run.open(plan.run_dir(task)).record for task in plan.tasks}
-    real = [RealVideoResult("oil_04_Masks", "oil", "water", 0.7)]
+    # The real-video stage on a stored dataset in the real videos' place (the tiny runs
+    # read 16 x 32 frames, not the mask videos' 40 x 100): both runs answer every video.
+    plan.real_dataset_dir.symlink_to(class_dataset)
+    staged = real_videos(plan, Console(quiet=True))
+    stored = DatasetStore.open(class_dataset)
+    assert staged is not None and [r.video for r in staged] == [v.id for v in stored.videos]
+    valued = predict_clip(plan.run_dir(plan.tasks[1]), stored.video_frames(0), device="cpu")
+    assert staged[0].label_cp == stored.videos[0].viscosity_cp
+    assert staged[0].regressor_cp == pytest.approx(valued.viscosity_cp)
+    assert (staged[0].clip_head_cp is not None) == clip_heads
+    if clip_heads:
+        assert staged[0].estimated_cp == pytest.approx(valued.clip_head_viscosity_cp)
+        assert all((r.clip_head_predicted is not None) for r in staged)
+    real = [RealVideoResult("oil_04_Masks", "oil", "water", 0.7, None, 25.5, 30.0, 12.0)]
     report = write_report(
         plan, probe, sizing, configs, reports, {"probe": 12.0}, 900.0, real, None
     ).read_text()
@@ -57,7 +73,7 @@ def test_report_from_evaluated_runs(
     ):
         assert heading in report
     assert "| stretch: real mask videos named right | 1 of 1 | 0 of 1 | **missed** |" in report
-    assert "| oil_04_Masks | oil | — | water | 70% |" in report
+    assert "| oil_04_Masks | oil | — | water | 70% | 25.5 | 30 | 12 |" in report
     table = report.split("## Targets")[1].split("\n\n")[2]
     if clip_heads:
         # The clip head's rows are counted; the paper's heads are shown as references.

@@ -138,9 +138,8 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     }
     watch.record("evaluate", began)
     began = time.monotonic()
-    console.print(Rule("5 · the sim-trained classifier on real mask videos"))
-    classification = next(t for t in plan.tasks if t.name == "classification")
-    real = stages.classify_real_videos(plan, classification, console)
+    console.print(Rule("5 · the sim-trained models on real mask videos"))
+    real = stages.real_videos(plan, console)
     watch.record("real videos", began)
     began = time.monotonic()
     rrd = stages.save_rrd(plan, sessions[plan.tasks[0].name], console)

@@ -109,7 +109,37 @@ def targets(
                 stretch=True,
             )
         )
+        rho, ranked = real_rank_rho(real)
+        if rho is not None:
+            rows.append(
+                Target(
+                    "real mask videos in order of viscosity (regression clip head, trained "
+                    "on glycerol only; Spearman ρ against the catalogue)",
+                    f"≥ {SPEARMAN_TARGET}",
+                    f"{rho:.3f} over {ranked} videos",
+                    rho >= SPEARMAN_TARGET,
+                    counted=False,
+                )
+            )
     return rows
+
+
+def real_rank_rho(real: list[RealVideoResult]) -> tuple[float | None, int]:
+    """(Spearman ρ of the regression run's estimates against the catalogue viscosities,
+    videos ranked) over the real videos that have both; ρ None below two distinct
+    viscosities or for constant estimates."""
+    from scipy.stats import spearmanr
+
+    pairs = [
+        (r.label_cp, r.estimated_cp)
+        for r in real
+        if r.label_cp is not None and r.estimated_cp is not None
+    ]
+    truth = {label for label, _ in pairs}
+    estimates = {estimate for _, estimate in pairs}
+    if len(truth) < 2 or len(estimates) < 2:
+        return None, len(pairs)
+    return float(spearmanr(*zip(*pairs, strict=True)).statistic), len(pairs)
 
 
 def _regression_targets(
@@ -384,7 +414,7 @@ def _clip_choice(config: RunConfig) -> str:
 
 
 def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[str]:
-    lines = ["## Sim to real: the sim-trained classifier on real mask videos", ""]
+    lines = ["## Sim to real: the sim-trained models on real mask videos", ""]
     if real is None:
         return [
             *lines,
@@ -397,16 +427,30 @@ def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[st
         "same physical scale (22 cm crop, 40 × 100 px; the scale from the real bottle's "
         "fluid span). Never used for training or selection.",
         "",
-        "| video | fluid | clip head | paper's vote | share of windows |",
-        "|---|---|---|---|---|",
+        "| video | fluid | clip head | paper's vote | share of windows | catalogue cP "
+        "| regression clip head cP | paper's regressor cP |",
+        "|---|---|---|---|---|---|---|---|",
         *[
             f"| {r.video} | {r.fluid_class} | {r.clip_head_predicted or '—'} | {r.predicted} "
-            f"| {r.vote_share:.0%} |"
+            f"| {r.vote_share:.0%} | {_cp(r.label_cp)} | {_cp(r.clip_head_cp)} "
+            f"| {_cp(r.regressor_cp)} |"
             for r in real
         ],
         "",
     ]
+    rho, ranked = real_rank_rho(real)
+    if rho is not None:
+        lines += [
+            "The regression run was trained on glycerol solutions (1–224 cP) only, so its "
+            "values for these fluids are not measurements; their order is the check: "
+            f"Spearman ρ {rho:.3f} against the catalogue viscosities over {ranked} videos.",
+            "",
+        ]
     return lines
+
+
+def _cp(value: float | None) -> str:
+    return "—" if value is None else f"{value:.3g}"
 
 
 def _separability_section(plan: DemoPlan) -> list[str]:

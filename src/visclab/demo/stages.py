@@ -178,48 +178,76 @@ def _autoencoder_finished(run: Path) -> bool:
 
 @dataclass(frozen=True)
 class RealVideoResult:
+    """What the sim-trained runs say about one real mask video. ``label_cp`` is the
+    fluid's catalogue viscosity; the ``*_cp`` estimates come from the regression run
+    (trained on glycerol only, so for these fluids only their order means anything)."""
+
     video: str
     fluid_class: str
     predicted: str
     vote_share: float
     clip_head_predicted: str | None = None
+    label_cp: float | None = None
+    clip_head_cp: float | None = None
+    regressor_cp: float | None = None
 
     @property
     def named_right(self) -> bool:
         """The demo's answer for the video: the clip head's where the run has one."""
         return (self.clip_head_predicted or self.predicted) == self.fluid_class
 
+    @property
+    def estimated_cp(self) -> float | None:
+        """The regression run's answer: its clip head's where it has one."""
+        return self.clip_head_cp if self.clip_head_cp is not None else self.regressor_cp
 
-def classify_real_videos(
-    plan: DemoPlan, task: DemoTask, console: Console
-) -> list[RealVideoResult] | None:
-    """The sim-trained classifier on the real mask videos, imported at the simulated
-    dataset's physical scale (same crop in cm, 40 × 100 pixels); None without videos."""
+
+def real_videos(plan: DemoPlan, console: Console) -> list[RealVideoResult] | None:
+    """The sim-trained classifier (and regressor, when the plan has one) on the real mask
+    videos, imported at the simulated dataset's physical scale (same crop in cm, 40 × 100
+    pixels); None without videos."""
     from visclab.models.prediction import predict_clip
     from visclab.processing import DatasetStore, import_masks
 
     if plan.real_masks is None:
         return None
+    tasks = {task.name: task for task in plan.tasks}
+    classification = tasks["classification"]
+    regression = tasks.get("regression")
     out = plan.real_dataset_dir
     if (out / "manifest.json").exists():
         store = DatasetStore.open(out)
     else:
-        sim_config = DatasetStore.open(plan.dataset_dir(task)).config.for_another_camera()
+        sim_config = DatasetStore.open(plan.dataset_dir(classification)).config
         store = import_masks(
-            [plan.real_masks], out, "paper", sim_config, test_fraction=0.0, val_fraction=0.0
+            [plan.real_masks],
+            out,
+            "paper",
+            sim_config.for_another_camera(),
+            test_fraction=0.0,
+            val_fraction=0.0,
         )
     results = []
     for index, video in enumerate(store.videos):
-        prediction = predict_clip(
-            plan.run_dir(task), store.video_frames(index), source=video.id, device=plan.device
+        frames = store.video_frames(index)
+        named = predict_clip(
+            plan.run_dir(classification), frames, source=video.id, device=plan.device
+        )
+        valued = (
+            predict_clip(plan.run_dir(regression), frames, source=video.id, device=plan.device)
+            if regression is not None
+            else None
         )
         results.append(
             RealVideoResult(
                 video=video.id,
                 fluid_class=video.fluid_class,
-                predicted=prediction.fluid_class or "",
-                vote_share=float(prediction.class_vote_share or 0.0),
-                clip_head_predicted=prediction.clip_head_fluid_class,
+                predicted=named.fluid_class or "",
+                vote_share=float(named.class_vote_share or 0.0),
+                clip_head_predicted=named.clip_head_fluid_class,
+                label_cp=video.viscosity_cp,
+                clip_head_cp=valued.clip_head_viscosity_cp if valued else None,
+                regressor_cp=valued.viscosity_cp if valued else None,
             )
         )
     right = sum(r.named_right for r in results)

@@ -42,6 +42,8 @@ class PredictionRow(BaseModel):
     scheme: str | None = None
     viscosity_cp: float | None = None
     viscosity_std_cp: float | None = None
+    clip_head_fluid_class: str | None = None  # the run's clip head: one answer per video
+    clip_head_viscosity_cp: float | None = None
 
     def flat(self, classes: Sequence[str]) -> dict[str, object]:
         """The row as table columns: one ``p_<class>`` column per class of the run."""
@@ -59,7 +61,7 @@ def run_sha256(run: Path) -> str:
         raise ModelError(f"{run}: not a run folder ({error.strerror or error})") from None
 
 
-def _row(source: str, sha: str, prediction: Prediction) -> PredictionRow:
+def prediction_row(source: str, sha: str, prediction: Prediction) -> PredictionRow:
     probabilities = None
     if prediction.window_class_probs is not None and prediction.classes is not None:
         means = prediction.window_class_probs.mean(axis=0)
@@ -77,6 +79,8 @@ def _row(source: str, sha: str, prediction: Prediction) -> PredictionRow:
         scheme=prediction.scheme,
         viscosity_cp=prediction.viscosity_cp,
         viscosity_std_cp=prediction.viscosity_std_cp,
+        clip_head_fluid_class=prediction.clip_head_fluid_class,
+        clip_head_viscosity_cp=prediction.clip_head_viscosity_cp,
     )
 
 
@@ -89,10 +93,12 @@ def predict_source(
     local: Path | None = None
     try:
         if not is_url(source):
-            return _row(str(source), sha, predict(run, source, scheme=scheme, device=device))
+            return prediction_row(
+                str(source), sha, predict(run, source, scheme=scheme, device=device)
+            )
         with staged(str(source)) as local:
             prediction = predict(run, local, scheme=scheme, device=device)
-        return _row(str(source), sha, prediction)
+        return prediction_row(str(source), sha, prediction)
     except VisclabError as error:
         message = str(error)
         if local is not None:
@@ -166,7 +172,7 @@ def _cell(value: object) -> object:
 
 def _schema(pa, columns: Sequence[str]):
     ints = {"frames", "windows"}
-    texts = {"source", "run_sha256", "error", "fluid_class", "scheme"}
+    texts = {"source", "run_sha256", "error", "fluid_class", "scheme", "clip_head_fluid_class"}
     return pa.schema(
         [
             (c, pa.string() if c in texts else pa.int64() if c in ints else pa.float64())

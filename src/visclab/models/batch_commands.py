@@ -53,15 +53,25 @@ def predict_batch(
     if as_json:
         typer.echo(json.dumps([row.model_dump() for row in rows], indent=2))
     else:
-        table = Table("source", "class", "share", "cP", "windows")
+        clip_classes = any(row.clip_head_fluid_class is not None for row in rows)
+        clip_cp = any(row.clip_head_viscosity_cp is not None for row in rows)
+        columns = ["source", "class", "share", "cP", "windows"]
+        columns += ["clip head class"] * clip_classes + ["clip head cP"] * clip_cp
+        table = Table(*columns)
         for row in rows:
-            table.add_row(
+            cells = [
                 escape(row.source),
                 escape(row.fluid_class or ("error" if row.error else "")),
                 "" if row.class_vote_share is None else f"{row.class_vote_share:.0%}",
                 "" if row.viscosity_cp is None else f"{row.viscosity_cp:.3f}",
                 "" if row.windows is None else str(row.windows),
-            )
+            ]
+            if clip_classes:
+                cells.append(escape(row.clip_head_fluid_class or ""))
+            if clip_cp:
+                cp = row.clip_head_viscosity_cp
+                cells.append("" if cp is None else f"{cp:.3f}")
+            table.add_row(*cells)
         console = Console()
         console.print(table)
         for row in rows:

@@ -117,7 +117,21 @@ def test_regression_head_gives_one_value_per_video_and_a_level_table(
     assert result.exit_code == 0, result.output
     assert "mean |log10 error|" in result.output
     record = Run.open(run_path).record.clip_head
-    assert record is not None and record.task == "regression" and record.alpha is not None
+    assert record is not None and record.task == "regression"
+    # Every span was tried with each ridge α and with the level LDA; the best was kept.
+    assert {e["regressor"] for e in record.search} == {"ridge", "levels"}
+    assert len(record.search) == 3 * 5
+    best = min(e["cv_mean_abs_log10_error"] for e in record.search)
+    [chosen] = [
+        e
+        for e in record.search
+        if e["first_windows"] == record.first_windows
+        and e["regressor"] == record.regressor
+        and e.get("alpha") == record.alpha
+    ]
+    assert chosen["cv_mean_abs_log10_error"] == best
+    assert (record.alpha is None) == (record.regressor == "levels")
+    assert Run.open(run_path).clip_head().regressor == record.regressor
     evaluate(run_path, device="cpu")
     figures = Run.open(run_path).record.evaluation.clip_head  # type: ignore[union-attr]
     store = DatasetStore.open(Run.open(run_path).dataset_path)
@@ -226,3 +240,50 @@ def test_cross_validation_holds_every_video_out_once_per_repeat(
 def test_cross_validation_refuses_a_class_with_one_video() -> None:
     with pytest.raises(ModelError, match="at least 2 train or validation videos"):
         cross_validated(np.zeros((5, 2)), np.array([0, 0, 0, 0, 1]), lambda a, b: 0.0)
+
+
+@pytest.mark.parametrize("n_levels", [2, 5])
+def test_level_regressor_is_the_posterior_mean_of_log_cp_and_survives_a_round_trip(
+    n_levels: int, tmp_path: Path
+) -> None:
+    from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
+    from sklearn.preprocessing import StandardScaler
+
+    from visclab.models.clip_head import ClipHead, LevelRegressor
+
+    rng = np.random.default_rng(n_levels)
+    cp = np.geomspace(1.0, 224.0, n_levels)
+    labels = np.repeat(np.arange(n_levels), 7)
+    features = rng.normal(size=(len(labels), 30)) + labels[:, None] * rng.normal(size=30)
+    model = LevelRegressor.fit(features, cp[labels])
+    scaler = StandardScaler().fit(features)
+    reference = LinearDiscriminantAnalysis(solver="lsqr", shrinkage="auto")
+    reference.fit(scaler.transform(features), labels)
+    fresh = rng.normal(size=(20, 30)) + rng.uniform(0, n_levels - 1, 20)[:, None]
+    expected = 10 ** (reference.predict_proba(scaler.transform(fresh)) @ np.log10(cp))
+    np.testing.assert_allclose(model.predict_cp(fresh), expected, rtol=2e-4)
+    estimates = model.predict_cp(fresh)
+    assert (estimates >= cp[0] * (1 - 1e-5)).all() and (estimates <= cp[-1] * (1 + 1e-5)).all()
+
+    head = ClipHead("regression", 40, model)
+    path = tmp_path / CLIP_HEAD_FILE
+    sha = head.save(path, latent_dim=15)
+    loaded = ClipHead.load(path, latent_dim=15, sha256=sha)
+    assert loaded.regressor == "levels" and loaded.first_windows == 40
+    np.testing.assert_allclose(loaded.predict(fresh), head.predict(fresh), rtol=1e-6)
+    with pytest.raises(ModelError, match="does not fit this run"):
+        ClipHead.load(path, latent_dim=16, sha256=sha)
+
+
+def test_a_level_head_with_non_finite_levels_is_refused(tmp_path: Path) -> None:
+    from visclab.models.clip_head import ClipHead, LevelRegressor
+
+    rng = np.random.default_rng(0)
+    labels = np.repeat(np.arange(3), 6)
+    features = rng.normal(size=(18, 8)) + labels[:, None]
+    model = LevelRegressor.fit(features, np.array([1.0, 6.0, 224.0])[labels])
+    model.level_log10_cp[1] = np.nan
+    path = tmp_path / CLIP_HEAD_FILE
+    sha = ClipHead("regression", 0, model).save(path, latent_dim=4)
+    with pytest.raises(ModelError, match="does not fit this run"):
+        ClipHead.load(path, latent_dim=4, sha256=sha)

@@ -130,3 +130,28 @@ def test_one_number_reference_reads_train_and_validation_videos_only(tmp_path: P
             ).statistic
             assert rho == pytest.approx(expected, abs=5e-4)
             assert rho > 0.5  # thicker synthetic fluids settle faster
+
+
+def test_window_reference_reads_train_and_validation_windows_only(tmp_path: Path) -> None:
+    import numpy as np
+
+    from visclab.demo.report import window_motion_percent, window_reference
+    from visclab.models.synthetic import write_synthetic_dataset
+    from visclab.sim.calibration import surface_asymmetry
+
+    levels = {"water": ("water", 1.0), "soap": ("dish_soap", 600.0)}
+    store = write_synthetic_dataset(tmp_path / "classes", levels, 8)
+    window = store.config.window
+    motion = {
+        i: window_motion_percent(surface_asymmetry(store.video_frames(i), 0, 150), window)
+        for i in range(len(store))
+    }
+    assert all(len(m) == 150 - window + 1 and (m >= 0).all() for m in motion.values())
+    text, accuracy = window_reference(store, motion)
+    poisoned = {**motion, **{i: np.full(139, 1e9) for i in store.indices("test")}}
+    assert window_reference(store, poisoned) == (text, accuracy)
+    windows = len(store.indices("val")) * (150 - window + 1)
+    assert f"of {windows} validation windows (chance 50%)" in text
+    assert accuracy > 0.8  # a still, thick fluid against a rocking thin one
+    one_class = write_synthetic_dataset(tmp_path / "one", {"w": ("water", 1.0)}, 6)
+    assert window_reference(one_class, {i: motion[0] for i in range(len(one_class))}) is None

@@ -7,10 +7,14 @@ import shutil
 from pathlib import Path
 
 import cv2
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from visclab.cli import app
 from visclab.models import evaluate
+from visclab.models.evaluation import missed_in_wrong_videos
 from visclab.models.run import Run
 
 
@@ -35,7 +39,32 @@ def test_evaluate_classification_run(class_run: Path, tmp_path: Path) -> None:
     accuracy = summary.classification.window_accuracy
     assert f"{accuracy:.1%}" in text
     assert sum(map(sum, summary.classification.confusion)) == summary.test_windows
+    missed = round((1 - accuracy) * summary.test_windows)
+    assert 0 <= summary.classification.missed_windows_in_wrong_videos <= missed
+    assert summary.classification.wrong_videos <= summary.test_videos
     assert "Regression" not in text
+
+
+def test_misses_are_counted_in_the_videos_whose_vote_is_wrong() -> None:
+    # video 0: 3 of 4 windows wrong (vote wrong); video 1: 1 of 4 wrong (vote right).
+    rows = np.array([(0, s) for s in range(4)] + [(1, s) for s in range(4)])
+    true = np.array([0] * 4 + [1] * 4)
+    predicted = np.array([1, 1, 1, 0, 1, 1, 0, 1])
+    assert missed_in_wrong_videos(rows, predicted, true, 2) == (3, 1)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 4), st.integers(0, 2), st.integers(0, 2)), min_size=1))
+def test_misses_in_wrong_videos_never_exceed_the_misses(windows) -> None:
+    videos = np.array([v for v, _, _ in windows])
+    true_of = {v: t for v, t, _ in windows}  # one class per video
+    true = np.array([true_of[v] for v in videos])
+    predicted = np.array([p for _, _, p in windows])
+    rows = np.stack([videos, np.arange(len(videos))], axis=1)
+    in_wrong, wrong = missed_in_wrong_videos(rows, predicted, true, 3)
+    assert 0 <= in_wrong <= int((predicted != true).sum())
+    assert 0 <= wrong <= len(set(videos.tolist()))
+    assert (in_wrong == 0) == (wrong == 0)
 
 
 def test_evaluate_regression_run_has_the_papers_table(glycerol_run: Path, tmp_path: Path) -> None:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from visclab.atomic_file import write_text_atomic
 from visclab.demo.plan import DemoPlan, DemoSizing
 from visclab.demo.probe import MachineProbe, TrainingSpeed
 from visclab.demo.stages import RealVideoResult
@@ -20,6 +21,7 @@ PAPER_WINDOW_ACCURACY = 0.971
 MEDIAN_RELATIVE_ERROR_TARGET = 0.10
 SPEARMAN_TARGET = 0.95
 WALL_TIME_TARGET_S = 20 * 60
+WINDOW_REACH_NOTE = ""
 
 
 @dataclass(frozen=True)
@@ -188,6 +190,7 @@ def write_report(
     rrd: Path | None,
 ) -> Path:
     rows = targets(configs, real, elapsed_s)
+    separability, window_motion_accuracy = _separability_section(plan)
     main = [r for r in rows if not r.stretch and r.counted]
     met = sum(r.met for r in main)
     lines = [
@@ -206,7 +209,7 @@ def write_report(
         "|---|---|---|---|",
         *[f"| {r.name} | {r.wanted} | {r.measured} | {_verdict(r)} |" for r in rows],
         "",
-        *_misses(configs),
+        *_misses(configs, window_motion_accuracy),
         *_plan_section(plan, probe, sizing, configs),
         *_model_section(plan, configs),
         *_selection_section(configs),
@@ -217,7 +220,7 @@ def write_report(
         *[f"| {stage} | {seconds:.0f} |" for stage, seconds in stages.items()],
         "",
         *_real_section(plan, real),
-        *_separability_section(plan),
+        *separability,
     ]
     for name, report in task_reports.items():
         rel = report.relative_to(plan.run_root)
@@ -228,7 +231,7 @@ def write_report(
     if rrd is not None:
         lines += ["## Rerun", "", f"One episode saved as `{rrd}`: `rerun {rrd}`.", ""]
     out = plan.run_root / "report.md"
-    out.write_text("\n".join(lines) + "\n")
+    write_text_atomic(out, "\n".join(lines) + "\n")
     return out
 
 
@@ -238,9 +241,10 @@ def _verdict(row: Target) -> str:
     return "met" if row.met else "**missed**"
 
 
-def _misses(configs: dict[str, RunConfig]) -> list[str]:
-    """What the measurements say about the misses: which classes were confused, which
-    levels were predicted too high or too low."""
+def _misses(configs: dict[str, RunConfig], window_motion_accuracy: float | None) -> list[str]:
+    """What the measurements say about the misses: which classes were confused, whether
+    the window head errs by window or by video (and what one window's own motion tells,
+    ``window_motion_accuracy``), which levels were predicted too high or too low."""
     lines: list[str] = []
     for config in configs.values():
         evaluation = config.evaluation
@@ -258,6 +262,22 @@ def _misses(configs: dict[str, RunConfig]) -> list[str]:
             ]
             if confused:
                 lines.append(f"- classification: {'; '.join(confused)}")
+        in_wrong, wrong = extra.get("missed_windows_in_wrong_videos"), extra.get("wrong_videos")
+        if scores is not None and in_wrong is not None and wrong is not None and scores.windows:
+            missed = round((1 - scores.window_accuracy) * scores.windows)
+            if missed and scores.window_accuracy < PAPER_WINDOW_ACCURACY:
+                motion = (
+                    ""
+                    if window_motion_accuracy is None
+                    else f" One window's own surface motion names {window_motion_accuracy:.0%} "
+                    "of the validation windows (the per-window reference below)."
+                )
+                lines.append(
+                    f"- window-level accuracy: {in_wrong} of the {missed} missed test windows "
+                    f"lie in the {wrong} test video{'s' if wrong != 1 else ''} whose majority "
+                    f"vote is wrong: the window head errs video by video.{motion} "
+                    f"{WINDOW_REACH_NOTE}"
+                )
         for scheme, result in (evaluation.regression or {}).items():
             off = [
                 f"{level.sample} {(level.model_extra or {}).get('mean_cp', float('nan')):.2f} "
@@ -403,14 +423,10 @@ def _selection_section(configs: dict[str, RunConfig]) -> list[str]:
 
 
 def _clip_choice(config: RunConfig) -> str:
-    clip = config.clip_head
-    assert clip is not None
-    from visclab.models.clip_head import span_text
+    from visclab.models.clip_head import choice_text
 
-    span = span_text(clip.first_windows)
-    if clip.c is not None:
-        return f"{span}, C {clip.c:g}"
-    return span if clip.alpha is None else f"{span}, α {clip.alpha:g}"
+    assert config.clip_head is not None
+    return choice_text(config.clip_head)
 
 
 def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[str]:
@@ -453,7 +469,7 @@ def _cp(value: float | None) -> str:
     return "—" if value is None else f"{value:.3g}"
 
 
-def _separability_section(plan: DemoPlan) -> list[str]:
+def _separability_section(plan: DemoPlan) -> tuple[list[str], float | None]:
     """How far apart the simulated samples are in the motion the masks show, measured on
     the stored 40 × 100 frames of every video (train, validation and test alike): the
     surface asymmetry of ``visclab.sim.calibration`` over the first 50 clip frames and over
@@ -473,18 +489,24 @@ def _separability_section(plan: DemoPlan) -> list[str]:
         "100–149. Ranges that overlap mean the masks barely differ in that motion.",
         "",
     ]
+    window_motion_accuracy: float | None = None
     for task in plan.tasks:
         store = DatasetStore.open(plan.dataset_dir(task))
         by_sample: dict[str, list[tuple[float, float, float]]] = {}
         early_of: dict[int, float] = {}
+        window_motion_of: dict[int, np.ndarray] = {}
+        window = store.config.window
         for index, video in enumerate(store.videos):
             frames = store.video_frames(index)
             try:
                 early = surface_asymmetry(frames, 0).percent
                 late = surface_asymmetry(frames, len(frames) - 50).percent
+                whole = surface_asymmetry(frames, 0, len(frames))
             except SimError:
                 continue
             early_of[index] = early
+            if not whole.skipped_frames and len(frames) >= window:
+                window_motion_of[index] = window_motion_percent(whole, window)
             by_sample.setdefault(video.sample, []).append((video.viscosity_cp, early, late))
         lines += [
             f"| {task.name} sample | videos | cP | early | late |",
@@ -497,7 +519,61 @@ def _separability_section(plan: DemoPlan) -> list[str]:
                 f"{early.mean():.2f} ± {early.std():.2f} | {late.mean():.2f} ± {late.std():.2f} |"
             )
         lines += ["", one_number_reference(store, early_of), ""]
-    return lines
+        per_window = window_reference(store, window_motion_of)
+        if per_window:
+            lines += [per_window[0], ""]
+            window_motion_accuracy = per_window[1]
+    return lines, window_motion_accuracy
+
+
+def window_motion_percent(measurement, window: int):
+    """Per window start, the std of the surface asymmetry over that window's frames, in %
+    of the strip's length: how much the surface rocks within one window."""
+    import numpy as np
+
+    frames = np.lib.stride_tricks.sliding_window_view(measurement.difference_px, window)
+    return 100.0 * frames.std(axis=1) / measurement.strip_length_px
+
+
+def window_reference(store, motion_of: dict) -> tuple[str, float] | None:
+    """What one window's own surface motion tells, on the train and validation videos
+    only: per window start, the nearest class mean of the train videos' window motion at
+    that start (so it is told where in the clip the window lies, which a window head is
+    not), scored on every validation window. None for a dataset of one class."""
+    import numpy as np
+
+    train = [i for i in store.indices("train") if i in motion_of]
+    val = [i for i in store.indices("val") if i in motion_of]
+    classes = sorted({store.videos[i].fluid_class for i in train})
+    if len(classes) < 2 or not val:
+        return None
+    starts = min(len(motion_of[i]) for i in train + val)
+    means = np.stack(
+        [
+            np.mean([motion_of[i][:starts] for i in train if store.videos[i].fluid_class == c], 0)
+            for c in classes
+        ]
+    )  # (classes, starts)
+    right = sum(
+        int(
+            (
+                np.abs(motion_of[i][:starts] - means).argmin(axis=0)
+                == classes.index(store.videos[i].fluid_class)
+            ).sum()
+        )
+        for i in val
+        if store.videos[i].fluid_class in classes
+    )
+    total = starts * sum(store.videos[i].fluid_class in classes for i in val)
+    if not total:
+        return None
+    text = (
+        "One-number reference per window (not a model the demo uses): the surface "
+        f"asymmetry within one {store.config.window}-frame window, nearest class mean at its "
+        f"window start over the {len(train)} train videos, names {right / total:.1%} of "
+        f"{total} validation windows (chance {1 / len(classes):.0%})."
+    )
+    return text, right / total
 
 
 def one_number_reference(store, early_of: dict[int, float]) -> str:

@@ -13,9 +13,16 @@ window starts (every other start), and fits on those features:
   covariance (a few dozen videos against hundreds of features: the shrinkage is what
   makes the covariance usable, and it is computed, not tuned), stored as a
   :class:`LatentClassifier` (the same standardiser + softmax as the paper's classifier);
-- regression: ridge regression of log10 cP, standardised features.
+- regression: either ridge regression of log10 cP on standardised features, or the same
+  shrunk LDA over the viscosity levels the head was fitted on, whose estimate is the
+  posterior mean of log10 cP (a video between two levels gets a value between them; one
+  beyond the fitted range gets at most its end). Cross-validation chooses between them:
+  the ridge ranks fluids it never saw more smoothly, the level LDA names the fitted
+  levels closely (on the demo's glycerol levels, 2026-12-21: 0.055 mean |log10 error|
+  cross-validated against the ridge's 0.070, benchmarks/README.md).
 
-The encoder stays the run's, frozen. The span (and the ridge's α) is chosen by repeated
+The encoder stays the run's, frozen. The span (and the regressor: ridge α or level LDA) is
+chosen by repeated
 k-fold cross-validation over the train and validation videos, and the chosen head is
 then fitted on all of them: with a few videos per class a single validation split
 cannot tell the settings apart, and every video the head sees helps it. The test videos
@@ -26,11 +33,13 @@ arrays, never a pickle; ``config.json``'s ``clip_head`` says what was chosen and
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
+import torch
 
 from visclab.models.checkpoint import load_tensors, save_tensors
 from visclab.models.classifier import (
@@ -45,6 +54,7 @@ CLIP_HEAD_FILE = "clip-head.safetensors"
 FEATURE_STRIDE = 2
 FIRST_WINDOWS_GRID = (40, 70, 0)  # 0: every window start of the clip
 ALPHA_GRID = (1.0, 10.0, 100.0, 1000.0)
+Regressor = Literal["ridge", "levels"]
 CV_FOLDS = 5
 CV_REPEATS = 3
 Task = Literal["classification", "regression"]
@@ -59,11 +69,22 @@ def selection_text(record) -> str:
     """How a clip head (its ``ClipHeadRecord``) was chosen and fitted, in words."""
     if record is None or record.selected_on == "val":
         return "span and regularisation chosen on the validation videos, fitted on the train videos"
+    chosen = "span and regressor" if record.task == "regression" else "span"
     return (
-        f"span{' and α' if record.alpha is not None else ''} chosen by {CV_FOLDS}-fold "
-        f"cross-validation ({CV_REPEATS} shuffles) over the train and validation videos, "
-        "then fitted on all of them"
+        f"{chosen} chosen by {CV_FOLDS}-fold cross-validation ({CV_REPEATS} shuffles) over "
+        "the train and validation videos, then fitted on all of them"
     )
+
+
+def choice_text(record) -> str:
+    """What a clip head (its ``ClipHeadRecord``) reads and fits, in words ("the first 40
+    window starts, ridge α 10")."""
+    span = span_text(record.first_windows)
+    if record.c is not None:
+        return f"{span}, C {record.c:g}"
+    if record.regressor == "levels":
+        return f"{span}, shrunk LDA over the fitted levels"
+    return span if record.alpha is None else f"{span}, ridge α {record.alpha:g}"
 
 
 def feature_rows(rows: np.ndarray) -> np.ndarray:
@@ -105,7 +126,9 @@ def fit_shrunk_lda(
         )
     scaler = StandardScaler().fit(features)
     model = LinearDiscriminantAnalysis(solver="lsqr", shrinkage="auto")
-    model.fit(scaler.transform(features), labels)
+    with warnings.catch_warnings():  # a class of one video: its scatter is zero, not an error
+        warnings.filterwarnings("ignore", "Only one sample available", UserWarning)
+        model.fit(scaler.transform(features), labels)
     return LatentClassifier(
         classes=[classes[int(i)] for i in model.classes_],
         mean=scaler.mean_.astype(np.float32),
@@ -178,12 +201,41 @@ class ClipRegressor:
 
 
 @dataclass
+class LevelRegressor:
+    """Shrunk LDA over the viscosity levels it was fitted on; the estimate is the posterior
+    mean of log10 cP. ``levels`` holds the standardiser and discriminant arrays."""
+
+    levels: LatentClassifier  # class k is the level of viscosity 10 ** level_log10_cp[k]
+    level_log10_cp: np.ndarray  # (K,)
+
+    @classmethod
+    def fit(cls, features: np.ndarray, viscosity_cp: np.ndarray) -> LevelRegressor:
+        values, labels = np.unique(viscosity_cp, return_inverse=True)
+        names = [f"{value:g} cP" for value in values]
+        model = fit_shrunk_lda(features, labels, names)
+        return cls(levels=model, level_log10_cp=np.log10(values).astype(np.float32))
+
+    def predict_cp(self, features: np.ndarray) -> np.ndarray:
+        posterior = self.levels.predict_proba(np.asarray(features, dtype=np.float32))
+        return 10.0 ** (posterior.astype(np.float64) @ self.level_log10_cp.astype(np.float64))
+
+
+Model = LatentClassifier | ClipRegressor | LevelRegressor
+
+
+@dataclass
 class ClipHead:
     """A fitted clip head: the task, the window span it reads, and its linear model."""
 
     task: Task
     first_windows: int
-    model: LatentClassifier | ClipRegressor
+    model: Model
+
+    @property
+    def regressor(self) -> Regressor | None:
+        if isinstance(self.model, LevelRegressor):
+            return "levels"
+        return "ridge" if isinstance(self.model, ClipRegressor) else None
 
     @property
     def classes(self) -> list[str]:
@@ -205,9 +257,13 @@ class ClipHead:
             "classes": json.dumps(self.classes),
             "latent_dim": str(latent_dim),
         }
-        return save_tensors(
-            path, linear_tensors(self.model), kind="clip-head", arch=None, extra=extra
-        )
+        if isinstance(self.model, LevelRegressor):
+            extra["regressor"] = "levels"
+            tensors = linear_tensors(self.model.levels)
+            tensors["level_log10_cp"] = torch.from_numpy(self.model.level_log10_cp.copy())
+        else:
+            tensors = linear_tensors(self.model)
+        return save_tensors(path, tensors, kind="clip-head", arch=None, extra=extra)
 
     @classmethod
     def load(cls, path: Path, *, latent_dim: int, sha256: str | None) -> ClipHead:
@@ -216,22 +272,35 @@ class ClipHead:
             task = metadata["task"]
             first_windows = int(metadata["first_windows"])
             classes = json.loads(metadata["classes"])
+            regressor = metadata.get("regressor", "ridge")
             arrays = {k: tensors[k].numpy() for k in LINEAR_ARRAYS}
+            level_log10_cp = (
+                tensors["level_log10_cp"].numpy() if regressor == "levels" else np.zeros(0)
+            )
         except (KeyError, ValueError) as error:
             raise ModelError(f"clip head {path} is incomplete ({error}): retrain it") from error
-        outputs = 1 if task == "regression" or len(classes) == 2 else len(classes)
+        levels = len(level_log10_cp)
+        if task == "classification":
+            outputs = 1 if len(classes) == 2 else len(classes)
+        else:
+            outputs = 1 if regressor == "ridge" or levels == 2 else levels
         if (
             task not in ("classification", "regression")
+            or regressor not in ("ridge", "levels")
             or first_windows < 0
             or not linear_shapes_fit(arrays, 2 * latent_dim, outputs)
+            or (regressor == "levels" and (levels < 2 or not np.isfinite(level_log10_cp).all()))
         ):
             raise ModelError(
                 f"clip head {path} does not fit this run (latent size {latent_dim}): it "
                 "belongs to another run; retrain it with `visclab train clip-head`"
             )
-        model: LatentClassifier | ClipRegressor = (
-            LatentClassifier(classes=classes, **arrays)
-            if task == "classification"
-            else ClipRegressor(**arrays)
-        )
+        model: Model
+        if task == "classification":
+            model = LatentClassifier(classes=classes, **arrays)
+        elif regressor == "levels":
+            names = [f"{10.0**value:g} cP" for value in level_log10_cp]
+            model = LevelRegressor(LatentClassifier(classes=names, **arrays), level_log10_cp)
+        else:
+            model = ClipRegressor(**arrays)
         return cls(task=task, first_windows=first_windows, model=model)  # type: ignore[arg-type]

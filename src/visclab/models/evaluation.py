@@ -12,7 +12,8 @@ import torch
 from visclab.atomic_file import check_writable, make_dirs, write_text_atomic
 from visclab.models import plots
 from visclab.models.autoencoder_training import METRICS_FILE
-from visclab.models.clip_head import feature_rows, selection_text, span_text
+from visclab.models.classifier import majority_vote
+from visclab.models.clip_head import choice_text, feature_rows, selection_text, span_text
 from visclab.models.comparison import evaluated_weights
 from visclab.models.data import split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads
@@ -86,6 +87,7 @@ def _classification(run: Run, store, rows, latents, plot_dir: Path) -> tuple[lis
     plots.confusion_matrix_png(
         matrix, classifier.classes, plot_dir / "confusion.png", "test windows: confusion matrix"
     )
+    in_wrong, wrong_videos = missed_in_wrong_videos(rows[keep], predicted, true[keep], k)
     lines = [
         "## Classification (logistic regression on latents)",
         "",
@@ -98,6 +100,7 @@ def _classification(run: Run, store, rows, latents, plot_dir: Path) -> tuple[lis
         "",
         _by_clip_third(rows[keep], predicted == true[keep]),
         "",
+        *_misses_by_video(int((predicted != true[keep]).sum()), in_wrong, wrong_videos),
         "| true \\ predicted | " + " | ".join(classifier.classes) + " |",
         "|---" * (k + 1) + "|",
         *(
@@ -119,10 +122,37 @@ def _classification(run: Run, store, rows, latents, plot_dir: Path) -> tuple[lis
     }
     return lines, {
         **scores,
+        "missed_windows_in_wrong_videos": in_wrong,
+        "wrong_videos": wrong_videos,
         "confusion": matrix.tolist(),
         "classes": classifier.classes,
         "videos_per_class": per_class,
     }
+
+
+def missed_in_wrong_videos(
+    rows: np.ndarray, predicted: np.ndarray, true: np.ndarray, n_classes: int
+) -> tuple[int, int]:
+    """(missed windows that lie in videos whose majority vote is wrong, those videos)."""
+    in_wrong = wrong_videos = 0
+    for video in np.unique(rows[:, 0]):
+        mask = rows[:, 0] == video
+        winner, _ = majority_vote(predicted[mask], n_classes)
+        if winner != true[mask][0]:
+            wrong_videos += 1
+            in_wrong += int((predicted[mask] != true[mask]).sum())
+    return in_wrong, wrong_videos
+
+
+def _misses_by_video(missed: int, in_wrong: int, wrong_videos: int) -> list[str]:
+    """Whether the window head errs window by window or video by video."""
+    if not missed:
+        return []
+    return [
+        f"Of the {missed} missed windows, {in_wrong} ({in_wrong / missed:.0%}) lie in the "
+        f"{wrong_videos} video{'s' if wrong_videos != 1 else ''} whose majority vote is wrong.",
+        "",
+    ]
 
 
 def _by_clip_third(rows: np.ndarray, correct: np.ndarray) -> str:
@@ -251,6 +281,15 @@ def _clip_head(
         f"{selection_text(run.record.clip_head)} (`visclab.models.clip_head`).",
         "",
     ]
+    if head.regressor == "levels":
+        lines += [
+            "Regressor: shrunk LDA over the levels it was fitted on; the estimate is the "
+            "posterior mean of log10 cP (between two levels for a video between them, at "
+            "most the fitted range's end beyond it).",
+            "",
+        ]
+    elif head.regressor == "ridge":
+        lines += ["Regressor: ridge regression of log10 cP.", ""]
     if head.task == "classification":
         true = class_labels(store, videos[:, None], head.classes)
         wrong = [
@@ -316,12 +355,7 @@ def _selection_note(run: Run, dataset: DatasetRef, summary: dict[str, Any]) -> l
     clip = run.record.clip_head
     clip_note = ""
     if clip is not None and run.has_clip_head:
-        strength = (
-            f" and C = {clip.c:g}"
-            if clip.c is not None
-            else ("" if clip.alpha is None else f" and ridge α = {clip.alpha:g}")
-        )
-        what = f"the clip head's span ({span_text(clip.first_windows)}){strength}"
+        what = f"the clip head's settings ({choice_text(clip)})"
         if clip.selected_on == "val":
             chosen.append(what)
         else:

@@ -28,6 +28,7 @@ from visclab.models.clip_head import (
     FIRST_WINDOWS_GRID,
     ClipHead,
     ClipRegressor,
+    LevelRegressor,
     clip_features,
     cross_validated,
     feature_rows,
@@ -465,9 +466,10 @@ def train_clip_head(
     finally fitted on.
 
     Classification runs (two or more classes) get a shrunk LDA per video, its span chosen
-    by cross-validated video accuracy; regression runs a log10-cP ridge, span and α chosen
-    by the cross-validated mean absolute log10 error (ties: the earlier, shorter span and
-    the stronger regularisation).
+    by cross-validated video accuracy; regression runs a log10-cP ridge (each α of
+    :data:`ALPHA_GRID`) or a shrunk LDA over the levels, span and regressor chosen by the
+    cross-validated mean absolute log10 error (ties: the first tried, in the order span,
+    then ridge by rising α, then the level LDA).
 
     Raises:
         ModelError: no autoencoder, dataset changed, no validation videos, a validation
@@ -491,8 +493,11 @@ def train_clip_head(
         return viscosity_labels(store, videos[:, None])
 
     def fit(x: np.ndarray, labels: np.ndarray, alpha: float | None):
+        """The head's model; for regression ``alpha`` None is the level LDA."""
         if classification:
             return fit_shrunk_lda(x, labels, run.classes)
+        if alpha is None:
+            return LevelRegressor.fit(x, labels)
         return ClipRegressor.fit(x, labels, alpha)
 
     def error_sum(model, x: np.ndarray, labels: np.ndarray) -> float:
@@ -501,8 +506,8 @@ def train_clip_head(
             return float((predicted != np.array(run.classes)[labels]).sum())
         return float(np.abs(np.log10(model.predict_cp(x)) - np.log10(labels)).sum())
 
-    search: list[dict[str, float]] = []
-    best: tuple[float, int, float | None, dict[str, float]] | None = None
+    search: list[dict[str, float | str]] = []
+    best: tuple[float, int, float | None, dict[str, float | str]] | None = None
     features: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for first_windows in FIRST_WINDOWS_GRID:
         train_videos, train_x = clip_features(train_latents, train_rows, first_windows)
@@ -511,14 +516,16 @@ def train_clip_head(
         x = np.concatenate([train_x, val_x])
         labels = np.concatenate([labels_of(train_videos), labels_of(val_videos)])
         strata = labels if classification else np.round(np.log10(labels) * 1000).astype(int)
-        for alpha in (None,) if classification else ALPHA_GRID:
+        for alpha in (None,) if classification else (*ALPHA_GRID, None):
 
             def fit_and_score(a, b, x=x, labels=labels, alpha=alpha) -> float:
                 return error_sum(fit(x[a], labels[a], alpha), x[b], labels[b])
 
             error = cross_validated(x, strata, fit_and_score, seed=seed)
             value = 1.0 - error if classification else error
-            entry = {"first_windows": first_windows, f"cv_{metric}": value}
+            entry: dict[str, float | str] = {"first_windows": first_windows, f"cv_{metric}": value}
+            if not classification:
+                entry["regressor"] = "ridge" if alpha is not None else "levels"
             if alpha is not None:
                 entry["alpha"] = alpha
             search.append(entry)
@@ -545,6 +552,7 @@ def train_clip_head(
         task=head.task,
         first_windows=head.first_windows,
         alpha=alpha,
+        regressor=head.regressor,
         search=search,
         selected_on="cross-validation",
         fitted_on="train+val",

@@ -173,7 +173,8 @@ class ClipHeadRecord(_Part):
     first_windows: Count
     c: Annotated[float, Field(gt=0)] | None = None  # a logistic head (before shrunk LDA)
     alpha: Annotated[float, Field(gt=0)] | None = None
-    search: list[dict[str, float]] = Field(default_factory=list)
+    regressor: Literal["ridge", "levels"] | None = None  # None: classification (or older)
+    search: list[dict[str, float | str]] = Field(default_factory=list)
     selected_on: Literal["val", "cross-validation"] = "val"
     fitted_on: Literal["train", "train+val"] = "train"
     classes: list[str] = Field(default_factory=list)

@@ -267,3 +267,19 @@ def test_one_unsound_bf16_setting_rules_out_bf16_whole() -> None:
     assert all(s.windows_per_s == 0.0 for s in sound if s.bf16)
     healthy = [speeds[0], speeds[2]]
     assert sound_speeds(healthy) == healthy
+
+
+def test_a_missed_window_target_is_explained_by_the_stored_figures() -> None:
+    from visclab.demo.report import WINDOW_REACH_NOTE, _misses
+    from visclab.models.run import ClassificationFigures
+
+    configs = _configs(0.75, 0.75, [0.05], 0.97)
+    figures = configs["classification"].evaluation.classification  # type: ignore[union-attr]
+    stored = figures.model_dump() | {"missed_windows_in_wrong_videos": 276, "wrong_videos": 2}
+    configs["classification"].evaluation.classification = ClassificationFigures(**stored)  # type: ignore[union-attr]
+    [line] = [m for m in _misses(configs, 0.374) if m.startswith("- window-level")]
+    assert "276 of the 345 missed test windows lie in the 2 test videos" in line
+    assert "names 37% of the validation windows" in line and WINDOW_REACH_NOTE in line
+    # Met, or without the stored counts (an older run): no such line.
+    assert not any("window-level" in m for m in _misses(_configs(1.0, 0.98, [0.05], 0.97), 0.4))
+    assert not any("window-level" in m for m in _misses(_configs(0.75, 0.75, [0.05], 0.97), None))

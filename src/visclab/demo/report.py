@@ -21,7 +21,15 @@ PAPER_WINDOW_ACCURACY = 0.971
 MEDIAN_RELATIVE_ERROR_TARGET = 0.10
 SPEARMAN_TARGET = 0.95
 WALL_TIME_TARGET_S = 20 * 60
-WINDOW_REACH_NOTE = ""
+WINDOW_REACH_NOTE = (
+    'Measured on this machine (2026-12-21, benchmarks/README.md, "window-level reach"): '
+    "trained on 11 times the windows, the same head named 82.0 % of a demo's validation "
+    "windows (92.6 % after the demo's own training) and missed in the same way, whole oil "
+    "and water videos taken for coffee; its regularisation, cross-validated over the train "
+    "and validation videos, gives 76–79 % at every setting. On these measurements the "
+    "97.1 % target is out of the simulated lab's reach for a head that reads one window; it "
+    "stays in the table."
+)
 
 
 @dataclass(frozen=True)

@@ -120,7 +120,7 @@ def test_regression_head_gives_one_value_per_video_and_a_level_table(
     assert record is not None and record.task == "regression"
     # Every span was tried with each ridge α and with the level LDA; the best was kept.
     assert {e["regressor"] for e in record.search} == {"ridge", "levels"}
-    assert len(record.search) == 3 * 5
+    assert len(record.search) == 3 * 8
     best = min(e["cv_mean_abs_log10_error"] for e in record.search)
     [chosen] = [
         e
@@ -130,7 +130,7 @@ def test_regression_head_gives_one_value_per_video_and_a_level_table(
         and e.get("alpha") == record.alpha
     ]
     assert chosen["cv_mean_abs_log10_error"] == best
-    assert (record.alpha is None) == (record.regressor == "levels")
+    assert record.alpha is not None and record.regressor in ("ridge", "levels")
     assert Run.open(run_path).clip_head().regressor == record.regressor
     evaluate(run_path, device="cpu")
     figures = Run.open(run_path).record.evaluation.clip_head  # type: ignore[union-attr]
@@ -243,27 +243,30 @@ def test_cross_validation_refuses_a_class_with_one_video() -> None:
 
 
 @pytest.mark.parametrize("n_levels", [2, 5])
-def test_level_regressor_is_the_posterior_mean_of_log_cp_and_survives_a_round_trip(
+def test_level_regressor_rises_with_the_ridge_score_and_survives_a_round_trip(
     n_levels: int, tmp_path: Path
 ) -> None:
-    from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
-    from sklearn.preprocessing import StandardScaler
-
-    from visclab.models.clip_head import ClipHead, LevelRegressor
+    from visclab.models.clip_head import ClipHead, ClipRegressor, LevelRegressor
 
     rng = np.random.default_rng(n_levels)
     cp = np.geomspace(1.0, 224.0, n_levels)
     labels = np.repeat(np.arange(n_levels), 7)
-    features = rng.normal(size=(len(labels), 30)) + labels[:, None] * rng.normal(size=30)
-    model = LevelRegressor.fit(features, cp[labels])
-    scaler = StandardScaler().fit(features)
-    reference = LinearDiscriminantAnalysis(solver="lsqr", shrinkage="auto")
-    reference.fit(scaler.transform(features), labels)
-    fresh = rng.normal(size=(20, 30)) + rng.uniform(0, n_levels - 1, 20)[:, None]
-    expected = 10 ** (reference.predict_proba(scaler.transform(fresh)) @ np.log10(cp))
-    np.testing.assert_allclose(model.predict_cp(fresh), expected, rtol=2e-4)
+    direction = rng.normal(size=30)
+    features = rng.normal(size=(len(labels), 30)) + labels[:, None] * direction
+    model = LevelRegressor.fit(features, cp[labels], alpha=10.0)
+    assert (np.diff(model.score_means) >= 0).all() and model.score_std[0] > 0
+    # Its ridge is the plain ridge fitted on the same videos.
+    plain = ClipRegressor.fit(features, cp[labels], 10.0)
+    fresh = rng.normal(size=(40, 30)) + rng.uniform(-2, n_levels + 2, 40)[:, None] * direction
+    np.testing.assert_allclose(model.ridge.predict_cp(fresh), plain.predict_cp(fresh), rtol=1e-5)
+    # Its estimate rises with the ridge's score and stays within the fitted levels.
+    order = np.argsort(plain.predict_cp(fresh))
     estimates = model.predict_cp(fresh)
+    assert (np.diff(estimates[order]) >= -1e-9 * estimates[order][1:]).all()
     assert (estimates >= cp[0] * (1 - 1e-5)).all() and (estimates <= cp[-1] * (1 + 1e-5)).all()
+    # Videos of a fitted level get close to its value.
+    near = model.predict_cp(features)
+    assert np.median(np.abs(np.log10(near) - np.log10(cp[labels]))) < 0.05
 
     head = ClipHead("regression", 40, model)
     path = tmp_path / CLIP_HEAD_FILE
@@ -275,15 +278,39 @@ def test_level_regressor_is_the_posterior_mean_of_log_cp_and_survives_a_round_tr
         ClipHead.load(path, latent_dim=16, sha256=sha)
 
 
-def test_a_level_head_with_non_finite_levels_is_refused(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "damage",
+    [
+        {"level_log10_cp": np.array([0.0, np.nan, 2.0])},
+        {"level_log10_cp": np.array([0.0, 2.0, 1.0])},  # not rising
+        {"score_means": np.array([0.5, 0.1, 2.0])},
+        {"score_std": np.array([0.0])},
+    ],
+)
+def test_a_level_head_with_damaged_levels_is_refused(damage: dict, tmp_path: Path) -> None:
+    from dataclasses import replace
+
     from visclab.models.clip_head import ClipHead, LevelRegressor
 
     rng = np.random.default_rng(0)
     labels = np.repeat(np.arange(3), 6)
     features = rng.normal(size=(18, 8)) + labels[:, None]
-    model = LevelRegressor.fit(features, np.array([1.0, 6.0, 224.0])[labels])
-    model.level_log10_cp[1] = np.nan
+    model = LevelRegressor.fit(features, np.array([1.0, 6.0, 224.0])[labels], alpha=1.0)
+    damaged = replace(model, **{k: v.astype(np.float32) for k, v in damage.items()})
     path = tmp_path / CLIP_HEAD_FILE
-    sha = ClipHead("regression", 0, model).save(path, latent_dim=4)
+    sha = ClipHead("regression", 0, damaged).save(path, latent_dim=4)
     with pytest.raises(ModelError, match="does not fit this run"):
         ClipHead.load(path, latent_dim=4, sha256=sha)
+
+
+def test_a_level_head_needs_two_levels_and_a_repeated_one() -> None:
+    from visclab.models.clip_head import LevelRegressor
+
+    features = np.random.default_rng(1).normal(size=(5, 4))
+    with pytest.raises(ModelError, match="at least 2 viscosity levels"):
+        LevelRegressor.fit(features[:3], np.array([1.0, 6.0, 224.0]), alpha=1.0)
+    with pytest.raises(ModelError, match="at least 2 viscosity levels"):
+        LevelRegressor.fit(features, np.full(5, 6.0), alpha=1.0)
+    # A level of a single video (a cross-validation fold of a small dataset) still fits.
+    model = LevelRegressor.fit(features, np.array([1.0, 1.0, 6.0, 6.0, 224.0]), alpha=1.0)
+    assert np.isfinite(model.predict_cp(features)).all()

@@ -13,16 +13,18 @@ window starts (every other start), and fits on those features:
   covariance (a few dozen videos against hundreds of features: the shrinkage is what
   makes the covariance usable, and it is computed, not tuned), stored as a
   :class:`LatentClassifier` (the same standardiser + softmax as the paper's classifier);
-- regression: either ridge regression of log10 cP on standardised features, or the same
-  shrunk LDA over the viscosity levels the head was fitted on, whose estimate is the
-  posterior mean of log10 cP (a video between two levels gets a value between them; one
-  beyond the fitted range gets at most its end). Cross-validation chooses between them:
-  the ridge ranks fluids it never saw more smoothly, the level LDA names the fitted
-  levels closely (on the demo's glycerol levels, 2026-12-21: 0.055 mean |log10 error|
-  cross-validated against the ridge's 0.070, benchmarks/README.md).
+- regression: ridge regression of log10 cP on standardised features, either as it is or
+  read against the viscosity levels it was fitted on (:class:`LevelRegressor`: the
+  ridge's score, with each level's out-of-fold scores as a Gaussian, gives a posterior
+  over the levels, and the estimate is its mean log10 cP). Read against the levels, a
+  video near a level gets that level's value, one between two levels a value between
+  them, and the estimate rises with the score, so the order of videos unlike any it was
+  fitted on stays the ridge's; it ends at the fitted range. Cross-validation chooses (on
+  the demo's glycerol levels, 2026-12-21: 0.039 mean |log10 error| against the plain
+  ridge's 0.076, benchmarks/README.md).
 
-The encoder stays the run's, frozen. The span (and the regressor: ridge α or level LDA) is
-chosen by repeated
+The encoder stays the run's, frozen. The span (and the ridge's α, plain or read against the
+levels) is chosen by repeated
 k-fold cross-validation over the train and validation videos, and the chosen head is
 then fitted on all of them: with a few videos per class a single validation split
 cannot tell the settings apart, and every video the head sees helps it. The test videos
@@ -55,6 +57,7 @@ FEATURE_STRIDE = 2
 FIRST_WINDOWS_GRID = (40, 70, 0)  # 0: every window start of the clip
 ALPHA_GRID = (1.0, 10.0, 100.0, 1000.0)
 Regressor = Literal["ridge", "levels"]
+LEVEL_ARRAYS = ("score_means", "score_std", "level_log10_cp")
 CV_FOLDS = 5
 CV_REPEATS = 3
 Task = Literal["classification", "regression"]
@@ -82,9 +85,11 @@ def choice_text(record) -> str:
     span = span_text(record.first_windows)
     if record.c is not None:
         return f"{span}, C {record.c:g}"
+    if record.alpha is None:
+        return span
     if record.regressor == "levels":
-        return f"{span}, shrunk LDA over the fitted levels"
-    return span if record.alpha is None else f"{span}, ridge α {record.alpha:g}"
+        return f"{span}, ridge α {record.alpha:g} read against the fitted levels"
+    return f"{span}, ridge α {record.alpha:g}"
 
 
 def feature_rows(rows: np.ndarray) -> np.ndarray:
@@ -202,22 +207,60 @@ class ClipRegressor:
 
 @dataclass
 class LevelRegressor:
-    """Shrunk LDA over the viscosity levels it was fitted on; the estimate is the posterior
-    mean of log10 cP. ``levels`` holds the standardiser and discriminant arrays."""
+    """A ridge score read against the viscosity levels it was fitted on.
 
-    levels: LatentClassifier  # class k is the level of viscosity 10 ** level_log10_cp[k]
-    level_log10_cp: np.ndarray  # (K,)
+    Each level's videos give out-of-fold ridge scores (log10 cP); their means (made to
+    rise with the level) and pooled standard deviation make one Gaussian per level, and
+    the estimate is the posterior mean of the levels' log10 cP given a video's score.
+    Equal variances and rising means make that mean rise with the score."""
+
+    ridge: ClipRegressor
+    score_means: np.ndarray  # (K,) per level, rising with the level
+    score_std: np.ndarray  # (1,)
+    level_log10_cp: np.ndarray  # (K,) rising
 
     @classmethod
-    def fit(cls, features: np.ndarray, viscosity_cp: np.ndarray) -> LevelRegressor:
-        values, labels = np.unique(viscosity_cp, return_inverse=True)
-        names = [f"{value:g} cP" for value in values]
-        model = fit_shrunk_lda(features, labels, names)
-        return cls(levels=model, level_log10_cp=np.log10(values).astype(np.float32))
+    def fit(
+        cls, features: np.ndarray, viscosity_cp: np.ndarray, alpha: float, *, seed: int = 0
+    ) -> LevelRegressor:
+        from sklearn.isotonic import IsotonicRegression
+        from sklearn.model_selection import StratifiedKFold
+
+        values, labels, counts = np.unique(viscosity_cp, return_inverse=True, return_counts=True)
+        if len(values) < 2 or counts.max() < 2:
+            raise ModelError(
+                "reading the clip regressor against its levels needs at least 2 viscosity "
+                "levels and 2 videos of one of them; record more repetitions"
+            )
+        scores = np.empty(len(labels))
+        folds = StratifiedKFold(
+            min(CV_FOLDS, max(2, int(counts.min()))), shuffle=True, random_state=seed
+        )
+        with warnings.catch_warnings():  # a level of one video is held out once, as any
+            warnings.filterwarnings("ignore", "The least populated class", UserWarning)
+            splits = list(folds.split(features, labels))
+        for fitted, held in splits:
+            model = ClipRegressor.fit(features[fitted], viscosity_cp[fitted], alpha)
+            scores[held] = np.log10(model.predict_cp(features[held]))
+        level_index = np.arange(len(values))
+        means = np.array([scores[labels == k].mean() for k in level_index])
+        means = IsotonicRegression().fit_transform(level_index, means, sample_weight=counts)
+        std = max(float(np.sqrt(np.mean((scores - means[labels]) ** 2))), 1e-6)
+        return cls(
+            ridge=ClipRegressor.fit(features, viscosity_cp, alpha),
+            score_means=np.asarray(means, dtype=np.float32),
+            score_std=np.array([std], dtype=np.float32),
+            level_log10_cp=np.log10(values).astype(np.float32),
+        )
 
     def predict_cp(self, features: np.ndarray) -> np.ndarray:
-        posterior = self.levels.predict_proba(np.asarray(features, dtype=np.float32))
-        return 10.0 ** (posterior.astype(np.float64) @ self.level_log10_cp.astype(np.float64))
+        score = np.log10(self.ridge.predict_cp(features))
+        z = (score[:, None] - self.score_means.astype(np.float64)) / float(self.score_std[0])
+        log_likelihood = -0.5 * z**2
+        log_likelihood -= log_likelihood.max(axis=1, keepdims=True)
+        posterior = np.exp(log_likelihood)
+        posterior /= posterior.sum(axis=1, keepdims=True)
+        return 10.0 ** (posterior @ self.level_log10_cp.astype(np.float64))
 
 
 Model = LatentClassifier | ClipRegressor | LevelRegressor
@@ -259,8 +302,9 @@ class ClipHead:
         }
         if isinstance(self.model, LevelRegressor):
             extra["regressor"] = "levels"
-            tensors = linear_tensors(self.model.levels)
-            tensors["level_log10_cp"] = torch.from_numpy(self.model.level_log10_cp.copy())
+            tensors = linear_tensors(self.model.ridge)
+            for name in LEVEL_ARRAYS:
+                tensors[name] = torch.from_numpy(np.ascontiguousarray(getattr(self.model, name)))
         else:
             tensors = linear_tensors(self.model)
         return save_tensors(path, tensors, kind="clip-head", arch=None, extra=extra)
@@ -274,22 +318,18 @@ class ClipHead:
             classes = json.loads(metadata["classes"])
             regressor = metadata.get("regressor", "ridge")
             arrays = {k: tensors[k].numpy() for k in LINEAR_ARRAYS}
-            level_log10_cp = (
-                tensors["level_log10_cp"].numpy() if regressor == "levels" else np.zeros(0)
+            level_arrays = (
+                {k: tensors[k].numpy() for k in LEVEL_ARRAYS} if regressor == "levels" else {}
             )
         except (KeyError, ValueError) as error:
             raise ModelError(f"clip head {path} is incomplete ({error}): retrain it") from error
-        levels = len(level_log10_cp)
-        if task == "classification":
-            outputs = 1 if len(classes) == 2 else len(classes)
-        else:
-            outputs = 1 if regressor == "ridge" or levels == 2 else levels
+        outputs = 1 if task == "regression" or len(classes) == 2 else len(classes)
         if (
             task not in ("classification", "regression")
             or regressor not in ("ridge", "levels")
             or first_windows < 0
             or not linear_shapes_fit(arrays, 2 * latent_dim, outputs)
-            or (regressor == "levels" and (levels < 2 or not np.isfinite(level_log10_cp).all()))
+            or (regressor == "levels" and not _levels_fit(level_arrays))
         ):
             raise ModelError(
                 f"clip head {path} does not fit this run (latent size {latent_dim}): it "
@@ -299,8 +339,24 @@ class ClipHead:
         if task == "classification":
             model = LatentClassifier(classes=classes, **arrays)
         elif regressor == "levels":
-            names = [f"{10.0**value:g} cP" for value in level_log10_cp]
-            model = LevelRegressor(LatentClassifier(classes=names, **arrays), level_log10_cp)
+            model = LevelRegressor(ClipRegressor(**arrays), **level_arrays)
         else:
             model = ClipRegressor(**arrays)
         return cls(task=task, first_windows=first_windows, model=model)  # type: ignore[arg-type]
+
+
+def _levels_fit(arrays: dict[str, np.ndarray]) -> bool:
+    """Whether loaded :data:`LEVEL_ARRAYS` are levels a :class:`LevelRegressor` can read:
+    at least two, finite, rising, a positive spread."""
+    means, std, levels = (arrays[k] for k in LEVEL_ARRAYS)
+    finite = np.isfinite(means).all() and np.isfinite(levels).all() and np.isfinite(std).all()
+    return bool(
+        levels.ndim == 1
+        and len(levels) >= 2
+        and means.shape == levels.shape
+        and std.shape == (1,)
+        and finite
+        and std[0] > 0
+        and (np.diff(levels) > 0).all()
+        and (np.diff(means) >= 0).all()
+    )

@@ -283,9 +283,10 @@ def _clip_head(
     ]
     if head.regressor == "levels":
         lines += [
-            "Regressor: shrunk LDA over the levels it was fitted on; the estimate is the "
-            "posterior mean of log10 cP (between two levels for a video between them, at "
-            "most the fitted range's end beyond it).",
+            "Regressor: ridge regression of log10 cP read against the levels it was fitted "
+            "on (each level's out-of-fold scores as a Gaussian); the estimate is the "
+            "posterior mean of log10 cP, rising with the ridge's score and within the "
+            "fitted range.",
             "",
         ]
     elif head.regressor == "ridge":

@@ -115,6 +115,7 @@ def classification_scores(
 
 
 C_GRID = (0.001, 0.01, 0.1, 1.0)
+REGRESSION_CANDIDATES = [("ridge", a) for a in ALPHA_GRID] + [("levels", a) for a in ALPHA_GRID]
 
 
 def check_heads_can_learn(store, train_rows: np.ndarray, val_rows: np.ndarray) -> None:
@@ -467,9 +468,9 @@ def train_clip_head(
 
     Classification runs (two or more classes) get a shrunk LDA per video, its span chosen
     by cross-validated video accuracy; regression runs a log10-cP ridge (each α of
-    :data:`ALPHA_GRID`) or a shrunk LDA over the levels, span and regressor chosen by the
-    cross-validated mean absolute log10 error (ties: the first tried, in the order span,
-    then ridge by rising α, then the level LDA).
+    :data:`ALPHA_GRID`, plain or read against the levels), span and regressor chosen by
+    the cross-validated mean absolute log10 error (ties: the shorter span, then the first
+    of :data:`REGRESSION_CANDIDATES`).
 
     Raises:
         ModelError: no autoencoder, dataset changed, no validation videos, a validation
@@ -492,12 +493,13 @@ def train_clip_head(
             return class_labels(store, videos[:, None], run.classes)
         return viscosity_labels(store, videos[:, None])
 
-    def fit(x: np.ndarray, labels: np.ndarray, alpha: float | None):
-        """The head's model; for regression ``alpha`` None is the level LDA."""
-        if classification:
+    def fit(x: np.ndarray, labels: np.ndarray, candidate: tuple[str, float] | None):
+        """The head's model: ``candidate`` (regressor, α) for regression."""
+        if classification or candidate is None:
             return fit_shrunk_lda(x, labels, run.classes)
-        if alpha is None:
-            return LevelRegressor.fit(x, labels)
+        regressor, alpha = candidate
+        if regressor == "levels":
+            return LevelRegressor.fit(x, labels, alpha, seed=seed)
         return ClipRegressor.fit(x, labels, alpha)
 
     def error_sum(model, x: np.ndarray, labels: np.ndarray) -> float:
@@ -507,7 +509,7 @@ def train_clip_head(
         return float(np.abs(np.log10(model.predict_cp(x)) - np.log10(labels)).sum())
 
     search: list[dict[str, float | str]] = []
-    best: tuple[float, int, float | None, dict[str, float | str]] | None = None
+    best: tuple[float, int, tuple[str, float] | None, dict[str, float | str]] | None = None
     features: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for first_windows in FIRST_WINDOWS_GRID:
         train_videos, train_x = clip_features(train_latents, train_rows, first_windows)
@@ -516,30 +518,29 @@ def train_clip_head(
         x = np.concatenate([train_x, val_x])
         labels = np.concatenate([labels_of(train_videos), labels_of(val_videos)])
         strata = labels if classification else np.round(np.log10(labels) * 1000).astype(int)
-        for alpha in (None,) if classification else (*ALPHA_GRID, None):
+        for candidate in [None] if classification else REGRESSION_CANDIDATES:
 
-            def fit_and_score(a, b, x=x, labels=labels, alpha=alpha) -> float:
-                return error_sum(fit(x[a], labels[a], alpha), x[b], labels[b])
+            def fit_and_score(a, b, x=x, labels=labels, candidate=candidate) -> float:
+                return error_sum(fit(x[a], labels[a], candidate), x[b], labels[b])
 
             error = cross_validated(x, strata, fit_and_score, seed=seed)
             value = 1.0 - error if classification else error
             entry: dict[str, float | str] = {"first_windows": first_windows, f"cv_{metric}": value}
-            if not classification:
-                entry["regressor"] = "ridge" if alpha is not None else "levels"
-            if alpha is not None:
-                entry["alpha"] = alpha
+            if candidate is not None:
+                entry["regressor"], entry["alpha"] = candidate
             search.append(entry)
             if best is None or error < best[0]:
-                best = (error, first_windows, alpha, entry)
+                best = (error, first_windows, candidate, entry)
     assert best is not None
-    _, first_windows, alpha, chosen = best
+    _, first_windows, candidate, chosen = best
+    alpha = None if candidate is None else candidate[1]
     train_videos, train_x, val_videos, val_x = features[first_windows]
     train_labels, val_labels = labels_of(train_videos), labels_of(val_videos)
-    held_out = ClipHead(task, first_windows, fit(train_x, train_labels, alpha))
+    held_out = ClipHead(task, first_windows, fit(train_x, train_labels, candidate))
     all_videos = np.concatenate([train_videos, val_videos])
     all_x = np.concatenate([train_x, val_x])
     head = ClipHead(
-        task, first_windows, fit(all_x, np.concatenate([train_labels, val_labels]), alpha)
+        task, first_windows, fit(all_x, np.concatenate([train_labels, val_labels]), candidate)
     )
     metrics = {
         "cross-validated": {"videos": len(all_videos), metric: chosen[f"cv_{metric}"]},

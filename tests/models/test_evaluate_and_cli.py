@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from visclab.cli import app
 from visclab.models import evaluate
-from visclab.models.evaluation import missed_in_wrong_videos
+from visclab.models.head_training import missed_in_wrong_videos
 from visclab.models.run import Run
 
 
@@ -148,3 +148,13 @@ def test_train_commands_end_to_end(class_dataset: Path, tmp_path: Path) -> None:
     result = runner.invoke(app, ["evaluate", str(out), "--threads", "1", "--window-stride", "2"])
     assert result.exit_code == 0, result.output
     assert (out / "report.md").is_file()
+
+
+def test_predict_refuses_an_unknown_table_before_any_work(class_run: Path, tmp_path: Path) -> None:
+    missing = tmp_path / "no-such-log.mcap"  # would fail later; the --out check comes first
+    result = CliRunner().invoke(
+        app, ["predict", str(class_run), str(missing), "--out", str(tmp_path / "out.txt")]
+    )
+    assert result.exit_code != 0
+    assert "give a .csv or .parquet file" in str(result.exception)
+    assert not (tmp_path / "out.txt").exists()

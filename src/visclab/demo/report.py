@@ -403,6 +403,8 @@ def _model_section(plan: DemoPlan, configs: dict[str, RunConfig]) -> list[str]:
 
 
 def _selection_section(configs: dict[str, RunConfig]) -> list[str]:
+    from visclab.models.clip_head import choice_text
+
     lines = ["## Splits and model selection", ""]
     for task, config in configs.items():
         dataset = config.dataset
@@ -413,7 +415,9 @@ def _selection_section(configs: dict[str, RunConfig]) -> list[str]:
             f"{'fluid' if task == 'classification' else 'glycerol level'}"
         )
     clips = [
-        f"{task} {_clip_choice(config)}" for task, config in configs.items() if config.clip_head
+        f"{task} {choice_text(config.clip_head)}"
+        for task, config in configs.items()
+        if config.clip_head
     ]
     lines += [
         "- the validation videos chose the autoencoders' and regressors' best epochs, "
@@ -428,13 +432,6 @@ def _selection_section(configs: dict[str, RunConfig]) -> list[str]:
         "",
     ]
     return lines
-
-
-def _clip_choice(config: RunConfig) -> str:
-    from visclab.models.clip_head import choice_text
-
-    assert config.clip_head is not None
-    return choice_text(config.clip_head)
 
 
 def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[str]:

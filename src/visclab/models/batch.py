@@ -132,14 +132,20 @@ def predict_many(
     return [rows[i] for i in sorted(rows)]
 
 
+def check_table_path(out: Path) -> Path:
+    """``out`` if it names a table this module writes (.csv or .parquet)."""
+    out = Path(out)
+    if out.suffix.lower() not in TABLE_SUFFIXES:
+        raise ModelError(f"--out {out}: give a .csv or .parquet file")
+    return out
+
+
 def write_table(rows: Sequence[PredictionRow], classes: Sequence[str], out: Path) -> None:
     """``out`` (.csv or .parquet) with one row per input, written atomically."""
     from visclab.atomic_file import write_bytes_atomic, write_text_atomic
 
-    out = Path(out)
+    out = check_table_path(out)
     suffix = out.suffix.lower()
-    if suffix not in TABLE_SUFFIXES:
-        raise ModelError(f"--out {out}: give a .csv or .parquet file")
     records = [row.flat(classes) for row in rows]
     columns = list(PredictionRow.model_fields)
     columns.remove("class_probabilities")

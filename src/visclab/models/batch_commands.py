@@ -25,7 +25,12 @@ def predict_batch(
     from rich.markup import escape
     from rich.table import Table
 
-    from visclab.models.batch import INPUT_PATTERNS, predict_many, write_table
+    from visclab.models.batch import (
+        INPUT_PATTERNS,
+        check_table_path,
+        predict_many,
+        write_table,
+    )
     from visclab.models.errors import ModelError
     from visclab.models.run import CLASSIFIER_FILE, Run
     from visclab.processing.commands import run_with_progress
@@ -33,6 +38,8 @@ def predict_batch(
     from visclab.processing.errors import ProcessingError
     from visclab.processing.runner import find_inputs
 
+    if out is not None:
+        check_table_path(out)  # before any work
     opened = Run.open(run)
     classes = opened.classes if opened.has(CLASSIFIER_FILE) else []
     try:

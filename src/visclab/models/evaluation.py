@@ -12,7 +12,6 @@ import torch
 from visclab.atomic_file import check_writable, make_dirs, write_text_atomic
 from visclab.models import plots
 from visclab.models.autoencoder_training import METRICS_FILE
-from visclab.models.classifier import majority_vote
 from visclab.models.clip_head import choice_text, feature_rows, selection_text, span_text
 from visclab.models.comparison import evaluated_weights
 from visclab.models.data import split_rows, windows_tensor
@@ -87,7 +86,6 @@ def _classification(run: Run, store, rows, latents, plot_dir: Path) -> tuple[lis
     plots.confusion_matrix_png(
         matrix, classifier.classes, plot_dir / "confusion.png", "test windows: confusion matrix"
     )
-    in_wrong, wrong_videos = missed_in_wrong_videos(rows[keep], predicted, true[keep], k)
     lines = [
         "## Classification (logistic regression on latents)",
         "",
@@ -100,7 +98,7 @@ def _classification(run: Run, store, rows, latents, plot_dir: Path) -> tuple[lis
         "",
         _by_clip_third(rows[keep], predicted == true[keep]),
         "",
-        *_misses_by_video(int((predicted != true[keep]).sum()), in_wrong, wrong_videos),
+        *_misses_by_video(int((predicted != true[keep]).sum()), scores),
         "| true \\ predicted | " + " | ".join(classifier.classes) + " |",
         "|---" * (k + 1) + "|",
         *(
@@ -122,35 +120,20 @@ def _classification(run: Run, store, rows, latents, plot_dir: Path) -> tuple[lis
     }
     return lines, {
         **scores,
-        "missed_windows_in_wrong_videos": in_wrong,
-        "wrong_videos": wrong_videos,
         "confusion": matrix.tolist(),
         "classes": classifier.classes,
         "videos_per_class": per_class,
     }
 
 
-def missed_in_wrong_videos(
-    rows: np.ndarray, predicted: np.ndarray, true: np.ndarray, n_classes: int
-) -> tuple[int, int]:
-    """(missed windows that lie in videos whose majority vote is wrong, those videos)."""
-    in_wrong = wrong_videos = 0
-    for video in np.unique(rows[:, 0]):
-        mask = rows[:, 0] == video
-        winner, _ = majority_vote(predicted[mask], n_classes)
-        if winner != true[mask][0]:
-            wrong_videos += 1
-            in_wrong += int((predicted[mask] != true[mask]).sum())
-    return in_wrong, wrong_videos
-
-
-def _misses_by_video(missed: int, in_wrong: int, wrong_videos: int) -> list[str]:
+def _misses_by_video(missed: int, scores: dict[str, Any]) -> list[str]:
     """Whether the window head errs window by window or video by video."""
     if not missed:
         return []
+    in_wrong, wrong = scores["missed_windows_in_wrong_videos"], scores["wrong_videos"]
     return [
         f"Of the {missed} missed windows, {in_wrong} ({in_wrong / missed:.0%}) lie in the "
-        f"{wrong_videos} video{'s' if wrong_videos != 1 else ''} whose majority vote is wrong.",
+        f"{wrong} video{'s' if wrong != 1 else ''} whose majority vote is wrong.",
         "",
     ]
 

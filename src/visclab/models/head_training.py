@@ -98,20 +98,33 @@ def viscosity_labels(store, rows: np.ndarray) -> np.ndarray:
 def classification_scores(
     classifier: LatentClassifier, latents: np.ndarray, rows: np.ndarray, true: np.ndarray
 ) -> dict[str, Any]:
-    """Window accuracy and video accuracy by majority vote; ``true`` in classifier indices."""
+    """Window accuracy, video accuracy by majority vote, and how many missed windows lie
+    in the videos whose vote is wrong; ``true`` in classifier indices."""
     predicted = classifier.predict(latents)
     videos = np.unique(rows[:, 0])
-    correct_videos = 0
-    for video in videos:
-        mask = rows[:, 0] == video
-        winner, _ = majority_vote(predicted[mask], len(classifier.classes))
-        correct_videos += int(winner == true[mask][0])
+    in_wrong, wrong_videos = missed_in_wrong_videos(rows, predicted, true, len(classifier.classes))
     return {
         "windows": len(rows),
         "window_accuracy": float((predicted == true).mean()),
         "videos": len(videos),
-        "video_accuracy": correct_videos / max(len(videos), 1),
+        "video_accuracy": (len(videos) - wrong_videos) / max(len(videos), 1),
+        "missed_windows_in_wrong_videos": in_wrong,
+        "wrong_videos": wrong_videos,
     }
+
+
+def missed_in_wrong_videos(
+    rows: np.ndarray, predicted: np.ndarray, true: np.ndarray, n_classes: int
+) -> tuple[int, int]:
+    """(missed windows that lie in videos whose majority vote is wrong, those videos)."""
+    in_wrong = wrong_videos = 0
+    for video in np.unique(rows[:, 0]):
+        mask = rows[:, 0] == video
+        winner, _ = majority_vote(predicted[mask], n_classes)
+        if winner != true[mask][0]:
+            wrong_videos += 1
+            in_wrong += int((predicted[mask] != true[mask]).sum())
+    return in_wrong, wrong_videos
 
 
 C_GRID = (0.001, 0.01, 0.1, 1.0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -14,6 +15,7 @@ from visclab.demo.plan import (
     EVALUATION_RESERVE_S,
     MAX_REPETITIONS,
     MIN_REPETITIONS,
+    TASKS,
     DemoPlan,
     size_plan,
 )
@@ -38,10 +40,16 @@ def test_a_slower_machine_records_fewer_repetitions_and_training_keeps_the_rest(
     plan = DemoPlan(budget_s=18 * 60)
     fast = size_plan(plan, _probe(0.5))
     slow = size_plan(plan, _probe(1.5))
-    assert fast.repetitions == MAX_REPETITIONS
-    assert MIN_REPETITIONS <= slow.repetitions < fast.repetitions
+    assert set(fast.repetitions.values()) == {MAX_REPETITIONS}
+    for name in ("classification", "regression"):
+        assert MIN_REPETITIONS <= slow.repetitions[name] <= fast.repetitions[name]
+    assert sum(slow.repetitions.values()) < sum(fast.repetitions.values())
+    episodes = {task.name: task.samples for task in plan.tasks}
     for sizing in (fast, slow):
-        assert sizing.data_s <= plan.budget_s * DATA_SHARE or sizing.repetitions == MIN_REPETITIONS
+        recorded = sum(sizing.repetitions[name] * count for name, count in episodes.items())
+        assert sizing.data_s == pytest.approx(recorded * sizing.episode_s)
+        at_floor = min(sizing.repetitions.values()) == MIN_REPETITIONS
+        assert sizing.data_s <= plan.budget_s * DATA_SHARE or at_floor
         assert sizing.training_s == pytest.approx(
             plan.budget_s - sizing.data_s - EVALUATION_RESERVE_S - 10.0
         )
@@ -49,11 +57,28 @@ def test_a_slower_machine_records_fewer_repetitions_and_training_keeps_the_rest(
     assert (fast.threads, fast.bf16, fast.windows_per_s) == (2, True, 70.0)
 
 
+def test_the_regression_task_records_more_repetitions_than_classification() -> None:
+    weights = {task.name: task.repetition_weight for task in TASKS}
+    assert weights["regression"] > weights["classification"]
+    sizing = size_plan(DemoPlan(budget_s=18 * 60), _probe(2.5))  # 3.75 s an episode
+    classification, regression = (
+        sizing.repetitions["classification"],
+        sizing.repetitions["regression"],
+    )
+    assert regression == math.floor(
+        math.floor(18 * 60 * DATA_SHARE / sizing.episode_s)
+        / sum(task.samples * task.repetition_weight for task in TASKS)
+        * weights["regression"]
+    )
+    assert regression > classification >= MIN_REPETITIONS
+    assert "regression × 1.5" in sizing.why
+
+
 def test_repetitions_given_are_kept_and_a_crawling_machine_still_trains() -> None:
     given = size_plan(replace(DemoPlan(), repetitions=7), _probe(0.5))
-    assert given.repetitions == 7 and "given" in given.why
+    assert given.repetitions == {"classification": 7, "regression": 7} and "given" in given.why
     crawling = size_plan(DemoPlan(budget_s=5 * 60), _probe(12.0))
-    assert crawling.repetitions == MIN_REPETITIONS
+    assert set(crawling.repetitions.values()) == {MIN_REPETITIONS}
     assert crawling.training_s >= 60.0
 
 

@@ -41,7 +41,16 @@ def test_report_from_evaluated_runs(
             train_clip_head(plan.run_dir(task), device="cpu", num_threads=1)
         reports[task.name] = evaluate(plan.run_dir(task), device="cpu", window_stride=2)
     probe = MachineProbe(2, "cpu", (TrainingSpeed(2, True, 80.0),), 2.0, 1.0, 12.0)
-    sizing = DemoSizing(10, 2.0, 260.0, 600.0, 2, True, 80.0, "given with --repetitions")
+    sizing = DemoSizing(
+        {"classification": 10, "regression": 10},
+        2.0,
+        260.0,
+        600.0,
+        2,
+        True,
+        80.0,
+        "given with --repetitions",
+    )
     configs = {task.name: Run.open(plan.run_dir(task)).record for task in plan.tasks}
     # The real-video stage on a stored dataset in the real videos' place (the tiny runs
     # read 16 x 32 frames, not the mask videos' 40 x 100): both runs answer every video.

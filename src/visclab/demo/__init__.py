@@ -24,6 +24,7 @@ from visclab.demo.plan import (
     MIN_TRAINING_S,
     OVERRUN_ALLOWANCE_S,
     DemoPlan,
+    repetitions_text,
     size_plan,
 )
 from visclab.demo.stages import DemoError
@@ -100,7 +101,7 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
         f"{'bf16' if sizing.bf16 else 'fp32'}"
         f"{', channels_last_3d' if sizing.channels_last else ''}); "
         f"{sizing.episode_s:.2f} s per episode → "
-        f"{sizing.repetitions} repetitions, {sizing.training_s / 60:.1f} min of training",
+        f"{repetitions_text(sizing.repetitions)}, {sizing.training_s / 60:.1f} min of training",
         highlight=False,
     )
 
@@ -108,7 +109,7 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     for task in plan.tasks:
         began = time.monotonic()
         console.print(Rule(f"1 · record the {task.name} session (simulated lab)"))
-        sessions[task.name] = stages.record(plan, task, sizing.repetitions, console)
+        sessions[task.name] = stages.record(plan, task, sizing.repetitions[task.name], console)
         watch.record(f"record {task.name}", began)
     for task in plan.tasks:
         began = time.monotonic()

@@ -5,6 +5,14 @@ the same budget holds on an idle machine and on one with a core kept busy: the n
 recorded repetitions is chosen so that recording and building take at most
 :data:`DATA_SHARE` of the budget, and what is left after the evaluation's reserve is the
 training's, guaranteed (:meth:`DemoSizing.training_s`).
+
+The regression task records :attr:`DemoTask.repetition_weight` times the classification
+task's repetitions. Measured on this machine (2026-12-21, benchmarks/README.md, "videos
+against training time"): the clip heads, which carry the targets, gain from more videos
+per glycerol level and not from a longer-trained autoencoder (the regression clip head's
+cross-validated error was no better after 150 s of autoencoder training than after 61 s,
+the classification one's no better after 114 s than after 50 s), so the data get the
+larger share.
 """
 
 from __future__ import annotations
@@ -16,11 +24,12 @@ from pathlib import Path
 from visclab.demo.probe import MachineProbe
 
 DEFAULT_BUDGET_S = 18 * 60
-DATA_SHARE = 0.55
+DATA_SHARE = 0.65
 # The classifier and the two clip heads (latents of every train and validation window,
 # their fits), evaluating both runs, the real videos, the .rrd: 130 s measured on
-# 2026-12-21 (34 + 26 + 26 + 33 + 9 + 2 s), with a margin.
-EVALUATION_RESERVE_S = 150.0
+# 2026-12-21 (34 + 26 + 26 + 33 + 9 + 2 s) at 13 repetitions of both tasks, with a margin
+# for the regression task's half growing with its weighted repetitions.
+EVALUATION_RESERVE_S = 165.0
 OVERRUN_ALLOWANCE_S = 120.0  # how far past the budget a run may go (18 min → 20 min)
 MIN_TRAINING_S = 60.0
 MIN_REPETITIONS = 12
@@ -39,11 +48,12 @@ class DemoTask:
     protocol_file: str
     samples: int
     share_of_training: float
+    repetition_weight: float = 1.0
 
 
 TASKS = (
     DemoTask("classification", "classification-5-fluids.yaml", 5, 0.5),
-    DemoTask("regression", "regression-glycerol-8.yaml", 8, 0.5),
+    DemoTask("regression", "regression-glycerol-8.yaml", 8, 0.5, repetition_weight=1.5),
 )
 
 
@@ -89,9 +99,10 @@ class DemoPlan:
 
 @dataclass(frozen=True)
 class DemoSizing:
-    """The plan's numbers, with the measured costs that chose them."""
+    """The plan's numbers, with the measured costs that chose them. ``repetitions``:
+    per task name."""
 
-    repetitions: int
+    repetitions: dict[str, int]
     episode_s: float
     data_s: float
     training_s: float
@@ -105,19 +116,31 @@ class DemoSizing:
 def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
     """Repetitions and the training time for ``plan`` on the machine ``probe`` measured."""
     episode_s = probe.episode_s(plan.workers)
-    episodes_per_repetition = sum(task.samples for task in plan.tasks)
     if plan.repetitions is not None:
-        repetitions = plan.repetitions
+        repetitions = {task.name: plan.repetitions for task in plan.tasks}
         why = "given with --repetitions"
     else:
-        affordable = math.floor(plan.budget_s * DATA_SHARE / (episodes_per_repetition * episode_s))
-        repetitions = min(max(affordable, MIN_REPETITIONS), MAX_REPETITIONS)
+        affordable = math.floor(plan.budget_s * DATA_SHARE / episode_s)
+        weighted = sum(task.samples * task.repetition_weight for task in plan.tasks)
+        base = affordable / weighted
+        repetitions = {
+            task.name: min(
+                max(math.floor(base * task.repetition_weight), MIN_REPETITIONS), MAX_REPETITIONS
+            )
+            for task in plan.tasks
+        }
+        weights = ", ".join(
+            f"{task.name} × {task.repetition_weight:g}"
+            for task in plan.tasks
+            if task.repetition_weight != 1.0
+        )
         why = (
-            f"{affordable} repetitions fit in {DATA_SHARE:.0%} of the budget at "
-            f"{episode_s:.2f} s per episode recorded and built; kept within "
+            f"{affordable} episodes fit in {DATA_SHARE:.0%} of the budget at "
+            f"{episode_s:.2f} s per episode recorded and built, shared by repetition weight"
+            f"{' (' + weights + ')' if weights else ''}; each kept within "
             f"{MIN_REPETITIONS}–{MAX_REPETITIONS}"
         )
-    data_s = repetitions * episodes_per_repetition * episode_s
+    data_s = sum(repetitions[task.name] * task.samples for task in plan.tasks) * episode_s
     best = probe.best
     return DemoSizing(
         repetitions=repetitions,
@@ -132,3 +155,10 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
         why=why,
         channels_last=best.channels_last,
     )
+
+
+def repetitions_text(repetitions: dict[str, int]) -> str:
+    """Repetitions per task, in words ("12 classification / 18 regression repetitions")."""
+    if len(set(repetitions.values())) == 1:
+        return f"{next(iter(repetitions.values()))} repetitions"
+    return " / ".join(f"{count} {name}" for name, count in repetitions.items()) + " repetitions"

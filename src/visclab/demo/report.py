@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from visclab.atomic_file import write_text_atomic
-from visclab.demo.plan import DemoPlan, DemoSizing
+from visclab.demo.plan import DemoPlan, DemoSizing, repetitions_text
 from visclab.demo.probe import MachineProbe, TrainingSpeed
 from visclab.demo.stages import RealVideoResult
 
@@ -330,7 +330,7 @@ def _plan_section(
         f"{probe.build_episode_s:.2f} s to rebuild it in one process, the rebuild's share × "
         f"{probe.parallel_slowdown:.2f} for {plan.workers} processes at once on this machine "
         "as loaded)",
-        f"- {sizing.repetitions} repetitions per sample at {plan.resolution[0]} × "
+        f"- {repetitions_text(sizing.repetitions)} per sample at {plan.resolution[0]} × "
         f"{plan.resolution[1]} ({sizing.why}); recording and building estimated at "
         f"{sizing.data_s:.0f} s",
         f"- training guaranteed {sizing.training_s:.0f} s, shared between the tasks",

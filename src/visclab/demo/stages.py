@@ -23,9 +23,10 @@ from visclab.demo.plan import (
 from visclab.errors import VisclabError
 
 # The classification task spends its time on the autoencoder (its head is a quick
-# logistic regression); the regression task gives most of its time to fine-tuning the
-# encoder with the head (the unfrozen scheme, the paper's best).
-AUTOENCODER_SHARE = {"classification": 0.9, "regression": 0.45}
+# logistic regression); the regression task shares its time between the autoencoder,
+# whose encoder the clip head reads (the targets), and fine-tuning the encoder with the
+# paper's head (the unfrozen scheme, the paper's best, a reference row).
+AUTOENCODER_SHARE = {"classification": 0.9, "regression": 0.6}
 WINDOWS_PER_VIDEO = 24
 # The regressor's learning rate, chosen on the validation videos of a demo run (2026-12-15,
 # benchmarks/README.md): 1e-4 ranked them better than 3e-4 (ρ 0.75 against 0.67).

@@ -308,3 +308,38 @@ def test_a_missed_window_target_is_explained_by_the_stored_figures() -> None:
     # Met, or without the stored counts (an older run): no such line.
     assert not any("window-level" in m for m in _misses(_configs(1.0, 0.98, [0.05], 0.97), 0.4))
     assert not any("window-level" in m for m in _misses(_configs(0.75, 0.75, [0.05], 0.97), None))
+
+
+def test_a_recording_cut_at_the_data_budget_is_kept_reported_and_resumed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A machine slower than its probe: the demo's recording stops between repetitions at
+    the data stages' deadline, the session is used as it is and the report says so; the
+    next run records the rest."""
+    import io
+    import time
+
+    from rich.console import Console
+
+    from visclab.collection.episode_loop import RoundDeadline
+    from visclab.demo import stages
+    from visclab.demo.plan import DemoTask
+    from visclab.stock_protocols import stock_protocol
+
+    interleaved = tmp_path / "smoke-interleaved.yaml"
+    smoke = stock_protocol("smoke.yaml").read_text()
+    interleaved.write_text(smoke.replace("order: blocked", "order: interleaved"))
+    monkeypatch.setattr(stages, "protocol_path", lambda name: interleaved)
+    task = DemoTask("classification", "smoke-interleaved.yaml", 2, 1.0)
+    plan = DemoPlan(root=tmp_path, resolution=(320, 240), tasks=(task,))
+    console = Console(file=io.StringIO())
+    passed = RoundDeadline(at_s=time.monotonic(), min_repetitions=1)
+    session = stages.record(plan, task, 2, console, passed)
+    assert sorted(p.name for p in (session / "episodes").glob("*.mcap")) == [
+        "dish_soap_000.mcap",
+        "water_000.mcap",
+    ]
+    note = stages.recording_note(task, session)
+    assert note is not None and "2 of 4 planned episodes" in note
+    assert stages.record(plan, task, 2, console) == session  # resumed, no deadline
+    assert stages.recording_note(task, session) is None

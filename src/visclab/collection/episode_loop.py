@@ -17,7 +17,9 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
+import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -169,6 +171,39 @@ def write_failure_message(stem: str, session_id: str, error: BaseException) -> s
     )
 
 
+@dataclass(frozen=True)
+class RoundDeadline:
+    """When a session stops between repetition rounds: before a round that would end
+    after ``at_s`` (a ``time.monotonic()`` value) at the pace of the episodes recorded so
+    far, once ``min_repetitions`` rounds are behind it. The episodes left stay planned,
+    so a resume records them."""
+
+    at_s: float
+    min_repetitions: int
+
+    def stops_before(
+        self, repetition: int, round_episodes: int, recorded: int, elapsed_s: float
+    ) -> bool:
+        """Whether a round ``repetition`` of ``round_episodes`` episodes should not start,
+        ``recorded`` episodes having taken ``elapsed_s``."""
+        if repetition < self.min_repetitions or recorded == 0:
+            return False
+        pace_s = elapsed_s / recorded
+        return time.monotonic() + pace_s * round_episodes > self.at_s
+
+
+def starts_a_round(todo: list[PlannedEpisode], queue: list[PlannedEpisode]) -> bool:
+    """Whether the head of ``queue`` (what is left of ``todo``, in order) begins a
+    repetition round: what is left is exactly ``todo``'s episodes of that repetition and
+    later ones. An interleaved plan has a round boundary at every change of repetition; a
+    blocked one (sample by sample) none after its start, so a deadline never leaves a
+    sample with fewer repetitions than another."""
+    if not queue:
+        return False
+    repetition = queue[0].repetition
+    return {p.stem for p in queue} == {p.stem for p in todo if p.repetition >= repetition}
+
+
 class SessionRunner:
     """The episode loop of one :func:`~visclab.collection.session.record_session` call."""
 
@@ -183,6 +218,7 @@ class SessionRunner:
         live: bool | Path,
         stop_on_error: bool,
         live_model: Path | None = None,
+        deadline: RoundDeadline | None = None,
     ) -> None:
         from visclab.collection.display import SessionDisplay
 
@@ -195,6 +231,8 @@ class SessionRunner:
         self.live_target = live
         self.live_model = live_model
         self.stop_on_error = stop_on_error
+        self.deadline = deadline
+        self.stopped_by_deadline = False
         self.display = SessionDisplay(console, 0)
 
     def _warn(self, message: str) -> None:
@@ -215,9 +253,17 @@ class SessionRunner:
             live.start()
         queue = list(todo)
         number = 0
+        began = time.monotonic()
+        recorded = 0
+        current_round: int | None = None
         try:
             with InterruptGuard() as guard, self.station:
                 while queue:
+                    if queue[0].repetition != current_round:
+                        current_round = queue[0].repetition
+                        elapsed_s = time.monotonic() - began
+                        if self._past_deadline(todo, queue, recorded, elapsed_s):
+                            break
                     planned = queue.pop(0)
                     label = self.labels[planned.sample]
                     description = describe(label, planned, self.protocol)
@@ -230,6 +276,7 @@ class SessionRunner:
                             continue
                     number += 1
                     outcome = self._record(planned, label, description, number, guard, live)
+                    recorded += outcome != "discard"
                     if outcome == "discard":
                         queue.insert(0, planned)
                         self.display.total += 1
@@ -238,6 +285,27 @@ class SessionRunner:
         finally:
             if live is not None:
                 live.close()
+
+    def _past_deadline(
+        self,
+        todo: list[PlannedEpisode],
+        queue: list[PlannedEpisode],
+        recorded: int,
+        elapsed_s: float,
+    ) -> bool:
+        """Whether the round at the head of ``queue`` should not start (the deadline)."""
+        if self.deadline is None or not starts_a_round(todo, queue):
+            return False
+        repetition = queue[0].repetition
+        round_episodes = sum(1 for p in queue if p.repetition == repetition)
+        if not self.deadline.stops_before(repetition, round_episodes, recorded, elapsed_s):
+            return False
+        self.stopped_by_deadline = True
+        self._info(
+            f"time budget reached: stopping before repetition {repetition + 1}; "
+            f"{len(queue)} episodes stay planned (a resume records them)"
+        )
+        return True
 
     def _record(
         self,

@@ -17,7 +17,7 @@ from rich.console import Console
 
 from visclab.atomic_file import FileWriteError
 from visclab.collection.backends import CameraFactory, Station
-from visclab.collection.episode_loop import SessionInterrupted, SessionRunner
+from visclab.collection.episode_loop import RoundDeadline, SessionInterrupted, SessionRunner
 from visclab.collection.errors import CollectionError
 from visclab.collection.labels import sample_label
 from visclab.collection.manifest import EpisodeStatus, RunRecord, SessionManifest
@@ -44,6 +44,8 @@ class SessionResult:
     """Recorded episode logs of the whole session, in plan order."""
     statuses: dict[str, str] = field(default_factory=dict)
     """Episode stem -> status, for every planned episode."""
+    stopped_by_deadline: bool = False
+    """The run stopped between repetition rounds at its ``deadline``."""
 
     @property
     def complete(self) -> bool:
@@ -72,6 +74,7 @@ def record_session(
     session_id: str | None = None,
     prompt: bool | None = None,
     live_model: Path | None = None,
+    deadline: RoundDeadline | None = None,
 ) -> SessionResult:
     """Record a protocol's episodes (or a subset) into ``out/<session id>/``.
 
@@ -91,6 +94,9 @@ def record_session(
         session_id: the new session's id (default: UTC timestamp + protocol name).
         prompt: ask the operator before and after each episode; default: on real
             hardware unless ``yes``, never in the simulated lab.
+        deadline: stop between repetition rounds when the next round would pass it
+            (:class:`~visclab.collection.episode_loop.RoundDeadline`); the rest stays
+            planned.
 
     Raises:
         CollectionError: bad arguments, a protocol that changed since the session began,
@@ -143,7 +149,16 @@ def record_session(
     prompts = (not yes and station.hardware) if prompt is None else prompt
     result = SessionResult(session_dir=session_dir, session_id=session_id)
     runner = SessionRunner(
-        protocol, manifest, station, labels, console, prompts, live, stop_on_error, live_model
+        protocol,
+        manifest,
+        station,
+        labels,
+        console,
+        prompts,
+        live,
+        stop_on_error,
+        live_model,
+        deadline=deadline,
     )
     with session_lock(session_dir):
         write_reserve(session_dir)
@@ -181,6 +196,7 @@ def record_session(
                 manifest.save()
             release_reserve(session_dir)
             result.statuses = {e.stem: e.status.value for e in manifest.entries}
+            result.stopped_by_deadline = runner.stopped_by_deadline
             result.episodes = [
                 manifest.episode_path(e.stem)
                 for e in manifest.entries

@@ -20,6 +20,8 @@ from rich.console import Console
 from rich.rule import Rule
 
 from visclab.demo.plan import (
+    DATA_OVERRUN,
+    DEADLINE_MIN_REPETITIONS,
     EVALUATION_RESERVE_S,
     MIN_TRAINING_S,
     OVERRUN_ALLOWANCE_S,
@@ -66,9 +68,7 @@ class _Stopwatch:
 
 def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     """Run every stage of the demo; return where the report and the .rrd are."""
-    import json
-
-    from visclab.atomic_file import check_writable, make_dirs
+    from visclab.atomic_file import check_writable, make_dirs, write_json_atomic
     from visclab.demo import stages
     from visclab.demo.probe import probe_machine
     from visclab.demo.report import write_report
@@ -105,12 +105,30 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
         highlight=False,
     )
 
+    from visclab.collection.episode_loop import RoundDeadline
+
+    planned_episodes = sum(sizing.repetitions[task.name] * task.samples for task in plan.tasks)
+    deadline = (
+        RoundDeadline(
+            at_s=time.monotonic()
+            + sizing.data_s * DATA_OVERRUN
+            - planned_episodes * probe.build_share_s(plan.workers),
+            min_repetitions=DEADLINE_MIN_REPETITIONS,
+        )
+        if plan.repetitions is None
+        else None
+    )
     sessions: dict[str, Path] = {}
     for task in plan.tasks:
         began = time.monotonic()
         console.print(Rule(f"1 · record the {task.name} session (simulated lab)"))
-        sessions[task.name] = stages.record(plan, task, sizing.repetitions[task.name], console)
+        sessions[task.name] = stages.record(
+            plan, task, sizing.repetitions[task.name], console, deadline
+        )
         watch.record(f"record {task.name}", began)
+    recording_notes = [
+        note for task in plan.tasks if (note := stages.recording_note(task, sessions[task.name]))
+    ]
     for task in plan.tasks:
         began = time.monotonic()
         console.print(Rule(f"2 · build the {task.name} dataset from its logs"))
@@ -149,10 +167,19 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
 
     configs = {task.name: Run.open(plan.run_dir(task)).record for task in plan.tasks}
     report = write_report(
-        plan, probe, sizing, configs, task_reports, watch.stages, watch.elapsed_s(), real, rrd
+        plan,
+        probe,
+        sizing,
+        configs,
+        task_reports,
+        watch.stages,
+        watch.elapsed_s(),
+        real,
+        rrd,
+        recording_notes=recording_notes,
     )
-    (plan.run_root / "plan.json").write_text(
-        json.dumps({"probe": probe.to_dict(), "sizing": sizing.__dict__}, indent=2) + "\n"
+    write_json_atomic(
+        plan.run_root / "plan.json", {"probe": probe.to_dict(), "sizing": sizing.__dict__}
     )
     _print_summary(plan, sessions, report, rrd, watch, console)
     return DemoResult(report=report, rrd=rrd, stage_seconds=watch.stages)

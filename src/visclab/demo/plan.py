@@ -6,13 +6,15 @@ recorded repetitions is chosen so that recording and building take at most
 :data:`DATA_SHARE` of the budget, and what is left after the evaluation's reserve is the
 training's, guaranteed (:meth:`DemoSizing.training_s`).
 
-The regression task records :attr:`DemoTask.repetition_weight` times the classification
-task's repetitions. Measured on this machine (2026-12-21, benchmarks/README.md, "videos
-against training time"): the clip heads, which carry the targets, gain from more videos
-per glycerol level and not from a longer-trained autoencoder (the regression clip head's
-cross-validated error was no better after 150 s of autoencoder training than after 61 s,
-the classification one's no better after 114 s than after 50 s), so the data get the
-larger share.
+The episodes that fit are shared by :attr:`DemoTask.repetition_weight`: the regression
+task's repetitions are weighted 1.5 × the classification task's before each is kept within
+:data:`MIN_REPETITIONS`–:data:`MAX_REPETITIONS` (so at the floor the ratio is smaller).
+Measured on this machine (2026-12-21, benchmarks/README.md, "videos against training
+time"): the clip heads, which carry the targets, gain from more videos per glycerol level
+and not from a longer-trained autoencoder (the regression clip head's cross-validated
+error was no better after 150 s of autoencoder training than after 61 s, the
+classification one's no better after 114 s than after 50 s), so the data get the larger
+share.
 """
 
 from __future__ import annotations
@@ -33,6 +35,12 @@ EVALUATION_RESERVE_S = 165.0
 OVERRUN_ALLOWANCE_S = 120.0  # how far past the budget a run may go (18 min → 20 min)
 MIN_TRAINING_S = 60.0
 MIN_REPETITIONS = 12
+# Where the machine turns slower than the probe measured, recording stops between
+# repetition rounds so that the data stages end near their estimate (5 % over at most),
+# and training keeps its time; never below this many repetitions, the fewest that still
+# give every sample 2 test and 2 validation videos at the 20 % fractions.
+DEADLINE_MIN_REPETITIONS = 10
+DATA_OVERRUN = 1.05
 MAX_REPETITIONS = 24
 DEMO_ARCH = "compact"
 DEMO_BATCH_SIZE = 32

@@ -55,8 +55,11 @@ class MachineProbe:
         included); building runs ``workers`` processes at once, so its share is scaled by
         how much slower work runs when that many processes share the machine as loaded as
         it is (:attr:`parallel_slowdown`, 1 on an idle machine)."""
-        workers = max(workers, 1)
-        return self.record_episode_s + self.build_episode_s / workers * self.parallel_slowdown
+        return self.record_episode_s + self.build_share_s(workers)
+
+    def build_share_s(self, workers: int) -> float:
+        """Seconds of the build stage per episode with ``workers`` build processes."""
+        return self.build_episode_s / max(workers, 1) * self.parallel_slowdown
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)

@@ -196,6 +196,8 @@ def write_report(
     elapsed_s: float,
     real: list[RealVideoResult] | None,
     rrd: Path | None,
+    *,
+    recording_notes: list[str] | None = None,
 ) -> Path:
     rows = targets(configs, real, elapsed_s)
     separability, window_motion_accuracy = _separability_section(plan)
@@ -218,7 +220,7 @@ def write_report(
         *[f"| {r.name} | {r.wanted} | {r.measured} | {_verdict(r)} |" for r in rows],
         "",
         *_misses(configs, window_motion_accuracy),
-        *_plan_section(plan, probe, sizing, configs),
+        *_plan_section(plan, probe, sizing, configs, recording_notes or []),
         *_model_section(plan, configs),
         *_selection_section(configs),
         "## Stage times",
@@ -312,7 +314,11 @@ def _setting(speed: TrainingSpeed) -> str:
 
 
 def _plan_section(
-    plan: DemoPlan, probe: MachineProbe, sizing: DemoSizing, configs: dict[str, RunConfig]
+    plan: DemoPlan,
+    probe: MachineProbe,
+    sizing: DemoSizing,
+    configs: dict[str, RunConfig],
+    recording_notes: list[str],
 ) -> list[str]:
     speeds = ", ".join(f"{_setting(s)}: {s.windows_per_s:.0f}" for s in probe.training)
     best = probe.best
@@ -333,6 +339,7 @@ def _plan_section(
         f"- {repetitions_text(sizing.repetitions)} per sample at {plan.resolution[0]} × "
         f"{plan.resolution[1]} ({sizing.why}); recording and building estimated at "
         f"{sizing.data_s:.0f} s",
+        *(f"- {note}" for note in recording_notes),
         f"- training guaranteed {sizing.training_s:.0f} s, shared between the tasks",
     ]
     for task, config in configs.items():

@@ -8,7 +8,7 @@ from __future__ import annotations
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 
@@ -21,6 +21,9 @@ from visclab.demo.plan import (
     DemoTask,
 )
 from visclab.errors import VisclabError
+
+if TYPE_CHECKING:
+    from visclab.collection.episode_loop import RoundDeadline
 
 # The classification task spends its time on the autoencoder (its head is a quick
 # logistic regression); the regression task shares its time between the autoencoder,
@@ -57,7 +60,15 @@ def remove_outputs(plan: DemoPlan, console: Console) -> None:
             shutil.rmtree(path)
 
 
-def record(plan: DemoPlan, task: DemoTask, repetitions: int, console: Console) -> Path:
+def record(
+    plan: DemoPlan,
+    task: DemoTask,
+    repetitions: int,
+    console: Console,
+    deadline: RoundDeadline | None = None,
+) -> Path:
+    """Record (or continue) the task's session; with ``deadline`` it may stop between
+    repetition rounds, the rest left planned."""
     from visclab.collection import record_session
     from visclab.collection.manifest import SessionManifest
 
@@ -81,7 +92,17 @@ def record(plan: DemoPlan, task: DemoTask, repetitions: int, console: Console) -
         resolution=plan.resolution,
         console=console,
         session_id=None if resume else session_id,
+        deadline=deadline,
     )
+    if result.stopped_by_deadline and not result.failed:
+        recorded = sum(status == "recorded" for status in result.statuses.values())
+        console.print(
+            f"the {task.name} session stopped at the data stages' time budget with "
+            f"{recorded} of {len(result.statuses)} episodes (the machine ran slower than "
+            "the probe measured); the dataset is built from those",
+            highlight=False,
+        )
+        return result.session_dir
     if not result.complete:
         raise DemoError(
             f"the {task.name} session {result.session_dir} has unrecorded episodes "
@@ -89,6 +110,22 @@ def record(plan: DemoPlan, task: DemoTask, repetitions: int, console: Console) -
             "to retry them, or `visclab demo --fresh` to start over"
         )
     return result.session_dir
+
+
+def recording_note(task: DemoTask, session_dir: Path) -> str | None:
+    """What the report says of a session left with planned episodes (the recording
+    stopped at the data stages' time budget); None when every episode was recorded."""
+    from visclab.collection.manifest import SessionManifest
+
+    counts = SessionManifest.load(session_dir).counts()
+    total = sum(counts.values())
+    if counts["recorded"] == total:
+        return None
+    return (
+        f"{task.name}: the machine ran slower than the probe measured, so the recording "
+        f"stopped between repetitions at the data stages' time budget, with "
+        f"{counts['recorded']} of {total} planned episodes"
+    )
 
 
 def build(plan: DemoPlan, task: DemoTask, session_dir: Path, console: Console) -> None:

@@ -11,12 +11,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from visclab.demo.plan import (
+    DATA_OVERRUN,
     DATA_SHARE,
     EVALUATION_RESERVE_S,
     MAX_REPETITIONS,
     MIN_REPETITIONS,
     TASKS,
     DemoPlan,
+    recording_time_s,
     size_plan,
 )
 from visclab.demo.probe import MachineProbe, TrainingSpeed, probe_machine
@@ -72,6 +74,17 @@ def test_the_regression_task_records_more_repetitions_than_classification() -> N
     )
     assert regression > classification >= MIN_REPETITIONS
     assert "regression × 1.5" in sizing.why
+
+
+def test_the_recording_may_run_to_the_data_estimate_less_the_build() -> None:
+    probe = _probe(2.5)  # 2.5 s to record an episode, 2.5 s to build it, 2 workers
+    sizing = size_plan(DemoPlan(budget_s=18 * 60), probe)
+    episodes = sizing.repetitions["classification"] * 5 + sizing.repetitions["regression"] * 8
+    recording_s = recording_time_s(DemoPlan(budget_s=18 * 60), sizing, probe)
+    assert recording_s == pytest.approx(sizing.data_s * DATA_OVERRUN - episodes * 1.25)
+    assert recording_s == pytest.approx(episodes * 2.5 + sizing.data_s * (DATA_OVERRUN - 1))
+    given = replace(DemoPlan(), repetitions=12)
+    assert recording_time_s(given, size_plan(given, probe), probe) is None
 
 
 def test_repetitions_given_are_kept_and_a_crawling_machine_still_trains() -> None:

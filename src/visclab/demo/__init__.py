@@ -20,12 +20,12 @@ from rich.console import Console
 from rich.rule import Rule
 
 from visclab.demo.plan import (
-    DATA_OVERRUN,
     DEADLINE_MIN_REPETITIONS,
     EVALUATION_RESERVE_S,
     MIN_TRAINING_S,
     OVERRUN_ALLOWANCE_S,
     DemoPlan,
+    recording_time_s,
     repetitions_text,
     size_plan,
 )
@@ -69,6 +69,7 @@ class _Stopwatch:
 def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     """Run every stage of the demo; return where the report and the .rrd are."""
     from visclab.atomic_file import check_writable, make_dirs, write_json_atomic
+    from visclab.collection.episode_loop import RoundDeadline
     from visclab.demo import stages
     from visclab.demo.probe import probe_machine
     from visclab.demo.report import write_report
@@ -105,18 +106,11 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
         highlight=False,
     )
 
-    from visclab.collection.episode_loop import RoundDeadline
-
-    planned_episodes = sum(sizing.repetitions[task.name] * task.samples for task in plan.tasks)
+    recording_s = recording_time_s(plan, sizing, probe)
     deadline = (
-        RoundDeadline(
-            at_s=time.monotonic()
-            + sizing.data_s * DATA_OVERRUN
-            - planned_episodes * probe.build_share_s(plan.workers),
-            min_repetitions=DEADLINE_MIN_REPETITIONS,
-        )
-        if plan.repetitions is None
-        else None
+        None
+        if recording_s is None
+        else RoundDeadline(time.monotonic() + recording_s, DEADLINE_MIN_REPETITIONS)
     )
     sessions: dict[str, Path] = {}
     for task in plan.tasks:

@@ -165,6 +165,16 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
     )
 
 
+def recording_time_s(plan: DemoPlan, sizing: DemoSizing, probe: MachineProbe) -> float | None:
+    """How long the recording may take before its sessions stop between repetitions: the
+    data stages' estimate with :data:`DATA_OVERRUN`, less the planned episodes' estimated
+    build. None with repetitions given (``--repetitions``: never cut)."""
+    if plan.repetitions is not None:
+        return None
+    episodes = sum(sizing.repetitions[task.name] * task.samples for task in plan.tasks)
+    return sizing.data_s * DATA_OVERRUN - episodes * probe.build_share_s(plan.workers)
+
+
 def repetitions_text(repetitions: dict[str, int]) -> str:
     """Repetitions per task, in words ("12 classification / 18 regression repetitions")."""
     if len(set(repetitions.values())) == 1:

@@ -255,15 +255,11 @@ class SessionRunner:
         number = 0
         began = time.monotonic()
         recorded = 0
-        current_round: int | None = None
         try:
             with InterruptGuard() as guard, self.station:
                 while queue:
-                    if queue[0].repetition != current_round:
-                        current_round = queue[0].repetition
-                        elapsed_s = time.monotonic() - began
-                        if self._past_deadline(todo, queue, recorded, elapsed_s):
-                            break
+                    if self._past_deadline(todo, queue, recorded, time.monotonic() - began):
+                        break
                     planned = queue.pop(0)
                     label = self.labels[planned.sample]
                     description = describe(label, planned, self.protocol)

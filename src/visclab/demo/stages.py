@@ -95,13 +95,7 @@ def record(
         deadline=deadline,
     )
     if result.stopped_by_deadline and not result.failed:
-        recorded = sum(status == "recorded" for status in result.statuses.values())
-        console.print(
-            f"the {task.name} session stopped at the data stages' time budget with "
-            f"{recorded} of {len(result.statuses)} episodes (the machine ran slower than "
-            "the probe measured); the dataset is built from those",
-            highlight=False,
-        )
+        console.print(f"{recording_note(task, result.session_dir)}", highlight=False)
         return result.session_dir
     if not result.complete:
         raise DemoError(

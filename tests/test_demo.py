@@ -16,6 +16,8 @@ from visclab.demo.plan import (
     EVALUATION_RESERVE_S,
     MAX_REPETITIONS,
     MIN_REPETITIONS,
+    MIN_TRAINING_S,
+    OVERRUN_ALLOWANCE_S,
     TASKS,
     DemoPlan,
     recording_time_s,
@@ -85,6 +87,42 @@ def test_the_recording_may_run_to_the_data_estimate_less_the_build() -> None:
     assert recording_s == pytest.approx(episodes * 2.5 + sizing.data_s * (DATA_OVERRUN - 1))
     given = replace(DemoPlan(), repetitions=12)
     assert recording_time_s(given, size_plan(given, probe), probe) is None
+
+
+def test_a_machine_too_slow_for_the_least_repetitions_records_inside_the_allowance() -> None:
+    plan = DemoPlan(budget_s=18 * 60)
+    probe = _probe(5.0)  # 7.5 s an episode recorded and built: 12 repetitions take 1170 s
+    sizing = size_plan(plan, probe)
+    assert set(sizing.repetitions.values()) == {MIN_REPETITIONS}
+    episodes = MIN_REPETITIONS * (5 + 8)
+    build_s = episodes * 2.5
+    recording_s = recording_time_s(plan, sizing, probe)
+    assert recording_s is not None
+    assert recording_s < sizing.data_s * DATA_OVERRUN - build_s  # the estimate is not the limit
+    ends_s = probe.probe_s + recording_s + build_s + MIN_TRAINING_S + EVALUATION_RESERVE_S
+    assert ends_s == pytest.approx(plan.budget_s + OVERRUN_ALLOWANCE_S)
+
+
+def test_a_setting_far_slower_than_the_fastest_is_measured_by_its_first_step(monkeypatch) -> None:
+    import torch
+
+    from visclab.demo import probe as probe_module
+    from visclab.models import autoencoder_training
+
+    steps: list[bool] = []
+    real_step = autoencoder_training.reconstruction_step
+
+    def counted(*args, **kwargs):
+        steps.append(True)
+        return real_step(*args, **kwargs)
+
+    monkeypatch.setattr(autoencoder_training, "reconstruction_step", counted)
+    arch, cpu = named_architecture("compact"), torch.device("cpu")
+    given_up = probe_module._training_speed(arch, 2, cpu, 1, False, False, give_up_after_s=0.0)
+    assert len(steps) == 1 and given_up.windows_per_s > 0
+    steps.clear()
+    measured = probe_module._training_speed(arch, 2, cpu, 1, False, False, give_up_after_s=1e6)
+    assert len(steps) >= 3 and measured.windows_per_s > 0  # warm-up, then 2 timed steps or more
 
 
 def test_repetitions_given_are_kept_and_a_crawling_machine_still_trains() -> None:

@@ -166,13 +166,19 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
 
 
 def recording_time_s(plan: DemoPlan, sizing: DemoSizing, probe: MachineProbe) -> float | None:
-    """How long the recording may take before its sessions stop between repetitions: the
-    data stages' estimate with :data:`DATA_OVERRUN`, less the planned episodes' estimated
-    build. None with repetitions given (``--repetitions``: never cut)."""
+    """How long the recording may take (from the end of the probe) before its sessions
+    stop between repetitions: the data stages' estimate with :data:`DATA_OVERRUN`, less
+    the planned episodes' estimated build, and never so long that the build, the least
+    training, and the evaluation would end past the budget's allowance (a machine too slow
+    for :data:`MIN_REPETITIONS` then records fewer, down to the deadline's floor). None
+    with repetitions given (``--repetitions``: never cut)."""
     if plan.repetitions is not None:
         return None
     episodes = sum(sizing.repetitions[task.name] * task.samples for task in plan.tasks)
-    return sizing.data_s * DATA_OVERRUN - episodes * probe.build_share_s(plan.workers)
+    build_s = episodes * probe.build_share_s(plan.workers)
+    after_recording_s = build_s + MIN_TRAINING_S + EVALUATION_RESERVE_S
+    hard_limit_s = plan.budget_s + OVERRUN_ALLOWANCE_S - probe.probe_s - after_recording_s
+    return min(sizing.data_s * DATA_OVERRUN - build_s, hard_limit_s)
 
 
 def repetitions_text(repetitions: dict[str, int]) -> str:

@@ -21,6 +21,11 @@ from typing import Any
 import numpy as np
 
 TRAIN_PROBE_S = 1.5
+# A setting whose first step alone takes this many times the fastest setting's step so far
+# is measured by that step only: it cannot be the fastest (on a CPU without bf16 kernels a
+# bf16 step takes 6–9 × an fp32 one, so the four bf16 settings, a warm-up and two steps
+# each, took ~85 s of the probe there; benchmarks/README.md).
+SLOW_SETTING_FACTOR = 3.0
 PROBE_EPISODES = 2  # recorded and rebuilt for real; the first one's warm-up is shared
 
 
@@ -97,9 +102,18 @@ def probe_machine(
                 torch.set_num_threads(threads)
                 # channels_last_3d: 1.8 × fp32 and up to 1.3 × bf16 here (benchmarks/README.md)
                 for bf16, channels_last in itertools.product((False, True), (False, True)):
+                    fastest = max((s.windows_per_s for s in speeds), default=0.0)
                     speeds.append(
                         _training_speed(
-                            arch, batch_size, torch_device, threads, bf16, channels_last
+                            arch,
+                            batch_size,
+                            torch_device,
+                            threads,
+                            bf16,
+                            channels_last,
+                            give_up_after_s=(
+                                SLOW_SETTING_FACTOR * batch_size / fastest if fastest else None
+                            ),
                         )
                     )
         finally:
@@ -128,9 +142,16 @@ def sound_speeds(speeds: list[TrainingSpeed]) -> list[TrainingSpeed]:
 
 
 def _training_speed(
-    arch, batch_size: int, device, threads: int, bf16: bool, channels_last: bool
+    arch,
+    batch_size: int,
+    device,
+    threads: int,
+    bf16: bool,
+    channels_last: bool,
+    give_up_after_s: float | None = None,
 ) -> TrainingSpeed:
-    """Optimiser steps of the real model on random 0/1 windows for ~TRAIN_PROBE_S."""
+    """Optimiser steps of the real model on random 0/1 windows for ~TRAIN_PROBE_S; only
+    the warm-up step, its speed a lower bound, when that step took over ``give_up_after_s``."""
     import torch
 
     from visclab.models.architecture import Autoencoder
@@ -150,12 +171,15 @@ def _training_speed(
         if device.type == "cuda":
             torch.cuda.synchronize()
 
+    began = time.perf_counter()
     step()  # warm-up: allocations, kernel selection
-    steps, began = 0, time.perf_counter()
-    while time.perf_counter() - began < TRAIN_PROBE_S or steps < 2:
-        step()
-        steps += 1
-    elapsed = time.perf_counter() - began
+    steps, elapsed = 1, time.perf_counter() - began
+    if give_up_after_s is None or elapsed <= give_up_after_s:
+        steps, began = 0, time.perf_counter()
+        while time.perf_counter() - began < TRAIN_PROBE_S or steps < 2:
+            step()
+            steps += 1
+        elapsed = time.perf_counter() - began
     return TrainingSpeed(
         threads=threads,
         bf16=bf16,

@@ -116,9 +116,10 @@ def recording_note(task: DemoTask, session_dir: Path) -> str | None:
     if counts["recorded"] == total:
         return None
     return (
-        f"{task.name}: the machine ran slower than the probe measured, so the recording "
-        f"stopped between repetitions at the data stages' time budget, with "
-        f"{counts['recorded']} of {total} planned episodes"
+        f"{task.name}: the recording stopped between repetitions at the data stages' time "
+        "limit (the machine ran slower than the probe measured, or too slow for the planned "
+        f"repetitions inside the budget's allowance), with {counts['recorded']} of {total} "
+        "planned episodes"
     )
 
 

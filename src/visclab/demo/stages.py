@@ -28,8 +28,9 @@ if TYPE_CHECKING:
 # The classification task spends its time on the autoencoder (its head is a quick
 # logistic regression); the regression task shares its time between the autoencoder,
 # whose encoder the clip head reads (the targets), and fine-tuning the encoder with the
-# paper's head (the unfrozen scheme, the paper's best, a reference row).
-AUTOENCODER_SHARE = {"classification": 0.9, "regression": 0.6}
+# paper's head (the unfrozen scheme, the paper's best, a reference row), which gets the
+# smaller part: the clip head gains most from the autoencoder's first minute.
+AUTOENCODER_SHARE = {"classification": 0.9, "regression": 0.75}
 WINDOWS_PER_VIDEO = 24
 # The regressor's learning rate, chosen on the validation videos of a demo run (2026-12-15,
 # benchmarks/README.md): 1e-4 ranked them better than 3e-4 (ρ 0.75 against 0.67).

@@ -59,10 +59,11 @@ class DemoTask:
     repetition_weight: float = 1.0
 
 
-# The regression task gets the larger share of training: on this machine its clip head
-# cross-validated at 0.066 mean |log10 error| after 30 s of autoencoder training and 0.040
-# after 60 s, while the classification clip head named all 12 test videos of a demo whose
-# autoencoder trained 16 s (benchmarks/README.md, "a slower CPU").
+# The regression task gets the larger share of training: on a 2-core AVX2 machine
+# (2026-12-22) its clip head cross-validated at 0.066 mean |log10 error| after 30 s of
+# autoencoder training and 0.040 after 60 s, while the classification clip head named all
+# 12 test videos of a demo whose autoencoder trained 16 s (benchmarks/README.md, "a slower
+# CPU").
 TASKS = (
     DemoTask("classification", "classification-5-fluids.yaml", 5, 0.35),
     DemoTask("regression", "regression-glycerol-8.yaml", 8, 0.65, repetition_weight=1.5),

@@ -11,7 +11,7 @@ import math
 
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from visclab.collection import CollectionError, Protocol, parse_protocol
@@ -131,6 +131,7 @@ def _outcome(text: str) -> None:
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(field=fields, value=trees)
+@example(field="motion.push_displacement_m", value=[0.0, 0.0, 1.3407807929942597e154])
 def test_any_value_in_any_field_is_a_protocol_or_a_visclab_error(field: str, value: object) -> None:
     _outcome(_with(field, value))
 

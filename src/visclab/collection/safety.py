@@ -196,7 +196,7 @@ def motion_violations(
     if limits.per_axis:
         parts = [(f"{axis} ", abs(float(c))) for axis, c in zip(AXES, displacement_m, strict=True)]
     else:
-        parts = [("", math.sqrt(sum(float(c) ** 2 for c in displacement_m)))]
+        parts = [("", math.hypot(*(float(c) for c in displacement_m)))]  # no overflow
     problems = []
     for label, distance_m in parts:
         speed, accel, jerk = min_jerk_peaks(distance_m, duration_s)

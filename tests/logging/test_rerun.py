@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -160,3 +161,36 @@ def test_view_of_a_log_without_frames_fails(synth, run_cli, tmp_path: Path) -> N
     result = run_cli("view", path, "--save", tmp_path / "x.rrd", env=QUIET)
     assert result.returncode == 1 and "no camera frames" in result.stderr
     assert not (tmp_path / "x.rrd").exists()
+
+
+LINGERING_VIEWER = """#!{python}
+import socket, sys, time
+port = int(sys.argv[sys.argv.index("--port") + 1])
+server = socket.socket()
+server.bind(("127.0.0.1", port))
+server.listen()
+print("Error: winit EventLoopError: Failed to open connection to X server", file=sys.stderr,
+      flush=True)
+time.sleep(60)
+"""
+
+
+def test_a_viewer_that_fails_but_keeps_its_port_open_is_not_started(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """The real binary opens its gRPC port before its window; one that then prints its fatal
+    error without exiting must not count as started (nothing would ever show)."""
+    from visclab.logging import rerun_viewer
+
+    binary = tmp_path / "rerun"
+    binary.write_text(LINGERING_VIEWER.format(python=sys.executable))
+    binary.chmod(0o755)
+    monkeypatch.setattr(rerun_viewer, "rerun_binary", lambda: str(binary))
+    monkeypatch.setenv("DISPLAY", ":97")
+    began = time.monotonic()
+    with pytest.raises(LogError, match=r"could not start .*Failed to open connection") as info:
+        rerun_viewer.start_viewer(web=False, timeout_s=30)
+    assert time.monotonic() - began < 20
+    assert "--save" in str(info.value)
+    stand_in = subprocess.run(["pgrep", "-f", str(binary)], capture_output=True, text=True)
+    assert stand_in.stdout.strip() == ""  # the lingering process was ended

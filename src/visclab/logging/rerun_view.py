@@ -358,6 +358,8 @@ def show_recordings(
             )
             if wait:
                 _wait_for(viewer, stop)
+        if viewer.failed() and viewer.stderr is not None:
+            raise LogError(f"the Rerun viewer failed ({viewer.stderr.last()})")
     finally:
         viewer.stop()
     return ids, viewer

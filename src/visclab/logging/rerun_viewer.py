@@ -10,6 +10,12 @@ it), and :meth:`ViewerProcess.stop` ends the whole group.
 ``web_port`` and the gRPC server the SDK streams to (and the page reads from) on
 ``grpc_port``, both bound to 127.0.0.1. :func:`ssh_hint` prints the port forwarding for
 viewing from another machine.
+
+The viewer's stderr is read by a thread as it comes (never a blocking read after the
+fact): a line starting ``Error:`` is the binary's fatal error (no X server, no GPU), and
+the viewer counts as failed even while its process lingers with its ports open. A native
+viewer opens its gRPC port before its window, so it is only called started once it has
+also lived :data:`NATIVE_SETTLE_S` without such an error.
 """
 
 from __future__ import annotations
@@ -21,14 +27,18 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import quote
 
 from visclab.logging.errors import LogError
 
 QUIET_ENV = {"RERUN_TELEMETRY_ENABLED": "false"}
+NATIVE_SETTLE_S = 1.5
+FATAL_PREFIX = "Error:"
 
 
 def rerun_binary() -> str:
@@ -91,6 +101,31 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+class _StderrLines:
+    """The last lines a process wrote to its stderr pipe, read by a daemon thread."""
+
+    def __init__(self, stream) -> None:
+        self.lines: deque[str] = deque(maxlen=50)
+        self.fatal: str | None = None
+        self._thread = threading.Thread(target=self._read, args=(stream,), daemon=True)
+        self._thread.start()
+
+    def _read(self, stream) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            for raw in iter(stream.readline, b""):
+                line = raw.decode(errors="replace").strip()
+                if not line:
+                    continue
+                self.lines.append(line)
+                if line.startswith(FATAL_PREFIX) and self.fatal is None:
+                    self.fatal = line
+
+    def last(self, wait_s: float = 0.5) -> str:
+        """The fatal line, else the last line (after the reader had ``wait_s`` to finish)."""
+        self._thread.join(timeout=wait_s)
+        return self.fatal or (self.lines[-1] if self.lines else "no output")
+
+
 @dataclass
 class ViewerProcess:
     """A viewer visclab started; :meth:`stop` ends it (and its process group)."""
@@ -98,6 +133,7 @@ class ViewerProcess:
     process: subprocess.Popen[bytes]
     port: int
     web_port: int | None = None
+    stderr: _StderrLines | None = field(default=None, repr=False)
 
     @property
     def grpc_url(self) -> str:
@@ -108,7 +144,11 @@ class ViewerProcess:
         return None if self.web_port is None else web_url(self.web_port, self.port)
 
     def running(self) -> bool:
-        return self.process.poll() is None
+        """Alive and not failed (a viewer that printed its fatal error is not running)."""
+        return self.process.poll() is None and not self.failed()
+
+    def failed(self) -> bool:
+        return self.stderr is not None and self.stderr.fatal is not None
 
     def stop(self, timeout_s: float = 3.0) -> None:
         if self.process.poll() is not None:
@@ -161,20 +201,23 @@ def start_viewer(
         env={**os.environ, **QUIET_ENV},
         preexec_fn=_die_with_parent,
     )
-    viewer = ViewerProcess(process, port, web_port if web else None)
+    viewer = ViewerProcess(process, port, web_port if web else None, _StderrLines(process.stderr))
     deadline = time.monotonic() + timeout_s
     ports = [port] + ([web_port] if web and web_port else [])
+    settled_at: float | None = None
     while time.monotonic() < deadline:
-        if process.poll() is not None:
-            message = process.stderr.read().decode(errors="replace") if process.stderr else ""
-            last = message.strip().splitlines()[-1:] or ["no output"]
+        if not viewer.running():
+            viewer.stop()
             hint = (
                 "is the port in use?"
                 if web
                 else "on a headless machine use `--web` or `visclab view LOG --save out.rrd`"
             )
-            raise LogError(f"the Rerun viewer could not start ({last[0]}); {hint}")
-        if all(port_open(p) for p in ports):
+            last = viewer.stderr.last() if viewer.stderr else "no output"
+            raise LogError(f"the Rerun viewer could not start ({last}); {hint}")
+        if settled_at is None and all(port_open(p) for p in ports):
+            settled_at = time.monotonic() + (0.0 if web else NATIVE_SETTLE_S)
+        if settled_at is not None and time.monotonic() >= settled_at:
             return viewer
         time.sleep(0.1)
     viewer.stop()

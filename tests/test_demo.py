@@ -125,6 +125,35 @@ def test_a_setting_far_slower_than_the_fastest_is_measured_by_its_first_step(mon
     assert len(steps) >= 3 and measured.windows_per_s > 0  # warm-up, then 2 timed steps or more
 
 
+def test_a_bf16_setting_given_up_ends_the_bf16_trials(monkeypatch, tmp_path: Path) -> None:
+    from visclab.demo import probe as probe_module
+    from visclab.demo.stages import protocol_path
+
+    tried: list[tuple[int, bool, bool]] = []
+
+    def measured(arch, batch_size, device, threads, bf16, channels_last, give_up_after_s=None):
+        tried.append((threads, bf16, channels_last))
+        speed = 4.0 if bf16 else 40.0  # bf16 10 × slower: its first step gives it up
+        return TrainingSpeed(threads, bf16, speed, channels_last, first_step_only=bf16)
+
+    monkeypatch.setattr(probe_module, "_training_speed", measured)
+    monkeypatch.setattr(probe_module, "_episode_costs", lambda *args: (1.0, 1.0))
+    monkeypatch.setattr(probe_module, "parallel_slowdown", lambda processes: 1.0)
+    monkeypatch.setattr(probe_module.os, "cpu_count", lambda: 2)
+    probe = probe_machine(
+        named_architecture("compact"),
+        batch_size=4,
+        resolution=(320, 240),
+        protocol=protocol_path("classification-5-fluids.yaml"),
+        scratch=tmp_path,
+        device="cpu",
+    )
+    assert [t for t in tried if t[1]] == [(1, True, False)]
+    fp32 = [(1, False, False), (1, False, True), (2, False, False), (2, False, True)]
+    assert [t for t in tried if not t[1]] == fp32
+    assert not probe.best.bf16
+
+
 def test_repetitions_given_are_kept_and_a_crawling_machine_still_trains() -> None:
     given = size_plan(replace(DemoPlan(), repetitions=7), _probe(0.5))
     assert given.repetitions == {"classification": 7, "regression": 7} and "given" in given.why
@@ -145,11 +174,11 @@ def test_probe_measures_this_machine(tmp_path: Path) -> None:
     )
     assert list(tmp_path.iterdir()) == []  # its scratch episodes are gone
     assert probe.device == "cpu" and probe.cpu_count >= 1
-    assert {(s.threads, s.bf16, s.channels_last) for s in probe.training} >= {
-        (1, False, False),
-        (1, True, False),
-        (1, True, True),
-    }
+    settings = [(s.threads, s.bf16, s.channels_last) for s in probe.training]
+    assert {(1, False, False), (1, False, True), (1, True, False)} <= set(settings)
+    given_up = [s for s in probe.training if s.bf16 and s.first_step_only]
+    assert given_up[:1] == [s for s in probe.training if s.bf16][:1] or not given_up
+    assert len(given_up) <= 1  # a bf16 setting given up ends the bf16 trials
     assert all(s.windows_per_s > 0 for s in probe.training if not s.bf16)
     # bf16 is measured, or ruled out whole where this machine's bf16 kernels gave a NaN
     bf16 = {s.windows_per_s > 0 for s in probe.training if s.bf16}

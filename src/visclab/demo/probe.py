@@ -24,7 +24,9 @@ TRAIN_PROBE_S = 1.5
 # A setting whose first step alone takes this many times the fastest setting's step so far
 # is measured by that step only: it cannot be the fastest (on a CPU without bf16 kernels a
 # bf16 step takes 6–9 × an fp32 one, so the four bf16 settings, a warm-up and two steps
-# each, took ~85 s of the probe there; benchmarks/README.md).
+# each, took ~85 s of the probe there; benchmarks/README.md). Once a bf16 setting is given
+# up so, the other bf16 settings are not tried: the lack of fast bf16 kernels is the CPU's,
+# whatever the layout or thread count (channels_last_3d gained bf16 at most 1.3 ×).
 SLOW_SETTING_FACTOR = 3.0
 PROBE_EPISODES = 2  # recorded and rebuilt for real; the first one's warm-up is shared
 
@@ -35,6 +37,7 @@ class TrainingSpeed:
     bf16: bool
     windows_per_s: float
     channels_last: bool = False
+    first_step_only: bool = False  # given up after its warm-up step (a lower bound)
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,8 @@ def probe_machine(
                 torch.set_num_threads(threads)
                 # channels_last_3d: 1.8 × fp32 and up to 1.3 × bf16 here (benchmarks/README.md)
                 for bf16, channels_last in itertools.product((False, True), (False, True)):
+                    if bf16 and any(s.bf16 and s.first_step_only for s in speeds):
+                        continue
                     fastest = max((s.windows_per_s for s in speeds), default=0.0)
                     speeds.append(
                         _training_speed(
@@ -174,7 +179,8 @@ def _training_speed(
     began = time.perf_counter()
     step()  # warm-up: allocations, kernel selection
     steps, elapsed = 1, time.perf_counter() - began
-    if give_up_after_s is None or elapsed <= give_up_after_s:
+    first_step_only = give_up_after_s is not None and elapsed > give_up_after_s
+    if not first_step_only:
         steps, began = 0, time.perf_counter()
         while time.perf_counter() - began < TRAIN_PROBE_S or steps < 2:
             step()
@@ -186,6 +192,7 @@ def _training_speed(
         # A setting that gave a non-finite loss is never the fastest: it cannot train.
         windows_per_s=steps * batch_size / elapsed if finite else 0.0,
         channels_last=channels_last,
+        first_step_only=first_step_only,
     )
 
 

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from visclab.atomic_file import write_text_atomic
 from visclab.demo.plan import DemoPlan, DemoSizing, repetitions_text
-from visclab.demo.probe import MachineProbe, TrainingSpeed
+from visclab.demo.probe import SLOW_SETTING_FACTOR, MachineProbe, TrainingSpeed
 from visclab.demo.stages import RealVideoResult
 
 if TYPE_CHECKING:
@@ -320,7 +320,10 @@ def _plan_section(
     configs: dict[str, RunConfig],
     recording_notes: list[str],
 ) -> list[str]:
-    speeds = ", ".join(f"{_setting(s)}: {s.windows_per_s:.0f}" for s in probe.training)
+    speeds = ", ".join(
+        f"{_setting(s)}: {'≥ ' if s.first_step_only else ''}{s.windows_per_s:.0f}"
+        for s in probe.training
+    )
     best = probe.best
     lines = [
         "## Plan (sized by a probe of this machine, as loaded as it was)",
@@ -329,6 +332,12 @@ def _plan_section(
         + (
             " (0: ruled out; a setting whose steps gave a non-finite loss rules out bf16 whole)"
             if any(s.windows_per_s == 0.0 for s in probe.training)
+            else ""
+        )
+        + (
+            f" (≥: its first step only, over {SLOW_SETTING_FACTOR:g} × slower than the fastest "
+            "so far; a bf16 setting given up so ends the bf16 trials)"
+            if any(s.first_step_only for s in probe.training)
             else ""
         ),
         f"- one episode recorded and built: {sizing.episode_s:.2f} s estimated "

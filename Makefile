@@ -13,8 +13,10 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev,cluster,cluster-test]'
 	touch $(STAMP)
 
+# Two workers, one test file each at a time (module fixtures stay in one process): the
+# suite in ~11 min on 2 cores instead of ~19 (benchmarks/README.md, "the test suite").
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 lint: setup
 	$(BIN)/ruff check src tests benchmarks

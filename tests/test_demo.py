@@ -125,9 +125,22 @@ def test_a_setting_far_slower_than_the_fastest_is_measured_by_its_first_step(mon
     assert len(steps) >= 3 and measured.windows_per_s > 0  # warm-up, then 2 timed steps or more
 
 
+def _small_probe(scratch: Path) -> MachineProbe:
+    """The real probe, on the compact model at batch 4 and 320 × 240 episodes."""
+    from visclab.demo.stages import protocol_path
+
+    return probe_machine(
+        named_architecture("compact"),
+        batch_size=4,
+        resolution=(320, 240),
+        protocol=protocol_path("classification-5-fluids.yaml"),
+        scratch=scratch,
+        device="cpu",
+    )
+
+
 def test_a_bf16_setting_given_up_ends_the_bf16_trials(monkeypatch, tmp_path: Path) -> None:
     from visclab.demo import probe as probe_module
-    from visclab.demo.stages import protocol_path
 
     tried: list[tuple[int, bool, bool]] = []
 
@@ -140,14 +153,7 @@ def test_a_bf16_setting_given_up_ends_the_bf16_trials(monkeypatch, tmp_path: Pat
     monkeypatch.setattr(probe_module, "_episode_costs", lambda *args: (1.0, 1.0))
     monkeypatch.setattr(probe_module, "parallel_slowdown", lambda processes: 1.0)
     monkeypatch.setattr(probe_module.os, "cpu_count", lambda: 2)
-    probe = probe_machine(
-        named_architecture("compact"),
-        batch_size=4,
-        resolution=(320, 240),
-        protocol=protocol_path("classification-5-fluids.yaml"),
-        scratch=tmp_path,
-        device="cpu",
-    )
+    probe = _small_probe(tmp_path)
     assert [t for t in tried if t[1]] == [(1, True, False)]
     fp32 = [(1, False, False), (1, False, True), (2, False, False), (2, False, True)]
     assert [t for t in tried if not t[1]] == fp32
@@ -163,22 +169,13 @@ def test_repetitions_given_are_kept_and_a_crawling_machine_still_trains() -> Non
 
 
 def test_probe_measures_this_machine(tmp_path: Path) -> None:
-    from visclab.demo.stages import protocol_path
-
-    probe = probe_machine(
-        named_architecture("compact"),
-        batch_size=4,
-        resolution=(320, 240),
-        protocol=protocol_path("classification-5-fluids.yaml"),
-        scratch=tmp_path,
-    )
+    probe = _small_probe(tmp_path)
     assert list(tmp_path.iterdir()) == []  # its scratch episodes are gone
     assert probe.device == "cpu" and probe.cpu_count >= 1
     settings = [(s.threads, s.bf16, s.channels_last) for s in probe.training]
     assert {(1, False, False), (1, False, True), (1, True, False)} <= set(settings)
-    given_up = [s for s in probe.training if s.bf16 and s.first_step_only]
-    assert given_up[:1] == [s for s in probe.training if s.bf16][:1] or not given_up
-    assert len(given_up) <= 1  # a bf16 setting given up ends the bf16 trials
+    bf16_settings = [s for s in probe.training if s.bf16]
+    assert not any(s.first_step_only for s in bf16_settings[:-1])  # a given-up one ends them
     assert all(s.windows_per_s > 0 for s in probe.training if not s.bf16)
     # bf16 is measured, or ruled out whole where this machine's bf16 kernels gave a NaN
     bf16 = {s.windows_per_s > 0 for s in probe.training if s.bf16}

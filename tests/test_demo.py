@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from visclab.demo.plan import (
     DATA_OVERRUN,
     DATA_SHARE,
+    DEADLINE_MIN_REPETITIONS,
     EVALUATION_RESERVE_S,
     MAX_REPETITIONS,
     MIN_REPETITIONS,
@@ -78,6 +79,14 @@ def test_the_regression_task_records_more_repetitions_than_classification() -> N
     assert "regression × 1.5" in sizing.why
 
 
+def test_the_floor_comes_down_only_as_far_as_the_allowance_needs() -> None:
+    plan = DemoPlan(budget_s=18 * 60)
+    # 965 s for the data: at 6.5 s an episode (84.5 s a repetition) 11 repetitions fit
+    sizing = size_plan(plan, _probe(6.5 / 1.5))
+    assert set(sizing.repetitions.values()) == {11} and "floor lowered" in sizing.why
+    assert "floor lowered" not in size_plan(plan, _probe(2.5)).why
+
+
 def test_the_recording_may_run_to_the_data_estimate_less_the_build() -> None:
     probe = _probe(2.5)  # 2.5 s to record an episode, 2.5 s to build it, 2 workers
     sizing = size_plan(DemoPlan(budget_s=18 * 60), probe)
@@ -93,8 +102,10 @@ def test_a_machine_too_slow_for_the_least_repetitions_records_inside_the_allowan
     plan = DemoPlan(budget_s=18 * 60)
     probe = _probe(5.0)  # 7.5 s an episode recorded and built: 12 repetitions take 1170 s
     sizing = size_plan(plan, probe)
-    assert set(sizing.repetitions.values()) == {MIN_REPETITIONS}
-    episodes = MIN_REPETITIONS * (5 + 8)
+    # 965 s for the data inside the allowance hold 9 repetitions: the floor comes down to 10
+    assert set(sizing.repetitions.values()) == {DEADLINE_MIN_REPETITIONS}
+    assert "floor lowered from 12" in sizing.why
+    episodes = DEADLINE_MIN_REPETITIONS * (5 + 8)
     build_s = episodes * 2.5
     recording_s = recording_time_s(plan, sizing, probe)
     assert recording_s is not None
@@ -164,7 +175,7 @@ def test_repetitions_given_are_kept_and_a_crawling_machine_still_trains() -> Non
     given = size_plan(replace(DemoPlan(), repetitions=7), _probe(0.5))
     assert given.repetitions == {"classification": 7, "regression": 7} and "given" in given.why
     crawling = size_plan(DemoPlan(budget_s=5 * 60), _probe(12.0))
-    assert set(crawling.repetitions.values()) == {MIN_REPETITIONS}
+    assert set(crawling.repetitions.values()) == {DEADLINE_MIN_REPETITIONS}
     assert crawling.training_s >= 60.0
 
 

@@ -4,7 +4,9 @@ The plan is sized from a :class:`~visclab.demo.probe.MachineProbe` taken at the 
 the same budget holds on an idle machine and on one with a core kept busy: the number of
 recorded repetitions is chosen so that recording and building take at most
 :data:`DATA_SHARE` of the budget, and what is left after the evaluation's reserve is the
-training's, guaranteed (:meth:`DemoSizing.training_s`).
+training's, guaranteed (:meth:`DemoSizing.training_s`). On a machine too slow for
+:data:`MIN_REPETITIONS` inside the budget's allowance the floor comes down, never below
+:data:`DEADLINE_MIN_REPETITIONS` (:func:`least_repetitions`).
 
 The episodes that fit are shared by :attr:`DemoTask.repetition_weight`: the regression
 task's repetitions are weighted 1.5 × the classification task's before each is kept within
@@ -126,6 +128,18 @@ class DemoSizing:
     channels_last: bool = False
 
 
+def least_repetitions(plan: DemoPlan, probe: MachineProbe) -> int:
+    """:data:`MIN_REPETITIONS`, or fewer (never below :data:`DEADLINE_MIN_REPETITIONS`)
+    where that many of every task, then the least training and the evaluation, would end
+    past the budget's allowance on this machine."""
+    data_limit_s = (
+        plan.budget_s + OVERRUN_ALLOWANCE_S - probe.probe_s - MIN_TRAINING_S - EVALUATION_RESERVE_S
+    )
+    per_repetition_s = probe.episode_s(plan.workers) * sum(task.samples for task in plan.tasks)
+    fits = math.floor(data_limit_s / per_repetition_s)
+    return min(MIN_REPETITIONS, max(DEADLINE_MIN_REPETITIONS, fits))
+
+
 def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
     """Repetitions and the training time for ``plan`` on the machine ``probe`` measured."""
     episode_s = probe.episode_s(plan.workers)
@@ -136,10 +150,9 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
         affordable = math.floor(plan.budget_s * DATA_SHARE / episode_s)
         weighted = sum(task.samples * task.repetition_weight for task in plan.tasks)
         base = affordable / weighted
+        least = least_repetitions(plan, probe)
         repetitions = {
-            task.name: min(
-                max(math.floor(base * task.repetition_weight), MIN_REPETITIONS), MAX_REPETITIONS
-            )
+            task.name: min(max(math.floor(base * task.repetition_weight), least), MAX_REPETITIONS)
             for task in plan.tasks
         }
         weights = ", ".join(
@@ -151,7 +164,13 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
             f"{affordable} episodes fit in {DATA_SHARE:.0%} of the budget at "
             f"{episode_s:.2f} s per episode recorded and built, shared by repetition weight"
             f"{' (' + weights + ')' if weights else ''}; each kept within "
-            f"{MIN_REPETITIONS}–{MAX_REPETITIONS}"
+            f"{least}–{MAX_REPETITIONS}"
+            + (
+                f" (the floor lowered from {MIN_REPETITIONS}: that many would end past the "
+                "budget's allowance on this machine)"
+                if least < MIN_REPETITIONS
+                else ""
+            )
         )
     data_s = sum(repetitions[task.name] * task.samples for task in plan.tasks) * episode_s
     best = probe.best

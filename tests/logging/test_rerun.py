@@ -192,5 +192,18 @@ def test_a_viewer_that_fails_but_keeps_its_port_open_is_not_started(
         rerun_viewer.start_viewer(web=False, timeout_s=30)
     assert time.monotonic() - began < 20
     assert "--save" in str(info.value)
-    stand_in = subprocess.run(["pgrep", "-f", str(binary)], capture_output=True, text=True)
-    assert stand_in.stdout.strip() == ""  # the lingering process was ended
+    assert not _processes_running(str(binary))  # the lingering process was ended
+
+
+def _processes_running(argument: str) -> list[int]:
+    """Live processes whose command line holds ``argument`` (Linux /proc)."""
+    found = []
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            cmdline = (proc / "cmdline").read_bytes().split(b"\0")
+            state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if argument.encode() in cmdline and state != "Z":
+            found.append(int(proc.name))
+    return found

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
@@ -211,3 +212,19 @@ def _blueprint_views(path: Path) -> set[tuple[str, str]]:
 def blueprint_views() -> Callable[[Path], set[tuple[str, str]]]:
     """The views of an .rrd file's last blueprint (what a viewer lays out)."""
     return _blueprint_views
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie (exited, not yet reaped by init) counts as gone
+    with open(f"/proc/{pid}/stat") as stat:
+        return stat.read().split(")")[-1].split()[0] != "Z"
+
+
+@pytest.fixture
+def process_alive() -> Callable[[int], bool]:
+    """Whether a process id is a live process (Linux /proc; a zombie is not)."""
+    return _process_alive

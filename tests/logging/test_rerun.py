@@ -164,7 +164,8 @@ def test_view_of_a_log_without_frames_fails(synth, run_cli, tmp_path: Path) -> N
 
 
 LINGERING_VIEWER = """#!{python}
-import socket, sys, time
+import os, socket, sys, time
+open(sys.argv[0] + ".pid", "w").write(str(os.getpid()))
 port = int(sys.argv[sys.argv.index("--port") + 1])
 server = socket.socket()
 server.bind(("127.0.0.1", port))
@@ -176,7 +177,7 @@ time.sleep(60)
 
 
 def test_a_viewer_that_fails_but_keeps_its_port_open_is_not_started(
-    tmp_path: Path, monkeypatch
+    tmp_path: Path, monkeypatch, process_alive
 ) -> None:
     """The real binary opens its gRPC port before its window; one that then prints its fatal
     error without exiting must not count as started (nothing would ever show)."""
@@ -192,18 +193,5 @@ def test_a_viewer_that_fails_but_keeps_its_port_open_is_not_started(
         rerun_viewer.start_viewer(web=False, timeout_s=30)
     assert time.monotonic() - began < 20
     assert "--save" in str(info.value)
-    assert not _processes_running(str(binary))  # the lingering process was ended
-
-
-def _processes_running(argument: str) -> list[int]:
-    """Live processes whose command line holds ``argument`` (Linux /proc)."""
-    found = []
-    for proc in Path("/proc").glob("[0-9]*"):
-        try:
-            cmdline = (proc / "cmdline").read_bytes().split(b"\0")
-            state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if argument.encode() in cmdline and state != "Z":
-            found.append(int(proc.name))
-    return found
+    pid = int((tmp_path / "rerun.pid").read_text())
+    assert not process_alive(pid)  # the lingering process was ended

@@ -157,18 +157,8 @@ time.sleep(600)
 """
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # a zombie (exited, not yet reaped by init) counts as gone
-    with open(f"/proc/{pid}/stat") as stat:
-        return stat.read().split(")")[-1].split()[0] != "Z"
-
-
 @pytest.mark.skipif(sys.platform != "linux", reason="PR_SET_PDEATHSIG is Linux's")
-def test_a_viewer_visclab_starts_dies_with_it_even_on_sigkill() -> None:
+def test_a_viewer_visclab_starts_dies_with_it_even_on_sigkill(process_alive) -> None:
     from visclab.logging.rerun_viewer import port_open
 
     env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
@@ -177,13 +167,13 @@ def test_a_viewer_visclab_starts_dies_with_it_even_on_sigkill() -> None:
     )
     try:
         pid, port, web_port = (int(v) for v in parent.stdout.readline().split())
-        assert _alive(pid) and port_open(port) and port_open(web_port)
+        assert process_alive(pid) and port_open(port) and port_open(web_port)
         parent.send_signal(signal.SIGKILL)
         parent.wait(timeout=10)
         deadline = time.monotonic() + 10
-        while _alive(pid) and time.monotonic() < deadline:
+        while process_alive(pid) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert not _alive(pid), "the viewer outlived the process that started it"
+        assert not process_alive(pid), "the viewer outlived the process that started it"
     finally:
         parent.kill()
 

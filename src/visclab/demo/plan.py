@@ -128,15 +128,19 @@ class DemoSizing:
     channels_last: bool = False
 
 
-def least_repetitions(plan: DemoPlan, probe: MachineProbe) -> int:
-    """:data:`MIN_REPETITIONS`, or fewer (never below :data:`DEADLINE_MIN_REPETITIONS`)
-    where that many of every task, then the least training and the evaluation, would end
-    past the budget's allowance on this machine."""
-    data_limit_s = (
+def data_limit_s(plan: DemoPlan, probe: MachineProbe) -> float:
+    """The most the data stages (recording and building) may take so that the least
+    training and the evaluation's reserve still end inside the budget's allowance."""
+    return (
         plan.budget_s + OVERRUN_ALLOWANCE_S - probe.probe_s - MIN_TRAINING_S - EVALUATION_RESERVE_S
     )
+
+
+def least_repetitions(plan: DemoPlan, probe: MachineProbe) -> int:
+    """:data:`MIN_REPETITIONS`, or fewer (never below :data:`DEADLINE_MIN_REPETITIONS`)
+    where that many of every task would not fit in :func:`data_limit_s` on this machine."""
     per_repetition_s = probe.episode_s(plan.workers) * sum(task.samples for task in plan.tasks)
-    fits = math.floor(data_limit_s / per_repetition_s)
+    fits = math.floor(data_limit_s(plan, probe) / per_repetition_s)
     return min(MIN_REPETITIONS, max(DEADLINE_MIN_REPETITIONS, fits))
 
 
@@ -200,9 +204,7 @@ def recording_time_s(plan: DemoPlan, sizing: DemoSizing, probe: MachineProbe) ->
         return None
     episodes = sum(sizing.repetitions[task.name] * task.samples for task in plan.tasks)
     build_s = episodes * probe.build_share_s(plan.workers)
-    after_recording_s = build_s + MIN_TRAINING_S + EVALUATION_RESERVE_S
-    hard_limit_s = plan.budget_s + OVERRUN_ALLOWANCE_S - probe.probe_s - after_recording_s
-    return min(sizing.data_s * DATA_OVERRUN - build_s, hard_limit_s)
+    return min(sizing.data_s * DATA_OVERRUN, data_limit_s(plan, probe)) - build_s
 
 
 def repetitions_text(repetitions: dict[str, int]) -> str:

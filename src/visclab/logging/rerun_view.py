@@ -358,7 +358,7 @@ def show_recordings(
             )
             if wait:
                 _wait_for(viewer, stop)
-        if viewer.failed() and viewer.stderr is not None:
+        if viewer.failed():
             raise LogError(f"the Rerun viewer failed ({viewer.stderr.last()})")
     finally:
         viewer.stop()

@@ -131,9 +131,9 @@ class ViewerProcess:
     """A viewer visclab started; :meth:`stop` ends it (and its process group)."""
 
     process: subprocess.Popen[bytes]
+    stderr: _StderrLines = field(repr=False)
     port: int
     web_port: int | None = None
-    stderr: _StderrLines | None = field(default=None, repr=False)
 
     @property
     def grpc_url(self) -> str:
@@ -148,7 +148,7 @@ class ViewerProcess:
         return self.process.poll() is None and not self.failed()
 
     def failed(self) -> bool:
-        return self.stderr is not None and self.stderr.fatal is not None
+        return self.stderr.fatal is not None
 
     def stop(self, timeout_s: float = 3.0) -> None:
         if self.process.poll() is not None:
@@ -201,7 +201,7 @@ def start_viewer(
         env={**os.environ, **QUIET_ENV},
         preexec_fn=_die_with_parent,
     )
-    viewer = ViewerProcess(process, port, web_port if web else None, _StderrLines(process.stderr))
+    viewer = ViewerProcess(process, _StderrLines(process.stderr), port, web_port if web else None)
     deadline = time.monotonic() + timeout_s
     ports = [port] + ([web_port] if web and web_port else [])
     settled_at: float | None = None
@@ -213,8 +213,7 @@ def start_viewer(
                 if web
                 else "on a headless machine use `--web` or `visclab view LOG --save out.rrd`"
             )
-            last = viewer.stderr.last() if viewer.stderr else "no output"
-            raise LogError(f"the Rerun viewer could not start ({last}); {hint}")
+            raise LogError(f"the Rerun viewer could not start ({viewer.stderr.last()}); {hint}")
         if settled_at is None and all(port_open(p) for p in ports):
             settled_at = time.monotonic() + (0.0 if web else NATIVE_SETTLE_S)
         if settled_at is not None and time.monotonic() >= settled_at:

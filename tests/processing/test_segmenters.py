@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import cv2
@@ -9,11 +10,15 @@ import numpy as np
 import onnx
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from onnx import TensorProto, helper
 
 from visclab.fluids import FLUID_CLASSES
 from visclab.processing import ProcessingConfig, ProcessingError
+from visclab.processing.blobs import keep_fluid_strip
 from visclab.processing.segmenters import make_segmenter
+from visclab.processing.segmenters.color import ColorSegmenter
 from visclab.processing.segmenters.model import ModelSegmenter
 from visclab.sim.config import SimConfig
 from visclab.sim.lab import SimLab
@@ -184,3 +189,60 @@ def test_bad_model_files_are_reported(tmp_path: Path) -> None:
         from visclab.processing.config import parse_config
 
         parse_config({"segmenter": "onnx"})
+
+
+def _load_definitions():
+    """``segmenter_definitions.py`` beside this file (tests are imported by path)."""
+    path = Path(__file__).with_name("segmenter_definitions.py")
+    spec = importlib.util.spec_from_file_location("segmenter_definitions", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+_DEFINITIONS = _load_definitions()
+
+
+@st.composite
+def _chroma_planes(draw) -> np.ndarray:
+    """Chroma planes from flat ones to a noisy background with a bright strip."""
+    height, width = draw(st.integers(1, 40)), draw(st.integers(1, 60))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    plane = rng.integers(0, draw(st.integers(1, 256)), (height, width)).astype(np.uint8)
+    if draw(st.booleans()):
+        y0, x0 = draw(st.integers(0, height - 1)), draw(st.integers(0, width - 1))
+        plane[y0 : y0 + draw(st.integers(1, 12)), x0 : x0 + draw(st.integers(1, 30))] = draw(
+            st.integers(0, 255)
+        )
+    return plane
+
+
+@settings(max_examples=300, deadline=None)
+@given(_chroma_planes())
+def test_the_histogram_threshold_is_the_threshold_by_definition(plane: np.ndarray) -> None:
+    segmenter = ColorSegmenter()
+    assert segmenter.threshold(plane) == _DEFINITIONS.threshold_by_definition(segmenter, plane)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.integers(1, 50),
+    st.integers(1, 70),
+    st.integers(0, 2**32 - 1),
+    st.floats(0.0, 0.6),
+    st.sampled_from([0.05, 0.2, 0.5]),
+)
+def test_the_strip_labelled_in_its_bounding_box_is_the_strip_of_the_whole_frame(
+    height: int, width: int, seed: int, density: float, piece_fraction: float
+) -> None:
+    """Random specks and blocks, touching the borders or not: the same mask as labelling
+    every pixel of the frame (values other than 0/1 count as fluid)."""
+    rng = np.random.default_rng(seed)
+    mask = (rng.random((height, width)) < density * 0.3).astype(np.uint8) * rng.integers(1, 255)
+    for _ in range(rng.integers(0, 4)):
+        y0, x0 = rng.integers(0, height), rng.integers(0, width)
+        mask[y0 : y0 + rng.integers(1, 15), x0 : x0 + rng.integers(1, 40)] = 1
+    expected = _DEFINITIONS.strip_by_definition(mask, piece_fraction)
+    kept = keep_fluid_strip(mask, piece_fraction)
+    assert kept.dtype == np.uint8
+    np.testing.assert_array_equal(kept, expected)

@@ -21,22 +21,35 @@ def keep_fluid_strip(
 ) -> np.ndarray:
     """One frame's binary mask (H, W) → the cleaned mask, uint8 0/1."""
     binary = (np.asarray(mask) > 0).astype(np.uint8)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
-    if count <= 2:  # background only, or one component
+    # Labelled inside the bounding box of the mask's pixels only (every component lies in
+    # it), at a fraction of the frame's cost. The box starts on an even row and column:
+    # OpenCV labels in 2 × 2 blocks from the image's origin, so only a box on the same
+    # block grid numbers the components as the whole frame does (which decides a tie for
+    # the largest).
+    x, y, width, height = cv2.boundingRect(binary)
+    if width == 0:
+        return binary
+    x, y, width, height = x - x % 2, y - y % 2, width + x % 2, height + y % 2
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(
+        binary[y : y + height, x : x + width], connectivity=8
+    )
+    if count <= 2:  # one component
         return binary
     areas = stats[1:, cv2.CC_STAT_AREA]
     main = int(np.argmax(areas)) + 1
     top = stats[main, cv2.CC_STAT_TOP]
     bottom = top + stats[main, cv2.CC_STAT_HEIGHT]
-    keep = np.zeros(count, dtype=bool)
-    keep[main] = True
+    keep = np.zeros(count, dtype=np.uint8)
+    keep[main] = 1
     for label in range(1, count):
         if label == main or stats[label, cv2.CC_STAT_AREA] < min_piece_fraction * areas.max():
             continue
         y0 = stats[label, cv2.CC_STAT_TOP]
         y1 = y0 + stats[label, cv2.CC_STAT_HEIGHT]
         keep[label] = min(y1, bottom) > max(y0, top)
-    return keep[labels].astype(np.uint8)
+    kept = np.zeros_like(binary)
+    kept[y : y + height, x : x + width] = keep[labels]
+    return kept
 
 
 def keep_fluid_strip_clip(

@@ -54,13 +54,20 @@ class ColorSegmenter(Segmenter):
         return cv2.subtract(high, low)
 
     def threshold(self, chroma: np.ndarray) -> float:
+        """The cut of step 3. The background's mean and the fluid's median come from the
+        chroma's 256-bin histogram: the same numbers as ``chroma[chroma <= otsu].mean()``
+        and ``np.median(chroma[chroma > otsu])`` (integer sums are exact in float64),
+        without two boolean copies of the frame."""
         otsu, _ = cv2.threshold(chroma, 0, 1, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-        background = chroma[chroma <= otsu]
-        fluid = chroma[chroma > otsu]
-        if fluid.size == 0 or background.size == 0:
+        counts = _histogram(chroma)
+        split = int(otsu) + 1  # chroma values <= otsu are the background
+        background_count = int(counts[:split].sum())
+        fluid_count = int(counts[split:].sum())
+        if fluid_count == 0 or background_count == 0:
             return max(float(otsu), self.min_chroma)
-        low = float(background.mean())
-        cut = low + self.edge_fraction * (float(np.median(fluid)) - low)
+        low = int(counts[:split] @ np.arange(split)) / background_count
+        fluid_median = split + _histogram_median(counts[split:], fluid_count)
+        cut = low + self.edge_fraction * (fluid_median - low)
         return max(cut, self.min_chroma)
 
     def segment(self, image_bgr: np.ndarray) -> np.ndarray:
@@ -69,4 +76,28 @@ class ColorSegmenter(Segmenter):
         mask = (chroma > threshold).astype(np.uint8)
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _KERNEL)
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _KERNEL)
+        return self.keep_strip(mask)
+
+    def keep_strip(self, mask: np.ndarray) -> np.ndarray:
+        """Step 4's last part: the fluid strip among the cleaned mask's components."""
         return keep_fluid_strip(mask, self.piece_fraction)
+
+
+def _histogram(plane: np.ndarray) -> np.ndarray:
+    """The 256-bin histogram of a uint8 plane as int64 counts. OpenCV's (~6 × numpy's
+    ``bincount`` here) counts in float32, exact below 2**24 a bin, so larger planes use
+    ``bincount``."""
+    if plane.size >= 2**24:
+        return np.bincount(plane.ravel(), minlength=256).astype(np.int64)
+    return cv2.calcHist([plane], [0], None, [256], [0, 256]).ravel().astype(np.int64)
+
+
+def _histogram_median(counts: np.ndarray, total: int) -> float:
+    """``np.median`` of the values a histogram counts (bin i = value i): the middle value,
+    or the mean of the two middle ones when ``total`` is even."""
+    cumulative = np.cumsum(counts)
+    upper = float(np.searchsorted(cumulative, total // 2, side="right"))
+    if total % 2:
+        return upper
+    lower = float(np.searchsorted(cumulative, total // 2 - 1, side="right"))
+    return (lower + upper) / 2

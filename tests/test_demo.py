@@ -165,9 +165,8 @@ def test_a_bf16_setting_given_up_ends_the_bf16_trials(monkeypatch, tmp_path: Pat
     monkeypatch.setattr(probe_module, "parallel_slowdown", lambda processes: 1.0)
     monkeypatch.setattr(probe_module.os, "cpu_count", lambda: 2)
     probe = _small_probe(tmp_path)
-    assert [t for t in tried if t[1]] == [(1, True, False)]
-    fp32 = [(1, False, False), (1, False, True), (2, False, False), (2, False, True)]
-    assert [t for t in tried if not t[1]] == fp32
+    assert [t for t in tried if t[1]] == [(1, True, True)]
+    assert [t for t in tried if not t[1]] == [(1, False, True), (2, False, True)]
     assert not probe.best.bf16
 
 
@@ -184,7 +183,7 @@ def test_probe_measures_this_machine(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []  # its scratch episodes are gone
     assert probe.device == "cpu" and probe.cpu_count >= 1
     settings = [(s.threads, s.bf16, s.channels_last) for s in probe.training]
-    assert {(1, False, False), (1, False, True), (1, True, False)} <= set(settings)
+    assert {(1, False, True), (1, True, True)} <= set(settings)
     bf16_settings = [s for s in probe.training if s.bf16]
     assert not any(s.first_step_only for s in bf16_settings[:-1])  # a given-up one ends them
     assert all(s.windows_per_s > 0 for s in probe.training if not s.bf16)

@@ -1,7 +1,7 @@
 """A short measurement of this machine, as loaded as it is now, that sizes the demo.
 
 Two costs decide what fits in the budget: how fast the demo's model trains (windows per
-second, for each thread count, precision and memory layout worth trying) and how long one
+second, for each thread count and precision worth trying) and how long one
 simulated episode takes to record and to rebuild into a dataset. Both are measured on the
 real code paths (training steps of the real model; two real episodes recorded and rebuilt)
 for about half a minute, under whatever else the machine is running, so a busy machine
@@ -10,7 +10,6 @@ gets a smaller plan instead of an overrun.
 
 from __future__ import annotations
 
-import itertools
 import math
 import os
 import time
@@ -28,6 +27,10 @@ TRAIN_PROBE_S = 1.5
 # up so, the other bf16 settings are not tried: the lack of fast bf16 kernels is the CPU's,
 # whatever the layout or thread count (channels_last_3d gained bf16 at most 1.3 ×).
 SLOW_SETTING_FACTOR = 3.0
+# Only channels_last_3d is probed: it was never slower than the contiguous layout, in
+# every pair measured on both CPUs this demo has run on (fp32 1.8–2.1 ×, bf16 1.0–1.3 ×;
+# benchmarks/README.md), and each contiguous setting cost the probe 5–15 s on the slower.
+PROBED_CHANNELS_LAST = True
 PROBE_EPISODES = 2  # recorded and rebuilt for real; the first one's warm-up is shared
 
 
@@ -103,8 +106,7 @@ def probe_machine(
         try:
             for threads in threads_options:
                 torch.set_num_threads(threads)
-                # channels_last_3d: 1.8 × fp32 and up to 1.3 × bf16 here (benchmarks/README.md)
-                for bf16, channels_last in itertools.product((False, True), (False, True)):
+                for bf16 in (False, True):
                     if bf16 and any(s.bf16 and s.first_step_only for s in speeds):
                         continue
                     fastest = max((s.windows_per_s for s in speeds), default=0.0)
@@ -115,7 +117,7 @@ def probe_machine(
                             torch_device,
                             threads,
                             bf16,
-                            channels_last,
+                            PROBED_CHANNELS_LAST,
                             give_up_after_s=(
                                 SLOW_SETTING_FACTOR * batch_size / fastest if fastest else None
                             ),

@@ -126,6 +126,7 @@ class DemoSizing:
     windows_per_s: float
     why: str
     channels_last: bool = False
+    too_slow: str = ""  # why the run cannot end inside the allowance on this machine, if so
 
 
 def data_limit_s(plan: DemoPlan, probe: MachineProbe) -> float:
@@ -134,6 +135,14 @@ def data_limit_s(plan: DemoPlan, probe: MachineProbe) -> float:
     return (
         plan.budget_s + OVERRUN_ALLOWANCE_S - probe.probe_s - MIN_TRAINING_S - EVALUATION_RESERVE_S
     )
+
+
+def estimated_end_s(plan: DemoPlan, probe: MachineProbe, data_s: float) -> float:
+    """When the run is estimated to end, from its start, with ``data_s`` of recording and
+    building: the budget, or later where the data, the least training and the evaluation's
+    reserve do not fit in it."""
+    least_end_s = probe.probe_s + data_s + MIN_TRAINING_S + EVALUATION_RESERVE_S
+    return max(plan.budget_s, least_end_s)
 
 
 def least_repetitions(plan: DemoPlan, probe: MachineProbe) -> int:
@@ -177,6 +186,14 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
             )
         )
     data_s = sum(repetitions[task.name] * task.samples for task in plan.tasks) * episode_s
+    end_s = estimated_end_s(plan, probe, data_s)
+    too_slow = (
+        f"the whole run is estimated at {end_s / 60:.1f} min, past the budget's allowance "
+        f"({(plan.budget_s + OVERRUN_ALLOWANCE_S) / 60:.0f} min): this machine is too slow "
+        "for the demo's time target"
+        if end_s > plan.budget_s + OVERRUN_ALLOWANCE_S
+        else ""
+    )
     best = probe.best
     return DemoSizing(
         repetitions=repetitions,
@@ -188,8 +205,9 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
         threads=best.threads,
         bf16=best.bf16,
         windows_per_s=best.windows_per_s,
-        why=why,
+        why=why + (f"; {too_slow}" if too_slow else ""),
         channels_last=best.channels_last,
+        too_slow=too_slow,
     )
 
 

@@ -114,16 +114,19 @@ def test_a_machine_too_slow_for_the_least_repetitions_records_inside_the_allowan
     assert ends_s == pytest.approx(plan.budget_s + OVERRUN_ALLOWANCE_S)
     # 130 episodes at 7.5 s: 975 s of data against the 965 s that fit, so the plan says so
     end_s = probe.probe_s + 975 + MIN_TRAINING_S + EVALUATION_RESERVE_S
-    assert sizing.too_slow.startswith(f"the whole run is estimated at {end_s / 60:.1f} min")
-    assert sizing.why.endswith(sizing.too_slow)
+    assert sizing.ends_late.startswith(
+        f"the whole run is estimated at {end_s / 60:.1f} min with 10 repetitions, the fewest"
+    )
+    assert sizing.why.endswith(sizing.ends_late)
 
 
-def test_a_machine_that_fits_the_floor_is_not_called_too_slow() -> None:
+def test_a_machine_that_fits_the_floor_is_not_told_it_ends_late() -> None:
     plan = DemoPlan(budget_s=18 * 60)
-    assert size_plan(plan, _probe(6.5 / 1.5)).too_slow == ""  # 11 repetitions fit
-    assert size_plan(plan, _probe(0.5)).too_slow == ""
+    assert size_plan(plan, _probe(6.5 / 1.5)).ends_late == ""  # 11 repetitions fit
+    assert size_plan(plan, _probe(0.5)).ends_late == ""
     # given repetitions are never cut: 24 of them at 7.5 s an episode end past 20 min
-    assert "too slow" in size_plan(replace(plan, repetitions=24), _probe(5.0)).too_slow
+    given = size_plan(replace(plan, repetitions=24), _probe(5.0)).ends_late
+    assert "with the repetitions given" in given and given.endswith("it will end late")
 
 
 def test_a_setting_far_slower_than_the_fastest_is_measured_by_its_first_step(monkeypatch) -> None:

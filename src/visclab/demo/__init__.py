@@ -106,8 +106,8 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
         highlight=False,
     )
 
-    if sizing.too_slow:
-        console.print(f"[yellow]{sizing.too_slow}[/yellow]", highlight=False)
+    if sizing.ends_late:
+        console.print(f"[yellow]{sizing.ends_late}[/yellow]", highlight=False)
     recording_s = recording_time_s(plan, sizing, probe)
     deadline = (
         None

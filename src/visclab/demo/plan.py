@@ -126,7 +126,7 @@ class DemoSizing:
     windows_per_s: float
     why: str
     channels_last: bool = False
-    too_slow: str = ""  # why the run cannot end inside the allowance on this machine, if so
+    ends_late: str = ""  # why the run cannot end inside the allowance on this machine, if so
 
 
 def data_limit_s(plan: DemoPlan, probe: MachineProbe) -> float:
@@ -187,10 +187,16 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
         )
     data_s = sum(repetitions[task.name] * task.samples for task in plan.tasks) * episode_s
     end_s = estimated_end_s(plan, probe, data_s)
-    too_slow = (
-        f"the whole run is estimated at {end_s / 60:.1f} min, past the budget's allowance "
-        f"({(plan.budget_s + OVERRUN_ALLOWANCE_S) / 60:.0f} min): this machine is too slow "
-        "for the demo's time target"
+    cause = (
+        "the repetitions given"
+        if plan.repetitions is not None
+        else f"{min(repetitions.values())} repetitions, the fewest that leave every sample 2 "
+        "test and 2 validation videos"
+    )
+    ends_late = (
+        f"the whole run is estimated at {end_s / 60:.1f} min with {cause}, past the budget's "
+        f"allowance ({(plan.budget_s + OVERRUN_ALLOWANCE_S) / 60:.0f} min) on this machine: "
+        "it will end late"
         if end_s > plan.budget_s + OVERRUN_ALLOWANCE_S
         else ""
     )
@@ -205,9 +211,9 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
         threads=best.threads,
         bf16=best.bf16,
         windows_per_s=best.windows_per_s,
-        why=why + (f"; {too_slow}" if too_slow else ""),
+        why=why + (f"; {ends_late}" if ends_late else ""),
         channels_last=best.channels_last,
-        too_slow=too_slow,
+        ends_late=ends_late,
     )
 
 

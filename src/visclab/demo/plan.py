@@ -137,14 +137,6 @@ def data_limit_s(plan: DemoPlan, probe: MachineProbe) -> float:
     )
 
 
-def estimated_end_s(plan: DemoPlan, probe: MachineProbe, data_s: float) -> float:
-    """When the run is estimated to end, from its start, with ``data_s`` of recording and
-    building: the budget, or later where the data, the least training and the evaluation's
-    reserve do not fit in it."""
-    least_end_s = probe.probe_s + data_s + MIN_TRAINING_S + EVALUATION_RESERVE_S
-    return max(plan.budget_s, least_end_s)
-
-
 def least_repetitions(plan: DemoPlan, probe: MachineProbe) -> int:
     """:data:`MIN_REPETITIONS`, or fewer (never below :data:`DEADLINE_MIN_REPETITIONS`)
     where that many of every task would not fit in :func:`data_limit_s` on this machine."""
@@ -186,20 +178,7 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
             )
         )
     data_s = sum(repetitions[task.name] * task.samples for task in plan.tasks) * episode_s
-    end_s = estimated_end_s(plan, probe, data_s)
-    cause = (
-        "the repetitions given"
-        if plan.repetitions is not None
-        else f"{min(repetitions.values())} repetitions, the fewest that leave every sample 2 "
-        "test and 2 validation videos"
-    )
-    ends_late = (
-        f"the whole run is estimated at {end_s / 60:.1f} min with {cause}, past the budget's "
-        f"allowance ({(plan.budget_s + OVERRUN_ALLOWANCE_S) / 60:.0f} min) on this machine: "
-        "it will end late"
-        if end_s > plan.budget_s + OVERRUN_ALLOWANCE_S
-        else ""
-    )
+    ends_late = _ends_late(plan, probe, repetitions, data_s)
     best = probe.best
     return DemoSizing(
         repetitions=repetitions,
@@ -214,6 +193,27 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
         why=why + (f"; {ends_late}" if ends_late else ""),
         channels_last=best.channels_last,
         ends_late=ends_late,
+    )
+
+
+def _ends_late(
+    plan: DemoPlan, probe: MachineProbe, repetitions: dict[str, int], data_s: float
+) -> str:
+    """Why the run will end past the budget's allowance (``data_s`` over
+    :func:`data_limit_s`), or "" when it fits."""
+    overrun_s = data_s - data_limit_s(plan, probe)
+    if overrun_s <= 0:
+        return ""
+    limit_s = plan.budget_s + OVERRUN_ALLOWANCE_S
+    cause = (
+        "the repetitions given"
+        if plan.repetitions is not None
+        else f"{min(repetitions.values())} repetitions, the fewest that leave every sample 2 "
+        "test and 2 validation videos"
+    )
+    return (
+        f"the whole run is estimated at {(limit_s + overrun_s) / 60:.1f} min with {cause}, "
+        f"past the budget's allowance ({limit_s / 60:.0f} min) on this machine: it will end late"
     )
 
 

@@ -10,6 +10,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from visclab.cli import app
@@ -175,3 +177,78 @@ def test_visclab_sessions_counts_qa_failures(fault_session: Path) -> None:
     columns = [c.strip() for c in header.split("┃")]
     values = [c.strip() for c in row.split("│")]
     assert values[columns.index("qa fail")] == "7"  # the seven faults; wrong_fill only warns
+
+
+def _edited_copy(path: Path, at: int, new: bytes, tmp_path: Path) -> Path:
+    data = path.read_bytes()
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    copy = tmp_path / path.name
+    copy.write_bytes(data[:at] + new + data[at + len(new) :])
+    return copy
+
+
+def _record_value_at(data: bytes, key: str, after: int) -> int:
+    """Where the value of ``key`` starts in an MCAP metadata map (u32 length, then bytes)."""
+    return data.index(key.encode(), after) + len(key) + 4
+
+
+def test_the_qa_written_at_close_is_used_only_while_it_is_still_true(
+    fault_session: Path, fault_reports: dict, tmp_path: Path
+) -> None:
+    from visclab.qa.provenance import qa_code_digest
+    from visclab.qa.run import still_true_report
+
+    for sample, expected in EXPECTED_FAILURES.items():
+        stored = still_true_report(_log(fault_session, sample))
+        assert stored is not None, sample
+        assert stored.qa_code == qa_code_digest() and len(stored.covered_sha256) == 64
+        assert 0 < stored.covered_bytes < _log(fault_session, sample).stat().st_size
+        assert {c.name for c in stored.failed("warn")} - {"outlier.sloshing"} == expected
+
+    log = _log(fault_session, "short_push")
+    data, covered = log.read_bytes(), still_true_report(log).covered_bytes  # type: ignore[union-attr]
+    verdict_at = _record_value_at(data, "motion.push_displacement.verdict", covered)
+    assert data[verdict_at : verdict_at + 4] == b"fail"
+    edited = _edited_copy(log, verdict_at, b"pass", tmp_path / "verdict")
+    assert (
+        QaReport.from_metadata(EpisodeReader(edited).metadata_record(QA_METADATA_NAME))
+        .check("motion.push_displacement")
+        .verdict
+        == "pass"
+    )  # type: ignore[union-attr]
+    assert still_true_report(edited) is None
+    # the build recomputes it and is not fooled
+    from visclab.processing import build_dataset
+
+    clean = _log(fault_session, "clean")
+    store = build_dataset([clean, edited], tmp_path / "ds")
+    assert [Path(v.source).stem for v in store.videos] == ["clean_000"]
+    assert store.skipped[0].qa_checks == ["motion.push_displacement"]
+
+    frame_at = data.index(b"\xff\xd8\xff", covered // 2) + 600  # inside a JPEG frame
+    flipped = _edited_copy(log, frame_at, bytes([data[frame_at] ^ 0x01]), tmp_path / "frame")
+    assert EpisodeReader(flipped).metadata_record(QA_METADATA_NAME) is not None
+    assert still_true_report(flipped) is None
+
+    code_at = _record_value_at(data, "covers.qa_code", covered)
+    other_code = b"0" * 32 if data[code_at : code_at + 32] != b"0" * 32 else b"1" * 32
+    assert still_true_report(_edited_copy(log, code_at, other_code, tmp_path / "code")) is None
+
+
+@settings(max_examples=40, deadline=None)
+@given(where=st.floats(0.0, 1.0, exclude_max=True), bit=st.integers(0, 7))
+def test_any_flipped_bit_the_record_covers_makes_it_stale(
+    fault_session: Path, tmp_path_factory: pytest.TempPathFactory, where: float, bit: int
+) -> None:
+    from visclab.qa.run import still_true_report
+
+    log = _log(fault_session, "clean")
+    data = log.read_bytes()
+    covered = still_true_report(log).covered_bytes  # type: ignore[union-attr]
+    record_start = data.index(b"sloshing.", covered) - 64  # into the record's fields
+    record_end = data.index(b"covers.bytes", covered)
+    span = covered + (record_end - record_start)
+    at = int(where * span)
+    at = at if at < covered else record_start + (at - covered)
+    copy = _edited_copy(log, at, bytes([data[at] ^ (1 << bit)]), tmp_path_factory.mktemp("flip"))
+    assert still_true_report(copy) is None

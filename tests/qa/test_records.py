@@ -34,7 +34,15 @@ def test_a_report_survives_its_mcap_metadata_form(values: list) -> None:
         QaCheck(name=name, value=value, limit="≤ 1 m", verdict=verdict, detail="x")
         for name, (value, verdict) in zip(CHECK_NAMES, values, strict=False)
     ]
-    report = QaReport(episode_id="s/e", sample="e", checks=checks, sloshing={"f": 1.5})
+    report = QaReport(
+        episode_id="s/e",
+        sample="e",
+        checks=checks,
+        sloshing={"f": 1.5},
+        covered_bytes=len(values),
+        covered_sha256="ab" * 32,
+        qa_code="c" * 32,
+    )
     record = report.to_metadata()
     assert all(isinstance(v, str) for v in record.values())
     back = QaReport.from_metadata(record)
@@ -43,6 +51,11 @@ def test_a_report_survives_its_mcap_metadata_form(values: list) -> None:
         assert a.verdict == b.verdict
         assert a.value == b.value or (math.isnan(a.value) and math.isnan(b.value))
     assert back.verdict == report.verdict and back.sloshing == {"f": 1.5}
+    assert (back.covered_bytes, back.covered_sha256, back.qa_code) == (
+        len(values),
+        "ab" * 32,
+        "c" * 32,
+    )
 
 
 @given(st.dictionaries(st.text(max_size=30), st.text(max_size=30), max_size=12))
@@ -63,6 +76,9 @@ def test_an_edited_verdict_is_refused() -> None:
         QaReport.from_metadata({**good, "grasp.slip.verdict": "great"})
     with pytest.raises(QaError, match="malformed"):
         QaReport.from_metadata({**good, "grasp.slip.value": "lots"})
+    for key, value in (("covers.bytes", "-3"), ("covers.sha256", "xyz"), ("covers.qa_code", "0")):
+        with pytest.raises(QaError, match="malformed"):
+            QaReport.from_metadata({**good, key: value})
 
 
 def test_limits_refuse_unknown_fields_non_finite_numbers_and_unknown_checks() -> None:

@@ -1,11 +1,15 @@
 """``build-dataset --qa strict``: episodes failing QA are left out, with the checks why;
 ``--qa warn`` keeps them with the failure among the video's warnings.
 
-QA is recomputed from each log (≤ 1 s an episode) by the worker that processes it (so it
-runs in parallel, on the engine, where a URL's object was staged), with the limits of the
-processing config (``qa_limits``, part of its hash) or else the log's own protocol ``qa:`` block.
-A log QA cannot read (or a truncated one) is left to the processing, which says what is
-wrong with it.
+QA is judged by the worker that processes each log (so it runs in parallel, on the
+engine, where a URL's object was staged), with the limits of the processing config
+(``qa_limits``, part of its hash) or else the log's own protocol ``qa:`` block. With the
+protocol's limits, the QA written at close is used when it is still true of the log
+(:func:`visclab.qa.run.still_true_report`: the same QA code, the bytes it judged
+unchanged); otherwise QA is recomputed from the log (decoding and segmenting every
+frame, ~0.6 s an episode at 640 × 480). Either way the outlier check is not applied: it
+needs the session's other repetitions. A log QA cannot read (or a truncated one) is left
+to the processing, which says what is wrong with it.
 """
 
 from __future__ import annotations
@@ -22,10 +26,14 @@ def _failed_checks(source: Path, config: ProcessingConfig) -> list | None:
     """The failed checks of ``source`` (empty: it passes), None when QA does not judge it."""
     from visclab.qa.errors import QaError
     from visclab.qa.inputs import read_qa_inputs
-    from visclab.qa.run import check_inputs
+    from visclab.qa.outliers import OUTLIER_CHECK
+    from visclab.qa.run import check_inputs, still_true_report
 
     if source.name.endswith(".partial"):
         return None
+    stored = still_true_report(source) if config.qa_limits is None else None
+    if stored is not None:
+        return [c for c in stored.failed("fail") if c.name != OUTLIER_CHECK]
     try:
         inputs = read_qa_inputs(source)
     except QaError:

@@ -3,8 +3,10 @@
 The ``visclab.episode.qa`` metadata record holds, per check, ``<name>.value``,
 ``<name>.limit``, ``<name>.verdict`` and ``<name>.detail``, plus the overall ``verdict``
 and the episode's sloshing metrics (``sloshing.<metric>``) that the outlier check
-compares across a session. MCAP metadata values are strings; :meth:`QaReport.to_metadata`
-and :meth:`QaReport.from_metadata` are the only code converting.
+compares across a session; written at close, also what it covers (``covers.bytes``,
+``covers.sha256``, ``covers.qa_code``: :mod:`visclab.qa.provenance`). MCAP metadata
+values are strings; :meth:`QaReport.to_metadata` and :meth:`QaReport.from_metadata` are
+the only code converting.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from visclab.logging.schema import QA_METADATA_NAME
 from visclab.qa.errors import QaError
@@ -50,6 +52,11 @@ class QaReport(BaseModel):
     checks: list[QaCheck]
     sloshing: dict[str, float] = {}
     format_version: int = QA_FORMAT_VERSION
+    covered_bytes: int = Field(0, ge=0)
+    """How many of the log's first bytes this report judged (0: not stated)."""
+    covered_sha256: str = Field("", pattern=r"^([0-9a-f]{64})?$")
+    qa_code: str = Field("", pattern=r"^([0-9a-f]{32})?$")
+    """The digest of the QA code that judged them (:func:`visclab.qa.provenance.qa_code_digest`)."""
 
     @property
     def verdict(self) -> Verdict:
@@ -97,6 +104,10 @@ class QaReport(BaseModel):
             record[f"{check.name}.detail"] = check.detail
         for metric, value in self.sloshing.items():
             record[f"sloshing.{metric}"] = repr(float(value))
+        if self.covered_bytes:
+            record["covers.bytes"] = str(self.covered_bytes)
+            record["covers.sha256"] = self.covered_sha256
+            record["covers.qa_code"] = self.qa_code
         return record
 
     @classmethod
@@ -133,6 +144,9 @@ class QaReport(BaseModel):
                 checks=checks,
                 sloshing=sloshing,
                 format_version=int(record.get("format_version", "0")),
+                covered_bytes=int(record.get("covers.bytes", "0")),
+                covered_sha256=record.get("covers.sha256", ""),
+                qa_code=record.get("covers.qa_code", ""),
             )
         except (KeyError, ValueError, ValidationError) as error:
             raise QaError(

@@ -14,6 +14,7 @@ from visclab.qa.errors import QaError
 from visclab.qa.inputs import QaInputs, read_qa_inputs
 from visclab.qa.limits import QaLimits
 from visclab.qa.outliers import OUTLIER_CHECK, outlier_check, sloshing_metrics
+from visclab.qa.provenance import covered_sha256, qa_code_digest
 from visclab.qa.record import QA_METADATA_NAME, QaCheck, QaReport
 
 DEFAULT_FPS = 30.0
@@ -113,17 +114,41 @@ def stored_report(path: str | os.PathLike[str]) -> QaReport | None:
     """The ``visclab.episode.qa`` record written at close, or None when there is none.
 
     Raises:
-        QaError: the record is there but malformed.
+        QaError: the log cannot be read, or the record is there but malformed.
     """
+    stored = _stored_record(path)
+    return stored[1] if stored is not None else None
+
+
+def still_true_report(path: str | os.PathLike[str]) -> QaReport | None:
+    """The QA written at close when recomputing it would give the same checks: the same
+    QA code judged it, and the log's bytes it covers and the record itself are unchanged
+    (None otherwise: no record, an older or hand-made one, a log or record edited or
+    damaged since). Its outlier check is the one judged at close, against the
+    repetitions recorded before it."""
+    try:
+        stored = _stored_record(path)
+    except QaError:
+        return None
+    if stored is None:
+        return None
+    record, report = stored
+    if not report.covered_bytes or report.qa_code != qa_code_digest():
+        return None
+    if covered_sha256(path, report.covered_bytes, record) != report.covered_sha256:
+        return None
+    return report
+
+
+def _stored_record(path: str | os.PathLike[str]) -> tuple[dict[str, str], QaReport] | None:
     from visclab.logging import EpisodeReader
     from visclab.logging.errors import LogError
 
     try:
-        reader = EpisodeReader(path)
+        record = EpisodeReader(path).metadata_record(QA_METADATA_NAME)
     except LogError as error:
         raise QaError(str(error)) from None
-    record = reader.metadata_record(QA_METADATA_NAME)
-    return QaReport.from_metadata(record, str(path)) if record is not None else None
+    return None if record is None else (record, QaReport.from_metadata(record, str(path)))
 
 
 def qa_at_close(
@@ -136,11 +161,18 @@ def qa_at_close(
 
     def hook(partial: Path) -> tuple[str, dict[str, str]] | None:
         try:
+            covered_bytes = partial.stat().st_size
             report, limits = check_inputs(read_qa_inputs(partial))
-        except QaError:
+        except (QaError, OSError):
             return None
         if siblings is not None:
             report = with_outliers(report, siblings(report.sample), limits)
-        return QA_METADATA_NAME, report.model_copy(update={"source": ""}).to_metadata()
+        metadata = report.to_metadata()
+        sha256 = covered_sha256(partial, covered_bytes, metadata)
+        if sha256 is not None:
+            covers = {"covered_bytes": covered_bytes, "covered_sha256": sha256}
+            stated = report.model_copy(update={**covers, "qa_code": qa_code_digest()})
+            metadata = stated.to_metadata()
+        return QA_METADATA_NAME, metadata
 
     return hook

@@ -6,7 +6,11 @@
 Records ``--episodes`` simulated episodes (smoke protocol, full camera resolution) into
 ``benchmarks/out/bench_build/`` once, then times, on the same logs in the same run:
 
-* ``reduced``: the build as shipped: JPEG reduced decode (1/4 for 1920 px) → segment → crop;
+* ``reduced``: the build as shipped: JPEG reduced decode (1/4 for 1920 px) → segment → crop,
+  with the QA written at close (still true of the log) deciding what is left out;
+* ``reduced, QA recomputed``: the same with the QA limits given in the processing config,
+  so every log's QA is recomputed (decode and segment every frame again): what the build
+  cost before it reused the record; the two datasets are checked identical;
 * ``full+resize``: full-resolution decode, then ``cv2.resize`` (area) to the same size,
   then the same processing (what the build would cost without reduced decode);
 * ``full-res segment``: full-resolution decode and segmentation at full size;
@@ -42,6 +46,7 @@ from visclab.processing import ProcessingConfig, build_dataset
 from visclab.processing.crop import crop_and_resize, resolve_scale
 from visclab.processing.from_logs import clip_positions, open_log
 from visclab.processing.segmenters import make_segmenter
+from visclab.qa import QaLimits
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "out" / "bench_build"
@@ -189,8 +194,16 @@ def main() -> None:
     results: dict[str, dict[str, float]] = {}
 
     seconds, store = timed_build(logs, "reduced", config, workers=1)
-    reduce = store.videos[0].details["decode_reduce"]
+    reduce = store.videos[0].details.decode_reduce
     results["reduced"] = {"seconds": seconds, "reduce": reduce}
+    seconds, again = timed_build(
+        logs, "qa-recomputed", config.model_copy(update={"qa_limits": QaLimits()}), workers=1
+    )
+    results["reduced, QA recomputed"] = {"seconds": seconds}
+    same = np.array_equal(again.frames, store.frames) and [v.id for v in again.videos] == [
+        v.id for v in store.videos
+    ]
+    print(f"QA reused and recomputed: identical datasets: {same}")
     seconds = full_decode_resize(logs, config, reduce)
     results["full+resize"] = {"seconds": seconds}
     seconds, _ = timed_build(

@@ -5,7 +5,7 @@ QA is judged by the worker that processes each log (so it runs in parallel, on t
 engine, where a URL's object was staged), with the limits of the processing config
 (``qa_limits``, part of its hash) or else the log's own protocol ``qa:`` block. With the
 protocol's limits, the QA written at close is used when it is still true of the log
-(:func:`visclab.qa.run.still_true_report`: the same QA code, the bytes it judged and the
+(:func:`visclab.qa.run.still_true_report`: the same visclab code, the bytes it judged and the
 record unchanged); otherwise QA is recomputed from the log (decoding and segmenting every
 frame, ~0.6 s an episode at 640 × 480). Either way the outlier check is not applied: it
 needs the session's other repetitions. A log QA cannot read (or a truncated one) is left

@@ -7,7 +7,7 @@ of the code that judged them. A reader that finds all of it still true (the same
 the same hash) knows that recomputing QA would give the same checks, and may use the
 record instead: ``build-dataset`` does, and saves decoding and segmenting every frame a
 second time. Any change to those bytes (a damaged or edited frame, robot state, protocol
-or limits), to the record (an edited verdict) or to the QA code makes the record stale,
+or limits), to the record (an edited verdict) or to visclab's code makes the record stale,
 and QA is recomputed. The hash is not a signature: it catches damage and edits, not a
 forger who recomputes it.
 """
@@ -27,28 +27,20 @@ import numpy as np
 _CHUNK_BYTES = 1 << 20
 COVERS_PREFIX = "covers."
 
-# The modules whose code decides a QA verdict: the checks, the limits and motion that the
-# log's protocol gives them, the segmenter that finds the fluid, and the record scanner.
-_JUDGING_MODULES = (
-    "qa",
-    "processing/segmenters",
-    "collection/protocol.py",
-    "logging/scan.py",
-    "logging/codec.py",
-)
-
 
 @cache
 def qa_code_digest() -> str:
-    """SHA-256 (hex, first 16 bytes) of the QA code and the libraries it decodes with."""
+    """SHA-256 (hex, first 16 bytes) of visclab's code and the libraries QA decodes with.
+
+    All of visclab's modules, not a list of the QA's own: a verdict also depends on the
+    segmenter's blob rule, the protocol parser, the safety planner's peaks and the log
+    reader, and a hand-kept list would miss the next one. Any code change costs only one
+    recomputation per log."""
     package = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
-    for name in _JUDGING_MODULES:
-        target = package / name
-        files = sorted(target.rglob("*.py")) if target.is_dir() else [target]
-        for path in files:
-            digest.update(path.relative_to(package).as_posix().encode())
-            digest.update(path.read_bytes())
+    for path in sorted(package.rglob("*.py")):
+        digest.update(path.relative_to(package).as_posix().encode())
+        digest.update(path.read_bytes())
     digest.update(f"opencv {cv2.__version__} numpy {np.__version__}".encode())
     return digest.hexdigest()[:32]
 

@@ -57,7 +57,7 @@ class QaReport(BaseModel):
     covered_sha256: str = Field("", pattern=r"^([0-9a-f]{64})?$")
     """SHA-256 of those bytes and of this record's other fields (:mod:`visclab.qa.provenance`)."""
     qa_code: str = Field("", pattern=r"^([0-9a-f]{32})?$")
-    """The digest of the QA code that judged them (:func:`visclab.qa.provenance.qa_code_digest`)."""
+    """The digest of the code that judged them (:func:`visclab.qa.provenance.qa_code_digest`)."""
 
     @property
     def verdict(self) -> Verdict:

@@ -122,7 +122,7 @@ def stored_report(path: str | os.PathLike[str]) -> QaReport | None:
 
 def still_true_report(path: str | os.PathLike[str]) -> QaReport | None:
     """The QA written at close when recomputing it would give the same checks: the same
-    QA code judged it, and the log's bytes it covers and the record itself are unchanged
+    visclab code judged it, and the log's bytes it covers and the record itself are unchanged
     (None otherwise: no record, an older or hand-made one, a log or record edited or
     damaged since). Its outlier check is the one judged at close, against the
     repetitions recorded before it."""

@@ -21,8 +21,10 @@ test: setup
 lint: setup
 	$(BIN)/ruff check src tests benchmarks
 
+# The demo's clock starts before the install, so its 20 minutes are the ones its user times.
+demo: DEMO_STARTED_AT := $(shell date +%s)
 demo: setup
-	$(BIN)/visclab demo
+	$(BIN)/visclab demo --started-at $(DEMO_STARTED_AT)
 
 bench: setup
 	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done

@@ -344,6 +344,68 @@ def test_real_rank_rho_is_a_correlation_or_none(pairs: list[tuple[float, float |
     assert rho is None or -1.0 - 1e-9 <= rho <= 1.0 + 1e-9
 
 
+def test_time_spent_before_the_demo_comes_out_of_its_budget() -> None:
+    from visclab.demo.plan import data_limit_s
+
+    probe = _probe(1.5)  # 2.25 s an episode recorded and built
+    plan = DemoPlan(budget_s=18 * 60)
+    late = replace(plan, spent_before_s=100.0)
+    now, after_install = size_plan(plan, probe), size_plan(late, probe)
+    assert data_limit_s(late, probe) == pytest.approx(data_limit_s(plan, probe) - 100.0)
+    affordable = math.floor((18 * 60 - 100.0) * DATA_SHARE / 2.25)
+    assert f"{affordable} episodes fit" in after_install.why
+    assert "less the 100 s spent before the demo began" in after_install.why
+    assert sum(after_install.repetitions.values()) < sum(now.repetitions.values())
+    assert after_install.training_s == pytest.approx(
+        18 * 60 - after_install.data_s - EVALUATION_RESERVE_S - probe.probe_s - 100.0
+    )
+    assert recording_time_s(late, after_install, probe) < recording_time_s(plan, now, probe)
+
+
+def test_the_demo_clock_starts_at_the_wrappers_start() -> None:
+    import time
+
+    from visclab.demo import BEFORE_THE_DEMO, _Stopwatch
+
+    watch = _Stopwatch(18 * 60, spent_before_s=95.0)
+    assert 95.0 <= watch.elapsed_s() < 100.0
+    assert watch.left_s() == pytest.approx(18 * 60 - watch.elapsed_s(), abs=0.1)
+    assert watch.stages == {BEFORE_THE_DEMO: 95.0}
+    assert _Stopwatch(60).stages == {}
+    # `make demo` takes its start before the install and passes it on
+    dry = (
+        __import__("subprocess")
+        .run(
+            ["make", "-n", "demo"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).parents[1],
+        )
+        .stdout
+    )
+    started = float(dry.split("--started-at")[1].split()[0])
+    assert abs(time.time() - started) < 60
+
+
+@pytest.mark.parametrize("ago_s", [float("nan"), float("inf"), -3600.0, 7200.0, 1e12])
+def test_a_start_that_is_not_in_the_last_hour_is_refused(tmp_path: Path, ago_s: float) -> None:
+    import time
+
+    from typer.testing import CliRunner
+
+    from visclab.cli import app
+
+    value = str(time.time() - ago_s) if math.isfinite(ago_s) else str(ago_s)
+    result = CliRunner().invoke(
+        app, ["demo", "--started-at", value, "--root", str(tmp_path / "lab")]
+    )
+    assert result.exit_code == 2, result.output  # a usage error before anything runs
+    message = " ".join(result.output.replace("│", " ").split())  # the box wraps lines
+    assert "is not a Unix time in the last hour" in message
+    assert not (tmp_path / "lab").exists()
+
+
 def test_an_unknown_real_masks_folder_is_refused(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 

@@ -50,11 +50,34 @@ def _finite_minutes(value: float) -> float:
     return value
 
 
+# How far back --started-at may lie: a wrapper's install and start-up, not another day.
+STARTED_AT_MAX_AGO_S = 3600.0
+STARTED_AT_CLOCK_SLACK_S = 5.0
+BEFORE_THE_DEMO = "before the demo (install, start-up)"
+
+
+def _started_at(value: float | None) -> float | None:
+    """A Unix time within the last hour (a little ahead allowed for clock granularity)."""
+    if value is None:
+        return None
+    ago_s = time.time() - value
+    if not math.isfinite(value) or not -STARTED_AT_CLOCK_SLACK_S <= ago_s <= STARTED_AT_MAX_AGO_S:
+        raise typer.BadParameter(
+            f"{value} is not a Unix time in the last hour: --started-at is the moment a "
+            "wrapper such as `make demo` began (`date +%s`)"
+        )
+    return value
+
+
 class _Stopwatch:
-    def __init__(self, budget_s: float) -> None:
-        self.start = time.monotonic()
+    """The run's clock, started ``spent_before_s`` before the demo itself."""
+
+    def __init__(self, budget_s: float, spent_before_s: float = 0.0) -> None:
+        self.start = time.monotonic() - spent_before_s
         self.budget_s = budget_s
         self.stages: dict[str, float] = {}
+        if spent_before_s > 0:
+            self.stages[BEFORE_THE_DEMO] = spent_before_s
 
     def elapsed_s(self) -> float:
         return time.monotonic() - self.start
@@ -78,7 +101,7 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     from visclab.models.device import resolve_device
 
     console = console or Console()
-    watch = _Stopwatch(plan.budget_s)
+    watch = _Stopwatch(plan.budget_s, plan.spent_before_s)
     resolve_device(plan.device)  # an unusable --device fails before anything runs
     check_writable(plan.root)  # one message for a read-only or full --root, before any work
     if plan.fresh:
@@ -263,8 +286,18 @@ def register(app: typer.Typer) -> None:
         root: Annotated[
             Path, typer.Option("--root", help="folder for sessions/, datasets/ and runs/")
         ] = Path("."),
+        started_at: Annotated[
+            float | None,
+            typer.Option(
+                "--started-at",
+                callback=_started_at,
+                help="Unix time the run's clock starts from (default: now); `make demo` "
+                "passes its own start, so the budget and the report count its install",
+            ),
+        ] = None,
     ) -> None:
         """Run the whole chain on the simulated lab: record, build, train, evaluate, report."""
+        spent_before_s = 0.0 if started_at is None else max(time.time() - started_at, 0.0)
         if real_masks is None and DEFAULT_REAL_MASKS.is_dir():
             real_masks = DEFAULT_REAL_MASKS
         elif real_masks is not None and not real_masks.is_dir():
@@ -278,5 +311,6 @@ def register(app: typer.Typer) -> None:
             device=device,
             repetitions=repetitions,
             real_masks=real_masks,
+            spent_before_s=spent_before_s,
         )
         run_demo(plan)

@@ -85,6 +85,9 @@ class DemoPlan:
     repetitions: int | None = None  # None: sized by the probe
     real_masks: Path | None = None
     tasks: tuple[DemoTask, ...] = field(default=TASKS)
+    # Seconds of the budget already used when the demo starts: a wrapper's install and
+    # start-up (`make demo` passes its own start), so the budget holds for what its user times.
+    spent_before_s: float = 0.0
 
     @property
     def sessions_dir(self) -> Path:
@@ -129,11 +132,20 @@ class DemoSizing:
     ends_late: str = ""  # why the run cannot end inside the allowance on this machine, if so
 
 
+def spent_s(plan: DemoPlan, probe: MachineProbe) -> float:
+    """The budget used by the end of the probe: what came before the demo, and the probe."""
+    return plan.spent_before_s + probe.probe_s
+
+
 def data_limit_s(plan: DemoPlan, probe: MachineProbe) -> float:
     """The most the data stages (recording and building) may take so that the least
     training and the evaluation's reserve still end inside the budget's allowance."""
     return (
-        plan.budget_s + OVERRUN_ALLOWANCE_S - probe.probe_s - MIN_TRAINING_S - EVALUATION_RESERVE_S
+        plan.budget_s
+        + OVERRUN_ALLOWANCE_S
+        - spent_s(plan, probe)
+        - MIN_TRAINING_S
+        - EVALUATION_RESERVE_S
     )
 
 
@@ -152,7 +164,8 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
         repetitions = {task.name: plan.repetitions for task in plan.tasks}
         why = "given with --repetitions"
     else:
-        affordable = math.floor(plan.budget_s * DATA_SHARE / episode_s)
+        usable_s = max(plan.budget_s - plan.spent_before_s, 0.0)
+        affordable = math.floor(usable_s * DATA_SHARE / episode_s)
         weighted = sum(task.samples * task.repetition_weight for task in plan.tasks)
         base = affordable / weighted
         least = least_repetitions(plan, probe)
@@ -167,7 +180,13 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
         )
         why = (
             f"{affordable} episodes fit in {DATA_SHARE:.0%} of the budget at "
-            f"{episode_s:.2f} s per episode recorded and built, shared by repetition weight"
+            f"{episode_s:.2f} s per episode recorded and built"
+            + (
+                f" (the budget less the {plan.spent_before_s:.0f} s spent before the demo began)"
+                if plan.spent_before_s
+                else ""
+            )
+            + ", shared by repetition weight"
             f"{' (' + weights + ')' if weights else ''}; each kept within "
             f"{least}–{MAX_REPETITIONS}"
             + (
@@ -185,7 +204,7 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
         episode_s=episode_s,
         data_s=data_s,
         training_s=max(
-            plan.budget_s - data_s - EVALUATION_RESERVE_S - probe.probe_s, MIN_TRAINING_S
+            plan.budget_s - data_s - EVALUATION_RESERVE_S - spent_s(plan, probe), MIN_TRAINING_S
         ),
         threads=best.threads,
         bf16=best.bf16,

@@ -206,8 +206,14 @@ def write_report(
     lines = [
         "# visclab demo report (simulated lab)",
         "",
-        f"Total time {elapsed_s / 60:.1f} min (budget {plan.budget_s / 60:.0f} min), on "
-        f"{_machine(probe)}.",
+        f"Total time {elapsed_s / 60:.1f} min (budget {plan.budget_s / 60:.0f} min"
+        + (
+            f", counted from the wrapper's start: {plan.spent_before_s:.0f} s of it came before "
+            "the demo began"
+            if plan.spent_before_s
+            else ""
+        )
+        + f"), on {_machine(probe)}.",
         "",
         "## Targets (held-out simulated test videos)",
         "",

@@ -354,12 +354,16 @@ def test_time_spent_before_the_demo_comes_out_of_its_budget() -> None:
     assert data_limit_s(late, probe) == pytest.approx(data_limit_s(plan, probe) - 100.0)
     affordable = math.floor((18 * 60 - 100.0) * DATA_SHARE / 2.25)
     assert f"{affordable} episodes fit" in after_install.why
-    assert "less the 100 s spent before the demo began" in after_install.why
+    assert "of the budget left after the 100 s spent before the demo began" in after_install.why
     assert sum(after_install.repetitions.values()) < sum(now.repetitions.values())
     assert after_install.training_s == pytest.approx(
         18 * 60 - after_install.data_s - EVALUATION_RESERVE_S - probe.probe_s - 100.0
     )
     assert recording_time_s(late, after_install, probe) < recording_time_s(plan, now, probe)
+    # an install that took the whole budget still plans the floor, and says the run ends late
+    past = size_plan(replace(plan, spent_before_s=19 * 60.0), probe)
+    assert set(past.repetitions.values()) == {DEADLINE_MIN_REPETITIONS}
+    assert past.training_s == MIN_TRAINING_S and past.ends_late.endswith("it will end late")
 
 
 def test_the_demo_clock_starts_at_the_wrappers_start() -> None:
@@ -388,8 +392,8 @@ def test_the_demo_clock_starts_at_the_wrappers_start() -> None:
     assert abs(time.time() - started) < 60
 
 
-@pytest.mark.parametrize("ago_s", [float("nan"), float("inf"), -3600.0, 7200.0, 1e12])
-def test_a_start_that_is_not_in_the_last_hour_is_refused(tmp_path: Path, ago_s: float) -> None:
+@pytest.mark.parametrize("ago_s", [float("nan"), float("inf"), -3600.0, 2 * 86400.0, 1e12])
+def test_a_start_that_is_not_in_the_last_day_is_refused(tmp_path: Path, ago_s: float) -> None:
     import time
 
     from typer.testing import CliRunner
@@ -402,7 +406,7 @@ def test_a_start_that_is_not_in_the_last_hour_is_refused(tmp_path: Path, ago_s: 
     )
     assert result.exit_code == 2, result.output  # a usage error before anything runs
     message = " ".join(result.output.replace("│", " ").split())  # the box wraps lines
-    assert "is not a Unix time in the last hour" in message
+    assert "is not a Unix time in the last day" in message
     assert not (tmp_path / "lab").exists()
 
 

@@ -50,20 +50,21 @@ def _finite_minutes(value: float) -> float:
     return value
 
 
-# How far back --started-at may lie: a wrapper's install and start-up, not another day.
-STARTED_AT_MAX_AGO_S = 3600.0
+# How far back --started-at may lie: a wrapper's install and start-up, not a stale value
+# (a start past the budget is accepted: the plan then says the run ends late).
+STARTED_AT_MAX_AGO_S = 24 * 3600.0
 STARTED_AT_CLOCK_SLACK_S = 5.0
 BEFORE_THE_DEMO = "before the demo (install, start-up)"
 
 
 def _started_at(value: float | None) -> float | None:
-    """A Unix time within the last hour (a little ahead allowed for clock granularity)."""
+    """A Unix time within the last day (a little ahead allowed for clock granularity)."""
     if value is None:
         return None
     ago_s = time.time() - value
     if not math.isfinite(value) or not -STARTED_AT_CLOCK_SLACK_S <= ago_s <= STARTED_AT_MAX_AGO_S:
         raise typer.BadParameter(
-            f"{value} is not a Unix time in the last hour: --started-at is the moment a "
+            f"{value} is not a Unix time in the last day: --started-at is the moment a "
             "wrapper such as `make demo` began (`date +%s`)"
         )
     return value

@@ -179,14 +179,13 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
             if task.repetition_weight != 1.0
         )
         why = (
-            f"{affordable} episodes fit in {DATA_SHARE:.0%} of the budget at "
-            f"{episode_s:.2f} s per episode recorded and built"
+            f"{affordable} episodes fit in {DATA_SHARE:.0%} of the budget"
             + (
-                f" (the budget less the {plan.spent_before_s:.0f} s spent before the demo began)"
+                f" left after the {plan.spent_before_s:.0f} s spent before the demo began"
                 if plan.spent_before_s
                 else ""
             )
-            + ", shared by repetition weight"
+            + f" at {episode_s:.2f} s per episode recorded and built, shared by repetition weight"
             f"{' (' + weights + ')' if weights else ''}; each kept within "
             f"{least}–{MAX_REPETITIONS}"
             + (

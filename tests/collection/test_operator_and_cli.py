@@ -126,6 +126,9 @@ def test_cli_reports_user_errors_in_one_line(tmp_path: Path) -> None:
     assert "motion.grasp_force_n = 80.0 N" in run.stderr and "Traceback" not in run.stderr
     run = _cli("record", str(SMOKE), "--out", str(tmp_path), "--resolution", "big")
     assert run.returncode == 1 and "WIDTHxHEIGHT" in run.stderr
+    run = _cli("record", str(SMOKE), "--out", str(tmp_path), "--fast", "--yes", "--only", "")
+    assert run.returncode == 1 and run.stderr.count("\n") == 1, run.stderr
+    assert "--only names no sample" in run.stderr and "water, dish_soap" in run.stderr
     assert not any(tmp_path.glob("*/session.json"))
 
 

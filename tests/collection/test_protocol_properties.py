@@ -50,6 +50,16 @@ def test_every_duration_is_finite_and_bounded(field: str, value: float) -> None:
         parse_protocol(_with(field, value))
 
 
+@pytest.mark.parametrize("field", ["motion.push_displacement_m", "motion.start_position_m"])
+@given(coordinate=st.floats(min_value=2.0, exclude_min=True, allow_infinity=False))
+@settings(max_examples=25, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_a_position_beyond_any_reach_is_one_short_message(field: str, coordinate: float) -> None:
+    """1e308 m used to print its 300 digits in every safety check it failed."""
+    with pytest.raises(CollectionError, match=field.split(".")[-1]) as error:
+        parse_protocol(_with(field, [coordinate, 0.0, 0.0]))
+    assert len(str(error.value)) < 300
+
+
 @pytest.mark.parametrize("seed", [-1, True, False, 2**40, 1.5, "7"])
 def test_seed_is_a_non_negative_int_not_a_bool(seed: object) -> None:
     with pytest.raises(CollectionError, match="seed"):
@@ -146,3 +156,12 @@ def test_any_yaml_document_is_a_protocol_or_a_visclab_error(tree: object) -> Non
 @given(text=st.text(max_size=200))
 def test_any_text_is_a_protocol_or_a_visclab_error(text: str) -> None:
     _outcome(text)
+
+
+@given(st.text(alphabet=", \t", max_size=12))
+def test_an_only_that_names_no_sample_is_refused(text: str) -> None:
+    from visclab.collection.commands import parse_only
+    from visclab.collection.plan import plan_episodes
+
+    with pytest.raises(CollectionError, match="--only names no sample"):
+        plan_episodes(parse_protocol(SMOKE.read_text()), only=parse_only(text))

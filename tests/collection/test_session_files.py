@@ -287,3 +287,64 @@ def test_an_infinite_viscosity_leaves_no_session_folder(tmp_path: Path) -> None:
     with pytest.raises(CollectionError):
         record_session(protocol, out=out, fast=True, yes=True, console=_quiet(), session_id="inf")
     assert list(out.iterdir()) == []
+
+
+# -- hostile pass: recorded logs deleted or swapped, sessions copied or renamed -----------
+
+
+def test_a_deleted_recorded_log_is_listed_missing_and_recorded_again_on_resume(
+    tmp_path: Path,
+) -> None:
+    result = _record(tmp_path, "gone", repetitions=2)
+    kept, deleted = result.episodes
+    content = kept.read_bytes()
+    deleted.unlink()
+    listing = _cli("sessions", "--out", str(tmp_path), columns=200)
+    assert listing.returncode == 0, listing.stderr
+    assert "1/2" in listing.stdout and "1 log missing" in listing.stdout, listing.stdout
+    console = _quiet()
+    again = record_session(SMOKE, out=tmp_path, fast=True, yes=True, console=console, resume="gone")
+    assert again.complete and deleted.is_file() and kept.read_bytes() == content
+    assert "water_001: recorded, but its log" in console.file.getvalue()  # type: ignore[attr-defined]
+    entry = SessionManifest.load(tmp_path / "gone").entry("water_001")
+    assert [(a.status, a.file) for a in entry.attempts] == [("recorded", None)]
+    assert "missing" in (entry.attempts[0].reason or "")
+
+
+def test_a_swapped_recorded_log_stops_the_resume_and_is_never_overwritten(
+    tmp_path: Path,
+) -> None:
+    result = _record(tmp_path, "swap", repetitions=2)
+    first, second = result.episodes
+    assert first.stat().st_size != second.stat().st_size
+    shutil.copyfile(second, first)
+    run = _cli("record", str(SMOKE), "--out", str(tmp_path), "--fast", "--yes", "--resume", "swap")
+    assert run.returncode == 1 and run.stderr.count("\n") == 1, run.stderr
+    assert str(first) in run.stderr and "replaced or changed" in run.stderr
+    assert first.read_bytes() == second.read_bytes()
+    assert not (tmp_path / "swap" / "episodes" / "attic").exists()
+    listing = _cli("sessions", "--out", str(tmp_path), columns=200)
+    assert "1/2" in listing.stdout and "1 log changed size" in listing.stdout, listing.stdout
+    first.rename(tmp_path / "set-aside.mcap")  # what the message says: then it is redone
+    again = record_session(
+        SMOKE, out=tmp_path, fast=True, yes=True, console=_quiet(), resume="swap"
+    )
+    assert again.complete and (tmp_path / "set-aside.mcap").read_bytes() == second.read_bytes()
+
+
+def test_sessions_rows_are_folder_names_and_a_foreign_id_is_flagged_and_not_resumed(
+    tmp_path: Path,
+) -> None:
+    _record(tmp_path, "s1")
+    shutil.copytree(tmp_path / "s1", tmp_path / "bak")
+    shutil.copytree(tmp_path / "s1", tmp_path / "edited")
+    _edit(tmp_path / "edited", lambda d: d.update(session_id="other"))
+    listing = _cli("sessions", "--out", str(tmp_path), columns=200)
+    assert listing.returncode == 0, listing.stderr
+    rows = {line.split("│")[1].strip(): line for line in listing.stdout.splitlines() if "│" in line}
+    assert {"s1", "bak", "edited"} <= set(rows), listing.stdout
+    assert "says id s1" in rows["bak"] and "says id other" in rows["edited"]
+    assert "says id" not in rows["s1"]
+    for folder, inside in (("bak", "s1"), ("edited", "other")):
+        with pytest.raises(CollectionError, match=f"says session_id '{inside}', not '{folder}'"):
+            record_session(SMOKE, out=tmp_path, fast=True, console=_quiet(), resume=folder)

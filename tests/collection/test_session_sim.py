@@ -154,6 +154,18 @@ def test_bad_backend_combinations_are_refused_before_anything_is_written(tmp_pat
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_camera_that_cannot_open_leaves_no_session_folder(tmp_path: Path) -> None:
+    not_a_video = tmp_path / "notes.avi"
+    not_a_video.write_text("not a video")
+    out = tmp_path / "sessions"
+    out.mkdir()
+    with pytest.raises(CollectionError, match="neither a device index"):
+        record_session(SMOKE, camera=f"opencv:{tmp_path / 'gone.avi'}", out=out, console=_console())
+    with pytest.raises(CollectionError, match="OpenCV cannot open camera"):
+        record_session(SMOKE, camera=f"opencv:{not_a_video}", out=out, console=_console())
+    assert list(out.iterdir()) == []
+
+
 class _FakeDisk:
     """A disk of ``capacity_bytes`` shared by every file the log writer opens: the
     lowest seam where a full disk shows (``write`` raising ENOSPC)."""

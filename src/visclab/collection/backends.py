@@ -194,6 +194,19 @@ class Station:
             self.close()
             raise
 
+    def check_camera(self) -> None:
+        """Open the camera once and close it again, before anything is written: a camera
+        that cannot open (a bad index, a missing file) then leaves no session folder.
+
+        Raises:
+            CollectionError: the camera's own message of why it cannot open.
+        """
+        if self.camera_kind == "sim":
+            return
+        camera = self._make_camera(WallClock())
+        camera.connect()
+        camera.disconnect()
+
     def close(self) -> None:
         for device in (self._camera, self._robot):
             if device is not None:

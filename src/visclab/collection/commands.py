@@ -10,6 +10,7 @@ import typer
 from visclab.collection.errors import CollectionError
 
 if TYPE_CHECKING:
+    from visclab.collection.manifest import SessionManifest
     from visclab.collection.protocol import Protocol
 
 
@@ -25,6 +26,14 @@ def parse_resolution(text: str) -> tuple[int, int]:
     if not (16 <= width <= 8192 and 16 <= height <= 8192):
         raise CollectionError(f"--resolution {text}: each side must be 16-8192 px")
     return width, height
+
+
+def parse_only(text: str | None) -> list[str] | None:
+    """``"water, dish_soap"`` → the names; None when --only was not given. An --only that
+    names nothing (``""``, ``","``) is an empty list, which the plan refuses."""
+    if text is None:
+        return None
+    return [name.strip() for name in text.split(",") if name.strip()]
 
 
 def record(
@@ -103,7 +112,7 @@ def record(
     console = Console()
     if model is not None and not live:
         raise CollectionError("--model needs --live (the estimate runs on the live view's frames)")
-    samples = [s.strip() for s in only.split(",") if s.strip()] if only else None
+    samples = parse_only(only)
     loaded: Path | Protocol = protocol
     if inject:
         from visclab.collection.inject import with_injected_faults
@@ -153,14 +162,41 @@ def qa_failures(manifest: object) -> int:
     )
 
 
+def session_row(folder: str, manifest: SessionManifest) -> tuple[str, ...]:
+    """One listing row, named by its folder (what --resume takes). A recorded episode
+    whose log is missing counts as to do, one whose log changed size as not recorded."""
+    from visclab.collection.resume import check_recorded_logs
+
+    counts, record = manifest.counts(), manifest.record
+    logs = check_recorded_logs(manifest)
+    notes = [logs.note()] if logs.missing or logs.changed else []
+    if manifest.session_id != folder:
+        notes.append(f"session.json says id {manifest.session_id} (resume refuses)")
+    recorded = counts["recorded"] - len(logs.missing) - len(logs.changed)
+    return (
+        folder,
+        record.protocol.name,
+        f"{recorded}/{len(manifest.entries)}",
+        str(counts["failed"]),
+        str(counts["aborted"]),
+        str(qa_failures(manifest)),
+        str(counts["pending"] + counts["discarded"] + len(logs.missing)),
+        f"{record.robot}/{record.camera}",
+        record.updated.replace("T", " ").removesuffix("+00:00"),
+        "; ".join(notes),
+    )
+
+
 def sessions(
     out: Annotated[Path, typer.Option("--out", help="Folder holding sessions.")] = Path("sessions"),
 ) -> None:
-    """List recorded sessions: protocol, progress, backends, last update.
+    """List recorded sessions: protocol, progress, backends, last update, problems.
 
     A session whose session.json cannot be read is a row marked unreadable, its error
-    printed in full below. Nothing is ever shortened (the id is what --resume takes): a
-    terminal too narrow for the table gets one block per session instead.
+    printed in full below. Nothing is ever shortened (the id is the folder name, what
+    --resume takes): a terminal too narrow for the table gets one block per session
+    instead. Notes flag recorded episodes whose log is missing (a resume records them
+    again) or changed size, and a session.json naming another session than its folder.
     """
     from rich.console import Console
     from rich.markup import escape
@@ -178,26 +214,12 @@ def sessions(
     rows: list[tuple[str, ...]] = []
     unreadable: list[tuple[str, str]] = []
     for manifest_path in paths:
+        folder = manifest_path.parent.name
         try:
-            manifest = SessionManifest.load(manifest_path.parent)
+            rows.append(session_row(folder, SessionManifest.load(manifest_path.parent)))
         except CollectionError as error:
-            unreadable.append((manifest_path.parent.name, str(error)))
-            rows.append((manifest_path.parent.name, "unreadable (see below)"))
-            continue
-        counts, record = manifest.counts(), manifest.record
-        rows.append(
-            (
-                manifest.session_id,
-                record.protocol.name,
-                f"{counts['recorded']}/{len(manifest.entries)}",
-                str(counts["failed"]),
-                str(counts["aborted"]),
-                str(qa_failures(manifest)),
-                str(counts["pending"] + counts["discarded"]),
-                f"{record.robot}/{record.camera}",
-                record.updated.replace("T", " ").removesuffix("+00:00"),
-            )
-        )
+            unreadable.append((folder, str(error)))
+            rows.append((folder, "unreadable (see below)"))
     headers = (
         "session",
         "protocol",
@@ -208,6 +230,7 @@ def sessions(
         "to do",
         "robot/camera",
         "updated (UTC)",
+        "notes",
     )
     widths = [
         max([len(h), *(len(r[i]) for r in rows if i < len(r))]) for i, h in enumerate(headers)
@@ -226,7 +249,7 @@ def sessions(
             details = " · ".join(
                 f"{h} {v}" if i > 1 else v
                 for i, (h, v) in enumerate(zip(headers, row, strict=False))
-                if i
+                if i and v
             )
             console.print(f"  {details}", markup=False, highlight=False, soft_wrap=True)
     for session_id, error in unreadable:  # in full: too long for a table cell

@@ -40,11 +40,17 @@ def plan_episodes(
     """The planned episodes of a (possibly partial) session, in recording order.
 
     Raises:
-        CollectionError: ``only`` names a sample the protocol lacks, or ``repetitions`` < 1.
+        CollectionError: ``only`` is empty or names a sample the protocol lacks, or
+            ``repetitions`` < 1.
     """
     if repetitions is not None and not 1 <= repetitions <= 999:
         raise CollectionError(f"--repetitions {repetitions} must be between 1 and 999")
     samples = protocol.samples
+    if only is not None and not only:
+        raise CollectionError(
+            "--only names no sample: give one or more, comma-separated, of "
+            f"{', '.join(s.name for s in samples)} (or leave --only out to record them all)"
+        )
     if only:
         known = {s.name for s in samples}
         unknown = [name for name in only if name not in known]

@@ -12,7 +12,7 @@ import hashlib
 import re
 import reprlib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
@@ -51,6 +51,11 @@ MAX_ERROR_MESSAGE_CHARS = 4000
 """Bounds on a validation message (a YAML alias bomb must not print megabytes)."""
 
 Vector3 = tuple[float, float, float]
+MAX_REACH_M = 2.0
+"""Bound on each coordinate of a position or displacement: a Panda reaches 0.855 m, so
+anything beyond is a typo, refused before the safety planner's finer checks."""
+Metres = Annotated[float, Field(ge=-MAX_REACH_M, le=MAX_REACH_M)]
+BoundedVector3 = tuple[Metres, Metres, Metres]
 
 
 class _Strict(BaseModel):
@@ -77,7 +82,7 @@ class WorkspaceBox(_Strict):
 class MotionConfig(_Strict):
     """Grasp, push, settle and return. SI units; the push is along the base +x axis."""
 
-    start_position_m: Vector3 = (0.31, 0.0, 0.49)
+    start_position_m: BoundedVector3 = (0.31, 0.0, 0.49)
     """Hand position at the start of the push (frankapy's home pose by default)."""
     start_tolerance_m: float = Field(0.05, gt=0.0, le=0.2)
     """How far the real robot may be from ``start_position_m`` before an episode."""
@@ -92,7 +97,7 @@ class MotionConfig(_Strict):
     """A measured width below this after the grasp means the fingers closed on nothing."""
     grasp_timeout_s: float = Field(4.0, gt=0.0, le=30.0)
 
-    push_displacement_m: Vector3 = (0.30, 0.0, 0.0)
+    push_displacement_m: BoundedVector3 = (0.30, 0.0, 0.0)
     push_duration_s: float = Field(1.0, gt=0.0, le=10.0)
     profile: Literal["minimum_jerk"] = "minimum_jerk"
     pre_roll_s: float = Field(0.5, ge=0.0, le=10.0)

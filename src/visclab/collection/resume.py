@@ -4,11 +4,16 @@ A resumed session keeps its plan, its protocol (by hash) and its resolution. Rec
 episodes are skipped; pending, failed, aborted and discarded ones are redone. A pending
 episode whose log is already complete and closed (the recorder was killed after the
 log's rename but before ``session.json`` was updated) is recognised and kept as recorded.
+
+A recorded episode is trusted by a stat of its log: a missing log is planned work again
+(the entry goes back to pending, the lost attempt listed under ``attempts``); a log whose
+size differs from the ``file_bytes`` that ``session.json`` recorded was replaced or changed
+and stops the resume, so that it is never overwritten.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from visclab.collection.errors import CollectionError
@@ -22,6 +27,7 @@ from visclab.collection.plan import PlannedEpisode, plan_episodes
 from visclab.collection.protocol import Protocol
 from visclab.collection.session_files import log_summary
 
+MISSING_ON_RESUME = "its recorded log was missing when the session was resumed; recorded again"
 KEPT_ON_RESUME = (
     "kept on resume: the log was complete and closed, but the recorder stopped before "
     "session.json was updated"
@@ -35,6 +41,96 @@ class ResumePlan:
     resolution: tuple[int, int]
     kept: list[str]
     """Stems found complete on disk although session.json still said pending."""
+    missing: list[str] = field(default_factory=list)
+    """Stems recorded once whose log was gone: pending again, recorded by this run."""
+
+
+@dataclass(frozen=True)
+class ChangedLog:
+    """A recorded episode's log whose size is not the one ``session.json`` recorded."""
+
+    stem: str
+    path: Path
+    size_bytes: int
+    recorded_bytes: int
+
+
+@dataclass(frozen=True)
+class RecordedLogs:
+    """What one stat per recorded episode says of its log."""
+
+    missing: list[str]
+    changed: list[ChangedLog]
+
+    def note(self) -> str:
+        """``1 log missing, 2 logs changed size`` (empty when every log is in place)."""
+        parts = [
+            f"{len(found)} log{'s' * (len(found) > 1)} {what}"
+            for found, what in ((self.missing, "missing"), (self.changed, "changed size"))
+            if found
+        ]
+        return ", ".join(parts)
+
+
+def check_recorded_logs(manifest: SessionManifest) -> RecordedLogs:
+    """Stat the log of every recorded episode: missing, or a size other than the one
+    recorded (a copy of another episode, an edit); the sizes only, never a re-read."""
+    missing: list[str] = []
+    changed: list[ChangedLog] = []
+    for entry in manifest.entries:
+        if entry.status != EpisodeStatus.RECORDED:
+            continue
+        path = manifest.episode_path(entry.stem)
+        try:
+            size_bytes = path.stat().st_size if path.is_file() else None
+        except OSError:
+            size_bytes = None
+        recorded_bytes = entry.summary.file_bytes if entry.summary is not None else None
+        if size_bytes is None:
+            missing.append(entry.stem)
+        elif recorded_bytes is not None and size_bytes != recorded_bytes:
+            changed.append(ChangedLog(entry.stem, path, size_bytes, recorded_bytes))
+    return RecordedLogs(missing, changed)
+
+
+def changed_logs_message(changed: list[ChangedLog], session_id: str) -> str:
+    """One line naming each changed log and what to do; nothing is overwritten."""
+    named = "; ".join(
+        f"{c.path} is {c.size_bytes} bytes but session.json recorded {c.recorded_bytes}"
+        for c in changed[:3]
+    ) + ("; …" if len(changed) > 3 else "")
+    return (
+        f"{named}: {'these logs were' if len(changed) > 1 else 'the log was'} replaced or "
+        "changed after recording; restore the original, or move the file out of the session "
+        f"folder to record that episode again, then --resume {session_id}"
+    )
+
+
+def check_folder_id(manifest: SessionManifest, folder_id: str) -> None:
+    """Refuse a folder whose session.json names another session (a copy, a rename, an
+    edit): its new episodes would carry the other session's id.
+
+    Raises:
+        CollectionError: naming both ids and what to do.
+    """
+    if manifest.session_id == folder_id:
+        return
+    raise CollectionError(
+        f"{manifest.path} says session_id {manifest.session_id!r}, not {folder_id!r}: the "
+        "folder was copied or renamed, or the file edited; to resume it rename the folder "
+        f"to {manifest.session_id!r}, or set session_id to {folder_id!r} if this folder is "
+        "that session"
+    )
+
+
+def requeue_missing(manifest: SessionManifest, missing: list[str]) -> None:
+    """Recorded episodes whose log is gone are pending again; the lost attempt stays
+    listed. Not saved here: the run's first save does it, under the session lock."""
+    for stem in missing:
+        entry = manifest.entry(stem)
+        entry.reason = f"recorded; its log {entry.file} was missing at a resume"
+        manifest.archive_attempt(stem, None)
+        manifest.set_status(stem, EpisodeStatus.PENDING, reason=MISSING_ON_RESUME, save=False)
 
 
 def check_session_id(session_id: str, option: str) -> None:
@@ -63,12 +159,14 @@ def plan_resume(
     """Load session ``out/session_id`` and work out what a resumed run records.
 
     Raises:
-        CollectionError: a bad id, no (valid) session there, another protocol, or
-            ``repetitions`` / ``resolution`` that differ from the session's.
+        CollectionError: a bad id, no (valid) session there, a session.json naming another
+            session, another protocol, ``repetitions`` / ``resolution`` that differ from
+            the session's, or a recorded log whose size changed.
     """
     check_session_id(session_id, "--resume")
     session_dir = out / session_id
     manifest = SessionManifest.load(session_dir)
+    check_folder_id(manifest, session_id)
     stored = manifest.stored_protocol()
     if stored.sha256 != protocol.sha256:
         raise CollectionError(
@@ -91,15 +189,19 @@ def plan_resume(
             f"session {session_id} records at {width}x{height}; resume without --resolution "
             f"or with --resolution {width}x{height}"
         )
-    if only:
+    if only is not None:
         plan_episodes(protocol, only=only)  # validates the sample names
+    logs = check_recorded_logs(manifest)
+    if logs.changed:
+        raise CollectionError(changed_logs_message(logs.changed, session_id))
+    requeue_missing(manifest, logs.missing)
     kept = keep_closed_logs(manifest)
     todo = [
         entry.planned
         for entry in manifest.entries
         if entry.status in TO_RECORD and (not only or entry.sample in only)
     ]
-    return ResumePlan(manifest, todo, (width, height), kept)
+    return ResumePlan(manifest, todo, (width, height), kept, logs.missing)
 
 
 def keep_closed_logs(manifest: SessionManifest) -> list[str]:

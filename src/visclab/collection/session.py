@@ -121,9 +121,18 @@ def record_session(
         session_dir = manifest.session_dir
         check_session_writable(session_dir, session_id)
         station = Station(protocol, robot=robot, camera=camera, resolution=resolution, fast=fast)
+        station.check_camera()
         for stem in plan.kept:
             console.print(
                 f"{stem}: its log is complete and closed; kept as recorded",
+                markup=False,
+                highlight=False,
+            )
+        for stem in plan.missing:
+            console.print(
+                f"{stem}: recorded, but its log {manifest.episode_path(stem)} is missing; "
+                "recording it again",
+                style="yellow",
                 markup=False,
                 highlight=False,
             )
@@ -131,8 +140,9 @@ def record_session(
         session_id = session_id or f"{datetime.now(UTC):%Y%m%dT%H%M%SZ}-{protocol.name}"
         check_session_id(session_id, "--session-id")
         todo = plan_episodes(protocol, only=only, repetitions=repetitions)
-        # Built before the folder: a bad backend combination writes nothing.
+        # Built and its camera opened before the folder: a bad backend writes nothing.
         station = Station(protocol, robot=robot, camera=camera, resolution=resolution, fast=fast)
+        station.check_camera()
         session_dir = out / session_id
         check_session_writable(out, session_id)
         manifest = SessionManifest.create(

@@ -70,3 +70,60 @@ def test_engine_choice_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # as where the extra is not installed
     with pytest.raises(ProcessingError, match=r"pip install 'visclab\[cluster\]'"):
         make_engine("ray", 2)
+
+
+@pytest.mark.parametrize(
+    "url", ["ftp://x/y.mcap", "http://127.0.0.1:9/y.mcap", "sftp://x/y/", "FTP://x/y.mcap"]
+)
+def test_schemes_other_than_file_and_s3_are_refused_before_any_connection(url: str) -> None:
+    """fsspec serves ftp, http, sftp… too, and their filesystems connect as they are made
+    (a DNS error or a refused connection was a traceback)."""
+    wanted = f"unknown storage scheme {url.split('://')[0].lower()!r}"
+    with pytest.raises(StorageError, match=wanted):
+        expand_url(url, PATTERNS)
+    with pytest.raises(StorageError, match=wanted), staged(url):
+        pass
+    with pytest.raises(StorageError, match=wanted):
+        url_sha256(url)
+    with pytest.raises(ProcessingError, match=wanted):
+        expand_inputs([url], PATTERNS)
+
+
+def test_an_upper_case_file_scheme_is_a_file_url(logs: Path) -> None:
+    assert expand_url(f"FILE://{logs}/c", PATTERNS) == [f"file://{logs}/c/three.mcap"]
+
+
+def test_an_unreachable_storage_server_is_one_message(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A closed port on this machine: connection refused, on listing and on reading.
+    s3fs caches its filesystems by their arguments, not the environment: the cache is
+    cleared on both sides, or a later test's S3 would reach this closed port."""
+    s3fs = pytest.importorskip("s3fs")
+    monkeypatch.setenv("AWS_ACCESS_KEY_ID", "test")
+    monkeypatch.setenv("AWS_SECRET_ACCESS_KEY", "test")
+    monkeypatch.setenv("AWS_ENDPOINT_URL", "http://127.0.0.1:9")
+    monkeypatch.setenv("AWS_MAX_ATTEMPTS", "1")
+    url = "s3://bucket/sessions/a.mcap"
+    s3fs.S3FileSystem.clear_instance_cache()
+    try:
+        with pytest.raises(StorageError, match="cannot reach the storage server"):
+            expand_url(url, PATTERNS)
+        with pytest.raises(StorageError, match="cannot reach the storage server"), staged(url):
+            pass
+    finally:
+        s3fs.S3FileSystem.clear_instance_cache()
+
+
+def test_info_and_build_of_an_ftp_url_are_one_message(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from visclab.cli import app
+    from visclab.errors import VisclabError
+
+    for command in (
+        ["info", "ftp://x/y.mcap"],
+        ["build-dataset", "ftp://x/y.mcap", "--out", str(tmp_path / "ds")],
+    ):
+        result = CliRunner().invoke(app, command)
+        assert isinstance(result.exception, VisclabError), result.output
+        assert "unknown storage scheme 'ftp'" in str(result.exception)
+    assert not (tmp_path / "ds").exists()

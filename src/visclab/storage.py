@@ -27,6 +27,18 @@ CLUSTER_EXTRA = "pip install 'visclab[cluster]'"
 _URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
 _BLOCK_BYTES = 1 << 20
 _CREDENTIAL_ERRORS = {"NoCredentialsError", "PartialCredentialsError", "ProfileNotFound"}
+_NETWORK_ERRORS = {
+    "EndpointConnectionError",
+    "ConnectionError",
+    "ClientConnectorError",
+    "gaierror",
+    "herror",
+    "TimeoutError",
+    "timeout",
+}
+OBJECT_STORE_SCHEMES = ("s3", "s3a")
+SCHEMES = ("file", *OBJECT_STORE_SCHEMES)
+"""The URL schemes inputs may use (fsspec's drivers for them are installed and tested)."""
 
 
 class StorageError(VisclabError):
@@ -42,8 +54,21 @@ def scheme(url: str) -> str:
     return url.split("://", 1)[0].lower()
 
 
+def _unknown_scheme(url: str) -> StorageError:
+    return StorageError(
+        f"{url}: unknown storage scheme {scheme(url)!r}; give a local path, "
+        "file://… or s3://bucket/…"
+    )
+
+
 def _filesystem(url: str) -> tuple[Any, str]:
-    """The fsspec filesystem serving ``url`` and the path inside it."""
+    """The fsspec filesystem serving ``url`` and the path inside it.
+
+    Only :data:`SCHEMES` are served: fsspec knows many more (ftp, http, ssh…), whose
+    filesystems connect as they are made and fail in ways of their own.
+    """
+    if scheme(url) not in SCHEMES:
+        raise _unknown_scheme(url)
     try:
         import fsspec
     except ImportError:
@@ -53,7 +78,7 @@ def _filesystem(url: str) -> tuple[Any, str]:
             # constraints.txt pins s3fs 0.4.2 (newer ones need python-dateutil < 3); fsspec
             # warns about it once per process, on the user's terminal.
             warnings.filterwarnings("ignore", message=".*s3fs is very old")
-            return fsspec.core.url_to_fs(url)
+            return fsspec.core.url_to_fs(scheme(url) + "://" + url.split("://", 1)[1])
     except ImportError as error:
         raise StorageError(
             f"{url}: reading {scheme(url)}:// needs {error.name or 'its fsspec driver'}: "
@@ -61,11 +86,10 @@ def _filesystem(url: str) -> tuple[Any, str]:
         ) from None
     except ValueError as error:
         if "protocol" in str(error).lower():
-            raise StorageError(
-                f"{url}: unknown storage scheme {scheme(url)!r}; give a local path, "
-                "file://… or s3://bucket/…"
-            ) from None
+            raise _unknown_scheme(url) from None
         raise StorageError(f"{url}: not a usable URL ({error})") from None
+    except OSError as error:  # a filesystem that connects as it is made
+        raise describe_failure(url, error) from None
 
 
 def _error_names(error: BaseException) -> set[str]:
@@ -96,7 +120,7 @@ def describe_failure(url: str, error: BaseException) -> StorageError:
         return StorageError(f"{url}: bucket {_bucket(url)!r} does not exist")
     if names & {"AccessDenied", "PermissionError", "Forbidden"}:
         return StorageError(f"{url}: access denied by the storage server")
-    if names & {"EndpointConnectionError", "ConnectionError", "ClientConnectorError"}:
+    if names & _NETWORK_ERRORS:
         return StorageError(f"{url}: cannot reach the storage server ({error})")
     if "FileNotFoundError" in names:
         return StorageError(f"{url} does not exist")
@@ -153,7 +177,7 @@ def expand_url(url: str, patterns: Sequence[str]) -> list[str]:
 
 def _check_bucket(fs: Any, url: str) -> None:
     """Tell a missing bucket from a missing key (s3fs answers both with "not found")."""
-    if scheme(url) not in ("s3", "s3a", "gs", "gcs"):
+    if scheme(url) not in OBJECT_STORE_SCHEMES:
         return
     bucket = _bucket(url)
     try:

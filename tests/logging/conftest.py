@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -167,6 +168,16 @@ def run_cli() -> Callable[..., subprocess.CompletedProcess[str]]:
     return run
 
 
+def _edited_log_module():
+    spec = importlib.util.spec_from_file_location(
+        "edited_log", Path(__file__).with_name("edited_log.py")
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 class Synth:
     """The helpers above, handed to tests as a fixture (test modules cannot import conftest
     under ``--import-mode=importlib``)."""
@@ -175,6 +186,7 @@ class Synth:
     metadata = staticmethod(metadata)
     state = staticmethod(state)
     jpeg = staticmethod(jpeg)
+    edit_metadata = staticmethod(_edited_log_module().edit_episode_metadata)
     t0_ns = T0_NS
     frame_period_ns = FRAME_PERIOD_NS
     state_period_ns = STATE_PERIOD_NS

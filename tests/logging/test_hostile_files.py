@@ -187,3 +187,85 @@ def test_recover_never_writes_a_log_whose_episode_metadata_is_damaged(
     with pytest.raises(LogError, match="cannot be repaired into a readable log"):
         recover(path, out)
     assert not out.exists() and not list(tmp_path.glob("*.partial"))
+
+
+# -- numbers in the episode metadata: edited or damaged -----------------------------------
+
+_NUMBER_FIELDS = (
+    "viscosity_cp",
+    "density_kg_m3",
+    "concentration_percent",
+    "temperature_c",
+    "camera_fps",
+    "repetition",
+)
+_NUMBER_TEXTS = st.one_of(
+    st.floats().map(repr),
+    st.integers(-(10**30), 10**30).map(str),
+    st.sampled_from(["nan", "NaN", "inf", "-inf", "infinity", "1e400", "-1e400", "1e-400"]),
+    st.text(max_size=12),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(field=st.sampled_from(_NUMBER_FIELDS), text=_NUMBER_TEXTS)
+def test_the_metadata_parser_gives_finite_numbers_in_range_or_one_error(
+    synth, field: str, text: str
+) -> None:
+    from visclab.logging import CorruptLogError
+    from visclab.logging.schema import MAX_CAMERA_FPS, MAX_DENSITY_KG_M3, TEMPERATURE_RANGE_C
+    from visclab.logging.summary import parse_metadata
+
+    record = {**synth.metadata().to_record(), "camera_fps": "30.0", field: text}
+    try:
+        meta = parse_metadata("edited.mcap", record)
+    except CorruptLogError as error:
+        message = str(error)
+        assert f"{field} = {text!r}" in message and "edited or is damaged" in message
+        return
+    json.dumps({f: getattr(meta, f) for f in _NUMBER_FIELDS}, allow_nan=False)
+    assert meta.repetition >= 0
+    assert 0 < meta.density_kg_m3 <= MAX_DENSITY_KG_M3
+    assert 0 <= meta.concentration_percent <= 100
+    assert TEMPERATURE_RANGE_C[0] <= meta.temperature_c <= TEMPERATURE_RANGE_C[1]
+    assert 0 < meta.camera_fps <= MAX_CAMERA_FPS
+
+
+def _refuse_constant(name: str) -> None:
+    raise AssertionError(f"{name} is not JSON")
+
+
+@pytest.mark.parametrize(
+    ("field", "text"),
+    [("viscosity_cp", "nan"), ("viscosity_cp", "1e400"), ("camera_fps", "nan")],
+)
+def test_info_json_of_an_edited_non_finite_number_is_valid_json(
+    tmp_path: Path, episode, synth, run_cli, field: str, text: str
+) -> None:
+    edited = synth.edit_metadata(episode.path, tmp_path / "edited.mcap", **{field: text})
+    result = run_cli("info", edited, "--json")
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    [entry] = json.loads(result.stdout, parse_constant=_refuse_constant)
+    assert f"{field} = {text!r}" in entry["error"] and "edited or is damaged" in entry["error"]
+    assert "labels" not in entry
+
+
+def test_the_writer_refuses_metadata_its_readers_would_refuse(tmp_path: Path, synth) -> None:
+    from visclab.logging import EpisodeWriter
+
+    meta = synth.metadata()
+    meta.viscosity_cp = float("nan")
+    with pytest.raises(LogError, match=r"viscosity_cp = 'nan' \(not a finite number\)"):
+        EpisodeWriter(tmp_path / "a.mcap", meta)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_recover_into_a_file_that_is_not_a_folder_says_so(tmp_path: Path, episode, run_cli) -> None:
+    (tmp_path / "somefile").write_text("not a folder")
+    result = run_cli("recover", episode.path, "-o", tmp_path / "somefile" / "x.mcap")
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    assert f"{tmp_path / 'somefile'} is not a folder" in result.stderr
+    assert "does not exist" not in result.stderr
+    result = run_cli("recover", episode.path, "-o", tmp_path / "missing" / "x.mcap")
+    assert f"folder {tmp_path / 'missing'} does not exist" in result.stderr
+    assert (tmp_path / "somefile").read_text() == "not a folder"

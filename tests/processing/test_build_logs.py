@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import json
 import shutil
 from collections.abc import Callable
@@ -292,7 +293,6 @@ def test_logs_with_bad_labels_are_skipped_and_flagged(smoke_session: Path, tmp_p
 
     good = _episodes(smoke_session)[0]
     bad = {
-        "nan_cp": {"viscosity_cp": float("nan")},
         "negative_cp": {"viscosity_cp": -5.0},
         "lava": {"fluid_class": "lava"},
     }
@@ -303,9 +303,60 @@ def test_logs_with_bad_labels_are_skipped_and_flagged(smoke_session: Path, tmp_p
     store = build_dataset([good, *logs], tmp_path / "ds")
     assert [Path(v.source).stem for v in store.videos] == [good.stem]
     reasons = {Path(s.source).stem: s.reason for s in store.skipped}
-    assert "viscosity_cp nan" in reasons["nan_cp"]
     assert "viscosity_cp -5.0" in reasons["negative_cp"]
     assert "fluid_class 'lava'" in reasons["lava"]
+
+
+def _edit_episode_metadata():
+    """``tests/logging/edited_log.py`` (tests are imported by path)."""
+    path = Path(__file__).parents[1] / "logging" / "edited_log.py"
+    spec = importlib.util.spec_from_file_location("edited_log", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.edit_episode_metadata
+
+
+@pytest.mark.parametrize("qa", ["strict", "off"])
+def test_logs_with_edited_metadata_numbers_are_each_one_bad_input(
+    smoke_session: Path, tmp_path: Path, qa: str
+) -> None:
+    """Hand-edited numbers (mcap's own writer: visclab's refuses them) in the episode
+    metadata: each such log is skipped with the field and value, the others are built."""
+    edit = _edit_episode_metadata()
+    logs = _episodes(smoke_session)
+    edits = {
+        "camera_fps_nan": {"camera_fps": "nan"},
+        "temperature_nan": {"temperature_c": "nan"},
+        "temperature_hot": {"temperature_c": "400"},
+        "viscosity_nan": {"viscosity_cp": "nan"},
+        "viscosity_huge": {"viscosity_cp": "1e400"},
+    }
+    (tmp_path / "in").mkdir()
+    for (stem, fields), log in zip(edits.items(), logs * 2, strict=False):
+        edit(log, tmp_path / "in" / f"{stem}.mcap", episode_id=stem, **fields)
+    store = build_dataset([*logs, tmp_path / "in"], tmp_path / "ds", ProcessingConfig(qa=qa))
+    assert sorted(Path(v.source).stem for v in store.videos) == sorted(p.stem for p in logs)
+    reasons = {Path(s.source).stem: s.reason for s in store.skipped}
+    assert sorted(reasons) == sorted(edits)
+    for stem, fields in edits.items():
+        [(field, text)] = fields.items()
+        assert f"{field} = {text!r}" in reasons[stem] and "edited or is damaged" in reasons[stem]
+    with pytest.raises(ProcessingError, match=r"camera_fps = 'nan'.*--strict"):
+        build_dataset([tmp_path / "in"], tmp_path / "strict", strict=True)
+
+
+def test_more_folds_than_inputs_are_refused_before_any_input_is_processed(
+    smoke_session: Path, tmp_path: Path
+) -> None:
+    seen: list[str] = []
+    with pytest.raises(ProcessingError, match=r"--folds 5 needs at least 5 videos.* 4 inputs"):
+        build_dataset(
+            [smoke_session],
+            tmp_path / "ds",
+            folds=5,
+            on_progress=lambda source, reason: seen.append(source),
+        )
+    assert seen == [] and not (tmp_path / "ds").exists()
 
 
 def test_reuse_refuses_damaged_frames(smoke_session: Path, tmp_path: Path) -> None:

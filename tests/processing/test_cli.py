@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from visclab.cli import app
@@ -94,3 +95,65 @@ def test_user_errors_are_one_line_and_exit_1(tmp_path: Path) -> None:
         check=False,
     )
     assert proc.returncode == 1 and "no dataset 'no-such-dataset'" in proc.stderr
+
+
+def _small_dataset(out: Path) -> Path:
+    import numpy as np
+
+    from visclab.processing import ProcessingConfig, VideoEntry, write_store
+
+    config = ProcessingConfig(frames=20, window=12, height=8, width=16)
+    entries = [
+        VideoEntry(
+            id=f"{name}_{r}",
+            sample=name,
+            fluid_class=name,
+            viscosity_cp=cp,
+            source=f"/data/{name}_{r}.mcap",
+            sha256="0" * 64,
+        )
+        for name, cp in (("water", 1.0), ("oil", 50.0))
+        for r in range(3)
+    ]
+    clips = [np.zeros((20, 8, 16), np.uint8) for _ in entries]
+    return write_store(out, entries, clips, config).path
+
+
+@pytest.mark.parametrize("seed", ["-1", "4294967296", "99999999999999999999999"])
+def test_seeds_outside_the_shared_bound_are_a_usage_error(tmp_path: Path, seed: str) -> None:
+    dataset = _small_dataset(tmp_path / "ds")
+    manifest = (dataset / "manifest.json").read_bytes()
+    log = tmp_path / "a.mcap"
+    log.write_bytes(b"never read")
+    for command in (
+        ["dataset", "split", str(dataset), "--seed", seed],
+        ["build-dataset", str(log), "--out", str(tmp_path / "d"), "--seed", seed],
+        ["import-masks", str(log), "--out", str(tmp_path / "d"), "--seed", seed],
+    ):
+        result = runner.invoke(app, command)
+        assert result.exit_code == 2, (command, result.output)
+        assert "--seed" in result.output and "Traceback" not in result.output
+    assert (dataset / "manifest.json").read_bytes() == manifest
+    assert not (tmp_path / "d").exists()
+    result = runner.invoke(app, ["dataset", "split", str(dataset), "--seed", "4294967295"])
+    assert result.exit_code == 0, result.output
+
+
+@pytest.mark.parametrize(("field", "value"), [("height", 100_000), ("width", 10_000_000)])
+def test_frame_sides_above_1024_px_are_refused_before_any_input(
+    tmp_path: Path, field: str, value: int
+) -> None:
+    from visclab.processing import ProcessingConfig
+
+    config = tmp_path / "processing.yaml"
+    config.write_text(f"{field}: {value}\n")
+    log = tmp_path / "a.mcap"
+    log.write_bytes(b"never read")
+    result = runner.invoke(
+        app, ["build-dataset", str(log), "--out", str(tmp_path / "d"), "--config", str(config)]
+    )
+    assert isinstance(result.exception, ProcessingError), result.output
+    message = str(result.exception)
+    assert field in message and "1024" in message and "processing logs" not in result.output
+    assert not (tmp_path / "d").exists()
+    assert ProcessingConfig(height=1024, width=1024).height == 1024

@@ -300,3 +300,27 @@ def test_train_refuses_damaged_frames_with_one_message(dataset: Path, tmp_path: 
     )
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert "do not match their sha256" in proc.stderr and not (tmp_path / "run").exists()
+
+
+def test_an_empty_frames_file_is_one_message_for_every_reader(
+    dataset: Path, tmp_path: Path
+) -> None:
+    """np.load raises a bare EOFError there, which click would take for Ctrl-D ("Aborted.")."""
+    (dataset / "frames.npy").write_bytes(b"")
+    log = tmp_path / "a.mcap"
+    log.write_bytes(b"not read: --reuse is opened first")
+    wanted = f"cannot read the frames of {dataset}: frames.npy is an empty file; rebuild it"
+    for command in (
+        ["dataset", "info", str(dataset)],
+        ["dataset", "split", str(dataset)],
+        ["build-dataset", str(log), "--out", str(tmp_path / "d"), "--reuse", str(dataset)],
+    ):
+        result = runner.invoke(app, command)
+        assert isinstance(result.exception, ProcessingError), (command, result.output)
+        assert str(result.exception) == wanted
+    visclab = Path(sys.executable).with_name("visclab")
+    train = ["train", "autoencoder", str(dataset), "--out", str(tmp_path / "run")]
+    proc = subprocess.run([str(visclab), *train], capture_output=True, text=True, check=False)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert wanted in " ".join(proc.stderr.split()) and "Aborted" not in proc.stderr
+    assert not (tmp_path / "d").exists() and not (tmp_path / "run").exists()

@@ -211,3 +211,62 @@ def test_regression_split_stratified_by_level(tmp_path: Path, config: Processing
     assert test_levels == sorted(levels)  # one video of each level held out
     item = WindowDataset(store, "test", target="viscosity")[0]
     assert float(item[1]) == pytest.approx(store.videos[item[2]].viscosity_cp)
+
+
+_FILL_SMALL_DISK = """
+import sys
+import numpy as np
+from visclab.processing import ProcessingConfig, ProcessingError, VideoEntry, write_store
+
+config = ProcessingConfig(frames=30, window=12, pixels_per_cm=10.0, scale_reference_width_px=640)
+entries = [
+    VideoEntry(id=f"v{i}", sample="water", fluid_class="water", viscosity_cp=1.0,
+               source=f"/data/v{i}.mcap", sha256="0" * 64)
+    for i in range(4)
+]
+clips = [np.ones((30, 40, 100), np.uint8) for _ in entries]  # 480 kB as uint8
+try:
+    write_store(sys.argv[1], entries, clips, config, test_fraction=0.25, encoding="uint8")
+except ProcessingError as error:
+    print(error)
+    sys.exit(1)
+"""
+
+
+def test_a_full_disk_is_one_message_and_leaves_no_temporary_folder(small_disk) -> None:
+    """A real full disk (tmpfs); in a child process, as a memory-mapped write into a sparse
+    file dies of SIGBUS there instead of raising."""
+    import subprocess
+    import sys
+
+    disk = small_disk(64 * 1024)
+    proc = subprocess.run(
+        [sys.executable, "-c", _FILL_SMALL_DISK, str(disk / "ds")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 1, (proc.returncode, proc.stderr)
+    assert "disk full" in proc.stdout and f"cannot write dataset {disk / 'ds'}" in proc.stdout
+    assert list(disk.iterdir()) == []
+
+
+def test_an_empty_frames_file_says_so(tmp_path: Path, config: ProcessingConfig) -> None:
+    entries, clips = _videos(1, config)
+    write_store(tmp_path / "ds", entries, clips, config)
+    (tmp_path / "ds" / "frames.npy").write_bytes(b"")
+    with pytest.raises(ProcessingError, match=r"frames.npy is an empty file; rebuild it"):
+        DatasetStore.open(tmp_path / "ds")
+
+
+@pytest.mark.parametrize("seed", [-1, 2**32, 99999999999999999999999])
+def test_split_seeds_outside_the_cli_bound_are_refused(
+    tmp_path: Path, config: ProcessingConfig, seed: int
+) -> None:
+    entries, clips = _videos(1, config)
+    with pytest.raises(ProcessingError, match=r"seed .* is outside 0…4294967295"):
+        write_store(tmp_path / "ds", entries, clips, config, seed=seed)
+    assert list(tmp_path.iterdir()) == []
+    write_store(tmp_path / "ds", entries, clips, config, seed=2**32 - 1)
+    with pytest.raises(ProcessingError, match="is outside"):
+        resplit(tmp_path / "ds", test_fraction=0.2, seed=seed)

@@ -252,3 +252,27 @@ def test_any_flipped_bit_the_record_covers_makes_it_stale(
     at = at if at < covered else record_start + (at - covered)
     copy = _edited_copy(log, at, bytes([data[at] ^ (1 << bit)]), tmp_path_factory.mktemp("flip"))
     assert still_true_report(copy) is None
+
+
+def test_an_edited_non_finite_camera_fps_is_one_unreadable_log(
+    fault_session: Path, tmp_path: Path
+) -> None:
+    import importlib.util
+
+    from visclab.qa import QaError, check_episode
+
+    spec = importlib.util.spec_from_file_location(
+        "edited_log", Path(__file__).parents[1] / "logging" / "edited_log.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    edited = module.edit_episode_metadata(
+        _log(fault_session, "clean"), tmp_path / "clean_fps_nan.mcap", camera_fps="nan"
+    )
+    with pytest.raises(QaError, match=r"camera_fps = 'nan' \(not a finite number\)"):
+        check_episode(edited)
+    done = CliRunner().invoke(app, ["qa", str(_log(fault_session, "clean")), str(edited)])
+    assert done.exit_code == 1, done.output
+    assert done.exception is None or isinstance(done.exception, SystemExit), done.exception
+    text = " ".join(done.output.split())
+    assert "camera_fps = 'nan'" in text and "1 pass, 1 unreadable" in text

@@ -230,3 +230,31 @@ def test_the_qa_mode_and_limits_are_part_of_the_processing_config_hash() -> None
     assert len(hashes) == 3
     with pytest.raises(ProcessingError, match="qa"):
         parse_config({"qa": "lenient"})
+
+
+def _cut_and_damaged(path: Path) -> dict[str, Path]:
+    data = path.read_bytes()
+    cut = path.with_name("cut.mcap")
+    cut.write_bytes(data[:10])
+    damaged = path.with_name("damaged.mcap")
+    damaged.write_bytes(data[:8] + bytes(30) + data[38:])  # the header record zeroed
+    return {"cut": cut, "damaged": damaged}
+
+
+@pytest.mark.parametrize("case", ["cut", "damaged"])
+def test_qa_of_a_truncated_or_damaged_log_says_what_info_says(tmp_path: Path, case: str) -> None:
+    from typer.testing import CliRunner
+
+    from visclab.cli import app
+    from visclab.logging import TruncatedLogError, inspect_log
+    from visclab.qa import check_episode
+
+    log = _cut_and_damaged(_sink(tmp_path / "a.mcap").close())[case]
+    with pytest.raises(TruncatedLogError) as info_says:
+        inspect_log(log)
+    with pytest.raises(QaError) as qa_says:
+        check_episode(log)
+    message = str(qa_says.value)
+    assert message == str(info_says.value) and "is truncated" in message
+    result = CliRunner().invoke(app, ["qa", str(log)])
+    assert result.exit_code == 1 and "is truncated" in " ".join(result.output.split())

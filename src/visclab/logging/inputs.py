@@ -46,3 +46,12 @@ def partial_logs(inputs: list[Path]) -> list[Path]:
             folder = item / "episodes" if (item / "episodes").is_dir() else item
             found.extend(sorted(folder.glob("*.mcap.partial")))
     return found
+
+
+def output_folder_problem(folder: Path) -> str | None:
+    """Why a file cannot be created in ``folder`` as things stand (None: it is a folder)."""
+    if folder.is_dir():
+        return None
+    if folder.exists() or folder.is_symlink():
+        return f"{folder} is not a folder"
+    return f"folder {folder} does not exist"

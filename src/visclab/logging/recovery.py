@@ -23,6 +23,7 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from visclab.logging.errors import LogError, LogExistsError, NotEpisodeLogError
+from visclab.logging.inputs import output_folder_problem
 from visclab.logging.scan import ScanState, scan_records
 from visclab.logging.schema import METADATA_NAME, RECOVERY_METADATA_NAME
 
@@ -106,8 +107,9 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
         ) from None
     if same:
         raise LogError("the repaired log must go to a new file: give -o a different path")
-    if not dst.parent.is_dir():
-        raise LogError(f"folder {dst.parent} does not exist; create it first")
+    problem = output_folder_problem(dst.parent)
+    if problem is not None:
+        raise LogError(f"{problem}; give -o a path inside an existing folder")
     try:
         check_writable(dst.parent)  # before reading anything: one message, no work lost
     except FileWriteError as error:

@@ -89,6 +89,12 @@ def ends_with_magic(path: Path) -> bool:
         return f.read(MAGIC_SIZE) == MCAP_MAGIC
 
 
+def _why(error: Exception) -> str:
+    if isinstance(error, MemoryError):  # a damaged length asked for an absurd read
+        return "its length field is damaged"
+    return str(error) or type(error).__name__
+
+
 def scan_records(
     path: str | os.PathLike[str], state: ScanState | None = None, *, validate_crcs: bool = False
 ) -> Iterator[Record]:
@@ -120,7 +126,7 @@ def scan_records(
                 state.stop_reason = (
                     "the file ends in the middle of a record"
                     if at_end or isinstance(error, EndOfFile)
-                    else f"damaged record after byte {state.good_bytes}: {error}"
+                    else f"damaged record after byte {state.good_bytes}: {_why(error)}"
                 )
                 state.cut_chunk_span_ns = _chunk_span_at(f, state.good_bytes)
                 return

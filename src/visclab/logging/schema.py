@@ -7,6 +7,7 @@ between these records and MCAP messages.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -126,6 +127,53 @@ class EpisodeEvent:
     detail: str = ""
 
 
+TEMPERATURE_RANGE_C = (-50.0, 150.0)
+"""Sample temperatures a log and a dataset accept (water and glycerol are liquid here)."""
+MAX_CAMERA_FPS = 1000.0
+MAX_DENSITY_KG_M3 = 1e5
+
+_FLOAT_LIMITS: dict[str, tuple[float, float, bool]] = {
+    # field: (low, high, low excluded); viscosity_cp's range is a label question, see
+    # visclab.logging.summary.label_problem
+    "density_kg_m3": (0.0, MAX_DENSITY_KG_M3, True),
+    "concentration_percent": (0.0, 100.0, False),
+    "temperature_c": (*TEMPERATURE_RANGE_C, False),
+    "camera_fps": (0.0, MAX_CAMERA_FPS, True),
+}
+
+
+class MetadataValueError(ValueError):
+    """A ``visclab.episode`` field holds a value visclab never writes (not a number, not
+    finite, out of range): the record was edited or is damaged."""
+
+
+def parse_float_field(name: str, text: str) -> float:
+    """A float field of the record: a finite number inside the field's limits."""
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise MetadataValueError(f"{name} = {text!r} (not a number)") from None
+    if not math.isfinite(value):
+        raise MetadataValueError(f"{name} = {text!r} (not a finite number)")
+    if name in _FLOAT_LIMITS:
+        low, high, low_excluded = _FLOAT_LIMITS[name]
+        if value > high or value < low or (low_excluded and value == low):
+            interval = f"{'(' if low_excluded else '['}{low:g}, {high:g}]"
+            raise MetadataValueError(f"{name} = {text!r} (outside {interval})")
+    return value
+
+
+def parse_int_field(name: str, text: str) -> int:
+    """An int field of the record: a whole number, not negative."""
+    try:
+        value = int(text)
+    except (TypeError, ValueError):
+        raise MetadataValueError(f"{name} = {text!r} (not a whole number)") from None
+    if value < 0:
+        raise MetadataValueError(f"{name} = {text!r} (negative)")
+    return value
+
+
 @dataclass(slots=True)
 class EpisodeMetadata:
     """What the ``visclab.episode`` MCAP metadata record holds.
@@ -179,15 +227,21 @@ class EpisodeMetadata:
 
     @classmethod
     def from_record(cls, record: dict[str, str]) -> EpisodeMetadata:
+        """Parse the stored strings.
+
+        Raises:
+            MetadataValueError: a number field is not a number, not finite or out of range.
+            TypeError: a required field is missing.
+        """
         kwargs: dict[str, Any] = {}
         extra: dict[str, str] = {}
         for key, value in record.items():
             if key.startswith("extra."):
                 extra[key.removeprefix("extra.")] = value
             elif key in cls._FLOATS:
-                kwargs[key] = float(value)
+                kwargs[key] = parse_float_field(key, value)
             elif key in cls._INTS:
-                kwargs[key] = int(value)
+                kwargs[key] = parse_int_field(key, value)
             elif key in cls.__dataclass_fields__:
                 kwargs[key] = value
         return cls(**kwargs, extra=extra)

@@ -27,6 +27,7 @@ from mcap.records import Message, Metadata
 
 from visclab.logging import codec
 from visclab.logging.errors import (
+    CorruptLogError,
     NotEpisodeLogError,
     TruncatedLogError,
     UnsupportedVersionError,
@@ -46,6 +47,7 @@ from visclab.logging.schema import (
     TOPIC_JOINT_STATES,
     EpisodeEvent,
     EpisodeMetadata,
+    MetadataValueError,
 )
 
 SUPPORTED_LOG_FORMAT_VERSIONS = frozenset({LOG_FORMAT_VERSION})
@@ -189,9 +191,12 @@ class EpisodeSummary:
 def parse_metadata(path: str | os.PathLike[str], record: dict[str, str] | None) -> EpisodeMetadata:
     """``visclab.episode`` record -> metadata, checking it is there and of a known version.
 
+    The one parser of that record: info, the reader (processing) and QA all use it.
+
     Raises:
         NotEpisodeLogError: no ``visclab.episode`` record (an MCAP file, but not ours).
         UnsupportedVersionError: a ``log_format_version`` this visclab does not read.
+        CorruptLogError: a number in it is not finite or out of range (edited, damaged).
     """
     if record is None:
         raise NotEpisodeLogError(
@@ -210,11 +215,36 @@ def parse_metadata(path: str | os.PathLike[str], record: dict[str, str] | None) 
         )
     try:
         return EpisodeMetadata.from_record(record)
+    except MetadataValueError as error:
+        raise CorruptLogError(
+            f"{path}: its '{METADATA_NAME}' metadata record says {error}: visclab never "
+            "writes that, so the log was edited or is damaged; use the original log or record "
+            "the episode again"
+        ) from None
     except (TypeError, ValueError) as error:
         raise NotEpisodeLogError(
             f"{path}: the '{METADATA_NAME}' metadata record is malformed ({error}); "
             "the file was not written by visclab's EpisodeWriter"
         ) from error
+
+
+def scanned_metadata(
+    path: str | os.PathLike[str], state: ScanState, records: dict[str, dict[str, str]]
+) -> EpisodeMetadata:
+    """The episode metadata found by a scan (``records``: metadata records by name).
+
+    A file cut (or damaged) before that record is truncated, not a foreign MCAP file.
+
+    Raises:
+        TruncatedLogError: the scan stopped early and found no ``visclab.episode`` record.
+        LogError: as :func:`parse_metadata`.
+    """
+    if state.truncated and METADATA_NAME not in records:
+        raise TruncatedLogError(
+            f"{path} is truncated before its '{METADATA_NAME}' metadata record "
+            f"({state.stop_reason or 'no footer'}); it holds nothing usable"
+        )
+    return parse_metadata(path, records.get(METADATA_NAME))
 
 
 MAX_VISCOSITY_CP = 1e7
@@ -342,12 +372,7 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
                     bad_events += 1
         elif isinstance(record, Metadata):
             metadata.setdefault(record.name, dict(record.metadata))
-    if state.truncated and METADATA_NAME not in metadata:
-        raise TruncatedLogError(
-            f"{path} is truncated before its '{METADATA_NAME}' metadata record "
-            f"({state.stop_reason or 'no footer'}); it holds nothing usable"
-        )
-    meta = parse_metadata(path, metadata.get(METADATA_NAME))
+    meta = scanned_metadata(path, state, metadata)
 
     topic_names = {c.topic for c in state.channels.values()}
     stats: dict[str, TopicStats] = {}

@@ -37,6 +37,7 @@ from mcap_protobuf.schema import register_schema
 
 from visclab.logging import codec, scene_codec
 from visclab.logging.errors import LogError, LogExistsError
+from visclab.logging.inputs import output_folder_problem
 from visclab.logging.schema import (
     CLOSE_METADATA_NAME,
     METADATA_NAME,
@@ -57,6 +58,7 @@ from visclab.logging.schema import (
     CameraFrame,
     EpisodeEvent,
     EpisodeMetadata,
+    MetadataValueError,
     RobotStateSample,
 )
 
@@ -85,6 +87,17 @@ def _disk_errors_as_log_errors(method: _Method) -> _Method:
             ) from error
 
     return wrapper  # type: ignore[return-value]
+
+
+def check_metadata(path: Path, metadata: EpisodeMetadata) -> None:
+    """Refuse metadata that the log's readers would refuse (a NaN label, say): such a log
+    could never be read back, so it is not started."""
+    try:
+        EpisodeMetadata.from_record(metadata.to_record())
+    except MetadataValueError as error:
+        raise LogError(
+            f"cannot record {path}: its episode metadata says {error}; fix the protocol or label"
+        ) from None
 
 
 def robot_description() -> str:
@@ -116,7 +129,8 @@ class EpisodeWriter:
 
     Raises:
         LogExistsError: ``path`` or its ``.partial`` file already exists.
-        LogError: the folder does not exist or is not writable; later, any write when the
+        LogError: a metadata number is not finite or out of range (nothing is created);
+            the folder does not exist or is not writable; later, any write when the
             disk fails (what was written before stays in ``.partial``).
     """
 
@@ -132,14 +146,16 @@ class EpisodeWriter:
     ) -> None:
         self.path = Path(path)
         self.partial_path = partial_path(self.path)
+        check_metadata(self.path, metadata)
         for existing in (self.path, self.partial_path):
             if existing.exists():
                 raise LogExistsError(
                     f"{existing} already exists; episode logs are never overwritten — "
                     "choose another path or move the old file away"
                 )
-        if not self.path.parent.is_dir():
-            raise LogError(f"folder {self.path.parent} does not exist; create it before recording")
+        problem = output_folder_problem(self.path.parent)
+        if problem is not None:
+            raise LogError(f"{problem}; record into an existing folder")
         try:
             # "xb": fail rather than clobber a file created by a racing writer.
             self._stream: IO[bytes] = open(self.partial_path, "xb")  # noqa: SIM115

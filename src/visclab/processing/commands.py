@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Annotated, TypeVar
 
 import typer
 
+from visclab.cli_bounds import SEED_MAX
 from visclab.processing.splits import DEFAULT_VAL_FRACTION
 from visclab.processing.store import SPLITS
 
@@ -39,7 +40,9 @@ _ValFraction = Annotated[
         help="share of videos for validation (best epoch, early stopping), drawn after the test",
     ),
 ]
-_Seed = Annotated[int, typer.Option("--seed", help="seed of the video-level split")]
+_Seed = Annotated[
+    int, typer.Option("--seed", min=0, max=SEED_MAX, help="seed of the video-level split")
+]
 _Folds = Annotated[int | None, typer.Option("--folds", min=2, help="also assign K folds")]
 _Force = Annotated[bool, typer.Option("--force", help="replace an existing dataset")]
 _Engine = Annotated[

@@ -19,6 +19,9 @@ from visclab.processing.errors import ProcessingError
 from visclab.qa.limits import QaLimits
 
 SegmenterName = Literal["color", "torchscript", "onnx"]
+MAX_FRAME_SIDE_PX = 1024
+"""Largest stored frame side: 10× the paper's 100 px; a 150-frame video at 1024 × 1024
+is already 20 MB packed, and beyond it a typo (100000) would fill the disk or the memory."""
 
 
 class ProcessingConfig(BaseModel):
@@ -39,8 +42,8 @@ class ProcessingConfig(BaseModel):
     frames: int = Field(150, ge=2, description="D: frames per video after the push ends")
     offset_frames: int = Field(0, ge=0, description="frames skipped after the push end")
     window: int = Field(12, ge=1, description="d: frames per sliding window")
-    height: int = Field(40, ge=4, description="h of a stored frame, pixels")
-    width: int = Field(100, ge=4, description="w of a stored frame, pixels")
+    height: int = Field(40, ge=4, le=MAX_FRAME_SIDE_PX, description="h of a stored frame, pixels")
+    width: int = Field(100, ge=4, le=MAX_FRAME_SIDE_PX, description="w of a stored frame, pixels")
 
     # Trim (logs only).
     push_speed_threshold_m_s: float = Field(

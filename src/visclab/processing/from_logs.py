@@ -12,8 +12,13 @@ from visclab.logging.schema import EVENT_SETTLE_END
 from visclab.processing.config import ProcessingConfig
 from visclab.processing.crop import crop_and_resize, resolve_scale
 from visclab.processing.errors import ProcessingError
-from visclab.processing.manifest import VideoDetails
-from visclab.processing.runner import CropFacts, ProcessedVideo, crop_facts, processed_video
+from visclab.processing.runner import (
+    CropFacts,
+    ProcessedVideo,
+    crop_facts,
+    processed_video,
+    video_details,
+)
 from visclab.processing.segmenters import make_segmenter
 from visclab.processing.trim import PushEnd, find_push_end, motion_resumes_ns
 
@@ -186,7 +191,8 @@ def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
         warnings.append("push end taken from the push_end event (no settled speed in state)")
     if qa_failed is not None:
         warnings.append(qa_failed)
-    details = VideoDetails(
+    details = video_details(
+        path,
         session_id=meta.session_id,
         viscosity_provenance=meta.viscosity_provenance,
         concentration_percent=meta.concentration_percent,

@@ -29,6 +29,7 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from visclab.collection.manifest import validation_message
+from visclab.logging.schema import TEMPERATURE_RANGE_C
 from visclab.processing.errors import ProcessingError
 
 FORMAT_NAME = "visclab.dataset"
@@ -85,7 +86,9 @@ class VideoDetails(_Record):
     concentration_percent: Annotated[float, Field(ge=0, le=100)] | None = None
     concentration_basis: Literal["wt", "vol"] | None = None
     glycerol_percent: Annotated[float, Field(ge=0, le=100)] | None = None
-    temperature_c: Annotated[float, Field(ge=-50, le=150)] | None = None
+    temperature_c: (
+        Annotated[float, Field(ge=TEMPERATURE_RANGE_C[0], le=TEMPERATURE_RANGE_C[1])] | None
+    ) = None
     push_end_ns: Count | None = None
     push_end_method: Literal["robot_state", "event"] | None = None
     first_frame_index: Count | None = None

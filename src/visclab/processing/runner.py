@@ -108,13 +108,25 @@ def processed_video(
             warnings=[*crop_warnings, *warnings],
         )
     except ValueError as error:  # pydantic's ValidationError: a label or fact out of range
-        first = error.errors()[0] if hasattr(error, "errors") else {"loc": (), "msg": str(error)}
-        field = ".".join(map(str, first["loc"])) or "entry"
-        raise ProcessingError(
-            f"{path}: {field} = {first.get('input')!r}: {first['msg']}; this input cannot go "
-            "into a dataset"
-        ) from None
+        raise _unusable(path, error) from None
     return ProcessedVideo(entry=entry, frames=frames, config=config)
+
+
+def video_details(path: Path, **fields: Any) -> VideoDetails:
+    """``path``'s :class:`VideoDetails`; a fact out of range makes the input unusable."""
+    try:
+        return VideoDetails(**fields)
+    except ValueError as error:  # pydantic's ValidationError
+        raise _unusable(path, error, "details.") from None
+
+
+def _unusable(path: Path, error: ValueError, prefix: str = "") -> ProcessingError:
+    first = error.errors()[0] if hasattr(error, "errors") else {"loc": (), "msg": str(error)}
+    field = prefix + ".".join(map(str, first["loc"])) or "entry"
+    return ProcessingError(
+        f"{path}: {field} = {first.get('input')!r}: {first['msg']}; this input cannot go "
+        "into a dataset"
+    )
 
 
 def find_inputs(inputs: Sequence[Path | str], patterns: Sequence[str], what: str) -> list[Source]:
@@ -287,6 +299,7 @@ def build_store(
     """Process ``sources`` and write the dataset at ``out`` (see :func:`write_store`)."""
     out = Path(out)
     check_can_write(out, force)
+    check_folds(folds, len(sources))
     started = time.time()
     results, skipped, resolved = run_inputs(
         sources,
@@ -329,6 +342,17 @@ def build_store(
         kind=kind,
         build_info=build_info,
     )
+
+
+def check_folds(folds: int | None, input_count: int) -> None:
+    """Refuse, before any input is processed, more folds than inputs (each fold needs a
+    video, and no input can give more than one)."""
+    if folds is not None and folds > input_count:
+        raise ProcessingError(
+            f"--folds {folds} needs at least {folds} videos, but only {input_count} "
+            f"{'input was' if input_count == 1 else 'inputs were'} found: use --folds "
+            f"{input_count} or fewer, or add inputs"
+        )
 
 
 def _name(source: str) -> str:

@@ -14,6 +14,7 @@ the end, so an interrupted build never leaves a half dataset under ``<out>``.
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
 import tempfile
 from collections.abc import Iterable, Sequence
@@ -30,6 +31,7 @@ from visclab.atomic_file import (
     make_temp_dir,
     write_text_atomic,
 )
+from visclab.cli_bounds import SEED_MAX
 from visclab.processing.config import ProcessingConfig, parse_config
 from visclab.processing.errors import ProcessingError
 from visclab.processing.manifest import (
@@ -115,6 +117,8 @@ def _split_block(
     val_fraction: float = 0.0,
 ) -> SplitRecord:
     """Assign ``split`` and ``fold`` in place; return the manifest's ``split`` record."""
+    if not 0 <= seed <= SEED_MAX:
+        raise ProcessingError(f"split seed {seed} is outside 0…{SEED_MAX}")
     classes = [e.fluid_class for e in entries]
     samples = [e.sample for e in entries]
     keys = stratum_keys(classes, samples)
@@ -223,6 +227,37 @@ def _check_parent_writable(out: Path) -> None:
         raise ProcessingError(f"cannot write dataset {out}: {error}") from None
 
 
+def _write_frames(
+    path: Path,
+    entries: Sequence[VideoEntry],
+    clips: Sequence[np.ndarray],
+    config: ProcessingConfig,
+    encoding: Encoding,
+) -> None:
+    """Write ``frames.npy`` with ordinary writes and set each entry's ``frames_sha256``.
+
+    Not through a memory map: a full disk then fails a ``write`` with ENOSPC (an OSError)
+    instead of killing the process with SIGBUS when a page of a sparse file is touched.
+    """
+    row_bytes = config.width if encoding == "uint8" else (config.width + 7) // 8
+    total_frames = sum(entry.frame_count for entry in entries)
+    header = {
+        "descr": np.lib.format.dtype_to_descr(np.dtype(np.uint8)),
+        "fortran_order": False,
+        "shape": (total_frames, config.height, row_bytes),
+    }
+    with open(path, "xb") as stream:
+        np.lib.format.write_array_header_1_0(stream, header)
+        for entry, clip in zip(entries, clips, strict=True):
+            stored = np.ascontiguousarray(
+                clip if encoding == "uint8" else np.packbits(clip, axis=-1)
+            )
+            stream.write(stored.data)
+            entry.frames_sha256 = rows_sha256(stored)
+        stream.flush()
+        os.fsync(stream.fileno())
+
+
 def write_store(
     out: Path | str,
     videos: Sequence[VideoEntry],
@@ -288,23 +323,14 @@ def write_store(
     except FileWriteError as error:
         raise ProcessingError(f"cannot write dataset {out}: {error}") from None
     try:
-        row_bytes = config.width if encoding == "uint8" else (config.width + 7) // 8
-        array = np.lib.format.open_memmap(
-            tmp / FRAMES_FILE, mode="w+", dtype=np.uint8, shape=(offset, config.height, row_bytes)
-        )
-        for entry, clip in zip(entries, clips, strict=True):
-            stored = clip if encoding == "uint8" else np.packbits(clip, axis=-1)
-            array[entry.frame_offset : entry.frame_offset + entry.frame_count] = stored
-            entry.frames_sha256 = rows_sha256(stored)
-        array.flush()
-        del array
+        _write_frames(tmp / FRAMES_FILE, entries, clips, config, encoding)
         manifest = _manifest(entries, config, split_block, list(skipped), offset, kind, encoding)
         save_manifest(tmp, manifest)
         write_text_atomic(tmp / BUILD_FILE, _dumps(build_info or {}))
         _install(tmp, out, force)
     except OSError as error:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise ProcessingError(f"cannot write dataset {out}: {as_write_error(tmp, error)}") from None
+        raise ProcessingError(f"cannot write dataset {out}: {as_write_error(out, error)}") from None
     except FileWriteError as error:
         shutil.rmtree(tmp, ignore_errors=True)
         raise ProcessingError(f"cannot write dataset {out}: {error}") from None
@@ -368,9 +394,9 @@ class DatasetStore:
         frames_file = frames_path(path, manifest)
         try:
             stored = np.load(frames_file, mmap_mode="r")
-        except (OSError, ValueError, RuntimeError) as error:
+        except (OSError, ValueError, RuntimeError, EOFError) as error:
             raise ProcessingError(
-                f"cannot read the frames of {path}: {error}; rebuild it"
+                f"cannot read the frames of {path}: {_load_problem(frames_file, error)}; rebuild it"
             ) from error
         encoding = manifest.frames_encoding
         height, width = manifest.frame_shape
@@ -521,6 +547,16 @@ def resplit(
     except FileWriteError as error:
         raise ProcessingError(f"cannot re-split {store.path}: {error}") from None
     return DatasetStore.open(store.path)
+
+
+def _load_problem(frames_file: Path, error: Exception) -> str:
+    """Why ``np.load`` failed, in words (an empty file raises a bare EOFError)."""
+    try:
+        if frames_file.stat().st_size == 0:
+            return f"{frames_file.name} is an empty file"
+    except OSError:
+        pass
+    return str(error) or type(error).__name__
 
 
 def _verify_frames(frames_file: Path, manifest: DatasetManifest, stored: np.ndarray) -> bool:

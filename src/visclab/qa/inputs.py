@@ -20,7 +20,6 @@ from visclab.logging import codec
 from visclab.logging.errors import LogError
 from visclab.logging.scan import ScanState, scan_records
 from visclab.logging.schema import (
-    METADATA_NAME,
     PROTOCOL_ATTACHMENT_NAME,
     TOPIC_CAMERA,
     TOPIC_EE_POSE,
@@ -29,7 +28,7 @@ from visclab.logging.schema import (
     EpisodeEvent,
     EpisodeMetadata,
 )
-from visclab.logging.summary import parse_metadata
+from visclab.logging.summary import scanned_metadata
 from visclab.qa.errors import QaError
 from visclab.qa.fluid import FluidStrip, measure_strip
 
@@ -149,7 +148,7 @@ def read_qa_inputs(path: str | os.PathLike[str]) -> QaInputs:
     except (ValueError, IndexError) as error:  # a damaged message inside a whole chunk
         raise QaError(f"cannot check {path}: a message is damaged ({error})") from None
     try:
-        meta = parse_metadata(path, metadata.get(METADATA_NAME))
+        meta = scanned_metadata(path, state, metadata)
     except LogError as error:
         raise QaError(str(error)) from None
     if not frames:

@@ -51,6 +51,21 @@ def small_disk(tmp_path: Path):
 
 
 @pytest.fixture
+def fill_disk():
+    """``fill_disk(folder)`` writes ``folder/filler`` until the disk refuses (ENOSPC)."""
+
+    def fill(folder: Path) -> None:
+        with open(folder / "filler", "wb", buffering=0) as filler:
+            try:
+                while True:
+                    filler.write(b"\0" * (1 << 16))
+            except OSError:
+                pass
+
+    return fill
+
+
+@pytest.fixture
 def read_only(small_disk):
     """``read_only(folder)`` remounts a ``small_disk`` folder read-only (EROFS for root
     too, which permission bits would not give)."""

@@ -511,3 +511,38 @@ def test_a_recording_cut_at_the_data_budget_is_kept_reported_and_resumed(
     assert note is not None and "2 of 4 planned episodes" in note
     assert stages.record(plan, task, 2, console) == session  # resumed, no deadline
     assert stages.recording_note(task, session) is None
+
+
+def test_repetitions_beyond_a_session_plans_limit_are_a_usage_error(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from visclab.cli import app
+
+    result = CliRunner().invoke(
+        app, ["demo", "--repetitions", "100000", "--root", str(tmp_path / "lab")]
+    )
+    assert result.exit_code == 2, result.output  # before the probe, not after it
+    assert not (tmp_path / "lab").exists()
+
+
+def test_a_real_masks_folder_without_mask_videos_is_refused_before_any_work(
+    tmp_path: Path,
+) -> None:
+    from typer.testing import CliRunner
+
+    from visclab.cli import app
+    from visclab.demo import DemoError
+    from visclab.demo.stages import check_real_masks
+
+    empty = tmp_path / "EMPTYDIR"
+    empty.mkdir()
+    (empty / "notes.txt").write_text("no videos here")
+    root = tmp_path / "lab"
+    result = CliRunner().invoke(app, ["demo", "--real-masks", str(empty), "--root", str(root)])
+    assert isinstance(result.exception, DemoError)  # one message from `visclab`'s main
+    assert "holds no mask videos" in str(result.exception)
+    assert not root.exists()
+    videos = tmp_path / "videos" / "nested"
+    videos.mkdir(parents=True)
+    (videos / "Water_1_Masks.avi").write_bytes(b"")  # what the importer lists
+    assert check_real_masks(tmp_path / "videos") == tmp_path / "videos"

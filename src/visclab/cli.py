@@ -70,7 +70,12 @@ def main() -> None:
         app()
     except VisclabError as error:
         _err.print(
-            f"error: {error}", style="bold red", markup=False, highlight=False, soft_wrap=True
+            f"error: {error}",
+            style="bold red",
+            markup=False,
+            emoji=False,
+            highlight=False,
+            soft_wrap=True,
         )
         sys.exit(error.exit_code)
 

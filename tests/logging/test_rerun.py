@@ -195,3 +195,34 @@ def test_a_viewer_that_fails_but_keeps_its_port_open_is_not_started(
     assert "--save" in str(info.value)
     pid = int((tmp_path / "rerun.pid").read_text())
     assert not process_alive(pid)  # the lingering process was ended
+
+
+def test_view_save_on_a_full_disk_is_one_message_and_keeps_the_old_file(
+    episode, run_cli, small_disk, fill_disk
+) -> None:
+    disk = small_disk(8 << 20)
+    new, old = disk / "new.rrd", disk / "old.rrd"
+    old.write_bytes(b"an earlier recording")
+    fill_disk(disk)
+    for target, extra in ((new, ()), (old, ("--overwrite",))):
+        result = run_cli("view", episode.path, "--save", target, *extra, env=QUIET)
+        assert result.returncode == 1, result.stderr
+        assert "Traceback" not in result.stderr and "RuntimeError" not in result.stderr
+        errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+        assert len(errors) == 1 and "disk full" in errors[0], result.stderr
+    assert sorted(p.name for p in disk.iterdir()) == ["filler", "old.rrd"]
+    assert old.read_bytes() == b"an earlier recording"
+
+
+def test_a_rerun_write_failure_names_the_cause(tmp_path: Path) -> None:
+    from visclab.logging.rerun_view import rrd_write_error
+
+    target, partial = tmp_path / "a.rrd", tmp_path / "a.rrd.partial"
+    full = rrd_write_error(
+        target, partial, RuntimeError("Failed to write: No space left on device (os error 28)")
+    )
+    assert str(full).startswith("cannot save .rrd files: disk full") and str(target) in str(full)
+    denied = rrd_write_error(target, partial, RuntimeError("Permission denied (os error 13)"))
+    assert "permission denied" in str(denied)
+    other = rrd_write_error(target, partial, RuntimeError("File-writer thread shut down"))
+    assert isinstance(other, LogError) and "shut down" in str(other)  # this disk has room

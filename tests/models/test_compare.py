@@ -100,3 +100,41 @@ def test_compare_rehashes_the_weight_files(fold_runs: list[Path], tmp_path: Path
         compare_runs([fold_runs[1], flipped])
     result = CliRunner().invoke(app, ["compare", str(flipped)])
     assert result.exit_code != 0 and isinstance(result.exception, ModelError)
+
+
+def test_compare_out_writes_only_a_new_md_file_unless_overwrite(
+    fold_runs: list[Path], tmp_path: Path
+) -> None:
+    record = tmp_path / "session.json"
+    record.write_text('{"format": "visclab.session"}')
+    readme = tmp_path / "README.md"
+    readme.write_text("# keep me")
+    (tmp_path / "folder.md").mkdir()
+    runs = list(map(str, fold_runs))
+    refused = {
+        record: "give a .md file name",
+        tmp_path / "new.json": "give a .md file name",
+        tmp_path: "give a .md file name",
+        tmp_path / "folder.md": "is a folder",
+        readme: "already exists; pass --overwrite",
+    }
+    for out, message in refused.items():
+        result = CliRunner().invoke(app, ["compare", *runs, "--out", str(out)])
+        assert isinstance(result.exception, ModelError), (out, result.output)
+        assert message in str(result.exception)
+    assert record.read_text() == '{"format": "visclab.session"}'
+    assert readme.read_text() == "# keep me" and not (tmp_path / "new.json").exists()
+    result = CliRunner().invoke(app, ["compare", *runs, "--out", str(readme), "--overwrite"])
+    assert result.exit_code == 0, result.output
+    assert "| fold0 | 0 |" in readme.read_text()
+
+
+def test_compare_out_on_a_read_only_disk_is_one_model_error(
+    fold_runs: list[Path], small_disk, read_only
+) -> None:
+    disk = read_only(small_disk(1 << 20))
+    result = CliRunner().invoke(
+        app, ["compare", *map(str, fold_runs), "--out", str(disk / "cv.md")]
+    )
+    assert isinstance(result.exception, ModelError)
+    assert "read-only" in str(result.exception)

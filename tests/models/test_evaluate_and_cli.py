@@ -8,11 +8,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from visclab.cli import app
+from visclab.cli_bounds import SEED_MAX, THREADS_MAX
 from visclab.models import evaluate
 from visclab.models.head_training import missed_in_wrong_videos
 from visclab.models.run import Run
@@ -158,3 +160,115 @@ def test_predict_refuses_an_unknown_table_before_any_work(class_run: Path, tmp_p
     assert result.exit_code != 0
     assert "give a .csv or .parquet file" in str(result.exception)
     assert not (tmp_path / "out.txt").exists()
+
+
+# -- option bounds: refused as a usage error before any work -----------------------------
+
+_TRAIN_AE = ["train", "autoencoder", "DATASET", "--out", "OUT"]
+OUT_OF_BOUNDS = [
+    [*_TRAIN_AE, "--seed", "-1"],
+    [*_TRAIN_AE, "--seed", str(SEED_MAX + 1)],
+    [*_TRAIN_AE, "--fold", "-1"],
+    [*_TRAIN_AE, "--threads", "100000"],
+    [*_TRAIN_AE, "--weight-decay", "inf"],
+    [*_TRAIN_AE, "--lr", "inf"],
+    [*_TRAIN_AE, "--lr", "0"],
+    ["train", "regressor", "RUN", "--seed", "-1"],
+    ["train", "regressor", "RUN", "--weight-decay", "inf"],
+    ["train", "regressor", "RUN", "--threads", str(THREADS_MAX + 1)],
+    ["train", "classifier", "RUN", "--threads", "100000"],
+    ["train", "clip-head", "RUN", "--threads", "100000"],
+    ["evaluate", "RUN", "--threads", "100000"],
+]
+
+
+@pytest.mark.parametrize(
+    "args", OUT_OF_BOUNDS, ids=[" ".join(a[:2] + a[-2:]) for a in OUT_OF_BOUNDS]
+)
+def test_out_of_bounds_options_are_usage_errors(
+    args: list[str], class_dataset: Path, class_run: Path, tmp_path: Path
+) -> None:
+    copy = tmp_path / "run"
+    shutil.copytree(class_run, copy)
+    before = sorted(p.name for p in copy.rglob("*"))
+    names = {"DATASET": str(class_dataset), "OUT": str(tmp_path / "new"), "RUN": str(copy)}
+    result = CliRunner().invoke(app, [names.get(a, a) for a in args])
+    assert result.exit_code == 2, result.output  # click's usage error, no traceback
+    assert not (tmp_path / "new").exists()
+    assert sorted(p.name for p in copy.rglob("*")) == before
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(-(2**70), 2**70),
+    threads=st.none() | st.integers(-5, 10 * THREADS_MAX),
+    weight_decay=st.floats(allow_nan=True, allow_infinity=True),
+    lr=st.none() | st.floats(allow_nan=True, allow_infinity=True),
+)
+def test_train_config_takes_only_values_training_can_use(seed, threads, weight_decay, lr) -> None:
+    import math
+
+    from visclab.models import ModelError
+    from visclab.models.training import TrainConfig
+
+    usable = (
+        0 <= seed <= SEED_MAX
+        and (threads is None or 1 <= threads <= THREADS_MAX)
+        and math.isfinite(weight_decay)
+        and weight_decay >= 0
+        and (lr is None or (math.isfinite(lr) and lr > 0))
+    )
+    values = {"seed": seed, "num_threads": threads, "weight_decay": weight_decay, "lr": lr}
+    if usable:
+        assert TrainConfig(**values).seed == seed
+    else:
+        with pytest.raises(ModelError, match="training config"):
+            TrainConfig(**values)
+
+
+def test_threads_beyond_the_bound_are_one_message() -> None:
+    from visclab.models import ModelError
+    from visclab.models.device import set_threads
+
+    with pytest.raises(ModelError, match="--threads"):
+        set_threads(THREADS_MAX + 1)
+
+
+def test_predict_refuses_an_unknown_scheme_with_the_known_ones(class_run: Path, tmp_path: Path):
+    from visclab.models import ModelError
+    from visclab.models.inference import load_heads
+
+    for sources in (["nothing.mcap"], [str(tmp_path)]):
+        result = CliRunner().invoke(app, ["predict", str(class_run), *sources, "--scheme", "bogus"])
+        assert isinstance(result.exception, ModelError)
+        message = str(result.exception)
+        assert "unknown regression scheme 'bogus'" in message
+        assert "frozen, unfrozen, unpretrained" in message and "--scheme bogus" not in message
+    with pytest.raises(ModelError, match="unknown regression scheme"):
+        load_heads(class_run, scheme="bogus")
+
+
+# -- evaluate on a full disk --------------------------------------------------------------
+
+
+def _size_bytes(folder: Path) -> int:
+    return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+
+
+def test_evaluate_on_a_full_disk_is_one_message_and_leaves_no_half_plot(
+    class_run: Path, small_disk, fill_disk
+) -> None:
+    from visclab.models import ModelError
+
+    disk = small_disk(_size_bytes(class_run) + (4 << 20))
+    run = disk / "run"
+    shutil.copytree(class_run, run)
+    (run / "plots").mkdir()
+    (run / "plots" / "pca.png").write_bytes(b"an older plot")
+    fill_disk(disk)
+    with pytest.raises(ModelError, match="disk full") as caught:
+        evaluate(run, device="cpu", num_threads=1, window_stride=4)
+    assert "reconstructions.png" in str(caught.value)
+    assert sorted(p.name for p in (run / "plots").iterdir()) == ["pca.png"]
+    assert (run / "plots" / "pca.png").read_bytes() == b"an older plot"
+    assert not (run / "report.md").exists()

@@ -208,3 +208,106 @@ def test_a_training_that_assigns_an_invalid_value_cannot_save_it(class_run: Path
     with pytest.raises(ModelError, match="best_val_mse"):
         run.save()
     assert (copy / "config.json").read_bytes() == before
+
+
+# -- a new run folder: everything checked first; --force replaces only a run -------------
+
+
+def _train(dataset: Path, out: Path, tiny_config, tiny_arch, **options) -> Path:
+    from visclab.models import train_autoencoder
+
+    force = options.pop("force", False)
+    return train_autoencoder(
+        dataset,
+        out,
+        tiny_config(epochs=1, window_stride=6, **options),
+        arch=tiny_arch,
+        force=force,
+        show_progress=False,
+    )
+
+
+def test_a_run_that_fails_its_checks_leaves_no_folder_and_a_retry_works(
+    class_dataset: Path, tmp_path: Path, tiny_config, tiny_arch
+) -> None:
+    out = tmp_path / "runs" / "a"
+    with pytest.raises(ModelError, match="no folds"):
+        _train(class_dataset, out, tiny_config, tiny_arch, fold=99)
+    assert not out.exists()
+    assert Run.open(_train(class_dataset, out, tiny_config, tiny_arch)).has(
+        "autoencoder.safetensors"
+    )
+
+
+def test_a_cuda_run_without_a_gpu_leaves_no_folder(
+    class_dataset: Path, tmp_path: Path, tiny_config, tiny_arch
+) -> None:
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a CUDA GPU")
+    out = tmp_path / "gpu"
+    with pytest.raises(ModelError, match="no CUDA GPU"):
+        _train(class_dataset, out, tiny_config, tiny_arch, device="cuda")
+    assert not out.exists()
+
+
+def test_a_failed_run_never_removes_a_folder_that_was_there(
+    class_dataset: Path, tmp_path: Path, tiny_config, tiny_arch
+) -> None:
+    from visclab.models.autoencoder_training import removed_on_failure
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(ModelError):
+        _train(class_dataset, empty, tiny_config, tiny_arch, fold=99)
+    assert empty.is_dir()
+    made = tmp_path / "made"
+    with pytest.raises(KeyboardInterrupt), removed_on_failure(made):
+        made.mkdir()
+        raise KeyboardInterrupt
+    assert not made.exists()
+    with pytest.raises(OSError), removed_on_failure(empty):
+        (empty / "config.json").write_text("{}")
+        raise OSError("disk")
+    assert empty.is_dir()
+
+
+def test_force_never_writes_a_run_into_a_folder_that_is_not_a_run(
+    class_dataset: Path, tmp_path: Path, tiny_config, tiny_arch
+) -> None:
+    session = tmp_path / "sessions" / "s1"
+    session.mkdir(parents=True)
+    (session / "session.json").write_text('{"format": "visclab.session"}')
+    dataset = tmp_path / "dataset"
+    shutil.copytree(class_dataset, dataset)
+    before = {p: p.read_bytes() for p in [*session.rglob("*"), *dataset.rglob("*")]}
+    for folder in (session, dataset):
+        for force in (False, True):
+            with pytest.raises(ModelError, match="is not a run folder"):
+                _train(class_dataset, folder, tiny_config, tiny_arch, force=force)
+    with pytest.raises(ModelError, match="is not a folder"):
+        _train(class_dataset, session / "session.json", tiny_config, tiny_arch, force=True)
+    assert {p: p.read_bytes() for p in [*session.rglob("*"), *dataset.rglob("*")]} == before
+
+
+def test_force_on_a_run_removes_the_outputs_it_replaces(
+    class_run: Path, class_dataset: Path, tmp_path: Path, tiny_config, tiny_arch
+) -> None:
+    from visclab.models import evaluate
+
+    old = tmp_path / "run"
+    shutil.copytree(class_run, old)
+    evaluate(old, device="cpu", num_threads=1, window_stride=4)
+    (old / "notes.txt").write_text("mine")
+    assert (old / "classifier.safetensors").is_file() and (old / "plots").is_dir()
+    with pytest.raises(ModelError, match=r"already exists.*--force"):
+        _train(class_dataset, old, tiny_config, tiny_arch)
+    _train(class_dataset, old, tiny_config, tiny_arch, force=True)
+    names = sorted(p.name for p in old.iterdir())
+    assert "classifier.safetensors" not in names and "report.md" not in names
+    assert "plots" not in names and "metrics-classifier.csv" not in names
+    assert "notes.txt" in names and (old / "notes.txt").read_text() == "mine"
+    record = Run.open(old).record
+    assert record.classifier is None and record.evaluation is None
+    assert set(record.files) == {n for n in names if n.endswith(".safetensors")}

@@ -65,3 +65,61 @@ def test_calibrate_prints_the_comparison(mask_videos_dir):
 def test_calibrate_refuses_a_missing_folder(tmp_path):
     result = _visclab("sim", "calibrate", str(tmp_path / "absent"))
     assert result.returncode == 1 and "not found" in result.stderr
+
+
+def test_preview_refuses_out_of_range_inputs_as_usage_errors(tmp_path):
+    out = tmp_path / "p.png"
+    for option, value in (
+        ("--seed", "-1"),
+        ("--seed", str(2**32)),
+        ("--repetition", "-5"),
+        ("--push-duration", "1e300"),
+        ("--push-duration", "nan"),
+        ("--push-duration", "0"),
+    ):
+        result = _visclab("sim", "preview", "--out", str(out), option, value)
+        assert result.returncode == 2, (option, value, result.stderr)
+        assert "Traceback" not in result.stderr and not out.exists()
+
+
+def test_preview_refuses_a_name_that_is_not_an_image_before_rendering(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("keep me")
+    for out, message in (
+        (readme, "use a .png or .jpg file name"),
+        (tmp_path / "x.md", "use a .png or .jpg file name"),
+        (tmp_path, "use a .png or .jpg file name"),
+    ):
+        result = _visclab("sim", "preview", "--out", str(out))
+        assert result.returncode == 1 and message in result.stderr, result.stderr
+        assert "Traceback" not in result.stderr
+    (tmp_path / "dir.png").mkdir()
+    result = _visclab("sim", "preview", "--out", str(tmp_path / "dir.png"))
+    assert result.returncode == 1 and "is a folder" in result.stderr
+    assert readme.read_text() == "keep me" and not (tmp_path / "x.md").exists()
+
+
+def test_preview_on_a_full_disk_keeps_the_old_file_and_says_disk_full(small_disk, fill_disk):
+    disk = small_disk(1 << 20)
+    old = disk / "p.png"
+    old.write_text("important")
+    fill_disk(disk)
+    result = _visclab("sim", "preview", "--out", str(old), "--resolution", "160x120")
+    assert result.returncode == 1, result.stderr
+    assert "disk full" in result.stderr and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert old.read_text() == "important"
+    assert sorted(p.name for p in disk.iterdir()) == ["filler", "p.png"]
+
+
+def test_preview_to_a_read_only_folder_says_read_only(small_disk, read_only):
+    disk = read_only(small_disk(1 << 20))
+    result = _visclab("sim", "preview", "--out", str(disk / "p.png"), "--resolution", "160x120")
+    assert result.returncode == 1 and "read-only" in result.stderr, result.stderr
+    assert ".png or .jpg" not in result.stderr
+
+
+def test_preview_refuses_a_glycerol_percent_that_is_not_a_number_verbatim(tmp_path):
+    result = _visclab("sim", "preview", "--fluid", "glycerol:abc", "--out", str(tmp_path / "g.png"))
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    assert "glycerol:abc: 'abc' is not a percent" in result.stderr  # no emoji for ":abc:"

@@ -22,6 +22,7 @@ from rich.rule import Rule
 from visclab.demo.plan import (
     DEADLINE_MIN_REPETITIONS,
     EVALUATION_RESERVE_S,
+    GIVEN_MAX_REPETITIONS,
     MIN_TRAINING_S,
     OVERRUN_ALLOWANCE_S,
     DemoPlan,
@@ -29,7 +30,7 @@ from visclab.demo.plan import (
     repetitions_text,
     size_plan,
 )
-from visclab.demo.stages import DemoError
+from visclab.demo.stages import DemoError, check_real_masks, holds_mask_videos
 
 __all__ = ["DemoError", "DemoPlan", "DemoResult", "register", "run_demo"]
 
@@ -105,6 +106,8 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     watch = _Stopwatch(plan.budget_s, plan.spent_before_s)
     resolve_device(plan.device)  # an unusable --device fails before anything runs
     check_writable(plan.root)  # one message for a read-only or full --root, before any work
+    if plan.real_masks is not None:
+        check_real_masks(plan.real_masks)
     if plan.fresh:
         stages.remove_outputs(plan, console)
     make_dirs(plan.run_root)
@@ -270,7 +273,10 @@ def register(app: typer.Typer) -> None:
         repetitions: Annotated[
             int | None,
             typer.Option(
-                "--repetitions", min=5, help="repetitions per sample (default: sized by the probe)"
+                "--repetitions",
+                min=5,
+                max=GIVEN_MAX_REPETITIONS,
+                help="repetitions per sample (default: sized by the probe)",
             ),
         ] = None,
         device: Annotated[
@@ -299,10 +305,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run the whole chain on the simulated lab: record, build, train, evaluate, report."""
         spent_before_s = 0.0 if started_at is None else max(time.time() - started_at, 0.0)
-        if real_masks is None and DEFAULT_REAL_MASKS.is_dir():
+        if real_masks is None and holds_mask_videos(DEFAULT_REAL_MASKS):
             real_masks = DEFAULT_REAL_MASKS
-        elif real_masks is not None and not real_masks.is_dir():
-            raise DemoError(f"--real-masks {real_masks} is not a folder of mask videos")
         plan = replace(
             DemoPlan(),
             root=root,

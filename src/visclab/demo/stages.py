@@ -236,6 +236,33 @@ class RealVideoResult:
         return self.clip_head_cp if self.clip_head_cp is not None else self.regressor_cp
 
 
+def holds_mask_videos(folder: Path) -> bool:
+    """``folder`` holds at least one video the mask importer takes (its own listing)."""
+    from visclab.processing.mask_videos import MASK_PATTERNS
+    from visclab.processing.runner import expand_inputs
+
+    return folder.is_dir() and bool(expand_inputs([folder], MASK_PATTERNS))
+
+
+def check_real_masks(folder: Path) -> Path:
+    """``folder`` when :func:`holds_mask_videos`, so a wrong ``--real-masks`` fails
+    before the budget is spent, not at stage 5.
+
+    Raises:
+        DemoError: not a folder, or no mask video in it.
+    """
+    from visclab.processing.mask_videos import MASK_PATTERNS
+
+    if not folder.is_dir():
+        raise DemoError(f"--real-masks {folder} is not a folder of mask videos")
+    if not holds_mask_videos(folder):
+        raise DemoError(
+            f"--real-masks {folder} holds no mask videos ({', '.join(MASK_PATTERNS)}): give "
+            "the folder of the real mask videos, or leave --real-masks out"
+        )
+    return folder
+
+
 def real_videos(plan: DemoPlan, console: Console) -> list[RealVideoResult] | None:
     """The sim-trained classifier (and regressor, when the plan has one) on the real mask
     videos, imported at the simulated dataset's physical scale (same crop in cm, 40 × 100

@@ -267,6 +267,33 @@ def rrd_file_name(episode_id: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]", "_", episode_id).lstrip(".") + ".rrd"
 
 
+_OS_ERROR = re.compile(r"os error (\d+)")
+LOW_SPACE_BYTES = 1 << 20
+"""Free space below which a Rerun write failure without an errno reads as a full disk
+(its file-writer thread only says it "shut down prematurely")."""
+
+
+def rrd_write_error(target: Path, partial: Path, error: RuntimeError) -> LogError:
+    """One message for a failed Rerun file write: the disk full, read-only or not
+    permitted (its errno, or else the free space left beside ``partial``), or Rerun's own
+    words."""
+    import errno as errnos
+    import shutil
+
+    from visclab.atomic_file import as_write_error
+
+    found = _OS_ERROR.search(str(error))
+    code = int(found.group(1)) if found else None
+    if code is None:
+        with contextlib.suppress(OSError):
+            if shutil.disk_usage(partial.parent).free < LOW_SPACE_BYTES:
+                code = errnos.ENOSPC
+    if code is None:
+        return LogError(f"cannot save {target}: Rerun could not write it ({error})")
+    reason = OSError(code, os.strerror(code))
+    return LogError(f"cannot save .rrd files: {as_write_error(target, reason)}")
+
+
 def save_recordings(
     logs: list[Path], save: Path, *, overwrite: bool = False
 ) -> list[SavedRecording]:
@@ -302,10 +329,13 @@ def save_recordings(
         rec = vd.new_recording(reader.metadata.episode_id)
         try:
             bp = episode_blueprint(reader)
-            rec.save(partial, default_blueprint=bp)
-            log_episode(rec, reader, blueprint=bp)
-            rec.flush()
-            rec.disconnect()
+            try:
+                rec.save(partial, default_blueprint=bp)
+                log_episode(rec, reader, blueprint=bp)
+                rec.flush()
+                rec.disconnect()
+            except RuntimeError as error:  # how Rerun's file sink reports an I/O failure
+                raise rrd_write_error(target, partial, error) from error
             result = verify_rrd(
                 partial,
                 reader.metadata.episode_id,

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import shutil
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 
@@ -26,6 +29,9 @@ from visclab.models.run import (
     Run,
     RunConfig,
     TrainingRecord,
+    check_new_run_folder,
+    is_run_folder,
+    remove_run_outputs,
 )
 from visclab.models.training import (
     LoopState,
@@ -187,6 +193,39 @@ class AutoencoderTask:
         self.run.save()
 
 
+@contextlib.contextmanager
+def removed_on_failure(folder: Path) -> Iterator[None]:
+    """Remove ``folder`` when the block fails, if the block created it (a retry then
+    starts clean; a folder that was there before is never removed)."""
+    existed = folder.exists()
+    try:
+        yield
+    except BaseException:
+        if not existed:
+            shutil.rmtree(folder, ignore_errors=True)
+        raise
+
+
+def new_run(
+    out: Path, store, config: TrainConfig, arch: ArchitectureConfig, augment: AugmentConfig
+) -> Run:
+    """The run folder of a fresh training: a run already at ``out`` (``--force``, checked
+    by :func:`check_new_run_folder`) loses every output it had first."""
+    if is_run_folder(out):
+        remove_run_outputs(out)
+    return Run.create(
+        out,
+        RunConfig(
+            architecture=ArchitectureRecord(**arch.to_dict()),
+            input_shape=arch.input_shape,
+            dataset=dataset_record(store),
+            autoencoder=AutoencoderRecord(
+                training=TrainingRecord(**config.to_dict()), augment=augment.to_dict()
+            ),
+        ),
+    )
+
+
 def train_autoencoder(
     dataset: Path | str,
     out: Path | str,
@@ -207,8 +246,9 @@ def train_autoencoder(
     ``input_shape`` is replaced by the dataset's (window, h, w).
 
     Raises:
-        ModelError: run folder exists (without ``resume``/``force``), empty splits, bad
-            knobs, or a resume that does not match the run.
+        ModelError: run folder exists (without ``resume``/``force``), ``out`` is not a
+            run folder, empty splits, bad knobs, or a resume that does not match the run.
+            Everything is checked before the run folder is written.
     """
     out = Path(out)
     store = open_store(dataset)
@@ -226,43 +266,29 @@ def train_autoencoder(
         arch = run.arch
         augment = AugmentConfig.from_dict(trained.augment)
     else:
-        if (out / "config.json").exists() and not force:
-            raise ModelError(
-                f"run folder {out} already exists: pass --resume to continue it, --force to "
-                "replace it, or choose another --out"
-            )
+        check_new_run_folder(out, force)
         config = config or TrainConfig()
         if config.lr is None:
             config = replace(config, lr=paper_lr(store))
-        shape = (store.window, *store.frame_shape)
-        arch = replace(arch or ArchitectureConfig(), input_shape=shape)
+        arch = replace(arch or ArchitectureConfig(), input_shape=(store.window, *store.frame_shape))
         augment = augment or AugmentConfig()
-        run = Run.create(
-            out,
-            RunConfig(
-                architecture=ArchitectureRecord(**arch.to_dict()),
-                input_shape=shape,
-                dataset=dataset_record(store),
-                autoencoder=AutoencoderRecord(
-                    training=TrainingRecord(**config.to_dict()), augment=augment.to_dict()
-                ),
-            ),
-        )
-        ResumePoint(run, "autoencoder", "autoencoder").clear()
     train_rows = split_rows(store, "train", config.fold, config.window_stride)
     val_rows = cap_rows(validation_rows(store, dataset, config.fold), config.val_max_windows)
     set_threads(config.num_threads)
     device = resolve_device(config.device)
     torch.manual_seed(config.seed)
     model = memory_format(Autoencoder(arch).to(device), config.channels_last)
-    task = AutoencoderTask(run, store, model, config, augment, val_rows, device)
-    state = LoopState()
-    if resume:
-        state = ResumePoint(run, "autoencoder", "autoencoder").restore(model, task.optimizer)
-        run.record.autoencoder.training.epochs = config.epochs
-    metrics = epoch_metrics(
-        run.file(METRICS_FILE), keep_epochs=state.epochs_done if resume else None
-    )
+    with removed_on_failure(out):
+        if not resume:
+            run = new_run(out, store, config, arch, augment)
+        task = AutoencoderTask(run, store, model, config, augment, val_rows, device)
+        state = LoopState()
+        if resume:
+            state = ResumePoint(run, "autoencoder", "autoencoder").restore(model, task.optimizer)
+            run.record.autoencoder.training.epochs = config.epochs
+        metrics = epoch_metrics(
+            run.file(METRICS_FILE), keep_epochs=state.epochs_done if resume else None
+        )
     fit(
         task,
         train_rows,

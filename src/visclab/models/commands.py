@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Annotated
 
 import typer
+
+from visclab.cli_bounds import SEED_MAX, THREADS_MAX
 
 train_app = typer.Typer(
     help="Train the autoencoder, then the classifier and/or regressor heads.",
@@ -20,8 +23,28 @@ _Epochs = Annotated[
 _Batch = Annotated[
     int | None, typer.Option("--batch-size", min=1, help="windows per step (paper: 512)")
 ]
-_Lr = Annotated[float | None, typer.Option("--lr", help="learning rate (default: the paper's)")]
-_Wd = Annotated[float, typer.Option("--weight-decay", min=0.0, help="Adam weight decay")]
+
+
+def _finite(value: float | None) -> float | None:
+    """A range check lets infinity through (and NaN: every comparison with it is false)."""
+    if value is not None and not math.isfinite(value):
+        raise typer.BadParameter(f"{value} is not a finite number")
+    return value
+
+
+def _finite_positive(value: float | None) -> float | None:
+    if value is not None and not value > 0:
+        raise typer.BadParameter(f"{value} is not > 0")
+    return _finite(value)
+
+
+_Lr = Annotated[
+    float | None,
+    typer.Option("--lr", callback=_finite_positive, help="learning rate (default: the paper's)"),
+]
+_Wd = Annotated[
+    float, typer.Option("--weight-decay", min=0.0, callback=_finite, help="Adam weight decay")
+]
 _Stride = Annotated[
     int, typer.Option("--window-stride", min=1, help="keep every n-th window start")
 ]
@@ -37,7 +60,10 @@ _Budget = Annotated[
     float | None,
     typer.Option("--time-budget-s", min=1.0, help="stop at this many seconds, keeping the best"),
 ]
-_Seed = Annotated[int, typer.Option("--seed", help="seed of init, shuffling and augmentation")]
+_Seed = Annotated[
+    int,
+    typer.Option("--seed", min=0, max=SEED_MAX, help="seed of init, shuffling and augmentation"),
+]
 _Device = Annotated[str, typer.Option("--device", help="auto (CUDA when present), cpu or cuda")]
 _Amp = Annotated[
     bool,
@@ -46,7 +72,8 @@ _Amp = Annotated[
     ),
 ]
 _Threads = Annotated[
-    int | None, typer.Option("--threads", min=1, help="CPU threads (default: all cores)")
+    int | None,
+    typer.Option("--threads", min=1, max=THREADS_MAX, help="CPU threads (default: all cores)"),
 ]
 _Quiet = Annotated[bool, typer.Option("--quiet", help="no progress bar")]
 _PerVideo = Annotated[
@@ -147,7 +174,8 @@ def train_autoencoder_command(
         bool, typer.Option("--no-augment", help="no translation/rotation")
     ] = False,
     fold: Annotated[
-        int | None, typer.Option("--fold", help="validate on fold K (dataset with folds)")
+        int | None,
+        typer.Option("--fold", min=0, help="validate on fold K (dataset with folds)"),
     ] = None,
     seed: _Seed = 0,
     device: _Device = "auto",
@@ -383,21 +411,28 @@ def compare_command(
         Path | None, typer.Option("--out", help="also write the table to this .md file")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead")] = False,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="replace an existing --out file")
+    ] = False,
 ) -> None:
     """Evaluated runs side by side with mean ± std (e.g. one run per fold)."""
 
     from rich.console import Console
     from rich.markdown import Markdown
 
-    from visclab.models.comparison import compare_runs, comparison_markdown
+    from visclab.models.comparison import (
+        check_markdown_path,
+        compare_runs,
+        comparison_markdown,
+        write_markdown,
+    )
 
+    if out is not None:
+        check_markdown_path(out, overwrite=overwrite)  # before any work
     comparison = compare_runs(runs)
     text = comparison_markdown(comparison)
     if out is not None:
-        from visclab.atomic_file import make_dirs, write_text_atomic
-
-        make_dirs(out.parent)
-        write_text_atomic(out, text)
+        write_markdown(out, text)
     if as_json:
         print(json.dumps(comparison.to_dict(), indent=2))
     else:
@@ -433,7 +468,10 @@ def predict_command(
     from rich.table import Table
 
     from visclab.models.prediction import predict
+    from visclab.models.run import check_scheme
 
+    if scheme is not None:
+        check_scheme(scheme)  # before any work
     [source] = sources if len(sources) == 1 else [None]
     if out is not None or source is None or Path(source).is_dir() or "://" in source:
         from visclab.models.batch_commands import predict_batch

@@ -213,3 +213,34 @@ def _without_nan(value: Any) -> Any:
 
 def _cell(value: float, spec: str) -> str:
     return "—" if math.isnan(value) else format(value, spec)
+
+
+def check_markdown_path(out: Path, *, overwrite: bool = False) -> None:
+    """Fail before any work when ``compare --out`` may not write ``out``: a name other
+    than ``.md`` (``--out sessions/s1/session.json`` must not replace a record with a
+    table), a folder, or an existing file without ``overwrite``.
+
+    Raises:
+        ModelError: what is wrong and what to do.
+    """
+    if out.suffix.lower() != ".md":
+        raise ModelError(f"--out {out}: the table is Markdown, give a .md file name")
+    if out.is_dir():
+        raise ModelError(f"--out {out} is a folder: give a .md file name")
+    if out.exists() and not overwrite:
+        raise ModelError(f"{out} already exists; pass --overwrite or choose another path")
+
+
+def write_markdown(out: Path, text: str) -> None:
+    """Write ``text`` to ``out`` atomically (the old file stays whole on any failure).
+
+    Raises:
+        ModelError: the folder cannot be created or written (full, read-only).
+    """
+    from visclab.atomic_file import FileWriteError, make_dirs, write_text_atomic
+
+    try:
+        make_dirs(out.parent)
+        write_text_atomic(out, text)
+    except FileWriteError as error:
+        raise ModelError(str(error)) from error

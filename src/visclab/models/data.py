@@ -24,10 +24,19 @@ def open_store(path: Path | str):  # -> DatasetStore
 
 
 def split_rows(store, split: str, fold: int | None = None, stride: int = 1) -> np.ndarray:
-    """Windows of a split, keeping every ``stride``-th window start of each video."""
+    """Windows of a split, keeping every ``stride``-th window start of each video.
+
+    Raises:
+        ModelError: a bad stride, or a fold the dataset does not have.
+    """
+    from visclab.processing.errors import ProcessingError
+
     if stride < 1:
         raise ModelError(f"window stride must be ≥ 1, got {stride}")
-    rows = store.window_index(split, fold)
+    try:
+        rows = store.window_index(split, fold)
+    except ProcessingError as error:
+        raise ModelError(str(error)) from None
     if stride > 1:
         rows = rows[rows[:, 1] % stride == 0]
     return rows

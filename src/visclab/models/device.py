@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 
+from visclab.cli_bounds import THREADS_MAX
 from visclab.models.errors import ModelError
 
 
@@ -25,8 +26,8 @@ def resolve_device(name: str = "auto") -> torch.device:
 def set_threads(num_threads: int | None) -> None:
     """Intra-op threads for CPU work (``None`` leaves torch's default: one per core)."""
     if num_threads is not None:
-        if num_threads < 1:
-            raise ModelError(f"--threads must be ≥ 1, got {num_threads}")
+        if not 1 <= num_threads <= THREADS_MAX:
+            raise ModelError(f"--threads must be in 1–{THREADS_MAX}, got {num_threads}")
         torch.set_num_threads(num_threads)
 
 

@@ -42,13 +42,13 @@ from visclab.models.resume import ResumePoint
 from visclab.models.run import (
     AUTOENCODER_FILE,
     CLASSIFIER_FILE,
-    SCHEMES,
     ClassifierRecord,
     ClipHeadRecord,
     NormalizationRecord,
     RegressorRecord,
     Run,
     TrainingRecord,
+    check_scheme,
     regressor_file,
 )
 from visclab.models.targets import TargetNormalization, TargetSpace
@@ -361,8 +361,7 @@ def train_regressor(
         ModelError: unknown scheme, no autoencoder for a pretrained scheme, empty splits,
             a scheme trained already (without ``resume``/``force``), or nothing to resume.
     """
-    if scheme not in SCHEMES:
-        raise ModelError(f"unknown regression scheme {scheme!r}: use one of {', '.join(SCHEMES)}")
+    check_scheme(scheme)
     run = Run.open(run_path)
     store = open_run_store(run)
     previous = run.record.regressors.get(scheme)  # type: ignore[call-overload]

@@ -10,7 +10,7 @@ from torch import nn
 
 from visclab.models.classifier import LatentClassifier
 from visclab.models.errors import ModelError
-from visclab.models.run import CLASSIFIER_FILE, Run
+from visclab.models.run import CLASSIFIER_FILE, Run, check_scheme
 from visclab.models.targets import TargetNormalization
 
 
@@ -52,6 +52,8 @@ def load_heads(
     device: torch.device | str = "cpu",
 ) -> tuple[Run, ClassHead | None, ViscosityHead | None]:
     """The run's classifier (with the autoencoder's encoder) and/or one regressor."""
+    if scheme is not None:
+        check_scheme(scheme)
     run = Run.open(run_path)
     class_head = viscosity_head = None
     if want_class and run.has(CLASSIFIER_FILE):

@@ -13,10 +13,23 @@ import numpy as np
 
 
 def _save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    """Write ``fig`` as a PNG atomically: a full or read-only disk leaves no half-written
+    plot (an older one stays whole).
+
+    Raises:
+        ModelError: the plot cannot be written.
+    """
+    from visclab.atomic_file import FileWriteError, make_dirs, write_atomic
+    from visclab.models.errors import ModelError
+
+    try:
+        make_dirs(path.parent)
+        fig.tight_layout()
+        write_atomic(path, lambda stream: fig.savefig(stream, format="png", dpi=120))
+    except FileWriteError as error:
+        raise ModelError(f"cannot write the plot: {error}") from error
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -42,8 +42,92 @@ Count = Annotated[int, Field(ge=0)]
 Positive = Annotated[int, Field(ge=1)]
 
 
+RUN_OUTPUT_PATTERNS = (
+    CONFIG_FILE,
+    "*.safetensors",
+    "metrics-*.csv",
+    "train-state-*.json",
+    "report.md",
+    "plots/*.png",
+    ".*.tmp",
+    "plots/.*.tmp",
+)
+"""What a run folder's trainings and ``evaluate`` write (``.*.tmp``: the atomic writer's
+leftovers): what ``--force`` removes, and nothing else."""
+
+
 def regressor_file(scheme: str) -> str:
     return f"regressor-{scheme}.safetensors"
+
+
+def check_scheme(scheme: str) -> str:
+    """``scheme`` when it is one of :data:`SCHEMES`.
+
+    Raises:
+        ModelError: an unknown scheme, with the known ones.
+    """
+    if scheme not in SCHEMES:
+        raise ModelError(f"unknown regression scheme {scheme!r}: use one of {', '.join(SCHEMES)}")
+    return scheme
+
+
+def is_run_folder(path: Path) -> bool:
+    """``path/config.json`` is a visclab run config (valid or not: an edited one is ours)."""
+    try:
+        header = json.loads((path / CONFIG_FILE).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return False
+    return isinstance(header, dict) and header.get("format") == FORMAT_NAME
+
+
+def check_new_run_folder(out: Path, force: bool) -> None:
+    """Fail before any work when a new run may not be written at ``out``.
+
+    A new run goes into a folder that does not exist or is empty; ``force`` also lets it
+    replace a run folder, never anything else (a typo such as ``--out sessions/s1 --force``
+    must not mix weights into recordings).
+
+    Raises:
+        ModelError: ``out`` is a file, a folder that is not a run, or a run without ``force``.
+    """
+    if not out.exists() and not out.is_symlink():
+        return
+    if not out.is_dir():
+        raise ModelError(f"--out {out} is not a folder: choose a run folder such as runs/NAME")
+    if is_run_folder(out):
+        if not force:
+            raise ModelError(
+                f"run folder {out} already exists: pass --resume to continue it, --force to "
+                "replace it, or choose another --out"
+            )
+        return
+    if any(out.iterdir()):
+        raise ModelError(
+            f"{out} exists and is not a run folder: not writing a run into it, even with "
+            "--force; choose another --out"
+        )
+
+
+def remove_run_outputs(path: Path) -> None:
+    """Remove what trainings and ``evaluate`` wrote in the run folder ``path``
+    (:data:`RUN_OUTPUT_PATTERNS`); other files stay.
+
+    Raises:
+        ModelError: a file cannot be removed.
+    """
+    import contextlib
+
+    try:
+        for pattern in RUN_OUTPUT_PATTERNS:
+            for file in path.glob(pattern):
+                if file.is_file() or file.is_symlink():
+                    file.unlink()
+        with contextlib.suppress(OSError):
+            (path / "plots").rmdir()  # only when nothing else is in it
+    except OSError as error:
+        raise ModelError(
+            f"cannot replace run {path}: {error.strerror or error} removing its old files"
+        ) from None
 
 
 class _Part(BaseModel):
@@ -421,7 +505,7 @@ class Run:
         from visclab.models.checkpoint import load_module_state, load_tensors
         from visclab.models.targets import TargetNormalization
 
-        name = regressor_file(scheme)
+        name = regressor_file(check_scheme(scheme))
         record = self.record.regressors.get(scheme)  # type: ignore[call-overload]
         if not self.has(name) or record is None:
             raise ModelError(

@@ -36,6 +36,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+from visclab.cli_bounds import SEED_MAX, THREADS_MAX
 from visclab.models.data import batches
 from visclab.models.errors import ModelError
 
@@ -66,8 +67,20 @@ class TrainConfig:
         checks = [
             (self.epochs >= 1, f"epochs must be ≥ 1, got {self.epochs}"),
             (self.batch_size >= 1, f"batch size must be ≥ 1, got {self.batch_size}"),
-            (self.lr is None or self.lr > 0, f"learning rate must be > 0, got {self.lr}"),
-            (self.weight_decay >= 0, f"weight decay must be ≥ 0, got {self.weight_decay}"),
+            (
+                self.lr is None or (math.isfinite(self.lr) and self.lr > 0),
+                f"learning rate must be a finite number > 0, got {self.lr}",
+            ),
+            (
+                math.isfinite(self.weight_decay) and self.weight_decay >= 0,
+                f"weight decay must be a finite number ≥ 0, got {self.weight_decay}",
+            ),
+            (0 <= self.seed <= SEED_MAX, f"seed must be in 0–{SEED_MAX}, got {self.seed}"),
+            (
+                self.num_threads is None or 1 <= self.num_threads <= THREADS_MAX,
+                f"threads must be in 1–{THREADS_MAX}, got {self.num_threads}",
+            ),
+            (self.fold is None or self.fold >= 0, f"fold must be ≥ 0, got {self.fold}"),
             (self.window_stride >= 1, f"window stride must be ≥ 1, got {self.window_stride}"),
             (
                 self.windows_per_video is None or self.windows_per_video >= 1,

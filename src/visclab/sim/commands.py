@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
 
 import typer
+
+from visclab.cli_bounds import SEED_MAX
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def fluids(
@@ -87,6 +93,71 @@ sim_app = typer.Typer(
 )
 
 
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+MAX_PUSH_DURATION_S = 10.0
+"""The longest push a protocol may ask for (``motion.push_duration_s``)."""
+
+
+def _image_path(text: str) -> Path:
+    """``--out`` as a path to an image file cv2 can encode, checked before any rendering.
+
+    Raises:
+        SimError: another suffix, a folder, or a folder that does not exist.
+    """
+    from visclab.sim.errors import SimError
+
+    path = Path(text)
+    if path.suffix.lower() not in IMAGE_SUFFIXES:
+        raise SimError(f"--out {path}: use a .png or .jpg file name")
+    if path.is_dir():
+        raise SimError(f"--out {path} is a folder: give an image file name")
+    if not path.parent.is_dir():
+        raise SimError(f"cannot write {path}: folder {path.parent} does not exist")
+    return path
+
+
+def _write_image(path: Path, image: np.ndarray) -> None:
+    """Encode ``image`` by ``path``'s suffix and write it atomically: a failure keeps
+    any file already there whole.
+
+    Raises:
+        SimError: encoding failed, or the disk is full, read-only or not permitted.
+    """
+    import cv2
+
+    from visclab.atomic_file import FileWriteError, write_bytes_atomic
+    from visclab.sim.errors import SimError
+
+    encoded, data = cv2.imencode(path.suffix.lower(), image)
+    if not encoded:
+        raise SimError(f"cannot encode the contact sheet as {path.suffix}")
+    try:
+        write_bytes_atomic(path, data.tobytes())
+    except FileWriteError as error:
+        raise SimError(str(error)) from error
+
+
+def _push_duration(value: float) -> float:
+    """(0, 10] s, as a protocol's ``motion.push_duration_s`` (NaN fails the comparison);
+    the lab refuses a push too fast for the arm itself."""
+    if not 0.0 < value <= MAX_PUSH_DURATION_S:
+        raise typer.BadParameter(
+            f"{value} s is not in (0, {MAX_PUSH_DURATION_S:g}] s, the range a protocol allows"
+        )
+    return value
+
+
+def _glycerol_percent(fluid: str) -> float:
+    """The PERCENT of ``glycerol:PERCENT`` (the catalog checks its range)."""
+    from visclab.sim.errors import SimError
+
+    text = fluid.split(":", 1)[1]
+    try:
+        return float(text)
+    except ValueError:
+        raise SimError(f"--fluid {fluid}: {text!r} is not a percent, e.g. glycerol:70") from None
+
+
 def _parse_resolution(text: str) -> tuple[int, int]:
     from visclab.sim.errors import SimError
 
@@ -104,27 +175,32 @@ def preview(
         str, typer.Option("--fluid", help="catalog fluid, or glycerol:PERCENT (wt %)")
     ] = "water",
     resolution: Annotated[str, typer.Option("--resolution", help="WIDTHxHEIGHT")] = "640x480",
-    seed: Annotated[int, typer.Option("--seed")] = 0,
-    repetition: Annotated[int, typer.Option("--repetition")] = 0,
-    push_duration_s: Annotated[float, typer.Option("--push-duration")] = 1.0,
+    seed: Annotated[int, typer.Option("--seed", min=0, max=SEED_MAX)] = 0,
+    repetition: Annotated[int, typer.Option("--repetition", min=0)] = 0,
+    push_duration_s: Annotated[
+        float,
+        typer.Option(
+            "--push-duration",
+            callback=_push_duration,
+            help=f"seconds the 0.30 m push takes (at most {MAX_PUSH_DURATION_S:g})",
+        ),
+    ] = 1.0,
     grasp_force_n: Annotated[float, typer.Option("--grasp-force")] = 60.0,
     mask: Annotated[bool, typer.Option("--mask", help="add the true fluid masks")] = False,
 ) -> None:
     """Render a default push (grasp, 0.30 m push, settling) as a contact sheet of frames."""
-    from pathlib import Path
-
     import cv2
     import numpy as np
 
     from visclab import fluids as catalog
     from visclab.sim.config import SimConfig
-    from visclab.sim.errors import SimError
     from visclab.sim.lab import SimLab
 
+    path = _image_path(out)
     width, height = _parse_resolution(resolution)
     rng = np.random.default_rng(seed)
     if fluid.lower().startswith("glycerol:"):
-        label = catalog.label_for_glycerol(float(fluid.split(":", 1)[1]), "wt", 20.0)
+        label = catalog.label_for_glycerol(_glycerol_percent(fluid), "wt", 20.0)
         dye, fluid_class = catalog.GLYCEROL_DYE_BGR, ""
     else:
         entry = catalog.fluid_class(fluid)
@@ -167,11 +243,7 @@ def preview(
     sheet = np.concatenate(
         [np.concatenate(tiles[i : i + 2], axis=1) for i in range(0, len(tiles), 2)], axis=0
     )
-    path = Path(out)
-    if not path.parent.is_dir():
-        raise SimError(f"cannot write {path}: folder {path.parent} does not exist")
-    if not cv2.imwrite(str(path), sheet):
-        raise SimError(f"cannot write {path}: use a .png or .jpg file name")
+    _write_image(path, sheet)
     typer.echo(
         f"wrote {path} ({len(times_s)} frames, {fluid} at {label.viscosity_cp:.3g} cP, "
         f"slip {1000 * lab.slip_m():.1f} mm, grasped {lab.robot_state().grasped})"
@@ -185,8 +257,6 @@ def calibrate(
     ] = "../shared/data/vid2visc-masks",
 ) -> None:
     """Measure the real mask videos and the sim's default push of the same fluids."""
-    from pathlib import Path
-
     from rich.console import Console
     from rich.table import Table
 

@@ -202,6 +202,16 @@ def write_json_atomic(path: Path, data: Any) -> None:
     write_text_atomic(path, text)
 
 
+def names_format(path: Path, format_name: str) -> bool:
+    """``path`` is a JSON document whose ``format`` is ``format_name``, valid or not (an
+    edited record is still the project's own: what ``--force`` may replace)."""
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return False
+    return isinstance(document, dict) and document.get("format") == format_name
+
+
 def make_temp_dir(parent: Path, prefix: str) -> Path:
     """A new private-named folder in ``parent`` with umask modes (``mkdtemp`` makes 0700,
     which would stay on a folder that is later renamed into place)."""

@@ -98,25 +98,10 @@ def test_user_errors_are_one_line_and_exit_1(tmp_path: Path) -> None:
 
 
 def _small_dataset(out: Path) -> Path:
-    import numpy as np
+    from visclab.models.synthetic import write_synthetic_dataset
 
-    from visclab.processing import ProcessingConfig, VideoEntry, write_store
-
-    config = ProcessingConfig(frames=20, window=12, height=8, width=16)
-    entries = [
-        VideoEntry(
-            id=f"{name}_{r}",
-            sample=name,
-            fluid_class=name,
-            viscosity_cp=cp,
-            source=f"/data/{name}_{r}.mcap",
-            sha256="0" * 64,
-        )
-        for name, cp in (("water", 1.0), ("oil", 50.0))
-        for r in range(3)
-    ]
-    clips = [np.zeros((20, 8, 16), np.uint8) for _ in entries]
-    return write_store(out, entries, clips, config).path
+    levels = {"water": ("water", 1.0), "oil": ("oil", 50.0)}
+    return write_synthetic_dataset(out, levels, 3, frames=20, height=8, width=16).path
 
 
 @pytest.mark.parametrize("seed", ["-1", "4294967296", "99999999999999999999999"])

@@ -51,6 +51,7 @@ MAX_ERROR_MESSAGE_CHARS = 4000
 """Bounds on a validation message (a YAML alias bomb must not print megabytes)."""
 
 Vector3 = tuple[float, float, float]
+MAX_PUSH_DURATION_S = 10.0
 MAX_REACH_M = 2.0
 """Bound on each coordinate of a position or displacement: a Panda reaches 0.855 m, so
 anything beyond is a typo, refused before the safety planner's finer checks."""
@@ -98,7 +99,7 @@ class MotionConfig(_Strict):
     grasp_timeout_s: float = Field(4.0, gt=0.0, le=30.0)
 
     push_displacement_m: BoundedVector3 = (0.30, 0.0, 0.0)
-    push_duration_s: float = Field(1.0, gt=0.0, le=10.0)
+    push_duration_s: float = Field(1.0, gt=0.0, le=MAX_PUSH_DURATION_S)
     profile: Literal["minimum_jerk"] = "minimum_jerk"
     pre_roll_s: float = Field(0.5, ge=0.0, le=10.0)
     settle_s: float = Field(5.5, gt=0.0, le=60.0)

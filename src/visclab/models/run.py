@@ -8,6 +8,7 @@ every training's config and outcome, and the sha256 of every weights file, which
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
@@ -73,11 +74,9 @@ def check_scheme(scheme: str) -> str:
 
 def is_run_folder(path: Path) -> bool:
     """``path/config.json`` is a visclab run config (valid or not: an edited one is ours)."""
-    try:
-        header = json.loads((path / CONFIG_FILE).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
-        return False
-    return isinstance(header, dict) and header.get("format") == FORMAT_NAME
+    from visclab.atomic_file import names_format
+
+    return names_format(path / CONFIG_FILE, FORMAT_NAME)
 
 
 def check_new_run_folder(out: Path, force: bool) -> None:
@@ -115,8 +114,6 @@ def remove_run_outputs(path: Path) -> None:
     Raises:
         ModelError: a file cannot be removed.
     """
-    import contextlib
-
     try:
         for pattern in RUN_OUTPUT_PATTERNS:
             for file in path.glob(pattern):

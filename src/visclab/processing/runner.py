@@ -122,7 +122,8 @@ def video_details(path: Path, **fields: Any) -> VideoDetails:
 
 def _unusable(path: Path, error: ValueError, prefix: str = "") -> ProcessingError:
     first = error.errors()[0] if hasattr(error, "errors") else {"loc": (), "msg": str(error)}
-    field = prefix + ".".join(map(str, first["loc"])) or "entry"
+    location = ".".join(map(str, first["loc"]))
+    field = prefix + location if location else "entry"
     return ProcessingError(
         f"{path}: {field} = {first.get('input')!r}: {first['msg']}; this input cannot go "
         "into a dataset"

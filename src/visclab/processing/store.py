@@ -29,6 +29,7 @@ from visclab.atomic_file import (
     check_writable,
     make_dirs,
     make_temp_dir,
+    names_format,
     write_text_atomic,
 )
 from visclab.cli_bounds import SEED_MAX
@@ -182,12 +183,7 @@ def _install(tmp: Path, out: Path, force: bool) -> None:
 
 def _is_dataset(path: Path) -> bool:
     """A visclab dataset manifest is there (valid or not: an edited one is still ours)."""
-    import json
-
-    try:
-        return json.loads((path / MANIFEST_FILE).read_text()).get("format") == FORMAT_NAME
-    except (OSError, ValueError, AttributeError, RuntimeError):
-        return False
+    return names_format(path / MANIFEST_FILE, FORMAT_NAME)
 
 
 def check_can_write(out: Path, force: bool) -> None:

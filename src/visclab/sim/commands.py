@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from visclab.cli_bounds import SEED_MAX
+from visclab.collection.protocol import MAX_PUSH_DURATION_S
 
 if TYPE_CHECKING:
     import numpy as np
@@ -94,8 +95,6 @@ sim_app = typer.Typer(
 
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-MAX_PUSH_DURATION_S = 10.0
-"""The longest push a protocol may ask for (``motion.push_duration_s``)."""
 
 
 def _image_path(text: str) -> Path:

@@ -546,3 +546,30 @@ def test_a_real_masks_folder_without_mask_videos_is_refused_before_any_work(
     videos.mkdir(parents=True)
     (videos / "Water_1_Masks.avi").write_bytes(b"")  # what the importer lists
     assert check_real_masks(tmp_path / "videos") == tmp_path / "videos"
+
+
+def test_clip_head_misses_are_told_apart_by_the_measured_class_overlap() -> None:
+    from visclab.demo.report import _overlap_lines
+    from visclab.models.run import ClipHeadFigures, VideoOutcome
+
+    def figures(*outcomes: tuple[str, float, str]) -> ClipHeadFigures:
+        return ClipHeadFigures(
+            task="classification",
+            videos=len(outcomes),
+            video_accuracy=sum(t == p for t, _, p in outcomes) / len(outcomes),
+            outcomes=[
+                VideoOutcome(fluid_class=t, viscosity_cp=c, predicted=p) for t, c, p in outcomes
+            ],
+        )
+
+    right = [("oil", 27.0, "oil"), ("dish_soap", 800.0, "dish_soap"), ("water", 1.0, "water")]
+    [line] = _overlap_lines(figures(*right, ("coffee", 1.2, "water")))
+    assert "2 of 4 test videos were drawn where" in line  # the water and the coffee
+    assert "coffee at 1.2 cP taken for water (in a zone)" in line
+    assert "out of the simulated lab's physical reach for these draws" in line
+    [line] = _overlap_lines(figures(*right, ("mango_juice", 58.0, "dish_soap")))
+    assert "mango_juice at 58 cP taken for dish_soap (**outside** a zone)" in line
+    assert "1 of the 1 misses lie outside the zones: the model's." in line
+    assert "Wrong:" not in _overlap_lines(figures(*right))[0]
+    regression = ClipHeadFigures(task="regression", videos=3)
+    assert _overlap_lines(regression) == []

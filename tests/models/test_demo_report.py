@@ -98,6 +98,9 @@ def test_report_from_evaluated_runs(
         assert headline.startswith(f"{sum(line.endswith('| met |') for line in counted)} of ")
         assert f" of {len(counted) - len(stretch)} targets met" in headline
         assert "## Clip head" in report
+        clip = configs["classification"].evaluation.clip_head  # type: ignore[union-attr]
+        assert clip is not None and len(clip.outcomes) == clip.videos
+        assert "where their class's viscosity range meets another's" in report
     else:
         assert "unfrozen: rank order (Spearman ρ)" in table
         assert "reference (" not in table and "## Clip head" not in report

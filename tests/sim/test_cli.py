@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
@@ -60,6 +61,10 @@ def test_calibrate_prints_the_comparison(mask_videos_dir):
     assert result.stdout.count("pass") == 5 and "FAIL" not in result.stdout
     assert result.stdout.count(" ok ") == 5 and "OFF" not in result.stdout
     assert "glycerol" in result.stdout
+    assert "where the classification classes meet" in result.stdout
+    for row in (r"coffee\s*│\s*1–1\.6\s*│\s*20%", r"mango_juice\s*│\s*64–75\s*│\s*51%"):
+        found = re.search(row + r".*│\s*(\d+\.\d\d)\s*│", result.stdout)
+        assert found and 0.5 < float(found.group(1)) < 4.0, row  # d′ measured at the edge
 
 
 def test_calibrate_refuses_a_missing_folder(tmp_path):

@@ -15,7 +15,7 @@ from visclab.demo.probe import SLOW_SETTING_FACTOR, MachineProbe, TrainingSpeed
 from visclab.demo.stages import RealVideoResult
 
 if TYPE_CHECKING:
-    from visclab.models.run import RunConfig
+    from visclab.models.run import ClipHeadFigures, RunConfig
 
 PAPER_WINDOW_ACCURACY = 0.971
 MEDIAN_RELATIVE_ERROR_TARGET = 0.10
@@ -266,6 +266,8 @@ def _misses(configs: dict[str, RunConfig], window_motion_accuracy: float | None)
         evaluation = config.evaluation
         if evaluation is None:
             continue
+        if evaluation.clip_head is not None:
+            lines += _overlap_lines(evaluation.clip_head)
         scores = evaluation.classification
         extra = (scores.model_extra or {}) if scores is not None else {}
         classes, confusion = extra.get("classes"), extra.get("confusion")
@@ -306,6 +308,40 @@ def _misses(configs: dict[str, RunConfig], window_motion_accuracy: float | None)
                     f"- regression ({scheme}), mean prediction per level: {'; '.join(off)}"
                 )
     return ["Where the misses are, from the test videos:", "", *lines, ""] if lines else []
+
+
+def _overlap_lines(clip: ClipHeadFigures) -> list[str]:
+    """Which test videos were drawn where their class's range meets another's in the
+    simulated lab (:mod:`visclab.sim.class_overlap`), and whether the clip head's misses
+    lie there."""
+    from visclab.sim.class_overlap import OVERLAP_ZONES, SEPARABLE_D_PRIME, zone_of
+
+    if clip.task != "classification" or not clip.outcomes:
+        return []
+    zoned = [(o, zone_of(o.fluid_class, o.viscosity_cp)) for o in clip.outcomes]
+    inside = sum(zone is not None for _, zone in zoned)
+    wrong = [(o, zone) for o, zone in zoned if o.predicted != o.fluid_class]
+    zones = "; ".join(z.text() for z in OVERLAP_ZONES)
+    line = (
+        f"- classification clip head: {inside} of {len(zoned)} test videos were drawn where "
+        f"their class's viscosity range meets another's, measured in the simulated lab as a "
+        f"separation d′ < {SEPARABLE_D_PRIME:g} of the surface motion (`visclab sim "
+        f"calibrate`, docs/sim.md): {zones}."
+    )
+    if wrong:
+        missed = ", ".join(
+            f"{o.fluid_class} at {o.viscosity_cp:.3g} cP taken for {o.predicted} "
+            f"({'in' if zone is not None else '**outside**'} a zone)"
+            for o, zone in wrong
+        )
+        outside = sum(zone is None for _, zone in wrong)
+        line += f" Wrong: {missed}." + (
+            " Every miss lies where the two fluids move alike: out of the simulated lab's "
+            "physical reach for these draws; the target stays in the table."
+            if not outside
+            else f" {outside} of the {len(wrong)} misses lie outside the zones: the model's."
+        )
+    return [line]
 
 
 def _machine(probe: MachineProbe) -> str:

@@ -276,12 +276,11 @@ def _clip_head(
         lines += ["Regressor: ridge regression of log10 cP.", ""]
     if head.task == "classification":
         true = class_labels(store, videos[:, None], head.classes)
+        tested = [store.videos[int(v)] for v in videos]
         wrong = [
             f"{video.id} ({head.classes[t]}, {video.viscosity_cp:.3g} cP, taken for "
             f"{head.classes[p]})"
-            for video, t, p in zip(
-                (store.videos[int(v)] for v in videos), true, predicted, strict=True
-            )
+            for video, t, p in zip(tested, true, predicted, strict=True)
             if t != p
         ]
         accuracy = float((predicted == true).mean())
@@ -298,6 +297,14 @@ def _clip_head(
             "videos": len(videos),
             "video_accuracy": accuracy,
             "videos_per_class": per_class,
+            "outcomes": [
+                {
+                    "fluid_class": head.classes[t],
+                    "viscosity_cp": video.viscosity_cp,
+                    "predicted": head.classes[p],
+                }
+                for video, t, p in zip(tested, true, predicted, strict=True)
+            ],
         }
     by_video = {int(v): float(p) for v, p in zip(videos, predicted, strict=True)}
     levels = [level_figure(level, by_video) for level in test_levels(store, wanted)]

@@ -263,6 +263,14 @@ class ClipHeadRecord(_Part):
     metrics: dict[str, Any] = Field(default_factory=dict)
 
 
+class VideoOutcome(_Part):
+    """One test video under the classification clip head: its label and the answer."""
+
+    fluid_class: str
+    viscosity_cp: Annotated[float, Field(gt=0)]
+    predicted: str
+
+
 class ClipHeadFigures(_Part):
     """The clip head's test figures, one prediction per test video."""
 
@@ -270,6 +278,7 @@ class ClipHeadFigures(_Part):
     videos: Count
     video_accuracy: Fraction | None = None
     videos_per_class: dict[str, Count] = Field(default_factory=dict)
+    outcomes: list[VideoOutcome] = Field(default_factory=list)  # classification, per video
     video_mae_cp: Annotated[float, Field(ge=0)] | None = None
     spearman_rho: Annotated[float, Field(ge=-1, le=1)] | None = None
     levels: list[LevelFigures] = Field(default_factory=list)

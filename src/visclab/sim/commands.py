@@ -330,6 +330,33 @@ def calibrate(
     for percent, viscosity, value in glycerol_asymmetry_percent():
         levels.add_row(f"{percent:g}", f"{viscosity:.3g}", f"{value:.2f}")
     console.print(levels)
+    _print_class_overlap(console)
+
+
+def _print_class_overlap(console) -> None:
+    """Where the classification fluids' ranges meet (``visclab.sim.class_overlap``)."""
+    from rich.table import Table
+
+    from visclab.sim.class_overlap import OVERLAP_ZONES, SEPARABLE_D_PRIME, zone_edge_separation
+
+    zones = Table(
+        title="where the classification classes meet: separation d′ of the surface motion "
+        f"(frames 0–49, 50–99; demo nuisances) from the neighbour; < {SEPARABLE_D_PRIME:g} "
+        "inside a zone"
+    )
+    for column in ("fluid", "zone cP", "share of draws", "neighbour", "d′ at the zone's edge"):
+        zones.add_column(column)
+    for zone in OVERLAP_ZONES:
+        edge_cp = zone.edge_cp
+        measured = "—" if edge_cp is None else f"{zone_edge_separation(zone, edge_cp):.2f}"
+        zones.add_row(
+            zone.fluid,
+            zone.range_text,
+            f"{zone.share_of_draws:.0%}",
+            f"{zone.neighbour} at {zone.neighbour_cp:g} cP",
+            measured,
+        )
+    console.print(zones)
 
 
 def register(app: typer.Typer) -> None:

@@ -1,0 +1,132 @@
+"""Where two classification fluids' viscosity ranges meet in the simulated lab (issue 11).
+
+The paper's ranges touch: coffee (1–10 cP) starts at water's 1 cP, and mango juice
+(55–75 cP, damped as a fluid 4 × thicker at the low shear rates of sloshing, so 220–300 cP)
+ends at dish soap's 300 cP. Near those edges the two fluids move alike, so no video model
+can tell them apart there; a video drawn inside such a zone is measured to be out of the
+lab's physical reach, not a model's miss.
+
+The measure: the surface asymmetry (:func:`~visclab.sim.calibration.surface_asymmetry`)
+over frames 0–49 and 50–99 after the push end, on true masks of the default push with the
+demo's nuisances (480 × 360, ``nuisance_scale`` 1), over ``repetitions`` seeds per fluid;
+the separation d′ is the Mahalanobis distance of the two fluids' means under their pooled
+covariance. Below :data:`SEPARABLE_D_PRIME` a threshold between them errs on more than
+16 % of videos (Φ(−d′/2) for two Gaussians).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from visclab.fluids import fluid_class
+from visclab.sim.calibration import ASYMMETRY_FRAMES, simulate_push_masks, surface_asymmetry
+
+SEPARABLE_D_PRIME = 2.0
+OVERLAP_RESOLUTION = (480, 360)
+OVERLAP_REPETITIONS = 16
+_SPANS_START_FRAMES = (0, ASYMMETRY_FRAMES)
+
+
+@dataclass(frozen=True, slots=True)
+class OverlapZone:
+    """The draws of ``fluid`` within :data:`SEPARABLE_D_PRIME` of ``neighbour`` drawn at
+    ``neighbour_cp`` (the neighbour's range edge nearest ``fluid``)."""
+
+    fluid: str
+    low_cp: float
+    high_cp: float
+    neighbour: str
+    neighbour_cp: float
+
+    def contains(self, fluid: str, viscosity_cp: float) -> bool:
+        return fluid == self.fluid and self.low_cp <= viscosity_cp <= self.high_cp
+
+    @property
+    def share_of_draws(self) -> float:
+        """The fraction of the class's log-uniform draws that fall in the zone."""
+        low, high = fluid_class(self.fluid).viscosity_range_cp
+        if high <= low:
+            return 1.0 if self.contains(self.fluid, low) else 0.0
+        inside = np.log(min(self.high_cp, high)) - np.log(max(self.low_cp, low))
+        return float(max(inside, 0.0) / np.log(high / low))
+
+    @property
+    def range_text(self) -> str:
+        return (
+            f"{self.low_cp:g}"
+            if self.low_cp == self.high_cp
+            else f"{self.low_cp:g}–{self.high_cp:g}"
+        )
+
+    @property
+    def edge_cp(self) -> float | None:
+        """The zone's boundary away from the neighbour, where d′ reaches
+        :data:`SEPARABLE_D_PRIME`; None for a single-valued class (water)."""
+        if self.low_cp == self.high_cp:
+            return None
+        return self.low_cp if self.neighbour_cp >= self.high_cp else self.high_cp
+
+    def text(self) -> str:
+        return (
+            f"{self.fluid} at {self.range_text} cP against {self.neighbour} "
+            f"at {self.neighbour_cp:g} cP ({self.share_of_draws:.0%} of {self.fluid} draws)"
+        )
+
+
+# Measured 2026-12-22 with 32 repetitions per fluid (docs/sim.md, "Where the classes
+# meet"), d′ against the neighbour at its edge: coffee 1.73 at 1.5 cP, 2.12 at 1.6 and
+# 2.44 at 1.7 (water at 1 cP); mango juice 2.82 at 60 cP, 2.30 at 62.5 and 1.81 at 65
+# (dish soap at 300 cP); dish soap 1.52 at 340 cP, 2.16 at 360 and 2.77 at 380 (mango
+# juice at 75 cP). ``tests/sim/test_class_overlap.py`` holds the edges.
+OVERLAP_ZONES = (
+    OverlapZone("coffee", 1.0, 1.6, "water", 1.0),
+    OverlapZone("water", 1.0, 1.0, "coffee", 1.0),  # water is always coffee's low edge
+    OverlapZone("mango_juice", 64.0, 75.0, "dish_soap", 300.0),
+    OverlapZone("dish_soap", 300.0, 355.0, "mango_juice", 75.0),
+)
+
+
+def zone_of(fluid: str, viscosity_cp: float) -> OverlapZone | None:
+    """The overlap zone a video of ``fluid`` drawn at ``viscosity_cp`` lies in, if any."""
+    return next((z for z in OVERLAP_ZONES if z.contains(fluid, viscosity_cp)), None)
+
+
+def motion_features(
+    fluid: str, viscosity_cp: float, *, repetitions: int = OVERLAP_REPETITIONS, seed: int = 0
+) -> np.ndarray:
+    """(repetitions, 2) surface asymmetry (% of the strip) over frames 0–49 and 50–99."""
+    density = fluid_class(fluid).density_kg_m3
+    frames = _SPANS_START_FRAMES[-1] + ASYMMETRY_FRAMES
+    rows = []
+    for repetition in range(repetitions):
+        masks, _fps = simulate_push_masks(
+            viscosity_cp,
+            density,
+            seconds_after_push=(frames + 1) / 30.0,
+            resolution=OVERLAP_RESOLUTION,
+            seed=seed + repetition,
+            nuisance_scale=1.0,
+            fluid_class=fluid,
+        )
+        rows.append([surface_asymmetry(masks, start).percent for start in _SPANS_START_FRAMES])
+    return np.asarray(rows)
+
+
+def separation(first: np.ndarray, second: np.ndarray) -> float:
+    """d′ of two (n, k) feature samples: the Mahalanobis distance of their means under
+    the pooled covariance (a tiny ridge keeps a still fluid's constant feature usable)."""
+    pooled = (np.cov(first.T) + np.cov(second.T)) / 2.0
+    pooled = np.atleast_2d(pooled) + 1e-9 * np.eye(first.shape[1])
+    difference = first.mean(axis=0) - second.mean(axis=0)
+    return float(np.sqrt(difference @ np.linalg.solve(pooled, difference)))
+
+
+def zone_edge_separation(
+    zone: OverlapZone, viscosity_cp: float, *, repetitions: int = OVERLAP_REPETITIONS
+) -> float:
+    """d′ between ``zone.fluid`` at ``viscosity_cp`` and its neighbour at its edge."""
+    neighbour = motion_features(zone.neighbour, zone.neighbour_cp, repetitions=repetitions)
+    fluid = motion_features(zone.fluid, viscosity_cp, repetitions=repetitions, seed=1000)
+    return separation(neighbour, fluid)

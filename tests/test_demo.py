@@ -564,12 +564,17 @@ def test_clip_head_misses_are_told_apart_by_the_measured_class_overlap() -> None
 
     right = [("oil", 27.0, "oil"), ("dish_soap", 800.0, "dish_soap"), ("water", 1.0, "water")]
     [line] = _overlap_lines(figures(*right, ("coffee", 1.2, "water")))
-    assert "2 of 4 test videos were drawn where" in line  # the water and the coffee
-    assert "coffee at 1.2 cP taken for water (in a zone)" in line
+    assert "1 of 4 test videos were drawn where" in line  # the coffee
+    assert "coffee at 1.2 cP taken for water (in its zone)" in line
     assert "out of the simulated lab's physical reach for these draws" in line
     [line] = _overlap_lines(figures(*right, ("mango_juice", 58.0, "dish_soap")))
-    assert "mango_juice at 58 cP taken for dish_soap (**outside** a zone)" in line
-    assert "1 of the 1 misses lie outside the zones: the model's." in line
+    assert "mango_juice at 58 cP taken for dish_soap (**not** a zone confusion)" in line
+    assert "1 of the 1 misses are not a zone's confusion: the model's." in line
+    # In a zone but taken for another fluid than the neighbour: not the zone's confusion;
+    # nor is water, which has no zone of its own.
+    [line] = _overlap_lines(figures(*right[:2], ("coffee", 1.2, "oil"), ("water", 1.0, "coffee")))
+    assert "coffee at 1.2 cP taken for oil (**not** a zone confusion)" in line
+    assert "water at 1 cP taken for coffee (**not** a zone confusion)" in line
     assert "Wrong:" not in _overlap_lines(figures(*right))[0]
     regression = ClipHeadFigures(task="regression", videos=3)
     assert _overlap_lines(regression) == []

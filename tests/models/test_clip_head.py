@@ -21,12 +21,14 @@ from visclab.models import evaluate, train_clip_head
 from visclab.models.batch import prediction_row, write_table
 from visclab.models.clip_head import (
     CLIP_HEAD_FILE,
+    FIRST_WINDOWS_GRID,
     clip_features,
     cross_validated,
     feature_rows,
     fit_shrunk_lda,
 )
 from visclab.models.errors import ModelError
+from visclab.models.head_training import REGRESSION_CANDIDATES
 from visclab.models.prediction import predict_clip
 from visclab.models.run import Run
 from visclab.processing import DatasetStore
@@ -118,9 +120,10 @@ def test_regression_head_gives_one_value_per_video_and_a_level_table(
     assert "mean |log10 error|" in result.output
     record = Run.open(run_path).record.clip_head
     assert record is not None and record.task == "regression"
-    # Every span was tried with each ridge α and with the level LDA; the best was kept.
-    assert {e["regressor"] for e in record.search} == {"ridge", "levels"}
-    assert len(record.search) == 3 * 8
+    # Every span was tried with each ridge α, plain and read against the levels (mean and
+    # median); the best was kept.
+    assert {e["regressor"] for e in record.search} == {"ridge", "levels", "level-median"}
+    assert len(record.search) == len(FIRST_WINDOWS_GRID) * len(REGRESSION_CANDIDATES)
     best = min(e["cv_mean_abs_log10_error"] for e in record.search)
     [chosen] = [
         e
@@ -130,7 +133,7 @@ def test_regression_head_gives_one_value_per_video_and_a_level_table(
         and e.get("alpha") == record.alpha
     ]
     assert chosen["cv_mean_abs_log10_error"] == best
-    assert record.alpha is not None and record.regressor in ("ridge", "levels")
+    assert record.alpha is not None and record.regressor in ("ridge", "levels", "level-median")
     assert Run.open(run_path).clip_head().regressor == record.regressor
     evaluate(run_path, device="cpu")
     figures = Run.open(run_path).record.evaluation.clip_head  # type: ignore[union-attr]
@@ -242,18 +245,24 @@ def test_cross_validation_refuses_a_class_with_one_video() -> None:
         cross_validated(np.zeros((5, 2)), np.array([0, 0, 0, 0, 1]), lambda a, b: 0.0)
 
 
+@pytest.mark.parametrize("estimate", ["mean", "median"])
 @pytest.mark.parametrize("n_levels", [2, 5])
 def test_level_regressor_rises_with_the_ridge_score_and_survives_a_round_trip(
-    n_levels: int, tmp_path: Path
+    n_levels: int, estimate: str, tmp_path: Path
 ) -> None:
-    from visclab.models.clip_head import ClipHead, ClipRegressor, LevelRegressor
+    from visclab.models.clip_head import (
+        MEDIAN_NUDGE_LOG10,
+        ClipHead,
+        ClipRegressor,
+        LevelRegressor,
+    )
 
     rng = np.random.default_rng(n_levels)
     cp = np.geomspace(1.0, 224.0, n_levels)
     labels = np.repeat(np.arange(n_levels), 7)
     direction = rng.normal(size=30)
     features = rng.normal(size=(len(labels), 30)) + labels[:, None] * direction
-    model = LevelRegressor.fit(features, cp[labels], alpha=10.0)
+    model = LevelRegressor.fit(features, cp[labels], alpha=10.0, estimate=estimate)  # type: ignore[arg-type]
     assert (np.diff(model.score_means) >= 0).all() and model.score_std[0] > 0
     # Its ridge is the plain ridge fitted on the same videos.
     plain = ClipRegressor.fit(features, cp[labels], 10.0)
@@ -263,7 +272,13 @@ def test_level_regressor_rises_with_the_ridge_score_and_survives_a_round_trip(
     order = np.argsort(plain.predict_cp(fresh))
     estimates = model.predict_cp(fresh)
     assert (np.diff(estimates[order]) >= -1e-9 * estimates[order][1:]).all()
-    assert (estimates >= cp[0] * (1 - 1e-5)).all() and (estimates <= cp[-1] * (1 + 1e-5)).all()
+    if estimate == "mean":
+        assert (estimates >= cp[0] * (1 - 1e-5)).all()
+        assert (estimates <= cp[-1] * (1 + 1e-5)).all()
+    else:  # a fitted level, nudged so that the order is the ridge score's, strictly
+        distance = np.abs(np.log10(estimates)[:, None] - np.log10(cp)[None, :]).min(axis=1)
+        assert (distance <= MEDIAN_NUDGE_LOG10 + 1e-6).all()
+        assert (np.diff(estimates[order]) > 0).all()
     # Videos of a fitted level get close to its value.
     near = model.predict_cp(features)
     assert np.median(np.abs(np.log10(near) - np.log10(cp[labels]))) < 0.05
@@ -272,7 +287,8 @@ def test_level_regressor_rises_with_the_ridge_score_and_survives_a_round_trip(
     path = tmp_path / CLIP_HEAD_FILE
     sha = head.save(path, latent_dim=15)
     loaded = ClipHead.load(path, latent_dim=15, sha256=sha)
-    assert loaded.regressor == "levels" and loaded.first_windows == 40
+    assert loaded.regressor == {"mean": "levels", "median": "level-median"}[estimate]
+    assert loaded.first_windows == 40
     np.testing.assert_allclose(loaded.predict(fresh), head.predict(fresh), rtol=1e-6)
     with pytest.raises(ModelError, match="does not fit this run"):
         ClipHead.load(path, latent_dim=16, sha256=sha)
@@ -314,3 +330,38 @@ def test_a_level_head_needs_two_levels_and_a_repeated_one() -> None:
     # A level of a single video (a cross-validation fold of a small dataset) still fits.
     model = LevelRegressor.fit(features, np.array([1.0, 1.0, 6.0, 6.0, 224.0]), alpha=1.0)
     assert np.isfinite(model.predict_cp(features)).all()
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    gaps=st.lists(st.floats(0.05, 1.0), min_size=1, max_size=7),
+    std=st.floats(0.01, 1.0),
+    scores=st.lists(st.floats(-5.0, 5.0), min_size=2, max_size=30, unique=True),
+)
+def test_the_median_level_estimate_keeps_the_score_order_near_a_level(
+    gaps: list[float], std: float, scores: list[float]
+) -> None:
+    """For any levels and spread, the posterior-median estimate names a fitted level
+    (within the nudge) and rises strictly with the ridge's score."""
+    from visclab.models.clip_head import MEDIAN_NUDGE_LOG10, ClipRegressor, LevelRegressor
+
+    levels = np.concatenate([[0.0], np.cumsum(gaps)])
+    ridge = ClipRegressor(  # its score (log10 cP) is the first feature itself
+        mean=np.zeros(1, np.float32),
+        scale=np.ones(1, np.float32),
+        coef=np.ones((1, 1), np.float32),
+        intercept=np.zeros(1, np.float32),
+    )
+    model = LevelRegressor(
+        ridge,
+        score_means=levels.astype(np.float32),
+        score_std=np.array([std], np.float32),
+        level_log10_cp=levels.astype(np.float32),
+        estimate="median",
+    )
+    ordered = np.sort(np.asarray(scores, dtype=np.float32))[:, None]
+    estimates = np.log10(model.predict_cp(ordered))
+    distance = np.abs(estimates[:, None] - levels[None, :]).min(axis=1)
+    assert (distance <= MEDIAN_NUDGE_LOG10 + 1e-5).all()
+    distinct = np.diff(ordered[:, 0]) > 1e-4  # float32 scores closer than that may tie
+    assert (np.diff(estimates)[distinct] >= 0).all()

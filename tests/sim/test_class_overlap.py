@@ -47,7 +47,7 @@ def test_a_zone_is_where_the_neighbour_moves_alike(zone: OverlapZone):
     inside, outside = d_prime(inside_cp), d_prime(outside_cp)
     assert inside < SEPARABLE_D_PRIME < outside, (inside, outside)
     edge = zone.edge_cp
-    assert edge is not None and min(inside_cp, outside_cp) < edge < max(inside_cp, outside_cp)
+    assert min(inside_cp, outside_cp) < edge < max(inside_cp, outside_cp)
 
 
 def test_separation_of_identical_samples_is_zero_and_grows_with_the_gap():
@@ -83,7 +83,7 @@ def test_zone_of_names_only_a_zone_holding_the_draw(fluid: str, fraction: float)
 
 def test_zone_shares_are_the_log_uniform_fractions_of_each_range():
     shares = {z.fluid: z.share_of_draws for z in OVERLAP_ZONES}
-    assert shares["water"] == 1.0
+    assert "water" not in shares
     assert shares["coffee"] == pytest.approx(np.log10(1.6))
     assert shares["mango_juice"] == pytest.approx(np.log(75 / 64) / np.log(75 / 55))
     assert all(0.0 < share <= 1.0 for share in shares.values())

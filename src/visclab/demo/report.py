@@ -320,7 +320,11 @@ def _overlap_lines(clip: ClipHeadFigures) -> list[str]:
         return []
     zoned = [(o, zone_of(o.fluid_class, o.viscosity_cp)) for o in clip.outcomes]
     inside = sum(zone is not None for _, zone in zoned)
-    wrong = [(o, zone) for o, zone in zoned if o.predicted != o.fluid_class]
+    wrong = [
+        (o, zone is not None and zone.explains(o.fluid_class, o.viscosity_cp, o.predicted))
+        for o, zone in zoned
+        if o.predicted != o.fluid_class
+    ]
     zones = "; ".join(z.text() for z in OVERLAP_ZONES)
     line = (
         f"- classification clip head: {inside} of {len(zoned)} test videos were drawn where "
@@ -331,15 +335,15 @@ def _overlap_lines(clip: ClipHeadFigures) -> list[str]:
     if wrong:
         missed = ", ".join(
             f"{o.fluid_class} at {o.viscosity_cp:.3g} cP taken for {o.predicted} "
-            f"({'in' if zone is not None else '**outside**'} a zone)"
-            for o, zone in wrong
+            f"({'in its zone' if explained else '**not** a zone confusion'})"
+            for o, explained in wrong
         )
-        outside = sum(zone is None for _, zone in wrong)
+        outside = sum(not explained for _, explained in wrong)
         line += f" Wrong: {missed}." + (
             " Every miss lies where the two fluids move alike: out of the simulated lab's "
             "physical reach for these draws; the target stays in the table."
             if not outside
-            else f" {outside} of the {len(wrong)} misses lie outside the zones: the model's."
+            else f" {outside} of the {len(wrong)} misses are not a zone's confusion: the model's."
         )
     return [line]
 

@@ -16,12 +16,17 @@ window starts (every other start), and fits on those features:
 - regression: ridge regression of log10 cP on standardised features, either as it is or
   read against the viscosity levels it was fitted on (:class:`LevelRegressor`: the
   ridge's score, with each level's out-of-fold scores as a Gaussian, gives a posterior
-  over the levels, and the estimate is its mean log10 cP). Read against the levels, a
-  video near a level gets that level's value, one between two levels a value between
-  them, and the estimate rises with the score, so the order of videos unlike any it was
-  fitted on stays the ridge's; it ends at the fitted range. Cross-validation chooses (on
-  the demo's glycerol levels, 2026-12-21: 0.039 mean |log10 error| against the plain
-  ridge's 0.076, benchmarks/README.md).
+  over the levels, and the estimate is its mean log10 cP, or its median level). Read
+  against the levels, a video near a level gets that level's value, and the estimate
+  rises with the score, so the order of videos unlike any it was fitted on stays the
+  ridge's; it ends at the fitted range. The posterior mean puts a video between two
+  levels between them; the posterior median (``level-median``) names the level, nudged
+  by at most :data:`MEDIAN_NUDGE_LOG10` so that the order stays the ridge's score's — the
+  estimate that minimises the expected absolute log error, which is what the
+  cross-validation scores and the per-level target asks. Cross-validation chooses among
+  all of them (on the demo's glycerol levels, 2026-12-21: levels 0.039 mean |log10
+  error| against the plain ridge's 0.076; 2026-12-22: level-median 0.028 against levels
+  0.043, benchmarks/README.md).
 
 The encoder stays the run's, frozen. The span (and the ridge's α, plain or read against the
 levels) is chosen by repeated
@@ -56,7 +61,9 @@ CLIP_HEAD_FILE = "clip-head.safetensors"
 FEATURE_STRIDE = 2
 FIRST_WINDOWS_GRID = (40, 70, 0)  # 0: every window start of the clip
 ALPHA_GRID = (1.0, 10.0, 100.0, 1000.0)
-Regressor = Literal["ridge", "levels"]
+Regressor = Literal["ridge", "levels", "level-median"]
+LEVEL_REGRESSORS = ("levels", "level-median")
+MEDIAN_NUDGE_LOG10 = 0.005  # ±1.2 %: far below the 0.15 log10 between adjacent levels
 LEVEL_ARRAYS = ("score_means", "score_std", "level_log10_cp")
 CV_FOLDS = 5
 CV_REPEATS = 3
@@ -89,6 +96,8 @@ def choice_text(record) -> str:
         return span
     if record.regressor == "levels":
         return f"{span}, ridge α {record.alpha:g} read against the fitted levels"
+    if record.regressor == "level-median":
+        return f"{span}, ridge α {record.alpha:g} read as the median fitted level"
     return f"{span}, ridge α {record.alpha:g}"
 
 
@@ -212,16 +221,25 @@ class LevelRegressor:
     Each level's videos give out-of-fold ridge scores (log10 cP); their means (made to
     rise with the level) and pooled standard deviation make one Gaussian per level, and
     the estimate is the posterior mean of the levels' log10 cP given a video's score.
-    Equal variances and rising means make that mean rise with the score."""
+    Equal variances and rising means make that mean rise with the score, and the median
+    level too (a step; ``estimate="median"`` adds a bounded rising nudge so it rises
+    strictly)."""
 
     ridge: ClipRegressor
     score_means: np.ndarray  # (K,) per level, rising with the level
     score_std: np.ndarray  # (1,)
     level_log10_cp: np.ndarray  # (K,) rising
+    estimate: Literal["mean", "median"] = "mean"
 
     @classmethod
     def fit(
-        cls, features: np.ndarray, viscosity_cp: np.ndarray, alpha: float, *, seed: int = 0
+        cls,
+        features: np.ndarray,
+        viscosity_cp: np.ndarray,
+        alpha: float,
+        *,
+        seed: int = 0,
+        estimate: Literal["mean", "median"] = "mean",
     ) -> LevelRegressor:
         from sklearn.isotonic import IsotonicRegression
         from sklearn.model_selection import StratifiedKFold
@@ -251,6 +269,7 @@ class LevelRegressor:
             score_means=np.asarray(means, dtype=np.float32),
             score_std=np.array([std], dtype=np.float32),
             level_log10_cp=np.log10(values).astype(np.float32),
+            estimate=estimate,
         )
 
     def predict_cp(self, features: np.ndarray) -> np.ndarray:
@@ -260,7 +279,12 @@ class LevelRegressor:
         log_likelihood -= log_likelihood.max(axis=1, keepdims=True)
         posterior = np.exp(log_likelihood)
         posterior /= posterior.sum(axis=1, keepdims=True)
-        return 10.0 ** (posterior @ self.level_log10_cp.astype(np.float64))
+        levels = self.level_log10_cp.astype(np.float64)
+        if self.estimate == "mean":
+            return 10.0 ** (posterior @ levels)
+        median = np.argmax(np.cumsum(posterior, axis=1) >= 0.5, axis=1)
+        nudge = MEDIAN_NUDGE_LOG10 * np.tanh(z[np.arange(len(z)), median])
+        return 10.0 ** (levels[median] + nudge)
 
 
 Model = LatentClassifier | ClipRegressor | LevelRegressor
@@ -277,7 +301,7 @@ class ClipHead:
     @property
     def regressor(self) -> Regressor | None:
         if isinstance(self.model, LevelRegressor):
-            return "levels"
+            return "level-median" if self.model.estimate == "median" else "levels"
         return "ridge" if isinstance(self.model, ClipRegressor) else None
 
     @property
@@ -301,7 +325,7 @@ class ClipHead:
             "latent_dim": str(latent_dim),
         }
         if isinstance(self.model, LevelRegressor):
-            extra["regressor"] = "levels"
+            extra["regressor"] = self.regressor or "levels"
             tensors = linear_tensors(self.model.ridge)
             for name in LEVEL_ARRAYS:
                 tensors[name] = torch.from_numpy(np.ascontiguousarray(getattr(self.model, name)))
@@ -319,17 +343,19 @@ class ClipHead:
             regressor = metadata.get("regressor", "ridge")
             arrays = {k: tensors[k].numpy() for k in LINEAR_ARRAYS}
             level_arrays = (
-                {k: tensors[k].numpy() for k in LEVEL_ARRAYS} if regressor == "levels" else {}
+                {k: tensors[k].numpy() for k in LEVEL_ARRAYS}
+                if regressor in LEVEL_REGRESSORS
+                else {}
             )
         except (KeyError, ValueError) as error:
             raise ModelError(f"clip head {path} is incomplete ({error}): retrain it") from error
         outputs = 1 if task == "regression" or len(classes) == 2 else len(classes)
         if (
             task not in ("classification", "regression")
-            or regressor not in ("ridge", "levels")
+            or regressor not in ("ridge", *LEVEL_REGRESSORS)
             or first_windows < 0
             or not linear_shapes_fit(arrays, 2 * latent_dim, outputs)
-            or (regressor == "levels" and not _levels_fit(level_arrays))
+            or (regressor in LEVEL_REGRESSORS and not _levels_fit(level_arrays))
         ):
             raise ModelError(
                 f"clip head {path} does not fit this run (latent size {latent_dim}): it "
@@ -338,8 +364,9 @@ class ClipHead:
         model: Model
         if task == "classification":
             model = LatentClassifier(classes=classes, **arrays)
-        elif regressor == "levels":
-            model = LevelRegressor(ClipRegressor(**arrays), **level_arrays)
+        elif regressor in LEVEL_REGRESSORS:
+            estimate = "median" if regressor == "level-median" else "mean"
+            model = LevelRegressor(ClipRegressor(**arrays), **level_arrays, estimate=estimate)
         else:
             model = ClipRegressor(**arrays)
         return cls(task=task, first_windows=first_windows, model=model)  # type: ignore[arg-type]

@@ -12,7 +12,13 @@ import torch
 from visclab.atomic_file import check_writable, make_dirs, write_text_atomic
 from visclab.models import plots
 from visclab.models.autoencoder_training import METRICS_FILE
-from visclab.models.clip_head import choice_text, feature_rows, selection_text, span_text
+from visclab.models.clip_head import (
+    MEDIAN_NUDGE_LOG10,
+    choice_text,
+    feature_rows,
+    selection_text,
+    span_text,
+)
 from visclab.models.comparison import evaluated_weights
 from visclab.models.data import split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads
@@ -270,6 +276,14 @@ def _clip_head(
             "on (each level's out-of-fold scores as a Gaussian); the estimate is the "
             "posterior mean of log10 cP, rising with the ridge's score and within the "
             "fitted range.",
+            "",
+        ]
+    elif head.regressor == "level-median":
+        lines += [
+            "Regressor: ridge regression of log10 cP read as the median of the levels it was "
+            "fitted on (each level's out-of-fold scores as a Gaussian); the estimate is the "
+            f"posterior median level, within ±{10**MEDIAN_NUDGE_LOG10 - 1:.1%} so that it "
+            "rises with the ridge's score.",
             "",
         ]
     elif head.regressor == "ridge":

@@ -26,6 +26,7 @@ from visclab.models.clip_head import (
     ALPHA_GRID,
     CLIP_HEAD_FILE,
     FIRST_WINDOWS_GRID,
+    LEVEL_REGRESSORS,
     ClipHead,
     ClipRegressor,
     LevelRegressor,
@@ -128,7 +129,9 @@ def missed_in_wrong_videos(
 
 
 C_GRID = (0.001, 0.01, 0.1, 1.0)
-REGRESSION_CANDIDATES = [("ridge", a) for a in ALPHA_GRID] + [("levels", a) for a in ALPHA_GRID]
+REGRESSION_CANDIDATES = [
+    (regressor, a) for regressor in ("ridge", *LEVEL_REGRESSORS) for a in ALPHA_GRID
+]
 
 
 def check_heads_can_learn(store, train_rows: np.ndarray, val_rows: np.ndarray) -> None:
@@ -510,8 +513,9 @@ def train_clip_head(
         if classification or candidate is None:
             return fit_shrunk_lda(x, labels, run.classes)
         regressor, alpha = candidate
-        if regressor == "levels":
-            return LevelRegressor.fit(x, labels, alpha, seed=seed)
+        if regressor in LEVEL_REGRESSORS:
+            estimate = "median" if regressor == "level-median" else "mean"
+            return LevelRegressor.fit(x, labels, alpha, seed=seed, estimate=estimate)
         return ClipRegressor.fit(x, labels, alpha)
 
     def error_sum(model, x: np.ndarray, labels: np.ndarray) -> float:

@@ -254,7 +254,9 @@ class ClipHeadRecord(_Part):
     first_windows: Count
     c: Annotated[float, Field(gt=0)] | None = None  # a logistic head (before shrunk LDA)
     alpha: Annotated[float, Field(gt=0)] | None = None
-    regressor: Literal["ridge", "levels"] | None = None  # None: classification (or older)
+    regressor: Literal["ridge", "levels", "level-median"] | None = (
+        None  # None: classification (or older)
+    )
     search: list[dict[str, float | str]] = Field(default_factory=list)
     selected_on: Literal["val", "cross-validation"] = "val"
     fitted_on: Literal["train", "train+val"] = "train"

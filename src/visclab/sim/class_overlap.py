@@ -43,34 +43,29 @@ class OverlapZone:
     def contains(self, fluid: str, viscosity_cp: float) -> bool:
         return fluid == self.fluid and self.low_cp <= viscosity_cp <= self.high_cp
 
+    def explains(self, fluid: str, viscosity_cp: float, predicted: str) -> bool:
+        """Whether taking this video for ``predicted`` is the zone's confusion: a draw in
+        the zone named as the neighbour it moves like. (Water, always at 1 cP, has no zone
+        of its own: most coffee draws lie far from it, so a head that weighs the classes
+        right names a water video water.)"""
+        return self.contains(fluid, viscosity_cp) and predicted == self.neighbour
+
     @property
     def share_of_draws(self) -> float:
         """The fraction of the class's log-uniform draws that fall in the zone."""
         low, high = fluid_class(self.fluid).viscosity_range_cp
-        if high <= low:
-            return 1.0 if self.contains(self.fluid, low) else 0.0
         inside = np.log(min(self.high_cp, high)) - np.log(max(self.low_cp, low))
         return float(max(inside, 0.0) / np.log(high / low))
 
     @property
-    def range_text(self) -> str:
-        return (
-            f"{self.low_cp:g}"
-            if self.low_cp == self.high_cp
-            else f"{self.low_cp:g}–{self.high_cp:g}"
-        )
-
-    @property
-    def edge_cp(self) -> float | None:
+    def edge_cp(self) -> float:
         """The zone's boundary away from the neighbour, where d′ reaches
-        :data:`SEPARABLE_D_PRIME`; None for a single-valued class (water)."""
-        if self.low_cp == self.high_cp:
-            return None
+        :data:`SEPARABLE_D_PRIME`."""
         return self.low_cp if self.neighbour_cp >= self.high_cp else self.high_cp
 
     def text(self) -> str:
         return (
-            f"{self.fluid} at {self.range_text} cP against {self.neighbour} "
+            f"{self.fluid} at {self.low_cp:g}–{self.high_cp:g} cP against {self.neighbour} "
             f"at {self.neighbour_cp:g} cP ({self.share_of_draws:.0%} of {self.fluid} draws)"
         )
 
@@ -82,7 +77,6 @@ class OverlapZone:
 # juice at 75 cP). ``tests/sim/test_class_overlap.py`` holds the edges.
 OVERLAP_ZONES = (
     OverlapZone("coffee", 1.0, 1.6, "water", 1.0),
-    OverlapZone("water", 1.0, 1.0, "coffee", 1.0),  # water is always coffee's low edge
     OverlapZone("mango_juice", 64.0, 75.0, "dish_soap", 300.0),
     OverlapZone("dish_soap", 300.0, 355.0, "mango_juice", 75.0),
 )

@@ -347,14 +347,12 @@ def _print_class_overlap(console) -> None:
     for column in ("fluid", "zone cP", "share of draws", "neighbour", "d′ at the zone's edge"):
         zones.add_column(column)
     for zone in OVERLAP_ZONES:
-        edge_cp = zone.edge_cp
-        measured = "—" if edge_cp is None else f"{zone_edge_separation(zone, edge_cp):.2f}"
         zones.add_row(
             zone.fluid,
-            zone.range_text,
+            f"{zone.low_cp:g}–{zone.high_cp:g}",
             f"{zone.share_of_draws:.0%}",
             f"{zone.neighbour} at {zone.neighbour_cp:g} cP",
-            measured,
+            f"{zone_edge_separation(zone, zone.edge_cp):.2f}",
         )
     console.print(zones)
 

@@ -62,7 +62,9 @@ FEATURE_STRIDE = 2
 FIRST_WINDOWS_GRID = (40, 70, 0)  # 0: every window start of the clip
 ALPHA_GRID = (1.0, 10.0, 100.0, 1000.0)
 Regressor = Literal["ridge", "levels", "level-median"]
-LEVEL_REGRESSORS = ("levels", "level-median")
+Estimate = Literal["mean", "median"]
+LEVEL_ESTIMATES: dict[Regressor, Estimate] = {"levels": "mean", "level-median": "median"}
+LEVEL_REGRESSORS = tuple(LEVEL_ESTIMATES)
 MEDIAN_NUDGE_LOG10 = 0.005  # ±1.2 %: far below the 0.15 log10 between adjacent levels
 LEVEL_ARRAYS = ("score_means", "score_std", "level_log10_cp")
 CV_FOLDS = 5
@@ -229,7 +231,7 @@ class LevelRegressor:
     score_means: np.ndarray  # (K,) per level, rising with the level
     score_std: np.ndarray  # (1,)
     level_log10_cp: np.ndarray  # (K,) rising
-    estimate: Literal["mean", "median"] = "mean"
+    estimate: Estimate = "mean"
 
     @classmethod
     def fit(
@@ -239,7 +241,7 @@ class LevelRegressor:
         alpha: float,
         *,
         seed: int = 0,
-        estimate: Literal["mean", "median"] = "mean",
+        estimate: Estimate = "mean",
     ) -> LevelRegressor:
         from sklearn.isotonic import IsotonicRegression
         from sklearn.model_selection import StratifiedKFold
@@ -301,7 +303,7 @@ class ClipHead:
     @property
     def regressor(self) -> Regressor | None:
         if isinstance(self.model, LevelRegressor):
-            return "level-median" if self.model.estimate == "median" else "levels"
+            return next(r for r, e in LEVEL_ESTIMATES.items() if e == self.model.estimate)
         return "ridge" if isinstance(self.model, ClipRegressor) else None
 
     @property
@@ -325,7 +327,7 @@ class ClipHead:
             "latent_dim": str(latent_dim),
         }
         if isinstance(self.model, LevelRegressor):
-            extra["regressor"] = self.regressor or "levels"
+            extra["regressor"] = str(self.regressor)
             tensors = linear_tensors(self.model.ridge)
             for name in LEVEL_ARRAYS:
                 tensors[name] = torch.from_numpy(np.ascontiguousarray(getattr(self.model, name)))
@@ -365,8 +367,9 @@ class ClipHead:
         if task == "classification":
             model = LatentClassifier(classes=classes, **arrays)
         elif regressor in LEVEL_REGRESSORS:
-            estimate = "median" if regressor == "level-median" else "mean"
-            model = LevelRegressor(ClipRegressor(**arrays), **level_arrays, estimate=estimate)
+            model = LevelRegressor(
+                ClipRegressor(**arrays), **level_arrays, estimate=LEVEL_ESTIMATES[regressor]
+            )
         else:
             model = ClipRegressor(**arrays)
         return cls(task=task, first_windows=first_windows, model=model)  # type: ignore[arg-type]

@@ -26,6 +26,7 @@ from visclab.models.clip_head import (
     ALPHA_GRID,
     CLIP_HEAD_FILE,
     FIRST_WINDOWS_GRID,
+    LEVEL_ESTIMATES,
     LEVEL_REGRESSORS,
     ClipHead,
     ClipRegressor,
@@ -514,7 +515,7 @@ def train_clip_head(
             return fit_shrunk_lda(x, labels, run.classes)
         regressor, alpha = candidate
         if regressor in LEVEL_REGRESSORS:
-            estimate = "median" if regressor == "level-median" else "mean"
+            estimate = LEVEL_ESTIMATES[regressor]
             return LevelRegressor.fit(x, labels, alpha, seed=seed, estimate=estimate)
         return ClipRegressor.fit(x, labels, alpha)
 

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from visclab.models.architecture import ArchitectureConfig
+from visclab.models.clip_head import Regressor
 from visclab.models.errors import ModelError
 
 if TYPE_CHECKING:
@@ -254,9 +255,7 @@ class ClipHeadRecord(_Part):
     first_windows: Count
     c: Annotated[float, Field(gt=0)] | None = None  # a logistic head (before shrunk LDA)
     alpha: Annotated[float, Field(gt=0)] | None = None
-    regressor: Literal["ridge", "levels", "level-median"] | None = (
-        None  # None: classification (or older)
-    )
+    regressor: Regressor | None = None  # None: classification (or older)
     search: list[dict[str, float | str]] = Field(default_factory=list)
     selected_on: Literal["val", "cross-validation"] = "val"
     fitted_on: Literal["train", "train+val"] = "train"

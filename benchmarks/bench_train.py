@@ -23,7 +23,8 @@ windows, as windows per second.
 
 ``--inference`` measures batch inference (what ``evaluate``, the classifier's fit and batch
 ``predict`` run): encoder and encoder + decoder windows/s, fp32 / bf16 × contiguous /
-channels_last_3d, for both architectures.
+channels_last_3d / channels_last_3d with the BatchNorms folded, for both architectures;
+then encoder and decoder alone, as batch inference runs them, at batches of 16–256.
 
     .venv/bin/python benchmarks/bench_train.py --inference [--batch-size 256] [--threads N]
         [--budget-s 4] [--device auto|cpu|cuda]
@@ -234,13 +235,28 @@ def run_candidates(args: argparse.Namespace) -> None:
         )
 
 
-def run_inference(args: argparse.Namespace) -> None:
-    """Batch inference (evaluation, the classifier's fit, batch predict): windows/s of the
-    encoder alone and of encoder + decoder, fp32 / bf16 × contiguous / channels_last_3d, on
-    the same random 0/1 windows, one process, ``--threads`` threads."""
+def _windows_per_s(forward, given, budget_s: float, device) -> float:
+    """Windows a second of ``forward(given)`` over ``budget_s``, after one warm-up call."""
     import torch
 
-    from visclab.models.architecture import Autoencoder, named_architecture
+    forward(given)
+    windows, began = 0, time.perf_counter()
+    while time.perf_counter() - began < budget_s:
+        forward(given)
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        windows += len(given)
+    return windows / (time.perf_counter() - began)
+
+
+def run_inference(args: argparse.Namespace) -> None:
+    """Batch inference (evaluation, the classifier's fit, batch predict): windows/s of the
+    encoder alone and of encoder + decoder, fp32 / bf16 × contiguous / channels_last_3d /
+    channels_last_3d with the BatchNorms folded (what batch inference runs), on the same
+    random 0/1 windows, one process, ``--threads`` threads."""
+    import torch
+
+    from visclab.models.architecture import Autoencoder, folded_for_inference, named_architecture
     from visclab.models.device import memory_format, resolve_device
 
     torch.set_num_threads(args.threads)
@@ -249,37 +265,57 @@ def run_inference(args: argparse.Namespace) -> None:
         f"batch inference: batch {args.batch_size}, {args.budget_s:.0f} s per figure, "
         f"{torch.get_num_threads()} threads, device {device}"
     )
-    print(f"{'arch':8s} {'precision':9s} {'layout':13s} {'encoder w/s':>12s} {'enc+dec w/s':>12s}")
-    x = (torch.rand(args.batch_size, 1, 12, 40, 100, device=device) > 0.5).float()
+    print(f"{'arch':8s} {'precision':9s} {'layout':22s} {'encoder w/s':>12s} {'enc+dec w/s':>12s}")
+    most = max(args.batch_size, *INFERENCE_BATCH_SIZES)
+    windows_all = (torch.rand(most, 1, 12, 40, 100, device=device) > 0.5).float()
+    x = windows_all[: args.batch_size]
     for arch_name in ("compact", "paper"):
         torch.manual_seed(0)
         model = Autoencoder(named_architecture(arch_name)).to(device).eval()
-        for channels_last in (False, True):
+        for layout in ("contiguous", "channels_last", "channels_last folded"):
+            channels_last = layout != "contiguous"
             if not channels_last:
                 model = model.to(memory_format=torch.contiguous_format)
             memory_format(model, channels_last)
+            encoder, decoder = model.encoder, model.decoder
+            if layout.endswith("folded"):
+                encoder = memory_format(folded_for_inference(encoder), True)
+                decoder = memory_format(folded_for_inference(decoder), True)
             for bf16 in (False, True):
                 rates = []
-                for forward in (model.encoder, model):
+                for forward in (encoder, lambda batch: decoder(encoder(batch))):  # noqa: B023
                     with (
                         torch.no_grad(),
                         torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16),
                     ):
-                        forward(x)  # warm-up
-                        windows, began = 0, time.perf_counter()
-                        while time.perf_counter() - began < args.budget_s:
-                            forward(x)
-                            if device.type == "cuda":
-                                torch.cuda.synchronize()
-                            windows += args.batch_size
-                        rates.append(windows / (time.perf_counter() - began))
+                        rates.append(_windows_per_s(forward, x, args.budget_s, device))
                 print(
-                    f"{arch_name:8s} {'bf16' if bf16 else 'fp32':9s} "
-                    f"{'channels_last' if channels_last else 'contiguous':13s} "
+                    f"{arch_name:8s} {'bf16' if bf16 else 'fp32':9s} {layout:22s} "
                     f"{rates[0]:12.0f} {rates[1]:12.0f}",
                     flush=True,
                 )
+    print("batch size, fp32 channels_last folded (what batch inference runs), two rounds:")
+    for arch_name in ("compact", "paper"):
+        torch.manual_seed(0)
+        model = memory_format(Autoencoder(named_architecture(arch_name)).to(device).eval(), True)
+        encoder = memory_format(folded_for_inference(model.encoder), True)
+        decoder = memory_format(folded_for_inference(model.decoder), True)
+        for round_index in range(2):
+            for batch_size in INFERENCE_BATCH_SIZES:
+                windows_in = windows_all[:batch_size]
+                rates = []
+                with torch.no_grad():
+                    latents = encoder(windows_in)
+                    for forward, given in ((encoder, windows_in), (decoder, latents)):
+                        rates.append(_windows_per_s(forward, given, args.budget_s, device))
+                print(
+                    f"{arch_name:8s} round {round_index + 1} batch {batch_size:4d}: encoder "
+                    f"{rates[0]:5.0f} w/s, decoder {rates[1]:5.0f} w/s",
+                    flush=True,
+                )
 
+
+INFERENCE_BATCH_SIZES = (16, 32, 64, 128, 256)
 
 CONVERGENCE = {
     # name: (architecture, windows per video (None: every 4th window), regression target)

@@ -10,6 +10,8 @@ from visclab.models.architecture import (
     Autoencoder,
     Encoder,
     ViscosityRegressor,
+    folded_for_inference,
+    named_architecture,
     stage_shapes,
 )
 from visclab.models.augment import AugmentConfig, affine_windows, augment_batch
@@ -57,6 +59,31 @@ def test_encoder_alone_and_regressor_output_one_value_per_window() -> None:
     with torch.no_grad():
         assert encoder(x).shape == (5, 8)
         assert regressor(x).shape == (5,)
+
+
+@pytest.mark.parametrize("name", ["compact", "paper"])
+def test_folded_copy_computes_what_the_trained_module_computes(name) -> None:
+    torch.manual_seed(0)
+    model = Autoencoder(named_architecture(name))
+    with torch.no_grad():  # running statistics and affine parameters far from 0 and 1
+        for _ in range(3):
+            model(torch.rand(4, 1, 12, 40, 100) * 3.0)
+        for norm in (m for m in model.modules() if isinstance(m, torch.nn.BatchNorm3d)):
+            norm.weight.uniform_(0.5, 2.0)
+            norm.bias.uniform_(-0.5, 0.5)
+    model.eval()
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    x = (torch.rand(3, 1, 12, 40, 100) > 0.5).float()
+    encoder, decoder = folded_for_inference(model.encoder), folded_for_inference(model.decoder)
+    assert not any(isinstance(m, torch.nn.BatchNorm3d) for m in encoder.modules())
+    assert not any(isinstance(m, torch.nn.BatchNorm3d) for m in decoder.modules())
+    with torch.no_grad():
+        latents, folded_latents = model.encoder(x), encoder(x)
+        torch.testing.assert_close(folded_latents, latents, rtol=1e-4, atol=1e-4)
+        torch.testing.assert_close(decoder(latents), model.decoder(latents), rtol=1e-4, atol=1e-5)
+    assert all(torch.equal(v, before[k]) for k, v in model.state_dict().items())
+    head = torch.nn.Linear(2, 2)
+    assert folded_for_inference(head) is head
 
 
 def test_too_small_input_is_a_clear_error() -> None:

@@ -153,7 +153,7 @@ def test_channels_last_trains_the_same_model_and_saves_plain_weights(
     rounding), the saved weights load into a plain model, and batch inference (which
     always runs channels_last) gives the latents a plain model gives."""
     from visclab.models.data import split_rows
-    from visclab.models.latents import encode_rows
+    from visclab.models.latents import encode_and_reconstruct, encode_rows
 
     runs = {}
     for channels_last in (False, True):
@@ -177,6 +177,13 @@ def test_channels_last_trains_the_same_model_and_saves_plain_weights(
     assert np.allclose(
         encode_rows(model.encoder, store, rows, torch.device("cpu")), expected, atol=1e-4
     )
+    every = 3
+    latents, mse = encode_and_reconstruct(model, store, rows, torch.device("cpu"), 4, every)
+    assert np.allclose(latents, expected, atol=1e-4)
+    sampled = torch.cat([x[start : start + 4][::every] for start in range(0, len(x), 4)])
+    with torch.no_grad():
+        wanted = torch.mean((model.decoder(model.encoder(sampled)) - sampled) ** 2).item()
+    assert mse == pytest.approx(wanted, rel=1e-4)
 
 
 def test_store_batches_equal_the_window_dataset(class_dataset: Path) -> None:

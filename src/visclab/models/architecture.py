@@ -12,6 +12,7 @@ for any input shape the encoder accepts.
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 from dataclasses import asdict, dataclass, field
@@ -19,6 +20,7 @@ from typing import Any
 
 import torch
 from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from visclab.models.errors import ModelError
 
@@ -221,6 +223,31 @@ class Decoder(nn.Module):
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         features = self.fc(z).view(z.shape[0], *self.arch.feature_shape)
         return self.layers(features)
+
+
+def folded_for_inference(module: nn.Module) -> nn.Module:
+    """An eval-only copy of an :class:`Encoder` or :class:`Decoder` that computes the same
+    function with fewer passes over the feature maps: each BatchNorm (its running
+    statistics) is folded into the (transposed) convolution before it, and in the encoder
+    the ReLU runs after the max-pool, on an eighth of the values (a ReLU commutes with a
+    max). The outputs equal the module's to float rounding. Any other module is returned
+    as it is. ``module`` itself is not changed."""
+    if not isinstance(module, Encoder | Decoder):
+        return module
+    folded = copy.deepcopy(module).eval()
+    if isinstance(folded, Encoder):
+        layers: list[nn.Module] = []
+        for conv, norm, _relu, pool in folded.features:
+            layers += [fuse_conv_bn_eval(conv, norm), pool, nn.ReLU(inplace=True)]
+        return nn.Sequential(*layers, nn.Flatten(start_dim=1), folded.fc)
+    kept: list[nn.Module] = []
+    for layer in folded.layers:
+        if isinstance(layer, nn.BatchNorm3d) and isinstance(kept[-1], nn.ConvTranspose3d):
+            kept[-1] = fuse_conv_bn_eval(kept[-1], layer, transpose=True)
+        else:
+            kept.append(layer)
+    folded.layers = nn.Sequential(*kept)
+    return folded
 
 
 class Autoencoder(nn.Module):

@@ -28,11 +28,11 @@ from visclab.models.head_training import (
     open_run_store,
     viscosity_labels,
 )
-from visclab.models.latents import encode_and_reconstruct, encode_rows
+from visclab.models.latents import INFERENCE_BATCH_SIZE, encode_and_reconstruct, encode_rows
 from visclab.models.run import CLASSIFIER_FILE, DatasetRef, EvaluationStamp, Run
 
 REPORT_FILE = "report.md"
-RECONSTRUCT_EVERY = 8  # batches between decoder passes for the reconstruction error
+RECONSTRUCT_EVERY = 16  # the reconstruction error's sample: every 16th window
 
 
 @dataclass
@@ -381,7 +381,7 @@ def evaluate(
     window_stride: int = 1,
     device: str = "auto",
     num_threads: int | None = None,
-    batch_size: int = 256,
+    batch_size: int = INFERENCE_BATCH_SIZE,
 ) -> Path:
     """Evaluate every trained part of the run on the test split; return ``report.md``.
 
@@ -474,8 +474,8 @@ def evaluate(
         "",
         "## Autoencoder",
         "",
-        f"Test reconstruction MSE (every {RECONSTRUCT_EVERY}th batch of "
-        f"{'windows' if len(ae_rows) == len(rows) else 'every other window start'}): "
+        f"Test reconstruction MSE (every {RECONSTRUCT_EVERY}th of the "
+        f"{'windows' if len(ae_rows) == len(rows) else 'windows at every other start'}): "
         f"**{recon_mse:.5f}**",
         "",
         "![reconstructions: input, output, thresholded](plots/reconstructions.png)",

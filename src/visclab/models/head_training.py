@@ -39,7 +39,7 @@ from visclab.models.clip_head import (
 from visclab.models.data import batches, cap_rows, open_store, split_rows, windows_tensor
 from visclab.models.device import memory_format, resolve_device, set_threads
 from visclab.models.errors import ModelError
-from visclab.models.latents import encode_rows
+from visclab.models.latents import INFERENCE_BATCH_SIZE, encode_rows
 from visclab.models.resume import ResumePoint
 from visclab.models.run import (
     AUTOENCODER_FILE,
@@ -163,7 +163,7 @@ def train_classifier(
     window_stride: int = 1,
     c: float | None = None,
     device: str = "auto",
-    batch_size: int = 256,
+    batch_size: int = INFERENCE_BATCH_SIZE,
     num_threads: int | None = None,
     seed: int = 0,
 ) -> dict[str, Any]:
@@ -473,7 +473,7 @@ def train_clip_head(
     run_path: Path | str,
     *,
     device: str = "auto",
-    batch_size: int = 256,
+    batch_size: int = INFERENCE_BATCH_SIZE,
     num_threads: int | None = None,
     seed: int = 0,
 ) -> dict[str, Any]:

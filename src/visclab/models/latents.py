@@ -1,9 +1,11 @@
 """Encoding windows into latents in batches (eval mode, no augmentation).
 
-Batch inference switches the module it is given to channels_last_3d weights, in place (a
-layout, not a precision: the latents are the same to float rounding): in fp32 on the
-project's CPU the encoder then runs 1.6–1.8 × and encoder + decoder 2.5 × faster
-(``benchmarks/bench_train.py --inference``).
+Batch inference puts the module it is given in eval mode and channels_last_3d weights, in
+place, and runs a copy with its BatchNorms folded into the convolutions
+(:func:`~visclab.models.architecture.folded_for_inference`). Neither changes the
+precision: the latents are the same to float rounding. In fp32 on the project's CPU
+channels_last_3d runs the encoder 1.6–1.8 × and encoder + decoder 2.5 × faster, and the
+folding a further 1.4–1.5 × (``benchmarks/bench_train.py --inference``).
 """
 
 from __future__ import annotations
@@ -12,15 +14,32 @@ import numpy as np
 import torch
 from torch import nn
 
+from visclab.models.architecture import folded_for_inference
 from visclab.models.data import batches, windows_tensor
 from visclab.models.device import memory_format
 
+# Measured 2026-12-23 (benchmarks/README.md, "batch inference"): the folded fp32
+# channels_last_3d encoder runs ~1.4 × faster in batches of 16–32 windows than of 256 on
+# the project's 2-core CPU (they stay in cache); the decoder is the same at any size.
+INFERENCE_BATCH_SIZE = 32
+
+
+def _inference_copy(module: nn.Module) -> nn.Module:
+    """``module`` in eval mode with channels_last_3d weights (in place), and the folded copy
+    that the batches run through."""
+    memory_format(module, True).eval()
+    return memory_format(folded_for_inference(module), True)
+
 
 def encode_rows(
-    encoder: nn.Module, store, rows: np.ndarray, device: torch.device, batch_size: int = 256
+    encoder: nn.Module,
+    store,
+    rows: np.ndarray,
+    device: torch.device,
+    batch_size: int = INFERENCE_BATCH_SIZE,
 ) -> np.ndarray:
     """(M, L) float32 latents of the store windows ``rows``."""
-    memory_format(encoder, True).eval()
+    encoder = _inference_copy(encoder)
     outputs = []
     with torch.no_grad():
         for batch_rows in batches(rows, batch_size):
@@ -35,22 +54,23 @@ def encode_and_reconstruct(
     store,
     rows: np.ndarray,
     device: torch.device,
-    batch_size: int = 256,
+    batch_size: int = INFERENCE_BATCH_SIZE,
     reconstruct_every: int = 1,
 ) -> tuple[np.ndarray, float]:
     """(M, L) latents of ``rows`` and the mean squared reconstruction error, from one
-    encoder pass; the decoder runs on the latents of every ``reconstruct_every``-th batch
-    (the error is a summary figure; the decoder costs as much as the encoder)."""
-    memory_format(autoencoder, True).eval()
+    encoder pass; the decoder runs on every ``reconstruct_every``-th window of each batch
+    (the error is a summary figure, so a sample spread over every video serves, and the
+    decoder costs several times the encoder)."""
+    encoder, decoder = _inference_copy(autoencoder.encoder), _inference_copy(autoencoder.decoder)
     outputs, squared_sum, count = [], 0.0, 0
     with torch.no_grad():
-        for index, batch_rows in enumerate(batches(rows, batch_size)):
+        for batch_rows in batches(rows, batch_size):
             x = windows_tensor(store, batch_rows, device)
-            latents = autoencoder.encoder(x)
-            if index % reconstruct_every == 0:
-                reconstruction = autoencoder.decoder(latents).float()
-                squared_sum += torch.sum((reconstruction - x) ** 2).item()
-                count += x.numel()
+            latents = encoder(x)
+            sampled = x[::reconstruct_every]
+            reconstruction = decoder(latents[::reconstruct_every]).float()
+            squared_sum += torch.sum((reconstruction - sampled) ** 2).item()
+            count += sampled.numel()
             outputs.append(latents.float().cpu().numpy())
     if not outputs:
         return np.zeros((0, 0), dtype=np.float32), 0.0
@@ -58,10 +78,13 @@ def encode_and_reconstruct(
 
 
 def encode_windows(
-    encoder: nn.Module, windows: np.ndarray, device: torch.device, batch_size: int = 256
+    encoder: nn.Module,
+    windows: np.ndarray,
+    device: torch.device,
+    batch_size: int = INFERENCE_BATCH_SIZE,
 ) -> np.ndarray:
     """(M, L) latents of (M, d, h, w) uint8/bool windows (not from a store)."""
-    memory_format(encoder, True).eval()
+    encoder = _inference_copy(encoder)
     outputs = []
     with torch.no_grad():
         for start in range(0, len(windows), batch_size):

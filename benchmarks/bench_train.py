@@ -256,8 +256,9 @@ def run_inference(args: argparse.Namespace) -> None:
     random 0/1 windows, one process, ``--threads`` threads."""
     import torch
 
-    from visclab.models.architecture import Autoencoder, folded_for_inference, named_architecture
+    from visclab.models.architecture import Autoencoder, named_architecture
     from visclab.models.device import memory_format, resolve_device
+    from visclab.models.latents import inference_copy
 
     torch.set_num_threads(args.threads)
     device = resolve_device(args.device)
@@ -279,8 +280,7 @@ def run_inference(args: argparse.Namespace) -> None:
             memory_format(model, channels_last)
             encoder, decoder = model.encoder, model.decoder
             if layout.endswith("folded"):
-                encoder = memory_format(folded_for_inference(encoder), True)
-                decoder = memory_format(folded_for_inference(decoder), True)
+                encoder, decoder = inference_copy(encoder), inference_copy(decoder)
             for bf16 in (False, True):
                 rates = []
                 for forward in (encoder, lambda batch: decoder(encoder(batch))):  # noqa: B023
@@ -297,9 +297,8 @@ def run_inference(args: argparse.Namespace) -> None:
     print("batch size, fp32 channels_last folded (what batch inference runs), two rounds:")
     for arch_name in ("compact", "paper"):
         torch.manual_seed(0)
-        model = memory_format(Autoencoder(named_architecture(arch_name)).to(device).eval(), True)
-        encoder = memory_format(folded_for_inference(model.encoder), True)
-        decoder = memory_format(folded_for_inference(model.decoder), True)
+        model = Autoencoder(named_architecture(arch_name)).to(device)
+        encoder, decoder = inference_copy(model.encoder), inference_copy(model.decoder)
         for round_index in range(2):
             for batch_size in INFERENCE_BATCH_SIZES:
                 windows_in = windows_all[:batch_size]

@@ -24,7 +24,7 @@ from visclab.models.device import memory_format
 INFERENCE_BATCH_SIZE = 32
 
 
-def _inference_copy(module: nn.Module) -> nn.Module:
+def inference_copy(module: nn.Module) -> nn.Module:
     """``module`` in eval mode with channels_last_3d weights (in place), and the folded copy
     that the batches run through."""
     memory_format(module, True).eval()
@@ -39,7 +39,7 @@ def encode_rows(
     batch_size: int = INFERENCE_BATCH_SIZE,
 ) -> np.ndarray:
     """(M, L) float32 latents of the store windows ``rows``."""
-    encoder = _inference_copy(encoder)
+    encoder = inference_copy(encoder)
     outputs = []
     with torch.no_grad():
         for batch_rows in batches(rows, batch_size):
@@ -61,7 +61,7 @@ def encode_and_reconstruct(
     encoder pass; the decoder runs on every ``reconstruct_every``-th window of each batch
     (the error is a summary figure, so a sample spread over every video serves, and the
     decoder costs several times the encoder)."""
-    encoder, decoder = _inference_copy(autoencoder.encoder), _inference_copy(autoencoder.decoder)
+    encoder, decoder = inference_copy(autoencoder.encoder), inference_copy(autoencoder.decoder)
     outputs, squared_sum, count = [], 0.0, 0
     with torch.no_grad():
         for batch_rows in batches(rows, batch_size):
@@ -84,7 +84,7 @@ def encode_windows(
     batch_size: int = INFERENCE_BATCH_SIZE,
 ) -> np.ndarray:
     """(M, L) latents of (M, d, h, w) uint8/bool windows (not from a store)."""
-    encoder = _inference_copy(encoder)
+    encoder = inference_copy(encoder)
     outputs = []
     with torch.no_grad():
         for start in range(0, len(windows), batch_size):

@@ -10,11 +10,17 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from rich.console import Console
 
 from visclab.collection import CollectionError, record_session
 from visclab.collection.manifest import SessionManifest, SessionManifestError
-from visclab.collection.session_files import MIN_FREE_BYTES, largest_episode_bytes
+from visclab.collection.session_files import (
+    LOG_TAIL_BYTES,
+    MIN_FREE_BYTES,
+    largest_episode_bytes,
+)
 from visclab.logging import EpisodeReader
 
 REPO = Path(__file__).resolve().parents[2]
@@ -324,12 +330,65 @@ def test_a_swapped_recorded_log_stops_the_resume_and_is_never_overwritten(
     assert first.read_bytes() == second.read_bytes()
     assert not (tmp_path / "swap" / "episodes" / "attic").exists()
     listing = _cli("sessions", "--out", str(tmp_path), columns=200)
-    assert "1/2" in listing.stdout and "1 log changed size" in listing.stdout, listing.stdout
+    assert "1/2" in listing.stdout and "1 log changed" in listing.stdout, listing.stdout
     first.rename(tmp_path / "set-aside.mcap")  # what the message says: then it is redone
     again = record_session(
         SMOKE, out=tmp_path, fast=True, yes=True, console=_quiet(), resume="swap"
     )
     assert again.complete and (tmp_path / "set-aside.mcap").read_bytes() == second.read_bytes()
+
+
+def test_another_log_of_the_very_same_size_stops_the_resume(tmp_path: Path) -> None:
+    """The size check alone would pass it: the recorded end (tail_sha256) does not."""
+    result = _record(tmp_path, "same", repetitions=2)
+    first, second = result.episodes
+    size = first.stat().st_size
+    other = second.read_bytes()
+    other = other[:size] if len(other) >= size else other + bytes(size - len(other))
+    original = first.read_bytes()
+    first.write_bytes(other)
+    assert first.stat().st_size == size
+    run = _cli("record", str(SMOKE), "--out", str(tmp_path), "--fast", "--yes", "--resume", "same")
+    assert run.returncode == 1 and run.stderr.count("\n") == 1, run.stderr
+    assert str(first) in run.stderr and "has the recorded size" in run.stderr, run.stderr
+    assert first.read_bytes() == other and not (tmp_path / "same" / "episodes" / "attic").exists()
+    listing = _cli("sessions", "--out", str(tmp_path), columns=200)
+    assert "1/2" in listing.stdout and "1 log changed" in listing.stdout, listing.stdout
+    first.write_bytes(original)  # restored: the resume accepts it and records nothing
+    again = record_session(
+        SMOKE, out=tmp_path, fast=True, yes=True, console=_quiet(), resume="same"
+    )
+    assert again.complete and first.read_bytes() == original
+
+
+@pytest.fixture(scope="module")
+def recorded_session(tmp_path_factory: pytest.TempPathFactory) -> SessionManifest:
+    out = tmp_path_factory.mktemp("tail")
+    _record(out, "tail")
+    return SessionManifest.load(out / "tail")
+
+
+@settings(max_examples=40, deadline=None)
+@given(from_end=st.integers(1, LOG_TAIL_BYTES), flip=st.integers(1, 255))
+def test_any_byte_changed_in_a_logs_last_64_kib_is_seen(
+    recorded_session: SessionManifest, from_end: int, flip: int
+) -> None:
+    from visclab.collection.resume import check_recorded_logs
+
+    (entry,) = recorded_session.entries
+    path = recorded_session.episode_path(entry.stem)
+    content = path.read_bytes()
+    assert check_recorded_logs(recorded_session).changed == []
+    at = max(len(content) - from_end, 0)
+    changed = bytearray(content)
+    changed[at] ^= flip
+    path.write_bytes(bytes(changed))
+    try:
+        logs = check_recorded_logs(recorded_session)
+    finally:
+        path.write_bytes(content)
+    assert [c.stem for c in logs.changed] == [entry.stem] and logs.missing == []
+    assert "ends in other bytes" in logs.changed[0].difference
 
 
 def test_sessions_rows_are_folder_names_and_a_foreign_id_is_flagged_and_not_resumed(

@@ -197,21 +197,46 @@ def test_a_viewer_that_fails_but_keeps_its_port_open_is_not_started(
     assert not process_alive(pid)  # the lingering process was ended
 
 
+@pytest.mark.parametrize("free_bytes", [0, 256 << 10], ids=["full", "fills-while-writing"])
 def test_view_save_on_a_full_disk_is_one_message_and_keeps_the_old_file(
-    episode, run_cli, small_disk, fill_disk
+    episode, run_cli, small_disk, fill_disk, free_bytes: int
 ) -> None:
+    """Full before the save, or filling in the middle of it (Rerun's writer thread fails
+    then): stderr is visclab's one message, none of Rerun's own lines about the failure."""
     disk = small_disk(8 << 20)
     new, old = disk / "new.rrd", disk / "old.rrd"
     old.write_bytes(b"an earlier recording")
     fill_disk(disk)
+    if free_bytes:
+        with open(disk / "filler", "r+b") as filler:
+            filler.truncate(filler.seek(0, 2) - free_bytes)
     for target, extra in ((new, ()), (old, ("--overwrite",))):
         result = run_cli("view", episode.path, "--save", target, *extra, env=QUIET)
         assert result.returncode == 1, result.stderr
-        assert "Traceback" not in result.stderr and "RuntimeError" not in result.stderr
-        errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-        assert len(errors) == 1 and "disk full" in errors[0], result.stderr
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: cannot save"), result.stderr
+        assert "disk full" in lines[0], result.stderr
     assert sorted(p.name for p in disk.iterdir()) == ["filler", "old.rrd"]
     assert old.read_bytes() == b"an earlier recording"
+
+
+def test_held_rerun_output_reaches_stderr_unless_dropped() -> None:
+    """Rerun's output is held back during a save only to drop it on a failure: after a
+    good write it reaches stderr (here lines written to descriptor 2 in the block)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import os\n"
+        "from visclab.logging import rerun_view as rv\n"
+        "with rv._stderr_held():\n"
+        "    os.write(2, b'from rerun\\n')\n"
+        "with rv._stderr_held() as held:\n"
+        "    os.write(2, b'dropped\\n')\n"
+        "    held.drop()\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0 and result.stderr == "from rerun\n", result.stderr
 
 
 def test_a_rerun_write_failure_names_the_cause(tmp_path: Path) -> None:

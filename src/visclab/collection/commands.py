@@ -164,7 +164,7 @@ def qa_failures(manifest: object) -> int:
 
 def session_row(folder: str, manifest: SessionManifest) -> tuple[str, ...]:
     """One listing row, named by its folder (what --resume takes). A recorded episode
-    whose log is missing counts as to do, one whose log changed size as not recorded."""
+    whose log is missing counts as to do, one whose log changed (size or end) as not recorded."""
     from visclab.collection.resume import check_recorded_logs
 
     counts, record = manifest.counts(), manifest.record
@@ -196,7 +196,8 @@ def sessions(
     printed in full below. Nothing is ever shortened (the id is the folder name, what
     --resume takes): a terminal too narrow for the table gets one block per session
     instead. Notes flag recorded episodes whose log is missing (a resume records them
-    again) or changed size, and a session.json naming another session than its folder.
+    again) or changed (its size or its last 64 KiB), and a session.json naming another
+    session than its folder.
     """
     from rich.console import Console
     from rich.markup import escape

@@ -112,6 +112,10 @@ class EpisodeLogSummary(_Record):
     state_samples: Count | None = None
     state_rate_hz: float | None = None
     file_bytes: Count | None = None
+    tail_sha256: Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")] | None = None
+    """sha256 of the log's last 64 KiB (``session_files.log_tail_sha256``): for a closed
+    MCAP its summary and footer (every chunk's offset and time range, the message counts),
+    which a resume compares with the log on disk; None in sessions recorded before."""
     truncated: bool | None = None
     log_status: str | None = None
     event_times_s: dict[str, float] = Field(default_factory=dict)

@@ -5,10 +5,13 @@ episodes are skipped; pending, failed, aborted and discarded ones are redone. A 
 episode whose log is already complete and closed (the recorder was killed after the
 log's rename but before ``session.json`` was updated) is recognised and kept as recorded.
 
-A recorded episode is trusted by a stat of its log: a missing log is planned work again
-(the entry goes back to pending, the lost attempt listed under ``attempts``); a log whose
-size differs from the ``file_bytes`` that ``session.json`` recorded was replaced or changed
-and stops the resume, so that it is never overwritten.
+A recorded episode is trusted by a stat of its log and a read of its last 64 KiB: a
+missing log is planned work again (the entry goes back to pending, the lost attempt listed
+under ``attempts``); a log whose size differs from the ``file_bytes`` that ``session.json``
+recorded, or whose end differs from the recorded ``tail_sha256`` (another episode's log of
+the same size, an edit of the summary), was replaced or changed and stops the resume, so
+that it is never overwritten. An edit inside the data section that keeps the size is not
+seen: the resume never re-reads whole logs (``visclab info`` and ``visclab qa`` do).
 """
 
 from __future__ import annotations
@@ -19,13 +22,14 @@ from pathlib import Path
 from visclab.collection.errors import CollectionError
 from visclab.collection.manifest import (
     TO_RECORD,
+    EpisodeLogSummary,
     EpisodeStatus,
     SessionManifest,
     is_valid_name,
 )
 from visclab.collection.plan import PlannedEpisode, plan_episodes
 from visclab.collection.protocol import Protocol
-from visclab.collection.session_files import log_summary
+from visclab.collection.session_files import log_summary, log_tail_sha256
 
 MISSING_ON_RESUME = "its recorded log was missing when the session was resumed; recorded again"
 KEPT_ON_RESUME = (
@@ -47,12 +51,12 @@ class ResumePlan:
 
 @dataclass(frozen=True)
 class ChangedLog:
-    """A recorded episode's log whose size is not the one ``session.json`` recorded."""
+    """A recorded episode's log that is not the one ``session.json`` recorded."""
 
     stem: str
     path: Path
-    size_bytes: int
-    recorded_bytes: int
+    difference: str
+    """``is 10 bytes but session.json recorded 12``, ``ends in other bytes …``"""
 
 
 @dataclass(frozen=True)
@@ -63,18 +67,18 @@ class RecordedLogs:
     changed: list[ChangedLog]
 
     def note(self) -> str:
-        """``1 log missing, 2 logs changed size`` (empty when every log is in place)."""
+        """``1 log missing, 2 logs changed`` (empty when every log is in place)."""
         parts = [
             f"{len(found)} log{'s' * (len(found) > 1)} {what}"
-            for found, what in ((self.missing, "missing"), (self.changed, "changed size"))
+            for found, what in ((self.missing, "missing"), (self.changed, "changed"))
             if found
         ]
         return ", ".join(parts)
 
 
 def check_recorded_logs(manifest: SessionManifest) -> RecordedLogs:
-    """Stat the log of every recorded episode: missing, or a size other than the one
-    recorded (a copy of another episode, an edit); the sizes only, never a re-read."""
+    """Stat the log of every recorded episode and read its last 64 KiB: missing, or a
+    size or an end other than the ones recorded (a copy of another episode, an edit)."""
     missing: list[str] = []
     changed: list[ChangedLog] = []
     for entry in manifest.entries:
@@ -85,20 +89,41 @@ def check_recorded_logs(manifest: SessionManifest) -> RecordedLogs:
             size_bytes = path.stat().st_size if path.is_file() else None
         except OSError:
             size_bytes = None
-        recorded_bytes = entry.summary.file_bytes if entry.summary is not None else None
         if size_bytes is None:
             missing.append(entry.stem)
-        elif recorded_bytes is not None and size_bytes != recorded_bytes:
-            changed.append(ChangedLog(entry.stem, path, size_bytes, recorded_bytes))
+            continue
+        difference = _difference(path, size_bytes, entry.summary)
+        if difference is not None:
+            changed.append(ChangedLog(entry.stem, path, difference))
     return RecordedLogs(missing, changed)
+
+
+def _difference(path: Path, size_bytes: int, recorded: EpisodeLogSummary | None) -> str | None:
+    """How the log on disk differs from what session.json recorded of it (None: it does
+    not, or nothing was recorded to compare)."""
+    if recorded is None:
+        return None
+    if recorded.file_bytes is not None and size_bytes != recorded.file_bytes:
+        return f"is {size_bytes} bytes but session.json recorded {recorded.file_bytes}"
+    if recorded.tail_sha256 is None:
+        return None
+    try:
+        tail = log_tail_sha256(path)
+    except OSError as error:
+        return f"cannot be read to compare with session.json ({error.strerror or error})"
+    if tail != recorded.tail_sha256:
+        return (
+            f"has the recorded size ({size_bytes} bytes) but ends in other bytes than the "
+            "log session.json recorded"
+        )
+    return None
 
 
 def changed_logs_message(changed: list[ChangedLog], session_id: str) -> str:
     """One line naming each changed log and what to do; nothing is overwritten."""
-    named = "; ".join(
-        f"{c.path} is {c.size_bytes} bytes but session.json recorded {c.recorded_bytes}"
-        for c in changed[:3]
-    ) + ("; …" if len(changed) > 3 else "")
+    named = "; ".join(f"{c.path} {c.difference}" for c in changed[:3]) + (
+        "; …" if len(changed) > 3 else ""
+    )
     return (
         f"{named}: {'these logs were' if len(changed) > 1 else 'the log was'} replaced or "
         "changed after recording; restore the original, or move the file out of the session "
@@ -161,7 +186,7 @@ def plan_resume(
     Raises:
         CollectionError: a bad id, no (valid) session there, a session.json naming another
             session, another protocol, ``repetitions`` / ``resolution`` that differ from
-            the session's, or a recorded log whose size changed.
+            the session's, or a recorded log whose size or end changed.
     """
     check_session_id(session_id, "--resume")
     session_dir = out / session_id

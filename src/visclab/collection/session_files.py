@@ -33,6 +33,8 @@ LOCK_NAME = ".lock"
 MIN_FREE_BYTES = 10 * 1024 * 1024
 RESERVE_BYTES = 1024 * 1024
 """Room for a few rewrites of session.json after the disk filled (one is ~1 kB per episode)."""
+LOG_TAIL_BYTES = 64 * 1024
+"""How much of a log's end session.json fingerprints (:func:`log_tail_sha256`)."""
 
 
 def check_session_writable(session_dir: Path, session_id: str) -> None:
@@ -160,6 +162,20 @@ def check_free_space(manifest: SessionManifest) -> None:
         )
 
 
+def log_tail_sha256(path: Path) -> str:
+    """sha256 of the last :data:`LOG_TAIL_BYTES` of ``path`` (all of a smaller file).
+
+    Raises:
+        OSError: the file cannot be opened or read.
+    """
+    import hashlib
+
+    with open(path, "rb") as log:
+        size = log.seek(0, os.SEEK_END)
+        log.seek(max(size - LOG_TAIL_BYTES, 0))
+        return hashlib.sha256(log.read(LOG_TAIL_BYTES)).hexdigest()
+
+
 def log_summary(path: Path) -> EpisodeLogSummary:
     """What session.json keeps of a log's summary (or why it could not be read)."""
     from visclab.logging import inspect_log
@@ -176,6 +192,7 @@ def log_summary(path: Path) -> EpisodeLogSummary:
             state_samples=summary.state_samples,
             state_rate_hz=round(summary.state_rate_hz, 2),
             file_bytes=summary.file_bytes,
+            tail_sha256=log_tail_sha256(path),
             truncated=summary.truncated,
             log_status=summary.status,
             event_times_s=events,

@@ -31,6 +31,7 @@ import signal
 import subprocess
 import threading
 import time
+import traceback
 from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
@@ -294,6 +295,77 @@ def rrd_write_error(target: Path, partial: Path, error: RuntimeError) -> LogErro
     return LogError(f"cannot save .rrd files: {as_write_error(target, reason)}")
 
 
+def write_rrd(reader: EpisodeReader, target: Path, partial: Path) -> None:
+    """Write one episode's recording to ``partial`` through Rerun's file sink.
+
+    While the file is written, what Rerun's own logger prints (on file descriptor 2, from
+    its writer threads too) is held back. It is passed on when the write succeeds; when it
+    fails, the one :class:`LogError` says what happened, and Rerun's lines about the same
+    failure ("Failed to write log stream", "Dropping data in MemorySink", …) are dropped.
+
+    Raises:
+        LogError: the write failed (disk full, read-only, not permitted, or Rerun's words).
+    """
+    with _stderr_held() as held:
+        rec, bp = vd.new_recording(reader.metadata.episode_id), episode_blueprint(reader)
+        try:
+            rec.save(partial, default_blueprint=bp)
+            log_episode(rec, reader, blueprint=bp)
+            rec.flush()
+            rec.disconnect()
+        except RuntimeError as error:  # how Rerun's file sink reports an I/O failure
+            with contextlib.suppress(RuntimeError):
+                rec.disconnect()
+            del rec, bp  # their streams' last words come at the drop, while stderr is held
+            traceback.clear_frames(error.__traceback__)  # and the streams Rerun's frames hold
+            held.drop()
+            raise rrd_write_error(target, partial, error) from error
+        del rec, bp
+
+
+class _HeldOutput:
+    def __init__(self) -> None:
+        self.dropped = False
+
+    def drop(self) -> None:
+        self.dropped = True
+
+
+@contextlib.contextmanager
+def _stderr_held() -> Iterator[_HeldOutput]:
+    """Send file descriptor 2 to a temporary file for the block; afterwards copy it back
+    to the real stderr unless the block called ``drop()``."""
+    import sys
+    import tempfile
+
+    held = _HeldOutput()
+    with contextlib.suppress(OSError, ValueError):
+        sys.stderr.flush()
+    with contextlib.ExitStack() as stack:
+        try:
+            buffer = stack.enter_context(tempfile.TemporaryFile())
+            saved_fd = os.dup(2)
+        except OSError:  # no temporary space or no spare descriptor: print as it comes
+            buffer = None
+        if buffer is None:
+            yield held
+            return
+        stack.callback(os.close, saved_fd)
+        os.dup2(buffer.fileno(), 2)
+        try:
+            yield held
+        finally:
+            with contextlib.suppress(OSError, ValueError):
+                sys.stderr.flush()
+            os.dup2(saved_fd, 2)
+            if not held.dropped:
+                buffer.seek(0)
+                with contextlib.suppress(OSError):
+                    text = memoryview(buffer.read())
+                    while text:
+                        text = text[os.write(2, text) :]
+
+
 def save_recordings(
     logs: list[Path], save: Path, *, overwrite: bool = False
 ) -> list[SavedRecording]:
@@ -326,16 +398,8 @@ def save_recordings(
             raise LogError(f"cannot save {target}: {error}") from None
         partial = target.with_name(target.name + ".partial")
         partial.unlink(missing_ok=True)
-        rec = vd.new_recording(reader.metadata.episode_id)
         try:
-            bp = episode_blueprint(reader)
-            try:
-                rec.save(partial, default_blueprint=bp)
-                log_episode(rec, reader, blueprint=bp)
-                rec.flush()
-                rec.disconnect()
-            except RuntimeError as error:  # how Rerun's file sink reports an I/O failure
-                raise rrd_write_error(target, partial, error) from error
+            write_rrd(reader, target, partial)
             result = verify_rrd(
                 partial,
                 reader.metadata.episode_id,

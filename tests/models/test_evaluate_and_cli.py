@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
@@ -34,6 +35,7 @@ def test_evaluate_classification_run(class_run: Path, tmp_path: Path) -> None:
     shutil.copytree(class_run, run)
     report = evaluate(run, device="cpu", num_threads=1)
     text = report.read_text()
+    assert "- inference threads: 1 (as given)" in text
     for name in ("confusion", "pca", "reconstructions", "training"):
         assert _png_ok(run / "plots" / f"{name}.png"), name
         assert f"plots/{name}.png" in text
@@ -45,6 +47,52 @@ def test_evaluate_classification_run(class_run: Path, tmp_path: Path) -> None:
     assert 0 <= summary.classification.missed_windows_in_wrong_videos <= missed
     assert summary.classification.wrong_videos <= summary.test_videos
     assert "Regression" not in text
+
+
+def test_evaluate_without_threads_runs_with_the_faster_it_measured(
+    class_run: Path, tmp_path: Path
+) -> None:
+    import os
+    import re
+
+    run = tmp_path / "run"
+    shutil.copytree(class_run, run)
+    previous = torch.get_num_threads()
+    try:
+        text = evaluate(run, device="cpu", window_stride=8).read_text()
+        (line,) = [x for x in text.splitlines() if x.startswith("- inference threads: ")]
+        if (os.cpu_count() or 1) == 1:
+            assert line == f"- inference threads: {torch.get_num_threads()} (one core)"
+            return
+        found = re.match(
+            r"- inference threads: (\d+) threads? \((\d+) windows/s; (\d+) threads? (\d+)\)",
+            line,
+        )
+        assert found is not None, line
+        chosen, chosen_rate, other, other_rate = map(int, found.groups())
+        assert chosen == torch.get_num_threads() and {chosen, other} == {1, os.cpu_count()}
+        assert chosen_rate >= other_rate
+    finally:
+        torch.set_num_threads(previous)
+
+
+def test_the_thread_probe_times_every_option_and_keeps_the_fastest(tiny_arch) -> None:
+    from visclab.models.architecture import Autoencoder
+    from visclab.models.latents import ThreadChoice, fastest_inference_threads
+
+    previous = torch.get_num_threads()
+    try:
+        model = Autoencoder(tiny_arch)
+        choice = fastest_inference_threads(model.encoder, (12, 40, 100), [1, 2])
+        assert set(choice.windows_per_s) == {1, 2} and min(choice.windows_per_s.values()) > 0
+        assert choice.threads == max(choice.windows_per_s, key=choice.windows_per_s.get)
+        assert torch.get_num_threads() == choice.threads
+        assert model.encoder.training is False  # put in eval, as batch inference does
+    finally:
+        torch.set_num_threads(previous)
+    text = ThreadChoice(1, {1: 312.4, 2: 190.0}).text()
+    assert text == "1 thread (312 windows/s; 2 threads 190)"
+    assert ThreadChoice(2, {2: 50.0}).text() == "2 threads (50 windows/s)"
 
 
 def test_misses_are_counted_in_the_videos_whose_vote_is_wrong() -> None:

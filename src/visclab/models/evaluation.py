@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,12 @@ from visclab.models.head_training import (
     open_run_store,
     viscosity_labels,
 )
-from visclab.models.latents import INFERENCE_BATCH_SIZE, encode_and_reconstruct, encode_rows
+from visclab.models.latents import (
+    INFERENCE_BATCH_SIZE,
+    encode_and_reconstruct,
+    encode_rows,
+    fastest_inference_threads,
+)
 from visclab.models.run import CLASSIFIER_FILE, DatasetRef, EvaluationStamp, Run
 
 REPORT_FILE = "report.md"
@@ -375,6 +381,20 @@ def _selection_note(run: Run, dataset: DatasetRef, summary: dict[str, Any]) -> l
     ]
 
 
+def _inference_threads(
+    autoencoder: torch.nn.Module, run: Run, device: torch.device, num_threads: int | None
+) -> str:
+    """Choose (or take as given) the CPU threads evaluation runs with; say which."""
+    if device.type != "cpu":
+        return f"none (device {device})"
+    options = sorted({1, os.cpu_count() or 1})
+    if num_threads is not None or len(options) == 1:
+        n = torch.get_num_threads()
+        return f"{n} ({'as given' if num_threads is not None else 'one core'})"
+    choice = fastest_inference_threads(autoencoder.encoder, run.record.input_shape, options)
+    return f"{choice.text()}, measured before the test windows were read"
+
+
 def evaluate(
     run_path: Path | str,
     *,
@@ -384,6 +404,9 @@ def evaluate(
     batch_size: int = INFERENCE_BATCH_SIZE,
 ) -> Path:
     """Evaluate every trained part of the run on the test split; return ``report.md``.
+
+    ``num_threads`` None on a CPU with more than one core: the faster of 1 thread and
+    one per core, measured here (:func:`~visclab.models.latents.fastest_inference_threads`).
 
     Raises:
         ModelError: no autoencoder in the run, dataset changed since training.
@@ -395,6 +418,7 @@ def evaluate(
     check_writable(run.path)
     plot_dir = make_dirs(run.path / "plots")
     autoencoder = run.autoencoder(torch_device)
+    threads = _inference_threads(autoencoder, run, torch_device, num_threads)
     fold = run.fold
     rows = split_rows(store, "test", fold, window_stride)
     # The classifier needs every test window's latent; without one, the autoencoder's
@@ -471,6 +495,7 @@ def evaluate(
         f"- autoencoder: best epoch {ae.best_epoch} of {ae.epochs_done} "
         f"(stopped by {ae.stopped_by}), {ae.windows_seen} windows seen in {ae.train_s} s",
         f"- test windows evaluated: {len(rows)} (window stride {window_stride})",
+        f"- inference threads: {threads}",
         "",
         "## Autoencoder",
         "",

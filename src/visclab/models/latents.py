@@ -10,6 +10,10 @@ folding a further 1.4–1.5 × (``benchmarks/bench_train.py --inference``).
 
 from __future__ import annotations
 
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 from torch import nn
@@ -29,6 +33,66 @@ def inference_copy(module: nn.Module) -> nn.Module:
     that the batches run through."""
     memory_format(module, True).eval()
     return memory_format(folded_for_inference(module), True)
+
+
+@dataclass(frozen=True)
+class ThreadChoice:
+    """The intra-op thread count batch inference runs fastest with, as measured."""
+
+    threads: int
+    windows_per_s: dict[int, float]
+
+    def text(self) -> str:
+        """``1 thread (312 windows/s; 2 threads 190)``."""
+        others = "; ".join(
+            f"{n} thread{'s' * (n != 1)} {rate:.0f}"
+            for n, rate in sorted(self.windows_per_s.items())
+            if n != self.threads
+        )
+        rate = self.windows_per_s.get(self.threads, 0.0)
+        plural = "s" * (self.threads != 1)
+        return f"{self.threads} thread{plural} ({rate:.0f} windows/s" + (
+            f"; {others})" if others else ")"
+        )
+
+
+def fastest_inference_threads(
+    encoder: nn.Module,
+    window_shape: tuple[int, int, int],
+    options: Sequence[int],
+    *,
+    batches_timed: int = 2,
+    rounds: int = 2,
+) -> ThreadChoice:
+    """Time the encoder's batch-inference copy on CPU at each thread count in ``options``
+    and leave torch at the fastest.
+
+    Why: on 2 cores with another process keeping one busy, evaluation runs ~1.6 × faster
+    with 1 thread than with 2 (the second thread waits on the busy core at every
+    operation's barrier), and ~1.4 × slower when the machine is idle
+    (benchmarks/README.md, "evaluate under load"). So it is measured where it runs: the
+    rounds alternate the options, each rate is the best of its rounds, and the input is
+    zeros of the window's shape (a convolution's cost does not depend on the values).
+    """
+    model = inference_copy(encoder)
+    x = torch.zeros((INFERENCE_BATCH_SIZE, 1, *window_shape)).to(
+        memory_format=torch.channels_last_3d
+    )
+    best_s: dict[int, float] = {}
+    with torch.no_grad():
+        for _ in range(rounds):
+            for threads in options:
+                torch.set_num_threads(threads)
+                model(x)  # the thread pool resized and warm
+                began = time.perf_counter()
+                for _ in range(batches_timed):
+                    model(x)
+                took = time.perf_counter() - began
+                best_s[threads] = min(best_s.get(threads, took), took)
+    rates = {n: batches_timed * INFERENCE_BATCH_SIZE / s for n, s in best_s.items()}
+    fastest = max(rates, key=lambda n: rates[n])
+    torch.set_num_threads(fastest)
+    return ThreadChoice(fastest, rates)
 
 
 def encode_rows(

@@ -50,11 +50,12 @@ def test_evaluate_classification_run(class_run: Path, tmp_path: Path) -> None:
 
 
 def test_evaluate_without_threads_runs_with_the_faster_it_measured(
-    class_run: Path, tmp_path: Path
+    class_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import os
     import re
 
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     run = tmp_path / "run"
     shutil.copytree(class_run, run)
     previous = torch.get_num_threads()
@@ -72,6 +73,10 @@ def test_evaluate_without_threads_runs_with_the_faster_it_measured(
         chosen, chosen_rate, other, other_rate = map(int, found.groups())
         assert chosen == torch.get_num_threads() and {chosen, other} == {1, os.cpu_count()}
         assert chosen_rate >= other_rate
+        monkeypatch.setenv("OMP_NUM_THREADS", "1")  # the user's own setting is kept
+        torch.set_num_threads(1)
+        text = evaluate(run, device="cpu", window_stride=8).read_text()
+        assert "- inference threads: 1 (as OMP_NUM_THREADS sets)" in text
     finally:
         torch.set_num_threads(previous)
 

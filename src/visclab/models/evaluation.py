@@ -388,9 +388,13 @@ def _inference_threads(
     if device.type != "cpu":
         return f"none (device {device})"
     options = sorted({1, os.cpu_count() or 1})
-    if num_threads is not None or len(options) == 1:
-        n = torch.get_num_threads()
-        return f"{n} ({'as given' if num_threads is not None else 'one core'})"
+    n = torch.get_num_threads()
+    if num_threads is not None:
+        return f"{n} (as given)"
+    if os.environ.get("OMP_NUM_THREADS"):
+        return f"{n} (as OMP_NUM_THREADS sets)"
+    if len(options) == 1:
+        return f"{n} (one core)"
     choice = fastest_inference_threads(autoencoder.encoder, run.record.input_shape, options)
     return f"{choice.text()}, measured before the test windows were read"
 
@@ -405,8 +409,9 @@ def evaluate(
 ) -> Path:
     """Evaluate every trained part of the run on the test split; return ``report.md``.
 
-    ``num_threads`` None on a CPU with more than one core: the faster of 1 thread and
-    one per core, measured here (:func:`~visclab.models.latents.fastest_inference_threads`).
+    ``num_threads`` None on a CPU with more than one core (and no ``OMP_NUM_THREADS``):
+    the faster of 1 thread and one per core, measured here
+    (:func:`~visclab.models.latents.fastest_inference_threads`).
 
     Raises:
         ModelError: no autoencoder in the run, dataset changed since training.

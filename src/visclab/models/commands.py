@@ -75,6 +75,16 @@ _Threads = Annotated[
     int | None,
     typer.Option("--threads", min=1, max=THREADS_MAX, help="CPU threads (default: all cores)"),
 ]
+_EvaluateThreads = Annotated[
+    int | None,
+    typer.Option(
+        "--threads",
+        min=1,
+        max=THREADS_MAX,
+        help="CPU threads (default: the faster of 1 and all cores, timed first; "
+        "OMP_NUM_THREADS when set)",
+    ),
+]
 _Quiet = Annotated[bool, typer.Option("--quiet", help="no progress bar")]
 _PerVideo = Annotated[
     int | None,
@@ -392,7 +402,7 @@ def evaluate_command(
     run: _Run,
     window_stride: _Stride = 1,
     device: _Device = "auto",
-    threads: _Threads = None,
+    threads: _EvaluateThreads = None,
 ) -> None:
     """Write report.md and plots/*.png for a run (test split)."""
     from rich.console import Console

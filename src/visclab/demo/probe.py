@@ -92,7 +92,7 @@ def probe_machine(
     made and removed under ``scratch``)."""
     import torch
 
-    from visclab.models.device import resolve_device
+    from visclab.models.device import resolve_device, thread_options
 
     started = time.perf_counter()
     torch_device = resolve_device(device)
@@ -101,10 +101,9 @@ def probe_machine(
     if torch_device.type == "cuda":
         speeds.append(_training_speed(arch, batch_size, torch_device, cpu_count, True, False))
     else:
-        threads_options = sorted({1, cpu_count})
         previous = torch.get_num_threads()
         try:
-            for threads in threads_options:
+            for threads in thread_options():
                 torch.set_num_threads(threads)
                 for bf16 in (False, True):
                     if bf16 and any(s.bf16 and s.first_step_only for s in speeds):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import torch
 
 from visclab.cli_bounds import THREADS_MAX
@@ -29,6 +31,13 @@ def set_threads(num_threads: int | None) -> None:
         if not 1 <= num_threads <= THREADS_MAX:
             raise ModelError(f"--threads must be in 1–{THREADS_MAX}, got {num_threads}")
         torch.set_num_threads(num_threads)
+
+
+def thread_options() -> list[int]:
+    """The CPU thread counts worth timing against each other: 1 and one per core. With
+    another process keeping a core busy, one thread beats all of them on this project's
+    2-core machine; idle, all of them win (benchmarks/README.md)."""
+    return sorted({1, os.cpu_count() or 1})
 
 
 def memory_format(module: torch.nn.Module, channels_last: bool) -> torch.nn.Module:

@@ -22,7 +22,7 @@ from visclab.models.clip_head import (
 )
 from visclab.models.comparison import evaluated_weights
 from visclab.models.data import split_rows, windows_tensor
-from visclab.models.device import resolve_device, set_threads
+from visclab.models.device import resolve_device, set_threads, thread_options
 from visclab.models.head_training import (
     class_labels,
     classification_scores,
@@ -387,8 +387,7 @@ def _inference_threads(
     """Choose (or take as given) the CPU threads evaluation runs with; say which."""
     if device.type != "cpu":
         return f"none (device {device})"
-    options = sorted({1, os.cpu_count() or 1})
-    n = torch.get_num_threads()
+    n, options = torch.get_num_threads(), thread_options()
     if num_threads is not None:
         return f"{n} (as given)"
     if os.environ.get("OMP_NUM_THREADS"):

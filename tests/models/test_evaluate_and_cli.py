@@ -77,6 +77,9 @@ def test_evaluate_without_threads_runs_with_the_faster_it_measured(
         torch.set_num_threads(1)
         text = evaluate(run, device="cpu", window_stride=8).read_text()
         assert "- inference threads: 1 (as OMP_NUM_THREADS sets)" in text
+        monkeypatch.setenv("OMP_NUM_THREADS", "abc")  # torch ignores it, so it is measured
+        text = evaluate(run, device="cpu", window_stride=8).read_text()
+        assert "measured before the test windows were read" in text
     finally:
         torch.set_num_threads(previous)
 

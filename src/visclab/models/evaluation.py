@@ -390,7 +390,8 @@ def _inference_threads(
     n, options = torch.get_num_threads(), thread_options()
     if num_threads is not None:
         return f"{n} (as given)"
-    if os.environ.get("OMP_NUM_THREADS"):
+    omp = os.environ.get("OMP_NUM_THREADS", "").strip()
+    if omp.isdecimal() and int(omp) > 0:  # torch ignores any other value
         return f"{n} (as OMP_NUM_THREADS sets)"
     if len(options) == 1:
         return f"{n} (one core)"

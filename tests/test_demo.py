@@ -14,13 +14,17 @@ from visclab.demo.plan import (
     DATA_OVERRUN,
     DATA_SHARE,
     DEADLINE_MIN_REPETITIONS,
-    EVALUATION_RESERVE_S,
     MAX_REPETITIONS,
+    MIN_EVALUATION_RESERVE_S,
     MIN_REPETITIONS,
     MIN_TRAINING_S,
     OVERRUN_ALLOWANCE_S,
+    RESERVE_REFERENCE_S,
+    RESERVE_REFERENCE_WINDOWS_PER_S,
     TASKS,
     DemoPlan,
+    data_limit_s,
+    evaluation_reserve_s,
     recording_time_s,
     size_plan,
 )
@@ -56,8 +60,9 @@ def test_a_slower_machine_records_fewer_repetitions_and_training_keeps_the_rest(
         at_floor = min(sizing.repetitions.values()) == MIN_REPETITIONS
         assert sizing.data_s <= plan.budget_s * DATA_SHARE or at_floor
         assert sizing.training_s == pytest.approx(
-            plan.budget_s - sizing.data_s - EVALUATION_RESERVE_S - 10.0
+            plan.budget_s - sizing.data_s - sizing.reserve_s - 10.0
         )
+        assert sizing.reserve_s == evaluation_reserve_s(_probe(0.5))
     # The fastest measured setting is the one training uses.
     assert (fast.threads, fast.bf16, fast.windows_per_s) == (2, True, 70.0)
 
@@ -79,10 +84,16 @@ def test_the_regression_task_records_more_repetitions_than_classification() -> N
     assert "regression × 1.5" in sizing.why
 
 
+def _probe_fitting(repetitions: float) -> MachineProbe:
+    """A probe of a machine on which this many repetitions of both tasks fill the data
+    stages' limit (an episode recorded and built in 1.5 × the probe's record time)."""
+    limit_s = data_limit_s(DemoPlan(budget_s=18 * 60), _probe(1.0))
+    return _probe(limit_s / (repetitions * sum(task.samples for task in TASKS) * 1.5))
+
+
 def test_the_floor_comes_down_only_as_far_as_the_allowance_needs() -> None:
     plan = DemoPlan(budget_s=18 * 60)
-    # 965 s for the data: at 6.5 s an episode (84.5 s a repetition) 11 repetitions fit
-    sizing = size_plan(plan, _probe(6.5 / 1.5))
+    sizing = size_plan(plan, _probe_fitting(11.5))  # 11 repetitions fit
     assert set(sizing.repetitions.values()) == {11} and "floor lowered" in sizing.why
     assert "floor lowered" not in size_plan(plan, _probe(2.5)).why
 
@@ -100,20 +111,19 @@ def test_the_recording_may_run_to_the_data_estimate_less_the_build() -> None:
 
 def test_a_machine_too_slow_for_the_least_repetitions_records_inside_the_allowance() -> None:
     plan = DemoPlan(budget_s=18 * 60)
-    probe = _probe(5.0)  # 7.5 s an episode recorded and built: 12 repetitions take 1170 s
+    probe = _probe_fitting(9.5)  # the data stages' limit holds 9 repetitions
     sizing = size_plan(plan, probe)
-    # 965 s for the data inside the allowance hold 9 repetitions: the floor comes down to 10
     assert set(sizing.repetitions.values()) == {DEADLINE_MIN_REPETITIONS}
     assert "floor lowered from 12" in sizing.why
     episodes = DEADLINE_MIN_REPETITIONS * (5 + 8)
-    build_s = episodes * 2.5
+    build_s = episodes * probe.build_share_s(plan.workers)
     recording_s = recording_time_s(plan, sizing, probe)
     assert recording_s is not None
     assert recording_s < sizing.data_s * DATA_OVERRUN - build_s  # the estimate is not the limit
-    ends_s = probe.probe_s + recording_s + build_s + MIN_TRAINING_S + EVALUATION_RESERVE_S
+    ends_s = probe.probe_s + recording_s + build_s + MIN_TRAINING_S + sizing.reserve_s
     assert ends_s == pytest.approx(plan.budget_s + OVERRUN_ALLOWANCE_S)
-    # 130 episodes at 7.5 s: 975 s of data against the 965 s that fit, so the plan says so
-    end_s = probe.probe_s + 975 + MIN_TRAINING_S + EVALUATION_RESERVE_S
+    # the 10 repetitions' data stages pass what fits, so the plan says when the run ends
+    end_s = probe.probe_s + sizing.data_s + MIN_TRAINING_S + sizing.reserve_s
     assert sizing.ends_late.startswith(
         f"the whole run is estimated at {end_s / 60:.1f} min with 10 repetitions, the fewest"
     )
@@ -122,7 +132,7 @@ def test_a_machine_too_slow_for_the_least_repetitions_records_inside_the_allowan
 
 def test_a_machine_that_fits_the_floor_is_not_told_it_ends_late() -> None:
     plan = DemoPlan(budget_s=18 * 60)
-    assert size_plan(plan, _probe(6.5 / 1.5)).ends_late == ""  # 11 repetitions fit
+    assert size_plan(plan, _probe_fitting(11.5)).ends_late == ""  # 11 repetitions fit
     assert size_plan(plan, _probe(0.5)).ends_late == ""
     # given repetitions are never cut: 24 of them at 7.5 s an episode end past 20 min
     given = size_plan(replace(plan, repetitions=24), _probe(5.0)).ends_late
@@ -345,8 +355,6 @@ def test_real_rank_rho_is_a_correlation_or_none(pairs: list[tuple[float, float |
 
 
 def test_time_spent_before_the_demo_comes_out_of_its_budget() -> None:
-    from visclab.demo.plan import data_limit_s
-
     probe = _probe(1.5)  # 2.25 s an episode recorded and built
     plan = DemoPlan(budget_s=18 * 60)
     late = replace(plan, spent_before_s=100.0)
@@ -357,7 +365,7 @@ def test_time_spent_before_the_demo_comes_out_of_its_budget() -> None:
     assert "of the budget left after the 100 s spent before the demo began" in after_install.why
     assert sum(after_install.repetitions.values()) < sum(now.repetitions.values())
     assert after_install.training_s == pytest.approx(
-        18 * 60 - after_install.data_s - EVALUATION_RESERVE_S - probe.probe_s - 100.0
+        18 * 60 - after_install.data_s - after_install.reserve_s - probe.probe_s - 100.0
     )
     assert recording_time_s(late, after_install, probe) < recording_time_s(plan, now, probe)
     # an install that took the whole budget still plans the floor, and says the run ends late
@@ -578,3 +586,28 @@ def test_clip_head_misses_are_told_apart_by_the_measured_class_overlap() -> None
     assert "Wrong:" not in _overlap_lines(figures(*right))[0]
     regression = ClipHeadFigures(task="regression", videos=3)
     assert _overlap_lines(regression) == []
+
+
+def test_the_reserve_after_training_grows_as_the_machine_s_fp32_rate_falls() -> None:
+    def reserve_at(*speeds: TrainingSpeed) -> float:
+        return evaluation_reserve_s(_probe(2.0, speeds))
+
+    reference = reserve_at(TrainingSpeed(1, False, RESERVE_REFERENCE_WINDOWS_PER_S))
+    assert reference == pytest.approx(RESERVE_REFERENCE_S)
+    half_as_fast = reserve_at(TrainingSpeed(1, False, RESERVE_REFERENCE_WINDOWS_PER_S / 2))
+    assert half_as_fast == pytest.approx(2 * RESERVE_REFERENCE_S)
+    # the fastest fp32 setting counts, a faster bf16 one does not (the heads run in fp32)
+    with_bf16 = reserve_at(
+        TrainingSpeed(1, False, RESERVE_REFERENCE_WINDOWS_PER_S),
+        TrainingSpeed(2, False, RESERVE_REFERENCE_WINDOWS_PER_S / 2),
+        TrainingSpeed(2, True, 10 * RESERVE_REFERENCE_WINDOWS_PER_S),
+    )
+    assert with_bf16 == pytest.approx(RESERVE_REFERENCE_S)
+    assert reserve_at(TrainingSpeed(2, False, 1e6)) == MIN_EVALUATION_RESERVE_S
+    # a slower machine keeps more for the end, so its training is guaranteed less
+    plan = DemoPlan(budget_s=18 * 60)
+    fast = size_plan(plan, _probe(2.0, (TrainingSpeed(2, False, 120.0),)))
+    slow = size_plan(plan, _probe(2.0, (TrainingSpeed(2, False, 40.0),)))
+    assert fast.data_s == slow.data_s
+    assert slow.reserve_s == pytest.approx(3 * fast.reserve_s)
+    assert slow.training_s == pytest.approx(fast.training_s - (slow.reserve_s - fast.reserve_s))

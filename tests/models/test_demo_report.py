@@ -50,6 +50,7 @@ def test_report_from_evaluated_runs(
         True,
         80.0,
         "given with --repetitions",
+        reserve_s=84.0,
     )
     configs = {task.name: Run.open(plan.run_dir(task)).record for task in plan.tasks}
     # The real-video stage on a stored dataset in the real videos' place (the tiny runs
@@ -82,6 +83,7 @@ def test_report_from_evaluated_runs(
     ):
         assert heading in report
     assert "| stretch: real mask videos named right | 1 of 1 | 0 of 1 | **missed** |" in report
+    assert "training guaranteed 600 s, shared between the tasks; 84 s kept after it" in report
     assert "| oil_04_Masks | oil | — | water | 70% | 25.5 | 30 | 12 |" in report
     table = report.split("## Targets")[1].split("\n\n")[2]
     if clip_heads:

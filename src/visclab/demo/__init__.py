@@ -21,7 +21,6 @@ from rich.rule import Rule
 
 from visclab.demo.plan import (
     DEADLINE_MIN_REPETITIONS,
-    EVALUATION_RESERVE_S,
     GIVEN_MAX_REPETITIONS,
     MIN_TRAINING_S,
     OVERRUN_ALLOWANCE_S,
@@ -162,8 +161,8 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     # faster than estimated, but never so much that the run would pass the budget by more
     # than the allowance; each task gets its share of it whatever the other one took.
     training_s = min(
-        max(sizing.training_s, watch.left_s() - EVALUATION_RESERVE_S),
-        max(watch.left_s() + OVERRUN_ALLOWANCE_S - EVALUATION_RESERVE_S, MIN_TRAINING_S),
+        max(sizing.training_s, watch.left_s() - sizing.reserve_s),
+        max(watch.left_s() + OVERRUN_ALLOWANCE_S - sizing.reserve_s, MIN_TRAINING_S),
     )
     shares = sum(t.share_of_training for t in plan.tasks)
     for task in plan.tasks:

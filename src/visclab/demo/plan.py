@@ -29,11 +29,17 @@ from visclab.demo.probe import MachineProbe
 
 DEFAULT_BUDGET_S = 18 * 60
 DATA_SHARE = 0.65
-# The classifier and the two clip heads (latents of every train and validation window,
-# their fits), evaluating both runs, the real videos, the .rrd: 130 s measured on
-# 2026-12-21 (34 + 26 + 26 + 33 + 9 + 2 s) at 13 repetitions of both tasks, with a margin
-# for the regression task's half growing with its weighted repetitions.
-EVALUATION_RESERVE_S = 165.0
+# What follows the training budget: the heads past the autoencoders' share (the
+# classifier and the clip heads encode every train and validation window; an epoch
+# running when the budget ends finishes), evaluating both runs, the real videos and the
+# .rrd. Measured with the folded encoder (2026-12-23, ~280 episodes, benchmarks/README.md
+# "the evaluation's reserve"): 93 s with one core busy, the probe's fastest fp32 setting
+# at 61 windows/s, and 51 s idle at 95. It is kept as cost × that rate ÷ this machine's,
+# 20 % over the loaded figure; a bf16 rate does not count, since what follows the
+# training runs in fp32.
+RESERVE_REFERENCE_S = 93.0 * 1.2
+RESERVE_REFERENCE_WINDOWS_PER_S = 61.0
+MIN_EVALUATION_RESERVE_S = 45.0
 OVERRUN_ALLOWANCE_S = 120.0  # how far past the budget a run may go (18 min → 20 min)
 MIN_TRAINING_S = 60.0
 MIN_REPETITIONS = 12
@@ -131,6 +137,19 @@ class DemoSizing:
     why: str
     channels_last: bool = False
     ends_late: str = ""  # why the run cannot end inside the allowance on this machine, if so
+    reserve_s: float = RESERVE_REFERENCE_S  # kept after training (evaluation_reserve_s)
+
+
+def evaluation_reserve_s(probe: MachineProbe) -> float:
+    """The seconds kept after the training budget on the machine ``probe`` measured."""
+    fp32 = [speed.windows_per_s for speed in probe.training if not speed.bf16]
+    windows_per_s = max(fp32, default=0.0) or probe.best.windows_per_s
+    if windows_per_s <= 0:
+        return RESERVE_REFERENCE_S
+    return max(
+        RESERVE_REFERENCE_S * RESERVE_REFERENCE_WINDOWS_PER_S / windows_per_s,
+        MIN_EVALUATION_RESERVE_S,
+    )
 
 
 def spent_s(plan: DemoPlan, probe: MachineProbe) -> float:
@@ -146,7 +165,7 @@ def data_limit_s(plan: DemoPlan, probe: MachineProbe) -> float:
         + OVERRUN_ALLOWANCE_S
         - spent_s(plan, probe)
         - MIN_TRAINING_S
-        - EVALUATION_RESERVE_S
+        - evaluation_reserve_s(probe)
     )
 
 
@@ -199,13 +218,13 @@ def size_plan(plan: DemoPlan, probe: MachineProbe) -> DemoSizing:
     data_s = sum(repetitions[task.name] * task.samples for task in plan.tasks) * episode_s
     ends_late = _ends_late(plan, probe, repetitions, data_s)
     best = probe.best
+    reserve_s = evaluation_reserve_s(probe)
     return DemoSizing(
         repetitions=repetitions,
         episode_s=episode_s,
         data_s=data_s,
-        training_s=max(
-            plan.budget_s - data_s - EVALUATION_RESERVE_S - spent_s(plan, probe), MIN_TRAINING_S
-        ),
+        training_s=max(plan.budget_s - data_s - reserve_s - spent_s(plan, probe), MIN_TRAINING_S),
+        reserve_s=reserve_s,
         threads=best.threads,
         bf16=best.bf16,
         windows_per_s=best.windows_per_s,

@@ -395,7 +395,9 @@ def _plan_section(
         f"{plan.resolution[1]} ({sizing.why}); recording and building estimated at "
         f"{sizing.data_s:.0f} s",
         *(f"- {note}" for note in recording_notes),
-        f"- training guaranteed {sizing.training_s:.0f} s, shared between the tasks",
+        f"- training guaranteed {sizing.training_s:.0f} s, shared between the tasks; "
+        f"{sizing.reserve_s:.0f} s kept after it for the heads, the evaluation, the real "
+        "videos and the .rrd (their measured cost scaled to this machine's fp32 training rate)",
     ]
     for task, config in configs.items():
         ae = config.autoencoder

@@ -6,6 +6,15 @@ Run after `make demo` (it reads a run, so `make bench` does not run it):
     .venv/bin/python benchmarks/clip_head_check.py autoencoder-time \
         datasets/demo-classification /tmp/ae-time 45 130
 
+``videos-per-class`` asks whether more classification videos would close the coffee /
+water misses: on a larger session's dataset (``visclab record
+src/visclab/protocols/classification-5-fluids.yaml --repetitions 48 --resolution 640x480
+--fast --yes``, then ``visclab build-dataset`` with the demo's 0.2 / 0.2 test and
+validation fractions) it trains one autoencoder as ``autoencoder-time`` does, then fits
+the clip head (span by cross-validation, shrunk LDA) on ``draws`` random subsets of
+``N`` train + validation videos per class and on all of them, and names the dataset's
+own test videos with each: that throwaway dataset's test split is read once per fit.
+
 ``ordinal`` compares the shrunk LDA the clip head fits against an ordinal head (one ridge
 score of log10 cP, a Gaussian per class over its out-of-fold scores, the nearest class
 mean), at every span and ridge α, by the same cross-validation over the train and
@@ -136,6 +145,77 @@ def autoencoder_time(dataset: Path, out: Path, budgets_s: list[float]) -> None:
         )
 
 
+def videos_per_class(
+    dataset: Path, out: Path, budget_s: float, per_class: list[int], draws: int
+) -> None:
+
+    run_path = out / f"autoencoder-{budget_s:g}s"
+    if not (run_path / "config.json").exists():  # a second call reuses the encoder
+        autoencoder_time(dataset, out, [budget_s])
+    run = Run.open(run_path)
+    store = open_run_store(run)
+    device = resolve_device("cpu")
+    encoder = run.autoencoder(device).encoder
+    parts = {}
+    for name, rows in (
+        ("fit", np.concatenate([split_rows(store, "train"), split_rows(store, "val")])),
+        ("test", split_rows(store, "test")),
+    ):
+        rows = feature_rows(rows)
+        parts[name] = (rows, encode_rows(encoder, store, rows, device))
+    spans = {}
+    for first_windows in FIRST_WINDOWS_GRID:
+        spans[first_windows] = [
+            clip_features(latents, rows, first_windows) for rows, latents in parts.values()
+        ]
+    fit_videos = spans[FIRST_WINDOWS_GRID[0]][0][0]
+    test_videos = spans[FIRST_WINDOWS_GRID[0]][1][0]
+    fit_labels = class_labels(store, fit_videos[:, None], run.classes)
+    test_labels = class_labels(store, test_videos[:, None], run.classes)
+    rng = np.random.default_rng(0)
+    for count in per_class:
+        for draw in range(draws if count else 1):
+            if count:
+                chosen = np.concatenate(
+                    [
+                        rng.choice(np.flatnonzero(fit_labels == c), count, replace=False)
+                        for c in np.unique(fit_labels)
+                    ]
+                )
+            else:
+                chosen = np.arange(len(fit_videos))
+            labels = fit_labels[chosen]
+            best = None
+            for first_windows, ((_, fit_x), _) in spans.items():
+                x = fit_x[chosen]
+
+                def misses(a, b, x=x, labels=labels) -> float:
+                    model = fit_shrunk_lda(x[a], labels[a], run.classes)
+                    named = np.array(model.classes)[model.predict(x[b].astype(np.float32))]
+                    return float((named != np.array(run.classes)[labels[b]]).sum())
+
+                error = cross_validated(x, labels, misses)
+                if best is None or error < best[0]:
+                    best = (error, first_windows)
+            error, first_windows = best
+            (_, fit_x), (_, test_x) = spans[first_windows]
+            model = fit_shrunk_lda(fit_x[chosen], labels, run.classes)
+            named = np.array(model.classes)[model.predict(test_x.astype(np.float32))]
+            truth = np.array(run.classes)[test_labels]
+            wrong = [
+                f"{store.videos[int(v)].id} ({store.videos[int(v)].viscosity_cp:.2f} cP) as {n}"
+                for v, n, t in zip(test_videos, named, truth, strict=True)
+                if n != t
+            ]
+            print(
+                f"{count or len(chosen) // len(run.classes)} videos per class (draw {draw}): "
+                f"span {first_windows}, cross-validated {1 - error:.3f}; test "
+                f"{(named == truth).sum()} of {len(truth)}"
+                + (f"; missed {', '.join(wrong)}" if wrong else ""),
+                flush=True,
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="check", required=True)
@@ -145,11 +225,19 @@ def main() -> None:
     time_parser.add_argument("dataset", type=Path)
     time_parser.add_argument("out", type=Path)
     time_parser.add_argument("budgets_s", type=float, nargs="+")
+    per_class_parser = commands.add_parser("videos-per-class")
+    per_class_parser.add_argument("dataset", type=Path)
+    per_class_parser.add_argument("out", type=Path)
+    per_class_parser.add_argument("budget_s", type=float)
+    per_class_parser.add_argument("per_class", type=int, nargs="+")
+    per_class_parser.add_argument("--draws", type=int, default=3)
     args = parser.parse_args()
     if args.check == "ordinal":
         ordinal(args.run)
-    else:
+    elif args.check == "autoencoder-time":
         autoencoder_time(args.dataset, args.out, args.budgets_s)
+    else:
+        videos_per_class(args.dataset, args.out, args.budget_s, args.per_class, args.draws)
 
 
 if __name__ == "__main__":

@@ -365,3 +365,91 @@ def test_the_median_level_estimate_keeps_the_score_order_near_a_level(
     assert (distance <= MEDIAN_NUDGE_LOG10 + 1e-5).all()
     distinct = np.diff(ordered[:, 0]) > 1e-4  # float32 scores closer than that may tie
     assert (np.diff(estimates)[distinct] >= 0).all()
+
+
+def _rocking_clip(frames: int, rocking: range, height: int = 20, width: int = 60) -> np.ndarray:
+    """A fluid strip whose surface tilts back and forth only in the frames of ``rocking``."""
+    masks = np.zeros((frames, height, width), np.uint8)
+    x = np.arange(width) - width / 2
+    for t in range(frames):
+        slope = 0.1 * np.sin(2 * np.pi * t / 30) if t in rocking else 0.0
+        top = np.round(height / 2 - slope * x).astype(int)
+        for column, row in enumerate(top):
+            masks[t, max(row, 0) :, column] = 1
+    return masks
+
+
+def test_motion_features_are_the_surface_asymmetry_of_each_span() -> None:
+    from visclab.models.clip_head import MOTION_FRAMES, MOTION_STARTS, motion_features
+
+    motion = motion_features(_rocking_clip(MOTION_FRAMES, range(100, 150)))
+    assert motion.shape == (len(MOTION_STARTS),) and np.isfinite(motion).all()
+    # Only the spans that reach into frames 100–149 (75–124 and 100–149) see it move.
+    assert motion[:3] == pytest.approx(0.0, abs=1e-9)
+    assert motion[4] > motion[3] > 0.5
+    with pytest.raises(ModelError, match=r"surface motion.*too short"):
+        motion_features(_rocking_clip(MOTION_FRAMES - 1, range(0)), "short clip")
+    with pytest.raises(ModelError, match=r"surface motion.*no fluid"):
+        motion_features(np.zeros((MOTION_FRAMES, 20, 60), np.uint8))
+
+
+def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
+    synthetic_writer, tiny_config, tiny_arch, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from visclab.models import train_autoencoder, train_classifier
+    from visclab.models.clip_head import MOTION_FRAMES, MOTION_GRID, MOTION_STARTS, ClipHead
+
+    dataset = tmp_path / "full-length"
+    levels = {"water": ("water", 1.0), "oil": ("oil", 25.0), "dish_soap": ("dish_soap", 600.0)}
+    synthetic_writer(dataset, levels, videos_per_level=6, frames=MOTION_FRAMES)
+    run_path = tmp_path / "run"
+    train_autoencoder(
+        dataset,
+        run_path,
+        tiny_config(epochs=1, windows_per_video=4),
+        arch=tiny_arch,
+        show_progress=False,
+    )
+    train_classifier(run_path, device="cpu", num_threads=1)
+    read: list[int] = []
+    real_frames = DatasetStore.video_frames
+
+    def spy(store, index: int) -> np.ndarray:
+        read.append(index)
+        return real_frames(store, index)
+
+    monkeypatch.setattr(DatasetStore, "video_frames", spy)
+    train_clip_head(run_path, device="cpu", num_threads=1)
+    monkeypatch.undo()
+    store = DatasetStore.open(dataset)
+    assert read and not set(read) & set(store.indices("test"))  # no test video measured
+    record = Run.open(run_path).record.clip_head
+    assert record is not None
+    # Every span was tried with and without the surface motion; the best was kept.
+    tried = {(e["first_windows"], e["motion_weight"]) for e in record.search}
+    assert tried == {(span, weight) for span in FIRST_WINDOWS_GRID for weight in MOTION_GRID}
+    best = max(e["cv_video_accuracy"] for e in record.search)
+    [chosen] = [
+        e
+        for e in record.search
+        if (e["first_windows"], e["motion_weight"]) == (record.first_windows, record.motion_weight)
+    ]
+    assert chosen["cv_video_accuracy"] == best
+    head = Run.open(run_path).clip_head()
+    assert head.motion_weight == record.motion_weight
+    evaluate(run_path, device="cpu")
+    prediction = predict_clip(run_path, store.video_frames(0), device="cpu")
+    assert prediction.clip_head_fluid_class in store.classes
+
+    # A head whose file claims another motion weight than its arrays hold is refused.
+    moved = ClipHead(head.task, head.first_windows, head.model, head.motion_weight + 3)
+    moved.save(tmp_path / CLIP_HEAD_FILE, latent_dim=tiny_arch.latent_dim)
+    with pytest.raises(ModelError, match="does not fit"):
+        ClipHead.load(tmp_path / CLIP_HEAD_FILE, latent_dim=tiny_arch.latent_dim, sha256=None)
+    # With the motion block the features grow by the weight per span, without it not at all.
+    for weight in MOTION_GRID:
+        weighted = ClipHead(head.task, head.first_windows, head.model, weight)
+        _, features = weighted.features(
+            np.zeros((2, tiny_arch.latent_dim)), np.array([(0, 0), (0, 2)]), store.video_frames
+        )
+        assert features.shape == (1, 2 * tiny_arch.latent_dim + weight * len(MOTION_STARTS))

@@ -545,9 +545,8 @@ def _separability_section(plan: DemoPlan) -> tuple[list[str], float | None]:
     the last 50. Samples whose ranges overlap cannot be told apart from that motion."""
     import numpy as np
 
-    from visclab.processing import DatasetStore
-    from visclab.sim.calibration import surface_asymmetry
-    from visclab.sim.errors import SimError
+    from visclab.processing import DatasetStore, ProcessingError
+    from visclab.processing.surface import surface_asymmetry
 
     lines = [
         "## How far apart the simulated samples are",
@@ -571,7 +570,7 @@ def _separability_section(plan: DemoPlan) -> tuple[list[str], float | None]:
                 early = surface_asymmetry(frames, 0).percent
                 late = surface_asymmetry(frames, len(frames) - 50).percent
                 whole = surface_asymmetry(frames, 0, len(frames))
-            except SimError:
+            except ProcessingError:
                 continue
             early_of[index] = early
             if not whole.skipped_frames and len(frames) >= window:

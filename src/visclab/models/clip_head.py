@@ -28,6 +28,19 @@ window starts (every other start), and fits on those features:
   error| against the plain ridge's 0.076; 2026-12-22: level-median 0.028 against levels
   0.043, benchmarks/README.md).
 
+Beside the latents' statistics the head may read the clip's **surface motion**: the
+surface asymmetry (:func:`visclab.processing.surface.surface_asymmetry`, the measure the
+simulated lab is calibrated with against the real videos) over five 50-frame spans of the
+clip, taken on the same stored frames the encoder reads. With hundreds of latent features
+the shrinkage (or the ridge's penalty) spreads the weight over all of them and barely
+uses five more; the motion block therefore enters :data:`MOTION_WEIGHT` times, which
+divides the penalty on it by that much. On a 48-repetition classification session
+(2026-12-24, benchmarks/README.md, "The surface motion in the clip head") it lifted the
+cross-validated video accuracy from 0.90–0.95 to 0.94–0.98 over seven fits of 16–38
+videos per class, and cut the misses on that dataset's test split from 1–4 of 48 (coffee
+taken for water) to 0–3 (weights 5, 20, 50 and 200 tried; 50 and 200 were best and alike).
+Cross-validation chooses with or without it, like the span.
+
 The encoder stays the run's, frozen. The span (and the ridge's α, plain or read against the
 levels) is chosen by repeated
 k-fold cross-validation over the train and validation videos, and the chosen head is
@@ -41,6 +54,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -67,6 +81,13 @@ LEVEL_ESTIMATES: dict[Regressor, Estimate] = {"levels": "mean", "level-median": 
 LEVEL_REGRESSORS = tuple(LEVEL_ESTIMATES)
 MEDIAN_NUDGE_LOG10 = 0.005  # ±1.2 %: far below the 0.15 log10 between adjacent levels
 LEVEL_ARRAYS = ("score_means", "score_std", "level_log10_cp")
+# The surface motion: five overlapping 50-frame spans of a 150-frame clip.
+MOTION_SPAN_FRAMES = 50
+MOTION_STARTS = (0, 25, 50, 75, 100)
+MOTION_FRAMES = MOTION_STARTS[-1] + MOTION_SPAN_FRAMES
+MOTION_WEIGHT = 50
+MOTION_GRID = (0, MOTION_WEIGHT)  # 0: the latents alone
+MAX_MOTION_WEIGHT = 1000  # what a loaded head may claim
 CV_FOLDS = 5
 CV_REPEATS = 3
 Task = Literal["classification", "regression"]
@@ -77,11 +98,25 @@ def span_text(first_windows: int) -> str:
     return f"the first {first_windows} window starts" if first_windows else "all window starts"
 
 
+def motion_text(motion_weight: int) -> str:
+    """What a head reads beside the latents, in words ("" for the latents alone)."""
+    if not motion_weight:
+        return ""
+    return (
+        f", and the surface asymmetry over {len(MOTION_STARTS)} spans of "
+        f"{MOTION_SPAN_FRAMES} frames (weighted × {motion_weight})"
+    )
+
+
 def selection_text(record) -> str:
     """How a clip head (its ``ClipHeadRecord``) was chosen and fitted, in words."""
     if record is None or record.selected_on == "val":
         return "span and regularisation chosen on the validation videos, fitted on the train videos"
-    chosen = "span and regressor" if record.task == "regression" else "span"
+    chosen = (
+        "span, surface motion and regressor"
+        if record.task == "regression"
+        else "span and surface motion"
+    )
     return (
         f"{chosen} chosen by {CV_FOLDS}-fold cross-validation ({CV_REPEATS} shuffles) over "
         "the train and validation videos, then fitted on all of them"
@@ -91,7 +126,7 @@ def selection_text(record) -> str:
 def choice_text(record) -> str:
     """What a clip head (its ``ClipHeadRecord``) reads and fits, in words ("the first 40
     window starts, ridge α 10")."""
-    span = span_text(record.first_windows)
+    span = span_text(record.first_windows) + motion_text(record.motion_weight)
     if record.c is not None:
         return f"{span}, C {record.c:g}"
     if record.alpha is None:
@@ -123,6 +158,36 @@ def clip_features(
         chosen = latents[keep].astype(np.float64)
         features[i] = np.concatenate([chosen.mean(axis=0), chosen.std(axis=0)])
     return videos, features
+
+
+def motion_features(frames: np.ndarray, source: str = "clip") -> np.ndarray:
+    """(len(MOTION_STARTS),) the clip's surface asymmetry (% of the strip) over each span.
+
+    Raises:
+        ModelError: the clip is shorter than :data:`MOTION_FRAMES`, or a span's masks
+            cannot be measured (no fluid, a strip too short).
+    """
+    from visclab.processing.errors import ProcessingError
+    from visclab.processing.surface import surface_asymmetry
+
+    try:
+        return np.array(
+            [
+                surface_asymmetry(frames, start, MOTION_SPAN_FRAMES).percent
+                for start in MOTION_STARTS
+            ]
+        )
+    except ProcessingError as error:
+        raise ModelError(
+            f"{source}: the clip head cannot measure its surface motion: {error}"
+        ) from None
+
+
+def with_motion(features: np.ndarray, motion: np.ndarray, weight: int) -> np.ndarray:
+    """The latent features with the (V, k) motion block beside them, ``weight`` times."""
+    if not weight:
+        return features
+    return np.hstack([features, np.repeat(motion, weight, axis=1)])
 
 
 def fit_shrunk_lda(
@@ -299,6 +364,7 @@ class ClipHead:
     task: Task
     first_windows: int
     model: Model
+    motion_weight: int = 0  # 0: the latents alone
 
     @property
     def regressor(self) -> Regressor | None:
@@ -310,8 +376,19 @@ class ClipHead:
     def classes(self) -> list[str]:
         return self.model.classes if isinstance(self.model, LatentClassifier) else []
 
-    def features(self, latents: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return clip_features(latents, rows, self.first_windows)
+    def features(
+        self,
+        latents: np.ndarray,
+        rows: np.ndarray,
+        frames_of: Callable[[int], np.ndarray],
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(videos, features) of the videos in ``rows``; ``frames_of(video)`` gives a
+        video's stored frames, read only when the head reads the surface motion."""
+        videos, features = clip_features(latents, rows, self.first_windows)
+        if not self.motion_weight:
+            return videos, features
+        motion = np.stack([motion_features(frames_of(int(v)), f"video {int(v)}") for v in videos])
+        return videos, with_motion(features, motion, self.motion_weight)
 
     def predict(self, features: np.ndarray) -> np.ndarray:
         """Class indices (classification) or viscosities in cP (regression), per video."""
@@ -325,6 +402,7 @@ class ClipHead:
             "first_windows": str(self.first_windows),
             "classes": json.dumps(self.classes),
             "latent_dim": str(latent_dim),
+            "motion_weight": str(self.motion_weight),
         }
         if isinstance(self.model, LevelRegressor):
             extra["regressor"] = str(self.regressor)
@@ -343,6 +421,7 @@ class ClipHead:
             first_windows = int(metadata["first_windows"])
             classes = json.loads(metadata["classes"])
             regressor = metadata.get("regressor", "ridge")
+            motion_weight = int(metadata.get("motion_weight", "0"))
             arrays = {k: tensors[k].numpy() for k in LINEAR_ARRAYS}
             level_arrays = (
                 {k: tensors[k].numpy() for k in LEVEL_ARRAYS}
@@ -356,7 +435,10 @@ class ClipHead:
             task not in ("classification", "regression")
             or regressor not in ("ridge", *LEVEL_REGRESSORS)
             or first_windows < 0
-            or not linear_shapes_fit(arrays, 2 * latent_dim, outputs)
+            or not 0 <= motion_weight <= MAX_MOTION_WEIGHT
+            or not linear_shapes_fit(
+                arrays, 2 * latent_dim + motion_weight * len(MOTION_STARTS), outputs
+            )
             or (regressor in LEVEL_REGRESSORS and not _levels_fit(level_arrays))
         ):
             raise ModelError(
@@ -372,7 +454,7 @@ class ClipHead:
             )
         else:
             model = ClipRegressor(**arrays)
-        return cls(task=task, first_windows=first_windows, model=model)  # type: ignore[arg-type]
+        return cls(task=task, first_windows=first_windows, model=model, motion_weight=motion_weight)  # type: ignore[arg-type]
 
 
 def _levels_fit(arrays: dict[str, np.ndarray]) -> bool:

@@ -17,6 +17,7 @@ from visclab.models.clip_head import (
     MEDIAN_NUDGE_LOG10,
     choice_text,
     feature_rows,
+    motion_text,
     selection_text,
     span_text,
 )
@@ -266,13 +267,15 @@ def _clip_head(
     else:
         encoder = run.autoencoder(device).encoder
         clip_latents = encode_rows(encoder, store, wanted, device, batch_size)
-    videos, features = head.features(clip_latents, wanted)
+    videos, features = head.features(clip_latents, wanted, store.video_frames)
     predicted = head.predict(features)
     lines = [
-        "## Clip head (per video, on its window latents' mean and std)",
+        "## Clip head (per video, on its window latents' mean and std"
+        + (", and its surface motion)" if head.motion_weight else ")"),
         "",
         f"One prediction per test video from the mean and standard deviation of the "
-        f"encoder's latents over {span_text(head.first_windows)} (every other start); "
+        f"encoder's latents over {span_text(head.first_windows)} (every other start)"
+        f"{motion_text(head.motion_weight)}; "
         f"{selection_text(run.record.clip_head)} (`visclab.models.clip_head`).",
         "",
     ]

@@ -28,6 +28,8 @@ from visclab.models.clip_head import (
     FIRST_WINDOWS_GRID,
     LEVEL_ESTIMATES,
     LEVEL_REGRESSORS,
+    MOTION_FRAMES,
+    MOTION_GRID,
     ClipHead,
     ClipRegressor,
     LevelRegressor,
@@ -35,6 +37,8 @@ from visclab.models.clip_head import (
     cross_validated,
     feature_rows,
     fit_shrunk_lda,
+    motion_features,
+    with_motion,
 )
 from visclab.models.data import batches, cap_rows, open_store, split_rows, windows_tensor
 from visclab.models.device import memory_format, resolve_device, set_threads
@@ -525,39 +529,52 @@ def train_clip_head(
             return float((predicted != np.array(run.classes)[labels]).sum())
         return float(np.abs(np.log10(model.predict_cp(x)) - np.log10(labels)).sum())
 
+    motion_of = _motion_by_video(store, np.concatenate([train_rows[:, 0], val_rows[:, 0]]))
     search: list[dict[str, float | str]] = []
-    best: tuple[float, int, tuple[str, float] | None, dict[str, float | str]] | None = None
-    features: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+    best: tuple[float, int, int, tuple[str, float] | None, dict[str, float | str]] | None = None
+    features: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for first_windows in FIRST_WINDOWS_GRID:
-        train_videos, train_x = clip_features(train_latents, train_rows, first_windows)
-        val_videos, val_x = clip_features(val_latents, val_rows, first_windows)
-        features[first_windows] = (train_videos, train_x, val_videos, val_x)
-        x = np.concatenate([train_x, val_x])
+        train_videos, train_latent_x = clip_features(train_latents, train_rows, first_windows)
+        val_videos, val_latent_x = clip_features(val_latents, val_rows, first_windows)
         labels = np.concatenate([labels_of(train_videos), labels_of(val_videos)])
         strata = labels if classification else np.round(np.log10(labels) * 1000).astype(int)
-        for candidate in [None] if classification else REGRESSION_CANDIDATES:
+        for motion_weight in MOTION_GRID if motion_of is not None else (0,):
+            train_x, val_x = (
+                with_motion(x, _motion_rows(motion_of, videos), motion_weight)
+                for x, videos in ((train_latent_x, train_videos), (val_latent_x, val_videos))
+            )
+            features[first_windows, motion_weight] = (train_videos, train_x, val_videos, val_x)
+            x = np.concatenate([train_x, val_x])
+            for candidate in [None] if classification else REGRESSION_CANDIDATES:
 
-            def fit_and_score(a, b, x=x, labels=labels, candidate=candidate) -> float:
-                return error_sum(fit(x[a], labels[a], candidate), x[b], labels[b])
+                def fit_and_score(a, b, x=x, labels=labels, candidate=candidate) -> float:
+                    return error_sum(fit(x[a], labels[a], candidate), x[b], labels[b])
 
-            error = cross_validated(x, strata, fit_and_score, seed=seed)
-            value = 1.0 - error if classification else error
-            entry: dict[str, float | str] = {"first_windows": first_windows, f"cv_{metric}": value}
-            if candidate is not None:
-                entry["regressor"], entry["alpha"] = candidate
-            search.append(entry)
-            if best is None or error < best[0]:
-                best = (error, first_windows, candidate, entry)
+                error = cross_validated(x, strata, fit_and_score, seed=seed)
+                value = 1.0 - error if classification else error
+                entry: dict[str, float | str] = {
+                    "first_windows": first_windows,
+                    "motion_weight": motion_weight,
+                    f"cv_{metric}": value,
+                }
+                if candidate is not None:
+                    entry["regressor"], entry["alpha"] = candidate
+                search.append(entry)
+                if best is None or error < best[0]:
+                    best = (error, first_windows, motion_weight, candidate, entry)
     assert best is not None
-    _, first_windows, candidate, chosen = best
+    _, first_windows, motion_weight, candidate, chosen = best
     alpha = None if candidate is None else candidate[1]
-    train_videos, train_x, val_videos, val_x = features[first_windows]
+    train_videos, train_x, val_videos, val_x = features[first_windows, motion_weight]
     train_labels, val_labels = labels_of(train_videos), labels_of(val_videos)
-    held_out = ClipHead(task, first_windows, fit(train_x, train_labels, candidate))
+    held_out = ClipHead(task, first_windows, fit(train_x, train_labels, candidate), motion_weight)
     all_videos = np.concatenate([train_videos, val_videos])
     all_x = np.concatenate([train_x, val_x])
     head = ClipHead(
-        task, first_windows, fit(all_x, np.concatenate([train_labels, val_labels]), candidate)
+        task,
+        first_windows,
+        fit(all_x, np.concatenate([train_labels, val_labels]), candidate),
+        motion_weight,
     )
     metrics = {
         "cross-validated": {"videos": len(all_videos), metric: chosen[f"cv_{metric}"]},
@@ -569,6 +586,7 @@ def train_clip_head(
     run.record.clip_head = ClipHeadRecord(
         task=head.task,
         first_windows=head.first_windows,
+        motion_weight=head.motion_weight,
         alpha=alpha,
         regressor=head.regressor,
         search=search,
@@ -580,6 +598,28 @@ def train_clip_head(
     )
     run.save()
     return metrics
+
+
+def _motion_by_video(store, videos: np.ndarray) -> dict[int, np.ndarray] | None:
+    """Each video's surface motion (:func:`motion_features`), or None where a clip is too
+    short for it or a span of one cannot be measured: the head then reads the latents
+    alone (the search records only those candidates)."""
+    motion: dict[int, np.ndarray] = {}
+    for video in np.unique(videos):
+        frames = store.video_frames(int(video))
+        if len(frames) < MOTION_FRAMES:
+            return None
+        try:
+            motion[int(video)] = motion_features(frames)
+        except ModelError:
+            return None
+    return motion
+
+
+def _motion_rows(motion_of: dict[int, np.ndarray] | None, videos: np.ndarray) -> np.ndarray:
+    if motion_of is None:
+        return np.empty((len(videos), 0))
+    return np.stack([motion_of[int(v)] for v in videos])
 
 
 def _clip_class_figures(head: ClipHead, store, videos: np.ndarray, x: np.ndarray) -> dict[str, Any]:

@@ -156,12 +156,17 @@ def predict_clip(
         prediction.viscosity_std_cp = float(values.std())
     if run.has_clip_head:
         # The classifier reads the autoencoder's own encoder: its latents serve the clip head.
-        _clip_head_prediction(run, windows, torch_device, prediction, class_latents)
+        _clip_head_prediction(run, clip, windows, torch_device, prediction, class_latents)
     return prediction
 
 
 def _clip_head_prediction(
-    run, windows: np.ndarray, device, prediction: Prediction, latents: np.ndarray | None
+    run,
+    clip: np.ndarray,
+    windows: np.ndarray,
+    device,
+    prediction: Prediction,
+    latents: np.ndarray | None,
 ) -> None:
     head = run.clip_head()
     starts = np.arange(0, len(windows), FEATURE_STRIDE)
@@ -170,7 +175,7 @@ def _clip_head_prediction(
     else:
         latents = latents[starts]
     rows = np.stack([np.zeros_like(starts), starts], axis=1)
-    _, features = head.features(latents, rows)
+    _, features = head.features(latents, rows, lambda _video: np.asarray(clip))
     value = head.predict(features)[0]
     if head.task == "classification":
         prediction.clip_head_fluid_class = head.classes[int(value)]

@@ -253,6 +253,7 @@ class ClipHeadRecord(_Part):
 
     task: Literal["classification", "regression"]
     first_windows: Count
+    motion_weight: Count = 0  # the surface motion's weight beside the latents; 0: none
     c: Annotated[float, Field(gt=0)] | None = None  # a logistic head (before shrunk LDA)
     alpha: Annotated[float, Field(gt=0)] | None = None
     regressor: Regressor | None = None  # None: classification (or older)

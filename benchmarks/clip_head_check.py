@@ -1,10 +1,14 @@
-"""Cross-validated checks of the classification clip head on a trained run (issue 11).
+"""Checks of the clip head on trained runs and throwaway datasets (issue 11).
 
 Run after `make demo` (it reads a run, so `make bench` does not run it):
 
     .venv/bin/python benchmarks/clip_head_check.py ordinal runs/demo/classification
     .venv/bin/python benchmarks/clip_head_check.py autoencoder-time \
         datasets/demo-classification /tmp/ae-time 45 130
+    .venv/bin/python benchmarks/clip_head_check.py videos-per-class \
+        DATASET /tmp/per-class 120 16 24 0 --motion-weights 0 -1 5 20 50 200
+    .venv/bin/python benchmarks/clip_head_check.py regression-motion DATASET /tmp/reg 150
+    .venv/bin/python benchmarks/clip_head_check.py separation DATASET water coffee
 
 ``videos-per-class`` asks whether more classification videos would close the coffee /
 water misses: on a larger session's dataset (``visclab record
@@ -14,6 +18,16 @@ validation fractions) it trains one autoencoder as ``autoencoder-time`` does, th
 the clip head (span by cross-validation, shrunk LDA) on ``draws`` random subsets of
 ``N`` train + validation videos per class and on all of them, and names the dataset's
 own test videos with each: that throwaway dataset's test split is read once per fit.
+``--motion-weights`` compares the clip head's inputs on the same draws: the latents alone
+(0), with the surface motion weighted ``W`` times beside them, or the motion alone (-1).
+
+``regression-motion`` fits the regression clip head on one encoder twice, with the latents
+alone and with the surface motion offered to the cross-validation, and evaluates each
+once on that throwaway dataset's test split (``visclab record
+src/visclab/protocols/regression-glycerol-8.yaml --repetitions 24 ...`` and its dataset).
+
+``separation`` gives d′ of two classes on the surface asymmetry over clip frames 0–49 and
+50–99, on a dataset's stored frames and on true masks of the simulated lab.
 
 ``ordinal`` compares the shrunk LDA the clip head fits against an ordinal head (one ridge
 score of log10 cP, a Gaussian per class over its out-of-fold scores, the nearest class
@@ -43,6 +57,8 @@ from visclab.models.clip_head import (
     cross_validated,
     feature_rows,
     fit_shrunk_lda,
+    motion_features,
+    with_motion,
 )
 from visclab.models.data import split_rows
 from visclab.models.device import resolve_device
@@ -146,9 +162,15 @@ def autoencoder_time(dataset: Path, out: Path, budgets_s: list[float]) -> None:
 
 
 def videos_per_class(
-    dataset: Path, out: Path, budget_s: float, per_class: list[int], draws: int
+    dataset: Path,
+    out: Path,
+    budget_s: float,
+    per_class: list[int],
+    draws: int,
+    motion_weights: list[int],
 ) -> None:
-
+    """``motion_weights``: the surface motion's weight beside the latents (0: the latents
+    alone, -1: the motion alone)."""
     run_path = out / f"autoencoder-{budget_s:g}s"
     if not (run_path / "config.json").exists():  # a second call reuses the encoder
         autoencoder_time(dataset, out, [budget_s])
@@ -170,8 +192,20 @@ def videos_per_class(
         ]
     fit_videos = spans[FIRST_WINDOWS_GRID[0]][0][0]
     test_videos = spans[FIRST_WINDOWS_GRID[0]][1][0]
+    motion = [
+        np.stack([motion_features(store.video_frames(int(v))) for v in videos])
+        for videos in (fit_videos, test_videos)
+    ]
     fit_labels = class_labels(store, fit_videos[:, None], run.classes)
     test_labels = class_labels(store, test_videos[:, None], run.classes)
+    truth = np.array(run.classes)[test_labels]
+
+    def features(first_windows: int, weight: int) -> tuple[np.ndarray, np.ndarray]:
+        if weight < 0:
+            return motion[0], motion[1]
+        (_, fit_x), (_, test_x) = spans[first_windows]
+        return with_motion(fit_x, motion[0], weight), with_motion(test_x, motion[1], weight)
+
     rng = np.random.default_rng(0)
     for count in per_class:
         for draw in range(draws if count else 1):
@@ -185,35 +219,106 @@ def videos_per_class(
             else:
                 chosen = np.arange(len(fit_videos))
             labels = fit_labels[chosen]
-            best = None
-            for first_windows, ((_, fit_x), _) in spans.items():
-                x = fit_x[chosen]
+            for weight in motion_weights:
+                best = None
+                for first_windows in FIRST_WINDOWS_GRID if weight >= 0 else [0]:
+                    x = features(first_windows, weight)[0][chosen]
 
-                def misses(a, b, x=x, labels=labels) -> float:
-                    model = fit_shrunk_lda(x[a], labels[a], run.classes)
-                    named = np.array(model.classes)[model.predict(x[b].astype(np.float32))]
-                    return float((named != np.array(run.classes)[labels[b]]).sum())
+                    def misses(a, b, x=x, labels=labels) -> float:
+                        model = fit_shrunk_lda(x[a], labels[a], run.classes)
+                        named = np.array(model.classes)[model.predict(x[b].astype(np.float32))]
+                        return float((named != np.array(run.classes)[labels[b]]).sum())
 
-                error = cross_validated(x, labels, misses)
-                if best is None or error < best[0]:
-                    best = (error, first_windows)
-            error, first_windows = best
-            (_, fit_x), (_, test_x) = spans[first_windows]
-            model = fit_shrunk_lda(fit_x[chosen], labels, run.classes)
-            named = np.array(model.classes)[model.predict(test_x.astype(np.float32))]
-            truth = np.array(run.classes)[test_labels]
-            wrong = [
-                f"{store.videos[int(v)].id} ({store.videos[int(v)].viscosity_cp:.2f} cP) as {n}"
-                for v, n, t in zip(test_videos, named, truth, strict=True)
-                if n != t
-            ]
-            print(
-                f"{count or len(chosen) // len(run.classes)} videos per class (draw {draw}): "
-                f"span {first_windows}, cross-validated {1 - error:.3f}; test "
-                f"{(named == truth).sum()} of {len(truth)}"
-                + (f"; missed {', '.join(wrong)}" if wrong else ""),
-                flush=True,
-            )
+                    error = cross_validated(x, labels, misses)
+                    if best is None or error < best[0]:
+                        best = (error, first_windows)
+                error, first_windows = best
+                fit_x, test_x = features(first_windows, weight)
+                model = fit_shrunk_lda(fit_x[chosen], labels, run.classes)
+                named = np.array(model.classes)[model.predict(test_x.astype(np.float32))]
+                wrong = [
+                    f"{store.videos[int(v)].id} ({store.videos[int(v)].viscosity_cp:.2f} cP) as {n}"
+                    for v, n, t in zip(test_videos, named, truth, strict=True)
+                    if n != t
+                ]
+                reads = "motion alone" if weight < 0 else f"span {first_windows}, motion × {weight}"
+                print(
+                    f"{count or len(chosen) // len(run.classes)} videos per class (draw {draw}), "
+                    f"{reads}: cross-validated {1 - error:.3f}; test "
+                    f"{(named == truth).sum()} of {len(truth)}"
+                    + (f"; missed {', '.join(wrong)}" if wrong else ""),
+                    flush=True,
+                )
+
+
+def regression_motion(dataset: Path, out: Path, budget_s: float) -> None:
+    """The regression clip head fitted with and without the surface motion on one encoder,
+    each evaluated once on that throwaway dataset's test split."""
+    import shutil
+    from unittest import mock
+
+    from visclab.models import evaluate
+    from visclab.models.head_training import train_clip_head
+
+    encoder_run = out / f"autoencoder-{budget_s:g}s"
+    if not (encoder_run / "config.json").exists():
+        autoencoder_time(dataset, out, [budget_s])
+    for name, grid in (("latents alone", (0,)), ("motion chosen by cross-validation", None)):
+        run_path = out / name.replace(" ", "-")
+        shutil.rmtree(run_path, ignore_errors=True)
+        shutil.copytree(encoder_run, run_path)
+        began = time.perf_counter()
+        if grid is None:
+            figures = train_clip_head(run_path, device="cpu")
+        else:
+            with mock.patch("visclab.models.head_training.MOTION_GRID", grid):
+                figures = train_clip_head(run_path, device="cpu")
+        fit_s = time.perf_counter() - began
+        evaluate(run_path, device="cpu")
+        run = Run.open(run_path)
+        record, test = run.record.clip_head, run.record.evaluation.clip_head
+        within = sum(level.median_relative_error <= 0.10 for level in test.levels)
+        print(
+            f"{name}: fitted in {fit_s:.0f} s, span {record.first_windows}, motion × "
+            f"{record.motion_weight}, {record.regressor} α {record.alpha:g}; cross-validated "
+            f"{figures['cross-validated']['mean_abs_log10_error']:.4f} mean |log10 error|; "
+            f"test: {within} of {len(test.levels)} levels within 10 %, ρ {test.spearman_rho:.3f}; "
+            + ", ".join(
+                f"{level.sample} {100 * level.median_relative_error:.1f} %" for level in test.levels
+            ),
+            flush=True,
+        )
+
+
+def separation_check(dataset: Path, first: str, second: str, repetitions: int) -> None:
+    """d′ of two fluid classes on the asymmetry over clip frames 0–49 and 50–99: on the
+    dataset's stored frames (every video of each class), and on true 480 × 360 masks of
+    the simulated lab at each class's viscosity in that dataset."""
+    from visclab.processing import DatasetStore
+    from visclab.processing.surface import surface_asymmetry
+    from visclab.sim.class_overlap import motion_features as true_mask_features
+    from visclab.sim.class_overlap import separation
+
+    store = DatasetStore.open(dataset)
+    stored, viscosity = {}, {}
+    for name in (first, second):
+        videos = [i for i, v in enumerate(store.videos) if v.fluid_class == name]
+        stored[name] = np.array(
+            [[surface_asymmetry(store.video_frames(i), s).percent for s in (0, 50)] for i in videos]
+        )
+        viscosity[name] = float(np.median([store.videos[i].viscosity_cp for i in videos]))
+    true = {
+        name: true_mask_features(name, viscosity[name], repetitions=repetitions, seed=1000 * k)
+        for k, name in enumerate((first, second))
+    }
+    print(
+        f"{first} ({viscosity[first]:.3g} cP) against {second} ({viscosity[second]:.3g} cP): "
+        f"d′ {separation(stored[first], stored[second]):.2f} on the stored frames "
+        f"({len(stored[first])} and {len(stored[second])} videos), "
+        f"{separation(true[first], true[second]):.2f} on true 480 × 360 masks "
+        f"({repetitions} repetitions each)",
+        flush=True,
+    )
 
 
 def main() -> None:
@@ -231,13 +336,29 @@ def main() -> None:
     per_class_parser.add_argument("budget_s", type=float)
     per_class_parser.add_argument("per_class", type=int, nargs="+")
     per_class_parser.add_argument("--draws", type=int, default=3)
+    per_class_parser.add_argument("--motion-weights", type=int, nargs="+", default=[0])
+    regression_parser = commands.add_parser("regression-motion")
+    regression_parser.add_argument("dataset", type=Path)
+    regression_parser.add_argument("out", type=Path)
+    regression_parser.add_argument("budget_s", type=float)
+    separation_parser = commands.add_parser("separation")
+    separation_parser.add_argument("dataset", type=Path)
+    separation_parser.add_argument("first")
+    separation_parser.add_argument("second")
+    separation_parser.add_argument("--repetitions", type=int, default=24)
     args = parser.parse_args()
     if args.check == "ordinal":
         ordinal(args.run)
     elif args.check == "autoencoder-time":
         autoencoder_time(args.dataset, args.out, args.budgets_s)
+    elif args.check == "separation":
+        separation_check(args.dataset, args.first, args.second, args.repetitions)
+    elif args.check == "regression-motion":
+        regression_motion(args.dataset, args.out, args.budget_s)
     else:
-        videos_per_class(args.dataset, args.out, args.budget_s, args.per_class, args.draws)
+        videos_per_class(
+            args.dataset, args.out, args.budget_s, args.per_class, args.draws, args.motion_weights
+        )
 
 
 if __name__ == "__main__":

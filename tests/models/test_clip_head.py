@@ -453,3 +453,30 @@ def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
             np.zeros((2, tiny_arch.latent_dim)), np.array([(0, 0), (0, 2)]), store.video_frames
         )
         assert features.shape == (1, 2 * tiny_arch.latent_dim + weight * len(MOTION_STARTS))
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.integers(0, 2**31 - 1),
+    st.integers(4, 24),
+    st.integers(8, 64),
+    st.floats(0.0, 1.0),
+)
+def test_motion_features_are_finite_or_refused_for_any_masks(
+    seed: int, height: int, width: int, empty_share: float
+) -> None:
+    """Any 150-frame mask sequence (ragged surfaces, empty columns and frames) gives a
+    finite, non-negative motion per span or one ModelError, never another exception."""
+    from visclab.models.clip_head import MOTION_FRAMES, MOTION_STARTS, motion_features
+
+    rng = np.random.default_rng(seed)
+    tops = rng.integers(0, height + 1, size=(MOTION_FRAMES, width))
+    tops[rng.random((MOTION_FRAMES, width)) < empty_share] = height  # a column without fluid
+    masks = (np.arange(height)[None, :, None] >= tops[:, None, :]).astype(np.uint8)
+    try:
+        motion = motion_features(masks, "random masks")
+    except ModelError as error:
+        assert "random masks" in str(error)
+    else:
+        assert motion.shape == (len(MOTION_STARTS),)
+        assert np.isfinite(motion).all() and (motion >= 0).all()

@@ -529,7 +529,14 @@ def train_clip_head(
             return float((predicted != np.array(run.classes)[labels]).sum())
         return float(np.abs(np.log10(model.predict_cp(x)) - np.log10(labels)).sum())
 
-    motion_of = _motion_by_video(store, np.concatenate([train_rows[:, 0], val_rows[:, 0]]))
+    # The surface motion is a candidate for classes only: on a 24-repetition glycerol
+    # session it cross-validated no better (0.0232 against 0.0230 mean |log10 error|) and
+    # doubled the search's time (benchmarks/README.md, "The surface motion in the clip head").
+    motion_of = (
+        _motion_by_video(store, np.concatenate([train_rows[:, 0], val_rows[:, 0]]))
+        if classification
+        else None
+    )
     search: list[dict[str, float | str]] = []
     best: tuple[float, int, int, tuple[str, float] | None, dict[str, float | str]] | None = None
     features: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}

@@ -29,19 +29,19 @@ window starts (every other start), and fits on those features:
   0.043, benchmarks/README.md).
 
 Beside the latents' statistics a classification head may read the clip's **surface
-motion**: the surface asymmetry (:func:`visclab.processing.surface.surface_asymmetry`, the
-measure the simulated lab is calibrated with against the real videos) over five 50-frame
-spans of the clip, taken on the same stored frames the encoder reads. With hundreds of
-latent features (512 for the demo's encoder) the shrinkage spreads the weight over all of
-them and barely uses five more; the motion block therefore enters :data:`MOTION_WEIGHT`
-times, which divides the penalty on it by that much. On a 48-repetition classification
-session (2026-12-24, benchmarks/README.md, "The surface motion in the clip head") it
-lifted the cross-validated video accuracy from 0.90–0.95 to 0.94–0.98 over seven fits of 16–38
-videos per class, and cut the misses on that dataset's test split from 1–4 of 48 (coffee
-taken for water) to 0–3 (weights 5, 20, 50 and 200 tried; 50 and 200 were best and
-alike). Cross-validation chooses with or without it, like the span. Regression heads read
-the latents alone: on a 24-repetition glycerol session the motion cross-validated no
-better and doubled the search's time.
+motion**: the surface asymmetry (:func:`visclab.processing.surface.surface_asymmetry`,
+the measure the simulated lab is calibrated with against the real videos) over five
+50-frame spans of the clip, taken on the same stored frames the encoder reads. With
+hundreds of latent features (512 for the demo's encoder) the shrinkage spreads the
+weight over all of them and barely uses five more; the motion block therefore enters
+:data:`MOTION_WEIGHT` times, which divides the penalty on it by that much. On a
+48-repetition classification session (2026-12-24, benchmarks/README.md, "The surface
+motion in the clip head") it lifted the cross-validated video accuracy from 0.90–0.95 to
+0.94–0.98 over seven fits of 16–38 videos per class, and cut the misses on that
+dataset's test split from 1–4 of 48 (coffee taken for water) to 0–3 (weights 5, 20, 50
+and 200 tried; 50 and 200 were best and alike). Cross-validation chooses with or without
+it, like the span. Regression heads read the latents alone: on a 24-repetition glycerol
+session the motion cross-validated no better and doubled the search's time.
 
 The encoder stays the run's, frozen. The span (and the ridge's α, plain or read against the
 levels) is chosen by repeated

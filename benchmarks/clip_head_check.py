@@ -9,6 +9,7 @@ Run after `make demo` (it reads a run, so `make bench` does not run it):
         DATASET /tmp/per-class 120 16 24 0 --motion-weights 0 -1 5 20 50 200
     .venv/bin/python benchmarks/clip_head_check.py regression-motion DATASET /tmp/reg 150
     .venv/bin/python benchmarks/clip_head_check.py separation DATASET water coffee
+    .venv/bin/python benchmarks/clip_head_check.py motion-cost runs/demo/classification /tmp/cost
 
 ``videos-per-class`` asks whether more classification videos would close the coffee /
 water misses: on a larger session's dataset (``visclab record
@@ -25,6 +26,9 @@ own test videos with each: that throwaway dataset's test split is read once per 
 alone and with the surface motion offered to the cross-validation, and evaluates each
 once on that throwaway dataset's test split (``visclab record
 src/visclab/protocols/regression-glycerol-8.yaml --repetitions 24 ...`` and its dataset).
+
+``motion-cost`` fits a trained classification run's clip head the same two ways (on
+copies) and prints the time and the cross-validated figure of each.
 
 ``separation`` gives d′ of two classes on the surface asymmetry over clip frames 0–49 and
 50–99, on a dataset's stored frames and on true masks of the simulated lab.
@@ -251,29 +255,48 @@ def videos_per_class(
                 )
 
 
-def regression_motion(dataset: Path, out: Path, budget_s: float) -> None:
-    """The regression clip head fitted with and without the surface motion on one encoder,
-    each evaluated once on that throwaway dataset's test split."""
+def _with_and_without_motion(run: Path, out: Path) -> list[tuple[str, Path, float, dict]]:
+    """Copies of ``run`` with the clip head fitted on the latents alone and with the
+    surface motion offered to the cross-validation: (name, copy, seconds, figures)."""
     import shutil
     from unittest import mock
 
-    from visclab.models import evaluate
     from visclab.models.head_training import train_clip_head
+
+    fitted = []
+    for name, grid in (("latents alone", (0,)), ("motion chosen by cross-validation", None)):
+        copy = out / name.replace(" ", "-")
+        shutil.rmtree(copy, ignore_errors=True)
+        shutil.copytree(run, copy)
+        began = time.perf_counter()
+        if grid is None:
+            figures = train_clip_head(copy, device="cpu")
+        else:
+            with mock.patch("visclab.models.head_training.MOTION_GRID", grid):
+                figures = train_clip_head(copy, device="cpu")
+        fitted.append((name, copy, time.perf_counter() - began, figures))
+    return fitted
+
+
+def motion_cost(run: Path, out: Path) -> None:
+    for name, copy, fit_s, figures in _with_and_without_motion(run, out):
+        record = Run.open(copy).record.clip_head
+        print(
+            f"{name}: fitted in {fit_s:.1f} s, span {record.first_windows}, motion × "
+            f"{record.motion_weight}; cross-validated {figures['cross-validated']}",
+            flush=True,
+        )
+
+
+def regression_motion(dataset: Path, out: Path, budget_s: float) -> None:
+    """The regression clip head fitted with and without the surface motion on one encoder,
+    each evaluated once on that throwaway dataset's test split."""
+    from visclab.models import evaluate
 
     encoder_run = out / f"autoencoder-{budget_s:g}s"
     if not (encoder_run / "config.json").exists():
         autoencoder_time(dataset, out, [budget_s])
-    for name, grid in (("latents alone", (0,)), ("motion chosen by cross-validation", None)):
-        run_path = out / name.replace(" ", "-")
-        shutil.rmtree(run_path, ignore_errors=True)
-        shutil.copytree(encoder_run, run_path)
-        began = time.perf_counter()
-        if grid is None:
-            figures = train_clip_head(run_path, device="cpu")
-        else:
-            with mock.patch("visclab.models.head_training.MOTION_GRID", grid):
-                figures = train_clip_head(run_path, device="cpu")
-        fit_s = time.perf_counter() - began
+    for name, run_path, fit_s, figures in _with_and_without_motion(encoder_run, out):
         evaluate(run_path, device="cpu")
         run = Run.open(run_path)
         record, test = run.record.clip_head, run.record.evaluation.clip_head
@@ -341,6 +364,9 @@ def main() -> None:
     regression_parser.add_argument("dataset", type=Path)
     regression_parser.add_argument("out", type=Path)
     regression_parser.add_argument("budget_s", type=float)
+    cost_parser = commands.add_parser("motion-cost")
+    cost_parser.add_argument("run", type=Path)
+    cost_parser.add_argument("out", type=Path)
     separation_parser = commands.add_parser("separation")
     separation_parser.add_argument("dataset", type=Path)
     separation_parser.add_argument("first")
@@ -351,6 +377,8 @@ def main() -> None:
         ordinal(args.run)
     elif args.check == "autoencoder-time":
         autoencoder_time(args.dataset, args.out, args.budgets_s)
+    elif args.check == "motion-cost":
+        motion_cost(args.run, args.out)
     elif args.check == "separation":
         separation_check(args.dataset, args.first, args.second, args.repetitions)
     elif args.check == "regression-motion":

@@ -4,6 +4,7 @@ reads a test video, evaluate, predict, and refusal of a damaged or foreign head 
 from __future__ import annotations
 
 import csv
+import json
 import shutil
 import subprocess
 import sys
@@ -446,6 +447,17 @@ def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
     moved.save(tmp_path / CLIP_HEAD_FILE, latent_dim=tiny_arch.latent_dim)
     with pytest.raises(ModelError, match="does not fit"):
         ClipHead.load(tmp_path / CLIP_HEAD_FILE, latent_dim=tiny_arch.latent_dim, sha256=None)
+    # config.json edited to claim another weight than the head file holds: refused, not
+    # reported as what the head read.
+    config = run_path / "config.json"
+    original = config.read_text()
+    edited = json.loads(original)
+    edited["clip_head"]["motion_weight"] = record.motion_weight + 7
+    config.write_text(json.dumps(edited))
+    with pytest.raises(ModelError, match=r"disagrees with clip-head\.safetensors"):
+        Run.open(run_path).clip_head()
+    config.write_text(original)
+
     # With the motion block the features grow by the weight per span, without it not at all.
     for weight in MOTION_GRID:
         weighted = ClipHead(head.task, head.first_windows, head.model, weight)

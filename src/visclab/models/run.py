@@ -499,11 +499,22 @@ class Run:
             raise ModelError(
                 f"run {self.path} has no clip head: run `visclab train clip-head {self.path}`"
             )
-        return ClipHead.load(
+        head = ClipHead.load(
             self.file(CLIP_HEAD_FILE),
             latent_dim=self.arch.latent_dim,
             sha256=self.sha256(CLIP_HEAD_FILE),
         )
+        record = self.record.clip_head
+        assert record is not None  # has_clip_head
+        stored = (head.task, head.first_windows, head.motion_weight)
+        claimed = (record.task, record.first_windows, record.motion_weight)
+        if stored != claimed:
+            raise ModelError(
+                f"{self.path / CONFIG_FILE}'s clip_head (task, span, motion weight) {claimed} "
+                f"disagrees with {CLIP_HEAD_FILE} {stored}: restore config.json from a copy, or "
+                f"retrain it with `visclab train clip-head {self.path}`"
+            )
+        return head
 
     def regressor(
         self, scheme: str, device: torch.device | str = "cpu"

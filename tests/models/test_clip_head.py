@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
@@ -19,6 +20,7 @@ from typer.testing import CliRunner
 from visclab.cli import app
 from visclab.models import clip_head as clip_head_module
 from visclab.models import evaluate, train_clip_head
+from visclab.models.autoencoder_training import SNAPSHOT_EPOCHS
 from visclab.models.batch import prediction_row, write_table
 from visclab.models.clip_head import (
     CLIP_HEAD_FILE,
@@ -31,7 +33,7 @@ from visclab.models.clip_head import (
 from visclab.models.errors import ModelError
 from visclab.models.head_training import REGRESSION_CANDIDATES
 from visclab.models.prediction import predict_clip
-from visclab.models.run import Run
+from visclab.models.run import Run, autoencoder_snapshot_file
 from visclab.processing import DatasetStore
 
 
@@ -124,7 +126,15 @@ def test_regression_head_gives_one_value_per_video_and_a_level_table(
     # Every span was tried with each ridge α, plain and read against the levels (mean and
     # median); the best was kept.
     assert {e["regressor"] for e in record.search} == {"ridge", "levels", "level-median"}
-    assert len(record.search) == len(FIRST_WINDOWS_GRID) * len(REGRESSION_CANDIDATES)
+    # ... on the best checkpoint's encoder and on each other snapshot the run kept.
+    run = Run.open(run_path)
+    best_epoch = run.record.autoencoder.best_epoch
+    kept = {e for e in SNAPSHOT_EPOCHS if run.has(autoencoder_snapshot_file(e))}
+    encoders = {int(e["encoder_epoch"]) for e in record.search}
+    assert encoders == {best_epoch} | kept
+    assert len(record.search) == (
+        len(FIRST_WINDOWS_GRID) * len(REGRESSION_CANDIDATES) * len(encoders)
+    )
     best = min(e["cv_mean_abs_log10_error"] for e in record.search)
     [chosen] = [
         e
@@ -132,6 +142,7 @@ def test_regression_head_gives_one_value_per_video_and_a_level_table(
         if e["first_windows"] == record.first_windows
         and e["regressor"] == record.regressor
         and e.get("alpha") == record.alpha
+        and e["encoder_epoch"] == (record.encoder_epoch or best_epoch)
     ]
     assert chosen["cv_mean_abs_log10_error"] == best
     assert record.alpha is not None and record.regressor in ("ridge", "levels", "level-median")
@@ -151,6 +162,88 @@ def test_regression_head_gives_one_value_per_video_and_a_level_table(
     assert float(line["clip_head_viscosity_cp"]) == pytest.approx(prediction.clip_head_viscosity_cp)
     assert float(line["viscosity_cp"]) == pytest.approx(prediction.viscosity_cp)
     assert line["clip_head_fluid_class"] == ""
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered in divide")  # PCA of zeros
+def test_a_regression_head_reads_the_kept_encoder_that_cross_validates_best(
+    glycerol_dataset: Path, tiny_config, tiny_arch, tmp_path: Path
+) -> None:
+    """The best checkpoint replaced by an encoder that carries nothing (all weights 0):
+    the cross-validation takes a kept snapshot, and evaluate and predict read that
+    snapshot; a damaged snapshot or a retrained one is refused, never read as another."""
+    from visclab.models import train_autoencoder, train_regressor
+    from visclab.models.architecture import Autoencoder
+    from visclab.models.checkpoint import save_tensors
+    from visclab.models.data import split_rows
+    from visclab.models.latents import encode_rows
+
+    run_path = tmp_path / "run"
+    train_autoencoder(
+        glycerol_dataset, run_path, tiny_config(epochs=4), arch=tiny_arch, show_progress=False
+    )
+    run = Run.open(run_path)
+    assert all(run.has(autoencoder_snapshot_file(e)) for e in SNAPSHOT_EPOCHS if e <= 4)
+    assert not run.has(autoencoder_snapshot_file(3))
+    with pytest.raises(ModelError, match="kept no autoencoder of epoch 3"):
+        run.autoencoder(epoch=3)
+    blank = Autoencoder(run.arch)
+    for tensor in blank.state_dict().values():
+        tensor.zero_()
+    sha = save_tensors(
+        run.file("autoencoder.safetensors"), blank.state_dict(), kind="autoencoder", arch=run.arch
+    )
+    run.record_file("autoencoder.safetensors", sha)
+    run.record.autoencoder.best_epoch = 1
+    run.save()
+    train_regressor(
+        run_path,
+        "frozen",
+        tiny_config(epochs=1, augment=False),
+        target="log_cp",
+        show_progress=False,
+    )
+    train_clip_head(run_path, device="cpu", num_threads=1)
+    run = Run.open(run_path)
+    record = run.record.clip_head
+    assert record is not None and record.encoder_epoch in SNAPSHOT_EPOCHS
+    snapshot = autoencoder_snapshot_file(record.encoder_epoch)
+    assert record.autoencoder_sha256 == run.sha256(snapshot)
+    assert f"after epoch {record.encoder_epoch}" in clip_head_module.choice_text(record)
+
+    # evaluate's and predict's values are the head on the snapshot's latents.
+    store = DatasetStore.open(glycerol_dataset)
+    evaluate(run_path, device="cpu")
+    figures = Run.open(run_path).record.evaluation.clip_head  # type: ignore[union-attr]
+    encoder = run.autoencoder(epoch=record.encoder_epoch).encoder
+    head = run.clip_head()
+
+    def snapshot_values(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        latents = encode_rows(encoder, store, rows, torch.device("cpu"), 64)
+        videos, features = head.features(latents, rows, store.video_frames)
+        return videos, head.predict(features)
+
+    videos, values = snapshot_values(feature_rows(split_rows(store, "test", None)))
+    truth = np.array([store.videos[int(v)].viscosity_cp for v in videos])
+    assert figures is not None and figures.video_mae_cp == pytest.approx(
+        float(np.mean(np.abs(values - truth))), rel=1e-4
+    )
+    prediction = predict_clip(run_path, store.video_frames(0), device="cpu")
+    starts = np.arange(store.window_count(0))
+    _, [alone] = snapshot_values(feature_rows(np.stack([np.zeros_like(starts), starts], axis=1)))
+    assert prediction.clip_head_viscosity_cp == pytest.approx(float(alone), rel=1e-4)
+
+    # A damaged snapshot is refused by its digest; one replaced by a retraining, recorded
+    # as the run's file, is not the one the head was fitted on.
+    data = run.file(snapshot).read_bytes()
+    run.file(snapshot).write_bytes(data[:-8] + bytes(8))
+    with pytest.raises(ModelError):
+        evaluate(run_path, device="cpu")
+    run.file(snapshot).write_bytes(data)
+    other = save_tensors(run.file(snapshot), blank.state_dict(), kind="autoencoder", arch=run.arch)
+    run.record_file(snapshot, other)
+    run.save()
+    with pytest.raises(ModelError, match="fitted on another"):
+        predict_clip(run_path, store.video_frames(0), device="cpu")
 
 
 def test_a_damaged_or_foreign_clip_head_is_refused(
@@ -394,11 +487,11 @@ def test_motion_features_are_the_surface_asymmetry_of_each_span() -> None:
         motion_features(np.zeros((MOTION_FRAMES, 20, 60), np.uint8))
 
 
-def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
-    synthetic_writer, tiny_config, tiny_arch, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def _full_length_class_run(synthetic_writer, tiny_config, tiny_arch, tmp_path: Path):
+    """(dataset, run): three fluids in clips long enough for the surface motion, an
+    autoencoder and a classifier trained on them."""
     from visclab.models import train_autoencoder, train_classifier
-    from visclab.models.clip_head import MOTION_FRAMES, MOTION_GRID, MOTION_STARTS, ClipHead
+    from visclab.models.clip_head import MOTION_FRAMES
 
     dataset = tmp_path / "full-length"
     levels = {"water": ("water", 1.0), "oil": ("oil", 25.0), "dish_soap": ("dish_soap", 600.0)}
@@ -412,6 +505,15 @@ def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
         show_progress=False,
     )
     train_classifier(run_path, device="cpu", num_threads=1)
+    return dataset, run_path
+
+
+def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
+    synthetic_writer, tiny_config, tiny_arch, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from visclab.models.clip_head import MOTION_GRID, MOTION_STARTS, ClipHead
+
+    dataset, run_path = _full_length_class_run(synthetic_writer, tiny_config, tiny_arch, tmp_path)
     read: list[int] = []
     real_frames = DatasetStore.video_frames
 
@@ -465,6 +567,29 @@ def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
             np.zeros((2, tiny_arch.latent_dim)), np.array([(0, 0), (0, 2)]), store.video_frames
         )
         assert features.shape == (1, 2 * tiny_arch.latent_dim + weight * len(MOTION_STARTS))
+
+
+def test_a_clip_too_short_for_the_surface_motion_keeps_its_window_predictions(
+    synthetic_writer, tiny_config, tiny_arch, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`predict` on a clip shorter than the motion's frames, with a head that reads the
+    motion: the window vote stands and the clip head says why it made no call."""
+    import visclab.models.head_training as head_training
+    from visclab.models.clip_head import MOTION_WEIGHT
+
+    dataset, run_path = _full_length_class_run(synthetic_writer, tiny_config, tiny_arch, tmp_path)
+    monkeypatch.setattr(head_training, "MOTION_GRID", (MOTION_WEIGHT,))
+    train_clip_head(run_path, device="cpu", num_threads=1)
+    assert Run.open(run_path).clip_head().motion_weight == MOTION_WEIGHT
+    store = DatasetStore.open(dataset)
+    whole = predict_clip(run_path, store.video_frames(0), source="whole.avi", device="cpu")
+    assert whole.clip_head_fluid_class in store.classes and whole.clip_head_skipped is None
+    short = predict_clip(run_path, store.video_frames(0)[:60], source="short.avi", device="cpu")
+    assert short.fluid_class in store.classes  # the window vote
+    assert short.clip_head_fluid_class is None
+    assert short.clip_head_skipped is not None
+    assert "short.avi" in short.clip_head_skipped and "60 frames" in short.clip_head_skipped
+    assert short.to_dict()["clip_head"] == {"skipped": short.clip_head_skipped}
 
 
 @settings(max_examples=25, deadline=None)

@@ -29,6 +29,7 @@ from visclab.models.run import (
     Run,
     RunConfig,
     TrainingRecord,
+    autoencoder_snapshot_file,
     check_new_run_folder,
     is_run_folder,
     remove_run_outputs,
@@ -46,6 +47,14 @@ from visclab.models.training import (
 METRICS_FILE = "metrics-autoencoder.csv"
 PAPER_LR_CLASSIFICATION = 5e-5
 PAPER_LR_REGRESSION = 7e-5
+SNAPSHOT_EPOCHS = (2, 5)
+"""Epochs after which the autoencoder is kept beside its best checkpoint. The best
+reconstruction is not the best encoder for a regression clip head: on a demo's glycerol
+dataset the head's cross-validated error was 0.020–0.026 mean |log10 error| on encoders
+trained for 1–8 epochs and 0.034 after 16–18 (2026-12-24, benchmarks/README.md, "Which
+encoder the regression clip head reads"), so its cross-validation chooses among these
+and the best checkpoint. Two, because each costs the search a pass over the train and
+validation videos (~9.5 s on the demo's regression dataset on 2 idle cores)."""
 
 
 def split_digest(store) -> str:
@@ -188,6 +197,15 @@ class AutoencoderTask:
         self.run.save()
 
     def save_last(self, state: LoopState) -> None:
+        snapshot = autoencoder_snapshot_file(state.epochs_done)
+        if state.epochs_done in SNAPSHOT_EPOCHS and not self.run.has(snapshot):
+            sha = save_tensors(
+                self.run.file(snapshot),
+                self.model.state_dict(),
+                kind="autoencoder",
+                arch=self.model.arch,
+            )
+            self.run.record_file(snapshot, sha)
         ResumePoint(self.run, "autoencoder", "autoencoder").save(self.model, self.optimizer, state)
         record_progress(self.run.record.autoencoder, state)
         self.run.save()

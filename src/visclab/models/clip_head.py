@@ -114,7 +114,9 @@ def selection_text(record) -> str:
     """How a clip head (its ``ClipHeadRecord``) was chosen and fitted, in words."""
     if record is None or record.selected_on == "val":
         return "span and regularisation chosen on the validation videos, fitted on the train videos"
-    chosen = "span and regressor" if record.task == "regression" else "span and surface motion"
+    chosen = (
+        "encoder, span and regressor" if record.task == "regression" else "span and surface motion"
+    )
     return (
         f"{chosen} chosen by {CV_FOLDS}-fold cross-validation ({CV_REPEATS} shuffles) over "
         "the train and validation videos, then fitted on all of them"
@@ -125,6 +127,8 @@ def choice_text(record) -> str:
     """What a clip head (its ``ClipHeadRecord``) reads and fits, in words ("the first 40
     window starts, ridge α 10")."""
     span = span_text(record.first_windows) + motion_text(record.motion_weight)
+    if record.encoder_epoch is not None:
+        span += f", the encoder as it was after epoch {record.encoder_epoch}"
     if record.c is not None:
         return f"{span}, C {record.c:g}"
     if record.alpha is None:
@@ -379,13 +383,19 @@ class ClipHead:
         latents: np.ndarray,
         rows: np.ndarray,
         frames_of: Callable[[int], np.ndarray],
+        name_of: Callable[[int], str] = lambda video: f"video {video}",
     ) -> tuple[np.ndarray, np.ndarray]:
         """(videos, features) of the videos in ``rows``; ``frames_of(video)`` gives a
-        video's stored frames, read only when the head reads the surface motion."""
+        video's stored frames, read only when the head reads the surface motion.
+
+        Raises:
+            ModelError: the surface motion of a video (named by ``name_of``) cannot be
+                measured.
+        """
         videos, features = clip_features(latents, rows, self.first_windows)
         if not self.motion_weight:
             return videos, features
-        motion = np.stack([motion_features(frames_of(int(v)), f"video {int(v)}") for v in videos])
+        motion = np.stack([motion_features(frames_of(int(v)), name_of(int(v))) for v in videos])
         return videos, with_motion(features, motion, self.motion_weight)
 
     def predict(self, features: np.ndarray) -> np.ndarray:

@@ -528,6 +528,8 @@ def predict_command(
             "the video)",
             highlight=False,
         )
+    if prediction.clip_head_skipped is not None:
+        console.print(f"clip head: no call ({prediction.clip_head_skipped})", highlight=False)
     table = Table(
         "window",
         "frames",

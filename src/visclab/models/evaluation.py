@@ -260,12 +260,13 @@ def _clip_head(
 ) -> tuple[list[str], dict]:
     """The clip head on the test videos: one prediction per video."""
     head = run.clip_head()
+    encoder = run.clip_head_encoder(device)
     wanted = feature_rows(split_rows(store, "test", run.fold))
     even = rows[:, 1] % 2 == 0
-    if np.array_equal(rows[even], wanted):  # the classifier's / summary's latents hold them
+    reads_best = run.record.clip_head is not None and run.record.clip_head.encoder_epoch is None
+    if reads_best and np.array_equal(rows[even], wanted):  # the window heads' latents hold them
         clip_latents = latents[even]
     else:
-        encoder = run.autoencoder(device).encoder
         clip_latents = encode_rows(encoder, store, wanted, device, batch_size)
     videos, features = head.features(clip_latents, wanted, store.video_frames)
     predicted = head.predict(features)

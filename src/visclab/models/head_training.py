@@ -15,6 +15,7 @@ from rich.console import Console
 from visclab.models.architecture import ViscosityRegressor
 from visclab.models.augment import AugmentConfig, augment_batch
 from visclab.models.autoencoder_training import (
+    SNAPSHOT_EPOCHS,
     load_autoencoder,
     record_progress,
     split_digest,
@@ -54,6 +55,7 @@ from visclab.models.run import (
     RegressorRecord,
     Run,
     TrainingRecord,
+    autoencoder_snapshot_file,
     check_scheme,
     regressor_file,
 )
@@ -468,9 +470,15 @@ def load_regressor(
     return run.regressor(scheme, device)
 
 
-def _clip_split(store, encoder, rows: np.ndarray, device, batch_size: int):
-    rows = feature_rows(rows)
-    return rows, encode_rows(encoder, store, rows, device, batch_size)
+def _snapshot_epochs(run: Run) -> list[int]:
+    """The epochs of the autoencoder snapshots the run kept, less the best epoch's (the
+    best checkpoint holds the same weights)."""
+    best_epoch = run.record.autoencoder.best_epoch
+    return [
+        epoch
+        for epoch in SNAPSHOT_EPOCHS
+        if epoch != best_epoch and run.has(autoencoder_snapshot_file(epoch))
+    ]
 
 
 def train_clip_head(
@@ -490,19 +498,20 @@ def train_clip_head(
     by cross-validated video accuracy; regression runs a log10-cP ridge (each α of
     :data:`ALPHA_GRID`, plain or read against the levels), span and regressor chosen by
     the cross-validated mean absolute log10 error (ties: the shorter span, then the first
-    of :data:`REGRESSION_CANDIDATES`).
+    of :data:`REGRESSION_CANDIDATES`). A regression head is also offered the autoencoder
+    snapshots the run kept (:data:`SNAPSHOT_EPOCHS`): the cross-validation chooses which
+    encoder it reads (ties: the best checkpoint's).
 
     Raises:
         ModelError: no autoencoder, dataset changed, no validation videos, a validation
             class with no train videos, a class or level with a single video.
     """
-    run, store, torch_device, encoder = _frozen_encoder(run_path, device, num_threads)
+    run, store, torch_device, best_encoder = _frozen_encoder(run_path, device, num_threads)
     fold = run.fold
     train_rows = split_rows(store, "train", fold)
     val_rows = validation_rows(store, run.dataset_path, fold)
     check_heads_can_learn(store, train_rows, val_rows)
-    train_rows, train_latents = _clip_split(store, encoder, train_rows, torch_device, batch_size)
-    val_rows, val_latents = _clip_split(store, encoder, val_rows, torch_device, batch_size)
+    train_rows, val_rows = feature_rows(train_rows), feature_rows(val_rows)
     classification = len(run.classes) >= 2
     task = "classification" if classification else "regression"
     metric = "video_accuracy" if classification else "mean_abs_log10_error"
@@ -537,42 +546,57 @@ def train_clip_head(
         if classification
         else None
     )
+    # Which encoder a classification head would rather read is not measured: it reads the
+    # best checkpoint's, and the search stays as long as it was.
+    encoder_epochs: list[int | None] = [None] if classification else [None, *_snapshot_epochs(run)]
     search: list[dict[str, float | str]] = []
-    best: tuple[float, int, int, tuple[str, float] | None, dict[str, float | str]] | None = None
-    features: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
-    for first_windows in FIRST_WINDOWS_GRID:
-        train_videos, train_latent_x = clip_features(train_latents, train_rows, first_windows)
-        val_videos, val_latent_x = clip_features(val_latents, val_rows, first_windows)
-        labels = np.concatenate([labels_of(train_videos), labels_of(val_videos)])
-        strata = labels if classification else np.round(np.log10(labels) * 1000).astype(int)
-        for motion_weight in MOTION_GRID if motion_of is not None else (0,):
-            train_x, val_x = (
-                with_motion(x, _motion_rows(motion_of, videos), motion_weight)
-                for x, videos in ((train_latent_x, train_videos), (val_latent_x, val_videos))
-            )
-            features[first_windows, motion_weight] = (train_videos, train_x, val_videos, val_x)
-            x = np.concatenate([train_x, val_x])
-            for candidate in [None] if classification else REGRESSION_CANDIDATES:
+    Choice = tuple[int | None, int, int, tuple[str, float] | None]
+    best: tuple[float, Choice, dict[str, float | str]] | None = None
+    features: dict[Choice, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+    for encoder_epoch in encoder_epochs:
+        encoder = (
+            best_encoder
+            if encoder_epoch is None
+            else run.autoencoder(torch_device, epoch=encoder_epoch).encoder
+        )
+        train_latents = encode_rows(encoder, store, train_rows, torch_device, batch_size)
+        val_latents = encode_rows(encoder, store, val_rows, torch_device, batch_size)
+        for first_windows in FIRST_WINDOWS_GRID:
+            train_videos, train_latent_x = clip_features(train_latents, train_rows, first_windows)
+            val_videos, val_latent_x = clip_features(val_latents, val_rows, first_windows)
+            labels = np.concatenate([labels_of(train_videos), labels_of(val_videos)])
+            strata = labels if classification else np.round(np.log10(labels) * 1000).astype(int)
+            for motion_weight in MOTION_GRID if motion_of is not None else (0,):
+                train_x, val_x = (
+                    with_motion(x, _motion_rows(motion_of, videos), motion_weight)
+                    for x, videos in ((train_latent_x, train_videos), (val_latent_x, val_videos))
+                )
+                x = np.concatenate([train_x, val_x])
+                for candidate in [None] if classification else REGRESSION_CANDIDATES:
 
-                def fit_and_score(a, b, x=x, labels=labels, candidate=candidate) -> float:
-                    return error_sum(fit(x[a], labels[a], candidate), x[b], labels[b])
+                    def fit_and_score(a, b, x=x, labels=labels, candidate=candidate) -> float:
+                        return error_sum(fit(x[a], labels[a], candidate), x[b], labels[b])
 
-                error = cross_validated(x, strata, fit_and_score, seed=seed)
-                value = 1.0 - error if classification else error
-                entry: dict[str, float | str] = {
-                    "first_windows": first_windows,
-                    "motion_weight": motion_weight,
-                    f"cv_{metric}": value,
-                }
-                if candidate is not None:
-                    entry["regressor"], entry["alpha"] = candidate
-                search.append(entry)
-                if best is None or error < best[0]:
-                    best = (error, first_windows, motion_weight, candidate, entry)
+                    error = cross_validated(x, strata, fit_and_score, seed=seed)
+                    value = 1.0 - error if classification else error
+                    entry: dict[str, float | str] = {
+                        "encoder_epoch": encoder_epoch or run.record.autoencoder.best_epoch,
+                        "first_windows": first_windows,
+                        "motion_weight": motion_weight,
+                        f"cv_{metric}": value,
+                    }
+                    if candidate is not None:
+                        entry["regressor"], entry["alpha"] = candidate
+                    search.append(entry)
+                    choice = (encoder_epoch, first_windows, motion_weight, candidate)
+                    features[choice] = (train_videos, train_x, val_videos, val_x)
+                    if best is None or error < best[0]:
+                        best = (error, choice, entry)
     assert best is not None
-    _, first_windows, motion_weight, candidate, chosen = best
+    _, choice, chosen = best
+    encoder_epoch, first_windows, motion_weight, candidate = choice
     alpha = None if candidate is None else candidate[1]
-    train_videos, train_x, val_videos, val_x = features[first_windows, motion_weight]
+    train_videos, train_x, val_videos, val_x = features[choice]
     train_labels, val_labels = labels_of(train_videos), labels_of(val_videos)
     held_out = ClipHead(task, first_windows, fit(train_x, train_labels, candidate), motion_weight)
     all_videos = np.concatenate([train_videos, val_videos])
@@ -600,7 +624,10 @@ def train_clip_head(
         selected_on="cross-validation",
         fitted_on="train+val",
         classes=head.classes,
-        autoencoder_sha256=run.sha256(AUTOENCODER_FILE),
+        encoder_epoch=encoder_epoch,
+        autoencoder_sha256=run.sha256(
+            AUTOENCODER_FILE if encoder_epoch is None else autoencoder_snapshot_file(encoder_epoch)
+        ),
         metrics=metrics,
     )
     run.save()

@@ -38,6 +38,7 @@ class Prediction:
     viscosity_std_cp: float | None = None
     clip_head_fluid_class: str | None = None  # the run's clip head, one call per video
     clip_head_viscosity_cp: float | None = None
+    clip_head_skipped: str | None = None  # why the clip head made no call for this clip
 
     @property
     def window_classes(self) -> list[str] | None:
@@ -72,6 +73,8 @@ class Prediction:
                 "fluid_class": self.clip_head_fluid_class,
                 "viscosity_cp": self.clip_head_viscosity_cp,
             }
+        elif self.clip_head_skipped is not None:
+            data["clip_head"] = {"skipped": self.clip_head_skipped}
         return data
 
 
@@ -155,27 +158,36 @@ def predict_clip(
         prediction.viscosity_cp = float(values.mean())
         prediction.viscosity_std_cp = float(values.std())
     if run.has_clip_head:
-        # The classifier reads the autoencoder's own encoder: its latents serve the clip head.
-        _clip_head_prediction(run, clip, windows, torch_device, prediction, class_latents)
+        # The classifier reads the best encoder: its latents serve a clip head that reads it.
+        _clip_head_prediction(run, clip, source, windows, torch_device, prediction, class_latents)
     return prediction
 
 
 def _clip_head_prediction(
     run,
     clip: np.ndarray,
+    source: str,
     windows: np.ndarray,
     device,
     prediction: Prediction,
     latents: np.ndarray | None,
 ) -> None:
     head = run.clip_head()
+    encoder = run.clip_head_encoder(device)
     starts = np.arange(0, len(windows), FEATURE_STRIDE)
-    if latents is None:
-        latents = encode_windows(run.autoencoder(device).encoder, windows[starts], device)
+    if latents is None or run.record.clip_head.encoder_epoch is not None:
+        latents = encode_windows(encoder, windows[starts], device)
     else:
         latents = latents[starts]
     rows = np.stack([np.zeros_like(starts), starts], axis=1)
-    _, features = head.features(latents, rows, lambda _video: np.asarray(clip))
+    try:
+        _, features = head.features(
+            latents, rows, lambda _video: np.asarray(clip), name_of=lambda _video: source
+        )
+    except ModelError as error:
+        # A clip too short for the surface motion keeps its window predictions.
+        prediction.clip_head_skipped = str(error)
+        return
     value = head.predict(features)[0]
     if head.task == "classification":
         prediction.clip_head_fluid_class = head.classes[int(value)]

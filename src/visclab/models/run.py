@@ -32,6 +32,13 @@ FORMAT_VERSION = 1
 CONFIG_FILE = "config.json"
 AUTOENCODER_FILE = "autoencoder.safetensors"
 CLASSIFIER_FILE = "classifier.safetensors"
+
+
+def autoencoder_snapshot_file(epoch: int) -> str:
+    """The autoencoder as it was after ``epoch``, kept beside the best one."""
+    return f"autoencoder-epoch-{epoch}.safetensors"
+
+
 SCHEMES = ("frozen", "unfrozen", "unpretrained")
 INPUT_NORMALIZATION = {
     "input": "binary masks as float32 0.0/1.0, no further scaling",
@@ -254,6 +261,7 @@ class ClipHeadRecord(_Part):
     task: Literal["classification", "regression"]
     first_windows: Count
     motion_weight: Count = 0  # the surface motion's weight beside the latents; 0: none
+    encoder_epoch: Positive | None = None  # a kept snapshot's epoch; None: the best encoder
     c: Annotated[float, Field(gt=0)] | None = None  # a logistic head (before shrunk LDA)
     alpha: Annotated[float, Field(gt=0)] | None = None
     regressor: Regressor | None = None  # None: classification (or older)
@@ -457,19 +465,49 @@ class Run:
         return parse_config(self.record.dataset.config, source=str(self.path / CONFIG_FILE))
 
     # -- weights: the one place a run's models are loaded -------------------------------
-    def autoencoder(self, device: torch.device | str = "cpu") -> Autoencoder:
-        """The run's best autoencoder, verified (:mod:`visclab.models.checkpoint`), eval mode."""
+    def autoencoder(
+        self, device: torch.device | str = "cpu", *, epoch: int | None = None
+    ) -> Autoencoder:
+        """The run's best autoencoder (or the snapshot kept after ``epoch``), verified
+        (:mod:`visclab.models.checkpoint`), eval mode."""
         from visclab.models.architecture import Autoencoder
         from visclab.models.checkpoint import load_module_state, load_tensors
 
+        name = AUTOENCODER_FILE if epoch is None else autoencoder_snapshot_file(epoch)
+        if epoch is not None and not self.has(name):
+            raise ModelError(
+                f"run {self.path} kept no autoencoder of epoch {epoch} ({name}): retrain "
+                f"its autoencoder, then `visclab train clip-head {self.path}`"
+            )
         arch = self.arch
-        path = self.file(AUTOENCODER_FILE)
-        tensors, _ = load_tensors(
-            path, kind="autoencoder", arch=arch, sha256=self.sha256(AUTOENCODER_FILE)
-        )
+        path = self.file(name)
+        tensors, _ = load_tensors(path, kind="autoencoder", arch=arch, sha256=self.sha256(name))
         model = Autoencoder(arch)
         load_module_state(model, tensors, path)
         return model.to(device).eval()
+
+    def clip_head_encoder(self, device: torch.device | str = "cpu"):
+        """The encoder the clip head was fitted on (the best autoencoder's, or a kept
+        snapshot's), checked to be the very file it read.
+
+        Raises:
+            ModelError: no clip head, the file is missing or damaged, or it is not the one
+                the head was fitted on (the autoencoder was retrained since).
+        """
+        record = self.record.clip_head
+        if record is None:
+            raise ModelError(
+                f"run {self.path} has no clip head: run `visclab train clip-head {self.path}`"
+            )
+        epoch = record.encoder_epoch
+        name = AUTOENCODER_FILE if epoch is None else autoencoder_snapshot_file(epoch)
+        encoder = self.autoencoder(device, epoch=epoch).encoder
+        if record.autoencoder_sha256 is not None and record.autoencoder_sha256 != self.sha256(name):
+            raise ModelError(
+                f"run {self.path}'s clip head was fitted on another {name} than the run now "
+                f"holds: run `visclab train clip-head {self.path}` again"
+            )
+        return encoder
 
     def classifier(self) -> LatentClassifier:
         """The latent classifier, verified."""

@@ -213,7 +213,9 @@ def test_a_regression_head_reads_the_kept_encoder_that_cross_validates_best(
     # evaluate's and predict's values are the head on the snapshot's latents.
     store = DatasetStore.open(glycerol_dataset)
     evaluate(run_path, device="cpu")
-    figures = Run.open(run_path).record.evaluation.clip_head  # type: ignore[union-attr]
+    stamp = Run.open(run_path).record.evaluation
+    assert stamp is not None and stamp.weights[snapshot] == run.sha256(snapshot)
+    figures = stamp.clip_head
     encoder = run.autoencoder(epoch=record.encoder_epoch).encoder
     head = run.clip_head()
 

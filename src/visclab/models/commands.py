@@ -297,7 +297,9 @@ def train_clip_head_command(run: _Run, device: _Device = "auto", threads: _Threa
     from rich.console import Console
     from rich.table import Table
 
+    from visclab.models.clip_head import choice_text
     from visclab.models.head_training import train_clip_head
+    from visclab.models.run import Run
 
     metrics = train_clip_head(run, device=device, num_threads=threads)
     classification = all("video_accuracy" in values for values in metrics.values())
@@ -314,7 +316,9 @@ def train_clip_head_command(run: _Run, device: _Device = "auto", threads: _Threa
             else f"{values['mean_abs_log10_error']:.3f}"
         )
         table.add_row(split, str(values["videos"]), figure)
-    Console().print(table)
+    console = Console()
+    console.print(table)
+    console.print(f"chosen: {choice_text(Run.open(run).record.clip_head)}", highlight=False)
 
 
 @train_app.command("regressor")

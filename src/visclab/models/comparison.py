@@ -18,7 +18,14 @@ import numpy as np
 
 from visclab.models.clip_head import CLIP_HEAD_FILE
 from visclab.models.errors import ModelError
-from visclab.models.run import AUTOENCODER_FILE, CLASSIFIER_FILE, SCHEMES, Run, regressor_file
+from visclab.models.run import (
+    AUTOENCODER_FILE,
+    CLASSIFIER_FILE,
+    SCHEMES,
+    Run,
+    autoencoder_snapshot_file,
+    regressor_file,
+)
 
 WEIGHT_FILES = (
     AUTOENCODER_FILE,
@@ -30,8 +37,13 @@ WEIGHT_FILES = (
 
 
 def evaluated_weights(run: Run) -> dict[str, str]:
-    """sha256 of the run's weight files as recorded now (what an evaluation is stamped with)."""
-    return {name: sha for name in WEIGHT_FILES if (sha := run.sha256(name)) and run.has(name)}
+    """sha256 of the run's weight files as recorded now (what an evaluation is stamped with),
+    the autoencoder snapshot the clip head reads among them."""
+    names = list(WEIGHT_FILES)
+    head = run.record.clip_head
+    if head is not None and head.encoder_epoch is not None:
+        names.append(autoencoder_snapshot_file(head.encoder_epoch))
+    return {name: sha for name in names if (sha := run.sha256(name)) and run.has(name)}
 
 
 def changed_weight_files(run: Run, stamp: dict[str, str]) -> list[str]:

@@ -213,6 +213,10 @@ def test_a_regression_head_reads_the_kept_encoder_that_cross_validates_best(
     # evaluate's and predict's values are the head on the snapshot's latents.
     store = DatasetStore.open(glycerol_dataset)
     evaluate(run_path, device="cpu")
+    clip_section = (run_path / "report.md").read_text().split("## Clip head")[1]
+    assert f"encoder's latents (the encoder as it was after epoch {record.encoder_epoch})" in (
+        clip_section
+    )
     stamp = Run.open(run_path).record.evaluation
     assert stamp is not None and stamp.weights[snapshot] == run.sha256(snapshot)
     figures = stamp.clip_head

@@ -255,6 +255,13 @@ def _regression(
     return lines, results
 
 
+def _encoder_note(run: Run) -> str:
+    record = run.record.clip_head
+    if record is None or record.encoder_epoch is None:
+        return ""
+    return f" (the encoder as it was after epoch {record.encoder_epoch})"
+
+
 def _clip_head(
     run: Run, store, rows: np.ndarray, latents: np.ndarray, device: torch.device, batch_size: int
 ) -> tuple[list[str], dict]:
@@ -275,7 +282,8 @@ def _clip_head(
         + (", and its surface motion)" if head.motion_weight else ")"),
         "",
         f"One prediction per test video from the mean and standard deviation of the "
-        f"encoder's latents over {span_text(head.first_windows)} (every other start)"
+        f"encoder's latents{_encoder_note(run)} over {span_text(head.first_windows)} "
+        "(every other start)"
         f"{motion_text(head.motion_weight)}; "
         f"{selection_text(run.record.clip_head)} (`visclab.models.clip_head`).",
         "",

@@ -505,7 +505,8 @@ class Run:
         if record.autoencoder_sha256 is not None and record.autoencoder_sha256 != self.sha256(name):
             raise ModelError(
                 f"run {self.path}'s clip head was fitted on another {name} than the run now "
-                f"holds: run `visclab train clip-head {self.path}` again"
+                "holds (retrained since, or config.json edited): run "
+                f"`visclab train clip-head {self.path}` again"
             )
         return encoder
 

@@ -43,8 +43,11 @@ and 200 tried; 50 and 200 were best and alike). Cross-validation chooses with or
 it, like the span. Regression heads read the latents alone: on a 24-repetition glycerol
 session the motion cross-validated no better and doubled the search's time.
 
-The encoder stays the run's, frozen. The span (and the ridge's α, plain or read against the
-levels) is chosen by repeated
+The encoder stays the run's, frozen: its best checkpoint, or for a regression head one of
+the snapshots the autoencoder's training kept (epochs 2 and 5), whichever cross-validates
+best (the best reconstruction is not the best encoder for the viscosity: 2026-12-24,
+benchmarks/README.md, "Which encoder the regression clip head reads"). The span (and the
+ridge's α, plain or read against the levels) is chosen by repeated
 k-fold cross-validation over the train and validation videos, and the chosen head is
 then fitted on all of them: with a few videos per class a single validation split
 cannot tell the settings apart, and every video the head sees helps it. The test videos

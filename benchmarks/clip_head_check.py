@@ -22,8 +22,9 @@ own test videos with each: that throwaway dataset's test split is read once per 
 ``--motion-weights`` compares the clip head's inputs on the same draws: the latents alone
 (0), with the surface motion weighted ``W`` times beside them, or the motion alone (-1).
 
-``regression-motion`` fits the regression clip head on one encoder twice, with the latents
-alone and with the surface motion offered to the cross-validation, and evaluates each
+``regression-motion`` fits the regression clip head of one trained run twice (its kept
+encoders among the candidates both times), with the latents alone and with the surface
+motion offered to the cross-validation (``MOTION_TASKS`` widened), and evaluates each
 once on that throwaway dataset's test split (``visclab record
 src/visclab/protocols/regression-glycerol-8.yaml --repetitions 24 ...`` and its dataset).
 
@@ -269,8 +270,11 @@ def _with_and_without_motion(run: Path, out: Path) -> list[tuple[str, Path, floa
         shutil.rmtree(copy, ignore_errors=True)
         shutil.copytree(run, copy)
         began = time.perf_counter()
-        if grid is None:
-            figures = train_clip_head(copy, device="cpu")
+        if grid is None:  # offered to a regression head too
+            with mock.patch(
+                "visclab.models.head_training.MOTION_TASKS", ("classification", "regression")
+            ):
+                figures = train_clip_head(copy, device="cpu")
         else:
             with mock.patch("visclab.models.head_training.MOTION_GRID", grid):
                 figures = train_clip_head(copy, device="cpu")

@@ -136,6 +136,10 @@ def missed_in_wrong_videos(
 
 
 C_GRID = (0.001, 0.01, 0.1, 1.0)
+MOTION_TASKS = ("classification",)
+"""The clip heads offered the surface motion. Not regression: on a 24-repetition glycerol
+session it cross-validated no better (0.0232 against 0.0230 mean |log10 error|) and
+doubled the search's time (benchmarks/README.md, "The surface motion in the clip head")."""
 REGRESSION_CANDIDATES = [
     (regressor, a) for regressor in ("ridge", *LEVEL_REGRESSORS) for a in ALPHA_GRID
 ]
@@ -538,12 +542,9 @@ def train_clip_head(
             return float((predicted != np.array(run.classes)[labels]).sum())
         return float(np.abs(np.log10(model.predict_cp(x)) - np.log10(labels)).sum())
 
-    # The surface motion is a candidate for classes only: on a 24-repetition glycerol
-    # session it cross-validated no better (0.0232 against 0.0230 mean |log10 error|) and
-    # doubled the search's time (benchmarks/README.md, "The surface motion in the clip head").
     motion_of = (
         _motion_by_video(store, np.concatenate([train_rows[:, 0], val_rows[:, 0]]))
-        if classification
+        if task in MOTION_TASKS
         else None
     )
     # Which encoder a classification head would rather read is not measured: it reads the

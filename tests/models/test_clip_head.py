@@ -596,6 +596,11 @@ def test_a_clip_too_short_for_the_surface_motion_keeps_its_window_predictions(
     assert short.clip_head_skipped is not None
     assert "short.avi" in short.clip_head_skipped and "60 frames" in short.clip_head_skipped
     assert short.to_dict()["clip_head"] == {"skipped": short.clip_head_skipped}
+    table = tmp_path / "predictions.csv"
+    write_table([prediction_row("short.avi", "sha", short)], store.classes, table)
+    [line] = list(csv.DictReader(table.open()))
+    assert line["clip_head_skipped"] == short.clip_head_skipped
+    assert line["clip_head_fluid_class"] == "" and line["fluid_class"] == short.fluid_class
 
 
 @settings(max_examples=25, deadline=None)

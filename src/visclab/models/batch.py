@@ -44,6 +44,7 @@ class PredictionRow(BaseModel):
     viscosity_std_cp: float | None = None
     clip_head_fluid_class: str | None = None  # the run's clip head: one answer per video
     clip_head_viscosity_cp: float | None = None
+    clip_head_skipped: str | None = None  # why the clip head made no call
 
     def flat(self, classes: Sequence[str]) -> dict[str, object]:
         """The row as table columns: one ``p_<class>`` column per class of the run."""
@@ -81,6 +82,7 @@ def prediction_row(source: str, sha: str, prediction: Prediction) -> PredictionR
         viscosity_std_cp=prediction.viscosity_std_cp,
         clip_head_fluid_class=prediction.clip_head_fluid_class,
         clip_head_viscosity_cp=prediction.clip_head_viscosity_cp,
+        clip_head_skipped=prediction.clip_head_skipped,
     )
 
 
@@ -178,7 +180,15 @@ def _cell(value: object) -> object:
 
 def _schema(pa, columns: Sequence[str]):
     ints = {"frames", "windows"}
-    texts = {"source", "run_sha256", "error", "fluid_class", "scheme", "clip_head_fluid_class"}
+    texts = {
+        "source",
+        "run_sha256",
+        "error",
+        "fluid_class",
+        "scheme",
+        "clip_head_fluid_class",
+        "clip_head_skipped",
+    }
     return pa.schema(
         [
             (c, pa.string() if c in texts else pa.int64() if c in ints else pa.float64())

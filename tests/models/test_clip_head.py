@@ -33,7 +33,7 @@ from visclab.models.clip_head import (
 from visclab.models.errors import ModelError
 from visclab.models.head_training import REGRESSION_CANDIDATES
 from visclab.models.prediction import predict_clip
-from visclab.models.run import Run, autoencoder_snapshot_file
+from visclab.models.run import Run, autoencoder_file
 from visclab.processing import DatasetStore
 
 
@@ -129,7 +129,7 @@ def test_regression_head_gives_one_value_per_video_and_a_level_table(
     # ... on the best checkpoint's encoder and on each other snapshot the run kept.
     run = Run.open(run_path)
     best_epoch = run.record.autoencoder.best_epoch
-    kept = {e for e in SNAPSHOT_EPOCHS if run.has(autoencoder_snapshot_file(e))}
+    kept = {e for e in SNAPSHOT_EPOCHS if run.has(autoencoder_file(e))}
     encoders = {int(e["encoder_epoch"]) for e in record.search}
     assert encoders == {best_epoch} | kept
     assert len(record.search) == (
@@ -182,8 +182,8 @@ def test_a_regression_head_reads_the_kept_encoder_that_cross_validates_best(
         glycerol_dataset, run_path, tiny_config(epochs=4), arch=tiny_arch, show_progress=False
     )
     run = Run.open(run_path)
-    assert all(run.has(autoencoder_snapshot_file(e)) for e in SNAPSHOT_EPOCHS if e <= 4)
-    assert not run.has(autoencoder_snapshot_file(3))
+    assert all(run.has(autoencoder_file(e)) for e in SNAPSHOT_EPOCHS if e <= 4)
+    assert not run.has(autoencoder_file(3))
     with pytest.raises(ModelError, match="kept no autoencoder of epoch 3"):
         run.autoencoder(epoch=3)
     blank = Autoencoder(run.arch)
@@ -206,7 +206,7 @@ def test_a_regression_head_reads_the_kept_encoder_that_cross_validates_best(
     run = Run.open(run_path)
     record = run.record.clip_head
     assert record is not None and record.encoder_epoch in SNAPSHOT_EPOCHS
-    snapshot = autoencoder_snapshot_file(record.encoder_epoch)
+    snapshot = autoencoder_file(record.encoder_epoch)
     assert record.autoencoder_sha256 == run.sha256(snapshot)
     assert f"after epoch {record.encoder_epoch}" in clip_head_module.choice_text(record)
 

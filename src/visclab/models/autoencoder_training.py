@@ -29,7 +29,7 @@ from visclab.models.run import (
     Run,
     RunConfig,
     TrainingRecord,
-    autoencoder_snapshot_file,
+    autoencoder_file,
     check_new_run_folder,
     is_run_folder,
     remove_run_outputs,
@@ -184,28 +184,22 @@ class AutoencoderTask:
             )
         }
 
-    def save_best(self, state: LoopState) -> None:
+    def _save_weights(self, name: str) -> None:
         sha = save_tensors(
-            self.run.file(AUTOENCODER_FILE),
-            self.model.state_dict(),
-            kind="autoencoder",
-            arch=self.model.arch,
+            self.run.file(name), self.model.state_dict(), kind="autoencoder", arch=self.model.arch
         )
-        self.run.record_file(AUTOENCODER_FILE, sha)
+        self.run.record_file(name, sha)
+
+    def save_best(self, state: LoopState) -> None:
+        self._save_weights(AUTOENCODER_FILE)
         self.run.record.autoencoder.best_epoch = state.best_epoch
         self.run.record.autoencoder.best_val_mse = state.best_val_loss
         self.run.save()
 
     def save_last(self, state: LoopState) -> None:
-        snapshot = autoencoder_snapshot_file(state.epochs_done)
+        snapshot = autoencoder_file(state.epochs_done)
         if state.epochs_done in SNAPSHOT_EPOCHS and not self.run.has(snapshot):
-            sha = save_tensors(
-                self.run.file(snapshot),
-                self.model.state_dict(),
-                kind="autoencoder",
-                arch=self.model.arch,
-            )
-            self.run.record_file(snapshot, sha)
+            self._save_weights(snapshot)
         ResumePoint(self.run, "autoencoder", "autoencoder").save(self.model, self.optimizer, state)
         record_progress(self.run.record.autoencoder, state)
         self.run.save()

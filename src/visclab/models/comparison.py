@@ -23,7 +23,7 @@ from visclab.models.run import (
     CLASSIFIER_FILE,
     SCHEMES,
     Run,
-    autoencoder_snapshot_file,
+    autoencoder_file,
     regressor_file,
 )
 
@@ -42,7 +42,7 @@ def evaluated_weights(run: Run) -> dict[str, str]:
     names = list(WEIGHT_FILES)
     head = run.record.clip_head
     if head is not None and head.encoder_epoch is not None:
-        names.append(autoencoder_snapshot_file(head.encoder_epoch))
+        names.append(autoencoder_file(head.encoder_epoch))
     return {name: sha for name in names if (sha := run.sha256(name)) and run.has(name)}
 
 

@@ -255,34 +255,28 @@ def _regression(
     return lines, results
 
 
-def _encoder_note(run: Run) -> str:
-    record = run.record.clip_head
-    if record is None or record.encoder_epoch is None:
-        return ""
-    return f" (the encoder as it was after epoch {record.encoder_epoch})"
-
-
 def _clip_head(
     run: Run, store, rows: np.ndarray, latents: np.ndarray, device: torch.device, batch_size: int
 ) -> tuple[list[str], dict]:
     """The clip head on the test videos: one prediction per video."""
     head = run.clip_head()
-    encoder = run.clip_head_encoder(device)
+    epoch = run.clip_head_epoch()
     wanted = feature_rows(split_rows(store, "test", run.fold))
     even = rows[:, 1] % 2 == 0
-    reads_best = run.record.clip_head is not None and run.record.clip_head.encoder_epoch is None
-    if reads_best and np.array_equal(rows[even], wanted):  # the window heads' latents hold them
+    if epoch is None and np.array_equal(rows[even], wanted):  # the window heads' latents
         clip_latents = latents[even]
     else:
+        encoder = run.autoencoder(device, epoch=epoch).encoder
         clip_latents = encode_rows(encoder, store, wanted, device, batch_size)
     videos, features = head.features(clip_latents, wanted, store.video_frames)
     predicted = head.predict(features)
+    read_from = "" if epoch is None else f" (the encoder as it was after epoch {epoch})"
     lines = [
         "## Clip head (per video, on its window latents' mean and std"
         + (", and its surface motion)" if head.motion_weight else ")"),
         "",
         f"One prediction per test video from the mean and standard deviation of the "
-        f"encoder's latents{_encoder_note(run)} over {span_text(head.first_windows)} "
+        f"encoder's latents{read_from} over {span_text(head.first_windows)} "
         "(every other start)"
         f"{motion_text(head.motion_weight)}; "
         f"{selection_text(run.record.clip_head)} (`visclab.models.clip_head`).",

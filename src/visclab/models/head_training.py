@@ -55,7 +55,7 @@ from visclab.models.run import (
     RegressorRecord,
     Run,
     TrainingRecord,
-    autoencoder_snapshot_file,
+    autoencoder_file,
     check_scheme,
     regressor_file,
 )
@@ -481,7 +481,7 @@ def _snapshot_epochs(run: Run) -> list[int]:
     return [
         epoch
         for epoch in SNAPSHOT_EPOCHS
-        if epoch != best_epoch and run.has(autoencoder_snapshot_file(epoch))
+        if epoch != best_epoch and run.has(autoencoder_file(epoch))
     ]
 
 
@@ -626,9 +626,7 @@ def train_clip_head(
         fitted_on="train+val",
         classes=head.classes,
         encoder_epoch=encoder_epoch,
-        autoencoder_sha256=run.sha256(
-            AUTOENCODER_FILE if encoder_epoch is None else autoencoder_snapshot_file(encoder_epoch)
-        ),
+        autoencoder_sha256=run.sha256(autoencoder_file(encoder_epoch)),
         metrics=metrics,
     )
     run.save()

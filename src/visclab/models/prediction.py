@@ -173,9 +173,10 @@ def _clip_head_prediction(
     latents: np.ndarray | None,
 ) -> None:
     head = run.clip_head()
-    encoder = run.clip_head_encoder(device)
+    epoch = run.clip_head_epoch()
     starts = np.arange(0, len(windows), FEATURE_STRIDE)
-    if latents is None or run.record.clip_head.encoder_epoch is not None:
+    if latents is None or epoch is not None:
+        encoder = run.autoencoder(device, epoch=epoch).encoder
         latents = encode_windows(encoder, windows[starts], device)
     else:
         latents = latents[starts]

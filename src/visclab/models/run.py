@@ -34,9 +34,9 @@ AUTOENCODER_FILE = "autoencoder.safetensors"
 CLASSIFIER_FILE = "classifier.safetensors"
 
 
-def autoencoder_snapshot_file(epoch: int) -> str:
-    """The autoencoder as it was after ``epoch``, kept beside the best one."""
-    return f"autoencoder-epoch-{epoch}.safetensors"
+def autoencoder_file(epoch: int | None = None) -> str:
+    """The best autoencoder's file, or the snapshot kept after ``epoch``."""
+    return AUTOENCODER_FILE if epoch is None else f"autoencoder-epoch-{epoch}.safetensors"
 
 
 SCHEMES = ("frozen", "unfrozen", "unpretrained")
@@ -473,12 +473,7 @@ class Run:
         from visclab.models.architecture import Autoencoder
         from visclab.models.checkpoint import load_module_state, load_tensors
 
-        name = AUTOENCODER_FILE if epoch is None else autoencoder_snapshot_file(epoch)
-        if epoch is not None and not self.has(name):
-            raise ModelError(
-                f"run {self.path} kept no autoencoder of epoch {epoch} ({name}): retrain "
-                f"its autoencoder, then `visclab train clip-head {self.path}`"
-            )
+        name = self._kept_autoencoder_file(epoch)
         arch = self.arch
         path = self.file(name)
         tensors, _ = load_tensors(path, kind="autoencoder", arch=arch, sha256=self.sha256(name))
@@ -486,29 +481,37 @@ class Run:
         load_module_state(model, tensors, path)
         return model.to(device).eval()
 
-    def clip_head_encoder(self, device: torch.device | str = "cpu"):
-        """The encoder the clip head was fitted on (the best autoencoder's, or a kept
-        snapshot's), checked to be the very file it read.
+    def _kept_autoencoder_file(self, epoch: int | None) -> str:
+        name = autoencoder_file(epoch)
+        if epoch is not None and not self.has(name):
+            raise ModelError(
+                f"run {self.path} kept no autoencoder of epoch {epoch} ({name}): retrain "
+                f"its autoencoder, then `visclab train clip-head {self.path}`"
+            )
+        return name
+
+    def clip_head_epoch(self) -> int | None:
+        """The epoch of the autoencoder snapshot the clip head was fitted on (None: the best
+        checkpoint), checked to be the very file it read; load it with
+        ``autoencoder(device, epoch=...)``.
 
         Raises:
-            ModelError: no clip head, the file is missing or damaged, or it is not the one
-                the head was fitted on (the autoencoder was retrained since).
+            ModelError: no clip head, the snapshot is missing, or the file is not the one
+                the head was fitted on (retrained since, or config.json edited).
         """
         record = self.record.clip_head
         if record is None:
             raise ModelError(
                 f"run {self.path} has no clip head: run `visclab train clip-head {self.path}`"
             )
-        epoch = record.encoder_epoch
-        name = AUTOENCODER_FILE if epoch is None else autoencoder_snapshot_file(epoch)
-        encoder = self.autoencoder(device, epoch=epoch).encoder
+        name = self._kept_autoencoder_file(record.encoder_epoch)
         if record.autoencoder_sha256 is not None and record.autoencoder_sha256 != self.sha256(name):
             raise ModelError(
                 f"run {self.path}'s clip head was fitted on another {name} than the run now "
                 "holds (retrained since, or config.json edited): run "
                 f"`visclab train clip-head {self.path}` again"
             )
-        return encoder
+        return record.encoder_epoch
 
     def classifier(self) -> LatentClassifier:
         """The latent classifier, verified."""

@@ -20,7 +20,9 @@ the clip head (span by cross-validation, shrunk LDA) on ``draws`` random subsets
 ``N`` train + validation videos per class and on all of them, and names the dataset's
 own test videos with each: that throwaway dataset's test split is read once per fit.
 ``--motion-weights`` compares the clip head's inputs on the same draws: the latents alone
-(0), with the surface motion weighted ``W`` times beside them, or the motion alone (-1).
+(0), with the surface motion weighted ``W`` times beside them, or the motion alone (-1);
+the motion is the one the dataset's entries carry (measured by the build before the
+resize), or with ``--stored-frames`` the one the stored frames give.
 
 ``regression-motion`` fits the regression clip head of one trained run twice (its kept
 encoders among the candidates both times), with the latents alone and with the surface
@@ -60,9 +62,9 @@ from visclab.models.clip_head import (
     ClipRegressor,
     clip_features,
     cross_validated,
+    dataset_motion,
     feature_rows,
     fit_shrunk_lda,
-    motion_features,
     with_motion,
 )
 from visclab.models.data import split_rows
@@ -70,6 +72,7 @@ from visclab.models.device import resolve_device
 from visclab.models.head_training import class_labels, open_run_store, viscosity_labels
 from visclab.models.latents import encode_rows
 from visclab.models.run import Run
+from visclab.processing.surface import surface_motion_percent
 
 
 class OrdinalHead:
@@ -173,9 +176,11 @@ def videos_per_class(
     per_class: list[int],
     draws: int,
     motion_weights: list[int],
+    stored_frames: bool = False,
 ) -> None:
     """``motion_weights``: the surface motion's weight beside the latents (0: the latents
-    alone, -1: the motion alone)."""
+    alone, -1: the motion alone); ``stored_frames``: the motion measured on the stored
+    frames, as before the build measured it on the masks ahead of the resize."""
     run_path = out / f"autoencoder-{budget_s:g}s"
     if not (run_path / "config.json").exists():  # a second call reuses the encoder
         autoencoder_time(dataset, out, [budget_s])
@@ -197,10 +202,12 @@ def videos_per_class(
         ]
     fit_videos = spans[FIRST_WINDOWS_GRID[0]][0][0]
     test_videos = spans[FIRST_WINDOWS_GRID[0]][1][0]
-    motion = [
-        np.stack([motion_features(store.video_frames(int(v))) for v in videos])
-        for videos in (fit_videos, test_videos)
-    ]
+    motion_of = (
+        (lambda v: surface_motion_percent(store.video_frames(v)))
+        if stored_frames
+        else dataset_motion(store)
+    )
+    motion = [np.array([motion_of(int(v)) for v in videos]) for videos in (fit_videos, test_videos)]
     fit_labels = class_labels(store, fit_videos[:, None], run.classes)
     test_labels = class_labels(store, test_videos[:, None], run.classes)
     truth = np.array(run.classes)[test_labels]
@@ -319,31 +326,41 @@ def regression_motion(dataset: Path, out: Path, budget_s: float) -> None:
 
 def separation_check(dataset: Path, first: str, second: str, repetitions: int) -> None:
     """d′ of two fluid classes on the asymmetry over clip frames 0–49 and 50–99: on the
-    dataset's stored frames (every video of each class), and on true 480 × 360 masks of
-    the simulated lab at each class's viscosity in that dataset."""
+    dataset's stored frames (every video of each class), on the motion its entries carry
+    (measured by the build before the resize; those two spans and all five), and on true
+    480 × 360 masks of the simulated lab at each class's viscosity in that dataset."""
     from visclab.processing import DatasetStore
-    from visclab.processing.surface import surface_asymmetry
+    from visclab.processing.surface import MOTION_STARTS
     from visclab.sim.class_overlap import motion_features as true_mask_features
     from visclab.sim.class_overlap import separation
 
     store = DatasetStore.open(dataset)
-    stored, viscosity = {}, {}
+    stored, built, viscosity = {}, {}, {}
+    two = [MOTION_STARTS.index(0), MOTION_STARTS.index(50)]
     for name in (first, second):
         videos = [i for i, v in enumerate(store.videos) if v.fluid_class == name]
-        stored[name] = np.array(
-            [[surface_asymmetry(store.video_frames(i), s).percent for s in (0, 50)] for i in videos]
-        )
+        stored[name] = np.array([surface_motion_percent(store.video_frames(i)) for i in videos])
+        entries = [store.videos[i].surface_motion_percent for i in videos]
+        built[name] = np.array(entries) if None not in entries else None
         viscosity[name] = float(np.median([store.videos[i].viscosity_cp for i in videos]))
     true = {
         name: true_mask_features(name, viscosity[name], repetitions=repetitions, seed=1000 * k)
         for k, name in enumerate((first, second))
     }
+
+    def d(sample: dict, columns) -> str:
+        if sample[first] is None or sample[second] is None:
+            return "—"
+        return f"{separation(sample[first][:, columns], sample[second][:, columns]):.2f}"
+
+    every = list(range(len(MOTION_STARTS)))
     print(
-        f"{first} ({viscosity[first]:.3g} cP) against {second} ({viscosity[second]:.3g} cP): "
-        f"d′ {separation(stored[first], stored[second]):.2f} on the stored frames "
-        f"({len(stored[first])} and {len(stored[second])} videos), "
-        f"{separation(true[first], true[second]):.2f} on true 480 × 360 masks "
-        f"({repetitions} repetitions each)",
+        f"{first} ({viscosity[first]:.3g} cP) against {second} ({viscosity[second]:.3g} cP), "
+        f"{len(stored[first])} and {len(stored[second])} videos: d′ over frames 0–49 and "
+        f"50–99 {d(stored, two)} on the stored frames, {d(built, two)} as the build measured "
+        f"it before the resize; over all {len(every)} spans {d(stored, every)} and "
+        f"{d(built, every)}; {separation(true[first], true[second]):.2f} on true 480 × 360 "
+        f"masks over the two spans ({repetitions} repetitions each)",
         flush=True,
     )
 
@@ -364,6 +381,7 @@ def main() -> None:
     per_class_parser.add_argument("per_class", type=int, nargs="+")
     per_class_parser.add_argument("--draws", type=int, default=3)
     per_class_parser.add_argument("--motion-weights", type=int, nargs="+", default=[0])
+    per_class_parser.add_argument("--stored-frames", action="store_true")
     regression_parser = commands.add_parser("regression-motion")
     regression_parser.add_argument("dataset", type=Path)
     regression_parser.add_argument("out", type=Path)
@@ -389,7 +407,13 @@ def main() -> None:
         regression_motion(args.dataset, args.out, args.budget_s)
     else:
         videos_per_class(
-            args.dataset, args.out, args.budget_s, args.per_class, args.draws, args.motion_weights
+            args.dataset,
+            args.out,
+            args.budget_s,
+            args.per_class,
+            args.draws,
+            args.motion_weights,
+            args.stored_frames,
         )
 
 

@@ -27,6 +27,7 @@ from visclab.models.clip_head import (
     FIRST_WINDOWS_GRID,
     clip_features,
     cross_validated,
+    dataset_motion,
     feature_rows,
     fit_shrunk_lda,
 )
@@ -479,18 +480,19 @@ def _rocking_clip(frames: int, rocking: range, height: int = 20, width: int = 60
     return masks
 
 
-def test_motion_features_are_the_surface_asymmetry_of_each_span() -> None:
-    from visclab.models.clip_head import MOTION_FRAMES, MOTION_STARTS, motion_features
+def test_the_surface_motion_is_the_surface_asymmetry_of_each_span() -> None:
+    from visclab.processing import ProcessingError
+    from visclab.processing.surface import MOTION_FRAMES, MOTION_STARTS, surface_motion_percent
 
-    motion = motion_features(_rocking_clip(MOTION_FRAMES, range(100, 150)))
+    motion = np.array(surface_motion_percent(_rocking_clip(MOTION_FRAMES, range(100, 150))))
     assert motion.shape == (len(MOTION_STARTS),) and np.isfinite(motion).all()
     # Only the spans that reach into frames 100–149 (75–124 and 100–149) see it move.
     assert motion[:3] == pytest.approx(0.0, abs=1e-9)
     assert motion[4] > motion[3] > 0.5
-    with pytest.raises(ModelError, match=r"surface motion.*too short"):
-        motion_features(_rocking_clip(MOTION_FRAMES - 1, range(0)), "short clip")
-    with pytest.raises(ModelError, match=r"surface motion.*no fluid"):
-        motion_features(np.zeros((MOTION_FRAMES, 20, 60), np.uint8))
+    with pytest.raises(ProcessingError, match=r"too short for the surface motion"):
+        surface_motion_percent(_rocking_clip(MOTION_FRAMES - 1, range(0)))
+    with pytest.raises(ProcessingError, match=r"no fluid"):
+        surface_motion_percent(np.zeros((MOTION_FRAMES, 20, 60), np.uint8))
 
 
 def _full_length_class_run(synthetic_writer, tiny_config, tiny_arch, tmp_path: Path):
@@ -517,21 +519,26 @@ def _full_length_class_run(synthetic_writer, tiny_config, tiny_arch, tmp_path: P
 def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
     synthetic_writer, tiny_config, tiny_arch, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    import visclab.models.head_training as head_training
     from visclab.models.clip_head import MOTION_GRID, MOTION_STARTS, ClipHead
 
     dataset, run_path = _full_length_class_run(synthetic_writer, tiny_config, tiny_arch, tmp_path)
     read: list[int] = []
-    real_frames = DatasetStore.video_frames
 
-    def spy(store, index: int) -> np.ndarray:
-        read.append(index)
-        return real_frames(store, index)
+    def spy(store):
+        motion_of = dataset_motion(store)
 
-    monkeypatch.setattr(DatasetStore, "video_frames", spy)
+        def read_motion(index: int):
+            read.append(index)
+            return motion_of(index)
+
+        return read_motion
+
+    monkeypatch.setattr(head_training, "dataset_motion", spy)
     train_clip_head(run_path, device="cpu", num_threads=1)
     monkeypatch.undo()
     store = DatasetStore.open(dataset)
-    assert read and not set(read) & set(store.indices("test"))  # no test video measured
+    assert read and not set(read) & set(store.indices("test"))  # no test video's motion
     record = Run.open(run_path).record.clip_head
     assert record is not None
     # Every span was tried with and without the surface motion; the best was kept.
@@ -547,7 +554,12 @@ def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
     head = Run.open(run_path).clip_head()
     assert head.motion_weight == record.motion_weight
     evaluate(run_path, device="cpu")
-    prediction = predict_clip(run_path, store.video_frames(0), device="cpu")
+    prediction = predict_clip(
+        run_path,
+        store.video_frames(0),
+        device="cpu",
+        surface_motion_percent=store.videos[0].surface_motion_percent,
+    )
     assert prediction.clip_head_fluid_class in store.classes
 
     # A head whose file claims another motion weight than its arrays hold is refused.
@@ -555,6 +567,21 @@ def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
     moved.save(tmp_path / CLIP_HEAD_FILE, latent_dim=tiny_arch.latent_dim)
     with pytest.raises(ModelError, match="does not fit"):
         ClipHead.load(tmp_path / CLIP_HEAD_FILE, latent_dim=tiny_arch.latent_dim, sha256=None)
+    # A motion head from before the motion was measured ahead of the resize (its file
+    # does not say where its motion came from) is refused, not fed figures of another scale.
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    older = tmp_path / "older-clip-head.safetensors"
+    weighted = ClipHead(head.task, head.first_windows, head.model, MOTION_GRID[-1])
+    weighted.save(older, latent_dim=tiny_arch.latent_dim)
+    with safe_open(str(older), "pt") as handle:
+        metadata = dict(handle.metadata())
+        tensors = {key: handle.get_tensor(key) for key in handle.keys()}  # noqa: SIM118
+    del metadata["motion_source"]
+    save_file(tensors, str(older), metadata=metadata)
+    with pytest.raises(ModelError, match=r"measured on the stored frames.*build the dataset"):
+        ClipHead.load(older, latent_dim=tiny_arch.latent_dim, sha256=None)
     # config.json edited to claim another weight than the head file holds: refused, not
     # reported as what the head read.
     config = run_path / "config.json"
@@ -570,7 +597,7 @@ def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
     for weight in MOTION_GRID:
         weighted = ClipHead(head.task, head.first_windows, head.model, weight)
         _, features = weighted.features(
-            np.zeros((2, tiny_arch.latent_dim)), np.array([(0, 0), (0, 2)]), store.video_frames
+            np.zeros((2, tiny_arch.latent_dim)), np.array([(0, 0), (0, 2)]), dataset_motion(store)
         )
         assert features.shape == (1, 2 * tiny_arch.latent_dim + weight * len(MOTION_STARTS))
 
@@ -588,8 +615,19 @@ def test_a_clip_too_short_for_the_surface_motion_keeps_its_window_predictions(
     train_clip_head(run_path, device="cpu", num_threads=1)
     assert Run.open(run_path).clip_head().motion_weight == MOTION_WEIGHT
     store = DatasetStore.open(dataset)
-    whole = predict_clip(run_path, store.video_frames(0), source="whole.avi", device="cpu")
+    motion = store.videos[0].surface_motion_percent
+    whole = predict_clip(
+        run_path,
+        store.video_frames(0),
+        source="whole.avi",
+        device="cpu",
+        surface_motion_percent=motion,
+    )
     assert whole.clip_head_fluid_class in store.classes and whole.clip_head_skipped is None
+    # A whole clip given without its motion: no call, and the reason says where it comes from.
+    bare = predict_clip(run_path, store.video_frames(0), source="bare.avi", device="cpu")
+    assert bare.fluid_class == whole.fluid_class and bare.clip_head_fluid_class is None
+    assert "bare.avi came without the surface motion" in (bare.clip_head_skipped or "")
     short = predict_clip(run_path, store.video_frames(0)[:60], source="short.avi", device="cpu")
     assert short.fluid_class in store.classes  # the window vote
     assert short.clip_head_fluid_class is None
@@ -610,21 +648,32 @@ def test_a_clip_too_short_for_the_surface_motion_keeps_its_window_predictions(
     st.integers(8, 64),
     st.floats(0.0, 1.0),
 )
-def test_motion_features_are_finite_or_refused_for_any_masks(
+def test_the_surface_motion_is_finite_or_refused_for_any_masks(
     seed: int, height: int, width: int, empty_share: float
 ) -> None:
     """Any 150-frame mask sequence (ragged surfaces, empty columns and frames) gives a
-    finite, non-negative motion per span or one ModelError, never another exception."""
-    from visclab.models.clip_head import MOTION_FRAMES, MOTION_STARTS, motion_features
+    finite, non-negative motion per span that a dataset entry accepts, or one
+    ProcessingError, never another exception."""
+    from visclab.processing import ProcessingError, VideoEntry
+    from visclab.processing.surface import MOTION_FRAMES, MOTION_STARTS, surface_motion_percent
 
     rng = np.random.default_rng(seed)
     tops = rng.integers(0, height + 1, size=(MOTION_FRAMES, width))
     tops[rng.random((MOTION_FRAMES, width)) < empty_share] = height  # a column without fluid
     masks = (np.arange(height)[None, :, None] >= tops[:, None, :]).astype(np.uint8)
     try:
-        motion = motion_features(masks, "random masks")
-    except ModelError as error:
-        assert "random masks" in str(error)
-    else:
-        assert motion.shape == (len(MOTION_STARTS),)
-        assert np.isfinite(motion).all() and (motion >= 0).all()
+        motion = surface_motion_percent(masks)
+    except ProcessingError:
+        return
+    assert len(motion) == len(MOTION_STARTS)
+    assert np.isfinite(motion).all() and (np.array(motion) >= 0).all()
+    entry = VideoEntry(
+        id="v",
+        sample="s",
+        fluid_class="water",
+        viscosity_cp=1.0,
+        source="v.avi",
+        sha256="0",
+        surface_motion_percent=motion,
+    )
+    assert VideoEntry.from_json(entry.to_json()).surface_motion_percent == motion

@@ -387,3 +387,49 @@ def test_a_bad_segmentation_model_is_one_error_for_the_build(
         )
     assert seen == [] and str(caught.value).count("TorchScript") == 1
     assert not (tmp_path / "ds").exists()
+
+
+def test_each_video_carries_its_surface_motion_measured_before_the_resize(
+    smoke_store: DatasetStore,
+) -> None:
+    """The entry's motion is the surface asymmetry of the segmented masks inside the crop,
+    at their own resolution (not of the stored 0/1 frames); `predict`'s processing of the
+    same log gives the same figures."""
+    from visclab.processing import processed_clip_from_log
+    from visclab.processing.crop import crop_and_resize
+    from visclab.processing.surface import surface_motion_percent
+
+    config = smoke_store.config
+    early = {}
+    for i, video in enumerate(smoke_store.videos):
+        reader = open_log(Path(video.source))
+        first, _ = clip_positions(reader, config)
+        masks, _ = segment_clip(reader, first, config)
+        crop = crop_and_resize(masks, config, video.source)
+        assert crop.window.shape[2] > config.width  # measured at more columns than stored
+        expected = surface_motion_percent(crop.window)
+        assert video.surface_motion_percent == pytest.approx(expected, abs=1e-6)
+        assert video.surface_motion_percent != surface_motion_percent(smoke_store.video_frames(i))
+        again = processed_clip_from_log(video.source, config)
+        assert again.surface_motion_percent == video.surface_motion_percent
+        np.testing.assert_array_equal(again.frames, smoke_store.video_frames(i))
+        early.setdefault(video.fluid_class, []).append(video.surface_motion_percent[0])
+    assert min(early["water"]) > 3 * max(early["dish_soap"])  # water rocks, dish soap barely
+
+
+def test_reuse_measures_the_motion_an_older_dataset_lacks(
+    smoke_session: Path, tmp_path: Path
+) -> None:
+    """An entry from a dataset built before the surface motion was measured is processed
+    again rather than reused without it; entries that carry it are reused."""
+    logs = _episodes(smoke_session)
+    old = build_dataset(logs[:2], tmp_path / "old")
+    manifest_path = old.path / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    stripped = manifest["videos"][0]
+    del stripped["surface_motion_percent"]
+    manifest_path.write_text(json.dumps(manifest, indent=2))
+    grown = build_dataset(logs, tmp_path / "grown", reuse=old.path)
+    reused = json.loads((grown.path / "build.json").read_text())["reused_videos"]
+    assert sorted(reused) == sorted(v.id for v in old.videos if v.id != stripped["id"])
+    assert all(v.surface_motion_percent is not None for v in grown.videos)

@@ -87,6 +87,9 @@ EDITS = [
     ("unknown detail", lambda m: m["videos"][0]["details"].update(colour="red"), "colour"),
     ("push end method", lambda m: m["videos"][0]["details"].update(push_end_method="x"), "push"),
     ("concentration 140 %", _set("details", {"concentration_percent": 140}), "concentration"),
+    ("motion of 4 spans", _set("surface_motion_percent", [1.0, 2.0, 3.0, 4.0]), "surface_motion"),
+    ("negative motion", _set("surface_motion_percent", [1, 2, 3, 4, -0.5]), "surface_motion"),
+    ("motion not a list", _set("surface_motion_percent", "lively"), "surface_motion"),
 ]
 
 
@@ -209,6 +212,7 @@ def _edits(draw):
         st.floats(allow_nan=True, allow_infinity=True),
         st.text(max_size=8),
         st.lists(st.integers(-5, 50), max_size=3),
+        st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=4, max_size=6),
     )
     fields = [
         "frame_offset",
@@ -223,6 +227,7 @@ def _edits(draw):
         "fluid_kept_fraction",
         "details",
         "frames_sha256",
+        "surface_motion_percent",
     ]
     top = ["classes", "frames_total", "window", "frame_shape", "frames_file", "split", "kind"]
     picks = draw(

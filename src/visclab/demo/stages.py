@@ -291,11 +291,22 @@ def real_videos(plan: DemoPlan, console: Console) -> list[RealVideoResult] | Non
     results = []
     for index, video in enumerate(store.videos):
         frames = store.video_frames(index)
+        motion = video.surface_motion_percent
         named = predict_clip(
-            plan.run_dir(classification), frames, source=video.id, device=plan.device
+            plan.run_dir(classification),
+            frames,
+            source=video.id,
+            device=plan.device,
+            surface_motion_percent=motion,
         )
         valued = (
-            predict_clip(plan.run_dir(regression), frames, source=video.id, device=plan.device)
+            predict_clip(
+                plan.run_dir(regression),
+                frames,
+                source=video.id,
+                device=plan.device,
+                surface_motion_percent=motion,
+            )
             if regression is not None
             else None
         )

@@ -31,7 +31,11 @@ window starts (every other start), and fits on those features:
 Beside the latents' statistics a classification head may read the clip's **surface
 motion**: the surface asymmetry (:func:`visclab.processing.surface.surface_asymmetry`,
 the measure the simulated lab is calibrated with against the real videos) over five
-50-frame spans of the clip, taken on the same stored frames the encoder reads. With
+50-frame spans of the clip, as its dataset entry carries it: processing measures it on
+the segmented masks inside the crop at their own resolution, before the resize to the
+stored frames, whose 0/1 pixels round the surface to whole rows (water against coffee:
+d′ 6.9 there, 3.7 on the stored frames; benchmarks/README.md, "The surface motion
+measured before the resize"). With
 hundreds of latent features (512 for the demo's encoder) the shrinkage spreads the
 weight over all of them and barely uses five more; the motion block therefore enters
 :data:`MOTION_WEIGHT` times, which divides the penalty on it by that much. On a
@@ -39,9 +43,11 @@ weight over all of them and barely uses five more; the motion block therefore en
 motion in the clip head") it lifted the cross-validated video accuracy from 0.90–0.95 to
 0.94–0.98 over seven fits of 16–38 videos per class, and cut the misses on that
 dataset's test split from 1–4 of 48 (coffee taken for water) to 0–3 (weights 5, 20, 50
-and 200 tried; 50 and 200 were best and alike). Cross-validation chooses with or without
-it, like the span. Regression heads read the latents alone: on a 24-repetition glycerol
-session the motion cross-validated no better and doubled the search's time.
+and 200 tried; 50 and 200 were best and alike), measured then on the stored frames;
+measured before the resize, on a session of that protocol and size, 0.99–1.00 and 0–1 of
+48 over seven fits. Cross-validation chooses with or without it, like the span.
+Regression heads read the latents alone: on a 24-repetition glycerol session the motion
+(then on the stored frames) cross-validated no better and doubled the search's time.
 
 The encoder stays the run's, frozen: its best checkpoint, or for a regression head one of
 the snapshots the autoencoder's training kept (epochs 2 and 5), whichever cross-validates
@@ -75,6 +81,9 @@ from visclab.models.classifier import (
     linear_tensors,
 )
 from visclab.models.errors import ModelError
+from visclab.processing.surface import MOTION_FRAMES, MOTION_SPAN_FRAMES, MOTION_STARTS
+
+__all__ = ["MOTION_FRAMES", "MOTION_SPAN_FRAMES", "MOTION_STARTS"]  # re-exported
 
 CLIP_HEAD_FILE = "clip-head.safetensors"
 FEATURE_STRIDE = 2
@@ -86,13 +95,12 @@ LEVEL_ESTIMATES: dict[Regressor, Estimate] = {"levels": "mean", "level-median": 
 LEVEL_REGRESSORS = tuple(LEVEL_ESTIMATES)
 MEDIAN_NUDGE_LOG10 = 0.005  # ±1.2 %: far below the 0.15 log10 between adjacent levels
 LEVEL_ARRAYS = ("score_means", "score_std", "level_log10_cp")
-# The surface motion: five overlapping 50-frame spans of a 150-frame clip.
-MOTION_SPAN_FRAMES = 50
-MOTION_STARTS = (0, 25, 50, 75, 100)
-MOTION_FRAMES = MOTION_STARTS[-1] + MOTION_SPAN_FRAMES
 MOTION_WEIGHT = 50
 MOTION_GRID = (0, MOTION_WEIGHT)  # 0: the latents alone
 MAX_MOTION_WEIGHT = 1000  # what a loaded head may claim
+MOTION_SOURCE = "segmented masks before the resize"
+"""What a head file says its surface motion was measured on; a motion head without it
+read the stored frames' (an older visclab) and is refused."""
 CV_FOLDS = 5
 CV_REPEATS = 3
 Task = Literal["classification", "regression"]
@@ -109,7 +117,8 @@ def motion_text(motion_weight: int) -> str:
         return ""
     return (
         f", and the surface asymmetry over {len(MOTION_STARTS)} spans of "
-        f"{MOTION_SPAN_FRAMES} frames (weighted × {motion_weight})"
+        f"{MOTION_SPAN_FRAMES} frames, measured on the masks before the resize "
+        f"(weighted × {motion_weight})"
     )
 
 
@@ -165,27 +174,13 @@ def clip_features(
     return videos, features
 
 
-def motion_features(frames: np.ndarray, source: str = "clip") -> np.ndarray:
-    """(len(MOTION_STARTS),) the clip's surface asymmetry (% of the strip) over each span.
+MotionOf = Callable[[int], "tuple[float, ...] | None"]
+"""A video's surface motion by its index (None where it carries none)."""
 
-    Raises:
-        ModelError: the clip is shorter than :data:`MOTION_FRAMES`, or a span's masks
-            cannot be measured (no fluid, a strip too short).
-    """
-    from visclab.processing.errors import ProcessingError
-    from visclab.processing.surface import surface_asymmetry
 
-    try:
-        return np.array(
-            [
-                surface_asymmetry(frames, start, MOTION_SPAN_FRAMES).percent
-                for start in MOTION_STARTS
-            ]
-        )
-    except ProcessingError as error:
-        raise ModelError(
-            f"{source}: the clip head cannot measure its surface motion: {error}"
-        ) from None
+def dataset_motion(store) -> MotionOf:
+    """The surface motion the dataset's entries carry, by video index."""
+    return lambda video: store.videos[video].surface_motion_percent
 
 
 def with_motion(features: np.ndarray, motion: np.ndarray, weight: int) -> np.ndarray:
@@ -385,21 +380,32 @@ class ClipHead:
         self,
         latents: np.ndarray,
         rows: np.ndarray,
-        frames_of: Callable[[int], np.ndarray],
+        motion_of: MotionOf,
         name_of: Callable[[int], str] = lambda video: f"video {video}",
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(videos, features) of the videos in ``rows``; ``frames_of(video)`` gives a
-        video's stored frames, read only when the head reads the surface motion.
+        """(videos, features) of the videos in ``rows``; ``motion_of(video)`` gives a
+        video's surface motion, asked only when the head reads it.
 
         Raises:
-            ModelError: the surface motion of a video (named by ``name_of``) cannot be
-                measured.
+            ModelError: a video (named by ``name_of``) carries no surface motion.
         """
         videos, features = clip_features(latents, rows, self.first_windows)
         if not self.motion_weight:
             return videos, features
-        motion = np.stack([motion_features(frames_of(int(v)), name_of(int(v))) for v in videos])
-        return videos, with_motion(features, motion, self.motion_weight)
+        motion = []
+        for video in videos:
+            value = motion_of(int(video))
+            if value is None:
+                raise ModelError(
+                    f"{name_of(int(video))} carries no surface motion, which this clip head "
+                    f"reads: its clip is shorter than {MOTION_FRAMES} frames, its masks could "
+                    "not be measured (its warnings say why), or its dataset was built before "
+                    "visclab measured it (build the dataset again)"
+                )
+            motion.append(value)
+        return videos, with_motion(
+            features, np.asarray(motion, dtype=np.float64), self.motion_weight
+        )
 
     def predict(self, features: np.ndarray) -> np.ndarray:
         """Class indices (classification) or viscosities in cP (regression), per video."""
@@ -414,6 +420,7 @@ class ClipHead:
             "classes": json.dumps(self.classes),
             "latent_dim": str(latent_dim),
             "motion_weight": str(self.motion_weight),
+            "motion_source": MOTION_SOURCE,
         }
         if isinstance(self.model, LevelRegressor):
             extra["regressor"] = str(self.regressor)
@@ -441,6 +448,12 @@ class ClipHead:
             )
         except (KeyError, ValueError) as error:
             raise ModelError(f"clip head {path} is incomplete ({error}): retrain it") from error
+        if motion_weight and metadata.get("motion_source") != MOTION_SOURCE:
+            raise ModelError(
+                f"clip head {path} read a surface motion measured on the stored frames (an "
+                "older visclab); the motion is now measured before the resize: build the "
+                "dataset again and retrain the head with `visclab train clip-head`"
+            )
         outputs = 1 if task == "regression" or len(classes) == 2 else len(classes)
         if (
             task not in ("classification", "regression")

@@ -16,6 +16,7 @@ from visclab.models.autoencoder_training import METRICS_FILE
 from visclab.models.clip_head import (
     MEDIAN_NUDGE_LOG10,
     choice_text,
+    dataset_motion,
     feature_rows,
     motion_text,
     selection_text,
@@ -268,7 +269,9 @@ def _clip_head(
     else:
         encoder = run.autoencoder(device, epoch=epoch).encoder
         clip_latents = encode_rows(encoder, store, wanted, device, batch_size)
-    videos, features = head.features(clip_latents, wanted, store.video_frames)
+    videos, features = head.features(
+        clip_latents, wanted, dataset_motion(store), lambda video: store.videos[video].id
+    )
     predicted = head.predict(features)
     read_from = "" if epoch is None else f" (the encoder as it was after epoch {epoch})"
     lines = [

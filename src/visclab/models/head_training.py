@@ -29,16 +29,15 @@ from visclab.models.clip_head import (
     FIRST_WINDOWS_GRID,
     LEVEL_ESTIMATES,
     LEVEL_REGRESSORS,
-    MOTION_FRAMES,
     MOTION_GRID,
     ClipHead,
     ClipRegressor,
     LevelRegressor,
     clip_features,
     cross_validated,
+    dataset_motion,
     feature_rows,
     fit_shrunk_lda,
-    motion_features,
     with_motion,
 )
 from visclab.models.data import batches, cap_rows, open_store, split_rows, windows_tensor
@@ -634,18 +633,17 @@ def train_clip_head(
 
 
 def _motion_by_video(store, videos: np.ndarray) -> dict[int, np.ndarray] | None:
-    """Each video's surface motion (:func:`motion_features`), or None where a clip is too
-    short for it or a span of one cannot be measured: the head then reads the latents
-    alone (the search records only those candidates)."""
+    """Each video's surface motion as its dataset entry carries it, or None where one
+    carries none (a clip too short for it, masks it could not be measured on, a dataset
+    built before it was measured): the head then reads the latents alone (the search
+    records only those candidates)."""
     motion: dict[int, np.ndarray] = {}
+    motion_of = dataset_motion(store)
     for video in np.unique(videos):
-        frames = store.video_frames(int(video))
-        if len(frames) < MOTION_FRAMES:
+        value = motion_of(int(video))
+        if value is None:
             return None
-        try:
-            motion[int(video)] = motion_features(frames)
-        except ModelError:
-            return None
+        motion[int(video)] = np.asarray(value, dtype=np.float64)
     return motion
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from visclab.models.classifier import majority_vote
-from visclab.models.clip_head import FEATURE_STRIDE
+from visclab.models.clip_head import FEATURE_STRIDE, MOTION_FRAMES
 from visclab.models.data import frames_to_windows
 from visclab.models.device import resolve_device
 from visclab.models.errors import ModelError
@@ -91,23 +91,25 @@ def _check_source(source: Path) -> None:
         raise ModelError(f"{source} {why_unusable(source)}: give an episode .mcap or a mask video")
 
 
-def load_clip(source: Path, processing_config, *, dataset_kind: str | None = "logs") -> np.ndarray:
-    """(D, h, w) uint8 clip, processed exactly as the run's dataset was.
+def load_clip(source: Path, processing_config, *, dataset_kind: str | None = "logs"):
+    """The source's clip (a :class:`~visclab.processing.runner.ProcessedClip`: its
+    (D, h, w) uint8 frames and its surface motion), processed exactly as the run's
+    dataset was.
 
     A mask video given to a run trained on episode logs comes from another camera than
     the dataset's, so its crop scale is derived from its own fluid span (the same pixels
     per cm of scene), not taken over in the dataset camera's pixels.
     """
-    from visclab.processing import clip_from_log, clip_from_mask_video
+    from visclab.processing import processed_clip_from_log, processed_clip_from_mask_video
 
     _check_source(source)
     suffix = source.suffix.lower()
     if suffix == ".mcap":
-        return clip_from_log(source, processing_config)
+        return processed_clip_from_log(source, processing_config)
     if suffix in MASK_VIDEO_SUFFIXES:
         if dataset_kind != "mask_videos":
             processing_config = processing_config.for_another_camera()
-        return clip_from_mask_video(source, processing_config)
+        return processed_clip_from_mask_video(source, processing_config)
     raise ModelError(
         f"{source}: unknown input type {suffix!r}: give an episode log (.mcap) or a mask "
         f"video ({', '.join(MASK_VIDEO_SUFFIXES)})"
@@ -121,8 +123,13 @@ def predict_clip(
     source: str = "clip",
     scheme: str | None = None,
     device: str = "auto",
+    surface_motion_percent: tuple[float, ...] | None = None,
+    motion_problem: str | None = None,
 ) -> Prediction:
-    """Predict from an already processed (D, h, w) clip."""
+    """Predict from an already processed (D, h, w) clip; ``surface_motion_percent`` is the
+    motion its processing measured (a dataset entry's, or :func:`load_clip`'s), which a
+    clip head may read: without it such a head makes no call and says why
+    (``motion_problem``: why processing could not measure it)."""
     torch_device = resolve_device(device)
     run, class_head, viscosity_head = load_heads(run_path, scheme=scheme, device=torch_device)
     window, *frame_shape = run.record.input_shape
@@ -158,21 +165,28 @@ def predict_clip(
         prediction.viscosity_cp = float(values.mean())
         prediction.viscosity_std_cp = float(values.std())
     if run.has_clip_head:
-        # The classifier reads the best encoder: its latents serve a clip head that reads it.
-        _clip_head_prediction(run, clip, source, windows, torch_device, prediction, class_latents)
+        head = run.clip_head()
+        if head.motion_weight and surface_motion_percent is None:
+            # A clip without its surface motion keeps its window predictions.
+            prediction.clip_head_skipped = _why_no_motion(source, len(clip), motion_problem)
+        else:
+            _clip_head_prediction(
+                run, head, surface_motion_percent, windows, torch_device, prediction, class_latents
+            )
     return prediction
 
 
 def _clip_head_prediction(
     run,
-    clip: np.ndarray,
-    source: str,
+    head,
+    motion: tuple[float, ...] | None,
     windows: np.ndarray,
     device,
     prediction: Prediction,
     latents: np.ndarray | None,
 ) -> None:
-    head = run.clip_head()
+    """The clip head's call; the classifier's ``latents`` (the best encoder's) serve a head
+    that reads that encoder."""
     epoch = run.clip_head_epoch()
     starts = np.arange(0, len(windows), FEATURE_STRIDE)
     if latents is None or epoch is not None:
@@ -181,19 +195,27 @@ def _clip_head_prediction(
     else:
         latents = latents[starts]
     rows = np.stack([np.zeros_like(starts), starts], axis=1)
-    try:
-        _, features = head.features(
-            latents, rows, lambda _video: np.asarray(clip), name_of=lambda _video: source
-        )
-    except ModelError as error:
-        # A clip too short for the surface motion keeps its window predictions.
-        prediction.clip_head_skipped = str(error)
-        return
+    _, features = head.features(latents, rows, lambda _video: motion)
     value = head.predict(features)[0]
     if head.task == "classification":
         prediction.clip_head_fluid_class = head.classes[int(value)]
     else:
         prediction.clip_head_viscosity_cp = float(value)
+
+
+def _why_no_motion(source: str, frames: int, problem: str | None) -> str:
+    if problem is not None:
+        return f"{source}: the surface motion that the clip head reads: {problem}"
+    if frames < MOTION_FRAMES:
+        return (
+            f"{source}: its {frames} frames are too short for the surface motion that the "
+            f"clip head reads ({MOTION_FRAMES} frames)"
+        )
+    return (
+        f"{source} came without the surface motion that the clip head reads (processing "
+        "measures it on the masks before the resize: predict from the episode log or mask "
+        "video itself, or give the dataset entry's)"
+    )
 
 
 def predict(
@@ -209,4 +231,12 @@ def predict(
     source = Path(source)
     opened = Run.open(run)
     clip = load_clip(source, opened.processing_config(), dataset_kind=opened.record.dataset.kind)
-    return predict_clip(run, clip, source=str(source), scheme=scheme, device=device)
+    return predict_clip(
+        run,
+        clip.frames,
+        source=str(source),
+        scheme=scheme,
+        device=device,
+        surface_motion_percent=clip.surface_motion_percent,
+        motion_problem=clip.motion_problem,
+    )

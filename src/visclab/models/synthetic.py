@@ -42,14 +42,19 @@ def write_synthetic_dataset(
     seed: int = 0,
     test_fraction: float = 0.2,
 ):  # -> DatasetStore
-    """Write a dataset with ``write_store``; ``levels``: sample → (fluid class, cP)."""
+    """Write a dataset with ``write_store``; ``levels``: sample → (fluid class, cP).
+
+    Each entry carries the surface motion of its clip (the clips are the only masks there
+    are), for clips long enough for it."""
     from visclab.processing import ProcessingConfig, VideoEntry, write_store
+    from visclab.processing.surface import MOTION_FRAMES, surface_motion_percent
 
     rng = np.random.default_rng(seed)
     config = ProcessingConfig(frames=frames, window=window, height=height, width=width)
     entries, clips = [], []
     for sample, (fluid_class, viscosity_cp) in levels.items():
         for repetition in range(videos_per_level):
+            clip = sloshing_clip(viscosity_cp, rng, frames, height, width)
             entries.append(
                 VideoEntry(
                     id=f"{sample}-{repetition:02d}",
@@ -59,9 +64,12 @@ def write_synthetic_dataset(
                     source=f"synthetic://{sample}/{repetition}",
                     sha256="0" * 64,
                     repetition=repetition,
+                    surface_motion_percent=(
+                        surface_motion_percent(clip) if frames >= MOTION_FRAMES else None
+                    ),
                 )
             )
-            clips.append(sloshing_clip(viscosity_cp, rng, frames, height, width))
+            clips.append(clip)
     return write_store(
         out, entries, clips, config, test_fraction=test_fraction, seed=seed, kind="mask_videos"
     )

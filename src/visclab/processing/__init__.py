@@ -26,6 +26,8 @@ _LAZY = {
     "clip_from_log": "visclab.processing.from_logs",
     "import_masks": "visclab.processing.mask_videos",
     "clip_from_mask_video": "visclab.processing.mask_videos",
+    "processed_clip_from_log": "visclab.processing.from_logs",
+    "processed_clip_from_mask_video": "visclab.processing.mask_videos",
     "Segmenter": "visclab.processing.segmenters",
     "make_segmenter": "visclab.processing.segmenters",
     "dataset_info": "visclab.processing.info",

@@ -135,7 +135,7 @@ def _reuse_lookup(
 
     def lookup(source: Source, sha256: str) -> ProcessedVideo | None:
         index = by_sha.get(sha256)
-        if index is None:
+        if index is None or _lacks_motion(old.videos[index], config):
             return None
         entry = VideoEntry.from_json(old.videos[index].to_json())
         entry.source = str(source)
@@ -143,3 +143,16 @@ def _reuse_lookup(
         return ProcessedVideo(entry=entry, frames=np.array(old.video_frames(index)), config=config)
 
     return config, lookup, reused
+
+
+def _lacks_motion(entry: VideoEntry, config: ProcessingConfig) -> bool:
+    """Whether an earlier dataset's entry misses the surface motion a build now measures
+    (a dataset built before it was): such an input is processed again, not reused."""
+    from visclab.processing.runner import MOTION_NOT_MEASURED
+    from visclab.processing.surface import MOTION_FRAMES
+
+    return (
+        entry.surface_motion_percent is None
+        and config.frames >= MOTION_FRAMES
+        and not any(w.startswith(MOTION_NOT_MEASURED) for w in entry.warnings)
+    )

@@ -14,6 +14,7 @@ from visclab.processing.errors import ProcessingError
 @dataclass(frozen=True)
 class CropResult:
     frames: np.ndarray  # (D, h, w) uint8 0/1
+    window: np.ndarray  # (D, box h, box w) uint8 0/1: the crop before the resize
     box: tuple[int, int, int, int]  # x, y, w, h in the segmented image's pixels
     kept_fraction: float  # fluid pixels inside the box / all fluid pixels of the clip
 
@@ -87,4 +88,6 @@ def crop_and_resize(masks: np.ndarray, config: ProcessingConfig, source: str) ->
     for i, frame in enumerate(window):
         resized = cv2.resize(frame * np.uint8(255), size, interpolation=cv2.INTER_AREA)
         frames[i] = resized > 127  # area fraction ≥ 0.5
-    return CropResult(frames=frames, box=box, kept_fraction=kept / total if total else 0.0)
+    return CropResult(
+        frames=frames, window=window, box=box, kept_fraction=kept / total if total else 0.0
+    )

@@ -14,6 +14,7 @@ from visclab.processing.crop import crop_and_resize, resolve_scale
 from visclab.processing.errors import ProcessingError
 from visclab.processing.runner import (
     CropFacts,
+    ProcessedClip,
     ProcessedVideo,
     crop_facts,
     processed_video,
@@ -164,8 +165,15 @@ def clip_from_log(path: Path | str, config: ProcessingConfig | None = None) -> n
 
     Give a dataset's ``store.config`` to reproduce its processing (scale included).
     """
-    frames, _, _ = _process(Path(path), config or ProcessingConfig())
-    return frames
+    return processed_clip_from_log(path, config).frames
+
+
+def processed_clip_from_log(
+    path: Path | str, config: ProcessingConfig | None = None
+) -> ProcessedClip:
+    """:func:`clip_from_log` with the surface motion its dataset entry would carry."""
+    frames, _, facts = _process(Path(path), config or ProcessingConfig())
+    return ProcessedClip(frames, facts.crop.surface_motion_percent, facts.crop.motion_problem)
 
 
 def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:

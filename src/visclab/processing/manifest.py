@@ -31,6 +31,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationErr
 from visclab.collection.manifest import validation_message
 from visclab.logging.schema import TEMPERATURE_RANGE_C
 from visclab.processing.errors import ProcessingError
+from visclab.processing.surface import MOTION_STARTS
 
 FORMAT_NAME = "visclab.dataset"
 FORMAT_VERSION = 1
@@ -63,6 +64,10 @@ Count = Annotated[int, Field(ge=0)]
 Positive = Annotated[int, Field(ge=1)]
 FileName = Annotated[str, AfterValidator(_plain_file_name)]
 Digest = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
+MotionPercent = Annotated[
+    tuple[Annotated[float, Field(ge=0)], ...],
+    Field(min_length=len(MOTION_STARTS), max_length=len(MOTION_STARTS)),
+]
 
 
 class _Record(BaseModel):
@@ -102,7 +107,10 @@ class VideoEntry(_Record):
 
     ``crop_box`` is ``(x, y, w, h)`` in pixels of the segmented source image, whose size
     is ``source_size`` ``(w, h)``; ``fluid_kept_fraction`` is the share of the cleaned
-    fluid pixels of the whole clip that fall inside the crop.
+    fluid pixels of the whole clip that fall inside the crop. ``surface_motion_percent``
+    is the clip's surface motion (:func:`~visclab.processing.surface.surface_motion_percent`)
+    measured on the segmented masks inside the crop before the resize; None for a clip too
+    short for it or one it could not be measured on (the warnings then say why).
     """
 
     id: Annotated[str, Field(min_length=1)]
@@ -120,6 +128,7 @@ class VideoEntry(_Record):
     source_size: tuple[Positive, Positive] | None = None
     crop_box: tuple[int, int, Positive, Positive] | None = None
     fluid_kept_fraction: Annotated[float, Field(ge=0, le=1)] | None = None
+    surface_motion_percent: MotionPercent | None = None
     details: VideoDetails = Field(default_factory=VideoDetails)
     warnings: list[str] = Field(default_factory=list)
     frames_sha256: Digest | None = None
@@ -127,8 +136,9 @@ class VideoEntry(_Record):
     def to_json(self) -> dict[str, Any]:
         data = self.model_dump(mode="json")
         data["details"] = self.details.model_dump(mode="json", exclude_unset=True)
-        if data["frames_sha256"] is None:
-            del data["frames_sha256"]  # old manifests stay byte-identical when rewritten
+        for optional in ("frames_sha256", "surface_motion_percent"):
+            if data[optional] is None:
+                del data[optional]  # old manifests stay byte-identical when rewritten
         return data
 
     @classmethod

@@ -24,6 +24,7 @@ from visclab.processing.labels import LabelMap
 from visclab.processing.manifest import VideoDetails
 from visclab.processing.runner import (
     CropFacts,
+    ProcessedClip,
     ProcessedVideo,
     ProgressCallback,
     build_store,
@@ -82,8 +83,15 @@ def clip_from_mask_video(path: Path | str, config: ProcessingConfig | None = Non
     Give a dataset's ``store.config`` to reproduce its scale; with a config without a
     scale the scale is derived from this video alone.
     """
-    frames, _, _ = _process(Path(path), config or ProcessingConfig())
-    return frames
+    return processed_clip_from_mask_video(path, config).frames
+
+
+def processed_clip_from_mask_video(
+    path: Path | str, config: ProcessingConfig | None = None
+) -> ProcessedClip:
+    """:func:`clip_from_mask_video` with the surface motion its dataset entry would carry."""
+    frames, _, facts = _process(Path(path), config or ProcessingConfig())
+    return ProcessedClip(frames, facts.surface_motion_percent, facts.motion_problem)
 
 
 def process_mask_video(path: Path, config: ProcessingConfig, labels: LabelMap) -> ProcessedVideo:

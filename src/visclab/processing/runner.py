@@ -42,6 +42,17 @@ class ProcessedVideo:
     config: ProcessingConfig  # the config it was processed with (scale resolved)
 
 
+@dataclass(frozen=True)
+class ProcessedClip:
+    """One source processed as a dataset's video, outside a dataset (for ``predict``):
+    the stored frames, the surface motion its entry would carry, and why it carries none
+    where its masks could not be measured."""
+
+    frames: np.ndarray  # (D, h, w) uint8 0/1
+    surface_motion_percent: tuple[float, ...] | None
+    motion_problem: str | None = None
+
+
 Worker = Callable[[Path, ProcessingConfig], ProcessedVideo]
 Source = Path | str
 """A local file, or the URL of one in object storage (see :mod:`visclab.storage`)."""
@@ -57,23 +68,41 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+MOTION_NOT_MEASURED = "surface motion not measured"
+"""How an entry's warning says its clip's surface motion could not be measured."""
+
+
 @dataclass(frozen=True)
 class CropFacts:
     """What cropping found for one video: the segmented image's (w, h), the crop box
-    (x, y, w, h) in its pixels, and the share of the clip's fluid pixels inside the box."""
+    (x, y, w, h) in its pixels, the share of the clip's fluid pixels inside the box, and
+    the clip's surface motion measured inside the box before the resize (None for a clip
+    too short for it, or with why the masks could not be measured)."""
 
     source_size: tuple[int, int]
     crop_box: tuple[int, int, int, int]
     kept_fraction: float
+    surface_motion_percent: tuple[float, ...] | None = None
+    motion_problem: str | None = None
 
 
 def crop_facts(masks: np.ndarray, crop) -> CropFacts:
     """The :class:`CropFacts` of ``crop`` (a :class:`~visclab.processing.crop.CropResult`)
     cut from the segmented ``masks`` (D, H, W)."""
+    from visclab.processing.surface import MOTION_FRAMES, surface_motion_percent
+
+    motion, problem = None, None
+    if len(crop.window) >= MOTION_FRAMES:
+        try:
+            motion = surface_motion_percent(crop.window)
+        except ProcessingError as error:
+            problem = str(error)
     return CropFacts(
         source_size=(int(masks.shape[2]), int(masks.shape[1])),
         crop_box=tuple(int(v) for v in crop.box),  # type: ignore[arg-type]
         kept_fraction=round(float(crop.kept_fraction), 6),
+        surface_motion_percent=motion,
+        motion_problem=problem,
     )
 
 
@@ -96,6 +125,8 @@ def processed_video(
         crop_warnings.append(
             f"crop keeps {kept:.1%} of the fluid pixels (< {config.min_kept_fraction:.0%})"
         )
+    if facts.motion_problem is not None:
+        crop_warnings.append(f"{MOTION_NOT_MEASURED}: {facts.motion_problem}")
     try:
         entry = VideoEntry(
             **entry_fields,
@@ -104,6 +135,7 @@ def processed_video(
             source_size=facts.source_size,
             crop_box=facts.crop_box,
             fluid_kept_fraction=kept,
+            surface_motion_percent=facts.surface_motion_percent,
             details=details,
             warnings=[*crop_warnings, *warnings],
         )

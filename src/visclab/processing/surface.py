@@ -3,7 +3,7 @@
 One function for real and simulated masks at any resolution (a % of the fluid strip's
 length): the simulated lab is calibrated with it against the paper's real videos
 (:mod:`visclab.sim.calibration`), and the clip head reads it as the clip's surface motion
-(:mod:`visclab.models.clip_head`).
+(:func:`surface_motion_percent`, :mod:`visclab.models.clip_head`).
 """
 
 from __future__ import annotations
@@ -16,6 +16,10 @@ from visclab.processing.errors import ProcessingError
 
 ASYMMETRY_FRAMES = 50
 """Frames after the push end over which :func:`surface_asymmetry` is taken (issue 11)."""
+MOTION_SPAN_FRAMES = ASYMMETRY_FRAMES
+MOTION_STARTS = (0, 25, 50, 75, 100)
+"""The clip's surface motion: the asymmetry over five overlapping 50-frame spans."""
+MOTION_FRAMES = MOTION_STARTS[-1] + MOTION_SPAN_FRAMES
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,3 +87,28 @@ def surface_asymmetry(
     with np.errstate(all="ignore"):
         difference = np.nanmean(right[usable], axis=1) - np.nanmean(left[usable], axis=1)
     return AsymmetryMeasurement(difference, length, int((~usable).sum()))
+
+
+def surface_motion_percent(masks: np.ndarray) -> tuple[float, ...]:
+    """The clip's surface motion: :func:`surface_asymmetry` (% of the strip) over each
+    span of :data:`MOTION_STARTS`, frame 0 being the clip's first.
+
+    Processing takes it on the segmented masks at their own resolution, before the crop is
+    resized to the stored frames: on the demo's 640 × 480 recordings water against coffee
+    separates with d′ 6.9 there and 3.2 on the stored 40 × 100 frames, whose 0/1 pixels
+    round the surface to whole rows (benchmarks/README.md, "The surface motion measured
+    before the resize").
+
+    Raises:
+        ProcessingError: fewer than :data:`MOTION_FRAMES` frames, or a span that cannot be
+            measured (no fluid, a strip too short, a half without fluid).
+    """
+    if masks.ndim == 3 and masks.shape[0] < MOTION_FRAMES:
+        raise ProcessingError(
+            f"the clip's {masks.shape[0]} frames are too short for the surface motion "
+            f"({MOTION_FRAMES} frames)"
+        )
+    return tuple(
+        round(surface_asymmetry(masks, start, MOTION_SPAN_FRAMES).percent, 6)
+        for start in MOTION_STARTS
+    )

@@ -226,7 +226,7 @@ def test_a_regression_head_reads_the_kept_encoder_that_cross_validates_best(
 
     def snapshot_values(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         latents = encode_rows(encoder, store, rows, torch.device("cpu"), 64)
-        videos, features = head.features(latents, rows, store.video_frames)
+        videos, features = head.features(latents, rows, dataset_motion(store))
         return videos, head.predict(features)
 
     videos, values = snapshot_values(feature_rows(split_rows(store, "test", None)))
@@ -600,6 +600,43 @@ def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
             np.zeros((2, tiny_arch.latent_dim)), np.array([(0, 0), (0, 2)]), dataset_motion(store)
         )
         assert features.shape == (1, 2 * tiny_arch.latent_dim + weight * len(MOTION_STARTS))
+
+
+def test_a_regression_head_on_full_length_clips_is_offered_the_surface_motion(
+    synthetic_writer, tiny_config, tiny_arch, tmp_path: Path
+) -> None:
+    """Glycerol clips long enough for the surface motion: the regression head's search
+    covers every span with and without it, keeps the best, and evaluate reads it."""
+    from visclab.models import train_autoencoder
+    from visclab.models.clip_head import MOTION_FRAMES, MOTION_GRID
+
+    dataset = tmp_path / "glycerol-full-length"
+    levels = {f"glycerol_{cp:g}": ("glycerol", cp) for cp in (1.0, 6.0, 60.0)}
+    synthetic_writer(dataset, levels, videos_per_level=6, frames=MOTION_FRAMES)
+    run_path = tmp_path / "run"
+    train_autoencoder(
+        dataset,
+        run_path,
+        tiny_config(epochs=1, windows_per_video=4),
+        arch=tiny_arch,
+        show_progress=False,
+    )
+    train_clip_head(run_path, device="cpu", num_threads=1)
+    record = Run.open(run_path).record.clip_head
+    assert record is not None and record.task == "regression"
+    tried = {(e["first_windows"], e["motion_weight"]) for e in record.search}
+    assert tried == {(span, weight) for span in FIRST_WINDOWS_GRID for weight in MOTION_GRID}
+    best = min(e["cv_mean_abs_log10_error"] for e in record.search)
+    chosen = [
+        e["cv_mean_abs_log10_error"]
+        for e in record.search
+        if (e["first_windows"], e["motion_weight"], e["regressor"], e.get("alpha"))
+        == (record.first_windows, record.motion_weight, record.regressor, record.alpha)
+    ]
+    assert best in chosen
+    evaluate(run_path, device="cpu")
+    figures = Run.open(run_path).record.evaluation.clip_head
+    assert figures is not None and np.isfinite(figures.video_mae_cp)
 
 
 def test_a_clip_too_short_for_the_surface_motion_keeps_its_window_predictions(

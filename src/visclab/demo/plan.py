@@ -38,12 +38,17 @@ DATA_SHARE = 0.65
 # candidates add 9.4 s idle at 104 windows/s (2026-12-24, "The surface motion in the clip
 # head"), 16 s at the reference rate; the regression clip head's two encoder snapshots
 # 19 s idle at 121 windows/s (2026-12-24, "Which encoder the regression clip head
-# reads"), 38 s at the reference rate. It is kept as cost × that rate ÷ this machine's,
-# 20 % over the loaded figure; a bf16 rate does not count, since what follows the
-# training runs in fp32.
+# reads"), 38 s at the reference rate; the regression clip head's surface-motion
+# candidates 8.0 and 11.4 s idle at 162 windows/s (2026-12-24, "The surface motion
+# measured before the resize"), 30 s at the reference rate. It is kept as cost × that
+# rate ÷ this machine's, 20 % over the loaded figure; a bf16 rate does not count, since
+# what follows the training runs in fp32.
 CLIP_HEAD_MOTION_S = 16.0
 CLIP_HEAD_SNAPSHOTS_S = 38.0
-RESERVE_REFERENCE_S = (93.0 + CLIP_HEAD_MOTION_S + CLIP_HEAD_SNAPSHOTS_S) * 1.2
+CLIP_HEAD_REGRESSION_MOTION_S = 30.0
+RESERVE_REFERENCE_S = (
+    93.0 + CLIP_HEAD_MOTION_S + CLIP_HEAD_SNAPSHOTS_S + CLIP_HEAD_REGRESSION_MOTION_S
+) * 1.2
 RESERVE_REFERENCE_WINDOWS_PER_S = 61.0
 MIN_EVALUATION_RESERVE_S = 45.0
 OVERRUN_ALLOWANCE_S = 120.0  # how far past the budget a run may go (18 min → 20 min)

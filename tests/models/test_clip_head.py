@@ -495,14 +495,18 @@ def test_the_surface_motion_is_the_surface_asymmetry_of_each_span() -> None:
         surface_motion_percent(np.zeros((MOTION_FRAMES, 20, 60), np.uint8))
 
 
-def _full_length_class_run(synthetic_writer, tiny_config, tiny_arch, tmp_path: Path):
-    """(dataset, run): three fluids in clips long enough for the surface motion, an
-    autoencoder and a classifier trained on them."""
+FLUIDS = {"water": ("water", 1.0), "oil": ("oil", 25.0), "dish_soap": ("dish_soap", 600.0)}
+
+
+def _full_length_run(
+    synthetic_writer, tiny_config, tiny_arch, tmp_path: Path, levels: dict = FLUIDS
+):
+    """(dataset, run): six clips per level, long enough for the surface motion, and an
+    autoencoder trained on them; with a classifier when the levels are fluid classes."""
     from visclab.models import train_autoencoder, train_classifier
     from visclab.models.clip_head import MOTION_FRAMES
 
     dataset = tmp_path / "full-length"
-    levels = {"water": ("water", 1.0), "oil": ("oil", 25.0), "dish_soap": ("dish_soap", 600.0)}
     synthetic_writer(dataset, levels, videos_per_level=6, frames=MOTION_FRAMES)
     run_path = tmp_path / "run"
     train_autoencoder(
@@ -512,7 +516,8 @@ def _full_length_class_run(synthetic_writer, tiny_config, tiny_arch, tmp_path: P
         arch=tiny_arch,
         show_progress=False,
     )
-    train_classifier(run_path, device="cpu", num_threads=1)
+    if len({fluid for fluid, _ in levels.values()}) > 1:
+        train_classifier(run_path, device="cpu", num_threads=1)
     return dataset, run_path
 
 
@@ -522,7 +527,7 @@ def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
     import visclab.models.head_training as head_training
     from visclab.models.clip_head import MOTION_GRID, MOTION_STARTS, ClipHead
 
-    dataset, run_path = _full_length_class_run(synthetic_writer, tiny_config, tiny_arch, tmp_path)
+    dataset, run_path = _full_length_run(synthetic_writer, tiny_config, tiny_arch, tmp_path)
     read: list[int] = []
 
     def spy(store):
@@ -607,20 +612,10 @@ def test_a_regression_head_on_full_length_clips_is_offered_the_surface_motion(
 ) -> None:
     """Glycerol clips long enough for the surface motion: the regression head's search
     covers every span with and without it, keeps the best, and evaluate reads it."""
-    from visclab.models import train_autoencoder
-    from visclab.models.clip_head import MOTION_FRAMES, MOTION_GRID
+    from visclab.models.clip_head import MOTION_GRID
 
-    dataset = tmp_path / "glycerol-full-length"
     levels = {f"glycerol_{cp:g}": ("glycerol", cp) for cp in (1.0, 6.0, 60.0)}
-    synthetic_writer(dataset, levels, videos_per_level=6, frames=MOTION_FRAMES)
-    run_path = tmp_path / "run"
-    train_autoencoder(
-        dataset,
-        run_path,
-        tiny_config(epochs=1, windows_per_video=4),
-        arch=tiny_arch,
-        show_progress=False,
-    )
+    _, run_path = _full_length_run(synthetic_writer, tiny_config, tiny_arch, tmp_path, levels)
     train_clip_head(run_path, device="cpu", num_threads=1)
     record = Run.open(run_path).record.clip_head
     assert record is not None and record.task == "regression"
@@ -647,7 +642,7 @@ def test_a_clip_too_short_for_the_surface_motion_keeps_its_window_predictions(
     import visclab.models.head_training as head_training
     from visclab.models.clip_head import MOTION_WEIGHT
 
-    dataset, run_path = _full_length_class_run(synthetic_writer, tiny_config, tiny_arch, tmp_path)
+    dataset, run_path = _full_length_run(synthetic_writer, tiny_config, tiny_arch, tmp_path)
     monkeypatch.setattr(head_training, "MOTION_GRID", (MOTION_WEIGHT,))
     train_clip_head(run_path, device="cpu", num_threads=1)
     assert Run.open(run_path).clip_head().motion_weight == MOTION_WEIGHT

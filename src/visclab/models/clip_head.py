@@ -45,9 +45,9 @@ motion in the clip head") it lifted the cross-validated video accuracy from 0.90
 dataset's test split from 1–4 of 48 (coffee taken for water) to 0–3 (weights 5, 20, 50
 and 200 tried; 50 and 200 were best and alike), measured then on the stored frames;
 measured before the resize, on a session of that protocol and size, 0.99–1.00 and 0–1 of
-48 over seven fits. Cross-validation chooses with or without it, like the span, for regression heads
-too: on two demos' glycerol runs it cross-validated 11–19 % lower in mean |log10 error|
-(on the stored frames it had been no better).
+48 over seven fits. Cross-validation chooses with or without it, like the span, for
+regression heads too: on two demos' glycerol runs it cross-validated 11–19 % lower in
+mean |log10 error| (on the stored frames it had been no better).
 
 The encoder stays the run's, frozen: its best checkpoint, or for a regression head one of
 the snapshots the autoencoder's training kept (epochs 2 and 5), whichever cross-validates

@@ -95,7 +95,7 @@ def surface_motion_percent(masks: np.ndarray) -> tuple[float, ...]:
 
     Processing takes it on the segmented masks at their own resolution, before the crop is
     resized to the stored frames: on the demo's 640 × 480 recordings water against coffee
-    separates with d′ 6.9 there and 3.2 on the stored 40 × 100 frames, whose 0/1 pixels
+    separates with d′ 6.9 there and 3.7 on the stored 40 × 100 frames, whose 0/1 pixels
     round the surface to whole rows (benchmarks/README.md, "The surface motion measured
     before the resize").
 

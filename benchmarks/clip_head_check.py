@@ -65,6 +65,7 @@ from visclab.models.clip_head import (
     dataset_motion,
     feature_rows,
     fit_shrunk_lda,
+    motion_rows,
     with_motion,
 )
 from visclab.models.data import split_rows
@@ -207,7 +208,7 @@ def videos_per_class(
         if stored_frames
         else dataset_motion(store)
     )
-    motion = [np.array([motion_of(int(v)) for v in videos]) for videos in (fit_videos, test_videos)]
+    motion = [motion_rows(motion_of, videos) for videos in (fit_videos, test_videos)]
     fit_labels = class_labels(store, fit_videos[:, None], run.classes)
     test_labels = class_labels(store, test_videos[:, None], run.classes)
     truth = np.array(run.classes)[test_labels]

@@ -183,6 +183,30 @@ def dataset_motion(store) -> MotionOf:
     return lambda video: store.videos[video].surface_motion_percent
 
 
+def motion_rows(
+    motion_of: MotionOf,
+    videos: np.ndarray,
+    name_of: Callable[[int], str] = lambda video: f"video {video}",
+) -> np.ndarray:
+    """(V, len(MOTION_STARTS)) the surface motion of each of ``videos``.
+
+    Raises:
+        ModelError: a video (named by ``name_of``) carries no surface motion.
+    """
+    rows = []
+    for video in videos:
+        value = motion_of(int(video))
+        if value is None:
+            raise ModelError(
+                f"{name_of(int(video))} carries no surface motion, which this clip head "
+                f"reads: its clip is shorter than {MOTION_FRAMES} frames, its masks could "
+                "not be measured (its warnings say why), or its dataset was built before "
+                "visclab measured it (build the dataset again)"
+            )
+        rows.append(value)
+    return np.asarray(rows, dtype=np.float64).reshape(len(rows), len(MOTION_STARTS))
+
+
 def with_motion(features: np.ndarray, motion: np.ndarray, weight: int) -> np.ndarray:
     """The latent features with the (V, k) motion block beside them, ``weight`` times."""
     if not weight:
@@ -392,19 +416,8 @@ class ClipHead:
         videos, features = clip_features(latents, rows, self.first_windows)
         if not self.motion_weight:
             return videos, features
-        motion = []
-        for video in videos:
-            value = motion_of(int(video))
-            if value is None:
-                raise ModelError(
-                    f"{name_of(int(video))} carries no surface motion, which this clip head "
-                    f"reads: its clip is shorter than {MOTION_FRAMES} frames, its masks could "
-                    "not be measured (its warnings say why), or its dataset was built before "
-                    "visclab measured it (build the dataset again)"
-                )
-            motion.append(value)
         return videos, with_motion(
-            features, np.asarray(motion, dtype=np.float64), self.motion_weight
+            features, motion_rows(motion_of, videos, name_of), self.motion_weight
         )
 
     def predict(self, features: np.ndarray) -> np.ndarray:

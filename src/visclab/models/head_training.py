@@ -38,6 +38,7 @@ from visclab.models.clip_head import (
     dataset_motion,
     feature_rows,
     fit_shrunk_lda,
+    motion_rows,
     with_motion,
 )
 from visclab.models.data import batches, cap_rows, open_store, split_rows, windows_tensor
@@ -543,11 +544,18 @@ def train_clip_head(
             return float((predicted != np.array(run.classes)[labels]).sum())
         return float(np.abs(np.log10(model.predict_cp(x)) - np.log10(labels)).sum())
 
-    motion_of = (
-        _motion_by_video(store, np.concatenate([train_rows[:, 0], val_rows[:, 0]]))
-        if task in MOTION_TASKS
-        else None
+    # The surface motion is offered where every train and validation video carries it
+    # (not: a clip too short for it, masks it could not be measured on, a dataset built
+    # before it was measured); otherwise the search holds the latents alone.
+    motion_of = dataset_motion(store)
+    offer_motion = task in MOTION_TASKS and all(
+        motion_of(int(v)) is not None
+        for v in np.unique(np.concatenate([train_rows[:, 0], val_rows[:, 0]]))
     )
+
+    def with_weighted_motion(x: np.ndarray, videos: np.ndarray, weight: int) -> np.ndarray:
+        return with_motion(x, motion_rows(motion_of, videos), weight) if weight else x
+
     # Which encoder a classification head would rather read is not measured: it reads the
     # best checkpoint's, and the search stays as long as it was.
     encoder_epochs: list[int | None] = [None] if classification else [None, *_snapshot_epochs(run)]
@@ -568,11 +576,9 @@ def train_clip_head(
             val_videos, val_latent_x = clip_features(val_latents, val_rows, first_windows)
             labels = np.concatenate([labels_of(train_videos), labels_of(val_videos)])
             strata = labels if classification else np.round(np.log10(labels) * 1000).astype(int)
-            for motion_weight in MOTION_GRID if motion_of is not None else (0,):
-                train_x, val_x = (
-                    with_motion(x, _motion_rows(motion_of, videos), motion_weight)
-                    for x, videos in ((train_latent_x, train_videos), (val_latent_x, val_videos))
-                )
+            for motion_weight in MOTION_GRID if offer_motion else (0,):
+                train_x = with_weighted_motion(train_latent_x, train_videos, motion_weight)
+                val_x = with_weighted_motion(val_latent_x, val_videos, motion_weight)
                 x = np.concatenate([train_x, val_x])
                 for candidate in [None] if classification else REGRESSION_CANDIDATES:
 
@@ -632,27 +638,6 @@ def train_clip_head(
     )
     run.save()
     return metrics
-
-
-def _motion_by_video(store, videos: np.ndarray) -> dict[int, np.ndarray] | None:
-    """Each video's surface motion as its dataset entry carries it, or None where one
-    carries none (a clip too short for it, masks it could not be measured on, a dataset
-    built before it was measured): the head then reads the latents alone (the search
-    records only those candidates)."""
-    motion: dict[int, np.ndarray] = {}
-    motion_of = dataset_motion(store)
-    for video in np.unique(videos):
-        value = motion_of(int(video))
-        if value is None:
-            return None
-        motion[int(video)] = np.asarray(value, dtype=np.float64)
-    return motion
-
-
-def _motion_rows(motion_of: dict[int, np.ndarray] | None, videos: np.ndarray) -> np.ndarray:
-    if motion_of is None:
-        return np.empty((len(videos), 0))
-    return np.stack([motion_of[int(v)] for v in videos])
 
 
 def _clip_class_figures(head: ClipHead, store, videos: np.ndarray, x: np.ndarray) -> dict[str, Any]:

@@ -100,8 +100,20 @@ class CameraFrame:
 class RobotStateSample:
     """One robot state sample, as measured (not as commanded), in SI units.
 
-    Poses are in the robot base frame; quaternions are (x, y, z, w). The wrench is the
-    estimated external force/torque at the end effector, in the base frame.
+    Poses are in the robot base frame; quaternions are (x, y, z, w).
+
+    Sign convention, the same for every backend: the wrench and the joint efforts are the
+    **external load acting on the robot**, positive as the environment acts on it.
+    ``ee_force_n`` / ``ee_torque_nm`` are the force and torque the environment (a held
+    bottle included) exerts on the hand, base frame, so a held bottle's weight shows as
+    about ``-m g`` along z when the driver has no load model (franka-interface never sets
+    one). ``joint_efforts_nm`` are the joint torques that external load causes, ``Jᵀ F``:
+    not the total measured torque, which includes gravity. libfranka reports the
+    opposite sign (``O_F_ext_hat_K`` and ``tau_ext_hat_filtered`` are what the robot
+    exerts on its environment), so the frankapy and franky backends negate both.
+
+    ``time_ns`` is on the episode clock: the robot's own measurement time mapped onto it
+    where the driver reports one, else the time of the reading.
     """
 
     time_ns: int

@@ -6,6 +6,7 @@ heavy imports happen inside the commands so ``visclab --help`` stays fast.
 
 from __future__ import annotations
 
+import signal
 import sys
 
 import typer
@@ -65,7 +66,8 @@ _register_all()
 
 
 def main() -> None:
-    """Entry point: user errors become one line on stderr and a non-zero exit."""
+    """Entry point: user errors become one line on stderr and a non-zero exit; Ctrl-C
+    exits 130 without a traceback."""
     try:
         app()
     except VisclabError as error:
@@ -78,6 +80,12 @@ def main() -> None:
             soft_wrap=True,
         )
         sys.exit(error.exit_code)
+    except KeyboardInterrupt as interrupt:  # Ctrl-C before a command took over its signals
+        sys.exit(getattr(interrupt, "exit_code", 130))
+    finally:  # the command is over: a signal now ends the process as the signal's own
+        for signum in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+            if signum is not None:
+                signal.signal(signum, signal.SIG_DFL)
 
 
 if __name__ == "__main__":

@@ -105,6 +105,35 @@ def record(
     are still failed or pending (continue with --resume ID), 130 after Ctrl-C, 143 after
     SIGTERM, 129 after SIGHUP.
     """
+    from visclab.collection.interrupts import InterruptGuard
+
+    try:
+        with InterruptGuard() as guard:  # from here on a signal exits 128 + its number
+            _record(protocol, robot, camera, out, only, repetitions, resume, session_id,
+                    fast, yes, live, model, stop_on_error, resolution, inject)  # fmt: skip
+            guard.check()
+    except KeyboardInterrupt as interrupt:  # record_session has printed how to resume
+        raise typer.Exit(getattr(interrupt, "exit_code", 130)) from None
+
+
+def _record(
+    protocol: Path,
+    robot: str,
+    camera: str,
+    out: Path,
+    only: str | None,
+    repetitions: int | None,
+    resume: str | None,
+    session_id: str | None,
+    fast: bool,
+    yes: bool,
+    live: bool,
+    model: Path | None,
+    stop_on_error: bool,
+    resolution: str | None,
+    inject: list[str] | None,
+) -> None:
+    """The ``record`` command's work, under its signal guard."""
     from rich.console import Console
 
     from visclab.collection.session import record_session
@@ -121,26 +150,23 @@ def record(
         if robot != "sim" or camera != "sim":
             raise CollectionError("--inject needs the simulated lab (--robot sim --camera sim)")
         loaded = with_injected_faults(load_protocol(protocol), inject, str(protocol))
-    try:
-        result = record_session(
-            loaded,
-            robot=robot,
-            camera=camera,
-            out=out,
-            only=samples,
-            repetitions=repetitions,
-            resume=resume,
-            fast=fast,
-            yes=yes,
-            live=live,
-            stop_on_error=stop_on_error,
-            resolution=parse_resolution(resolution) if resolution else None,
-            console=console,
-            session_id=session_id,
-            live_model=model,
-        )
-    except KeyboardInterrupt as interrupt:  # record_session has printed how to resume
-        raise typer.Exit(getattr(interrupt, "exit_code", 130)) from None
+    result = record_session(
+        loaded,
+        robot=robot,
+        camera=camera,
+        out=out,
+        only=samples,
+        repetitions=repetitions,
+        resume=resume,
+        fast=fast,
+        yes=yes,
+        live=live,
+        stop_on_error=stop_on_error,
+        resolution=parse_resolution(resolution) if resolution else None,
+        console=console,
+        session_id=session_id,
+        live_model=model,
+    )
     console.print(f"session {result.session_id}: {result.session_dir}")
     if not result.complete:
         todo = [s for s, status in result.statuses.items() if status != "recorded"]

@@ -16,6 +16,7 @@ stopped and the log is closed readable: nothing recorded before the fault is los
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -26,6 +27,7 @@ from typing import Protocol as TypingProtocol
 
 from visclab.collection.camera import Camera, CapturedFrame, camera_pose_of
 from visclab.collection.clock import Clock
+from visclab.collection.interrupts import CTRL_C
 from visclab.collection.protocol import MIN_SETTLE_FRAMES
 from visclab.collection.protocol import Protocol as ExperimentProtocol
 from visclab.collection.push_end import PushEndDetector
@@ -53,7 +55,6 @@ RELEASE_TIMEOUT_S = 4.0
 RETURN_MARGIN_S = 3.0
 STOP_RECORD_TIMEOUT_S = 3.0
 """How long the recorder keeps logging while a stop runs in the background."""
-CTRL_C = "interrupted by the operator (Ctrl-C)"
 
 
 class EpisodeFailure(Exception):
@@ -362,10 +363,14 @@ class EpisodeRecorder:
             self._run_until_done("the return move", m.return_duration_s + RETURN_MARGIN_S)
         self._event(EVENT_RECORD_END, f"{self.stats.frames} frames, {self.stats.states} states")
 
-    def record_while_stopping(self, timeout_s: float = STOP_RECORD_TIMEOUT_S) -> None:
+    def record_while_stopping(
+        self, timeout_s: float = STOP_RECORD_TIMEOUT_S
+    ) -> BaseException | None:
         """After :meth:`Robot.stop`: keep logging state and frames until the robot says it
         has stopped, at most ``timeout_s`` (a driver whose stop blocks stops in the
-        background). Never raises: the episode is already ending."""
+        background). Never raises, the episode being already over: returns a second
+        Ctrl-C (or a ``SystemExit``) that cut it short, for the caller to raise once the
+        log is closed, and None otherwise."""
         deadline_ns = self.clock.now_ns() + int(timeout_s * 1e9)
         try:
             while not self.robot.is_stop_done() and self.clock.now_ns() < deadline_ns:
@@ -379,53 +384,65 @@ class EpisodeRecorder:
                         self.stats.frames += 1
                 self.clock.sleep_until(self.clock.now_ns() + self._period_ns)
         except Exception:  # the log is closed next whatever happened here
-            return
+            return None
+        except BaseException as interrupt:  # a second signal: the log is still closed first
+            return interrupt
+        return None
 
 
-def record_episode(recorder: EpisodeRecorder) -> EpisodeOutcome:
+Shield = Callable[[], contextlib.AbstractContextManager[None]]
+"""A section in which signals wait (the session's
+:meth:`~visclab.collection.interrupts.InterruptGuard.shielded`)."""
+
+
+def record_episode(
+    recorder: EpisodeRecorder, shield: Shield = contextlib.nullcontext
+) -> EpisodeOutcome:
     """Run ``recorder`` and close its log whatever happens.
 
-    Returns the outcome; re-raises KeyboardInterrupt (after closing, with an ``aborted``
-    event) so the session can stop. The robot is stopped on every fault.
+    Returns the outcome; after an interrupt (the guard's abort, a KeyboardInterrupt, or
+    a second one while stopping) raises :class:`EpisodeInterrupted`, the log closed with
+    an ``aborted`` event, so the session can stop. The robot is stopped on every fault.
+    ``shield`` wraps the robot's stop and the log's close, so that no signal cuts them.
     """
-    status, reason, fatal = "recorded", None, None
+    status, reason = "recorded", None
+    fatal: BaseException | None = None
     interrupt: BaseException | None = None
     bug: Exception | None = None
+    event: str | None = None
     try:
         recorder.run()
     except (AbortRequested, KeyboardInterrupt) as error:
-        recorder.robot.stop()
-        status = "aborted"
+        status, event, interrupt = "aborted", EVENT_ABORTED, error
         reason = str(error) if isinstance(error, AbortRequested) and error.args else CTRL_C
-        interrupt = error
-        _safe_event(recorder, EVENT_ABORTED, reason)
-        recorder.record_while_stopping()
     except RobotError as error:
-        recorder.robot.stop()
-        status, reason = "failed", f"robot error: {error}"
-        _safe_event(recorder, EVENT_FAULT, reason)
-        recorder.record_while_stopping()
+        status, reason, event = "failed", f"robot error: {error}", EVENT_FAULT
     except EpisodeFailure as error:
-        recorder.robot.stop()
-        status, reason = "failed", str(error)
-        _safe_event(recorder, EVENT_FAULT, reason)
-        recorder.record_while_stopping()
+        status, reason, event = "failed", str(error), EVENT_FAULT
     except WriterFailure as error:
-        recorder.robot.stop()
         cause = error.args[0] if error.args else error
         status, reason, fatal = "failed", f"writing the log failed: {cause}", cause
     except Exception as error:  # a bug: close the log and mark the episode, then re-raise
-        recorder.robot.stop()
-        status = "failed"
+        status, event, bug = "failed", EVENT_FAULT, error
         reason = f"internal error {type(error).__name__}: {error}"
-        bug = error
-        _safe_event(recorder, EVENT_FAULT, reason)
+    if status != "recorded":
+        try:
+            with shield():
+                recorder.robot.stop()
+        except Exception as error:  # the log must still be closed; say the stop failed
+            reason = f"{reason}; stopping the robot failed: {error}"
+        if event is not None:
+            with shield():
+                _safe_event(recorder, event, reason or "")
+        if event is not None and bug is None:
+            interrupt = recorder.record_while_stopping() or interrupt
     path: Path | None = None
     try:
-        path = recorder.sink.close(
-            status="complete" if status == "recorded" else "aborted",
-            before_finish=recorder.before_finish,
-        )
+        with shield():
+            path = recorder.sink.close(
+                status="complete" if status == "recorded" else "aborted",
+                before_finish=recorder.before_finish,
+            )
     except BaseException as error:  # the partial file stays on disk for `visclab recover`
         if status == "recorded" or fatal is None:
             status, reason = "failed", f"closing the log failed: {error}"

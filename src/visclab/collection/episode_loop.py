@@ -4,9 +4,11 @@ Rules:
 
 * a log is never overwritten: before an episode is (re)done, the previous attempt's
   files go to the attic (:func:`~visclab.collection.session_files.move_to_attic`);
-* Ctrl-C (or SIGTERM, or SIGHUP when the terminal closes) stops the robot, closes the
-  log with an ``aborted`` event, marks the episode aborted and raises
-  :class:`SessionInterrupted` (the CLI exits 128 + the signal);
+* Ctrl-C (or SIGTERM, or SIGHUP when the terminal closes) at any moment stops the
+  session: an episode running is stopped at its next tick (robot stopped, log closed
+  with an ``aborted`` event, episode marked aborted); a log being closed is closed first;
+  no episode starts after it; :class:`SessionInterrupted` is raised (the CLI exits 128 +
+  the signal). Which signal does what where: :mod:`.interrupts`;
 * a robot or camera fault fails the episode (with its reason) and the session goes on,
   unless ``stop_on_error``; a write error (a full disk) fails the episode and stops the
   session with one message that says so.
@@ -14,79 +16,23 @@ Rules:
 
 from __future__ import annotations
 
-import contextlib
-import signal
-import threading
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 from rich.console import Console
 
 from visclab.atomic_file import FileWriteError, is_disk_full
 from visclab.collection.backends import Station
-from visclab.collection.episode import CTRL_C, EpisodeOutcome
+from visclab.collection.episode import EpisodeOutcome
 from visclab.collection.errors import CollectionError
+from visclab.collection.interrupts import DEFERRED, InterruptGuard, SessionInterrupted
 from visclab.collection.labels import SampleLabel
 from visclab.collection.manifest import EpisodeStatus, SessionManifest
 from visclab.collection.plan import PlannedEpisode
 from visclab.collection.protocol import Protocol
 from visclab.collection.session_files import check_free_space, log_summary, move_to_attic
-
-
-class SessionInterrupted(KeyboardInterrupt):
-    """The session was stopped by a signal; ``exit_code`` is the shell's 128 + signal."""
-
-    def __init__(self, signum: int = signal.SIGINT) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.exit_code = 128 + int(signum)
-
-
-STOP_SIGNALS: dict[int, str] = {
-    signal.SIGINT: CTRL_C,
-    signal.SIGTERM: "stopped by SIGTERM (the process was asked to terminate)",
-}
-if hasattr(signal, "SIGHUP"):
-    STOP_SIGNALS[signal.SIGHUP] = "stopped by SIGHUP (the terminal was closed)"
-
-
-class InterruptGuard:
-    """First Ctrl-C (or SIGTERM, or SIGHUP) during an episode asks it to stop at the next
-    tick (clean close); one anywhere else — or a second one — stops the session at once."""
-
-    def __init__(self) -> None:
-        self.in_episode = False
-        self.requested: str | None = None
-        self.signum = int(signal.SIGINT)
-        self._previous: dict[int, Any] = {}
-
-    def _handler(self, signum: int, frame: FrameType | None) -> None:
-        self.signum = signum
-        if self.in_episode and self.requested is None:
-            self.requested = STOP_SIGNALS[signum]
-            return
-        raise SessionInterrupted(signum)
-
-    def __enter__(self) -> InterruptGuard:
-        if threading.current_thread() is threading.main_thread():
-            for signum in STOP_SIGNALS:
-                self._previous[signum] = signal.signal(signum, self._handler)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for signum, previous in self._previous.items():
-            signal.signal(signum, previous)
-
-    @contextlib.contextmanager
-    def episode(self) -> Iterator[None]:
-        self.in_episode, self.requested = True, None
-        try:
-            yield
-        finally:
-            self.in_episode = False
 
 
 def describe(label: SampleLabel, planned: PlannedEpisode, protocol: Protocol) -> str:
@@ -241,7 +187,8 @@ class SessionRunner:
     def _info(self, message: str) -> None:
         self.console.print(message, markup=False, highlight=False, soft_wrap=True)
 
-    def run(self, todo: list[PlannedEpisode]) -> None:
+    def run(self, todo: list[PlannedEpisode], guard: InterruptGuard) -> None:
+        """Record ``todo`` in order; ``guard`` (installed by the caller) stops the loop."""
         from visclab.collection.live import LiveView
 
         self.display.total = len(todo)
@@ -256,31 +203,39 @@ class SessionRunner:
         began = time.monotonic()
         recorded = 0
         try:
-            with InterruptGuard() as guard, self.station:
-                while queue:
-                    if self._past_deadline(todo, queue, recorded, time.monotonic() - began):
-                        break
-                    planned = queue.pop(0)
-                    label = self.labels[planned.sample]
-                    description = describe(label, planned, self.protocol)
-                    self.station.prepare()
-                    if self.prompts:
-                        answer = _confirm(self.console, planned.stem, description)
-                        if answer == "quit":
+            with self.station:
+                try:
+                    while queue:
+                        guard.check()
+                        if self._past_deadline(todo, queue, recorded, time.monotonic() - began):
                             break
-                        if answer == "skip":
-                            continue
-                    number += 1
-                    outcome = self._record(planned, label, description, number, guard, live)
-                    recorded += outcome != "discard"
-                    if outcome == "discard":
-                        queue.insert(0, planned)
-                        self.display.total += 1
-                    elif outcome == "quit":
-                        break
+                        planned = queue.pop(0)
+                        label = self.labels[planned.sample]
+                        description = describe(label, planned, self.protocol)
+                        self.station.prepare()
+                        if self.prompts:
+                            answer = _confirm(self.console, planned.stem, description)
+                            if answer == "quit":
+                                break
+                            if answer == "skip":
+                                continue
+                        number += 1
+                        outcome = self._record(planned, label, description, number, guard, live)
+                        recorded += outcome != "discard"
+                        if outcome == "discard":
+                            queue.insert(0, planned)
+                            self.display.total += 1
+                        elif outcome == "quit":
+                            break
+                    guard.check()
+                except KeyboardInterrupt:  # between episodes the arm may be moving
+                    with guard.shielded():
+                        self.station.stop_robot()
+                    raise
         finally:
             if live is not None:
-                live.close()
+                with guard.shielded():
+                    live.close()
 
     def _past_deadline(
         self,
@@ -312,15 +267,59 @@ class SessionRunner:
         guard: InterruptGuard,
         live: Any,
     ) -> str:
+        stem, manifest = planned.stem, self.manifest
+        with guard.shielded():  # each step below is short; a signal waits for its end
+            check_free_space(manifest)
+            move_to_attic(manifest, stem)
+            manifest.set_status(stem, EpisodeStatus.PENDING, reason=None, summary=None)
+            guard.check()  # a signal in the steps above: the episode stays pending
+            outcome, interrupted = self._record_log(
+                planned, label, description, number, guard, live
+            )
+        if interrupted:
+            raise SessionInterrupted(guard.signum)
+        guard.check()  # a signal while the log was closed: it is recorded, stop now
+        if outcome.bug is not None:
+            raise outcome.bug
+        if outcome.fatal is not None:
+            raise CollectionError(write_failure_message(stem, manifest.session_id, outcome.fatal))
+        if outcome.status == "failed" and self.stop_on_error:
+            raise CollectionError(
+                f"stopped on error (--stop-on-error): {stem} failed: {outcome.reason}; "
+                f"continue with --resume {manifest.session_id}"
+            )
+        if outcome.status == "recorded" and self.prompts:
+            summary = manifest.entry(stem).summary
+            answer = _review(self.console, stem, summary.qa if summary is not None else None)
+            if answer == "discard":
+                manifest.set_status(
+                    stem,
+                    EpisodeStatus.DISCARDED,
+                    reason="discarded by the operator",
+                    summary=manifest.entry(stem).summary,
+                )
+                return "discard"
+            if answer == "quit":
+                return "quit"
+        return "next"
+
+    def _record_log(
+        self,
+        planned: PlannedEpisode,
+        label: SampleLabel,
+        description: str,
+        number: int,
+        guard: InterruptGuard,
+        live: Any,
+    ) -> tuple[EpisodeOutcome, bool]:
+        """Record one episode's log and mark it in ``session.json``: (its outcome,
+        whether a signal interrupted it). Runs shielded but for the episode itself."""
         from visclab.collection.episode import EpisodeInterrupted, EpisodeRecorder, record_episode
         from visclab.collection.live import protocol_ranges
         from visclab.collection.sink import EpisodeSink
         from visclab.logging import EpisodeWriter, LogError
 
         stem, manifest = planned.stem, self.manifest
-        check_free_space(manifest)
-        move_to_attic(manifest, stem)
-        manifest.set_status(stem, EpisodeStatus.PENDING, reason=None, summary=None)
         path = manifest.episode_path(stem)
         self.display.start_episode(number, stem, description)
         sample_loaded = (
@@ -328,6 +327,7 @@ class SessionRunner:
             if self.prompts
             else ("automatic (simulated lab)" if not self.station.hardware else "operator (--yes)")
         )
+        interrupted = False
         with self.station.episode(planned, label) as rig:
             metadata = episode_metadata(
                 self.protocol,
@@ -376,36 +376,12 @@ class SessionRunner:
                 before_finish=session_qa_hook(manifest),
             )
             try:
-                with guard.episode():
-                    outcome = record_episode(recorder)
-            except EpisodeInterrupted as interrupted:
-                outcome = interrupted.outcome
-                self._finish(stem, outcome)
-                raise SessionInterrupted(guard.signum) from None
-        self._finish(stem, outcome, live, metadata.episode_id)
-        if outcome.bug is not None:
-            raise outcome.bug
-        if outcome.fatal is not None:
-            raise CollectionError(write_failure_message(stem, manifest.session_id, outcome.fatal))
-        if outcome.status == "failed" and self.stop_on_error:
-            raise CollectionError(
-                f"stopped on error (--stop-on-error): {stem} failed: {outcome.reason}; "
-                f"continue with --resume {manifest.session_id}"
-            )
-        if outcome.status == "recorded" and self.prompts:
-            summary = manifest.entry(stem).summary
-            answer = _review(self.console, stem, summary.qa if summary is not None else None)
-            if answer == "discard":
-                manifest.set_status(
-                    stem,
-                    EpisodeStatus.DISCARDED,
-                    reason="discarded by the operator",
-                    summary=manifest.entry(stem).summary,
-                )
-                return "discard"
-            if answer == "quit":
-                return "quit"
-        return "next"
+                with guard.section(DEFERRED):
+                    outcome = record_episode(recorder, shield=guard.shielded)
+            except EpisodeInterrupted as interrupt:
+                outcome, interrupted = interrupt.outcome, True
+        self._finish(stem, outcome, None if interrupted else live, metadata.episode_id)
+        return outcome, interrupted
 
     def _finish(
         self, stem: str, outcome: EpisodeOutcome, live: Any = None, episode_id: str = ""

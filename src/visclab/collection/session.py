@@ -17,8 +17,9 @@ from rich.console import Console
 
 from visclab.atomic_file import FileWriteError
 from visclab.collection.backends import CameraFactory, Station
-from visclab.collection.episode_loop import RoundDeadline, SessionInterrupted, SessionRunner
+from visclab.collection.episode_loop import RoundDeadline, SessionRunner
 from visclab.collection.errors import CollectionError
+from visclab.collection.interrupts import InterruptGuard, SessionInterrupted
 from visclab.collection.labels import sample_label
 from visclab.collection.manifest import EpisodeStatus, RunRecord, SessionManifest
 from visclab.collection.plan import plan_episodes
@@ -75,12 +76,13 @@ def record_session(
     prompt: bool | None = None,
     live_model: Path | None = None,
     deadline: RoundDeadline | None = None,
+    realtime: str = "enforce",
 ) -> SessionResult:
     """Record a protocol's episodes (or a subset) into ``out/<session id>/``.
 
     Args:
         protocol: a protocol file or a loaded :class:`Protocol`.
-        robot: ``"sim"`` or ``"frankapy"``.
+        robot: ``"sim"``, ``"frankapy"`` or ``"franky:<host>"``.
         camera: ``"sim"``, ``"opencv:<index|file|url>"`` or a camera factory.
         only: record only these samples; repetitions: this many per sample.
         resume: continue the session with this id (skips recorded, redoes the rest).
@@ -102,9 +104,42 @@ def record_session(
         CollectionError: bad arguments, a protocol that changed since the session began,
             a device that cannot be reached, a write error (disk full), or a failed
             episode with ``stop_on_error``.
-        SessionInterrupted: Ctrl-C, SIGTERM or SIGHUP (a KeyboardInterrupt); the aborted
-            episode is closed and marked first.
+        SessionInterrupted: Ctrl-C, SIGTERM or SIGHUP (a KeyboardInterrupt) at any
+            moment of the call; an aborted episode is closed and marked first, and a log
+            being closed is closed (see :mod:`.interrupts`).
     """
+    with InterruptGuard() as guard:
+        return _record_session(
+            protocol, guard, robot=robot, camera=camera, out=out, only=only,
+            repetitions=repetitions, resume=resume, fast=fast, yes=yes, live=live,
+            stop_on_error=stop_on_error, resolution=resolution, console=console,
+            session_id=session_id, prompt=prompt, live_model=live_model, deadline=deadline,
+            realtime=realtime,
+        )  # fmt: skip
+
+
+def _record_session(
+    protocol: Path | str | Protocol,
+    guard: InterruptGuard,
+    *,
+    robot: str,
+    camera: str | CameraFactory,
+    out: Path,
+    only: list[str] | None,
+    repetitions: int | None,
+    resume: str | None,
+    fast: bool,
+    yes: bool,
+    live: bool | Path,
+    stop_on_error: bool,
+    resolution: tuple[int, int] | None,
+    console: Console | None,
+    session_id: str | None,
+    prompt: bool | None,
+    live_model: Path | None,
+    deadline: RoundDeadline | None,
+) -> SessionResult:
+    """:func:`record_session` under its signal ``guard``."""
     from visclab import __version__
 
     console = console or Console()
@@ -120,7 +155,10 @@ def record_session(
         manifest, todo, resolution, session_id = plan.manifest, plan.todo, plan.resolution, resume
         session_dir = manifest.session_dir
         check_session_writable(session_dir, session_id)
-        station = Station(protocol, robot=robot, camera=camera, resolution=resolution, fast=fast)
+        station = Station(
+            protocol, robot=robot, camera=camera, resolution=resolution, fast=fast,
+            realtime=realtime,
+        )  # fmt: skip
         station.check_camera()
         for stem in plan.kept:
             console.print(
@@ -141,20 +179,24 @@ def record_session(
         check_session_id(session_id, "--session-id")
         todo = plan_episodes(protocol, only=only, repetitions=repetitions)
         # Built and its camera opened before the folder: a bad backend writes nothing.
-        station = Station(protocol, robot=robot, camera=camera, resolution=resolution, fast=fast)
+        station = Station(
+            protocol, robot=robot, camera=camera, resolution=resolution, fast=fast,
+            realtime=realtime,
+        )  # fmt: skip
         station.check_camera()
         session_dir = out / session_id
         check_session_writable(out, session_id)
-        manifest = SessionManifest.create(
-            session_dir,
-            session_id,
-            protocol,
-            todo,
-            robot=robot,
-            camera=station.camera_name,
-            resolution=station.resolution,
-            software_version=__version__,
-        )
+        with guard.shielded():
+            manifest = SessionManifest.create(
+                session_dir,
+                session_id,
+                protocol,
+                todo,
+                robot=robot,
+                camera=station.camera_name,
+                resolution=station.resolution,
+                software_version=__version__,
+            )
 
     prompts = (not yes and station.hardware) if prompt is None else prompt
     result = SessionResult(session_dir=session_dir, session_id=session_id)
@@ -170,46 +212,57 @@ def record_session(
         live_model,
         deadline=deadline,
     )
+    guard.check()
     with session_lock(session_dir):
-        write_reserve(session_dir)
+        with guard.shielded():
+            write_reserve(session_dir)
         try:
-            manifest.add_run(
-                RunRecord(
-                    started=datetime.now(UTC).isoformat(timespec="seconds"),
-                    robot=station.robot_name,
-                    camera=station.camera_name,
-                    fast=fast,
-                    episodes_to_record=len(todo),
-                    software_version=__version__,
+            with guard.shielded():
+                manifest.add_run(
+                    RunRecord(
+                        started=datetime.now(UTC).isoformat(timespec="seconds"),
+                        robot=station.robot_name,
+                        camera=station.camera_name,
+                        fast=fast,
+                        episodes_to_record=len(todo),
+                        software_version=__version__,
+                    )
                 )
-            )
         except FileWriteError as error:
             raise CollectionError(f"cannot record into session {session_id}: {error}") from None
         try:
-            runner.run(todo)
+            runner.run(todo, guard)
         except KeyboardInterrupt:
-            console.print(
-                f"interrupted: robot stopped, episode closed as aborted; continue with "
-                f"--resume {session_id} --out {out}",
-                style="yellow",
-                markup=False,
-                highlight=False,
-            )
+            with guard.shielded():
+                console.print(
+                    f"interrupted: robot stopped, episode closed as aborted; continue with "
+                    f"--resume {session_id} --out {out}",
+                    style="yellow",
+                    markup=False,
+                    highlight=False,
+                )
             raise
         finally:
-            runner.display.close()
-            runner.display.summary(session_id, manifest.entries)
-            run = manifest.record.runs[-1]
-            run.finished = datetime.now(UTC).isoformat(timespec="seconds")
-            run.statuses = {EpisodeStatus(k): v for k, v in manifest.counts().items()}
-            with contextlib.suppress(FileWriteError):
-                manifest.save()
-            release_reserve(session_dir)
-            result.statuses = {e.stem: e.status.value for e in manifest.entries}
-            result.stopped_by_deadline = runner.stopped_by_deadline
-            result.episodes = [
-                manifest.episode_path(e.stem)
-                for e in manifest.entries
-                if e.status == EpisodeStatus.RECORDED
-            ]
+            with guard.shielded():
+                _close_run(runner, manifest, result)
+    guard.check()  # a signal while the run was closed: it stopped the session all the same
     return result
+
+
+def _close_run(runner: SessionRunner, manifest: SessionManifest, result: SessionResult) -> None:
+    """The session table, the run's end in ``session.json``, the reserve freed."""
+    runner.display.close()
+    runner.display.summary(manifest.session_id, manifest.entries)
+    run = manifest.record.runs[-1]
+    run.finished = datetime.now(UTC).isoformat(timespec="seconds")
+    run.statuses = {EpisodeStatus(k): v for k, v in manifest.counts().items()}
+    with contextlib.suppress(FileWriteError):
+        manifest.save()
+    release_reserve(manifest.session_dir)
+    result.statuses = {e.stem: e.status.value for e in manifest.entries}
+    result.stopped_by_deadline = runner.stopped_by_deadline
+    result.episodes = [
+        manifest.episode_path(e.stem)
+        for e in manifest.entries
+        if e.status == EpisodeStatus.RECORDED
+    ]

@@ -1,13 +1,14 @@
 """Backends by name, and the station: a session's robot, camera and clock.
 
-``--robot sim|frankapy`` and ``--camera sim|opencv:<index|file|url>`` are resolved here;
-drivers are imported only for the backend chosen, so a machine without frankapy, ROS or
-a camera still records in the simulated lab.
+``--robot sim|frankapy|franky:<host>`` and ``--camera sim|opencv:<index|file|url>`` are
+resolved here; drivers are imported only for the backend chosen, so a machine without
+frankapy, ROS, franky or a camera still records in the simulated lab.
 
 Hardware (frankapy) runs on one :class:`WallClock` for the whole session and keeps its
 connections open between episodes. The simulated lab gets a fresh :class:`SimRig` (lab +
 virtual clock) per episode; a real camera filming a simulated robot is reopened per
-episode on that episode's clock.
+episode on that episode's clock; the simulated camera filming a real robot gets a fresh
+lab per episode whose hand follows the robot's measured path (``sim_follow``).
 """
 
 from __future__ import annotations
@@ -32,11 +33,19 @@ from visclab.collection.robot import Robot, RobotError
 CameraFactory = Callable[[Clock, Protocol, tuple[int, int]], Camera]
 """A custom camera: built from the episode clock, the protocol and the resolution."""
 
-RobotFactory = Callable[[Clock, Protocol], Robot]
+RobotFactory = Callable[[Clock, Protocol, "RobotOptions"], Robot]
 CameraSourceFactory = Callable[[str, Clock, Protocol, tuple[int, int]], Camera]
 
 
-def _frankapy_robot(clock: Clock, protocol: Protocol) -> Robot:
+@dataclass(frozen=True)
+class RobotOptions:
+    """What ``--robot KIND:ADDRESS`` and ``--realtime`` give a hardware robot's factory."""
+
+    address: str = ""
+    realtime: str = "enforce"
+
+
+def _frankapy_robot(clock: Clock, protocol: Protocol, options: RobotOptions) -> Robot:
     from visclab.collection.frankapy_backend import FrankapyRobot
 
     m = protocol.motion
@@ -65,9 +74,25 @@ def _opencv_camera(
     )
 
 
-HARDWARE_ROBOTS: dict[str, RobotFactory] = {"frankapy": _frankapy_robot}
-"""Real robots by ``--robot`` name (``sim`` is built in). A franky / pylibfranka backend
-registers here; factories import their drivers lazily."""
+def _franky_robot(clock: Clock, protocol: Protocol, options: RobotOptions) -> Robot:
+    from visclab.collection.franky_backend import FrankyRobot, parse_robot_spec
+
+    m = protocol.motion
+    return FrankyRobot(
+        clock,
+        parse_robot_spec(f"franky:{options.address}"),
+        realtime=options.realtime,
+        workspace_m=m.workspace.bounds(),
+        start_position_m=m.start_position_m,
+        max_contact_force_n=m.max_contact_force_n,
+        auto_error_recovery=m.auto_error_recovery,
+        grasp_epsilon_outer_m=m.open_width_m,
+    )
+
+
+HARDWARE_ROBOTS: dict[str, RobotFactory] = {"frankapy": _frankapy_robot, "franky": _franky_robot}
+"""Real robots by the kind in ``--robot KIND[:ADDRESS]`` (``sim`` is built in); factories
+import their drivers lazily."""
 
 CAMERAS: dict[str, CameraSourceFactory] = {"opencv": _opencv_camera}
 """Real cameras by the kind in ``--camera KIND:SOURCE`` (``sim`` is built in)."""
@@ -129,9 +154,10 @@ class Station:
     """A session's backends. Use as a context manager.
 
     Args:
-        robot: ``"sim"`` or ``"frankapy"``.
+        robot: ``"sim"``, ``"frankapy"`` or ``"franky:<host>"``.
         camera: ``"sim"``, ``"opencv:<source>"`` or a :data:`CameraFactory`.
         fast: run simulated episodes as fast as possible (sim robot and camera only).
+        realtime: franky's real-time mode, ``"enforce"`` or ``"ignore"`` (simulators).
     """
 
     def __init__(
@@ -142,14 +168,18 @@ class Station:
         camera: str | CameraFactory = "sim",
         resolution: tuple[int, int] | None = None,
         fast: bool = False,
+        realtime: str = "enforce",
     ) -> None:
-        if robot != "sim" and robot not in HARDWARE_ROBOTS:
+        kind, _, address = robot.partition(":")
+        if robot != "sim" and kind not in HARDWARE_ROBOTS:
             raise CollectionError(
-                f"unknown robot {robot!r}: use --robot sim (simulated lab) or one of "
-                f"{', '.join(HARDWARE_ROBOTS)}"
+                f"unknown robot {robot!r}: use --robot sim (simulated lab), frankapy or "
+                "franky:<host>"
             )
         self.protocol = protocol
         self.robot_name = robot
+        self.robot_kind = kind
+        self.robot_options = RobotOptions(address=address, realtime=realtime)
         if callable(camera):
             self._camera_factory: CameraFactory | None = camera
             self.camera_kind, self._camera_source = "custom", None
@@ -160,17 +190,12 @@ class Station:
             self.camera_name = camera
         self.resolution = resolution or (protocol.camera.width_px, protocol.camera.height_px)
         self.fast = fast
-        if self.camera_kind == "sim" and robot != "sim":
-            raise CollectionError(
-                "--camera sim needs --robot sim: the simulated camera films the simulated lab; "
-                "film a real robot with --camera opencv:<index>"
-            )
         if fast and (robot != "sim" or self.camera_kind != "sim"):
             raise CollectionError(
                 "--fast needs --robot sim and --camera sim: real devices run in real time"
             )
         self.hardware = robot != "sim"
-        self._wall_clock: WallClock | None = None
+        self._wall_clock: Clock | None = None
         self._robot: Robot | None = None
         self._camera: Camera | None = None
 
@@ -183,9 +208,12 @@ class Station:
         self._wall_clock = WallClock()
         self._robot = self._make_hardware_robot(self._wall_clock)
         self._robot.connect()
+        # a robot with its own clock (franky: the robot's time) is the session's clock
+        self._wall_clock = getattr(self._robot, "episode_clock", None) or self._wall_clock
         try:
-            self._camera = self._make_camera(self._wall_clock)
-            self._camera.connect()
+            if self.camera_kind != "sim":  # the simulated camera is built per episode
+                self._camera = self._make_camera(self._wall_clock)
+                self._camera.connect()
             m = self.protocol.motion
             self._robot.open_gripper(m.open_width_m, m.grasp_speed_m_s)
             self._robot.home()
@@ -230,7 +258,7 @@ class Station:
     # -- factories --------------------------------------------------------------------------
 
     def _make_hardware_robot(self, clock: Clock) -> Robot:
-        return HARDWARE_ROBOTS[self.robot_name](clock, self.protocol)
+        return HARDWARE_ROBOTS[self.robot_kind](clock, self.protocol, self.robot_options)
 
     def _make_camera(self, clock: Clock) -> Camera:
         if self._camera_factory is not None:
@@ -260,6 +288,27 @@ class Station:
         )
 
     # -- per episode ------------------------------------------------------------------------
+
+    def _following_rig(self, planned: PlannedEpisode, label: SampleLabel) -> EpisodeRig:
+        """A real robot filmed by the simulated camera: a fresh lab on the session's wall clock,
+        its hand at the robot's measured position and then following it."""
+        import dataclasses
+
+        from visclab.collection.sim_backend import SimCamera, SimRig
+        from visclab.collection.sim_follow import FollowingRobot
+
+        assert self._robot is not None and self._wall_clock is not None
+        position = self._robot.read_state().ee_position_m
+        config = dataclasses.replace(
+            self._sim_config(planned, label),
+            start_time_ns=self._wall_clock.now_ns(),
+            home_position_m=tuple(float(v) for v in position),
+        )
+        rig = SimRig(config, paced=False, render_frames=True)
+        robot = FollowingRobot(self._robot, rig)
+        return EpisodeRig(
+            self._wall_clock, robot, SimCamera(rig), is_virtual=False, sim_config=config
+        )
 
     def _move_to_start(self, robot: Robot) -> None:
         m = self.protocol.motion
@@ -300,6 +349,9 @@ class Station:
     @contextmanager
     def episode(self, planned: PlannedEpisode, label: SampleLabel) -> Iterator[EpisodeRig]:
         """The rig of one episode (call :meth:`prepare` first on hardware)."""
+        if self.hardware and self.camera_kind == "sim":
+            yield self._following_rig(planned, label)
+            return
         if self.hardware:
             assert self._robot is not None and self._camera is not None
             assert self._wall_clock is not None

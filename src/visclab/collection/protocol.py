@@ -115,6 +115,13 @@ class MotionConfig(_Strict):
     return_to_start: bool = True
     return_duration_s: float = Field(1.5, gt=0.0, le=30.0)
 
+    max_contact_force_n: float = Field(20.0, gt=0.0, le=100.0)
+    """The contact force on the hand that stops a move (franky: a reaction in the robot's
+    1 kHz loop); above the held bottle's weight and inertia, below a crash."""
+    auto_error_recovery: bool = False
+    """Let a backend that can (franky) clear a robot error by itself before moving; off,
+    an error needs the operator (Desk)."""
+
     @property
     def push_end_position_m(self) -> Vector3:
         start, delta = self.start_position_m, self.push_displacement_m

@@ -28,7 +28,7 @@ from visclab.sim.config import (
 from visclab.sim.errors import SimError
 from visclab.sim.render import SceneRenderer
 from visclab.sim.sloshing import DampingLaw, SloshModel, TankGeometry
-from visclab.sim.trajectory import BrakingMove, LinearMove
+from visclab.sim.trajectory import BrakingMove, LinearMove, MeasuredSegment
 
 GRIPPER_MAX_WIDTH_M = 0.08
 GRIPPER_MAX_FORCE_N = 70.0
@@ -70,7 +70,7 @@ class SimLab:
         self._rng = np.random.default_rng(np.random.SeedSequence([*seed_words, 5]))
         self._time_ns = cfg.start_time_ns
         self._steps = 0
-        self._move: LinearMove | BrakingMove | None = None
+        self._move: LinearMove | BrakingMove | MeasuredSegment | None = None
         self._width_m = GRIPPER_MAX_WIDTH_M
         self._target_width_m = GRIPPER_MAX_WIDTH_M
         self._gripper_speed_m_s = 0.1
@@ -149,6 +149,14 @@ class SimLab:
             )
         self._move = LinearMove.plan(
             self._physics_time_s(), self._hand_m, displacement_m, duration_s, profile
+        )
+
+    def follow_hand(self, time_ns: int, position_m: tuple[float, float, float]) -> None:
+        """Drive the hand along a measured path: from where it is now to ``position_m`` at
+        ``time_ns`` (the next :meth:`advance_to` steps it there). Replaces any move."""
+        end_s = (int(time_ns) - self.config.start_time_ns) * 1e-9
+        self._move = MeasuredSegment(
+            self._physics_time_s(), self._hand_m.copy(), end_s, np.asarray(position_m, float)
         )
 
     def motion_done(self) -> bool:

@@ -123,3 +123,21 @@ class BrakingMove:
         if duration <= 0:
             return self.start_m
         return self.start_m + self.velocity_m_s * (tau - 0.5 * tau * tau / duration)
+
+
+@dataclass(frozen=True, slots=True)
+class MeasuredSegment:
+    """The hand between two measured positions of a real robot, linearly in time; it holds
+    ``end_m`` afterwards (the simulated camera filming a real robot's path)."""
+
+    start_time_s: float
+    start_m: np.ndarray
+    end_time_s: float
+    end_m: np.ndarray
+
+    def position_m(self, t_s: float) -> np.ndarray:
+        span = self.end_time_s - self.start_time_s
+        if span <= 0 or t_s >= self.end_time_s:
+            return self.end_m
+        tau = max(t_s - self.start_time_s, 0.0) / span
+        return self.start_m + (self.end_m - self.start_m) * tau

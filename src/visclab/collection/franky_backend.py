@@ -1,0 +1,529 @@
+"""A Franka FR3 (or Panda) through franky: libfranka's own protocol, no ROS, no Control PC.
+
+franky is imported only when this backend is chosen (``--robot franky:<host>``,
+``pip install 'visclab[franky]'``). What it does, and why (``docs/franky.md``):
+
+* **Connect.** The host's FCI port is tried first with a timeout, so a host that does
+  not answer is one message, not a hang. ``RealtimeConfig.Enforce`` is the default (a real
+  robot needs a PREEMPT_RT kernel); ``realtime="ignore"`` is for a simulator only. A robot
+  in reflex or user stop is refused with what to do, and errors are recovered
+  automatically only when the protocol says ``motion.auto_error_recovery``.
+* **Motion.** Every move is a ``CartesianMotion`` to an *absolute* target in the base
+  frame: a relative target is in the end-effector frame (with the hand down, +z of the
+  hand is −z of the base). franky plans it with Ruckig, time-optimal within per-motion
+  limits; the limits here are those of the jerk-limited profile closest to the protocol's
+  minimum-jerk push (:data:`PROFILE_SPEED`), so the push keeps the protocol's distance,
+  duration and peak speed and stays within a millimetre per 30 cm of its path. Targets and
+  the present pose are checked against the protocol's workspace before anything moves.
+* **Safety.** The push carries a franky reaction, evaluated in the 1 kHz control loop:
+  when the contact force exceeds ``motion.max_contact_force_n`` the motion is replaced by
+  a stop and the episode fails. A ``ControlException`` (a reflex, a lost connection)
+  fails the episode; a move that ends away from its target does too.
+* **State.** The robot's own time (``RobotState.time``) is the episode clock
+  (:class:`RobotTimeClock`). The external wrench is logged with the schema's sign: the
+  force the environment applies on the hand, which is ``−O_F_ext_hat_K``.
+* **Gripper.** ``Gripper.grasp`` with the protocol's force; ``is_grasped`` is read from
+  the gripper, not inferred. Gripper commands run as franky futures, so nothing blocks.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from visclab.collection.clock import Clock, WallClock
+from visclab.collection.errors import CollectionError
+from visclab.collection.robot import Robot, RobotError
+from visclab.collection.safety import DEFAULT_WORKSPACE_M, pose_violations
+from visclab.logging.schema import RobotStateSample
+
+INSTALL_HINT = (
+    "the franky backend needs franky: `pip install 'visclab[franky]'` (franky-control, built "
+    "for the FR3's libfranka; a Panda needs franky's wheel for libfranka 0.9.x, see "
+    "docs/franky.md) — or use --robot sim"
+)
+FCI_PORT = 1337
+CONNECT_TIMEOUT_S = 3.0
+REALTIME_CHOICES = ("enforce", "ignore")
+
+PROFILE_SPEED = 1.8208
+PROFILE_ACCELERATION = 5.4482
+PROFILE_JERK = 46.149
+"""Velocity, acceleration and jerk limits, in units of D/T, D/T² and D/T³ for a move of D
+metres in T seconds, of the time-optimal jerk-limited (Ruckig) profile closest to the
+minimum-jerk one (fitted numerically: duration T, peak speed 0.971 × and peak
+acceleration 0.944 × the minimum-jerk peaks, at most 0.34 % of D from its path)."""
+MOVE_TO_START_SPEED_M_S = 0.1
+HOME_TOLERANCE_M = 0.001
+MIN_MOVE_M = 0.01
+"""Limits are computed for at least this distance: Ruckig fails on near-zero limits."""
+ARRIVAL_TOLERANCE_M = 0.005
+"""A move that ends farther than this from its target failed (a wall, a reaction)."""
+GRASP_EPSILON_INNER_M = 0.005
+
+
+def profile_limits(distance_m: float, duration_s: float) -> tuple[float, float, float]:
+    """(speed m/s, acceleration m/s², jerk m/s³) limits that make franky's Ruckig profile
+    follow a minimum-jerk move of ``distance_m`` in ``duration_s``."""
+    d, t = max(distance_m, MIN_MOVE_M), duration_s
+    return PROFILE_SPEED * d / t, PROFILE_ACCELERATION * d / t**2, PROFILE_JERK * d / t**3
+
+
+class RobotTimeClock(Clock):
+    """The episode clock of a franky robot: the robot's own time (``RobotState.time``, ms)
+    expressed as epoch ns, anchored to the wall clock at connect.
+
+    States, events and the simulated camera's frames are then stamped on one clock, the
+    robot's, so a push takes on the log exactly the time it took the robot, also when a
+    simulator runs behind real time. When the robot stops answering, the clock goes on
+    from its last reading at wall-clock speed, so a failing episode still closes.
+    """
+
+    description = "franky robot time (RobotState.time) expressed as epoch nanoseconds"
+
+    def __init__(self, read_time_ms: Any) -> None:
+        self._read_time_ms = read_time_ms
+        self._wall = WallClock()
+        robot_ms = read_time_ms()
+        self._anchor_ns = self._wall.now_ns() - int(robot_ms * 1e6)
+        self._last_ns = self._wall.now_ns()
+        self._last_wall_ns = self._last_ns
+        self.alive = True
+
+    def robot_time_ns(self, robot_ms: float) -> int:
+        """A robot time stamp on this clock."""
+        return self._anchor_ns + int(robot_ms * 1e6)
+
+    def now_ns(self) -> int:
+        wall_ns = self._wall.now_ns()
+        if self.alive:
+            try:
+                stamp = self.robot_time_ns(self._read_time_ms())
+            except Exception:  # the connection is gone: wall time from the last reading
+                self.alive = False
+            else:
+                self._last_ns, self._last_wall_ns = max(stamp, self._last_ns), wall_ns
+                return self._last_ns
+        return self._last_ns + (wall_ns - self._last_wall_ns)
+
+    def sleep_until(self, time_ns: int) -> None:
+        while True:
+            remaining_s = (time_ns - self.now_ns()) * 1e-9
+            if remaining_s <= 0:
+                return
+            time.sleep(min(remaining_s, 0.05))
+
+
+def parse_robot_spec(spec: str) -> str:
+    """The host of ``franky:<host>``; CollectionError when it is missing."""
+    _, _, host = spec.partition(":")
+    if not host.strip():
+        raise CollectionError(
+            "--robot franky needs the robot's address: --robot franky:<host> (the FCI address "
+            "set in Desk, e.g. franky:172.16.0.2, or franky:127.0.0.1 for franky-sim)"
+        )
+    return host.strip()
+
+
+def _host_answers(host: str, timeout_s: float) -> str | None:
+    """None when the FCI port accepts a connection, else why not."""
+    try:
+        with socket.create_connection((host, FCI_PORT), timeout=timeout_s):
+            return None
+    except OSError as error:
+        return f"{type(error).__name__}: {error}"
+
+
+class FrankyRobot(Robot):
+    """A Franka arm + Franka Hand driven through ``franky.Robot`` and ``franky.Gripper``.
+
+    Args:
+        clock: unused (the robot's own time is the episode clock: :attr:`episode_clock`).
+        host: the robot's FCI address (or franky-sim's loopback address).
+        realtime: ``"enforce"`` (a real robot on a real-time kernel) or ``"ignore"``
+            (a simulator).
+        workspace_m: the box every move target (and the present pose) must lie inside.
+        start_position_m: where :meth:`home` brings the hand (the protocol's start).
+        max_contact_force_n: the contact force that stops a move.
+        auto_error_recovery: recover from a robot error at connect and before a move.
+    """
+
+    name = "franky"
+
+    def __init__(
+        self,
+        clock: Clock,
+        host: str,
+        *,
+        realtime: str = "enforce",
+        workspace_m: Sequence[Sequence[float]] = DEFAULT_WORKSPACE_M,
+        start_position_m: Sequence[float] = (0.31, 0.0, 0.49),
+        max_contact_force_n: float = 20.0,
+        auto_error_recovery: bool = False,
+        grasp_epsilon_outer_m: float = 0.08,
+        connect_timeout_s: float = CONNECT_TIMEOUT_S,
+    ) -> None:
+        if realtime not in REALTIME_CHOICES:
+            raise CollectionError(f"--realtime {realtime!r}: use enforce (default) or ignore")
+        self.episode_clock: RobotTimeClock | None = None
+        """The robot's time as a clock, set at connect."""
+        self._host = host
+        self._realtime = realtime
+        self._workspace_m = workspace_m
+        self._start_m = np.asarray(start_position_m, dtype=float)
+        self._max_force_n = float(max_contact_force_n)
+        self._auto_recovery = auto_error_recovery
+        self._epsilon_outer_m = grasp_epsilon_outer_m
+        self._connect_timeout_s = connect_timeout_s
+        self._franky: Any = None
+        self._robot: Any = None
+        self._gripper: Any = None
+        self._target_m: np.ndarray | None = None
+        self._arm_busy = False
+        self._force_tripped = False
+        self._gripper_future: Any = None
+        self._gripper_kind = ""
+        self._grasp_force_n = 0.0
+        self._gripper_width_m = 0.0
+        self._grasped = False
+        self._last_time_ms: float | None = None
+        self._last_sample: RobotStateSample | None = None
+        self.last_achieved_m: tuple[float, float, float] | None = None
+        """Measured displacement of the last finished move (m, base frame)."""
+
+    # -- lifecycle --------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        if self._robot is not None:
+            return
+        try:
+            import franky
+        except ImportError as error:
+            raise CollectionError(f"{INSTALL_HINT} (import failed: {error})") from None
+        self._franky = franky
+        problem = _host_answers(self._host, self._connect_timeout_s)
+        if problem is not None:
+            raise CollectionError(
+                f"the robot at {self._host} does not answer on the FCI port {FCI_PORT} "
+                f"({problem}): check the address, the cable, and that FCI is activated in Desk "
+                "(for franky-sim: start it first)"
+            )
+        config = franky.RealtimeConfig.Enforce
+        if self._realtime == "ignore":
+            config = franky.RealtimeConfig.Ignore
+        try:
+            robot = franky.Robot(self._host, realtime_config=config)
+        except franky.IncompatibleVersionException as error:
+            raise CollectionError(
+                f"the robot at {self._host} speaks another libfranka version ({error}): the "
+                "franky-control wheel on PyPI is built for the FR3; a Panda needs franky's wheel "
+                "for libfranka 0.9.x (docs/franky.md)"
+            ) from None
+        except franky.RealtimeException as error:
+            raise CollectionError(
+                f"no real-time priority for the control loop ({error}): run on a PREEMPT_RT "
+                "kernel with rtprio for this user (docs/franky.md); --realtime ignore is for "
+                "a simulator only"
+            ) from None
+        except Exception as error:  # NetworkException, ProtocolException...
+            raise CollectionError(
+                f"franky could not connect to {self._host}: {type(error).__name__}: {error}; "
+                "check that FCI is activated in Desk, the brakes are open and the user stop is "
+                "released"
+            ) from None
+        self._robot = robot
+        try:
+            self.episode_clock = RobotTimeClock(lambda: robot.state.time.to_msec())
+            self._check_mode()
+            self._gripper = franky.Gripper(self._host)
+            self._read_gripper()
+        except CollectionError:
+            self._robot = None
+            raise
+        except Exception as error:
+            self._robot = None
+            raise CollectionError(
+                f"the Franka Hand at {self._host} does not answer: {type(error).__name__}: "
+                f"{error}; check that the hand is attached and enabled in Desk"
+            ) from None
+
+    def _check_mode(self) -> None:
+        mode = self._robot.state.robot_mode
+        modes = self._franky.RobotMode
+        if mode == modes.UserStopped:
+            raise CollectionError(
+                f"the robot at {self._host} is user-stopped: release the user stop button"
+            )
+        if mode == modes.Other:
+            raise CollectionError(
+                f"the robot at {self._host} is not ready (mode Other): open the brakes and "
+                "activate FCI in Desk"
+            )
+        if mode == modes.Reflex or self._robot.has_errors:
+            if not self._auto_recovery:
+                raise CollectionError(
+                    f"the robot at {self._host} is in a reflex or has errors: clear them in "
+                    "Desk, or allow motion.auto_error_recovery in the protocol"
+                )
+            if not self._robot.recover_from_errors():
+                raise CollectionError(f"the robot at {self._host} did not recover from errors")
+
+    def disconnect(self) -> None:
+        if self._robot is not None:
+            self.stop()
+        self._robot = None
+        self._gripper = None
+
+    @property
+    def is_connected(self) -> bool:
+        return self._robot is not None
+
+    def _require(self) -> Any:
+        if self._robot is None:
+            raise RobotError("the franky robot is not connected (or lost); connect() first")
+        return self._robot
+
+    # -- arm --------------------------------------------------------------------------------
+
+    def home(self) -> None:
+        """Move the hand to the protocol's start position, slowly, orientation kept."""
+        position = self._pose()[0]
+        distance_m = float(np.linalg.norm(self._start_m - position))
+        if distance_m < HOME_TOLERANCE_M:
+            return
+        duration_s = max(1.0, PROFILE_SPEED * distance_m / MOVE_TO_START_SPEED_M_S)
+        self._move_to(self._start_m, duration_s, "home (motion.start_position_m)")
+
+    def move_linear(
+        self,
+        displacement_m: tuple[float, float, float],
+        duration_s: float,
+        profile: str = "minimum_jerk",
+    ) -> None:
+        if profile != "minimum_jerk":
+            raise RobotError(f"franky moves only with minimum-jerk timing, not {profile!r}")
+        start = self._pose()[0]
+        self._move_to(start + np.asarray(displacement_m, dtype=float), duration_s, "move")
+
+    def _pose(self) -> tuple[np.ndarray, np.ndarray]:
+        robot = self._require()
+        try:
+            pose = robot.state.O_T_EE
+        except Exception as error:
+            raise RobotError(f"reading the robot state failed: {error}") from error
+        return np.asarray(pose.translation, dtype=float), np.asarray(pose.quaternion, dtype=float)
+
+    def _move_to(self, target_m: np.ndarray, duration_s: float, what: str) -> None:
+        """One checked absolute Cartesian move (non-blocking)."""
+        robot = self._require()
+        franky = self._franky
+        start, quaternion = self._pose()
+        problems = pose_violations("current pose", start.tolist(), self._workspace_m, "workspace")
+        problems += pose_violations(
+            f"{what} target", target_m.tolist(), self._workspace_m, "protocol workspace"
+        )
+        limits = profile_limits(float(np.linalg.norm(target_m - start)), duration_s)
+        maxima = (
+            robot.translation_velocity_limit.get(),
+            robot.translation_acceleration_limit.get(),
+            robot.translation_jerk_limit.get(),
+        )
+        for name, value, limit in zip(
+            ("speed", "acceleration", "jerk"), limits, maxima, strict=True
+        ):
+            if value > limit:
+                problems.append(
+                    f"{what}: peak {name} {value:.3g} exceeds the robot's {limit:.3g}; "
+                    "lengthen the duration"
+                )
+        if problems:
+            raise RobotError("; ".join(problems) + "; not moving")
+        if self._auto_recovery and robot.has_errors:
+            robot.recover_from_errors()
+        factor = franky.RelativeDynamicsFactor(
+            *(max(min(v / m, 1.0), 1e-6) for v, m in zip(limits, maxima, strict=True))
+        )
+        motion = franky.CartesianMotion(
+            franky.Affine(target_m.tolist(), quaternion.tolist()),
+            franky.ReferenceType.Absolute,
+            relative_dynamics_factor=factor,
+        )
+        force = franky.Measure
+        squared = force.FORCE_X * force.FORCE_X + force.FORCE_Y * force.FORCE_Y
+        squared = squared + force.FORCE_Z * force.FORCE_Z
+        reaction = franky.Reaction(squared > self._max_force_n**2, franky.CartesianStopMotion())
+        reaction.register_callback(self._on_force)
+        motion.add_reaction(reaction)
+        self._force_tripped = False
+        try:
+            robot.move(motion, asynchronous=True)
+        except Exception as error:
+            raise RobotError(
+                f"franky refused the {what}: {type(error).__name__}: {error}"
+            ) from error
+        self._target_m, self._arm_busy = target_m, True
+
+    def _on_force(self, *_: Any) -> None:
+        self._force_tripped = True
+
+    def is_motion_done(self) -> bool:
+        robot = self._require()
+        if self._arm_busy:
+            try:  # True once the motion has finished (whatever its docstring says)
+                finished = bool(robot.poll_motion())
+            except Exception as error:  # ControlException: a reflex, a lost connection
+                self._arm_busy, self._target_m = False, None
+                raise RobotError(self._fault_text(error)) from error
+            if not finished:
+                return False
+            self._arm_busy = False
+            self._check_arrival()
+        return self._gripper_done()
+
+    def _fault_text(self, error: BaseException) -> str:
+        text = f"franky {type(error).__name__}: {error}"
+        try:
+            errors = self._robot.state.last_motion_errors
+            text += f" (robot errors: {errors})"
+        except Exception:
+            text += " (no robot state: the connection is gone)"
+            self._robot = None
+        return text
+
+    def _check_arrival(self) -> None:
+        target, self._target_m = self._target_m, None
+        if self._force_tripped:
+            raise RobotError(
+                f"the contact force exceeded motion.max_contact_force_n = {self._max_force_n:g} "
+                "N: the motion was stopped (an obstacle, or the bottle stuck)"
+            )
+        if target is None:
+            return
+        position = self._pose()[0]
+        miss_m = float(np.linalg.norm(target - position))
+        if miss_m > ARRIVAL_TOLERANCE_M:
+            raise RobotError(
+                f"the move ended {miss_m:.3f} m from its target (tolerance "
+                f"{ARRIVAL_TOLERANCE_M} m): an obstacle or a reflex stopped it"
+            )
+
+    def stop(self) -> None:
+        """Stop the arm and the gripper (franky's stop pre-empts the running motion)."""
+        robot, gripper = self._robot, self._gripper
+        self._arm_busy, self._target_m = False, None
+        self._gripper_future = None
+        for device in (robot, gripper):
+            if device is None:
+                continue
+            try:
+                device.stop() if device is robot else device.stop_async()
+            except Exception:  # stopping must never raise; the caller handles the fault
+                continue
+
+    # -- gripper ----------------------------------------------------------------------------
+
+    def grasp(self, width_m: float, force_n: float, speed_m_s: float) -> None:
+        gripper = self._require_gripper()
+        self._gripper_future = gripper.grasp_async(
+            float(width_m),
+            float(speed_m_s),
+            float(force_n),
+            epsilon_inner=GRASP_EPSILON_INNER_M,
+            epsilon_outer=self._epsilon_outer_m,
+        )
+        self._gripper_kind, self._grasp_force_n = "grasp", float(force_n)
+
+    def open_gripper(self, width_m: float, speed_m_s: float) -> None:
+        gripper = self._require_gripper()
+        self._gripper_future = gripper.move_async(float(width_m), float(speed_m_s))
+        self._gripper_kind, self._grasp_force_n = "open", 0.0
+
+    def homing_gripper(self) -> bool:
+        """Home the fingers (blocking; ``visclab robot check``)."""
+        return bool(self._require_gripper().homing())
+
+    def _require_gripper(self) -> Any:
+        self._require()
+        if self._gripper is None:
+            raise RobotError("the Franka Hand is not connected")
+        return self._gripper
+
+    def _gripper_done(self) -> bool:
+        future = self._gripper_future
+        if future is None:
+            return True
+        try:
+            if not future.wait(0):
+                return False
+            ok = bool(future.get())
+        except Exception as error:  # GripperException
+            self._gripper_future = None
+            raise RobotError(f"the gripper {self._gripper_kind} failed: {error}") from error
+        self._gripper_future = None
+        if not ok and self._gripper_kind == "open":
+            raise RobotError("the gripper did not open (blocked, or the command failed)")
+        return True
+
+    def _read_gripper(self) -> None:
+        state = self._gripper.state
+        self._gripper_width_m = float(state.width)
+        self._grasped = bool(state.is_grasped)
+
+    # -- state ------------------------------------------------------------------------------
+
+    def _stamp_ns(self, robot_ms: float) -> int:
+        assert self.episode_clock is not None
+        return self.episode_clock.robot_time_ns(robot_ms)
+
+    def read_state(self) -> RobotStateSample:
+        robot = self._require()
+        try:
+            state = robot.state
+            if self._gripper is not None:
+                self._read_gripper()
+        except Exception as error:
+            self._robot = None
+            raise RobotError(
+                f"reading the robot state failed: {type(error).__name__}: {error}"
+            ) from error
+        time_ms = float(state.time.to_msec())
+        if time_ms == self._last_time_ms and self._last_sample is not None:
+            return self._last_sample
+        self._last_time_ms = time_ms
+        sample = state_sample(
+            state,
+            self._stamp_ns(time_ms),
+            self._gripper_width_m,
+            self._grasped and self._gripper_future is None,
+            self._grasp_force_n,
+        )
+        self._last_sample = sample
+        return sample
+
+
+def state_sample(
+    state: Any, time_ns: int, width_m: float, grasped: bool, grasp_force_n: float
+) -> RobotStateSample:
+    """A franky ``RobotState`` as the log's record (SI units, base frame, schema signs)."""
+    pose = state.O_T_EE
+    x, y, z, w = (float(v) for v in pose.quaternion)
+    wrench = np.asarray(state.O_F_ext_hat_K, dtype=float)
+    translation = pose.translation
+    return RobotStateSample(
+        time_ns=time_ns,
+        joint_positions_rad=tuple(float(v) for v in state.q),
+        joint_velocities_rad_s=tuple(float(v) for v in state.dq),
+        joint_efforts_nm=tuple(float(v) for v in state.tau_ext_hat_filtered),
+        finger_positions_m=(width_m / 2.0, width_m / 2.0),
+        ee_position_m=(float(translation[0]), float(translation[1]), float(translation[2])),
+        ee_orientation_xyzw=(x, y, z, w),
+        ee_force_n=(-float(wrench[0]), -float(wrench[1]), -float(wrench[2])),
+        ee_torque_nm=(-float(wrench[3]), -float(wrench[4]), -float(wrench[5])),
+        gripper_width_m=width_m,
+        grasp_force_n=grasp_force_n if grasped else 0.0,
+        grasped=grasped,
+    )

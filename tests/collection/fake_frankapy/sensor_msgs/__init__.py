@@ -1,1 +1,0 @@
-"""Fake ``sensor_msgs`` (only ``msg.JointState``)."""

@@ -467,20 +467,6 @@ class SessionManifest:
             counts[entry.status.value] += 1
         return counts
 
-    def logs_by_status(self) -> dict[Path, tuple[EpisodeStatus, str | None]]:
-        """Every log file the manifest knows (current and earlier attempts), resolved,
-        with the status and reason of that attempt; paths leaving the folder are left out."""
-        found: dict[Path, tuple[EpisodeStatus, str | None]] = {}
-        root = self.session_dir.resolve()
-        for entry in self.entries:
-            files = [(entry.file, entry.status, entry.reason)]
-            files += [(a.file, a.status, a.reason) for a in entry.attempts if a.file]
-            for relative, status, reason in files:
-                path = (root / relative).resolve()
-                if path.is_relative_to(root):
-                    found[path] = (status, reason)
-        return found
-
     def save(self) -> None:
         """Write the manifest atomically. On a full disk the recorder's reserve file (see
         :mod:`visclab.collection.session_files`) is given up so the status still lands.
@@ -498,34 +484,3 @@ class SessionManifest:
                 raise
             reserve.unlink()
             write_text_atomic(self.path, text)
-
-
-def excluded_by_sessions(logs: list[Path]) -> dict[Path, str]:
-    """The logs among ``logs`` that their session's ``session.json`` marks aborted or
-    discarded (current or earlier attempts), each with the reason to record.
-
-    A log outside any session folder, or in one whose manifest cannot be read, is not
-    excluded here (build-dataset's own checks of the log still apply).
-    """
-    manifests: dict[Path, dict[Path, tuple[EpisodeStatus, str | None]] | None] = {}
-    excluded: dict[Path, str] = {}
-    for log in logs:
-        resolved = Path(log).resolve()
-        for folder in list(resolved.parents)[:3]:  # episodes/x.mcap, episodes/attic/x.mcap
-            if not (folder / MANIFEST_NAME).is_file():
-                continue
-            if folder not in manifests:
-                try:
-                    manifests[folder] = SessionManifest.load(folder).logs_by_status()
-                except CollectionError:
-                    manifests[folder] = None
-            known = manifests[folder] or {}
-            status, reason = known.get(resolved, (None, None))
-            if status in EXCLUDED_FROM_DATASETS:
-                excluded[Path(log)] = (
-                    f"{MANIFEST_NAME} marks this episode {status}"
-                    + (f" ({reason})" if reason else "")
-                    + "; it is left out of datasets"
-                )
-            break
-    return excluded

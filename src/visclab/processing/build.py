@@ -59,16 +59,20 @@ def build_dataset(
             a bad log under ``strict``.
     """
     sources = find_inputs(inputs, LOG_PATTERNS, "episode logs (*.mcap)")
-    # Episodes their session.json marks aborted or discarded are left out, with the reason.
-    from visclab.collection.manifest import excluded_by_sessions
+    # Of a session, only each episode's recorded attempt (visclab.collection.attempts).
+    from visclab.collection.attempts import excluded_by_sessions
 
+    named = {str(item) for item in inputs}
     excluded: dict[Source, str] = {}
-    excluded.update(excluded_by_sessions([s for s in sources if isinstance(s, Path)]))
+    local = [s for s in sources if isinstance(s, Path)]
+    excluded.update(
+        excluded_by_sessions(local, [Path(item) for item in named if Path(item).is_file()])
+    )
     urls = [s for s in sources if not isinstance(s, Path)]
     if urls:
         from visclab.processing.remote_sessions import excluded_by_remote_sessions
 
-        excluded.update(excluded_by_remote_sessions(urls))
+        excluded.update(excluded_by_remote_sessions(urls, named))
     sources = [s for s in sources if s not in excluded]
     config = config or ProcessingConfig()
     check_segmenter(config)

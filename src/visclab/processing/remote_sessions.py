@@ -1,6 +1,6 @@
 """Session exclusions (``session.json``) for logs named by URLs.
 
-The same rule as for local logs (:func:`~visclab.collection.manifest.excluded_by_sessions`):
+The same rule as for local logs (:func:`~visclab.collection.attempts.excluded_by_sessions`):
 the nearest ``session.json`` within three folders above a log decides. Each such manifest
 is read once into a temporary mirror folder, and the logs are looked up there by their
 path relative to it; the logs themselves are not read.
@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import hashlib
 import tempfile
+from collections.abc import Collection
 from pathlib import Path
 
 
-def excluded_by_remote_sessions(urls: list[str]) -> dict[str, str]:
-    """The URLs among ``urls`` that their session's manifest marks aborted or discarded,
-    each with the reason to record."""
-    from visclab.collection.manifest import MANIFEST_NAME, excluded_by_sessions
+def excluded_by_remote_sessions(urls: list[str], named: Collection[str] = ()) -> dict[str, str]:
+    """The URLs among ``urls`` that a dataset leaves out (``named``: the inputs named
+    themselves), each with the reason to record."""
+    from visclab.collection.attempts import excluded_by_sessions
+    from visclab.collection.manifest import MANIFEST_NAME
     from visclab.storage import exists, read_bytes
 
     mirrors: dict[str, Path | None] = {}  # folder URL → its manifest's mirror folder
@@ -45,5 +47,6 @@ def excluded_by_remote_sessions(urls: list[str]) -> dict[str, str]:
                 if "://" not in folder:
                     break
                 relative.append(parent)
-        excluded = excluded_by_sessions(list(stand_ins))
+        asked = [path for path, url in stand_ins.items() if url in named]
+        excluded = excluded_by_sessions(list(stand_ins), asked)
     return {stand_ins[path]: reason for path, reason in excluded.items()}

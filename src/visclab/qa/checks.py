@@ -179,16 +179,30 @@ def gripper_width(ep: Episode) -> Measure:
 
 
 def slip(ep: Episode) -> Measure:
+    """How far the bottle moved against the hand over the push, in the image plane.
+
+    Image x is compared with base x as magnitudes (a camera on the robot's other side
+    mirrors it), image y (down) with base z (up), both through the image scale: a bottle
+    sliding down in the fingers shows even when the push along x looks perfect.
+    """
     limit = ep.limits.slip_cm
     window = _push_window(ep)
     scale = ep.px_per_cm
-    before, after = ep.before_push_center(), ep.after_push_center()
+    before, after = ep.before_push_position(), ep.after_push_position()
     if window is None or scale is None or before is None or after is None:
         return _missing(f"≤ {limit:g} cm", "no fluid before or after the push")
-    hand_cm = abs(float((ep.position_at(window[1]) - ep.position_at(window[0]))[0])) * 100
-    strip_cm = abs(after - before) / scale
-    detail = f"fluid moved {strip_cm:.2f} cm, hand {hand_cm:.2f} cm ({scale:.2f} px/cm)"
-    return _at_most(round(abs(strip_cm - hand_cm), 4), limit, "cm", detail)
+    hand_m = ep.position_at(window[1]) - ep.position_at(window[0])
+    hand_x_cm, hand_up_cm = abs(float(hand_m[0])) * 100, float(hand_m[2]) * 100
+    strip_x_cm = abs(after[0] - before[0]) / scale
+    strip_up_cm = -(after[1] - before[1]) / scale
+    along_cm, vertical_cm = strip_x_cm - hand_x_cm, strip_up_cm - hand_up_cm
+    detail = (
+        f"fluid moved {strip_x_cm:.2f} cm along, {strip_up_cm:+.2f} cm up; hand {hand_x_cm:.2f} "
+        f"cm, {hand_up_cm:+.2f} cm ({scale:.2f} px/cm): slipped {abs(along_cm):.2f} cm "
+        f"{'ahead' if along_cm > 0 else 'behind'}, {abs(vertical_cm):.2f} cm "
+        f"{'up' if vertical_cm > 0 else 'down'}"
+    )
+    return _at_most(round(math.hypot(along_cm, vertical_cm), 4), limit, "cm", detail)
 
 
 def settle_creep(ep: Episode) -> Measure:

@@ -88,6 +88,18 @@ class Episode:
         found = self.strips(start_ns, end_ns)
         return float(np.median([s.x_center for _, s in found])) if found else None
 
+    def strip_position(self, start_ns: int, end_ns: int) -> tuple[float, float] | None:
+        """The bottle's place in the image over a window, in px: the median middle of the
+        strip's span (x) and of its lowest row (y, down), the bottle's wall under the
+        fluid, which sloshing does not move as it moves the surface."""
+        found = self.strips(start_ns, end_ns)
+        if not found:
+            return None
+        return (
+            float(np.median([s.x_center for _, s in found])),
+            float(np.median([s.y_max for _, s in found])),
+        )
+
     @cached_property
     def px_per_cm(self) -> float | None:
         """The image scale from the strip's width before the push (or over the episode)."""
@@ -99,17 +111,25 @@ class Episode:
         return float(np.median([s.width_px for _, s in found])) / BOTTLE_LENGTH_CM
 
     def before_push_center(self) -> float | None:
+        position = self.before_push_position()
+        return None if position is None else position[0]
+
+    def after_push_center(self) -> float | None:
+        position = self.after_push_position()
+        return None if position is None else position[0]
+
+    def before_push_position(self) -> tuple[float, float] | None:
         start = self.push_start_ns
         if start is None:
             return None
-        return self.strip_center(start - int(STRIP_WINDOW_S * 1e9), start)
+        return self.strip_position(start - int(STRIP_WINDOW_S * 1e9), start)
 
-    def after_push_center(self) -> float | None:
+    def after_push_position(self) -> tuple[float, float] | None:
         end = self.push_end_ns
         if end is None:
             return None
         first = end + int(AFTER_PUSH_S * 1e9)
-        return self.strip_center(first, first + int(STRIP_WINDOW_S * 1e9))
+        return self.strip_position(first, first + int(STRIP_WINDOW_S * 1e9))
 
     def clip_frames(self, count: int) -> list:
         """The first ``count`` frames at or after the push end (the dataset's clip)."""

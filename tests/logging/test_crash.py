@@ -132,3 +132,18 @@ def test_disk_full_is_a_log_error_and_keeps_what_was_written(tmp_path: Path) -> 
     frames = EpisodeReader(tmp_path / "fixed.mcap").frame_indices()
     assert report.messages_per_topic["/camera/color"] == frames.size > 20
     np.testing.assert_array_equal(frames, np.arange(frames.size))
+
+
+def test_recover_beside_its_source_into_the_name_it_was_meant_to_have(
+    killed, tmp_path: Path, run_cli
+) -> None:
+    """Issue 38 item 3: ``recover X.mcap.partial -o X.mcap`` refused ("X.mcap.partial
+    already exists; remove it") — its temporary name was the source, the only copy."""
+    partial, _ = killed
+    source = tmp_path / "ep.mcap.partial"
+    source.write_bytes(partial.read_bytes())
+    result = run_cli("recover", source, "-o", tmp_path / "ep.mcap")
+    assert result.returncode == 0, result.stderr
+    assert source.read_bytes() == partial.read_bytes()  # the source is kept as it was
+    assert inspect_log(tmp_path / "ep.mcap").recovered
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ep.mcap", "ep.mcap.partial"]

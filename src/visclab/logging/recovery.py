@@ -14,6 +14,7 @@ whose header reached the disk, that chunk's time span is reported exactly.
 from __future__ import annotations
 
 import os
+import tempfile
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -94,7 +95,7 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
         LogError: ``src`` is missing, ``dst`` equals ``src``, or nothing at all could be
             recovered (nothing is written).
     """
-    from visclab.atomic_file import FileWriteError, as_write_error, check_writable
+    from visclab.atomic_file import FileWriteError, as_write_error, check_writable, file_mode
 
     src, dst = Path(src), Path(dst)
     if dst.exists():
@@ -123,9 +124,15 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
             "there is nothing to recover"
         )
 
-    partial = dst.with_name(dst.name + PARTIAL_SUFFIX)
-    if partial.exists():
-        raise LogExistsError(f"{partial} already exists; remove it or choose another -o")
+    # A fresh name of its own (never ``dst.partial``: that may be the source itself).
+    try:
+        fd, temporary = tempfile.mkstemp(
+            prefix=f".{dst.name}.", suffix=".recovering", dir=dst.parent
+        )
+    except OSError as error:
+        raise LogError(f"cannot write the repaired log: {as_write_error(dst, error)}") from None
+    partial = Path(temporary)
+    os.fchmod(fd, file_mode())  # mkstemp makes 0600; a log is an ordinary file
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
     topics: dict[int, str] = {}
@@ -135,7 +142,7 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
     first_ns: int | None = None
     last_ns: int | None = None
     try:
-        with open(partial, "xb") as stream:
+        with os.fdopen(fd, "wb") as stream:
             writer = Writer(stream, chunk_size=1024 * 1024, compression=CompressionType.NONE)
             writer.start(profile="visclab", library="visclab recover")
             for record in _chain(first, records):

@@ -55,18 +55,23 @@ def _push_window(ep: Episode) -> tuple[int, int] | None:
     return start, end
 
 
+def _push_line(ep: Episode) -> np.ndarray:
+    """The commanded push's direction (unit vector in the base frame)."""
+    commanded = np.asarray(ep.motion.push_displacement_m, dtype=float)
+    return commanded / np.linalg.norm(commanded)
+
+
 def push_displacement(ep: Episode) -> Measure:
+    """|achieved − commanded| along the push line; off the line is the tracking check's."""
     limit = ep.limits.push_displacement_tolerance_m
     window = _push_window(ep)
     if window is None:
         return _missing(f"≤ {limit:g} m", "no push_start/push_end events")
     achieved = ep.position_at(window[1]) - ep.position_at(window[0])
-    commanded = np.asarray(ep.motion.push_displacement_m, dtype=float)
-    error = float(np.linalg.norm(achieved - commanded))
-    detail = (
-        f"achieved {np.linalg.norm(achieved):.4f} m of {np.linalg.norm(commanded):.4f} m commanded"
-    )
-    return _at_most(round(error, 6), limit, "m", detail)
+    commanded = float(np.linalg.norm(ep.motion.push_displacement_m))
+    along = float(achieved @ _push_line(ep))
+    detail = f"achieved {along:.4f} m of {commanded:.4f} m commanded along the push"
+    return _at_most(round(abs(along - commanded), 6), limit, "m", detail)
 
 
 def _speeds_and_accelerations(ep: Episode, window: tuple[int, int]) -> tuple[float, float]:
@@ -110,22 +115,41 @@ def peak_acceleration(ep: Episode) -> Measure:
 
 
 def tracking_error(ep: Episode) -> Measure:
-    """Distance from the minimum-jerk plan from the push start, with the achieved
-    displacement (so a push that stops short is judged by the displacement check)."""
+    """Largest distance of the hand from the straight push line (the commanded direction
+    through where the push started). An impedance-controlled hand lags its time-indexed
+    plan by centimetres along the line: that is no error here (the displacement and peak
+    checks judge the motion along the line); what is judged is the path leaving the line,
+    of which the controller itself gives only the held bottle's sag (docs/qa.md)."""
     limit = ep.limits.tracking_error_m
     window = _push_window(ep)
     if window is None:
         return _missing(f"≤ {limit:g} m", "no push_start/push_end events")
-    start = ep.position_at(window[0])
-    achieved = ep.position_at(window[1]) - start
     mask = ep.state_mask(*window)
     if not mask.any():
         return _missing(f"≤ {limit:g} m", "no robot state during the push")
+    offsets = ep.inputs.ee_position_m[mask] - ep.position_at(window[0])
+    line = _push_line(ep)
+    across = offsets - np.outer(offsets @ line, line)
+    distance = np.linalg.norm(across, axis=1)
+    worst = int(np.argmax(distance))
+    detail = (
+        f"off the line by ({across[worst][0]:+.4f}, {across[worst][1]:+.4f}, "
+        f"{across[worst][2]:+.4f}) m at {offsets[worst] @ line:.3f} m along; "
+        f"{_largest_lag_m(ep, window):.3f} m largest lag behind the plan"
+    )
+    return _at_most(round(float(distance[worst]), 6), limit, "m", detail)
+
+
+def _largest_lag_m(ep: Episode, window: tuple[int, int]) -> float:
+    """How far the hand fell behind the time-indexed minimum-jerk plan along the line
+    during the planned duration (for people: a lag is no error)."""
+    end = window[0] + int(ep.motion.push_duration_s * 1e9)
+    mask = ep.state_mask(window[0], end)
     t_s = (ep.inputs.state_time_ns[mask] - window[0]) * 1e-9
     fraction = np.array([min_jerk_fraction(t / ep.motion.push_duration_s) for t in t_s])
-    plan = start + fraction[:, None] * achieved
-    error = float(np.linalg.norm(ep.inputs.ee_position_m[mask] - plan, axis=1).max())
-    return _at_most(round(error, 6), limit, "m")
+    planned = fraction * float(np.linalg.norm(ep.motion.push_displacement_m))
+    along = (ep.inputs.ee_position_m[mask] - ep.position_at(window[0])) @ _push_line(ep)
+    return float(np.max(planned - along, initial=0.0))
 
 
 def settle_still(ep: Episode) -> Measure:

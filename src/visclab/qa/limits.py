@@ -47,14 +47,15 @@ class QaLimits(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     push_displacement_tolerance_m: float = Field(0.01, gt=0, le=0.5)
-    """|achieved − commanded| push displacement (the issue's 30 cm ± 1 cm)."""
+    """|achieved − commanded| push displacement along the push line (30 cm ± 1 cm)."""
     peak_speed_ratio: float = Field(1.15, gt=1, le=10)
     """Measured peak hand speed during the push / the plan's peak."""
     peak_acceleration_ratio: float = Field(1.5, gt=1, le=10)
     """Measured peak hand acceleration during the push / the plan's peak."""
-    tracking_error_m: float = Field(0.005, gt=0, le=0.5)
-    """Largest distance of the hand from the minimum-jerk plan (scaled to the achieved
-    displacement, so a short push fails the displacement check only)."""
+    tracking_error_m: float = Field(0.012, gt=0, le=0.5)
+    """Largest distance of the hand from the straight push line (a lag along it is no
+    error). The sag of a 0.5 kg bottle on franka-interface's default Cartesian impedance,
+    with the controller's ringing, and a margin: see docs/qa.md."""
     settle_motion_m: float = Field(0.002, gt=0, le=0.5)
     """Largest hand travel during the settle, from where the push ended."""
     grasp_force_fraction: float = Field(0.95, gt=0, le=1)

@@ -10,6 +10,8 @@ import typer
 from visclab.collection.errors import CollectionError
 
 if TYPE_CHECKING:
+    from rich.console import Console
+
     from visclab.collection.manifest import SessionManifest
     from visclab.collection.protocol import Protocol
 
@@ -36,9 +38,25 @@ def parse_only(text: str | None) -> list[str] | None:
     return [name.strip() for name in text.split(",") if name.strip()]
 
 
+def warn_realtime(console: Console, robot: str, realtime: str) -> None:
+    """``--realtime`` is franky's; ``ignore`` gets a warning that it is for simulators."""
+    if realtime not in ("enforce", "ignore"):
+        raise CollectionError(f"--realtime {realtime!r}: use enforce (default) or ignore")
+    if realtime == "ignore" and robot.startswith("franky"):
+        console.print(
+            "warning: --realtime ignore runs franky's 1 kHz control loop without real-time "
+            "priority: for a simulator (franky-sim) only, never a real robot",
+            style="yellow",
+            markup=False,
+            highlight=False,
+        )
+
+
 def record(
     protocol: Annotated[Path, typer.Argument(help="Protocol YAML, e.g. protocols/smoke.yaml.")],
-    robot: Annotated[str, typer.Option("--robot", help="sim | frankapy")] = "sim",
+    robot: Annotated[
+        str, typer.Option("--robot", help="sim | frankapy | franky:<host> (FCI address)")
+    ] = "sim",
     camera: Annotated[
         str,
         typer.Option("--camera", help="sim | opencv:<index> | opencv:<video file> | opencv:<url>"),
@@ -98,6 +116,13 @@ def record(
             "clock_offset; see docs/sim.md).",
         ),
     ] = None,
+    realtime: Annotated[
+        str,
+        typer.Option(
+            "--realtime",
+            help="franky: enforce (default; a PREEMPT_RT kernel) or ignore (simulators only).",
+        ),
+    ] = "enforce",
 ) -> None:
     """Record a session: one MCAP episode log per sample repetition.
 
@@ -110,7 +135,8 @@ def record(
     try:
         with InterruptGuard() as guard:  # from here on a signal exits 128 + its number
             _record(protocol, robot, camera, out, only, repetitions, resume, session_id,
-                    fast, yes, live, model, stop_on_error, resolution, inject)  # fmt: skip
+                    fast, yes, live, model, stop_on_error, resolution, inject,
+                    realtime)  # fmt: skip
             guard.check()
     except KeyboardInterrupt as interrupt:  # record_session has printed how to resume
         raise typer.Exit(getattr(interrupt, "exit_code", 130)) from None
@@ -132,6 +158,7 @@ def _record(
     stop_on_error: bool,
     resolution: str | None,
     inject: list[str] | None,
+    realtime: str = "enforce",
 ) -> None:
     """The ``record`` command's work, under its signal guard."""
     from rich.console import Console
@@ -150,6 +177,7 @@ def _record(
         if robot != "sim" or camera != "sim":
             raise CollectionError("--inject needs the simulated lab (--robot sim --camera sim)")
         loaded = with_injected_faults(load_protocol(protocol), inject, str(protocol))
+    warn_realtime(console, robot, realtime)
     result = record_session(
         loaded,
         robot=robot,
@@ -166,6 +194,7 @@ def _record(
         console=console,
         session_id=session_id,
         live_model=model,
+        realtime=realtime,
     )
     console.print(f"session {result.session_id}: {result.session_dir}")
     if not result.complete:

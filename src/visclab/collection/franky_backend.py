@@ -28,6 +28,7 @@ franky is imported only when this backend is chosen (``--robot franky:<host>``,
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import time
 from collections.abc import Sequence
@@ -185,6 +186,7 @@ class FrankyRobot(Robot):
         self._target_m: np.ndarray | None = None
         self._arm_busy = False
         self._force_tripped = False
+        self._stopping = False
         self._gripper_future: Any = None
         self._gripper_kind = ""
         self._grasp_force_n = 0.0
@@ -412,17 +414,33 @@ class FrankyRobot(Robot):
             )
 
     def stop(self) -> None:
-        """Stop the arm and the gripper (franky's stop pre-empts the running motion)."""
+        """Start stopping the arm and the gripper; returns at once. The arm brakes along a
+        franky stop motion (within the robot's limits), so the recorder keeps logging state
+        until :meth:`is_stop_done`; when that cannot start, franky's hard stop."""
         robot, gripper = self._robot, self._gripper
         self._arm_busy, self._target_m = False, None
         self._gripper_future = None
-        for device in (robot, gripper):
-            if device is None:
-                continue
+        if robot is not None:
             try:
-                device.stop() if device is robot else device.stop_async()
-            except Exception:  # stopping must never raise; the caller handles the fault
-                continue
+                robot.move(self._franky.CartesianStopMotion(), asynchronous=True)
+                self._stopping = True
+            except Exception:  # nothing to pre-empt, or the connection is gone
+                self._stopping = False
+                with contextlib.suppress(Exception):  # stopping never raises
+                    robot.stop()
+        if gripper is not None:
+            with contextlib.suppress(Exception):
+                gripper.stop_async()
+
+    def is_stop_done(self) -> bool:
+        if not self._stopping or self._robot is None:
+            return True
+        try:
+            done = bool(self._robot.poll_motion())
+        except Exception:  # the stop motion ended in a fault: nothing moves any more
+            done = True
+        self._stopping = not done
+        return done
 
     # -- gripper ----------------------------------------------------------------------------
 

@@ -138,6 +138,7 @@ def _record_session(
     prompt: bool | None,
     live_model: Path | None,
     deadline: RoundDeadline | None,
+    realtime: str = "enforce",
 ) -> SessionResult:
     """:func:`record_session` under its signal ``guard``."""
     from visclab import __version__

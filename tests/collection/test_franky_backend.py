@@ -1,0 +1,216 @@
+"""The franky backend end to end: the real franky client against a real franky-sim server.
+
+Each server is its own process (``franky_sim_server.py``) on a loopback address, headless,
+and is stopped afterwards; every wait is bounded. The episodes are recorded by the
+``visclab`` command itself and judged from the files it writes: the MCAP log opened with
+the project's reader, ``visclab qa``, the push measured from the logged state.
+"""
+
+from __future__ import annotations
+
+import select
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip(
+    "franky", reason="franky-control is not installed (pip install visclab[franky])"
+)
+pytest.importorskip("franky_sim", reason="franky-sim is not installed (the franky-test extra)")
+
+from visclab.collection.safety import min_jerk_fraction, min_jerk_peaks
+from visclab.logging.reader import EpisodeReader
+from visclab.logging.schema import (
+    EVENT_ABORTED,
+    EVENT_FAULT,
+    EVENT_PUSH_END,
+    EVENT_PUSH_START,
+)
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]
+SERVER = HERE / "franky_sim_server.py"
+SMOKE = REPO / "protocols" / "smoke.yaml"
+VISCLAB = [str(Path(sys.executable).with_name("visclab"))]
+SERVER_START_TIMEOUT_S = 60.0
+RECORD_TIMEOUT_S = 240.0
+
+
+@contextmanager
+def franky_sim(*args: str) -> Iterator[str]:
+    """A franky-sim server process; yields its loopback address, kills it afterwards."""
+    process = subprocess.Popen(
+        [sys.executable, str(SERVER), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        ready, _, _ = select.select([process.stdout], [], [], SERVER_START_TIMEOUT_S)
+        line = process.stdout.readline() if ready else ""  # type: ignore[union-attr]
+        if not line.startswith("READY "):
+            pytest.fail(f"franky-sim did not start within {SERVER_START_TIMEOUT_S:g} s: {line!r}")
+        yield line.split()[1]
+    finally:
+        process.terminate()
+        try:
+            process.wait(10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(10)
+
+
+@pytest.fixture(scope="module")
+def held_object_host() -> Iterator[str]:
+    """A server whose hand starts at the smoke protocol's start around a sprung block."""
+    with franky_sim("--object") as host:
+        yield host
+
+
+def record(
+    host: str, out: Path, *extra: str, protocol: Path = SMOKE
+) -> subprocess.CompletedProcess:
+    command = [*VISCLAB, "record", str(protocol), "--robot", f"franky:{host}", "--camera", "sim"]
+    command += ["--realtime", "ignore", "--yes", "--resolution", "160x120", "--only", "water"]
+    command += ["--repetitions", "1", "--out", str(out), *extra]
+    return subprocess.run(
+        command, capture_output=True, text=True, timeout=RECORD_TIMEOUT_S, cwd=REPO
+    )
+
+
+def only_log(out: Path) -> Path:
+    logs = sorted(out.glob("*/episodes/*.mcap"))
+    assert len(logs) == 1, logs
+    return logs[0]
+
+
+def push_figures(reader: EpisodeReader) -> dict[str, float]:
+    """The push as logged: distance, duration of the best-fitting minimum-jerk profile
+    started at push_start, and peak speed."""
+    state = reader.robot_state()
+    start_ns = reader.event_time_ns(EVENT_PUSH_START)
+    end_ns = reader.event_time_ns(EVENT_PUSH_END)
+    assert start_ns is not None and end_ns is not None
+    t_s = (state.time_ns - start_ns) * 1e-9
+    before = state.ee_position_m[t_s <= 0][-1]
+    after = state.ee_position_m[state.time_ns >= end_ns][0]
+    distance_m = float(np.linalg.norm(after - before))
+    window = (t_s >= 0) & (state.time_ns <= end_ns)
+    travel = np.linalg.norm(state.ee_position_m[window] - before, axis=1)
+    durations = np.arange(0.5, 1.5, 0.001)
+    errors = [
+        np.abs(
+            travel - distance_m * np.array([min_jerk_fraction(t / d) for t in t_s[window]])
+        ).max()
+        for d in durations
+    ]
+    speed = np.linalg.norm(np.gradient(state.ee_position_m, state.time_ns * 1e-9, axis=0), axis=1)
+    return {
+        "distance_m": distance_m,
+        "duration_s": float(durations[int(np.argmin(errors))]),
+        "peak_speed_m_s": float(speed[window].max()),
+    }
+
+
+def test_smoke_episode_end_to_end(held_object_host: str, tmp_path: Path) -> None:
+    result = record(held_object_host, tmp_path)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "--realtime ignore" in result.stdout  # the warning that it is for simulators
+    log = only_log(tmp_path)
+    reader = EpisodeReader(log)
+    assert reader.close_status == "complete"
+    assert reader.frame_count >= 150
+    assert reader.message_count("/tf") > 0
+    figures = push_figures(reader)
+    speed_m_s, _, _ = min_jerk_peaks(0.30, 1.0)
+    assert abs(figures["distance_m"] - 0.30) <= 0.002, figures
+    assert abs(figures["duration_s"] - 1.0) <= 0.05, figures
+    assert abs(figures["peak_speed_m_s"] - speed_m_s) <= 0.1 * speed_m_s, figures
+    qa = subprocess.run([*VISCLAB, "qa", str(log)], capture_output=True, text=True, timeout=120)
+    assert qa.returncode == 0, qa.stdout + qa.stderr
+
+
+def test_ctrl_c_mid_push_stops_the_arm_and_closes_the_log(tmp_path: Path) -> None:
+    pid_file = tmp_path / "pid"
+    with franky_sim("--object", "--die-at", "0.05", "--signal-file", str(pid_file)) as host:
+        command = [*VISCLAB, "record", str(SMOKE), "--robot", f"franky:{host}", "--camera"]
+        command += ["sim", "--realtime", "ignore", "--yes", "--resolution", "160x120"]
+        command += ["--only", "water", "--repetitions", "1", "--out", str(tmp_path / "s")]
+        process = subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO
+        )
+        pid_file.write_text(str(process.pid))
+        stdout, stderr = process.communicate(timeout=RECORD_TIMEOUT_S)
+    assert process.returncode == 128 + signal.SIGINT, stdout + stderr
+    assert "Traceback" not in stderr
+    reader = EpisodeReader(only_log(tmp_path / "s"))
+    aborted_ns = reader.event_time_ns(EVENT_ABORTED)
+    assert aborted_ns is not None
+    state = reader.robot_state()
+    assert (state.time_ns > aborted_ns).sum() >= 5  # the log kept receiving state
+    end_x = state.ee_position_m[-1, 0]
+    assert end_x < 0.31 + 0.25, end_x  # stopped, not pushed through
+    assert np.linalg.norm(state.ee_position_m[-1] - state.ee_position_m[-5]) < 0.002
+
+
+def test_server_killed_mid_push_fails_the_episode_readably(tmp_path: Path) -> None:
+    with franky_sim("--object", "--die-at", "0.1") as host:
+        result = record(host, tmp_path, "--repetitions", "2")
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "Traceback" not in result.stderr
+    logs = sorted(tmp_path.glob("*/episodes/*.mcap"))
+    assert len(logs) == 1  # the second episode never started
+    reader = EpisodeReader(logs[0])
+    faults = [e.detail for e in reader.events() if e.name == EVENT_FAULT]
+    assert reader.robot_state().ee_position_m[:, 0].max() > 0.31 + 0.09
+    assert faults and "robot error" in faults[0], faults
+    assert "not connected (or lost)" in result.stdout + result.stderr
+
+
+def test_push_into_a_wall_stops_at_the_force_limit(tmp_path: Path) -> None:
+    with franky_sim("--object", "--wall-at", "0.12") as host:
+        result = record(host, tmp_path)
+    assert result.returncode == 1, result.stdout + result.stderr
+    reader = EpisodeReader(only_log(tmp_path))
+    faults = [e.detail for e in reader.events() if e.name == EVENT_FAULT]
+    state = reader.robot_state()
+    assert faults and "contact force exceeded" in faults[0], faults
+    assert state.ee_position_m[:, 0].max() < 0.31 + 0.25  # stopped well short of the push end
+    force_n = np.linalg.norm(state.ee_force_n, axis=1)
+    assert force_n.max() > 20.0  # the schema's sign: the wall pushes the hand back (−x)
+    assert state.ee_force_n[int(np.argmax(force_n)), 0] < 0
+
+
+def test_grasp_on_nothing_fails_before_the_push(tmp_path: Path) -> None:
+    with franky_sim() as host:
+        result = record(host, tmp_path)
+    assert result.returncode == 1, result.stdout + result.stderr
+    reader = EpisodeReader(only_log(tmp_path))
+    names = [e.name for e in reader.events()]
+    faults = [e.detail for e in reader.events() if e.name == EVENT_FAULT]
+    state = reader.robot_state()
+    assert EVENT_PUSH_START not in names
+    assert faults and "grasp failed" in faults[0], faults
+    assert np.ptp(state.ee_position_m[:, 0]) < 0.002  # the arm never moved
+
+
+def test_a_host_that_does_not_answer_is_one_message(tmp_path: Path) -> None:
+    result = record("127.0.0.250", tmp_path)
+    assert result.returncode != 0
+    assert "does not answer on the FCI port 1337" in result.stderr + result.stdout
+    assert "Traceback" not in result.stderr
+    assert not list(tmp_path.glob("*/episodes/*.mcap"))
+
+
+def test_franky_without_a_host_is_refused(tmp_path: Path) -> None:
+    command = [*VISCLAB, "record", str(SMOKE), "--robot", "franky", "--yes", "--out", str(tmp_path)]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert result.returncode != 0
+    assert "--robot franky:<host>" in result.stderr + result.stdout
+    assert "Traceback" not in result.stderr

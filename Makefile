@@ -10,7 +10,8 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev,cluster,cluster-test]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev,cluster,cluster-test,frankapy-test]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt --no-deps autolab-core
 	touch $(STAMP)
 
 # Two workers, one test file each at a time (module fixtures stay in one process): the

@@ -1,4 +1,5 @@
-"""Fixtures of the collection tests: protocols, a video file, the fake frankapy package."""
+"""Fixtures of the collection tests: protocols, a video file, the real frankapy over the
+ROS 1 stand-in and the simulated Control PC (``tests/ros1/``)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from visclab.collection import Protocol, parse_protocol
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 SMOKE = REPO / "protocols" / "smoke.yaml"
-FAKE_FRANKAPY_DIR = HERE / "fake_frankapy"
+ROS1_DIR = HERE.parent / "ros1"
 SMALL = (160, 120)
 
 
@@ -48,32 +49,37 @@ def write_video(path: Path, frames: int, size: tuple[int, int] = SMALL, fps: flo
     return path
 
 
-FAKE_MODULES = (
-    "frankapy",
-    "autolab_core",
-    "rospy",
-    "rosgraph",
-    "sensor_msgs",
-    "sensor_msgs.msg",
-    "fake_control_pc",
-)
+STANDIN_MODULES = ("rospy", "roslib", "rosgraph", "actionlib", "frankapy", "control_pc", "msggen")
+
+
+def _ros1_env():
+    if str(ROS1_DIR) not in sys.path:
+        sys.path.insert(0, str(ROS1_DIR))
+    import env
+
+    return env
 
 
 @pytest.fixture
-def fake_frankapy(monkeypatch: pytest.MonkeyPatch):
-    """The fake ``frankapy``, ``autolab_core``, ``rospy``, ``rosgraph`` and ``sensor_msgs``
-    on sys.path over a fresh simulated Control PC (``frankapy.fake_control_pc.PC``)."""
-    monkeypatch.syspath_prepend(str(FAKE_FRANKAPY_DIR))
-    for name in FAKE_MODULES:
-        monkeypatch.delitem(sys.modules, name, raising=False)
-    import fake_control_pc
-    import frankapy
+def control_pc(request: pytest.FixtureRequest):
+    """The real ``frankapy`` from ``../shared/vendor`` over the ROS 1 stand-in, with a
+    master up and a simulated Control PC started for robot 1 (``Scene`` from the test's
+    ``scene`` marker keyword arguments); everything is torn down afterwards."""
+    env = _ros1_env()
+    reason = env.missing()
+    if reason is not None:
+        pytest.skip(reason)
+    env.activate()
+    import rospy
+    from control_pc import ControlPC, Scene
 
-    frankapy.fake_control_pc = fake_control_pc
-    yield frankapy
-    fake_control_pc.PC.shutdown()
-    for name in FAKE_MODULES:
-        sys.modules.pop(name, None)
+    rospy._standin_reset()
+    rospy.MASTER.running = True
+    marker = request.node.get_closest_marker("scene")
+    pc = ControlPC(scene=Scene(**(marker.kwargs if marker else {}))).start()
+    yield pc
+    pc.shutdown()
+    rospy._standin_reset()
 
 
 @pytest.fixture

@@ -1,10 +1,11 @@
-"""The frankapy backend against a fake frankapy/rospy/Control PC that does what the real
-sources do (``tests/collection/fake_frankapy/``, issue 17)."""
+"""The frankapy backend against the real frankapy (``../shared/vendor/frankapy``) over the
+ROS 1 stand-in and the simulated Control PC (``tests/ros1/``). Each defect of issue 37
+that frankapy's own code or the Control PC's rules expose has a test here."""
 
 from __future__ import annotations
 
 import io
-import re
+import os
 import signal
 import threading
 import time
@@ -15,13 +16,15 @@ import pytest
 from rich.console import Console
 
 from visclab.collection import CollectionError, record_session
+from visclab.collection import frankapy_backend as backend
 from visclab.collection.clock import WallClock
 from visclab.collection.frankapy_backend import FrankapyRobot
 from visclab.collection.robot import RobotError
 from visclab.logging import EpisodeReader
-from visclab.logging.schema import PHASE_EVENTS
+from visclab.robot_model.kinematics import jacobian
 
 PUSH = ("motion.push_duration_s", (0.3, 0.0, 0.0), 1.0)
+GRAVITY_M_S2 = 9.81
 
 
 def _quiet() -> Console:
@@ -29,12 +32,12 @@ def _quiet() -> Console:
 
 
 def _connected(**kwargs: object) -> FrankapyRobot:
-    robot = FrankapyRobot(WallClock(), connect_timeout_s=1.0, **kwargs)  # type: ignore[arg-type]
+    robot = FrankapyRobot(WallClock(), connect_timeout_s=2.0, **kwargs)  # type: ignore[arg-type]
     robot.connect()
     return robot
 
 
-def _wait(robot: FrankapyRobot, timeout_s: float = 8.0, tick_s: float = 0.01) -> None:
+def _wait(robot: FrankapyRobot, timeout_s: float = 10.0, tick_s: float = 0.01) -> None:
     deadline = time.monotonic() + timeout_s
     while not robot.is_motion_done():
         assert time.monotonic() < deadline, "the command never finished"
@@ -42,248 +45,253 @@ def _wait(robot: FrankapyRobot, timeout_s: float = 8.0, tick_s: float = 0.01) ->
         time.sleep(tick_s)
 
 
-# -- the fake enforces the real rules ---------------------------------------------------------
+def _grasp(robot: FrankapyRobot) -> None:
+    robot.grasp(0.0, 60.0, 0.05)
+    _wait(robot)
 
 
-def test_fake_arm_rules(fake_frankapy) -> None:
-    from autolab_core import RigidTransform
-
-    with pytest.raises(TypeError):
-        fake_frankapy.FrankaArm(init_rosnode=True)
-    errors: list[BaseException] = []
-    thread = threading.Thread(target=lambda: _catch(errors, fake_frankapy.FrankaArm))
-    thread.start()
-    thread.join()
-    assert isinstance(errors[0], ValueError) and "main thread" in str(errors[0])
-    previous = signal.getsignal(signal.SIGINT)
-    arm = fake_frankapy.FrankaArm()
-    assert signal.getsignal(signal.SIGINT) is not previous  # frankapy replaced it
-    signal.signal(signal.SIGINT, previous)
-    with pytest.raises(TypeError):
-        arm.reset_joints(use_impedance=False)
-    pose = arm.get_pose()
-    with pytest.raises(AssertionError, match="duration"):
-        arm.goto_pose(pose, duration=np.float64(1.0), block=False)
-    with pytest.raises(ValueError, match="frame"):
-        arm.goto_pose(RigidTransform(pose.rotation, pose.translation, "franka_tool", "base"))
-    on_wall = RigidTransform(pose.rotation, np.array([0.75, 0.0, 0.4]), "franka_tool", "world")
-    with pytest.raises(ValueError, match="virtual walls"):
-        arm.goto_pose(on_wall, block=False)  # strict: on the wall is outside
-    state = arm.get_robot_state()
-    assert state["gripper_width"] == 0.0 and state["gripper_is_grasped"] is False
+# -- defect 1: targets in the frame goto_pose accepts ---------------------------------------
 
 
-def _catch(errors: list[BaseException], function) -> None:
+def test_push_runs_through_the_real_goto_pose_and_lags_its_plan(control_pc) -> None:
+    robot = _connected()
+    start = np.array(robot.read_state().ee_position_m)
+    robot.move_linear((0.3, 0.0, 0.0), 1.0)  # frankapy's goto_pose refused franka_tool_base
+    _wait(robot)
+    end = np.array(robot.read_state().ee_position_m)
+    assert end - start == pytest.approx([0.3, 0.0, 0.0], abs=0.005)
+    assert robot.last_achieved_m is not None
+    skill = control_pc.skills[-1]
+    assert skill.description == "GoToPose" and skill.run_time_s == 1.0
+    lag_m = max(float(np.linalg.norm(planned - executed)) for _, executed, planned in skill.path)
+    assert 0.02 < lag_m < 0.08  # K = 600 N/m, D = 2√K on the hand velocity: ~5 cm behind
+    assert 0.1 <= skill.started_s - skill.received_s <= 0.25  # the run loop's pickup
+    robot.disconnect()
+
+
+# -- defects 4, 5, 6: signs, external torques, stamps ---------------------------------------
+
+
+@pytest.mark.scene(object_mass_kg=0.8)
+def test_held_bottle_weight_is_a_downward_load_and_efforts_are_external(control_pc) -> None:
+    robot = _connected()
+    _grasp(robot)
+    assert control_pc.grasped
+    robot.move_linear((0.0, 0.0, 0.01), 0.5)  # an impedance skill: the weight now shows
+    _wait(robot)
+    sample = robot.read_state()
+    weight_n = 0.8 * GRAVITY_M_S2
+    assert sample.ee_force_n[2] == pytest.approx(-weight_n, abs=0.5)  # on the hand: down
+    expected = jacobian(sample.joint_positions_rad)[:3].T @ np.array(sample.ee_force_n)
+    assert np.array(sample.joint_efforts_nm) == pytest.approx(expected, abs=0.05)
+    robot.disconnect()
+
+
+def test_states_are_stamped_with_the_robots_time(control_pc) -> None:
+    robot = _connected()
+    robot.move_linear((0.05, 0.0, 0.0), 1.0)
+    stamps, robot_times = [], []
+    deadline = time.monotonic() + 1.2
+    rng = np.random.default_rng(0)
+    while time.monotonic() < deadline:
+        sample = robot.read_state()
+        if not stamps or sample.time_ns != stamps[-1]:
+            stamps.append(sample.time_ns)
+            robot_times.append(control_pc.state_message.robot_time)
+        time.sleep(float(rng.uniform(0.0, 0.02)))  # an uneven caller: stamps must not care
+    steps_ms = np.diff(np.array(stamps)) * 1e-6
+    assert len(steps_ms) > 20
+    # the robot advances in whole milliseconds; arrival times would spread over 0-25 ms
+    assert np.allclose(steps_ms, np.round(steps_ms), atol=0.01)
+    _wait(robot)
+    robot.disconnect()
+
+
+def test_a_stalled_control_pc_is_a_fault_within_a_tenth_of_a_second(control_pc) -> None:
+    robot = _connected()
+    robot.read_state()
+    control_pc.frozen.set()
+    time.sleep(0.05)
+    started = time.monotonic()
+    with pytest.raises(RobotError, match="no new robot state"):
+        while time.monotonic() - started < 1.0:
+            robot.read_state()
+            time.sleep(0.01)
+    assert time.monotonic() - started < 0.2
+    control_pc.frozen.clear()
+    robot.disconnect()
+
+
+# -- defects 9, 10, 11: the gripper and the stop ---------------------------------------------
+
+
+@pytest.mark.scene(gripper_start_delay_s=0.6)
+def test_a_gripper_command_is_not_settled_before_the_fingers_move(control_pc) -> None:
+    robot = _connected()
+    _grasp(robot)
+    state = robot.read_state()
+    assert state.grasped and state.gripper_width_m == pytest.approx(0.06, abs=1e-3)
+    robot.disconnect()
+
+
+def test_stop_keeps_a_held_bottle_and_stops_a_running_gripper_command(control_pc) -> None:
+    robot = _connected()
+    _grasp(robot)
+    robot.move_linear((0.1, 0.0, 0.0), 1.0)
+    time.sleep(0.3)
+    robot.stop()
+    assert robot.wait_until_stopped(5.0)
+    assert control_pc.grasped
+    assert "stop" not in [name for name, _ in control_pc.gripper_commands]
+    assert robot.read_state().grasped
+    robot.open_gripper(0.08, 0.05)
+    robot.stop()  # mid-command: the gripper is stopped, nothing is held any more
+    assert robot.wait_until_stopped(5.0)
+    assert "stop" in [name for name, _ in control_pc.gripper_commands]
+    assert not robot.read_state().grasped
+    robot.disconnect()
+
+
+@pytest.mark.scene(answers_preempt=False)
+def test_a_stop_that_never_ends_is_fatal_to_the_session(control_pc, monkeypatch) -> None:
+    monkeypatch.setattr(backend, "STOP_TIMEOUT_S", 0.5)
+    robot = _connected()
+    robot.move_linear((0.05, 0.0, 0.0), 10.0)
+    time.sleep(0.4)
+    robot.stop()  # frankapy's stop_skill now waits for a result that is not coming
+    with pytest.raises(CollectionError, match=r"still stopping.*no timeout"):
+        robot.home()
+
+
+# -- defects 12, 13: connecting ---------------------------------------------------------------
+
+
+@pytest.mark.scene(gripper_servers_reachable=False)
+def test_connect_gives_up_on_servers_that_never_answer(control_pc) -> None:
+    def hung(signum: int, frame: object) -> None:
+        raise TimeoutError("connect hung")
+
+    previous = signal.signal(signal.SIGALRM, hung)
+    signal.setitimer(signal.ITIMER_REAL, 5.0)
     try:
-        function()
-    except BaseException as error:
-        errors.append(error)
+        started = time.monotonic()
+        with pytest.raises(CollectionError, match=r"franka_gripper_1/homing did not answer"):
+            FrankapyRobot(WallClock(), connect_timeout_s=0.5).connect()
+        assert time.monotonic() - started < 2.0
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
 
 
-def test_fake_skills_clamp_walls_reflex_and_blocking_stops(fake_frankapy) -> None:
-    from autolab_core import RigidTransform
+@pytest.mark.scene(gripper_servers_reachable=False)
+def test_ctrl_c_while_frankapy_connects_is_an_interrupt_not_a_clean_exit(control_pc) -> None:
+    import frankapy
+    import rospy
 
-    arm = fake_frankapy.FrankaArm()
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    pc = fake_frankapy.fake_control_pc.PC
-    pose = arm.get_pose()
-    start_x = pose.translation[0]
-    target = RigidTransform(
-        pose.rotation, pose.translation + np.array([0.3, 0.0, 0.0]), "franka_tool", "world"
-    )
-    arm.goto_pose(target, duration=1.0, use_impedance=False)
-    assert 0.17 < arm.get_pose().translation[0] - start_x < 0.22  # ~0.2 m of the 0.3 m
-    assert np.all(np.diff(pc.skill["path"][:, 0]) <= 0.17 * 0.001 + 1e-9)
-    arm.goto_pose(
-        RigidTransform(
-            pose.rotation, pose.translation + np.array([0.39, 0.0, 0.0]), "franka_tool", "world"
-        ),
-        duration=1.0,
-    )
-    assert arm.get_pose().translation[0] < 0.65  # franka-interface's runtime wall stopped it
-    started = time.monotonic()
-    arm.reset_joints()
-    assert time.monotonic() - started >= 5.0
-    pc.config["fault_on_skill"] = pc.skill_count
-    arm.goto_pose(target, duration=1.0, block=False)
-    time.sleep(0.35)
-    with pytest.raises(fake_frankapy.FrankaArmException, match="reflex"):
-        arm.is_skill_done(ignore_errors=False)
-    time.sleep(0.12)
-    assert arm.is_skill_done(ignore_errors=False)  # the error cleared by itself
-    started = time.monotonic()
-    arm.stop_gripper()
-    assert time.monotonic() - started >= 2.0
+    rospy.init_node("visclab_recorder", anonymous=True, disable_signals=True)
+    robot = FrankapyRobot(WallClock())
+    previous = signal.getsignal(signal.SIGINT)
+    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):  # frankapy's handler calls sys.exit(0)
+        robot._build_arm(frankapy)
+    timer.join()
+    assert signal.getsignal(signal.SIGINT) is previous
 
 
-# -- connect ---------------------------------------------------------------------------------
+def test_a_second_node_of_the_same_name_does_not_shut_visclab_down(control_pc) -> None:
+    import rospy
+
+    robot = _connected()
+    rospy.MASTER.register_node("/visclab_recorder", lambda reason: None)  # robot check, say
+    assert not rospy.is_shutdown()
+    robot.read_state()
+    robot.move_linear((0.0, 0.0, 0.01), 0.5)
+    _wait(robot)
+    robot.disconnect()
 
 
-def test_connect_builds_on_main_thread_and_restores_visclab_handlers(fake_frankapy) -> None:
-    def handler(signum, frame):
+def test_connect_restores_visclab_signal_handlers(control_pc) -> None:
+    def mine(signum: int, frame: object) -> None:
         return None
 
-    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    saved = {s: signal.signal(s, mine) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
-        for sig in saved:
-            signal.signal(sig, handler)
         robot = _connected()
-        assert all(signal.getsignal(sig) is handler for sig in saved)
-        import rospy
-
-        assert rospy.NODE["init_calls"] == [{"name": "visclab_recorder", "disable_signals": True}]
+        assert all(signal.getsignal(s) is mine for s in saved)
         robot.disconnect()
     finally:
-        for sig, previous in saved.items():
-            signal.signal(sig, previous)
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+
+
+def test_connect_on_a_worker_thread_is_refused(control_pc) -> None:
     errors: list[BaseException] = []
-    thread = threading.Thread(target=lambda: _catch(errors, _connected))
+
+    def run() -> None:
+        try:
+            FrankapyRobot(WallClock(), connect_timeout_s=0.5).connect()
+        except BaseException as error:
+            errors.append(error)
+
+    thread = threading.Thread(target=run)
     thread.start()
     thread.join()
     assert isinstance(errors[0], CollectionError) and "main thread" in str(errors[0])
 
 
-@pytest.mark.parametrize(
-    ("setting", "value", "expected"),
-    [
-        ("master_up", False, "ROS_MASTER_URI"),
-        ("gripper_node_up", False, "franka_gripper node for robot 1.*old_gripper=0"),
-        ("franka_ros_interface_up", False, "franka_ros_interface for robot 1"),
-        ("robot_num", 2, "start_control_pc.sh -r 1"),
-    ],
-)
-def test_connect_wait_is_bounded_with_a_message_per_setting(
-    fake_frankapy, setting: str, value: object, expected: str
+def test_a_missing_control_pc_piece_is_named(control_pc) -> None:
+    control_pc.shutdown()
+    with pytest.raises(CollectionError, match=r"franka_interface.*start_control_pc\.sh -r 1"):
+        FrankapyRobot(WallClock(), connect_timeout_s=0.3).connect()
+
+
+def test_no_master_says_where_roscore_runs(control_pc) -> None:
+    import rospy
+
+    rospy.MASTER.running = False
+    with pytest.raises(CollectionError, match="run roscore on this workstation"):
+        FrankapyRobot(WallClock(), connect_timeout_s=0.3).connect()
+
+
+def test_protocol_the_skill_would_clamp_is_refused_at_connect(control_pc) -> None:
+    robot = FrankapyRobot(WallClock(), motions=[PUSH], use_impedance=False)
+    with pytest.raises(CollectionError, match="CartesianPoseSkill"):
+        robot.connect()
+    assert control_pc.skills == []
+
+
+# -- walls and faults -------------------------------------------------------------------------
+
+
+def test_targets_past_the_walls_are_refused_before_frankapy_sees_them(control_pc) -> None:
+    robot = _connected()
+    with pytest.raises(RobotError, match="not moving"):
+        robot.move_linear((0.5, 0.0, 0.0), 2.0)
+    assert control_pc.skills[-1:] == [] or control_pc.skills[-1].description != "GoToPose"
+    robot.disconnect()
+
+
+def test_a_virtual_wall_hit_is_a_fault_even_after_it_clears(control_pc, monkeypatch) -> None:
+    monkeypatch.setattr(backend, "runtime_wall_violations", lambda *args: [])  # as if unchecked
+    robot = _connected(workspace_m=((-1.0, 1.0), (-1.0, 1.0), (-1.0, 2.0)))
+    # inside frankapy's walls (x < 0.75) but the flange enters franka-interface's margin
+    robot.move_linear((0.36, 0.0, 0.0), 1.5)
+    with pytest.raises(RobotError):
+        _wait(robot, tick_s=0.05)
+    assert control_pc.errors == ["Robot is in collision with virtual walls!"]
+    time.sleep(0.3)
+    assert control_pc.is_ready  # recovered: the error cleared
+    robot.disconnect()
+
+
+# -- whole episodes ---------------------------------------------------------------------------
+
+
+def test_episode_on_the_simulated_control_pc(
+    control_pc, tmp_path: Path, make_protocol, make_video
 ) -> None:
-    fake_frankapy.fake_control_pc.PC.config[setting] = value
-    started = time.monotonic()
-    with pytest.raises(CollectionError, match=expected):
-        FrankapyRobot(WallClock(), connect_timeout_s=0.5).connect()
-    assert time.monotonic() - started < 2.0
-    assert fake_frankapy.INSTANCES == []  # FrankaArm (and its endless waits) never built
-
-
-def test_protocol_the_skill_would_clamp_is_refused_at_connect(fake_frankapy, monkeypatch) -> None:
-    with pytest.raises(CollectionError, match=r"CartesianPoseSkill's clamp.*0\.17 m/s"):
-        FrankapyRobot(WallClock(), motions=[PUSH], use_impedance=False).connect()
-    assert fake_frankapy.INSTANCES == []
-    import sys
-
-    monkeypatch.setitem(sys.modules, "frankapy", None)  # what a machine without it has
-    with pytest.raises(CollectionError, match=r"not on PyPI.*--robot sim"):
-        FrankapyRobot(WallClock()).connect()
-
-
-# -- gripper, push, faults, stop, state -----------------------------------------------------
-
-
-def test_gripper_width_comes_from_the_gripper_topic_and_grasp_is_inferred(fake_frankapy) -> None:
-    robot = _connected()
-    arm = fake_frankapy.INSTANCES[-1]
-    robot.grasp(0.0, 60.0, 0.1)
-    assert arm.calls[-1] == (
-        "goto_gripper",
-        {"width": 0.0, "grasp": True, "force": 60.0, "block": False},
-    )
-    _wait(robot)
-    state = robot.read_state()
-    assert arm.get_robot_state()["gripper_width"] == 0.0  # franka_interface with_gripper=0
-    assert state.gripper_width_m == pytest.approx(0.05, abs=1e-3)
-    assert state.grasped and state.grasp_force_n == 60.0
-    robot.open_gripper(0.08, 0.1)
-    _wait(robot)
-    assert not robot.read_state().grasped
-    fake_frankapy.fake_control_pc.PC.config["object_width_m"] = 0.0
-    robot.grasp(0.0, 60.0, 0.1)
-    _wait(robot)
-    assert not robot.read_state().grasped  # closed on nothing
-    robot.open_gripper(0.08, 0.1)
-    _wait(robot)
-    fake_frankapy.fake_control_pc.PC.config["gripper_fails"] = True
-    robot.grasp(0.0, 60.0, 0.1)
-    _wait(robot)
-    robot.open_gripper(0.08, 0.1)
-    with pytest.raises(RobotError, match="instead of opening"):
-        _wait(robot)
-    robot.disconnect()
-
-
-def test_push_uses_impedance_min_jerk_and_walls_are_checked(fake_frankapy) -> None:
-    robot = _connected(motions=[PUSH])
-    arm = fake_frankapy.INSTANCES[-1]
-    with pytest.raises(RobotError, match=r"flange frame.*front wall"):
-        robot.move_linear((0.36, 0.0, 0.0), 2.0)  # x = 0.667 m: inside frankapy's walls
-    with pytest.raises(RobotError, match=r"CartesianPoseSkill|Franka limit"):
-        robot.move_linear((0.3, 0.0, 0.0), 0.2)
-    assert not any(name == "goto_pose" for name, _ in arm.calls)
-    start = robot.read_state().ee_position_m
-    robot.move_linear((0.3, 0.0, 0.0), 1.0)
-    assert arm.calls[-1] == (
-        "goto_pose",
-        {"duration": 1.0, "use_impedance": True, "block": False, "ignore_errors": False},
-    )
-    with pytest.raises(RobotError, match="Cannot send another command"):
-        robot.move_linear((0.01, 0.0, 0.0), 0.5)
-    _wait(robot)
-    end = robot.read_state().ee_position_m
-    assert end[0] - start[0] == pytest.approx(0.3, abs=0.002)
-    assert robot.last_achieved_m[0] == pytest.approx(0.3, abs=0.002)
-    robot.disconnect()
-
-
-def test_transient_reflex_is_caught_even_with_slow_polls(fake_frankapy) -> None:
-    pc = fake_frankapy.fake_control_pc.PC
-    robot = _connected()
-    pc.config["fault_on_skill"] = pc.skill_count
-    robot.move_linear((0.3, 0.0, 0.0), 1.0)
-    with pytest.raises(RobotError, match="reflex"):
-        _wait(robot, tick_s=0.01)
-    robot.stop()
-    assert robot.wait_until_stopped(5.0)
-    pc.config["fault_on_skill"] = pc.skill_count
-    robot.move_linear((-0.05, 0.0, 0.0), 1.0)
-    time.sleep(1.0)  # nobody polled while the error showed: it has cleared
-    with pytest.raises(RobotError, match=r"ended .* from its target"):
-        robot.is_motion_done()
-    robot.disconnect()
-
-
-def test_stop_runs_in_the_background_while_state_is_read(fake_frankapy) -> None:
-    robot = _connected()
-    arm = fake_frankapy.INSTANCES[-1]
-    robot.move_linear((0.2, 0.0, 0.0), 1.0)
-    started = time.monotonic()
-    robot.stop()
-    assert time.monotonic() - started < 0.1
-    readings = 0
-    while not robot.is_stop_done():
-        robot.read_state()
-        readings += 1
-        time.sleep(0.01)
-        assert time.monotonic() - started < 5.0
-    assert readings > 100  # ≥ 2 s of stop_gripper, never blind
-    threads = {call[1].get("thread") for call in arm.calls if call[0].startswith("stop_")}
-    assert threads == {"frankapy-stop"}
-    robot.disconnect()
-
-
-def test_resent_states_are_the_same_sample(fake_frankapy) -> None:
-    robot = _connected()
-    first = robot.read_state()
-    assert robot.read_state() is first  # within the 10 ms the server resends
-    time.sleep(0.02)
-    assert robot.read_state() is not first
-    robot.disconnect()
-
-
-# -- whole episodes --------------------------------------------------------------------------
-
-
-def test_episode_on_fake_hardware_logs_true_rate_and_achieved_push(
-    fake_frankapy, tmp_path: Path, make_protocol, make_video
-) -> None:
-    video = make_video(tmp_path / "camera.avi", frames=600)
-    started = time.monotonic()
+    video = make_video(tmp_path / "camera.avi", frames=900)
     result = record_session(
         make_protocol(repetitions=1),
         robot="frankapy",
@@ -295,42 +303,18 @@ def test_episode_on_fake_hardware_logs_true_rate_and_achieved_push(
         session_id="hw",
         only=["water"],
     )
-    assert time.monotonic() - started > 5.0  # homing is reset_joints' 5 s
     assert result.statuses == {"water_000": "recorded"}
     reader = EpisodeReader(result.episodes[0])
-    assert [e.name for e in reader.events()] == list(PHASE_EVENTS)
+    names = [e.name for e in reader.events()]
+    assert names.index("push_start") < names.index("push_end")
     state = reader.robot_state()
     assert np.all(np.diff(state.time_ns) > 0)
     rate_hz = len(state) / ((state.time_ns[-1] - state.time_ns[0]) * 1e-9)
     assert 50 <= rate_hz <= 101
-    push_end = next(e for e in reader.events() if e.name == "push_end")
-    assert re.search(r"achieved \(0\.(29[89]|30[01])\d, 0\.0000, 0\.0000\) m", push_end.detail)
-    at_end = np.searchsorted(state.time_ns, push_end.time_ns)
+    push = [s for s in control_pc.skills if s.description == "GoToPose"]
+    assert len(push) >= 2  # to the start, the push, the return
+    at_end = np.searchsorted(
+        state.time_ns, next(e for e in reader.events() if e.name == "push_end").time_ns
+    )
     assert state.grasped[at_end] and state.grasp_force_n[at_end] == 60.0
-    assert state.gripper_width_m[at_end] == pytest.approx(0.05, abs=1e-3)
-
-
-def test_fault_mid_push_keeps_recording_while_stopping(
-    fake_frankapy, tmp_path: Path, make_protocol, make_video
-) -> None:
-    video = make_video(tmp_path / "camera.avi", frames=600)
-    fake_frankapy.fake_control_pc.PC.config["fault_on_skill"] = 1  # 0 homing, 1 the push
-    with pytest.raises(CollectionError, match=r"--stop-on-error.*water_000 failed.*reflex"):
-        record_session(
-            make_protocol(repetitions=1),
-            robot="frankapy",
-            camera=f"opencv:{video}",
-            out=tmp_path,
-            yes=True,
-            resolution=(160, 120),
-            console=_quiet(),
-            stop_on_error=True,
-            session_id="stop",
-            only=["water"],
-        )
-    log = next((tmp_path / "stop" / "episodes").glob("water_000*.mcap"))
-    reader = EpisodeReader(log)
-    fault = [e for e in reader.events() if e.name == "fault"]
-    assert len(fault) == 1 and "reflex" in fault[0].detail
-    state = reader.robot_state()
-    assert np.sum(state.time_ns > fault[0].time_ns) >= 50  # ≥ 0.5 s logged during the stop
+    assert state.ee_force_n[at_end][2] < -1.0  # the bottle's weight on the hand

@@ -1,35 +1,33 @@
-"""The real Franka Panda through frankapy (ROS 1), audited against frankapy 4ba2872 and
-franka-interface c18b96e (see ``shared/docs/frankapy.md`` and the fake in
-``tests/collection/fake_frankapy/``, which cites the sources line by line).
+"""The real Franka Panda through frankapy (ROS 1), checked against frankapy 4ba2872 and
+franka-interface c18b96e by running the real frankapy in the tests over a ROS transport
+stand-in and a simulated Control PC (``tests/ros1/``, ``docs/frankapy.md``).
 
 frankapy is not on PyPI and needs a sourced catkin workspace, so it is imported only
 when this backend is chosen. What this backend does, and why:
 
-* **Connect.** frankapy's constructor waits with no timeout for its services and action
-  servers and sets a SIGINT handler, so it must run on the main thread. The wait is bounded
-  by asking the ROS master first (:func:`control_pc_problems`, one message per missing
-  Control-PC piece); only then is ``FrankaArm`` built, and visclab's SIGINT, SIGTERM and
-  SIGHUP handlers are put back afterwards (frankapy's would ``sys.exit(0)``).
-* **Gripper.** In the standard Control-PC setup franka_interface does not read the
-  gripper (the robot state's ``gripper_width`` is always 0), so the width comes from the
-  franka_gripper node's ``/franka_gripper_<n>/joint_states`` and "grasped" is inferred: the
-  fingers settled short of the commanded width.
-* **Push.** ``goto_pose(use_impedance=True)`` (frankapy's default) runs the min-jerk path
-  the protocol describes; ``use_impedance=False`` would run the CartesianPoseSkill, which
-  clamps every axis to 0.17 m/s, 1.3 m/s², 650 m/s³. Moves are checked against the chosen
-  skill's limits (at connect for the protocol's push and return, and before each move),
-  against frankapy's strict walls and against franka-interface's runtime walls for the
-  measured joint frames.
-* **Faults.** After a reflex franka-interface recovers and clears its error ~100 ms later,
-  so the skill status is polled on every state tick while a skill runs and a seen error is
-  kept; a skill that ends away from its target is a fault too (measured against plan). A
-  gripper that does not settle, or opens short of its width, is reported.
-* **Stop.** ``stop_skill()`` busy-waits and ``stop_gripper()`` blocks for 2 s or more, so
-  :meth:`FrankapyRobot.stop` runs them on a background thread and returns at once; the
-  recorder keeps reading state and frames until :meth:`FrankapyRobot.is_stop_done`.
-* **State.** The state server resends the last state when nothing new arrived: a repeat
-  is returned as the very same sample object, which the recorder does not log again. The
-  state dict carries no time stamp at this commit, so a new state is stamped on arrival.
+* **Connect.** The ROS master (roscore) runs on the workstation, beside visclab; the
+  Control PC's nodes register with it. visclab starts its own node, anonymous and without
+  rospy's signal handlers, so two visclab processes never shut each other down, and
+  waits with a timeout for every service and action server frankapy's constructor would
+  wait for forever. Only then is ``FrankaArm(init_node=False)`` built; the SIGINT handler
+  it installs (``sys.exit(0)``) is replaced by visclab's again, and a Ctrl-C during the
+  construction is an interrupt (exit 130), not a clean exit.
+* **Targets** are built from ``get_pose()`` (the ``franka_tool`` frame that ``goto_pose``
+  accepts), never from the state's ``franka_tool_base`` pose.
+* **Push.** ``goto_pose(use_impedance=True)`` runs the min-jerk plan under Cartesian
+  impedance: the hand lags the plan, so arrival is judged after the skill ends and QA
+  judges the executed path.
+* **State** comes from the robot-state service's message itself, not frankapy's dict,
+  which drops its stamps and the external torques: stamped with the robot's own
+  ``robot_time`` mapped onto the episode clock; the wrench and joint efforts are the
+  external load on the robot (libfranka's signs negated, ``logging.schema``). A state
+  whose robot time stands still for longer than :data:`STALE_STATE_S` is a fault.
+* **Gripper.** The width comes from the franka_gripper node's joint states (franka_interface
+  does not read the gripper in the standard setup); a command is settled only once the
+  fingers have moved toward its target and then stood still.
+* **Stop** cancels the skill and, only while a gripper command runs, stops the gripper
+  (a stop releases a held bottle). frankapy's ``stop_skill`` waits with no timeout, so it
+  runs on a background thread; one that outlives :data:`STOP_TIMEOUT_S` is fatal.
 """
 
 from __future__ import annotations
@@ -58,6 +56,7 @@ from visclab.collection.safety import (
     runtime_wall_violations,
 )
 from visclab.logging.schema import RobotStateSample
+from visclab.robot_model.kinematics import matrix_to_quaternion
 
 INSTALL_HINT = (
     "the frankapy backend needs frankapy and autolab-core: install frankapy from "
@@ -71,6 +70,9 @@ GRIPPER_SETTLE_TOLERANCE_M = 0.0005
 GRIPPER_MIN_TIME_S = 0.3
 GRIPPER_TIMEOUT_S = 6.0
 GRIPPER_MESSAGE_TIMEOUT_S = 1.0
+GRIPPER_MOVED_M = 0.001
+"""A gripper command counts as started once the fingers moved this far toward its target
+(or were already there): the width is read at 10 Hz and lags the command."""
 GRASP_MIN_GAP_M = 0.002
 """Fingers that settled at least this much wider than the commanded width hold something."""
 OPEN_TOLERANCE_M = 0.005
@@ -78,10 +80,20 @@ ARRIVAL_TOLERANCE_M = 0.02
 ARRIVAL_TOLERANCE_FRACTION = 0.1
 """A skill that ends farther than max(2 cm, 10 % of its length) from its target failed."""
 STOP_TIMEOUT_S = 15.0
-"""stop_skill gives up after ~10 s, stop_gripper takes 2 s plus the action's result."""
+"""How long a stop may take: frankapy's ``stop_skill`` waits for the skill's result with
+no timeout, ``stop_gripper`` for the action's result plus a 2 s sleep."""
+STALE_STATE_S = 0.1
+"""No new robot time for this long is a fault (the state server resends its last state
+and marks it fresh even when franka_interface stopped writing)."""
+CLOCK_CALIBRATION_READS = 20
 MASTER_SOCKET_TIMEOUT_S = 2.0
 RESTORED_SIGNALS = tuple(
     getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name)
+)
+MASTER_HINT = (
+    "run roscore on this workstation, point ROS_MASTER_URI at it (http://<workstation>:11311) "
+    "on both machines, set ROS_IP (or ROS_HOSTNAME) to each machine's own address, and "
+    "source the catkin workspace"
 )
 
 
@@ -126,10 +138,7 @@ def control_pc_problems(rosgraph: Any, robot_num: int, caller_id: str) -> list[s
     try:
         publishers, _, services = rosgraph.Master(caller_id).getSystemState()
     except (OSError, Exception) as error:  # socket errors, XML-RPC faults
-        return [
-            f"no ROS master answers ({type(error).__name__}: {error}): point ROS_MASTER_URI "
-            "at the Control PC's master and source the catkin workspace"
-        ]
+        return [f"no ROS master answers ({type(error).__name__}: {error}): {MASTER_HINT}"]
     finally:
         socket.setdefaulttimeout(previous)
     present = {("topic", name) for name, _ in publishers}
@@ -145,12 +154,13 @@ class FrankapyRobot(Robot):
     """A Franka Panda + Franka Hand driven through ``frankapy.FrankaArm``.
 
     Args:
-        clock: the episode clock stamping each state reading.
+        clock: the episode clock that robot times are mapped onto.
         workspace_m: ((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi)) every move target must
             lie strictly inside (the protocol's workspace).
         motions: (field, displacement_m, duration_s) of the protocol's moves, checked at
             connect against the chosen skill's limits so nothing moves when one is refused.
-        connect_timeout_s: how long to wait for the Control PC's ROS names.
+        connect_timeout_s: how long to wait for the Control PC's ROS names and servers.
+        rosnode_name: the base of this process's node name (made unique per process).
         use_impedance: True (frankapy's default) runs the min-jerk path under Cartesian
             impedance; False runs the CartesianPoseSkill and its 0.1 × datasheet clamp.
         robot_num: the robot number the Control PC runs with (``start_control_pc.sh -r``).
@@ -178,6 +188,7 @@ class FrankapyRobot(Robot):
         self._robot_num = robot_num
         self._arm: Any = None
         self._rigid_transform: Any = None
+        self._state_service: Any = None
         self._subscriber: Any = None
         self._lock = threading.Lock()
         self._gripper_widths: deque[tuple[float, float]] = deque(maxlen=256)
@@ -187,8 +198,11 @@ class FrankapyRobot(Robot):
         self._gripper_cmd: dict[str, Any] | None = None
         self._grasped = False
         self._commanded_force_n = 0.0
-        self._last_fingerprint: bytes | None = None
+        self._last_robot_time_s: float | None = None
+        self._last_new_state_s = 0.0
+        self._clock_offset_ns: int | None = None
         self._last_sample: RobotStateSample | None = None
+        self._last_gripper_key: tuple[float, bool, float] | None = None
         self._stop_thread: threading.Thread | None = None
         self.last_achieved_m: tuple[float, float, float] | None = None
         """Measured displacement of the last finished move (m, base frame)."""
@@ -213,10 +227,14 @@ class FrankapyRobot(Robot):
                 + "; ".join(problems)
             )
         try:
+            import actionlib
             import frankapy
             import rosgraph
             import rospy
             from autolab_core import RigidTransform
+            from franka_gripper.msg import GraspAction, HomingAction, MoveAction, StopAction
+            from franka_interface_msgs.msg import ExecuteSkillAction
+            from franka_interface_msgs.srv import GetCurrentRobotStateCmd
             from sensor_msgs.msg import JointState
         except ImportError as error:
             raise CollectionError(f"{INSTALL_HINT} (import failed: {error})") from None
@@ -226,22 +244,34 @@ class FrankapyRobot(Robot):
                 "SIGINT handler while it connects)"
             )
         self._rigid_transform = RigidTransform
-        self._wait_for_control_pc(rosgraph)
-        saved = {sig: signal.getsignal(sig) for sig in RESTORED_SIGNALS}
+        deadline = time.monotonic() + self._connect_timeout_s
+        self._wait_for_control_pc(rosgraph, deadline)
         try:
-            arm = frankapy.FrankaArm(
-                rosnode_name=self._rosnode_name, robot_num=self._robot_num, init_node=True
-            )
-        except Exception as error:
-            raise CollectionError(
-                f"frankapy could not connect: {type(error).__name__}: {error}; check the Control "
-                "PC, the robot's user stop (released, robot unlocked in Desk) and the ROS master"
-            ) from None
-        finally:
-            for sig, handler in saved.items():
-                if handler is not None:
-                    signal.signal(sig, handler)
-        topic = f"/franka_gripper_{self._robot_num}/joint_states"
+            rospy.init_node(self._rosnode_name, anonymous=True, disable_signals=True)
+        except rospy.ROSException as error:
+            raise CollectionError(f"could not start visclab's ROS node: {error}") from None
+        n = self._robot_num
+        actions = [
+            (f"/execute_skill_action_server_node_{n}/execute_skill", ExecuteSkillAction),
+            (f"/franka_gripper_{n}/homing", HomingAction),
+            (f"/franka_gripper_{n}/move", MoveAction),
+            (f"/franka_gripper_{n}/grasp", GraspAction),
+            (f"/franka_gripper_{n}/stop", StopAction),
+        ]
+        for ns, spec in actions:
+            left_s = max(deadline - time.monotonic(), 0.01)
+            if not actionlib.SimpleActionClient(ns, spec).wait_for_server(
+                rospy.Duration.from_sec(left_s)
+            ):
+                raise CollectionError(
+                    f"the action server {ns} did not answer within {self._connect_timeout_s:g} s: "
+                    "check the Control PC (start_control_pc.sh) and that ROS_IP/ROS_HOSTNAME "
+                    "let the two machines reach each other"
+                )
+        arm = self._build_arm(frankapy)
+        state_name = f"/get_current_robot_state_server_node_{n}/get_current_robot_state_server"
+        self._state_service = rospy.ServiceProxy(state_name, GetCurrentRobotStateCmd)
+        topic = f"/franka_gripper_{n}/joint_states"
         self._subscriber = rospy.Subscriber(
             topic, JointState, self._on_gripper_state, queue_size=10
         )
@@ -255,9 +285,28 @@ class FrankapyRobot(Robot):
                 )
             time.sleep(0.01)
         self._arm = arm
+        self._last_new_state_s = time.monotonic()
+        self._clock_offset_ns = None
+        self._calibrate_clock()
 
-    def _wait_for_control_pc(self, rosgraph: Any) -> None:
-        deadline = time.monotonic() + self._connect_timeout_s
+    def _build_arm(self, frankapy: Any) -> Any:
+        """``FrankaArm`` on visclab's node, with visclab's signal handlers put back."""
+        saved = {sig: signal.getsignal(sig) for sig in RESTORED_SIGNALS}
+        try:
+            return frankapy.FrankaArm(robot_num=self._robot_num, init_node=False)
+        except SystemExit:  # frankapy's SIGINT handler: the user pressed Ctrl-C
+            raise KeyboardInterrupt from None
+        except Exception as error:
+            raise CollectionError(
+                f"frankapy could not connect: {type(error).__name__}: {error}; check the Control "
+                "PC, the robot's user stop (released, robot unlocked in Desk) and the ROS master"
+            ) from None
+        finally:
+            for sig, handler in saved.items():
+                if handler is not None:
+                    signal.signal(sig, handler)
+
+    def _wait_for_control_pc(self, rosgraph: Any, deadline: float) -> None:
         while True:
             problems = control_pc_problems(rosgraph, self._robot_num, f"/{self._rosnode_name}")
             if not problems:
@@ -296,8 +345,15 @@ class FrankapyRobot(Robot):
         if self._arm is None:
             raise RobotError("the frankapy robot is not connected; call connect() first")
         if self._stop_thread is not None and not self.wait_until_stopped(STOP_TIMEOUT_S):
-            raise RobotError(f"the robot is still stopping after {STOP_TIMEOUT_S:g} s")
+            raise self._stuck_stop()
         return self._arm
+
+    def _stuck_stop(self) -> CollectionError:
+        return CollectionError(
+            f"the robot is still stopping after {STOP_TIMEOUT_S:g} s (frankapy's stop_skill "
+            "waits for the skill's result with no timeout): check the arm, press the user stop "
+            "if it moves, and restart franka_interface on the Control PC before recording again"
+        )
 
     # -- commands ---------------------------------------------------------------------------
 
@@ -347,7 +403,14 @@ class FrankapyRobot(Robot):
 
     def _start_gripper(self, kind: str, width_m: float) -> None:
         self._grasped = False
-        self._gripper_cmd = {"kind": kind, "width_m": float(width_m), "t0": time.monotonic()}
+        start = self._latest_width()
+        self._gripper_cmd = {
+            "kind": kind,
+            "width_m": float(width_m),
+            "t0": time.monotonic(),
+            "start_m": start,
+            "moved": start is not None and abs(start - width_m) <= GRIPPER_MOVED_M,
+        }
 
     def move_linear(
         self,
@@ -359,15 +422,15 @@ class FrankapyRobot(Robot):
             raise RobotError(f"frankapy moves only with minimum-jerk timing, not {profile!r}")
         problems = motion_violations("move", displacement_m, duration_s, self.skill_limits)
         arm = self._require()
-        state = self._call("get_robot_state", arm.get_robot_state)
-        pose = state["pose"]
+        pose = self._call("get_pose", arm.get_pose)  # franka_tool → world: what goto_pose takes
+        joints = self._call("get_joints", arm.get_joints)
         start = np.asarray(pose.translation, dtype=float)
         target = start + np.asarray(displacement_m, dtype=float)
         problems += pose_violations(
             "move target", target.tolist(), self._workspace_m, "protocol workspace"
         )
         problems += pose_violations("move target", target.tolist())
-        frames = panda_frame_positions(state["joints"])
+        frames = panda_frame_positions(joints)
         problems += runtime_wall_violations("current pose", frames)
         shifted = {name: frames[name] + (target - start) for name in ("joint6", "joint7", "flange")}
         problems += runtime_wall_violations("move target", shifted)
@@ -417,8 +480,8 @@ class FrankapyRobot(Robot):
         return self._gripper_done()
 
     def _check_arrival(self, plan: dict[str, Any]) -> None:
-        state = self._call("get_robot_state", self._arm.get_robot_state)
-        position = np.asarray(state["pose"].translation, dtype=float)
+        pose = self._call("get_pose", self._arm.get_pose)
+        position = np.asarray(pose.translation, dtype=float)
         achieved = position - plan["start"]
         self.last_achieved_m = (float(achieved[0]), float(achieved[1]), float(achieved[2]))
         planned = plan["target"] - plan["start"]
@@ -443,8 +506,14 @@ class FrankapyRobot(Robot):
             covered = bool(self._gripper_widths) and self._gripper_widths[0][0] <= (
                 now_s - GRIPPER_SETTLE_WINDOW_S
             )
+            latest = self._gripper_widths[-1][1] if self._gripper_widths else None
+        start, target = command["start_m"], command["width_m"]
+        if not command["moved"] and latest is not None:
+            toward = abs(start - target) - abs(latest - target) if start is not None else 0.0
+            command["moved"] = toward >= GRIPPER_MOVED_M or abs(latest - target) <= GRIPPER_MOVED_M
         settled = (
-            elapsed_s >= GRIPPER_MIN_TIME_S
+            command["moved"]
+            and elapsed_s >= GRIPPER_MIN_TIME_S
             and covered
             and len(window) >= 2
             and max(window) - min(window) < GRIPPER_SETTLE_TOLERANCE_M
@@ -452,8 +521,9 @@ class FrankapyRobot(Robot):
         if not settled:
             if elapsed_s >= GRIPPER_TIMEOUT_S:
                 self._gripper_cmd = None
+                what = "settle" if command["moved"] else "move"
                 raise RobotError(
-                    f"the gripper did not settle within {GRIPPER_TIMEOUT_S:g} s of the "
+                    f"the gripper did not {what} within {GRIPPER_TIMEOUT_S:g} s of the "
                     f"{command['kind']} command (width {self._latest_width()} m)"
                 )
             return False
@@ -469,21 +539,24 @@ class FrankapyRobot(Robot):
         return True
 
     def stop(self) -> None:
-        """Start stopping (skill and gripper) on a background thread; returns at once."""
+        """Start stopping on a background thread and return at once: the skill is
+        cancelled; the gripper is stopped only while a gripper command runs, since a stop
+        releases whatever the fingers hold."""
         arm = self._arm
         if arm is None or (self._stop_thread is not None and self._stop_thread.is_alive()):
             return
+        names = ["stop_skill"]
+        if self._gripper_cmd is not None:
+            names.append("stop_gripper")
+            self._grasped = False
         self._arm_busy = False
         self._plan = None
         self._gripper_cmd = None
 
         def run() -> None:
-            for name in ("stop_skill", "stop_gripper"):
-                function = getattr(arm, name, None)
-                if function is None:
-                    continue
+            for name in names:
                 try:
-                    function()
+                    getattr(arm, name)()
                 except Exception:  # stopping must never raise; the caller handles a fault
                     continue
 
@@ -506,29 +579,69 @@ class FrankapyRobot(Robot):
     def read_state(self) -> RobotStateSample:
         if self._arm is None:
             raise RobotError("the frankapy robot is not connected; call connect() first")
-        arm = self._arm
-        state = self._call("get_robot_state", arm.get_robot_state)
+        try:
+            message = self._state_service().robot_state
+        except Exception as error:
+            raise RobotError(
+                f"the robot-state service failed: {type(error).__name__}: {error}"
+            ) from error
         if self._arm_busy:
             self._poll_skill()
-        pose = state["pose"]
-        translation = np.asarray(pose.translation, dtype=float)
-        joints = np.asarray(state["joints"], dtype=float)
-        torques = np.asarray(state["joint_torques"], dtype=float)
-        wrench = np.asarray(state["ee_force_torque"], dtype=float)
-        fingerprint = b"".join(a.tobytes() for a in (translation, joints, torques, wrench))
+        now_s = time.monotonic()
         width_m = self._latest_width()
         width_m = 0.0 if width_m is None else width_m
         grasped = self._grasped and self._gripper_cmd is None
-        fingerprint += np.array([width_m, grasped, self._commanded_force_n]).tobytes()
-        if fingerprint == self._last_fingerprint and self._last_sample is not None:
-            return self._last_sample
-        self._last_fingerprint = fingerprint
-        w, x, y, z = (float(v) for v in pose.quaternion)
-        sample = RobotStateSample(
-            time_ns=self._clock.now_ns(),
-            joint_positions_rad=tuple(float(v) for v in joints),
-            joint_velocities_rad_s=tuple(float(v) for v in state["joint_velocities"]),
-            joint_efforts_nm=tuple(float(v) for v in torques),
+        gripper_key = (width_m, grasped, self._commanded_force_n)
+        robot_time_s = float(message.robot_time)
+        if robot_time_s == self._last_robot_time_s:
+            if now_s - self._last_new_state_s > STALE_STATE_S:
+                raise RobotError(
+                    f"no new robot state for {now_s - self._last_new_state_s:.2f} s (robot time "
+                    f"stuck at {robot_time_s:.3f} s): franka_interface stopped writing states"
+                )
+            if gripper_key == self._last_gripper_key and self._last_sample is not None:
+                return self._last_sample
+        else:
+            self._last_robot_time_s = robot_time_s
+            self._last_new_state_s = now_s
+        self._last_gripper_key = gripper_key
+        sample = self._sample(message, robot_time_s, width_m, grasped)
+        self._last_sample = sample
+        return sample
+
+    def _calibrate_clock(self) -> None:
+        """Map robot time onto the episode clock: the offset is the smallest seen between
+        the clock's reading and the robot time over :data:`CLOCK_CALIBRATION_READS` reads
+        (the fastest delivery), so the service round trip and its jitter stay out of the
+        stamps. It is kept for the connection: the two clocks drift by parts per million."""
+        offsets = []
+        for _ in range(CLOCK_CALIBRATION_READS):
+            message = self._state_service().robot_state
+            offsets.append(self._clock.now_ns() - round(float(message.robot_time) * 1e9))
+            time.sleep(0.002)
+        self._clock_offset_ns = min(offsets)
+
+    def _episode_time_ns(self, robot_time_s: float) -> int:
+        if self._clock_offset_ns is None:
+            self._calibrate_clock()
+        stamp = round(robot_time_s * 1e9) + int(self._clock_offset_ns or 0)
+        last = self._last_sample.time_ns if self._last_sample is not None else None
+        return stamp if last is None or stamp > last else last + 1
+
+    def _sample(
+        self, message: Any, robot_time_s: float, width_m: float, grasped: bool
+    ) -> RobotStateSample:
+        pose = np.asarray(message.O_T_EE, dtype=float).reshape(4, 4).T  # column-major
+        translation = pose[:3, 3]
+        x, y, z, w = matrix_to_quaternion(pose[:3, :3])
+        # libfranka: what the robot exerts on its environment; the log: the load on the robot
+        wrench = -np.asarray(message.O_F_ext_hat_K, dtype=float)
+        external_nm = -np.asarray(message.tau_ext_hat_filtered, dtype=float)
+        return RobotStateSample(
+            time_ns=self._episode_time_ns(robot_time_s),
+            joint_positions_rad=tuple(float(v) for v in message.q),
+            joint_velocities_rad_s=tuple(float(v) for v in message.dq),
+            joint_efforts_nm=tuple(float(v) for v in external_nm),
             finger_positions_m=(width_m / 2.0, width_m / 2.0),
             ee_position_m=(float(translation[0]), float(translation[1]), float(translation[2])),
             ee_orientation_xyzw=(x, y, z, w),
@@ -538,5 +651,3 @@ class FrankapyRobot(Robot):
             grasp_force_n=self._commanded_force_n if grasped else 0.0,
             grasped=grasped,
         )
-        self._last_sample = sample
-        return sample

@@ -1,13 +1,16 @@
-"""``visclab robot check``: a lab's first-day check of a real robot, without moving the arm.
+"""``visclab robot check``: a lab's first-day check of a real robot.
 
 It connects (checking the Control-PC settings visclab needs), reads the state, opens and
-closes the gripper (the fingers move; the arm never does) and reports what it found.
+closes the gripper and reports what it found. The arm moves only when asked for with
+``move_test``: 1 cm up and back, so that a move the driver refuses shows before a session.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from visclab.collection.clock import WallClock
 from visclab.collection.errors import CollectionError
@@ -16,6 +19,11 @@ from visclab.collection.safety import MAX_GRIPPER_WIDTH_M
 
 GRIPPER_WAIT_S = 8.0
 STATE_SAMPLE_S = 1.0
+MOVE_TEST_M = (0.0, 0.0, 0.01)
+MOVE_TEST_S = 1.0
+MOVE_TEST_TOLERANCE_M = 0.005
+"""How far the hand may end from where the move test asked (the impedance skill lags and
+sags under load, it does not stop short)."""
 
 
 @dataclass
@@ -26,18 +34,21 @@ class RobotCheckReport:
     lines: list[str] = field(default_factory=list)
 
 
-def _wait(robot: Robot, what: str) -> None:
-    deadline = time.monotonic() + GRIPPER_WAIT_S
+def _wait(robot: Robot, what: str, timeout_s: float = GRIPPER_WAIT_S) -> None:
+    deadline = time.monotonic() + timeout_s
     while not robot.is_motion_done():
         if time.monotonic() > deadline:
             robot.stop()
-            raise CollectionError(f"{what} did not finish within {GRIPPER_WAIT_S:g} s")
+            raise CollectionError(f"{what} did not finish within {timeout_s:g} s")
         robot.read_state()
         time.sleep(0.01)
 
 
-def check_robot(robot_name: str, *, connect_timeout_s: float = 30.0) -> RobotCheckReport:
-    """Connect to ``robot_name``, read its state, open and close its gripper.
+def check_robot(
+    robot_name: str, *, connect_timeout_s: float = 30.0, move_test: bool = False
+) -> RobotCheckReport:
+    """Connect to ``robot_name``, read its state, open and close its gripper, and with
+    ``move_test`` move the hand 1 cm up and back.
 
     Raises:
         CollectionError: the robot cannot be reached or a step failed (the message says
@@ -87,7 +98,32 @@ def check_robot(robot_name: str, *, connect_timeout_s: float = 30.0) -> RobotChe
             _wait(robot, "reopening the gripper")
         except RobotError as error:
             raise CollectionError(f"the gripper check failed: {error}") from None
-        report.lines.append("the arm was not moved")
+        if move_test:
+            report.lines.extend(_move_test(robot))
+        else:
+            report.lines.append("the arm was not moved (--move-test moves it 1 cm up and back)")
     finally:
         robot.disconnect()
     return report
+
+
+def _move_test(robot: Robot) -> list[str]:
+    """1 cm up and back, each leg measured from the state."""
+    lines = []
+    for name, sign in (("up", 1.0), ("back", -1.0)):
+        before = np.array(robot.read_state().ee_position_m)
+        step = tuple(sign * c for c in MOVE_TEST_M)
+        try:
+            robot.move_linear(step, MOVE_TEST_S)  # type: ignore[arg-type]
+            _wait(robot, f"the move test ({name})", MOVE_TEST_S + GRIPPER_WAIT_S)
+        except RobotError as error:
+            raise CollectionError(f"the move test ({name}) failed: {error}") from None
+        moved = np.array(robot.read_state().ee_position_m) - before
+        miss = float(np.linalg.norm(moved - np.array(step)))
+        if miss > MOVE_TEST_TOLERANCE_M:
+            raise CollectionError(
+                f"the move test ({name}) ended {miss * 1000:.1f} mm from where it was sent "
+                f"(moved {moved[2] * 1000:+.1f} mm in z)"
+            )
+        lines.append(f"moved {name}: {moved[2] * 1000:+.1f} mm in z ({miss * 1000:.1f} mm off)")
+    return lines

@@ -12,7 +12,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import env  # noqa: E402
+import env
 
 
 def main() -> None:

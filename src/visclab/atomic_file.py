@@ -202,6 +202,16 @@ def write_json_atomic(path: Path, data: Any) -> None:
     write_text_atomic(path, text)
 
 
+def overwrite_refusal(path: Path, force: bool, flag: str = "--force") -> str | None:
+    """Why a command must not write ``path`` (it exists, a file this command did not
+    create, and ``flag`` was not given), or None. The one wording of every such refusal;
+    the caller raises it as its subpackage's error."""
+    path = Path(path)
+    if force or not (path.exists() or path.is_symlink()):
+        return None
+    return f"{path} already exists; pass {flag} to replace it or choose another path"
+
+
 def names_format(path: Path, format_name: str) -> bool:
     """``path`` is a JSON document whose ``format`` is ``format_name``, valid or not (an
     edited record is still the project's own: what ``--force`` may replace)."""

@@ -407,3 +407,20 @@ def test_sessions_rows_are_folder_names_and_a_foreign_id_is_flagged_and_not_resu
     for folder, inside in (("bak", "s1"), ("edited", "other")):
         with pytest.raises(CollectionError, match=f"says session_id '{inside}', not '{folder}'"):
             record_session(SMOKE, out=tmp_path, fast=True, console=_quiet(), resume=folder)
+
+
+def test_a_new_session_never_writes_into_a_folder_holding_the_users_files(tmp_path: Path) -> None:
+    """Issue 38 item 4: ``--session-id mine`` over ``sx/mine/protocol.yaml`` (the user's
+    own) overwrote it: only ``session.json`` was checked."""
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "protocol.yaml").write_text("# the user's own protocol\n")
+    with pytest.raises(
+        CollectionError, match=r"mine already exists and holds files.*protocol\.yaml"
+    ):
+        record_session(
+            SMOKE, out=tmp_path, fast=True, yes=True, resolution=(160, 120),
+            session_id="mine", console=Console(file=io.StringIO()),
+        )  # fmt: skip
+    assert (folder / "protocol.yaml").read_text() == "# the user's own protocol\n"
+    assert sorted(p.name for p in folder.iterdir()) == ["protocol.yaml"]

@@ -328,3 +328,20 @@ def test_evaluate_on_a_full_disk_is_one_message_and_leaves_no_half_plot(
     assert sorted(p.name for p in (run / "plots").iterdir()) == ["pca.png"]
     assert (run / "plots" / "pca.png").read_bytes() == b"an older plot"
     assert not (run / "report.md").exists()
+
+
+def test_predict_never_writes_over_an_existing_table_without_force(
+    class_run: Path, tmp_path: Path
+) -> None:
+    """Issue 38 item 4: ``predict --out existing.csv`` replaced the user's file unasked."""
+    table = tmp_path / "mine.csv"
+    table.write_text("the user's own table\n")
+    missing = tmp_path / "no-such-log.mcap"
+    result = CliRunner().invoke(app, ["predict", str(class_run), str(missing), "--out", str(table)])
+    assert result.exit_code != 0
+    assert f"{table} already exists; pass --force" in str(result.exception)
+    assert table.read_text() == "the user's own table\n"
+    forced = CliRunner().invoke(
+        app, ["predict", str(class_run), str(missing), "--out", str(table), "--force"]
+    )
+    assert "already exists" not in str(forced.exception)  # past the check: the input is missing

@@ -109,7 +109,7 @@ def test_preview_on_a_full_disk_keeps_the_old_file_and_says_disk_full(small_disk
     old = disk / "p.png"
     old.write_text("important")
     fill_disk(disk)
-    result = _visclab("sim", "preview", "--out", str(old), "--resolution", "160x120")
+    result = _visclab("sim", "preview", "--out", str(old), "--resolution", "160x120", "--force")
     assert result.returncode == 1, result.stderr
     assert "disk full" in result.stderr and "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
@@ -128,3 +128,17 @@ def test_preview_refuses_a_glycerol_percent_that_is_not_a_number_verbatim(tmp_pa
     result = _visclab("sim", "preview", "--fluid", "glycerol:abc", "--out", str(tmp_path / "g.png"))
     assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
     assert "glycerol:abc: 'abc' is not a percent" in result.stderr  # no emoji for ":abc:"
+
+
+def test_preview_never_writes_over_an_existing_image_without_force(tmp_path):
+    """Issue 38 item 4: ``sim preview --out existing.png`` replaced the user's file."""
+    out = tmp_path / "mine.png"
+    out.write_bytes(b"the user's own picture")
+    refused = _visclab("sim", "preview", "--out", str(out), "--resolution", "160x120")
+    assert refused.returncode == 1, refused.stderr
+    assert f"{out} already exists; pass --force" in refused.stderr
+    assert "Traceback" not in refused.stderr
+    assert out.read_bytes() == b"the user's own picture"
+    forced = _visclab("sim", "preview", "--out", str(out), "--resolution", "160x120", "--force")
+    assert forced.returncode == 0, forced.stderr
+    assert cv2.imread(str(out)).shape == (3 * 120, 2 * 160, 3)

@@ -265,8 +265,8 @@ class SessionManifest:
         """Create the folder, copy the protocol, write the first manifest.
 
         Raises:
-            CollectionError: the folder already holds a session (use ``--resume``), or it
-                cannot be written.
+            CollectionError: the folder already holds a session (use ``--resume``) or other
+                files (never written over), or it cannot be written.
         """
         from visclab.atomic_file import make_dirs
 
@@ -274,6 +274,13 @@ class SessionManifest:
             raise CollectionError(
                 f"session {session_id!r} already exists in {session_dir.parent}; continue it "
                 f"with --resume {session_id} or choose another --session-id"
+            )
+        held = sorted(p.name for p in session_dir.iterdir()) if session_dir.is_dir() else []
+        if held:  # never write over files visclab did not create (a protocol.yaml, say)
+            raise CollectionError(
+                f"{session_dir} already exists and holds files of its own "
+                f"({', '.join(held[:5])}{'…' if len(held) > 5 else ''}), not a session: "
+                "choose another --session-id or --out"
             )
         now = _now_iso()
         record = SessionRecord(

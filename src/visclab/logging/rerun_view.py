@@ -378,12 +378,12 @@ def save_recordings(
     """
     readers = _open_viewable(logs)  # validate everything before writing anything
     targets = save_targets(logs, [r.metadata.episode_id for r in readers], save)
+    from visclab.atomic_file import FileWriteError, check_writable, make_dirs, overwrite_refusal
+
     for target in targets:
-        if target.exists() and not overwrite:
-            raise LogExistsError(
-                f"{target} already exists; pass --overwrite or choose another path"
-            )
-    from visclab.atomic_file import FileWriteError, check_writable, make_dirs
+        refusal = overwrite_refusal(target, overwrite, "--overwrite")
+        if refusal is not None:
+            raise LogExistsError(refusal)
 
     try:  # before any work: a read-only or full destination is one message
         for folder in sorted({t.parent for t in targets}):

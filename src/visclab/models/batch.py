@@ -134,11 +134,17 @@ def predict_many(
     return [rows[i] for i in sorted(rows)]
 
 
-def check_table_path(out: Path) -> Path:
-    """``out`` if it names a table this module writes (.csv or .parquet)."""
+def check_table_path(out: Path, force: bool = True) -> Path:
+    """``out`` if it names a table this module writes (.csv or .parquet), and, unless
+    ``force``, no file that exists already."""
+    from visclab.atomic_file import overwrite_refusal
+
     out = Path(out)
     if out.suffix.lower() not in TABLE_SUFFIXES:
         raise ModelError(f"--out {out}: give a .csv or .parquet file")
+    refusal = overwrite_refusal(out, force)
+    if refusal is not None:
+        raise ModelError(refusal)
     return out
 
 

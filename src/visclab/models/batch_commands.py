@@ -19,6 +19,7 @@ def predict_batch(
     scheme: str | None,
     device: str,
     as_json: bool,
+    force: bool = False,
 ) -> None:
     """Predict every input (files, folders, URLs) on ``engine``; one row per input."""
     from rich.console import Console
@@ -39,7 +40,7 @@ def predict_batch(
     from visclab.processing.runner import find_inputs
 
     if out is not None:
-        check_table_path(out)  # before any work
+        check_table_path(out, force)  # before any work
     opened = Run.open(run)
     classes = opened.classes if opened.has(CLASSIFIER_FILE) else []
     try:

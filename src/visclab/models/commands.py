@@ -475,6 +475,7 @@ def predict_command(
         str | None, typer.Option("--ray-address", help="Ray cluster: 'auto', 'ray://host:port'")
     ] = None,
     workers: Annotated[int, typer.Option("--workers", min=1, help="parallel processes")] = 1,
+    force: Annotated[bool, typer.Option("--force", help="replace an existing --out table")] = False,
 ) -> None:
     """Fluid class and/or viscosity: for one video with the per-window series, or one row
     per input for many (folders, URLs, ``--out``)."""
@@ -500,6 +501,7 @@ def predict_command(
             scheme=scheme,
             device=device,
             as_json=as_json,
+            force=force,
         )
         return
     prediction = predict(run, source, scheme=scheme, device=device)

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from visclab.atomic_file import overwrite_refusal
 from visclab.models.clip_head import CLIP_HEAD_FILE
 from visclab.models.errors import ModelError
 from visclab.models.run import (
@@ -239,8 +240,9 @@ def check_markdown_path(out: Path, *, overwrite: bool = False) -> None:
         raise ModelError(f"--out {out}: the table is Markdown, give a .md file name")
     if out.is_dir():
         raise ModelError(f"--out {out} is a folder: give a .md file name")
-    if out.exists() and not overwrite:
-        raise ModelError(f"{out} already exists; pass --overwrite or choose another path")
+    refusal = overwrite_refusal(out, overwrite, "--overwrite")
+    if refusal is not None:
+        raise ModelError(refusal)
 
 
 def write_markdown(out: Path, text: str) -> None:

@@ -97,12 +97,14 @@ sim_app = typer.Typer(
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 
-def _image_path(text: str) -> Path:
+def _image_path(text: str, force: bool = False) -> Path:
     """``--out`` as a path to an image file cv2 can encode, checked before any rendering.
 
     Raises:
-        SimError: another suffix, a folder, or a folder that does not exist.
+        SimError: another suffix, a folder, a folder that does not exist, or a file that
+            exists (without ``force``).
     """
+    from visclab.atomic_file import overwrite_refusal
     from visclab.sim.errors import SimError
 
     path = Path(text)
@@ -112,6 +114,9 @@ def _image_path(text: str) -> Path:
         raise SimError(f"--out {path} is a folder: give an image file name")
     if not path.parent.is_dir():
         raise SimError(f"cannot write {path}: folder {path.parent} does not exist")
+    refusal = overwrite_refusal(path, force)
+    if refusal is not None:
+        raise SimError(refusal)
     return path
 
 
@@ -186,6 +191,7 @@ def preview(
     ] = 1.0,
     grasp_force_n: Annotated[float, typer.Option("--grasp-force")] = 60.0,
     mask: Annotated[bool, typer.Option("--mask", help="add the true fluid masks")] = False,
+    force: Annotated[bool, typer.Option("--force", help="replace an existing --out image")] = False,
 ) -> None:
     """Render a default push (grasp, 0.30 m push, settling) as a contact sheet of frames."""
     import cv2
@@ -195,8 +201,8 @@ def preview(
     from visclab.sim.config import SimConfig
     from visclab.sim.lab import SimLab
 
-    path = _image_path(out)
     width, height = _parse_resolution(resolution)
+    path = _image_path(out, force)
     rng = np.random.default_rng(seed)
     if fluid.lower().startswith("glycerol:"):
         label = catalog.label_for_glycerol(_glycerol_percent(fluid), "wt", 20.0)

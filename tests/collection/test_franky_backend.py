@@ -136,6 +136,20 @@ def test_smoke_episode_end_to_end(held_object_host: str, tmp_path: Path) -> None
     assert qa.returncode == 0, qa.stdout + qa.stderr
 
 
+def test_robot_check_reads_the_rate_homes_the_gripper_and_moves_1_cm(
+    held_object_host: str,
+) -> None:
+    command = [*VISCLAB, "robot", "check", "--robot", f"franky:{held_object_host}"]
+    command += ["--realtime", "ignore", "--move-test"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert result.returncode == 0, result.stdout + result.stderr
+    out = " ".join(result.stdout.split())
+    rate_hz = float(out.split(" Hz measured")[0].rsplit(" ", 1)[1])
+    assert rate_hz > 500  # franky-sim sends 1 kHz; a loaded machine runs it a little slower
+    assert "gripper homed" in out and "holds something" in out
+    assert "moved up: +10.0 mm in z" in out and "moved back: -10.0 mm in z" in out
+
+
 def test_ctrl_c_mid_push_stops_the_arm_and_closes_the_log(tmp_path: Path) -> None:
     pid_file = tmp_path / "pid"
     with franky_sim("--object", "--die-at", "0.05", "--signal-file", str(pid_file)) as host:

@@ -315,19 +315,32 @@ def sessions(
 
 
 def robot_check(
-    robot: Annotated[str, typer.Option("--robot", help="frankapy")] = "frankapy",
+    robot: Annotated[
+        str, typer.Option("--robot", help="frankapy | franky:<host> (FCI address)")
+    ] = "frankapy",
     timeout_s: Annotated[
         float, typer.Option("--timeout-s", help="How long to wait for the Control PC.")
     ] = 30.0,
+    move_test: Annotated[
+        bool,
+        typer.Option(
+            "--move-test", help="Also move the hand 1 cm up and back (clear the space above it)."
+        ),
+    ] = False,
+    realtime: Annotated[
+        str,
+        typer.Option("--realtime", help="franky: enforce (default) or ignore (simulators only)."),
+    ] = "enforce",
 ) -> None:
-    """Check a real robot without moving the arm: connect, read state, open and close the
-    gripper, print what was found."""
+    """Check a real robot: connect, read state, open and close the gripper, print what was
+    found. The arm moves only with --move-test."""
     from rich.console import Console
 
     from visclab.collection.robot_check import check_robot
 
-    report = check_robot(robot, connect_timeout_s=timeout_s)
     console = Console()
+    warn_realtime(console, robot, realtime)
+    report = check_robot(robot, connect_timeout_s=timeout_s, move_test=move_test, realtime=realtime)
     for line in report.lines:
         console.print(f"{report.robot}: {line}", highlight=False)
 

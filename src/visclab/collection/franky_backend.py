@@ -20,8 +20,10 @@ franky is imported only when this backend is chosen (``--robot franky:<host>``,
   a stop and the episode fails. A ``ControlException`` (a reflex, a lost connection)
   fails the episode; a move that ends away from its target does too.
 * **State.** The robot's own time (``RobotState.time``) is the episode clock
-  (:class:`RobotTimeClock`). The external wrench is logged with the schema's sign: the
-  force the environment applies on the hand, which is ``−O_F_ext_hat_K``.
+  (:class:`RobotTimeClock`). The external wrench and joint torques follow the schema's
+  sign (the load on the robot): ``−O_F_ext_hat_K`` and ``−tau_ext_hat_filtered``, as
+  libfranka reports what the robot exerts. franky-sim fills ``tau_ext_hat_filtered`` with
+  the total commanded torque (gravity included) and ``O_F_ext_hat_K`` with zeros.
 * **Gripper.** ``Gripper.grasp`` with the protocol's force; ``is_grasped`` is read from
   the gripper, not inferred. Gripper commands run as franky futures, so nothing blocks.
 """
@@ -526,7 +528,8 @@ class FrankyRobot(Robot):
 def state_sample(
     state: Any, time_ns: int, width_m: float, grasped: bool, grasp_force_n: float
 ) -> RobotStateSample:
-    """A franky ``RobotState`` as the log's record (SI units, base frame, schema signs)."""
+    """A franky ``RobotState`` as the log's record (SI units, base frame, the schema's
+    signs: libfranka's external wrench and torques are what the robot exerts, negated)."""
     pose = state.O_T_EE
     x, y, z, w = (float(v) for v in pose.quaternion)
     wrench = np.asarray(state.O_F_ext_hat_K, dtype=float)
@@ -535,7 +538,7 @@ def state_sample(
         time_ns=time_ns,
         joint_positions_rad=tuple(float(v) for v in state.q),
         joint_velocities_rad_s=tuple(float(v) for v in state.dq),
-        joint_efforts_nm=tuple(float(v) for v in state.tau_ext_hat_filtered),
+        joint_efforts_nm=tuple(-float(v) for v in state.tau_ext_hat_filtered),
         finger_positions_m=(width_m / 2.0, width_m / 2.0),
         ee_position_m=(float(translation[0]), float(translation[1]), float(translation[2])),
         ee_orientation_xyzw=(x, y, z, w),

@@ -44,45 +44,81 @@ def _wait(robot: Robot, what: str, timeout_s: float = GRIPPER_WAIT_S) -> None:
         time.sleep(0.01)
 
 
+def _connect(robot_name: str, connect_timeout_s: float, realtime: str) -> tuple[Robot, str]:
+    """The connected robot and the line that says what answered."""
+    if robot_name.partition(":")[0] == "franky":
+        from visclab.collection.franky_backend import FrankyRobot, parse_robot_spec
+
+        host = parse_robot_spec(robot_name)
+        franky = FrankyRobot(WallClock(), host, realtime=realtime)
+        franky.connect()
+        return franky, f"connected: FCI at {host} (robot and Franka Hand), realtime {realtime}"
+    if robot_name != "frankapy":
+        raise CollectionError(
+            f"robot check supports --robot frankapy or franky:<host>, not {robot_name!r}"
+        )
+    from visclab.collection.frankapy_backend import FrankapyRobot
+
+    robot = FrankapyRobot(WallClock(), connect_timeout_s=connect_timeout_s)
+    robot.connect()
+    return (
+        robot,
+        "connected: ROS master, franka_interface, skill server and gripper node all answer",
+    )
+
+
 def check_robot(
-    robot_name: str, *, connect_timeout_s: float = 30.0, move_test: bool = False
+    robot_name: str,
+    *,
+    connect_timeout_s: float = 30.0,
+    move_test: bool = False,
+    realtime: str = "enforce",
 ) -> RobotCheckReport:
     """Connect to ``robot_name``, read its state, open and close its gripper, and with
-    ``move_test`` move the hand 1 cm up and back.
+    ``move_test`` move the hand 1 cm up and back. franky (``franky:<host>``, ``realtime``
+    as for ``visclab record``) also reports the measured state rate and homes the gripper.
 
     Raises:
         CollectionError: the robot cannot be reached or a step failed (the message says
             which and what to check).
     """
-    if robot_name != "frankapy":
-        raise CollectionError(f"robot check supports --robot frankapy, not {robot_name!r}")
-    from visclab.collection.frankapy_backend import FrankapyRobot
-
     report = RobotCheckReport(robot_name)
-    robot = FrankapyRobot(WallClock(), connect_timeout_s=connect_timeout_s)
-    robot.connect()
+    robot, connected = _connect(robot_name, connect_timeout_s, realtime)
+    franky = robot.name == "franky"
     try:
-        report.lines.append(
-            "connected: ROS master, franka_interface, skill server and gripper node all answer"
-        )
+        report.lines.append(connected)
         first = robot.read_state()
         samples, started = {id(first): first}, time.monotonic()
         while time.monotonic() - started < STATE_SAMPLE_S:
             state = robot.read_state()
             samples[id(state)] = state
-            time.sleep(0.005)
+            time.sleep(0.0 if franky else 0.005)  # a franky read waits for the next state
         x, y, z = first.ee_position_m
         report.lines.append(
             f"hand at ({x:.3f}, {y:.3f}, {z:.3f}) m; joints "
             + ", ".join(f"{q:.2f}" for q in first.joint_positions_rad)
             + " rad"
         )
-        report.lines.append(
-            f"robot state: {len(samples)} distinct states in "
-            f"{STATE_SAMPLE_S:g} s (the server publishes ≤ 100 Hz)"
-        )
+        if franky:
+            span_s = (state.time_ns - first.time_ns) * 1e-9
+            rate_hz = (len(samples) - 1) / span_s if span_s > 0 else 0.0
+            report.lines.append(
+                f"robot state: {len(samples)} distinct states in {STATE_SAMPLE_S:g} s, "
+                f"{rate_hz:.0f} Hz measured on the robot's clock (the robot sends 1 kHz; "
+                "the recorder logs 100 Hz)"
+            )
+        else:
+            report.lines.append(
+                f"robot state: {len(samples)} distinct states in "
+                f"{STATE_SAMPLE_S:g} s (the server publishes ≤ 100 Hz)"
+            )
         report.lines.append(f"gripper width {first.gripper_width_m * 1000:.1f} mm")
         try:
+            if franky:
+                if not robot.homing_gripper():  # type: ignore[attr-defined]
+                    raise CollectionError("the gripper homing failed: check the Franka Hand")
+                homed = robot.read_state().gripper_width_m
+                report.lines.append(f"gripper homed: width {homed * 1000:.1f} mm")
             robot.open_gripper(MAX_GRIPPER_WIDTH_M, 0.05)
             _wait(robot, "opening the gripper")
             opened = robot.read_state().gripper_width_m

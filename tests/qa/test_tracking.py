@@ -10,8 +10,13 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from visclab.collection.push_end import PushEndDetector
-from visclab.logging.schema import EVENT_PUSH_END, EVENT_PUSH_START, EpisodeEvent
+from visclab.collection.push_end import PushEndDetector, PushOnsetDetector
+from visclab.logging.schema import (
+    EVENT_PUSH_END,
+    EVENT_PUSH_ONSET,
+    EVENT_PUSH_START,
+    EpisodeEvent,
+)
 from visclab.qa.checks import CHECKS, Measure
 from visclab.qa.episode import Episode
 from visclab.qa.inputs import read_qa_inputs
@@ -69,8 +74,8 @@ def with_hand_path(
     inputs, delay_s: float = 0.0, load_kg: float = 0.0, plan_offset: Offset | None = None
 ) -> Episode:
     """The recorded episode with the hand following :func:`impedance_path` from
-    ``delay_s`` after push_start, its push end found again on that path by the
-    recorder's detector (the measured hand, as in ``collection/episode.py``)."""
+    ``delay_s`` after push_start, its onset and push end found again on it by the
+    recorder's detectors (the measured hand, as in ``collection/episode.py``)."""
     episode, _ = limits_for(inputs)
     m = episode.motion
     start_ns = inputs.event_ns(EVENT_PUSH_START)
@@ -79,14 +84,15 @@ def with_hand_path(
     push = np.asarray(m.push_displacement_m, dtype=float)
     positions = rest + impedance_path(t_s, push, m.push_duration_s, load_kg, plan_offset)
     detector = PushEndDetector(m.push_end_speed_m_s, m.push_end_hold_s, float(np.linalg.norm(push)))
+    onset = PushOnsetDetector(start_ns, tuple(rest))
     for time_ns, position in zip(inputs.state_time_ns, positions, strict=True):
-        if time_ns >= start_ns and detector.update(int(time_ns), tuple(position)):
-            break
-    assert detector.push_end_ns is not None
-    events = [
-        EpisodeEvent(detector.push_end_ns, e.name, e.detail) if e.name == EVENT_PUSH_END else e
-        for e in inputs.events
-    ]
+        if time_ns >= start_ns:
+            onset.update(int(time_ns), tuple(position))
+            if detector.update(int(time_ns), tuple(position)):
+                break
+    assert detector.push_end_ns is not None and onset.onset_ns is not None
+    found = {EVENT_PUSH_END: detector.push_end_ns, EVENT_PUSH_ONSET: onset.onset_ns}
+    events = [EpisodeEvent(found.get(e.name, e.time_ns), e.name, e.detail) for e in inputs.events]
     changed = dataclasses.replace(inputs, ee_position_m=positions, events=events)
     return limits_for(changed)[0]
 

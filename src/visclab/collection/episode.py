@@ -6,6 +6,7 @@ waits for the next tick on the clock — which, in the simulated lab, is what ad
 simulation. The phases run as plain sequential code on top of that tick:
 
     record_start → pre-roll → sample_loaded → grasp → grasp_closed → push_start →
+    (the measured hand leaves its rest) push_onset →
     (push end detected from measured hand speed) push_end → settle → settle_end →
     open gripper → released → return → record_end
 
@@ -30,7 +31,7 @@ from visclab.collection.clock import Clock
 from visclab.collection.interrupts import CTRL_C
 from visclab.collection.protocol import MIN_SETTLE_FRAMES
 from visclab.collection.protocol import Protocol as ExperimentProtocol
-from visclab.collection.push_end import PushEndDetector
+from visclab.collection.push_end import PushEndDetector, PushOnsetDetector
 from visclab.collection.robot import Robot, RobotError
 from visclab.collection.sink import EpisodeSink
 from visclab.logging.schema import (
@@ -38,6 +39,7 @@ from visclab.logging.schema import (
     EVENT_FAULT,
     EVENT_GRASP_CLOSED,
     EVENT_PUSH_END,
+    EVENT_PUSH_ONSET,
     EVENT_PUSH_START,
     EVENT_RECORD_END,
     EVENT_RECORD_START,
@@ -316,6 +318,7 @@ class EpisodeRecorder:
             f"{distance_m:.3f} m in {m.push_duration_s:g} s, {m.profile}",
         )
         self._poll_motion = True
+        onset = PushOnsetDetector(state.time_ns, state.ee_position_m)
         deadline_ns = push_start_ns + int((m.push_duration_s + m.push_end_timeout_s) * 1e9)
         while self._detector.push_end_ns is None:
             if self.clock.now_ns() >= deadline_ns:
@@ -325,6 +328,8 @@ class EpisodeRecorder:
                     f"stayed below {m.push_end_speed_m_s} m/s for {m.push_end_hold_s} s"
                 )
             self._tick()
+            if onset.onset_ns is None and self._last_state is not None:
+                self._stamp_onset(onset, push_start_ns)
         push_end_ns = self._detector.push_end_ns
         end_position = self._last_state.ee_position_m if self._last_state else state.ee_position_m
         achieved = tuple(e - s for e, s in zip(end_position, state.ee_position_m, strict=True))
@@ -362,6 +367,20 @@ class EpisodeRecorder:
             self.robot.move_linear(back, m.return_duration_s, m.profile)
             self._run_until_done("the return move", m.return_duration_s + RETURN_MARGIN_S)
         self._event(EVENT_RECORD_END, f"{self.stats.frames} frames, {self.stats.states} states")
+
+    def _stamp_onset(self, onset: PushOnsetDetector, push_start_ns: int) -> None:
+        """The ``push_onset`` event once the measured hand has left its rest (issue 37
+        defect 7: a driver may start the motion well after its command returned)."""
+        state = self._last_state
+        assert state is not None
+        if onset.update(state.time_ns, state.ee_position_m) and onset.onset_ns is not None:
+            onset_ns = max(onset.onset_ns, push_start_ns)
+            self._event(
+                EVENT_PUSH_ONSET,
+                f"the hand left its rest {(onset_ns - push_start_ns) * 1e-9:.3f} s after "
+                "push_start",
+                time_ns=onset_ns,
+            )
 
     def record_while_stopping(
         self, timeout_s: float = STOP_RECORD_TIMEOUT_S

@@ -66,3 +66,36 @@ class PushEndDetector:
             self.push_end_ns = self._below_since_ns
             return True
         return False
+
+
+ONSET_TRAVEL_M = 0.001
+"""The hand has begun the push once it is this far from where it rested at push_start."""
+ONSET_REST_M = 0.0001
+"""The onset is stamped at the last sample still this close to the rest position."""
+
+
+class PushOnsetDetector:
+    """When the measured hand began to move after the push command returned.
+
+    A driver may start the motion well after its command returns (franka-interface picks
+    a new skill up to 100 ms late and sleeps 100 ms more), so ``push_start`` is not when
+    the hand left. Found once the hand is ``ONSET_TRAVEL_M`` from ``rest_m`` (clear of
+    noise), stamped at its last sample within ``ONSET_REST_M`` (the motion's start, not
+    the millimetre's).
+    """
+
+    def __init__(self, rest_time_ns: int, rest_m: tuple[float, float, float]) -> None:
+        self.rest_m = rest_m
+        self._last_rest_ns = rest_time_ns
+        self.onset_ns: int | None = None
+
+    def update(self, time_ns: int, position_m: tuple[float, float, float]) -> bool:
+        """Feed one measured sample; True once the onset has been found."""
+        if self.onset_ns is not None:
+            return True
+        travel = math.dist(position_m, self.rest_m)
+        if travel <= ONSET_REST_M:
+            self._last_rest_ns = time_ns
+        elif travel > ONSET_TRAVEL_M:
+            self.onset_ns = self._last_rest_ns
+        return self.onset_ns is not None

@@ -66,6 +66,8 @@ EVENT_RECORD_START = "record_start"
 EVENT_SAMPLE_LOADED = "sample_loaded"
 EVENT_GRASP_CLOSED = "grasp_closed"
 EVENT_PUSH_START = "push_start"
+EVENT_PUSH_ONSET = "push_onset"
+"""When the measured hand began to move after ``push_start`` (the command returned)."""
 EVENT_PUSH_END = "push_end"
 EVENT_SETTLE_END = "settle_end"
 EVENT_RELEASED = "released"
@@ -78,6 +80,7 @@ PHASE_EVENTS = (
     EVENT_SAMPLE_LOADED,
     EVENT_GRASP_CLOSED,
     EVENT_PUSH_START,
+    EVENT_PUSH_ONSET,
     EVENT_PUSH_END,
     EVENT_SETTLE_END,
     EVENT_RELEASED,

@@ -49,7 +49,8 @@ def _missing(limit: str, what: str) -> Measure:
 
 
 def _push_window(ep: Episode) -> tuple[int, int] | None:
-    start, end = ep.push_start_ns, ep.push_end_ns
+    """From the motion's onset (QA's t = 0) to the detected push end."""
+    start, end = ep.motion_start_ns, ep.push_end_ns
     if start is None or end is None or end <= start:
         return None
     return start, end

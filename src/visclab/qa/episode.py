@@ -11,6 +11,7 @@ from visclab.collection.protocol import MotionConfig
 from visclab.logging.schema import (
     EVENT_GRASP_CLOSED,
     EVENT_PUSH_END,
+    EVENT_PUSH_ONSET,
     EVENT_PUSH_START,
     EVENT_RECORD_END,
     EVENT_RELEASED,
@@ -45,6 +46,14 @@ class Episode:
     @property
     def push_start_ns(self) -> int | None:
         return self.event(EVENT_PUSH_START)
+
+    @property
+    def motion_start_ns(self) -> int | None:
+        """QA's t = 0 of the push: the measured onset (``push_onset``) where the log has
+        it, else ``push_start`` (older logs; the command's return, maybe before the hand
+        moved)."""
+        onset = self.event(EVENT_PUSH_ONSET)
+        return onset if onset is not None else self.push_start_ns
 
     @property
     def push_end_ns(self) -> int | None:

@@ -424,3 +424,72 @@ def test_a_new_session_never_writes_into_a_folder_holding_the_users_files(tmp_pa
         )  # fmt: skip
     assert (folder / "protocol.yaml").read_text() == "# the user's own protocol\n"
     assert sorted(p.name for p in folder.iterdir()) == ["protocol.yaml"]
+
+
+@pytest.fixture(scope="module")
+def paths_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A recorded smoke session, copied by each test that edits it."""
+    out = tmp_path_factory.mktemp("paths")
+    record_session(
+        SMOKE, out=out, fast=True, yes=True, resolution=(160, 120), session_id="s",
+        console=Console(file=io.StringIO()),
+    )  # fmt: skip
+    return out / "s"
+
+
+def _failed_with_file(session: Path, file: str) -> None:
+    manifest = json.loads((session / "session.json").read_text())
+    entry = manifest["episodes"][0]
+    entry["status"], entry["reason"], entry["file"] = "failed", "a fault", file
+    (session / "session.json").write_text(json.dumps(manifest))
+
+
+@pytest.mark.parametrize(
+    "file", ["protocol.yaml", "session.json", "episodes/water_001.mcap", "episodes/x.mcap"]
+)
+def test_a_path_in_session_json_names_only_its_own_kind_of_file(
+    paths_session: Path, tmp_path: Path, file: str
+) -> None:
+    """Issue 38 item 5: an entry naming protocol.yaml got an MCAP written over it on resume,
+    one naming session.json moved the manifest to the attic, one naming another entry's
+    log moved that log away under the wrong name."""
+    session = tmp_path / "s"
+    shutil.copytree(paths_session, session)
+    _failed_with_file(session, file)
+    before = {p.relative_to(session): p.read_bytes() for p in session.rglob("*") if p.is_file()}
+    with pytest.raises(
+        SessionManifestError, match=r"episodes\[0\]\.file.*episodes/water_000\.mcap"
+    ):
+        record_session(
+            SMOKE,
+            out=tmp_path,
+            fast=True,
+            yes=True,
+            resume="s",
+            console=Console(file=io.StringIO()),
+        )
+    after = {p.relative_to(session): p.read_bytes() for p in session.rglob("*") if p.is_file()}
+    assert after == before
+
+
+def test_an_attic_that_is_a_symlink_is_refused_and_nothing_leaves_the_session(
+    paths_session: Path, tmp_path: Path
+) -> None:
+    """Issue 38 item 5: a symlinked ``episodes/attic`` moved the failed log out of it."""
+    session = tmp_path / "s"
+    shutil.copytree(paths_session, session)
+    _failed_with_file(session, "episodes/water_000.mcap")
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (session / "episodes" / "attic").symlink_to(outside)
+    with pytest.raises(CollectionError, match="attic"):
+        record_session(
+            SMOKE,
+            out=tmp_path,
+            fast=True,
+            yes=True,
+            resume="s",
+            console=Console(file=io.StringIO()),
+        )
+    assert list(outside.iterdir()) == []
+    assert (session / "episodes" / "water_000.mcap").is_file()

@@ -29,7 +29,16 @@ from enum import StrEnum
 from pathlib import Path, PurePosixPath
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from visclab.atomic_file import DiskFullError, FileWriteError, write_text_atomic
 from visclab.collection.errors import CollectionError
@@ -171,15 +180,46 @@ class EpisodeEntry(_Record):
     attempts: list[Attempt] = Field(default_factory=list)
     updated: str
 
+    @field_validator("file")
+    @classmethod
+    def _this_episodes_log(cls, file: str, info: ValidationInfo) -> str:
+        """Only the episode's own log: never the protocol copy, the manifest or another
+        episode's log (a resume moves and writes this path)."""
+        stem = info.data.get("stem")
+        if stem is not None and file != episode_file(stem):
+            raise ValueError(f"is not the log of {stem}: it must be {episode_file(stem)!r}")
+        return file
+
+    @field_validator("attempts")
+    @classmethod
+    def _this_episodes_attempts(cls, attempts: list[Attempt], info: ValidationInfo) -> list:
+        """An earlier attempt's file is in the attic and named after the episode."""
+        stem = info.data.get("stem")
+        prefix = f"{EPISODES_DIR}/{ATTIC_DIR}/{stem}.attempt"
+        for attempt in attempts:
+            name = attempt.file
+            if (
+                stem is not None
+                and name is not None
+                and not (name.startswith(prefix) and "/" not in name[len(prefix) :])
+            ):
+                raise ValueError(f"file {name!r} is not an attempt of {stem}: it must be {prefix}…")
+        return attempts
+
     @property
     def planned(self) -> PlannedEpisode:
         return PlannedEpisode(self.sample, self.repetition)
 
 
+def episode_file(stem: str) -> str:
+    """The one path (relative to the session folder) an episode's log may have."""
+    return f"{EPISODES_DIR}/{stem}.mcap"
+
+
 class ProtocolRef(_Record):
     name: str
     sha256: Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
-    file: InsidePath
+    file: Literal["protocol.yaml"] = PROTOCOL_COPY_NAME
 
 
 class RunRecord(_Record):
@@ -210,6 +250,14 @@ class SessionRecord(_Record):
     resolution: tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)]]
     runs: list[RunRecord] = Field(default_factory=list)
     episodes: list[EpisodeEntry]
+
+    @model_validator(mode="after")
+    def _one_entry_per_episode(self) -> SessionRecord:
+        stems = [entry.stem for entry in self.episodes]
+        twice = sorted({stem for stem in stems if stems.count(stem) > 1})
+        if twice:
+            raise ValueError(f"episodes {', '.join(twice)} are listed more than once")
+        return self
 
 
 def _now_iso() -> str:
@@ -300,7 +348,7 @@ class SessionManifest:
                     sample=p.sample,
                     repetition=p.repetition,
                     status=EpisodeStatus.PENDING,
-                    file=f"{EPISODES_DIR}/{p.stem}.mcap",
+                    file=episode_file(p.stem),
                     updated=now,
                 )
                 for p in plan

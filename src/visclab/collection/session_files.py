@@ -110,7 +110,14 @@ def move_to_attic(manifest: SessionManifest, stem: str) -> None:
     leftovers = [p for p in (final, partial_path(final)) if p.exists() or p.is_symlink()]
     if not leftovers and entry.status == EpisodeStatus.PENDING:
         return
-    attic = make_dirs(manifest.attic_dir())
+    attic = manifest.attic_dir()
+    for folder in (attic.parent, attic):
+        if folder.is_symlink():  # a move through it would leave the session folder
+            raise CollectionError(
+                f"{folder} is a symlink: the attic must be a folder inside the session; "
+                f"replace it with a folder before redoing {stem}"
+            )
+    make_dirs(attic)
     attempt = len(entry.attempts) + 1
     status = entry.status.value if entry.status != EpisodeStatus.PENDING else "interrupted"
     moved: Path | None = None

@@ -437,11 +437,21 @@ def paths_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out / "s"
 
 
-def _failed_with_file(session: Path, file: str) -> None:
+def _failed_with_file(recorded: Path, tmp_path: Path, file: str) -> Path:
+    """A copy of ``recorded`` whose first episode is failed and names ``file``."""
+    session = tmp_path / "s"
+    shutil.copytree(recorded, session)
     manifest = json.loads((session / "session.json").read_text())
     entry = manifest["episodes"][0]
     entry["status"], entry["reason"], entry["file"] = "failed", "a fault", file
     (session / "session.json").write_text(json.dumps(manifest))
+    return session
+
+
+def _resume(out: Path) -> None:
+    record_session(
+        SMOKE, out=out, fast=True, yes=True, resume="s", console=Console(file=io.StringIO())
+    )
 
 
 @pytest.mark.parametrize(
@@ -453,21 +463,12 @@ def test_a_path_in_session_json_names_only_its_own_kind_of_file(
     """Issue 38 item 5: an entry naming protocol.yaml got an MCAP written over it on resume,
     one naming session.json moved the manifest to the attic, one naming another entry's
     log moved that log away under the wrong name."""
-    session = tmp_path / "s"
-    shutil.copytree(paths_session, session)
-    _failed_with_file(session, file)
+    session = _failed_with_file(paths_session, tmp_path, file)
     before = {p.relative_to(session): p.read_bytes() for p in session.rglob("*") if p.is_file()}
     with pytest.raises(
         SessionManifestError, match=r"episodes\[0\]\.file.*episodes/water_000\.mcap"
     ):
-        record_session(
-            SMOKE,
-            out=tmp_path,
-            fast=True,
-            yes=True,
-            resume="s",
-            console=Console(file=io.StringIO()),
-        )
+        _resume(tmp_path)
     after = {p.relative_to(session): p.read_bytes() for p in session.rglob("*") if p.is_file()}
     assert after == before
 
@@ -476,20 +477,11 @@ def test_an_attic_that_is_a_symlink_is_refused_and_nothing_leaves_the_session(
     paths_session: Path, tmp_path: Path
 ) -> None:
     """Issue 38 item 5: a symlinked ``episodes/attic`` moved the failed log out of it."""
-    session = tmp_path / "s"
-    shutil.copytree(paths_session, session)
-    _failed_with_file(session, "episodes/water_000.mcap")
+    session = _failed_with_file(paths_session, tmp_path, "episodes/water_000.mcap")
     outside = tmp_path / "outside"
     outside.mkdir()
     (session / "episodes" / "attic").symlink_to(outside)
     with pytest.raises(CollectionError, match="attic"):
-        record_session(
-            SMOKE,
-            out=tmp_path,
-            fast=True,
-            yes=True,
-            resume="s",
-            console=Console(file=io.StringIO()),
-        )
+        _resume(tmp_path)
     assert list(outside.iterdir()) == []
     assert (session / "episodes" / "water_000.mcap").is_file()

@@ -6,7 +6,8 @@ It serves one simulated FR3 (franky-sim, MuJoCo, headless) on the first free add
 127.0.0.1 … 127.0.0.40 and prints ``READY <host>`` once clients can connect. What the
 stock franky-sim lacks for the tests, added here at the hardware seam:
 
-* the arm starts with the hand at the smoke protocol's start pose (hand down, fingers open);
+* the arm starts with the hand at the smoke protocol's start pose (hand down, fingers open),
+  or with ``--stock-start`` where stock franky-sim starts it (0.554, 0, 0.521) m;
 * ``--object``: a 5 cm weightless block between the fingers, sprung back to its place
   after each episode (the "bottle"); ``--wall-at DX`` stops it DX metres ahead;
 * ``O_F_ext_hat_K`` carries the contact force the hand applies to the world (stock
@@ -100,13 +101,15 @@ def add_object(sim: MujocoSimulator, wall_at_m: float | None) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--object", action="store_true")
+    parser.add_argument("--stock-start", action="store_true")
     parser.add_argument("--wall-at", type=float, default=None)
     parser.add_argument("--die-at", type=float, default=None)
     parser.add_argument("--signal-file", type=Path, default=None)
     args = parser.parse_args()
 
     probe = MujocoSimulator(enable_visualization=False)
-    q0 = start_joints(probe.add_robot())
+    robot0 = probe.add_robot()
+    q0 = robot0.initial_q if args.stock_start else start_joints(robot0)
     with MujocoSimulator(enable_visualization=False) as sim:
         sim.add_robot(initial_q=q0, initial_hand_width=0.08)
         robot = ContactSensingRobot(initial_q=q0, initial_hand_width=0.08)

@@ -201,8 +201,10 @@ def test_push_into_a_wall_stops_at_the_force_limit(tmp_path: Path) -> None:
     assert state.ee_force_n[int(np.argmax(force_n)), 0] < 0
 
 
-def test_grasp_on_nothing_fails_before_the_push(tmp_path: Path) -> None:
-    with franky_sim() as host:
+def test_homing_from_franky_sims_pose_then_a_grasp_on_nothing_fails_before_the_push(
+    tmp_path: Path,
+) -> None:
+    with franky_sim("--stock-start") as host:
         result = record(host, tmp_path)
     assert result.returncode == 1, result.stdout + result.stderr
     reader = EpisodeReader(only_log(tmp_path))
@@ -211,7 +213,8 @@ def test_grasp_on_nothing_fails_before_the_push(tmp_path: Path) -> None:
     state = reader.robot_state()
     assert EVENT_PUSH_START not in names
     assert faults and "grasp failed" in faults[0], faults
-    assert np.ptp(state.ee_position_m[:, 0]) < 0.002  # the arm never moved
+    assert np.ptp(state.ee_position_m[:, 0]) < 0.002  # the arm never moved in the episode
+    assert np.abs(state.ee_position_m[0] - (0.31, 0.0, 0.49)).max() < 0.005  # homed there
 
 
 def test_a_host_that_does_not_answer_is_one_message(tmp_path: Path) -> None:

@@ -218,6 +218,11 @@ class Station:
             self._robot.open_gripper(m.open_width_m, m.grasp_speed_m_s)
             self._robot.home()
             wait_for_robot(self._robot, "homing", HOME_TIMEOUT_S)
+        except RobotError as error:
+            self.close()
+            raise CollectionError(
+                f"cannot open the gripper and bring the hand to the start pose: {error}"
+            ) from None
         except BaseException:
             self.close()
             raise

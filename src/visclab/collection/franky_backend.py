@@ -62,6 +62,13 @@ minimum-jerk one (fitted numerically: duration T, peak speed 0.971 × and peak
 acceleration 0.944 × the minimum-jerk peaks, at most 0.34 % of D from its path)."""
 MOVE_TO_START_SPEED_M_S = 0.1
 HOME_TOLERANCE_M = 0.001
+HOME_FLOOR = 0.02
+"""The smallest dynamics factor of the slow move home: Ruckig fails (error −101) when a
+long move's jerk factor is ~1e-5, and home need not follow the minimum-jerk profile."""
+MIN_SAMPLE_SPACING_MS = 5.0
+"""A state less than this after the last one handed out is not new (half the 100 Hz
+tick): a late tick then never logs two samples 1 ms apart, which differentiation (QA's
+acceleration) would turn into noise."""
 MIN_MOVE_M = 0.01
 """Limits are computed for at least this distance: Ruckig fails on near-zero limits."""
 ARRIVAL_TOLERANCE_M = 0.005
@@ -172,6 +179,8 @@ class FrankyRobot(Robot):
     ) -> None:
         if realtime not in REALTIME_CHOICES:
             raise CollectionError(f"--realtime {realtime!r}: use enforce (default) or ignore")
+        self.min_sample_spacing_ms = MIN_SAMPLE_SPACING_MS
+        """0 hands out every new 1 kHz state (``robot check`` measures the rate so)."""
         self.episode_clock: RobotTimeClock | None = None
         """The robot's time as a clock, set at connect."""
         self._host = host
@@ -300,7 +309,7 @@ class FrankyRobot(Robot):
         if distance_m < HOME_TOLERANCE_M:
             return
         duration_s = max(1.0, PROFILE_SPEED * distance_m / MOVE_TO_START_SPEED_M_S)
-        self._move_to(self._start_m, duration_s, "home (motion.start_position_m)")
+        self._move_to(self._start_m, duration_s, "home (motion.start_position_m)", HOME_FLOOR)
 
     def move_linear(
         self,
@@ -321,7 +330,9 @@ class FrankyRobot(Robot):
             raise RobotError(f"reading the robot state failed: {error}") from error
         return np.asarray(pose.translation, dtype=float), np.asarray(pose.quaternion, dtype=float)
 
-    def _move_to(self, target_m: np.ndarray, duration_s: float, what: str) -> None:
+    def _move_to(
+        self, target_m: np.ndarray, duration_s: float, what: str, floor: float = 1e-6
+    ) -> None:
         """One checked absolute Cartesian move (non-blocking)."""
         robot = self._require()
         franky = self._franky
@@ -349,7 +360,7 @@ class FrankyRobot(Robot):
         if self._auto_recovery and robot.has_errors:
             robot.recover_from_errors()
         factor = franky.RelativeDynamicsFactor(
-            *(max(min(v / m, 1.0), 1e-6) for v, m in zip(limits, maxima, strict=True))
+            *(max(min(v / m, 1.0), floor) for v, m in zip(limits, maxima, strict=True))
         )
         motion = franky.CartesianMotion(
             franky.Affine(target_m.tolist(), quaternion.tolist()),
@@ -511,7 +522,9 @@ class FrankyRobot(Robot):
                 f"reading the robot state failed: {type(error).__name__}: {error}"
             ) from error
         time_ms = float(state.time.to_msec())
-        if time_ms == self._last_time_ms and self._last_sample is not None:
+        last_ms = self._last_time_ms
+        spacing_ms = self.min_sample_spacing_ms
+        if self._last_sample is not None and last_ms is not None and time_ms - last_ms < spacing_ms:
             return self._last_sample
         self._last_time_ms = time_ms
         sample = state_sample(

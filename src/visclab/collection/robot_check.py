@@ -51,6 +51,7 @@ def _connect(robot_name: str, connect_timeout_s: float, realtime: str) -> tuple[
 
         host = parse_robot_spec(robot_name)
         franky = FrankyRobot(WallClock(), host, realtime=realtime)
+        franky.min_sample_spacing_ms = 0.0  # every new state: the rate the robot sends
         franky.connect()
         return franky, f"connected: FCI at {host} (robot and Franka Hand), realtime {realtime}"
     if robot_name != "frankapy":

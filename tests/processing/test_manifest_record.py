@@ -152,7 +152,11 @@ def test_damaged_frames_are_found(tmp_path: Path, encoding: str) -> None:
         DatasetStore.open(ds)  # what training and --reuse do
 
 
-def test_verify_passes_and_old_manifests_without_digest_are_read(dataset: Path) -> None:
+def test_verify_passes_and_frames_without_digests_are_refused(dataset: Path) -> None:
+    """Issue 38 item 6: with every ``frames_sha256`` removed and ``frames.npy`` damaged,
+    ``--verify`` exited 0 ("predates per-video digests") and training ran on the damage.
+    Frames that cannot be checked are now refused where they are used (training, --reuse,
+    --verify); a plain ``dataset info`` still reads the manifest and says so."""
     result = runner.invoke(app, ["dataset", "info", str(dataset), "--verify"])
     assert result.exit_code == 0 and "6 match" in " ".join(result.output.split())
 
@@ -161,10 +165,37 @@ def test_verify_passes_and_old_manifests_without_digest_are_read(dataset: Path) 
             del video["frames_sha256"]
 
     _edit(dataset, drop_digests)
-    store = DatasetStore.open(dataset)
-    assert not store.frames_verified and len(store.videos) == 6
+    data = bytearray((dataset / "frames.npy").read_bytes())
+    data[-100:-60] = bytes(255 - b for b in data[-100:-60])
+    (dataset / "frames.npy").write_bytes(bytes(data))
+    assert not DatasetStore.open(dataset, verify=False).frames_verified
+    with pytest.raises(ProcessingError, match=r"no frames_sha256.*cannot be checked"):
+        DatasetStore.open(dataset)  # what training and --reuse do
     result = runner.invoke(app, ["dataset", "info", str(dataset), "--verify"])
-    assert result.exit_code == 0 and "predates" in " ".join(result.output.split())
+    assert isinstance(result.exception, ProcessingError), result.output
+    result = runner.invoke(app, ["dataset", "info", str(dataset)])
+    assert result.exit_code == 0 and "not verified" in " ".join(result.output.split())
+
+
+def test_a_video_copied_under_a_new_id_into_the_test_split_is_refused(dataset: Path) -> None:
+    """Issue 38 item 6: a train video copied under a new id into the test split passed
+    ``--verify``; overlapping frame ranges were not checked (train data leaking to test)."""
+
+    def leak(manifest: dict) -> None:
+        train = next(v for v in manifest["videos"] if v["split"] == "train")
+        manifest["videos"].append({**train, "id": "leak", "split": "test"})
+
+    _edit(dataset, leak)
+    result = runner.invoke(app, ["dataset", "info", str(dataset), "--verify"])
+    assert isinstance(result.exception, ProcessingError), result.output
+    assert "overlap" in str(result.exception) and "leak" in str(result.exception)
+
+
+def test_a_config_hash_that_is_not_its_configs_is_refused(dataset: Path) -> None:
+    """Issue 38 item 6: ``config_hash`` was never compared with ``config``."""
+    _edit(dataset, lambda manifest: manifest["config"].update(offset_frames=7))
+    with pytest.raises(ProcessingError, match="config_hash"):
+        DatasetStore.open(dataset)
 
 
 def test_modes_follow_the_umask(tmp_path: Path) -> None:

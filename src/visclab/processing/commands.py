@@ -263,13 +263,9 @@ def _config_line(config: dict) -> str:
     )
 
 
-def _frames_line(info: dict, verify: bool) -> str:
+def _frames_line(info: dict) -> str:
     if info["frames_verified"]:
         return f"frames: every video's sha256 checked ({info['videos']} match)"
-    if verify:
-        return (
-            "frames: not verified: this dataset predates per-video digests (rebuild it to add them)"
-        )
     return "frames: not verified (--verify re-hashes them)"
 
 
@@ -308,7 +304,7 @@ def info_command(
         f"{info['windows']} windows of {tuple(info['window_shape'])}, "
         f"{info['bytes']:,} bytes, config {info['config_hash']}, visclab "
         f"{info['software_version']}\nsplit: {escape(str(info['split']))}\n"
-        f"{escape(_config_line(info['config']))}\n{_frames_line(info, verify)}",
+        f"{escape(_config_line(info['config']))}\n{_frames_line(info)}",
         highlight=False,
     )
     table = Table("label", "videos", "train", "val", "test", "windows", "cP")

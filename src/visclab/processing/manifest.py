@@ -10,18 +10,21 @@ Loading validates everything a careless edit or a damaged disk can break: types
 (strictly: ``"3"`` is not a frame count, ``'thick'`` is not a viscosity), finite numbers
 (no ``NaN``/``Infinity`` anywhere in the file), known values (``split`` is ``train``,
 ``val`` or ``test``; encodings, kinds), frame offsets and counts inside ``frames_total``
-and longer than the window, fold numbers below ``split.folds``, unique ids, a
+and longer than the window, no row shared by two videos, fold numbers below
+``split.folds``, unique ids, a
 ``classes`` list that is exactly the sorted classes of the videos, and ``frames_file``:
 a plain file name inside the dataset folder (never an absolute path or ``..``). A
 rejection is one :class:`ProcessingError` naming the file, the field and the value.
 
-``frames_sha256`` (per video, added without a format-version bump: manifests without it
-are still read, their frames simply cannot be verified) is the sha256 of the video's
+``frames_sha256`` (per video, added without a format-version bump: a manifest without it
+is still read, but its frames are refused where they are used, being unverifiable) is
+the sha256 of the video's
 rows exactly as stored in ``frames.npy`` (packed bytes for ``packbits``).
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path, PurePosixPath
 from typing import Annotated, Any, Literal
@@ -211,6 +214,7 @@ class DatasetManifest(_Record):
                     f"{where}.fold = {video.fold}: the split has "
                     + ("no folds" if folds is None else f"folds 0…{folds - 1}")
                 )
+        _check_no_shared_rows(self.videos)
         expected = sorted({v.fluid_class for v in self.videos})
         if self.classes != expected:
             raise ValueError(
@@ -227,6 +231,20 @@ class DatasetManifest(_Record):
     def dumps(self) -> str:
         """The file's bytes (as text): keys sorted, 2-space indent, strict JSON."""
         return json.dumps(self.to_json(), indent=2, sort_keys=True, allow_nan=False) + "\n"
+
+
+def _check_no_shared_rows(videos: list[VideoEntry]) -> None:
+    """Each row of ``frames.npy`` belongs to one video: an entry copied under a new id
+    (a train video listed again in test) would leak training data into the test split."""
+    by_start = sorted(videos, key=lambda v: (v.frame_offset, v.frame_count))
+    for before, after in itertools.pairwise(by_start):
+        if after.frame_offset < before.frame_offset + before.frame_count:
+            raise ValueError(
+                f"videos {before.id!r} and {after.id!r} overlap in frames.npy (rows "
+                f"{before.frame_offset}…{before.frame_offset + before.frame_count - 1} and "
+                f"{after.frame_offset}…{after.frame_offset + after.frame_count - 1}): each row "
+                "belongs to one video; the manifest was edited, rebuild the dataset"
+            )
 
 
 def _reject_constant(name: str) -> float:

@@ -362,6 +362,12 @@ class DatasetStore:
                 f"({self.config.height}x{self.config.width}, window {self.config.window}): "
                 "the manifest was edited or is damaged; rebuild the dataset"
             )
+        if self.config.config_hash() != manifest.config_hash:
+            raise ProcessingError(
+                f"{path / MANIFEST_FILE}: field config_hash = {manifest.config_hash!r} is not "
+                f"the hash of its config ({self.config.config_hash()}): the manifest was edited "
+                "or is damaged; rebuild the dataset"
+            )
         self.config_hash: str = manifest.config_hash
         self.window: int = manifest.window
         self.frame_shape: tuple[int, int] = manifest.frame_shape
@@ -378,8 +384,9 @@ class DatasetStore:
         """Open ``path`` (a dataset folder).
 
         ``verify`` re-hashes every video's stored rows against its ``frames_sha256``
-        (one pass over ``frames.npy``; manifests older than the digest are not checked,
-        see :attr:`frames_verified`).
+        (one pass over ``frames.npy``) and refuses a video without one: frames that cannot
+        be checked are never trained on. Without ``verify`` nothing is hashed (see
+        :attr:`frames_verified`).
 
         Raises:
             ProcessingError: missing folder or files, foreign or newer format, an invalid
@@ -556,12 +563,14 @@ def _load_problem(frames_file: Path, error: Exception) -> str:
 
 
 def _verify_frames(frames_file: Path, manifest: DatasetManifest, stored: np.ndarray) -> bool:
-    """Check each video's stored rows against its digest; False when some have none."""
-    complete = True
+    """Check each video's stored rows against its digest (one without is refused)."""
     for video in manifest.videos:
         if video.frames_sha256 is None:
-            complete = False
-            continue
+            raise ProcessingError(
+                f"{frames_file.parent / MANIFEST_FILE}: video {video.id!r} has no frames_sha256, "
+                "so its frames cannot be checked (the digests were removed, or the dataset "
+                "predates them): rebuild the dataset"
+            )
         rows = stored[video.frame_offset : video.frame_offset + video.frame_count]
         if rows_sha256(rows) != video.frames_sha256:
             raise ProcessingError(
@@ -570,4 +579,4 @@ def _verify_frames(frames_file: Path, manifest: DatasetManifest, stored: np.ndar
                 f"{MANIFEST_FILE}: the file is damaged; rebuild the dataset (a --reuse of it "
                 "would copy the damage)"
             )
-    return complete
+    return True

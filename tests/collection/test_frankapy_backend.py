@@ -183,18 +183,13 @@ def test_connect_gives_up_on_servers_that_never_answer(control_pc) -> None:
         signal.signal(signal.SIGALRM, previous)
 
 
-@pytest.mark.scene(gripper_servers_reachable=False)
 def test_ctrl_c_while_frankapy_connects_is_an_interrupt_not_a_clean_exit(control_pc) -> None:
-    import frankapy
-    import rospy
-
-    rospy.init_node("visclab_recorder", anonymous=True, disable_signals=True)
-    robot = FrankapyRobot(WallClock())
+    control_pc.is_ready = False  # FrankaArm() now waits in wait_for_franka_interface
     previous = signal.getsignal(signal.SIGINT)
     timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
     with pytest.raises(KeyboardInterrupt):  # frankapy's handler calls sys.exit(0)
-        robot._build_arm(frankapy)
+        FrankapyRobot(WallClock(), connect_timeout_s=2.0).connect()
     timer.join()
     assert signal.getsignal(signal.SIGINT) is previous
 

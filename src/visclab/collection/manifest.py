@@ -44,6 +44,7 @@ from visclab.atomic_file import DiskFullError, FileWriteError, write_text_atomic
 from visclab.collection.errors import CollectionError
 from visclab.collection.plan import PlannedEpisode
 from visclab.collection.protocol import Protocol, parse_protocol
+from visclab.documents import MANIFEST_MAX_BYTES, DocumentError, load_json, read_text
 
 MANIFEST_NAME = "session.json"
 PROTOCOL_COPY_NAME = "protocol.yaml"
@@ -374,13 +375,13 @@ class SessionManifest:
         session_dir = Path(session_dir)
         path = session_dir / MANIFEST_NAME
         try:
-            text = path.read_text(encoding="utf-8")
+            text = read_text(path, MANIFEST_MAX_BYTES)
         except FileNotFoundError:
             raise SessionManifestError(
                 f"no session at {session_dir} ({MANIFEST_NAME} missing); check --out and the "
                 "session id (folder names under --out)"
             ) from None
-        except (OSError, UnicodeDecodeError, RuntimeError) as error:
+        except (OSError, DocumentError, RuntimeError) as error:
             raise SessionManifestError(
                 f"{path} is unreadable ({error}); restore it or start anew"
             ) from None
@@ -389,14 +390,12 @@ class SessionManifest:
     @classmethod
     def parse(cls, session_dir: Path, text: str) -> SessionManifest:
         """Validate ``text`` as the manifest of ``session_dir`` (see :meth:`load`)."""
-        import json
-
         path = Path(session_dir) / MANIFEST_NAME
         try:
-            raw = json.loads(text)
-        except ValueError as error:
+            raw = load_json(text, MANIFEST_MAX_BYTES)
+        except DocumentError as error:
             raise SessionManifestError(
-                f"{path} is not valid JSON ({error}); restore it from a copy or start anew"
+                f"{path}: {error}; restore it from a copy or start anew"
             ) from None
         if not isinstance(raw, dict):
             raise SessionManifestError(

@@ -29,6 +29,7 @@ from visclab.collection.safety import (
     pose_violations,
     runtime_wall_violations,
 )
+from visclab.documents import DocumentError, load_yaml, read_text
 from visclab.qa.limits import QaLimits
 from visclab.sim.faults import SimFault
 
@@ -362,7 +363,11 @@ def _format_validation_error(source: str, error: ValidationError) -> str:
 def parse_protocol(yaml_text: str, source: str = "<text>") -> Protocol:
     """Parse and validate protocol YAML text; ``source`` names it in error messages."""
     try:
-        data: Any = yaml.safe_load(yaml_text)
+        data: Any = load_yaml(yaml_text)
+    except DocumentError as error:
+        raise CollectionError(
+            f"protocol {source} is refused: {error}; fix the protocol file"
+        ) from None
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -392,11 +397,11 @@ def load_protocol(path: Path | str) -> Protocol:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_text(path)
     except FileNotFoundError:
         raise CollectionError(
             f"protocol file {path} does not exist; pass a path such as protocols/smoke.yaml"
         ) from None
-    except (OSError, UnicodeDecodeError) as error:
+    except (OSError, DocumentError) as error:
         raise CollectionError(f"cannot read protocol file {path}: {error}") from None
     return parse_protocol(text, str(path))

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from visclab.documents import MANIFEST_MAX_BYTES, DocumentError, load_json, read_text
 from visclab.models.architecture import ArchitectureConfig
 from visclab.models.clip_head import Regressor
 from visclab.models.errors import ModelError
@@ -322,10 +323,6 @@ class RunConfig(_Part):
     evaluation: EvaluationStamp | None = None
 
 
-def _reject_constant(name: str) -> float:
-    raise ValueError(f"{name} is not a number a run config may hold (non-finite)")
-
-
 def _validated(config_path: Path, document: str | RunConfig) -> RunConfig:
     """The file's text as a :class:`RunConfig`, strictly (``"3"`` is not a count), or a
     record that training has assigned fields of, validated again (pydantic does not check
@@ -379,9 +376,9 @@ class Run:
                 "`visclab train autoencoder DATASET --out runs/NAME`"
             )
         try:
-            text = config_path.read_text(encoding="utf-8")
-            header = json.loads(text, parse_constant=_reject_constant)
-        except (OSError, UnicodeDecodeError, ValueError) as error:
+            text = read_text(config_path, MANIFEST_MAX_BYTES)
+            header = load_json(text, MANIFEST_MAX_BYTES)
+        except (OSError, DocumentError) as error:
             raise ModelError(
                 f"cannot read {config_path}: {error}; restore or retrain the run"
             ) from None

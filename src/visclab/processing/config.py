@@ -15,6 +15,7 @@ from typing import Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from visclab.documents import DocumentError, load_yaml, read_text
 from visclab.processing.errors import ProcessingError
 from visclab.qa.limits import QaLimits
 
@@ -22,6 +23,11 @@ SegmenterName = Literal["color", "torchscript", "onnx"]
 MAX_FRAME_SIDE_PX = 1024
 """Largest stored frame side: 10× the paper's 100 px; a 150-frame video at 1024 × 1024
 is already 20 MB packed, and beyond it a typo (100000) would fill the disk or the memory."""
+
+MAX_SCENE_CM = 1000.0
+"""Largest bottle or crop width: 10 m (a typo such as 1e308 would overflow the crop)."""
+MAX_PIXELS_PER_CM = 10_000.0
+MAX_IMAGE_SIDE_PX = 65_536
 
 
 class ProcessingConfig(BaseModel):
@@ -37,7 +43,9 @@ class ProcessingConfig(BaseModel):
     """
 
     # protected_namespaces: the segmentation model fields (model_path, ...) are not pydantic's
-    model_config = ConfigDict(extra="forbid", frozen=True, protected_namespaces=())
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, protected_namespaces=(), allow_inf_nan=False
+    )
 
     frames: int = Field(150, ge=2, description="D: frames per video after the push ends")
     offset_frames: int = Field(0, ge=0, description="frames skipped after the push end")
@@ -66,10 +74,12 @@ class ProcessingConfig(BaseModel):
     )
 
     # Crop.
-    bottle_length_cm: float = Field(20.0, gt=0)
-    crop_width_cm: float = Field(22.0, gt=0, description="scene width of the crop, cm")
-    pixels_per_cm: float | None = Field(None, gt=0)
-    scale_reference_width_px: int | None = Field(None, ge=1)
+    bottle_length_cm: float = Field(20.0, gt=0, le=MAX_SCENE_CM)
+    crop_width_cm: float = Field(
+        22.0, gt=0, le=MAX_SCENE_CM, description="scene width of the crop, cm"
+    )
+    pixels_per_cm: float | None = Field(None, gt=0, le=MAX_PIXELS_PER_CM)
+    scale_reference_width_px: int | None = Field(None, ge=1, le=MAX_IMAGE_SIDE_PX)
     min_kept_fraction: float = Field(
         0.99, ge=0, le=1, description="below this, the manifest flags the video"
     )
@@ -136,9 +146,9 @@ def load_config(path: Path | str | None) -> ProcessingConfig:
         return ProcessingConfig()
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except OSError as error:
-        raise ProcessingError(f"cannot read processing config {path}: {error}") from error
+        data = load_yaml(read_text(path)) or {}
+    except (OSError, DocumentError) as error:
+        raise ProcessingError(f"cannot read processing config {path}: {error}") from None
     except yaml.YAMLError as error:
         raise ProcessingError(
             f"processing config {path} is not valid YAML/JSON: {error}"
@@ -150,7 +160,7 @@ def load_config(path: Path | str | None) -> ProcessingConfig:
 
 def parse_config(data: dict, source: str = "config") -> ProcessingConfig:
     try:
-        return ProcessingConfig(**data)
+        return ProcessingConfig.model_validate(data)
     except ValidationError as error:
         problems = "; ".join(
             f"{'.'.join(str(p) for p in e['loc']) or 'config'}: {e['msg']}" for e in error.errors()

@@ -51,6 +51,10 @@ def resolve_scale(config: ProcessingConfig, masks: np.ndarray, source: str) -> P
     )
 
 
+MAX_CROP_PER_IMAGE = 8
+"""A crop may exceed its image (zero padding) up to this many times its side."""
+
+
 def crop_box(masks: np.ndarray, config: ProcessingConfig, source: str) -> tuple[int, int, int, int]:
     """The crop (x, y, w, h): fixed physical size, centred on the clip's fluid."""
     box = fluid_bbox(masks)
@@ -59,6 +63,11 @@ def crop_box(masks: np.ndarray, config: ProcessingConfig, source: str) -> tuple[
     scale = config.scale_for_width(masks.shape[2])
     crop_w = max(round(config.crop_width_cm * scale), config.width // 4)
     crop_h = max(round(crop_w * config.height / config.width), 1)
+    if crop_w > MAX_CROP_PER_IMAGE * masks.shape[2] or crop_h > MAX_CROP_PER_IMAGE * masks.shape[1]:
+        raise ProcessingError(
+            f"{source}: the crop would be {crop_w} x {crop_h} px in a {masks.shape[2]} x "
+            f"{masks.shape[1]} px image: check pixels_per_cm and crop_width_cm in the config"
+        )
     centre_x = box[0] + box[2] / 2
     centre_y = box[1] + box[3] / 2
     return round(centre_x - crop_w / 2), round(centre_y - crop_h / 2), crop_w, crop_h

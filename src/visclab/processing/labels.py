@@ -25,6 +25,7 @@ from pathlib import Path
 import yaml
 
 from visclab import fluids
+from visclab.documents import DocumentError, load_yaml, read_text
 from visclab.processing.errors import ProcessingError
 
 MASK_NAME = re.compile(r"^(?P<sample>.+?)_(?P<rep>\d+)_Masks$", re.IGNORECASE)
@@ -101,9 +102,9 @@ class LabelMap:
 
 def _read_mapping(path: Path) -> dict[str, tuple[str, float]]:
     try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise ProcessingError(f"cannot read the label file {path}: {error}") from error
+        data = load_yaml(read_text(path))
+    except (OSError, DocumentError) as error:
+        raise ProcessingError(f"cannot read the label file {path}: {error}") from None
     except yaml.YAMLError as error:
         raise ProcessingError(f"label file {path} is not valid YAML/JSON: {error}") from error
     if isinstance(data, dict) and isinstance(data.get("samples"), dict):

@@ -32,6 +32,7 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from visclab.collection.manifest import validation_message
+from visclab.documents import MANIFEST_MAX_BYTES, DocumentError, load_json, read_text
 from visclab.logging.schema import TEMPERATURE_RANGE_C
 from visclab.processing.errors import ProcessingError
 from visclab.processing.surface import MOTION_STARTS
@@ -247,10 +248,6 @@ def _check_no_shared_rows(videos: list[VideoEntry]) -> None:
             )
 
 
-def _reject_constant(name: str) -> float:
-    raise ValueError(f"{name} is not a number a dataset may hold (non-finite)")
-
-
 def record_error_message(path: Path, error: ValidationError) -> str:
     """One line naming the file, the field and the value. A check across fields (its
     message names them itself) is not prefixed with the whole document."""
@@ -264,11 +261,9 @@ def record_error_message(path: Path, error: ValidationError) -> str:
 def parse_manifest(path: Path, text: str) -> DatasetManifest:
     """Validate ``text`` as the manifest at ``path`` (see :func:`load_manifest`)."""
     try:
-        raw = json.loads(text, parse_constant=_reject_constant)
-    except ValueError as error:
-        raise ProcessingError(
-            f"{path} is not valid JSON ({error}); restore it or rebuild the dataset"
-        ) from None
+        raw = load_json(text, MANIFEST_MAX_BYTES)
+    except DocumentError as error:
+        raise ProcessingError(f"{path}: {error}; restore it or rebuild the dataset") from None
     if not isinstance(raw, dict) or raw.get("format") != FORMAT_NAME:
         raise ProcessingError(f"{path} is not a visclab dataset manifest")
     version = raw.get("format_version")
@@ -297,8 +292,8 @@ def load_manifest(folder: Path) -> DatasetManifest:
             "`visclab build-dataset` or `visclab import-masks`"
         )
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
+        text = read_text(path, MANIFEST_MAX_BYTES)
+    except (OSError, DocumentError) as error:
         raise ProcessingError(f"cannot read {path}: {error}; rebuild the dataset") from None
     return parse_manifest(path, text)
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import yaml
 from pydantic import ValidationError
 
+from visclab.documents import DocumentError, load_yaml, read_text
 from visclab.qa.errors import QaError
 from visclab.qa.limits import QaLimits
 
@@ -27,8 +28,8 @@ def parse_limits(data: object, source: str) -> QaLimits:
 
 def load_limits(path: Path) -> QaLimits:
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as error:
+        data = load_yaml(read_text(path))
+    except (OSError, DocumentError) as error:
         raise QaError(f"cannot read QA limits {path}: {error}") from None
     except yaml.YAMLError as error:
         raise QaError(f"QA limits {path} are not valid YAML: {error}") from None

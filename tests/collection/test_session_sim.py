@@ -143,8 +143,8 @@ def test_only_and_repetitions_and_resume_skip_recorded(tmp_path: Path) -> None:
 
 
 def test_bad_backend_combinations_are_refused_before_anything_is_written(tmp_path: Path) -> None:
-    with pytest.raises(CollectionError, match="--camera sim needs --robot sim"):
-        record_session(SMOKE, robot="frankapy", out=tmp_path, console=_console())
+    with pytest.raises(CollectionError, match="--robot franky:<host>"):
+        record_session(SMOKE, robot="franky", out=tmp_path, console=_console())
     with pytest.raises(CollectionError, match="--fast needs"):
         record_session(SMOKE, camera="opencv:0", fast=True, out=tmp_path, console=_console())
     with pytest.raises(CollectionError, match="unknown camera"):

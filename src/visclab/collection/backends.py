@@ -176,6 +176,11 @@ class Station:
                 f"unknown robot {robot!r}: use --robot sim (simulated lab), frankapy or "
                 "franky:<host>"
             )
+        if kind == "franky" and not address.strip():
+            raise CollectionError(
+                "--robot franky needs the robot's address: --robot franky:<host> (the FCI "
+                "address set in Desk, or franky:127.0.0.1 for franky-sim)"
+            )
         self.protocol = protocol
         self.robot_name = robot
         self.robot_kind = kind
@@ -231,9 +236,17 @@ class Station:
         """Open the camera once and close it again, before anything is written: a camera
         that cannot open (a bad index, a missing file) then leaves no session folder.
 
+        A franky robot's FCI port is tried here too, so an address that does not answer
+        leaves no session folder either.
+
         Raises:
-            CollectionError: the camera's own message of why it cannot open.
+            CollectionError: the camera's own message of why it cannot open, or the robot
+                address that does not answer.
         """
+        if self.robot_kind == "franky":
+            from visclab.collection.franky_backend import check_host_answers
+
+            check_host_answers(self.robot_options.address)
         if self.camera_kind == "sim":
             return
         camera = self._make_camera(WallClock())

@@ -148,6 +148,17 @@ def _host_answers(host: str, timeout_s: float) -> str | None:
         return f"{type(error).__name__}: {error}"
 
 
+def check_host_answers(host: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """CollectionError with what to check when ``host`` does not answer on the FCI port."""
+    problem = _host_answers(host, timeout_s)
+    if problem is not None:
+        raise CollectionError(
+            f"the robot at {host} does not answer on the FCI port {FCI_PORT} ({problem}): "
+            "check the address, the cable, and that FCI is activated in Desk (for franky-sim: "
+            "start it first)"
+        )
+
+
 class FrankyRobot(Robot):
     """A Franka arm + Franka Hand driven through ``franky.Robot`` and ``franky.Gripper``.
 
@@ -218,13 +229,7 @@ class FrankyRobot(Robot):
         except ImportError as error:
             raise CollectionError(f"{INSTALL_HINT} (import failed: {error})") from None
         self._franky = franky
-        problem = _host_answers(self._host, self._connect_timeout_s)
-        if problem is not None:
-            raise CollectionError(
-                f"the robot at {self._host} does not answer on the FCI port {FCI_PORT} "
-                f"({problem}): check the address, the cable, and that FCI is activated in Desk "
-                "(for franky-sim: start it first)"
-            )
+        check_host_answers(self._host, self._connect_timeout_s)
         config = franky.RealtimeConfig.Enforce
         if self._realtime == "ignore":
             config = franky.RealtimeConfig.Ignore

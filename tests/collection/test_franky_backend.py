@@ -140,6 +140,9 @@ def test_smoke_episode_end_to_end(held_object_host: str, tmp_path: Path) -> None
     assert reader.frame_count >= 150
     assert reader.message_count("/tf") > 0
     figures = push_figures(reader)
+    steps_ns = np.diff(reader.robot_state().time_ns)
+    assert np.all(steps_ns % 1_000_000 == 0)  # the robot's own 1 kHz clock, not arrival times
+    assert steps_ns.min() >= 5_000_000  # at most one sample per 5 ms
     speed_m_s, _, _ = min_jerk_peaks(0.30, 1.0)
     assert abs(figures["distance_m"] - 0.30) <= 0.002, figures
     assert abs(figures["duration_s"] - 1.0) <= 0.05, figures
@@ -160,6 +163,19 @@ def test_robot_check_reads_the_rate_homes_the_gripper_and_moves_1_cm(
     assert rate_hz > 500  # franky-sim sends 1 kHz; a loaded machine runs it a little slower
     assert "gripper homed" in out and "holds something" in out
     assert "moved up: +10.0 mm in z" in out and "moved back: -10.0 mm in z" in out
+
+
+def test_realtime_enforce_by_default_says_what_is_missing(held_object_host: str) -> None:
+    command = [*VISCLAB, "robot", "check", "--robot", f"franky:{held_object_host}"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=REPO)
+    out = " ".join((result.stdout + result.stderr).split())
+    assert "Traceback" not in out
+    assert "warning: --realtime ignore" not in out
+    if result.returncode == 0:  # a machine with real-time priority connects as it should
+        assert "realtime enforce" in out
+    else:
+        assert "no real-time priority for the control loop" in out
+        assert "PREEMPT_RT" in out
 
 
 def test_ctrl_c_mid_push_stops_the_arm_and_closes_the_log(tmp_path: Path) -> None:

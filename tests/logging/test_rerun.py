@@ -251,3 +251,16 @@ def test_a_rerun_write_failure_names_the_cause(tmp_path: Path) -> None:
     assert "permission denied" in str(denied)
     other = rrd_write_error(target, partial, RuntimeError("File-writer thread shut down"))
     assert isinstance(other, LogError) and "shut down" in str(other)  # this disk has room
+
+
+@pytest.mark.parametrize("option", ["--port", "--web-port"])
+@pytest.mark.parametrize("port", ["-5", "0", "70000"])
+def test_a_port_out_of_range_is_a_usage_error(episode, option: str, port: str) -> None:
+    """Issue 38 item 7: ``view --web --port -5`` / ``70000`` was an OverflowError."""
+    from typer.testing import CliRunner
+
+    from visclab.cli import app
+
+    result = CliRunner().invoke(app, ["view", str(episode.path), "--web", option, port])
+    assert result.exit_code == 2, result.output
+    assert option in result.output and "Traceback" not in result.output

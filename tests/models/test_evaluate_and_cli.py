@@ -229,6 +229,7 @@ OUT_OF_BOUNDS = [
     [*_TRAIN_AE, "--weight-decay", "inf"],
     [*_TRAIN_AE, "--lr", "inf"],
     [*_TRAIN_AE, "--lr", "0"],
+    [*_TRAIN_AE, "--latent-dim", "100000000"],  # issue 38 item 7: an allocation error
     ["train", "regressor", "RUN", "--seed", "-1"],
     ["train", "regressor", "RUN", "--weight-decay", "inf"],
     ["train", "regressor", "RUN", "--threads", str(THREADS_MAX + 1)],

@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from visclab.cli_bounds import PORT_MAX, PORT_MIN
+
 if TYPE_CHECKING:
     from rich.table import Table
 
@@ -144,11 +146,22 @@ def view(
         ),
     ] = False,
     port: Annotated[
-        int | None, typer.Option("--port", help="The viewer's gRPC port (default: a free one).")
+        int | None,
+        typer.Option(
+            "--port",
+            min=PORT_MIN,
+            max=PORT_MAX,
+            help="The viewer's gRPC port (default: a free one).",
+        ),
     ] = None,
     web_port: Annotated[
         int | None,
-        typer.Option("--web-port", help="With --web: the web page's port (default: a free one)."),
+        typer.Option(
+            "--web-port",
+            min=PORT_MIN,
+            max=PORT_MAX,
+            help="With --web: the web page's port (default: a free one).",
+        ),
     ] = None,
 ) -> None:
     """Open episodes in Rerun (one recording per episode), or save them as .rrd.

@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from visclab.cli_bounds import SEED_MAX, THREADS_MAX
+from visclab.cli_bounds import LATENT_DIM_MAX, SEED_MAX, THREADS_MAX
 
 train_app = typer.Typer(
     help="Train the autoencoder, then the classifier and/or regressor heads.",
@@ -172,7 +172,8 @@ def train_autoencoder_command(
         str, typer.Option("--arch", help="paper (default) or compact (1/3 of the MACs)")
     ] = "paper",
     latent_dim: Annotated[
-        int | None, typer.Option("--latent-dim", min=1, help="latent size L (paper: 512)")
+        int | None,
+        typer.Option("--latent-dim", min=1, max=LATENT_DIM_MAX, help="latent size L (paper: 512)"),
     ] = None,
     window_stride: _Stride = 1,
     windows_per_video: _PerVideo = None,

@@ -142,3 +142,20 @@ def test_frame_sides_above_1024_px_are_refused_before_any_input(
     assert field in message and "1024" in message and "processing logs" not in result.output
     assert not (tmp_path / "d").exists()
     assert ProcessingConfig(height=1024, width=1024).height == 1024
+
+
+def test_fractions_that_leave_nothing_to_train_on_are_refused_before_any_log(
+    tmp_path: Path,
+) -> None:
+    """Issue 38 item 9: ``--test-fraction 0.6 --val-fraction 0.5`` was refused only after
+    every log was processed."""
+    log = tmp_path / "a.mcap"
+    log.write_bytes(b"never read: the fractions are checked first")
+    result = runner.invoke(
+        app,
+        ["build-dataset", str(log), "--out", str(tmp_path / "ds"), "--test-fraction", "0.6",
+         "--val-fraction", "0.5"],
+    )  # fmt: skip
+    assert isinstance(result.exception, ProcessingError), result.output
+    assert "validation fraction 0.5" in str(result.exception)
+    assert "processing" not in result.output

@@ -258,3 +258,23 @@ def test_qa_of_a_truncated_or_damaged_log_says_what_info_says(tmp_path: Path, ca
     assert message == str(info_says.value) and "is truncated" in message
     result = CliRunner().invoke(app, ["qa", str(log)])
     assert result.exit_code == 1 and "is truncated" in " ".join(result.output.split())
+
+
+@pytest.mark.parametrize("repetition", ["2", "99999999999999999999999"])
+def test_an_inject_on_a_repetition_that_is_not_planned_is_refused(
+    tmp_path: Path, repetition: str
+) -> None:
+    """Issue 38 item 9: ``--inject short_push@water:99999999999999999999999`` recorded with
+    no fault and no warning."""
+    from typer.testing import CliRunner
+
+    from visclab.cli import app
+
+    smoke = Path(__file__).resolve().parents[2] / "protocols" / "smoke.yaml"
+    spec = f"short_push@water:{repetition}"
+    result = CliRunner().invoke(
+        app, ["record", str(smoke), "--out", str(tmp_path), "--fast", "--yes", "--inject", spec]
+    )
+    assert result.exit_code != 0
+    assert f"--inject {spec}" in str(result.exception) and "not planned" in str(result.exception)
+    assert list(tmp_path.iterdir()) == []  # nothing recorded

@@ -176,7 +176,7 @@ def _record(
 
         if robot != "sim" or camera != "sim":
             raise CollectionError("--inject needs the simulated lab (--robot sim --camera sim)")
-        loaded = with_injected_faults(load_protocol(protocol), inject, str(protocol))
+        loaded = with_injected_faults(load_protocol(protocol), inject, str(protocol), repetitions)
     warn_realtime(console, robot, realtime)
     result = record_session(
         loaded,

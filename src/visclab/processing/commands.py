@@ -165,9 +165,11 @@ def build_dataset_command(
 
     from visclab.processing.build import LOG_PATTERNS, build_dataset
     from visclab.processing.engines import make_engine
+    from visclab.processing.splits import check_fractions
     from visclab.processing.store import check_can_write
 
     check_can_write(out, force)  # before any log is read: a read-only --out fails now
+    check_fractions(test_fraction, val_fraction)
     console = Console()
     store = _build_with_progress(
         inputs,
@@ -223,9 +225,11 @@ def import_masks_command(
 
     from visclab.processing.engines import make_engine
     from visclab.processing.mask_videos import MASK_PATTERNS, import_masks
+    from visclab.processing.splits import check_fractions
     from visclab.processing.store import check_can_write
 
     check_can_write(out, force)
+    check_fractions(test_fraction, val_fraction)
     _build_with_progress(
         inputs,
         MASK_PATTERNS,

@@ -22,6 +22,7 @@ from visclab.errors import VisclabError
 from visclab.processing.config import ProcessingConfig
 from visclab.processing.engines import Engine, LocalEngine, LostWork
 from visclab.processing.errors import ProcessingError
+from visclab.processing.splits import check_fractions
 from visclab.processing.store import (
     DatasetStore,
     SkippedInput,
@@ -333,6 +334,7 @@ def build_store(
     out = Path(out)
     check_can_write(out, force)
     check_folds(folds, len(sources))
+    check_fractions(test_fraction, val_fraction)
     started = time.time()
     results, skipped, resolved = run_inputs(
         sources,

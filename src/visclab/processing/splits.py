@@ -51,6 +51,22 @@ def _choose(groups: dict[str, list[int]], total: int, rng: np.random.Generator) 
     return chosen
 
 
+def check_fractions(test_fraction: float, val_fraction: float) -> None:
+    """Refuse fractions that hold out nothing sensible or leave nothing to train on
+    (called before any input is processed, and by every split).
+
+    Raises:
+        ProcessingError: a fraction outside [0, 1), or the two together reaching 1.
+    """
+    if not 0.0 <= test_fraction < 1.0:
+        raise ProcessingError(f"test fraction {test_fraction} must be in [0, 1)")
+    if not 0.0 <= val_fraction < 1.0 or test_fraction + val_fraction >= 1.0:
+        raise ProcessingError(
+            f"validation fraction {val_fraction} must be in [0, 1) and leave videos to train "
+            f"on beside the test fraction {test_fraction}"
+        )
+
+
 def holdout_split(
     keys: Sequence[str], test_fraction: float, seed: int, val_fraction: float = 0.0
 ) -> list[str]:
@@ -62,13 +78,7 @@ def holdout_split(
     one video while at least one video is left to train on. The test videos depend only on
     (keys, test_fraction, seed), so adding a validation split never moves a test video.
     """
-    if not 0.0 <= test_fraction < 1.0:
-        raise ProcessingError(f"test fraction {test_fraction} must be in [0, 1)")
-    if not 0.0 <= val_fraction < 1.0 or test_fraction + val_fraction >= 1.0:
-        raise ProcessingError(
-            f"validation fraction {val_fraction} must be in [0, 1) and leave videos to train "
-            f"on beside the test fraction {test_fraction}"
-        )
+    check_fractions(test_fraction, val_fraction)
     n = len(keys)
     splits = ["train"] * n
     if n == 0:

@@ -49,7 +49,7 @@ def write_video(path: Path, frames: int, size: tuple[int, int] = SMALL, fps: flo
     return path
 
 
-STANDIN_MODULES = ("rospy", "roslib", "rosgraph", "actionlib", "frankapy", "control_pc", "msggen")
+LOADED_STALE_STATE_S = 0.5
 
 
 def _ros1_env():
@@ -61,7 +61,7 @@ def _ros1_env():
 
 
 @pytest.fixture
-def control_pc(request: pytest.FixtureRequest):
+def control_pc(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch):
     """The real ``frankapy`` from ``../shared/vendor`` over the ROS 1 stand-in, with a
     master up and a simulated Control PC started for robot 1 (``Scene`` from the test's
     ``scene`` marker keyword arguments); everything is torn down afterwards."""
@@ -75,6 +75,12 @@ def control_pc(request: pytest.FixtureRequest):
 
     rospy._standin_reset()
     rospy.MASTER.running = True
+    from visclab.collection import frankapy_backend
+
+    # The simulated Control PC is Python threads: on a loaded two-core machine its robot
+    # time can stall longer than franka_interface's ever does. The staleness test sets
+    # the real threshold back.
+    monkeypatch.setattr(frankapy_backend, "STALE_STATE_S", LOADED_STALE_STATE_S)
     marker = request.node.get_closest_marker("scene")
     pc = ControlPC(scene=Scene(**(marker.kwargs if marker else {}))).start()
     yield pc

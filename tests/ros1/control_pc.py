@@ -181,6 +181,12 @@ class ControlPC:
         self.force_on_hand_n = np.zeros(3)
         self.torques = np.zeros(7)
         self._started_s = time.monotonic()
+        self._step_time_s: float | None = None
+        self._jacobian = jacobian(self.q)
+        self._pinv = np.linalg.pinv(self._jacobian)
+        self._force_map = np.linalg.pinv(self._jacobian[:3].T)
+        """The robot time of the last control step while a skill runs: a state and its
+        time belong together, as libfranka's do."""
         self.skills: list[Skill] = []
         self._queued: Skill | None = None
         self._running: Skill | None = None
@@ -328,7 +334,7 @@ class ControlPC:
                 robot_mode=RobotState.ROBOT_MODE_MOVE
                 if self._running
                 else (RobotState.ROBOT_MODE_IDLE),
-                robot_time=self.robot_time_s(),
+                robot_time=self.robot_time_s() if self._step_time_s is None else self._step_time_s,
                 is_fresh=True,
             )
             message.header.stamp = rospy.Time.now()
@@ -386,6 +392,7 @@ class ControlPC:
             start_q = self.q.copy()
         t = 0.0
         wall_start = time.monotonic()
+        robot_start_s = self.robot_time_s()
         error = ""
         while not self._halt.is_set():
             target_wall = wall_start + t
@@ -393,20 +400,24 @@ class ControlPC:
             if delay > 0:
                 self._halt.wait(delay)
             with self.lock:
+                self._jacobian = jacobian(self.q)  # once per 5 ms: the arm moves < 3 mm
+                self._pinv = np.linalg.pinv(self._jacobian)
+                self._force_map = np.linalg.pinv(self._jacobian[:3].T)
                 for _ in range(5):
                     t += CONTROL_PERIOD_S
                     planned = self._step(skill, t, start_x, start_q)
-                    skill.path.append((self.robot_time_s(), self.x.copy(), planned))
-                    if self._wall_hit():
-                        error = "Robot is in collision with virtual walls!"
-                        break
+                    self._step_time_s = round(robot_start_s + t, 3)
+                    skill.path.append((self._step_time_s, self.x.copy(), planned))
                     if self._terminated(skill, t):
                         break
                 else:
-                    continue
+                    if not self._wall_hit():  # every 5 ms here (< 3 mm of travel), 1 ms there
+                        continue
+                    error = "Robot is in collision with virtual walls!"
                 break
         with self.lock:
             self._running = None
+            self._step_time_s = None
             skill.ended_s = time.monotonic()
             self.v[:] = 0.0  # idle: libfranka holds the arm still between motions
             skill.done.set()
@@ -436,7 +447,7 @@ class ControlPC:
         stiffness = skill.stiffness_n_m
         damping = 2.0 * np.sqrt(stiffness)
         force_cmd = -stiffness * (self.x - planned) - damping * self.v
-        jac = jacobian(self.q)[:3]
+        jac = self._jacobian[:3]
         torques = jac.T @ force_cmd
         # FI skills/impedance_control_skill.cpp:17-39: clamp |tau| and its rate at 0.1 ×
         limit = MAX_JOINT_TORQUES_NM * TORQUE_SAFETY_FACTOR
@@ -444,7 +455,7 @@ class ControlPC:
         rate_limit = MAX_JOINT_ROTATUMS_NM_S * TORQUE_SAFETY_FACTOR * CONTROL_PERIOD_S
         torques = self.torques + np.clip(torques - self.torques, -rate_limit, rate_limit)
         self.torques = torques
-        force_applied = np.linalg.lstsq(jac.T, torques, rcond=None)[0]
+        force_applied = self._force_map @ torques  # the force those torques make at the hand
         load = self._load_on_hand()
         mass = HAND_MASS_KG + (self.scene.object_mass_kg if self.grasped else 0.0)
         accel = (force_applied + load) / mass
@@ -454,7 +465,7 @@ class ControlPC:
             self.scene.object_mass_kg * accel if self.grasped else np.zeros(3)
         )
         twist = np.concatenate([self.v, np.zeros(3)])  # the hand keeps its orientation
-        self.q = self.q + np.linalg.pinv(jacobian(self.q)) @ twist * CONTROL_PERIOD_S
+        self.q = self.q + self._pinv @ twist * CONTROL_PERIOD_S
         return planned
 
     def _load_on_hand(self) -> np.ndarray:

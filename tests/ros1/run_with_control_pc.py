@@ -24,6 +24,11 @@ def main() -> None:
     from control_pc import ControlPC
 
     rospy.MASTER.running = True
+    from visclab.collection import frankapy_backend
+
+    # This Control PC is Python threads beside the command: on a loaded machine its robot
+    # time can stall longer than franka_interface's 0.1 s.
+    frankapy_backend.STALE_STATE_S = 0.5
     pc = ControlPC().start()
     sys.argv = ["visclab", *sys.argv[1:]]
     from visclab.cli import main as visclab_main

@@ -65,7 +65,9 @@ INSTALL_HINT = (
     "autolab-core, source the workspace's setup.bash, then retry — or use --robot sim"
 )
 
-GRIPPER_SETTLE_WINDOW_S = 0.2
+GRIPPER_SETTLE_WINDOW_S = 0.35
+"""The fingers settled: no change over this long. The gripper node reads the width at
+10 Hz, so this spans three reads: one late read cannot look like a stop."""
 GRIPPER_SETTLE_TOLERANCE_M = 0.0005
 GRIPPER_MIN_TIME_S = 0.3
 GRIPPER_TIMEOUT_S = 6.0
@@ -203,6 +205,7 @@ class FrankapyRobot(Robot):
         self._clock_offset_ns: int | None = None
         self._last_sample: RobotStateSample | None = None
         self._last_gripper_key: tuple[float, bool, float] | None = None
+        self._gripper_changed_ns = 0
         self._stop_thread: threading.Thread | None = None
         self.last_achieved_m: tuple[float, float, float] | None = None
         """Measured displacement of the last finished move (m, base frame)."""
@@ -604,8 +607,12 @@ class FrankapyRobot(Robot):
         else:
             self._last_robot_time_s = robot_time_s
             self._last_new_state_s = now_s
+        previous = self._last_gripper_key
+        gripper_changed = previous is not None and gripper_key[1:] != previous[1:]
+        if gripper_changed:
+            self._gripper_changed_ns = self._clock.now_ns()
         self._last_gripper_key = gripper_key
-        sample = self._sample(message, robot_time_s, width_m, grasped)
+        sample = self._sample(message, robot_time_s, width_m, grasped, gripper_changed)
         self._last_sample = sample
         return sample
 
@@ -621,15 +628,21 @@ class FrankapyRobot(Robot):
             time.sleep(0.002)
         self._clock_offset_ns = min(offsets)
 
-    def _episode_time_ns(self, robot_time_s: float) -> int:
+    def _episode_time_ns(self, robot_time_s: float, gripper_changed: bool) -> int:
+        """The robot time on the episode clock. A sample whose gripper fields changed
+        (they are visclab's knowledge at the reading, not the robot's at its time) is
+        stamped no earlier than the change, so it never lands before the event that
+        announced it; stamps always increase."""
         if self._clock_offset_ns is None:
             self._calibrate_clock()
         stamp = round(robot_time_s * 1e9) + int(self._clock_offset_ns or 0)
+        if gripper_changed:
+            stamp = max(stamp, self._gripper_changed_ns)
         last = self._last_sample.time_ns if self._last_sample is not None else None
         return stamp if last is None or stamp > last else last + 1
 
     def _sample(
-        self, message: Any, robot_time_s: float, width_m: float, grasped: bool
+        self, message: Any, robot_time_s: float, width_m: float, grasped: bool, changed: bool
     ) -> RobotStateSample:
         pose = np.asarray(message.O_T_EE, dtype=float).reshape(4, 4).T  # column-major
         translation = pose[:3, 3]
@@ -638,7 +651,7 @@ class FrankapyRobot(Robot):
         wrench = -np.asarray(message.O_F_ext_hat_K, dtype=float)
         external_nm = -np.asarray(message.tau_ext_hat_filtered, dtype=float)
         return RobotStateSample(
-            time_ns=self._episode_time_ns(robot_time_s),
+            time_ns=self._episode_time_ns(robot_time_s, changed),
             joint_positions_rad=tuple(float(v) for v in message.q),
             joint_velocities_rad_s=tuple(float(v) for v in message.dq),
             joint_efforts_nm=tuple(float(v) for v in external_nm),

@@ -269,3 +269,12 @@ def test_recover_into_a_file_that_is_not_a_folder_says_so(tmp_path: Path, episod
     result = run_cli("recover", episode.path, "-o", tmp_path / "missing" / "x.mcap")
     assert f"folder {tmp_path / 'missing'} does not exist" in result.stderr
     assert (tmp_path / "somefile").read_text() == "not a folder"
+
+
+def test_info_on_a_symlink_loop_says_it_is_a_loop(tmp_path: Path, run_cli) -> None:
+    """Issue 38 item 12: a symlink loop given to ``info`` was reported as "does not exist"."""
+    loop = tmp_path / "loop.mcap"
+    loop.symlink_to(loop)
+    result = run_cli("info", loop)
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    assert "symlink loop" in result.stderr and "does not exist" not in result.stderr

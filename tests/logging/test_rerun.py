@@ -264,3 +264,14 @@ def test_a_port_out_of_range_is_a_usage_error(episode, option: str, port: str) -
     result = CliRunner().invoke(app, ["view", str(episode.path), "--web", option, port])
     assert result.exit_code == 2, result.output
     assert option in result.output and "Traceback" not in result.output
+
+
+def test_the_viewers_error_is_quoted_without_terminal_colour_codes() -> None:
+    """Issue 38 item 12: a busy gRPC port printed rerun's raw ANSI colour codes."""
+    import io
+
+    from visclab.logging.rerun_viewer import _StderrLines
+
+    coloured = b"\x1b[1m\x1b[31m[ERROR]\x1b[0m Address already in use (os error 98)\x1b[K\n"
+    lines = _StderrLines(io.BytesIO(coloured))
+    assert lines.last() == "[ERROR] Address already in use (os error 98)"

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from visclab.logging.errors import LogError
+from visclab.path_problems import why_unusable
 
 
 def episode_logs(inputs: list[Path], *, include_partial: bool = False) -> list[Path]:
@@ -34,7 +35,7 @@ def episode_logs(inputs: list[Path], *, include_partial: bool = False) -> list[P
                 )
             logs.extend(found)
         else:
-            raise LogError(f"{item} does not exist; give a log file or a session folder")
+            raise LogError(f"{item} {why_unusable(item)}; give a log file or a session folder")
     return logs
 
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import signal
 import socket
@@ -101,6 +102,10 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+ANSI_ESCAPE = re.compile(r"\x1b\[[0-9;?]*[ -/]*[@-~]")
+"""A terminal colour or cursor code (rerun colours its log lines): quoted without it."""
+
+
 class _StderrLines:
     """The last lines a process wrote to its stderr pipe, read by a daemon thread."""
 
@@ -113,7 +118,7 @@ class _StderrLines:
     def _read(self, stream) -> None:
         with contextlib.suppress(OSError, ValueError):
             for raw in iter(stream.readline, b""):
-                line = raw.decode(errors="replace").strip()
+                line = ANSI_ESCAPE.sub("", raw.decode(errors="replace")).strip()
                 if not line:
                     continue
                 self.lines.append(line)

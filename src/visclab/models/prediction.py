@@ -80,7 +80,7 @@ class Prediction:
 
 def _check_source(source: Path) -> None:
     """Say exactly what is wrong with a source that is not a readable file."""
-    from visclab.processing.runner import why_unusable
+    from visclab.path_problems import why_unusable
 
     if source.is_dir():
         raise ModelError(

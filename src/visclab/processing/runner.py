@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from visclab.errors import VisclabError
+from visclab.path_problems import why_unusable
 from visclab.processing.config import ProcessingConfig
 from visclab.processing.engines import Engine, LocalEngine, LostWork
 from visclab.processing.errors import ProcessingError
@@ -421,16 +422,3 @@ def _expand_paths(inputs: Sequence[Path | str], patterns: Sequence[str]) -> list
                 f"input {path} {why_unusable(path)}: give log/video files or folders"
             )
     return sorted(found)
-
-
-def why_unusable(path: Path) -> str:
-    """What is wrong with an input that is neither a file nor a folder."""
-    try:
-        path.resolve(strict=True)
-    except RuntimeError:
-        return "is a symlink loop"
-    except FileNotFoundError:
-        return "is a broken symlink" if path.is_symlink() else "does not exist"
-    except OSError as error:
-        return "is a symlink loop" if error.errno == 40 else f"cannot be read ({error.strerror})"
-    return "is not a regular file or folder"

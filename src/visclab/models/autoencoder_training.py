@@ -48,13 +48,10 @@ METRICS_FILE = "metrics-autoencoder.csv"
 PAPER_LR_CLASSIFICATION = 5e-5
 PAPER_LR_REGRESSION = 7e-5
 SNAPSHOT_EPOCHS = (2, 5)
-"""Epochs after which the autoencoder is kept beside its best checkpoint. The best
-reconstruction is not the best encoder for a regression clip head: on a demo's glycerol
-dataset the head's cross-validated error was 0.020–0.026 mean |log10 error| on encoders
-trained for 1–8 epochs and 0.034 after 16–18 (2026-12-24, benchmarks/README.md, "Which
-encoder the regression clip head reads"), so its cross-validation chooses among these
-and the best checkpoint. Two, because each costs the search a pass over the train and
-validation videos (~9.5 s on the demo's regression dataset on 2 idle cores)."""
+"""Epochs after which the autoencoder is kept beside its best checkpoint: the best
+reconstruction is not the best encoder for a regression clip head, so its cross-validation
+chooses among these and the best checkpoint; two, since each costs the search a pass over
+the videos (docs/models.md, "Which encoder the regression clip head reads")."""
 
 
 def split_digest(store) -> str:

@@ -1,64 +1,23 @@
 """The clip head: one linear model per video on the statistics of its window latents.
 
-The paper's heads read one 12-frame window at a time and vote. In the simulated lab a
-single window says little about the fluid: 0.4 s of a ~1 Hz slosh whose phase and decay
-the window cannot place, while the per-video nuisances (the bottle's tilt in the hand, its
-fill) are as large as the differences between fluids. What tells the fluids apart is how
-much the surface moves over the clip, and the encoder's latents carry that in how they
-*vary* from window to window. The clip head therefore describes a video by the mean and
-the standard deviation, latent by latent, of the latents of its first ``first_windows``
-window starts (every other start), and fits on those features:
+A video is described by the mean and the standard deviation, latent by latent, of the
+latents of its first ``first_windows`` window starts (every other start), and, where the
+cross-validation chooses it, by its surface motion (the surface asymmetry over five
+50-frame spans, measured by processing before the resize, weighted :data:`MOTION_WEIGHT`):
 
 - classification: linear discriminant analysis with Ledoit–Wolf shrinkage of the shared
-  covariance (a few dozen videos against hundreds of features: the shrinkage is what
-  makes the covariance usable, and it is computed, not tuned), stored as a
-  :class:`LatentClassifier` (the same standardiser + softmax as the paper's classifier);
-- regression: ridge regression of log10 cP on standardised features, either as it is or
-  read against the viscosity levels it was fitted on (:class:`LevelRegressor`: the
-  ridge's score, with each level's out-of-fold scores as a Gaussian, gives a posterior
-  over the levels, and the estimate is its mean log10 cP, or its median level). Read
-  against the levels, a video near a level gets that level's value, and the estimate
-  rises with the score, so the order of videos unlike any it was fitted on stays the
-  ridge's; it ends at the fitted range. The posterior mean puts a video between two
-  levels between them; the posterior median (``level-median``) names the level, nudged
-  by at most :data:`MEDIAN_NUDGE_LOG10` so that the order stays the ridge's score's — the
-  estimate that minimises the expected absolute log error, which is what the
-  cross-validation scores and the per-level target asks. Cross-validation chooses among
-  all of them (on the demo's glycerol levels, 2026-12-21: levels 0.039 mean |log10
-  error| against the plain ridge's 0.076; 2026-12-22: level-median 0.028 against levels
-  0.043, benchmarks/README.md).
+  covariance, stored as a :class:`LatentClassifier`;
+- regression: ridge regression of log10 cP on standardised features, as it is or read
+  against the levels it was fitted on (:class:`LevelRegressor`: the posterior mean of
+  log10 cP, or its median level nudged by at most :data:`MEDIAN_NUDGE_LOG10`).
 
-Beside the latents' statistics a classification head may read the clip's **surface
-motion**: the surface asymmetry (:func:`visclab.processing.surface.surface_asymmetry`,
-the measure the simulated lab is calibrated with against the real videos) over five
-50-frame spans of the clip, as its dataset entry carries it: processing measures it on
-the segmented masks inside the crop at their own resolution, before the resize to the
-stored frames, whose 0/1 pixels round the surface to whole rows (water against coffee:
-d′ 6.9 there, 3.7 on the stored frames; benchmarks/README.md, "The surface motion
-measured before the resize"). With
-hundreds of latent features (512 for the demo's encoder) the shrinkage spreads the
-weight over all of them and barely uses five more; the motion block therefore enters
-:data:`MOTION_WEIGHT` times, which divides the penalty on it by that much. On a
-48-repetition classification session (2026-12-24, benchmarks/README.md, "The surface
-motion in the clip head") it lifted the cross-validated video accuracy from 0.90–0.95 to
-0.94–0.98 over seven fits of 16–38 videos per class, and cut the misses on that
-dataset's test split from 1–4 of 48 (coffee taken for water) to 0–3 (weights 5, 20, 50
-and 200 tried; 50 and 200 were best and alike), measured then on the stored frames;
-measured before the resize, on a session of that protocol and size, 0.99–1.00 and 0–1 of
-48 over seven fits. Cross-validation chooses with or without it, like the span, for
-regression heads too: on two demos' glycerol runs it cross-validated 11–19 % lower in
-mean |log10 error| (on the stored frames it had been no better).
-
-The encoder stays the run's, frozen: its best checkpoint, or for a regression head one of
-the snapshots the autoencoder's training kept (epochs 2 and 5), whichever cross-validates
-best (the best reconstruction is not the best encoder for the viscosity: 2026-12-24,
-benchmarks/README.md, "Which encoder the regression clip head reads"). The span (and the
-ridge's α, plain or read against the levels) is chosen by repeated
-k-fold cross-validation over the train and validation videos, and the chosen head is
-then fitted on all of them: with a few videos per class a single validation split
-cannot tell the settings apart, and every video the head sees helps it. The test videos
-stay out of both; only ``evaluate`` reads them. ``clip-head.safetensors`` holds plain
-arrays, never a pickle; ``config.json``'s ``clip_head`` says what was chosen and on what.
+The encoder stays the run's, frozen: its best checkpoint or, for a regression head, a
+snapshot the autoencoder's training kept. The span, α, motion and encoder are chosen by
+repeated k-fold cross-validation over the train and validation videos, and the chosen head
+is then fitted on all of them; the test videos stay out, only ``evaluate`` reads them.
+``clip-head.safetensors`` holds plain arrays, never a pickle; ``config.json``'s
+``clip_head`` says what was chosen and on what. Why each choice: docs/models.md, "The clip
+head".
 """
 
 from __future__ import annotations
@@ -95,7 +54,7 @@ LEVEL_ESTIMATES: dict[Regressor, Estimate] = {"levels": "mean", "level-median": 
 LEVEL_REGRESSORS = tuple(LEVEL_ESTIMATES)
 MEDIAN_NUDGE_LOG10 = 0.005  # ±1.2 %: far below the 0.15 log10 between adjacent levels
 LEVEL_ARRAYS = ("score_means", "score_std", "level_log10_cp")
-MOTION_WEIGHT = 50
+MOTION_WEIGHT = 50  # docs/models.md, "The surface motion"
 MOTION_GRID = (0, MOTION_WEIGHT)  # 0: the latents alone
 MAX_MOTION_WEIGHT = 1000  # what a loaded head may claim
 MOTION_SOURCE = "segmented masks before the resize"

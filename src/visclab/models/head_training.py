@@ -137,11 +137,8 @@ def missed_in_wrong_videos(
 
 C_GRID = (0.001, 0.01, 0.1, 1.0)
 MOTION_TASKS = ("classification", "regression")
-"""The clip heads offered the surface motion. Regression too since the build measures it
-before the resize: on two demos' glycerol runs it cross-validated at 0.0159 and 0.0211
-mean |log10 error| against 0.0198 and 0.0237 for the latents alone, for 8–11 s more of
-fitting (benchmarks/README.md, "The surface motion measured before the resize"; measured
-on the stored frames it had given 0.0232 against 0.0230)."""
+"""The clip heads offered the surface motion; regression too since the build measures it
+before the resize (docs/models.md, "The surface motion")."""
 REGRESSION_CANDIDATES = [
     (regressor, a) for regressor in ("ridge", *LEVEL_REGRESSORS) for a in ALPHA_GRID
 ]

@@ -3,9 +3,8 @@
 Batch inference puts the module it is given in eval mode and channels_last_3d weights, in
 place, and runs a copy with its BatchNorms folded into the convolutions
 (:func:`~visclab.models.architecture.folded_for_inference`). Neither changes the
-precision: the latents are the same to float rounding. In fp32 on the project's CPU
-channels_last_3d runs the encoder 1.6–1.8 × and encoder + decoder 2.5 × faster, and the
-folding a further 1.4–1.5 × (``benchmarks/bench_train.py --inference``).
+precision: the latents are the same to float rounding; both make it faster
+(benchmarks/README.md, "Batch inference").
 """
 
 from __future__ import annotations
@@ -22,9 +21,7 @@ from visclab.models.architecture import folded_for_inference
 from visclab.models.data import batches, windows_tensor
 from visclab.models.device import memory_format
 
-# Measured 2026-12-23 (benchmarks/README.md, "batch inference"): the folded fp32
-# channels_last_3d encoder runs ~1.4 × faster in batches of 16–32 windows than of 256 on
-# the project's 2-core CPU (they stay in cache); the decoder is the same at any size.
+# Small batches stay in cache (benchmarks/README.md, "Batch inference").
 INFERENCE_BATCH_SIZE = 32
 
 
@@ -67,10 +64,9 @@ def fastest_inference_threads(
     """Time the encoder's batch-inference copy on CPU at each thread count in ``options``
     and leave torch at the fastest.
 
-    Why: on 2 cores with another process keeping one busy, evaluation runs ~1.6 × faster
-    with 1 thread than with 2 (the second thread waits on the busy core at every
-    operation's barrier), and ~1.4 × slower when the machine is idle
-    (benchmarks/README.md, "evaluate under load"). So it is measured where it runs: the
+    Why: with another process keeping a core busy, a second intra-op thread waits on it at
+    every operation's barrier, so the fastest count depends on the machine's load
+    (benchmarks/README.md, "Batch inference"). So it is measured where it runs: the
     rounds alternate the options, each rate is the best of its rounds, and the input is
     zeros of the window's shape (a convolution's cost does not depend on the values).
     """

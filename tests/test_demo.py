@@ -471,7 +471,7 @@ def test_one_unsound_bf16_setting_rules_out_bf16_whole() -> None:
 
 
 def test_a_missed_window_target_is_explained_by_the_stored_figures() -> None:
-    from visclab.demo.report import WINDOW_REACH_NOTE, _misses
+    from visclab.demo.report import WINDOW_REACH_SOURCE, _misses
     from visclab.models.run import ClassificationFigures
 
     configs = _configs(0.75, 0.75, [0.05], 0.97)
@@ -480,7 +480,12 @@ def test_a_missed_window_target_is_explained_by_the_stored_figures() -> None:
     configs["classification"].evaluation.classification = ClassificationFigures(**stored)  # type: ignore[union-attr]
     [line] = [m for m in _misses(configs, 0.374) if m.startswith("- window-level")]
     assert "276 of the 345 missed test windows lie in the 2 test videos" in line
-    assert "names 37% of the validation windows" in line and WINDOW_REACH_NOTE in line
+    assert "names 37% of the validation windows" in line
+    # The reach of any window head was measured on another day: cited as such, not quoted
+    # as if this run had measured it.
+    assert "measured apart from this run, on another day" in line
+    assert f"({WINDOW_REACH_SOURCE})" in line and "97.1%" in line
+    assert "82.0" not in line and "2026-" not in line
     # Met, or without the stored counts (an older run): no such line.
     assert not any("window-level" in m for m in _misses(_configs(1.0, 0.98, [0.05], 0.97), 0.4))
     assert not any("window-level" in m for m in _misses(_configs(0.75, 0.75, [0.05], 0.97), None))

@@ -11,12 +11,9 @@ training's, guaranteed (:meth:`DemoSizing.training_s`). On a machine too slow fo
 The episodes that fit are shared by :attr:`DemoTask.repetition_weight`: the regression
 task's repetitions are weighted 1.5 × the classification task's before each is kept within
 :data:`MIN_REPETITIONS`–:data:`MAX_REPETITIONS` (so at the floor the ratio is smaller).
-Measured on this machine (2026-12-21, benchmarks/README.md, "videos against training
-time"): the clip heads, which carry the targets, gain from more videos per glycerol level
-and not from a longer-trained autoencoder (the regression clip head's cross-validated
-error was no better after 150 s of autoencoder training than after 61 s, the
-classification one's no better after 114 s than after 50 s), so the data get the larger
-share.
+The clip heads, which carry the targets, gain from more videos per glycerol level and not
+from a longer-trained autoencoder, so the data get the larger share (benchmarks/README.md,
+"The data share").
 """
 
 from __future__ import annotations
@@ -29,20 +26,9 @@ from visclab.demo.probe import MachineProbe
 
 DEFAULT_BUDGET_S = 18 * 60
 DATA_SHARE = 0.65
-# What follows the training budget: the heads past the autoencoders' share (the
-# classifier and the clip heads encode every train and validation window; an epoch
-# running when the budget ends finishes), evaluating both runs, the real videos and the
-# .rrd. Measured with the folded encoder (2026-12-23, ~280 episodes, benchmarks/README.md
-# "the evaluation's reserve"): 93 s with one core busy, the probe's fastest fp32 setting
-# at 61 windows/s, and 51 s idle at 95. The classification clip head's surface-motion
-# candidates add 9.4 s idle at 104 windows/s (2026-12-24, "The surface motion in the clip
-# head"), 16 s at the reference rate; the regression clip head's two encoder snapshots
-# 19 s idle at 121 windows/s (2026-12-24, "Which encoder the regression clip head
-# reads"), 38 s at the reference rate; the regression clip head's surface-motion
-# candidates 8.0 and 11.4 s idle at 162 windows/s (2026-12-24, "The surface motion
-# measured before the resize"), 30 s at the reference rate. It is kept as cost × that
-# rate ÷ this machine's, 20 % over the loaded figure; a bf16 rate does not count, since
-# what follows the training runs in fp32.
+# What follows the training budget (the heads past the autoencoders' share, evaluating
+# both runs, the real videos and the .rrd), kept as a cost at a reference fp32 rate and
+# scaled by this machine's: benchmarks/README.md, "The evaluation's reserve".
 CLIP_HEAD_MOTION_S = 16.0
 CLIP_HEAD_SNAPSHOTS_S = 38.0
 CLIP_HEAD_REGRESSION_MOTION_S = 30.0
@@ -79,11 +65,9 @@ class DemoTask:
     repetition_weight: float = 1.0
 
 
-# The regression task gets the larger share of training: on a 2-core AVX2 machine
-# (2026-12-22) its clip head cross-validated at 0.066 mean |log10 error| after 30 s of
-# autoencoder training and 0.040 after 60 s, while the classification clip head named all
-# 12 test videos of a demo whose autoencoder trained 16 s (benchmarks/README.md, "a slower
-# CPU").
+# The regression task gets the larger share of training: its clip head gains from a longer
+# autoencoder where the classification one does not (benchmarks/README.md, "The training
+# shares").
 TASKS = (
     DemoTask("classification", "classification-5-fluids.yaml", 5, 0.35),
     DemoTask("regression", "regression-glycerol-8.yaml", 8, 0.65, repetition_weight=1.5),

@@ -21,15 +21,12 @@ import numpy as np
 
 TRAIN_PROBE_S = 1.5
 # A setting whose first step alone takes this many times the fastest setting's step so far
-# is measured by that step only: it cannot be the fastest (on a CPU without bf16 kernels a
-# bf16 step takes 6–9 × an fp32 one, so the four bf16 settings, a warm-up and two steps
-# each, took ~85 s of the probe there; benchmarks/README.md). Once a bf16 setting is given
-# up so, the other bf16 settings are not tried: the lack of fast bf16 kernels is the CPU's,
-# whatever the layout or thread count (channels_last_3d gained bf16 at most 1.3 ×).
+# is measured by that step only: it cannot be the fastest. Once a bf16 setting is given up
+# so, the other bf16 settings are not tried: the lack of fast bf16 kernels is the CPU's,
+# whatever the layout or thread count (benchmarks/README.md, "The probe's settings").
 SLOW_SETTING_FACTOR = 3.0
-# Only channels_last_3d is probed: it was never slower than the contiguous layout, in
-# every pair measured on both CPUs this demo has run on (fp32 1.8–2.1 ×, bf16 1.0–1.3 ×;
-# benchmarks/README.md), and each contiguous setting cost the probe 5–15 s on the slower.
+# Only channels_last_3d is probed: it was never slower than the contiguous layout, and each
+# contiguous setting costs the probe seconds (benchmarks/README.md, "The probe's settings").
 PROBED_CHANNELS_LAST = True
 PROBE_EPISODES = 2  # recorded and rebuilt for real; the first one's warm-up is shared
 

@@ -21,15 +21,9 @@ PAPER_WINDOW_ACCURACY = 0.971
 MEDIAN_RELATIVE_ERROR_TARGET = 0.10
 SPEARMAN_TARGET = 0.95
 WALL_TIME_TARGET_S = 20 * 60
-WINDOW_REACH_NOTE = (
-    'Measured on this machine (2026-12-21, benchmarks/README.md, "window-level reach"): '
-    "trained on 11 times the windows, the same head named 82.0 % of a demo's validation "
-    "windows (92.6 % after the demo's own training) and missed in the same way, whole oil "
-    "and water videos taken for coffee; its regularisation, cross-validated over the train "
-    "and validation videos, gives 76–79 % at every setting. On these measurements the "
-    "97.1 % target is out of the simulated lab's reach for a head that reads one window; it "
-    "stays in the table."
-)
+WINDOW_REACH_SOURCE = 'docs/models.md, "How far a window head reaches"'
+"""Where the measurement of a window head's reach in the simulated lab is written down,
+with its date: it was taken apart from any demo run, so the report cites it, never quotes it."""
 
 
 @dataclass(frozen=True)
@@ -294,7 +288,10 @@ def _misses(configs: dict[str, RunConfig], window_motion_accuracy: float | None)
                     f"- window-level accuracy: {in_wrong} of the {missed} missed test windows "
                     f"lie in the {wrong} test video{'s' if wrong != 1 else ''} whose majority "
                     f"vote is wrong: the window head errs video by video.{motion} "
-                    f"{WINDOW_REACH_NOTE}"
+                    f"Whether a head that reads one window can reach "
+                    f"{PAPER_WINDOW_ACCURACY:.1%} in the simulated lab was measured apart "
+                    f"from this run, on another day, with a longer-trained encoder "
+                    f"({WINDOW_REACH_SOURCE}); the target stays in the table."
                 )
         for scheme, result in (evaluation.regression or {}).items():
             off = [

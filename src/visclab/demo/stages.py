@@ -32,8 +32,8 @@ if TYPE_CHECKING:
 # smaller part: the clip head gains most from the autoencoder's first minute.
 AUTOENCODER_SHARE = {"classification": 0.9, "regression": 0.75}
 WINDOWS_PER_VIDEO = 24
-# The regressor's learning rate, chosen on the validation videos of a demo run (2026-12-15,
-# benchmarks/README.md): 1e-4 ranked them better than 3e-4 (ρ 0.75 against 0.67).
+# The regressor's learning rate, chosen on the validation videos of a demo run
+# (benchmarks/README.md, "The regressor's learning rate").
 HEAD_LR = 1e-4
 VAL_MAX_WINDOWS = 480
 

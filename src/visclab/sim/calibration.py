@@ -287,12 +287,9 @@ class CalibrationRow:
 
 
 # The issue-11 measure (:func:`surface_asymmetry`, % of the strip's length) on the five
-# real videos, frames 0–49 (the trimmed clips start at the push end). Measured with this
-# module on ../shared/data/vid2visc-masks (``real_asymmetry_percent``); the issue quotes
-# water 4.0, oil 2.8, mango juice 1.3, dish soap 0.7 and coffee 18.1 with an unpublished
-# script: the first four agree within 0.15 points, coffee's 18.1 is not reproduced by any
-# variant tried (frame or strip halves, blob selection, 40 × 100 dataset frames: 2.7–3.6);
-# its mask loses the left part of the strip in frames 17–19 and 45–48.
+# real videos, frames 0–49 (the trimmed clips start at the push end), as
+# :func:`real_asymmetry_percent` measures it on ../shared/data/vid2visc-masks; against the
+# issue's own figures: docs/sim.md, "Surface asymmetry (issue 11)".
 REAL_ASYMMETRY_PERCENT = {
     "water": 4.15,
     "coffee": 3.08,

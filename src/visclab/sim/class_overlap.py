@@ -70,11 +70,8 @@ class OverlapZone:
         )
 
 
-# Measured 2026-12-22 with 32 repetitions per fluid (docs/sim.md, "Where the classes
-# meet"), d′ against the neighbour at its edge: coffee 1.73 at 1.5 cP, 2.12 at 1.6 and
-# 2.44 at 1.7 (water at 1 cP); mango juice 2.82 at 60 cP, 2.30 at 62.5 and 1.81 at 65
-# (dish soap at 300 cP); dish soap 1.52 at 340 cP, 2.16 at 360 and 2.77 at 380 (mango
-# juice at 75 cP). ``tests/sim/test_class_overlap.py`` holds the edges.
+# Each zone ends where d′ against the neighbour reaches SEPARABLE_D_PRIME, as measured
+# (docs/sim.md, "Where the classes meet"); ``tests/sim/test_class_overlap.py`` holds the edges.
 OVERLAP_ZONES = (
     OverlapZone("coffee", 1.0, 1.6, "water", 1.0),
     OverlapZone("mango_juice", 64.0, 75.0, "dish_soap", 300.0),

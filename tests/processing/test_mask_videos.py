@@ -132,3 +132,22 @@ def test_too_short_video_is_reported(mask_videos_dir: Path) -> None:
     config = ProcessingConfig(frames=150, offset_frames=20)  # the videos have 162 frames
     with pytest.raises(ProcessingError, match=r"only 162 frames, need 170"):
         clip_from_mask_video(mask_videos_dir / "dish_02_Masks.avi", config)
+
+
+def test_a_video_that_is_not_a_mask_video_is_refused(tmp_path: Path) -> None:
+    """Issue 38 item 11: ``predict`` answered a random-noise colour video "dish_soap (100 %
+    of 138 windows)". A mask video is binary (fluid white on black)."""
+    import cv2
+    import numpy as np
+
+    from visclab.processing import ProcessingError
+    from visclab.processing.mask_videos import clip_from_mask_video
+
+    path = tmp_path / "noise_00_Masks.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (160, 120))
+    rng = np.random.default_rng(0)
+    for _ in range(160):
+        writer.write(rng.integers(0, 256, (120, 160, 3), np.uint8))
+    writer.release()
+    with pytest.raises(ProcessingError, match="not a mask video"):
+        clip_from_mask_video(path)

@@ -36,6 +36,16 @@ from visclab.processing.splits import DEFAULT_VAL_FRACTION
 from visclab.processing.store import DatasetStore
 
 MASK_PATTERNS = ("*_Masks.avi", "*_masks.avi")
+MAX_GREY_FRACTION = 0.1
+"""Most of a frame's pixels that may be grey (between the black and the white bands): the
+paper's mask videos have none; a camera or noise video has most."""
+GREY_BAND = (48, 207)
+
+
+def _grey_fraction(plane: np.ndarray) -> float:
+    """The share of ``plane``'s pixels in :data:`GREY_BAND` (neither black nor white)."""
+    low, high = GREY_BAND
+    return float(np.count_nonzero((plane >= low) & (plane <= high))) / plane.size
 
 
 def read_mask_video(path: Path, config: ProcessingConfig) -> np.ndarray:
@@ -45,6 +55,7 @@ def read_mask_video(path: Path, config: ProcessingConfig) -> np.ndarray:
         raise ProcessingError(f"{path}: cannot open the video (unreadable or not a video file)")
     needed = config.offset_frames + config.frames
     masks: list[np.ndarray] = []
+    grey_fraction = 0.0
     try:
         index = 0
         while index < needed:
@@ -53,11 +64,18 @@ def read_mask_video(path: Path, config: ProcessingConfig) -> np.ndarray:
                 break
             if index >= config.offset_frames:
                 plane = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+                grey_fraction = max(grey_fraction, _grey_fraction(plane))
                 _, binary = cv2.threshold(plane, config.mask_threshold - 1, 1, cv2.THRESH_BINARY)
                 masks.append(binary)
             index += 1
     finally:
         capture.release()
+    if grey_fraction > MAX_GREY_FRACTION:
+        raise ProcessingError(
+            f"{path}: not a mask video: {grey_fraction:.0%} of a frame's pixels are neither "
+            f"black nor white (at most {MAX_GREY_FRACTION:.0%}); a mask video is binary, the "
+            "fluid white on black (give a segmented video, or the episode log)"
+        )
     if index == 0:
         raise ProcessingError(f"{path}: no frame could be decoded (unreadable video)")
     if index < needed:

@@ -222,7 +222,7 @@ def parallel_slowdown(processes: int) -> float:
         return 1.0
     context = multiprocessing.get_context("spawn")
     ratios = []
-    for _ in range(2):  # the VM's noise is ±15 % per round
+    for _ in range(2):  # one round alone is noisy on a shared machine
         alone = _cpu_task()
         barrier, results = context.Barrier(processes), context.Queue()
         children = [

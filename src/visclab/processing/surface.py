@@ -94,10 +94,8 @@ def surface_motion_percent(masks: np.ndarray) -> tuple[float, ...]:
     span of :data:`MOTION_STARTS`, frame 0 being the clip's first.
 
     Processing takes it on the segmented masks at their own resolution, before the crop is
-    resized to the stored frames: on the demo's 640 × 480 recordings water against coffee
-    separates with d′ 6.9 there and 3.7 on the stored 40 × 100 frames, whose 0/1 pixels
-    round the surface to whole rows (benchmarks/README.md, "The surface motion measured
-    before the resize").
+    resized to the stored frames, whose 0/1 pixels round the surface to whole rows and tell
+    the fluids apart less well (docs/models.md, "The surface motion").
 
     Raises:
         ProcessingError: fewer than :data:`MOTION_FRAMES` frames, or a span that cannot be

@@ -1,7 +1,9 @@
-"""``record --live --model``: the live estimate's plots and its line in session.json."""
+"""``record --live --model``: the live estimate's plots, its line in session.json, and its
+final answer, which is ``visclab predict``'s on the same log."""
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -12,15 +14,18 @@ from rerun.chunk import RrdReader
 
 from visclab.collection import record_session
 from visclab.collection.manifest import SessionManifest
+from visclab.fluids import FLUID_CLASSES
 from visclab.logging import view_definition as vd
 
-SMOKE = Path(__file__).resolve().parents[2] / "protocols" / "smoke.yaml"
+PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
+SMOKE = PROTOCOLS / "smoke.yaml"
+FIVE_FLUIDS = PROTOCOLS / "classification-5-fluids.yaml"
 
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Smoke protocol (simulated) → dataset → a 1-epoch compact autoencoder + classifier,
-    through the CLI as a user would build it."""
+    """Smoke protocol (simulated) → dataset → a 1-epoch compact autoencoder, classifier
+    and clip head, through the CLI as a user would build it."""
     root = tmp_path_factory.mktemp("tiny")
     visclab = str(Path(sys.executable).parent / "visclab")
     record_session(
@@ -29,7 +34,7 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
         yes=True,
         resolution=(320, 240),
         out=root / "s",
-        repetitions=3,
+        repetitions=4,
         session_id="t",
     )
     run = root / "run"
@@ -40,7 +45,7 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "--out",
             str(root / "ds"),
             "--test-fraction",
-            "0.34",
+            "0.25",
         ],
         [
             "train",
@@ -59,6 +64,7 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "--quiet",
         ],
         ["train", "classifier", str(run), "--window-stride", "4", "--device", "cpu"],
+        ["train", "clip-head", str(run), "--device", "cpu", "--threads", "1"],
     ):
         done = subprocess.run([visclab, *args], capture_output=True, text=True, timeout=600)
         assert done.returncode == 0, done.stderr
@@ -87,6 +93,60 @@ def test_live_estimate_is_plotted_and_kept_in_the_session(tiny_run: Path, tmp_pa
     rrd = tmp_path / "live" / "est_dish_soap_000.rrd"
     entities = {chunk.entity_path for chunk in RrdReader(rrd).stream().to_chunks()}
     assert vd.ESTIMATE_CLASS in entities
+
+
+def test_the_final_live_answer_is_predicts_on_the_log(tiny_run: Path, tmp_path: Path) -> None:
+    """Ten simulated episodes, two of each of the five fluids: the live answer kept in
+    session.json is what ``visclab predict`` says on the episode's log, for both heads.
+    Mean probabilities may differ by float rounding only (the live estimate runs torch on
+    one thread, ``predict`` on all; the table keeps 6 decimals)."""
+    result = record_session(
+        FIVE_FLUIDS,
+        fast=True,
+        yes=True,
+        resolution=(320, 240),
+        out=tmp_path / "s",
+        repetitions=2,
+        live=tmp_path / "live",
+        live_model=tiny_run,
+        session_id="eq",
+    )
+    assert result.complete
+    entries = SessionManifest.load(result.session_dir).entries
+    assert len(entries) == 10 and {e.sample for e in entries} == set(FLUID_CLASSES)
+    table = tmp_path / "p.csv"
+    visclab = str(Path(sys.executable).parent / "visclab")
+    done = subprocess.run(
+        [
+            visclab,
+            "predict",
+            str(tiny_run),
+            str(result.session_dir / "episodes"),
+            "--out",
+            str(table),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    rows = {Path(r["source"]).name: r for r in csv.DictReader(table.open())}
+    shares = set()
+    for entry in entries:
+        offline, live = rows[Path(entry.file).name], entry.live_estimate
+        assert live is not None and live.complete, (entry.stem, live)
+        got = (live.windows, live.fluid_class, live.class_vote_share)
+        want = (int(offline["windows"]), offline["fluid_class"], float(offline["class_vote_share"]))
+        assert got == want, entry.stem
+        assert live.class_probabilities is not None
+        for name, p in live.class_probabilities.items():
+            assert abs(p - float(offline[f"p_{name}"])) <= 1e-5, (entry.stem, name)
+        assert offline["clip_head_fluid_class"]
+        assert live.clip_head_fluid_class == offline["clip_head_fluid_class"], entry.stem
+        assert (live.answer, live.answer_head) == (live.clip_head_fluid_class, "clip head")
+        assert live.short().startswith(f"{live.answer} (clip head)")
+        shares.add(live.class_vote_share)
+    assert len(shares) > 1  # the windows disagree somewhere: a different clip would show
 
 
 def test_a_session_file_without_live_estimates_still_loads(tmp_path: Path) -> None:

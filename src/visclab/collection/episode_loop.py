@@ -362,6 +362,7 @@ class SessionRunner:
                 writer,
                 jpeg_quality=self.protocol.camera.jpeg_quality,
                 drop_when_full=not rig.is_virtual,
+                tap=live.log_tap(path, metadata) if live is not None else None,
             )
             recorder = EpisodeRecorder(
                 self.protocol,

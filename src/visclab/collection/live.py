@@ -88,7 +88,8 @@ class LiveView:
     target: True for a viewer on 127.0.0.1, or a folder for one ``.rrd`` per episode.
     warn: called with a message when the live view cannot go on (recording does).
     info: called with status lines (connected, URL).
-    model: a run folder: run :class:`~visclab.models.OnlineEstimator` on the live frames.
+    model: a run folder: estimate the fluid from the episode's log as it is written
+        (:mod:`visclab.collection.live_estimate`).
     """
 
     def __init__(
@@ -207,8 +208,6 @@ class LiveView:
             self.dropped += 1
 
     def frame(self, frame: CapturedFrame) -> None:
-        if self.estimator is not None:
-            self.estimator.frame(frame)
         t = frame.capture_time_ns
         if self._last_frame_ns is not None and t - self._last_frame_ns < 1e9 / LIVE_FRAME_RATE_HZ:
             return
@@ -224,8 +223,6 @@ class LiveView:
 
     def event(self, time_ns: int, name: str, detail: str) -> None:
         event = EpisodeEvent(time_ns, name, detail)
-        if self.estimator is not None:
-            self.estimator.event(event)
         if not self._failed:
             self._control.put(("event", event))
 
@@ -251,8 +248,15 @@ class LiveView:
                 model = (pose, camera.intrinsics(), camera.resolution)
             self._control.put(("episode", (metadata, description, duration_s, ranges, model)))
 
-    def final_estimate(self, episode_id: str, timeout_s: float = 10.0) -> Any:
-        """The episode's final live estimate (waits for the estimator to finish the clip)."""
+    def log_tap(self, path: Path, metadata: EpisodeMetadata) -> Callable[[Any], None] | None:
+        """The episode sink's tap that feeds the estimator the log's records (None: no
+        ``model``)."""
+        if self.estimator is None:
+            return None
+        return self.estimator.log_tap(path, metadata)
+
+    def final_estimate(self, episode_id: str, timeout_s: float = 60.0) -> Any:
+        """The episode's final live estimate (computed at ``settle_end``; waits for it)."""
         if self.estimator is None:
             return None
         return self.estimator.final(episode_id, timeout_s)
@@ -454,6 +458,12 @@ class LiveView:
         import rerun as rr
 
         if self._meta is None or item.episode_id != self._meta.episode_id:
+            return
+        if item.note is not None or item.final is not None:
+            text = item.note or f"final live estimate (as `visclab predict`): {item.final.short()}"
+            vd.log_event(
+                self._rec, EpisodeEvent(item.time_ns, "live estimate", text), self._start_ns
+            )
             return
         vd.set_time(self._rec, item.time_ns, self._start_ns)
         if item.class_probs is not None:

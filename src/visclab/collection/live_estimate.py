@@ -1,56 +1,72 @@
 """``record --live --model runs/NAME``: the fluid estimated while the episode is recorded.
 
-A thread of its own (one torch thread) runs :class:`~visclab.models.OnlineEstimator` on
-the camera frames after the push end, processed as the run's dataset was: the dataset's
-``offset_frames`` skipped after ``push_end``, each frame shrunk by the dataset's decode
-reduction (an area resize of the raw image; the dataset decodes the JPEG reduced),
-segmented with the dataset's segmenter, cropped with the dataset's scale around the
-fluid of the first window (the dataset centres the crop on the whole clip's fluid, which
-is not known yet live) and resized to the run's frame size; ``frames`` frames (150) give
-the dataset's 138 windows. The final estimate is the majority vote (share of windows)
-and/or the mean viscosity (± sd over the windows), as ``visclab predict`` reports them.
+One processing path. The estimator reads the frames the log holds: the episode sink
+hands it each record once written (the frame's JPEG bytes as they are in the log), kept
+in a :class:`~visclab.logging.written.WrittenLog`. Both of its estimates call the
+processing's own functions with the run's dataset config (reduced JPEG decode, segmenter,
+crop, resize, frame offset):
 
-The recorder only hands frame references to a bounded queue (``put_nowait``): what the
-estimator cannot keep up with is dropped and counted (``frames_skipped``), never waited
-for.
+* **Final answer**, at ``settle_end`` (once a frame captured after it is in the log, or
+  the episode ends): the clip is processed from what the log holds by
+  :func:`~visclab.processing.from_logs.processed_clip_from_reader` and predicted by
+  :class:`~visclab.models.prediction.Predictor`, both heads, exactly as ``visclab predict``
+  does on the closed log. It goes into the session table and ``session.json``.
+* **Provisional plots** while the episode runs: :class:`~visclab.models.OnlineEstimator`
+  on the frames after the ``push_end`` event + the dataset's ``offset_frames``, only the
+  clip's windows (the dataset's 138). What it cannot know yet, it says in the live view:
+  the push end measured from the whole state, the crop centred on the whole clip's fluid
+  (it centres on the first window's), the clip head's call.
+
+The writer thread only appends records under a lock; the estimator thread polls them.
+When it falls behind it skips to the newest frame and counts the skipped ones
+(``frames_skipped``); no window spans a skipped frame.
 """
 
 from __future__ import annotations
 
-import contextlib
 import queue
 import threading
 import time
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
-from visclab.collection.camera import CapturedFrame
 from visclab.collection.manifest import LiveEstimateRecord
-from visclab.logging.schema import EVENT_PUSH_END, EpisodeEvent
+from visclab.logging.schema import (
+    EVENT_ABORTED,
+    EVENT_PUSH_END,
+    EVENT_PUSH_START,
+    EVENT_RECORD_END,
+    EVENT_SETTLE_END,
+    CameraFrame,
+    EpisodeEvent,
+    EpisodeMetadata,
+)
+from visclab.logging.written import WrittenLog
 
-QUEUE_FRAMES = 16
+BEHIND_FRAMES = 16
+"""Frames the provisional estimate may fall behind before it skips to the newest."""
 
 
 @dataclass(frozen=True)
 class EstimateUpdate:
-    """One window's estimate, for the live plots."""
+    """One provisional window's estimate, or (``final`` set) the final answer."""
 
     episode_id: str
     time_ns: int
-    class_probs: list[float] | None
-    viscosity_cp: float | None
-    running_viscosity_cp: float | None
-    running_viscosity_sd_cp: float
+    class_probs: list[float] | None = None
+    viscosity_cp: float | None = None
+    running_viscosity_cp: float | None = None
+    running_viscosity_sd_cp: float = 0.0
+    note: str | None = None  # what the provisional estimate has not seen yet
+    final: LiveEstimateRecord | None = None
 
 
 class LiveEstimator:
-    """Feeds live frames to an :class:`OnlineEstimator`; see the module docstring.
+    """Estimates each episode from its log as it is written; see the module docstring.
 
     Raises (at construction): ModelError for a run without heads, ProcessingError for a
     run whose dataset config has no crop scale.
@@ -58,29 +74,33 @@ class LiveEstimator:
 
     def __init__(self, run: Path, on_update: Callable[[EstimateUpdate], None]) -> None:
         from visclab.models import OnlineEstimator
-        from visclab.models.run import Run
+        from visclab.models.prediction import Predictor
         from visclab.processing.segmenters import make_segmenter
 
         self.run = Path(run)
-        self._estimator = OnlineEstimator(run)
-        self.config = Run.open(run).processing_config()
+        self._predictor = Predictor(run, device="cpu")
+        self._online = OnlineEstimator(run)
+        self.config = self._predictor.run.processing_config()
         self.config.scale_for_width(self.config.scale_reference_width_px or 1)  # has a scale
         self._segmenter = make_segmenter(self.config)
-        heads = self._estimator
+        heads = self._online
         self.classes: list[str] = (
             list(heads.class_head.classifier.classes) if heads.class_head else []
         )
         self.has_viscosity = heads.viscosity_head is not None
         self._on_update = on_update
-        self._queue: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=QUEUE_FRAMES)
         self._control: queue.Queue[tuple[str, Any]] = queue.Queue()
-        self._finals: dict[str, LiveEstimateRecord] = {}
+        self._finals: dict[str, LiveEstimateRecord | None] = {}
+        self.final_latency_s: dict[str, float] = {}
+        """Wall seconds from ``settle_end`` reaching the log to the final answer."""
         self._done = threading.Condition()
         self._thread = threading.Thread(target=self._run, name="live-estimate", daemon=True)
-        # producer-side state (recorder thread)
+        # writer-thread state
+        self._log: WrittenLog | None = None
         self._episode: str | None = None
-        self._push_end_ns: int | None = None
-        self.skipped = 0
+        self._settle_end_ns: int | None = None
+        self._settle_end_wall_s = 0.0
+        self._final_asked = False
         self.error: str | None = None
         self.thread_cpu_s = 0.0
 
@@ -89,34 +109,53 @@ class LiveEstimator:
 
     def close(self) -> None:
         self._control.put(("stop", None))
-        with contextlib.suppress(queue.Full):
-            self._queue.put_nowait(("wake", None))
         self._thread.join(timeout=10.0)
 
     # -- producer side: never blocks --------------------------------------------------------
 
     def episode(self, episode_id: str) -> None:
-        self._episode, self._push_end_ns, self.skipped = episode_id, None, 0
-        self._control.put(("episode", episode_id))
+        """A new episode starts; its records come through :meth:`log_tap`."""
+        self._episode, self._log = episode_id, None
 
-    def event(self, event: EpisodeEvent) -> None:
-        if event.name == EVENT_PUSH_END:
-            self._push_end_ns = event.time_ns
-            self._control.put(("push_end", event.time_ns))
+    def log_tap(self, path: Path, metadata: EpisodeMetadata) -> Callable[[Any], None]:
+        """The episode sink's tap for the log at ``path`` (called on the writer thread)."""
+        log = WrittenLog(path, metadata)
+        episode_id = metadata.episode_id
+        self._log, self._settle_end_ns, self._final_asked = log, None, False
+        self._control.put(("episode", (episode_id, log)))
 
-    def frame(self, frame: CapturedFrame) -> None:
-        if self._push_end_ns is None or frame.capture_time_ns < self._push_end_ns:
-            return
-        try:
-            self._queue.put_nowait(("frame", frame))
-        except queue.Full:
-            self.skipped += 1
+        def written(record: Any) -> None:
+            log.add(record)
+            if isinstance(record, EpisodeEvent):
+                self._on_event(episode_id, log, record)
+            elif (
+                isinstance(record, CameraFrame)
+                and self._settle_end_ns is not None
+                and record.capture_time_ns > self._settle_end_ns
+            ):
+                self._ask_final(episode_id)
+
+        return written
+
+    def _on_event(self, episode_id: str, log: WrittenLog, event: EpisodeEvent) -> None:
+        if event.name == EVENT_PUSH_START and log.keep_frames_from_ns is None:
+            log.keep_frames_from_ns = event.time_ns
+        elif event.name == EVENT_PUSH_END:
+            self._control.put(("push_end", (episode_id, event.time_ns)))
+        elif event.name == EVENT_SETTLE_END:
+            self._settle_end_ns, self._settle_end_wall_s = event.time_ns, time.monotonic()
+        elif event.name in (EVENT_RECORD_END, EVENT_ABORTED):
+            self._ask_final(episode_id)
+
+    def _ask_final(self, episode_id: str) -> None:
+        if not self._final_asked:
+            self._final_asked = True
+            self._control.put(("final", (episode_id, self._settle_end_ns is not None)))
 
     def final(self, episode_id: str, timeout_s: float) -> LiveEstimateRecord | None:
-        """The final estimate once the clip is done, or what there is after ``timeout_s``."""
-        self._control.put(("finish", (episode_id, self.skipped)))
-        with contextlib.suppress(queue.Full):
-            self._queue.put_nowait(("wake", None))
+        """The episode's final answer (None: the episode never reached ``settle_end``, or
+        the answer took longer than ``timeout_s``)."""
+        self._ask_final(episode_id)
         with self._done:
             self._done.wait_for(lambda: episode_id in self._finals, timeout=timeout_s)
             return self._finals.get(episode_id)
@@ -127,127 +166,179 @@ class LiveEstimator:
         import torch
 
         torch.set_num_threads(1)
-        self._reset(None)
+        self._current: tuple[str, WrittenLog] | None = None
         try:
             self._loop()
         finally:
             self.thread_cpu_s = time.thread_time()
 
     def _loop(self) -> None:
+        busy = False
         while True:
-            if not self._drain_control():
-                return
             try:
-                kind, item = self._queue.get(timeout=0.1)
+                kind, item = self._control.get(timeout=0.0 if busy else 0.02)
             except queue.Empty:
-                self._maybe_publish(force=True)
+                busy = self._current is not None and self._provisional_step()
                 continue
-            if not self._drain_control():
-                return
-            if kind == "frame" and self._current is not None and not self._clip_done:
-                try:
-                    self._process(item)
-                except Exception as error:
-                    self.error = str(error)
-                    self._clip_done = True
-            self._maybe_publish(force=self._queue.empty())
-
-    def _maybe_publish(self, *, force: bool) -> None:
-        """After ``final`` was asked: publish when the clip is done, or when no frame is
-        left (the episode has ended, what came is all there is)."""
-        if self._finish is None or self._current is None or self._current in self._finals:
-            return
-        if self._clip_done or force:
-            self._publish(self._finish, complete=self._clip_done)
-
-    def _drain_control(self) -> bool:
-        while True:
-            try:
-                kind, item = self._control.get_nowait()
-            except queue.Empty:
-                return True
             if kind == "stop":
-                return False
-            if kind == "episode":
-                self._reset(item)
-            elif kind == "push_end":
-                self._armed = True
-            elif kind == "finish":
-                episode_id, skipped = item
-                if episode_id == self._current:
-                    self._finish = skipped
-
-    def _reset(self, episode_id: str | None) -> None:
-        self._estimator.reset()
-        self._current = episode_id
-        self._finish: int | None = None
-        self._armed = False
-        self._clip_done = False
-        self._seen = 0
-        self._buffer: list[tuple[int, np.ndarray]] = []
-        self._box: tuple[int, int, int, int] | None = None
-        self._votes: Counter[str] = Counter()
-        self._viscosities: list[float] = []
-
-    def _segment(self, image: np.ndarray) -> np.ndarray:
-        from visclab.processing.from_logs import choose_reduce
-
-        height, width = image.shape[:2]
-        reduce = choose_reduce(width, self.config)
-        if reduce > 1:
-            size = (max(1, width // reduce), max(1, height // reduce))
-            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-        return (self._segmenter.segment(image) > 0).astype(np.uint8)
-
-    def _crop(self, mask: np.ndarray) -> np.ndarray:
-        assert self._box is not None
-        x, y, w, h = self._box
-        out = np.zeros((h, w), dtype=np.uint8)
-        sx0, sy0 = max(x, 0), max(y, 0)
-        sx1, sy1 = min(x + w, mask.shape[1]), min(y + h, mask.shape[0])
-        if sx1 > sx0 and sy1 > sy0:
-            out[sy0 - y : sy1 - y, sx0 - x : sx1 - x] = mask[sy0:sy1, sx0:sx1]
-        size = (self.config.width, self.config.height)
-        return cv2.resize(out * np.uint8(255), size, interpolation=cv2.INTER_AREA) > 127
-
-    def _process(self, frame: CapturedFrame) -> None:
-        from visclab.processing.crop import crop_box
-
-        if not self._armed:
-            return
-        self._seen += 1
-        if self._seen <= self.config.offset_frames:
-            return
-        mask = self._segment(frame.image)
-        if self._box is None:
-            self._buffer.append((frame.capture_time_ns, mask))
-            if len(self._buffer) < self._estimator.window:
                 return
-            self._box = crop_box(np.stack([m for _, m in self._buffer]), self.config, "live")
-            pending, self._buffer = self._buffer, []
-        else:
-            pending = [(frame.capture_time_ns, mask)]
-        for time_ns, m in pending:
-            self._push(time_ns, self._crop(m))
+            if kind == "episode":
+                self._current = item
+                self._provisional = _Provisional(self, *item)
+            elif self._current is None or item[0] != self._current[0]:
+                continue  # an earlier episode's
+            elif kind == "push_end":
+                self._provisional.push_end(item[1])
+            elif kind == "final":
+                self._publish_final(*item)
+                self._current = None
 
-    def _push(self, time_ns: int, mask: np.ndarray) -> None:
-        estimate = self._estimator.push(mask)
+    def _provisional_step(self) -> bool:
+        """One provisional frame; True when there may be more waiting."""
+        try:
+            return self._provisional.step()
+        except Exception as error:  # the provisional plots stop; the final answer follows
+            self.error = str(error)
+            self._provisional.done = True
+            return False
+
+    def _publish_final(self, episode_id: str, settled: bool) -> None:
+        final = None
+        if settled:
+            assert self._current is not None
+            final = self._final_answer(self._current[1], self._provisional.skipped)
+            self.final_latency_s[episode_id] = time.monotonic() - self._settle_end_wall_s
+            self._on_update(EstimateUpdate(episode_id, self._settle_end_ns or 0, final=final))
+        with self._done:
+            self._finals[episode_id] = final
+            self._done.notify_all()
+
+    def _final_answer(self, log: WrittenLog, skipped: int) -> LiveEstimateRecord:
+        """``predict`` on what the log holds at ``settle_end``."""
+        from visclab.models.batch import prediction_row
+        from visclab.processing.from_logs import processed_clip_from_reader
+
+        written = log.snapshot()
+        try:
+            clip = processed_clip_from_reader(written, self.config)
+            prediction = self._predictor.predict_clip(
+                clip.frames,
+                source=str(log.path),
+                surface_motion_percent=clip.surface_motion_percent,
+                motion_problem=clip.motion_problem,
+            )
+        except Exception as error:  # ProcessingError, ModelError: said in the table
+            return LiveEstimateRecord(
+                run=str(self.run),
+                windows=0,
+                frames_skipped=skipped,
+                complete=False,
+                error=str(error),
+            )
+        row = prediction_row(str(log.path), "", prediction)
+        fields = row.model_dump(exclude={"source", "run_sha256", "error", "frames", "scheme"})
+        record = LiveEstimateRecord(run=str(self.run), frames_skipped=skipped, **fields)
+        if row.clip_head_fluid_class is not None:
+            record.answer, record.answer_head = row.clip_head_fluid_class, "clip head"
+        elif row.clip_head_viscosity_cp is not None:
+            record.answer = f"{row.clip_head_viscosity_cp:.3g} cP"
+            record.answer_head = "clip head"
+        elif row.fluid_class is not None:
+            record.answer, record.answer_head = row.fluid_class, "windows"
+        elif row.viscosity_cp is not None:
+            record.answer = f"{row.viscosity_cp:.3g} ± {row.viscosity_std_cp or 0:.2g} cP"
+            record.answer_head = "windows"
+        return record
+
+
+class _Provisional:
+    """The provisional windows of one episode (estimator thread): the processing's
+    functions on the logged frames after the ``push_end`` event + ``offset_frames``."""
+
+    def __init__(self, owner: LiveEstimator, episode_id: str, log: WrittenLog) -> None:
+        self.owner, self.episode_id, self.log = owner, episode_id, log
+        self.config = owner.config
+        self.estimator = owner._online
+        self.estimator.reset()
+        self.first: int | None = None  # log position of the clip's first frame (provisional)
+        self.next = 0
+        self.last_pushed: int | None = None
+        self.buffer: list[tuple[int, int, np.ndarray]] = []  # (position, time, mask)
+        self.box: tuple[int, int, int, int] | None = None
+        self.viscosities: list[float] = []
+        self.skipped = 0
+        self.done = False
+
+    def push_end(self, push_end_ns: int) -> None:
+        times = self.log.frame_times_ns()
+        self.first = int(np.searchsorted(times, push_end_ns)) + self.config.offset_frames
+        self.next = self.first
+
+    def step(self) -> bool:
+        from visclab.processing.crop import crop_box, crop_with_box
+        from visclab.processing.from_logs import segment_frames
+
+        if self.first is None or self.done:
+            return False
+        end = self.first + self.config.frames  # the clip's frames only
+        available = min(self.log.frame_count, end)
+        if available <= self.next:
+            self.done = self.next >= end
+            return False
+        if available - self.next > BEHIND_FRAMES:  # behind: skip to the newest frame
+            self.skipped += available - 1 - self.next
+            self.next = available - 1
+        position = self.next
+        self.next += 1
+        masks, _ = segment_frames(
+            self.log, position, position + 1, self.config, self.owner._segmenter
+        )
+        time_ns = int(self.log.frame_times_ns()[position])
+        self.buffer.append((position, time_ns, masks[0]))
+        if self.box is None:
+            if len(self.buffer) < self.estimator.window:
+                return True
+            stack = np.stack([m for _, _, m in self.buffer])
+            self.box = crop_box(stack, self.config, str(self.log.path))
+            self._note(time_ns, end)
+        pending, self.buffer = self.buffer, []
+        frames = crop_with_box(np.stack([m for _, _, m in pending]), self.box, self.config)
+        for (pos, t, _), frame in zip(pending, frames, strict=True):
+            self._push(pos, t, frame)
+        return True
+
+    def _note(self, time_ns: int, end: int) -> None:
+        self.owner._on_update(
+            EstimateUpdate(
+                self.episode_id,
+                time_ns,
+                note=(
+                    "provisional live estimate: push end from the push_end event, crop "
+                    f"centred on the fluid of the first {self.estimator.window} frames; not "
+                    "seen yet: the clip's whole fluid position, its push end measured from "
+                    f"the robot state, frames after the clip's {self.config.frames}, the clip "
+                    "head's call. The final answer (as `visclab predict`) comes at settle_end."
+                ),
+            )
+        )
+
+    def _push(self, position: int, time_ns: int, frame: np.ndarray) -> None:
+        if self.last_pushed is not None and position != self.last_pushed + 1:
+            self.estimator.skip(position - self.last_pushed - 1)  # no window spans a gap
+        self.last_pushed = position
+        estimate = self.estimator.push(frame)
         if estimate is None:
             return
-        if estimate.windows >= self.config.windows_per_video:  # 138, as the dataset's
-            self._clip_done = True
         probs = None
         if estimate.class_probs is not None:
-            probs = [estimate.class_probs[c] for c in self.classes]
-            self._votes[estimate.fluid_class or ""] += 1
+            probs = [estimate.class_probs[c] for c in self.owner.classes]
         sd = 0.0
         if estimate.viscosity_cp is not None:
-            self._viscosities.append(estimate.viscosity_cp)
-            sd = float(np.std(self._viscosities))
-        assert self._current is not None
-        self._on_update(
+            self.viscosities.append(estimate.viscosity_cp)
+            sd = float(np.std(self.viscosities))
+        self.owner._on_update(
             EstimateUpdate(
-                self._current,
+                self.episode_id,
                 time_ns,
                 probs,
                 estimate.viscosity_cp,
@@ -255,20 +346,3 @@ class LiveEstimator:
                 sd,
             )
         )
-
-    def _publish(self, skipped: int, *, complete: bool) -> None:
-        assert self._current is not None
-        windows = max(sum(self._votes.values()), len(self._viscosities))
-        final = LiveEstimateRecord(
-            run=str(self.run), windows=windows, frames_skipped=skipped, complete=complete
-        )
-        if self._votes:
-            top = max(self._votes.values())
-            final.fluid_class = next(c for c in self.classes if self._votes.get(c, 0) == top)
-            final.class_vote_share = top / sum(self._votes.values())
-        if self._viscosities:
-            final.viscosity_cp = float(np.mean(self._viscosities))
-            final.viscosity_std_cp = float(np.std(self._viscosities))
-        with self._done:
-            self._finals[self._current] = final
-            self._done.notify_all()

@@ -145,27 +145,41 @@ class Attempt(_Record):
 
 
 class LiveEstimateRecord(_Record):
-    """The estimate ``record --live --model RUN`` made while the episode was recorded."""
+    """What ``record --live --model RUN`` estimated for the episode. The final answer is
+    ``visclab predict``'s on the episode's log (same frames, processing and heads),
+    computed at ``settle_end`` from the frames the log holds; ``complete`` is False when
+    there is none (``error`` says why)."""
 
     run: str
     windows: Count
     frames_skipped: Count
-    fluid_class: str | None = None
+    """Frames the provisional live plots skipped (none entered a window; the final answer
+    reads every logged frame)."""
+    answer: str | None = None
+    """The final answer: a class, or a viscosity such as ``12.3 cP``."""
+    answer_head: Literal["clip head", "windows"] | None = None
+    """Which head gave it: the run's clip head (one call per video) when it made a call,
+    else the windows (the paper's majority vote, or the mean viscosity)."""
+    fluid_class: str | None = None  # the window vote
     class_vote_share: Annotated[float, Field(ge=0, le=1)] | None = None
-    viscosity_cp: float | None = None
+    class_probabilities: dict[str, float] | None = None  # mean over the windows
+    viscosity_cp: float | None = None  # mean over the windows
     viscosity_std_cp: float | None = None
+    clip_head_fluid_class: str | None = None
+    clip_head_viscosity_cp: float | None = None
+    clip_head_skipped: str | None = None
     complete: bool = True
+    error: str | None = None
 
     def short(self) -> str:
-        parts = []
+        if not self.complete:
+            return f"none ({self.error or 'no final answer'})"
+        parts = [f"{self.answer} ({self.answer_head})"] if self.answer is not None else []
         if self.fluid_class is not None and self.class_vote_share is not None:
-            parts.append(f"{self.fluid_class} ({self.class_vote_share:.0%})")
-        if self.viscosity_cp is not None:
-            parts.append(f"{self.viscosity_cp:.3g} ± {self.viscosity_std_cp or 0:.2g} cP")
-        text = ", ".join(parts) or "none"
-        if not self.complete or self.frames_skipped:
-            text += f" ({self.windows} windows; {self.frames_skipped} frames skipped)"
-        return text
+            parts.append(f"vote {self.fluid_class} {self.class_vote_share:.0%}")
+        if self.viscosity_cp is not None and self.answer_head != "windows":
+            parts.append(f"windows {self.viscosity_cp:.3g} ± {self.viscosity_std_cp or 0:.2g} cP")
+        return ", ".join(parts) or "none"
 
 
 class EpisodeEntry(_Record):

@@ -67,6 +67,9 @@ class EpisodeSink:
     max_pending_frames: frames allowed in the queue before new ones drop (or wait).
     drop_when_full: True for real-time recording, False for virtual time.
     state_batch: state samples held back at most before they are queued.
+    tap: called on the writer thread with each frame (as written: its JPEG), state
+        sample and event once it is in the log (the live estimate reads them); it must
+        not block, and one that raises is dropped (the recording goes on).
     """
 
     def __init__(
@@ -77,8 +80,10 @@ class EpisodeSink:
         max_pending_frames: int = 16,
         drop_when_full: bool = True,
         state_batch: int = 10,
+        tap: Callable[[Any], None] | None = None,
     ) -> None:
         self._writer = writer
+        self._tap = tap
         self._quality = jpeg_quality
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._frame_slots = threading.BoundedSemaphore(max_pending_frames)
@@ -203,9 +208,9 @@ class EpisodeSink:
             try:
                 height, width = item.image.shape[:2]
                 jpeg = encode_jpeg(item.image, self._quality)
-                self._writer.write_frame(
-                    CameraFrame(jpeg, item.capture_time_ns, item.frame_index, width, height)
-                )
+                written = CameraFrame(jpeg, item.capture_time_ns, item.frame_index, width, height)
+                self._writer.write_frame(written)
+                self._tell(written)
                 if item.surface is not None:
                     x_m, height_m = item.surface
                     self._writer.write_fluid_surface(
@@ -220,11 +225,21 @@ class EpisodeSink:
         elif isinstance(item, RobotStateSample):
             self._writer.write_state(item)
             self.states_written += 1
+            self._tell(item)
         elif isinstance(item, EpisodeEvent):
             self._writer.write_event(item)
+            self._tell(item)
         elif isinstance(item, _Calibration):
             self._writer.write_calibration(item.time_ns, item.width, item.height, item.k)
         elif isinstance(item, _CameraPose):
             self._writer.write_camera_pose(item.time_ns, item.position_m, item.orientation_xyzw)
         else:  # pragma: no cover - a programming error
             raise TypeError(f"cannot write {type(item).__name__}")
+
+    def _tell(self, record: Any) -> None:
+        if self._tap is None:
+            return
+        try:
+            self._tap(record)
+        except Exception:  # the live estimate must never cost the recording
+            self._tap = None

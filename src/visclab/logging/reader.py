@@ -262,16 +262,10 @@ class EpisodeReader:
         Raises:
             LogError: ``reduce`` is not 1, 2, 4 or 8; or a frame is not a decodable JPEG.
         """
-        flag = REDUCE_FLAGS.get(reduce)
-        if flag is None:
-            raise LogError(f"reduce must be 1, 2, 4 or 8, not {reduce!r}")
+        reduce_flag(reduce)
         for message in self._camera_messages(start, stop):
             jpeg, capture_ns = codec.decode_image(message.data)
-            image = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), flag)
-            if image is None:
-                raise CorruptLogError(
-                    f"{self.path}: frame {message.sequence} is not a decodable JPEG"
-                )
+            image = decode_jpeg(jpeg, reduce, f"{self.path}: frame {message.sequence}")
             yield DecodedFrame(message.sequence, capture_ns, image)
 
     def calibration(self) -> CameraCalibration | None:
@@ -419,6 +413,27 @@ class EpisodeReader:
 
     def __repr__(self) -> str:
         return f"EpisodeReader({str(self.path)!r})"
+
+
+def reduce_flag(reduce: int) -> int:
+    """OpenCV's decode flag for 1/``reduce`` resolution. Raises LogError for another factor."""
+    flag = REDUCE_FLAGS.get(reduce)
+    if flag is None:
+        raise LogError(f"reduce must be 1, 2, 4 or 8, not {reduce!r}")
+    return flag
+
+
+def decode_jpeg(jpeg: bytes, reduce: int, what: str) -> np.ndarray:
+    """One logged frame's JPEG decoded at 1/``reduce`` resolution, as every reader of the
+    log decodes it (``what`` names the frame in the error).
+
+    Raises:
+        LogError: ``reduce`` is not 1, 2, 4 or 8; CorruptLogError: not a decodable JPEG.
+    """
+    image = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), reduce_flag(reduce))
+    if image is None:
+        raise CorruptLogError(f"{what} is not a decodable JPEG")
+    return image
 
 
 def _jpeg_size(jpeg: bytes) -> tuple[int, int]:

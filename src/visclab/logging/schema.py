@@ -282,6 +282,32 @@ class RobotStateArrays:
     def __len__(self) -> int:
         return int(self.time_ns.shape[0])
 
+    @classmethod
+    def from_samples(cls, samples: list[RobotStateSample]) -> RobotStateArrays:
+        """The samples as a log's reader returns them: one per stamp (the last written),
+        in time order."""
+        by_time = {int(s.time_ns): s for s in samples}
+        rows = [by_time[t] for t in sorted(by_time)]
+
+        def column(name: str, width: int) -> np.ndarray:
+            values = [getattr(r, name) for r in rows]
+            return np.asarray(values, dtype=np.float64).reshape(len(rows), width)
+
+        return cls(
+            time_ns=np.asarray(sorted(by_time), dtype=np.int64),
+            joint_positions_rad=column("joint_positions_rad", 7),
+            joint_velocities_rad_s=column("joint_velocities_rad_s", 7),
+            joint_efforts_nm=column("joint_efforts_nm", 7),
+            finger_positions_m=column("finger_positions_m", 2),
+            ee_position_m=column("ee_position_m", 3),
+            ee_orientation_xyzw=column("ee_orientation_xyzw", 4),
+            ee_force_n=column("ee_force_n", 3),
+            ee_torque_nm=column("ee_torque_nm", 3),
+            gripper_width_m=column("gripper_width_m", 1).reshape(-1),
+            grasp_force_n=column("grasp_force_n", 1).reshape(-1),
+            grasped=np.asarray([bool(r.grasped) for r in rows], dtype=bool),
+        )
+
     def ee_speed_m_s(self) -> np.ndarray:
         """End-effector translational speed from measured positions (N,), 0 at the ends."""
         if len(self) < 2:

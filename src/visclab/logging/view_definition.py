@@ -426,8 +426,8 @@ def blueprint(
     )
     if estimate:
         titles = {
-            ESTIMATE_CLASS: "live: class probability",
-            ESTIMATE_VISCOSITY: "live: viscosity (cP)",
+            ESTIMATE_CLASS: "provisional, per window: class probability",
+            ESTIMATE_VISCOSITY: "provisional, per window: viscosity (cP)",
         }
         estimates = [plot(entity, titles[entity]) for entity in estimate]
         camera = rrb.Horizontal(camera, rrb.Vertical(*estimates), column_shares=[3, 2])

@@ -147,12 +147,21 @@ class OnlineEstimator:
 
     def reset(self) -> None:
         """Start a new video."""
-        for stream in (self._class_stream, self._visc_stream):
-            if stream is not None:
-                stream.reset()
+        self._restart_windows()
         self.frame_index = -1
         self._votes: Counter[str] = Counter()
         self._viscosities: list[float] = []
+
+    def skip(self, frames: int = 1) -> None:
+        """``frames`` frames of the video are missing: no window spans them (the next one
+        starts after them); the running vote and mean go on."""
+        self._restart_windows()
+        self.frame_index += frames
+
+    def _restart_windows(self) -> None:
+        for stream in (self._class_stream, self._visc_stream):
+            if stream is not None:
+                stream.reset()
 
     def push(self, mask_frame: np.ndarray) -> Estimate | None:
         """Add one (h, w) mask (bool, or 0/1, or 0/255 uint8); an estimate per full window."""

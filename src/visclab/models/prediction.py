@@ -116,6 +116,81 @@ def load_clip(source: Path, processing_config, *, dataset_kind: str | None = "lo
     )
 
 
+class Predictor:
+    """A run's heads, loaded once, for the predictions of many clips (``predict``, and the
+    live estimate's final answer at each ``settle_end``)."""
+
+    def __init__(
+        self, run_path: Path | str, *, scheme: str | None = None, device: str = "auto"
+    ) -> None:
+        self.device = resolve_device(device)
+        self.run, self.class_head, self.viscosity_head = load_heads(
+            run_path, scheme=scheme, device=self.device
+        )
+        self.clip_head = self.run.clip_head() if self.run.has_clip_head else None
+
+    def predict_clip(
+        self,
+        clip: np.ndarray,
+        *,
+        source: str = "clip",
+        surface_motion_percent: tuple[float, ...] | None = None,
+        motion_problem: str | None = None,
+    ) -> Prediction:
+        """See :func:`predict_clip`."""
+        run, class_head, viscosity_head = self.run, self.class_head, self.viscosity_head
+        torch_device = self.device
+        window, *frame_shape = run.record.input_shape
+        expected = tuple(frame_shape)
+        if tuple(clip.shape[1:]) != expected:
+            raise ModelError(
+                f"{source}: frames are {tuple(clip.shape[1:])} pixels, the run expects "
+                f"{expected}: process it with the run's dataset config"
+            )
+        windows = frames_to_windows(np.asarray(clip), window)
+        prediction = Prediction(
+            source=source,
+            frames=int(clip.shape[0]),
+            window=window,
+            window_starts=np.arange(len(windows)),
+        )
+        class_latents = None
+        if class_head is not None:
+            class_latents = encode_windows(class_head.encoder, windows, torch_device)
+            probs = class_head.classifier.predict_proba(class_latents)
+            classes = class_head.classifier.classes
+            winner, share = majority_vote(probs.argmax(axis=1), len(classes))
+            prediction.classes = classes
+            prediction.window_class_probs = probs
+            prediction.fluid_class = classes[winner]
+            prediction.class_vote_share = share
+        if viscosity_head is not None:
+            latents = encode_windows(viscosity_head.encoder, windows, torch_device)
+            with torch.no_grad():
+                normalized = viscosity_head.head(torch.from_numpy(latents).to(torch_device))
+            values = viscosity_head.normalization.decode(normalized.squeeze(1).cpu().numpy())
+            prediction.scheme = viscosity_head.scheme
+            prediction.window_viscosity_cp = values
+            prediction.viscosity_cp = float(values.mean())
+            prediction.viscosity_std_cp = float(values.std())
+        head = self.clip_head
+        if head is not None:
+            if head.motion_weight and surface_motion_percent is None:
+                # A clip without its surface motion keeps its window predictions.
+                prediction.clip_head_skipped = _why_no_motion(source, len(clip), motion_problem)
+            else:
+                _clip_head_prediction(
+                    run,
+                    head,
+                    surface_motion_percent,
+                    windows,
+                    torch_device,
+                    prediction,
+                    class_latents,
+                )
+        return prediction
+
+
 def predict_clip(
     run_path: Path | str,
     clip: np.ndarray,
@@ -130,50 +205,12 @@ def predict_clip(
     motion its processing measured (a dataset entry's, or :func:`load_clip`'s), which a
     clip head may read: without it such a head makes no call and says why
     (``motion_problem``: why processing could not measure it)."""
-    torch_device = resolve_device(device)
-    run, class_head, viscosity_head = load_heads(run_path, scheme=scheme, device=torch_device)
-    window, *frame_shape = run.record.input_shape
-    expected = tuple(frame_shape)
-    if tuple(clip.shape[1:]) != expected:
-        raise ModelError(
-            f"{source}: frames are {tuple(clip.shape[1:])} pixels, the run expects {expected}: "
-            "process it with the run's dataset config"
-        )
-    windows = frames_to_windows(np.asarray(clip), window)
-    prediction = Prediction(
+    return Predictor(run_path, scheme=scheme, device=device).predict_clip(
+        clip,
         source=source,
-        frames=int(clip.shape[0]),
-        window=window,
-        window_starts=np.arange(len(windows)),
+        surface_motion_percent=surface_motion_percent,
+        motion_problem=motion_problem,
     )
-    class_latents = None
-    if class_head is not None:
-        class_latents = encode_windows(class_head.encoder, windows, torch_device)
-        probs = class_head.classifier.predict_proba(class_latents)
-        winner, share = majority_vote(probs.argmax(axis=1), len(class_head.classifier.classes))
-        prediction.classes = class_head.classifier.classes
-        prediction.window_class_probs = probs
-        prediction.fluid_class = class_head.classifier.classes[winner]
-        prediction.class_vote_share = share
-    if viscosity_head is not None:
-        latents = encode_windows(viscosity_head.encoder, windows, torch_device)
-        with torch.no_grad():
-            normalized = viscosity_head.head(torch.from_numpy(latents).to(torch_device))
-        values = viscosity_head.normalization.decode(normalized.squeeze(1).cpu().numpy())
-        prediction.scheme = viscosity_head.scheme
-        prediction.window_viscosity_cp = values
-        prediction.viscosity_cp = float(values.mean())
-        prediction.viscosity_std_cp = float(values.std())
-    if run.has_clip_head:
-        head = run.clip_head()
-        if head.motion_weight and surface_motion_percent is None:
-            # A clip without its surface motion keeps its window predictions.
-            prediction.clip_head_skipped = _why_no_motion(source, len(clip), motion_problem)
-        else:
-            _clip_head_prediction(
-                run, head, surface_motion_percent, windows, torch_device, prediction, class_latents
-            )
-    return prediction
 
 
 def _clip_head_prediction(

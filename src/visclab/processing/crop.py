@@ -92,11 +92,26 @@ def crop_and_resize(masks: np.ndarray, config: ProcessingConfig, source: str) ->
     window = _window(masks, box)
     total = int(masks.sum(dtype=np.int64))
     kept = int(window.sum(dtype=np.int64))
+    return CropResult(
+        frames=_resize(window, config),
+        window=window,
+        box=box,
+        kept_fraction=kept / total if total else 0.0,
+    )
+
+
+def crop_with_box(
+    masks: np.ndarray, box: tuple[int, int, int, int], config: ProcessingConfig
+) -> np.ndarray:
+    """(D, H, W) 0/1 masks → (D, h, w) frames through a given crop box, as
+    :func:`crop_and_resize` makes them (the live estimate's provisional windows)."""
+    return _resize(_window((np.asarray(masks) > 0).astype(np.uint8), box), config)
+
+
+def _resize(window: np.ndarray, config: ProcessingConfig) -> np.ndarray:
     size = (config.width, config.height)
-    frames = np.empty((masks.shape[0], config.height, config.width), dtype=np.uint8)
+    frames = np.empty((window.shape[0], config.height, config.width), dtype=np.uint8)
     for i, frame in enumerate(window):
         resized = cv2.resize(frame * np.uint8(255), size, interpolation=cv2.INTER_AREA)
         frames[i] = resized > 127  # area fraction ≥ 0.5
-    return CropResult(
-        frames=frames, window=window, box=box, kept_fraction=kept / total if total else 0.0
-    )
+    return frames

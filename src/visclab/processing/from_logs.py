@@ -26,6 +26,8 @@ from visclab.processing.trim import PushEnd, find_push_end, motion_resumes_ns
 if TYPE_CHECKING:
     from visclab.logging import EpisodeReader
     from visclab.logging.schema import EpisodeMetadata
+    from visclab.logging.written import WrittenLog
+    from visclab.processing.segmenters.base import Segmenter
 
 REDUCE_FACTORS = (8, 4, 2, 1)
 
@@ -60,7 +62,9 @@ def open_log(path: Path) -> EpisodeReader:
     return EpisodeReader(path)
 
 
-def clip_positions(reader: EpisodeReader, config: ProcessingConfig) -> tuple[int, PushEnd]:
+def clip_positions(
+    reader: EpisodeReader | WrittenLog, config: ProcessingConfig
+) -> tuple[int, PushEnd]:
     """Logged position of the clip's first frame, and the push end it follows.
 
     The clip must fit between the push end and the next motion (the measured speed rising
@@ -98,17 +102,32 @@ def clip_positions(reader: EpisodeReader, config: ProcessingConfig) -> tuple[int
 
 
 def segment_clip(
-    reader: EpisodeReader, first: int, config: ProcessingConfig
+    reader: EpisodeReader | WrittenLog, first: int, config: ProcessingConfig
 ) -> tuple[np.ndarray, int]:
     """Segmented masks (D, H/k, W/k) of the clip's frames, and the decode reduction k."""
-    width = next(reader.jpeg_frames(first, first + 1)).width
-    reduce = choose_reduce(width, config)
-    segmenter = make_segmenter(config)
-    images = [f.image for f in reader.frames(first, first + config.frames, reduce=reduce)]
-    if len(images) != config.frames:
+    masks, reduce = segment_frames(reader, first, first + config.frames, config)
+    if len(masks) != config.frames:
         raise ProcessingError(
-            f"{reader.path}: decoded {len(images)} frames, expected {config.frames}"
+            f"{reader.path}: decoded {len(masks)} frames, expected {config.frames}"
         )
+    return masks, reduce
+
+
+def segment_frames(
+    reader: EpisodeReader | WrittenLog,
+    start: int,
+    stop: int,
+    config: ProcessingConfig,
+    segmenter: Segmenter | None = None,
+) -> tuple[np.ndarray, int]:
+    """Masks (n, H/k, W/k) of the logged frames ``start:stop`` (decoded reduced, by the
+    largest k that keeps ``segment_min_width_px``, and segmented), and k."""
+    width = next(reader.jpeg_frames(start, start + 1)).width
+    reduce = choose_reduce(width, config)
+    segmenter = segmenter or make_segmenter(config)
+    images = [f.image for f in reader.frames(start, stop, reduce=reduce)]
+    if not images:
+        return np.zeros((0, 0, 0), dtype=np.uint8), reduce
     return segmenter.segment_many(images), reduce
 
 
@@ -139,6 +158,13 @@ def _process(
         problem = label_problem(reader.metadata)
         if problem is not None:
             raise ProcessingError(f"{problem}; fix the episode's label and record it again")
+    return _process_reader(reader, config)
+
+
+def _process_reader(
+    reader: EpisodeReader | WrittenLog, config: ProcessingConfig
+) -> tuple[np.ndarray, ProcessingConfig, ClipFacts]:
+    path = reader.path
     first, push = clip_positions(reader, config)
     masks, reduce = segment_clip(reader, first, config)
     config = resolve_scale(config, masks, str(path))
@@ -172,7 +198,19 @@ def processed_clip_from_log(
     path: Path | str, config: ProcessingConfig | None = None
 ) -> ProcessedClip:
     """:func:`clip_from_log` with the surface motion its dataset entry would carry."""
-    frames, _, facts = _process(Path(path), config or ProcessingConfig())
+    return _clip(_process(Path(path), config or ProcessingConfig()))
+
+
+def processed_clip_from_reader(
+    reader: EpisodeReader | WrittenLog, config: ProcessingConfig
+) -> ProcessedClip:
+    """:func:`processed_clip_from_log` on an open log, or on what a writer has written so
+    far (the live estimate's final answer, computed before the log closes)."""
+    return _clip(_process_reader(reader, config))
+
+
+def _clip(processed: tuple[np.ndarray, ProcessingConfig, ClipFacts]) -> ProcessedClip:
+    frames, _, facts = processed
     return ProcessedClip(frames, facts.crop.surface_motion_percent, facts.crop.motion_problem)
 
 

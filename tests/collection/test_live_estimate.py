@@ -131,7 +131,7 @@ def test_the_final_live_answer_is_predicts_on_the_log(tiny_run: Path, tmp_path: 
     )
     assert done.returncode == 0, done.stderr
     rows = {Path(r["source"]).name: r for r in csv.DictReader(table.open())}
-    shares = set()
+    means = []
     for entry in entries:
         offline, live = rows[Path(entry.file).name], entry.live_estimate
         assert live is not None and live.complete, (entry.stem, live)
@@ -145,8 +145,8 @@ def test_the_final_live_answer_is_predicts_on_the_log(tiny_run: Path, tmp_path: 
         assert live.clip_head_fluid_class == offline["clip_head_fluid_class"], entry.stem
         assert (live.answer, live.answer_head) == (live.clip_head_fluid_class, "clip head")
         assert live.short().startswith(f"{live.answer} (clip head)")
-        shares.add(live.class_vote_share)
-    assert len(shares) > 1  # the windows disagree somewhere: a different clip would show
+        means.append(min(live.class_probabilities.values()))
+    assert max(means) - min(means) > 0.01  # the clips differ: another clip would show
 
 
 def test_a_session_file_without_live_estimates_still_loads(tmp_path: Path) -> None:

@@ -42,18 +42,24 @@ def test_opencv_camera_replays_a_file_at_its_rate_with_measured_times(
         frames += camera.drain()
     elapsed_s = time.monotonic() - started
     assert [f.frame_index for f in frames] == list(range(20))
-    assert frames[0].image.shape == (120, 160, 3)
-    times_s = np.array([f.capture_time_ns for f in frames]) * 1e-9
-    assert np.all(np.diff(times_s) > 0)
-    assert np.median(np.diff(times_s)) == pytest.approx(1 / 30, abs=0.01)
+    assert frames[0].jpeg is not None and frames[0].pixels().shape == (120, 160, 3)
+    arrivals_s = np.array([f.timing.arrival_time_ns for f in frames]) * 1e-9
+    assert np.all(np.diff(arrivals_s) > 0)
+    assert np.median(np.diff(arrivals_s)) == pytest.approx(1 / 30, abs=0.01)
     assert elapsed_s >= 19 / 30
 
 
 def test_opencv_camera_checks_resolution_fps_and_source(tmp_path: Path, make_video) -> None:
     video = make_video(tmp_path / "v.avi", frames=5)
-    with pytest.raises(CollectionError, match=r"delivers 160x120.*--resolution 160x120"):
+    with pytest.raises(
+        CollectionError,
+        match=r"delivers MJPG 160x120 @ 30 fps but the protocol asks for MJPG 320x240 @ 30 fps"
+        r".*--resolution 160x120",
+    ):
         OpenCVCamera(str(video), WallClock(), fps=30, width_px=320, height_px=240).connect()
-    with pytest.raises(CollectionError, match=r"runs at 30 fps.*asks for 60 fps"):
+    with pytest.raises(
+        CollectionError, match=r"delivers MJPG 160x120 @ 30 fps.*asks for MJPG 160x120 @ 60 fps"
+    ):
         OpenCVCamera(str(video), WallClock(), fps=60, width_px=160, height_px=120).connect()
     with pytest.raises(CollectionError, match="neither a device index"):
         OpenCVCamera(

@@ -144,7 +144,7 @@ def test_truncation_at_every_offset_is_an_error_or_a_readable_log(
     tmp_path: Path, small_log: bytes
 ) -> None:
     path, out = tmp_path / "cut.mcap", tmp_path / "fixed.mcap"
-    assert len(small_log) < 66_000  # with the robot description and /tf (issue 14)
+    assert len(small_log) < 67_000  # with the robot description, /tf (issue 14), /camera/timing
     for size in range(0, len(small_log) + 1, 8):
         path.write_bytes(small_log[:size])
         _outcome(path, out)

@@ -71,6 +71,7 @@ def _opencv_camera(
         exposure_value=c.exposure_value,
         intrinsics=_intrinsics(protocol, resolution),
         pose=None if c.pose is None else (c.pose.position_m, c.pose.orientation_xyzw),
+        encoding=c.encoding,
     )
 
 

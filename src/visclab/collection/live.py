@@ -385,7 +385,7 @@ class LiveView:
     def _log_frame(self, frame: CapturedFrame) -> None:
         import cv2
 
-        image = frame.image
+        image = frame.pixels()  # a pass-through frame's JPEG is decoded here, at live rate
         height, width = image.shape[:2]
         if width > LIVE_IMAGE_WIDTH_PX:
             size = (LIVE_IMAGE_WIDTH_PX, max(1, round(height * LIVE_IMAGE_WIDTH_PX / width)))

@@ -167,6 +167,11 @@ class CameraConfig(_Strict):
     width_px: int = Field(1920, gt=0, le=8192, strict=True)
     height_px: int = Field(1440, gt=0, le=8192, strict=True)
     jpeg_quality: int = Field(90, ge=1, le=100, strict=True)
+    """Quality of the JPEG visclab encodes (frames not stored as the camera sent them)."""
+    encoding: Literal["passthrough", "reencode"] = "passthrough"
+    """passthrough: a camera that sends JPEG (MJPG) has its bytes stored as they are;
+    reencode: every frame is decoded and encoded again at ``jpeg_quality``. A camera
+    that sends raw pixels is always encoded."""
     exposure: Literal["fixed", "auto"] = "fixed"
     exposure_value: float | None = Field(None, ge=-1e6, le=1e6)
     """Device units (OpenCV ``CAP_PROP_EXPOSURE``); None keeps the device's value."""

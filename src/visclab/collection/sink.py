@@ -1,7 +1,8 @@
 """The episode sink: one writer thread owns the ``EpisodeWriter``; capture never waits on disk.
 
 Everything the orchestrator records goes through one FIFO to the writer thread, which
-JPEG-encodes frames and writes all records in order. Records travel in batches: a batch
+writes all records in order: a frame the camera sent as JPEG is stored as those bytes
+(MJPEG pass-through), any other frame is JPEG-encoded here. Records travel in batches: a batch
 is queued with each frame, event or calibration, or once ``state_batch`` state samples
 are waiting — so the writer thread wakes about once per frame rather than once per
 100 Hz tick (each wake-up costs CPU), and the order in the log is unchanged. Frames are
@@ -26,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from visclab.collection.camera import CapturedFrame
+from visclab.logging.codec import jpeg_size
 from visclab.logging.schema import (
     EVENT_FRAME_DROPPED,
     CameraFrame,
@@ -206,9 +208,16 @@ class EpisodeSink:
     def _write(self, item: Any) -> None:
         if isinstance(item, CapturedFrame):
             try:
-                height, width = item.image.shape[:2]
-                jpeg = encode_jpeg(item.image, self._quality)
-                written = CameraFrame(jpeg, item.capture_time_ns, item.frame_index, width, height)
+                if item.jpeg is not None:
+                    jpeg = item.jpeg
+                    width, height = jpeg_size(jpeg)
+                else:
+                    image = item.pixels()
+                    height, width = image.shape[:2]
+                    jpeg = encode_jpeg(image, self._quality)
+                written = CameraFrame(
+                    jpeg, item.capture_time_ns, item.frame_index, width, height, item.timing
+                )
                 self._writer.write_frame(written)
                 self._tell(written)
                 if item.surface is not None:

@@ -26,6 +26,11 @@ Topic by topic (encodings and schema names are :data:`visclab.logging.schema.TOP
 ``/episode/events``
     ``foxglove.Log``: ``name`` = event name, ``message`` = ``name`` or ``"name: detail"``,
     level INFO for phase markers, WARNING for ``frame_dropped``, ERROR for faults/aborts.
+``/camera/timing``
+    JSON ``{"frame_index", "clock", "arrival_time_ns", "device_time_ns", "offset_ns",
+    "drift_ppm", "residual_ns"}`` per real-camera frame (log format 2): which clock the
+    frame's stamp came from and how it was mapped (:class:`~visclab.logging.schema.
+    CameraTiming`); ``publish_time`` and ``sequence`` as on ``/camera/color``.
 ``/sim/fluid_surface``
     JSON ``{"frame_index": int, "x_m": [...], "height_m": [...]}`` (simulated lab only).
 ``/tf``, ``/robot_description``, ``/sim/scene``
@@ -57,6 +62,7 @@ from visclab.logging.schema import (
     EVENT_FAULT,
     EVENT_FRAME_DROPPED,
     FINGER_JOINT_NAMES,
+    CameraTiming,
     EpisodeEvent,
     RobotStateSample,
 )
@@ -74,6 +80,25 @@ FLUID_SURFACE_JSON_SCHEMA = json.dumps(
         },
     }
 ).encode()
+CAMERA_TIMING_JSON_SCHEMA = json.dumps(
+    {
+        "title": "visclab.CameraTiming",
+        "type": "object",
+        "properties": {
+            "frame_index": {"type": "integer"},
+            "clock": {"type": "string"},
+            "arrival_time_ns": {"type": "integer"},
+            "device_time_ns": {"type": ["integer", "null"]},
+            "offset_ns": {"type": "integer"},
+            "drift_ppm": {"type": "number"},
+            "residual_ns": {"type": "integer"},
+        },
+    }
+).encode()
+JSON_SCHEMAS = {
+    "visclab.FluidSurface": FLUID_SURFACE_JSON_SCHEMA,
+    "visclab.CameraTiming": CAMERA_TIMING_JSON_SCHEMA,
+}
 
 # ROS 2 concatenated message definitions (the text a ROS 2 recorder would store), so no ROS
 # install is needed to write or read these topics.
@@ -379,6 +404,54 @@ def reference_encode_image(jpeg: bytes, capture_time_ns: int) -> bytes:
     msg = CompressedImage(frame_id=CAMERA_FRAME, data=jpeg, format="jpeg")
     msg.timestamp.CopyFrom(_timestamp(capture_time_ns))
     return msg.SerializeToString()
+
+
+def jpeg_size(jpeg: bytes) -> tuple[int, int]:
+    """(width, height) from the JPEG's SOF marker, without decoding; (0, 0) if none."""
+    i = 2
+    n = len(jpeg)
+    while i + 9 < n:
+        if jpeg[i] != 0xFF:
+            i += 1
+            continue
+        marker = jpeg[i + 1]
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7 or marker == 0xFF:
+            i += 1 if marker == 0xFF else 2
+            continue
+        length = int.from_bytes(jpeg[i + 2 : i + 4], "big")
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+            height = int.from_bytes(jpeg[i + 5 : i + 7], "big")
+            width = int.from_bytes(jpeg[i + 7 : i + 9], "big")
+            return width, height
+        i += 2 + length
+    return 0, 0
+
+
+def encode_camera_timing(frame_index: int, timing: CameraTiming) -> bytes:
+    payload = {
+        "frame_index": int(frame_index),
+        "clock": timing.clock,
+        "arrival_time_ns": int(timing.arrival_time_ns),
+        "device_time_ns": None if timing.device_time_ns is None else int(timing.device_time_ns),
+        "offset_ns": int(timing.offset_ns),
+        "drift_ppm": float(timing.drift_ppm),
+        "residual_ns": int(timing.residual_ns),
+    }
+    return json.dumps(payload, separators=(",", ":")).encode()
+
+
+def decode_camera_timing(data: bytes) -> tuple[int, CameraTiming]:
+    """-> (frame index, timing). Raises ValueError, KeyError, TypeError when malformed."""
+    payload = json.loads(data)
+    device = payload["device_time_ns"]
+    return int(payload["frame_index"]), CameraTiming(
+        clock=str(payload["clock"]),
+        arrival_time_ns=int(payload["arrival_time_ns"]),
+        device_time_ns=None if device is None else int(device),
+        offset_ns=int(payload["offset_ns"]),
+        drift_ppm=float(payload["drift_ppm"]),
+        residual_ns=int(payload["residual_ns"]),
+    )
 
 
 def decode_image(data: bytes) -> tuple[bytes, int]:

@@ -39,6 +39,7 @@ from visclab.logging.schema import (
     REQUIRED_TOPICS,
     TOPIC_CALIBRATION,
     TOPIC_CAMERA,
+    TOPIC_CAMERA_TIMING,
     TOPIC_EE_POSE,
     TOPIC_EE_WRENCH,
     TOPIC_EVENTS,
@@ -48,6 +49,7 @@ from visclab.logging.schema import (
     TOPIC_SIM_SCENE,
     TOPIC_TF,
     CameraFrame,
+    CameraTiming,
     EpisodeEvent,
     EpisodeMetadata,
     RobotStateArrays,
@@ -246,7 +248,7 @@ class EpisodeReader:
         """The logged JPEG bytes, unchanged, for logged positions ``start:stop``."""
         for message in self._camera_messages(start, stop):
             jpeg, capture_ns = codec.decode_image(message.data)
-            width, height = _jpeg_size(jpeg)
+            width, height = codec.jpeg_size(jpeg)
             yield CameraFrame(jpeg, capture_ns, message.sequence, width, height)
 
     def frames(
@@ -267,6 +269,26 @@ class EpisodeReader:
             jpeg, capture_ns = codec.decode_image(message.data)
             image = decode_jpeg(jpeg, reduce, f"{self.path}: frame {message.sequence}")
             yield DecodedFrame(message.sequence, capture_ns, image)
+
+    def camera_timing(self) -> dict[int, CameraTiming]:
+        """Each frame's timing by frame index (``/camera/timing``): which clock its stamp
+        came from, its arrival time and the clock mapping. Empty for a log without it
+        (format 1, or the simulated camera, whose stamps are the episode clock's).
+
+        Raises:
+            CorruptLogError: a timing message is not the JSON visclab writes.
+        """
+        timing: dict[int, CameraTiming] = {}
+        for message in self._messages(TOPIC_CAMERA_TIMING):
+            try:
+                index, record = codec.decode_camera_timing(message.data)
+            except (ValueError, KeyError, TypeError) as error:
+                raise CorruptLogError(
+                    f"{self.path}: a /camera/timing message (log time {message.log_time}) "
+                    f"is not visclab's JSON ({error}); the file is damaged"
+                ) from error
+            timing[index] = record
+        return timing
 
     def calibration(self) -> CameraCalibration | None:
         for message in self._messages(TOPIC_CALIBRATION):
@@ -434,24 +456,3 @@ def decode_jpeg(jpeg: bytes, reduce: int, what: str) -> np.ndarray:
     if image is None:
         raise CorruptLogError(f"{what} is not a decodable JPEG")
     return image
-
-
-def _jpeg_size(jpeg: bytes) -> tuple[int, int]:
-    """(width, height) from the JPEG's SOF marker, without decoding."""
-    i = 2
-    n = len(jpeg)
-    while i + 9 < n:
-        if jpeg[i] != 0xFF:
-            i += 1
-            continue
-        marker = jpeg[i + 1]
-        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7 or marker == 0xFF:
-            i += 1 if marker == 0xFF else 2
-            continue
-        length = int.from_bytes(jpeg[i + 2 : i + 4], "big")
-        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
-            height = int.from_bytes(jpeg[i + 5 : i + 7], "big")
-            width = int.from_bytes(jpeg[i + 7 : i + 9], "big")
-            return width, height
-        i += 2 + length
-    return 0, 0

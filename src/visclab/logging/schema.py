@@ -13,8 +13,11 @@ from typing import Any
 
 import numpy as np
 
-LOG_FORMAT_VERSION = 1
-"""Version of the episode-log layout. Readers refuse versions they do not know."""
+LOG_FORMAT_VERSION = 2
+"""Version of the episode-log layout. Readers refuse versions they do not know.
+
+1: the first layout. 2: adds ``/camera/timing`` (which clock each frame's stamp came
+from, its arrival time and the clock mapping); version 1 logs read as before."""
 
 METADATA_NAME = "visclab.episode"
 PROTOCOL_ATTACHMENT_NAME = "protocol.yaml"
@@ -27,6 +30,7 @@ RECOVERY_METADATA_NAME = "visclab.recovery"
 
 TOPIC_CAMERA = "/camera/color"
 TOPIC_CALIBRATION = "/camera/calibration"
+TOPIC_CAMERA_TIMING = "/camera/timing"
 TOPIC_JOINT_STATES = "/robot/joint_states"
 TOPIC_EE_POSE = "/robot/ee_pose"
 TOPIC_EE_WRENCH = "/robot/ee_wrench"
@@ -47,6 +51,7 @@ TOPICS: dict[str, tuple[str, str]] = {
     TOPIC_GRIPPER: ("ros2msg", "sensor_msgs/msg/JointState"),
     TOPIC_EVENTS: ("protobuf", "foxglove.Log"),
     TOPIC_FLUID_SURFACE: ("json", "visclab.FluidSurface"),
+    TOPIC_CAMERA_TIMING: ("json", "visclab.CameraTiming"),
     TOPIC_TF: ("protobuf", "foxglove.FrameTransforms"),
     TOPIC_ROBOT_DESCRIPTION: ("ros2msg", "std_msgs/msg/String"),
     TOPIC_SIM_SCENE: ("protobuf", "foxglove.PointCloud"),
@@ -88,15 +93,43 @@ PHASE_EVENTS = (
 )
 
 
+CLOCK_ARRIVAL = "arrival"
+"""A frame stamped when it reached visclab: the device gave no timestamp of its own."""
+CLOCK_EPISODE = "episode"
+"""A frame stamped on the episode clock itself (the simulated camera)."""
+
+
+@dataclass(frozen=True, slots=True)
+class CameraTiming:
+    """Where one frame's capture time came from.
+
+    ``clock`` names the device clock the stamp was read from (``v4l2_buffer``,
+    ``stream_pts``, ``realsense_hardware_clock``, ``realsense_global_time``…) or
+    :data:`CLOCK_ARRIVAL`. The capture time is ``device_time_ns + offset_ns`` on the
+    episode clock, with the offset (and the drift it includes) estimated online from
+    the arrivals; ``residual_ns`` is the arrival time minus the capture time under the
+    estimate at that frame (transport latency above the smallest seen).
+    """
+
+    clock: str
+    arrival_time_ns: int
+    device_time_ns: int | None = None
+    offset_ns: int = 0
+    drift_ppm: float = 0.0
+    residual_ns: int = 0
+
+
 @dataclass(frozen=True, slots=True)
 class CameraFrame:
-    """One camera frame: JPEG bytes as captured and encoded, with its capture time."""
+    """One camera frame: JPEG bytes as the camera sent them (or as encoded from its
+    pixels), with its capture time and, for a real camera, where that time came from."""
 
     jpeg: bytes
     capture_time_ns: int
     frame_index: int
     width: int
     height: int
+    timing: CameraTiming | None = None
 
 
 @dataclass(frozen=True, slots=True)

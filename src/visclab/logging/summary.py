@@ -50,7 +50,8 @@ from visclab.logging.schema import (
     MetadataValueError,
 )
 
-SUPPORTED_LOG_FORMAT_VERSIONS = frozenset({LOG_FORMAT_VERSION})
+SUPPORTED_LOG_FORMAT_VERSIONS = frozenset({1, LOG_FORMAT_VERSION})
+"""Format 1 logs lack ``/camera/timing`` and read as before."""
 DROP_FACTOR = 1.5
 
 

@@ -45,6 +45,7 @@ from visclab.logging.schema import (
     ROBOT_DESCRIPTION_ATTACHMENT_NAME,
     TOPIC_CALIBRATION,
     TOPIC_CAMERA,
+    TOPIC_CAMERA_TIMING,
     TOPIC_EE_POSE,
     TOPIC_EE_WRENCH,
     TOPIC_EVENTS,
@@ -243,7 +244,7 @@ class EpisodeWriter:
                     )
                 else:
                     schema_ids[schema_name] = self._mcap.register_schema(
-                        schema_name, SchemaEncoding.JSONSchema, codec.FLUID_SURFACE_JSON_SCHEMA
+                        schema_name, SchemaEncoding.JSONSchema, codec.JSON_SCHEMAS[schema_name]
                     )
             message_encoding = {
                 "protobuf": MessageEncoding.Protobuf,
@@ -304,12 +305,16 @@ class EpisodeWriter:
 
     @_disk_errors_as_log_errors
     def write_frame(self, frame: CameraFrame) -> None:
-        """Write one camera frame (JPEG bytes as captured; ``sequence`` = frame index)."""
+        """Write one camera frame (JPEG bytes as captured; ``sequence`` = frame index) and,
+        when it has them, its timing (``/camera/timing``, in the same chunk)."""
         self._check_open()
         log_ns = self._log_time(frame.capture_time_ns)
         data = codec.encode_image(frame.jpeg, frame.capture_time_ns)
         self._before_record(log_ns)
         self._add(TOPIC_CAMERA, log_ns, frame.capture_time_ns, data, frame.frame_index)
+        if frame.timing is not None:
+            timing = codec.encode_camera_timing(frame.frame_index, frame.timing)
+            self._add(TOPIC_CAMERA_TIMING, log_ns, frame.capture_time_ns, timing, frame.frame_index)
 
     @_disk_errors_as_log_errors
     def write_state(self, sample: RobotStateSample) -> None:

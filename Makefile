@@ -10,7 +10,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev,cluster,cluster-test,frankapy-test,franky-test]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev,cluster,cluster-test,frankapy-test,franky-test,realsense-test]'
 	$(BIN)/python -m pip install --quiet -c constraints.txt --no-deps autolab-core
 	touch $(STAMP)
 

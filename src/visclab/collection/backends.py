@@ -1,6 +1,7 @@
 """Backends by name, and the station: a session's robot, camera and clock.
 
-``--robot sim|frankapy|franky:<host>`` and ``--camera sim|opencv:<index|file|url>`` are
+``--robot sim|frankapy|franky:<host>`` and ``--camera sim|opencv:<index|file|url>|
+realsense[:<serial|recording>]`` are
 resolved here; drivers are imported only for the backend chosen, so a machine without
 frankapy, ROS, franky or a camera still records in the simulated lab.
 
@@ -75,6 +76,23 @@ def _opencv_camera(
     )
 
 
+def _realsense_camera(
+    source: str, clock: Clock, protocol: Protocol, resolution: tuple[int, int]
+) -> Camera:
+    from visclab.collection.realsense_camera import RealSenseCamera
+
+    c = protocol.camera
+    return RealSenseCamera(
+        source,
+        clock,
+        fps=c.fps,
+        width_px=resolution[0],
+        height_px=resolution[1],
+        intrinsics=_intrinsics(protocol, resolution),
+        pose=None if c.pose is None else (c.pose.position_m, c.pose.orientation_xyzw),
+    )
+
+
 def _franky_robot(clock: Clock, protocol: Protocol, options: RobotOptions) -> Robot:
     from visclab.collection.franky_backend import FrankyRobot, parse_robot_spec
 
@@ -95,7 +113,10 @@ HARDWARE_ROBOTS: dict[str, RobotFactory] = {"frankapy": _frankapy_robot, "franky
 """Real robots by the kind in ``--robot KIND[:ADDRESS]`` (``sim`` is built in); factories
 import their drivers lazily."""
 
-CAMERAS: dict[str, CameraSourceFactory] = {"opencv": _opencv_camera}
+CAMERAS: dict[str, CameraSourceFactory] = {
+    "opencv": _opencv_camera,
+    "realsense": _realsense_camera,
+}
 """Real cameras by the kind in ``--camera KIND:SOURCE`` (``sim`` is built in)."""
 
 ROBOT_BACKENDS = ("sim", *HARDWARE_ROBOTS)
@@ -118,11 +139,14 @@ def _parse_camera(spec: str) -> tuple[str, str | None]:
     if spec == "sim":
         return "sim", None
     kind, _, source = spec.partition(":")
+    if kind == "realsense":  # no source: the only RealSense connected
+        return kind, source
     if kind in CAMERAS:
         return kind, source or "0"
     raise CollectionError(
         f"unknown camera {spec!r}: use --camera sim, opencv:0 (device index), "
-        "opencv:/path/to/video.mp4 or opencv:rtsp://host/stream"
+        "opencv:/path/to/video.mp4, opencv:rtsp://host/stream, realsense, "
+        "realsense:SERIAL or realsense:/path/to/recording.bag"
     )
 
 

@@ -59,7 +59,11 @@ def record(
     ] = "sim",
     camera: Annotated[
         str,
-        typer.Option("--camera", help="sim | opencv:<index> | opencv:<video file> | opencv:<url>"),
+        typer.Option(
+            "--camera",
+            help="sim | opencv:<index> | opencv:<video file> | opencv:<url> | "
+            "realsense[:<serial> | :<recording.bag>]",
+        ),
     ] = "sim",
     out: Annotated[Path, typer.Option("--out", help="Folder holding sessions.")] = Path("sessions"),
     only: Annotated[

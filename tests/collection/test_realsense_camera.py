@@ -1,0 +1,222 @@
+"""The RealSense backend against the real librealsense: its own ``software_device`` (frames
+pushed with hardware-clock timestamps and frame numbers) and a recording made from it,
+played back through ``rs.config.enable_device_from_file``. No camera, no fake."""
+
+from __future__ import annotations
+
+import io
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rich.console import Console
+
+from visclab.collection import CollectionError, record_session
+from visclab.collection.clock import WallClock
+from visclab.collection.realsense_camera import RealSenseCamera, import_pyrealsense2
+from visclab.logging import EpisodeReader
+
+try:
+    rs = import_pyrealsense2()
+except CollectionError as error:  # the one reason to skip: the library is not installed
+    pytest.skip(f"pyrealsense2 cannot be imported: {error}", allow_module_level=True)
+
+W, H, FPS = 160, 120, 30
+K = (150.0, 151.0, 80.5, 60.5)  # fx fy ppx ppy
+
+
+class SoftwareCamera:
+    """A librealsense ``software_device`` with one BGR8 colour stream; :meth:`push` sends a
+    frame with the given frame number, stamped ``1000 ms + number / fps`` on the hardware
+    clock (or another domain)."""
+
+    def __init__(self, serial: str = "012345678901") -> None:
+        self.device = rs.software_device()
+        self.device.register_info(rs.camera_info.serial_number, serial)
+        self.device.register_info(rs.camera_info.name, "visclab software camera")
+        self.sensor = self.device.add_sensor("RGB Camera")
+        intrinsics = rs.intrinsics()
+        intrinsics.width, intrinsics.height = W, H
+        intrinsics.fx, intrinsics.fy, intrinsics.ppx, intrinsics.ppy = K
+        intrinsics.model = rs.distortion.brown_conrady
+        intrinsics.coeffs = [0.1, -0.05, 0.0, 0.0, 0.01]
+        stream = rs.video_stream()
+        stream.type, stream.index, stream.uid = rs.stream.color, 0, 1
+        stream.width, stream.height, stream.fps, stream.bpp = W, H, FPS, 3
+        stream.fmt, stream.intrinsics = rs.format.bgr8, intrinsics
+        self.profile = self.sensor.add_video_stream(stream).as_video_stream_profile()
+
+    def push(self, number: int, domain=None, sensor=None) -> None:
+        image = np.full((H, W, 3), number % 256, np.uint8)
+        frame = rs.software_video_frame()
+        frame.pixels, frame.stride, frame.bpp = image, W * 3, 3
+        frame.timestamp = 1000.0 + number * 1000.0 / FPS
+        frame.domain = domain or rs.timestamp_domain.hardware_clock
+        frame.frame_number = number
+        frame.profile = self.profile
+        (sensor or self.sensor).on_video_frame(frame)
+
+    def feed(self, numbers, stop: threading.Event, sensor=None, domain=None) -> threading.Thread:
+        """Push ``numbers`` from a thread, each at its time on the stream's rate (as the
+        camera would), once the stream is open (frames pushed before are not delivered)."""
+
+        def run() -> None:
+            while not (sensor or self.sensor).get_active_streams():
+                if stop.wait(0.01):
+                    return
+            time.sleep(0.1)  # opened, then started
+            start_s = time.monotonic()
+            for number in numbers:  # at its time: a missing number took its period too
+                delay_s = start_s + (number - numbers[0]) / FPS - time.monotonic()
+                if stop.wait(max(0.0, delay_s)):
+                    return
+                self.push(number, domain=domain, sensor=sensor)
+
+        thread = threading.Thread(target=run, daemon=True)
+        thread.start()
+        return thread
+
+
+def _numbers(count: int, gap_after: int, gap: int) -> list[int]:
+    """Frame numbers 0.. with ``gap`` numbers missing after ``gap_after``."""
+    return [n if n <= gap_after else n + gap for n in range(count)]
+
+
+def _collect(camera: RealSenseCamera, count: int, timeout_s: float = 10.0) -> list:
+    frames: list = []
+    started = time.monotonic()
+    while len(frames) < count and time.monotonic() - started < timeout_s and not camera.ended:
+        frames += camera.drain()
+        time.sleep(0.02)
+    return frames + camera.drain()
+
+
+def test_software_device_frames_keep_hardware_stamps_frame_numbers_and_intrinsics() -> None:
+    source = SoftwareCamera()
+    stop = threading.Event()
+    numbers = _numbers(40, gap_after=19, gap=3)
+    camera = RealSenseCamera(
+        "", WallClock(), fps=FPS, width_px=W, height_px=H, device=source.device
+    )
+    source.feed(numbers, stop)
+    try:
+        with camera:
+            frames = _collect(camera, len(numbers))
+    finally:
+        stop.set()
+    assert camera.timestamp_clock == "realsense_hardware_clock"
+    assert [f.frame_index for f in frames] == numbers  # the 3 missing numbers are gaps
+    assert frames[5].image.shape == (H, W, 3) and int(frames[5].image[0, 0, 0]) == 5
+    device_ms = np.array([f.timing.device_time_ns for f in frames]) * 1e-6
+    np.testing.assert_allclose(device_ms, [1000 + n * 1000 / FPS for n in numbers], atol=1e-3)
+    assert {f.timing.clock for f in frames} == {"realsense_hardware_clock"}
+    times = np.array([f.capture_time_ns for f in frames])
+    arrivals = np.array([f.timing.arrival_time_ns for f in frames])
+    assert np.all(times <= arrivals)
+    # capture times follow the camera's clock (3 missing frames are a 4-period gap); a
+    # step is shorter only where a faster arrival lowered the offset's envelope
+    errors = np.diff(times) / (1e9 / FPS) - np.diff(numbers)
+    assert np.median(np.abs(errors)) < 1e-3 and np.all(errors < 1e-6)
+    offsets = np.array([f.timing.offset_ns for f in frames])
+    assert np.all(np.diff(offsets) <= 0)
+    k = camera.intrinsics()
+    assert k is not None and tuple(k[[0, 1, 0, 1], [0, 1, 2, 2]]) == K
+    assert camera.distortion == pytest.approx((0.1, -0.05, 0.0, 0.0, 0.01))
+
+
+def test_stamps_without_metadata_support_are_refused_with_the_fix() -> None:
+    source = SoftwareCamera()
+    stop = threading.Event()
+    source.feed(range(30), stop, domain=rs.timestamp_domain.system_time)
+    camera = RealSenseCamera(
+        "", WallClock(), fps=FPS, width_px=W, height_px=H, device=source.device
+    )
+    try:
+        with pytest.raises(CollectionError, match=r"no hardware timestamps.*metadata support"):
+            camera.connect()
+    finally:
+        stop.set()
+
+
+def test_a_stream_the_device_lacks_is_refused() -> None:
+    source = SoftwareCamera()
+    camera = RealSenseCamera("", WallClock(), fps=60, width_px=W, height_px=H, device=source.device)
+    with pytest.raises(CollectionError, match=r"no BGR8/RGB8 colour stream at 160x120 @ 60 fps"):
+        camera.connect()
+
+
+def test_no_camera_or_missing_recording_is_one_clear_message(tmp_path: Path) -> None:
+    if len(rs.context().query_devices()):
+        pytest.fail("a RealSense camera is connected: this test needs none")
+    for source, message in (
+        ("", "no RealSense camera found"),
+        ("123", "no RealSense camera found"),
+        (str(tmp_path / "nope.bag"), "nope.bag does not exist"),
+    ):
+        camera = RealSenseCamera(source, WallClock(), fps=FPS, width_px=W, height_px=H)
+        with pytest.raises(CollectionError, match=message):
+            camera.connect()
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[int]]:
+    """A recording of the software device (librealsense 2.59 writes rosbag2 ``.db3``):
+    330 frames, 11 s at 30 fps, 2 frame numbers missing after 99."""
+    path = tmp_path_factory.mktemp("rs") / "software.db3"
+    source = SoftwareCamera()
+    recorder = rs.recorder(str(path), source.device)
+    sensor = recorder.query_sensors()[0]
+    queue = rs.frame_queue(8, keep_frames=False)
+    sensor.open(source.profile)
+    sensor.start(queue)
+    numbers = _numbers(330, gap_after=99, gap=2)
+    source.feed(numbers, threading.Event()).join()
+    time.sleep(0.2)
+    sensor.stop()
+    sensor.close()
+    del sensor, recorder  # the recorder writes the file when released
+    assert path.stat().st_size > 0
+    return path, numbers
+
+
+def test_a_recording_plays_back_with_its_stamps_and_frame_numbers(recording) -> None:
+    path, numbers = recording
+    camera = RealSenseCamera(str(path), WallClock(), fps=FPS, width_px=W, height_px=H)
+    with camera:
+        frames = _collect(camera, 60, timeout_s=5)
+    assert camera.timestamp_clock == "realsense_hardware_clock"
+    indices = [f.frame_index for f in frames]
+    assert indices == numbers[: len(indices)] and len(indices) >= 60
+    device_ms = np.array([f.timing.device_time_ns for f in frames]) * 1e-6
+    np.testing.assert_allclose(device_ms, [1000 + n * 1000 / FPS for n in indices], atol=1e-3)
+    assert tuple(camera.intrinsics()[[0, 1, 0, 1], [0, 1, 2, 2]]) == K
+
+
+def test_an_episode_recorded_from_the_recording_logs_stamps_drops_and_calibration(
+    tmp_path: Path, recording, make_protocol
+) -> None:
+    path, _ = recording
+    result = record_session(
+        make_protocol(  # a longer settle: the 2 missing frames may fall in it
+            repetitions=1, samples=[{"name": "water", "fluid": "water"}], motion__settle_s=6.0
+        ),
+        camera=f"realsense:{path}",
+        out=tmp_path,
+        yes=True,
+        resolution=(W, H),
+        console=Console(file=io.StringIO()),
+        session_id="rs",
+    )
+    assert result.statuses == {"water_000": "recorded"}
+    reader = EpisodeReader(tmp_path / "rs" / "episodes" / "water_000.mcap")
+    timing = reader.camera_timing()
+    assert {t.clock for t in timing.values()} == {"realsense_hardware_clock"}
+    indices = reader.frame_indices()
+    assert np.all(np.diff(indices) >= 1)
+    assert {99, 102} <= set(indices) and not {100, 101} & set(indices)
+    assert reader.summary().dropped_frames == 2  # the two numbers the camera never sent
+    calibration = reader.calibration()
+    assert calibration is not None and (calibration.width, calibration.height) == (W, H)
+    assert tuple(calibration.k[[0, 1, 0, 1], [0, 1, 2, 2]]) == K

@@ -30,6 +30,7 @@ figure alone, free of the machine's drift between two recordings. Target: ≤ 2 
 recorder's CPU per frame.
 
     .venv/bin/python benchmarks/bench_record.py            # 3 rounds, ~7 min
+    .venv/bin/python benchmarks/bench_record.py --encoding # pass-through vs re-encode
     .venv/bin/python benchmarks/bench_record.py --duration-s 10 --rounds 1 --resolution 640x480
     .venv/bin/python benchmarks/bench_record.py --rounds 1 --live   # with the --live view
     .venv/bin/python benchmarks/bench_record.py --rounds 1 --live --model runs/NAME  # + estimate
@@ -417,6 +418,61 @@ def measure_round(
     }
 
 
+def encoding_run(video: Path, out: Path, encoding: str, fps: float, size: tuple[int, int]) -> dict:
+    """One replay of an MJPG file through the recorder's frame path (the OpenCV camera's
+    capture thread, the sink's writer thread, the MCAP writer) in one encoding: process
+    CPU per frame written, sleeps excluded."""
+    from visclab.collection.opencv_camera import OpenCVCamera
+
+    camera = OpenCVCamera(
+        str(video), WallClock(), fps=fps, width_px=size[0], height_px=size[1], encoding=encoding
+    )
+    sink = EpisodeSink(EpisodeWriter(out, _metadata(out.stem)), drop_when_full=True)
+    start_cpu = time.process_time()
+    with camera:
+        while not camera.ended:
+            for frame in camera.drain():
+                sink.frame(frame)
+            time.sleep(1 / fps)
+        for frame in camera.drain():
+            sink.frame(frame)
+        sink.close()
+    cpu_s = time.process_time() - start_cpu
+    return {
+        "encoding": encoding,
+        "stored_as_sent": camera.passthrough,
+        "frames": sink.frames_written,
+        "dropped": sink.frames_dropped,
+        "cpu_ms_per_frame": cpu_s * 1e3 / max(sink.frames_written, 1),
+        "mean_jpeg_kib": sink.bytes_written / 1024 / max(sink.frames_written, 1),
+    }
+
+
+def encoding_comparison(images: list[np.ndarray], fps: float, rounds: int, tmp: Path) -> dict:
+    """Pass-through against re-encode, side by side: an MJPG .avi of the sim's frames
+    replayed at ``fps`` in both encodings, alternating, ``rounds`` times each."""
+    import cv2
+
+    height, width = images[0].shape[:2]
+    video = tmp / "camera.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), fps, (width, height))
+    for index in range(3 * len(images)):
+        writer.write(images[index % len(images)])
+    writer.release()
+    runs = [
+        encoding_run(video, tmp / f"{encoding}-{index}.mcap", encoding, fps, (width, height))
+        for index in range(rounds)
+        for encoding in ("passthrough", "reencode")
+    ]
+    median = {
+        encoding: statistics.median(
+            r["cpu_ms_per_frame"] for r in runs if r["encoding"] == encoding
+        )
+        for encoding in ("passthrough", "reencode")
+    }
+    return {"resolution": f"{width}x{height}", "fps": fps, "runs": runs, "median_ms": median}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration-s", type=float, default=60.0, help="per recording")
@@ -433,11 +489,35 @@ def main() -> None:
         "--model", type=Path, help="with --live: run the live estimate of this run folder"
     )
     parser.add_argument("--json", type=Path, help="also write the figures here")
+    parser.add_argument(
+        "--encoding",
+        action="store_true",
+        help="only compare MJPEG pass-through with re-encode (an MJPG file as the camera)",
+    )
     args = parser.parse_args()
     width, height = (int(v) for v in args.resolution.split("x"))
     protocol = _protocol(args.duration_s, width, height, args.fps)
     print(f"pre-rendering {LOOP_FRAMES} sim frames at {width}x{height} ...", flush=True)
     images = _render_loop(width, height, args.fps)
+    if args.encoding:
+        with tempfile.TemporaryDirectory() as tmp:
+            figures = encoding_comparison(images, args.fps, args.rounds, Path(tmp))
+        for run in figures["runs"]:
+            print(
+                f"  {run['encoding']}: {run['frames']} frames, {run['dropped']} dropped, "
+                f"{run['cpu_ms_per_frame']:.2f} ms CPU/frame, {run['mean_jpeg_kib']:.0f} KiB/frame",
+                flush=True,
+            )
+        median = figures["median_ms"]
+        print(
+            f"{width}x{height} @ {args.fps:g} fps, recorder CPU per frame (median of "
+            f"{args.rounds}): pass-through {median['passthrough']:.2f} ms, re-encode "
+            f"{median['reencode']:.2f} ms",
+            flush=True,
+        )
+        if args.json:
+            args.json.write_text(json.dumps(figures, indent=2))
+        return
     rounds = []
     with tempfile.TemporaryDirectory() as tmp:
         for index in range(args.rounds):

@@ -9,13 +9,17 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
 from visclab.collection import record_session
 from visclab.collection.manifest import SessionManifest
 from visclab.fluids import FLUID_CLASSES
+from visclab.logging import EpisodeReader
 from visclab.logging import view_definition as vd
+from visclab.models.run import Run
 
 PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
 SMOKE = PROTOCOLS / "smoke.yaml"
@@ -91,8 +95,27 @@ def test_live_estimate_is_plotted_and_kept_in_the_session(tiny_run: Path, tmp_pa
     assert estimate.fluid_class in ("water", "dish_soap") and 0 < estimate.windows <= 138
     assert 0 < estimate.class_vote_share <= 1
     rrd = tmp_path / "live" / "est_dish_soap_000.rrd"
-    entities = {chunk.entity_path for chunk in RrdReader(rrd).stream().to_chunks()}
-    assert vd.ESTIMATE_CLASS in entities
+    texts, window_times = [], []
+    for chunk in RrdReader(rrd).stream().to_chunks():
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if chunk.entity_path == vd.EVENTS and "TextLog:text" in names:
+            texts += [str(t) for t in batch.column("TextLog:text").flatten().to_pylist()]
+        if chunk.entity_path == vd.ESTIMATE_CLASS and "wall_clock" in names:
+            window_times += batch.column("wall_clock").cast(pa.int64()).to_pylist()
+    # provisional plots: only the clip's windows, the first ending a window after the
+    # push end + the dataset's offset, and a note on what is not seen yet
+    opened = Run.open(tiny_run)
+    config, window = opened.processing_config(), opened.record.input_shape[0]
+    log = EpisodeReader(result.session_dir / entry.file)
+    times = log.frame_times_ns()
+    first = int(np.searchsorted(times, log.event_time_ns("push_end"))) + config.offset_frames
+    assert 0 < len(window_times) <= config.windows_per_video
+    assert min(window_times) >= times[first + window - 1]
+    assert max(window_times) <= times[first + config.frames - 1]
+    assert any(t.startswith("live estimate: provisional") and "not seen yet" in t for t in texts)
+    final = f"live estimate: final (as `visclab predict` on the log): {estimate.short()}"
+    assert final in texts
 
 
 def test_the_final_live_answer_is_predicts_on_the_log(tiny_run: Path, tmp_path: Path) -> None:

@@ -110,6 +110,23 @@ def test_online_estimator_matches_offline_windows(class_run: Path, glycerol_run:
             estimator.push(np.zeros((3, 3), dtype=np.uint8))
 
 
+def test_no_window_spans_a_skipped_frame(class_run: Path) -> None:
+    """Frame 20 of two test clips end to end skipped: the windows after it are the offline windows of frames 21 on, and
+    the running vote goes on over both stretches."""
+    store = open_store(json.loads((class_run / "config.json").read_text())["dataset"]["path"])
+    clip = np.concatenate([store.video_frames(v) for v in store.indices("test")[:2]])
+    estimator = OnlineEstimator(class_run, task="class")
+    before = [e for e in (estimator.push(f) for f in clip[:20]) if e is not None]
+    estimator.skip()
+    after = [e for e in (estimator.push(f) for f in clip[21:]) if e is not None]
+    offline = predict_clip(class_run, clip[21:], device="cpu")
+    classes = offline.classes
+    probs = np.array([[e.class_probs[c] for c in classes] for e in after])
+    assert len(after) == len(clip) - 21 - estimator.window + 1
+    assert np.allclose(probs[: len(offline.window_starts)], offline.window_class_probs, atol=1e-4)
+    assert after[0].window_start == 21 and after[0].windows == len(before) + 1
+
+
 @pytest.mark.parametrize("paddings", [(0, 1, 1), (1, 1, 1)])
 def test_streaming_encoder_equals_the_batch_encoder(paddings) -> None:
     torch.manual_seed(0)

@@ -459,11 +459,9 @@ class LiveView:
 
         if self._meta is None or item.episode_id != self._meta.episode_id:
             return
-        if item.note is not None or item.final is not None:
-            text = item.note or f"final live estimate (as `visclab predict`): {item.final.short()}"
-            vd.log_event(
-                self._rec, EpisodeEvent(item.time_ns, "live estimate", text), self._start_ns
-            )
+        if item.note is not None:  # what the provisional one lacks, or the final answer
+            note = EpisodeEvent(item.time_ns, "live estimate", item.note)
+            vd.log_event(self._rec, note, self._start_ns)
             return
         vd.set_time(self._rec, item.time_ns, self._start_ns)
         if item.class_probs is not None:

@@ -208,7 +208,10 @@ class LiveEstimator:
             assert self._current is not None
             final = self._final_answer(self._current[1], self._provisional.skipped)
             self.final_latency_s[episode_id] = time.monotonic() - self._settle_end_wall_s
-            self._on_update(EstimateUpdate(episode_id, self._settle_end_ns or 0, final=final))
+            note = f"final (as `visclab predict` on the log): {final.short()}"
+            self._on_update(
+                EstimateUpdate(episode_id, self._settle_end_ns or 0, note=note, final=final)
+            )
         with self._done:
             self._finals[episode_id] = final
             self._done.notify_all()
@@ -300,20 +303,20 @@ class _Provisional:
                 return True
             stack = np.stack([m for _, _, m in self.buffer])
             self.box = crop_box(stack, self.config, str(self.log.path))
-            self._note(time_ns, end)
+            self._note(time_ns)
         pending, self.buffer = self.buffer, []
         frames = crop_with_box(np.stack([m for _, _, m in pending]), self.box, self.config)
         for (pos, t, _), frame in zip(pending, frames, strict=True):
             self._push(pos, t, frame)
         return True
 
-    def _note(self, time_ns: int, end: int) -> None:
+    def _note(self, time_ns: int) -> None:
         self.owner._on_update(
             EstimateUpdate(
                 self.episode_id,
                 time_ns,
                 note=(
-                    "provisional live estimate: push end from the push_end event, crop "
+                    "provisional: push end from the push_end event, crop "
                     f"centred on the fluid of the first {self.estimator.window} frames; not "
                     "seen yet: the clip's whole fluid position, its push end measured from "
                     f"the robot state, frames after the clip's {self.config.frames}, the clip "

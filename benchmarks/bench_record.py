@@ -322,7 +322,6 @@ def recorder_run(
         robot = ScriptedRobot(clock)
     camera = PrerenderedCamera(images, clock, protocol.camera.fps)
     writer = MeteredWriter(path, _metadata(path.stem), clock=clock.now_ns)
-    sink = MeteredSink(writer, jpeg_quality=protocol.camera.jpeg_quality, drop_when_full=True)
     live_view = None
     if live:
         from visclab.collection.live import LiveView
@@ -330,14 +329,21 @@ def recorder_run(
         live_view = LiveView(path.parent / f"{path.stem}-live", model=model, info=lambda _: None)
         live_view.start()
         live_view.episode(_metadata(path.stem), "bench", protocol.motion.settle_s + 2.0)
+    sink = MeteredSink(
+        writer,
+        jpeg_quality=protocol.camera.jpeg_quality,
+        drop_when_full=True,
+        tap=live_view.log_tap(path, _metadata(path.stem)) if live_view is not None else None,
+    )
     recorder = EpisodeRecorder(protocol, robot, camera, clock, sink, live=live_view)
     camera.connect()
     start_cpu, start_wall, start_main = time.process_time(), time.monotonic(), time.thread_time()
     outcome = record_episode(recorder)
     estimate = None
     if live_view is not None:
-        estimate = live_view.final_estimate(f"bench/{path.stem}", timeout_s=30.0)
+        estimate = live_view.final_estimate(f"bench/{path.stem}", timeout_s=120.0)
         live_view.close()
+    latency = live_view.estimator.final_latency_s if live_view and live_view.estimator else {}
     cpu_s, wall_s = time.process_time() - start_cpu, time.monotonic() - start_wall
     main_s = time.thread_time() - start_main
     camera.disconnect()
@@ -379,6 +385,7 @@ def recorder_run(
         "live_logged": live_view.logged if live_view else None,
         "live_dropped": live_view.dropped if live_view else None,
         "live_estimate": estimate.model_dump() if estimate is not None else None,
+        "settle_end_to_final_answer_s": latency.get(f"bench/{path.stem}"),
     }
 
 
@@ -557,7 +564,12 @@ def main() -> None:
                     if args.live
                     else ""
                 )
-                + (f"; live estimate: {figures['live_estimate']}" if args.model else ""),
+                + (
+                    f"; live estimate: {figures['live_estimate']}; settle_end to final "
+                    f"answer {figures['settle_end_to_final_answer_s']} s"
+                    if args.model
+                    else ""
+                ),
                 flush=True,
             )
     ratio_paced = statistics.median(r["ratio_vs_paced"] for r in rounds)

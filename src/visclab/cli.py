@@ -9,10 +9,18 @@ from __future__ import annotations
 import signal
 import sys
 
-import typer
-from rich.console import Console
 
-from visclab.errors import VisclabError
+def _exit_quietly(signum: int, frame: object) -> None:
+    """Ctrl-C while the commands are imported: exit 130 without a traceback."""
+    raise SystemExit(128 + signum)
+
+
+signal.signal(signal.SIGINT, _exit_quietly)  # until the commands are registered (below)
+
+import typer  # noqa: E402
+from rich.console import Console  # noqa: E402
+
+from visclab.errors import VisclabError  # noqa: E402
 
 app = typer.Typer(
     name="visclab",
@@ -63,6 +71,7 @@ def version() -> None:
 
 
 _register_all()
+signal.signal(signal.SIGINT, signal.default_int_handler)  # main() catches KeyboardInterrupt
 
 
 def main() -> None:

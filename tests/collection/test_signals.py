@@ -134,6 +134,9 @@ def _session_span_s() -> float:
 
 
 SPAN_S: list[float] = []
+PYTHON_STARTUP_S = 0.15
+"""Before Python has run visclab's first line a signal gets Python's own handling (a
+KeyboardInterrupt traceback for SIGINT): the sweep's earliest moment is after it."""
 
 
 def _check_stopped(out: Path, signum: int, sent_ns: int, output: str, returncode: int) -> None:
@@ -192,7 +195,7 @@ def test_a_signal_at_any_moment_stops_the_session(signum: int, fraction: float) 
             manifest = out / "s" / "session.json"
             while not manifest.exists() and process.poll() is None:
                 time.sleep(0.002)
-        time.sleep(abs(fraction) * SPAN_S[0])
+        time.sleep(abs(fraction) * SPAN_S[0] + (0 if fraction >= 0 else PYTHON_STARTUP_S))
         if process.poll() is not None:  # it finished first: nothing to stop
             process.communicate()
             return

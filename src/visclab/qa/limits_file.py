@@ -29,8 +29,10 @@ def parse_limits(data: object, source: str) -> QaLimits:
 def load_limits(path: Path) -> QaLimits:
     try:
         data = load_yaml(read_text(path))
-    except (OSError, DocumentError) as error:
+    except OSError as error:
         raise QaError(f"cannot read QA limits {path}: {error}") from None
+    except DocumentError as error:
+        raise QaError(f"invalid QA limits in {path}: {error}") from None
     except yaml.YAMLError as error:
         raise QaError(f"QA limits {path} are not valid YAML: {error}") from None
     return parse_limits(data, str(path))

@@ -246,3 +246,21 @@ def test_live_view_to_rrd_file_does_not_disturb_recording(tmp_path: Path) -> Non
 
     entities = {chunk.entity_path for chunk in RrdReader(str(rrd)).stream()}
     assert {"/camera/color", "/plots/ee/position_m", "/episode/events"} <= entities
+
+
+@pytest.mark.parametrize(
+    ("fault", "reason"),
+    [
+        ({"kind": "weak_grasp", "value": -1.0, "sample": "water"}, "friction_coefficient"),
+        ({"kind": "wrong_fill", "value": 5.0, "repetitions": [1]}, "fill"),
+    ],
+)
+def test_a_sim_fault_the_lab_refuses_stops_before_anything_is_written(
+    tmp_path: Path, make_protocol, fault: dict[str, Any], reason: str
+) -> None:
+    protocol = make_protocol(sim_faults=[fault])
+    with pytest.raises(CollectionError, match=rf"refuses these episodes.*{reason}"):
+        record_session(
+            protocol, out=tmp_path, fast=True, yes=True, resolution=SMALL, console=_console()
+        )
+    assert list(tmp_path.iterdir()) == []  # no session folder, no pending episode

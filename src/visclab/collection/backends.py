@@ -30,6 +30,7 @@ from visclab.collection.labels import SampleLabel
 from visclab.collection.plan import PlannedEpisode, episode_seed
 from visclab.collection.protocol import GLYCEROL, Protocol
 from visclab.collection.robot import Robot, RobotError
+from visclab.errors import VisclabError
 
 CameraFactory = Callable[[Clock, Protocol, tuple[int, int]], Camera]
 """A custom camera: built from the episode clock, the protocol and the resolution."""
@@ -390,6 +391,31 @@ class Station:
         self._move_to_start(self._robot)
 
     @contextmanager
+    def check_plan(self, todo: list[PlannedEpisode], labels: dict[str, SampleLabel]) -> None:
+        """Build every planned episode's simulated lab, faults included, before anything is
+        written: a fault value the lab refuses stops the session here, not at its episode.
+
+        Raises:
+            CollectionError: one line per episode whose lab cannot be built.
+        """
+        if self.hardware and self.camera_kind != "sim":
+            return
+        problems = []
+        for planned in todo:
+            faults = [
+                f for f in self.protocol.sim_faults if f.hits(planned.sample, planned.repetition)
+            ]
+            try:
+                with_fault_physics(self._sim_config(planned, labels[planned.sample]), faults)
+            except VisclabError as error:
+                kinds = ", ".join(f.kind for f in faults) or "no sim_faults"
+                problems.append(f"{planned.stem} ({kinds}): {error}")
+        if problems:
+            raise CollectionError(
+                "the simulated lab refuses these episodes (check the protocol's sim_faults "
+                "values): " + "; ".join(problems)
+            )
+
     def episode(self, planned: PlannedEpisode, label: SampleLabel) -> Iterator[EpisodeRig]:
         """The rig of one episode (call :meth:`prepare` first on hardware)."""
         if self.hardware and self.camera_kind == "sim":

@@ -161,6 +161,7 @@ def _record_session(
             realtime=realtime,
         )  # fmt: skip
         station.check_camera()
+        station.check_plan(todo, labels)
         for stem in plan.kept:
             console.print(
                 f"{stem}: its log is complete and closed; kept as recorded",
@@ -185,6 +186,7 @@ def _record_session(
             realtime=realtime,
         )  # fmt: skip
         station.check_camera()
+        station.check_plan(todo, labels)
         session_dir = out / session_id
         check_session_writable(out, session_id)
         with guard.shielded():

@@ -151,3 +151,48 @@ def test_a_video_that_is_not_a_mask_video_is_refused(tmp_path: Path) -> None:
     writer.release()
     with pytest.raises(ProcessingError, match="not a mask video"):
         clip_from_mask_video(path)
+
+
+@pytest.mark.parametrize("white_share", [0.5, 0.1, 0.02])
+def test_a_binary_video_that_is_not_one_fluid_region_is_refused(
+    tmp_path: Path, white_share: float
+) -> None:
+    """Issue 38 item 11: black-and-white noise passes the binary check; a mask video also
+    shows one fluid region that persists from frame to frame."""
+    import cv2
+    import numpy as np
+
+    from visclab.processing import ProcessingError
+    from visclab.processing.mask_videos import clip_from_mask_video
+
+    path = tmp_path / "speckle_00_Masks.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (160, 120))
+    rng = np.random.default_rng(1)
+    for _ in range(160):
+        white = rng.random((120, 160)) < white_share
+        writer.write(np.repeat((white * 255).astype(np.uint8)[:, :, None], 3, axis=2))
+    writer.release()
+    with pytest.raises(ProcessingError, match=r"not a mask video: .*(region|overlap)"):
+        clip_from_mask_video(path)
+
+
+def test_the_papers_mask_videos_pass_the_region_check() -> None:
+    import cv2
+    import numpy as np
+
+    from visclab.processing.mask_videos import _region_problem
+
+    videos = sorted(MASKS.glob("*_Masks.avi")) if MASKS.is_dir() else []
+    if not videos:
+        pytest.skip(f"the paper's mask videos are not at {MASKS}")
+    for video in videos:
+        capture = cv2.VideoCapture(str(video))
+        masks = []
+        while len(masks) < 160:
+            ok, image = capture.read()
+            if not ok:
+                break
+            plane = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+            masks.append((plane > 127).astype(np.uint8))
+        capture.release()
+        assert _region_problem(masks) is None, video.name

@@ -48,6 +48,51 @@ def _grey_fraction(plane: np.ndarray) -> float:
     return float(np.count_nonzero((plane >= low) & (plane <= high))) / plane.size
 
 
+MIN_REGION_SHARE = 0.5
+"""The largest white region holds at least this share of a frame's white pixels."""
+MIN_REGION_SOLIDITY = 0.8
+"""... and fills at least this share of its own outline (a fluid body has no riddled holes)."""
+MIN_FRAME_OVERLAP = 0.5
+"""Consecutive frames' white pixels overlap (IoU) at least this much: a fluid moves
+little from one frame to the next, noise does not persist. Each a median over the clip;
+docs/dataset-format.md gives the figures of the paper's mask videos and of noise."""
+REGION_CHECK_EVERY = 5
+
+
+def _region_problem(masks: list[np.ndarray]) -> str | None:
+    """Why the binary frames are not one coherent fluid region, or None."""
+    shares, solidities, overlaps = [], [], []
+    previous = None
+    for binary in masks[::REGION_CHECK_EVERY]:
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        if areas.size == 0:
+            shares.append(0.0)
+            solidities.append(0.0)
+        else:
+            largest = (labels == 1 + int(np.argmax(areas))).astype(np.uint8)
+            outlines, _ = cv2.findContours(largest, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            filled = np.zeros_like(largest)
+            cv2.drawContours(filled, outlines, -1, 1, -1)
+            shares.append(float(areas.max()) / float(areas.sum()))
+            solidities.append(float(largest.sum()) / max(float(filled.sum()), 1.0))
+        if previous is not None:
+            union = np.count_nonzero(previous | binary)
+            overlaps.append(np.count_nonzero(previous & binary) / union if union else 1.0)
+        previous = binary
+    checks = (
+        ("the largest white region holds", np.median(shares), MIN_REGION_SHARE, "of the white"),
+        ("the largest white region fills", np.median(solidities), MIN_REGION_SOLIDITY,
+         "of its outline"),
+        ("successive frames overlap by", np.median(overlaps) if overlaps else 1.0,
+         MIN_FRAME_OVERLAP, "(IoU)"),
+    )  # fmt: skip
+    for what, value, limit, unit in checks:
+        if value < limit:
+            return f"{what} {value:.0%} {unit} (at least {limit:.0%}, median over the clip)"
+    return None
+
+
 def read_mask_video(path: Path, config: ProcessingConfig) -> np.ndarray:
     """The clip's binary masks (D, H, W) uint8 0/1 at the video's own resolution."""
     capture = cv2.VideoCapture(str(path))
@@ -82,6 +127,12 @@ def read_mask_video(path: Path, config: ProcessingConfig) -> np.ndarray:
         raise ProcessingError(
             f"{path}: only {index} frames, need {needed} "
             f"(offset {config.offset_frames} + {config.frames})"
+        )
+    problem = _region_problem(masks)
+    if problem is not None:
+        raise ProcessingError(
+            f"{path}: not a mask video: {problem}; a mask video shows one fluid region, "
+            "white on black, that moves little from frame to frame"
         )
     return np.stack(masks)
 

@@ -390,7 +390,6 @@ class Station:
         wait_for_robot(self._robot, "opening the gripper", 5.0)
         self._move_to_start(self._robot)
 
-    @contextmanager
     def check_plan(self, todo: list[PlannedEpisode], labels: dict[str, SampleLabel]) -> None:
         """Build every planned episode's simulated lab, faults included, before anything is
         written: a fault value the lab refuses stops the session here, not at its episode.
@@ -416,6 +415,7 @@ class Station:
                 "values): " + "; ".join(problems)
             )
 
+    @contextmanager
     def episode(self, planned: PlannedEpisode, label: SampleLabel) -> Iterator[EpisodeRig]:
         """The rig of one episode (call :meth:`prepare` first on hardware)."""
         if self.hardware and self.camera_kind == "sim":

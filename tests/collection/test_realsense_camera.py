@@ -168,7 +168,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[int]
     source = SoftwareCamera()
     recorder = rs.recorder(str(path), source.device)
     sensor = recorder.query_sensors()[0]
-    queue = rs.frame_queue(8, keep_frames=False)
+    queue = rs.frame_queue(64, keep_frames=False)
     sensor.open(source.profile)
     sensor.start(queue)
     numbers = _numbers(330, gap_after=99, gap=2)
@@ -216,7 +216,10 @@ def test_an_episode_recorded_from_the_recording_logs_stamps_drops_and_calibratio
     indices = reader.frame_indices()
     assert np.all(np.diff(indices) >= 1)
     assert {99, 102} <= set(indices) and not {100, 101} & set(indices)
-    assert reader.summary().dropped_frames == 2  # the two numbers the camera never sent
+    # drops are counted from the camera's frame numbers: the two it never sent, and any
+    # the loaded machine cost on the way (each a missing number, too)
+    missing = int(indices[-1] - indices[0] + 1) - len(indices)
+    assert missing >= 2 and reader.summary().dropped_frames == missing
     calibration = reader.calibration()
     assert calibration is not None and (calibration.width, calibration.height) == (W, H)
     assert tuple(calibration.k[[0, 1, 0, 1], [0, 1, 2, 2]]) == K

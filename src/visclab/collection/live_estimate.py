@@ -97,7 +97,6 @@ class LiveEstimator:
         self._thread = threading.Thread(target=self._run, name="live-estimate", daemon=True)
         # writer-thread state
         self._log: WrittenLog | None = None
-        self._episode: str | None = None
         self._settle_end_ns: int | None = None
         self._settle_end_wall_s = 0.0
         self._final_asked = False
@@ -115,7 +114,7 @@ class LiveEstimator:
 
     def episode(self, episode_id: str) -> None:
         """A new episode starts; its records come through :meth:`log_tap`."""
-        self._episode, self._log = episode_id, None
+        self._log, self._settle_end_ns = None, None
 
     def log_tap(self, path: Path, metadata: EpisodeMetadata) -> Callable[[Any], None]:
         """The episode sink's tap for the log at ``path`` (called on the writer thread)."""
@@ -148,13 +147,19 @@ class LiveEstimator:
             self._ask_final(episode_id)
 
     def _ask_final(self, episode_id: str) -> None:
-        if not self._final_asked:
+        if (
+            self._log is not None
+            and self._log.metadata.episode_id == episode_id
+            and not self._final_asked
+        ):
             self._final_asked = True
             self._control.put(("final", (episode_id, self._settle_end_ns is not None)))
 
     def final(self, episode_id: str, timeout_s: float) -> LiveEstimateRecord | None:
         """The episode's final answer (None: the episode never reached ``settle_end``, or
         the answer took longer than ``timeout_s``)."""
+        if self._log is None or self._log.metadata.episode_id != episode_id:
+            return None  # no log was written for it
         self._ask_final(episode_id)
         with self._done:
             self._done.wait_for(lambda: episode_id in self._finals, timeout=timeout_s)
@@ -230,7 +235,8 @@ class LiveEstimator:
                 surface_motion_percent=clip.surface_motion_percent,
                 motion_problem=clip.motion_problem,
             )
-        except Exception as error:  # ProcessingError, ModelError: said in the table
+            row = prediction_row(str(log.path), "", prediction)
+        except Exception as error:  # ProcessingError, ModelError, a bug: said in the table
             return LiveEstimateRecord(
                 run=str(self.run),
                 windows=0,
@@ -238,7 +244,6 @@ class LiveEstimator:
                 complete=False,
                 error=str(error),
             )
-        row = prediction_row(str(log.path), "", prediction)
         fields = row.model_dump(exclude={"source", "run_sha256", "error", "frames", "scheme"})
         record = LiveEstimateRecord(run=str(self.run), frames_skipped=skipped, **fields)
         if row.clip_head_fluid_class is not None:

@@ -124,6 +124,8 @@ class LiveEstimator:
         self._control.put(("episode", (episode_id, log)))
 
         def written(record: Any) -> None:
+            if self._final_asked:
+                return  # the final answer reads what the log held then; keep no more
             log.add(record)
             if isinstance(record, EpisodeEvent):
                 self._on_event(episode_id, log, record)

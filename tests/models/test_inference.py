@@ -111,8 +111,8 @@ def test_online_estimator_matches_offline_windows(class_run: Path, glycerol_run:
 
 
 def test_no_window_spans_a_skipped_frame(class_run: Path) -> None:
-    """Frame 20 of two test clips end to end skipped: the windows after it are the offline windows of frames 21 on, and
-    the running vote goes on over both stretches."""
+    """Frame 20 of two test clips end to end skipped: the windows after it are the offline
+    windows of frames 21 on, and the running vote goes on over both stretches."""
     store = open_store(json.loads((class_run / "config.json").read_text())["dataset"]["path"])
     clip = np.concatenate([store.video_frames(v) for v in store.indices("test")[:2]])
     estimator = OnlineEstimator(class_run, task="class")

@@ -323,3 +323,15 @@ def test_episode_on_the_simulated_control_pc_passes_qa(
     failed = {c.name: (c.value, c.limit, c.detail) for c in judged if c.verdict != "pass"}
     assert failed == {}, failed  # the controller's ~5 cm lag and the sag are no faults
     assert {c.name.split(".")[0] for c in judged} >= {"motion", "grasp"}
+
+
+def test_a_state_service_that_fails_at_connect_is_one_message(control_pc) -> None:
+    import rospy
+
+    def broken(request: object) -> object:
+        raise RuntimeError("shared memory not attached")
+
+    name = "/get_current_robot_state_server_node_1/get_current_robot_state_server"
+    rospy.MASTER.register_service(name, "/get_current_robot_state_server_node_1", broken)
+    with pytest.raises(CollectionError, match="robot-state service failed"):
+        FrankapyRobot(WallClock(), connect_timeout_s=1.0).connect()

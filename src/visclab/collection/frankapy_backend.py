@@ -287,10 +287,17 @@ class FrankapyRobot(Robot):
                     "franka_gripper node on the Control PC and that the Franka Hand is on"
                 )
             time.sleep(0.01)
-        self._arm = arm
         self._last_new_state_s = time.monotonic()
         self._clock_offset_ns = None
-        self._calibrate_clock()
+        try:
+            self._calibrate_clock()
+        except Exception as error:  # the service answered frankapy's wait, then failed
+            self._subscriber.unregister()
+            raise CollectionError(
+                f"the robot-state service failed while visclab read the robot's clock: "
+                f"{type(error).__name__}: {error}; check franka_ros_interface on the Control PC"
+            ) from None
+        self._arm = arm
 
     def _build_arm(self, frankapy: Any) -> Any:
         """``FrankaArm`` on visclab's node, with visclab's signal handlers put back."""

@@ -33,6 +33,7 @@ PRIMITIVE_DEFAULTS: dict[str, Any] = {
     "float64": 0.0,
     "string": "",
 }
+_STRING_CONSTANT = re.compile(r"^\s*string\s+\w+\s*=")
 _FIELD = re.compile(r"^([A-Za-z0-9_/]+)(\[(\d*)\])?\s+([A-Za-z_][A-Za-z0-9_]*)\s*(=\s*(.*))?$")
 
 
@@ -89,7 +90,9 @@ def _parse(text: str, package: str) -> tuple[list[tuple[str, str, int | None]], 
     fields: list[tuple[str, str, int | None]] = []
     constants: dict[str, Any] = {}
     for raw in text.splitlines():
-        line = raw.split("#", 1)[0].strip() if "=" not in raw else raw.strip()
+        # a string constant's value runs to the line's end, '#' included (genmsg); any
+        # other line ends at its comment
+        line = raw.strip() if _STRING_CONSTANT.match(raw) else raw.split("#", 1)[0].strip()
         if not line:
             continue
         match = _FIELD.match(line)

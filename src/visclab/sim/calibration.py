@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -33,6 +34,9 @@ from visclab.processing.surface import (  # noqa: F401  (re-exported: the calibr
     surface_asymmetry,
 )
 from visclab.sim.errors import SimError
+
+if TYPE_CHECKING:
+    from visclab.sim.lab import SimLab
 
 EARLY_WINDOW_S = (0.0, 1.5)
 LATE_WINDOW_S = (3.0, 5.0)
@@ -181,6 +185,18 @@ CALIBRATION_GRASP_FORCE_N = 60.0
 CALIBRATION_RESOLUTION = (320, 240)
 
 
+def pushed_lab(
+    lab: SimLab, push_duration_s: float = CALIBRATION_PUSH_DURATION_S
+) -> tuple[SimLab, int]:
+    """``lab`` (a fresh ``SimLab``) after the default push's grasp (60 N, 0.5 s) with the
+    0.30 m minimum-jerk push along +x commanded; and the push's end time (ns)."""
+    grasp_s = 0.5
+    lab.command_gripper(0.0, CALIBRATION_GRASP_FORCE_N, 0.1, True)
+    lab.advance_to(int(grasp_s * 1e9))
+    lab.command_linear_move((0.30, 0.0, 0.0), push_duration_s)
+    return lab, int((grasp_s + push_duration_s) * 1e9)
+
+
 def simulate_push_masks(
     viscosity_cp: float,
     density_kg_m3: float,
@@ -212,12 +228,7 @@ def simulate_push_masks(
         start_time_ns=0,
         fluid_class=fluid_class,
     )
-    lab = SimLab(config, damping=damping)
-    lab.command_gripper(0.0, CALIBRATION_GRASP_FORCE_N, 0.1, True)
-    grasp_s = 0.5
-    lab.advance_to(int(grasp_s * 1e9))
-    lab.command_linear_move((0.30, 0.0, 0.0), push_duration_s)
-    push_end_ns = int((grasp_s + push_duration_s) * 1e9)
+    lab, push_end_ns = pushed_lab(SimLab(config, damping=damping), push_duration_s)
     period_ns = config.frame_period_ns
     count = round(seconds_after_push * config.fps)
     masks = np.empty((count, height, width), bool)

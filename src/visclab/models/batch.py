@@ -45,6 +45,14 @@ class PredictionRow(BaseModel):
     clip_head_fluid_class: str | None = None  # the run's clip head: one answer per video
     clip_head_viscosity_cp: float | None = None
     clip_head_skipped: str | None = None  # why the clip head made no call
+    in_range: str | None = None
+    """The window heads' answers' training-range verdict: ``yes``, ``no``, or why it is
+    unknown (:mod:`visclab.models.feature_range`)."""
+    ood_distance: float | None = None
+    ood_threshold: float | None = None
+    clip_head_in_range: str | None = None  # the clip head's answer's verdict
+    clip_head_ood_distance: float | None = None
+    clip_head_ood_threshold: float | None = None
 
     def flat(self, classes: Sequence[str]) -> dict[str, object]:
         """The row as table columns: one ``p_<class>`` column per class of the run."""
@@ -83,7 +91,21 @@ def prediction_row(source: str, sha: str, prediction: Prediction) -> PredictionR
         clip_head_fluid_class=prediction.clip_head_fluid_class,
         clip_head_viscosity_cp=prediction.clip_head_viscosity_cp,
         clip_head_skipped=prediction.clip_head_skipped,
+        **_range_columns("", prediction.window_range),
+        **_range_columns("clip_head_", prediction.clip_head_range),
     )
+
+
+def _range_columns(prefix: str, verdict) -> dict[str, object]:
+    """A verdict (:class:`~visclab.models.feature_range.RangeVerdict` or None) as the
+    row's ``in_range``, ``ood_distance`` and ``ood_threshold``."""
+    if verdict is None:
+        return {}
+    return {
+        f"{prefix}in_range": verdict.column,
+        f"{prefix}ood_distance": verdict.distance,
+        f"{prefix}ood_threshold": verdict.threshold,
+    }
 
 
 def predict_source(
@@ -194,6 +216,8 @@ def _schema(pa, columns: Sequence[str]):
         "scheme",
         "clip_head_fluid_class",
         "clip_head_skipped",
+        "in_range",
+        "clip_head_in_range",
     }
     return pa.schema(
         [

@@ -61,24 +61,45 @@ def predict_batch(
     if as_json:
         typer.echo(json.dumps([row.model_dump() for row in rows], indent=2))
     else:
+        from visclab.models.range_verdict import answer_cell
+
         clip_classes = any(row.clip_head_fluid_class is not None for row in rows)
         clip_cp = any(row.clip_head_viscosity_cp is not None for row in rows)
-        columns = ["source", "class", "share", "cP", "windows"]
+        clip_range = any(row.clip_head_in_range is not None for row in rows)
+        columns = ["source", "class", "share", "cP", "windows", "in range"]
         columns += ["clip head class"] * clip_classes + ["clip head cP"] * clip_cp
+        columns += ["clip head in range"] * clip_range
         table = Table(*columns)
         for row in rows:
+            cp = "" if row.viscosity_cp is None else f"{row.viscosity_cp:.3f}"
             cells = [
                 escape(row.source),
-                escape(row.fluid_class or ("error" if row.error else "")),
+                escape(
+                    answer_cell(row.fluid_class or "", row.in_range)
+                    or ("error" if row.error else "")
+                ),
                 "" if row.class_vote_share is None else f"{row.class_vote_share:.0%}",
-                "" if row.viscosity_cp is None else f"{row.viscosity_cp:.3f}",
+                answer_cell(cp, row.in_range),
                 "" if row.windows is None else str(row.windows),
+                escape(_range_cell(row.in_range, row.ood_distance, row.ood_threshold)),
             ]
             if clip_classes:
-                cells.append(escape(row.clip_head_fluid_class or ""))
+                name = row.clip_head_fluid_class or ""
+                cells.append(escape(answer_cell(name, row.clip_head_in_range)))
             if clip_cp:
-                cp = row.clip_head_viscosity_cp
-                cells.append("" if cp is None else f"{cp:.3f}")
+                value = row.clip_head_viscosity_cp
+                text = "" if value is None else f"{value:.3f}"
+                cells.append(answer_cell(text, row.clip_head_in_range))
+            if clip_range:
+                cells.append(
+                    escape(
+                        _range_cell(
+                            row.clip_head_in_range,
+                            row.clip_head_ood_distance,
+                            row.clip_head_ood_threshold,
+                        )
+                    )
+                )
             table.add_row(*cells)
         console = Console()
         console.print(table)
@@ -89,3 +110,13 @@ def predict_batch(
             console.print(f"wrote {len(rows)} rows to {out}", markup=False, highlight=False)
     if failed == len(rows):
         raise ModelError(f"none of the {len(rows)} inputs could be predicted: {rows[0].error}")
+
+
+def _range_cell(in_range: str | None, distance: float | None, threshold: float | None) -> str:
+    """A verdict as the console table shows it: ``no (7.3 > 2.1)``."""
+    if in_range is None:
+        return ""
+    if distance is None or threshold is None:
+        return in_range
+    sign = "≤" if in_range == "yes" else ">"
+    return f"{in_range} ({distance:.3g} {sign} {threshold:.3g})"

@@ -379,6 +379,19 @@ class ClipHead:
             features, motion_rows(motion_of, videos, name_of), self.motion_weight
         )
 
+    def range_features(self, features: np.ndarray) -> np.ndarray:
+        """What the head's training range (:mod:`visclab.models.feature_range`) reads of
+        its ``features``: the latents' statistics and, where the head reads it, the surface
+        motion once, not weighted."""
+        if not self.motion_weight:
+            return features
+        latent = features.shape[1] - self.motion_weight * len(MOTION_STARTS)
+        return np.hstack([features[:, :latent], features[:, latent :: self.motion_weight]])
+
+    def range_dim(self, latent_dim: int) -> int:
+        """How many features :meth:`range_features` gives."""
+        return 2 * latent_dim + (len(MOTION_STARTS) if self.motion_weight else 0)
+
     def predict(self, features: np.ndarray) -> np.ndarray:
         """Class indices (classification) or viscosities in cP (regression), per video."""
         if isinstance(self.model, LatentClassifier):

@@ -509,32 +509,40 @@ def predict_command(
     if as_json:
         typer.echo(json.dumps(prediction.to_dict(), indent=2))
         return
+    from visclab.models.range_verdict import answer_markup
+
     console = Console()
+    window_range, clip_range = prediction.window_range, prediction.clip_head_range
     if prediction.fluid_class is not None:
         console.print(
-            f"fluid class: [bold]{prediction.fluid_class}[/] "
+            f"fluid class: {answer_markup(prediction.fluid_class, window_range)} "
             f"({prediction.class_vote_share:.0%} of {len(prediction.window_starts)} "
             "windows)",
             highlight=False,
         )
     if prediction.viscosity_cp is not None:
         console.print(
-            f"viscosity: [bold]{prediction.viscosity_cp:.3f} cP[/] ± "
+            f"viscosity: {answer_markup(f'{prediction.viscosity_cp:.3f} cP', window_range)} ± "
             f"{prediction.viscosity_std_cp:.3f} (mean ± std of windows, "
             f"{prediction.scheme} regressor)",
             highlight=False,
         )
+    if window_range is not None:
+        console.print(f"windows: {window_range.text()}", highlight=False)
     if prediction.clip_head_fluid_class is not None:
         console.print(
-            f"clip head: [bold]{prediction.clip_head_fluid_class}[/] (one call for the video)",
+            f"clip head: {answer_markup(prediction.clip_head_fluid_class, clip_range)} (one "
+            "call for the video)",
             highlight=False,
         )
     if prediction.clip_head_viscosity_cp is not None:
+        value = f"{prediction.clip_head_viscosity_cp:.3f} cP"
         console.print(
-            f"clip head: [bold]{prediction.clip_head_viscosity_cp:.3f} cP[/] (one value for "
-            "the video)",
+            f"clip head: {answer_markup(value, clip_range)} (one value for the video)",
             highlight=False,
         )
+    if clip_range is not None:
+        console.print(f"clip head: {clip_range.text()}", highlight=False)
     if prediction.clip_head_skipped is not None:
         console.print(f"clip head: no call ({prediction.clip_head_skipped})", highlight=False)
     table = Table(

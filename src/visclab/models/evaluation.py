@@ -25,6 +25,12 @@ from visclab.models.clip_head import (
 from visclab.models.comparison import evaluated_weights
 from visclab.models.data import split_rows, windows_tensor
 from visclab.models.device import resolve_device, set_threads, thread_options
+from visclab.models.feature_range import (
+    CLIP_HEAD_RANGE_FILE,
+    WINDOW_RANGE_FILE,
+    load_range,
+    window_range_features,
+)
 from visclab.models.head_training import (
     class_labels,
     classification_scores,
@@ -37,7 +43,14 @@ from visclab.models.latents import (
     encode_rows,
     fastest_inference_threads,
 )
-from visclab.models.run import CLASSIFIER_FILE, DatasetRef, EvaluationStamp, Run
+from visclab.models.range_verdict import RangeVerdict
+from visclab.models.run import (
+    CLASSIFIER_FILE,
+    DatasetRef,
+    EvaluationStamp,
+    Run,
+    autoencoder_file,
+)
 
 REPORT_FILE = "report.md"
 RECONSTRUCT_EVERY = 16  # the reconstruction error's sample: every 16th window
@@ -258,7 +271,7 @@ def _regression(
 
 def _clip_head(
     run: Run, store, rows: np.ndarray, latents: np.ndarray, device: torch.device, batch_size: int
-) -> tuple[list[str], dict]:
+) -> tuple[list[str], dict, tuple[np.ndarray, list[RangeVerdict]]]:
     """The clip head on the test videos: one prediction per video."""
     head = run.clip_head()
     epoch = run.clip_head_epoch()
@@ -273,6 +286,13 @@ def _clip_head(
         clip_latents, wanted, dataset_motion(store), lambda video: store.videos[video].id
     )
     predicted = head.predict(features)
+    clip_range = load_range(
+        run,
+        CLIP_HEAD_RANGE_FILE,
+        head.range_dim(run.arch.latent_dim),
+        autoencoder_file(epoch),
+    )
+    ranges = (videos, clip_range.verdicts(head.range_features(features)))
     read_from = "" if epoch is None else f" (the encoder as it was after epoch {epoch})"
     lines = [
         "## Clip head (per video, on its window latents' mean and std"
@@ -321,20 +341,24 @@ def _clip_head(
             f"Wrong: {', '.join(wrong)}." if wrong else "No video was taken for another fluid.",
             "",
         ]
-        return lines, {
-            "task": "classification",
-            "videos": len(videos),
-            "video_accuracy": accuracy,
-            "videos_per_class": per_class,
-            "outcomes": [
-                {
-                    "fluid_class": head.classes[t],
-                    "viscosity_cp": video.viscosity_cp,
-                    "predicted": head.classes[p],
-                }
-                for video, t, p in zip(tested, true, predicted, strict=True)
-            ],
-        }
+        return (
+            lines,
+            {
+                "task": "classification",
+                "videos": len(videos),
+                "video_accuracy": accuracy,
+                "videos_per_class": per_class,
+                "outcomes": [
+                    {
+                        "fluid_class": head.classes[t],
+                        "viscosity_cp": video.viscosity_cp,
+                        "predicted": head.classes[p],
+                    }
+                    for video, t, p in zip(tested, true, predicted, strict=True)
+                ],
+            },
+            ranges,
+        )
     by_video = {int(v): float(p) for v, p in zip(videos, predicted, strict=True)}
     levels = [level_figure(level, by_video) for level in test_levels(store, wanted)]
     lines += [
@@ -355,13 +379,60 @@ def _clip_head(
         f"{'—' if rho is None else f'{rho:.3f}'}; MAE {mae:.3f} cP.",
         "",
     ]
-    return lines, {
+    figures = {
         "task": "regression",
         "videos": len(videos),
         "video_mae_cp": mae,
         "spearman_rho": rho,
         "levels": levels,
     }
+    return lines, figures, ranges
+
+
+def _range_section(
+    run: Run,
+    store,
+    rows: np.ndarray,
+    latents: np.ndarray,
+    clip_ranges: tuple[np.ndarray, list[RangeVerdict]] | None,
+) -> tuple[list[str], dict[str, Any]]:
+    """How many test videos each head's training range holds, and which it does not."""
+    window_range = load_range(run, WINDOW_RANGE_FILE, 2 * run.arch.latent_dim, autoencoder_file())
+    videos, features = window_range_features(latents, rows)
+    heads = {"window heads": (videos, window_range.verdicts(features))}
+    if clip_ranges is not None:
+        heads["clip head"] = clip_ranges
+    lines = [
+        "## Training range",
+        "",
+        "Whether each test video's features lie where the train videos' did: the "
+        "Mahalanobis distance (Ledoit–Wolf-shrunk covariance) of the head's input from "
+        "the train videos', against the 99th percentile of the validation videos' distances "
+        "(`visclab.models.feature_range`). An answer outside it is no sound answer.",
+        "",
+    ]
+    summary: dict[str, Any] = {}
+    for name, (head_videos, verdicts) in heads.items():
+        known = [v for v in verdicts if v.in_range is not None]
+        if not known:
+            lines += [f"- {name}: {verdicts[0].text() if verdicts else 'no videos'}", ""]
+            summary[name] = {"videos": len(verdicts), "in_range": None}
+            continue
+        inside = sum(bool(v.in_range) for v in known)
+        outside = [
+            f"{store.videos[int(video)].id} ({verdict.distance:.3g})"
+            for video, verdict in zip(head_videos, verdicts, strict=True)
+            if verdict.in_range is False
+        ]
+        threshold = known[0].threshold
+        lines.append(
+            f"- {name}: **{inside} of {len(verdicts)}** test videos within the training range "
+            f"(threshold {threshold:.3g}; largest test distance "
+            f"{max(v.distance for v in known):.3g})"
+            + (f"; outside: {', '.join(outside)}" if outside else "")
+        )
+        summary[name] = {"videos": len(verdicts), "in_range": inside, "threshold": threshold}
+    return [*lines, ""], summary
 
 
 def _selection_note(run: Run, dataset: DatasetRef, summary: dict[str, Any]) -> list[str]:
@@ -532,11 +603,14 @@ def evaluate(
     if run.regressor_schemes():
         section, summary["regression"] = _regression(run, store, rows, torch_device, plot_dir)
         lines += section
+    clip_ranges: tuple[np.ndarray, list] | None = None
     if run.has_clip_head:
-        section, summary["clip_head"] = _clip_head(
+        section, summary["clip_head"], clip_ranges = _clip_head(
             run, store, ae_rows, latents, torch_device, batch_size
         )
         lines += section
+    section, summary["training_range"] = _range_section(run, store, ae_rows, latents, clip_ranges)
+    lines += section
     lines += [*_selection_note(run, dataset, summary), ""]
     report = run.path / REPORT_FILE
     write_text_atomic(report, "\n".join(lines))

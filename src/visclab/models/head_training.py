@@ -44,6 +44,13 @@ from visclab.models.clip_head import (
 from visclab.models.data import batches, cap_rows, open_store, split_rows, windows_tensor
 from visclab.models.device import memory_format, resolve_device, set_threads
 from visclab.models.errors import ModelError
+from visclab.models.feature_range import (
+    CLIP_HEAD_RANGE_FILE,
+    WINDOW_RANGE_FILE,
+    fit_feature_range,
+    save_range,
+    window_range_features,
+)
 from visclab.models.latents import INFERENCE_BATCH_SIZE, encode_rows
 from visclab.models.resume import ResumePoint
 from visclab.models.run import (
@@ -157,6 +164,27 @@ def check_heads_can_learn(store, train_rows: np.ndarray, val_rows: np.ndarray) -
         )
 
 
+def save_window_range(
+    run: Run,
+    train_latents: np.ndarray,
+    train_rows: np.ndarray,
+    val_latents: np.ndarray,
+    val_rows: np.ndarray,
+) -> None:
+    """Fit and store the window heads' training range on the best encoder's latents of
+    the train videos, its threshold on the validation videos' (the caller saves
+    ``config.json``)."""
+    _, train_x = window_range_features(train_latents, train_rows)
+    _, val_x = window_range_features(val_latents, val_rows)
+    fitted = fit_feature_range(
+        train_x,
+        val_x,
+        features="window latents",
+        encoder_sha256=run.sha256(AUTOENCODER_FILE),
+    )
+    save_range(run, WINDOW_RANGE_FILE, fitted)
+
+
 def _frozen_encoder(run_path: Path | str, device: str, num_threads: int | None):
     """The run, its (checked) dataset, the device and the trained encoder a head reads."""
     run = Run.open(run_path)
@@ -219,6 +247,7 @@ def train_classifier(
     }
     sha = classifier.save(run.file(CLASSIFIER_FILE), run.arch.latent_dim)
     run.record_file(CLASSIFIER_FILE, sha)
+    save_window_range(run, train_latents, train_rows, val_latents, val_rows)
     run.record.classifier = ClassifierRecord(
         classes=classifier.classes,
         c=chosen_c,
@@ -463,7 +492,36 @@ def train_regressor(
     )
     if not run.has(regressor_file(scheme)):
         raise ModelError("training stopped before one epoch finished: raise --time-budget-s")
+    _ensure_window_range(run, store, device)
     return run.record.regressors[scheme]  # type: ignore[index]
+
+
+def _ensure_window_range(run: Run, store, device: torch.device) -> None:
+    """The window range, fitted on the best encoder unless the run holds one fitted on it
+    already (a run without an autoencoder has none: its verdicts stay unknown)."""
+    from visclab.models.feature_range import FeatureRange
+
+    if not run.has(AUTOENCODER_FILE):
+        return
+    if run.has(WINDOW_RANGE_FILE):
+        stored = FeatureRange.load(
+            run.file(WINDOW_RANGE_FILE),
+            dim=2 * run.arch.latent_dim,
+            sha256=run.sha256(WINDOW_RANGE_FILE),
+        )
+        if stored.record.encoder_sha256 == run.sha256(AUTOENCODER_FILE):
+            return
+    encoder = load_autoencoder(run, device).encoder
+    train_rows = feature_rows(split_rows(store, "train", run.fold))
+    val_rows = feature_rows(validation_rows(store, run.dataset_path, run.fold))
+    save_window_range(
+        run,
+        encode_rows(encoder, store, train_rows, device),
+        train_rows,
+        encode_rows(encoder, store, val_rows, device),
+        val_rows,
+    )
+    run.save()
 
 
 def load_regressor(
@@ -560,6 +618,7 @@ def train_clip_head(
     Choice = tuple[int | None, int, int, tuple[str, float] | None]
     best: tuple[float, Choice, dict[str, float | str]] | None = None
     features: dict[Choice, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+    window_x: tuple[np.ndarray, np.ndarray] | None = None
     for encoder_epoch in encoder_epochs:
         encoder = (
             best_encoder
@@ -571,6 +630,8 @@ def train_clip_head(
         for first_windows in FIRST_WINDOWS_GRID:
             train_videos, train_latent_x = clip_features(train_latents, train_rows, first_windows)
             val_videos, val_latent_x = clip_features(val_latents, val_rows, first_windows)
+            if encoder_epoch is None and first_windows == 0:  # what the window range reads
+                window_x = (train_latent_x, val_latent_x)
             labels = np.concatenate([labels_of(train_videos), labels_of(val_videos)])
             strata = labels if classification else np.round(np.log10(labels) * 1000).astype(int)
             for motion_weight in MOTION_GRID if offer_motion else (0,):
@@ -619,6 +680,21 @@ def train_clip_head(
     }
     sha = head.save(run.file(CLIP_HEAD_FILE), run.arch.latent_dim)
     run.record_file(CLIP_HEAD_FILE, sha)
+    # Both ranges on the train videos alone, their thresholds on the validation videos.
+    clip_range = fit_feature_range(
+        head.range_features(train_x),
+        head.range_features(val_x),
+        features="clip head",
+        encoder_sha256=run.sha256(autoencoder_file(encoder_epoch)),
+    )
+    save_range(run, CLIP_HEAD_RANGE_FILE, clip_range)
+    if window_x is None:
+        _ensure_window_range(run, store, torch_device)
+    else:
+        window_range = fit_feature_range(
+            *window_x, features="window latents", encoder_sha256=run.sha256(AUTOENCODER_FILE)
+        )
+        save_range(run, WINDOW_RANGE_FILE, window_range)
     run.record.clip_head = ClipHeadRecord(
         task=head.task,
         first_windows=head.first_windows,

@@ -14,8 +14,17 @@ from visclab.models.clip_head import FEATURE_STRIDE, MOTION_FRAMES
 from visclab.models.data import frames_to_windows
 from visclab.models.device import resolve_device
 from visclab.models.errors import ModelError
+from visclab.models.feature_range import (
+    CLIP_HEAD_RANGE_FILE,
+    WINDOW_RANGE_FILE,
+    HeadRange,
+    RangeVerdict,
+    load_range,
+    window_range_features,
+)
 from visclab.models.inference import load_heads
 from visclab.models.latents import encode_windows
+from visclab.models.run import autoencoder_file
 
 MASK_VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov")
 
@@ -39,6 +48,8 @@ class Prediction:
     clip_head_fluid_class: str | None = None  # the run's clip head, one call per video
     clip_head_viscosity_cp: float | None = None
     clip_head_skipped: str | None = None  # why the clip head made no call for this clip
+    window_range: RangeVerdict | None = None  # the window heads' answers' verdict
+    clip_head_range: RangeVerdict | None = None  # the clip head's answer's verdict
 
     @property
     def window_classes(self) -> list[str] | None:
@@ -61,6 +72,8 @@ class Prediction:
                 "window_classes": self.window_classes,
                 "window_probabilities": np.round(self.window_class_probs, 5).tolist(),
             }
+        if self.window_range is not None:
+            data["window_heads_range"] = self.window_range.to_dict()
         if self.window_viscosity_cp is not None:
             data["regression"] = {
                 "scheme": self.scheme,
@@ -72,6 +85,7 @@ class Prediction:
             data["clip_head"] = {
                 "fluid_class": self.clip_head_fluid_class,
                 "viscosity_cp": self.clip_head_viscosity_cp,
+                "range": None if self.clip_head_range is None else self.clip_head_range.to_dict(),
             }
         elif self.clip_head_skipped is not None:
             data["clip_head"] = {"skipped": self.clip_head_skipped}
@@ -128,6 +142,34 @@ class Predictor:
             run_path, scheme=scheme, device=self.device
         )
         self.clip_head = self.run.clip_head() if self.run.has_clip_head else None
+        latent_dim = self.run.arch.latent_dim
+        self.window_range = load_range(
+            self.run, WINDOW_RANGE_FILE, 2 * latent_dim, autoencoder_file()
+        )
+        self.clip_range = HeadRange(None)
+        if self.clip_head is not None:
+            self.clip_range = load_range(
+                self.run,
+                CLIP_HEAD_RANGE_FILE,
+                self.clip_head.range_dim(latent_dim),
+                autoencoder_file(self.run.clip_head_epoch()),
+            )
+        self._best_encoder = None if self.class_head is None else self.class_head.encoder
+
+    def _window_verdict(self, windows: np.ndarray, latents: np.ndarray | None) -> RangeVerdict:
+        """The window heads' verdict: the best encoder's latents (the classifier's where
+        it has them) against the window range."""
+        if self.window_range.fitted is None:
+            return RangeVerdict.unknown(self.window_range.reason)
+        starts = np.arange(0, len(windows), FEATURE_STRIDE)
+        if latents is None:
+            if self._best_encoder is None:
+                self._best_encoder = self.run.autoencoder(self.device).encoder
+            latents = encode_windows(self._best_encoder, windows[starts], self.device)
+        else:
+            latents = latents[starts]
+        rows = np.stack([np.zeros_like(starts), starts], axis=1)
+        return self.window_range.verdict(window_range_features(latents, rows)[1])
 
     def predict_clip(
         self,
@@ -173,6 +215,7 @@ class Predictor:
             prediction.window_viscosity_cp = values
             prediction.viscosity_cp = float(values.mean())
             prediction.viscosity_std_cp = float(values.std())
+        prediction.window_range = self._window_verdict(windows, class_latents)
         head = self.clip_head
         if head is not None:
             if head.motion_weight and surface_motion_percent is None:
@@ -187,6 +230,7 @@ class Predictor:
                     torch_device,
                     prediction,
                     class_latents,
+                    self.clip_range,
                 )
         return prediction
 
@@ -221,6 +265,7 @@ def _clip_head_prediction(
     device,
     prediction: Prediction,
     latents: np.ndarray | None,
+    clip_range: HeadRange,
 ) -> None:
     """The clip head's call; the classifier's ``latents`` (the best encoder's) serve a head
     that reads that encoder."""
@@ -234,6 +279,7 @@ def _clip_head_prediction(
     rows = np.stack([np.zeros_like(starts), starts], axis=1)
     _, features = head.features(latents, rows, lambda _video: motion)
     value = head.predict(features)[0]
+    prediction.clip_head_range = clip_range.verdict(head.range_features(features))
     if head.task == "classification":
         prediction.clip_head_fluid_class = head.classes[int(value)]
     else:

@@ -14,6 +14,7 @@ from visclab.demo.report import write_report
 from visclab.demo.stages import RealVideoResult, real_videos
 from visclab.models import evaluate, train_clip_head
 from visclab.models.prediction import predict_clip
+from visclab.models.range_verdict import RangeVerdict
 from visclab.models.run import Run
 from visclab.processing import DatasetStore
 
@@ -66,7 +67,17 @@ def test_report_from_evaluated_runs(
     if clip_heads:
         assert staged[0].estimated_cp == pytest.approx(valued.clip_head_viscosity_cp)
         assert all((r.clip_head_predicted is not None) for r in staged)
-    real = [RealVideoResult("oil_04_Masks", "oil", "water", 0.7, None, 25.5, 30.0, 12.0)]
+    # Every answer the real-video stage gives carries its verdict, a known one where the
+    # run holds its range (the clip heads' runs, trained here: both ranges).
+    assert all(r.class_range is not None and r.value_range is not None for r in staged)
+    if clip_heads:
+        assert all(r.class_range.in_range is not None for r in staged)  # type: ignore[union-attr]
+    far = RangeVerdict(False, 7.3, 2.1)
+    real = [
+        RealVideoResult(
+            "oil_04_Masks", "oil", "water", 0.7, None, 25.5, 30.0, 12.0, far, RangeVerdict.unknown()
+        )
+    ]
     report = write_report(
         plan, probe, sizing, configs, reports, {"probe": 12.0}, 900.0, real, None
     ).read_text()
@@ -84,7 +95,15 @@ def test_report_from_evaluated_runs(
         assert heading in report
     assert "| stretch: real mask videos named right | 1 of 1 | 0 of 1 | **missed** |" in report
     assert "training guaranteed 600 s, shared between the tasks; 84 s kept after it" in report
-    assert "| oil_04_Masks | oil | — | water | 70% | 25.5 | 30 | 12 |" in report
+    assert (
+        "| oil_04_Masks | oil | — | water | 70% | **no** (7.3 > 2.1) | 25.5 | 30 | 12 "
+        "| unknown (no range stored; retrain) |"
+    ) in report
+    assert "Marked out of the training range: the classification run 1 of 1." in report
+    assert (
+        "| stretch: real mask videos named wrong, marked out of the training range | every one "
+        "| 1 of 1 | met |"
+    ) in report
     table = report.split("## Targets")[1].split("\n\n")[2]
     if clip_heads:
         # The clip head's rows are counted; the paper's heads are shown as references.
@@ -97,7 +116,8 @@ def test_report_from_evaluated_runs(
         counted = [line for line in table.splitlines()[2:] if "| reference (" not in line]
         stretch = [line for line in counted if "stretch:" in line]
         headline = report.split("## Targets")[1].split("\n\n")[1]
-        assert headline.startswith(f"{sum(line.endswith('| met |') for line in counted)} of ")
+        met = sum(line.endswith("| met |") for line in counted if line not in stretch)
+        assert headline.startswith(f"{met} of ")
         assert f" of {len(counted) - len(stretch)} targets met" in headline
         assert "## Clip head" in report
         clip = configs["classification"].evaluation.clip_head  # type: ignore[union-attr]

@@ -113,6 +113,17 @@ def targets(
                 stretch=True,
             )
         )
+        wrong = [r for r in real if not r.named_right]
+        marked = sum(r.class_range is not None and r.class_range.in_range is False for r in wrong)
+        rows.append(
+            Target(
+                "stretch: real mask videos named wrong, marked out of the training range",
+                "every one",
+                f"{marked} of {len(wrong)}",
+                marked == len(wrong),
+                stretch=True,
+            )
+        )
         rho, ranked = real_rank_rho(real)
         if rho is not None:
             rows.append(
@@ -509,16 +520,23 @@ def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[st
         "same physical scale (22 cm crop, 40 × 100 px; the scale from the real bottle's "
         "fluid span). Never used for training or selection.",
         "",
-        "| video | fluid | clip head | paper's vote | share of windows | catalogue cP "
-        "| regression clip head cP | paper's regressor cP |",
-        "|---|---|---|---|---|---|---|---|",
+        "| video | fluid | clip head | paper's vote | share of windows | in range "
+        "| catalogue cP | regression clip head cP | paper's regressor cP | in range |",
+        "|---|---|---|---|---|---|---|---|---|---|",
         *[
             f"| {r.video} | {r.fluid_class} | {r.clip_head_predicted or '—'} | {r.predicted} "
-            f"| {r.vote_share:.0%} | {_cp(r.label_cp)} | {_cp(r.clip_head_cp)} "
-            f"| {_cp(r.regressor_cp)} |"
+            f"| {r.vote_share:.0%} | {_range_cell(r.class_range)} | {_cp(r.label_cp)} "
+            f"| {_cp(r.clip_head_cp)} | {_cp(r.regressor_cp)} | {_range_cell(r.value_range)} |"
             for r in real
         ],
         "",
+        "*In range*: whether the video's features lie in the run's training range (its "
+        "answer's head: the clip head where it made the call): the Mahalanobis distance "
+        "from the simulated train videos' features against the 99th percentile of the "
+        "simulated validation videos' (`visclab.models.feature_range`). An answer out of "
+        "range is no sound answer.",
+        "",
+        *_out_of_range_lines(real),
     ]
     rho, ranked = real_rank_rho(real)
     if rho is not None:
@@ -529,6 +547,33 @@ def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[st
             "",
         ]
     return lines
+
+
+def _range_cell(verdict) -> str:
+    """A real video's verdict (a :class:`RangeVerdict` or None) as a table cell."""
+    if verdict is None:
+        return "—"
+    if verdict.in_range is None:
+        return verdict.column
+    sign = "≤" if verdict.in_range else ">"
+    word = "yes" if verdict.in_range else "**no**"
+    return f"{word} ({verdict.distance:.3g} {sign} {verdict.threshold:.3g})"
+
+
+def _out_of_range_lines(real: list[RealVideoResult]) -> list[str]:
+    """How many real videos each run marks out of its training range."""
+    parts = []
+    for name, verdicts in (
+        ("classification", [r.class_range for r in real]),
+        ("regression", [r.value_range for r in real]),
+    ):
+        known = [v for v in verdicts if v is not None and v.in_range is not None]
+        if known:
+            outside = sum(v.in_range is False for v in known)
+            parts.append(f"the {name} run {outside} of {len(known)}")
+    if not parts:
+        return []
+    return [f"Marked out of the training range: {'; '.join(parts)}.", ""]
 
 
 def _cp(value: float | None) -> str:

@@ -24,6 +24,7 @@ from visclab.errors import VisclabError
 
 if TYPE_CHECKING:
     from visclab.collection.episode_loop import RoundDeadline
+    from visclab.models.range_verdict import RangeVerdict
 
 # The classification task spends its time on the autoencoder (its head is a quick
 # logistic regression); the regression task shares its time between the autoencoder,
@@ -224,6 +225,11 @@ class RealVideoResult:
     label_cp: float | None = None
     clip_head_cp: float | None = None
     regressor_cp: float | None = None
+    class_range: RangeVerdict | None = None
+    """The training-range verdict of the classification run's answer (its clip head's
+    where it made the call); None: not measured."""
+    value_range: RangeVerdict | None = None
+    """The same for the regression run's answer (:attr:`estimated_cp`)."""
 
     @property
     def named_right(self) -> bool:
@@ -312,6 +318,8 @@ def real_videos(plan: DemoPlan, console: Console) -> list[RealVideoResult] | Non
         )
         results.append(
             RealVideoResult(
+                class_range=_answer_range(named),
+                value_range=_answer_range(valued) if valued else None,
                 video=video.id,
                 fluid_class=video.fluid_class,
                 predicted=named.fluid_class or "",
@@ -323,10 +331,22 @@ def real_videos(plan: DemoPlan, console: Console) -> list[RealVideoResult] | Non
             )
         )
     right = sum(r.named_right for r in results)
+    outside = sum(r.class_range is not None and r.class_range.in_range is False for r in results)
     console.print(
-        f"real mask videos: {right} of {len(results)} fluids named right", highlight=False
+        f"real mask videos: {right} of {len(results)} fluids named right, {outside} marked "
+        "out of the training range",
+        highlight=False,
     )
     return results
+
+
+def _answer_range(prediction) -> RangeVerdict | None:
+    """The verdict of a prediction's answer: its clip head's where it made the call."""
+    made_call = (
+        prediction.clip_head_fluid_class is not None
+        or prediction.clip_head_viscosity_cp is not None
+    )
+    return prediction.clip_head_range if made_call else prediction.window_range
 
 
 def save_rrd(plan: DemoPlan, session_dir: Path, console: Console) -> Path | None:

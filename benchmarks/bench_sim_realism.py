@@ -60,9 +60,10 @@ def simulated_statistics(fluids: list[str], repetitions: int, seed: int) -> dict
 
 
 def leave_one_fluid_out_auc(
-    real: dict[str, object], simulated: dict[str, list]
+    real: dict[str, object], simulated: dict[str, list], columns: list[int] | None = None
 ) -> tuple[float, dict[str, float]]:
-    """The pooled held-out AUC and each real video's held-out score (P(real))."""
+    """The pooled held-out AUC and each real video's held-out score (P(real)), on the
+    statistics ``columns`` (indices into ``FEATURE_NAMES``; all by default)."""
     from sklearn.linear_model import LogisticRegression
     from sklearn.metrics import roc_auc_score
     from sklearn.pipeline import make_pipeline
@@ -70,6 +71,8 @@ def leave_one_fluid_out_auc(
 
     fluids = list(real)
     features = {f: [real[f].features()] + [s.features() for s in simulated[f]] for f in fluids}
+    if columns is not None:
+        features = {f: [x[columns] for x in rows] for f, rows in features.items()}
     labels = {f: [1] + [0] * len(simulated[f]) for f in fluids}
     scores, truth, real_scores = [], [], {}
     for held in fluids:
@@ -108,8 +111,17 @@ def main() -> None:
             f"{r.mean():>10.4f} ± {r.std(ddof=1):<9.4f} {s.mean():>10.4f} ± {s.std(ddof=1):<9.4f}"
         )
         print(f"{name:<26} {spread}")
+    spans = ("asymmetry_early_percent", "asymmetry_middle_percent", "asymmetry_late_percent")
+    print("surface asymmetry per fluid, frames 0-49 / 50-99 / 100-149 (% of the strip):")
+    for fluid, rows in simulated.items():
+        r = " / ".join(f"{getattr(real[fluid], n):.2f}" for n in spans)
+        s = " / ".join(f"{np.mean([getattr(x, n) for x in rows]):.2f}" for n in spans)
+        print(f"  {fluid:<12} real {r}   simulated {s}")
     held = ", ".join(f"{f} {p:.2f}" for f, p in real_scores.items())
     print(f"held-out P(real) of each real video: {held}")
+    shape = [i for i, name in enumerate(FEATURE_NAMES) if not name.startswith("asymmetry")]
+    shape_auc, _ = leave_one_fluid_out_auc(real, simulated, shape)
+    print(f"AUC on the mask-shape statistics alone (no asymmetry spans): {shape_auc:.3f}")
     print(
         f"AUC real vs simulated (leave one fluid out, {args.repetitions} simulated videos per "
         f"fluid): {auc:.3f}  (target ≤ 0.65; {time.perf_counter() - start:.0f} s)"

@@ -32,6 +32,13 @@ lies along base +x at TCP height."""
 
 GRAVITY_M_S2 = 9.81
 
+# The outline of the fluid a real segmentation draws, calibrated on the five real mask
+# videos with benchmarks/bench_sim_realism.py (docs/sim.md, "Masks that look real").
+EDGE_SOFTNESS_RANGE_M = (0.003, 0.006)
+OUTLINE_BUMP_RANGE_M = (0.0025, 0.005)
+OUTLINE_JITTER_RANGE_M = (0.0002, 0.00045)
+OUTLINE_WANDER_RANGE_M = (0.00015, 0.0004)
+
 
 def _default_start_time_ns() -> int:
     return time.time_ns()
@@ -145,6 +152,13 @@ class Nuisances:
     placement_angle_rad: float  # bottle tilt in the hand
     fill_factor: float  # actual fill / nominal fill
     shadow_strength: float  # darkness of the soft shadow, fraction
+    # How a real segmentation draws the fluid's outline (docs/sim.md, "Masks that look
+    # real"): corners rounded over this σ, a fixed bumpy outline (meniscus, refraction by
+    # the curved wall, the pads) of this RMS and a per-frame jitter of this RMS.
+    edge_softness_m: float = 0.0
+    outline_bump_m: float = 0.0
+    outline_jitter_m: float = 0.0
+    outline_wander_m: float = 0.0  # RMS of a slow end-to-end rocking of the outline
 
     @classmethod
     def draw(cls, config: SimConfig) -> Nuisances:
@@ -166,4 +180,9 @@ class Nuisances:
             placement_angle_rad=u(math.radians(2.0)),
             fill_factor=1.0 + u(0.05),
             shadow_strength=0.18 + u(0.06),
+            # Drawn after the others, so those keep their values for a given seed.
+            edge_softness_m=s * float(rng.uniform(*EDGE_SOFTNESS_RANGE_M)),
+            outline_bump_m=s * float(rng.uniform(*OUTLINE_BUMP_RANGE_M)),
+            outline_jitter_m=s * float(rng.uniform(*OUTLINE_JITTER_RANGE_M)),
+            outline_wander_m=s * float(rng.uniform(*OUTLINE_WANDER_RANGE_M)),
         )

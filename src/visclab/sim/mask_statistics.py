@@ -69,6 +69,13 @@ class MaskStatistics:
         )
 
 
+# The five real mask videos' mean statistics (strip blobs dropped as the import does),
+# which the simulated lab's outline nuisances are calibrated to: docs/sim.md, "Masks that
+# look real".
+REAL_MEAN_RAGGEDNESS = 0.0360
+REAL_MEAN_SURFACE_JITTER_PERCENT = 0.2176
+REAL_MEAN_FILL_RATIO = 0.7356
+
 FEATURE_NAMES = tuple(MaskStatistics.__dataclass_fields__)
 FEATURE_FLOORS = {
     "raggedness": 0.002,

@@ -42,6 +42,10 @@ _SUBPIXEL = 1 << _SHIFT_BITS
 JITTER_REFERENCE_WIDTH_PX = 1920
 _JITTER_PAD_PX = 3
 _NOISE_ROWS_EXTRA = 64
+OUTLINE_BUMP_CORRELATION_M = 0.006
+OUTLINE_JITTER_CORRELATION_M = 0.004
+OUTLINE_JITTER_FRAMES = 997
+OUTLINE_WANDER_FRAMES = 3.0  # σ of the wander's smoothing in time, frames
 
 
 @dataclass(frozen=True, slots=True)
@@ -226,6 +230,7 @@ class SceneRenderer:
         self._bottle_shows = (a < 0.45).astype(np.uint8)
         self._build_fingers()
         self._build_noise()
+        self._build_outline()
         self._built = True
 
     def _build_fingers(self) -> None:
@@ -267,6 +272,51 @@ class SceneRenderer:
         noise = np.clip(np.rint(noise), -255, 255)
         self._noise_pos = np.clip(noise, 0, 255).astype(np.uint8)
         self._noise_neg = np.clip(-noise, 0, 255).astype(np.uint8)
+
+    def _build_outline(self) -> None:
+        """The segmentation-like outline (docs/sim.md, "Masks that look real"): the drawn
+        free surface gets a fixed bumpy profile (``Nuisances.outline_bump_m`` RMS) and a
+        per-frame one (``outline_jitter_m``), both smooth along the bottle; the fluid
+        region's corners are then rounded by blurring it over ``edge_softness_m`` and
+        cutting at ½ (a straight edge stays where it was)."""
+        n = self.nuisances
+        self._softness_px = n.edge_softness_m * self.camera.scale_px_per_m
+        rng = np.random.default_rng(np.random.SeedSequence([self._seed, 23]))
+        spacing_m = float(self.surface_x_local_m[1] - self.surface_x_local_m[0])
+
+        def profiles(count: int, correlation_m: float, rms_m: float) -> np.ndarray:
+            white = rng.standard_normal((count, SURFACE_SAMPLES + 8))
+            sigma = max(0.5, correlation_m / spacing_m)
+            radius = math.ceil(3 * sigma)
+            kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+            smooth = np.array([np.convolve(row, kernel, mode="same") for row in white])[:, 4:-4]
+            return smooth * (rms_m / max(float(smooth.std()), 1e-12))
+
+        self._bump_m = profiles(1, OUTLINE_BUMP_CORRELATION_M, n.outline_bump_m)[0]
+        self._jitter_m = profiles(OUTLINE_JITTER_FRAMES, OUTLINE_JITTER_CORRELATION_M, 1.0)
+        self._jitter_m *= n.outline_jitter_m
+        # The slow wander: the first sloshing mode's shape (rear up, front down) with a
+        # random amplitude smooth over OUTLINE_WANDER_FRAMES, cyclic over the bank.
+        white = rng.standard_normal(OUTLINE_JITTER_FRAMES)
+        spectrum = np.fft.rfft(white)
+        frequency = np.fft.rfftfreq(OUTLINE_JITTER_FRAMES)
+        spectrum *= np.exp(-0.5 * (2 * math.pi * frequency * OUTLINE_WANDER_FRAMES) ** 2)
+        wander = np.fft.irfft(spectrum, OUTLINE_JITTER_FRAMES)
+        wander *= n.outline_wander_m / max(float(wander.std()), 1e-12)
+        shape = np.cos(math.pi * (self.surface_x_local_m / BOTTLE_INNER_LENGTH_M + 0.5))
+        self._jitter_m += wander[:, None] * shape[None, :]
+
+    def drawn_elevation_m(self, eta_m: np.ndarray, frame_index: int) -> np.ndarray:
+        """The free surface as the outline draws it: η plus the outline's bumps."""
+        jitter = self._jitter_m[frame_index % OUTLINE_JITTER_FRAMES]
+        return eta_m + self._bump_m + jitter
+
+    def _rounded(self, polygon: np.ndarray) -> np.ndarray:
+        """The fluid region (uint8 0/1) with its corners rounded over the softness."""
+        if self._softness_px < 0.3:
+            return polygon
+        soft = cv2.GaussianBlur(polygon.astype(np.float32), (0, 0), self._softness_px)
+        return (soft > 0.5).astype(np.uint8)
 
     # ---- per frame -----------------------------------------------------------------
     def jitter_px(self, time_s: float) -> tuple[int, int]:
@@ -369,8 +419,10 @@ class SceneRenderer:
             fy, fx, sy, sx = where
             frame[fy, fx] = cv2.multiply(frame[fy, fx], self._shadow[sy, sx], scale=1 / 255)
             local = np.zeros(shape, np.uint8)
-            outline = self._bottle_to_sprite(self.surface_polygon_m(eta_m), self._bottle_anchor)
+            drawn = self.drawn_elevation_m(eta_m, frame_index)
+            outline = self._bottle_to_sprite(self.surface_polygon_m(drawn), self._bottle_anchor)
             cv2.fillPoly(local, [self._poly(outline)], 1, cv2.LINE_8, _SHIFT_BITS)
+            local = self._rounded(local)
             local_roi = local[sy, sx]
             np.copyto(frame[fy, fx], self._fluid_color[sy, sx], where=local_roi[..., None] > 0)
             mask[fy, fx] = local_roi & self._bottle_shows[sy, sx]

@@ -1,0 +1,105 @@
+"""The simulated lab's masks against the real ones, and its late motion (issue 42).
+
+The real videos' statistics are re-measured when ../shared/data/vid2visc-masks is present
+(skips otherwise); the simulated recordings run without them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from visclab.fluids import label_for_fluid, label_for_glycerol
+from visclab.masks.blobs import keep_fluid_strip_clip
+from visclab.sim.calibration import (
+    GLYCEROL_REGRESSION_WT_PERCENT,
+    REAL_VIDEO_FLUIDS,
+    pushed_lab,
+    read_mask_video,
+)
+from visclab.sim.config import Nuisances, SimConfig
+from visclab.sim.lab import SimLab
+from visclab.sim.mask_statistics import (
+    CLIP_FRAMES,
+    REAL_MEAN_FILL_RATIO,
+    REAL_MEAN_RAGGEDNESS,
+    REAL_MEAN_SURFACE_JITTER_PERCENT,
+    mask_statistics,
+)
+from visclab.sim.recorded_masks import simulate_recorded_masks
+
+
+def _means(statistics: list) -> tuple[float, float, float]:
+    return (
+        float(np.mean([s.raggedness for s in statistics])),
+        float(np.mean([s.surface_jitter_percent for s in statistics])),
+        float(np.mean([s.fill_ratio for s in statistics])),
+    )
+
+
+def test_real_videos_give_the_recorded_statistics(mask_videos_dir):
+    statistics = []
+    for name in REAL_VIDEO_FLUIDS.values():
+        masks, _fps = read_mask_video(mask_videos_dir / name, CLIP_FRAMES)
+        statistics.append(mask_statistics(keep_fluid_strip_clip(masks, 0.2)))
+    measured = _means(statistics)
+    recorded = (REAL_MEAN_RAGGEDNESS, REAL_MEAN_SURFACE_JITTER_PERCENT, REAL_MEAN_FILL_RATIO)
+    assert measured == pytest.approx(recorded, abs=1e-3)
+
+
+def test_recorded_sim_masks_have_the_real_outline():
+    """One recording per fluid, as the demo records and segments it: the outline's
+    statistics lie near the real videos' means (the calibration of the outline nuisances)."""
+    statistics = []
+    for index, fluid in enumerate(REAL_VIDEO_FLUIDS):
+        label = label_for_fluid(fluid, np.random.default_rng(index))
+        masks = simulate_recorded_masks(
+            fluid, label.viscosity_cp, label.density_kg_m3, seed=index, repetition=index
+        )
+        statistics.append(mask_statistics(masks))
+    raggedness, jitter, fill = _means(statistics)
+    assert raggedness == pytest.approx(REAL_MEAN_RAGGEDNESS, rel=0.5)
+    assert jitter == pytest.approx(REAL_MEAN_SURFACE_JITTER_PERCENT, rel=0.35)
+    assert fill == pytest.approx(REAL_MEAN_FILL_RATIO, abs=0.06)
+
+
+def test_the_nominal_lab_draws_a_clean_outline():
+    nominal = Nuisances.draw(SimConfig(nuisance_scale=0.0, start_time_ns=0))
+    assert nominal.edge_softness_m == nominal.outline_bump_m == 0.0
+    assert nominal.outline_jitter_m == nominal.outline_wander_m == 0.0
+    drawn = Nuisances.draw(SimConfig(nuisance_scale=1.0, start_time_ns=0))
+    assert drawn.outline_bump_m > 0 and drawn.outline_wander_m > 0
+
+
+def _late_tilt_rms(viscosity_cp: float, density_kg_m3: float) -> float:
+    """RMS of the true free surface's tilt 3–5 s after the push end (rear quarter minus
+    front quarter of the height profile, over the bottle's length): the fluid's own
+    motion, no pixels."""
+    lab, push_end_ns = pushed_lab(
+        SimLab(
+            SimConfig(
+                viscosity_cp=viscosity_cp,
+                density_kg_m3=density_kg_m3,
+                nuisance_scale=0.0,
+                start_time_ns=0,
+                width_px=64,
+                height_px=48,
+            )
+        )
+    )
+    tilts = []
+    for i in range(90, 150):
+        lab.advance_to(push_end_ns + i * 33_333_333)
+        x_m, height_m = lab.surface_profile()
+        quarter = len(height_m) // 4
+        tilts.append((height_m[:quarter].mean() - height_m[-quarter:].mean()) / np.ptp(x_m))
+    return float(np.sqrt(np.mean(np.square(tilts))))
+
+
+def test_late_motion_falls_with_viscosity_across_the_glycerol_levels():
+    levels = [label_for_glycerol(p, "wt", 20.0) for p in GLYCEROL_REGRESSION_WT_PERCENT]
+    late = [_late_tilt_rms(label.viscosity_cp, label.density_kg_m3) for label in levels]
+    rho = spearmanr([label.viscosity_cp for label in levels], late)[0]
+    assert rho <= -0.95, late
+    assert late[0] >= 5 * late[-1], late

@@ -315,8 +315,28 @@ class SceneRenderer:
         """The fluid region (uint8 0/1) with its corners rounded over the softness."""
         if self._softness_px < 0.3:
             return polygon
-        soft = cv2.GaussianBlur(polygon.astype(np.float32), (0, 0), self._softness_px)
-        return (soft > 0.5).astype(np.uint8)
+        # Only the polygon's box and a 3σ margin can change: blurred there alone.
+        x, y, width, height = cv2.boundingRect(polygon)
+        if width == 0:
+            return polygon
+        margin = math.ceil(3 * self._softness_px)
+        rows = slice(max(y - margin, 0), y + height + margin)
+        cols = slice(max(x - margin, 0), x + width + margin)
+        box = polygon[rows, cols].astype(np.float32)
+        # A wide blur is taken at a reduced scale (the blurred ramp is smooth, so its ½
+        # crossing survives the linear upsampling to well under a pixel).
+        factor = max(1, int(self._softness_px / 3))
+        size = (box.shape[1], box.shape[0])
+        if factor > 1:
+            small = (max(1, size[0] // factor), max(1, size[1] // factor))
+            box = cv2.resize(box, small, interpolation=cv2.INTER_AREA)
+        sigma = self._softness_px * box.shape[1] / size[0]
+        soft = cv2.GaussianBlur(box, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
+        if factor > 1:
+            soft = cv2.resize(soft, size, interpolation=cv2.INTER_LINEAR)
+        rounded = np.zeros_like(polygon)
+        rounded[rows, cols] = soft > 0.5
+        return rounded
 
     # ---- per frame -----------------------------------------------------------------
     def jitter_px(self, time_s: float) -> tuple[int, int]:

@@ -96,7 +96,7 @@ def test_report_from_evaluated_runs(
     assert "| stretch: real mask videos named right | 1 of 1 | 0 of 1 | **missed** |" in report
     assert "training guaranteed 600 s, shared between the tasks; 84 s kept after it" in report
     assert (
-        "| oil_04_Masks | oil | — | water | 70% | **no** (7.3 > 2.1) | 25.5 | 30 | 12 "
+        "| oil_04_Masks | oil | — | (water) | 70% | **no** (7.3 > 2.1) | 25.5 | 30? | 12? "
         "| unknown (no range stored; retrain) |"
     ) in report
     assert "Marked out of the training range: the classification run 1 of 1." in report

@@ -223,6 +223,14 @@ def test_a_run_saved_before_ranges_predicts_with_an_unknown_verdict(
     row = prediction_row("old", "0" * 64, prediction)
     assert row.in_range == NO_RANGE == "unknown (no range stored; retrain)"
     assert row.ood_distance is None and row.clip_head_in_range == NO_RANGE
+    from typer.testing import CliRunner
+
+    from visclab.cli import app
+
+    video = _mask_video(tmp_path / "water_00_Masks.avi")
+    printed = CliRunner().invoke(app, ["predict", str(old), str(video)])
+    assert printed.exit_code == 0, printed.output
+    assert "training range unknown (no range stored; retrain)" in " ".join(printed.output.split())
 
 
 def test_an_edited_range_in_a_run_fails_predict_with_one_message(
@@ -236,3 +244,40 @@ def test_an_edited_range_in_a_run_fails_predict_with_one_message(
     path.write_bytes(bytes(data))
     with pytest.raises(ModelError, match="sha256"):
         Predictor(edited, device="cpu")
+
+
+def _mask_video(path: Path, frames: int = 40) -> Path:
+    """A small binary mask video: a white band (the fluid) that sways."""
+    import cv2
+
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (160, 120))
+    for index in range(frames):
+        image = np.zeros((120, 160, 3), np.uint8)
+        image[60 + index % 5 : 90, 20:140] = 255
+        writer.write(image)
+    writer.release()
+    return path
+
+
+def test_predict_prints_the_verdict_and_its_table_has_the_columns(
+    ranged_run: Path, tmp_path: Path
+) -> None:
+    from typer.testing import CliRunner
+
+    from visclab.cli import app
+
+    video = _mask_video(tmp_path / "water_00_Masks.avi")
+    printed = CliRunner().invoke(app, ["predict", str(ranged_run), str(video)])
+    assert printed.exit_code == 0, printed.output
+    text = " ".join(printed.output.split())
+    assert "clip head: " in text and "the training range: distance " in text
+    table = tmp_path / "classes.csv"
+    batch = CliRunner().invoke(
+        app, ["predict", str(ranged_run), str(tmp_path), "--out", str(table)]
+    )
+    assert batch.exit_code == 0, batch.output
+    [row] = list(csv.DictReader(table.open()))
+    assert row["in_range"] in ("yes", "no") and row["clip_head_in_range"] in ("yes", "no")
+    assert float(row["ood_threshold"]) > 0 and float(row["clip_head_ood_distance"]) >= 0
+    if row["clip_head_in_range"] == "no":
+        assert f"({row['clip_head_fluid_class']})" in batch.output  # never shown plain

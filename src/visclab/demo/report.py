@@ -524,9 +524,11 @@ def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[st
         "| catalogue cP | regression clip head cP | paper's regressor cP | in range |",
         "|---|---|---|---|---|---|---|---|---|---|",
         *[
-            f"| {r.video} | {r.fluid_class} | {r.clip_head_predicted or '—'} | {r.predicted} "
-            f"| {r.vote_share:.0%} | {_range_cell(r.class_range)} | {_cp(r.label_cp)} "
-            f"| {_cp(r.clip_head_cp)} | {_cp(r.regressor_cp)} | {_range_cell(r.value_range)} |"
+            f"| {r.video} | {r.fluid_class} | {_shown(r.clip_head_predicted, r.class_range)} "
+            f"| {_shown(r.predicted, r.class_range)} | {r.vote_share:.0%} "
+            f"| {_range_cell(r.class_range)} | {_cp(r.label_cp)} "
+            f"| {_shown(_cp(r.clip_head_cp), r.value_range)} "
+            f"| {_shown(_cp(r.regressor_cp), r.value_range)} | {_range_cell(r.value_range)} |"
             for r in real
         ],
         "",
@@ -534,7 +536,7 @@ def _real_section(plan: DemoPlan, real: list[RealVideoResult] | None) -> list[st
         "answer's head: the clip head where it made the call): the Mahalanobis distance "
         "from the simulated train videos' features against the 99th percentile of the "
         "simulated validation videos' (`visclab.models.feature_range`). An answer out of "
-        "range is no sound answer.",
+        "range, shown in parentheses, is no sound answer.",
         "",
         *_out_of_range_lines(real),
     ]
@@ -558,6 +560,15 @@ def _range_cell(verdict) -> str:
     sign = "≤" if verdict.in_range else ">"
     word = "yes" if verdict.in_range else "**no**"
     return f"{word} ({verdict.distance:.3g} {sign} {verdict.threshold:.3g})"
+
+
+def _shown(answer: str | None, verdict) -> str:
+    """A run's answer for a real video, in parentheses when out of its training range."""
+    from visclab.models.range_verdict import answer_cell
+
+    if answer is None or answer == "—":
+        return "—"
+    return answer_cell(answer, None if verdict is None else verdict.column)
 
 
 def _out_of_range_lines(real: list[RealVideoResult]) -> list[str]:

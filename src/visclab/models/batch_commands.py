@@ -61,7 +61,7 @@ def predict_batch(
     if as_json:
         typer.echo(json.dumps([row.model_dump() for row in rows], indent=2))
     else:
-        from visclab.models.range_verdict import answer_cell
+        from visclab.models.range_verdict import OUT_OF_RANGE_NOTE, answer_cell
 
         clip_classes = any(row.clip_head_fluid_class is not None for row in rows)
         clip_cp = any(row.clip_head_viscosity_cp is not None for row in rows)
@@ -103,6 +103,9 @@ def predict_batch(
             table.add_row(*cells)
         console = Console()
         console.print(table)
+        verdicts = {row.in_range for row in rows} | {row.clip_head_in_range for row in rows}
+        if verdicts - {None, "yes"}:
+            console.print(OUT_OF_RANGE_NOTE, markup=False, highlight=False)
         for row in rows:
             if row.error is not None:
                 console.print(f"failed {row.source}: {row.error}", style="yellow", markup=False)

@@ -522,9 +522,12 @@ def predict_command(
         )
     if prediction.viscosity_cp is not None:
         console.print(
-            f"viscosity: {answer_markup(f'{prediction.viscosity_cp:.3f} cP', window_range)} ± "
-            f"{prediction.viscosity_std_cp:.3f} (mean ± std of windows, "
-            f"{prediction.scheme} regressor)",
+            "viscosity: "
+            + answer_markup(
+                f"{prediction.viscosity_cp:.3f} ± {prediction.viscosity_std_cp:.3f} cP",
+                window_range,
+            )
+            + f" (mean ± std of windows, {prediction.scheme} regressor)",
             highlight=False,
         )
     if window_range is not None:

@@ -72,14 +72,19 @@ def answer_markup(answer: str, verdict: RangeVerdict | None) -> str:
         return f"[bold]{escape(answer)}[/]"
     if verdict.in_range is None:
         return f"{escape(answer)} (training range unknown)"
-    return f"[yellow]{escape(answer)}, not a sound answer: outside the training range[/]"
+    return f"[yellow]{escape(answer)}, not a sound answer[/]"
 
 
 def answer_cell(answer: str, in_range: str | None) -> str:
     """An answer as a table cell beside its verdict column (``in_range``): out of range,
-    in parentheses and marked."""
+    in parentheses (:data:`OUT_OF_RANGE_NOTE` says so under the table); unknown, marked
+    ``?``."""
     if not answer or in_range in (None, "yes"):
         return answer
-    if in_range == "no":
-        return f"({answer}) out of range"
-    return f"{answer} (range unknown)"
+    return f"({answer})" if in_range == "no" else f"{answer}?"
+
+
+OUT_OF_RANGE_NOTE = (
+    "(value): outside the training range, not a sound answer; value?: training range "
+    "unknown (no range stored; retrain)"
+)

@@ -127,6 +127,8 @@ def test_a_damaged_or_changed_range_file_is_refused(tmp_path: Path) -> None:
     sha = fitted.save(path)
     with pytest.raises(ModelError, match="features"):  # another head's width
         FeatureRange.load(path, dim=7, sha256=sha)
+    with pytest.raises(ModelError, match="renamed or copied"):  # the other range's file
+        FeatureRange.load(path, dim=3, sha256=sha, features="clip head")
     data = bytearray(path.read_bytes())
     data[-2] ^= 0xFF
     path.write_bytes(bytes(data))
@@ -281,3 +283,12 @@ def test_predict_prints_the_verdict_and_its_table_has_the_columns(
     assert float(row["ood_threshold"]) > 0 and float(row["clip_head_ood_distance"]) >= 0
     if row["clip_head_in_range"] == "no":
         assert f"({row['clip_head_fluid_class']})" in batch.output  # never shown plain
+
+
+def test_a_run_with_regressors_only_holds_the_window_range(glycerol_run: Path) -> None:
+    """``train regressor`` fits the window range where no classifier did."""
+    run = Run.open(glycerol_run)
+    assert run.has(WINDOW_RANGE_FILE) and not run.has(CLIP_HEAD_RANGE_FILE)
+    store = DatasetStore.open(run.dataset_path)
+    prediction = Predictor(glycerol_run, device="cpu").predict_clip(store.video_frames(0))
+    assert prediction.window_range is not None and prediction.window_range.in_range is not None

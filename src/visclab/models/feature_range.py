@@ -108,8 +108,11 @@ class FeatureRange:
         )
 
     @classmethod
-    def load(cls, path: Path, *, dim: int, sha256: str | None) -> FeatureRange:
-        """Read and check a range file: its record, finite arrays of ``dim`` features.
+    def load(
+        cls, path: Path, *, dim: int, sha256: str | None, features: Features | None = None
+    ) -> FeatureRange:
+        """Read and check a range file: its record (of ``features``, where given), finite
+        arrays of ``dim`` features.
 
         Raises:
             ModelError: damaged, edited (sha256), foreign, or values that are not a range.
@@ -124,6 +127,11 @@ class FeatureRange:
                 f"training range {path} is not a valid range ({where}: {first['msg']}): "
                 "retrain the head"
             ) from None
+        if features is not None and record.features != features:
+            raise ModelError(
+                f"training range {path} is the {record.features}' range, not the "
+                f"{features}': the file was renamed or copied; retrain the head"
+            )
         arrays = {name: tensors[name].numpy() for name in ARRAYS if name in tensors}
         problem = _array_problem(arrays, dim, record.dim)
         if problem is not None:
@@ -217,6 +225,12 @@ class HeadRange:
         return self.fitted.verdicts(features)
 
 
+RANGE_FEATURES: dict[str, Features] = {
+    WINDOW_RANGE_FILE: "window latents",
+    CLIP_HEAD_RANGE_FILE: "clip head",
+}
+
+
 def load_range(run, name: str, dim: int, encoder_file: str) -> HeadRange:
     """The run's range ``name``: none in a run saved before ranges were stored, nor when
     the autoencoder it was fitted on was retrained since.
@@ -226,7 +240,9 @@ def load_range(run, name: str, dim: int, encoder_file: str) -> HeadRange:
     """
     if name not in run.record.files:
         return HeadRange(None)
-    loaded = FeatureRange.load(run.file(name), dim=dim, sha256=run.sha256(name))
+    loaded = FeatureRange.load(
+        run.file(name), dim=dim, sha256=run.sha256(name), features=RANGE_FEATURES[name]
+    )
     fitted_on = loaded.record.encoder_sha256
     if fitted_on is not None and fitted_on != run.sha256(encoder_file):
         return HeadRange(None, "unknown (range fitted on an earlier encoder; retrain)")

@@ -504,12 +504,15 @@ def _ensure_window_range(run: Run, store, device: torch.device) -> None:
     if not run.has(AUTOENCODER_FILE):
         return
     if run.has(WINDOW_RANGE_FILE):
-        stored = FeatureRange.load(
-            run.file(WINDOW_RANGE_FILE),
-            dim=2 * run.arch.latent_dim,
-            sha256=run.sha256(WINDOW_RANGE_FILE),
-        )
-        if stored.record.encoder_sha256 == run.sha256(AUTOENCODER_FILE):
+        try:
+            stored = FeatureRange.load(
+                run.file(WINDOW_RANGE_FILE),
+                dim=2 * run.arch.latent_dim,
+                sha256=run.sha256(WINDOW_RANGE_FILE),
+            )
+        except ModelError:  # damaged or edited: fitted again below
+            stored = None
+        if stored is not None and stored.record.encoder_sha256 == run.sha256(AUTOENCODER_FILE):
             return
     encoder = load_autoencoder(run, device).encoder
     train_rows = feature_rows(split_rows(store, "train", run.fold))

@@ -15,8 +15,10 @@ from visclab.masks.blobs import keep_fluid_strip_clip
 from visclab.sim.calibration import (
     GLYCEROL_REGRESSION_WT_PERCENT,
     REAL_VIDEO_FLUIDS,
+    measure_sloshing,
     pushed_lab,
     read_mask_video,
+    simulate_push_masks,
 )
 from visclab.sim.config import Nuisances, SimConfig
 from visclab.sim.lab import SimLab
@@ -28,6 +30,10 @@ from visclab.sim.mask_statistics import (
     mask_statistics,
 )
 from visclab.sim.recorded_masks import simulate_recorded_masks
+from visclab.sim.sloshing import DampingLaw
+
+REAL_THICK_GLYCEROL_FREQUENCY_HZ = 0.94
+"""Issue 42: the real 234.6 cP (90 wt %) glycerol video's dominant frequency."""
 
 
 def _means(statistics: list) -> tuple[float, float, float]:
@@ -103,3 +109,32 @@ def test_late_motion_falls_with_viscosity_across_the_glycerol_levels():
     rho = spearmanr([label.viscosity_cp for label in levels], late)[0]
     assert rho <= -0.95, late
     assert late[0] >= 5 * late[-1], late
+
+
+CANDIDATE_LAW = DampingLaw(
+    zeta_floor=0.078, boundary_layer_gain=0.8, bulk_viscous_gain=1.0, stokes_depth_gain=0.7
+)
+"""The candidate damping law of docs/sim.md, "The fluid's late motion and the thick
+fluid's frequency" (not the calibrated lab's)."""
+
+
+def test_the_stokes_layer_lowers_a_viscous_fluids_frequency():
+    geometry = SimLab(SimConfig(nuisance_scale=0.0, start_time_ns=0)).geometry
+    plain = DampingLaw()
+    nu_m2_s = 223.7e-3 / 1235.0
+    assert plain.omega_rad_s(geometry, 1, nu_m2_s) == geometry.omega_rad_s(1)
+    lowered = CANDIDATE_LAW.omega_rad_s(geometry, 1, nu_m2_s)
+    water = CANDIDATE_LAW.omega_rad_s(geometry, 1, 1.0e-6)
+    assert lowered < water < geometry.omega_rad_s(1)
+
+
+def test_the_candidate_law_lets_the_thickest_glycerol_oscillate_as_the_real_one():
+    """The issue's real 234.6 cP glycerol video oscillates at 0.94 Hz; the calibrated lab's
+    224 cP level is overdamped, the candidate law's is within 15 % of it."""
+    label = label_for_glycerol(90, "wt", 20.0)
+    masks, fps = simulate_push_masks(label.viscosity_cp, label.density_kg_m3, damping=CANDIDATE_LAW)
+    measured = measure_sloshing(masks, fps)
+    assert measured.oscillating
+    assert measured.frequency_hz == pytest.approx(REAL_THICK_GLYCEROL_FREQUENCY_HZ, rel=0.15)
+    calibrated, fps = simulate_push_masks(label.viscosity_cp, label.density_kg_m3)
+    assert not measure_sloshing(calibrated, fps).oscillating

@@ -33,6 +33,11 @@ It limits thin fluids' amplitude during and after the push and vanishes for the 
 motions of viscous fluids. ζ_0, c_bl, c_v and c_nl are calibrated against the real videos
 (``visclab.sim.calibration``, numbers in docs/sim.md).
 
+Optionally (``DampingLaw.stokes_depth_gain`` c_δ, 0 in the calibrated lab) the mode
+frequencies are taken over the depth the viscous bottom layer leaves moving,
+ω_n² = g k_n tanh(k_n (h − c_δ √(2ν/ω_n))): the real videos' frequency falls with
+viscosity (water 1.06 Hz, oil 0.97, 234.6 cP glycerol 0.94) more than damping alone gives.
+
 The fluid's reaction on the bottle is minus the rate of change of its momentum; the part
 beyond the rigid-body term is −m_f · ẍ_cm with the centre-of-mass shift
 x_cm = −Σ 2 L a_n / (h n² π²).
@@ -51,6 +56,11 @@ ZETA_FLOOR = 0.06
 BOUNDARY_LAYER_GAIN = 2.0
 BULK_VISCOUS_GAIN = 8.0
 AMPLITUDE_GAIN = 0.35
+STOKES_DEPTH_GAIN = 0.0
+"""c_δ of the Stokes-layer depth correction; 0 in the calibrated lab, 0.7 in the candidate
+law of docs/sim.md, "The fluid's late motion and the thick fluid's frequency"."""
+STOKES_ITERATIONS = 8
+STOKES_MIN_DEPTH_FRACTION = 0.25
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,6 +71,19 @@ class DampingLaw:
     boundary_layer_gain: float = BOUNDARY_LAYER_GAIN
     bulk_viscous_gain: float = BULK_VISCOUS_GAIN
     amplitude_gain: float = AMPLITUDE_GAIN
+    stokes_depth_gain: float = STOKES_DEPTH_GAIN
+
+    def omega_rad_s(self, geometry: TankGeometry, n: int, nu_m2_s: float) -> float:
+        """ω_n of the mode over the depth the viscous bottom layer leaves moving:
+        ω² = g k tanh(k (h − c_δ √(2ν/ω))), solved by fixed-point iteration."""
+        k = geometry.wavenumber(n)
+        h = geometry.equivalent_depth_m
+        omega = geometry.omega_rad_s(n)
+        for _ in range(STOKES_ITERATIONS):
+            layer = self.stokes_depth_gain * math.sqrt(2.0 * nu_m2_s / omega)
+            depth = max(h - layer, STOKES_MIN_DEPTH_FRACTION * h)
+            omega = math.sqrt(GRAVITY_M_S2 * k * math.tanh(k * depth))
+        return omega
 
     def zeta(self, nu_m2_s: float, omega_rad_s: float, k_per_m: float, depth_m: float) -> float:
         boundary = math.sqrt(nu_m2_s / (2.0 * omega_rad_s)) / depth_m
@@ -161,7 +184,9 @@ class SloshModel:
         length = geometry.length_m
         self.modes = geometry.mode_numbers(n_modes)
         self.k = [geometry.wavenumber(n) for n in self.modes]
-        self.omega = [geometry.omega_rad_s(n) for n in self.modes]
+        self.omega = [
+            self.damping.omega_rad_s(geometry, n, kinematic_viscosity_m2_s) for n in self.modes
+        ]
         self.zeta = [
             self.damping.zeta(kinematic_viscosity_m2_s, w, k, h)
             for w, k in zip(self.omega, self.k, strict=True)

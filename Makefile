@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test lint demo bench clean
+.PHONY: setup test test-fast lint demo bench clean
 
 setup: $(STAMP)
 
@@ -19,8 +19,14 @@ $(STAMP): pyproject.toml constraints.txt
 test: setup
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
+# The fast loop while editing: every test not marked slow (tests/conftest.py), < 2 min.
+test-fast: setup
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not slow"
+
+# ruff, and the import layers of pyproject.toml's [tool.importlinter] (docs/architecture.md)
 lint: setup
 	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/lint-imports
 
 # The demo's clock starts before the install, so its 20 minutes are the ones its user times.
 demo: DEMO_STARTED_AT := $(shell date +%s)

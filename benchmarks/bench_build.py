@@ -45,7 +45,7 @@ import numpy as np
 from visclab.processing import ProcessingConfig, build_dataset
 from visclab.processing.crop import crop_and_resize, resolve_scale
 from visclab.processing.from_logs import clip_positions, open_log
-from visclab.processing.segmenters import make_segmenter
+from visclab.masks.segmenters import make_segmenter
 from visclab.qa import QaLimits
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -73,7 +73,7 @@ def state_rate(host: str, seconds: float = 5.0) -> dict[str, float]:
 
 
 def record(robot: str, resolution: str, out: Path) -> dict[str, float]:
-    from visclab.logging.reader import EpisodeReader
+    from visclab.episode_log.reader import EpisodeReader
 
     command = [VISCLAB, "record", str(SMOKE), "--robot", robot, "--camera", "sim", "--yes"]
     command += ["--only", "water", "--repetitions", "1", "--resolution", resolution]

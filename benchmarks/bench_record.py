@@ -54,10 +54,10 @@ from visclab.collection.camera import Camera, CapturedFrame
 from visclab.collection.clock import Clock, WallClock
 from visclab.collection.episode import EpisodeRecorder, record_episode
 from visclab.collection.robot import Robot
-from visclab.collection.safety import min_jerk_fraction
+from visclab.robot_model.safety import min_jerk_fraction
 from visclab.collection.sink import EpisodeSink, encode_jpeg
-from visclab.logging import EpisodeWriter, inspect_log
-from visclab.logging.schema import EpisodeMetadata, RobotStateSample
+from visclab.episode_log import EpisodeWriter, inspect_log
+from visclab.formats.log_schema import EpisodeMetadata, RobotStateSample
 
 LOOP_FRAMES = 30
 
@@ -244,7 +244,7 @@ def bare_loop(
 
     ``fps`` paces the loop like frames arriving from a camera; None runs it back to back.
     """
-    from visclab.logging.schema import CameraFrame
+    from visclab.formats.log_schema import CameraFrame
 
     writer = EpisodeWriter(path, _metadata(path.stem))
     height, width = images[0].shape[:2]

@@ -27,7 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from visclab.processing.segmenters.color import ColorSegmenter
+from visclab.masks.segmenters.color import ColorSegmenter
 from visclab.stock_protocols import stock_protocol
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,7 +49,7 @@ class DefinitionSegmenter(ColorSegmenter):
 
 def clip_frames(episodes: int) -> dict[str, list[np.ndarray]]:
     from visclab.collection import record_session
-    from visclab.logging import EpisodeReader
+    from visclab.episode_log import EpisodeReader
 
     logs = sorted((OUT / "sessions").glob("*/episodes/*.mcap"))
     if len(logs) < episodes:

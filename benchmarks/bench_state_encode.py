@@ -2,7 +2,7 @@
 
 For one recorder-like state sample, the time per message of
 
-* ``visclab.logging.codec`` (``encode_joint_state``, ``encode_gripper``, ``encode_wrench``:
+* ``visclab.episode_log.codec`` (``encode_joint_state``, ``encode_gripper``, ``encode_wrench``:
   bytes laid out once, only stamp and doubles filled in; ``encode_pose``: protobuf);
 * the reference CDR encoder of ``mcap-ros2-support`` fed the equivalent message dicts
   (the dict building is timed separately and not included);
@@ -23,9 +23,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from visclab.logging import codec
-from visclab.logging.schema import EpisodeMetadata, RobotStateSample
-from visclab.logging.writer import EpisodeWriter
+from visclab.episode_log import codec
+from visclab.formats.log_schema import EpisodeMetadata, RobotStateSample
+from visclab.episode_log.writer import EpisodeWriter
 
 
 def _sample(i: int) -> RobotStateSample:

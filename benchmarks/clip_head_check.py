@@ -73,7 +73,7 @@ from visclab.models.device import resolve_device
 from visclab.models.head_training import class_labels, open_run_store, viscosity_labels
 from visclab.models.latents import encode_rows
 from visclab.models.run import Run
-from visclab.processing.surface import surface_motion_percent
+from visclab.masks.surface import surface_motion_percent
 
 
 class OrdinalHead:
@@ -331,7 +331,7 @@ def separation_check(dataset: Path, first: str, second: str, repetitions: int) -
     (measured by the build before the resize; those two spans and all five), and on true
     480 × 360 masks of the simulated lab at each class's viscosity in that dataset."""
     from visclab.processing import DatasetStore
-    from visclab.processing.surface import MOTION_STARTS
+    from visclab.masks.surface import MOTION_STARTS
     from visclab.sim.class_overlap import motion_features as true_mask_features
     from visclab.sim.class_overlap import separation
 

@@ -502,7 +502,7 @@ def test_a_recording_cut_at_the_data_budget_is_kept_reported_and_resumed(
 
     from rich.console import Console
 
-    from visclab.collection.episode_loop import RoundDeadline
+    from visclab.collection.session_runner import RoundDeadline
     from visclab.demo import stages
     from visclab.demo.plan import DemoTask
     from visclab.stock_protocols import stock_protocol

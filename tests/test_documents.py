@@ -15,13 +15,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from rich.console import Console
 
-from visclab.collection import CollectionError, load_protocol, record_session
-from visclab.collection.manifest import SessionManifest, SessionManifestError
+from visclab.collection import load_protocol, record_session
 from visclab.documents import MAX_DEPTH, DocumentError, load_json, load_yaml
-from visclab.processing import ProcessingError
-from visclab.processing.config import load_config
+from visclab.formats.build_config import load_config
+from visclab.formats.dataset_manifest import load_manifest
+from visclab.formats.errors import FormatError
+from visclab.formats.session_record import SessionManifest, SessionManifestError
+from visclab.processing.errors import ProcessingError
 from visclab.processing.labels import _read_mapping
-from visclab.processing.manifest import load_manifest
 from visclab.qa.errors import QaError
 from visclab.qa.limits_file import load_limits
 
@@ -60,7 +61,7 @@ def test_a_deep_session_json_is_one_message(session: Path, tmp_path: Path) -> No
 
 def test_a_deep_dataset_manifest_is_one_message(tmp_path: Path) -> None:
     _written(tmp_path, "manifest.json", DEEP)
-    with pytest.raises(ProcessingError, match=r"nested .* deep"):
+    with pytest.raises(FormatError, match=r"nested .* deep"):
         load_manifest(tmp_path)
 
 
@@ -83,7 +84,7 @@ def test_a_deep_run_config_is_one_message(tmp_path: Path) -> None:
     ids=["deep", "two samples blocks", "30 MB of comments"],
 )
 def test_a_hostile_protocol_is_one_message(tmp_path: Path, text: str, message: str) -> None:
-    with pytest.raises(CollectionError, match=message):
+    with pytest.raises(FormatError, match=message):
         load_protocol(_written(tmp_path, "p.yaml", text))
 
 
@@ -102,7 +103,7 @@ def test_a_hostile_protocol_is_one_message(tmp_path: Path, text: str, message: s
 def test_a_hostile_processing_config_is_one_message(
     tmp_path: Path, content: str | bytes, message: str
 ) -> None:
-    with pytest.raises(ProcessingError, match=message):
+    with pytest.raises(FormatError, match=message):
         load_config(_written(tmp_path, "c.yaml", content))
 
 

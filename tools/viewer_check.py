@@ -66,7 +66,7 @@ def _stop(process: subprocess.Popen) -> None:
 
 
 def saved_view(source: Path, out: Path, wait_s: float, workdir: Path) -> None:
-    from visclab.logging.rerun_viewer import free_port, port_open, rerun_binary, web_url
+    from visclab.view.viewer import free_port, port_open, rerun_binary, web_url
 
     rrd = source
     if source.suffix == ".mcap":
@@ -104,7 +104,7 @@ def saved_view(source: Path, out: Path, wait_s: float, workdir: Path) -> None:
 
 def live_view(out: Path, wait_s: float, workdir: Path, model: Path | None) -> None:
     from visclab.collection.live import VIEWER_PORT, WEB_VIEWER_PORT
-    from visclab.logging.rerun_viewer import port_open, web_url
+    from visclab.view.viewer import port_open, web_url
 
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env["RERUN_TELEMETRY_ENABLED"] = "false"

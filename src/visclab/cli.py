@@ -35,14 +35,16 @@ _err = Console(stderr=True)
 
 def _register_all() -> None:
     from visclab.collection import commands as collection_commands
-    from visclab.logging import commands as logging_commands
+    from visclab.episode_log import commands as episode_log_commands
     from visclab.models import commands as models_commands
     from visclab.processing import commands as processing_commands
     from visclab.qa import commands as qa_commands
     from visclab.sim import commands as sim_commands
+    from visclab.view import commands as view_commands
 
     for module in (
-        logging_commands,
+        episode_log_commands,
+        view_commands,
         sim_commands,
         collection_commands,
         processing_commands,

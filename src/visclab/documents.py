@@ -112,15 +112,23 @@ def _json_object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return mapping
 
 
-def _check_finite(data: Any, where: str) -> None:
+def _check_finite(data: Any, where: str, seen: set[int] | None = None) -> None:
+    """Refuse a non-finite number anywhere in ``data``. A list or mapping is visited once
+    however often it is referenced (a YAML alias bomb references one list 9⁹ times)."""
     if isinstance(data, float) and not math.isfinite(data):
         raise DocumentError(f"field {where or '(the document)'} = {data}: a non-finite number")
+    if not isinstance(data, dict | list):
+        return
+    seen = set() if seen is None else seen
+    if id(data) in seen:
+        return
+    seen.add(id(data))
     if isinstance(data, dict):
         for key, value in data.items():
-            _check_finite(value, f"{where}.{key}" if where else str(key))
-    elif isinstance(data, list):
+            _check_finite(value, f"{where}.{key}" if where else str(key), seen)
+    else:
         for index, value in enumerate(data):
-            _check_finite(value, f"{where}[{index}]")
+            _check_finite(value, f"{where}[{index}]", seen)
 
 
 class _StrictLoader(yaml.SafeLoader):

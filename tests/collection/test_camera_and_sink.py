@@ -17,8 +17,8 @@ from visclab.collection.camera import CapturedFrame
 from visclab.collection.clock import WallClock
 from visclab.collection.opencv_camera import OpenCVCamera
 from visclab.collection.sink import EpisodeSink
-from visclab.logging import EpisodeReader, EpisodeWriter
-from visclab.logging.schema import (
+from visclab.episode_log import EpisodeReader, EpisodeWriter
+from visclab.formats.log_schema import (
     TOPIC_CAMERA,
     TOPIC_EVENTS,
     TOPIC_JOINT_STATES,

@@ -11,13 +11,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from visclab.collection import CollectionError, parse_protocol
+from visclab.collection import parse_protocol
 from visclab.collection.backends import CAMERAS
 from visclab.collection.clock import WallClock
-from visclab.logging import EpisodeWriter
-from visclab.logging.errors import LogError
-from visclab.logging.scene_codec import decode_frame_transforms
-from visclab.logging.schema import CAMERA_FRAME, TOPIC_TF, EpisodeMetadata, RobotStateSample
+from visclab.episode_log import EpisodeWriter
+from visclab.episode_log.errors import LogError
+from visclab.episode_log.scene_codec import decode_frame_transforms
+from visclab.formats.errors import FormatError
+from visclab.formats.log_schema import CAMERA_FRAME, TOPIC_TF, EpisodeMetadata, RobotStateSample
 
 from .conftest import SMOKE
 
@@ -55,7 +56,7 @@ def test_camera_pose_reaches_the_opencv_camera(tmp_path: Path) -> None:
 )
 def test_bad_camera_pose_is_one_clear_error(pose: dict, message: str) -> None:
     text = _with_pose(pose).replace("'.nan'", ".nan")
-    with pytest.raises(CollectionError, match=message) as caught:
+    with pytest.raises(FormatError, match=message) as caught:
         parse_protocol(text, "bad-pose")
     assert "camera.pose" in str(caught.value)
 
@@ -69,7 +70,7 @@ def test_any_quaternion_is_accepted_only_when_unit(values: list[float]) -> None:
     if unit:
         assert parse_protocol(text, "q").camera.pose is not None
     else:
-        with pytest.raises(CollectionError):
+        with pytest.raises(FormatError):
             parse_protocol(text, "q")
 
 

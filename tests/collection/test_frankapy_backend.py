@@ -20,7 +20,7 @@ from visclab.collection import frankapy_backend as backend
 from visclab.collection.clock import WallClock
 from visclab.collection.frankapy_backend import FrankapyRobot
 from visclab.collection.robot import RobotError
-from visclab.logging import EpisodeReader
+from visclab.episode_log import EpisodeReader
 from visclab.robot_model.kinematics import jacobian
 
 PUSH = ("motion.push_duration_s", (0.3, 0.0, 0.0), 1.0)

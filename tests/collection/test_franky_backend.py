@@ -24,9 +24,9 @@ pytest.importorskip(
 )
 pytest.importorskip("franky_sim", reason="franky-sim is not installed (the franky-test extra)")
 
-from visclab.collection.safety import min_jerk_fraction, min_jerk_peaks
-from visclab.logging.reader import EpisodeReader
-from visclab.logging.schema import (
+from visclab.robot_model.safety import min_jerk_fraction, min_jerk_peaks
+from visclab.episode_log.reader import EpisodeReader
+from visclab.formats.log_schema import (
     EVENT_ABORTED,
     EVENT_FAULT,
     EVENT_PUSH_END,

@@ -14,7 +14,7 @@ from pathlib import Path
 from rich.console import Console
 
 from visclab.collection import record_session
-from visclab.logging import EpisodeReader, inspect_log
+from visclab.episode_log import EpisodeReader, inspect_log
 
 REPO = Path(__file__).resolve().parents[2]
 SMOKE = REPO / "protocols" / "smoke.yaml"

@@ -15,10 +15,10 @@ import pytest
 from rerun.chunk import RrdReader
 
 from visclab.collection import record_session
-from visclab.collection.manifest import SessionManifest
+from visclab.formats.session_record import SessionManifest
 from visclab.fluids import FLUID_CLASSES
-from visclab.logging import EpisodeReader
-from visclab.logging import view_definition as vd
+from visclab.episode_log import EpisodeReader
+from visclab.view import blueprint as vd
 from visclab.models.run import Run
 
 PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"

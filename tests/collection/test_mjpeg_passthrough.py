@@ -18,9 +18,9 @@ from visclab.collection.clock import WallClock
 from visclab.collection.device_clock import MIN_DRIFT_SPAN_S, DeviceClockMapping
 from visclab.collection.opencv_camera import OpenCVCamera
 from visclab.collection.sink import EpisodeSink
-from visclab.logging import EpisodeReader, EpisodeWriter
-from visclab.logging.codec import decode_image
-from visclab.logging.schema import TOPIC_CAMERA, EpisodeMetadata
+from visclab.episode_log import EpisodeReader, EpisodeWriter
+from visclab.episode_log.codec import decode_image
+from visclab.formats.log_schema import TOPIC_CAMERA, EpisodeMetadata
 from visclab.qa import check_episode
 
 PERIOD_NS = 1e9 / 30

@@ -15,7 +15,7 @@ import pytest
 from rich.console import Console
 
 from visclab.collection import CollectionError, record_session
-from visclab.logging import EpisodeReader
+from visclab.episode_log import EpisodeReader
 
 REPO = Path(__file__).resolve().parents[2]
 SMOKE = REPO / "protocols" / "smoke.yaml"

@@ -11,6 +11,7 @@ from visclab import fluids
 from visclab.collection import CollectionError, load_protocol
 from visclab.collection.labels import sample_label
 from visclab.collection.plan import episode_seed, plan_episodes
+from visclab.formats.errors import FormatError
 
 REPO = Path(__file__).resolve().parents[2]
 SMOKE = REPO / "protocols" / "smoke.yaml"
@@ -81,7 +82,7 @@ def test_protocol_hash_is_of_the_file_text(tmp_path: Path) -> None:
 def test_each_safety_and_schema_rule_names_field_value_and_limit(
     tmp_path: Path, section: str, changes: dict, expected: list[str]
 ) -> None:
-    with pytest.raises(CollectionError) as caught:
+    with pytest.raises(FormatError) as caught:
         load_protocol(_smoke_with(tmp_path, section, **changes))
     message = str(caught.value)
     for fragment in expected:
@@ -90,20 +91,20 @@ def test_each_safety_and_schema_rule_names_field_value_and_limit(
 
 def test_acceleration_limit_applies_even_when_speed_is_fine(tmp_path: Path) -> None:
     # 0.30 m in 0.36 s: peak speed 1.56 m/s (< 1.7) but 13.4 m/s² (> 13).
-    with pytest.raises(CollectionError, match=r"peak acceleration 13\.4 m/s²") as caught:
+    with pytest.raises(FormatError, match=r"peak acceleration 13\.4 m/s²") as caught:
         load_protocol(_smoke_with(tmp_path, "motion", push_duration_s=0.36))
     assert "peak speed" not in str(caught.value)
 
 
 def test_return_motion_is_checked_too(tmp_path: Path) -> None:
-    with pytest.raises(CollectionError, match=r"motion\.return_duration_s"):
+    with pytest.raises(FormatError, match=r"motion\.return_duration_s"):
         load_protocol(_smoke_with(tmp_path, "motion", return_duration_s=0.2))
     load_protocol(_smoke_with(tmp_path, "motion", return_duration_s=0.2, return_to_start=False))
 
 
 def test_all_violations_reported_at_once(tmp_path: Path) -> None:
     path = _smoke_with(tmp_path, "motion", grasp_force_n=100.0, push_duration_s=0.2)
-    with pytest.raises(CollectionError) as caught:
+    with pytest.raises(FormatError) as caught:
         load_protocol(path)
     assert "grasp_force_n" in str(caught.value)
     assert "push_duration_s" in str(caught.value)
@@ -112,7 +113,7 @@ def test_all_violations_reported_at_once(tmp_path: Path) -> None:
 def test_unknown_fluid_lists_known_ones(tmp_path: Path) -> None:
     data = yaml.safe_load(SMOKE.read_text())
     data["samples"][1] = {"name": "honey", "fluid": "honey"}
-    with pytest.raises(CollectionError) as caught:
+    with pytest.raises(FormatError) as caught:
         load_protocol(_write(tmp_path, data))
     message = str(caught.value)
     assert "samples[1]" in message
@@ -123,34 +124,34 @@ def test_unknown_fluid_lists_known_ones(tmp_path: Path) -> None:
 def test_glycerol_needs_a_concentration(tmp_path: Path) -> None:
     data = yaml.safe_load(SMOKE.read_text())
     data["samples"] = [{"name": "g50", "fluid": "glycerol"}]
-    with pytest.raises(CollectionError, match="concentration_percent"):
+    with pytest.raises(FormatError, match="concentration_percent"):
         load_protocol(_write(tmp_path, data))
 
 
 def test_duplicate_and_unsafe_sample_names(tmp_path: Path) -> None:
     data = yaml.safe_load(SMOKE.read_text())
     data["samples"] = [{"name": "water", "fluid": "water"}] * 2
-    with pytest.raises(CollectionError, match="duplicate sample names"):
+    with pytest.raises(FormatError, match="duplicate sample names"):
         load_protocol(_write(tmp_path, data))
     data["samples"] = [{"name": "../evil", "fluid": "water"}]
-    with pytest.raises(CollectionError, match="file name"):
+    with pytest.raises(FormatError, match="file name"):
         load_protocol(_write(tmp_path, data))
 
 
 def test_malformed_yaml_names_the_line(tmp_path: Path) -> None:
     path = tmp_path / "bad.yaml"
     path.write_text("name: smoke\nmotion:\n  grasp_force_n: [60\nsamples: []\n")
-    with pytest.raises(CollectionError, match=r"not valid YAML at line \d+, column \d+"):
+    with pytest.raises(FormatError, match=r"not valid YAML at line \d+, column \d+"):
         load_protocol(path)
     path.write_text("- just\n- a list\n")
-    with pytest.raises(CollectionError, match="must be a YAML mapping"):
+    with pytest.raises(FormatError, match="must be a YAML mapping"):
         load_protocol(path)
 
 
 def test_missing_file_and_missing_fields(tmp_path: Path) -> None:
-    with pytest.raises(CollectionError, match="does not exist"):
+    with pytest.raises(FormatError, match="does not exist"):
         load_protocol(tmp_path / "nope.yaml")
-    with pytest.raises(CollectionError, match=r"samples: Field required"):
+    with pytest.raises(FormatError, match=r"samples: Field required"):
         load_protocol(_write(tmp_path, {"name": "x"}))
 
 

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from visclab.collection import CollectionError, Protocol, parse_protocol
 from visclab.errors import VisclabError
+from visclab.formats.errors import FormatError
 
 from .conftest import SMOKE
 
@@ -46,7 +47,7 @@ def _with(path: str, value: object) -> str:
 )
 @pytest.mark.parametrize("value", [math.inf, -math.inf, math.nan, 1e7])
 def test_every_duration_is_finite_and_bounded(field: str, value: float) -> None:
-    with pytest.raises(CollectionError, match=field.split(".")[-1]):
+    with pytest.raises(FormatError, match=field.split(".")[-1]):
         parse_protocol(_with(field, value))
 
 
@@ -55,28 +56,28 @@ def test_every_duration_is_finite_and_bounded(field: str, value: float) -> None:
 @settings(max_examples=25, suppress_health_check=[HealthCheck.function_scoped_fixture])
 def test_a_position_beyond_any_reach_is_one_short_message(field: str, coordinate: float) -> None:
     """1e308 m used to print its 300 digits in every safety check it failed."""
-    with pytest.raises(CollectionError, match=field.split(".")[-1]) as error:
+    with pytest.raises(FormatError, match=field.split(".")[-1]) as error:
         parse_protocol(_with(field, [coordinate, 0.0, 0.0]))
     assert len(str(error.value)) < 300
 
 
 @pytest.mark.parametrize("seed", [-1, True, False, 2**40, 1.5, "7"])
 def test_seed_is_a_non_negative_int_not_a_bool(seed: object) -> None:
-    with pytest.raises(CollectionError, match="seed"):
+    with pytest.raises(FormatError, match="seed"):
         parse_protocol(_with("seed", seed))
 
 
 def test_nan_workspace_is_refused_naming_the_field() -> None:
-    with pytest.raises(CollectionError, match=r"motion\.workspace\.x_m") as caught:
+    with pytest.raises(FormatError, match=r"motion\.workspace\.x_m") as caught:
         parse_protocol(_with("motion.workspace", {"x_m": [math.nan, math.nan]}))
     assert "nan, nan]" not in str(caught.value).split("workspace.x_m")[0]
 
 
 @pytest.mark.parametrize("name", ["water\n", "water\r", "\nwater", "wa\nter", "water "])
 def test_names_must_match_as_a_whole(name: str) -> None:
-    with pytest.raises(CollectionError, match="sample name"):
+    with pytest.raises(FormatError, match="sample name"):
         parse_protocol(_with("samples", [{"name": name, "fluid": "water"}]))
-    with pytest.raises(CollectionError, match="protocol name"):
+    with pytest.raises(FormatError, match="protocol name"):
         parse_protocol(_with("name", name))
 
 
@@ -86,7 +87,7 @@ def test_yaml_alias_bomb_gives_a_short_message() -> None:
         previous = chr(ord(level) - 1)
         bomb.append(f"{level}: &{level} [" + ", ".join([f"*{previous}"] * 9) + "]")
     text = "\n".join(bomb) + "\nname: *i\nsamples: *i\ndescription: *i\nmotion: *i\n"
-    with pytest.raises(CollectionError) as caught:
+    with pytest.raises(FormatError) as caught:
         parse_protocol(text)
     assert len(str(caught.value)) < 5000
 

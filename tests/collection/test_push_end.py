@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from visclab.collection.push_end import PushEndDetector
-from visclab.collection.safety import min_jerk_fraction, min_jerk_peaks
+from visclab.robot_model.safety import min_jerk_fraction, min_jerk_peaks
 
 
 def _feed(detector: PushEndDetector, noise_m: float, stall_at_s: float | None = None) -> None:

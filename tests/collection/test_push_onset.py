@@ -14,8 +14,8 @@ from rich.console import Console
 
 from visclab.collection import record_session
 from visclab.collection.sim_backend import SimRobot
-from visclab.logging import EpisodeReader
-from visclab.logging.schema import EVENT_PUSH_ONSET, EVENT_PUSH_START
+from visclab.episode_log import EpisodeReader
+from visclab.formats.log_schema import EVENT_PUSH_ONSET, EVENT_PUSH_START
 from visclab.qa import check_episode
 from visclab.qa.checks import CHECKS
 from visclab.qa.inputs import read_qa_inputs

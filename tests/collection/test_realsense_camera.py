@@ -16,7 +16,7 @@ from rich.console import Console
 from visclab.collection import CollectionError, record_session
 from visclab.collection.clock import WallClock
 from visclab.collection.realsense_camera import RealSenseCamera, import_pyrealsense2
-from visclab.logging import EpisodeReader
+from visclab.episode_log import EpisodeReader
 
 try:
     rs = import_pyrealsense2()

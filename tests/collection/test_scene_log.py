@@ -13,13 +13,13 @@ from mcap.reader import make_reader
 from rich.console import Console
 
 from visclab.collection import record_session
-from visclab.logging import EpisodeReader
-from visclab.logging.scene_codec import (
+from visclab.episode_log import EpisodeReader
+from visclab.episode_log.scene_codec import (
     decode_frame_transforms,
     decode_point_cloud,
     decode_string_cdr,
 )
-from visclab.logging.schema import (
+from visclab.formats.log_schema import (
     BASE_FRAME,
     CAMERA_FRAME,
     ROBOT_DESCRIPTION_ATTACHMENT_NAME,

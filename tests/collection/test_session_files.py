@@ -15,13 +15,14 @@ from hypothesis import strategies as st
 from rich.console import Console
 
 from visclab.collection import CollectionError, record_session
-from visclab.collection.manifest import SessionManifest, SessionManifestError
 from visclab.collection.session_files import (
     LOG_TAIL_BYTES,
     MIN_FREE_BYTES,
     largest_episode_bytes,
 )
-from visclab.logging import EpisodeReader
+from visclab.episode_log import EpisodeReader
+from visclab.formats.errors import FormatError
+from visclab.formats.session_record import SessionManifest, SessionManifestError
 
 REPO = Path(__file__).resolve().parents[2]
 SMOKE = REPO / "protocols" / "smoke.yaml"
@@ -167,7 +168,7 @@ def test_disk_full_mid_episode_fails_it_and_closes_the_session(
     small_disk, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """A real full disk (tmpfs): another writer fills it just before the second episode."""
-    import visclab.collection.episode_loop as loop
+    import visclab.collection.session_runner as loop
 
     disk = small_disk(24 * 1024 * 1024)
     checked = []
@@ -290,7 +291,7 @@ def test_an_infinite_viscosity_leaves_no_session_folder(tmp_path: Path) -> None:
     )
     out = tmp_path / "out"
     out.mkdir()
-    with pytest.raises(CollectionError):
+    with pytest.raises(FormatError):
         record_session(protocol, out=out, fast=True, yes=True, console=_quiet(), session_id="inf")
     assert list(out.iterdir()) == []
 
@@ -416,7 +417,7 @@ def test_a_new_session_never_writes_into_a_folder_holding_the_users_files(tmp_pa
     folder.mkdir()
     (folder / "protocol.yaml").write_text("# the user's own protocol\n")
     with pytest.raises(
-        CollectionError, match=r"mine already exists and holds files.*protocol\.yaml"
+        FormatError, match=r"mine already exists and holds files.*protocol\.yaml"
     ):
         record_session(
             SMOKE, out=tmp_path, fast=True, yes=True, resolution=(160, 120),

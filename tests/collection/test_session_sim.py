@@ -14,8 +14,8 @@ from rich.console import Console
 
 from visclab.collection import CollectionError, SessionResult, load_protocol, record_session
 from visclab.collection.labels import sample_label
-from visclab.logging import EpisodeReader, inspect_log
-from visclab.logging.schema import PHASE_EVENTS, TOPIC_CALIBRATION
+from visclab.episode_log import EpisodeReader, inspect_log
+from visclab.formats.log_schema import PHASE_EVENTS, TOPIC_CALIBRATION
 
 REPO = Path(__file__).resolve().parents[2]
 SMOKE = REPO / "protocols" / "smoke.yaml"
@@ -193,7 +193,7 @@ class _FakeDisk:
 def test_disk_full_stops_cleanly_and_keeps_earlier_episodes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import visclab.logging.writer as writer_module
+    import visclab.episode_log.writer as writer_module
 
     probe = _record(
         tmp_path,

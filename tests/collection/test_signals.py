@@ -20,10 +20,10 @@ from hypothesis import strategies as st
 from rich.console import Console
 
 from visclab.collection import record_session
-from visclab.collection.episode_loop import SessionInterrupted
-from visclab.collection.manifest import SessionManifest
+from visclab.collection.session_runner import SessionInterrupted
+from visclab.formats.session_record import SessionManifest
 from visclab.collection.sim_backend import SimRobot
-from visclab.logging import EpisodeReader
+from visclab.episode_log import EpisodeReader
 
 REPO = Path(__file__).resolve().parents[2]
 SMOKE = REPO / "protocols" / "smoke.yaml"
@@ -52,7 +52,7 @@ def test_a_signal_during_the_qa_at_close_stops_before_the_next_episode(
 ) -> None:
     """The issue's reproduction, made deterministic: SIGTERM while the first episode's log
     is closed (its QA at close) used to be forgotten, and all four episodes recorded."""
-    import visclab.collection.episode_loop as episode_loop
+    import visclab.collection.session_runner as episode_loop
 
     real_hook = episode_loop.session_qa_hook
 
@@ -210,7 +210,7 @@ def test_a_signal_at_the_operator_prompt_stops_at_once(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, prompt: str
 ) -> None:
     """A prompt waits on the operator: a signal there cannot wait for a tick."""
-    import visclab.collection.episode_loop as episode_loop
+    import visclab.collection.session_runner as episode_loop
 
     def asked(*args: Any) -> str:
         os.kill(os.getpid(), signal.SIGHUP)

@@ -482,7 +482,7 @@ def _rocking_clip(frames: int, rocking: range, height: int = 20, width: int = 60
 
 def test_the_surface_motion_is_the_surface_asymmetry_of_each_span() -> None:
     from visclab.processing import ProcessingError
-    from visclab.processing.surface import MOTION_FRAMES, MOTION_STARTS, surface_motion_percent
+    from visclab.masks.surface import MOTION_FRAMES, MOTION_STARTS, surface_motion_percent
 
     motion = np.array(surface_motion_percent(_rocking_clip(MOTION_FRAMES, range(100, 150))))
     assert motion.shape == (len(MOTION_STARTS),) and np.isfinite(motion).all()
@@ -687,7 +687,7 @@ def test_the_surface_motion_is_finite_or_refused_for_any_masks(
     finite, non-negative motion per span that a dataset entry accepts, or one
     ProcessingError, never another exception."""
     from visclab.processing import ProcessingError, VideoEntry
-    from visclab.processing.surface import MOTION_FRAMES, MOTION_STARTS, surface_motion_percent
+    from visclab.masks.surface import MOTION_FRAMES, MOTION_STARTS, surface_motion_percent
 
     rng = np.random.default_rng(seed)
     tops = rng.integers(0, height + 1, size=(MOTION_FRAMES, width))

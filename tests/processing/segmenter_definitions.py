@@ -9,7 +9,7 @@ import numpy as np
 
 
 def threshold_by_definition(segmenter, chroma: np.ndarray) -> float:
-    """Step 3 of :mod:`visclab.processing.segmenters.color` from boolean selections."""
+    """Step 3 of :mod:`visclab.masks.segmenters.color` from boolean selections."""
     otsu, _ = cv2.threshold(chroma, 0, 1, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     background, fluid = chroma[chroma <= otsu], chroma[chroma > otsu]
     if fluid.size == 0 or background.size == 0:
@@ -21,7 +21,7 @@ def threshold_by_definition(segmenter, chroma: np.ndarray) -> float:
 
 
 def strip_by_definition(mask: np.ndarray, piece_fraction: float) -> np.ndarray:
-    """:func:`visclab.processing.blobs.keep_fluid_strip` with every pixel labelled."""
+    """:func:`visclab.masks.blobs.keep_fluid_strip` with every pixel labelled."""
     binary = (mask > 0).astype(np.uint8)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
     if count <= 2:

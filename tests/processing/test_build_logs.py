@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from visclab.collection import record_session
-from visclab.logging import EpisodeReader, EpisodeWriter
-from visclab.logging.schema import (
+from visclab.episode_log import EpisodeReader, EpisodeWriter
+from visclab.formats.log_schema import (
     EVENT_PUSH_END,
     EVENT_PUSH_START,
     EVENT_SETTLE_END,
@@ -289,7 +289,7 @@ def test_reuse_takes_unchanged_logs_and_matches_a_full_build(
 
 
 def test_logs_with_bad_labels_are_skipped_and_flagged(smoke_session: Path, tmp_path: Path) -> None:
-    from visclab.logging import inspect_log
+    from visclab.episode_log import inspect_log
 
     good = _episodes(smoke_session)[0]
     bad = {
@@ -309,7 +309,7 @@ def test_logs_with_bad_labels_are_skipped_and_flagged(smoke_session: Path, tmp_p
 
 def _edit_episode_metadata():
     """``tests/logging/edited_log.py`` (tests are imported by path)."""
-    path = Path(__file__).parents[1] / "logging" / "edited_log.py"
+    path = Path(__file__).parents[1] / "episode_log" / "edited_log.py"
     spec = importlib.util.spec_from_file_location("edited_log", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -395,9 +395,9 @@ def test_each_video_carries_its_surface_motion_measured_before_the_resize(
     """The entry's motion is the surface asymmetry of the segmented masks inside the crop,
     at their own resolution (not of the stored 0/1 frames); `predict`'s processing of the
     same log gives the same figures."""
+    from visclab.masks.surface import surface_motion_percent
     from visclab.processing import processed_clip_from_log
     from visclab.processing.crop import crop_and_resize
-    from visclab.processing.surface import surface_motion_percent
 
     config = smoke_store.config
     early = {}

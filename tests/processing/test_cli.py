@@ -12,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from visclab.cli import app
+from visclab.formats.errors import FormatError
 from visclab.processing import DatasetStore, ProcessingError
 
 runner = CliRunner()
@@ -72,7 +73,7 @@ def test_build_dataset_command_with_config(tmp_path: Path) -> None:
     result = runner.invoke(
         app, ["build-dataset", str(tmp_path), "--out", str(tmp_path / "d"), "--config", str(config)]
     )
-    assert isinstance(result.exception, ProcessingError)
+    assert isinstance(result.exception, FormatError)
     assert "windw" in str(result.exception) and str(config) in str(result.exception)
 
 
@@ -137,7 +138,7 @@ def test_frame_sides_above_1024_px_are_refused_before_any_input(
     result = runner.invoke(
         app, ["build-dataset", str(log), "--out", str(tmp_path / "d"), "--config", str(config)]
     )
-    assert isinstance(result.exception, ProcessingError), result.output
+    assert isinstance(result.exception, FormatError), result.output
     message = str(result.exception)
     assert field in message and "1024" in message and "processing logs" not in result.output
     assert not (tmp_path / "d").exists()

@@ -17,8 +17,9 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from visclab.cli import app
+from visclab.formats.dataset_manifest import parse_manifest
+from visclab.formats.errors import FormatError
 from visclab.processing import DatasetStore, ProcessingConfig, ProcessingError, VideoEntry
-from visclab.processing.manifest import parse_manifest
 from visclab.processing.store import write_store
 
 runner = CliRunner()
@@ -96,12 +97,12 @@ EDITS = [
 @pytest.mark.parametrize(("what", "change", "field"), EDITS, ids=[e[0] for e in EDITS])
 def test_edited_manifest_is_one_clear_error(dataset: Path, what, change, field) -> None:
     _edit(dataset, change)
-    with pytest.raises(ProcessingError) as caught:
+    with pytest.raises(FormatError) as caught:
         DatasetStore.open(dataset)
     message = str(caught.value)
     assert str(dataset / "manifest.json") in message and field in message, message
     result = runner.invoke(app, ["dataset", "info", str(dataset)])
-    assert result.exit_code != 0 and isinstance(result.exception, ProcessingError)
+    assert result.exit_code != 0 and isinstance(result.exception, FormatError)
 
 
 def test_nan_anywhere_is_refused(dataset: Path) -> None:
@@ -109,7 +110,7 @@ def test_nan_anywhere_is_refused(dataset: Path) -> None:
     (dataset / "manifest.json").write_text(
         text.replace('"viscosity_cp": 1.0', '"viscosity_cp": NaN')
     )
-    with pytest.raises(ProcessingError, match="non-finite"):
+    with pytest.raises(FormatError, match="non-finite"):
         DatasetStore.open(dataset)
 
 
@@ -118,7 +119,7 @@ def test_frames_file_symlink_out_of_the_folder_is_refused(tmp_path: Path) -> Non
     ds = _write(tmp_path / "ds").path
     (ds / "frames.npy").unlink()
     (ds / "frames.npy").symlink_to(other / "frames.npy")
-    with pytest.raises(ProcessingError, match="outside the dataset folder"):
+    with pytest.raises(FormatError, match="outside the dataset folder"):
         DatasetStore.open(ds)
 
 
@@ -187,7 +188,7 @@ def test_a_video_copied_under_a_new_id_into_the_test_split_is_refused(dataset: P
 
     _edit(dataset, leak)
     result = runner.invoke(app, ["dataset", "info", str(dataset), "--verify"])
-    assert isinstance(result.exception, ProcessingError), result.output
+    assert isinstance(result.exception, FormatError), result.output
     assert "overlap" in str(result.exception) and "leak" in str(result.exception)
 
 
@@ -280,7 +281,8 @@ _BASE: dict[str, Path] = {}
 @given(edits=_edits())
 def test_arbitrary_edits_give_a_dataset_or_one_processing_error(tmp_path: Path, edits) -> None:
     """Edited manifests beside real frames: opening (and describing) the dataset gives a
-    working store or one ProcessingError naming the manifest, never another exception."""
+    working store, or one FormatError (the record) or ProcessingError (the store) naming
+    the manifest, never another exception."""
     from visclab.processing.info import dataset_info
 
     if "folder" not in _BASE:
@@ -296,7 +298,7 @@ def test_arbitrary_edits_give_a_dataset_or_one_processing_error(tmp_path: Path, 
     text = json.dumps(manifest)  # NaN / Infinity become JSON tokens, as an editor could write
     try:
         record = parse_manifest(folder / "manifest.json", text)
-    except ProcessingError as error:
+    except FormatError as error:
         assert "manifest.json" in str(error)
         return
     assert record.dumps()  # a valid record always saves
@@ -307,7 +309,7 @@ def test_arbitrary_edits_give_a_dataset_or_one_processing_error(tmp_path: Path, 
         assert info["videos"] == len(store.videos)
         for i in range(len(store)):
             assert store.windows(i).shape[0] == store.window_count(i) > 0
-    except ProcessingError as error:
+    except (FormatError, ProcessingError) as error:
         assert str(folder) in str(error)
     finally:
         (folder / "manifest.json").write_text(original)

@@ -9,6 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
+from visclab.formats.build_config import ProcessingConfig
+from visclab.masks.blobs import keep_fluid_strip
 from visclab.processing import (
     DatasetStore,
     ProcessingError,
@@ -16,8 +18,6 @@ from visclab.processing import (
     clip_from_mask_video,
     import_masks,
 )
-from visclab.processing.blobs import keep_fluid_strip
-from visclab.processing.config import ProcessingConfig
 from visclab.processing.mask_videos import read_mask_video
 
 MASKS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "vid2visc-masks"

@@ -15,11 +15,13 @@ from hypothesis import strategies as st
 from onnx import TensorProto, helper
 
 from visclab.fluids import FLUID_CLASSES
-from visclab.processing import ProcessingConfig, ProcessingError
-from visclab.processing.blobs import keep_fluid_strip
-from visclab.processing.segmenters import make_segmenter
-from visclab.processing.segmenters.color import ColorSegmenter
-from visclab.processing.segmenters.model import ModelSegmenter
+from visclab.formats.errors import FormatError
+from visclab.masks.blobs import keep_fluid_strip
+from visclab.masks.errors import MaskError
+from visclab.masks.segmenters import make_segmenter
+from visclab.masks.segmenters.color import ColorSegmenter
+from visclab.masks.segmenters.model import ModelSegmenter
+from visclab.processing import ProcessingConfig
 from visclab.sim.config import SimConfig
 from visclab.sim.lab import SimLab
 
@@ -179,14 +181,14 @@ def test_onnx_segmenter_follows_the_contract(tmp_path: Path, sim_pairs, probabil
 def test_bad_model_files_are_reported(tmp_path: Path) -> None:
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a model")
-    with pytest.raises(ProcessingError, match="not a TorchScript model"):
+    with pytest.raises(MaskError, match="not a TorchScript model"):
         ModelSegmenter(junk, "torchscript")
-    with pytest.raises(ProcessingError, match="not a loadable ONNX model"):
+    with pytest.raises(MaskError, match="not a loadable ONNX model"):
         ModelSegmenter(junk, "onnx")
-    with pytest.raises(ProcessingError, match="does not exist"):
+    with pytest.raises(MaskError, match="does not exist"):
         ModelSegmenter(tmp_path / "missing.onnx", "onnx")
-    with pytest.raises(ProcessingError, match="needs model_path"):
-        from visclab.processing.config import parse_config
+    with pytest.raises(FormatError, match="needs model_path"):
+        from visclab.formats.build_config import parse_config
 
         parse_config({"segmenter": "onnx"})
 

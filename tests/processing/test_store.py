@@ -10,6 +10,7 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
+from visclab.formats.errors import FormatError
 from visclab.processing import (
     DatasetStore,
     ProcessingConfig,
@@ -179,7 +180,7 @@ def test_failed_write_leaves_nothing(tmp_path: Path, config: ProcessingConfig, m
 
 
 def test_open_rejects_damaged_or_foreign(tmp_path: Path, config: ProcessingConfig) -> None:
-    with pytest.raises(ProcessingError, match="not a dataset"):
+    with pytest.raises(FormatError, match="not a dataset"):
         DatasetStore.open(tmp_path)
     entries, clips = _videos(1, config)
     write_store(tmp_path / "ds", entries, clips, config)

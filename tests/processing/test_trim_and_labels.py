@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from visclab.logging.schema import EVENT_PUSH_END, EVENT_PUSH_START, RobotStateArrays
+from visclab.formats.log_schema import EVENT_PUSH_END, EVENT_PUSH_START, RobotStateArrays
 from visclab.processing import ProcessingConfig, ProcessingError
 from visclab.processing.labels import LabelMap, paper_label, parse_mask_name
 from visclab.processing.trim import find_push_end, motion_resumes_ns

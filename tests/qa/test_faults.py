@@ -15,10 +15,10 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from visclab.cli import app
-from visclab.logging import EpisodeReader
+from visclab.episode_log import EpisodeReader
+from visclab.formats.qa_limits import CHECK_NAMES
+from visclab.formats.qa_record import QA_METADATA_NAME
 from visclab.qa import QaReport
-from visclab.qa.limits import CHECK_NAMES
-from visclab.qa.record import QA_METADATA_NAME
 
 EXPECTED_FAILURES = {
     "clean": set(),
@@ -132,7 +132,7 @@ def test_build_dataset_strict_leaves_out_qa_failures(fault_session: Path, tmp_pa
 
 
 def test_the_viewer_shows_a_quality_control_panel(fault_session: Path, tmp_path: Path) -> None:
-    from visclab.logging.rerun_view import rrd_row_counts
+    from visclab.view.recordings import rrd_row_counts
 
     out = tmp_path / "occluder.rrd"
     done = CliRunner().invoke(
@@ -140,8 +140,8 @@ def test_the_viewer_shows_a_quality_control_panel(fault_session: Path, tmp_path:
     )
     assert done.exit_code == 0, done.output
     assert any(entity == "/episode/qa" for entity, _ in rrd_row_counts(out))
-    from visclab.logging import EpisodeReader as Reader
-    from visclab.logging.rerun_view import qa_markdown
+    from visclab.episode_log import EpisodeReader as Reader
+    from visclab.view.recordings import qa_markdown
 
     text = qa_markdown(Reader(_log(fault_session, "occluder")))
     assert text.startswith("**QA: fail (camera.fluid_in_clip)**")
@@ -151,8 +151,8 @@ def test_the_viewer_shows_a_quality_control_panel(fault_session: Path, tmp_path:
 def test_build_dataset_qa_warn_keeps_failures_with_a_warning(
     fault_session: Path, tmp_path: Path
 ) -> None:
+    from visclab.formats.build_config import ProcessingConfig
     from visclab.processing import build_dataset
-    from visclab.processing.config import ProcessingConfig
 
     logs = [_log(fault_session, s) for s in ("clean", "short_push")]
     store = build_dataset(logs, tmp_path / "ds", ProcessingConfig(qa="warn"))
@@ -262,7 +262,7 @@ def test_an_edited_non_finite_camera_fps_is_one_unreadable_log(
     from visclab.qa import QaError, check_episode
 
     spec = importlib.util.spec_from_file_location(
-        "edited_log", Path(__file__).parents[1] / "logging" / "edited_log.py"
+        "edited_log", Path(__file__).parents[1] / "episode_log" / "edited_log.py"
     )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

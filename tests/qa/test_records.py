@@ -13,13 +13,14 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 from rich.console import Console
 
-from visclab.collection import CollectionError, record_session
-from visclab.collection.protocol import parse_protocol
+from visclab.collection import record_session
+from visclab.formats.errors import FormatError
+from visclab.formats.protocol import parse_protocol
+from visclab.formats.qa_limits import CHECK_NAMES
+from visclab.formats.qa_record import QaCheck, QaReport
+from visclab.formats.sim_faults import FAULT_KINDS, parse_inject
 from visclab.qa import QaError, QaLimits
-from visclab.qa.limits import CHECK_NAMES
 from visclab.qa.outliers import outlier_check
-from visclab.qa.record import QaCheck, QaReport
-from visclab.sim.faults import FAULT_KINDS, parse_inject
 
 REPO = Path(__file__).resolve().parents[2]
 SMOKE = REPO / "protocols" / "smoke.yaml"
@@ -62,7 +63,7 @@ def test_a_report_survives_its_mcap_metadata_form(values: list) -> None:
 def test_a_hand_edited_record_parses_or_says_it_is_malformed(record: dict) -> None:
     try:
         QaReport.from_metadata(record, "x.mcap")
-    except QaError as error:
+    except FormatError as error:
         assert "malformed" in str(error) and "visclab qa" in str(error)
 
 
@@ -72,12 +73,12 @@ def test_an_edited_verdict_is_refused() -> None:
         sample="e",
         checks=[QaCheck(name="grasp.slip", value=0.1, limit="≤ 1 cm", verdict="pass")],
     ).to_metadata()
-    with pytest.raises(QaError, match="malformed"):
+    with pytest.raises(FormatError, match="malformed"):
         QaReport.from_metadata({**good, "grasp.slip.verdict": "great"})
-    with pytest.raises(QaError, match="malformed"):
+    with pytest.raises(FormatError, match="malformed"):
         QaReport.from_metadata({**good, "grasp.slip.value": "lots"})
     for key, value in (("covers.bytes", "-3"), ("covers.sha256", "xyz"), ("covers.qa_code", "0")):
-        with pytest.raises(QaError, match="malformed"):
+        with pytest.raises(FormatError, match="malformed"):
             QaReport.from_metadata({**good, key: value})
 
 
@@ -96,9 +97,9 @@ def test_a_protocol_qa_block_is_validated_with_the_protocol() -> None:
     text = SMOKE.read_text()
     protocol = parse_protocol(text + "qa:\n  slip_cm: 2.5\n")
     assert protocol.qa.slip_cm == 2.5 and protocol.qa.max_dropped_frames == 2
-    with pytest.raises(CollectionError, match=r"qa\.slip_cm"):
+    with pytest.raises(FormatError, match=r"qa\.slip_cm"):
         parse_protocol(text + "qa:\n  slip_cm: .nan\n")
-    with pytest.raises(CollectionError, match=r"sim_faults"):
+    with pytest.raises(FormatError, match=r"sim_faults"):
         parse_protocol(text + "sim_faults:\n  - {kind: meteor}\n")
 
 
@@ -143,7 +144,7 @@ def test_the_operator_is_offered_discard_and_redo_on_a_qa_fail(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     from visclab.collection.inject import with_injected_faults
-    from visclab.collection.protocol import load_protocol
+    from visclab.formats.protocol import load_protocol
 
     answers = ["", "", "", "k"]  # record, Enter = discard (QA failed), record, keep
 
@@ -170,8 +171,8 @@ def test_the_operator_is_offered_discard_and_redo_on_a_qa_fail(
 
 def _sink(path: Path):  # type: ignore[no-untyped-def]
     from visclab.collection.sink import EpisodeSink
-    from visclab.logging import EpisodeWriter
-    from visclab.logging.schema import EpisodeEvent, EpisodeMetadata
+    from visclab.episode_log import EpisodeWriter
+    from visclab.formats.log_schema import EpisodeEvent, EpisodeMetadata
 
     meta = EpisodeMetadata(
         episode_id="s/e",
@@ -190,7 +191,7 @@ def _sink(path: Path):  # type: ignore[no-untyped-def]
 def test_the_close_hook_reads_the_flushed_partial_and_a_failing_hook_costs_nothing(
     tmp_path: Path,
 ) -> None:
-    from visclab.logging import EpisodeReader
+    from visclab.episode_log import EpisodeReader
 
     seen: list[int] = []
 
@@ -216,9 +217,8 @@ def test_the_close_hook_reads_the_flushed_partial_and_a_failing_hook_costs_nothi
 
 
 def test_the_qa_mode_and_limits_are_part_of_the_processing_config_hash() -> None:
+    from visclab.formats.build_config import parse_config
     from visclab.processing import ProcessingConfig
-    from visclab.processing.config import parse_config
-    from visclab.processing.errors import ProcessingError
 
     base = ProcessingConfig()
     assert base.qa == "strict"
@@ -228,7 +228,7 @@ def test_the_qa_mode_and_limits_are_part_of_the_processing_config_hash() -> None
         ProcessingConfig(qa_limits=QaLimits(slip_cm=2.0)).config_hash(),
     }
     assert len(hashes) == 3
-    with pytest.raises(ProcessingError, match="qa"):
+    with pytest.raises(FormatError, match="qa"):
         parse_config({"qa": "lenient"})
 
 
@@ -246,7 +246,7 @@ def test_qa_of_a_truncated_or_damaged_log_says_what_info_says(tmp_path: Path, ca
     from typer.testing import CliRunner
 
     from visclab.cli import app
-    from visclab.logging import TruncatedLogError, inspect_log
+    from visclab.episode_log import TruncatedLogError, inspect_log
     from visclab.qa import check_episode
 
     log = _cut_and_damaged(_sink(tmp_path / "a.mcap").close())[case]

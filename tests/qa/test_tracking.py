@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from visclab.collection.push_end import PushEndDetector, PushOnsetDetector
-from visclab.logging.schema import (
+from visclab.formats.log_schema import (
     EVENT_PUSH_END,
     EVENT_PUSH_ONSET,
     EVENT_PUSH_START,

@@ -52,7 +52,7 @@ from frankapy.proto import (
 )
 from sensor_msgs.msg import JointState
 
-from visclab.collection.safety import (
+from visclab.robot_model.safety import (
     RUNTIME_WALL_FRAMES,
     RUNTIME_WALL_PLANES,
     panda_frame_positions,

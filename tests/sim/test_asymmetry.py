@@ -12,7 +12,7 @@ import itertools
 import numpy as np
 import pytest
 
-from visclab.processing.errors import ProcessingError
+from visclab.masks.errors import MaskError
 from visclab.sim.calibration import (
     ASYMMETRY_TOLERANCE,
     REAL_ASYMMETRY_PERCENT,
@@ -65,9 +65,9 @@ def test_measure_starts_at_the_push_end_frame():
         surface_asymmetry(masks[7:], 0).percent
     )
     assert surface_asymmetry(masks, 0).percent > surface_asymmetry(masks, 7).percent
-    with pytest.raises(ProcessingError, match="too short"):
+    with pytest.raises(MaskError, match="too short"):
         surface_asymmetry(masks, 20)
-    with pytest.raises(ProcessingError, match="no fluid"):
+    with pytest.raises(MaskError, match="no fluid"):
         surface_asymmetry(np.zeros((50, 20, 40), bool), 0)
 
 

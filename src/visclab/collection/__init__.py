@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from visclab.collection.errors import CollectionError
-from visclab.collection.protocol import Protocol, load_protocol, parse_protocol
+from visclab.formats.protocol import Protocol, load_protocol, parse_protocol
 
 if TYPE_CHECKING:
     from visclab.collection.camera import Camera, CapturedFrame

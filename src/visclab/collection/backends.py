@@ -27,10 +27,11 @@ from visclab.collection.camera import Camera
 from visclab.collection.clock import Clock, WallClock
 from visclab.collection.errors import CollectionError
 from visclab.collection.labels import SampleLabel
-from visclab.collection.plan import PlannedEpisode, episode_seed
-from visclab.collection.protocol import GLYCEROL, Protocol
+from visclab.collection.plan import episode_seed
 from visclab.collection.robot import Robot, RobotError
 from visclab.errors import VisclabError
+from visclab.formats.protocol import GLYCEROL, Protocol
+from visclab.formats.session_record import PlannedEpisode
 
 CameraFactory = Callable[[Clock, Protocol, tuple[int, int]], Camera]
 """A custom camera: built from the episode clock, the protocol and the resolution."""

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from visclab.collection.device import Device
-from visclab.logging.schema import CameraTiming
+from visclab.formats.log_schema import CameraTiming
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,7 +52,7 @@ class CapturedFrame:
             return self.image
         import cv2
 
-        from visclab.logging.reader import REDUCE_FLAGS
+        from visclab.episode_log.reader import REDUCE_FLAGS
 
         assert self.jpeg is not None, "a frame holds pixels or JPEG bytes"
         image = cv2.imdecode(np.frombuffer(self.jpeg, dtype=np.uint8), REDUCE_FLAGS[reduce])

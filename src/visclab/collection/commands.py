@@ -8,12 +8,13 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from visclab.collection.errors import CollectionError
+from visclab.formats.errors import FormatError
 
 if TYPE_CHECKING:
     from rich.console import Console
 
-    from visclab.collection.manifest import SessionManifest
-    from visclab.collection.protocol import Protocol
+    from visclab.formats.protocol import Protocol
+    from visclab.formats.session_record import SessionManifest
 
 
 def parse_resolution(text: str) -> tuple[int, int]:
@@ -176,7 +177,7 @@ def _record(
     loaded: Path | Protocol = protocol
     if inject:
         from visclab.collection.inject import with_injected_faults
-        from visclab.collection.protocol import load_protocol
+        from visclab.formats.protocol import load_protocol
 
         if robot != "sim" or camera != "sim":
             raise CollectionError("--inject needs the simulated lab (--robot sim --camera sim)")
@@ -262,7 +263,7 @@ def sessions(
     from rich.markup import escape
     from rich.table import Table
 
-    from visclab.collection.manifest import MANIFEST_NAME, SessionManifest
+    from visclab.formats.session_record import MANIFEST_NAME, SessionManifest
 
     if not out.is_dir():
         raise CollectionError(f"no folder {out}; pass --out with the folder given to record")
@@ -277,7 +278,7 @@ def sessions(
         folder = manifest_path.parent.name
         try:
             rows.append(session_row(folder, SessionManifest.load(manifest_path.parent)))
-        except CollectionError as error:
+        except FormatError as error:
             unreadable.append((folder, str(error)))
             rows.append((folder, "unreadable (see below)"))
     headers = (
@@ -358,7 +359,7 @@ def protocols(
     ] = Path("."),
 ) -> None:
     """List the stock protocols shipped with visclab, or copy one out to edit it."""
-    from visclab.collection.protocol import load_protocol
+    from visclab.formats.protocol import load_protocol
     from visclab.stock_protocols import copy_stock_protocol, stock_protocols
 
     if name is None:

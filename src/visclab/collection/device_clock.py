@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections import deque
 
-from visclab.logging.schema import CLOCK_ARRIVAL, CameraTiming
+from visclab.formats.log_schema import CLOCK_ARRIVAL, CameraTiming
 
 MIN_DRIFT_SPAN_S = 5.0
 MAX_DRIFT_PPM = 500.0

@@ -17,7 +17,7 @@ from rich.table import Table
 from visclab.collection.episode import EpisodeOutcome, EpisodeStats
 
 if TYPE_CHECKING:
-    from visclab.collection.manifest import EpisodeEntry
+    from visclab.formats.session_record import EpisodeEntry
 
 _LINE_PHASES = ("record_start", "grasp_closed", "push_end", "record_end", "fault", "aborted")
 STATUS_STYLE = {

@@ -29,12 +29,10 @@ from typing import Protocol as TypingProtocol
 from visclab.collection.camera import Camera, CapturedFrame, camera_pose_of
 from visclab.collection.clock import Clock
 from visclab.collection.interrupts import CTRL_C
-from visclab.collection.protocol import MIN_SETTLE_FRAMES
-from visclab.collection.protocol import Protocol as ExperimentProtocol
 from visclab.collection.push_end import PushEndDetector, PushOnsetDetector
 from visclab.collection.robot import Robot, RobotError
 from visclab.collection.sink import EpisodeSink
-from visclab.logging.schema import (
+from visclab.formats.log_schema import (
     EVENT_ABORTED,
     EVENT_FAULT,
     EVENT_GRASP_CLOSED,
@@ -49,6 +47,8 @@ from visclab.logging.schema import (
     EpisodeEvent,
     RobotStateSample,
 )
+from visclab.formats.protocol import MIN_SETTLE_FRAMES
+from visclab.formats.protocol import Protocol as ExperimentProtocol
 
 STATE_RATE_HZ = 100.0
 SKILL_POLL_EVERY_TICKS = 5

@@ -45,7 +45,9 @@ import numpy as np
 from visclab.collection.clock import Clock
 from visclab.collection.errors import CollectionError
 from visclab.collection.robot import Robot, RobotError
-from visclab.collection.safety import (
+from visclab.formats.log_schema import RobotStateSample
+from visclab.robot_model.kinematics import matrix_to_quaternion
+from visclab.robot_model.safety import (
     CARTESIAN_POSE_SKILL,
     IMPEDANCE_MIN_JERK,
     VIRTUAL_WALLS_M,
@@ -55,8 +57,6 @@ from visclab.collection.safety import (
     pose_violations,
     runtime_wall_violations,
 )
-from visclab.logging.schema import RobotStateSample
-from visclab.robot_model.kinematics import matrix_to_quaternion
 
 INSTALL_HINT = (
     "the frankapy backend needs frankapy and autolab-core: install frankapy from "

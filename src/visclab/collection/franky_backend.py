@@ -41,8 +41,8 @@ import numpy as np
 from visclab.collection.clock import Clock, WallClock
 from visclab.collection.errors import CollectionError
 from visclab.collection.robot import Robot, RobotError
-from visclab.collection.safety import DEFAULT_WORKSPACE_M, pose_violations
-from visclab.logging.schema import RobotStateSample
+from visclab.formats.log_schema import RobotStateSample
+from visclab.robot_model.safety import DEFAULT_WORKSPACE_M, pose_violations
 
 INSTALL_HINT = (
     "the franky backend needs franky: `pip install 'visclab[franky]'` (franky-control, built "

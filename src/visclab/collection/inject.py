@@ -6,7 +6,7 @@ from __future__ import annotations
 import yaml
 
 from visclab.collection.errors import CollectionError
-from visclab.collection.protocol import Protocol, parse_protocol
+from visclab.formats.protocol import Protocol, parse_protocol
 
 
 def with_injected_faults(
@@ -22,7 +22,7 @@ def with_injected_faults(
             repetition that is not planned.
     """
     planned = protocol.repetitions if repetitions is None else repetitions
-    from visclab.sim.faults import parse_inject
+    from visclab.formats.sim_faults import parse_inject
 
     if not specs:
         return protocol

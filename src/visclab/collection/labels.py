@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from visclab.collection.protocol import GLYCEROL, SampleSpec
+from visclab.formats.protocol import GLYCEROL, SampleSpec
 
 
 @dataclass(frozen=True, slots=True)

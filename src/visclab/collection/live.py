@@ -1,6 +1,6 @@
 """``--live``: the episode streamed to a Rerun viewer as it is recorded, never slowing it.
 
-The view is :mod:`visclab.logging.view_definition`'s, the one ``visclab view`` shows:
+The view is :mod:`visclab.view.blueprint`'s, the one ``visclab view`` shows:
 same entities, timelines (``episode`` seconds since ``record_start``, ``wall_clock``),
 colours and blueprint; one recording per episode (id and name = the episode id). Frames
 are decimated to 10 Hz and 480 px wide, state to 25 Hz.
@@ -31,9 +31,9 @@ from typing import Any
 import numpy as np
 
 from visclab.collection.camera import CapturedFrame, camera_pose_of
-from visclab.logging import scene_view
-from visclab.logging import view_definition as vd
-from visclab.logging.schema import EpisodeEvent, EpisodeMetadata, RobotStateSample
+from visclab.formats.log_schema import EpisodeEvent, EpisodeMetadata, RobotStateSample
+from visclab.view import blueprint as vd
+from visclab.view import scene as scene_view
 
 LIVE_FRAME_RATE_HZ = 10.0
 LIVE_STATE_RATE_HZ = 25.0
@@ -156,7 +156,7 @@ class LiveView:
         self._thread.start()
 
     def _find_or_start_viewer(self) -> str:
-        from visclab.logging.rerun_viewer import (
+        from visclab.view.viewer import (
             grpc_url,
             has_display,
             port_open,
@@ -328,7 +328,7 @@ class LiveView:
         self._end_recording()
         rec = vd.new_recording(meta.episode_id)
         if isinstance(self.target, Path):
-            from visclab.logging.rerun_view import rrd_file_name
+            from visclab.view.recordings import rrd_file_name
 
             path = self.target / rrd_file_name(meta.episode_id)
             rec.save(path)

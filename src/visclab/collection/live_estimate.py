@@ -2,7 +2,7 @@
 
 One processing path. The estimator reads the frames the log holds: the episode sink
 hands it each record once written (the frame's JPEG bytes as they are in the log), kept
-in a :class:`~visclab.logging.written.WrittenLog`. Both of its estimates call the
+in a :class:`~visclab.episode_log.written.WrittenLog`. Both of its estimates call the
 processing's own functions with the run's dataset config (reduced JPEG decode, segmenter,
 crop, resize, frame offset):
 
@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from visclab.collection.manifest import LiveEstimateRecord
-from visclab.logging.schema import (
+from visclab.episode_log.written import WrittenLog
+from visclab.formats.log_schema import (
     EVENT_ABORTED,
     EVENT_PUSH_END,
     EVENT_PUSH_START,
@@ -45,7 +45,7 @@ from visclab.logging.schema import (
     EpisodeEvent,
     EpisodeMetadata,
 )
-from visclab.logging.written import WrittenLog
+from visclab.formats.session_record import LiveEstimateRecord
 
 BEHIND_FRAMES = 16
 """Frames the provisional estimate may fall behind before it skips to the newest."""
@@ -73,9 +73,9 @@ class LiveEstimator:
     """
 
     def __init__(self, run: Path, on_update: Callable[[EstimateUpdate], None]) -> None:
+        from visclab.masks.segmenters import make_segmenter
         from visclab.models import OnlineEstimator
         from visclab.models.prediction import Predictor
-        from visclab.processing.segmenters import make_segmenter
 
         self.run = Path(run)
         self._predictor = Predictor(run, device="cpu")

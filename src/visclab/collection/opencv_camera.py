@@ -30,7 +30,7 @@ from visclab.collection.camera import BufferedCamera, CapturedFrame
 from visclab.collection.clock import Clock
 from visclab.collection.device_clock import DeviceClockMapping, arrival_timing
 from visclab.collection.errors import CollectionError
-from visclab.logging.codec import jpeg_size
+from visclab.episode_log.codec import jpeg_size
 
 FPS_TOLERANCE = 0.01
 READ_FAILURES_BEFORE_GIVING_UP = 50

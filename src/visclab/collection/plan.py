@@ -3,23 +3,12 @@
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass
 
 import numpy as np
 
 from visclab.collection.errors import CollectionError
-from visclab.collection.protocol import Protocol
-
-
-@dataclass(frozen=True, slots=True)
-class PlannedEpisode:
-    sample: str
-    repetition: int  # 0-based
-
-    @property
-    def stem(self) -> str:
-        """File stem: ``<sample>_<rep>`` with the repetition zero-padded to 3 digits."""
-        return f"{self.sample}_{self.repetition:03d}"
+from visclab.formats.protocol import Protocol
+from visclab.formats.session_record import PlannedEpisode
 
 
 def episode_seed(protocol_seed: int, sample: str, repetition: int) -> int:

@@ -20,16 +20,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from visclab.collection.errors import CollectionError
-from visclab.collection.manifest import (
+from visclab.collection.plan import plan_episodes
+from visclab.collection.session_files import log_summary, log_tail_sha256
+from visclab.formats.protocol import Protocol
+from visclab.formats.session_record import (
     TO_RECORD,
     EpisodeLogSummary,
     EpisodeStatus,
+    PlannedEpisode,
     SessionManifest,
     is_valid_name,
 )
-from visclab.collection.plan import PlannedEpisode, plan_episodes
-from visclab.collection.protocol import Protocol
-from visclab.collection.session_files import log_summary, log_tail_sha256
 
 MISSING_ON_RESUME = "its recorded log was missing when the session was resumed; recorded again"
 KEPT_ON_RESUME = (
@@ -232,7 +233,7 @@ def plan_resume(
 def keep_closed_logs(manifest: SessionManifest) -> list[str]:
     """Mark recorded every pending episode whose final log is complete, closed and is
     this episode's (metadata ids match); return their stems. Saves when any changed."""
-    from visclab.logging import EpisodeReader, LogError
+    from visclab.episode_log import EpisodeReader, LogError
 
     kept: list[str] = []
     for entry in manifest.entries:

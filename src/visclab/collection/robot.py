@@ -11,7 +11,7 @@ from __future__ import annotations
 import abc
 
 from visclab.collection.device import Device
-from visclab.logging.schema import RobotStateSample
+from visclab.formats.log_schema import RobotStateSample
 
 
 class RobotError(Exception):

@@ -15,7 +15,7 @@ import numpy as np
 from visclab.collection.clock import WallClock
 from visclab.collection.errors import CollectionError
 from visclab.collection.robot import Robot, RobotError
-from visclab.collection.safety import MAX_GRIPPER_WIDTH_M
+from visclab.robot_model.safety import MAX_GRIPPER_WIDTH_M
 
 GRIPPER_WAIT_S = 8.0
 STATE_SAMPLE_S = 1.0

@@ -17,13 +17,10 @@ from rich.console import Console
 
 from visclab.atomic_file import FileWriteError
 from visclab.collection.backends import CameraFactory, Station
-from visclab.collection.episode_loop import RoundDeadline, SessionRunner
 from visclab.collection.errors import CollectionError
 from visclab.collection.interrupts import InterruptGuard, SessionInterrupted
 from visclab.collection.labels import sample_label
-from visclab.collection.manifest import EpisodeStatus, RunRecord, SessionManifest
 from visclab.collection.plan import plan_episodes
-from visclab.collection.protocol import Protocol, load_protocol
 from visclab.collection.resume import check_session_id, plan_resume
 from visclab.collection.session_files import (
     check_session_writable,
@@ -31,6 +28,9 @@ from visclab.collection.session_files import (
     session_lock,
     write_reserve,
 )
+from visclab.collection.session_runner import RoundDeadline, SessionRunner
+from visclab.formats.protocol import Protocol, load_protocol
+from visclab.formats.session_record import EpisodeStatus, RunRecord, SessionManifest
 
 __all__ = ["SessionInterrupted", "SessionResult", "record_session"]
 
@@ -97,7 +97,7 @@ def record_session(
         prompt: ask the operator before and after each episode; default: on real
             hardware unless ``yes``, never in the simulated lab.
         deadline: stop between repetition rounds when the next round would pass it
-            (:class:`~visclab.collection.episode_loop.RoundDeadline`); the rest stays
+            (:class:`~visclab.collection.session_runner.RoundDeadline`); the rest stays
             planned.
 
     Raises:

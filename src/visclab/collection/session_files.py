@@ -21,7 +21,8 @@ from pathlib import Path
 
 from visclab.atomic_file import FileWriteError, check_writable, make_dirs, write_text_atomic
 from visclab.collection.errors import CollectionError
-from visclab.collection.manifest import (
+from visclab.formats.qa_record import qa_short
+from visclab.formats.session_record import (
     EPISODES_DIR,
     RESERVE_NAME,
     EpisodeLogSummary,
@@ -103,7 +104,7 @@ def release_reserve(session_dir: Path) -> None:
 
 def move_to_attic(manifest: SessionManifest, stem: str) -> None:
     """Move the files of an earlier attempt out of the way (never overwrite, never delete)."""
-    from visclab.logging import partial_path
+    from visclab.episode_log import partial_path
 
     final = manifest.episode_path(stem)
     entry = manifest.entry(stem)
@@ -185,7 +186,7 @@ def log_tail_sha256(path: Path) -> str:
 
 def log_summary(path: Path) -> EpisodeLogSummary:
     """What session.json keeps of a log's summary (or why it could not be read)."""
-    from visclab.logging import inspect_log
+    from visclab.episode_log import inspect_log
 
     try:
         summary = inspect_log(path)
@@ -209,14 +210,3 @@ def log_summary(path: Path) -> EpisodeLogSummary:
     except Exception as error:  # the summary is informative; the log itself is on disk
         return EpisodeLogSummary(error=str(error))
 
-
-def qa_short(record: dict[str, str] | None, path: Path) -> str | None:
-    """``pass`` / ``fail (checks…)`` from a stored QA record; None when there is none."""
-    if record is None:
-        return None
-    from visclab.qa import QaError, QaReport
-
-    try:
-        return QaReport.from_metadata(record, str(path)).short()
-    except QaError:
-        return "unreadable QA record"

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from visclab.collection.manifest import EpisodeStatus, SessionManifest
+from visclab.formats.qa_record import QaReport
+from visclab.formats.session_record import EpisodeStatus, SessionManifest
 from visclab.qa.errors import QaError
-from visclab.qa.record import QaReport
 
 
 def stored_reports_of_sample(manifest: SessionManifest, sample: str) -> list[QaReport]:

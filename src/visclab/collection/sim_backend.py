@@ -20,7 +20,7 @@ from visclab.collection.camera import Camera, CapturedFrame
 from visclab.collection.clock import VirtualClock
 from visclab.collection.robot import Robot, RobotError
 from visclab.errors import VisclabError
-from visclab.logging.schema import RobotStateSample
+from visclab.formats.log_schema import RobotStateSample
 
 
 class SimRig:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from visclab.collection.robot import Robot
 from visclab.collection.sim_backend import SimRig
-from visclab.logging.schema import RobotStateSample
+from visclab.formats.log_schema import RobotStateSample
 
 
 class FollowingRobot(Robot):

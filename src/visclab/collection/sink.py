@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from visclab.collection.camera import CapturedFrame
-from visclab.logging.codec import jpeg_size
-from visclab.logging.schema import (
+from visclab.episode_log.codec import jpeg_size
+from visclab.formats.log_schema import (
     EVENT_FRAME_DROPPED,
     CameraFrame,
     EpisodeEvent,

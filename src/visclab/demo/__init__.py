@@ -93,7 +93,7 @@ class _Stopwatch:
 def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     """Run every stage of the demo; return where the report and the .rrd are."""
     from visclab.atomic_file import check_writable, make_dirs, write_json_atomic
-    from visclab.collection.episode_loop import RoundDeadline
+    from visclab.collection.session_runner import RoundDeadline
     from visclab.demo import stages
     from visclab.demo.probe import probe_machine
     from visclab.demo.report import write_report

@@ -249,7 +249,7 @@ def _episode_costs(
     from rich.console import Console
 
     from visclab.collection import record_session
-    from visclab.collection.protocol import load_protocol
+    from visclab.formats.protocol import load_protocol
     from visclab.processing import build_dataset
 
     quiet = Console(file=io.StringIO())

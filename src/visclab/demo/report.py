@@ -13,6 +13,7 @@ from visclab.atomic_file import write_text_atomic
 from visclab.demo.plan import DemoPlan, DemoSizing, repetitions_text
 from visclab.demo.probe import SLOW_SETTING_FACTOR, MachineProbe, TrainingSpeed
 from visclab.demo.stages import RealVideoResult
+from visclab.masks.errors import MaskError
 
 if TYPE_CHECKING:
     from visclab.models.run import ClipHeadFigures, RunConfig
@@ -598,8 +599,8 @@ def _separability_section(plan: DemoPlan) -> tuple[list[str], float | None]:
     the last 50. Samples whose ranges overlap cannot be told apart from that motion."""
     import numpy as np
 
-    from visclab.processing import DatasetStore, ProcessingError
-    from visclab.processing.surface import surface_asymmetry
+    from visclab.masks.surface import surface_asymmetry
+    from visclab.processing import DatasetStore
 
     lines = [
         "## How far apart the simulated samples are",
@@ -623,7 +624,7 @@ def _separability_section(plan: DemoPlan) -> tuple[list[str], float | None]:
                 early = surface_asymmetry(frames, 0).percent
                 late = surface_asymmetry(frames, len(frames) - 50).percent
                 whole = surface_asymmetry(frames, 0, len(frames))
-            except ProcessingError:
+            except MaskError:
                 continue
             early_of[index] = early
             if not whole.skipped_frames and len(frames) >= window:

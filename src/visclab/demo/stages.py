@@ -23,7 +23,7 @@ from visclab.demo.plan import (
 from visclab.errors import VisclabError
 
 if TYPE_CHECKING:
-    from visclab.collection.episode_loop import RoundDeadline
+    from visclab.collection.session_runner import RoundDeadline
     from visclab.models.range_verdict import RangeVerdict
 
 # The classification task spends its time on the autoencoder (its head is a quick
@@ -72,7 +72,7 @@ def record(
     """Record (or continue) the task's session; with ``deadline`` it may stop between
     repetition rounds, the rest left planned."""
     from visclab.collection import record_session
-    from visclab.collection.manifest import SessionManifest
+    from visclab.formats.session_record import SessionManifest
 
     session_id = plan.session_id(task)
     session_dir = plan.sessions_dir / session_id
@@ -111,7 +111,7 @@ def record(
 def recording_note(task: DemoTask, session_dir: Path) -> str | None:
     """What the report says of a session left with planned episodes (the recording
     stopped at the data stages' time budget); None when every episode was recorded."""
-    from visclab.collection.manifest import SessionManifest
+    from visclab.formats.session_record import SessionManifest
 
     counts = SessionManifest.load(session_dir).counts()
     total = sum(counts.values())
@@ -350,7 +350,7 @@ def _answer_range(prediction) -> RangeVerdict | None:
 
 
 def save_rrd(plan: DemoPlan, session_dir: Path, console: Console) -> Path | None:
-    from visclab.logging.rerun_view import save_recordings
+    from visclab.view.recordings import save_recordings
 
     episodes = sorted((session_dir / "episodes").glob("*.mcap"))
     if not episodes:

@@ -36,6 +36,7 @@ def predict_batch(
     from visclab.models.run import CLASSIFIER_FILE, Run
     from visclab.processing.commands import run_with_progress
     from visclab.processing.engines import make_engine
+    from visclab.masks.errors import MaskError
     from visclab.processing.errors import ProcessingError
     from visclab.processing.runner import find_inputs
 
@@ -53,7 +54,7 @@ def predict_batch(
                     run, sources, runner, scheme=scheme, device=device, on_progress=advance
                 ),
             )
-    except ProcessingError as error:
+    except (ProcessingError, MaskError) as error:
         raise ModelError(str(error)) from None
     if out is not None:
         write_table(rows, classes, out)

@@ -40,7 +40,7 @@ from visclab.models.classifier import (
     linear_tensors,
 )
 from visclab.models.errors import ModelError
-from visclab.processing.surface import MOTION_FRAMES, MOTION_SPAN_FRAMES, MOTION_STARTS
+from visclab.masks.surface import MOTION_FRAMES, MOTION_SPAN_FRAMES, MOTION_STARTS
 
 __all__ = ["MOTION_FRAMES", "MOTION_SPAN_FRAMES", "MOTION_STARTS"]  # re-exported
 

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from visclab.documents import MANIFEST_MAX_BYTES, DocumentError, load_json, read_text
+from visclab.formats.errors import FormatError
 from visclab.models.architecture import ArchitectureConfig
 from visclab.models.clip_head import Regressor
 from visclab.models.errors import ModelError
@@ -327,14 +328,14 @@ def _validated(config_path: Path, document: str | RunConfig) -> RunConfig:
     """The file's text as a :class:`RunConfig`, strictly (``"3"`` is not a count), or a
     record that training has assigned fields of, validated again (pydantic does not check
     assignments, and would write a NaN as ``null``)."""
-    from visclab.processing.manifest import record_error_message
+    from visclab.formats.base import record_problem
 
     try:
         if isinstance(document, str):
             return RunConfig.model_validate_json(document, strict=True)
         return RunConfig.model_validate(document.model_dump())
     except ValidationError as error:
-        raise ModelError(record_error_message(config_path, error)) from None
+        raise ModelError(record_problem(config_path, error)) from None
 
 
 class Run:
@@ -391,11 +392,9 @@ class Run:
             )
         run = cls(path, _validated(config_path, text))
         run.arch  # noqa: B018 - validates the architecture now, with its own message
-        from visclab.processing.errors import ProcessingError
-
         try:
             run.processing_config()
-        except ProcessingError as error:
+        except FormatError as error:
             raise ModelError(f"{config_path}: field dataset.config: {error}") from None
         return run
 
@@ -457,7 +456,7 @@ class Run:
         return [s for s in SCHEMES if self.has(regressor_file(s))]
 
     def processing_config(self):  # -> ProcessingConfig (lazy import keeps this module light)
-        from visclab.processing.config import parse_config
+        from visclab.formats.build_config import parse_config
 
         return parse_config(self.record.dataset.config, source=str(self.path / CONFIG_FILE))
 

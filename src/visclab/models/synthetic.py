@@ -46,8 +46,8 @@ def write_synthetic_dataset(
 
     Each entry carries the surface motion of its clip (the clips are the only masks there
     are), for clips long enough for it."""
+    from visclab.masks.surface import MOTION_FRAMES, surface_motion_percent
     from visclab.processing import ProcessingConfig, VideoEntry, write_store
-    from visclab.processing.surface import MOTION_FRAMES, surface_motion_percent
 
     rng = np.random.default_rng(seed)
     config = ProcessingConfig(frames=frames, window=window, height=height, width=width)

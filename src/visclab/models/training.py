@@ -169,7 +169,7 @@ class LoopState:
         """
         from pydantic import ValidationError
 
-        from visclab.processing.manifest import record_error_message
+        from visclab.formats.base import record_problem
 
         try:
             text = path.read_text(encoding="utf-8")
@@ -181,7 +181,7 @@ class LoopState:
             record = TrainStateRecord.model_validate_json(text, strict=True)
         except ValidationError as error:
             raise ModelError(
-                f"cannot resume: {record_error_message(path, error)}; start the run again "
+                f"cannot resume: {record_problem(path, error)}; start the run again "
                 "with --force"
             ) from None
         return cls.from_dict(record.model_dump())

@@ -10,7 +10,7 @@ from __future__ import annotations
 from importlib import import_module
 from typing import Any
 
-from visclab.processing.config import ProcessingConfig, load_config
+from visclab.formats.build_config import ProcessingConfig, load_config
 from visclab.processing.errors import ProcessingError
 from visclab.processing.store import (
     DatasetStore,
@@ -28,8 +28,8 @@ _LAZY = {
     "clip_from_mask_video": "visclab.processing.mask_videos",
     "processed_clip_from_log": "visclab.processing.from_logs",
     "processed_clip_from_mask_video": "visclab.processing.mask_videos",
-    "Segmenter": "visclab.processing.segmenters",
-    "make_segmenter": "visclab.processing.segmenters",
+    "Segmenter": "visclab.masks.segmenters",
+    "make_segmenter": "visclab.masks.segmenters",
     "dataset_info": "visclab.processing.info",
 }
 

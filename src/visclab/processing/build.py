@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from visclab.processing.config import ProcessingConfig
+from visclab.formats.build_config import ProcessingConfig
+from visclab.masks.errors import MaskError
 from visclab.processing.engines import Engine
 from visclab.processing.errors import ProcessingError
 from visclab.processing.from_logs import process_log
@@ -59,8 +60,8 @@ def build_dataset(
             a bad log under ``strict``.
     """
     sources = find_inputs(inputs, LOG_PATTERNS, "episode logs (*.mcap)")
-    # Of a session, only each episode's recorded attempt (visclab.collection.attempts).
-    from visclab.collection.attempts import excluded_by_sessions
+    # Of a session, only each episode's recorded attempt (visclab.processing.attempts).
+    from visclab.processing.attempts import excluded_by_sessions
 
     named = {str(item) for item in inputs}
     excluded: dict[Source, str] = {}
@@ -105,11 +106,11 @@ def check_segmenter(config: ProcessingConfig) -> None:
     one error for the whole build, not the same skip reason for every log."""
     if config.segmenter == "color":
         return
-    from visclab.processing.segmenters import make_segmenter
+    from visclab.masks.segmenters import make_segmenter
 
     try:
         make_segmenter(config)
-    except ProcessingError as error:
+    except MaskError as error:
         raise ProcessingError(f"segmenter {config.segmenter!r}: {error}") from None
 
 
@@ -152,8 +153,8 @@ def _reuse_lookup(
 def _lacks_motion(entry: VideoEntry, config: ProcessingConfig) -> bool:
     """Whether an earlier dataset's entry misses the surface motion a build now measures
     (a dataset built before it was): such an input is processed again, not reused."""
+    from visclab.masks.surface import MOTION_FRAMES
     from visclab.processing.runner import MOTION_NOT_MEASURED
-    from visclab.processing.surface import MOTION_FRAMES
 
     return (
         entry.surface_motion_percent is None

@@ -16,7 +16,7 @@ if TYPE_CHECKING:
 
     from rich.console import Console
 
-    from visclab.processing.config import ProcessingConfig
+    from visclab.formats.build_config import ProcessingConfig
     from visclab.processing.engines import Engine
     from visclab.processing.runner import ProgressCallback
     from visclab.processing.store import DatasetStore
@@ -68,7 +68,7 @@ def _build_with_progress(
     """Load ``config``, run ``build`` (given it, a progress callback and ``engine``, closed
     at the end) under a rich progress bar over the ``inputs`` matching ``patterns``, then
     print the summary."""
-    from visclab.processing.config import load_config
+    from visclab.formats.build_config import load_config
     from visclab.processing.runner import expand_inputs
 
     with engine:
@@ -130,7 +130,7 @@ def with_qa_mode(config: ProcessingConfig, qa: str | None) -> ProcessingConfig:
     """The config with ``--qa`` applied (validated as the config field is)."""
     if qa is None:
         return config
-    from visclab.processing.config import parse_config
+    from visclab.formats.build_config import parse_config
 
     return parse_config({**config.model_dump(), "qa": qa}, source="--qa")
 
@@ -195,7 +195,7 @@ def build_dataset_command(
         ),
     )
     if reuse is not None:
-        from visclab.processing.manifest import load_build_record
+        from visclab.formats.dataset_manifest import load_build_record
 
         count = len(load_build_record(store.path).reused_videos)
         console.print(f"{count} videos taken unchanged from {reuse}", highlight=False, markup=False)

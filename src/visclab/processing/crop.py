@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from visclab.processing.config import ProcessingConfig
+from visclab.formats.build_config import ProcessingConfig
 from visclab.processing.errors import ProcessingError
 
 

@@ -8,8 +8,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from visclab.logging.schema import EVENT_SETTLE_END
-from visclab.processing.config import ProcessingConfig
+from visclab.formats.build_config import ProcessingConfig
+from visclab.formats.log_schema import EVENT_SETTLE_END
+from visclab.masks.segmenters import make_segmenter
 from visclab.processing.crop import crop_and_resize, resolve_scale
 from visclab.processing.errors import ProcessingError
 from visclab.processing.runner import (
@@ -20,14 +21,13 @@ from visclab.processing.runner import (
     processed_video,
     video_details,
 )
-from visclab.processing.segmenters import make_segmenter
 from visclab.processing.trim import PushEnd, find_push_end, motion_resumes_ns
 
 if TYPE_CHECKING:
-    from visclab.logging import EpisodeReader
-    from visclab.logging.schema import EpisodeMetadata
-    from visclab.logging.written import WrittenLog
-    from visclab.processing.segmenters.base import Segmenter
+    from visclab.episode_log import EpisodeReader
+    from visclab.episode_log.written import WrittenLog
+    from visclab.formats.log_schema import EpisodeMetadata
+    from visclab.masks.segmenters.base import Segmenter
 
 REDUCE_FACTORS = (8, 4, 2, 1)
 
@@ -42,7 +42,7 @@ def choose_reduce(image_width_px: int, config: ProcessingConfig) -> int:
 
 def _check_log(path: Path) -> None:
     """Refuse truncated or frameless logs with a message that says what to do."""
-    from visclab.logging import inspect_log
+    from visclab.episode_log import inspect_log
 
     summary = inspect_log(path)
     if summary.truncated:
@@ -56,7 +56,7 @@ def _check_log(path: Path) -> None:
 
 def open_log(path: Path) -> EpisodeReader:
     """Check the log (:func:`inspect_log` first: truncation, frames) and open it."""
-    from visclab.logging import EpisodeReader
+    from visclab.episode_log import EpisodeReader
 
     _check_log(path)
     return EpisodeReader(path)
@@ -153,7 +153,7 @@ def _process(
     (checked first, before any frame is decoded)."""
     reader = open_log(path)
     if labelled:
-        from visclab.logging.summary import label_problem
+        from visclab.episode_log.summary import label_problem
 
         problem = label_problem(reader.metadata)
         if problem is not None:

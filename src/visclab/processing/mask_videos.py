@@ -15,13 +15,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from visclab.processing.blobs import keep_fluid_strip_clip
-from visclab.processing.config import ProcessingConfig
+from visclab.formats.build_config import ProcessingConfig
+from visclab.formats.dataset_manifest import VideoDetails
+from visclab.masks.blobs import keep_fluid_strip_clip
 from visclab.processing.crop import crop_and_resize, resolve_scale
 from visclab.processing.engines import Engine
 from visclab.processing.errors import ProcessingError
 from visclab.processing.labels import LabelMap
-from visclab.processing.manifest import VideoDetails
 from visclab.processing.runner import (
     CropFacts,
     ProcessedClip,

@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from visclab.processing.config import ProcessingConfig
+from visclab.formats.build_config import ProcessingConfig
 from visclab.processing.errors import ProcessingError
 from visclab.processing.store import SkippedInput
 

@@ -1,6 +1,6 @@
 """Session exclusions (``session.json``) for logs named by URLs.
 
-The same rule as for local logs (:func:`~visclab.collection.attempts.excluded_by_sessions`):
+The same rule as for local logs (:func:`~visclab.processing.attempts.excluded_by_sessions`):
 the nearest ``session.json`` within three folders above a log decides. Each such manifest
 is read once into a temporary mirror folder, and the logs are looked up there by their
 path relative to it; the logs themselves are not read.
@@ -17,8 +17,8 @@ from pathlib import Path
 def excluded_by_remote_sessions(urls: list[str], named: Collection[str] = ()) -> dict[str, str]:
     """The URLs among ``urls`` that a dataset leaves out (``named``: the inputs named
     themselves), each with the reason to record."""
-    from visclab.collection.attempts import excluded_by_sessions
-    from visclab.collection.manifest import MANIFEST_NAME
+    from visclab.processing.attempts import excluded_by_sessions
+    from visclab.formats.session_record import MANIFEST_NAME
     from visclab.storage import exists, read_bytes
 
     mirrors: dict[str, Path | None] = {}  # folder URL → its manifest's mirror folder

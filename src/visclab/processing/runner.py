@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 
 from visclab.errors import VisclabError
+from visclab.formats.build_config import ProcessingConfig
+from visclab.masks.errors import MaskError
 from visclab.path_problems import why_unusable
-from visclab.processing.config import ProcessingConfig
 from visclab.processing.engines import Engine, LocalEngine, LostWork
 from visclab.processing.errors import ProcessingError
 from visclab.processing.splits import check_fractions
@@ -91,13 +92,13 @@ class CropFacts:
 def crop_facts(masks: np.ndarray, crop) -> CropFacts:
     """The :class:`CropFacts` of ``crop`` (a :class:`~visclab.processing.crop.CropResult`)
     cut from the segmented ``masks`` (D, H, W)."""
-    from visclab.processing.surface import MOTION_FRAMES, surface_motion_percent
+    from visclab.masks.surface import MOTION_FRAMES, surface_motion_percent
 
     motion, problem = None, None
     if len(crop.window) >= MOTION_FRAMES:
         try:
             motion = surface_motion_percent(crop.window)
-        except ProcessingError as error:
+        except MaskError as error:
             problem = str(error)
     return CropFacts(
         source_size=(int(masks.shape[2]), int(masks.shape[1])),

@@ -33,9 +33,8 @@ from visclab.atomic_file import (
     write_text_atomic,
 )
 from visclab.cli_bounds import SEED_MAX
-from visclab.processing.config import ProcessingConfig, parse_config
-from visclab.processing.errors import ProcessingError
-from visclab.processing.manifest import (
+from visclab.formats.build_config import ProcessingConfig, parse_config
+from visclab.formats.dataset_manifest import (
     BUILD_FILE,
     ENCODINGS,
     FORMAT_NAME,
@@ -52,6 +51,8 @@ from visclab.processing.manifest import (
     load_manifest,
     save_manifest,
 )
+from visclab.formats.errors import FormatError
+from visclab.processing.errors import ProcessingError
 from visclab.processing.splits import (
     DEFAULT_VAL_FRACTION,
     holdout_split,
@@ -349,7 +350,7 @@ class DatasetStore:
         self._frames = frames
         try:
             self.config: ProcessingConfig = parse_config(manifest.config, source=str(path))
-        except ProcessingError as error:
+        except FormatError as error:
             raise ProcessingError(
                 f"{error}; the dataset was built by another visclab version: rebuild it"
             ) from error

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from visclab.logging.schema import EVENT_PUSH_END, EVENT_PUSH_START, RobotStateArrays
-from visclab.processing.config import ProcessingConfig
+from visclab.formats.build_config import ProcessingConfig
+from visclab.formats.log_schema import EVENT_PUSH_END, EVENT_PUSH_START, RobotStateArrays
 from visclab.processing.errors import ProcessingError
 
 

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+from visclab.formats.qa_limits import QaLimits
 from visclab.qa.errors import QaError
-from visclab.qa.limits import QaLimits
 
 if TYPE_CHECKING:
-    from visclab.qa.record import QaReport
+    from visclab.formats.qa_record import QaReport
     from visclab.qa.run import check_episode, check_logs, qa_at_close
 
 __all__ = ["QaError", "QaLimits", "QaReport", "check_episode", "check_logs", "qa_at_close"]
@@ -23,7 +23,7 @@ __all__ = ["QaError", "QaLimits", "QaReport", "check_episode", "check_logs", "qa
 
 def __getattr__(name: str) -> Any:
     if name == "QaReport":
-        from visclab.qa.record import QaReport
+        from visclab.formats.qa_record import QaReport
 
         return QaReport
     if name in ("check_episode", "check_logs", "qa_at_close"):

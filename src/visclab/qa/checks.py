@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from visclab.collection.safety import min_jerk_fraction, min_jerk_peaks
-from visclab.logging.schema import EVENT_FRAME_DROPPED
+from visclab.formats.log_schema import EVENT_FRAME_DROPPED
 from visclab.qa.episode import AFTER_PUSH_S, Episode
+from visclab.robot_model.safety import min_jerk_fraction, min_jerk_peaks
 
 CLIP_FRAMES = 150
 """D of the paper: the frames a dataset takes after the push end."""

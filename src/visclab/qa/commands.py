@@ -25,7 +25,7 @@ def qa(
     from rich.markup import escape
     from rich.table import Table
 
-    from visclab.logging.inputs import episode_logs
+    from visclab.episode_log.inputs import episode_logs
     from visclab.qa.errors import QaError
     from visclab.qa.limits_file import load_limits
     from visclab.qa.run import check_logs

@@ -7,8 +7,7 @@ from functools import cached_property
 
 import numpy as np
 
-from visclab.collection.protocol import MotionConfig
-from visclab.logging.schema import (
+from visclab.formats.log_schema import (
     EVENT_GRASP_CLOSED,
     EVENT_PUSH_END,
     EVENT_PUSH_ONSET,
@@ -17,9 +16,10 @@ from visclab.logging.schema import (
     EVENT_RELEASED,
     EVENT_SETTLE_END,
 )
+from visclab.formats.protocol import MotionConfig
+from visclab.formats.qa_limits import QaLimits
 from visclab.qa.fluid import FluidStrip
 from visclab.qa.inputs import QaInputs
-from visclab.qa.limits import QaLimits
 
 BOTTLE_LENGTH_CM = 20.0
 """The fluid strip spans the bottle: its width in pixels / this = the image scale, as the

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from visclab.processing.segmenters.color import ColorSegmenter
+from visclab.masks.segmenters.color import ColorSegmenter
 
 _SEGMENTER = ColorSegmenter()
 

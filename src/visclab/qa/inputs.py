@@ -16,10 +16,11 @@ import cv2
 import numpy as np
 from mcap.records import Attachment, Channel, Message, Metadata
 
-from visclab.logging import codec
-from visclab.logging.errors import LogError
-from visclab.logging.scan import ScanState, scan_records
-from visclab.logging.schema import (
+from visclab.episode_log import codec
+from visclab.episode_log.errors import LogError
+from visclab.episode_log.scan import ScanState, scan_records
+from visclab.episode_log.summary import scanned_metadata
+from visclab.formats.log_schema import (
     PROTOCOL_ATTACHMENT_NAME,
     TOPIC_CAMERA,
     TOPIC_EE_POSE,
@@ -28,7 +29,6 @@ from visclab.logging.schema import (
     EpisodeEvent,
     EpisodeMetadata,
 )
-from visclab.logging.summary import scanned_metadata
 from visclab.qa.errors import QaError
 from visclab.qa.fluid import FluidStrip, measure_strip
 

@@ -8,8 +8,9 @@ import yaml
 from pydantic import ValidationError
 
 from visclab.documents import DocumentError, load_yaml, read_text
+from visclab.formats.base import validation_problems
+from visclab.formats.qa_limits import QaLimits
 from visclab.qa.errors import QaError
-from visclab.qa.limits import QaLimits
 
 
 def parse_limits(data: object, source: str) -> QaLimits:
@@ -20,10 +21,7 @@ def parse_limits(data: object, source: str) -> QaLimits:
     try:
         return QaLimits.model_validate(data)
     except ValidationError as error:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc']) or 'limits'}: {e['msg']}" for e in error.errors()
-        )
-        raise QaError(f"invalid QA limits in {source}: {problems}") from None
+        raise QaError(f"invalid QA limits in {source}: {validation_problems(error)}") from None
 
 
 def load_limits(path: Path) -> QaLimits:

@@ -16,10 +16,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from visclab.formats.qa_limits import QaLimits
+from visclab.formats.qa_record import QaCheck, QaReport
 from visclab.qa.checks import CLIP_FRAMES
 from visclab.qa.episode import Episode
-from visclab.qa.limits import QaLimits
-from visclab.qa.record import QaCheck, QaReport
 
 OUTLIER_CHECK = "outlier.sloshing"
 

@@ -8,28 +8,28 @@ import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from visclab.formats.errors import FormatError
+from visclab.formats.qa_limits import QaLimits
+from visclab.formats.qa_record import QA_METADATA_NAME, QaCheck, QaReport
 from visclab.qa.checks import CHECKS, Measure
 from visclab.qa.episode import Episode
 from visclab.qa.errors import QaError
 from visclab.qa.inputs import QaInputs, read_qa_inputs
-from visclab.qa.limits import QaLimits
 from visclab.qa.outliers import OUTLIER_CHECK, outlier_check, sloshing_metrics
 from visclab.qa.provenance import covered_sha256, qa_code_digest
-from visclab.qa.record import QA_METADATA_NAME, QaCheck, QaReport
 
 DEFAULT_FPS = 30.0
 
 
 def limits_for(inputs: QaInputs, override: QaLimits | None = None) -> tuple[Episode, QaLimits]:
     """The episode with its protocol's motion and ``qa:`` limits (``override`` wins)."""
-    from visclab.collection.errors import CollectionError
-    from visclab.collection.protocol import MotionConfig, parse_protocol
+    from visclab.formats.protocol import MotionConfig, parse_protocol
 
     motion, limits = MotionConfig(), QaLimits()
     if inputs.protocol_yaml is not None:
         try:
             protocol = parse_protocol(inputs.protocol_yaml, f"attached to {inputs.path}")
-        except CollectionError as error:
+        except FormatError as error:
             raise QaError(f"{inputs.path}: {error}") from None
         motion, limits = protocol.motion, protocol.qa
     limits = override or limits
@@ -141,14 +141,19 @@ def still_true_report(path: str | os.PathLike[str]) -> QaReport | None:
 
 
 def _stored_record(path: str | os.PathLike[str]) -> tuple[dict[str, str], QaReport] | None:
-    from visclab.logging import EpisodeReader
-    from visclab.logging.errors import LogError
+    from visclab.episode_log import EpisodeReader
+    from visclab.episode_log.errors import LogError
 
     try:
         record = EpisodeReader(path).metadata_record(QA_METADATA_NAME)
     except LogError as error:
         raise QaError(str(error)) from None
-    return None if record is None else (record, QaReport.from_metadata(record, str(path)))
+    if record is None:
+        return None
+    try:
+        return record, QaReport.from_metadata(record, str(path))
+    except FormatError as error:
+        raise QaError(str(error)) from None
 
 
 def qa_at_close(

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from visclab.processing.surface import (  # noqa: F401  (re-exported: the calibration's measure)
+from visclab.masks.surface import (  # noqa: F401  (re-exported: the calibration's measure)
     ASYMMETRY_FRAMES,
     AsymmetryMeasurement,
     surface_asymmetry,

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from visclab.cli_bounds import SEED_MAX
-from visclab.collection.protocol import MAX_PUSH_DURATION_S
+from visclab.formats.protocol import MAX_PUSH_DURATION_S
 
 if TYPE_CHECKING:
     import numpy as np

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from visclab.logging.schema import RobotStateSample
+from visclab.formats.log_schema import RobotStateSample
 from visclab.sim import robot_state as joints
 from visclab.sim import scene
 from visclab.sim.bodies import FINGER_PAD_REACH_M, TABLE_BELOW_HOME_M, GraspBodies

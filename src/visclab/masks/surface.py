@@ -1,0 +1,111 @@
+"""The surface-asymmetry measure of a mask sequence: how much the free surface rocks.
+
+One function for real and simulated masks at any resolution (a % of the fluid strip's
+length): the simulated lab is calibrated with it against the paper's real videos
+(:mod:`visclab.sim.calibration`), and the clip head reads it as the clip's surface motion
+(:func:`surface_motion_percent`, :mod:`visclab.models.clip_head`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from visclab.formats.dataset_manifest import MOTION_STARTS
+from visclab.masks.errors import MaskError
+
+ASYMMETRY_FRAMES = 50
+"""Frames after the push end over which :func:`surface_asymmetry` is taken ."""
+MOTION_SPAN_FRAMES = ASYMMETRY_FRAMES
+MOTION_FRAMES = MOTION_STARTS[-1] + MOTION_SPAN_FRAMES
+
+
+@dataclass(frozen=True, slots=True)
+class AsymmetryMeasurement:
+    """What :func:`surface_asymmetry` found in one mask sequence."""
+
+    difference_px: np.ndarray  # (n,) right-half minus left-half surface height per frame
+    strip_length_px: int
+    skipped_frames: int  # frames where a half held no fluid (left out of the std)
+
+    @property
+    def percent(self) -> float:
+        """Standard deviation of the difference, in % of the fluid strip's length."""
+        return float(100.0 * np.std(self.difference_px) / self.strip_length_px)
+
+
+def surface_asymmetry(
+    masks: np.ndarray, push_end_frame: int = 0, frames: int = ASYMMETRY_FRAMES
+) -> AsymmetryMeasurement:
+    """How much the free surface rocks right after the push: the issue-11 measure.
+
+    ``masks`` (T, H, W), fluid nonzero, the bottle lying horizontally; frames
+    ``[push_end_frame, push_end_frame + frames)`` are measured (the paper's trimmed real
+    clips start at the push end, so 0 for them; a log's push end from its robot state).
+    Per frame the free-surface height of each column is minus its first fluid row
+    (columns without fluid are left out); the strip spans the medians of the per-frame
+    first and last fluid columns, and is split at its middle; the per-frame value is the
+    mean height over the right half minus that over the left half. The result is the
+    standard deviation of that value over the frames, as a % of the strip's length in
+    pixels (so any resolution compares). Every fluid pixel counts (no blob selection):
+    the real masks' stray specks are small and a still fluid reads ≈ 0.5 %.
+    """
+    if masks.ndim != 3:
+        raise MaskError(f"need a mask sequence (T, H, W), got shape {masks.shape}")
+    if push_end_frame < 0 or frames < 2:
+        raise MaskError(
+            f"push_end_frame {push_end_frame} must be ≥ 0 and frames {frames} ≥ 2"
+        )
+    window = np.asarray(masks[push_end_frame : push_end_frame + frames]) > 0
+    if window.shape[0] < frames:
+        raise MaskError(
+            f"mask sequence of {masks.shape[0]} frames is too short for {frames} frames "
+            f"from frame {push_end_frame}"
+        )
+    present = window.any(axis=1)  # (n, W)
+    filled = present.any(axis=1)
+    if not filled.any():
+        raise MaskError("no fluid in any mask: check the masks are fluid = nonzero")
+    first = np.argmax(present[filled], axis=1)
+    last = window.shape[2] - 1 - np.argmax(present[filled][:, ::-1], axis=1)
+    x0, x1 = int(np.median(first)), int(np.median(last)) + 1
+    length = x1 - x0
+    if length < 10:
+        raise MaskError(
+            f"the fluid strip is only {length} px long: masks too small to measure"
+        )
+    middle = (x0 + x1) // 2
+    top = np.argmax(window, axis=1).astype(float)  # (n, W) first fluid row per column
+    top[~present] = np.nan
+    height = -top  # image rows grow downwards
+    left, right = height[:, x0:middle], height[:, middle:x1]
+    usable = ~np.isnan(left).all(axis=1) & ~np.isnan(right).all(axis=1)
+    if usable.sum() < 2:
+        raise MaskError("fewer than 2 frames have fluid in both halves of the strip")
+    with np.errstate(all="ignore"):
+        difference = np.nanmean(right[usable], axis=1) - np.nanmean(left[usable], axis=1)
+    return AsymmetryMeasurement(difference, length, int((~usable).sum()))
+
+
+def surface_motion_percent(masks: np.ndarray) -> tuple[float, ...]:
+    """The clip's surface motion: :func:`surface_asymmetry` (% of the strip) over each
+    span of :data:`MOTION_STARTS`, frame 0 being the clip's first.
+
+    Processing takes it on the segmented masks at their own resolution, before the crop is
+    resized to the stored frames, whose 0/1 pixels round the surface to whole rows and tell
+    the fluids apart less well (docs/models.md, "The surface motion").
+
+    Raises:
+        MaskError: fewer than :data:`MOTION_FRAMES` frames, or a span that cannot be
+            measured (no fluid, a strip too short, a half without fluid).
+    """
+    if masks.ndim == 3 and masks.shape[0] < MOTION_FRAMES:
+        raise MaskError(
+            f"the clip's {masks.shape[0]} frames are too short for the surface motion "
+            f"({MOTION_FRAMES} frames)"
+        )
+    return tuple(
+        round(surface_asymmetry(masks, start, MOTION_SPAN_FRAMES).percent, 6)
+        for start in MOTION_STARTS
+    )

@@ -1,0 +1,94 @@
+"""CLI command of the view subpackage: ``view``.
+
+Its body imports the Rerun SDK lazily so ``visclab --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from visclab.cli_bounds import PORT_MAX, PORT_MIN
+
+
+def view(
+    inputs: Annotated[list[Path], typer.Argument(help="Episode logs (.mcap) or session folders.")],
+    save: Annotated[
+        Path | None,
+        typer.Option(
+            "--save",
+            help="Write .rrd instead of opening a viewer: a file for one episode, "
+            "a folder (one <episode_id>.rrd each) for several.",
+        ),
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace existing .rrd files.")
+    ] = False,
+    web: Annotated[
+        bool,
+        typer.Option(
+            "--web",
+            help="Serve Rerun's web viewer on 127.0.0.1 (headless machines; prints the URL "
+            "and the ssh port forwarding) until Ctrl-C.",
+        ),
+    ] = False,
+    port: Annotated[
+        int | None,
+        typer.Option(
+            "--port",
+            min=PORT_MIN,
+            max=PORT_MAX,
+            help="The viewer's gRPC port (default: a free one).",
+        ),
+    ] = None,
+    web_port: Annotated[
+        int | None,
+        typer.Option(
+            "--web-port",
+            min=PORT_MIN,
+            max=PORT_MAX,
+            help="With --web: the web page's port (default: a free one).",
+        ),
+    ] = None,
+) -> None:
+    """Open episodes in Rerun (one recording per episode), or save them as .rrd.
+
+    The viewer visclab starts (a window, or with --web a web server) ends with this
+    command: close the window or press Ctrl-C."""
+    from rich.console import Console
+
+    from visclab.episode_log.inputs import episode_logs, partial_logs
+    from visclab.view.recordings import save_recordings, show_recordings
+
+    logs = episode_logs(inputs)
+    console = Console()
+    for partial in partial_logs(inputs):
+        console.print(
+            f"[yellow]skipping {partial}: a crashed recording; repair it with "
+            f"`visclab recover {partial} -o FIXED.mcap`[/yellow]",
+            soft_wrap=True,
+        )
+    if save is None:
+        show_recordings(
+            logs,
+            web=web,
+            port=port,
+            web_port=web_port,
+            announce=lambda line: console.print(
+                line, markup=False, highlight=False, soft_wrap=True
+            ),
+        )
+        return
+    for saved in save_recordings(logs, save, overwrite=overwrite):
+        console.print(
+            f"saved {saved.path}: recording {saved.episode_id}, {saved.frames} frames, "
+            f"{saved.joint_rows} joint-state and {saved.wrench_rows} wrench rows (verified)",
+            soft_wrap=True,
+        )
+
+
+def register(app: typer.Typer) -> None:
+    """Add this subpackage's commands to ``app``."""
+    app.command("view")(view)

@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow
-def test_installed_package_runs_demo_help_and_a_smoke_recording(tmp_path: Path) -> None:
+def test_installed_package_runs_demo_help_and_a_smoke_recording_by_name(tmp_path: Path) -> None:
     target = tmp_path / "site"
     build = subprocess.run(
         [
@@ -63,9 +63,17 @@ def test_installed_package_runs_demo_help_and_a_smoke_recording(tmp_path: Path) 
     listed = visclab("protocols")
     assert listed.returncode == 0 and "smoke" in listed.stdout and str(target) in listed.stdout
     assert visclab("protocols", "smoke", "--out", ".").returncode == 0
+    assert (work / "smoke.yaml").is_file()
+    help_text = visclab("record", "--help")
+    assert help_text.returncode == 0 and "docs/" not in help_text.stdout  # not in the wheel
+    missing = visclab("record", "protocols/smoke.yaml", "--fast", "--yes")  # no checkout here
+    message = " ".join(missing.stderr.split())  # the console wraps long lines
+    assert missing.returncode == 1 and "Traceback" not in message
+    assert "visclab record smoke" in message and "such as protocols/" not in message
     record = visclab(
         "record",
-        "smoke.yaml",
+        "smoke",  # the stock protocol by name
+
         "--fast",
         "--yes",
         "--resolution",

@@ -1,7 +1,8 @@
 """The stock protocols shipped with visclab (package data ``visclab/protocols/*.yaml``).
 
 In a checkout ``src/visclab/protocols`` points at the repository's ``protocols/`` folder,
-so ``visclab record protocols/smoke.yaml`` and an installed ``visclab`` read the same files.
+so ``visclab record protocols/smoke.yaml`` and ``visclab record smoke`` read the same file;
+an installed ``visclab`` takes the name alone.
 """
 
 from __future__ import annotations
@@ -39,6 +40,27 @@ def stock_protocol(name: str) -> Path:
             f"no stock protocol {name!r}; the stock protocols are: {', '.join(known)}"
         )
     return path
+
+
+def resolve_protocol(argument: str | Path) -> Path:
+    """The protocol file a command-line argument names: a file that exists wins, else the
+    stock protocol of that name (``smoke``), so an installed ``visclab`` needs no checkout.
+
+    Raises:
+        StockProtocolError: neither a file nor a stock protocol name (the message lists them).
+    """
+    path = Path(argument)
+    if path.exists():
+        return path
+    known = stock_protocols()
+    name = str(argument).removesuffix(".yaml")
+    if name in known:
+        return known[name]
+    raise StockProtocolError(
+        f"{argument} is neither a protocol file nor a stock protocol; the stock protocols "
+        f"are: {', '.join(known)} (e.g. `visclab record smoke`; `visclab protocols` lists "
+        "them, `visclab protocols NAME --out FILE` copies one out to edit)"
+    )
 
 
 def copy_stock_protocol(name: str, destination: Path) -> Path:

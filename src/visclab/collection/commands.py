@@ -54,7 +54,13 @@ def warn_realtime(console: Console, robot: str, realtime: str) -> None:
 
 
 def record(
-    protocol: Annotated[Path, typer.Argument(help="Protocol YAML, e.g. protocols/smoke.yaml.")],
+    protocol: Annotated[
+        Path,
+        typer.Argument(
+            help="A protocol YAML file, or a stock protocol by name (e.g. smoke; "
+            "`visclab protocols` lists them). A file that exists wins over a name."
+        ),
+    ],
     robot: Annotated[
         str, typer.Option("--robot", help="sim | frankapy | franky:<host> (FCI address)")
     ] = "sim",
@@ -118,7 +124,7 @@ def record(
             "--inject",
             help="Simulated lab: inject a fault, KIND[@SAMPLE[:REP]] (repeatable; kinds: "
             "weak_grasp, short_push, dropped_frames, late_frames, dark_frames, occluder, "
-            "clock_offset; see docs/sim.md).",
+            "clock_offset).",
         ),
     ] = None,
     realtime: Annotated[
@@ -169,10 +175,12 @@ def _record(
     from rich.console import Console
 
     from visclab.collection.session import record_session
+    from visclab.stock_protocols import resolve_protocol
 
     console = Console()
     if model is not None and not live:
         raise CollectionError("--model needs --live (the estimate runs on the live view's frames)")
+    protocol = resolve_protocol(protocol)
     samples = parse_only(only)
     loaded: Path | Protocol = protocol
     if inject:

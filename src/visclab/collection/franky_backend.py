@@ -47,7 +47,7 @@ from visclab.robot_model.safety import DEFAULT_WORKSPACE_M, pose_violations
 INSTALL_HINT = (
     "the franky backend needs franky: `pip install 'visclab[franky]'` (franky-control, built "
     "for the FR3's libfranka; a Panda needs franky's wheel for libfranka 0.9.x, see "
-    "docs/franky.md) — or use --robot sim"
+    "docs/franky.md in visclab's source repository) — or use --robot sim"
 )
 FCI_PORT = 1337
 CONNECT_TIMEOUT_S = 3.0
@@ -239,13 +239,13 @@ class FrankyRobot(Robot):
             raise CollectionError(
                 f"the robot at {self._host} speaks another libfranka version ({error}): the "
                 "franky-control wheel on PyPI is built for the FR3; a Panda needs franky's wheel "
-                "for libfranka 0.9.x (docs/franky.md)"
+                "for libfranka 0.9.x (docs/franky.md in visclab's source repository)"
             ) from None
         except franky.RealtimeException as error:
             raise CollectionError(
                 f"no real-time priority for the control loop ({error}): run on a PREEMPT_RT "
-                "kernel with rtprio for this user (docs/franky.md); --realtime ignore is for "
-                "a simulator only"
+                "kernel with rtprio for this user (docs/franky.md in visclab's source "
+                "repository); --realtime ignore is for a simulator only"
             ) from None
         except Exception as error:  # NetworkException, ProtocolException...
             raise CollectionError(

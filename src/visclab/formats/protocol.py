@@ -340,7 +340,7 @@ def parse_protocol(yaml_text: str, source: str = "<text>") -> Protocol:
     if not isinstance(data, dict):
         raise FormatError(
             f"protocol {source} must be a YAML mapping with name, motion, camera and samples "
-            f"(got {type(data).__name__}); see protocols/smoke.yaml"
+            f"(got {type(data).__name__}); `visclab protocols smoke --out FILE` writes an example"
         )
     try:
         protocol = Protocol.model_validate(data)
@@ -365,7 +365,8 @@ def load_protocol(path: Path | str) -> Protocol:
         text = read_text(path)
     except FileNotFoundError:
         raise FormatError(
-            f"protocol file {path} does not exist; pass a path such as protocols/smoke.yaml"
+            f"protocol file {path} does not exist; name a stock protocol instead (e.g. "
+            "smoke; `visclab protocols` lists them) or pass a protocol YAML file"
         ) from None
     except (OSError, DocumentError) as error:
         raise FormatError(f"cannot read protocol file {path}: {error}") from None

@@ -308,7 +308,7 @@ def calibrate(
         )
     table.caption = (
         f"* late/early only guarded (within {EXEMPT_RATIO_GUARD_FACTOR:g}×, not "
-        f"{RATIO_TOLERANCE_FACTOR:g}×): see RATIO_CHECK_EXEMPT and docs/sim.md"
+        f"{RATIO_TOLERANCE_FACTOR:g}×): see docs/sim.md in visclab's source repository"
     )
     console = Console()
     console.print(table)

@@ -314,7 +314,15 @@ def test_the_real_videos_are_a_stretch_row_of_their_own() -> None:
     ]
     rows = targets(_configs(1.0, 0.98, [0.05], 0.97), real, elapsed_s=60)
     stretch = [row for row in rows if row.stretch]
-    assert len(stretch) == 1 and stretch[0].measured == "1 of 2" and not stretch[0].met
+    assert len(stretch) == 2 and stretch[0].measured == "1 of 2" and not stretch[0].met
+    # The video named wrong carries no verdict here: it is not marked out of range.
+    assert "marked out of the training range" in stretch[1].name
+    assert stretch[1].measured == "0 of 1" and not stretch[1].met
+    marked = [real[0], replace(real[1], class_range=RangeVerdict(False, 7.3, 2.1))]
+    [row] = [
+        r for r in targets(_configs(1.0, 0.98, [0.05], 0.97), marked, 60) if "marked out" in r.name
+    ]
+    assert row.met and row.measured == "1 of 1"
     assert not any("order of viscosity" in row.name for row in rows)  # no regression run
 
     # With the regression run's estimates, their order is a reference row, never counted.

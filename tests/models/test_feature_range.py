@@ -29,7 +29,6 @@ from visclab.models.feature_range import (
     fit_feature_range,
 )
 from visclab.models.prediction import Predictor
-from visclab.models.range_verdict import NO_RANGE, RangeVerdict
 from visclab.models.run import Run
 from visclab.processing import DatasetStore
 
@@ -292,3 +291,19 @@ def test_a_run_with_regressors_only_holds_the_window_range(glycerol_run: Path) -
     store = DatasetStore.open(run.dataset_path)
     prediction = Predictor(glycerol_run, device="cpu").predict_clip(store.video_frames(0))
     assert prediction.window_range is not None and prediction.window_range.in_range is not None
+
+
+def test_evaluate_says_how_many_test_videos_each_range_holds(
+    ranged_run: Path, tmp_path: Path
+) -> None:
+    from visclab.models import evaluate
+
+    run_path = tmp_path / "run"
+    shutil.copytree(ranged_run, run_path)
+    report = evaluate(run_path, device="cpu").read_text()
+    section = report.split("## Training range")[1].split("\n## ")[0]
+    tested = len(DatasetStore.open(Run.open(run_path).dataset_path).indices("test"))
+    for head in ("window heads", "clip head"):
+        assert f"- {head}: **" in section and f" of {tested}** test videos within" in section
+    stamp = json.loads((run_path / "config.json").read_text())["evaluation"]
+    assert stamp["training_range"]["clip head"]["videos"] == tested

@@ -182,13 +182,38 @@ class LiveEstimateRecord(_Record):
     clip_head_fluid_class: str | None = None
     clip_head_viscosity_cp: float | None = None
     clip_head_skipped: str | None = None
+    in_range: str | None = None
+    """The window heads' training-range verdict (``yes``, ``no``, or why it is unknown,
+    as ``visclab predict``'s table says it); None in older files."""
+    ood_distance: float | None = None
+    ood_threshold: float | None = None
+    clip_head_in_range: str | None = None
+    clip_head_ood_distance: float | None = None
+    clip_head_ood_threshold: float | None = None
     complete: bool = True
     error: str | None = None
+
+    @property
+    def answer_range(self) -> str | None:
+        """The final answer's training-range verdict in words (None: none recorded)."""
+        from visclab.models.range_verdict import RangeVerdict
+
+        if self.answer_head == "clip head":
+            columns = (self.clip_head_in_range, self.clip_head_ood_distance)
+            threshold = self.clip_head_ood_threshold
+        else:
+            columns, threshold = (self.in_range, self.ood_distance), self.ood_threshold
+        verdict = RangeVerdict.from_columns(*columns, threshold)
+        return None if verdict is None else verdict.text()
 
     def short(self) -> str:
         if not self.complete:
             return f"none ({self.error or 'no final answer'})"
         parts = [f"{self.answer} ({self.answer_head})"] if self.answer is not None else []
+        if parts and self.answer_range is not None:
+            if self.answer_range.startswith("outside"):
+                parts = [f"{self.answer} ({self.answer_head}), not a sound answer"]
+            parts.append(self.answer_range)
         if self.fluid_class is not None and self.class_vote_share is not None:
             parts.append(f"vote {self.fluid_class} {self.class_vote_share:.0%}")
         if self.viscosity_cp is not None and self.answer_head != "windows":

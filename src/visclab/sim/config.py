@@ -34,9 +34,9 @@ GRAVITY_M_S2 = 9.81
 
 # The outline of the fluid a real segmentation draws, calibrated on the five real mask
 # videos with benchmarks/bench_sim_realism.py (docs/sim.md, "Masks that look real").
-EDGE_SOFTNESS_RANGE_M = (0.003, 0.006)
-OUTLINE_BUMP_RANGE_M = (0.0025, 0.005)
-OUTLINE_JITTER_RANGE_M = (0.0002, 0.00045)
+EDGE_SOFTNESS_RANGE_M = (0.0025, 0.005)
+OUTLINE_BUMP_RANGE_M = (0.0035, 0.007)
+OUTLINE_JITTER_RANGE_M = (0.00012, 0.0005)
 OUTLINE_WANDER_RANGE_M = (0.00015, 0.0004)
 
 

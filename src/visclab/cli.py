@@ -36,6 +36,7 @@ _err = Console(stderr=True)
 def _register_all() -> None:
     from visclab.collection import commands as collection_commands
     from visclab.episode_log import commands as episode_log_commands
+    from visclab.export import commands as export_commands
     from visclab.models import commands as models_commands
     from visclab.processing import commands as processing_commands
     from visclab.qa import commands as qa_commands
@@ -48,6 +49,7 @@ def _register_all() -> None:
         sim_commands,
         collection_commands,
         processing_commands,
+        export_commands,
         qa_commands,
         models_commands,
     ):

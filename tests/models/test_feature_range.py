@@ -29,6 +29,7 @@ from visclab.models.feature_range import (
     fit_feature_range,
 )
 from visclab.models.prediction import Predictor
+from visclab.models.range_verdict import NO_RANGE, RangeVerdict
 from visclab.models.run import Run
 from visclab.processing import DatasetStore
 

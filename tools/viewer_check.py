@@ -37,6 +37,7 @@ CHROMIUM_ARGS = [
     "--ignore-gpu-blocklist",
 ]
 VIEWPORT = {"width": 1600, "height": 1000}
+SCREENSHOT_TIMEOUT_MS = 180_000
 
 
 def _shoot(
@@ -51,7 +52,8 @@ def _shoot(
         started = time.monotonic()
         for at_s, path in sorted([(wait_s, out), *(extra_shots or [])]):
             time.sleep(max(0.0, started + at_s - time.monotonic()))
-            page.screenshot(path=str(path))
+            # software rendering on a busy machine can take a minute to give one frame
+            page.screenshot(path=str(path), timeout=SCREENSHOT_TIMEOUT_MS)
             print(f"wrote {path} ({at_s:.0f} s after loading)", flush=True)
         browser.close()
 

@@ -50,7 +50,10 @@ def resolve_protocol(argument: str | Path) -> Path:
         StockProtocolError: neither a file nor a stock protocol name (the message lists them).
     """
     path = Path(argument)
-    if path.exists():
+    try:
+        if path.exists():
+            return path
+    except OSError:  # a path the system refuses (a name too long...): the reader says why
         return path
     known = stock_protocols()
     name = str(argument).removesuffix(".yaml")

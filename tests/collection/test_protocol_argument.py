@@ -68,3 +68,13 @@ def test_a_file_that_exists_wins_over_a_stock_name(
     message = str(result.exception)
     assert message.startswith("protocol smoke ") and "motion.grasp_force_n = 80.0 N" in message
     assert not (tmp_path / "s").exists()
+
+
+def test_a_name_the_system_refuses_is_one_message(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    result = _record("p" * 5000, "--out", "s")  # longer than any file name may be
+    assert isinstance(result.exception, VisclabError), result.exception
+    assert "File name too long" in str(result.exception)
+    assert not (tmp_path / "s").exists()

@@ -99,10 +99,8 @@ def check_destination(out: Path) -> None:
             f"{out} is not empty: an export never writes over files; choose a new or empty "
             "--out folder"
         )
-    try:
-        check_writable(out.parent if not out.is_dir() else out)
-        if out.parent.exists():
-            check_writable(out.parent)
+    try:  # the export is written beside ``out`` and renamed: the parent takes it
+        check_writable(out.parent)
     except FileWriteError as error:
         raise ExportError(f"cannot write the export {out}: {error}") from None
 

@@ -12,6 +12,7 @@ import select
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -31,6 +32,7 @@ from visclab.formats.log_schema import (
     EVENT_FAULT,
     EVENT_PUSH_END,
     EVENT_PUSH_START,
+    EVENT_STATE_DROPPED,
 )
 
 HERE = Path(__file__).resolve().parent
@@ -259,3 +261,53 @@ def test_franky_without_a_host_is_refused(tmp_path: Path) -> None:
     assert result.returncode != 0
     assert "--robot franky:<host>" in result.stderr + result.stdout
     assert "Traceback" not in result.stderr
+
+
+def test_full_rate_state_logs_the_push_at_the_robots_1_khz_without_drops(
+    held_object_host: str, tmp_path: Path
+) -> None:
+    result = record(held_object_host, tmp_path, "--state-rate", "full")
+    assert result.returncode == 0, result.stdout + result.stderr
+    reader = EpisodeReader(only_log(tmp_path))
+    assert reader.close_status == "complete"
+    assert [e.detail for e in reader.events() if e.name == EVENT_STATE_DROPPED] == []
+    state = reader.robot_state()
+    start_ns = reader.event_time_ns(EVENT_PUSH_START)
+    end_ns = reader.event_time_ns(EVENT_PUSH_END)
+    assert start_ns is not None and end_ns is not None
+    push_ns = state.time_ns[(state.time_ns >= start_ns) & (state.time_ns <= end_ns)]
+    rate_hz = (push_ns.size - 1) / ((push_ns[-1] - push_ns[0]) * 1e-9)
+    assert rate_hz >= 900, rate_hz  # on the robot's clock: every state of the motion
+    assert np.diff(push_ns).max() <= 2_000_000  # no stretch of the push left out
+    assert np.all(np.diff(state.time_ns) % 1_000_000 == 0)  # the robot's own stamps
+    assert abs(push_figures(reader)["distance_m"] - 0.30) <= 0.002
+
+
+def test_a_full_state_stream_drops_and_counts_and_the_motion_runs_on(
+    held_object_host: str,
+) -> None:
+    from visclab.collection.clock import WallClock
+    from visclab.collection.franky_backend import FrankyRobot
+    from visclab.collection.state_stream import StateStream
+
+    robot = FrankyRobot(WallClock(), held_object_host, realtime="ignore", full_rate_state=True)
+    robot.connect()
+    try:
+        robot._stream = StateStream(capacity=5)  # a recorder that never takes: full at once
+        start_ns = robot.read_state().time_ns
+        robot.move_linear((0.0, 0.0, 0.01), 0.5)
+        deadline = time.monotonic() + 60
+        while not robot.is_motion_done():  # the motion ends on its own: nothing waited
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        end_ns = robot.read_state().time_ns
+        taken = robot.take_streamed_states()
+        assert len(taken) == 5
+        assert robot.states_dropped == robot._stream.offered - 5
+        assert robot.states_dropped >= 0.8 * (end_ns - start_ns) * 1e-6 - 5  # ~every 1 ms
+        robot.move_linear((0.0, 0.0, -0.01), 0.5)  # back where the next test expects it
+        while not robot.is_motion_done():
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+    finally:
+        robot.disconnect()

@@ -46,6 +46,8 @@ class RobotOptions:
 
     address: str = ""
     realtime: str = "enforce"
+    state_rate: str = "tick"
+    """``tick`` (one state per 100 Hz tick) or ``full`` (every state a motion reports)."""
 
 
 def _frankapy_robot(clock: Clock, protocol: Protocol, options: RobotOptions) -> Robot:
@@ -108,6 +110,7 @@ def _franky_robot(clock: Clock, protocol: Protocol, options: RobotOptions) -> Ro
         max_contact_force_n=m.max_contact_force_n,
         auto_error_recovery=m.auto_error_recovery,
         grasp_epsilon_outer_m=m.open_width_m,
+        full_rate_state=options.state_rate == "full",
     )
 
 
@@ -122,6 +125,7 @@ CAMERAS: dict[str, CameraSourceFactory] = {
 """Real cameras by the kind in ``--camera KIND:SOURCE`` (``sim`` is built in)."""
 
 ROBOT_BACKENDS = ("sim", *HARDWARE_ROBOTS)
+STATE_RATES = ("tick", "full")
 MOVE_TO_START_SPEED_M_S = 0.1
 HOME_TIMEOUT_S = 30.0
 
@@ -185,6 +189,8 @@ class Station:
         camera: ``"sim"``, ``"opencv:<source>"`` or a :data:`CameraFactory`.
         fast: run simulated episodes as fast as possible (sim robot and camera only).
         realtime: franky's real-time mode, ``"enforce"`` or ``"ignore"`` (simulators).
+        state_rate: ``"tick"`` (100 Hz) or ``"full"`` (franky: every 1 kHz state of a
+            motion).
     """
 
     def __init__(
@@ -196,6 +202,7 @@ class Station:
         resolution: tuple[int, int] | None = None,
         fast: bool = False,
         realtime: str = "enforce",
+        state_rate: str = "tick",
     ) -> None:
         kind, _, address = robot.partition(":")
         if robot != "sim" and kind not in HARDWARE_ROBOTS:
@@ -211,7 +218,14 @@ class Station:
         self.protocol = protocol
         self.robot_name = robot
         self.robot_kind = kind
-        self.robot_options = RobotOptions(address=address, realtime=realtime)
+        if state_rate not in STATE_RATES:
+            raise CollectionError(f"--state-rate {state_rate!r}: use tick (default) or full")
+        if state_rate == "full" and kind != "franky":
+            raise CollectionError(
+                "--state-rate full needs --robot franky:<host> (the only backend whose driver "
+                "reports every state of a motion)"
+            )
+        self.robot_options = RobotOptions(address=address, realtime=realtime, state_rate=state_rate)
         if callable(camera):
             self._camera_factory: CameraFactory | None = camera
             self.camera_kind, self._camera_source = "custom", None

@@ -134,6 +134,14 @@ def record(
             help="franky: enforce (default; a PREEMPT_RT kernel) or ignore (simulators only).",
         ),
     ] = "enforce",
+    state_rate: Annotated[
+        str,
+        typer.Option(
+            "--state-rate",
+            help="tick (default): one robot state per 100 Hz tick; full: franky logs every "
+            "1 kHz state of each motion (100 Hz between motions).",
+        ),
+    ] = "tick",
 ) -> None:
     """Record a session: one MCAP episode log per sample repetition.
 
@@ -147,7 +155,7 @@ def record(
         with InterruptGuard() as guard:  # from here on a signal exits 128 + its number
             _record(protocol, robot, camera, out, only, repetitions, resume, session_id,
                     fast, yes, live, model, stop_on_error, resolution, inject,
-                    realtime)  # fmt: skip
+                    realtime, state_rate)  # fmt: skip
             guard.check()
     except KeyboardInterrupt as interrupt:  # record_session has printed how to resume
         raise typer.Exit(getattr(interrupt, "exit_code", 130)) from None
@@ -170,6 +178,7 @@ def _record(
     resolution: str | None,
     inject: list[str] | None,
     realtime: str = "enforce",
+    state_rate: str = "tick",
 ) -> None:
     """The ``record`` command's work, under its signal guard."""
     from rich.console import Console
@@ -208,6 +217,7 @@ def _record(
         session_id=session_id,
         live_model=model,
         realtime=realtime,
+        state_rate=state_rate,
     )
     console.print(f"session {result.session_id}: {result.session_dir}")
     if not result.complete:

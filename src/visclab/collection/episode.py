@@ -44,6 +44,7 @@ from visclab.formats.log_schema import (
     EVENT_RELEASED,
     EVENT_SAMPLE_LOADED,
     EVENT_SETTLE_END,
+    EVENT_STATE_DROPPED,
     EpisodeEvent,
     RobotStateSample,
 )
@@ -97,6 +98,8 @@ class EpisodeStats:
     frames: int = 0
     frames_dropped: int = 0
     states: int = 0
+    states_dropped: int = 0
+    """Streamed robot states lost because the recorder fell behind (full-rate state)."""
     push_end_ns: int | None = None
     frames_after_push_end: int = 0
     peak_speed_m_s: float = 0.0
@@ -173,6 +176,8 @@ class EpisodeRecorder:
         self._next_tick_ns = 0
         self._last_frame_ns = 0
         self._last_state: RobotStateSample | None = None
+        self._polled_state: RobotStateSample | None = None
+        self._initial_state_drops = robot.states_dropped
         self._initial_camera_drops = self._camera_drops_seen = camera.dropped_frames
         self._detector: PushEndDetector | None = None
         self._ticks = 0
@@ -197,12 +202,9 @@ class EpisodeRecorder:
             raise AbortRequested(abort_reason)
         now_ns = self.clock.now_ns()
         self.stats.now_ns = now_ns
-        state = self.robot.read_state()
-        fresh = state is not self._last_state  # a resent state is the same object
-        self._last_state = state
-        if fresh:
-            self.sink.state(state)
-            self.stats.states += 1
+        fresh = self._log_new_states()
+        state = self._last_state
+        assert state is not None
         if fresh and self._detector is not None:
             self._detector.update(state.time_ns, state.ee_position_m)
             self.stats.peak_speed_m_s = self._detector.peak_speed_m_s
@@ -248,6 +250,32 @@ class EpisodeRecorder:
             self._next_tick_ns = now_ns
         self.clock.sleep_until(self._next_tick_ns)
 
+    def _log_new_states(self) -> bool:
+        """Log every state the robot reported since the last tick (streamed ones first,
+        then the polled one when it is new); the newest becomes :attr:`_last_state`. True
+        when there was a new state. Streamed states lost to a full stream become a
+        ``state_dropped`` event."""
+        streamed = self.robot.take_streamed_states()
+        polled = self.robot.read_state()
+        new = [*streamed, polled] if polled is not self._polled_state else streamed
+        self._polled_state = polled
+        for sample in new:
+            self.sink.state(sample)
+            if self._last_state is None or sample.time_ns > self._last_state.time_ns:
+                self._last_state = sample
+        self.stats.states += len(new)
+        if self._last_state is None:
+            self._last_state = polled
+        dropped = self.robot.states_dropped - self._initial_state_drops
+        if dropped > self.stats.states_dropped:
+            self._event(
+                EVENT_STATE_DROPPED,
+                f"{dropped - self.stats.states_dropped} robot state(s) dropped: the recorder "
+                f"fell behind the robot's stream ({dropped} in this episode)",
+            )
+            self.stats.states_dropped = dropped
+        return bool(new)
+
     def _run_for(self, duration_s: float) -> None:
         end_ns = self.clock.now_ns() + int(duration_s * 1e9)
         while self.clock.now_ns() < end_ns:
@@ -277,6 +305,8 @@ class EpisodeRecorder:
         # Frames from before this episode are not part of it (a camera kept open between
         # episodes); a frame captured at the start instant is.
         self._carry = [f for f in self.camera.drain() if f.capture_time_ns >= start_ns]
+        self.robot.take_streamed_states()  # states of moves between episodes are not logged
+        self._initial_state_drops = self.robot.states_dropped
         self._initial_camera_drops = self.camera.dropped_frames
         self._camera_drops_seen = self._initial_camera_drops
         self.stats.start_ns = self.stats.now_ns = start_ns
@@ -393,15 +423,12 @@ class EpisodeRecorder:
         deadline_ns = self.clock.now_ns() + int(timeout_s * 1e9)
         try:
             while not self.robot.is_stop_done() and self.clock.now_ns() < deadline_ns:
-                state = self.robot.read_state()
-                if state is not self._last_state:
-                    self._last_state = state
-                    self.sink.state(state)
-                    self.stats.states += 1
+                self._log_new_states()
                 for frame in self.camera.drain():
                     if self.sink.frame(frame):
                         self.stats.frames += 1
                 self.clock.sleep_until(self.clock.now_ns() + self._period_ns)
+            self._log_new_states()  # what the stream still held when the stop ended
         except Exception:  # the log is closed next whatever happened here
             return None
         except BaseException as interrupt:  # a second signal: the log is still closed first

@@ -26,11 +26,16 @@ franky is imported only when this backend is chosen (``--robot franky:<host>``,
   the total commanded torque (gravity included) and ``O_F_ext_hat_K`` with zeros.
 * **Gripper.** ``Gripper.grasp`` with the protocol's force; ``is_grasped`` is read from
   the gripper, not inferred. Gripper commands run as franky futures, so nothing blocks.
+* **Full-rate state** (``full_rate_state``, ``--state-rate full``): every motion carries a
+  franky motion callback that offers each 1 kHz state to a bounded :class:`StateStream`
+  (franky runs Python motion callbacks on its own executor thread, never in the control
+  loop); the recorder takes them each tick. Between motions the 100 Hz polling goes on.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import socket
 import time
 from collections.abc import Sequence
@@ -41,6 +46,7 @@ import numpy as np
 from visclab.collection.clock import Clock, WallClock
 from visclab.collection.errors import CollectionError
 from visclab.collection.robot import Robot, RobotError
+from visclab.collection.state_stream import StateStream
 from visclab.formats.log_schema import RobotStateSample
 from visclab.robot_model.safety import DEFAULT_WORKSPACE_M, pose_violations
 
@@ -74,6 +80,10 @@ MIN_MOVE_M = 0.01
 ARRIVAL_TOLERANCE_M = 0.005
 """A move that ends farther than this from its target failed (a wall, a reaction)."""
 GRASP_EPSILON_INNER_M = 0.005
+STREAM_SILENCE_MS = 20.0
+"""With full-rate state, a polled state is logged only when it is this much newer than the
+last streamed one: the stream has stopped (no motion runs), or stalled. Below it the
+stream's own states, which trail ``robot.state`` by franky's callback latency, are the log."""
 
 
 def profile_limits(distance_m: float, duration_s: float) -> tuple[float, float, float]:
@@ -171,6 +181,8 @@ class FrankyRobot(Robot):
         start_position_m: where :meth:`home` brings the hand (the protocol's start).
         max_contact_force_n: the contact force that stops a move.
         auto_error_recovery: recover from a robot error at connect and before a move.
+        full_rate_state: stream every 1 kHz state of each motion to the recorder
+            (:meth:`take_streamed_states`), not only the 100 Hz polled ones.
     """
 
     name = "franky"
@@ -187,6 +199,7 @@ class FrankyRobot(Robot):
         auto_error_recovery: bool = False,
         grasp_epsilon_outer_m: float = 0.08,
         connect_timeout_s: float = CONNECT_TIMEOUT_S,
+        full_rate_state: bool = False,
     ) -> None:
         if realtime not in REALTIME_CHOICES:
             raise CollectionError(f"--realtime {realtime!r}: use enforce (default) or ignore")
@@ -218,6 +231,8 @@ class FrankyRobot(Robot):
         self._last_sample: RobotStateSample | None = None
         self.last_achieved_m: tuple[float, float, float] | None = None
         """Measured displacement of the last finished move (m, base frame)."""
+        self._stream: StateStream[Any] | None = StateStream() if full_rate_state else None
+        self._newest_streamed_ms = -math.inf
 
     # -- lifecycle --------------------------------------------------------------------------
 
@@ -375,9 +390,11 @@ class FrankyRobot(Robot):
         force = franky.Measure
         squared = force.FORCE_X * force.FORCE_X + force.FORCE_Y * force.FORCE_Y
         squared = squared + force.FORCE_Z * force.FORCE_Z
-        reaction = franky.Reaction(squared > self._max_force_n**2, franky.CartesianStopMotion())
+        stop = self._streamed(franky.CartesianStopMotion())
+        reaction = franky.Reaction(squared > self._max_force_n**2, stop)
         reaction.register_callback(self._on_force)
         motion.add_reaction(reaction)
+        self._streamed(motion)
         self._force_tripped = False
         try:
             robot.move(motion, asynchronous=True)
@@ -389,6 +406,17 @@ class FrankyRobot(Robot):
 
     def _on_force(self, *_: Any) -> None:
         self._force_tripped = True
+
+    def _streamed(self, motion: Any) -> Any:
+        """``motion`` with the full-rate state callback, when that is on."""
+        if self._stream is not None:
+            motion.register_callback(self._on_step)
+        return motion
+
+    def _on_step(self, state: Any, *_: Any) -> None:
+        """franky's motion callback (its executor thread, every control step): hand the
+        state on, never wait."""
+        self._stream.offer(state)  # type: ignore[union-attr]
 
     def is_motion_done(self) -> bool:
         robot = self._require()
@@ -440,7 +468,8 @@ class FrankyRobot(Robot):
         self._gripper_future = None
         if robot is not None:
             try:
-                robot.move(self._franky.CartesianStopMotion(), asynchronous=True)
+                stop = self._streamed(self._franky.CartesianStopMotion())
+                robot.move(stop, asynchronous=True)
                 self._stopping = True
             except Exception:  # nothing to pre-empt, or the connection is gone
                 self._stopping = False
@@ -531,6 +560,9 @@ class FrankyRobot(Robot):
         spacing_ms = self.min_sample_spacing_ms
         if self._last_sample is not None and last_ms is not None and time_ms - last_ms < spacing_ms:
             return self._last_sample
+        streamed_ms = self._newest_streamed_ms
+        if self._last_sample is not None and time_ms < streamed_ms + STREAM_SILENCE_MS:
+            return self._last_sample  # the stream runs: its states are the log
         self._last_time_ms = time_ms
         sample = state_sample(
             state,
@@ -541,6 +573,27 @@ class FrankyRobot(Robot):
         )
         self._last_sample = sample
         return sample
+
+    def take_streamed_states(self) -> list[RobotStateSample]:
+        """Every state franky's motion callbacks reported since the last call, oldest
+        first, as log records (empty without ``full_rate_state``)."""
+        if self._stream is None:
+            return []
+        width_m, force_n = self._gripper_width_m, self._grasp_force_n
+        grasped = self._grasped and self._gripper_future is None
+        samples = []
+        for state in self._stream.take_all():
+            time_ms = float(state.time.to_msec())
+            if time_ms <= self._newest_streamed_ms:
+                continue  # a motion's first step can repeat the state its predecessor ended on
+            self._newest_streamed_ms = time_ms
+            samples.append(state_sample(state, self._stamp_ns(time_ms), width_m, grasped, force_n))
+        return samples
+
+    @property
+    def states_dropped(self) -> int:
+        """Streamed states refused because the recorder had not taken the earlier ones."""
+        return 0 if self._stream is None else self._stream.dropped
 
 
 def state_sample(

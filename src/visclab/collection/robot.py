@@ -90,3 +90,15 @@ class Robot(Device):
         When the robot has produced no new state since the last call, the previous sample
         object itself is returned, and the recorder does not log it again.
         """
+
+    def take_streamed_states(self) -> list[RobotStateSample]:
+        """States the driver's control loop reported by itself since the last call, oldest
+        first (franky with full-rate state: every 1 kHz state of a motion); the recorder
+        logs them all. While they flow, :meth:`read_state` returns its previous sample.
+        Empty for a driver that is only polled."""
+        return []
+
+    @property
+    def states_dropped(self) -> int:
+        """Streamed states lost because the recorder fell behind (never reset)."""
+        return 0

@@ -77,6 +77,7 @@ def record_session(
     live_model: Path | None = None,
     deadline: RoundDeadline | None = None,
     realtime: str = "enforce",
+    state_rate: str = "tick",
 ) -> SessionResult:
     """Record a protocol's episodes (or a subset) into ``out/<session id>/``.
 
@@ -114,7 +115,7 @@ def record_session(
             repetitions=repetitions, resume=resume, fast=fast, yes=yes, live=live,
             stop_on_error=stop_on_error, resolution=resolution, console=console,
             session_id=session_id, prompt=prompt, live_model=live_model, deadline=deadline,
-            realtime=realtime,
+            realtime=realtime, state_rate=state_rate,
         )  # fmt: skip
 
 
@@ -139,6 +140,7 @@ def _record_session(
     live_model: Path | None,
     deadline: RoundDeadline | None,
     realtime: str = "enforce",
+    state_rate: str = "tick",
 ) -> SessionResult:
     """:func:`record_session` under its signal ``guard``."""
     from visclab import __version__
@@ -158,7 +160,7 @@ def _record_session(
         check_session_writable(session_dir, session_id)
         station = Station(
             protocol, robot=robot, camera=camera, resolution=resolution, fast=fast,
-            realtime=realtime,
+            realtime=realtime, state_rate=state_rate,
         )  # fmt: skip
         station.check_camera()
         station.check_plan(todo, labels)
@@ -183,7 +185,7 @@ def _record_session(
         # Built and its camera opened before the folder: a bad backend writes nothing.
         station = Station(
             protocol, robot=robot, camera=camera, resolution=resolution, fast=fast,
-            realtime=realtime,
+            realtime=realtime, state_rate=state_rate,
         )  # fmt: skip
         station.check_camera()
         station.check_plan(todo, labels)

@@ -67,7 +67,22 @@ class FollowingRobot(Robot):
         sample = self._robot.read_state()
         if sample is not self._last:
             self._last = sample
-            if sample.time_ns > self._rig.lab.time_ns:
-                self._rig.lab.follow_hand(sample.time_ns, sample.ee_position_m)
-                self._rig.advance_to(sample.time_ns)
+            self._follow(sample)
         return sample
+
+    def take_streamed_states(self) -> list[RobotStateSample]:
+        """The robot's streamed states; the hand follows the newest (one step per tick,
+        as with polled states)."""
+        samples = self._robot.take_streamed_states()
+        if samples:
+            self._follow(samples[-1])
+        return samples
+
+    @property
+    def states_dropped(self) -> int:
+        return self._robot.states_dropped
+
+    def _follow(self, sample: RobotStateSample) -> None:
+        if sample.time_ns > self._rig.lab.time_ns:
+            self._rig.lab.follow_hand(sample.time_ns, sample.ee_position_m)
+            self._rig.advance_to(sample.time_ns)

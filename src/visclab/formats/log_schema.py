@@ -78,6 +78,8 @@ EVENT_SETTLE_END = "settle_end"
 EVENT_RELEASED = "released"
 EVENT_RECORD_END = "record_end"
 EVENT_FRAME_DROPPED = "frame_dropped"
+EVENT_STATE_DROPPED = "state_dropped"
+"""Streamed robot states lost because the recorder fell behind the robot's stream."""
 EVENT_FAULT = "fault"
 EVENT_ABORTED = "aborted"
 PHASE_EVENTS = (

@@ -32,6 +32,7 @@ from visclab.demo.probe import MachineProbe, TrainingSpeed, probe_machine
 from visclab.demo.report import real_rank_rho, targets
 from visclab.demo.stages import RealVideoResult
 from visclab.models.architecture import named_architecture
+from visclab.models.range_verdict import RangeVerdict
 
 
 def _probe(episode_s: float, speeds: tuple[TrainingSpeed, ...] | None = None) -> MachineProbe:

@@ -415,7 +415,7 @@ def _range_section(
     for name, (head_videos, verdicts) in heads.items():
         known = [v for v in verdicts if v.in_range is not None]
         if not known:
-            lines += [f"- {name}: {verdicts[0].text() if verdicts else 'no videos'}", ""]
+            lines.append(f"- {name}: {verdicts[0].text() if verdicts else 'no videos'}")
             summary[name] = {"videos": len(verdicts), "in_range": None}
             continue
         inside = sum(bool(v.in_range) for v in known)

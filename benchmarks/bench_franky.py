@@ -7,8 +7,10 @@ with ``--robot franky:<host>`` against ``--robot sim`` (both filmed by the sim c
    states per second of wall time and on the robot's clock, and how fast franky-sim's
    clock runs against the wall (a loaded machine runs it behind real time).
 2. **Recorder.** The smoke protocol's water episode recorded by ``visclab record`` in a
-   child process, once per robot backend and round: the child's CPU seconds per frame,
-   dropped frames, and the logged state rate (states over the episode's span). The sim
+   child process, once per robot backend and round (franky twice: ``--state-rate tick``
+   and ``full``): the child's CPU seconds per frame, dropped frames, the logged state
+   rate over the episode's span and over the push (push_start to push_end, robot clock),
+   and the streamed states dropped (``state_dropped`` events). The sim
    camera renders each frame on the recorder's thread, so the resolution is lowered (the
    simulated lab renders a 1920 × 1440 frame in ~90 ms, see ``bench_record.py``).
 
@@ -74,12 +76,14 @@ def state_rate(host: str, seconds: float = 5.0) -> dict[str, float]:
 
 def record(robot: str, resolution: str, out: Path) -> dict[str, float]:
     from visclab.episode_log.reader import EpisodeReader
+    from visclab.formats.log_schema import EVENT_PUSH_END, EVENT_PUSH_START, EVENT_STATE_DROPPED
 
+    robot, _, state_rate = robot.partition(" ")
     command = [VISCLAB, "record", str(SMOKE), "--robot", robot, "--camera", "sim", "--yes"]
     command += ["--only", "water", "--repetitions", "1", "--resolution", resolution]
     command += ["--out", str(out)]
     if robot != "sim":
-        command += ["--realtime", "ignore"]
+        command += ["--realtime", "ignore", "--state-rate", state_rate or "tick"]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     result = subprocess.run(command, capture_output=True, text=True, timeout=600)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -91,11 +95,21 @@ def record(robot: str, resolution: str, out: Path) -> dict[str, float]:
     state = reader.robot_state()
     span_s = (state.time_ns[-1] - state.time_ns[0]) * 1e-9
     dropped = sum(1 for e in reader.events() if e.name == "frame_dropped")
+    states_dropped = sum(
+        int(e.detail.split()[0]) for e in reader.events() if e.name == EVENT_STATE_DROPPED
+    )
+    start_ns = reader.event_time_ns(EVENT_PUSH_START) or 0
+    end_ns = reader.event_time_ns(EVENT_PUSH_END) or 0
+    push_ns = state.time_ns[(state.time_ns >= start_ns) & (state.time_ns <= end_ns)]
+    push_span_s = (push_ns[-1] - push_ns[0]) * 1e-9 if push_ns.size > 1 else float("nan")
     return {
         "frames": reader.frame_count,
         "cpu_ms_per_frame": 1e3 * cpu_s / reader.frame_count,
         "dropped": dropped,
         "state_hz": (len(state) - 1) / span_s,
+        "push_state_hz": (push_ns.size - 1) / push_span_s,
+        "states": len(state),
+        "states_dropped": states_dropped,
     }
 
 
@@ -113,11 +127,15 @@ def main() -> None:
             f"{rate['distinct_per_robot_s']:.0f}/s on the robot's clock; franky-sim runs at "
             f"{rate['sim_speed']:.2f} x real time"
         )
-        rows: dict[str, list[dict[str, float]]] = {"sim": [], f"franky:{host}": []}
+        rows: dict[str, list[dict[str, float]]] = {
+            "sim": [],
+            f"franky:{host} tick": [],
+            f"franky:{host} full": [],
+        }
         with tempfile.TemporaryDirectory() as tmp:
             for round_index in range(args.rounds):
                 for robot in rows:
-                    out = Path(tmp) / f"{robot.replace(':', '_')}-{round_index}"
+                    out = Path(tmp) / f"{robot.replace(':', '_').replace(' ', '_')}-{round_index}"
                     rows[robot].append(record(robot, args.resolution, out))
     finally:
         server.terminate()
@@ -126,9 +144,10 @@ def main() -> None:
     for robot, runs in rows.items():
         med = {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
         print(
-            f"  {robot:18s} {med['cpu_ms_per_frame']:6.1f} ms CPU/frame  "
+            f"  {robot:23s} {med['cpu_ms_per_frame']:6.1f} ms CPU/frame  "
             f"{med['frames']:.0f} frames  {med['dropped']:.0f} dropped  "
-            f"state {med['state_hz']:.1f} Hz"
+            f"state {med['state_hz']:.1f} Hz ({med['states']:.0f} states), push "
+            f"{med['push_state_hz']:.1f} Hz, {med['states_dropped']:.0f} states dropped"
         )
 
 

@@ -25,6 +25,7 @@ pytest.importorskip(
 )
 pytest.importorskip("franky_sim", reason="franky-sim is not installed (the franky-test extra)")
 
+from visclab.robot_model.kinematics import tcp_pose
 from visclab.robot_model.safety import min_jerk_fraction, min_jerk_peaks
 from visclab.episode_log.reader import EpisodeReader
 from visclab.formats.log_schema import (
@@ -226,6 +227,13 @@ def test_push_into_a_wall_stops_at_the_force_limit(tmp_path: Path) -> None:
     state = reader.robot_state()
     assert faults and "contact force exceeded" in faults[0], faults
     assert state.ee_position_m[:, 0].max() < 0.31 + 0.25  # stopped well short of the push end
+    # franky-sim's logged O_T_EE is the commanded pose mid-motion (docs/franky.md, "Why the
+    # wall test stops 6 cm late"): the hand itself, from the logged joints, has stopped
+    # within 2 cm of the wall at +0.12 m 50 ms after the force crossed the limit
+    trip_ns = state.time_ns[np.argmax(np.linalg.norm(state.ee_force_n, axis=1) > 20.0)]
+    braked = np.searchsorted(state.time_ns, trip_ns + 50_000_000)
+    hand_x_m = tcp_pose(state.joint_positions_rad[braked])[0][0]
+    assert hand_x_m < 0.31 + 0.12 + 0.02, hand_x_m
     force_n = np.linalg.norm(state.ee_force_n, axis=1)
     assert force_n.max() > 20.0  # the schema's sign: the wall pushes the hand back (−x)
     assert state.ee_force_n[int(np.argmax(force_n)), 0] < 0

@@ -32,11 +32,12 @@ SMALL = (160, 120)
 TOLERANCE_S = 1e-4  # LeRobot's default tolerance_s
 
 
-def _protocol(**camera: object) -> object:
+def _protocol(*faults: dict, **camera: object) -> object:
     """The smoke protocol, the second dish_soap repetition pushed short (QA fails it)."""
     data = yaml.safe_load(SMOKE.read_text())
     data["camera"].update(camera)
-    data["sim_faults"] = [{"kind": "short_push", "sample": "dish_soap", "repetitions": [1]}]
+    short = {"kind": "short_push", "sample": "dish_soap", "repetitions": [1]}
+    data["sim_faults"] = [short, *faults]
     return parse_protocol(yaml.safe_dump(data, sort_keys=False), "smoke-export")
 
 
@@ -354,3 +355,21 @@ def test_mixed_frame_rates_and_empty_sessions_are_one_message(
     with pytest.raises(ExportError, match="no session at"):
         export_lerobot([tmp_path / "nowhere"], tmp_path / "out")
     _no_leftovers(tmp_path, "out")
+
+
+def test_dropped_frames_keep_their_slots_showing_the_frame_before(tmp_path: Path) -> None:
+    drops = {"kind": "dropped_frames", "sample": "water", "every": 5, "duration_s": 0.6}
+    session = _record(tmp_path, "drops", protocol=_protocol(drops), only=["water"], repetitions=1)
+    reader = EpisodeReader(session / "episodes" / "water_000.mcap")
+    logged = reader.frame_indices()
+    assert logged.size < logged[-1] - logged[0] + 1  # the camera dropped some
+    out = tmp_path / "out"
+    export_lerobot([session], out, include_failed=True)
+    (episode,) = _episodes(out)
+    assert episode["length"] == logged[-1] - logged[0] + 1
+    assert episode["repeated_frames"] == episode["length"] - logged.size
+    data = _data(out)
+    shown = np.asarray(data.column(fmt.CAMERA_INDEX_KEY))
+    assert set(shown) == set(logged) and np.all(np.diff(shown) >= 0)
+    with av.open(str(next((out / "videos").rglob("*.mp4")))) as container:
+        assert sum(1 for _ in container.decode(video=0)) == episode["length"]

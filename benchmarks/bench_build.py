@@ -42,10 +42,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from visclab.masks.segmenters import make_segmenter
 from visclab.processing import ProcessingConfig, build_dataset
 from visclab.processing.crop import crop_and_resize, resolve_scale
 from visclab.processing.from_logs import clip_positions, open_log
-from visclab.masks.segmenters import make_segmenter
+from visclab.processing.options import BuildOptions
 from visclab.qa import QaLimits
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,7 +96,7 @@ def full_decode_resize(logs: list[Path], config: ProcessingConfig, reduce: int) 
 def timed_build(logs: list[Path], name: str, config: ProcessingConfig, workers: int):
     out = OUT / "datasets" / name
     started = time.perf_counter()
-    store = build_dataset(logs, out, config, workers=workers, force=True)
+    store = build_dataset(logs, out, config, options=BuildOptions(workers=workers, force=True))
     return time.perf_counter() - started, store
 
 
@@ -106,7 +107,10 @@ def compare_engines(logs: list[Path], workers: int, node_cpus: int) -> dict[str,
     # A warm-up build fixes the crop scale (so every log runs in parallel on both engines,
     # none alone on the driver first) and warms the page cache and the driver's imports.
     config = build_dataset(
-        logs[:1], OUT / "datasets" / "engine-warmup", ProcessingConfig(), force=True
+        logs[:1],
+        OUT / "datasets" / "engine-warmup",
+        ProcessingConfig(),
+        options=BuildOptions(force=True),
     ).config
     frames = 150 * len(logs)
     seconds: dict[str, float] = {}
@@ -115,7 +119,10 @@ def compare_engines(logs: list[Path], workers: int, node_cpus: int) -> dict[str,
     def build(name: str, engine) -> None:
         started = time.perf_counter()
         stores[name] = build_dataset(
-            logs, OUT / "datasets" / f"engine-{name}", config, engine=engine, force=True
+            logs,
+            OUT / "datasets" / f"engine-{name}",
+            config,
+            options=BuildOptions(engine=engine, force=True),
         )
         seconds[name] = time.perf_counter() - started
 

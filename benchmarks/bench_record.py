@@ -54,10 +54,10 @@ from visclab.collection.camera import Camera, CapturedFrame
 from visclab.collection.clock import Clock, WallClock
 from visclab.collection.episode import EpisodeRecorder, record_episode
 from visclab.collection.robot import Robot
-from visclab.robot_model.safety import min_jerk_fraction
 from visclab.collection.sink import EpisodeSink, encode_jpeg
 from visclab.episode_log import EpisodeWriter, inspect_log
 from visclab.formats.log_schema import EpisodeMetadata, RobotStateSample
+from visclab.robot_model.safety import min_jerk_fraction
 
 LOOP_FRAMES = 30
 
@@ -325,8 +325,13 @@ def recorder_run(
     live_view = None
     if live:
         from visclab.collection.live import LiveView
+        from visclab.models.live_estimate import source as live_source
 
-        live_view = LiveView(path.parent / f"{path.stem}-live", model=model, info=lambda _: None)
+        live_view = LiveView(
+            path.parent / f"{path.stem}-live",
+            estimate=live_source(model) if model is not None else None,
+            info=lambda _: None,
+        )
         live_view.start()
         live_view.episode(_metadata(path.stem), "bench", protocol.motion.settle_s + 2.0)
     sink = MeteredSink(

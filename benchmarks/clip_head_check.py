@@ -54,6 +54,7 @@ from pathlib import Path
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
+from visclab.masks.surface import surface_motion_percent
 from visclab.models.autoencoder_training import validation_rows
 from visclab.models.clip_head import (
     ALPHA_GRID,
@@ -73,7 +74,6 @@ from visclab.models.device import resolve_device
 from visclab.models.head_training import class_labels, open_run_store, viscosity_labels
 from visclab.models.latents import encode_rows
 from visclab.models.run import Run
-from visclab.masks.surface import surface_motion_percent
 
 
 class OrdinalHead:
@@ -330,8 +330,8 @@ def separation_check(dataset: Path, first: str, second: str, repetitions: int) -
     dataset's stored frames (every video of each class), on the motion its entries carry
     (measured by the build before the resize; those two spans and all five), and on true
     480 × 360 masks of the simulated lab at each class's viscosity in that dataset."""
-    from visclab.processing import DatasetStore
     from visclab.masks.surface import MOTION_STARTS
+    from visclab.processing import DatasetStore
     from visclab.sim.class_overlap import motion_features as true_mask_features
     from visclab.sim.class_overlap import separation
 

@@ -21,6 +21,7 @@ from visclab.errors import VisclabError
 from visclab.processing import DatasetStore, ProcessingConfig, build_dataset
 from visclab.processing.engines import RAY_RETRIES, RayEngine
 from visclab.processing.from_logs import process_log
+from visclab.processing.options import BuildOptions
 from visclab.processing.runner import build_store
 
 pytestmark = pytest.mark.cluster
@@ -39,7 +40,7 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, DatasetStore]:
     session = record_session(
         PROTOCOLS / "smoke.yaml", fast=True, yes=True, resolution=(320, 240), out=root
     ).session_dir
-    return session, build_dataset([session], root / "local", workers=1)
+    return session, build_dataset([session], root / "local", options=BuildOptions(workers=1))
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +126,7 @@ def test_ray_build_from_s3_is_the_local_build(lab, s3: str, ray_cluster, tmp_pat
 
     # --reuse on Ray: the objects are hashed where they are read; all four are reused.
     again = tmp_path / "reused"
-    reused = build_dataset([s3], again, engine=RayEngine(2), reuse=out)
+    reused = build_dataset([s3], again, reuse=out, options=BuildOptions(engine=RayEngine(2)))
     assert (again / "manifest.json").read_bytes() == (out / "manifest.json").read_bytes()
     assert json.loads((again / "build.json").read_text())["reused_videos"] == [
         v.id for v in reused.videos
@@ -136,7 +137,7 @@ def test_ray_build_of_local_paths_is_byte_identical(lab, ray_cluster, tmp_path: 
     session, local = lab
     logs = sorted((session / "episodes").glob("*.mcap"))
     with RayEngine(2) as engine:
-        built = build_dataset(logs[::-1], tmp_path / "ray", engine=engine)
+        built = build_dataset(logs[::-1], tmp_path / "ray", options=BuildOptions(engine=engine))
     for name in ("frames.npy", "manifest.json"):
         assert (built.path / name).read_bytes() == (local.path / name).read_bytes()
 
@@ -164,15 +165,17 @@ def test_killed_workers_are_retried_then_reported(lab, ray_cluster, tmp_path: Pa
             worker,
             config,
             kind="logs",
-            workers=2,
-            strict=False,
-            test_fraction=0.2,
-            seed=0,
-            folds=None,
-            force=False,
-            on_progress=None,
-            val_fraction=0.1,
-            engine=engine,
+            options=BuildOptions(
+                workers=2,
+                strict=False,
+                test_fraction=0.2,
+                seed=0,
+                folds=None,
+                force=False,
+                on_progress=None,
+                val_fraction=0.1,
+                engine=engine,
+            ),
         )
     assert (marks / f"{logs[1].name}.died").exists()  # it died once and was retried
     assert [v.source for v in store.videos] == [str(p) for p in logs[:3]]
@@ -306,7 +309,11 @@ def test_import_masks_from_an_s3_glob_on_ray(mask_videos_dir: Path, s3, ray_clus
         boto3.client("s3").upload_file(str(local_dir / name), BUCKET, f"masks/{name}")
     local = import_masks([local_dir], tmp_path / "local")
     with RayEngine(2) as engine:
-        remote = import_masks([f"s3://{BUCKET}/masks/*_Masks.avi"], tmp_path / "s3", engine=engine)
+        remote = import_masks(
+            [f"s3://{BUCKET}/masks/*_Masks.avi"],
+            tmp_path / "s3",
+            options=BuildOptions(engine=engine),
+        )
     assert (remote.path / "frames.npy").read_bytes() == (local.path / "frames.npy").read_bytes()
     assert [v.source for v in remote.videos] == [f"s3://{BUCKET}/masks/{n}" for n in names]
     assert [v.sha256 for v in remote.videos] == [v.sha256 for v in local.videos]

@@ -31,8 +31,8 @@ from visclab.demo.plan import (
 from visclab.demo.probe import MachineProbe, TrainingSpeed, probe_machine
 from visclab.demo.report import real_rank_rho, targets
 from visclab.demo.stages import RealVideoResult
+from visclab.formats.range_verdict import RangeVerdict
 from visclab.models.architecture import named_architecture
-from visclab.models.range_verdict import RangeVerdict
 
 
 def _probe(episode_s: float, speeds: tuple[TrainingSpeed, ...] | None = None) -> MachineProbe:

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import signal
 import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 
 def _exit_quietly(signum: int, frame: object) -> None:
@@ -22,6 +24,9 @@ from rich.console import Console  # noqa: E402
 
 from visclab.errors import VisclabError  # noqa: E402
 
+if TYPE_CHECKING:
+    from visclab.collection.live import LiveEstimateSource
+
 app = typer.Typer(
     name="visclab",
     help="Record, inspect and learn from robot viscosity experiments.",
@@ -31,6 +36,13 @@ app = typer.Typer(
 )
 
 _err = Console(stderr=True)
+
+
+def _live_estimate_for(run: Path) -> LiveEstimateSource:
+    """``record --model RUN``: the models layer's live estimate, handed down to collection."""
+    from visclab.models.live_estimate import source
+
+    return source(run)
 
 
 def _register_all() -> None:
@@ -53,7 +65,10 @@ def _register_all() -> None:
         qa_commands,
         models_commands,
     ):
-        module.register(app)
+        if module is collection_commands:
+            module.register(app, live_estimate_for=_live_estimate_for)
+        else:
+            module.register(app)
     try:
         from visclab import demo
     except ImportError:

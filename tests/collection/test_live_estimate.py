@@ -15,11 +15,12 @@ import pytest
 from rerun.chunk import RrdReader
 
 from visclab.collection import record_session
-from visclab.formats.session_record import SessionManifest
-from visclab.fluids import FLUID_CLASSES
 from visclab.episode_log import EpisodeReader
-from visclab.view import blueprint as vd
+from visclab.fluids import FLUID_CLASSES
+from visclab.formats.session_record import SessionManifest
+from visclab.models.live_estimate import source
 from visclab.models.run import Run
+from visclab.view import blueprint as vd
 
 PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
 SMOKE = PROTOCOLS / "smoke.yaml"
@@ -85,7 +86,7 @@ def test_live_estimate_is_plotted_and_kept_in_the_session(tiny_run: Path, tmp_pa
         only=["dish_soap"],
         repetitions=1,
         live=tmp_path / "live",
-        live_model=tiny_run,
+        live_estimate=source(tiny_run),
         session_id="est",
     )
     assert result.complete
@@ -131,7 +132,7 @@ def test_the_final_live_answer_is_predicts_on_the_log(tiny_run: Path, tmp_path: 
         out=tmp_path / "s",
         repetitions=2,
         live=tmp_path / "live",
-        live_model=tiny_run,
+        live_estimate=source(tiny_run),
         session_id="eq",
     )
     assert result.complete

@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from rich.console import Console
 
 from visclab.collection import parse_protocol, record_session
-from visclab.collection.session_runner import RoundDeadline, starts_a_round
 from visclab.collection.plan import plan_episodes
+from visclab.collection.session_runner import RoundDeadline, starts_a_round
 from visclab.stock_protocols import stock_protocol
 
 SMOKE_TEXT = stock_protocol("smoke.yaml").read_text()

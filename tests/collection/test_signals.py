@@ -21,9 +21,9 @@ from rich.console import Console
 
 from visclab.collection import record_session
 from visclab.collection.session_runner import SessionInterrupted
-from visclab.formats.session_record import SessionManifest
 from visclab.collection.sim_backend import SimRobot
 from visclab.episode_log import EpisodeReader
+from visclab.formats.session_record import SessionManifest
 
 REPO = Path(__file__).resolve().parents[2]
 SMOKE = REPO / "protocols" / "smoke.yaml"

@@ -481,7 +481,7 @@ def _rocking_clip(frames: int, rocking: range, height: int = 20, width: int = 60
 
 
 def test_the_surface_motion_is_the_surface_asymmetry_of_each_span() -> None:
-    from visclab.processing import ProcessingError
+    from visclab.masks.errors import MaskError
     from visclab.masks.surface import MOTION_FRAMES, MOTION_STARTS, surface_motion_percent
 
     motion = np.array(surface_motion_percent(_rocking_clip(MOTION_FRAMES, range(100, 150))))
@@ -489,9 +489,9 @@ def test_the_surface_motion_is_the_surface_asymmetry_of_each_span() -> None:
     # Only the spans that reach into frames 100–149 (75–124 and 100–149) see it move.
     assert motion[:3] == pytest.approx(0.0, abs=1e-9)
     assert motion[4] > motion[3] > 0.5
-    with pytest.raises(ProcessingError, match=r"too short for the surface motion"):
+    with pytest.raises(MaskError, match=r"too short for the surface motion"):
         surface_motion_percent(_rocking_clip(MOTION_FRAMES - 1, range(0)))
-    with pytest.raises(ProcessingError, match=r"no fluid"):
+    with pytest.raises(MaskError, match=r"no fluid"):
         surface_motion_percent(np.zeros((MOTION_FRAMES, 20, 60), np.uint8))
 
 
@@ -685,9 +685,10 @@ def test_the_surface_motion_is_finite_or_refused_for_any_masks(
 ) -> None:
     """Any 150-frame mask sequence (ragged surfaces, empty columns and frames) gives a
     finite, non-negative motion per span that a dataset entry accepts, or one
-    ProcessingError, never another exception."""
-    from visclab.processing import ProcessingError, VideoEntry
+    MaskError, never another exception."""
+    from visclab.masks.errors import MaskError
     from visclab.masks.surface import MOTION_FRAMES, MOTION_STARTS, surface_motion_percent
+    from visclab.processing import VideoEntry
 
     rng = np.random.default_rng(seed)
     tops = rng.integers(0, height + 1, size=(MOTION_FRAMES, width))
@@ -695,7 +696,7 @@ def test_the_surface_motion_is_finite_or_refused_for_any_masks(
     masks = (np.arange(height)[None, :, None] >= tops[:, None, :]).astype(np.uint8)
     try:
         motion = surface_motion_percent(masks)
-    except ProcessingError:
+    except MaskError:
         return
     assert len(motion) == len(MOTION_STARTS)
     assert np.isfinite(motion).all() and (np.array(motion) >= 0).all()

@@ -12,9 +12,9 @@ from visclab.demo.plan import DemoPlan, DemoSizing
 from visclab.demo.probe import MachineProbe, TrainingSpeed
 from visclab.demo.report import write_report
 from visclab.demo.stages import RealVideoResult, real_videos
+from visclab.formats.range_verdict import RangeVerdict
 from visclab.models import evaluate, train_clip_head
 from visclab.models.prediction import predict_clip
-from visclab.models.range_verdict import RangeVerdict
 from visclab.models.run import Run
 from visclab.processing import DatasetStore
 

@@ -15,7 +15,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from visclab.collection.live_estimate import LiveEstimateRecord
+from visclab.formats.range_verdict import NO_RANGE, RangeVerdict
+from visclab.formats.session_record import LiveEstimateRecord
 from visclab.models import train_clip_head
 from visclab.models.batch import prediction_row, write_table
 from visclab.models.checkpoint import save_tensors
@@ -29,7 +30,6 @@ from visclab.models.feature_range import (
     fit_feature_range,
 )
 from visclab.models.prediction import Predictor
-from visclab.models.range_verdict import NO_RANGE, RangeVerdict
 from visclab.models.run import Run
 from visclab.processing import DatasetStore
 

@@ -18,6 +18,7 @@ from visclab.models import ModelError, OnlineEstimator, predict, predict_clip
 from visclab.models.architecture import ArchitectureConfig, Encoder
 from visclab.models.data import open_store
 from visclab.models.online import StreamingEncoder
+from visclab.processing.options import BuildOptions
 
 PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
 
@@ -38,7 +39,9 @@ def sim_run(tmp_path_factory: pytest.TempPathFactory, tiny_arch_session, tiny_co
         out=root / "sessions",
         repetitions=2,
     )
-    store = build_dataset([session.session_dir], root / "dataset", test_fraction=0.25)
+    store = build_dataset(
+        [session.session_dir], root / "dataset", options=BuildOptions(test_fraction=0.25)
+    )
     run = root / "run"
     train_autoencoder(
         store.path,

@@ -29,6 +29,7 @@ from visclab.processing import (
     clip_from_log,
 )
 from visclab.processing.from_logs import clip_positions, open_log, segment_clip
+from visclab.processing.options import BuildOptions
 
 PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
 
@@ -80,7 +81,9 @@ def test_build_from_session(smoke_store: DatasetStore, smoke_session: Path) -> N
 def test_rebuild_identical_bytes_and_clip_from_log(
     smoke_store: DatasetStore, smoke_session: Path, tmp_path: Path
 ) -> None:
-    again = build_dataset(_episodes(smoke_session)[::-1], tmp_path / "again", workers=2)
+    again = build_dataset(
+        _episodes(smoke_session)[::-1], tmp_path / "again", options=BuildOptions(workers=2)
+    )
     for name in ("frames.npy", "manifest.json"):
         assert (again.path / name).read_bytes() == (smoke_store.path / name).read_bytes()
     video = smoke_store.videos[1]
@@ -198,7 +201,11 @@ def test_bad_logs_are_skipped_with_their_reasons(bad_logs: dict[str, Path], tmp_
 
 def test_strict_stops_at_the_first_bad_log(bad_logs: dict[str, Path], tmp_path: Path) -> None:
     with pytest.raises(ProcessingError, match=r"truncated\.mcap.*visclab recover.*--strict"):
-        build_dataset([bad_logs["good"], bad_logs["truncated"]], tmp_path / "ds", strict=True)
+        build_dataset(
+            [bad_logs["good"], bad_logs["truncated"]],
+            tmp_path / "ds",
+            options=BuildOptions(strict=True),
+        )
     assert list(tmp_path.iterdir()) == []  # nothing half-written
     with pytest.raises(ProcessingError, match="none of the 1 inputs"):
         build_dataset([bad_logs["no_push"]], tmp_path / "ds")
@@ -342,7 +349,7 @@ def test_logs_with_edited_metadata_numbers_are_each_one_bad_input(
         [(field, text)] = fields.items()
         assert f"{field} = {text!r}" in reasons[stem] and "edited or is damaged" in reasons[stem]
     with pytest.raises(ProcessingError, match=r"camera_fps = 'nan'.*--strict"):
-        build_dataset([tmp_path / "in"], tmp_path / "strict", strict=True)
+        build_dataset([tmp_path / "in"], tmp_path / "strict", options=BuildOptions(strict=True))
 
 
 def test_more_folds_than_inputs_are_refused_before_any_input_is_processed(
@@ -353,8 +360,7 @@ def test_more_folds_than_inputs_are_refused_before_any_input_is_processed(
         build_dataset(
             [smoke_session],
             tmp_path / "ds",
-            folds=5,
-            on_progress=lambda source, reason: seen.append(source),
+            options=BuildOptions(folds=5, on_progress=lambda source, reason: seen.append(source)),
         )
     assert seen == [] and not (tmp_path / "ds").exists()
 
@@ -383,7 +389,7 @@ def test_a_bad_segmentation_model_is_one_error_for_the_build(
             _episodes(smoke_session),
             tmp_path / "ds",
             config,
-            on_progress=lambda source, reason: seen.append(reason),
+            options=BuildOptions(on_progress=lambda source, reason: seen.append(reason)),
         )
     assert seen == [] and str(caught.value).count("TorchScript") == 1
     assert not (tmp_path / "ds").exists()

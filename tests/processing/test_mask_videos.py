@@ -19,6 +19,7 @@ from visclab.processing import (
     import_masks,
 )
 from visclab.processing.mask_videos import read_mask_video
+from visclab.processing.options import BuildOptions
 
 MASKS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "vid2visc-masks"
 PAPER_CLASSES = {"coffee", "dish_soap", "mango_juice", "oil", "water"}
@@ -87,7 +88,7 @@ def test_broken_strip_pieces_kept_small_blobs_dropped() -> None:
 def test_rebuild_is_byte_identical_with_any_workers(
     mask_videos_dir: Path, tmp_path: Path, paper_store: DatasetStore
 ) -> None:
-    again = import_masks([mask_videos_dir], tmp_path / "again", workers=2)
+    again = import_masks([mask_videos_dir], tmp_path / "again", options=BuildOptions(workers=2))
     for name in ("frames.npy", "manifest.json"):
         assert (again.path / name).read_bytes() == (paper_store.path / name).read_bytes()
 
@@ -115,7 +116,7 @@ def test_bad_inputs_are_skipped_with_reasons(mask_videos_dir: Path, tmp_path: Pa
         or "no frame" in reasons["coffee_09_Masks.avi"]
     )
     with pytest.raises(ProcessingError, match=r"coffee_09_Masks\.avi.*--strict"):
-        import_masks([inputs], tmp_path / "strict", strict=True)
+        import_masks([inputs], tmp_path / "strict", options=BuildOptions(strict=True))
     assert not (tmp_path / "strict").exists()
 
     labels = tmp_path / "labels.yaml"

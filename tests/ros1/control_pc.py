@@ -52,13 +52,13 @@ from frankapy.proto import (
 )
 from sensor_msgs.msg import JointState
 
+from visclab.robot_model.kinematics import jacobian, link_poses
+from visclab.robot_model.panda import TCP_LINK
 from visclab.robot_model.safety import (
     RUNTIME_WALL_FRAMES,
     RUNTIME_WALL_PLANES,
     panda_frame_positions,
 )
-from visclab.robot_model.kinematics import jacobian, link_poses
-from visclab.robot_model.panda import TCP_LINK
 
 GRAVITY_M_S2 = 9.81
 HAND_MASS_KG = 3.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -13,6 +14,7 @@ from visclab.formats.errors import FormatError
 if TYPE_CHECKING:
     from rich.console import Console
 
+    from visclab.collection.live import LiveEstimateSource
     from visclab.formats.protocol import Protocol
     from visclab.formats.session_record import SessionManifest
 
@@ -215,7 +217,7 @@ def _record(
         resolution=parse_resolution(resolution) if resolution else None,
         console=console,
         session_id=session_id,
-        live_model=model,
+        live_estimate=_live_estimate_for(model) if model is not None else None,
         realtime=realtime,
         state_rate=state_rate,
     )
@@ -392,8 +394,22 @@ def protocols(
     typer.echo(f"wrote {copy_stock_protocol(name, out)}")
 
 
-def register(app: typer.Typer) -> None:
-    """Add this subpackage's commands to ``app``."""
+def _no_live_estimate(run: Path) -> LiveEstimateSource:
+    raise CollectionError(f"--model {run}: this visclab was built without its models")
+
+
+_live_estimate_for: Callable[[Path], LiveEstimateSource] = _no_live_estimate
+
+
+def register(
+    app: typer.Typer, live_estimate_for: Callable[[Path], LiveEstimateSource] | None = None
+) -> None:
+    """Add this subpackage's commands to ``app``; ``live_estimate_for`` turns ``record
+    --model RUN`` into the live view's estimate (the models layer gives it: collection
+    does not import models)."""
+    global _live_estimate_for
+    if live_estimate_for is not None:
+        _live_estimate_for = live_estimate_for
     robot_app = typer.Typer(help="Check a real robot (never moves the arm).", no_args_is_help=True)
     robot_app.command("check")(robot_check)
     app.add_typer(robot_app, name="robot")

@@ -399,8 +399,8 @@ class EpisodeRecorder:
         self._event(EVENT_RECORD_END, f"{self.stats.frames} frames, {self.stats.states} states")
 
     def _stamp_onset(self, onset: PushOnsetDetector, push_start_ns: int) -> None:
-        """The ``push_onset`` event once the measured hand has left its rest (issue 37
-        defect 7: a driver may start the motion well after its command returned)."""
+        """The ``push_onset`` event once the measured hand has left its rest (a driver may
+        start the motion well after its command returned)."""
         state = self._last_state
         assert state is not None
         if onset.update(state.time_ns, state.ee_position_m) and onset.onset_ns is not None:

@@ -9,7 +9,8 @@ The recorder only hands references to bounded queues and never waits: when the v
 thread is behind, frames and states are dropped (and counted; the log is unaffected).
 Episode starts and events go through a small unbounded queue, so none is lost and each
 lands at its own time. All Rerun calls run in the ``rerun-live`` thread; the optional live
-estimate (:mod:`visclab.collection.live_estimate`) runs in a thread of its own.
+estimate (a :class:`LiveEstimateSource`, :mod:`visclab.models.live_estimate` for a
+run folder) runs in a thread of its own.
 
 Where it goes: ``target=True`` streams to a viewer on 127.0.0.1 (a viewer already
 listening on ``port`` is reused; otherwise one is started: a native window when there is
@@ -25,6 +26,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +36,22 @@ from visclab.collection.camera import CapturedFrame, camera_pose_of
 from visclab.formats.log_schema import EpisodeEvent, EpisodeMetadata, RobotStateSample
 from visclab.view import blueprint as vd
 from visclab.view import scene as scene_view
+
+
+@dataclass(frozen=True)
+class LiveEstimateSource:
+    """A model that estimates each episode while it is recorded (``record --model``).
+
+    Collection does not know models: the caller (the CLI) hands one in. ``start`` builds
+    the estimator, given the callback its updates go to; the estimator has ``start()``,
+    ``close()``, ``episode(id)``, ``log_tap(path, metadata)``, ``final(id, timeout_s)``,
+    ``classes`` and ``has_viscosity``.
+    """
+
+    name: str
+    """What the live view names it by (the run folder)."""
+    start: Callable[[Callable[[Any], None]], Any]
+
 
 LIVE_FRAME_RATE_HZ = 10.0
 LIVE_STATE_RATE_HZ = 25.0
@@ -88,8 +106,7 @@ class LiveView:
     target: True for a viewer on 127.0.0.1, or a folder for one ``.rrd`` per episode.
     warn: called with a message when the live view cannot go on (recording does).
     info: called with status lines (connected, URL).
-    model: a run folder: estimate the fluid from the episode's log as it is written
-        (:mod:`visclab.collection.live_estimate`).
+    estimate: a model that estimates the fluid from the episode's log as it is written.
     """
 
     def __init__(
@@ -100,7 +117,7 @@ class LiveView:
         port: int = VIEWER_PORT,
         web_port: int = WEB_VIEWER_PORT,
         info: Callable[[str], None] | None = None,
-        model: Path | None = None,
+        estimate: LiveEstimateSource | None = None,
     ) -> None:
         self.target = target
         self._warn = warn
@@ -117,7 +134,7 @@ class LiveView:
         self._failed = False
         self._last_frame_ns: int | None = None
         self._last_state_ns: int | None = None
-        self._model = model
+        self._estimate = estimate
         self.estimator: Any = None
         # consumer-side state (rerun-live thread only)
         self._rec: Any = None
@@ -135,11 +152,9 @@ class LiveView:
     def start(self) -> None:
         """Start (or find) the viewer on the calling thread (so it dies with this
         process), the estimator and the consumer thread. Never raises."""
-        if self._model is not None:
-            from visclab.collection.live_estimate import LiveEstimator
-
+        if self._estimate is not None:
             try:
-                self.estimator = LiveEstimator(self._model, self._estimate_ready)
+                self.estimator = self._estimate.start(self._estimate_ready)
                 self.estimator.start()
             except Exception as error:
                 self._warn(f"warning: live estimate disabled ({error}); recording goes on")
@@ -353,7 +368,7 @@ class LiveView:
             classes=est.classes if est is not None else None,
             viscosity=bool(est is not None and est.has_viscosity),
         )
-        extra = [("live estimate", f"run {self._model}")] if est is not None else []
+        extra = [("live estimate", f"run {self._estimate.name}")] if self._estimate and est else []
         vd.log_labels(rec, meta, extra)
         vd.log_qa(rec, "QA is computed when the episode closes (`visclab view` shows it).")
         scene_view.log_robot_model(rec)

@@ -12,6 +12,7 @@ import contextlib
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 
@@ -31,6 +32,10 @@ from visclab.collection.session_files import (
 from visclab.collection.session_runner import RoundDeadline, SessionRunner
 from visclab.formats.protocol import Protocol, load_protocol
 from visclab.formats.session_record import EpisodeStatus, RunRecord, SessionManifest
+
+if TYPE_CHECKING:
+    from visclab.collection.live import LiveEstimateSource
+
 
 __all__ = ["SessionInterrupted", "SessionResult", "record_session"]
 
@@ -74,7 +79,7 @@ def record_session(
     console: Console | None = None,
     session_id: str | None = None,
     prompt: bool | None = None,
-    live_model: Path | None = None,
+    live_estimate: LiveEstimateSource | None = None,
     deadline: RoundDeadline | None = None,
     realtime: str = "enforce",
     state_rate: str = "tick",
@@ -90,8 +95,9 @@ def record_session(
         fast: simulated lab as fast as possible instead of real time.
         yes: no operator prompts (the simulated lab never prompts).
         live: stream to a Rerun viewer (True) or to a folder of ``.rrd`` files (a Path).
-        live_model: with ``live``, a run folder whose model estimates each episode live
-            (its final estimate goes into ``session.json``).
+        live_estimate: with ``live``, a model that estimates each episode live (its final
+            estimate goes into ``session.json``; :func:`visclab.models.live_estimate.source`
+            makes one from a run folder).
         stop_on_error: stop the session at the first failed episode.
         resolution: (width, height) overriding the protocol's camera resolution.
         session_id: the new session's id (default: UTC timestamp + protocol name).
@@ -114,7 +120,7 @@ def record_session(
             protocol, guard, robot=robot, camera=camera, out=out, only=only,
             repetitions=repetitions, resume=resume, fast=fast, yes=yes, live=live,
             stop_on_error=stop_on_error, resolution=resolution, console=console,
-            session_id=session_id, prompt=prompt, live_model=live_model, deadline=deadline,
+            session_id=session_id, prompt=prompt, live_estimate=live_estimate, deadline=deadline,
             realtime=realtime, state_rate=state_rate,
         )  # fmt: skip
 
@@ -137,11 +143,12 @@ def _record_session(
     console: Console | None,
     session_id: str | None,
     prompt: bool | None,
-    live_model: Path | None,
+    live_estimate: LiveEstimateSource | None,
     deadline: RoundDeadline | None,
     realtime: str = "enforce",
     state_rate: str = "tick",
 ) -> SessionResult:
+
     """:func:`record_session` under its signal ``guard``."""
     from visclab import __version__
 
@@ -214,7 +221,7 @@ def _record_session(
         prompts,
         live,
         stop_on_error,
-        live_model,
+        live_estimate,
         deadline=deadline,
     )
     guard.check()

@@ -19,7 +19,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 
@@ -32,6 +32,9 @@ from visclab.collection.labels import SampleLabel
 from visclab.collection.session_files import check_free_space, log_summary, move_to_attic
 from visclab.formats.protocol import Protocol
 from visclab.formats.session_record import EpisodeStatus, PlannedEpisode, SessionManifest
+
+if TYPE_CHECKING:
+    from visclab.collection.live import LiveEstimateSource
 
 
 def describe(label: SampleLabel, planned: PlannedEpisode, protocol: Protocol) -> str:
@@ -52,6 +55,7 @@ def episode_metadata(
     clock_description: str,
     sim_config: Any,
 ) -> Any:
+
     """The ``visclab.episode`` metadata record of one episode."""
     from visclab import __version__
     from visclab.formats.log_schema import EpisodeMetadata
@@ -162,7 +166,7 @@ class SessionRunner:
         prompts: bool,
         live: bool | Path,
         stop_on_error: bool,
-        live_model: Path | None = None,
+        live_estimate: LiveEstimateSource | None = None,
         deadline: RoundDeadline | None = None,
     ) -> None:
         from visclab.collection.display import SessionDisplay
@@ -174,7 +178,7 @@ class SessionRunner:
         self.console = console
         self.prompts = prompts
         self.live_target = live
-        self.live_model = live_model
+        self.live_estimate = live_estimate
         self.stop_on_error = stop_on_error
         self.deadline = deadline
         self.stopped_by_deadline = False
@@ -194,7 +198,7 @@ class SessionRunner:
         live = None
         if self.live_target:
             live = LiveView(
-                self.live_target, warn=self._warn, info=self._info, model=self.live_model
+                self.live_target, warn=self._warn, info=self._info, estimate=self.live_estimate
             )
             live.start()
         queue = list(todo)

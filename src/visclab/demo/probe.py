@@ -251,6 +251,7 @@ def _episode_costs(
     from visclab.collection import record_session
     from visclab.formats.protocol import load_protocol
     from visclab.processing import build_dataset
+    from visclab.processing.options import BuildOptions
 
     quiet = Console(file=io.StringIO())
     first_sample = load_protocol(protocol).samples[0].name
@@ -272,7 +273,9 @@ def _episode_costs(
         record_s = (time.perf_counter() - began) / PROBE_EPISODES
         began = time.perf_counter()
         build_dataset(
-            [result.session_dir], Path(folder) / "dataset", test_fraction=0.0, val_fraction=0.0
+            [result.session_dir],
+            Path(folder) / "dataset",
+            options=BuildOptions(test_fraction=0.0, val_fraction=0.0),
         )
         build_s = (time.perf_counter() - began) / PROBE_EPISODES
     return record_s, build_s

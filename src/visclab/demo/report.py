@@ -565,7 +565,7 @@ def _range_cell(verdict) -> str:
 
 def _shown(answer: str | None, verdict) -> str:
     """A run's answer for a real video, in parentheses when out of its training range."""
-    from visclab.models.range_verdict import answer_cell
+    from visclab.formats.range_verdict import answer_cell
 
     if answer is None or answer == "—":
         return "—"

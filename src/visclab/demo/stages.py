@@ -21,10 +21,11 @@ from visclab.demo.plan import (
     DemoTask,
 )
 from visclab.errors import VisclabError
+from visclab.processing.options import BuildOptions
 
 if TYPE_CHECKING:
     from visclab.collection.session_runner import RoundDeadline
-    from visclab.models.range_verdict import RangeVerdict
+    from visclab.formats.range_verdict import RangeVerdict
 
 # The classification task spends its time on the autoencoder (its head is a quick
 # logistic regression); the regression task shares its time between the autoencoder,
@@ -136,10 +137,9 @@ def build(plan: DemoPlan, task: DemoTask, session_dir: Path, console: Console) -
     store = build_dataset(
         [session_dir],
         out,
-        workers=plan.workers,
-        test_fraction=TEST_FRACTION,
-        val_fraction=VAL_FRACTION,
-        seed=0,
+        options=BuildOptions(
+            workers=plan.workers, test_fraction=TEST_FRACTION, val_fraction=VAL_FRACTION, seed=0
+        ),
     )
     counts = " / ".join(f"{len(store.indices(s))} {s}" for s in ("train", "val", "test"))
     console.print(f"built {out}: {len(store.videos)} videos ({counts})", highlight=False)
@@ -291,8 +291,7 @@ def real_videos(plan: DemoPlan, console: Console) -> list[RealVideoResult] | Non
             out,
             "paper",
             sim_config.for_another_camera(),
-            test_fraction=0.0,
-            val_fraction=0.0,
+            options=BuildOptions(test_fraction=0.0, val_fraction=0.0),
         )
     results = []
     for index, video in enumerate(store.videos):

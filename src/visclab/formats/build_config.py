@@ -149,9 +149,7 @@ def load_config(path: Path | str | None) -> ProcessingConfig:
     except (OSError, DocumentError) as error:
         raise FormatError(f"cannot read processing config {path}: {error}") from None
     except yaml.YAMLError as error:
-        raise FormatError(
-            f"processing config {path} is not valid YAML/JSON: {error}"
-        ) from error
+        raise FormatError(f"processing config {path} is not valid YAML/JSON: {error}") from error
     if not isinstance(data, dict):
         raise FormatError(f"processing config {path} must be a mapping of field: value")
     return parse_config(data, source=str(path))

@@ -327,9 +327,7 @@ def parse_protocol(yaml_text: str, source: str = "<text>") -> Protocol:
     try:
         data: Any = load_yaml(yaml_text)
     except DocumentError as error:
-        raise FormatError(
-            f"protocol {source} is refused: {error}; fix the protocol file"
-        ) from None
+        raise FormatError(f"protocol {source} is refused: {error}; fix the protocol file") from None
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

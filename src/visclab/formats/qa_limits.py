@@ -46,7 +46,6 @@ DEFAULT_SEVERITY: dict[str, Severity] = {name: "fail" for name in CHECK_NAMES} |
 class QaLimits(FrozenRecord):
     """Limits of every QA check. Unknown fields are refused; numbers must be finite."""
 
-
     push_displacement_tolerance_m: float = Field(0.01, gt=0, le=0.5)
     """|achieved − commanded| push displacement along the push line (30 cm ± 1 cm)."""
     peak_speed_ratio: float = Field(1.15, gt=1, le=10)

@@ -85,7 +85,6 @@ class PlannedEpisode:
         return f"{self.sample}_{self.repetition:03d}"
 
 
-
 class SessionManifestError(FormatError):
     """``session.json`` is missing, unreadable or invalid (names file, field and value)."""
 
@@ -196,7 +195,7 @@ class LiveEstimateRecord(_Record):
     @property
     def answer_range(self) -> str | None:
         """The final answer's training-range verdict in words (None: none recorded)."""
-        from visclab.models.range_verdict import RangeVerdict
+        from visclab.formats.range_verdict import RangeVerdict
 
         if self.answer_head == "clip head":
             columns = (self.clip_head_in_range, self.clip_head_ood_distance)
@@ -473,9 +472,7 @@ class SessionManifest:
         try:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as error:
-            raise FormatError(
-                f"the session's protocol copy {path} is missing: {error}"
-            ) from None
+            raise FormatError(f"the session's protocol copy {path} is missing: {error}") from None
         protocol = parse_protocol(text, str(path))
         if protocol.sha256 != self.record.protocol.sha256:
             raise FormatError(

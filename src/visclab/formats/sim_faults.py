@@ -56,7 +56,6 @@ DEFAULT_EVERY = {"dropped_frames": 5, "late_frames": 10}
 class SimFault(FrozenRecord):
     """One injected fault and the episodes it hits."""
 
-
     kind: FaultKind
     sample: str | None = None
     """The sample whose episodes get the fault; None: every sample."""

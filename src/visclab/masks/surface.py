@@ -54,9 +54,7 @@ def surface_asymmetry(
     if masks.ndim != 3:
         raise MaskError(f"need a mask sequence (T, H, W), got shape {masks.shape}")
     if push_end_frame < 0 or frames < 2:
-        raise MaskError(
-            f"push_end_frame {push_end_frame} must be ≥ 0 and frames {frames} ≥ 2"
-        )
+        raise MaskError(f"push_end_frame {push_end_frame} must be ≥ 0 and frames {frames} ≥ 2")
     window = np.asarray(masks[push_end_frame : push_end_frame + frames]) > 0
     if window.shape[0] < frames:
         raise MaskError(
@@ -72,9 +70,7 @@ def surface_asymmetry(
     x0, x1 = int(np.median(first)), int(np.median(last)) + 1
     length = x1 - x0
     if length < 10:
-        raise MaskError(
-            f"the fluid strip is only {length} px long: masks too small to measure"
-        )
+        raise MaskError(f"the fluid strip is only {length} px long: masks too small to measure")
     middle = (x0 + x1) // 2
     top = np.argmax(window, axis=1).astype(float)  # (n, W) first fluid row per column
     top[~present] = np.nan

@@ -26,6 +26,7 @@ def predict_batch(
     from rich.markup import escape
     from rich.table import Table
 
+    from visclab.masks.errors import MaskError
     from visclab.models.batch import (
         INPUT_PATTERNS,
         check_table_path,
@@ -36,7 +37,6 @@ def predict_batch(
     from visclab.models.run import CLASSIFIER_FILE, Run
     from visclab.processing.commands import run_with_progress
     from visclab.processing.engines import make_engine
-    from visclab.masks.errors import MaskError
     from visclab.processing.errors import ProcessingError
     from visclab.processing.runner import find_inputs
 
@@ -62,7 +62,7 @@ def predict_batch(
     if as_json:
         typer.echo(json.dumps([row.model_dump() for row in rows], indent=2))
     else:
-        from visclab.models.range_verdict import OUT_OF_RANGE_NOTE, answer_cell
+        from visclab.formats.range_verdict import OUT_OF_RANGE_NOTE, answer_cell
 
         clip_classes = any(row.clip_head_fluid_class is not None for row in rows)
         clip_cp = any(row.clip_head_viscosity_cp is not None for row in rows)

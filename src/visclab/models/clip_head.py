@@ -32,6 +32,7 @@ from typing import Literal
 import numpy as np
 import torch
 
+from visclab.masks.surface import MOTION_FRAMES, MOTION_SPAN_FRAMES, MOTION_STARTS
 from visclab.models.checkpoint import load_tensors, save_tensors
 from visclab.models.classifier import (
     LINEAR_ARRAYS,
@@ -40,7 +41,6 @@ from visclab.models.classifier import (
     linear_tensors,
 )
 from visclab.models.errors import ModelError
-from visclab.masks.surface import MOTION_FRAMES, MOTION_SPAN_FRAMES, MOTION_STARTS
 
 __all__ = ["MOTION_FRAMES", "MOTION_SPAN_FRAMES", "MOTION_STARTS"]  # re-exported
 

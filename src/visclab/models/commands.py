@@ -509,7 +509,7 @@ def predict_command(
     if as_json:
         typer.echo(json.dumps(prediction.to_dict(), indent=2))
         return
-    from visclab.models.range_verdict import answer_markup
+    from visclab.formats.range_verdict import answer_markup
 
     console = Console()
     window_range, clip_range = prediction.window_range, prediction.clip_head_range

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from visclab.atomic_file import check_writable, make_dirs, write_text_atomic
+from visclab.formats.range_verdict import RangeVerdict
 from visclab.models import plots
 from visclab.models.autoencoder_training import METRICS_FILE
 from visclab.models.clip_head import (
@@ -43,7 +44,6 @@ from visclab.models.latents import (
     encode_rows,
     fastest_inference_threads,
 )
-from visclab.models.range_verdict import RangeVerdict
 from visclab.models.run import (
     CLASSIFIER_FILE,
     DatasetRef,

@@ -30,9 +30,9 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from visclab.formats.range_verdict import NO_RANGE, RangeVerdict
 from visclab.models.checkpoint import load_tensors, save_tensors
 from visclab.models.errors import ModelError
-from visclab.models.range_verdict import NO_RANGE, RangeVerdict
 
 RANGE_QUANTILE = 0.99  # docs/models.md, "The training range"
 MEASURE = "mahalanobis-ledoit-wolf"

@@ -31,6 +31,7 @@ _LAZY = {
     "Segmenter": "visclab.masks.segmenters",
     "make_segmenter": "visclab.masks.segmenters",
     "dataset_info": "visclab.processing.info",
+    "BuildOptions": "visclab.processing.options",
 }
 
 __all__ = [

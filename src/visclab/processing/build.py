@@ -9,18 +9,16 @@ import numpy as np
 
 from visclab.formats.build_config import ProcessingConfig
 from visclab.masks.errors import MaskError
-from visclab.processing.engines import Engine
 from visclab.processing.errors import ProcessingError
 from visclab.processing.from_logs import process_log
+from visclab.processing.options import DEFAULT_OPTIONS, BuildOptions
 from visclab.processing.runner import (
     ProcessedVideo,
-    ProgressCallback,
     Reuse,
     Source,
     build_store,
     find_inputs,
 )
-from visclab.processing.splits import DEFAULT_VAL_FRACTION
 from visclab.processing.store import DatasetStore, SkippedInput, VideoEntry
 
 LOG_PATTERNS = ("*.mcap", "*.mcap.partial")  # partial = a crashed recording: reported
@@ -30,25 +28,18 @@ def build_dataset(
     inputs: Sequence[Path | str],
     out: Path | str,
     config: ProcessingConfig | None = None,
+    options: BuildOptions = DEFAULT_OPTIONS,
     *,
-    workers: int = 1,
-    strict: bool = False,
-    test_fraction: float = 0.2,
-    seed: int = 0,
-    folds: int | None = None,
-    val_fraction: float = DEFAULT_VAL_FRACTION,
-    force: bool = False,
-    on_progress: ProgressCallback | None = None,
     reuse: Path | str | None = None,
-    engine: Engine | None = None,
 ) -> DatasetStore:
     """Process every log (``*.mcap`` found under folders, recursively) into ``out``.
 
     Bad logs (truncated, no frames, no push, too few frames, unreadable) are skipped and
     listed with their reason in the manifest; ``strict`` makes the first one fatal.
 
-    ``engine``: where logs are processed (default: a local pool of ``workers``); inputs
-    may be URLs (``s3://bucket/sessions/``, globs), read by the worker that processes them.
+    ``options.engine``: where logs are processed (default: a local pool of
+    ``options.workers``); inputs may be URLs (``s3://bucket/sessions/``, globs), read by
+    the worker that processes them.
 
     ``reuse``: an earlier dataset built from logs with the same config (its crop scale is
     adopted when ``config`` leaves it open): logs whose sha256 it already holds are taken
@@ -85,17 +76,9 @@ def build_dataset(
         Path(out),
         process_log,
         config,
+        options,
         kind="logs",
-        workers=workers,
-        strict=strict,
-        test_fraction=test_fraction,
-        seed=seed,
-        folds=folds,
-        val_fraction=val_fraction,
-        force=force,
-        on_progress=on_progress,
         reuse=lookup,
-        engine=engine,
         reused_ids=lambda: list(reused),
         pre_skipped=[SkippedInput(source=str(p), reason=r) for p, r in excluded.items()],
     )

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Annotated, TypeVar
 import typer
 
 from visclab.cli_bounds import SEED_MAX
+from visclab.processing.options import BuildOptions
 from visclab.processing.splits import DEFAULT_VAL_FRACTION
 from visclab.processing.store import SPLITS
 
@@ -182,16 +183,18 @@ def build_dataset_command(
             inputs,
             out,
             with_qa_mode(cfg, qa),
-            workers=workers,
-            strict=strict,
-            test_fraction=test_fraction,
-            val_fraction=val_fraction,
-            seed=seed,
-            folds=folds,
-            force=force,
-            on_progress=advance,
             reuse=reuse,
-            engine=runner,
+            options=BuildOptions(
+                workers=workers,
+                strict=strict,
+                test_fraction=test_fraction,
+                val_fraction=val_fraction,
+                seed=seed,
+                folds=folds,
+                force=force,
+                on_progress=advance,
+                engine=runner,
+            ),
         ),
     )
     if reuse is not None:
@@ -242,15 +245,17 @@ def import_masks_command(
             out,
             labels,
             cfg,
-            workers=workers,
-            strict=strict,
-            test_fraction=test_fraction,
-            val_fraction=val_fraction,
-            seed=seed,
-            folds=folds,
-            force=force,
-            on_progress=advance,
-            engine=runner,
+            options=BuildOptions(
+                workers=workers,
+                strict=strict,
+                test_fraction=test_fraction,
+                val_fraction=val_fraction,
+                seed=seed,
+                folds=folds,
+                force=force,
+                on_progress=advance,
+                engine=runner,
+            ),
         ),
     )
 

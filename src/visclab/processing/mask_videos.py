@@ -19,20 +19,18 @@ from visclab.formats.build_config import ProcessingConfig
 from visclab.formats.dataset_manifest import VideoDetails
 from visclab.masks.blobs import keep_fluid_strip_clip
 from visclab.processing.crop import crop_and_resize, resolve_scale
-from visclab.processing.engines import Engine
 from visclab.processing.errors import ProcessingError
 from visclab.processing.labels import LabelMap
+from visclab.processing.options import DEFAULT_OPTIONS, BuildOptions
 from visclab.processing.runner import (
     CropFacts,
     ProcessedClip,
     ProcessedVideo,
-    ProgressCallback,
     build_store,
     crop_facts,
     find_inputs,
     processed_video,
 )
-from visclab.processing.splits import DEFAULT_VAL_FRACTION
 from visclab.processing.store import DatasetStore
 
 MASK_PATTERNS = ("*_Masks.avi", "*_masks.avi")
@@ -190,16 +188,7 @@ def import_masks(
     out: Path | str,
     labels: str | Path = "paper",
     config: ProcessingConfig | None = None,
-    *,
-    workers: int = 1,
-    strict: bool = False,
-    test_fraction: float = 0.2,
-    seed: int = 0,
-    folds: int | None = None,
-    val_fraction: float = DEFAULT_VAL_FRACTION,
-    force: bool = False,
-    on_progress: ProgressCallback | None = None,
-    engine: Engine | None = None,
+    options: BuildOptions = DEFAULT_OPTIONS,
 ) -> DatasetStore:
     """Build a dataset from mask videos (files or folders of ``*_Masks.avi``).
 
@@ -215,14 +204,6 @@ def import_masks(
         Path(out),
         worker,
         config or ProcessingConfig(),
+        options,
         kind="mask_videos",
-        workers=workers,
-        strict=strict,
-        test_fraction=test_fraction,
-        seed=seed,
-        folds=folds,
-        val_fraction=val_fraction,
-        force=force,
-        on_progress=on_progress,
-        engine=engine,
     )

@@ -24,6 +24,7 @@ from visclab.masks.errors import MaskError
 from visclab.path_problems import why_unusable
 from visclab.processing.engines import Engine, LocalEngine, LostWork
 from visclab.processing.errors import ProcessingError
+from visclab.processing.options import BuildOptions, ProgressCallback
 from visclab.processing.splits import check_fractions
 from visclab.processing.store import (
     DatasetStore,
@@ -34,7 +35,6 @@ from visclab.processing.store import (
     write_store,
 )
 
-ProgressCallback = Callable[[str, str | None], None]
 """Called after each input with (source, skip reason or None)."""
 
 
@@ -317,38 +317,31 @@ def build_store(
     out: Path,
     worker: Worker,
     config: ProcessingConfig,
+    options: BuildOptions,
     *,
     kind: str,
-    workers: int,
-    strict: bool,
-    test_fraction: float,
-    seed: int,
-    folds: int | None,
-    force: bool,
-    on_progress: ProgressCallback | None,
-    val_fraction: float,
     pre_skipped: Sequence[SkippedInput] = (),
     reuse: Reuse | None = None,
     reused_ids: Callable[[], list[str]] | None = None,
-    engine: Engine | None = None,
 ) -> DatasetStore:
     """Process ``sources`` and write the dataset at ``out`` (see :func:`write_store`)."""
     out = Path(out)
-    check_can_write(out, force)
-    check_folds(folds, len(sources))
-    check_fractions(test_fraction, val_fraction)
+    check_can_write(out, options.force)
+    check_folds(options.folds, len(sources))
+    check_fractions(options.test_fraction, options.val_fraction)
     started = time.time()
+    engine = options.engine
     results, skipped, resolved = run_inputs(
         sources,
         worker,
         config,
-        workers=workers,
-        strict=strict,
-        on_progress=on_progress,
+        workers=options.workers,
+        strict=options.strict,
+        on_progress=options.on_progress,
         reuse=reuse,
         engine=engine,
     )
-    results, duplicates = _drop_duplicate_ids(results, strict)
+    results, duplicates = _drop_duplicate_ids(results, options.strict)
     skipped = sorted([*pre_skipped, *skipped, *duplicates], key=lambda s: s.source)
     if not results:
         reasons = "; ".join(f"{_name(s.source)}: {s.reason}" for s in skipped[:5])
@@ -359,7 +352,7 @@ def build_store(
     build_info = {
         "built_at_unix_s": round(started, 3),
         "duration_s": round(time.time() - started, 3),
-        "workers": engine.workers if engine else workers,
+        "workers": engine.workers if engine else options.workers,
         "engine": engine.name if engine else "local",
         "software_version": __version__,
         "note": "not covered by the byte-identical rebuild promise (frames.npy, manifest.json)",
@@ -370,12 +363,12 @@ def build_store(
         [r.entry for r in results],
         [r.frames for r in results],
         resolved,
-        test_fraction=test_fraction,
-        seed=seed,
-        folds=folds,
-        val_fraction=val_fraction,
+        test_fraction=options.test_fraction,
+        seed=options.seed,
+        folds=options.folds,
+        val_fraction=options.val_fraction,
         skipped=skipped,
-        force=force,
+        force=options.force,
         kind=kind,
         build_info=build_info,
     )

@@ -297,10 +297,10 @@ class CalibrationRow:
         return self.frequency_error <= FREQUENCY_TOLERANCE and ratio_ok
 
 
-# The issue-11 measure (:func:`surface_asymmetry`, % of the strip's length) on the five
+# The surface asymmetry (:func:`surface_asymmetry`, % of the strip's length) on the five
 # real videos, frames 0–49 (the trimmed clips start at the push end), as
-# :func:`real_asymmetry_percent` measures it on ../shared/data/vid2visc-masks; against the
-# issue's own figures: docs/sim.md, "Surface asymmetry (issue 11)".
+# :func:`real_asymmetry_percent` measures it on ../shared/data/vid2visc-masks; the
+# figures: docs/sim.md, "Surface asymmetry".
 REAL_ASYMMETRY_PERCENT = {
     "water": 4.15,
     "coffee": 3.08,

@@ -1,4 +1,4 @@
-"""Where two classification fluids' viscosity ranges meet in the simulated lab (issue 11).
+"""Where two classification fluids' viscosity ranges meet in the simulated lab.
 
 The paper's ranges touch: coffee (1–10 cP) starts at water's 1 cP, and mango juice
 (55–75 cP, damped as a fluid 4 × thicker at the low shear rates of sloshing, so 220–300 cP)

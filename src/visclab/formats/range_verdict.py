@@ -1,6 +1,6 @@
 """A training-range verdict: whether one answer's input lay where its head's training
-videos did (:mod:`visclab.models.feature_range` fits and measures it), in words and as
-table cells. Light on imports: session records and tables read it too."""
+videos did, in words and as table cells. :mod:`visclab.models.feature_range` fits and
+measures it; session records, prediction tables and reports store and show it."""
 
 from __future__ import annotations
 

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from visclab.collection.live import LiveEstimateSource
 from visclab.episode_log.written import WrittenLog
 from visclab.formats.log_schema import (
     EVENT_ABORTED,
@@ -356,3 +357,8 @@ class _Provisional:
                 sd,
             )
         )
+
+
+def source(run: Path) -> LiveEstimateSource:
+    """``record --live --model RUN``: the run's heads as the live view's estimate."""
+    return LiveEstimateSource(str(run), lambda on_update: LiveEstimator(Path(run), on_update))

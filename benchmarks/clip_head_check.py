@@ -71,7 +71,7 @@ from visclab.models.clip_head import (
 )
 from visclab.models.data import split_rows
 from visclab.models.device import resolve_device
-from visclab.models.head_training import class_labels, open_run_store, viscosity_labels
+from visclab.models.head_data import class_labels, open_run_store, viscosity_labels
 from visclab.models.latents import encode_rows
 from visclab.models.run import Run
 
@@ -152,7 +152,7 @@ def autoencoder_time(dataset: Path, out: Path, budgets_s: list[float]) -> None:
     from visclab.demo.plan import DemoPlan, DemoSizing
     from visclab.models import train_autoencoder
     from visclab.models.architecture import named_architecture
-    from visclab.models.head_training import train_clip_head
+    from visclab.models.clip_head_training import train_clip_head
 
     plan = DemoPlan(device="cpu")
     sizing = DemoSizing({}, 0.0, 0.0, 0.0, 2, False, 0.0, "", channels_last=True)
@@ -270,7 +270,7 @@ def _with_and_without_motion(run: Path, out: Path) -> list[tuple[str, Path, floa
     import shutil
     from unittest import mock
 
-    from visclab.models.head_training import train_clip_head
+    from visclab.models.clip_head_training import train_clip_head
 
     fitted = []
     for name, grid in (("latents alone", (0,)), ("motion chosen by cross-validation", None)):
@@ -280,11 +280,11 @@ def _with_and_without_motion(run: Path, out: Path) -> list[tuple[str, Path, floa
         began = time.perf_counter()
         if grid is None:  # offered to a regression head too
             with mock.patch(
-                "visclab.models.head_training.MOTION_TASKS", ("classification", "regression")
+                "visclab.models.clip_head_training.MOTION_TASKS", ("classification", "regression")
             ):
                 figures = train_clip_head(copy, device="cpu")
         else:
-            with mock.patch("visclab.models.head_training.MOTION_GRID", grid):
+            with mock.patch("visclab.models.clip_head_training.MOTION_GRID", grid):
                 figures = train_clip_head(copy, device="cpu")
         fitted.append((name, copy, time.perf_counter() - began, figures))
     return fitted

@@ -15,8 +15,8 @@ from visclab.models.architecture import Autoencoder
 from visclab.models.autoencoder_training import load_autoencoder
 from visclab.models.checkpoint import save_tensors
 from visclab.models.data import open_store, windows_tensor
-from visclab.models.head_training import load_classifier, load_regressor
 from visclab.models.run import Run
+from visclab.models.window_heads import load_classifier, load_regressor
 
 
 @pytest.fixture

@@ -31,8 +31,8 @@ from visclab.models.clip_head import (
     feature_rows,
     fit_shrunk_lda,
 )
+from visclab.models.clip_head_training import REGRESSION_CANDIDATES
 from visclab.models.errors import ModelError
-from visclab.models.head_training import REGRESSION_CANDIDATES
 from visclab.models.prediction import predict_clip
 from visclab.models.run import Run, autoencoder_file
 from visclab.processing import DatasetStore
@@ -87,7 +87,7 @@ def test_classification_head_is_chosen_on_validation_and_evaluated_once_on_test(
         seen.extend(int(v) for v in np.unique(rows[:, 0]))
         return real_features(latents, rows, first_windows)
 
-    monkeypatch.setattr("visclab.models.head_training.clip_features", spy)
+    monkeypatch.setattr("visclab.models.clip_head_training.clip_features", spy)
     metrics = train_clip_head(run_path, device="cpu", num_threads=1)
     assert seen and not test_videos & set(seen)  # selection never read a test video
     assert metrics["val (fitted on train)"]["videos"] == len(store.indices("val"))
@@ -282,7 +282,7 @@ def test_a_damaged_or_foreign_clip_head_is_refused(
 
 
 def test_heads_refuse_a_class_validated_but_never_trained(class_dataset: Path) -> None:
-    from visclab.models.head_training import check_heads_can_learn
+    from visclab.models.head_data import check_heads_can_learn
 
     store = DatasetStore.open(class_dataset)
     by_class: dict[str, list[int]] = {}
@@ -524,7 +524,7 @@ def _full_length_run(
 def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
     synthetic_writer, tiny_config, tiny_arch, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import visclab.models.head_training as head_training
+    import visclab.models.clip_head_training as clip_head_training
     from visclab.models.clip_head import MOTION_GRID, MOTION_STARTS, ClipHead
 
     dataset, run_path = _full_length_run(synthetic_writer, tiny_config, tiny_arch, tmp_path)
@@ -539,7 +539,7 @@ def test_a_head_on_full_length_clips_chooses_whether_to_read_the_surface_motion(
 
         return read_motion
 
-    monkeypatch.setattr(head_training, "dataset_motion", spy)
+    monkeypatch.setattr(clip_head_training, "dataset_motion", spy)
     train_clip_head(run_path, device="cpu", num_threads=1)
     monkeypatch.undo()
     store = DatasetStore.open(dataset)
@@ -639,11 +639,11 @@ def test_a_clip_too_short_for_the_surface_motion_keeps_its_window_predictions(
 ) -> None:
     """`predict` on a clip shorter than the motion's frames, with a head that reads the
     motion: the window vote stands and the clip head says why it made no call."""
-    import visclab.models.head_training as head_training
+    import visclab.models.clip_head_training as clip_head_training
     from visclab.models.clip_head import MOTION_WEIGHT
 
     dataset, run_path = _full_length_run(synthetic_writer, tiny_config, tiny_arch, tmp_path)
-    monkeypatch.setattr(head_training, "MOTION_GRID", (MOTION_WEIGHT,))
+    monkeypatch.setattr(clip_head_training, "MOTION_GRID", (MOTION_WEIGHT,))
     train_clip_head(run_path, device="cpu", num_threads=1)
     assert Run.open(run_path).clip_head().motion_weight == MOTION_WEIGHT
     store = DatasetStore.open(dataset)

@@ -17,8 +17,8 @@ from typer.testing import CliRunner
 from visclab.cli import app
 from visclab.cli_bounds import SEED_MAX, THREADS_MAX
 from visclab.models import evaluate
-from visclab.models.head_training import missed_in_wrong_videos
 from visclab.models.run import Run
+from visclab.models.window_heads import missed_in_wrong_videos
 
 
 def _flat(text: str) -> str:

@@ -13,8 +13,8 @@ import torch
 from visclab.models import ModelError, train_autoencoder, train_regressor
 from visclab.models.autoencoder_training import load_autoencoder
 from visclab.models.data import open_store
-from visclab.models.head_training import load_classifier, load_regressor
 from visclab.models.run import Run
+from visclab.models.window_heads import load_classifier, load_regressor
 
 
 def _metrics(path: Path) -> list[dict[str, str]]:

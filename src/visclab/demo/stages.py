@@ -171,7 +171,7 @@ def train(
 ) -> None:
     from visclab.models import train_autoencoder, train_classifier, train_regressor
     from visclab.models.architecture import named_architecture
-    from visclab.models.head_training import train_clip_head
+    from visclab.models.clip_head_training import train_clip_head
 
     run = plan.run_dir(task)
     schemes = ["unfrozen", "frozen", "unpretrained"] if plan.full else ["unfrozen"]

@@ -1,7 +1,14 @@
-"""Models: the paper's 3D convolutional autoencoder, classifier and regressor heads.
+"""Models: the paper's 3D convolutional autoencoder and two families of heads on it.
+
+* the window heads (:mod:`~visclab.models.window_heads`), the paper's: a classifier and a
+  viscosity regressor on every window's latent, a video's answer their vote or mean;
+* the clip head (:mod:`~visclab.models.clip_head`, trained by
+  :mod:`~visclab.models.clip_head_training`): one call per video from its windows'
+  latents and the surface motion.
 
 Entry points: :func:`train_autoencoder` (``models.train``), :func:`train_classifier`,
-:func:`train_regressor`, :func:`evaluate`, :func:`predict`, :class:`OnlineEstimator`.
+:func:`train_regressor`, :func:`train_clip_head`, :func:`evaluate`, :func:`predict`,
+:class:`OnlineEstimator`.
 torch loads on first use of any of them, so ``import visclab.models`` stays cheap.
 """
 
@@ -22,9 +29,9 @@ _LAZY = {
     "TrainConfig": "visclab.models.training",
     "train_autoencoder": "visclab.models.autoencoder_training",
     "load_autoencoder": "visclab.models.autoencoder_training",
-    "train_classifier": "visclab.models.head_training",
-    "train_regressor": "visclab.models.head_training",
-    "train_clip_head": "visclab.models.head_training",
+    "train_classifier": "visclab.models.window_heads",
+    "train_regressor": "visclab.models.window_heads",
+    "train_clip_head": "visclab.models.clip_head_training",
     "evaluate": "visclab.models.evaluation",
     "predict": "visclab.models.prediction",
     "predict_clip": "visclab.models.prediction",

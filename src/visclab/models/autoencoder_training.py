@@ -22,17 +22,19 @@ from visclab.models.errors import ModelError
 from visclab.models.resume import ResumePoint
 from visclab.models.run import (
     AUTOENCODER_FILE,
-    ArchitectureRecord,
-    AutoencoderRecord,
-    DatasetRef,
-    Progress,
     Run,
     RunConfig,
-    TrainingRecord,
     autoencoder_file,
     check_new_run_folder,
     is_run_folder,
     remove_run_outputs,
+)
+from visclab.models.run_records import (
+    ArchitectureRecord,
+    AutoencoderRecord,
+    DatasetRef,
+    Progress,
+    TrainingRecord,
 )
 from visclab.models.training import (
     LoopState,

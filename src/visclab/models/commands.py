@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from visclab.cli_bounds import LATENT_DIM_MAX, SEED_MAX, THREADS_MAX
+
+if TYPE_CHECKING:
+    from visclab.models.training import TrainConfig
 
 train_app = typer.Typer(
     help="Train the autoencoder, then the classifier and/or regressor heads.",
@@ -100,44 +104,47 @@ _Patience = Annotated[
 ]
 
 
-def _train_config(
-    defaults,
-    epochs,
-    batch_size,
-    lr,
-    weight_decay,
-    window_stride,
-    max_windows,
-    val_windows,
-    time_budget_s,
-    seed,
-    device,
-    amp,
-    threads,
-    augment,
-    windows_per_video=None,
-    patience=None,
-):  # type: ignore[no-untyped-def]
-    from dataclasses import replace
+@dataclass(frozen=True)
+class TrainOptions:
+    """The training-loop flags ``train autoencoder`` and ``train regressor`` share; None
+    keeps the trainer's default (``epochs``, ``batch_size``, ``lr``) or means no limit."""
 
-    return replace(
-        defaults,
-        epochs=epochs or defaults.epochs,
-        batch_size=batch_size or defaults.batch_size,
-        lr=lr if lr is not None else defaults.lr,
-        weight_decay=weight_decay,
-        window_stride=window_stride,
-        max_windows_per_epoch=max_windows,
-        val_max_windows=val_windows,
-        time_budget_s=time_budget_s,
-        seed=seed,
-        device=device,
-        amp=amp,
-        num_threads=threads,
-        augment=augment,
-        windows_per_video=windows_per_video,
-        patience_epochs=patience,
-    )
+    epochs: int | None
+    batch_size: int | None
+    lr: float | None
+    weight_decay: float
+    window_stride: int
+    windows_per_video: int | None
+    max_windows: int | None
+    val_windows: int | None
+    time_budget_s: float | None
+    patience: int | None
+    augment: bool
+    seed: int
+    device: str
+    amp: bool
+    threads: int | None
+
+    def applied_to(self, defaults: TrainConfig) -> TrainConfig:
+        """``defaults`` (the trainer's) with these flags applied."""
+        return replace(
+            defaults,
+            epochs=self.epochs or defaults.epochs,
+            batch_size=self.batch_size or defaults.batch_size,
+            lr=self.lr if self.lr is not None else defaults.lr,
+            weight_decay=self.weight_decay,
+            window_stride=self.window_stride,
+            max_windows_per_epoch=self.max_windows,
+            val_max_windows=self.val_windows,
+            time_budget_s=self.time_budget_s,
+            seed=self.seed,
+            device=self.device,
+            amp=self.amp,
+            num_threads=self.threads,
+            augment=self.augment,
+            windows_per_video=self.windows_per_video,
+            patience_epochs=self.patience,
+        )
 
 
 def _resume_config(
@@ -208,24 +215,23 @@ def train_autoencoder_command(
     from visclab.models.training import TrainConfig
     from visclab.processing.info import resolve_dataset
 
-    config = _train_config(
-        TrainConfig(),
-        epochs,
-        batch_size,
-        lr,
-        weight_decay,
-        window_stride,
-        max_windows,
-        val_windows,
-        time_budget_s,
-        seed,
-        device,
-        amp,
-        threads,
-        not no_augment,
-        windows_per_video,
-        patience,
-    )
+    config = TrainOptions(
+        epochs=epochs,
+        batch_size=batch_size,
+        lr=lr,
+        weight_decay=weight_decay,
+        window_stride=window_stride,
+        windows_per_video=windows_per_video,
+        max_windows=max_windows,
+        val_windows=val_windows,
+        time_budget_s=time_budget_s,
+        patience=patience,
+        augment=not no_augment,
+        seed=seed,
+        device=device,
+        amp=amp,
+        threads=threads,
+    ).applied_to(TrainConfig())
     config = replace(config, fold=fold)
     console = Console()
     run_path = train_autoencoder(
@@ -272,7 +278,7 @@ def train_classifier_command(
     from rich.console import Console
     from rich.table import Table
 
-    from visclab.models.head_training import train_classifier
+    from visclab.models.window_heads import train_classifier
 
     metrics = train_classifier(
         run, window_stride=window_stride, c=c, device=device, num_threads=threads
@@ -299,7 +305,7 @@ def train_clip_head_command(run: _Run, device: _Device = "auto", threads: _Threa
     from rich.table import Table
 
     from visclab.models.clip_head import choice_text
-    from visclab.models.head_training import train_clip_head
+    from visclab.models.clip_head_training import train_clip_head
     from visclab.models.run import Run
 
     metrics = train_clip_head(run, device=device, num_threads=threads)
@@ -359,27 +365,26 @@ def train_regressor_command(
     """Train the fully connected viscosity head (the paper's three schemes)."""
     from rich.console import Console
 
-    from visclab.models.head_training import PAPER_REGRESSOR, train_regressor
     from visclab.models.run import Run
+    from visclab.models.window_heads import PAPER_REGRESSOR, train_regressor
 
-    config = _train_config(
-        PAPER_REGRESSOR,
-        epochs,
-        batch_size,
-        lr,
-        weight_decay,
-        window_stride,
-        max_windows,
-        val_windows,
-        time_budget_s,
-        seed,
-        device,
-        amp,
-        threads,
-        augment,
-        windows_per_video,
-        patience,
-    )
+    config = TrainOptions(
+        epochs=epochs,
+        batch_size=batch_size,
+        lr=lr,
+        weight_decay=weight_decay,
+        window_stride=window_stride,
+        windows_per_video=windows_per_video,
+        max_windows=max_windows,
+        val_windows=val_windows,
+        time_budget_s=time_budget_s,
+        patience=patience,
+        augment=augment,
+        seed=seed,
+        device=device,
+        amp=amp,
+        threads=threads,
+    ).applied_to(PAPER_REGRESSOR)
     if resume:
         previous = Run.open(run).record.regressors.get(scheme)  # type: ignore[call-overload]
         stored = None if previous is None else previous.training.model_dump()

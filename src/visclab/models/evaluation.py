@@ -32,25 +32,16 @@ from visclab.models.feature_range import (
     load_range,
     window_range_features,
 )
-from visclab.models.head_training import (
-    class_labels,
-    classification_scores,
-    open_run_store,
-    viscosity_labels,
-)
+from visclab.models.head_data import class_labels, open_run_store, viscosity_labels
 from visclab.models.latents import (
     INFERENCE_BATCH_SIZE,
     encode_and_reconstruct,
     encode_rows,
     fastest_inference_threads,
 )
-from visclab.models.run import (
-    CLASSIFIER_FILE,
-    DatasetRef,
-    EvaluationStamp,
-    Run,
-    autoencoder_file,
-)
+from visclab.models.run import CLASSIFIER_FILE, Run, autoencoder_file
+from visclab.models.run_records import DatasetRef, EvaluationStamp
+from visclab.models.window_heads import classification_scores
 
 REPORT_FILE = "report.md"
 RECONSTRUCT_EVERY = 16  # the reconstruction error's sample: every 16th window

@@ -181,8 +181,7 @@ class LoopState:
             record = TrainStateRecord.model_validate_json(text, strict=True)
         except ValidationError as error:
             raise ModelError(
-                f"cannot resume: {record_problem(path, error)}; start the run again "
-                "with --force"
+                f"cannot resume: {record_problem(path, error)}; start the run again with --force"
             ) from None
         return cls.from_dict(record.model_dump())
 

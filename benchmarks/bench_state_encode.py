@@ -2,12 +2,12 @@
 
 For one recorder-like state sample, the time per message of
 
-* ``visclab.episode_log.codec`` (``encode_joint_state``, ``encode_gripper``, ``encode_wrench``:
+* ``visclab.episode_log.codec`` (``encode_joint_state``, ``encode_wrench``:
   bytes laid out once, only stamp and doubles filled in; ``encode_pose``: protobuf);
 * the reference CDR encoder of ``mcap-ros2-support`` fed the equivalent message dicts
   (the dict building is timed separately and not included);
 
-and of a whole ``EpisodeWriter.write_state`` (four messages into the MCAP chunk). The
+and of a whole ``EpisodeWriter.write_state`` (all its messages into the MCAP chunk). The
 outputs are checked byte-identical before timing. Hot-loop figures: in a recording the
 writer thread runs these right after a wake-up, where they cost several times more
 (``bench_record.py`` reports that in-situ cost as ``state_writes``).
@@ -65,7 +65,6 @@ def main() -> None:
     wrench_ref = codec.reference_ros2_encoder("geometry_msgs/msg/WrenchStamped")
     cases = [
         ("joint_states", codec.encode_joint_state, joint_ref, codec.joint_state_message),
-        ("gripper", codec.encode_gripper, joint_ref, codec.gripper_message),
         ("ee_wrench", codec.encode_wrench, wrench_ref, codec.wrench_message),
     ]
     n = args.samples

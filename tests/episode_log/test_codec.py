@@ -10,14 +10,22 @@ from visclab.episode_log import codec
 @pytest.mark.parametrize("i", [0, 1, 37, 999])
 def test_cdr_encoders_are_byte_identical_to_mcap_ros2(i: int, synth) -> None:
     sample = synth.state(i, synth.t0_ns + i * 1_234_567)
+    joint_state = "sensor_msgs/msg/JointState"
     cases = [
-        ("sensor_msgs/msg/JointState", codec.encode_joint_state, codec.joint_state_message),
-        ("sensor_msgs/msg/JointState", codec.encode_gripper, codec.gripper_message),
+        (joint_state, codec.encode_joint_state, codec.joint_state_message),
+        (joint_state, codec.encode_legacy_joint_state, codec.legacy_joint_state_message),
+        (joint_state, codec.encode_legacy_gripper, codec.legacy_gripper_message),
         ("geometry_msgs/msg/WrenchStamped", codec.encode_wrench, codec.wrench_message),
     ]
     for datatype, encode, message in cases:
         reference = codec.reference_ros2_encoder(datatype)(message(sample))
         assert encode(sample) == reference, encode.__name__
+    array_reference = codec.reference_ros2_encoder("std_msgs/msg/Float64MultiArray")
+    values = codec.float_array_values(sample)
+    for topic, data in codec.encode_float_arrays(sample):
+        assert data == array_reference(codec.float_array_message(topic, values[topic])), topic
+        label = codec.FLOAT_ARRAY_LABELS[topic][0]
+        assert codec.decode_float_array_cdr(data) == (label, values[topic]), topic
 
 
 @pytest.mark.parametrize("time_ns", [0, 1, 999_999_999, 1_765_000_000_123_456_789])
@@ -59,7 +67,7 @@ def test_cdr_decoders_agree_with_mcap_ros2(synth) -> None:
     assert stamp_ns == codec.stamp_to_ns(expected.header.stamp) == sample.time_ns
     assert list(names) == list(expected.name)
     assert list(position) == list(expected.position)
-    assert effort[:7] == tuple(expected.effort)[:7] and len(velocity) == 9
+    assert effort == tuple(expected.effort) and len(velocity) == len(names) == 7
     data = codec.encode_wrench(sample)
     stamp_ns, force, torque = codec.decode_wrench_stamped_cdr(data)
     expected = wrench_ref(data)

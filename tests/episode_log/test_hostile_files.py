@@ -144,7 +144,9 @@ def test_truncation_at_every_offset_is_an_error_or_a_readable_log(
     tmp_path: Path, small_log: bytes
 ) -> None:
     path, out = tmp_path / "cut.mcap", tmp_path / "fixed.mcap"
-    assert len(small_log) < 67_000  # with the robot description, /tf (issue 14), /camera/timing
+    # with the robot description, /tf (issue 14), /camera/timing and format 3's one topic per
+    # robot quantity (issue 43)
+    assert len(small_log) < 80_000
     for size in range(0, len(small_log) + 1, 8):
         path.write_bytes(small_log[:size])
         _outcome(path, out)

@@ -113,9 +113,32 @@ def test_rerun_mcap_convert_yields_one_image_row_per_frame(episode, tmp_path: Pa
     counts = rrd_row_counts(out)
     assert counts[("/camera/color", "EncodedImage:blob")] == 300
     assert counts[("/robot/joint_states/position", "Scalars:scalars")] == 1000
-    assert counts[("/robot/gripper/position", "Scalars:scalars")] == 1000
     assert counts[("/robot/ee_pose", "InstancePoses3D:translations")] == 1000
     assert counts[("/episode/events", "TextLog:text")] == 5
+    # log format 3 (issue 43): each quantity its own plot, in one unit
+    for topic in (
+        "/robot/gripper/width",
+        "/robot/gripper/grasp_force",
+        "/robot/gripper/grasped",
+        "/robot/gripper/finger_positions",
+        "/robot/ee_pose/position",
+        "/robot/ee_wrench/force",
+        "/robot/ee_wrench/torque",
+    ):
+        assert counts[(topic, "Scalars:scalars")] == 1000, topic
+    assert ("/robot/gripper/position", "Scalars:scalars") not in counts
+    arm = _scalars(out, "/robot/joint_states/velocity")
+    assert arm.shape == (1000, 7) and np.isfinite(arm).all()  # no finger NaN any more
+    assert _scalars(out, "/robot/gripper/grasped").shape == (1000, 1)
+
+
+def _scalars(path: Path, entity: str) -> np.ndarray:
+    rows: list[list[float]] = []
+    for chunk in RrdReader(path).stream().to_chunks():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == entity and "Scalars:scalars" in batch.schema.names:
+            rows.extend(batch.column("Scalars:scalars").to_pylist())
+    return np.asarray(rows, dtype=np.float64)
 
 
 def test_view_of_a_truncated_log_fails_and_writes_nothing(episode, run_cli, tmp_path: Path) -> None:

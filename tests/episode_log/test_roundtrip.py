@@ -96,16 +96,36 @@ def test_topics_and_schemas_match_the_design_card_for_a_foreign_reader(episode, 
         assert all(chunk.compression in ("", "lz4") for chunk in summary.chunk_indexes)
         decoded = {}
         for _, channel, message, obj in reader.iter_decoded_messages(
-            topics=["/robot/ee_wrench", "/robot/gripper", "/camera/color"]
+            topics=[
+                "/robot/ee_wrench",
+                "/robot/joint_states",
+                "/robot/gripper/width",
+                "/robot/gripper/grasp_force",
+                "/robot/gripper/grasped",
+                "/robot/gripper/finger_positions",
+                "/robot/ee_wrench/force",
+                "/camera/color",
+            ]
         ):
             decoded.setdefault(channel.topic, (message, obj))
         wrench = decoded["/robot/ee_wrench"][1]
         assert wrench.wrench.force.z == 60.0 and wrench.header.frame_id == "panda_link0"
-        assert list(decoded["/robot/gripper"][1].name) == [
-            "gripper_width",
-            "grasp_force",
-            "grasped",
-        ]
+        joints = decoded["/robot/joint_states"][1]
+        assert list(joints.name) == [f"panda_joint{i}" for i in range(1, 8)]
+        assert len(joints.velocity) == len(joints.effort) == 7  # the arm only: no NaN
+        assert all(np.isfinite([*joints.position, *joints.velocity, *joints.effort]))
+        first = synth.state(0, synth.t0_ns)
+        for topic, label, values in (
+            ("/robot/gripper/width", "gripper_width_m", [first.gripper_width_m]),
+            ("/robot/gripper/grasp_force", "grasp_force_n", [0.0]),
+            ("/robot/gripper/grasped", "grasped_0_or_1", [0.0]),
+            ("/robot/gripper/finger_positions", "finger_positions_m", [*first.finger_positions_m]),
+            ("/robot/ee_wrench/force", "ee_force_xyz_n", [*first.ee_force_n]),
+        ):
+            message, array = decoded[topic]
+            assert [d.label for d in array.layout.dim] == [label], topic
+            assert list(array.data) == values, topic
+            assert message.publish_time == synth.t0_ns, topic
         image_message, image = decoded["/camera/color"]
         assert image.format == "jpeg" and image.timestamp.ToNanoseconds() == synth.t0_ns
         assert image_message.publish_time == synth.t0_ns and image_message.sequence == 0

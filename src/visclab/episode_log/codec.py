@@ -11,18 +11,29 @@ Topic by topic (encodings and schema names are :data:`visclab.formats.log_schema
     ``foxglove.CameraCalibration``: ``K`` (row-major 3 × 3), ``P`` = ``[K | 0]``, ``R`` = I,
     ``distortion_model`` = ``plumb_bob`` with no coefficients unless given.
 ``/robot/joint_states``
-    ``sensor_msgs/msg/JointState``: the 7 arm joints then the 2 finger joints; finger
-    positions are metres (prismatic), finger velocities and efforts are not measured and are
-    written as NaN.
+    ``sensor_msgs/msg/JointState``: the 7 arm joints, position (rad), velocity (rad/s) and
+    effort (N m), every value measured. (Formats 1 and 2 added the 2 finger joints, in
+    metres, with NaN velocity and effort.)
 ``/robot/ee_pose``
     ``foxglove.PoseInFrame`` in ``panda_link0``; quaternion (x, y, z, w).
 ``/robot/ee_wrench``
     ``geometry_msgs/msg/WrenchStamped``: estimated external force (N) / torque (N m) at the
     end effector, expressed in ``panda_link0``.
-``/robot/gripper``
+``/robot/gripper/width``, ``…/grasp_force``, ``…/grasped``, ``…/finger_positions``
+    ``std_msgs/msg/Float64MultiArray``, one quantity each (format 3): the gripper width
+    (m), the commanded grasp force (N, 0 when open), grasped (1.0 or 0.0) and the two
+    finger positions (m). ``layout.dim[0].label`` names the quantity and its unit
+    (:data:`FLOAT_ARRAY_LABELS`); there is no header: the stamp is the message's
+    ``publish_time``. Rerun's MCAP loader plots each as its own series, Foxglove's plot
+    panel as ``.data[0]``…
+``/robot/ee_pose/position``, ``/robot/ee_wrench/force``, ``/robot/ee_wrench/torque``
+    the same type: copies of the hand position (m), force (N) and torque (N m), so a
+    generic viewer plots them (Rerun's loader plots neither ``PoseInFrame`` nor
+    ``WrenchStamped``); readers take the values from the typed topics above.
+``/robot/gripper`` (formats 1 and 2)
     ``sensor_msgs/msg/JointState`` with three named "joints" whose ``position`` carries
     ``gripper_width`` (m), ``grasp_force`` (commanded, N) and ``grasped`` (1.0 or 0.0);
-    velocity and effort are empty. Chosen so Rerun's MCAP loader plots it natively.
+    velocity and effort empty. Still read (:func:`decode_joint_state_cdr`).
 ``/episode/events``
     ``foxglove.Log``: ``name`` = event name, ``message`` = ``name`` or ``"name: detail"``,
     level INFO for phase markers, WARNING for ``frame_dropped``, ERROR for faults/aborts.
@@ -36,8 +47,9 @@ Topic by topic (encodings and schema names are :data:`visclab.formats.log_schema
 ``/tf``, ``/robot_description``, ``/sim/scene``
     the 3D scene: see :mod:`visclab.episode_log.scene_codec`.
 
-All four robot topics of one :class:`RobotStateSample` carry the same stamp (``header.stamp``
-or ``timestamp``) and the same ``publish_time``: the reader joins them on it.
+All robot topics of one :class:`RobotStateSample` carry the same stamp (``header.stamp``
+or ``timestamp``, where the type has one) and the same ``publish_time``: the reader joins
+them on it.
 """
 
 from __future__ import annotations
@@ -62,13 +74,23 @@ from visclab.formats.log_schema import (
     EVENT_FAULT,
     EVENT_FRAME_DROPPED,
     FINGER_JOINT_NAMES,
+    TOPIC_EE_FORCE,
+    TOPIC_EE_POSITION,
+    TOPIC_EE_TORQUE,
+    TOPIC_FINGER_POSITIONS,
+    TOPIC_GRASP_FORCE,
+    TOPIC_GRASPED,
+    TOPIC_GRIPPER_WIDTH,
     CameraTiming,
     EpisodeEvent,
     RobotStateSample,
 )
 
-JOINT_STATE_NAMES = (*ARM_JOINT_NAMES, *FINGER_JOINT_NAMES)
+JOINT_STATE_NAMES = ARM_JOINT_NAMES
+LEGACY_JOINT_STATE_NAMES = (*ARM_JOINT_NAMES, *FINGER_JOINT_NAMES)
+"""``/robot/joint_states`` of formats 1 and 2: the arm, then the fingers."""
 GRIPPER_NAMES = ("gripper_width", "grasp_force", "grasped")
+"""The "joints" of the format 1 and 2 ``/robot/gripper`` record."""
 FLUID_SURFACE_JSON_SCHEMA = json.dumps(
     {
         "title": "visclab.FluidSurface",
@@ -137,8 +159,21 @@ float64 y
 float64 z
 """
 )
+FLOAT64_MULTI_ARRAY_MSGDEF = f"""std_msgs/MultiArrayLayout layout
+float64[] data
+{_SEPARATOR}
+MSG: std_msgs/MultiArrayLayout
+std_msgs/MultiArrayDimension[] dim
+uint32 data_offset
+{_SEPARATOR}
+MSG: std_msgs/MultiArrayDimension
+string label
+uint32 size
+uint32 stride
+"""
 ROS2_MSGDEFS = {
     "sensor_msgs/msg/JointState": JOINT_STATE_MSGDEF,
+    "std_msgs/msg/Float64MultiArray": FLOAT64_MULTI_ARRAY_MSGDEF,
     "geometry_msgs/msg/WrenchStamped": WRENCH_STAMPED_MSGDEF,
     "std_msgs/msg/String": "string data\n",
 }
@@ -244,16 +279,114 @@ class _CdrTemplate:
         return bytes(data)
 
 
-_JOINT_STATE = _CdrTemplate(BASE_FRAME, JOINT_STATE_NAMES, (9, 9, 9), sequence=True)
+class _FloatArrayTemplate:
+    """A ``std_msgs/msg/Float64MultiArray`` with one labelled dimension of ``count``
+    values: everything but the doubles is laid out once."""
+
+    __slots__ = ("_offset", "_run", "_template")
+
+    def __init__(self, label: str, count: int) -> None:
+        buffer = _CdrBuffer()
+        buffer.uint32(1)  # layout.dim: one dimension
+        buffer.string(label)
+        buffer.uint32(count)  # size
+        buffer.uint32(count)  # stride
+        buffer.uint32(0)  # layout.data_offset
+        buffer.uint32(count)  # data's length
+        buffer.align(8)
+        self._offset = len(buffer.data)
+        buffer.data += bytes(8 * count)
+        self._template = bytes(buffer.data)
+        self._run = struct.Struct(f"<{count}d")
+
+    def pack(self, values: tuple[float, ...]) -> bytes:
+        data = bytearray(self._template)
+        self._run.pack_into(data, self._offset, *values)
+        return bytes(data)
+
+
+_JOINT_STATE = _CdrTemplate(BASE_FRAME, JOINT_STATE_NAMES, (7, 7, 7), sequence=True)
+_LEGACY_JOINT_STATE = _CdrTemplate(BASE_FRAME, LEGACY_JOINT_STATE_NAMES, (9, 9, 9), sequence=True)
 _GRIPPER = _CdrTemplate(BASE_FRAME, GRIPPER_NAMES, (3, 0, 0), sequence=True)
 _WRENCH = _CdrTemplate(BASE_FRAME, None, (6,), sequence=False)
 _NAN_PAIR = (float("nan"), float("nan"))
 
+FLOAT_ARRAY_LABELS: dict[str, tuple[str, int]] = {
+    TOPIC_GRIPPER_WIDTH: ("gripper_width_m", 1),
+    TOPIC_GRASP_FORCE: ("grasp_force_n", 1),
+    TOPIC_GRASPED: ("grasped_0_or_1", 1),
+    TOPIC_FINGER_POSITIONS: ("finger_positions_m", 2),
+    TOPIC_EE_POSITION: ("ee_position_xyz_m", 3),
+    TOPIC_EE_FORCE: ("ee_force_xyz_n", 3),
+    TOPIC_EE_TORQUE: ("ee_torque_xyz_nm", 3),
+}
+"""topic -> (``layout.dim[0].label``, number of values) of each Float64MultiArray topic."""
+_FLOAT_ARRAYS = {
+    topic: _FloatArrayTemplate(label, count) for topic, (label, count) in FLOAT_ARRAY_LABELS.items()
+}
+
+
+def float_array_values(sample: RobotStateSample) -> dict[str, tuple[float, ...]]:
+    """The values each Float64MultiArray topic carries for one sample."""
+    return {
+        TOPIC_GRIPPER_WIDTH: (float(sample.gripper_width_m),),
+        TOPIC_GRASP_FORCE: (float(sample.grasp_force_n),),
+        TOPIC_GRASPED: (1.0 if sample.grasped else 0.0,),
+        TOPIC_FINGER_POSITIONS: tuple(map(float, sample.finger_positions_m)),
+        TOPIC_EE_POSITION: tuple(map(float, sample.ee_position_m)),
+        TOPIC_EE_FORCE: tuple(map(float, sample.ee_force_n)),
+        TOPIC_EE_TORQUE: tuple(map(float, sample.ee_torque_nm)),
+    }
+
+
+def encode_float_arrays(sample: RobotStateSample) -> list[tuple[str, bytes]]:
+    """(topic, bytes) of every Float64MultiArray topic for one sample; identical to
+    encoding :func:`float_array_message` with the reference encoder."""
+    return [
+        (topic, _FLOAT_ARRAYS[topic].pack(values))
+        for topic, values in float_array_values(sample).items()
+    ]
+
+
+def float_array_message(topic: str, values: tuple[float, ...]) -> dict[str, Any]:
+    label, count = FLOAT_ARRAY_LABELS[topic]
+    return {
+        "layout": {"dim": [{"label": label, "size": count, "stride": count}], "data_offset": 0},
+        "data": [float(v) for v in values],
+    }
+
+
+def decode_float_array_cdr(data: bytes) -> tuple[str, tuple[float, ...]]:
+    """``std_msgs/msg/Float64MultiArray`` -> (first dimension's label or "", data).
+
+    Raises:
+        ValueError, struct.error: not a little-endian CDR Float64MultiArray.
+    """
+    cursor = _CdrCursor(data)
+    labels = []
+    for _ in range(cursor.uint32()):
+        labels.append(cursor.string())
+        cursor.uint32()  # size
+        cursor.uint32()  # stride
+    cursor.uint32()  # data_offset
+    return (labels[0] if labels else ""), cursor.float64_sequence()
+
 
 def encode_joint_state(sample: RobotStateSample) -> bytes:
-    """``/robot/joint_states`` (``sensor_msgs/msg/JointState``) for one sample; identical
-    to encoding :func:`joint_state_message` with the reference encoder."""
+    """``/robot/joint_states`` (``sensor_msgs/msg/JointState``, the 7 arm joints) for one
+    sample; identical to encoding :func:`joint_state_message` with the reference encoder."""
     return _JOINT_STATE.pack(
+        sample.time_ns,
+        tuple(sample.joint_positions_rad),
+        tuple(sample.joint_velocities_rad_s),
+        tuple(sample.joint_efforts_nm),
+    )
+
+
+def encode_legacy_joint_state(sample: RobotStateSample) -> bytes:
+    """``/robot/joint_states`` as formats 1 and 2 wrote it (arm and fingers, NaN finger
+    velocity and effort): kept so tests can build a log of the old layout."""
+    return _LEGACY_JOINT_STATE.pack(
         sample.time_ns,
         (*sample.joint_positions_rad, *sample.finger_positions_m),
         (*sample.joint_velocities_rad_s, *_NAN_PAIR),
@@ -261,8 +394,9 @@ def encode_joint_state(sample: RobotStateSample) -> bytes:
     )
 
 
-def encode_gripper(sample: RobotStateSample) -> bytes:
-    """``/robot/gripper`` (``sensor_msgs/msg/JointState``); see :func:`gripper_message`."""
+def encode_legacy_gripper(sample: RobotStateSample) -> bytes:
+    """``/robot/gripper`` as formats 1 and 2 wrote it (``sensor_msgs/msg/JointState``);
+    see :func:`legacy_gripper_message`."""
     return _GRIPPER.pack(
         sample.time_ns,
         (sample.gripper_width_m, sample.grasp_force_n, 1.0 if sample.grasped else 0.0),
@@ -493,6 +627,16 @@ def joint_state_message(sample: RobotStateSample) -> dict[str, Any]:
     return {
         "header": {"stamp": _stamp(sample.time_ns), "frame_id": BASE_FRAME},
         "name": list(JOINT_STATE_NAMES),
+        "position": [*map(float, sample.joint_positions_rad)],
+        "velocity": [*map(float, sample.joint_velocities_rad_s)],
+        "effort": [*map(float, sample.joint_efforts_nm)],
+    }
+
+
+def legacy_joint_state_message(sample: RobotStateSample) -> dict[str, Any]:
+    return {
+        "header": {"stamp": _stamp(sample.time_ns), "frame_id": BASE_FRAME},
+        "name": list(LEGACY_JOINT_STATE_NAMES),
         "position": [
             *map(float, sample.joint_positions_rad),
             *map(float, sample.finger_positions_m),
@@ -514,7 +658,7 @@ def wrench_message(sample: RobotStateSample) -> dict[str, Any]:
     }
 
 
-def gripper_message(sample: RobotStateSample) -> dict[str, Any]:
+def legacy_gripper_message(sample: RobotStateSample) -> dict[str, Any]:
     return {
         "header": {"stamp": _stamp(sample.time_ns), "frame_id": BASE_FRAME},
         "name": list(GRIPPER_NAMES),

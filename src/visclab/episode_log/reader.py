@@ -49,8 +49,12 @@ from visclab.formats.log_schema import (
     TOPIC_EE_POSE,
     TOPIC_EE_WRENCH,
     TOPIC_EVENTS,
+    TOPIC_FINGER_POSITIONS,
     TOPIC_FLUID_SURFACE,
+    TOPIC_GRASP_FORCE,
+    TOPIC_GRASPED,
     TOPIC_GRIPPER,
+    TOPIC_GRIPPER_WIDTH,
     TOPIC_JOINT_STATES,
     TOPIC_SIM_SCENE,
     TOPIC_TF,
@@ -62,6 +66,13 @@ from visclab.formats.log_schema import (
 )
 
 _NAN = float("nan")
+GRIPPER_ARRAY_TOPICS = (
+    TOPIC_GRIPPER_WIDTH,
+    TOPIC_GRASP_FORCE,
+    TOPIC_GRASPED,
+    TOPIC_FINGER_POSITIONS,
+)
+"""Format 3's gripper topics the reader joins (the ee copies are for viewers only)."""
 REDUCE_FLAGS = {
     1: cv2.IMREAD_COLOR,
     2: cv2.IMREAD_REDUCED_COLOR_2,
@@ -304,7 +315,10 @@ class EpisodeReader:
     # -- robot state -----------------------------------------------------------------------
 
     def robot_state(self) -> RobotStateArrays:
-        """All robot state samples as arrays, joined across the four robot topics by stamp.
+        """All robot state samples as arrays, joined across the robot topics by stamp (the
+        gripper's Float64MultiArray topics of format 3 by ``publish_time``; format 1 and 2
+        logs by their ``/robot/gripper`` record and the finger joints in
+        ``/robot/joint_states``).
 
         Only samples present on every robot topic are returned (they are written
         together, so a difference means damage; :meth:`summary` reports per-topic counts).
@@ -316,8 +330,15 @@ class EpisodeReader:
         joints: dict[int, tuple] = {}
         poses: dict[int, tuple] = {}
         wrenches: dict[int, tuple] = {}
-        grippers: dict[int, tuple] = {}
-        robot_topics = [TOPIC_JOINT_STATES, TOPIC_EE_POSE, TOPIC_EE_WRENCH, TOPIC_GRIPPER]
+        grippers: dict[int, tuple] = {}  # formats 1 and 2: (width, force, grasped)
+        arrays: dict[str, dict[int, tuple[float, ...]]] = {t: {} for t in GRIPPER_ARRAY_TOPICS}
+        robot_topics = [
+            TOPIC_JOINT_STATES,
+            TOPIC_EE_POSE,
+            TOPIC_EE_WRENCH,
+            TOPIC_GRIPPER,
+            *GRIPPER_ARRAY_TOPICS,
+        ]
         for topic, message in self._topic_messages(robot_topics, in_time_order=False):
             if topic == TOPIC_JOINT_STATES:
                 t, _, position, velocity, effort = self._decode_cdr(
@@ -330,22 +351,43 @@ class EpisodeReader:
             elif topic == TOPIC_EE_WRENCH:
                 t, force, torque = self._decode_cdr(codec.decode_wrench_stamped_cdr, message)
                 wrenches[t] = (force, torque)
-            else:
+            elif topic == TOPIC_GRIPPER:
                 t, _, position, _, _ = self._decode_cdr(codec.decode_joint_state_cdr, message)
                 grippers[t] = position
+            else:  # format 3: one Float64MultiArray per quantity, stamped by publish_time
+                _, values = self._decode_cdr(codec.decode_float_array_cdr, message)
+                arrays[topic][int(message.publish_time)] = values
+
+        # format 3 gripper quantities, joined into the format 1 and 2 record
+        width, force, grasped = (
+            arrays[TOPIC_GRIPPER_WIDTH],
+            arrays[TOPIC_GRASP_FORCE],
+            arrays[TOPIC_GRASPED],
+        )
+        for t in set(width) & set(force) & set(grasped):
+            grippers[t] = (width[t][0], force[t][0], grasped[t][0])
+        fingers = arrays[TOPIC_FINGER_POSITIONS]
 
         times_set = set(joints) & set(poses)
         # Wrench and gripper are not required topics: absent entirely -> NaN columns.
-        nan3, nan_gripper = (_NAN,) * 3, (_NAN, _NAN, 0.0)
+        nan2, nan3, nan_gripper = (_NAN,) * 2, (_NAN,) * 3, (_NAN, _NAN, 0.0)
         if wrenches:
             times_set &= set(wrenches)
         if grippers:
             times_set &= set(grippers)
+        if fingers:
+            times_set &= set(fingers)
         times = sorted(times_set)
         n = len(times)
 
         def stack(values: list, width: int) -> np.ndarray:
             return np.asarray(values, dtype=np.float64).reshape(n, width)
+
+        def finger_positions(t: int) -> tuple[float, ...]:
+            if t in fingers:
+                return fingers[t][:2]
+            position = joints[t][0]  # formats 1 and 2: after the arm's 7 joints
+            return position[7:9] if len(position) >= 9 else nan2
 
         jp = [joints[t] for t in times]
         wr = [wrenches.get(t, (nan3, nan3)) for t in times]
@@ -355,7 +397,7 @@ class EpisodeReader:
             joint_positions_rad=stack([j[0][:7] for j in jp], 7),
             joint_velocities_rad_s=stack([j[1][:7] for j in jp], 7),
             joint_efforts_nm=stack([j[2][:7] for j in jp], 7),
-            finger_positions_m=stack([j[0][7:9] for j in jp], 2),
+            finger_positions_m=stack([finger_positions(t) for t in times], 2),
             ee_position_m=stack([poses[t][0] for t in times], 3),
             ee_orientation_xyzw=stack([poses[t][1] for t in times], 4),
             ee_force_n=stack([w[0] for w in wr], 3),

@@ -50,7 +50,7 @@ from visclab.formats.log_schema import (
     MetadataValueError,
 )
 
-SUPPORTED_LOG_FORMAT_VERSIONS = frozenset({1, LOG_FORMAT_VERSION})
+SUPPORTED_LOG_FORMAT_VERSIONS = frozenset({1, 2, LOG_FORMAT_VERSION})
 """Format 1 logs lack ``/camera/timing`` and read as before."""
 DROP_FACTOR = 1.5
 

@@ -8,8 +8,8 @@ Guarantees:
 * Chunks are closed (and flushed to the OS) whenever the open chunk spans
   ``chunk_duration_s`` of log time or of wall time, or holds ``chunk_target_bytes``: a
   crash or SIGKILL loses at most the open chunk (≤ ``chunk_duration_s``, default 0.5 s).
-  The five messages of one robot state sample (four robot topics and ``/tf``) always land
-  in the same chunk.
+  The messages of one robot state sample (the robot topics and ``/tf``) always land in
+  the same chunk.
 * Metadata (``visclab.episode``) and the protocol attachment are written first, so even a
   truncated file says what it holds. At close a ``visclab.episode.close`` metadata record
   holds the status (``complete`` or ``aborted``) and message counts.
@@ -50,7 +50,6 @@ from visclab.formats.log_schema import (
     TOPIC_EE_WRENCH,
     TOPIC_EVENTS,
     TOPIC_FLUID_SURFACE,
-    TOPIC_GRIPPER,
     TOPIC_JOINT_STATES,
     TOPIC_ROBOT_DESCRIPTION,
     TOPIC_SIM_SCENE,
@@ -261,7 +260,7 @@ class EpisodeWriter:
     def _before_record(self, log_time_ns: int) -> None:
         """Close the open chunk if it is too old for this record, or already full.
 
-        Called once per logical record (a state sample's five messages count as one), so a
+        Called once per logical record (a state sample's messages count as one), so a
         sample never straddles two chunks."""
         if self._chunk_first_log_ns is None:
             self._chunk_first_log_ns = log_time_ns
@@ -318,19 +317,20 @@ class EpisodeWriter:
 
     @_disk_errors_as_log_errors
     def write_state(self, sample: RobotStateSample) -> None:
-        """Write one robot state sample as five messages with the same stamp: the four
-        robot topics and ``/tf`` (forward kinematics of its joints). The first sample is
-        preceded by the robot description (``/robot_description``)."""
+        """Write one robot state sample as messages with the same stamp (and
+        ``publish_time``): the robot topics and ``/tf`` (forward kinematics of its
+        joints). The first sample is preceded by the robot description
+        (``/robot_description``)."""
         self._check_open()
         log_ns = self._log_time(sample.time_ns)
         t = int(sample.time_ns)
-        messages = (
+        messages = [
             (TOPIC_JOINT_STATES, codec.encode_joint_state(sample)),
             (TOPIC_EE_POSE, codec.encode_pose(sample)),
             (TOPIC_EE_WRENCH, codec.encode_wrench(sample)),
-            (TOPIC_GRIPPER, codec.encode_gripper(sample)),
-        )
-        self._before_record(log_ns)  # once: the five messages share a chunk
+            *codec.encode_float_arrays(sample),
+        ]
+        self._before_record(log_ns)  # once: the sample's messages share a chunk
         seq = self._counts[TOPIC_JOINT_STATES]
         if seq == 0:
             description = scene_codec.encode_string_cdr(self._robot_description)

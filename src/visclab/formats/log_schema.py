@@ -13,11 +13,30 @@ from typing import Any
 
 import numpy as np
 
-LOG_FORMAT_VERSION = 2
+LOG_FORMAT_VERSION = 3
 """Version of the episode-log layout. Readers refuse versions they do not know.
 
 1: the first layout. 2: adds ``/camera/timing`` (which clock each frame's stamp came
-from, its arrival time and the clock mapping); version 1 logs read as before."""
+from, its arrival time and the clock mapping); version 1 logs read as before.
+3: every robot quantity in a message type a generic viewer (Rerun's MCAP loader,
+Foxglove's plot panel) plots in one unit (issue 43):
+
+* ``/robot/joint_states`` holds the 7 arm joints only (rad, rad/s, N m), every value
+  measured; the finger joints, which had NaN velocity and effort and put metres in a
+  plot of radians, move to ``/robot/gripper/finger_positions`` (m).
+* ``/robot/gripper`` (a ``sensor_msgs/msg/JointState`` used as a record: width in m,
+  force in N and grasped 0/1 in one array) is gone: ``/robot/gripper/width`` (m),
+  ``/robot/gripper/grasp_force`` (N, commanded) and ``/robot/gripper/grasped`` (0 or 1)
+  each carry one quantity.
+* ``/robot/ee_pose`` and ``/robot/ee_wrench`` keep their types (``foxglove.PoseInFrame``,
+  ``geometry_msgs/msg/WrenchStamped``: what ROS tools and Foxglove's 3D and plot panels
+  read); copies for plotting, ``/robot/ee_pose/position`` (m), ``/robot/ee_wrench/force``
+  (N) and ``/robot/ee_wrench/torque`` (N m), are added beside them.
+
+The new topics are ``std_msgs/msg/Float64MultiArray`` (the one generic float type Rerun's
+loader plots): one quantity each, its name and unit in ``layout.dim[0].label``, stamped
+by the message's ``publish_time`` (the sample's time, as on every robot topic). Version 1
+and 2 logs read as before (:data:`LEGACY_TOPICS`)."""
 
 METADATA_NAME = "visclab.episode"
 PROTOCOL_ATTACHMENT_NAME = "protocol.yaml"
@@ -35,6 +54,14 @@ TOPIC_JOINT_STATES = "/robot/joint_states"
 TOPIC_EE_POSE = "/robot/ee_pose"
 TOPIC_EE_WRENCH = "/robot/ee_wrench"
 TOPIC_GRIPPER = "/robot/gripper"
+"""Format 1 and 2 only: the gripper as a ``JointState`` record (width, force, grasped)."""
+TOPIC_GRIPPER_WIDTH = "/robot/gripper/width"
+TOPIC_GRASP_FORCE = "/robot/gripper/grasp_force"
+TOPIC_GRASPED = "/robot/gripper/grasped"
+TOPIC_FINGER_POSITIONS = "/robot/gripper/finger_positions"
+TOPIC_EE_POSITION = "/robot/ee_pose/position"
+TOPIC_EE_FORCE = "/robot/ee_wrench/force"
+TOPIC_EE_TORQUE = "/robot/ee_wrench/torque"
 TOPIC_EVENTS = "/episode/events"
 TOPIC_FLUID_SURFACE = "/sim/fluid_surface"
 TOPIC_TF = "/tf"
@@ -48,7 +75,13 @@ TOPICS: dict[str, tuple[str, str]] = {
     TOPIC_JOINT_STATES: ("ros2msg", "sensor_msgs/msg/JointState"),
     TOPIC_EE_POSE: ("protobuf", "foxglove.PoseInFrame"),
     TOPIC_EE_WRENCH: ("ros2msg", "geometry_msgs/msg/WrenchStamped"),
-    TOPIC_GRIPPER: ("ros2msg", "sensor_msgs/msg/JointState"),
+    TOPIC_GRIPPER_WIDTH: ("ros2msg", "std_msgs/msg/Float64MultiArray"),
+    TOPIC_GRASP_FORCE: ("ros2msg", "std_msgs/msg/Float64MultiArray"),
+    TOPIC_GRASPED: ("ros2msg", "std_msgs/msg/Float64MultiArray"),
+    TOPIC_FINGER_POSITIONS: ("ros2msg", "std_msgs/msg/Float64MultiArray"),
+    TOPIC_EE_POSITION: ("ros2msg", "std_msgs/msg/Float64MultiArray"),
+    TOPIC_EE_FORCE: ("ros2msg", "std_msgs/msg/Float64MultiArray"),
+    TOPIC_EE_TORQUE: ("ros2msg", "std_msgs/msg/Float64MultiArray"),
     TOPIC_EVENTS: ("protobuf", "foxglove.Log"),
     TOPIC_FLUID_SURFACE: ("json", "visclab.FluidSurface"),
     TOPIC_CAMERA_TIMING: ("json", "visclab.CameraTiming"),
@@ -56,7 +89,15 @@ TOPICS: dict[str, tuple[str, str]] = {
     TOPIC_ROBOT_DESCRIPTION: ("ros2msg", "std_msgs/msg/String"),
     TOPIC_SIM_SCENE: ("protobuf", "foxglove.PointCloud"),
 }
-"""topic -> (message encoding, schema name), as in the design card."""
+"""topic -> (message encoding, schema name) of the current format, as in the design card
+(which allows "a small schema" for the gripper)."""
+
+LEGACY_TOPICS: dict[str, tuple[str, str]] = {
+    TOPIC_GRIPPER: ("ros2msg", "sensor_msgs/msg/JointState"),
+}
+"""Topics of formats 1 and 2 that format 3 no longer writes; readers still read them.
+Format 1 and 2 ``/robot/joint_states`` also held the two finger joints after the arm's
+(positions in m, velocity and effort NaN)."""
 
 REQUIRED_TOPICS = (TOPIC_CAMERA, TOPIC_JOINT_STATES, TOPIC_EE_POSE, TOPIC_EVENTS)
 

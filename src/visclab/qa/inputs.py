@@ -25,7 +25,10 @@ from visclab.formats.log_schema import (
     TOPIC_CAMERA,
     TOPIC_EE_POSE,
     TOPIC_EVENTS,
+    TOPIC_GRASP_FORCE,
+    TOPIC_GRASPED,
     TOPIC_GRIPPER,
+    TOPIC_GRIPPER_WIDTH,
     EpisodeEvent,
     EpisodeMetadata,
 )
@@ -116,6 +119,11 @@ def read_qa_inputs(path: str | os.PathLike[str]) -> QaInputs:
     events: list[EpisodeEvent] = []
     poses: dict[int, tuple[float, float, float]] = {}
     grippers: dict[int, tuple[float, ...]] = {}
+    gripper_parts: dict[str, dict[int, float]] = {
+        TOPIC_GRIPPER_WIDTH: {},
+        TOPIC_GRASP_FORCE: {},
+        TOPIC_GRASPED: {},
+    }
     frames: list[FrameStats] = []
     undecodable = 0
     try:
@@ -138,9 +146,12 @@ def read_qa_inputs(path: str | os.PathLike[str]) -> QaInputs:
                 elif topic == TOPIC_EE_POSE:
                     t, position, _ = codec.decode_pose(record.data)
                     poses[t] = position
-                elif topic == TOPIC_GRIPPER:
+                elif topic == TOPIC_GRIPPER:  # formats 1 and 2
                     t, _, values, _, _ = codec.decode_joint_state_cdr(record.data)
                     grippers[t] = values
+                elif topic in gripper_parts:  # format 3: one quantity a topic
+                    _, values = codec.decode_float_array_cdr(record.data)
+                    gripper_parts[topic][int(record.publish_time)] = values[0]
                 elif topic == TOPIC_EVENTS:
                     events.append(codec.decode_event(record.data))
     except LogError as error:
@@ -153,6 +164,9 @@ def read_qa_inputs(path: str | os.PathLike[str]) -> QaInputs:
         raise QaError(str(error)) from None
     if not frames:
         raise QaError(f"{path} has no decodable camera frame; QA needs the camera")
+    width, force, grasped = gripper_parts.values()
+    for t in set(width) & set(force) & set(grasped):
+        grippers[t] = (width[t], force[t], grasped[t])
     times = sorted(set(poses) & set(grippers)) if grippers else sorted(poses)
     if len(times) < 3:
         raise QaError(f"{path} has {len(times)} robot state samples; QA needs the robot state")

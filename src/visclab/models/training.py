@@ -327,108 +327,39 @@ def fit(
     """Train ``task`` until ``config.epochs`` epochs are done or the time budget ends."""
     if len(train_rows) == 0:
         raise ModelError("no training windows: the dataset's train split is empty")
-    epoch_size = len(train_rows)
-    if config.windows_per_video is not None:
-        counts = np.unique(train_rows[:, 0], return_counts=True)[1]
-        epoch_size = int(np.minimum(counts, config.windows_per_video).sum())
-    per_epoch = min(epoch_size, config.max_windows_per_epoch or epoch_size)
+    per_epoch = _windows_per_epoch(train_rows, config)
     batches_per_epoch = math.ceil(per_epoch / config.batch_size)
-    start_time = time.perf_counter()
-    val_estimate_s: float | None = None
-    rate_windows_s = 0.0  # measured training rate, carried across epochs
+    budget = _BudgetClock(config.time_budget_s, val_windows)
     remaining_epochs = config.epochs - state.epochs_done
     if remaining_epochs <= 0:
         return state
-    progress = Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[info]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        disable=not show_progress,
-        transient=False,
-    )
+    progress = _progress(console, show_progress)
     with progress:
         bar = progress.add_task(label, total=remaining_epochs * batches_per_epoch, info="")
+
+        def advanced(epoch: int, loss: float) -> None:
+            progress.update(
+                bar, advance=1, info=f"epoch {epoch + 1}/{config.epochs} loss {loss:.4g}"
+            )
+
         for epoch in range(state.epochs_done, config.epochs):
             rng = np.random.default_rng([config.seed, epoch])
-            generator = torch.Generator().manual_seed(config.seed * 1_000_003 + epoch)
             rows = epoch_rows(train_rows, config.windows_per_video, rng)[:per_epoch]
-            task.model.train()
             epoch_start = time.perf_counter()
-            loss_sum, seen, stopped = 0.0, 0, False
-            for batch_rows in batches(rows, config.batch_size):
-                # Stop before a step that would not leave time for it and a validation
-                # (validation estimated from the last one, else at twice the train rate).
-                if config.time_budget_s is not None and (seen > 0 or rate_windows_s):
-                    elapsed = time.perf_counter() - start_time
-                    if seen > 0:
-                        rate_windows_s = seen / max(time.perf_counter() - epoch_start, 1e-9)
-                    val_s = (
-                        val_estimate_s
-                        if val_estimate_s is not None
-                        else val_windows / (2 * rate_windows_s)
-                    )
-                    step_s = len(batch_rows) / rate_windows_s
-                    if elapsed + step_s + val_s > config.time_budget_s:
-                        stopped = True
-                        break
-                loss = task.train_batch(batch_rows, generator)
-                if not math.isfinite(loss):
-                    _fall_back_to_fp32(task, state, epoch, f"loss {loss}", progress.console)
-                    continue
-                loss_sum += loss * len(batch_rows)
-                seen += len(batch_rows)
-                progress.update(
-                    bar, advance=1, info=f"epoch {epoch + 1}/{config.epochs} loss {loss:.4g}"
-                )
+            loss_sum, seen, stopped = _train_epoch(
+                task, state, rows, epoch, config, budget, progress.console, advanced
+            )
             if seen == 0:  # the budget ended before this epoch's first step
                 state.stopped_by = "time budget"
                 if state.epochs_done > 0:
                     task.save_last(state)
                 break
             train_s = time.perf_counter() - epoch_start
-            val_start = time.perf_counter()
-            val = task.validate()
-            if not math.isfinite(val["val_loss"]):
-                _fall_back_to_fp32(task, state, epoch, "validation loss NaN", progress.console)
-                val = task.validate()
-            if not math.isfinite(val["val_loss"]):
-                raise ModelError(f"validation loss is {val['val_loss']} after epoch {epoch + 1}")
-            val_estimate_s = time.perf_counter() - val_start
-            state.epochs_done = epoch + 1
-            state.windows_seen += seen
-            state.train_s += train_s
-            improved = val["val_loss"] < state.best_val_loss
-            if improved:
-                state.best_val_loss = val["val_loss"]
-                state.best_epoch = epoch + 1
-            row = {
-                "epoch": epoch + 1,
-                "train_loss": loss_sum / seen,
-                **val,
-                "train_windows": seen,
-                "windows_per_s": seen / train_s,
-                "epoch_s": train_s + val_estimate_s,
-                "elapsed_s": time.perf_counter() - start_time,
-                "best": int(improved),
-            }
-            state.history.append({k: float(v) for k, v in row.items()})
-            if improved:
+            val = _validate(task, state, epoch, progress.console, budget)
+            row = _record_epoch(state, epoch, loss_sum, seen, train_s, val, budget)
+            if row["best"]:
                 task.save_best(state)
-            patience_over = (
-                config.patience_epochs is not None
-                and state.epochs_done - state.best_epoch >= config.patience_epochs
-            )
-            if stopped:
-                state.stopped_by = "time budget"
-            elif state.epochs_done == config.epochs:
-                state.stopped_by = "epochs"
-            elif patience_over:
-                state.stopped_by = "early stopping"
-                stopped = True
+            stopped = _stop_reason(state, config, stopped)
             task.save_last(state)
             metrics.write(row)
             if show_progress and not progress.console.is_terminal:
@@ -445,3 +376,147 @@ def fit(
             if stopped:
                 break
     return state
+
+
+def _windows_per_epoch(train_rows: np.ndarray, config: TrainConfig) -> int:
+    """Windows one epoch draws: every train window, or ``windows_per_video`` of each
+    video, capped by ``max_windows_per_epoch``."""
+    epoch_size = len(train_rows)
+    if config.windows_per_video is not None:
+        counts = np.unique(train_rows[:, 0], return_counts=True)[1]
+        epoch_size = int(np.minimum(counts, config.windows_per_video).sum())
+    return min(epoch_size, config.max_windows_per_epoch or epoch_size)
+
+
+def _progress(console: Console | None, show_progress: bool) -> Progress:
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        disable=not show_progress,
+        transient=False,
+    )
+
+
+class _BudgetClock:
+    """The time budget of one ``fit``: whether a step still leaves time for itself and a
+    validation (estimated from the last validation, else at twice the train rate)."""
+
+    def __init__(self, budget_s: float | None, val_windows: int) -> None:
+        self.budget_s = budget_s
+        self.val_windows = val_windows
+        self.start_s = time.perf_counter()
+        self.val_estimate_s: float | None = None
+        self.rate_windows_s = 0.0  # measured training rate, carried across epochs
+
+    def elapsed_s(self) -> float:
+        return time.perf_counter() - self.start_s
+
+    def allows(self, batch_windows: int, seen: int, epoch_start_s: float) -> bool:
+        """False when the next step of ``batch_windows`` would run past the budget."""
+        if self.budget_s is None or not (seen > 0 or self.rate_windows_s):
+            return True
+        elapsed = self.elapsed_s()
+        if seen > 0:
+            self.rate_windows_s = seen / max(time.perf_counter() - epoch_start_s, 1e-9)
+        val_s = (
+            self.val_estimate_s
+            if self.val_estimate_s is not None
+            else self.val_windows / (2 * self.rate_windows_s)
+        )
+        step_s = batch_windows / self.rate_windows_s
+        return elapsed + step_s + val_s <= self.budget_s
+
+
+def _train_epoch(
+    task: Task,
+    state: LoopState,
+    rows: np.ndarray,
+    epoch: int,
+    config: TrainConfig,
+    budget: _BudgetClock,
+    console: Console,
+    advanced: Callable[[int, float], None],
+) -> tuple[float, int, bool]:
+    """One epoch's steps: (summed loss, windows seen, stopped by the budget)."""
+    generator = torch.Generator().manual_seed(config.seed * 1_000_003 + epoch)
+    task.model.train()
+    epoch_start = time.perf_counter()
+    loss_sum, seen = 0.0, 0
+    for batch_rows in batches(rows, config.batch_size):
+        if not budget.allows(len(batch_rows), seen, epoch_start):
+            return loss_sum, seen, True
+        loss = task.train_batch(batch_rows, generator)
+        if not math.isfinite(loss):
+            _fall_back_to_fp32(task, state, epoch, f"loss {loss}", console)
+            continue
+        loss_sum += loss * len(batch_rows)
+        seen += len(batch_rows)
+        advanced(epoch, loss)
+    return loss_sum, seen, False
+
+
+def _validate(
+    task: Task, state: LoopState, epoch: int, console: Console, budget: _BudgetClock
+) -> dict[str, float]:
+    """The validation figures after ``epoch`` (once more in fp32 if they are NaN)."""
+    val_start = time.perf_counter()
+    val = task.validate()
+    if not math.isfinite(val["val_loss"]):
+        _fall_back_to_fp32(task, state, epoch, "validation loss NaN", console)
+        val = task.validate()
+    if not math.isfinite(val["val_loss"]):
+        raise ModelError(f"validation loss is {val['val_loss']} after epoch {epoch + 1}")
+    budget.val_estimate_s = time.perf_counter() - val_start
+    return val
+
+
+def _record_epoch(
+    state: LoopState,
+    epoch: int,
+    loss_sum: float,
+    seen: int,
+    train_s: float,
+    val: dict[str, float],
+    budget: _BudgetClock,
+) -> dict[str, Any]:
+    """Count the epoch into ``state`` (best epoch included) and return its metrics row."""
+    state.epochs_done = epoch + 1
+    state.windows_seen += seen
+    state.train_s += train_s
+    improved = val["val_loss"] < state.best_val_loss
+    if improved:
+        state.best_val_loss = val["val_loss"]
+        state.best_epoch = epoch + 1
+    row = {
+        "epoch": epoch + 1,
+        "train_loss": loss_sum / seen,
+        **val,
+        "train_windows": seen,
+        "windows_per_s": seen / train_s,
+        "epoch_s": train_s + (budget.val_estimate_s or 0.0),
+        "elapsed_s": budget.elapsed_s(),
+        "best": int(improved),
+    }
+    state.history.append({k: float(v) for k, v in row.items()})
+    return row
+
+
+def _stop_reason(state: LoopState, config: TrainConfig, stopped: bool) -> bool:
+    """Set ``state.stopped_by`` and return whether training stops after this epoch."""
+    patience_over = (
+        config.patience_epochs is not None
+        and state.epochs_done - state.best_epoch >= config.patience_epochs
+    )
+    if stopped:
+        state.stopped_by = "time budget"
+    elif state.epochs_done == config.epochs:
+        state.stopped_by = "epochs"
+    elif patience_over:
+        state.stopped_by = "early stopping"
+        stopped = True
+    return stopped

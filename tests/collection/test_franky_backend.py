@@ -32,6 +32,7 @@ from visclab.formats.log_schema import (
     EVENT_ABORTED,
     EVENT_FAULT,
     EVENT_PUSH_END,
+    EVENT_PUSH_ONSET,
     EVENT_PUSH_START,
     EVENT_STATE_DROPPED,
 )
@@ -286,7 +287,10 @@ def test_full_rate_state_logs_the_push_at_the_robots_1_khz_without_drops(
     push_ns = state.time_ns[(state.time_ns >= start_ns) & (state.time_ns <= end_ns)]
     rate_hz = (push_ns.size - 1) / ((push_ns[-1] - push_ns[0]) * 1e-9)
     assert rate_hz >= 900, rate_hz  # on the robot's clock: every state of the motion
-    assert np.diff(push_ns).max() <= 2_000_000  # no stretch of the push left out
+    onset_ns = reader.event_time_ns(EVENT_PUSH_ONSET)  # franky starts a motion ms after move()
+    assert onset_ns is not None
+    moving_ns = push_ns[push_ns >= onset_ns]
+    assert np.diff(moving_ns).max() <= 2_000_000  # no stretch of the motion left out
     assert np.all(np.diff(state.time_ns) % 1_000_000 == 0)  # the robot's own stamps
     assert abs(push_figures(reader)["distance_m"] - 0.30) <= 0.002
 
@@ -319,3 +323,32 @@ def test_a_full_state_stream_drops_and_counts_and_the_motion_runs_on(
             time.sleep(0.01)
     finally:
         robot.disconnect()
+
+
+def test_a_recorder_behind_the_stream_logs_state_dropped_and_records_on(
+    held_object_host: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import functools
+    import io
+
+    from rich.console import Console
+
+    from visclab.collection import franky_backend
+    from visclab.collection.session import record_session
+    from visclab.collection.state_stream import StateStream
+
+    # room for one state: the recorder takes the stream every 10 ms, franky offers every 1 ms
+    monkeypatch.setattr(franky_backend, "StateStream", functools.partial(StateStream, capacity=1))
+    record_session(
+        SMOKE, robot=f"franky:{held_object_host}", camera="sim", out=tmp_path, only=["water"],
+        repetitions=1, yes=True, resolution=(160, 120), realtime="ignore", state_rate="full",
+        console=Console(file=io.StringIO()),
+    )  # fmt: skip
+    reader = EpisodeReader(only_log(tmp_path))
+    assert reader.close_status == "complete"
+    drops = [e.detail for e in reader.events() if e.name == EVENT_STATE_DROPPED]
+    counts = [int(detail.split()[0]) for detail in drops]
+    assert counts and min(counts) >= 1, drops
+    total = int(drops[-1].split("(")[-1].split()[0])  # "(N in this episode)"
+    assert total == sum(counts) >= 500, drops  # most of the ~2 s of motion at 1 kHz
+    assert EVENT_PUSH_END in [e.name for e in reader.events()]  # the episode went on

@@ -257,15 +257,19 @@ class EpisodeRecorder:
         ``state_dropped`` event."""
         streamed = self.robot.take_streamed_states()
         polled = self.robot.read_state()
-        new = [*streamed, polled] if polled is not self._polled_state else streamed
+        fresh = polled is not self._polled_state  # a resent state is the same object
         self._polled_state = polled
+        newest = self._last_state
+        for sample in streamed:
+            if newest is None or sample.time_ns > newest.time_ns:
+                newest = sample
+        if newest is None or (fresh and not streamed) or polled.time_ns > newest.time_ns:
+            newest = polled  # a polled-only robot: its latest state, as it comes
+        self._last_state = newest
+        new = [*streamed, polled] if fresh else streamed
         for sample in new:
             self.sink.state(sample)
-            if self._last_state is None or sample.time_ns > self._last_state.time_ns:
-                self._last_state = sample
         self.stats.states += len(new)
-        if self._last_state is None:
-            self._last_state = polled
         dropped = self.robot.states_dropped - self._initial_state_drops
         if dropped > self.stats.states_dropped:
             self._event(

@@ -130,6 +130,12 @@ class RobotTimeClock(Clock):
                 return self._last_ns
         return self._last_ns + (wall_ns - self._last_wall_ns)
 
+    def detach(self) -> None:
+        """Stop reading the robot (it is being disconnected): wall-clock speed from the last
+        reading on, and no reference left to the connection, so it can close."""
+        self.alive = False
+        self._read_time_ms = None
+
     def sleep_until(self, time_ns: int) -> None:
         while True:
             remaining_s = (time_ns - self.now_ns()) * 1e-9
@@ -306,10 +312,15 @@ class FrankyRobot(Robot):
                 raise CollectionError(f"the robot at {self._host} did not recover from errors")
 
     def disconnect(self) -> None:
+        """Stop, then drop every reference to franky's robot: its motions hold this
+        object's callbacks, so a reference back (the clock's) would keep the connection
+        open and the robot refusing the next client."""
         if self._robot is not None:
             self.stop()
         self._robot = None
         self._gripper = None
+        if self.episode_clock is not None:
+            self.episode_clock.detach()
 
     @property
     def is_connected(self) -> bool:

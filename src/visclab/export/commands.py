@@ -25,7 +25,7 @@ def lerobot(
         ),
     ] = False,
 ) -> None:
-    """Write the sessions' episodes as one LeRobotDataset v3.0 (docs/export.md)."""
+    """Write the sessions' episodes as one LeRobotDataset v3.0."""
     from rich.console import Console
     from rich.markup import escape
 

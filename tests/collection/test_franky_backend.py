@@ -182,12 +182,14 @@ def test_realtime_enforce_by_default_says_what_is_missing(held_object_host: str)
         assert "PREEMPT_RT" in out
 
 
-def test_ctrl_c_mid_push_stops_the_arm_and_closes_the_log(tmp_path: Path) -> None:
+@pytest.mark.parametrize("state_rate", ["tick", "full"])
+def test_ctrl_c_mid_push_stops_the_arm_and_closes_the_log(tmp_path: Path, state_rate: str) -> None:
     pid_file = tmp_path / "pid"
     with franky_sim("--object", "--die-at", "0.05", "--signal-file", str(pid_file)) as host:
         command = [*VISCLAB, "record", str(SMOKE), "--robot", f"franky:{host}", "--camera"]
         command += ["sim", "--realtime", "ignore", "--yes", "--resolution", "160x120"]
         command += ["--only", "water", "--repetitions", "1", "--out", str(tmp_path / "s")]
+        command += ["--state-rate", state_rate]
         process = subprocess.Popen(
             command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO
         )
@@ -200,6 +202,8 @@ def test_ctrl_c_mid_push_stops_the_arm_and_closes_the_log(tmp_path: Path) -> Non
     assert aborted_ns is not None
     state = reader.robot_state()
     assert (state.time_ns > aborted_ns).sum() >= 5  # the log kept receiving state
+    if state_rate == "full":  # every state of the stop motion
+        assert np.diff(state.time_ns[state.time_ns > aborted_ns]).max() <= 2_000_000
     end_x = state.ee_position_m[-1, 0]
     assert end_x < 0.31 + 0.25, end_x  # stopped, not pushed through
     assert np.linalg.norm(state.ee_position_m[-1] - state.ee_position_m[-5]) < 0.002

@@ -3,6 +3,7 @@ selected on the validation videos."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,7 @@ from visclab.models.head_data import (
     viscosity_labels,
 )
 from visclab.models.latents import INFERENCE_BATCH_SIZE, encode_rows
-from visclab.models.run import AUTOENCODER_FILE, autoencoder_file
+from visclab.models.run import AUTOENCODER_FILE, Run, autoencoder_file
 from visclab.models.run_records import ClipHeadRecord
 
 MOTION_TASKS = ("classification", "regression")
@@ -88,52 +89,11 @@ def train_clip_head(
     val_rows = validation_rows(store, run.dataset_path, fold)
     check_heads_can_learn(store, train_rows, val_rows)
     train_rows, val_rows = feature_rows(train_rows), feature_rows(val_rows)
-    classification = len(run.classes) >= 2
-    task = "classification" if classification else "regression"
-    metric = "video_accuracy" if classification else "mean_abs_log10_error"
-    figure_of = _clip_class_figures if classification else _clip_regression_figures
-
-    def labels_of(videos: np.ndarray) -> np.ndarray:
-        if classification:
-            return class_labels(store, videos[:, None], run.classes)
-        return viscosity_labels(store, videos[:, None])
-
-    def fit(x: np.ndarray, labels: np.ndarray, candidate: tuple[str, float] | None):
-        """The head's model: ``candidate`` (regressor, α) for regression."""
-        if classification or candidate is None:
-            return fit_shrunk_lda(x, labels, run.classes)
-        regressor, alpha = candidate
-        if regressor in LEVEL_REGRESSORS:
-            estimate = LEVEL_ESTIMATES[regressor]
-            return LevelRegressor.fit(x, labels, alpha, seed=seed, estimate=estimate)
-        return ClipRegressor.fit(x, labels, alpha)
-
-    def error_sum(model, x: np.ndarray, labels: np.ndarray) -> float:
-        if classification:  # by name: a head knows only the classes it was fitted on
-            predicted = np.array(model.classes)[model.predict(x.astype(np.float32))]
-            return float((predicted != np.array(run.classes)[labels]).sum())
-        return float(np.abs(np.log10(model.predict_cp(x)) - np.log10(labels)).sum())
-
-    # The surface motion is offered where every train and validation video carries it
-    # (not: a clip too short for it, masks it could not be measured on, a dataset built
-    # before it was measured); otherwise the search holds the latents alone.
-    motion_of = dataset_motion(store)
-    offer_motion = task in MOTION_TASKS and all(
-        motion_of(int(v)) is not None
-        for v in np.unique(np.concatenate([train_rows[:, 0], val_rows[:, 0]]))
-    )
-
-    def with_weighted_motion(x: np.ndarray, videos: np.ndarray, weight: int) -> np.ndarray:
-        return with_motion(x, motion_rows(motion_of, videos), weight) if weight else x
-
+    kind = _HeadKind(run, store, seed)
     # Which encoder a classification head would rather read is not measured: it reads the
     # best checkpoint's, and the search stays as long as it was.
-    encoder_epochs: list[int | None] = [None] if classification else [None, *snapshot_epochs(run)]
-    search: list[dict[str, float | str]] = []
-    Choice = tuple[int | None, int, int, tuple[str, float] | None]
-    best: tuple[float, Choice, dict[str, float | str]] | None = None
-    features: dict[Choice, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
-    window_x: tuple[np.ndarray, np.ndarray] | None = None
+    encoder_epochs = [None] if kind.classification else [None, *snapshot_epochs(run)]
+    found = _Search(kind, _offers_motion(kind, store, train_rows, val_rows))
     for encoder_epoch in encoder_epochs:
         encoder = (
             best_encoder
@@ -142,63 +102,192 @@ def train_clip_head(
         )
         train_latents = encode_rows(encoder, store, train_rows, torch_device, batch_size)
         val_latents = encode_rows(encoder, store, val_rows, torch_device, batch_size)
+        found.try_encoder(encoder_epoch, train_latents, train_rows, val_latents, val_rows)
+    assert found.best is not None
+    _, choice, chosen = found.best
+    encoder_epoch, first_windows, motion_weight, candidate = choice
+    train_videos, train_x, val_videos, val_x = found.features[choice]
+    train_labels, val_labels = kind.labels_of(train_videos), kind.labels_of(val_videos)
+    held_out = ClipHead(
+        kind.task, first_windows, kind.fit(train_x, train_labels, candidate), motion_weight
+    )
+    all_videos = np.concatenate([train_videos, val_videos])
+    all_x = np.concatenate([train_x, val_x])
+    head = ClipHead(
+        kind.task,
+        first_windows,
+        kind.fit(all_x, np.concatenate([train_labels, val_labels]), candidate),
+        motion_weight,
+    )
+    metric = kind.metric
+    metrics = {
+        "cross-validated": {"videos": len(all_videos), metric: chosen[f"cv_{metric}"]},
+        "val (fitted on train)": kind.figures(held_out, val_videos, val_x),
+        "train + val (fitted)": kind.figures(head, all_videos, all_x),
+    }
+    sha = head.save(run.file(CLIP_HEAD_FILE), run.arch.latent_dim)
+    run.record_file(CLIP_HEAD_FILE, sha)
+    _save_ranges(run, store, torch_device, head, encoder_epoch, (train_x, val_x), found.window_x)
+    run.record.clip_head = ClipHeadRecord(
+        task=head.task,
+        first_windows=head.first_windows,
+        motion_weight=head.motion_weight,
+        alpha=None if candidate is None else candidate[1],
+        regressor=head.regressor,
+        search=found.search,
+        selected_on="cross-validation",
+        fitted_on="train+val",
+        classes=head.classes,
+        encoder_epoch=encoder_epoch,
+        autoencoder_sha256=run.sha256(autoencoder_file(encoder_epoch)),
+        metrics=metrics,
+    )
+    run.save()
+    return metrics
+
+
+Candidate = tuple[str, float] | None
+"""A regression head's (regressor, α); None for a classification head."""
+Choice = tuple[int | None, int, int, Candidate]
+"""(encoder epoch or None for the best, first windows, motion weight, candidate)."""
+
+
+class _HeadKind:
+    """What differs between a classification and a regression clip head: labels, the
+    model fitted, the error counted and the figures reported."""
+
+    def __init__(self, run: Run, store: Any, seed: int) -> None:
+        self.run, self.store, self.seed = run, store, seed
+        self.classification = len(run.classes) >= 2
+        self.task = "classification" if self.classification else "regression"
+        self.metric = "video_accuracy" if self.classification else "mean_abs_log10_error"
+
+    def labels_of(self, videos: np.ndarray) -> np.ndarray:
+        if self.classification:
+            return class_labels(self.store, videos[:, None], self.run.classes)
+        return viscosity_labels(self.store, videos[:, None])
+
+    def strata(self, labels: np.ndarray) -> np.ndarray:
+        """The cross-validation's strata: the class, or the viscosity level."""
+        if self.classification:
+            return labels
+        return np.round(np.log10(labels) * 1000).astype(int)
+
+    def candidates(self) -> list[Candidate]:
+        return [None] if self.classification else list(REGRESSION_CANDIDATES)
+
+    def fit(self, x: np.ndarray, labels: np.ndarray, candidate: Candidate) -> Any:
+        """The head's model: ``candidate`` (regressor, α) for regression."""
+        if self.classification or candidate is None:
+            return fit_shrunk_lda(x, labels, self.run.classes)
+        regressor, alpha = candidate
+        if regressor in LEVEL_REGRESSORS:
+            estimate = LEVEL_ESTIMATES[regressor]
+            return LevelRegressor.fit(x, labels, alpha, seed=self.seed, estimate=estimate)
+        return ClipRegressor.fit(x, labels, alpha)
+
+    def error_sum(self, model: Any, x: np.ndarray, labels: np.ndarray) -> float:
+        if self.classification:  # by name: a head knows only the classes it was fitted on
+            predicted = np.array(model.classes)[model.predict(x.astype(np.float32))]
+            return float((predicted != np.array(self.run.classes)[labels]).sum())
+        return float(np.abs(np.log10(model.predict_cp(x)) - np.log10(labels)).sum())
+
+    def figures(self, head: ClipHead, videos: np.ndarray, x: np.ndarray) -> dict[str, Any]:
+        figure_of = _clip_class_figures if self.classification else _clip_regression_figures
+        return figure_of(head, self.store, videos, x)
+
+
+def _offers_motion(
+    kind: _HeadKind, store: Any, train_rows: np.ndarray, val_rows: np.ndarray
+) -> Callable[[int], Any] | None:
+    """The videos' surface motion where every train and validation video carries it (not:
+    a clip too short for it, masks it could not be measured on, a dataset built before it
+    was measured); None: the search holds the latents alone."""
+    motion_of = dataset_motion(store)
+    videos = np.unique(np.concatenate([train_rows[:, 0], val_rows[:, 0]]))
+    if kind.task in MOTION_TASKS and all(motion_of(int(v)) is not None for v in videos):
+        return motion_of
+    return None
+
+
+class _Search:
+    """The cross-validated search over encoders, first windows, motion weights and (for
+    regression) regressors; the lowest error wins, the first of equals kept."""
+
+    def __init__(self, kind: _HeadKind, motion_of: Callable[[int], Any] | None) -> None:
+        self.kind, self.motion_of = kind, motion_of
+        self.search: list[dict[str, float | str]] = []
+        self.best: tuple[float, Choice, dict[str, float | str]] | None = None
+        self.features: dict[Choice, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.window_x: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _with_motion(self, x: np.ndarray, videos: np.ndarray, weight: int) -> np.ndarray:
+        if not weight or self.motion_of is None:
+            return x
+        return with_motion(x, motion_rows(self.motion_of, videos), weight)
+
+    def try_encoder(
+        self,
+        encoder_epoch: int | None,
+        train_latents: np.ndarray,
+        train_rows: np.ndarray,
+        val_latents: np.ndarray,
+        val_rows: np.ndarray,
+    ) -> None:
+        kind = self.kind
         for first_windows in FIRST_WINDOWS_GRID:
             train_videos, train_latent_x = clip_features(train_latents, train_rows, first_windows)
             val_videos, val_latent_x = clip_features(val_latents, val_rows, first_windows)
             if encoder_epoch is None and first_windows == 0:  # what the window range reads
-                window_x = (train_latent_x, val_latent_x)
-            labels = np.concatenate([labels_of(train_videos), labels_of(val_videos)])
-            strata = labels if classification else np.round(np.log10(labels) * 1000).astype(int)
-            for motion_weight in MOTION_GRID if offer_motion else (0,):
-                train_x = with_weighted_motion(train_latent_x, train_videos, motion_weight)
-                val_x = with_weighted_motion(val_latent_x, val_videos, motion_weight)
+                self.window_x = (train_latent_x, val_latent_x)
+            labels = np.concatenate([kind.labels_of(train_videos), kind.labels_of(val_videos)])
+            strata = kind.strata(labels)
+            for motion_weight in MOTION_GRID if self.motion_of is not None else (0,):
+                train_x = self._with_motion(train_latent_x, train_videos, motion_weight)
+                val_x = self._with_motion(val_latent_x, val_videos, motion_weight)
                 x = np.concatenate([train_x, val_x])
-                for candidate in [None] if classification else REGRESSION_CANDIDATES:
-
-                    def fit_and_score(a, b, x=x, labels=labels, candidate=candidate) -> float:
-                        return error_sum(fit(x[a], labels[a], candidate), x[b], labels[b])
-
-                    error = cross_validated(x, strata, fit_and_score, seed=seed)
-                    value = 1.0 - error if classification else error
-                    entry: dict[str, float | str] = {
-                        "encoder_epoch": encoder_epoch or run.record.autoencoder.best_epoch,
-                        "first_windows": first_windows,
-                        "motion_weight": motion_weight,
-                        f"cv_{metric}": value,
-                    }
-                    if candidate is not None:
-                        entry["regressor"], entry["alpha"] = candidate
-                    search.append(entry)
+                for candidate in kind.candidates():
                     choice = (encoder_epoch, first_windows, motion_weight, candidate)
-                    features[choice] = (train_videos, train_x, val_videos, val_x)
-                    if best is None or error < best[0]:
-                        best = (error, choice, entry)
-    assert best is not None
-    _, choice, chosen = best
-    encoder_epoch, first_windows, motion_weight, candidate = choice
-    alpha = None if candidate is None else candidate[1]
-    train_videos, train_x, val_videos, val_x = features[choice]
-    train_labels, val_labels = labels_of(train_videos), labels_of(val_videos)
-    held_out = ClipHead(task, first_windows, fit(train_x, train_labels, candidate), motion_weight)
-    all_videos = np.concatenate([train_videos, val_videos])
-    all_x = np.concatenate([train_x, val_x])
-    head = ClipHead(
-        task,
-        first_windows,
-        fit(all_x, np.concatenate([train_labels, val_labels]), candidate),
-        motion_weight,
-    )
-    metrics = {
-        "cross-validated": {"videos": len(all_videos), metric: chosen[f"cv_{metric}"]},
-        "val (fitted on train)": figure_of(held_out, store, val_videos, val_x),
-        "train + val (fitted)": figure_of(head, store, all_videos, all_x),
-    }
-    sha = head.save(run.file(CLIP_HEAD_FILE), run.arch.latent_dim)
-    run.record_file(CLIP_HEAD_FILE, sha)
-    # Both ranges on the train videos alone, their thresholds on the validation videos.
+                    self.features[choice] = (train_videos, train_x, val_videos, val_x)
+                    self._score(choice, x, labels, strata)
+
+    def _score(self, choice: Choice, x: np.ndarray, labels: np.ndarray, strata: np.ndarray) -> None:
+        kind = self.kind
+        encoder_epoch, first_windows, motion_weight, candidate = choice
+
+        def fit_and_score(a: np.ndarray, b: np.ndarray) -> float:
+            return kind.error_sum(kind.fit(x[a], labels[a], candidate), x[b], labels[b])
+
+        error = cross_validated(x, strata, fit_and_score, seed=kind.seed)
+        value = 1.0 - error if kind.classification else error
+        entry: dict[str, float | str] = {
+            "encoder_epoch": encoder_epoch or kind.run.record.autoencoder.best_epoch,
+            "first_windows": first_windows,
+            "motion_weight": motion_weight,
+            f"cv_{kind.metric}": value,
+        }
+        if candidate is not None:
+            entry["regressor"], entry["alpha"] = candidate
+        self.search.append(entry)
+        if self.best is None or error < self.best[0]:
+            self.best = (error, choice, entry)
+
+
+def _save_ranges(
+    run: Run,
+    store: Any,
+    torch_device: Any,
+    head: ClipHead,
+    encoder_epoch: int | None,
+    head_x: tuple[np.ndarray, np.ndarray],
+    window_x: tuple[np.ndarray, np.ndarray] | None,
+) -> None:
+    """Both training ranges, fitted on the train videos alone, their thresholds on the
+    validation videos: the clip head's on its own features, the window heads' on the
+    best encoder's latents."""
     clip_range = fit_feature_range(
-        head.range_features(train_x),
-        head.range_features(val_x),
+        head.range_features(head_x[0]),
+        head.range_features(head_x[1]),
         features="clip head",
         encoder_sha256=run.sha256(autoencoder_file(encoder_epoch)),
     )
@@ -210,22 +299,6 @@ def train_clip_head(
             *window_x, features="window latents", encoder_sha256=run.sha256(AUTOENCODER_FILE)
         )
         save_range(run, WINDOW_RANGE_FILE, window_range)
-    run.record.clip_head = ClipHeadRecord(
-        task=head.task,
-        first_windows=head.first_windows,
-        motion_weight=head.motion_weight,
-        alpha=alpha,
-        regressor=head.regressor,
-        search=search,
-        selected_on="cross-validation",
-        fitted_on="train+val",
-        classes=head.classes,
-        encoder_epoch=encoder_epoch,
-        autoencoder_sha256=run.sha256(autoencoder_file(encoder_epoch)),
-        metrics=metrics,
-    )
-    run.save()
-    return metrics
 
 
 def _clip_class_figures(head: ClipHead, store, videos: np.ndarray, x: np.ndarray) -> dict[str, Any]:

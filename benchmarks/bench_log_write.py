@@ -27,8 +27,8 @@ import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.writer import CompressionType, Writer
 
-from visclab.formats.log_schema import CameraFrame, EpisodeMetadata, RobotStateSample
 from visclab.episode_log.writer import EpisodeWriter
+from visclab.formats.log_schema import CameraFrame, EpisodeMetadata, RobotStateSample
 
 WIDTH, HEIGHT = 1920, 1440
 FPS = 30.0

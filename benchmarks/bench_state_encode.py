@@ -24,8 +24,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from visclab.episode_log import codec
-from visclab.formats.log_schema import EpisodeMetadata, RobotStateSample
 from visclab.episode_log.writer import EpisodeWriter
+from visclab.formats.log_schema import EpisodeMetadata, RobotStateSample
 
 
 def _sample(i: int) -> RobotStateSample:

@@ -25,8 +25,6 @@ pytest.importorskip(
 )
 pytest.importorskip("franky_sim", reason="franky-sim is not installed (the franky-test extra)")
 
-from visclab.robot_model.kinematics import tcp_pose
-from visclab.robot_model.safety import min_jerk_fraction, min_jerk_peaks
 from visclab.episode_log.reader import EpisodeReader
 from visclab.formats.log_schema import (
     EVENT_ABORTED,
@@ -36,6 +34,8 @@ from visclab.formats.log_schema import (
     EVENT_PUSH_START,
     EVENT_STATE_DROPPED,
 )
+from visclab.robot_model.kinematics import tcp_pose
+from visclab.robot_model.safety import min_jerk_fraction, min_jerk_peaks
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]

@@ -14,13 +14,13 @@ import cv2
 import numpy as np
 import pytest
 
+from visclab.episode_log.writer import EpisodeWriter
 from visclab.formats.log_schema import (
     CameraFrame,
     EpisodeEvent,
     EpisodeMetadata,
     RobotStateSample,
 )
-from visclab.episode_log.writer import EpisodeWriter
 
 T0_NS = 1_765_000_000_000_000_000
 FRAME_PERIOD_NS = 33_333_333  # 30 fps

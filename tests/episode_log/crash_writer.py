@@ -13,8 +13,8 @@ import time
 import cv2
 import numpy as np
 
-from visclab.formats.log_schema import CameraFrame, EpisodeEvent, EpisodeMetadata, RobotStateSample
 from visclab.episode_log.writer import EpisodeWriter
+from visclab.formats.log_schema import CameraFrame, EpisodeEvent, EpisodeMetadata, RobotStateSample
 
 
 def main(path: str) -> None:

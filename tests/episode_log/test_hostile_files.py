@@ -215,8 +215,8 @@ def test_the_metadata_parser_gives_finite_numbers_in_range_or_one_error(
     synth, field: str, text: str
 ) -> None:
     from visclab.episode_log import CorruptLogError
-    from visclab.formats.log_schema import MAX_CAMERA_FPS, MAX_DENSITY_KG_M3, TEMPERATURE_RANGE_C
     from visclab.episode_log.summary import parse_metadata
+    from visclab.formats.log_schema import MAX_CAMERA_FPS, MAX_DENSITY_KG_M3, TEMPERATURE_RANGE_C
 
     record = {**synth.metadata().to_record(), "camera_fps": "30.0", field: text}
     try:

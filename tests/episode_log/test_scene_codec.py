@@ -73,8 +73,8 @@ def test_point_cloud_round_trip_and_foreign_layouts() -> None:
 def test_damaged_scene_messages_are_one_clear_error(tmp_path, synth) -> None:
     from visclab.episode_log import EpisodeReader, EpisodeWriter
     from visclab.episode_log.errors import CorruptLogError, LogError
-    from visclab.view.recordings import save_recordings
     from visclab.formats.log_schema import TOPIC_SIM_SCENE, TOPIC_TF
+    from visclab.view.recordings import save_recordings
 
     written = synth.write_episode(tmp_path / "ok.mcap", n_frames=3, n_states=5)
     reader = EpisodeReader(written.path)

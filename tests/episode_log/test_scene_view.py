@@ -10,8 +10,8 @@ import pytest
 from rerun.chunk import RrdReader
 
 from visclab.episode_log import EpisodeReader
-from visclab.view import scene as sv
 from visclab.view import blueprint as vd
+from visclab.view import scene as sv
 from visclab.view.recordings import save_recordings
 
 SMOKE = Path(__file__).resolve().parents[2] / "protocols" / "smoke.yaml"

@@ -36,7 +36,8 @@ from visclab.qa.errors import QaError
 from visclab.qa.fluid import FluidStrip, measure_strip
 
 MIN_DECODE_WIDTH_PX = 240
-"""QA decodes frames reduced to at least this width (1/8 of 1920 px: ~1 ms a frame)."""
+"""QA decodes frames reduced to at least this width (1/8 of 1920 px): its cost per frame
+is in benchmarks/README.md, the "episode QA" row."""
 _REDUCED = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4}
 _REDUCED[8] = cv2.IMREAD_REDUCED_COLOR_8
 

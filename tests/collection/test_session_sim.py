@@ -15,6 +15,7 @@ from rich.console import Console
 from visclab.collection import CollectionError, SessionResult, load_protocol, record_session
 from visclab.collection.labels import sample_label
 from visclab.episode_log import EpisodeReader, inspect_log
+from visclab.formats.errors import FormatError
 from visclab.formats.log_schema import PHASE_EVENTS, TOPIC_CALIBRATION
 
 REPO = Path(__file__).resolve().parents[2]
@@ -107,7 +108,7 @@ def test_only_and_repetitions_and_resume_skip_recorded(tmp_path: Path) -> None:
     )
     assert again.statuses == {"dish_soap_000": "recorded"}
     assert first.episodes[0].stat().st_mtime_ns == before  # skipped, not re-recorded
-    with pytest.raises(CollectionError, match="already exists"):
+    with pytest.raises(FormatError, match="already exists"):
         record_session(
             SMOKE, out=tmp_path, fast=True, yes=True, console=_console(), session_id="pilot"
         )
@@ -138,7 +139,7 @@ def test_only_and_repetitions_and_resume_skip_recorded(tmp_path: Path) -> None:
     changed.write_text(SMOKE.read_text().replace("seed: 0", "seed: 1"))
     with pytest.raises(CollectionError, match="differs from the one session pilot"):
         record_session(changed, out=tmp_path, fast=True, console=_console(), resume="pilot")
-    with pytest.raises(CollectionError, match="no session at"):
+    with pytest.raises(FormatError, match="no session at"):
         record_session(SMOKE, out=tmp_path, fast=True, console=_console(), resume="nope")
 
 

@@ -42,6 +42,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from visclab.collection.session import SessionOptions
 from visclab.masks.segmenters import make_segmenter
 from visclab.processing import ProcessingConfig, build_dataset
 from visclab.processing.crop import crop_and_resize, resolve_scale
@@ -65,11 +66,9 @@ def record_logs(episodes: int) -> list[Path]:
     repetitions = max(1, -(-episodes // 2))  # smoke protocol: 2 samples
     result = record_session(
         ROOT / "protocols" / "smoke.yaml",
-        fast=True,
-        yes=True,
-        out=logs_dir,
-        repetitions=repetitions,
-        resolution=(1920, 1440),
+        SessionOptions(
+            fast=True, yes=True, out=logs_dir, repetitions=repetitions, resolution=(1920, 1440)
+        ),
     )
     return sorted(result.episodes)[:episodes]
 

@@ -26,6 +26,7 @@ from pathlib import Path
 import cv2
 
 import visclab.qa.inputs as qa_inputs
+from visclab.collection.session import SessionOptions
 from visclab.qa import check_episode
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,12 +42,14 @@ def episode_logs() -> list[Path]:
     OUT.mkdir(parents=True, exist_ok=True)
     session = record_session(
         ROOT / "protocols" / "smoke.yaml",
-        out=OUT,
-        only=["water"],
-        fast=True,
-        yes=True,
-        resolution=(1920, 1440),
-        session_id="bench-qa",
+        SessionOptions(
+            out=OUT,
+            only=["water"],
+            fast=True,
+            yes=True,
+            resolution=(1920, 1440),
+            session_id="bench-qa",
+        ),
     )
     return sorted(session.episodes)
 

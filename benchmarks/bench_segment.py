@@ -27,6 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from visclab.collection.session import SessionOptions
 from visclab.masks.segmenters.color import ColorSegmenter
 from visclab.stock_protocols import stock_protocol
 
@@ -56,12 +57,14 @@ def clip_frames(episodes: int) -> dict[str, list[np.ndarray]]:
         shutil.rmtree(OUT / "sessions", ignore_errors=True)
         result = record_session(
             stock_protocol("classification-5-fluids.yaml"),
-            fast=True,
-            yes=True,
-            out=OUT / "sessions",
-            only=["water", "mango_juice"],
-            repetitions=max(1, -(-episodes // 2)),
-            resolution=(640, 480),
+            SessionOptions(
+                fast=True,
+                yes=True,
+                out=OUT / "sessions",
+                only=["water", "mango_juice"],
+                repetitions=max(1, -(-episodes // 2)),
+                resolution=(640, 480),
+            ),
         )
         logs = sorted(result.episodes)
     frames: dict[str, list[np.ndarray]] = {"640 × 480": [], "320 × 240": []}

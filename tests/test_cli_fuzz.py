@@ -30,6 +30,7 @@ from typer.testing import CliRunner
 
 from visclab.cli import app
 from visclab.collection import record_session
+from visclab.collection.session import SessionOptions
 from visclab.errors import VisclabError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -68,9 +69,18 @@ def bases(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
     root = tmp_path_factory.mktemp("fuzz")
     record_session(
-        SMOKE, out=root / "sessions", fast=True, yes=True, resolution=(160, 120),
-        session_id="s", only=["water"], repetitions=1, console=Console(file=io.StringIO()),
-    )  # fmt: skip
+        SMOKE,
+        SessionOptions(
+            out=root / "sessions",
+            fast=True,
+            yes=True,
+            resolution=(160, 120),
+            session_id="s",
+            only=["water"],
+            repetitions=1,
+            console=Console(file=io.StringIO()),
+        ),
+    )
     log = root / "sessions" / "s" / "episodes" / "water_000.mcap"
     folders = {}
     for name in ("protocol", "config", "limits", "labels", "log"):

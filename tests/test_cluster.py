@@ -17,6 +17,7 @@ import pytest
 from typer.testing import CliRunner
 
 from visclab.cli import app
+from visclab.collection.session import SessionOptions
 from visclab.errors import VisclabError
 from visclab.processing import DatasetStore, ProcessingConfig, build_dataset
 from visclab.processing.engines import RAY_RETRIES, RayEngine
@@ -38,7 +39,8 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, DatasetStore]:
 
     root = tmp_path_factory.mktemp("lab")
     session = record_session(
-        PROTOCOLS / "smoke.yaml", fast=True, yes=True, resolution=(320, 240), out=root
+        PROTOCOLS / "smoke.yaml",
+        SessionOptions(fast=True, yes=True, resolution=(320, 240), out=root),
     ).session_dir
     return session, build_dataset([session], root / "local", options=BuildOptions(workers=1))
 

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from rich.console import Console
 
 from visclab.collection import load_protocol, record_session
+from visclab.collection.session import SessionOptions
 from visclab.documents import MAX_DEPTH, DocumentError, load_json, load_yaml
 from visclab.formats.build_config import load_config
 from visclab.formats.dataset_manifest import load_manifest
@@ -36,9 +37,18 @@ BINARY = bytes(range(256)) * 4
 def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("docs")
     record_session(
-        SMOKE, out=out, fast=True, yes=True, resolution=(160, 120), session_id="s",
-        only=["water"], repetitions=1, console=Console(file=io.StringIO()),
-    )  # fmt: skip
+        SMOKE,
+        SessionOptions(
+            out=out,
+            fast=True,
+            yes=True,
+            resolution=(160, 120),
+            session_id="s",
+            only=["water"],
+            repetitions=1,
+            console=Console(file=io.StringIO()),
+        ),
+    )
     return out / "s"
 
 

@@ -16,6 +16,7 @@ from visclab.collection import CollectionError, record_session
 from visclab.collection.camera import CapturedFrame
 from visclab.collection.clock import WallClock
 from visclab.collection.opencv_camera import OpenCVCamera
+from visclab.collection.session import SessionOptions
 from visclab.collection.sink import EpisodeSink
 from visclab.episode_log import EpisodeReader, EpisodeWriter
 from visclab.formats.log_schema import (
@@ -73,12 +74,14 @@ def test_camera_silent_for_half_a_second_fails_the_episode(
     video = make_video(tmp_path / "short.avi", frames=45)  # 1.5 s, the episode needs ~8
     result = record_session(
         make_protocol(repetitions=1, samples=[{"name": "water", "fluid": "water"}]),
-        camera=f"opencv:{video}",
-        out=tmp_path,
-        yes=True,
-        resolution=(160, 120),
-        console=Console(file=io.StringIO()),
-        session_id="cam",
+        SessionOptions(
+            camera=f"opencv:{video}",
+            out=tmp_path,
+            yes=True,
+            resolution=(160, 120),
+            console=Console(file=io.StringIO()),
+            session_id="cam",
+        ),
     )
     assert result.statuses == {"water_000": "failed"}
     entry = json.loads((tmp_path / "cam" / "session.json").read_text())["episodes"][0]
@@ -162,13 +165,15 @@ def test_an_unexpected_error_keeps_its_traceback_but_the_log_is_closed(
     with pytest.raises(RuntimeError, match="driver bug"):
         record_session(
             make_protocol(repetitions=1),
-            camera=_BrokenCamera,
-            out=tmp_path,
-            fast=False,
-            yes=True,
-            resolution=(160, 120),
-            console=Console(file=io.StringIO()),
-            session_id="bug",
+            SessionOptions(
+                camera=_BrokenCamera,
+                out=tmp_path,
+                fast=False,
+                yes=True,
+                resolution=(160, 120),
+                console=Console(file=io.StringIO()),
+                session_id="bug",
+            ),
         )
     entry = json.loads((tmp_path / "bug" / "session.json").read_text())["episodes"][0]
     assert entry["status"] == "failed" and "internal error RuntimeError" in entry["reason"]

@@ -20,6 +20,7 @@ from visclab.collection import frankapy_backend as backend
 from visclab.collection.clock import WallClock
 from visclab.collection.frankapy_backend import FrankapyRobot
 from visclab.collection.robot import RobotError
+from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader
 from visclab.robot_model.kinematics import jacobian
 
@@ -295,14 +296,16 @@ def test_episode_on_the_simulated_control_pc_passes_qa(
 
     result = record_session(
         make_protocol(repetitions=1),
-        robot="frankapy",
-        camera="sim",
-        out=tmp_path / "s",
-        yes=True,
-        resolution=(320, 240),
-        console=_quiet(),
-        session_id="hw",
-        only=["water"],
+        SessionOptions(
+            robot="frankapy",
+            camera="sim",
+            out=tmp_path / "s",
+            yes=True,
+            resolution=(320, 240),
+            console=_quiet(),
+            session_id="hw",
+            only=["water"],
+        ),
     )
     manifest = (tmp_path / "s" / "hw" / "session.json").read_text()
     assert result.statuses == {"water_000": "recorded"}, manifest

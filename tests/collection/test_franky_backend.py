@@ -25,6 +25,7 @@ pytest.importorskip(
 )
 pytest.importorskip("franky_sim", reason="franky-sim is not installed (the franky-test extra)")
 
+from visclab.collection.session import SessionOptions
 from visclab.episode_log.reader import EpisodeReader
 from visclab.formats.log_schema import (
     EVENT_ABORTED,
@@ -344,10 +345,20 @@ def test_a_recorder_behind_the_stream_logs_state_dropped_and_records_on(
     # room for one state: the recorder takes the stream every 10 ms, franky offers every 1 ms
     monkeypatch.setattr(franky_backend, "StateStream", functools.partial(StateStream, capacity=1))
     record_session(
-        SMOKE, robot=f"franky:{held_object_host}", camera="sim", out=tmp_path, only=["water"],
-        repetitions=1, yes=True, resolution=(160, 120), realtime="ignore", state_rate="full",
-        console=Console(file=io.StringIO()),
-    )  # fmt: skip
+        SMOKE,
+        SessionOptions(
+            robot=f"franky:{held_object_host}",
+            camera="sim",
+            out=tmp_path,
+            only=["water"],
+            repetitions=1,
+            yes=True,
+            resolution=(160, 120),
+            realtime="ignore",
+            state_rate="full",
+            console=Console(file=io.StringIO()),
+        ),
+    )
     reader = EpisodeReader(only_log(tmp_path))
     assert reader.close_status == "complete"
     drops = [e.detail for e in reader.events() if e.name == EVENT_STATE_DROPPED]

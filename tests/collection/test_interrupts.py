@@ -14,6 +14,7 @@ from pathlib import Path
 from rich.console import Console
 
 from visclab.collection import record_session
+from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader, inspect_log
 
 REPO = Path(__file__).resolve().parents[2]
@@ -81,7 +82,10 @@ def test_sigint_stops_closes_the_log_as_aborted_and_exits_130(tmp_path: Path) ->
     assert entries[0]["summary"]["frames"] == reader.frame_count
 
     done = record_session(
-        SMOKE, out=tmp_path, fast=True, yes=True, resume="int", console=Console(file=io.StringIO())
+        SMOKE,
+        SessionOptions(
+            out=tmp_path, fast=True, yes=True, resume="int", console=Console(file=io.StringIO())
+        ),
     )
     assert done.complete
     attic = episodes / "attic" / "water_000.attempt1-aborted.mcap"
@@ -124,7 +128,10 @@ def test_resume_after_sigkill_redoes_the_killed_episode_and_skips_recorded(
 
     quiet = Console(file=io.StringIO())
     water = record_session(
-        SMOKE, out=tmp_path, fast=True, yes=True, resume="kill", only=["water"], console=quiet
+        SMOKE,
+        SessionOptions(
+            out=tmp_path, fast=True, yes=True, resume="kill", only=["water"], console=quiet
+        ),
     )
     assert water.statuses == {
         "water_000": "recorded",
@@ -136,7 +143,9 @@ def test_resume_after_sigkill_redoes_the_killed_episode_and_skips_recorded(
     assert moved.exists() and not partial.exists()
     recorded_at = (episodes / "water_000.mcap").stat().st_mtime_ns
 
-    rest = record_session(SMOKE, out=tmp_path, fast=True, yes=True, resume="kill", console=quiet)
+    rest = record_session(
+        SMOKE, SessionOptions(out=tmp_path, fast=True, yes=True, resume="kill", console=quiet)
+    )
     assert rest.complete
     assert (episodes / "water_000.mcap").stat().st_mtime_ns == recorded_at
     entry = _manifest(tmp_path / "kill")["episodes"][0]

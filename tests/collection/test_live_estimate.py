@@ -15,6 +15,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from visclab.collection import record_session
+from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader
 from visclab.fluids import FLUID_CLASSES
 from visclab.formats.session_record import SessionManifest
@@ -35,12 +36,14 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     visclab = str(Path(sys.executable).parent / "visclab")
     record_session(
         SMOKE,
-        fast=True,
-        yes=True,
-        resolution=(320, 240),
-        out=root / "s",
-        repetitions=4,
-        session_id="t",
+        SessionOptions(
+            fast=True,
+            yes=True,
+            resolution=(320, 240),
+            out=root / "s",
+            repetitions=4,
+            session_id="t",
+        ),
     )
     run = root / "run"
     for args in (
@@ -79,15 +82,17 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_live_estimate_is_plotted_and_kept_in_the_session(tiny_run: Path, tmp_path: Path) -> None:
     result = record_session(
         SMOKE,
-        fast=True,
-        yes=True,
-        resolution=(320, 240),
-        out=tmp_path / "s",
-        only=["dish_soap"],
-        repetitions=1,
-        live=tmp_path / "live",
-        live_estimate=source(tiny_run),
-        session_id="est",
+        SessionOptions(
+            fast=True,
+            yes=True,
+            resolution=(320, 240),
+            out=tmp_path / "s",
+            only=["dish_soap"],
+            repetitions=1,
+            live=tmp_path / "live",
+            live_estimate=source(tiny_run),
+            session_id="est",
+        ),
     )
     assert result.complete
     entry = SessionManifest.load(result.session_dir).entry("dish_soap_000")
@@ -126,14 +131,16 @@ def test_the_final_live_answer_is_predicts_on_the_log(tiny_run: Path, tmp_path: 
     one thread, ``predict`` on all; the table keeps 6 decimals)."""
     result = record_session(
         FIVE_FLUIDS,
-        fast=True,
-        yes=True,
-        resolution=(320, 240),
-        out=tmp_path / "s",
-        repetitions=2,
-        live=tmp_path / "live",
-        live_estimate=source(tiny_run),
-        session_id="eq",
+        SessionOptions(
+            fast=True,
+            yes=True,
+            resolution=(320, 240),
+            out=tmp_path / "s",
+            repetitions=2,
+            live=tmp_path / "live",
+            live_estimate=source(tiny_run),
+            session_id="eq",
+        ),
     )
     assert result.complete
     entries = SessionManifest.load(result.session_dir).entries
@@ -176,13 +183,15 @@ def test_the_final_live_answer_is_predicts_on_the_log(tiny_run: Path, tmp_path: 
 def test_a_session_file_without_live_estimates_still_loads(tmp_path: Path) -> None:
     result = record_session(
         SMOKE,
-        fast=True,
-        yes=True,
-        resolution=(160, 120),
-        out=tmp_path,
-        only=["water"],
-        repetitions=1,
-        session_id="old",
+        SessionOptions(
+            fast=True,
+            yes=True,
+            resolution=(160, 120),
+            out=tmp_path,
+            only=["water"],
+            repetitions=1,
+            session_id="old",
+        ),
     )
     path = result.session_dir / "session.json"
     data = json.loads(path.read_text())

@@ -17,6 +17,7 @@ from visclab.collection import record_session
 from visclab.collection.clock import WallClock
 from visclab.collection.device_clock import MIN_DRIFT_SPAN_S, DeviceClockMapping
 from visclab.collection.opencv_camera import OpenCVCamera
+from visclab.collection.session import SessionOptions
 from visclab.collection.sink import EpisodeSink
 from visclab.episode_log import EpisodeReader, EpisodeWriter
 from visclab.episode_log.codec import decode_image
@@ -140,12 +141,14 @@ def test_a_recorded_mjpeg_file_episode_keeps_the_files_packets_and_passes_timing
     video = make_video(tmp_path / "long.avi", frames=420)  # 14 s: longer than an episode
     result = record_session(
         make_protocol(repetitions=1, samples=[{"name": "water", "fluid": "water"}]),
-        camera=f"opencv:{video}",
-        out=tmp_path,
-        yes=True,
-        resolution=(160, 120),
-        console=Console(file=io.StringIO()),
-        session_id="mjpeg",
+        SessionOptions(
+            camera=f"opencv:{video}",
+            out=tmp_path,
+            yes=True,
+            resolution=(160, 120),
+            console=Console(file=io.StringIO()),
+            session_id="mjpeg",
+        ),
     )
     assert result.statuses == {"water_000": "recorded"}
     log = tmp_path / "mjpeg" / "episodes" / "water_000.mcap"

@@ -15,6 +15,7 @@ import pytest
 from rich.console import Console
 
 from visclab.collection import CollectionError, record_session
+from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader
 
 REPO = Path(__file__).resolve().parents[2]
@@ -45,7 +46,7 @@ def _record_one_water(out: Path, **options: Any):
         "console": Console(file=io.StringIO()),
         **options,
     }
-    return record_session(SMOKE, out=out, **settings)
+    return record_session(SMOKE, SessionOptions(out=out, **settings))
 
 
 def test_operator_discards_and_redoes_an_episode(
@@ -66,12 +67,14 @@ def test_operator_skips_and_quits(tmp_path: Path, monkeypatch: pytest.MonkeyPatc
     _answers(monkeypatch, "s", "", "q")  # skip water_000, record water_001, keep and quit
     result = record_session(
         SMOKE,
-        out=tmp_path,
-        fast=True,
-        resolution=SMALL,
-        prompt=True,
-        session_id="sq",
-        console=Console(file=io.StringIO()),
+        SessionOptions(
+            out=tmp_path,
+            fast=True,
+            resolution=SMALL,
+            prompt=True,
+            session_id="sq",
+            console=Console(file=io.StringIO()),
+        ),
     )
     assert result.statuses == {
         "water_000": "pending",
@@ -82,11 +85,9 @@ def test_operator_skips_and_quits(tmp_path: Path, monkeypatch: pytest.MonkeyPatc
     _answers(monkeypatch)  # nobody answers: end of input means quit, nothing recorded
     again = record_session(
         SMOKE,
-        out=tmp_path,
-        fast=True,
-        prompt=True,
-        resume="sq",
-        console=Console(file=io.StringIO()),
+        SessionOptions(
+            out=tmp_path, fast=True, prompt=True, resume="sq", console=Console(file=io.StringIO())
+        ),
     )
     assert again.statuses == result.statuses
 
@@ -105,7 +106,9 @@ def test_a_second_recorder_on_the_same_session_is_refused(tmp_path: Path) -> Non
     _record_one_water(tmp_path, yes=True, session_id="busy", console=quiet)
     (tmp_path / "busy" / ".lock").write_text(str(os.getppid()))  # a live process holds it
     with pytest.raises(CollectionError, match="being recorded by process"):
-        record_session(SMOKE, out=tmp_path, fast=True, yes=True, resume="busy", console=quiet)
+        record_session(
+            SMOKE, SessionOptions(out=tmp_path, fast=True, yes=True, resume="busy", console=quiet)
+        )
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
@@ -147,13 +150,15 @@ def test_no_episode_starts_without_disk_space(
     quiet = Console(file=io.StringIO())
     record_session(
         SMOKE,
-        out=tmp_path,
-        fast=True,
-        yes=True,
-        resolution=SMALL,
-        only=["water"],
-        session_id="space",
-        console=quiet,
+        SessionOptions(
+            out=tmp_path,
+            fast=True,
+            yes=True,
+            resolution=SMALL,
+            only=["water"],
+            session_id="space",
+            console=quiet,
+        ),
     )
     usage = shutil.disk_usage(tmp_path)
     monkeypatch.setattr(shutil, "disk_usage", lambda path: usage._replace(free=1_000_000))
@@ -162,6 +167,8 @@ def test_no_episode_starts_without_disk_space(
     manifest["episodes"][1]["status"] = "failed"  # as if it had failed: to be redone
     (tmp_path / "space" / "session.json").write_text(json.dumps(manifest))
     with pytest.raises(CollectionError, match=r"only 1 MB free.*--resume space"):
-        record_session(SMOKE, out=tmp_path, fast=True, yes=True, resume="space", console=quiet)
+        record_session(
+            SMOKE, SessionOptions(out=tmp_path, fast=True, yes=True, resume="space", console=quiet)
+        )
     after = json.loads((tmp_path / "space" / "session.json").read_text())
     assert [e["status"] for e in after["episodes"]] == ["recorded", "failed"]

@@ -13,6 +13,7 @@ import pytest
 from rich.console import Console
 
 from visclab.collection import record_session
+from visclab.collection.session import SessionOptions
 from visclab.collection.sim_backend import SimRobot
 from visclab.episode_log import EpisodeReader
 from visclab.formats.log_schema import EVENT_PUSH_ONSET, EVENT_PUSH_START
@@ -56,14 +57,16 @@ def late_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
         patch.setattr(SimRobot, "is_motion_done", is_motion_done)
         result = record_session(
             REPO / "protocols" / "smoke.yaml",
-            out=out,
-            only=["water"],
-            repetitions=1,
-            fast=True,
-            yes=True,
-            resolution=(320, 240),
-            console=Console(file=io.StringIO(), width=120),
-            session_id="late",
+            SessionOptions(
+                out=out,
+                only=["water"],
+                repetitions=1,
+                fast=True,
+                yes=True,
+                resolution=(320, 240),
+                console=Console(file=io.StringIO(), width=120),
+                session_id="late",
+            ),
         )
     assert result.complete
     return out / "late" / "episodes" / "water_000.mcap"

@@ -16,6 +16,7 @@ from rich.console import Console
 from visclab.collection import CollectionError, record_session
 from visclab.collection.clock import WallClock
 from visclab.collection.realsense_camera import RealSenseCamera, import_pyrealsense2
+from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader
 
 try:
@@ -202,12 +203,14 @@ def test_an_episode_recorded_from_the_recording_logs_stamps_drops_and_calibratio
         make_protocol(  # a longer settle: the 2 missing frames may fall in it
             repetitions=1, samples=[{"name": "water", "fluid": "water"}], motion__settle_s=6.0
         ),
-        camera=f"realsense:{path}",
-        out=tmp_path,
-        yes=True,
-        resolution=(W, H),
-        console=Console(file=io.StringIO()),
-        session_id="rs",
+        SessionOptions(
+            camera=f"realsense:{path}",
+            out=tmp_path,
+            yes=True,
+            resolution=(W, H),
+            console=Console(file=io.StringIO()),
+            session_id="rs",
+        ),
     )
     assert result.statuses == {"water_000": "recorded"}
     reader = EpisodeReader(tmp_path / "rs" / "episodes" / "water_000.mcap")

@@ -13,6 +13,7 @@ from rich.console import Console
 
 from visclab.collection import parse_protocol, record_session
 from visclab.collection.plan import plan_episodes
+from visclab.collection.session import SessionOptions
 from visclab.collection.session_runner import RoundDeadline, starts_a_round
 from visclab.stock_protocols import stock_protocol
 
@@ -42,9 +43,17 @@ def test_a_deadline_stops_between_rounds_and_a_resume_records_the_rest(tmp_path:
     protocol = _smoke("interleaved")
     passed = RoundDeadline(at_s=time.monotonic(), min_repetitions=1)
     result = record_session(
-        protocol, out=tmp_path, fast=True, yes=True, resolution=(320, 240), console=quiet,
-        session_id="cut", deadline=passed,
-    )  # fmt: skip
+        protocol,
+        SessionOptions(
+            out=tmp_path,
+            fast=True,
+            yes=True,
+            resolution=(320, 240),
+            console=quiet,
+            session_id="cut",
+            deadline=passed,
+        ),
+    )
     assert result.stopped_by_deadline and not result.complete and not result.failed
     assert _statuses(tmp_path / "cut") == {
         "water_000": "recorded",
@@ -57,9 +66,16 @@ def test_a_deadline_stops_between_rounds_and_a_resume_records_the_rest(tmp_path:
         "water_000.mcap",
     ]
     done = record_session(
-        protocol, out=tmp_path, fast=True, yes=True, console=quiet, resume="cut",
-        deadline=RoundDeadline(at_s=time.monotonic() + 3600, min_repetitions=1),
-    )  # fmt: skip
+        protocol,
+        SessionOptions(
+            out=tmp_path,
+            fast=True,
+            yes=True,
+            console=quiet,
+            resume="cut",
+            deadline=RoundDeadline(at_s=time.monotonic() + 3600, min_repetitions=1),
+        ),
+    )
     assert done.complete and not done.stopped_by_deadline
     assert set(_statuses(tmp_path / "cut").values()) == {"recorded"}
 
@@ -68,9 +84,17 @@ def test_no_deadline_stops_a_blocked_plan_or_one_below_its_minimum(tmp_path: Pat
     quiet = Console(file=io.StringIO())
     passed = RoundDeadline(at_s=time.monotonic(), min_repetitions=1)
     blocked = record_session(
-        _smoke("blocked"), out=tmp_path, fast=True, yes=True, resolution=(320, 240),
-        console=quiet, session_id="blocked", deadline=passed,
-    )  # fmt: skip
+        _smoke("blocked"),
+        SessionOptions(
+            out=tmp_path,
+            fast=True,
+            yes=True,
+            resolution=(320, 240),
+            console=quiet,
+            session_id="blocked",
+            deadline=passed,
+        ),
+    )
     assert blocked.complete and not blocked.stopped_by_deadline
     assert not RoundDeadline(at_s=0.0, min_repetitions=2).stops_before(1, 2, 2, 1.0)
     assert RoundDeadline(at_s=0.0, min_repetitions=2).stops_before(2, 2, 4, 1.0)

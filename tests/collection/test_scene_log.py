@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 from rich.console import Console
 
 from visclab.collection import record_session
+from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader
 from visclab.episode_log.scene_codec import (
     decode_frame_transforms,
@@ -38,14 +39,16 @@ def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("scene")
     result = record_session(
         SMOKE,
-        out=out,
-        fast=True,
-        yes=True,
-        resolution=SMALL,
-        only=["water"],
-        repetitions=1,
-        console=Console(file=io.StringIO()),
-        session_id="scene-1",
+        SessionOptions(
+            out=out,
+            fast=True,
+            yes=True,
+            resolution=SMALL,
+            only=["water"],
+            repetitions=1,
+            console=Console(file=io.StringIO()),
+            session_id="scene-1",
+        ),
     )
     return result.episodes[0]
 

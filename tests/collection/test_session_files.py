@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from rich.console import Console
 
 from visclab.collection import CollectionError, record_session
+from visclab.collection.session import SessionOptions
 from visclab.collection.session_files import (
     LOG_TAIL_BYTES,
     MIN_FREE_BYTES,
@@ -37,13 +38,15 @@ def _record(out: Path, session_id: str, **options: object):
     options = {"only": ["water"], "repetitions": 1, **options}
     return record_session(
         SMOKE,
-        out=out,
-        fast=True,
-        yes=True,
-        resolution=SMALL,
-        console=_quiet(),
-        session_id=session_id,
-        **options,
+        SessionOptions(
+            out=out,
+            fast=True,
+            yes=True,
+            resolution=SMALL,
+            console=_quiet(),
+            session_id=session_id,
+            **options,
+        ),
     )
 
 
@@ -80,7 +83,10 @@ def test_an_episode_file_outside_the_session_is_refused_and_never_touched(tmp_pa
         )
         with pytest.raises(SessionManifestError, match=r"session\.json: field episodes\[0\]\.file"):
             record_session(
-                SMOKE, out=tmp_path / "s", fast=True, yes=True, console=_quiet(), resume="trav"
+                SMOKE,
+                SessionOptions(
+                    out=tmp_path / "s", fast=True, yes=True, console=_quiet(), resume="trav"
+                ),
             )
         assert outside.read_bytes() == b"not yours"
     assert not (tmp_path / "s" / "trav" / "episodes" / "attic").exists()
@@ -102,7 +108,10 @@ def test_resume_takes_only_a_plain_session_id(tmp_path: Path, resume: str) -> No
     _record(tmp_path, "elsewhere")  # a real session one level up: must not be reached
     with pytest.raises(CollectionError, match="a session id must be one folder name"):
         record_session(
-            SMOKE, out=tmp_path / "out", fast=True, yes=True, console=_quiet(), resume=resume
+            SMOKE,
+            SessionOptions(
+                out=tmp_path / "out", fast=True, yes=True, console=_quiet(), resume=resume
+            ),
         )
 
 
@@ -184,12 +193,9 @@ def test_disk_full_mid_episode_fails_it_and_closes_the_session(
     with pytest.raises(CollectionError) as caught:
         record_session(
             SMOKE,
-            out=disk,
-            fast=True,
-            yes=True,
-            resolution=SMALL,
-            console=_quiet(),
-            session_id="full",
+            SessionOptions(
+                out=disk, fast=True, yes=True, resolution=SMALL, console=_quiet(), session_id="full"
+            ),
         )
     message = str(caught.value)
     assert message.startswith("stopped: disk full while writing water_001")
@@ -220,7 +226,10 @@ def test_resume_free_space_check_counts_a_failed_attempt(
     free = MIN_FREE_BYTES + size  # enough without the attempt, too little with it
     monkeypatch.setattr(shutil, "disk_usage", lambda path: usage._replace(free=free))
     with pytest.raises(CollectionError, match=r"MB free.*--resume space"):
-        record_session(SMOKE, out=tmp_path, fast=True, yes=True, console=_quiet(), resume="space")
+        record_session(
+            SMOKE,
+            SessionOptions(out=tmp_path, fast=True, yes=True, console=_quiet(), resume="space"),
+        )
 
 
 # -- defect 8: record --resume on a read-only filesystem ----------------------------------
@@ -272,7 +281,9 @@ def test_a_complete_log_left_pending_is_kept_on_resume(tmp_path: Path) -> None:
         lambda d: [e.update(status="pending", summary=None) for e in d["episodes"]],
     )
     (tmp_path / "kill" / "episodes" / "water_001.mcap").unlink()  # this one was not finished
-    done = record_session(SMOKE, out=tmp_path, fast=True, yes=True, console=_quiet(), resume="kill")
+    done = record_session(
+        SMOKE, SessionOptions(out=tmp_path, fast=True, yes=True, console=_quiet(), resume="kill")
+    )
     assert done.complete
     assert first.read_bytes() == content
     assert not (tmp_path / "kill" / "episodes" / "attic").exists()
@@ -292,7 +303,10 @@ def test_an_infinite_viscosity_leaves_no_session_folder(tmp_path: Path) -> None:
     out = tmp_path / "out"
     out.mkdir()
     with pytest.raises(FormatError):
-        record_session(protocol, out=out, fast=True, yes=True, console=_quiet(), session_id="inf")
+        record_session(
+            protocol,
+            SessionOptions(out=out, fast=True, yes=True, console=_quiet(), session_id="inf"),
+        )
     assert list(out.iterdir()) == []
 
 
@@ -310,7 +324,9 @@ def test_a_deleted_recorded_log_is_listed_missing_and_recorded_again_on_resume(
     assert listing.returncode == 0, listing.stderr
     assert "1/2" in listing.stdout and "1 log missing" in listing.stdout, listing.stdout
     console = _quiet()
-    again = record_session(SMOKE, out=tmp_path, fast=True, yes=True, console=console, resume="gone")
+    again = record_session(
+        SMOKE, SessionOptions(out=tmp_path, fast=True, yes=True, console=console, resume="gone")
+    )
     assert again.complete and deleted.is_file() and kept.read_bytes() == content
     assert "water_001: recorded, but its log" in console.file.getvalue()  # type: ignore[attr-defined]
     entry = SessionManifest.load(tmp_path / "gone").entry("water_001")
@@ -334,7 +350,8 @@ def test_a_swapped_recorded_log_stops_the_resume_and_is_never_overwritten(
     assert "1/2" in listing.stdout and "1 log changed" in listing.stdout, listing.stdout
     first.rename(tmp_path / "set-aside.mcap")  # what the message says: then it is redone
     again = record_session(
-        SMOKE, out=tmp_path, fast=True, yes=True, console=_quiet(), resume="swap"
+        SMOKE,
+        SessionOptions(out=tmp_path, fast=True, yes=True, console=_quiet(), resume="swap"),
     )
     assert again.complete and (tmp_path / "set-aside.mcap").read_bytes() == second.read_bytes()
 
@@ -357,7 +374,8 @@ def test_another_log_of_the_very_same_size_stops_the_resume(tmp_path: Path) -> N
     assert "1/2" in listing.stdout and "1 log changed" in listing.stdout, listing.stdout
     first.write_bytes(original)  # restored: the resume accepts it and records nothing
     again = record_session(
-        SMOKE, out=tmp_path, fast=True, yes=True, console=_quiet(), resume="same"
+        SMOKE,
+        SessionOptions(out=tmp_path, fast=True, yes=True, console=_quiet(), resume="same"),
     )
     assert again.complete and first.read_bytes() == original
 
@@ -407,7 +425,9 @@ def test_sessions_rows_are_folder_names_and_a_foreign_id_is_flagged_and_not_resu
     assert "says id" not in rows["s1"]
     for folder, inside in (("bak", "s1"), ("edited", "other")):
         with pytest.raises(CollectionError, match=f"says session_id '{inside}', not '{folder}'"):
-            record_session(SMOKE, out=tmp_path, fast=True, console=_quiet(), resume=folder)
+            record_session(
+                SMOKE, SessionOptions(out=tmp_path, fast=True, console=_quiet(), resume=folder)
+            )
 
 
 def test_a_new_session_never_writes_into_a_folder_holding_the_users_files(tmp_path: Path) -> None:
@@ -416,13 +436,18 @@ def test_a_new_session_never_writes_into_a_folder_holding_the_users_files(tmp_pa
     folder = tmp_path / "mine"
     folder.mkdir()
     (folder / "protocol.yaml").write_text("# the user's own protocol\n")
-    with pytest.raises(
-        FormatError, match=r"mine already exists and holds files.*protocol\.yaml"
-    ):
+    with pytest.raises(FormatError, match=r"mine already exists and holds files.*protocol\.yaml"):
         record_session(
-            SMOKE, out=tmp_path, fast=True, yes=True, resolution=(160, 120),
-            session_id="mine", console=Console(file=io.StringIO()),
-        )  # fmt: skip
+            SMOKE,
+            SessionOptions(
+                out=tmp_path,
+                fast=True,
+                yes=True,
+                resolution=(160, 120),
+                session_id="mine",
+                console=Console(file=io.StringIO()),
+            ),
+        )
     assert (folder / "protocol.yaml").read_text() == "# the user's own protocol\n"
     assert sorted(p.name for p in folder.iterdir()) == ["protocol.yaml"]
 
@@ -432,9 +457,16 @@ def paths_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A recorded smoke session, copied by each test that edits it."""
     out = tmp_path_factory.mktemp("paths")
     record_session(
-        SMOKE, out=out, fast=True, yes=True, resolution=(160, 120), session_id="s",
-        console=Console(file=io.StringIO()),
-    )  # fmt: skip
+        SMOKE,
+        SessionOptions(
+            out=out,
+            fast=True,
+            yes=True,
+            resolution=(160, 120),
+            session_id="s",
+            console=Console(file=io.StringIO()),
+        ),
+    )
     return out / "s"
 
 
@@ -451,7 +483,10 @@ def _failed_with_file(recorded: Path, tmp_path: Path, file: str) -> Path:
 
 def _resume(out: Path) -> None:
     record_session(
-        SMOKE, out=out, fast=True, yes=True, resume="s", console=Console(file=io.StringIO())
+        SMOKE,
+        SessionOptions(
+            out=out, fast=True, yes=True, resume="s", console=Console(file=io.StringIO())
+        ),
     )
 
 

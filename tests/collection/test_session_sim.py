@@ -14,6 +14,7 @@ from rich.console import Console
 
 from visclab.collection import CollectionError, SessionResult, load_protocol, record_session
 from visclab.collection.labels import sample_label
+from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader, inspect_log
 from visclab.formats.errors import FormatError
 from visclab.formats.log_schema import PHASE_EVENTS, TOPIC_CALIBRATION
@@ -30,7 +31,10 @@ def _console() -> Console:
 def _record(out: Path, **options: Any) -> SessionResult:
     """The smoke protocol in the simulated lab, small, fast, no prompts, into ``out``."""
     return record_session(
-        SMOKE, out=out, fast=True, yes=True, resolution=SMALL, console=_console(), **options
+        SMOKE,
+        SessionOptions(
+            out=out, fast=True, yes=True, resolution=SMALL, console=_console(), **options
+        ),
     )
 
 
@@ -38,12 +42,14 @@ def test_full_smoke_session_gives_four_valid_logs_with_protocol_labels(tmp_path:
     console = _console()
     result = record_session(
         SMOKE,
-        out=tmp_path,
-        fast=True,
-        yes=True,
-        resolution=SMALL,
-        console=console,
-        session_id="smoke-1",
+        SessionOptions(
+            out=tmp_path,
+            fast=True,
+            yes=True,
+            resolution=SMALL,
+            console=console,
+            session_id="smoke-1",
+        ),
     )
     protocol = load_protocol(SMOKE)
     assert result.complete
@@ -104,54 +110,67 @@ def test_only_and_repetitions_and_resume_skip_recorded(tmp_path: Path) -> None:
     assert first.statuses == {"dish_soap_000": "recorded"}
     before = first.episodes[0].stat().st_mtime_ns
     again = record_session(
-        SMOKE, out=tmp_path, fast=True, yes=True, console=_console(), resume="pilot"
+        SMOKE,
+        SessionOptions(out=tmp_path, fast=True, yes=True, console=_console(), resume="pilot"),
     )
     assert again.statuses == {"dish_soap_000": "recorded"}
     assert first.episodes[0].stat().st_mtime_ns == before  # skipped, not re-recorded
     with pytest.raises(FormatError, match="already exists"):
         record_session(
-            SMOKE, out=tmp_path, fast=True, yes=True, console=_console(), session_id="pilot"
+            SMOKE,
+            SessionOptions(
+                out=tmp_path, fast=True, yes=True, console=_console(), session_id="pilot"
+            ),
         )
     with pytest.raises(CollectionError, match="--repetitions 3 does not match the plan"):
         record_session(
-            SMOKE, out=tmp_path, fast=True, console=_console(), resume="pilot", repetitions=3
+            SMOKE,
+            SessionOptions(
+                out=tmp_path, fast=True, console=_console(), resume="pilot", repetitions=3
+            ),
         )
     same = record_session(
         SMOKE,
-        out=tmp_path,
-        fast=True,
-        console=_console(),
-        resume="pilot",
-        repetitions=1,
-        only=["dish_soap"],
+        SessionOptions(
+            out=tmp_path,
+            fast=True,
+            console=_console(),
+            resume="pilot",
+            repetitions=1,
+            only=["dish_soap"],
+        ),
     )  # the plan it has: accepted
     assert same.statuses == {"dish_soap_000": "recorded"}
     with pytest.raises(CollectionError, match="records at 160x120"):
         record_session(
             SMOKE,
-            out=tmp_path,
-            fast=True,
-            console=_console(),
-            resume="pilot",
-            resolution=(320, 240),
+            SessionOptions(
+                out=tmp_path, fast=True, console=_console(), resume="pilot", resolution=(320, 240)
+            ),
         )
     changed = tmp_path / "changed.yaml"
     changed.write_text(SMOKE.read_text().replace("seed: 0", "seed: 1"))
     with pytest.raises(CollectionError, match="differs from the one session pilot"):
-        record_session(changed, out=tmp_path, fast=True, console=_console(), resume="pilot")
+        record_session(
+            changed, SessionOptions(out=tmp_path, fast=True, console=_console(), resume="pilot")
+        )
     with pytest.raises(FormatError, match="no session at"):
-        record_session(SMOKE, out=tmp_path, fast=True, console=_console(), resume="nope")
+        record_session(
+            SMOKE, SessionOptions(out=tmp_path, fast=True, console=_console(), resume="nope")
+        )
 
 
 def test_bad_backend_combinations_are_refused_before_anything_is_written(tmp_path: Path) -> None:
     with pytest.raises(CollectionError, match="--robot franky:<host>"):
-        record_session(SMOKE, robot="franky", out=tmp_path, console=_console())
+        record_session(SMOKE, SessionOptions(robot="franky", out=tmp_path, console=_console()))
     with pytest.raises(CollectionError, match="--fast needs"):
-        record_session(SMOKE, camera="opencv:0", fast=True, out=tmp_path, console=_console())
+        record_session(
+            SMOKE, SessionOptions(camera="opencv:0", fast=True, out=tmp_path, console=_console())
+        )
     with pytest.raises(CollectionError, match="unknown camera"):
-        record_session(SMOKE, camera="webcam", out=tmp_path, console=_console())
+        record_session(SMOKE, SessionOptions(camera="webcam", out=tmp_path, console=_console()))
     with pytest.raises(CollectionError, match="unknown robot"):
-        record_session(SMOKE, robot="ur5", out=tmp_path, console=_console())
+        record_session(SMOKE, SessionOptions(robot="ur5", out=tmp_path, console=_console()))
     assert list(tmp_path.iterdir()) == []
 
 
@@ -161,9 +180,14 @@ def test_a_camera_that_cannot_open_leaves_no_session_folder(tmp_path: Path) -> N
     out = tmp_path / "sessions"
     out.mkdir()
     with pytest.raises(CollectionError, match="neither a device index"):
-        record_session(SMOKE, camera=f"opencv:{tmp_path / 'gone.avi'}", out=out, console=_console())
+        record_session(
+            SMOKE,
+            SessionOptions(camera=f"opencv:{tmp_path / 'gone.avi'}", out=out, console=_console()),
+        )
     with pytest.raises(CollectionError, match="OpenCV cannot open camera"):
-        record_session(SMOKE, camera=f"opencv:{not_a_video}", out=out, console=_console())
+        record_session(
+            SMOKE, SessionOptions(camera=f"opencv:{not_a_video}", out=out, console=_console())
+        )
     assert list(out.iterdir()) == []
 
 
@@ -222,7 +246,8 @@ def test_disk_full_stops_cleanly_and_keeps_earlier_episodes(
     # Space freed: resume moves the partial aside and finishes the session.
     monkeypatch.undo()
     done = record_session(
-        SMOKE, out=tmp_path, fast=True, yes=True, console=_console(), resume="full"
+        SMOKE,
+        SessionOptions(out=tmp_path, fast=True, yes=True, console=_console(), resume="full"),
     )
     assert done.complete
     attic = sorted(p.name for p in (tmp_path / "full" / "episodes" / "attic").iterdir())
@@ -262,6 +287,7 @@ def test_a_sim_fault_the_lab_refuses_stops_before_anything_is_written(
     protocol = make_protocol(sim_faults=[fault])
     with pytest.raises(CollectionError, match=rf"refuses these episodes.*{reason}"):
         record_session(
-            protocol, out=tmp_path, fast=True, yes=True, resolution=SMALL, console=_console()
+            protocol,
+            SessionOptions(out=tmp_path, fast=True, yes=True, resolution=SMALL, console=_console()),
         )
     assert list(tmp_path.iterdir()) == []  # no session folder, no pending episode

@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 from rich.console import Console
 
 from visclab.collection import record_session
+from visclab.collection.session import SessionOptions
 from visclab.collection.session_runner import SessionInterrupted
 from visclab.collection.sim_backend import SimRobot
 from visclab.episode_log import EpisodeReader
@@ -38,8 +39,17 @@ def _quiet() -> Console:
 def _interrupted(out: Path, session_id: str, **options: Any) -> int:
     """Record the smoke protocol in-process; the exit code of the signal that stopped it."""
     with pytest.raises(SessionInterrupted) as stopped:
-        record_session(SMOKE, out=out, fast=True, resolution=SMALL, session_id=session_id,
-                       console=_quiet(), **options)  # fmt: skip
+        record_session(
+            SMOKE,
+            SessionOptions(
+                out=out,
+                fast=True,
+                resolution=SMALL,
+                session_id=session_id,
+                console=_quiet(),
+                **options,
+            ),
+        )
     return stopped.value.exit_code
 
 

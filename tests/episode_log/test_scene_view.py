@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader
 from visclab.view import blueprint as vd
 from visclab.view import scene as sv
@@ -33,14 +34,16 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path
     root = tmp_path_factory.mktemp("scene-view")
     result = record_session(
         SMOKE,
-        out=root / "sessions",
-        fast=True,
-        yes=True,
-        resolution=(160, 120),
-        only=["water"],
-        repetitions=1,
-        live=root / "live",
-        session_id="s3d",
+        SessionOptions(
+            out=root / "sessions",
+            fast=True,
+            yes=True,
+            resolution=(160, 120),
+            only=["water"],
+            repetitions=1,
+            live=root / "live",
+            session_id="s3d",
+        ),
     )
     assert result.complete
     saved = save_recordings(result.episodes, root / "saved.rrd")[0].path

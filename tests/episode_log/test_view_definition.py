@@ -15,6 +15,7 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
+from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader
 from visclab.view import blueprint as vd
 from visclab.view.recordings import save_recordings
@@ -57,14 +58,16 @@ def live_and_saved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path
     root = tmp_path_factory.mktemp("views")
     result = record_session(
         SMOKE,
-        out=root / "sessions",
-        fast=True,
-        yes=True,
-        resolution=(160, 120),
-        only=["water"],
-        repetitions=1,
-        live=root / "live",
-        session_id="s1",
+        SessionOptions(
+            out=root / "sessions",
+            fast=True,
+            yes=True,
+            resolution=(160, 120),
+            only=["water"],
+            repetitions=1,
+            live=root / "live",
+            session_id="s1",
+        ),
     )
     assert result.complete
     live = root / "live" / "s1_water_000.rrd"

@@ -19,6 +19,7 @@ import yaml
 from rich.console import Console
 
 from visclab.collection import parse_protocol, record_session
+from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader
 from visclab.export import lerobot_format as fmt
 from visclab.export.errors import ExportError
@@ -44,13 +45,15 @@ def _protocol(*faults: dict, **camera: object) -> object:
 def _record(out: Path, session_id: str, **options: object) -> Path:
     record_session(
         options.pop("protocol", None) or _protocol(),
-        out=out,
-        fast=True,
-        yes=True,
-        resolution=SMALL,
-        console=Console(file=io.StringIO()),
-        session_id=session_id,
-        **options,
+        SessionOptions(
+            out=out,
+            fast=True,
+            yes=True,
+            resolution=SMALL,
+            console=Console(file=io.StringIO()),
+            session_id=session_id,
+            **options,
+        ),
     )
     return out / session_id
 

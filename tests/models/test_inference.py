@@ -14,6 +14,7 @@ import torch
 from typer.testing import CliRunner
 
 from visclab.cli import app
+from visclab.collection.session import SessionOptions
 from visclab.models import ModelError, OnlineEstimator, predict, predict_clip
 from visclab.models.architecture import ArchitectureConfig, Encoder
 from visclab.models.data import open_store
@@ -33,11 +34,9 @@ def sim_run(tmp_path_factory: pytest.TempPathFactory, tiny_arch_session, tiny_co
     root = tmp_path_factory.mktemp("sim")
     session = record_session(
         PROTOCOLS / "smoke.yaml",
-        fast=True,
-        yes=True,
-        resolution=(320, 240),
-        out=root / "sessions",
-        repetitions=2,
+        SessionOptions(
+            fast=True, yes=True, resolution=(320, 240), out=root / "sessions", repetitions=2
+        ),
     )
     store = build_dataset(
         [session.session_dir], root / "dataset", options=BuildOptions(test_fraction=0.25)

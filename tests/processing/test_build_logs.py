@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from visclab.collection import record_session
+from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader, EpisodeWriter
 from visclab.formats.log_schema import (
     EVENT_PUSH_END,
@@ -39,7 +40,8 @@ def smoke_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The smoke protocol (water, dish soap × 2 repetitions) at 320 × 240, fast."""
     out = tmp_path_factory.mktemp("sessions")
     result = record_session(
-        PROTOCOLS / "smoke.yaml", fast=True, yes=True, resolution=(320, 240), out=out
+        PROTOCOLS / "smoke.yaml",
+        SessionOptions(fast=True, yes=True, resolution=(320, 240), out=out),
     )
     assert len(result.episodes) == 4
     return result.session_dir
@@ -242,12 +244,14 @@ def sim_truth_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[
         patch.setattr(SimRig, "_capture", capture_with_truth)
         result = record_session(
             PROTOCOLS / "smoke.yaml",
-            only=["water"],
-            repetitions=1,
-            fast=True,
-            yes=True,
-            resolution=(640, 480),
-            out=tmp_path_factory.mktemp("truth"),
+            SessionOptions(
+                only=["water"],
+                repetitions=1,
+                fast=True,
+                yes=True,
+                resolution=(640, 480),
+                out=tmp_path_factory.mktemp("truth"),
+            ),
         )
     return result.episodes[0], truths
 

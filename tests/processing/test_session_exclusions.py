@@ -9,6 +9,7 @@ from pathlib import Path
 from rich.console import Console
 
 from visclab.collection import record_session
+from visclab.collection.session import SessionOptions
 from visclab.processing import build_dataset
 
 SMOKE = Path(__file__).resolve().parents[2] / "protocols" / "smoke.yaml"
@@ -17,12 +18,14 @@ SMOKE = Path(__file__).resolve().parents[2] / "protocols" / "smoke.yaml"
 def test_aborted_and_discarded_episodes_are_skipped_with_the_reason(tmp_path: Path) -> None:
     result = record_session(
         SMOKE,
-        fast=True,
-        yes=True,
-        resolution=(320, 240),
-        out=tmp_path,
-        session_id="marks",
-        console=Console(file=io.StringIO()),
+        SessionOptions(
+            fast=True,
+            yes=True,
+            resolution=(320, 240),
+            out=tmp_path,
+            session_id="marks",
+            console=Console(file=io.StringIO()),
+        ),
     )
     manifest_path = result.session_dir / "session.json"
     manifest = json.loads(manifest_path.read_text())
@@ -59,9 +62,9 @@ def test_a_redone_episode_is_built_from_its_redo_and_failed_logs_are_left_out(
     good redo was skipped as "a copy of one episode"; a failed episode went in silently."""
     quiet = Console(file=io.StringIO())
     common = dict(fast=True, yes=True, resolution=(320, 240), out=tmp_path, console=quiet)
-    result = record_session(SMOKE, session_id="redo", **common)  # type: ignore[arg-type]
+    result = record_session(SMOKE, SessionOptions(session_id="redo", **common))  # type: ignore[arg-type]
     _mark(result.session_dir, {"water_000": ("failed", "robot error: fault during the return")})
-    record_session(SMOKE, resume="redo", **common)  # type: ignore[arg-type]
+    record_session(SMOKE, SessionOptions(resume="redo", **common))  # type: ignore[arg-type]
     attic = result.session_dir / "episodes" / "attic" / "water_000.attempt1-failed.mcap"
     assert attic.exists()
     _mark(result.session_dir, {"dish_soap_001": ("failed", "camera sim delivered no frame")})

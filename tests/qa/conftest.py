@@ -16,17 +16,19 @@ SMALL = (320, 240)  # the slip and alignment checks need a few px per cm
 @pytest.fixture(scope="session")
 def fault_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """sessions/qa-faults: clean_000 and one episode per fault, named after it."""
-    from visclab.collection import record_session
+    from visclab.collection import SessionOptions, record_session
 
     out = tmp_path_factory.mktemp("qa")
     result = record_session(
         FAULTS_PROTOCOL,
-        out=out,
-        fast=True,
-        yes=True,
-        resolution=SMALL,
-        console=Console(file=io.StringIO(), width=120),
-        session_id="qa-faults",
+        SessionOptions(
+            out=out,
+            fast=True,
+            yes=True,
+            resolution=SMALL,
+            console=Console(file=io.StringIO(), width=120),
+            session_id="qa-faults",
+        ),
     )
     assert result.complete
     return out / "qa-faults"
@@ -47,7 +49,7 @@ def smoke_episode(tmp_path_factory: pytest.TempPathFactory):
     protocol with ``motion`` changed, recorded once per name."""
     import yaml
 
-    from visclab.collection import record_session
+    from visclab.collection import SessionOptions, record_session
 
     out = tmp_path_factory.mktemp("smoke")
     logs: dict[str, Path] = {}
@@ -60,14 +62,16 @@ def smoke_episode(tmp_path_factory: pytest.TempPathFactory):
             path.write_text(yaml.safe_dump(protocol))
             result = record_session(
                 path,
-                out=out,
-                only=["water"],
-                repetitions=1,
-                fast=True,
-                yes=True,
-                resolution=SMALL,
-                console=Console(file=io.StringIO(), width=120),
-                session_id=name,
+                SessionOptions(
+                    out=out,
+                    only=["water"],
+                    repetitions=1,
+                    fast=True,
+                    yes=True,
+                    resolution=SMALL,
+                    console=Console(file=io.StringIO(), width=120),
+                    session_id=name,
+                ),
             )
             assert result.complete
             logs[name] = out / name / "episodes" / "water_000.mcap"

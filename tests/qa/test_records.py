@@ -14,6 +14,7 @@ from pydantic import ValidationError
 from rich.console import Console
 
 from visclab.collection import record_session
+from visclab.collection.session import SessionOptions
 from visclab.formats.errors import FormatError
 from visclab.formats.protocol import parse_protocol
 from visclab.formats.qa_limits import CHECK_NAMES
@@ -156,9 +157,19 @@ def test_the_operator_is_offered_discard_and_redo_on_a_qa_fail(
     monkeypatch.setattr("builtins.input", fake_input)
     protocol = with_injected_faults(load_protocol(SMOKE), ["short_push@water"], "smoke")
     console = Console(file=io.StringIO(), width=200)
-    result = record_session(protocol, out=tmp_path, fast=True, resolution=(160, 120),
-                            prompt=True, only=["water"], repetitions=1, session_id="qa-op",
-                            console=console)  # fmt: skip
+    result = record_session(
+        protocol,
+        SessionOptions(
+            out=tmp_path,
+            fast=True,
+            resolution=(160, 120),
+            prompt=True,
+            only=["water"],
+            repetitions=1,
+            session_id="qa-op",
+            console=console,
+        ),
+    )
     assert answers == [] and result.statuses == {"water_000": "recorded"}
     shown = console.file.getvalue()  # type: ignore[attr-defined]  # rich prints the prompts
     assert shown.count("Discard water_000 and redo it?") == 2

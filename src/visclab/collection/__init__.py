@@ -1,8 +1,8 @@
 """Recording: protocols, robot and camera backends, the episode orchestrator, sessions.
 
-The one entry is :func:`record_session`; :func:`load_protocol` validates a protocol
-before any motion. Backends are chosen by name (``sim``, ``frankapy``, ``opencv:…``) and
-their drivers are imported only when chosen.
+The one entry is :func:`record_session` (how it records: :class:`SessionOptions`);
+:func:`load_protocol` validates a protocol before any motion. Backends are chosen by
+name (``sim``, ``frankapy``, ``opencv:…``) and their drivers are imported only when chosen.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from visclab.formats.protocol import Protocol, load_protocol, parse_protocol
 if TYPE_CHECKING:
     from visclab.collection.camera import Camera, CapturedFrame
     from visclab.collection.robot import Robot
-    from visclab.collection.session import SessionResult, record_session
+    from visclab.collection.session import SessionOptions, SessionResult, record_session
 
 __all__ = [
     "Camera",
@@ -23,6 +23,7 @@ __all__ = [
     "CollectionError",
     "Protocol",
     "Robot",
+    "SessionOptions",
     "SessionResult",
     "load_protocol",
     "parse_protocol",
@@ -32,6 +33,7 @@ __all__ = [
 _LAZY = {
     "record_session": "visclab.collection.session",
     "SessionResult": "visclab.collection.session",
+    "SessionOptions": "visclab.collection.session",
     "Robot": "visclab.collection.robot",
     "Camera": "visclab.collection.camera",
     "CapturedFrame": "visclab.collection.camera",

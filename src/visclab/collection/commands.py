@@ -15,6 +15,7 @@ if TYPE_CHECKING:
     from rich.console import Console
 
     from visclab.collection.live import LiveEstimateSource
+    from visclab.collection.session import SessionOptions
     from visclab.formats.protocol import Protocol
     from visclab.formats.session_record import SessionManifest
 
@@ -152,75 +153,60 @@ def record(
     SIGTERM, 129 after SIGHUP.
     """
     from visclab.collection.interrupts import InterruptGuard
+    from visclab.collection.session import SessionOptions
 
     try:
         with InterruptGuard() as guard:  # from here on a signal exits 128 + its number
-            _record(protocol, robot, camera, out, only, repetitions, resume, session_id,
-                    fast, yes, live, model, stop_on_error, resolution, inject,
-                    realtime, state_rate)  # fmt: skip
+            options = SessionOptions(
+                robot=robot,
+                camera=camera,
+                out=out,
+                only=parse_only(only),
+                repetitions=repetitions,
+                resume=resume,
+                fast=fast,
+                yes=yes,
+                live=live,
+                stop_on_error=stop_on_error,
+                resolution=parse_resolution(resolution) if resolution else None,
+                session_id=session_id,
+                realtime=realtime,
+                state_rate=state_rate,
+            )
+            _record(protocol, options, model, inject)
             guard.check()
     except KeyboardInterrupt as interrupt:  # record_session has printed how to resume
         raise typer.Exit(getattr(interrupt, "exit_code", 130)) from None
 
 
 def _record(
-    protocol: Path,
-    robot: str,
-    camera: str,
-    out: Path,
-    only: str | None,
-    repetitions: int | None,
-    resume: str | None,
-    session_id: str | None,
-    fast: bool,
-    yes: bool,
-    live: bool,
-    model: Path | None,
-    stop_on_error: bool,
-    resolution: str | None,
-    inject: list[str] | None,
-    realtime: str = "enforce",
-    state_rate: str = "tick",
+    protocol: Path, options: SessionOptions, model: Path | None, inject: list[str] | None
 ) -> None:
     """The ``record`` command's work, under its signal guard."""
+    from dataclasses import replace
+
     from rich.console import Console
 
     from visclab.collection.session import record_session
     from visclab.stock_protocols import resolve_protocol
 
     console = Console()
-    if model is not None and not live:
+    if model is not None and not options.live:
         raise CollectionError("--model needs --live (the estimate runs on the live view's frames)")
     protocol = resolve_protocol(protocol)
-    samples = parse_only(only)
     loaded: Path | Protocol = protocol
     if inject:
         from visclab.collection.inject import with_injected_faults
         from visclab.formats.protocol import load_protocol
 
-        if robot != "sim" or camera != "sim":
+        if options.robot != "sim" or options.camera != "sim":
             raise CollectionError("--inject needs the simulated lab (--robot sim --camera sim)")
-        loaded = with_injected_faults(load_protocol(protocol), inject, str(protocol), repetitions)
-    warn_realtime(console, robot, realtime)
-    result = record_session(
-        loaded,
-        robot=robot,
-        camera=camera,
-        out=out,
-        only=samples,
-        repetitions=repetitions,
-        resume=resume,
-        fast=fast,
-        yes=yes,
-        live=live,
-        stop_on_error=stop_on_error,
-        resolution=parse_resolution(resolution) if resolution else None,
-        console=console,
-        session_id=session_id,
-        live_estimate=_live_estimate_for(model) if model is not None else None,
-        realtime=realtime,
-        state_rate=state_rate,
-    )
+        loaded = with_injected_faults(
+            load_protocol(protocol), inject, str(protocol), options.repetitions
+        )
+    warn_realtime(console, str(options.robot), options.realtime)
+    live_estimate = _live_estimate_for(model) if model is not None else None
+    result = record_session(loaded, replace(options, console=console, live_estimate=live_estimate))
     console.print(f"session {result.session_id}: {result.session_dir}")
     if not result.complete:
         todo = [s for s, status in result.statuses.items() if status != "recorded"]

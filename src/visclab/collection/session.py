@@ -37,7 +37,7 @@ if TYPE_CHECKING:
     from visclab.collection.live import LiveEstimateSource
 
 
-__all__ = ["SessionInterrupted", "SessionResult", "record_session"]
+__all__ = ["SessionInterrupted", "SessionOptions", "SessionResult", "record_session"]
 
 
 @dataclass
@@ -62,102 +62,100 @@ class SessionResult:
         return [stem for stem, status in self.statuses.items() if status == "failed"]
 
 
-def record_session(
-    protocol: Path | str | Protocol,
-    *,
-    robot: str = "sim",
-    camera: str | CameraFactory = "sim",
-    out: Path = Path("sessions"),
-    only: list[str] | None = None,
-    repetitions: int | None = None,
-    resume: str | None = None,
-    fast: bool = False,
-    yes: bool = False,
-    live: bool | Path = False,
-    stop_on_error: bool = False,
-    resolution: tuple[int, int] | None = None,
-    console: Console | None = None,
-    session_id: str | None = None,
-    prompt: bool | None = None,
-    live_estimate: LiveEstimateSource | None = None,
-    deadline: RoundDeadline | None = None,
-    realtime: str = "enforce",
-    state_rate: str = "tick",
-) -> SessionResult:
-    """Record a protocol's episodes (or a subset) into ``out/<session id>/``.
+@dataclass(frozen=True)
+class SessionOptions:
+    """How a session records: its devices, where it goes, which episodes, the live view,
+    and when it stops. Every field has the simulated lab's default.
 
-    Args:
-        protocol: a protocol file or a loaded :class:`Protocol`.
+    Attributes:
         robot: ``"sim"``, ``"frankapy"`` or ``"franky:<host>"``.
-        camera: ``"sim"``, ``"opencv:<index|file|url>"`` or a camera factory.
+        camera: ``"sim"``, ``"opencv:<index|file|url>"``, ``"realsense[:serial]"`` or a
+            camera factory.
+        out: the folder the session's folder goes into.
         only: record only these samples; repetitions: this many per sample.
         resume: continue the session with this id (skips recorded, redoes the rest).
         fast: simulated lab as fast as possible instead of real time.
         yes: no operator prompts (the simulated lab never prompts).
         live: stream to a Rerun viewer (True) or to a folder of ``.rrd`` files (a Path).
-        live_estimate: with ``live``, a model that estimates each episode live (its final
-            estimate goes into ``session.json``; :func:`visclab.models.live_estimate.source`
-            makes one from a run folder).
         stop_on_error: stop the session at the first failed episode.
         resolution: (width, height) overriding the protocol's camera resolution.
+        console: where progress is printed (default: a new one).
         session_id: the new session's id (default: UTC timestamp + protocol name).
         prompt: ask the operator before and after each episode; default: on real
             hardware unless ``yes``, never in the simulated lab.
+        live_estimate: with ``live``, a model that estimates each episode live (its final
+            estimate goes into ``session.json``; :func:`visclab.models.live_estimate.source`
+            makes one from a run folder).
         deadline: stop between repetition rounds when the next round would pass it
             (:class:`~visclab.collection.session_runner.RoundDeadline`); the rest stays
             planned.
+        realtime: ``enforce`` or ``ignore`` a real-time kernel's absence (franky).
+        state_rate: ``tick`` (the recorder's 100 Hz) or ``full`` (every state the robot
+            sends during a motion; franky).
+    """
+
+    robot: str = "sim"
+    camera: str | CameraFactory = "sim"
+    out: Path = Path("sessions")
+    only: list[str] | None = None
+    repetitions: int | None = None
+    resume: str | None = None
+    fast: bool = False
+    yes: bool = False
+    live: bool | Path = False
+    stop_on_error: bool = False
+    resolution: tuple[int, int] | None = None
+    console: Console | None = None
+    session_id: str | None = None
+    prompt: bool | None = None
+    live_estimate: LiveEstimateSource | None = None
+    deadline: RoundDeadline | None = None
+    realtime: str = "enforce"
+    state_rate: str = "tick"
+
+
+DEFAULT_SESSION = SessionOptions()
+"""The simulated lab in real time into ``sessions/``, every planned episode."""
+
+
+def record_session(
+    protocol: Path | str | Protocol, options: SessionOptions = DEFAULT_SESSION
+) -> SessionResult:
+    """Record a protocol's episodes (or a subset) into ``options.out/<session id>/``.
+
+    ``protocol`` is a protocol file or a loaded :class:`Protocol`; ``options`` say how
+    (:class:`SessionOptions`).
 
     Raises:
         CollectionError: bad arguments, a protocol that changed since the session began,
             a device that cannot be reached, a write error (disk full), or a failed
             episode with ``stop_on_error``.
+        FormatError: a bad protocol, or a session folder that holds another session or
+            none where one is resumed.
         SessionInterrupted: Ctrl-C, SIGTERM or SIGHUP (a KeyboardInterrupt) at any
             moment of the call; an aborted episode is closed and marked first, and a log
             being closed is closed (see :mod:`.interrupts`).
     """
     with InterruptGuard() as guard:
-        return _record_session(
-            protocol, guard, robot=robot, camera=camera, out=out, only=only,
-            repetitions=repetitions, resume=resume, fast=fast, yes=yes, live=live,
-            stop_on_error=stop_on_error, resolution=resolution, console=console,
-            session_id=session_id, prompt=prompt, live_estimate=live_estimate, deadline=deadline,
-            realtime=realtime, state_rate=state_rate,
-        )  # fmt: skip
+        return _record_session(protocol, guard, options)
 
 
 def _record_session(
-    protocol: Path | str | Protocol,
-    guard: InterruptGuard,
-    *,
-    robot: str,
-    camera: str | CameraFactory,
-    out: Path,
-    only: list[str] | None,
-    repetitions: int | None,
-    resume: str | None,
-    fast: bool,
-    yes: bool,
-    live: bool | Path,
-    stop_on_error: bool,
-    resolution: tuple[int, int] | None,
-    console: Console | None,
-    session_id: str | None,
-    prompt: bool | None,
-    live_estimate: LiveEstimateSource | None,
-    deadline: RoundDeadline | None,
-    realtime: str = "enforce",
-    state_rate: str = "tick",
+    protocol: Path | str | Protocol, guard: InterruptGuard, options: SessionOptions
 ) -> SessionResult:
-
     """:func:`record_session` under its signal ``guard``."""
     from visclab import __version__
 
-    console = console or Console()
+    robot, camera, only, resume = options.robot, options.camera, options.only, options.resume
+    repetitions, resolution = options.repetitions, options.resolution
+    session_id = options.session_id
+    fast, realtime, state_rate = options.fast, options.realtime, options.state_rate
+    console = options.console or Console()
     if not isinstance(protocol, Protocol):
         protocol = load_protocol(protocol)
     # Labels first: a sample whose label cannot be computed leaves no folder behind.
     labels = {s.name: sample_label(s, protocol.seed) for s in protocol.samples}
-    out = Path(out)
+    out = Path(options.out)
     if resume is not None:
         plan = plan_resume(
             out, resume, protocol, only=only, repetitions=repetitions, resolution=resolution
@@ -210,7 +208,8 @@ def _record_session(
                 software_version=__version__,
             )
 
-    prompts = (not yes and station.hardware) if prompt is None else prompt
+    prompt = options.prompt
+    prompts = (not options.yes and station.hardware) if prompt is None else prompt
     result = SessionResult(session_dir=session_dir, session_id=session_id)
     runner = SessionRunner(
         protocol,
@@ -219,10 +218,10 @@ def _record_session(
         labels,
         console,
         prompts,
-        live,
-        stop_on_error,
-        live_estimate,
-        deadline=deadline,
+        options.live,
+        options.stop_on_error,
+        options.live_estimate,
+        deadline=options.deadline,
     )
     guard.check()
     with session_lock(session_dir):

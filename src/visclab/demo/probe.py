@@ -248,7 +248,7 @@ def _episode_costs(
 
     from rich.console import Console
 
-    from visclab.collection import record_session
+    from visclab.collection import SessionOptions, record_session
     from visclab.formats.protocol import load_protocol
     from visclab.processing import build_dataset
     from visclab.processing.options import BuildOptions
@@ -259,16 +259,18 @@ def _episode_costs(
         began = time.perf_counter()
         result = record_session(
             protocol,
-            robot="sim",
-            camera="sim",
-            out=Path(folder) / "sessions",
-            only=[first_sample],
-            repetitions=PROBE_EPISODES,
-            fast=True,
-            yes=True,
-            resolution=resolution,
-            console=quiet,
-            session_id="probe",
+            SessionOptions(
+                robot="sim",
+                camera="sim",
+                out=Path(folder) / "sessions",
+                only=[first_sample],
+                repetitions=PROBE_EPISODES,
+                fast=True,
+                yes=True,
+                resolution=resolution,
+                console=quiet,
+                session_id="probe",
+            ),
         )
         record_s = (time.perf_counter() - began) / PROBE_EPISODES
         began = time.perf_counter()

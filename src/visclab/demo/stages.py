@@ -72,7 +72,7 @@ def record(
 ) -> Path:
     """Record (or continue) the task's session; with ``deadline`` it may stop between
     repetition rounds, the rest left planned."""
-    from visclab.collection import record_session
+    from visclab.collection import SessionOptions, record_session
     from visclab.formats.session_record import SessionManifest
 
     session_id = plan.session_id(task)
@@ -85,17 +85,19 @@ def record(
             return session_dir
     result = record_session(
         protocol_path(task.protocol_file),
-        robot="sim",
-        camera="sim",
-        out=plan.sessions_dir,
-        repetitions=repetitions,
-        resume=resume,
-        fast=True,
-        yes=True,
-        resolution=plan.resolution,
-        console=console,
-        session_id=None if resume else session_id,
-        deadline=deadline,
+        SessionOptions(
+            robot="sim",
+            camera="sim",
+            out=plan.sessions_dir,
+            repetitions=repetitions,
+            resume=resume,
+            fast=True,
+            yes=True,
+            resolution=plan.resolution,
+            console=console,
+            session_id=None if resume else session_id,
+            deadline=deadline,
+        ),
     )
     if result.stopped_by_deadline and not result.failed:
         console.print(f"{recording_note(task, result.session_dir)}", highlight=False)

@@ -257,13 +257,13 @@ def test_busy_cores_show_as_a_parallel_slowdown() -> None:
 
 def _configs(video_accuracy: float, window_accuracy: float, errors: list[float], rho: float):
     """Run records holding only the stored evaluation figures (``targets`` reads no more)."""
-    from visclab.models.run import RunConfig
-    from visclab.models.run_records import (
+    from visclab.formats.run_config import (
         ClassificationFigures,
         EvaluationStamp,
         LevelFigures,
         RegressionFigures,
     )
+    from visclab.models.run import RunConfig
 
     levels = [
         LevelFigures(sample=f"glycerol_{i}", label_cp=1.0 + i, videos=2, median_relative_error=e)
@@ -481,7 +481,7 @@ def test_one_unsound_bf16_setting_rules_out_bf16_whole() -> None:
 
 def test_a_missed_window_target_is_explained_by_the_stored_figures() -> None:
     from visclab.demo.report import WINDOW_REACH_SOURCE, _misses
-    from visclab.models.run_records import ClassificationFigures
+    from visclab.formats.run_config import ClassificationFigures
 
     configs = _configs(0.75, 0.75, [0.05], 0.97)
     figures = configs["classification"].evaluation.classification  # type: ignore[union-attr]
@@ -572,7 +572,7 @@ def test_a_real_masks_folder_without_mask_videos_is_refused_before_any_work(
 
 def test_clip_head_misses_are_told_apart_by_the_measured_class_overlap() -> None:
     from visclab.demo.report import _overlap_lines
-    from visclab.models.run_records import ClipHeadFigures, VideoOutcome
+    from visclab.formats.run_config import ClipHeadFigures, VideoOutcome
 
     def figures(*outcomes: tuple[str, float, str]) -> ClipHeadFigures:
         return ClipHeadFigures(

@@ -16,8 +16,8 @@ from visclab.demo.stages import RealVideoResult
 from visclab.masks.errors import MaskError
 
 if TYPE_CHECKING:
+    from visclab.formats.run_config import ClipHeadFigures
     from visclab.models.run import RunConfig
-    from visclab.models.run_records import ClipHeadFigures
 
 PAPER_WINDOW_ACCURACY = 0.971
 MEDIAN_RELATIVE_ERROR_TARGET = 0.10

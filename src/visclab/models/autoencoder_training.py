@@ -13,6 +13,13 @@ import torch
 import torch.nn.functional as F
 from rich.console import Console
 
+from visclab.formats.run_config import (
+    ArchitectureRecord,
+    AutoencoderRecord,
+    DatasetRef,
+    Progress,
+    TrainingRecord,
+)
 from visclab.models.architecture import ArchitectureConfig, Autoencoder
 from visclab.models.augment import AugmentConfig, augment_batch
 from visclab.models.checkpoint import save_tensors
@@ -28,13 +35,6 @@ from visclab.models.run import (
     check_new_run_folder,
     is_run_folder,
     remove_run_outputs,
-)
-from visclab.models.run_records import (
-    ArchitectureRecord,
-    AutoencoderRecord,
-    DatasetRef,
-    Progress,
-    TrainingRecord,
 )
 from visclab.models.training import (
     LoopState,

@@ -32,6 +32,7 @@ from typing import Literal
 import numpy as np
 import torch
 
+from visclab.formats.run_config import Regressor
 from visclab.masks.surface import MOTION_FRAMES, MOTION_SPAN_FRAMES, MOTION_STARTS
 from visclab.models.checkpoint import load_tensors, save_tensors
 from visclab.models.classifier import (
@@ -48,7 +49,6 @@ CLIP_HEAD_FILE = "clip-head.safetensors"
 FEATURE_STRIDE = 2
 FIRST_WINDOWS_GRID = (40, 70, 0)  # 0: every window start of the clip
 ALPHA_GRID = (1.0, 10.0, 100.0, 1000.0)
-Regressor = Literal["ridge", "levels", "level-median"]
 Estimate = Literal["mean", "median"]
 LEVEL_ESTIMATES: dict[Regressor, Estimate] = {"levels": "mean", "level-median": "median"}
 LEVEL_REGRESSORS = tuple(LEVEL_ESTIMATES)

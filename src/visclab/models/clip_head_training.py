@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from visclab.formats.run_config import ClipHeadRecord
 from visclab.models.autoencoder_training import (
     validation_rows,
 )
@@ -47,7 +48,6 @@ from visclab.models.head_data import (
 )
 from visclab.models.latents import INFERENCE_BATCH_SIZE, encode_rows
 from visclab.models.run import AUTOENCODER_FILE, Run, autoencoder_file
-from visclab.models.run_records import ClipHeadRecord
 
 MOTION_TASKS = ("classification", "regression")
 """The clip heads offered the surface motion; regression too since the build measures it

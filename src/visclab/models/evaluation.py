@@ -12,6 +12,7 @@ import torch
 
 from visclab.atomic_file import check_writable, make_dirs, write_text_atomic
 from visclab.formats.range_verdict import RangeVerdict
+from visclab.formats.run_config import DatasetRef, EvaluationStamp
 from visclab.models import plots
 from visclab.models.autoencoder_training import METRICS_FILE
 from visclab.models.clip_head import (
@@ -40,7 +41,6 @@ from visclab.models.latents import (
     fastest_inference_threads,
 )
 from visclab.models.run import CLASSIFIER_FILE, Run, autoencoder_file
-from visclab.models.run_records import DatasetRef, EvaluationStamp
 from visclab.models.window_heads import classification_scores
 
 REPORT_FILE = "report.md"

@@ -13,7 +13,10 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from pydantic import ValidationError
+
 from visclab.documents import MANIFEST_MAX_BYTES, DocumentError, load_json, read_text
+from visclab.formats.base import record_problem
 from visclab.formats.errors import FormatError
 from visclab.models.architecture import ArchitectureConfig
 from visclab.models.errors import ModelError
@@ -25,12 +28,11 @@ if TYPE_CHECKING:
     from visclab.models.classifier import LatentClassifier
     from visclab.models.clip_head import ClipHead
     from visclab.models.targets import TargetNormalization
-from visclab.models.run_records import (
+from visclab.formats.run_config import (
     FORMAT_NAME,
     FORMAT_VERSION,
     SCHEMES,
     RunConfig,
-    validated_config,
 )
 
 CONFIG_FILE = "config.json"
@@ -369,3 +371,15 @@ class Run:
         return model.to(device).eval(), TargetNormalization.from_dict(
             record.normalization.model_dump()
         )
+
+
+def validated_config(config_path: Path, document: str | RunConfig) -> RunConfig:
+    """The file's text as a :class:`RunConfig`, strictly (``"3"`` is not a count), or a
+    record that training has assigned fields of, validated again (pydantic does not check
+    assignments, and would write a NaN as ``null``)."""
+    try:
+        if isinstance(document, str):
+            return RunConfig.model_validate_json(document, strict=True)
+        return RunConfig.model_validate(document.model_dump())
+    except ValidationError as error:
+        raise ModelError(record_problem(config_path, error)) from None

@@ -21,11 +21,10 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Annotated, Any, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field
 from rich.console import Console
 from rich.progress import (
     BarColumn,
@@ -37,6 +36,7 @@ from rich.progress import (
 )
 
 from visclab.cli_bounds import SEED_MAX, THREADS_MAX
+from visclab.formats.train_state import TrainStateRecord
 from visclab.models.data import batches
 from visclab.models.errors import ModelError
 
@@ -184,21 +184,6 @@ class LoopState:
                 f"cannot resume: {record_problem(path, error)}; start the run again with --force"
             ) from None
         return cls.from_dict(record.model_dump())
-
-
-class TrainStateRecord(BaseModel):
-    """``train-state-<part>.json``: a :class:`LoopState` on disk."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-    epochs_done: Annotated[int, Field(ge=0)]
-    best_val_loss: Annotated[float, Field(ge=0)] | None
-    best_epoch: Annotated[int, Field(ge=-1)]
-    windows_seen: Annotated[int, Field(ge=0)]
-    train_s: Annotated[float, Field(ge=0)]
-    stopped_by: str
-    history: list[dict[str, float]]
-    fp32_from_epoch: Annotated[int, Field(ge=1)] | None = None
 
 
 class Task(Protocol):

@@ -13,6 +13,12 @@ import torch
 import torch.nn.functional as F
 from rich.console import Console
 
+from visclab.formats.run_config import (
+    ClassifierRecord,
+    NormalizationRecord,
+    RegressorRecord,
+    TrainingRecord,
+)
 from visclab.models.architecture import ViscosityRegressor
 from visclab.models.augment import AugmentConfig, augment_batch
 from visclab.models.autoencoder_training import (
@@ -36,12 +42,6 @@ from visclab.models.head_data import (
 from visclab.models.latents import INFERENCE_BATCH_SIZE, encode_rows
 from visclab.models.resume import ResumePoint
 from visclab.models.run import AUTOENCODER_FILE, CLASSIFIER_FILE, Run, check_scheme, regressor_file
-from visclab.models.run_records import (
-    ClassifierRecord,
-    NormalizationRecord,
-    RegressorRecord,
-    TrainingRecord,
-)
 from visclab.models.targets import TargetNormalization, TargetSpace
 from visclab.models.training import (
     LoopState,

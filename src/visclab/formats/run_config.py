@@ -1,22 +1,17 @@
-"""The records of a run's ``config.json``: one strict, typed document.
+"""A run's ``config.json``: its typed records.
 
 Readers rely on the typed fields; training records more in each part (kept as written).
-:class:`~visclab.models.run.Run` reads and saves it.
+:class:`~visclab.models.run.Run` reads, validates and saves it.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
-from visclab.models.clip_head import Regressor
-from visclab.models.errors import ModelError
-
-if TYPE_CHECKING:
-    pass
-
+Regressor = Literal["ridge", "levels", "level-median"]
+"""The clip head's regressor: a ridge, or one read against the levels (mean or median)."""
 
 FORMAT_NAME = "visclab.run"
 
@@ -223,17 +218,3 @@ class RunConfig(_Part):
     regressors: dict[Scheme, RegressorRecord] = Field(default_factory=dict)
     clip_head: ClipHeadRecord | None = None
     evaluation: EvaluationStamp | None = None
-
-
-def validated_config(config_path: Path, document: str | RunConfig) -> RunConfig:
-    """The file's text as a :class:`RunConfig`, strictly (``"3"`` is not a count), or a
-    record that training has assigned fields of, validated again (pydantic does not check
-    assignments, and would write a NaN as ``null``)."""
-    from visclab.formats.base import record_problem
-
-    try:
-        if isinstance(document, str):
-            return RunConfig.model_validate_json(document, strict=True)
-        return RunConfig.model_validate(document.model_dump())
-    except ValidationError as error:
-        raise ModelError(record_problem(config_path, error)) from None

@@ -7,11 +7,14 @@ Python and writes 1600 x 1000 screenshots, as a new user would see the views:
     .venv/bin/pip install -c constraints.txt -e '.[viewer-check]'
     .venv/bin/python tools/viewer_check.py --out docs/images            # both views
     .venv/bin/python tools/viewer_check.py --saved-only RRD_OR_MCAP     # one saved file
+    .venv/bin/python tools/viewer_check.py --session SESSION_FOLDER     # `view SESSION --web`
 
 Saved: the .rrd is served with ``rerun --serve-web --bind 127.0.0.1`` (the real binary)
 and opened at ``http://127.0.0.1:W/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3AP%2Fproxy``.
 Live: ``visclab record --live`` runs with no display, so it serves the web viewer itself
 (ports 9876 / 9090); the page is opened while it records and shot mid-session.
+Session: ``visclab view SESSION --web`` itself serves the web viewer (every episode's
+recording and the session overview), and the page is shot as it shows them.
 The page needs about a minute to load and draw on 2 cores (``--wait-s``).
 """
 
@@ -146,6 +149,37 @@ def live_view(out: Path, wait_s: float, workdir: Path, model: Path | None) -> No
         print((workdir / "record.log").read_text()[-3000:])
 
 
+def session_view(session: Path, out: Path, wait_s: float, workdir: Path) -> None:
+    """``visclab view SESSION --web`` (the real command, on free ports), shot in Chromium."""
+    from visclab.view.viewer import free_port, port_open, web_url
+
+    port, web_port = free_port(), free_port()
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["RERUN_TELEMETRY_ENABLED"] = "false"
+    log = (workdir / "view.log").open("w")
+    command = [VISCLAB, "view", str(session), "--web", "--port", str(port)]
+    command += ["--web-port", str(web_port)]
+    viewer = subprocess.Popen(
+        command, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+    )
+    try:
+        deadline = time.monotonic() + 900  # the overview reads every log first
+        while "sent " not in (workdir / "view.log").read_text():
+            if time.monotonic() > deadline or viewer.poll() is not None:
+                raise SystemExit(f"`visclab view --web` did not come up; see {workdir}/view.log")
+            time.sleep(0.5)
+        if not (port_open(port) and port_open(web_port)):
+            raise SystemExit("the session's web viewer is not listening")
+        # the web viewer takes every episode's frames in before the overview's series:
+        # later shots too (on 2 busy cores it needed minutes for 16 episodes)
+        extra = [(wait_s * k, out.with_name(f"{out.stem}-{k}.png")) for k in (2, 3)]
+        _shoot(web_url(web_port, port), out, wait_s, extra)
+    finally:
+        _stop(viewer)
+        log.close()
+        print((workdir / "view.log").read_text()[-2000:])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "images")
@@ -153,11 +187,15 @@ def main() -> None:
     parser.add_argument("--saved-only", action="store_true")
     parser.add_argument("--live-only", action="store_true")
     parser.add_argument("--model", type=Path, help="record --live --model RUN")
+    parser.add_argument("--session", type=Path, help="only `view SESSION --web`")
     parser.add_argument("--wait-s", type=float, default=75.0)
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         workdir = Path(tmp)
+        if args.session is not None:
+            session_view(args.session, args.out / "rerun-session.png", args.wait_s, workdir)
+            return
         if not args.live_only:
             source = args.saved
             if source is None:

@@ -93,7 +93,8 @@ def test_session_folder_gives_one_recording_per_episode(synth, run_cli, tmp_path
     result = run_cli("view", tmp_path / "sessions" / "s1", "--save", out, env=QUIET)
     assert result.returncode == 0, result.stderr
     assert "skipping" in result.stdout and "visclab recover" in result.stdout
-    assert sorted(p.name for p in out.iterdir()) == ["s1_ep-0.rrd", "s1_ep-1.rrd"]
+    names = ["s1_ep-0.rrd", "s1_ep-1.rrd", "sess-test_overview.rrd"]
+    assert sorted(p.name for p in out.iterdir()) == names
     for k in range(2):
         path = out / f"s1_ep-{k}.rrd"
         assert [r.recording_id for r in RrdReader(path).recordings()] == [f"s1/ep-{k}"]

@@ -19,8 +19,9 @@ def view(
         Path | None,
         typer.Option(
             "--save",
-            help="Write .rrd instead of opening a viewer: a file for one episode, "
-            "a folder (one <episode_id>.rrd each) for several.",
+            help="Write .rrd instead of opening a viewer. X.rrd: one file (for several "
+            "episodes: every episode's recording and the session overview); a folder: one "
+            "<episode_id>.rrd each, and the overview's.",
         ),
     ] = None,
     overwrite: Annotated[
@@ -55,6 +56,10 @@ def view(
 ) -> None:
     """Open episodes in Rerun (one recording per episode), or save them as .rrd.
 
+    Several episodes (a session folder, say) share one layout and get a session overview
+    recording too: each episode's surface motion coloured by sample, QA outliers marked,
+    and a table of the episodes (status, QA, duration, dropped frames).
+
     The viewer visclab starts (a window, or with --web a web server) ends with this
     command: close the window or press Ctrl-C."""
     from rich.console import Console
@@ -82,11 +87,19 @@ def view(
         )
         return
     for saved in save_recordings(logs, save, overwrite=overwrite):
-        console.print(
-            f"saved {saved.path}: recording {saved.episode_id}, {saved.frames} frames, "
-            f"{saved.joint_rows} joint-state and {saved.wrench_rows} wrench rows (verified)",
-            soft_wrap=True,
+        if saved.recordings > 1:
+            what = f"{saved.recordings - 1} episode recordings and the overview {saved.episode_id}"
+        elif saved.frames == 0:
+            what = f"the session overview {saved.episode_id}"
+        else:
+            what = f"recording {saved.episode_id}"
+        rows = (
+            f", {saved.frames} frames, {saved.joint_rows} joint-state and "
+            f"{saved.wrench_rows} wrench rows"
+            if saved.frames
+            else ""
         )
+        console.print(f"saved {saved.path}: {what}{rows} (verified)", soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:

@@ -10,12 +10,19 @@ bottle and fluid surface: :mod:`visclab.view.scene`). Time is ``episode``
 (seconds since ``record_start``, the default) and ``wall_clock``. (Rerun's own MCAP
 loader also reads the raw logs: ``rerun LOG.mcap``.)
 
-Saving: ``--save out.rrd`` with one episode writes exactly that file; with several
-episodes ``--save`` names a folder that receives ``<episode_id>.rrd`` per episode
-(``/`` in ids becomes ``_``) (one recording per file, so each can be shared or deleted on
-its own). Each file is written as ``.partial``, re-opened with ``rerun.chunk.RrdReader``
-and checked to hold every camera frame and the joint and wrench series before it is
-renamed; otherwise the command fails.
+Several episodes (a session folder, say) share one blueprint (y ranges covering every
+episode: :func:`visclab.view.session.shared_blueprint`) and get one more recording, the
+session overview (:mod:`visclab.view.session`).
+
+Saving: ``--save out.rrd`` writes exactly that file: one episode's recording, or for
+several every episode's recording and the overview (each written on its own, merged with
+``rerun rrd merge``, which keeps recordings apart). ``--save`` naming a folder gives
+``<episode_id>.rrd`` per episode (``/`` in ids becomes ``_``) and, for several, the
+overview's ``<session>_overview.rrd`` (one recording per file, so each can be shared or
+deleted on its own). Each file is written as ``.partial``, re-opened with
+``rerun.chunk.RrdReader`` and ``rerun rrd verify`` and checked to hold every camera frame
+and the joint and wrench series (and the overview's table) before it is renamed;
+otherwise the command fails.
 
 Viewing starts a viewer (:mod:`visclab.view.viewer`) bound to 127.0.0.1: a
 native window, or with ``web=True`` Rerun's web viewer (URL and ssh forwarding printed);
@@ -63,6 +70,8 @@ class SavedRecording:
     frames: int
     joint_rows: int
     wrench_rows: int
+    recordings: int = 1
+    """More than 1: a session in one file (every episode and the overview)."""
 
 
 def record_start_ns(log: EpisodeReader) -> int:
@@ -83,6 +92,12 @@ def record_start_ns(log: EpisodeReader) -> int:
 
 def episode_blueprint(log: EpisodeReader) -> Any:
     """The view definition's blueprint, with y ranges from this episode's data."""
+    ranges, duration_s = episode_view_ranges(log)
+    return vd.blueprint(ranges, duration_s=duration_s)
+
+
+def episode_view_ranges(log: EpisodeReader) -> tuple[dict[str, tuple[float, float]], float | None]:
+    """The plots' y ranges for this episode's data, and its duration (s)."""
     state = vd.StateColumns.from_arrays(log.robot_state())
     surface = log.fluid_surface()
     start_ns = record_start_ns(log)
@@ -93,10 +108,8 @@ def episode_blueprint(log: EpisodeReader) -> Any:
     if times.size:
         ends.append(int(times[-1]))
     duration_s = (max(ends) - start_ns) * 1e-9 if ends else None
-    return vd.blueprint(
-        vd.plot_ranges(state, surface_m=None if surface is None else _surface_columns(surface)),
-        duration_s=duration_s,
-    )
+    surface_m = None if surface is None else _surface_columns(surface)
+    return vd.plot_ranges(state, surface_m=surface_m), duration_s
 
 
 def _surface_columns(surface: Any) -> np.ndarray:
@@ -172,13 +185,19 @@ def log_scene(rec: Any, log: EpisodeReader, start_ns: int) -> None:
         scene_view.log_scene_points(rec, time_ns, points, colors, start_ns)
 
 
-def rrd_row_counts(path: Path) -> Counter[tuple[str, str]]:
-    """Rows per (entity, component) in the first recording of an .rrd, read with Rerun's
-    own reader."""
+def rrd_row_counts(path: Path, recording_id: str | None = None) -> Counter[tuple[str, str]]:
+    """Rows per (entity, component) in a recording of an .rrd (the first one, or the one
+    with this id), read with Rerun's own reader."""
     from rerun.chunk import RrdReader
 
+    reader = RrdReader(path)
+    store = None
+    if recording_id is not None:
+        store = next((r for r in reader.recordings() if r.recording_id == recording_id), None)
+        if store is None:
+            raise LogError(f"{path} holds no recording {recording_id!r}")
     counts: Counter[tuple[str, str]] = Counter()
-    for chunk in RrdReader(path).stream().to_chunks():
+    for chunk in reader.stream(store=store).to_chunks():
         batch = chunk.to_record_batch()
         for name in batch.schema.names:
             if ":" in name:
@@ -198,9 +217,16 @@ def verify_rrd(path: Path, episode_id: str, frames: int, state_samples: int) -> 
 
     try:
         recordings = RrdReader(path).recordings()
-        counts = rrd_row_counts(path)
     except Exception as error:
         raise LogError(f"the saved {path} cannot be read back by Rerun ({error})") from error
+    _rrd_verify(path)
+    ids = [r.recording_id for r in recordings]
+    if ids != [episode_id]:
+        raise LogError(f"{path} holds recordings {ids}, expected exactly [{episode_id!r}]")
+    return _check_counts(path, episode_id, frames, state_samples)
+
+
+def _rrd_verify(path: Path) -> None:
     check = subprocess.run(
         [rerun_binary(), "rrd", "verify", str(path)],
         capture_output=True,
@@ -211,9 +237,15 @@ def verify_rrd(path: Path, episode_id: str, frames: int, state_samples: int) -> 
     if check.returncode != 0:
         detail = (check.stderr.strip().splitlines() or ["no output"])[-1]
         raise LogError(f"`rerun rrd verify` rejects the saved {path}: {detail}")
-    ids = [r.recording_id for r in recordings]
-    if ids != [episode_id]:
-        raise LogError(f"{path} holds recordings {ids}, expected exactly [{episode_id!r}]")
+
+
+def _check_counts(path: Path, episode_id: str, frames: int, state_samples: int) -> SavedRecording:
+    try:
+        counts = rrd_row_counts(path, episode_id)
+    except LogError:
+        raise
+    except Exception as error:
+        raise LogError(f"the saved {path} cannot be read back by Rerun ({error})") from error
     got_frames = counts[(CAMERA, "EncodedImage:blob")]
     joint_rows = counts[(ENTITY_JOINT_POSITION, "Scalars:scalars")]
     wrench_rows = counts[(ENTITY_WRENCH_FORCE, "Scalars:scalars")]
@@ -295,7 +327,9 @@ def rrd_write_error(target: Path, partial: Path, error: RuntimeError) -> LogErro
     return LogError(f"cannot save .rrd files: {as_write_error(target, reason)}")
 
 
-def write_rrd(reader: EpisodeReader, target: Path, partial: Path) -> None:
+def write_rrd(
+    reader: EpisodeReader, target: Path, partial: Path, blueprint: Any | None = None
+) -> None:
     """Write one episode's recording to ``partial`` through Rerun's file sink.
 
     While the file is written, what Rerun's own logger prints (on file descriptor 2, from
@@ -306,11 +340,43 @@ def write_rrd(reader: EpisodeReader, target: Path, partial: Path) -> None:
     Raises:
         LogError: the write failed (disk full, read-only, not permitted, or Rerun's words).
     """
+
+    def make() -> tuple[Any, Any]:
+        bp = blueprint if blueprint is not None else episode_blueprint(reader)
+        return vd.new_recording(reader.metadata.episode_id), bp
+
+    _write_recording(make, lambda rec, bp: log_episode(rec, reader, blueprint=bp), target, partial)
+
+
+def write_overview_rrd(overview: Any, target: Path, partial: Path) -> None:
+    """Write the session overview recording (:mod:`visclab.view.session`) like
+    :func:`write_rrd`."""
+    from visclab.view import session as session_view
+
+    def make() -> tuple[Any, Any]:
+        return (
+            session_view.new_overview_recording(overview),
+            session_view.overview_blueprint(overview),
+        )
+
+    def send(rec: Any, bp: Any) -> None:
+        session_view.log_overview(rec, overview)
+        rec.send_blueprint(bp)
+
+    _write_recording(make, send, target, partial)
+
+
+def _write_recording(
+    make: Callable[[], tuple[Any, Any]],
+    send: Callable[[Any, Any], None],
+    target: Path,
+    partial: Path,
+) -> None:
     with _stderr_held() as held:
-        rec, bp = vd.new_recording(reader.metadata.episode_id), episode_blueprint(reader)
+        rec, bp = make()
         try:
             rec.save(partial, default_blueprint=bp)
-            log_episode(rec, reader, blueprint=bp)
+            send(rec, bp)
             rec.flush()
             rec.disconnect()
         except RuntimeError as error:  # how Rerun's file sink reports an I/O failure
@@ -369,27 +435,56 @@ def _stderr_held() -> Iterator[_HeldOutput]:
 def save_recordings(
     logs: list[Path], save: Path, *, overwrite: bool = False
 ) -> list[SavedRecording]:
-    """Write and verify one .rrd per episode log.
+    """Write and verify the .rrd files of these episode logs (see the module docstring):
+    one file for one episode; for several, one file holding every episode's recording and
+    the session overview (``--save X.rrd``), or a folder of one file each.
 
     Raises:
         LogError (and subclasses): a log is unreadable (truncated logs: run
             ``visclab recover``), a target exists without ``overwrite``, or a saved file
             fails verification (it is then removed).
     """
+    from visclab.view import session as session_view
+
     readers = _open_viewable(logs)  # validate everything before writing anything
-    targets = save_targets(logs, [r.metadata.episode_id for r in readers], save)
+    ids = [r.metadata.episode_id for r in readers]
+    one_file = len(readers) > 1 and save.suffix == ".rrd" and not save.is_dir()
+    if one_file:
+        duplicates = [e for e, n in Counter(ids).items() if n > 1]
+        if duplicates:
+            raise LogError(
+                f"episode id(s) {duplicates} appear in more than one log; view them apart"
+            )
+        targets = [save]
+    else:
+        targets = save_targets(logs, ids, save)
+    overview = session_view.build_overview(readers) if len(readers) > 1 else None
+    overview_target = None
+    if overview is not None and not one_file:
+        overview_target = save / rrd_file_name(overview.recording_id)
+        if overview_target in targets:
+            raise LogError(f"an episode id maps to {overview_target.name}; view them apart")
     from visclab.atomic_file import FileWriteError, check_writable, make_dirs, overwrite_refusal
 
-    for target in targets:
+    all_targets = targets + ([overview_target] if overview_target is not None else [])
+    for target in all_targets:
         refusal = overwrite_refusal(target, overwrite, "--overwrite")
         if refusal is not None:
             raise LogExistsError(refusal)
 
     try:  # before any work: a read-only or full destination is one message
-        for folder in sorted({t.parent for t in targets}):
+        for folder in sorted({t.parent for t in all_targets}):
             check_writable(folder)
     except FileWriteError as error:
         raise LogError(f"cannot save .rrd files: {error}") from None
+    blueprint = session_view.shared_blueprint(readers) if len(readers) > 1 else None
+    if one_file:
+        assert overview is not None
+        try:
+            make_dirs(save.parent)
+        except FileWriteError as error:
+            raise LogError(f"cannot save {save}: {error}") from None
+        return [save_session_rrd(readers, overview, blueprint, save)]
     saved = []
     for reader, target in zip(readers, targets, strict=True):
         try:
@@ -399,7 +494,7 @@ def save_recordings(
         partial = target.with_name(target.name + ".partial")
         partial.unlink(missing_ok=True)
         try:
-            write_rrd(reader, target, partial)
+            write_rrd(reader, target, partial, blueprint)
             result = verify_rrd(
                 partial,
                 reader.metadata.episode_id,
@@ -411,7 +506,119 @@ def save_recordings(
             raise
         os.replace(partial, target)
         saved.append(replace(result, path=target))
+    if overview is not None and overview_target is not None:
+        partial = overview_target.with_name(overview_target.name + ".partial")
+        partial.unlink(missing_ok=True)
+        try:
+            write_overview_rrd(overview, overview_target, partial)
+            verify_overview(partial, overview.recording_id)
+        except BaseException:
+            partial.unlink(missing_ok=True)
+            raise
+        os.replace(partial, overview_target)
+        saved.append(SavedRecording(overview_target, overview.recording_id, 0, 0, 0))
     return saved
+
+
+def save_session_rrd(
+    readers: list[EpisodeReader], overview: Any, blueprint: Any, target: Path
+) -> SavedRecording:
+    """Every episode's recording and the overview in one .rrd: each is written on its own
+    into a scratch folder beside ``target``, merged with ``rerun rrd merge`` (which keeps
+    the recordings apart), re-read and checked, then renamed to ``target``."""
+    import shutil
+    import tempfile
+
+    partial = target.with_name(target.name + ".partial")
+    partial.unlink(missing_ok=True)
+    try:
+        parts = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    except OSError as error:
+        raise LogError(f"cannot save {target}: {error.strerror or error}") from None
+    try:
+        files = [parts / f"0-{rrd_file_name(overview.recording_id)}"]
+        write_overview_rrd(overview, target, files[0])
+        for k, reader in enumerate(readers, start=1):
+            files.append(parts / f"{k}-{rrd_file_name(reader.metadata.episode_id)}")
+            write_rrd(reader, target, files[-1], blueprint)
+        merge_rrds(files, partial, target)
+        result = verify_session_rrd(partial, readers, overview.recording_id)
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
+    finally:
+        shutil.rmtree(parts, ignore_errors=True)
+    os.replace(partial, target)
+    return replace(result, path=target)
+
+
+def merge_rrds(files: list[Path], out: Path, target: Path) -> None:
+    """``rerun rrd merge FILES -o OUT``: one .rrd, the recordings kept apart.
+
+    Raises:
+        LogError: the merge failed (a full disk says so).
+    """
+    result = subprocess.run(
+        [rerun_binary(), "rrd", "merge", *map(str, files), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "RERUN_TELEMETRY_ENABLED": "false"},
+        timeout=600,
+    )
+    if result.returncode != 0 or not out.is_file():
+        detail = (result.stderr.strip().splitlines() or ["no output"])[-1]
+        raise rrd_write_error(target, out, RuntimeError(f"`rerun rrd merge` failed: {detail}"))
+
+
+def verify_overview(path: Path, recording_id: str) -> None:
+    """The overview recording is in ``path`` with its table.
+
+    Raises:
+        LogError: it is not, or ``path`` is unreadable.
+    """
+    from visclab.view import session as session_view
+
+    try:
+        counts = rrd_row_counts(path, recording_id)
+    except LogError:
+        raise
+    except Exception as error:
+        raise LogError(f"the saved {path} cannot be read back by Rerun ({error})") from error
+    if counts[(session_view.TABLE, "TextDocument:text")] != 1:
+        raise LogError(f"the session overview in {path} has no table of episodes; nothing saved")
+
+
+def verify_session_rrd(
+    path: Path, readers: list[EpisodeReader], overview_id: str
+) -> SavedRecording:
+    """Re-open the one-file session with Rerun's reader and ``rerun rrd verify``: every
+    episode's recording with all its frames and series, and the overview.
+
+    Raises:
+        LogError: a recording is missing, incomplete or the file is unreadable.
+    """
+    from rerun.chunk import RrdReader
+
+    try:
+        found = sorted(r.recording_id for r in RrdReader(path).recordings())
+    except Exception as error:
+        raise LogError(f"the saved {path} cannot be read back by Rerun ({error})") from error
+    expected = sorted([overview_id, *(r.metadata.episode_id for r in readers)])
+    if found != expected:
+        raise LogError(f"{path} holds recordings {found}, expected {expected}; nothing saved")
+    _rrd_verify(path)
+    verify_overview(path, overview_id)
+    frames = joints = wrenches = 0
+    for reader in readers:
+        result = _check_counts(
+            path,
+            reader.metadata.episode_id,
+            reader.frame_count,
+            reader.message_count("/robot/joint_states"),
+        )
+        frames, joints = frames + result.frames, joints + result.joint_rows
+        wrenches += result.wrench_rows
+    return SavedRecording(path, overview_id, frames, joints, wrenches, recordings=len(readers) + 1)
 
 
 def show_recordings(
@@ -430,24 +637,39 @@ def show_recordings(
     Raises:
         LogError: an unreadable log, no display without ``web``, or no viewer.
     """
+    from visclab.view import session as session_view
+
     readers = _open_viewable(logs)
+    shared = session_view.shared_blueprint(readers) if len(readers) > 1 else None
+    overview = session_view.build_overview(readers) if len(readers) > 1 else None
     viewer = start_viewer(web=web, port=port, web_port=web_port)
     try:
         ids = []
         for reader in readers:
             rec = vd.new_recording(reader.metadata.episode_id)
-            bp = episode_blueprint(reader)
+            bp = shared if shared is not None else episode_blueprint(reader)
             rec.connect_grpc(viewer.grpc_url, default_blueprint=bp)
             log_episode(rec, reader, blueprint=bp)
             rec.flush()
             rec.disconnect()
             ids.append(reader.metadata.episode_id)
+        if overview is not None:  # last: the viewer shows it first
+            rec = session_view.new_overview_recording(overview)
+            bp = session_view.overview_blueprint(overview)
+            rec.connect_grpc(viewer.grpc_url, default_blueprint=bp)
+            session_view.log_overview(rec, overview)
+            rec.send_blueprint(bp)
+            rec.flush()
+            rec.disconnect()
+            ids.append(overview.recording_id)
         with _stop_signals() as stop:  # before the announcement: a SIGTERM right after it
             if web:
                 announce(f"Rerun web viewer: {viewer.web_url}")
                 announce(ssh_hint(viewer.web_port or 0, viewer.port))
             announce(
-                f"sent {len(ids)} episode(s) to the Rerun viewer on 127.0.0.1; "
+                f"sent {len(readers)} episode(s)"
+                + (" and the session overview" if overview is not None else "")
+                + " to the Rerun viewer on 127.0.0.1; "
                 + ("Ctrl-C ends it" if web else "close its window or press Ctrl-C to end")
             )
             if wait:

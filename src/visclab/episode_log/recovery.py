@@ -95,26 +95,10 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
         LogError: ``src`` is missing, ``dst`` equals ``src``, or nothing at all could be
             recovered (nothing is written).
     """
-    from visclab.atomic_file import FileWriteError, as_write_error, check_writable, file_mode
+    from visclab.atomic_file import as_write_error, file_mode
 
     src, dst = Path(src), Path(dst)
-    if dst.exists():
-        raise LogExistsError(f"{dst} already exists; recover never overwrites — choose another -o")
-    try:
-        same = src.resolve() == dst.resolve()
-    except (OSError, RuntimeError):  # RuntimeError: a symlink loop (Python 3.11)
-        raise LogError(
-            f"{src} or {dst} is a symlink loop; give the path of the log file itself"
-        ) from None
-    if same:
-        raise LogError("the repaired log must go to a new file: give -o a different path")
-    problem = output_folder_problem(dst.parent)
-    if problem is not None:
-        raise LogError(f"{problem}; give -o a path inside an existing folder")
-    try:
-        check_writable(dst.parent)  # before reading anything: one message, no work lost
-    except FileWriteError as error:
-        raise LogError(f"cannot write the repaired log: {error}") from None
+    _check_destination(src, dst)
     state = ScanState(src)
     records = scan_records(src, state, validate_crcs=True)
     first = next(records, None)  # raises NotMcapError before anything is created
@@ -133,85 +117,25 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
         raise LogError(f"cannot write the repaired log: {as_write_error(dst, error)}") from None
     partial = Path(temporary)
     os.fchmod(fd, file_mode())  # mkstemp makes 0600; a log is an ordinary file
-    schema_ids: dict[int, int] = {}
-    channel_ids: dict[int, int] = {}
-    topics: dict[int, str] = {}
-    per_topic: Counter[str] = Counter()
-    metadata_names: list[str] = []
-    attachment_names: list[str] = []
-    first_ns: int | None = None
-    last_ns: int | None = None
     try:
         with os.fdopen(fd, "wb") as stream:
             writer = Writer(stream, chunk_size=1024 * 1024, compression=CompressionType.NONE)
             writer.start(profile="visclab", library="visclab recover")
+            copied = _Copy(writer)
             for record in _chain(first, records):
-                if isinstance(record, Schema | Channel) and _seen(record, schema_ids, channel_ids):
-                    continue  # the summary section repeats schemas and channels
-                if isinstance(record, Schema):
-                    schema_ids[record.id] = writer.register_schema(
-                        record.name, record.encoding, record.data
-                    )
-                elif isinstance(record, Channel):
-                    channel_ids[record.id] = writer.register_channel(
-                        record.topic,
-                        record.message_encoding,
-                        schema_ids.get(record.schema_id, 0),
-                        dict(record.metadata),
-                    )
-                    topics[record.id] = record.topic
-                elif isinstance(record, Message):
-                    if record.channel_id not in channel_ids:  # its channel record is damaged
-                        continue
-                    writer.add_message(
-                        channel_ids[record.channel_id],
-                        log_time=record.log_time,
-                        data=record.data,
-                        publish_time=record.publish_time,
-                        sequence=record.sequence,
-                    )
-                    per_topic[topics[record.channel_id]] += 1
-                    first_ns = (
-                        record.log_time if first_ns is None else min(first_ns, record.log_time)
-                    )
-                    last_ns = record.log_time if last_ns is None else max(last_ns, record.log_time)
-                elif isinstance(record, Metadata):
-                    writer.add_metadata(record.name, dict(record.metadata))
-                    metadata_names.append(record.name)
-                elif isinstance(record, Attachment):
-                    writer.add_attachment(
-                        record.create_time,
-                        record.log_time,
-                        record.name,
-                        record.media_type,
-                        record.data,
-                    )
-                    attachment_names.append(record.name)
-            if METADATA_NAME not in metadata_names:
+                copied.add(record)
+            if METADATA_NAME not in copied.metadata_names:
                 raise NotEpisodeLogError(
                     f"{src} is not a visclab episode log (no '{METADATA_NAME}' metadata "
                     "record): recover repairs only logs written by visclab; nothing was written"
                 )
-            if not per_topic:
+            if not copied.per_topic:
                 raise LogError(
                     f"{src} holds no whole message chunk ({state.stop_reason or 'no data'}); "
                     "there is nothing to recover"
                 )
-            lost = state.cut_chunk_span_ns
             if state.truncated or state.bad_chunk_spans_ns:
-                writer.add_metadata(
-                    RECOVERY_METADATA_NAME,
-                    {
-                        "source": str(src),
-                        "stop_reason": state.stop_reason or "no footer",
-                        "discarded_bytes": str(state.discarded_bytes),
-                        "last_log_time_ns": str(last_ns if last_ns is not None else ""),
-                        "lost_span_ns": f"{lost[0]}-{lost[1]}" if lost else "unknown",
-                        "damaged_chunks_ns": ",".join(
-                            f"{a}-{b}" for a, b in state.bad_chunk_spans_ns
-                        ),
-                    },
-                )
+                writer.add_metadata(RECOVERY_METADATA_NAME, _what_was_lost(src, state, copied))
             writer.finish()
             stream.flush()
             os.fsync(stream.fileno())
@@ -229,18 +153,116 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
         source=src,
         destination=dst,
         was_truncated=state.truncated,
-        messages_recovered=sum(per_topic.values()),
-        messages_per_topic=dict(sorted(per_topic.items())),
+        messages_recovered=sum(copied.per_topic.values()),
+        messages_per_topic=dict(sorted(copied.per_topic.items())),
         chunks_recovered=state.chunks,
-        first_time_ns=first_ns,
-        last_time_ns=last_ns,
+        first_time_ns=copied.first_ns,
+        last_time_ns=copied.last_ns,
         discarded_bytes=state.discarded_bytes,
         stop_reason=state.stop_reason,
         lost_span_ns=state.cut_chunk_span_ns,
         damaged_chunk_spans_ns=list(state.bad_chunk_spans_ns),
-        metadata_records=metadata_names,
-        attachments=attachment_names,
+        metadata_records=copied.metadata_names,
+        attachments=copied.attachment_names,
     )
+
+
+def _check_destination(src: Path, dst: Path) -> None:
+    """Refuse, before anything is read, a destination that exists, is the source, or
+    cannot be written (one message, no work lost)."""
+    from visclab.atomic_file import FileWriteError, check_writable
+
+    if dst.exists():
+        raise LogExistsError(f"{dst} already exists; recover never overwrites — choose another -o")
+    try:
+        same = src.resolve() == dst.resolve()
+    except (OSError, RuntimeError):  # RuntimeError: a symlink loop (Python 3.11)
+        raise LogError(
+            f"{src} or {dst} is a symlink loop; give the path of the log file itself"
+        ) from None
+    if same:
+        raise LogError("the repaired log must go to a new file: give -o a different path")
+    problem = output_folder_problem(dst.parent)
+    if problem is not None:
+        raise LogError(f"{problem}; give -o a path inside an existing folder")
+    try:
+        check_writable(dst.parent)
+    except FileWriteError as error:
+        raise LogError(f"cannot write the repaired log: {error}") from None
+
+
+class _Copy:
+    """The records copied into the repaired log, with what they held: schemas and
+    channels renumbered, messages counted per topic, their time span, metadata and
+    attachments by name."""
+
+    def __init__(self, writer: Writer) -> None:
+        self.writer = writer
+        self.schema_ids: dict[int, int] = {}
+        self.channel_ids: dict[int, int] = {}
+        self.topics: dict[int, str] = {}
+        self.per_topic: Counter[str] = Counter()
+        self.metadata_names: list[str] = []
+        self.attachment_names: list[str] = []
+        self.first_ns: int | None = None
+        self.last_ns: int | None = None
+
+    def add(self, record: object) -> None:
+        writer = self.writer
+        if isinstance(record, Schema | Channel) and _seen(
+            record, self.schema_ids, self.channel_ids
+        ):
+            return  # the summary section repeats schemas and channels
+        if isinstance(record, Schema):
+            self.schema_ids[record.id] = writer.register_schema(
+                record.name, record.encoding, record.data
+            )
+        elif isinstance(record, Channel):
+            self.channel_ids[record.id] = writer.register_channel(
+                record.topic,
+                record.message_encoding,
+                self.schema_ids.get(record.schema_id, 0),
+                dict(record.metadata),
+            )
+            self.topics[record.id] = record.topic
+        elif isinstance(record, Message):
+            self._add_message(record)
+        elif isinstance(record, Metadata):
+            writer.add_metadata(record.name, dict(record.metadata))
+            self.metadata_names.append(record.name)
+        elif isinstance(record, Attachment):
+            writer.add_attachment(
+                record.create_time, record.log_time, record.name, record.media_type, record.data
+            )
+            self.attachment_names.append(record.name)
+
+    def _add_message(self, record: Message) -> None:
+        if record.channel_id not in self.channel_ids:  # its channel record is damaged
+            return
+        self.writer.add_message(
+            self.channel_ids[record.channel_id],
+            log_time=record.log_time,
+            data=record.data,
+            publish_time=record.publish_time,
+            sequence=record.sequence,
+        )
+        self.per_topic[self.topics[record.channel_id]] += 1
+        first, last = self.first_ns, self.last_ns
+        self.first_ns = record.log_time if first is None else min(first, record.log_time)
+        self.last_ns = record.log_time if last is None else max(last, record.log_time)
+
+
+def _what_was_lost(src: Path, state: ScanState, copied: _Copy) -> dict[str, str]:
+    """The recovery metadata record: where the scan stopped and what it could not keep."""
+    lost = state.cut_chunk_span_ns
+    return {
+        "source": str(src),
+        "stop_reason": state.stop_reason or "no footer",
+        "discarded_bytes": str(state.discarded_bytes),
+        "last_log_time_ns": str(copied.last_ns if copied.last_ns is not None else ""),
+        "lost_span_ns": f"{lost[0]}-{lost[1]}" if lost else "unknown",
+        "damaged_chunks_ns": ",".join(f"{a}-{b}" for a, b in state.bad_chunk_spans_ns),
+    }
 
 
 def _check_readable(partial: Path, src: Path) -> None:

@@ -107,9 +107,12 @@ def test_capture_times_are_the_files_stamps_mapped_and_arrivals_kept(
     arrival = np.array([timing[i].arrival_time_ns for i in range(30)])
     # the device clock is the file's presentation time: frame i at i / 30 s
     np.testing.assert_allclose(device, np.arange(30) * PERIOD_NS, atol=1)
-    # the capture times keep the device's spacing (no drift is fitted under 5 s of
-    # frames), never later than the arrival, and the residual is exactly that gap
-    np.testing.assert_allclose(np.diff(times), PERIOD_NS, atol=2)
+    # the capture times are the device's, offset by the smallest arrival latency seen so
+    # far (no drift is fitted under 5 s of frames): the device's spacing, shortened only
+    # when a frame arrives sooner after its stamp than any before it
+    np.testing.assert_allclose(times - device, np.minimum.accumulate(arrival - device), atol=2)
+    assert np.all(np.diff(times) <= PERIOD_NS + 2)
+    # never later than the arrival, and the residual is exactly that gap
     assert np.all(arrival >= times)
     assert [timing[i].residual_ns for i in range(30)] == list(arrival - times)
     # the arrivals are the paced replay: jittered around the same period

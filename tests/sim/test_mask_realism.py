@@ -74,7 +74,8 @@ def test_the_nominal_lab_draws_a_clean_outline():
     nominal = Nuisances.draw(SimConfig(nuisance_scale=0.0, start_time_ns=0))
     assert nominal.edge_softness_m == nominal.outline_bump_m == 0.0
     assert nominal.outline_jitter_m == nominal.outline_wander_m == 0.0
-    drawn = Nuisances.draw(SimConfig(nuisance_scale=1.0, start_time_ns=0))
+    drawn = Nuisances.draw(SimConfig(nuisance_scale=1.0, outline_scale=1.0, start_time_ns=0))
+    assert Nuisances.draw(SimConfig(nuisance_scale=1.0, start_time_ns=0)).outline_bump_m == 0
     assert drawn.outline_bump_m > 0 and drawn.outline_wander_m > 0
 
 

@@ -50,6 +50,10 @@ class SimConfig:
 
     ``nuisance_scale`` scales every per-repetition variation (0 = the nominal lab, used
     by calibration and physics tests; 1 = the variation the issue asks for).
+    ``outline_scale`` scales the outline a real segmentation draws (rounded corners, a
+    bumpy, jittering, wandering surface; docs/sim.md, "Masks that look real"). It is off
+    by default: with it, QA's image scale reads a shallow fill's shortened strip as slip
+    (docs/sim.md, "Why the outline model is off").
     ``physics_dt_s`` is the fixed internal step of :meth:`SimLab.advance_to`.
     ``fluid_class`` (a ``visclab.fluids`` class name, or "" for glycerol solutions) lets
     the sim apply the class's low-shear viscosity factor (non-Newtonian mango juice).
@@ -68,6 +72,7 @@ class SimConfig:
     temperature_c: float = 20.0
     start_time_ns: int = field(default_factory=_default_start_time_ns)
     nuisance_scale: float = 1.0
+    outline_scale: float = 0.0
     physics_dt_s: float = 0.001
     friction_coefficient: float = FINGER_FRICTION_COEFFICIENT
     view_width_m: float = 0.64
@@ -97,6 +102,8 @@ class SimConfig:
             problems.append(f"physics_dt_s {self.physics_dt_s} (use 0 < dt ≤ 0.005 s)")
         if not (0 <= self.nuisance_scale <= 3):
             problems.append(f"nuisance_scale {self.nuisance_scale} (use 0–3)")
+        if not (0 <= self.outline_scale <= 3):
+            problems.append(f"outline_scale {self.outline_scale} (use 0–3)")
         if not (0 < self.friction_coefficient <= 2):
             problems.append(f"friction_coefficient {self.friction_coefficient} (use 0–2)")
         if not (1 <= self.n_modes <= 6):
@@ -139,7 +146,8 @@ class SimConfig:
 
 @dataclass(frozen=True, slots=True)
 class Nuisances:
-    """One repetition's draws; all zero/one when ``nuisance_scale`` is 0."""
+    """One repetition's draws; all zero/one when ``nuisance_scale`` is 0 (the outline's
+    when ``outline_scale`` is 0)."""
 
     exposure_gain: float  # multiplies the whole image
     white_balance: tuple[float, float, float]  # per-channel BGR gain
@@ -163,7 +171,7 @@ class Nuisances:
     @classmethod
     def draw(cls, config: SimConfig) -> Nuisances:
         rng = np.random.default_rng(np.random.SeedSequence([config.seed, config.repetition, 3]))
-        s = config.nuisance_scale
+        s, o = config.nuisance_scale, config.outline_scale
 
         def u(limit: float) -> float:
             return float(rng.uniform(-limit, limit)) * s
@@ -181,8 +189,8 @@ class Nuisances:
             fill_factor=1.0 + u(0.05),
             shadow_strength=0.18 + u(0.06),
             # Drawn after the others, so those keep their values for a given seed.
-            edge_softness_m=s * float(rng.uniform(*EDGE_SOFTNESS_RANGE_M)),
-            outline_bump_m=s * float(rng.uniform(*OUTLINE_BUMP_RANGE_M)),
-            outline_jitter_m=s * float(rng.uniform(*OUTLINE_JITTER_RANGE_M)),
-            outline_wander_m=s * float(rng.uniform(*OUTLINE_WANDER_RANGE_M)),
+            edge_softness_m=o * float(rng.uniform(*EDGE_SOFTNESS_RANGE_M)),
+            outline_bump_m=o * float(rng.uniform(*OUTLINE_BUMP_RANGE_M)),
+            outline_jitter_m=o * float(rng.uniform(*OUTLINE_JITTER_RANGE_M)),
+            outline_wander_m=o * float(rng.uniform(*OUTLINE_WANDER_RANGE_M)),
         )

@@ -35,9 +35,11 @@ def simulate_recorded_masks(
     frames: int = 150,
     resolution: tuple[int, int] = RECORDED_RESOLUTION,
     nuisance_scale: float = 1.0,
+    outline_scale: float = 1.0,
 ) -> np.ndarray:
     """Segmented masks (frames, H, W) uint8 0/1 of a simulated default push of ``fluid``
-    (a catalog class, or "glycerol"), from the push end."""
+    (a catalog class, or "glycerol"), from the push end; ``outline_scale`` 1: with the
+    outline model (off in the lab by default)."""
     dye = GLYCEROL_DYE_BGR if fluid == "glycerol" else fluid_class(fluid).dye_bgr
     width, height = resolution
     config = SimConfig(
@@ -50,6 +52,7 @@ def simulate_recorded_masks(
         dye_bgr=dye,
         start_time_ns=0,
         nuisance_scale=nuisance_scale,
+        outline_scale=outline_scale,
         fluid_class="" if fluid == "glycerol" else fluid,
     )
     lab, push_end_ns = pushed_lab(SimLab(config))

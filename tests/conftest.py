@@ -11,6 +11,47 @@ PROTOCOLS_DIR = REPO_ROOT / "protocols"
 MASK_VIDEOS_DIR = REPO_ROOT.parent / "shared" / "data" / "vid2visc-masks"
 
 
+
+SLOW_MODULES = frozenset(
+    {
+        "tests/collection/test_franky_backend.py",
+        "tests/collection/test_live_estimate.py",
+        "tests/test_cluster.py",
+        "tests/models/test_clip_head.py",
+        "tests/episode_log/test_hostile_files.py",
+        "tests/models/test_run_record.py",
+        "tests/qa/test_faults.py",
+        "tests/processing/test_build_logs.py",
+        "tests/collection/test_session_files.py",
+        "tests/models/test_demo_report.py",
+        "tests/collection/test_frankapy_backend.py",
+        "tests/test_demo.py",
+        "tests/sim/test_cli.py",
+        "tests/test_cli_fuzz.py",
+        "tests/test_end_to_end.py",
+        "tests/collection/test_realsense_camera.py",
+        "tests/episode_log/test_rerun.py",
+        "tests/collection/test_signals.py",
+        "tests/processing/test_mask_videos.py",
+        "tests/models/test_inference.py",
+        "tests/export/test_lerobot_export.py",
+        "tests/collection/test_robot_check.py",
+        "tests/models/test_evaluate_and_cli.py",
+        "tests/episode_log/test_bad_files.py",
+        "tests/test_packaging.py",
+    }
+)
+"""The modules that take most of the suite's time (benchmarks/README.md, "The test
+suite"): ``make test-fast`` leaves them out, ``make test`` runs everything."""
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every test of a :data:`SLOW_MODULES` module ``slow``."""
+    root = Path(__file__).resolve().parent.parent
+    for item in items:
+        if item.path.resolve().relative_to(root).as_posix() in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
+
 @pytest.fixture
 def mask_videos_dir() -> Path:
     """The paper authors' five mask videos; tests using it skip when the folder is absent."""

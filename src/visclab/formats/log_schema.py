@@ -19,7 +19,7 @@ LOG_FORMAT_VERSION = 3
 1: the first layout. 2: adds ``/camera/timing`` (which clock each frame's stamp came
 from, its arrival time and the clock mapping); version 1 logs read as before.
 3: every robot quantity in a message type a generic viewer (Rerun's MCAP loader,
-Foxglove's plot panel) plots in one unit (issue 43):
+Foxglove's plot panel) plots in one unit:
 
 * ``/robot/joint_states`` holds the 7 arm joints only (rad, rad/s, N m), every value
   measured; the finger joints, which had NaN velocity and effort and put metres in a

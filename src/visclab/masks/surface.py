@@ -38,7 +38,7 @@ class AsymmetryMeasurement:
 def surface_asymmetry(
     masks: np.ndarray, push_end_frame: int = 0, frames: int = ASYMMETRY_FRAMES
 ) -> AsymmetryMeasurement:
-    """How much the free surface rocks right after the push: the issue-11 measure.
+    """How much the free surface rocks right after the push: the surface asymmetry.
 
     ``masks`` (T, H, W), fluid nonzero, the bottle lying horizontally; frames
     ``[push_end_frame, push_end_frame + frames)`` are measured (the paper's trimmed real

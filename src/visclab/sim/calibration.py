@@ -350,7 +350,7 @@ def simulated_asymmetry_percent(
 
 @dataclass(frozen=True, slots=True)
 class AsymmetryRow:
-    """The issue-11 measure of one class: real video against the sim's default push."""
+    """The surface asymmetry of one class: real video against the sim's default push."""
 
     fluid: str
     viscosity_cp: float

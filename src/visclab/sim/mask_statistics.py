@@ -1,4 +1,4 @@
-"""Per-video statistics of a mask sequence: what a real segmentation shows (issue 42).
+"""Per-video statistics of a mask sequence: what a real segmentation shows.
 
 One function for real and simulated mask videos at any resolution (every figure is
 dimensionless or a % of the fluid strip's length), so a classifier on them can tell

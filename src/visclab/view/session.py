@@ -1,4 +1,4 @@
-"""A whole session in one viewer: the session overview recording (issue 43 item 2).
+"""A whole session in one viewer: the session overview recording.
 
 ``visclab view SESSION`` (or any several episodes) sends every episode as its own
 recording (application ``visclab``, id and name = the episode id, all with one blueprint

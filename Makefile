@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 # Two workers, one test file each at a time (module fixtures stay in one process): the
-# suite in ~12 min on 2 cores instead of ~19 (benchmarks/README.md, "the test suite").
+# suite in ~10 min on 2 cores (benchmarks/README.md, "The test suite").
 test: setup
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 

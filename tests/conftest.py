@@ -39,6 +39,9 @@ SLOW_MODULES = frozenset(
         "tests/models/test_evaluate_and_cli.py",
         "tests/episode_log/test_bad_files.py",
         "tests/test_packaging.py",
+        "tests/processing/test_manifest_record.py",
+        "tests/sim/test_class_overlap.py",
+        "tests/collection/test_interrupts.py",
     }
 )
 """The modules that take most of the suite's time (benchmarks/README.md, "The test

@@ -49,9 +49,6 @@ def write_video(path: Path, frames: int, size: tuple[int, int] = SMALL, fps: flo
     return path
 
 
-LOADED_STALE_STATE_S = 0.5
-
-
 def _ros1_env():
     if str(ROS1_DIR) not in sys.path:
         sys.path.insert(0, str(ROS1_DIR))
@@ -71,7 +68,7 @@ def control_pc(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch):
         pytest.skip(reason)
     env.activate()
     import rospy
-    from control_pc import ControlPC, Scene
+    from control_pc import LOADED_STALE_STATE_S, ControlPC, Scene
 
     rospy._standin_reset()
     rospy.MASTER.running = True

@@ -62,6 +62,10 @@ from visclab.robot_model.safety import (
 
 GRAVITY_M_S2 = 9.81
 HAND_MASS_KG = 3.0
+LOADED_STALE_STATE_S = 1.5
+"""The backend's stale-state threshold beside this Control PC. It is Python threads
+sharing two cores with the test suite's other worker: its robot time was seen to stall
+0.9 s, far longer than franka_interface's 0.1 s (the staleness test sets that back)."""
 CONTROL_PERIOD_S = 0.001  # libfranka's 1 kHz control loop
 MAX_JOINT_TORQUES_NM = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
 MAX_JOINT_ROTATUMS_NM_S = np.full(7, 1000.0)

@@ -21,14 +21,13 @@ def main() -> None:
         sys.exit(f"cannot run the simulated Control PC: {reason}")
     env.activate()
     import rospy
-    from control_pc import ControlPC
+    from control_pc import LOADED_STALE_STATE_S, ControlPC
 
     rospy.MASTER.running = True
     from visclab.collection import frankapy_backend
 
-    # This Control PC is Python threads beside the command: on a loaded machine its robot
-    # time can stall longer than franka_interface's 0.1 s.
-    frankapy_backend.STALE_STATE_S = 0.5
+    # This Control PC is Python threads beside the command (control_pc.LOADED_STALE_STATE_S).
+    frankapy_backend.STALE_STATE_S = LOADED_STALE_STATE_S
     pc = ControlPC().start()
     sys.argv = ["visclab", *sys.argv[1:]]
     from visclab.cli import main as visclab_main

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -147,6 +147,11 @@ class TrainOptions:
         )
 
 
+def _train_options(flags: dict[str, Any]) -> TrainOptions:
+    """The shared training flags of a command, taken from its parameters (``locals()``)."""
+    return TrainOptions(**{f.name: flags[f.name] for f in fields(TrainOptions)})
+
+
 def _resume_config(
     stored: dict | None, epochs: int | None, time_budget_s: float | None, threads: int | None
 ):  # type: ignore[no-untyped-def]
@@ -215,23 +220,7 @@ def train_autoencoder_command(
     from visclab.models.training import TrainConfig
     from visclab.processing.info import resolve_dataset
 
-    config = TrainOptions(
-        epochs=epochs,
-        batch_size=batch_size,
-        lr=lr,
-        weight_decay=weight_decay,
-        window_stride=window_stride,
-        windows_per_video=windows_per_video,
-        max_windows=max_windows,
-        val_windows=val_windows,
-        time_budget_s=time_budget_s,
-        patience=patience,
-        augment=not no_augment,
-        seed=seed,
-        device=device,
-        amp=amp,
-        threads=threads,
-    ).applied_to(TrainConfig())
+    config = _train_options({**locals(), "augment": not no_augment}).applied_to(TrainConfig())
     config = replace(config, fold=fold)
     console = Console()
     run_path = train_autoencoder(
@@ -368,23 +357,7 @@ def train_regressor_command(
     from visclab.models.run import Run
     from visclab.models.window_heads import PAPER_REGRESSOR, train_regressor
 
-    config = TrainOptions(
-        epochs=epochs,
-        batch_size=batch_size,
-        lr=lr,
-        weight_decay=weight_decay,
-        window_stride=window_stride,
-        windows_per_video=windows_per_video,
-        max_windows=max_windows,
-        val_windows=val_windows,
-        time_budget_s=time_budget_s,
-        patience=patience,
-        augment=augment,
-        seed=seed,
-        device=device,
-        amp=amp,
-        threads=threads,
-    ).applied_to(PAPER_REGRESSOR)
+    config = _train_options(locals()).applied_to(PAPER_REGRESSOR)
     if resume:
         previous = Run.open(run).record.regressors.get(scheme)  # type: ignore[call-overload]
         stored = None if previous is None else previous.training.model_dump()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, TypeVar
 
@@ -64,18 +65,23 @@ def _build_with_progress(
     label: str,
     console: Console,
     engine: Engine,
-    build: Callable[[ProcessingConfig, ProgressCallback, Engine], DatasetStore],
+    options: BuildOptions,
+    build: Callable[[ProcessingConfig, BuildOptions], DatasetStore],
 ) -> DatasetStore:
-    """Load ``config``, run ``build`` (given it, a progress callback and ``engine``, closed
-    at the end) under a rich progress bar over the ``inputs`` matching ``patterns``, then
-    print the summary."""
+    """Load ``config``, run ``build`` (given it and ``options`` with a progress callback
+    and ``engine``, closed at the end) under a rich progress bar over the ``inputs``
+    matching ``patterns``, then print the summary."""
     from visclab.formats.build_config import load_config
     from visclab.processing.runner import expand_inputs
 
     with engine:
         cfg = load_config(config)
         total = len(expand_inputs(inputs, patterns))
-        store = run_with_progress(total, label, lambda advance: build(cfg, advance, engine))
+        store = run_with_progress(
+            total,
+            label,
+            lambda advance: build(cfg, replace(options, on_progress=advance, engine=engine)),
+        )
     _summary(store, console)
     return store
 
@@ -179,22 +185,17 @@ def build_dataset_command(
         "processing logs",
         console,
         make_engine(engine, workers, ray_address),
-        lambda cfg, advance, runner: build_dataset(
-            inputs,
-            out,
-            with_qa_mode(cfg, qa),
-            reuse=reuse,
-            options=BuildOptions(
-                workers=workers,
-                strict=strict,
-                test_fraction=test_fraction,
-                val_fraction=val_fraction,
-                seed=seed,
-                folds=folds,
-                force=force,
-                on_progress=advance,
-                engine=runner,
-            ),
+        BuildOptions(
+            workers=workers,
+            strict=strict,
+            test_fraction=test_fraction,
+            val_fraction=val_fraction,
+            seed=seed,
+            folds=folds,
+            force=force,
+        ),
+        lambda cfg, options: build_dataset(
+            inputs, out, with_qa_mode(cfg, qa), reuse=reuse, options=options
         ),
     )
     if reuse is not None:
@@ -240,23 +241,16 @@ def import_masks_command(
         "importing mask videos",
         Console(),
         make_engine(engine, workers, ray_address),
-        lambda cfg, advance, runner: import_masks(
-            inputs,
-            out,
-            labels,
-            cfg,
-            options=BuildOptions(
-                workers=workers,
-                strict=strict,
-                test_fraction=test_fraction,
-                val_fraction=val_fraction,
-                seed=seed,
-                folds=folds,
-                force=force,
-                on_progress=advance,
-                engine=runner,
-            ),
+        BuildOptions(
+            workers=workers,
+            strict=strict,
+            test_fraction=test_fraction,
+            val_fraction=val_fraction,
+            seed=seed,
+            folds=folds,
+            force=force,
         ),
+        lambda cfg, options: import_masks(inputs, out, labels, cfg, options=options),
     )
 
 

@@ -240,3 +240,29 @@ def _process_alive(pid: int) -> bool:
 def process_alive() -> Callable[[int], bool]:
     """Whether a process id is a live process (Linux /proc; a zombie is not)."""
     return _process_alive
+
+
+@pytest.fixture(scope="session")
+def live_and_saved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
+    """One simulated episode recorded with ``--live`` (to .rrd), then saved by ``view``."""
+    from visclab.collection import SessionOptions, record_session
+    from visclab.view.recordings import save_recordings
+
+    root = tmp_path_factory.mktemp("views")
+    result = record_session(
+        Path(__file__).resolve().parents[2] / "protocols" / "smoke.yaml",
+        SessionOptions(
+            out=root / "sessions",
+            fast=True,
+            yes=True,
+            resolution=(160, 120),
+            only=["water"],
+            repetitions=1,
+            live=root / "live",
+            session_id="s1",
+        ),
+    )
+    assert result.complete
+    live = root / "live" / "s1_water_000.rrd"
+    saved = save_recordings(result.episodes, root / "saved.rrd")[0].path
+    return live, saved, result.episodes[0]

@@ -6,16 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
 from rerun.chunk import RrdReader
 
-from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader
 from visclab.view import blueprint as vd
 from visclab.view import scene as sv
-from visclab.view.recordings import save_recordings
-
-SMOKE = Path(__file__).resolve().parents[2] / "protocols" / "smoke.yaml"
 
 
 def _column(path: Path, entity: str, name: str) -> list:
@@ -27,33 +22,10 @@ def _column(path: Path, entity: str, name: str) -> list:
     return values
 
 
-@pytest.fixture(scope="module")
-def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
-    from visclab.collection import record_session
-
-    root = tmp_path_factory.mktemp("scene-view")
-    result = record_session(
-        SMOKE,
-        SessionOptions(
-            out=root / "sessions",
-            fast=True,
-            yes=True,
-            resolution=(160, 120),
-            only=["water"],
-            repetitions=1,
-            live=root / "live",
-            session_id="s3d",
-        ),
-    )
-    assert result.complete
-    saved = save_recordings(result.episodes, root / "saved.rrd")[0].path
-    return root / "live" / "s3d_water_000.rrd", saved, result.episodes[0]
-
-
 def test_saved_view_shows_the_arm_at_the_logged_tcp_the_camera_and_the_bottle(
-    recorded, blueprint_views
+    live_and_saved, blueprint_views
 ) -> None:
-    _, saved, log = recorded
+    _, saved, log = live_and_saved
     reader = EpisodeReader(log)
     state = reader.robot_state()
     assert ("3D", vd.SCENE_3D) in blueprint_views(saved)
@@ -73,8 +45,8 @@ def test_saved_view_shows_the_arm_at_the_logged_tcp_the_camera_and_the_bottle(
     assert len(scene) == reader.frame_count and len(scene[0]) > 100
 
 
-def test_live_view_has_the_same_3d_scene(recorded, blueprint_views) -> None:
-    live, _, _ = recorded
+def test_live_view_has_the_same_3d_scene(live_and_saved, blueprint_views) -> None:
+    live, _, _ = live_and_saved
     assert ("3D", vd.SCENE_3D) in blueprint_views(live)
     for entity in (sv.link_entity("panda_link4"), sv.CAMERA_3D):
         assert _column(live, entity, "Transform3D:translation"), entity
@@ -82,7 +54,7 @@ def test_live_view_has_the_same_3d_scene(recorded, blueprint_views) -> None:
     assert _column(live, sv.SIM_SCENE, "Points3D:positions")
 
 
-def test_raw_log_in_rerun_connects_every_frame_to_the_base(recorded, tmp_path: Path) -> None:
+def test_raw_log_in_rerun_connects_every_frame_to_the_base(live_and_saved, tmp_path: Path) -> None:
     """Rerun's own MCAP loader: /tf becomes parent/child transforms, the calibration a
     pinhole from ``camera`` to its image plane, the URDF the arm's geometry; every frame
     an entity is in must reach ``panda_link0`` (no "not connected" errors in the view)."""
@@ -91,7 +63,7 @@ def test_raw_log_in_rerun_connects_every_frame_to_the_base(recorded, tmp_path: P
 
     from visclab.view.viewer import rerun_binary
 
-    _, _, log = recorded
+    _, _, log = live_and_saved
     rrd = tmp_path / "raw.rrd"
     subprocess.run(
         [rerun_binary(), "mcap", "convert", str(log), "-o", str(rrd)],

@@ -15,12 +15,8 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader
 from visclab.view import blueprint as vd
-from visclab.view.recordings import save_recordings
-
-SMOKE = Path(__file__).resolve().parents[2] / "protocols" / "smoke.yaml"
 
 
 def _components(path: Path) -> dict[str, set[str]]:
@@ -48,31 +44,6 @@ def _timeline(path: Path, entity: str, timeline: str) -> np.ndarray:
         if chunk.entity_path == entity and timeline in batch.schema.names:
             values.extend(batch.column(timeline).cast(pa.int64()).to_pylist())
     return np.sort(np.asarray(values, dtype=np.int64))
-
-
-@pytest.fixture(scope="module")
-def live_and_saved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
-    """One simulated episode recorded with ``--live`` (to .rrd), then saved by ``view``."""
-    from visclab.collection import record_session
-
-    root = tmp_path_factory.mktemp("views")
-    result = record_session(
-        SMOKE,
-        SessionOptions(
-            out=root / "sessions",
-            fast=True,
-            yes=True,
-            resolution=(160, 120),
-            only=["water"],
-            repetitions=1,
-            live=root / "live",
-            session_id="s1",
-        ),
-    )
-    assert result.complete
-    live = root / "live" / "s1_water_000.rrd"
-    saved = save_recordings(result.episodes, root / "saved.rrd")[0].path
-    return live, saved, result.episodes[0]
 
 
 def test_live_and_saved_share_entities_components_and_blueprint(

@@ -517,10 +517,16 @@ def _length_delimited(field_number: int, payload: bytes) -> bytes:
 _IMAGE_TAIL = _length_delimited(3, b"jpeg") + _length_delimited(4, CAMERA_FRAME.encode())
 
 
-def encode_image(jpeg: bytes, capture_time_ns: int) -> bytes:
+def _image_tail(frame_id: str) -> bytes:
+    if frame_id == CAMERA_FRAME:
+        return _IMAGE_TAIL
+    return _length_delimited(3, b"jpeg") + _length_delimited(4, frame_id.encode())
+
+
+def encode_image(jpeg: bytes, capture_time_ns: int, frame_id: str = CAMERA_FRAME) -> bytes:
     """``foxglove.CompressedImage`` wire bytes, built by hand so the (large) JPEG is copied
     once; byte-identical to ``SerializeToString`` (fields in number order: timestamp 1,
-    data 2, format 3, frame_id 4)."""
+    data 2, format 3, frame_id 4). ``frame_id``: the camera's ``/tf`` frame."""
     seconds, nanos = divmod(int(capture_time_ns), 1_000_000_000)
     timestamp = b""
     if seconds:
@@ -530,7 +536,7 @@ def encode_image(jpeg: bytes, capture_time_ns: int) -> bytes:
     head = _length_delimited(1, timestamp)
     if jpeg:
         head += b"\x12" + _varint(len(jpeg))
-    return b"".join((head, jpeg, _IMAGE_TAIL))
+    return b"".join((head, jpeg, _image_tail(frame_id)))
 
 
 def reference_encode_image(jpeg: bytes, capture_time_ns: int) -> bytes:
@@ -596,13 +602,18 @@ def decode_image(data: bytes) -> tuple[bytes, int]:
 
 
 def encode_calibration(
-    time_ns: int, width: int, height: int, k: np.ndarray, distortion: tuple[float, ...] = ()
+    time_ns: int,
+    width: int,
+    height: int,
+    k: np.ndarray,
+    distortion: tuple[float, ...] = (),
+    frame_id: str = CAMERA_FRAME,
 ) -> bytes:
     k = np.asarray(k, dtype=np.float64).reshape(3, 3)
     p = np.zeros((3, 4))
     p[:, :3] = k
     msg = CameraCalibration(
-        frame_id=CAMERA_FRAME,
+        frame_id=frame_id,
         width=int(width),
         height=int(height),
         distortion_model="plumb_bob",

@@ -38,14 +38,10 @@ from visclab.episode_log.scene_codec import (
 from visclab.episode_log.summary import EpisodeSummary, inspect_log, parse_metadata
 from visclab.formats.log_schema import (
     BASE_FRAME,
-    CAMERA_FRAME,
     CLOSE_METADATA_NAME,
     METADATA_NAME,
     PROTOCOL_ATTACHMENT_NAME,
     REQUIRED_TOPICS,
-    TOPIC_CALIBRATION,
-    TOPIC_CAMERA,
-    TOPIC_CAMERA_TIMING,
     TOPIC_EE_POSE,
     TOPIC_EE_WRENCH,
     TOPIC_EVENTS,
@@ -60,9 +56,11 @@ from visclab.formats.log_schema import (
     TOPIC_TF,
     CameraFrame,
     CameraTiming,
+    CameraTopics,
     EpisodeEvent,
     EpisodeMetadata,
     RobotStateArrays,
+    camera_topics,
 )
 
 _NAN = float("nan")
@@ -117,6 +115,9 @@ class EpisodeReader:
 
     Args:
         path: the ``.mcap`` file.
+        camera: the camera whose frames, timing, calibration and pose the camera methods
+            read (:attr:`cameras` lists them); None: the primary camera, the one every
+            log has (``/camera/color``).
 
     Raises:
         LogError: the file does not exist.
@@ -125,9 +126,10 @@ class EpisodeReader:
         NotEpisodeLogError: MCAP, but not written by visclab.
         UnsupportedVersionError: a ``log_format_version`` this visclab cannot read.
         MissingTopicError: a required topic (camera, joints, pose, events) is absent.
+        LogError: ``camera`` names no camera of the log (the message lists them).
     """
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str], camera: str | None = None) -> None:
         self.path = Path(path)
         check_magic(self.path)
         if not ends_with_magic(self.path):
@@ -167,6 +169,38 @@ class EpisodeReader:
                 f"{self.path} lacks required topic(s) {', '.join(missing)}; it cannot be "
                 "processed — record the episode again"
             )
+        self._camera_topics: CameraTopics = self.camera_topics(camera)
+
+    # -- cameras ---------------------------------------------------------------------------
+
+    @property
+    def cameras(self) -> list[str]:
+        """The episode's cameras, the primary first (one, ``main``, for a log written
+        before several cameras)."""
+        return self._metadata.camera_names()
+
+    @property
+    def camera_name(self) -> str:
+        """The camera the camera methods read."""
+        return self._camera_topics.name
+
+    def camera_topics(self, camera: str | None = None) -> CameraTopics:
+        """The topics and ``/tf`` frame of ``camera`` (None: the primary camera).
+
+        Raises:
+            LogError: the log has no such camera (the message lists its cameras).
+        """
+        names = self.cameras
+        if camera is None:
+            return camera_topics(names[0], primary=True)
+        if camera not in names or (
+            camera != names[0] and f"/camera/{camera}/color" not in self._channel_ids
+        ):
+            raise LogError(
+                f"{self.path} has no camera {camera!r}; its cameras: {', '.join(names)} "
+                f"(the first, {names[0]!r}, is the primary camera)"
+            )
+        return camera_topics(camera, primary=camera == names[0])
 
     # -- metadata --------------------------------------------------------------------------
 
@@ -207,7 +241,7 @@ class EpisodeReader:
 
     def _camera_messages(self, start: int, stop: int | None) -> Iterator[Message]:
         """Camera messages at logged positions ``start:stop`` (``stop=None``: to the end)."""
-        for position, message in enumerate(self._messages(TOPIC_CAMERA)):
+        for position, message in enumerate(self._messages(self._camera_topics.color)):
             if stop is not None and position >= stop:
                 return
             if position < start:
@@ -242,12 +276,12 @@ class EpisodeReader:
 
     @property
     def frame_count(self) -> int:
-        return self.message_count(TOPIC_CAMERA)
+        return self.message_count(self._camera_topics.color)
 
     @cached_property
     def _frame_index_and_time(self) -> tuple[np.ndarray, np.ndarray]:
         seq, times = [], []
-        for message in self._messages(TOPIC_CAMERA):
+        for message in self._messages(self._camera_topics.color):
             seq.append(message.sequence)
             times.append(message.publish_time)
         return np.asarray(seq, dtype=np.int64), np.asarray(times, dtype=np.int64)
@@ -265,7 +299,8 @@ class EpisodeReader:
         for message in self._camera_messages(start, stop):
             jpeg, capture_ns = codec.decode_image(message.data)
             width, height = codec.jpeg_size(jpeg)
-            yield CameraFrame(jpeg, capture_ns, message.sequence, width, height)
+            camera = None if self._camera_topics.primary else self._camera_topics.name
+            yield CameraFrame(jpeg, capture_ns, message.sequence, width, height, camera=camera)
 
     def frames(
         self, start: int = 0, stop: int | None = None, reduce: int = 1
@@ -295,19 +330,20 @@ class EpisodeReader:
             CorruptLogError: a timing message is not the JSON visclab writes.
         """
         timing: dict[int, CameraTiming] = {}
-        for message in self._messages(TOPIC_CAMERA_TIMING):
+        for message in self._messages(self._camera_topics.timing):
             try:
                 index, record = codec.decode_camera_timing(message.data)
             except (ValueError, KeyError, TypeError) as error:
                 raise CorruptLogError(
-                    f"{self.path}: a /camera/timing message (log time {message.log_time}) "
+                    f"{self.path}: a {self._camera_topics.timing} message (log time "
+                    f"{message.log_time}) "
                     f"is not visclab's JSON ({error}); the file is damaged"
                 ) from error
             timing[index] = record
         return timing
 
     def calibration(self) -> CameraCalibration | None:
-        for message in self._messages(TOPIC_CALIBRATION):
+        for message in self._messages(self._camera_topics.calibration):
             t, w, h, k = codec.decode_calibration(message.data)
             return CameraCalibration(t, w, h, k)
         return None
@@ -452,13 +488,15 @@ class EpisodeReader:
     # -- 3D scene --------------------------------------------------------------------------
 
     def camera_pose(self) -> StampedTransform | None:
-        """``panda_link0 → camera`` as logged on ``/tf`` (it is in every ``/tf`` message
-        once known, so the first messages tell), or None when the log has none."""
+        """``panda_link0 → camera`` (the camera read's frame) as logged on ``/tf`` (it is
+        in every ``/tf`` message once known, so the first messages tell), or None when the
+        log has none."""
+        frame = self._camera_topics.frame
         for position, message in enumerate(self._messages(TOPIC_TF)):
             if position >= CAMERA_POSE_SEARCH_MESSAGES:
                 return None
             for transform in self._decode_scene(decode_frame_transforms, message):
-                if transform.child == CAMERA_FRAME and transform.parent == BASE_FRAME:
+                if transform.child == frame and transform.parent == BASE_FRAME:
                     return transform
         return None
 

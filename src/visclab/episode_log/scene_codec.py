@@ -99,11 +99,14 @@ def constant_transform_bytes(transform: Transform) -> bytes:
 FIXED_TRANSFORM_BYTES = tuple(constant_transform_bytes(t) for t in FIXED_TRANSFORMS)
 
 
-def camera_transform(position_m: Sequence[float], orientation_xyzw: Sequence[float]) -> Transform:
-    """``panda_link0 → camera``: the camera's optical frame (x right, y down, z forward)."""
+def camera_transform(
+    position_m: Sequence[float], orientation_xyzw: Sequence[float], frame: str = CAMERA_FRAME
+) -> Transform:
+    """``panda_link0 → camera`` (or ``→ frame``, a further camera's): the camera's optical
+    frame (x right, y down, z forward)."""
     x, y, z = (float(v) for v in position_m)
     qx, qy, qz, qw = (float(v) for v in orientation_xyzw)
-    return (BASE_FRAME, CAMERA_FRAME, (x, y, z), (qx, qy, qz, qw))
+    return (BASE_FRAME, frame, (x, y, z), (qx, qy, qz, qw))
 
 
 class _TfLayout:

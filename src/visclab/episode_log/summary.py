@@ -48,6 +48,7 @@ from visclab.formats.log_schema import (
     EpisodeEvent,
     EpisodeMetadata,
     MetadataValueError,
+    camera_topics,
 )
 
 SUPPORTED_LOG_FORMAT_VERSIONS = frozenset({1, 2, LOG_FORMAT_VERSION})
@@ -74,6 +75,17 @@ class FrameGap:
     before_index: int
     missing: int
     gap_s: float
+
+
+@dataclass(frozen=True)
+class CameraSummary:
+    """One camera's frames in a log."""
+
+    topic: str
+    frames: int
+    fps: float
+    dropped_frames: int
+    largest_gap_s: float
 
 
 @dataclass
@@ -103,6 +115,9 @@ class EpisodeSummary:
     """Chunks whose CRC does not match their content (every chunk's CRC is checked)."""
     qa_record: dict[str, str] | None = None
     """The ``visclab.episode.qa`` metadata as stored (``visclab.qa.QaReport`` reads it)."""
+    cameras: dict[str, CameraSummary] = field(default_factory=dict)
+    """Every camera of the episode by name, the primary first (its figures are also
+    :attr:`frames`, :attr:`fps` and :attr:`dropped_frames`)."""
 
     @property
     def episode_id(self) -> str:
@@ -186,6 +201,7 @@ class EpisodeSummary:
             "crc_checked": True,
             "damaged_chunks": self.damaged_chunks,
             "metadata": m.to_record(),
+            "cameras": {name: asdict(c) for name, c in self.cameras.items()},
         }
 
 
@@ -351,6 +367,7 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
     topic_of: dict[int, str] = {}
     times: dict[str, list[int]] = {}
     camera_seq: list[int] = []
+    sequences: dict[str, list[int]] = {}  # every camera's color topic
     events: list[EpisodeEvent] = []
     metadata: dict[str, dict[str, str]] = {}
     bad_events = orphans = 0
@@ -364,8 +381,8 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
                     continue
                 topic = topic_of[record.channel_id] = channel.topic
             times.setdefault(topic, []).append(record.publish_time)
-            if topic == TOPIC_CAMERA:
-                camera_seq.append(record.sequence)
+            if topic.startswith("/camera/") and topic.endswith("/color"):
+                sequences.setdefault(topic, []).append(record.sequence)
             elif topic == TOPIC_EVENTS:
                 try:
                     events.append(codec.decode_event(record.data))
@@ -390,8 +407,24 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
     start = min((s.first_time_ns for s in all_times), default=None)  # type: ignore[type-var]
     end = max((s.last_time_ns for s in all_times), default=None)  # type: ignore[type-var]
 
+    camera_seq = sequences.get(TOPIC_CAMERA, [])
     cam_t = np.asarray(times.get(TOPIC_CAMERA, []), dtype=np.int64)
     gaps = frame_gaps(np.asarray(camera_seq, dtype=np.int64), cam_t, _nominal_fps(meta))
+    cameras: dict[str, CameraSummary] = {}
+    for position, name in enumerate(meta.camera_names()):
+        topics = camera_topics(name, primary=position == 0)
+        if topics.color not in topic_names:
+            continue
+        t = np.asarray(times.get(topics.color, []), dtype=np.int64)
+        fps = _nominal_fps(meta) if position == 0 else meta.camera_fps_of(name)
+        missing_frames = frame_gaps(np.asarray(sequences.get(topics.color, [])), t, fps)
+        cameras[name] = CameraSummary(
+            topic=topics.color,
+            frames=int(t.size),
+            fps=rate_hz(t),
+            dropped_frames=sum(g.missing for g in missing_frames),
+            largest_gap_s=largest_gap_s(t),
+        )
     events.sort(key=lambda e: e.time_ns)
     close = metadata.get(CLOSE_METADATA_NAME)
     missing = [t for t in REQUIRED_TOPICS if t not in topic_names]
@@ -447,4 +480,5 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
         missing_topics=missing,
         warnings=warnings,
         damaged_chunks=len(state.bad_chunk_spans_ns),
+        cameras=cameras,
     )

@@ -43,9 +43,6 @@ from visclab.formats.log_schema import (
     METADATA_NAME,
     PROTOCOL_ATTACHMENT_NAME,
     ROBOT_DESCRIPTION_ATTACHMENT_NAME,
-    TOPIC_CALIBRATION,
-    TOPIC_CAMERA,
-    TOPIC_CAMERA_TIMING,
     TOPIC_EE_POSE,
     TOPIC_EE_WRENCH,
     TOPIC_EVENTS,
@@ -56,10 +53,13 @@ from visclab.formats.log_schema import (
     TOPIC_TF,
     TOPICS,
     CameraFrame,
+    CameraTopics,
     EpisodeEvent,
     EpisodeMetadata,
     MetadataValueError,
     RobotStateSample,
+    camera_topic_schemas,
+    camera_topics,
 )
 
 PARTIAL_SUFFIX = ".partial"
@@ -181,7 +181,13 @@ class EpisodeWriter:
         self._chunk_opened_wall_s = 0.0
         self._closed = False
         self._failed = False
-        self._tf_extra: tuple[bytes, ...] = ()  # the camera, once its pose is known
+        self._tf_extra: tuple[bytes, ...] = ()  # the cameras, once their poses are known
+        self._camera_poses: dict[str, bytes] = {}
+        names = metadata.camera_names()
+        self._cameras: dict[str | None, CameraTopics] = {
+            name: camera_topics(name, primary=position == 0) for position, name in enumerate(names)
+        }
+        self._cameras[None] = self._cameras[names[0]]
         self._robot_description = robot_description()
 
         try:
@@ -231,7 +237,11 @@ class EpisodeWriter:
             "foxglove.PointCloud": PointCloud,
         }
         schema_ids: dict[str, int] = {}
-        for topic, (encoding, schema_name) in TOPICS.items():
+        topics = dict(TOPICS)
+        for camera in self._cameras.values():
+            if not camera.primary:  # a further camera: its own color, calibration, timing
+                topics.update(camera_topic_schemas(camera))
+        for topic, (encoding, schema_name) in topics.items():
             if schema_name not in schema_ids:
                 if encoding == "protobuf":
                     schema_ids[schema_name] = register_schema(
@@ -302,18 +312,35 @@ class EpisodeWriter:
 
     # -- public writes ---------------------------------------------------------------------
 
+    def _camera(self, name: str | None) -> CameraTopics:
+        try:
+            return self._cameras[name]
+        except KeyError:
+            known = ", ".join(n for n in self._cameras if n is not None)
+            raise LogError(
+                f"{self.path} records no camera {name!r} (its cameras: {known}); name the "
+                "camera in the episode metadata's cameras"
+            ) from None
+
+    @property
+    def camera_names(self) -> list[str]:
+        """The cameras this log records, the primary first."""
+        return [n for n in self._cameras if n is not None]
+
     @_disk_errors_as_log_errors
     def write_frame(self, frame: CameraFrame) -> None:
         """Write one camera frame (JPEG bytes as captured; ``sequence`` = frame index) and,
-        when it has them, its timing (``/camera/timing``, in the same chunk)."""
+        when it has them, its timing (``/camera/timing``, in the same chunk), on the
+        topics of ``frame.camera`` (None: the primary camera)."""
         self._check_open()
+        camera = self._camera(frame.camera)
         log_ns = self._log_time(frame.capture_time_ns)
-        data = codec.encode_image(frame.jpeg, frame.capture_time_ns)
+        data = codec.encode_image(frame.jpeg, frame.capture_time_ns, camera.frame)
         self._before_record(log_ns)
-        self._add(TOPIC_CAMERA, log_ns, frame.capture_time_ns, data, frame.frame_index)
+        self._add(camera.color, log_ns, frame.capture_time_ns, data, frame.frame_index)
         if frame.timing is not None:
             timing = codec.encode_camera_timing(frame.frame_index, frame.timing)
-            self._add(TOPIC_CAMERA_TIMING, log_ns, frame.capture_time_ns, timing, frame.frame_index)
+            self._add(camera.timing, log_ns, frame.capture_time_ns, timing, frame.frame_index)
 
     @_disk_errors_as_log_errors
     def write_state(self, sample: RobotStateSample) -> None:
@@ -351,14 +378,18 @@ class EpisodeWriter:
         time_ns: int,
         position_m: tuple[float, float, float],
         orientation_xyzw: tuple[float, float, float, float],
+        camera: str | None = None,
     ) -> None:
         """Set the camera's pose in the base frame (its optical frame: x right, y down,
-        z forward): from now on every ``/tf`` message holds ``panda_link0 → camera``.
+        z forward): from now on every ``/tf`` message holds ``panda_link0 → camera``
+        (a further camera's: ``panda_link0 → camera_<name>``).
 
         Raises:
-            LogError: a non-finite position or a quaternion that is not a rotation.
+            LogError: a non-finite position or a quaternion that is not a rotation, or a
+                camera this log does not record.
         """
         self._check_open()
+        topics = self._camera(camera)
         values = np.asarray([*position_m, *orientation_xyzw], dtype=float)
         norm = float(np.linalg.norm(values[3:]))
         if values.shape != (7,) or not np.all(np.isfinite(values)) or abs(norm - 1.0) > 1e-3:
@@ -367,8 +398,11 @@ class EpisodeWriter:
                 "finite position and a unit quaternion (x, y, z, w)"
             )
         quaternion = tuple(float(v) / norm for v in values[3:])
-        transform = scene_codec.camera_transform(values[:3], quaternion)
-        self._tf_extra = (scene_codec.constant_transform_bytes(transform),)
+        transform = scene_codec.camera_transform(values[:3], quaternion, topics.frame)
+        self._camera_poses[topics.name] = scene_codec.constant_transform_bytes(transform)
+        self._tf_extra = tuple(
+            self._camera_poses[n] for n in self.camera_names if n in self._camera_poses
+        )
 
     @_disk_errors_as_log_errors
     def write_scene(
@@ -393,13 +427,17 @@ class EpisodeWriter:
         self.flush()
 
     @_disk_errors_as_log_errors
-    def write_calibration(self, time_ns: int, width: int, height: int, k: np.ndarray) -> None:
-        """Write the camera intrinsics (``k``: 3 × 3 pixel matrix)."""
+    def write_calibration(
+        self, time_ns: int, width: int, height: int, k: np.ndarray, camera: str | None = None
+    ) -> None:
+        """Write a camera's intrinsics (``k``: 3 × 3 pixel matrix; ``camera`` None: the
+        primary camera's)."""
         self._check_open()
+        topics = self._camera(camera)
         log_ns = self._log_time(time_ns)
-        data = codec.encode_calibration(time_ns, width, height, k)
+        data = codec.encode_calibration(time_ns, width, height, k, frame_id=topics.frame)
         self._before_record(log_ns)
-        self._add(TOPIC_CALIBRATION, log_ns, time_ns, data, 0)
+        self._add(topics.calibration, log_ns, time_ns, data, 0)
 
     @_disk_errors_as_log_errors
     def write_fluid_surface(

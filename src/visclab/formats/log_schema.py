@@ -107,6 +107,51 @@ BASE_FRAME = "panda_link0"
 EE_FRAME = "panda_hand_tcp"
 CAMERA_FRAME = "camera"
 
+DEFAULT_CAMERA_NAME = "main"
+"""The name of an episode's camera when the protocol names none (and of an old log's
+only camera)."""
+
+
+@dataclass(frozen=True, slots=True)
+class CameraTopics:
+    """Where one camera of an episode is logged.
+
+    The primary camera (the protocol's first) keeps the single-camera topics
+    (``/camera/color``, ``/camera/calibration``, ``/camera/timing``, ``/tf`` frame
+    ``camera``), so every reader, the dataset build and the exports read it as they read
+    any log; each further camera ``<name>`` has ``/camera/<name>/color``,
+    ``/camera/<name>/calibration``, ``/camera/<name>/timing`` and the frame
+    ``camera_<name>``.
+    """
+
+    name: str
+    primary: bool
+    color: str
+    calibration: str
+    timing: str
+    frame: str
+
+
+def camera_topics(name: str, *, primary: bool) -> CameraTopics:
+    """The topics and ``/tf`` frame of camera ``name`` (see :class:`CameraTopics`)."""
+    if primary:
+        return CameraTopics(
+            name, True, TOPIC_CAMERA, TOPIC_CALIBRATION, TOPIC_CAMERA_TIMING, CAMERA_FRAME
+        )
+    base = f"/camera/{name}"
+    return CameraTopics(
+        name, False, f"{base}/color", f"{base}/calibration", f"{base}/timing", f"camera_{name}"
+    )
+
+
+def camera_topic_schemas(topics: CameraTopics) -> dict[str, tuple[str, str]]:
+    """A camera's topics -> (message encoding, schema name), as :data:`TOPICS` has them."""
+    return {
+        topics.color: TOPICS[TOPIC_CAMERA],
+        topics.calibration: TOPICS[TOPIC_CALIBRATION],
+        topics.timing: TOPICS[TOPIC_CAMERA_TIMING],
+    }
+
 # Event names of the recording protocol (phase markers), in the order they occur.
 EVENT_RECORD_START = "record_start"
 EVENT_SAMPLE_LOADED = "sample_loaded"
@@ -173,6 +218,8 @@ class CameraFrame:
     width: int
     height: int
     timing: CameraTiming | None = None
+    camera: str | None = None
+    """The camera's name; None: the primary camera."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -292,6 +339,11 @@ class EpisodeMetadata:
     software_version: str = ""
     clock: str = "monotonic clock expressed as epoch nanoseconds"
     camera_fps: float | None = None  # nominal rate: the reference for dropped frames
+    cameras: str | None = None
+    """The episode's camera names, comma-separated, the primary first (``main`` for a
+    one-camera protocol); absent in logs written before several cameras (one camera,
+    :data:`DEFAULT_CAMERA_NAME`). A further camera ``<name>``'s backend, rate and
+    resolution are in ``extra`` as ``camera.<name>.backend``, ``.fps``, ``.resolution``."""
     log_format_version: int = LOG_FORMAT_VERSION
     extra: dict[str, str] = field(default_factory=dict)
 
@@ -303,6 +355,20 @@ class EpisodeMetadata:
         "camera_fps",
     )
     _INTS = ("repetition", "log_format_version")
+
+    def camera_names(self) -> list[str]:
+        """The cameras the episode recorded, the primary first."""
+        names = [n.strip() for n in (self.cameras or "").split(",") if n.strip()]
+        return names or [DEFAULT_CAMERA_NAME]
+
+    def camera_fps_of(self, name: str) -> float | None:
+        """The nominal rate of camera ``name`` (the primary's is :attr:`camera_fps`)."""
+        if name == self.camera_names()[0]:
+            return self.camera_fps
+        try:
+            return parse_float_field("camera_fps", self.extra[f"camera.{name}.fps"])
+        except (KeyError, MetadataValueError):
+            return None
 
     def to_record(self) -> dict[str, str]:
         record: dict[str, str] = {}

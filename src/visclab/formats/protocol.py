@@ -19,6 +19,7 @@ from pydantic import Field, PrivateAttr, ValidationError, model_validator
 from visclab.documents import DocumentError, load_yaml, read_text
 from visclab.formats.base import FrozenRecord, short_repr, validation_problems
 from visclab.formats.errors import FormatError
+from visclab.formats.log_schema import DEFAULT_CAMERA_NAME
 from visclab.formats.qa_limits import QaLimits
 from visclab.formats.sim_faults import SimFault
 from visclab.robot_model.safety import (
@@ -153,7 +154,52 @@ class CameraPose(FrozenRecord):
         return self
 
 
+CAMERA_NAME_PATTERN = re.compile(r"[a-z][a-z0-9_]{0,31}")
+"""Camera names: they become topic segments (``/camera/<name>/color``), ``/tf`` frames
+(``camera_<name>``) and QA check names, so lower-case letters, digits and ``_``, starting
+with a letter, at most 32 characters (matched with ``fullmatch``)."""
+RESERVED_CAMERA_NAMES = frozenset({"color", "calibration", "timing", "depth"})
+"""Names that would read as one of a camera's own topics (``/camera/color``…)."""
+MAX_CAMERAS = 8
+CAMERA_KINDS = ("sim", "opencv", "realsense")
+SIM_CAMERA_VIEWS = ("side", "wide")
+"""The simulated lab's cameras: ``sim`` (= ``sim:side``), the side view, and
+``sim:wide``, the same side view from twice the distance (twice the field of view)."""
+
+
+def camera_backend_problem(backend: str) -> str | None:
+    """Why ``backend`` is not a camera backend (None when it is): ``sim``,
+    ``sim:<view>``, ``opencv:<index|file|url>``, ``realsense`` or
+    ``realsense:<serial|recording.bag>``."""
+    kind, colon, source = backend.partition(":")
+    if kind not in CAMERA_KINDS:
+        return (
+            f"backend {short_repr(backend)} is not a camera backend (use sim, sim:wide, "
+            "opencv:<index|file|url>, realsense or realsense:<serial|recording.bag>)"
+        )
+    if kind == "sim" and colon and source not in SIM_CAMERA_VIEWS:
+        return (
+            f"backend {short_repr(backend)}: the simulated lab's views are "
+            f"{', '.join(SIM_CAMERA_VIEWS)} (sim:side is plain sim)"
+        )
+    if kind == "opencv" and not source.strip():
+        return f"backend {short_repr(backend)} needs a source: opencv:0, opencv:/path/video.avi"
+    return None
+
+
 class CameraConfig(FrozenRecord):
+    """One camera: its name, its backend and how it films.
+
+    A protocol's ``camera:`` mapping is one of these (its name defaults to ``main``);
+    ``cameras:`` is a list of them, the first the primary camera (the one a dataset is
+    built from unless ``build-dataset --camera`` names another)."""
+
+    name: str = DEFAULT_CAMERA_NAME
+    """Lower-case letters, digits and ``_`` (:data:`CAMERA_NAME_PATTERN`), unique."""
+    backend: str | None = None
+    """``sim``, ``sim:wide``, ``opencv:<source>``, ``realsense[:<serial|file>]``. The
+    first camera's backend is ``visclab record --camera`` when given, else this, else
+    ``sim``; every further camera names its own."""
     fps: float = Field(30.0, gt=0.0, le=240.0)
     width_px: int = Field(1920, gt=0, le=8192, strict=True)
     height_px: int = Field(1440, gt=0, le=8192, strict=True)
@@ -170,6 +216,24 @@ class CameraConfig(FrozenRecord):
     pose: CameraPose | None = None
     max_frame_gap_s: float = Field(0.5, gt=0.0, le=5.0)
     """An episode fails when the camera delivers no frame for this long."""
+
+    @model_validator(mode="after")
+    def _check_name(self) -> CameraConfig:
+        if not isinstance(self.name, str) or not CAMERA_NAME_PATTERN.fullmatch(self.name):
+            raise ValueError(
+                f"camera name {short_repr(self.name)} must be 1-32 lower-case letters, digits "
+                "or '_', starting with a letter (it becomes a topic name, /camera/<name>/color)"
+            )
+        if self.name in RESERVED_CAMERA_NAMES:
+            raise ValueError(
+                f"camera name {self.name!r} is one of a camera's own topic names "
+                f"({', '.join(sorted(RESERVED_CAMERA_NAMES))}); choose another"
+            )
+        if self.backend is not None:
+            problem = camera_backend_problem(self.backend)
+            if problem is not None:
+                raise ValueError(f"camera {self.name!r}: {problem}")
+        return self
 
 
 class SampleSpec(FrozenRecord):
@@ -225,7 +289,13 @@ class Protocol(FrozenRecord):
     """blocked: all repetitions of a sample in a row; interleaved: round robin over
     samples; shuffled: a permutation drawn from ``seed``."""
     motion: MotionConfig = MotionConfig()
-    camera: CameraConfig = CameraConfig()
+    camera: CameraConfig | None = None
+    """One camera (the simple default). After validation: the primary camera,
+    ``cameras[0]``, whichever of ``camera:`` and ``cameras:`` the file gave."""
+    cameras: list[CameraConfig] | None = Field(None, min_length=1, max_length=MAX_CAMERAS)
+    """Several cameras, the first the primary one; each names a unique ``name`` and every
+    one after the first its ``backend``. After validation it always holds the cameras
+    (one for a ``camera:`` protocol)."""
     samples: list[SampleSpec] = Field(min_length=1)
     qa: QaLimits = QaLimits()
     """Quality-control limits (``visclab.qa``); unset fields keep the defaults."""
@@ -240,6 +310,12 @@ class Protocol(FrozenRecord):
             raise ValueError(
                 f"protocol name {short_repr(self.name)} must be 1-64 letters, digits, '_' or '-'"
             )
+        problems = camera_list_problems(self.camera, self.cameras)
+        if problems:
+            raise ValueError("; ".join(problems))
+        cameras = self.cameras if self.cameras is not None else [self.camera or CameraConfig()]
+        object.__setattr__(self, "cameras", cameras)  # frozen: set once, here
+        object.__setattr__(self, "camera", cameras[0])
         names = [s.name for s in self.samples]
         duplicates = sorted({n for n in names if names.count(n) > 1})
         if duplicates:
@@ -253,8 +329,31 @@ class Protocol(FrozenRecord):
     def yaml_text(self) -> str:
         """The protocol as YAML: the file's own text when loaded from a file."""
         if self._yaml_text is None:
-            return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+            data = self.model_dump(mode="json", exclude={"camera"})
+            return yaml.safe_dump(data, sort_keys=False)
         return self._yaml_text
+
+    @property
+    def primary_camera(self) -> CameraConfig:
+        """The first camera (also :attr:`camera`)."""
+        assert self.cameras is not None
+        return self.cameras[0]
+
+    @property
+    def further_cameras(self) -> list[CameraConfig]:
+        """The cameras after the primary one (empty for a one-camera protocol)."""
+        assert self.cameras is not None
+        return list(self.cameras[1:])
+
+    def camera_named(self, name: str) -> CameraConfig:
+        assert self.cameras is not None
+        for camera in self.cameras:
+            if camera.name == name:
+                return camera
+        raise FormatError(
+            f"protocol {self.name!r} has no camera {name!r} "
+            f"(cameras: {', '.join(c.name for c in self.cameras)})"
+        )
 
     @property
     def sha256(self) -> str:
@@ -270,9 +369,37 @@ class Protocol(FrozenRecord):
         )
 
 
+def camera_list_problems(
+    camera: CameraConfig | None, cameras: list[CameraConfig] | None
+) -> list[str]:
+    """What is wrong with a protocol's ``camera:`` / ``cameras:`` (empty when nothing):
+    both given, names not unique, a further camera without a backend."""
+    if camera is not None and cameras is not None:
+        return [
+            "camera and cameras are both given: use camera: for one camera or cameras: "
+            "(a list, the first the primary camera) for several, not both"
+        ]
+    if cameras is None:
+        return []
+    problems = []
+    names = [c.name for c in cameras]
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        problems.append(
+            f"cameras: duplicate camera names {duplicates}; give each camera its own name"
+        )
+    for position, entry in enumerate(cameras[1:], start=1):
+        if entry.backend is None:
+            problems.append(
+                f"cameras[{position}] ({entry.name!r}) has no backend: every camera after the "
+                "first names its own (sim:wide, opencv:<source>, realsense[:<serial>])"
+            )
+    return problems
+
+
 def safety_problems(protocol: Protocol) -> list[str]:
     """Every safety-limit violation of a protocol (empty when it is safe)."""
-    m, c = protocol.motion, protocol.camera
+    m = protocol.motion
     problems: list[str] = []
     if not 0.0 < m.grasp_force_n <= MAX_GRASP_FORCE_N:
         problems.append(
@@ -312,11 +439,14 @@ def safety_problems(protocol: Protocol) -> list[str]:
         problems += motion_violations(
             "motion.return_duration_s", m.push_displacement_m, m.return_duration_s
         )
-    min_settle_s = MIN_SETTLE_FRAMES / c.fps + MIN_SETTLE_MARGIN_S
+    cameras = protocol.cameras or [protocol.camera or CameraConfig()]
+    slowest = min(cameras, key=lambda c: c.fps)  # any camera may be the one a dataset reads
+    min_settle_s = MIN_SETTLE_FRAMES / slowest.fps + MIN_SETTLE_MARGIN_S
     if m.settle_s < min_settle_s:
+        which = f" (camera {slowest.name!r})" if len(cameras) > 1 else ""
         problems.append(
             f"motion.settle_s = {m.settle_s} s is below the minimum {min_settle_s:.3g} s "
-            f"({MIN_SETTLE_FRAMES} frames at {c.fps} fps after the push end + "
+            f"({MIN_SETTLE_FRAMES} frames at {slowest.fps} fps{which} after the push end + "
             f"{MIN_SETTLE_MARGIN_S} s margin)"
         )
     return problems

@@ -71,11 +71,17 @@ def clean_inputs(smoke_episode):
 
 
 def with_hand_path(
-    inputs, delay_s: float = 0.0, load_kg: float = 0.0, plan_offset: Offset | None = None
+    inputs,
+    delay_s: float = 0.0,
+    load_kg: float = 0.0,
+    plan_offset: Offset | None = None,
+    logged: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Episode:
     """The recorded episode with the hand following :func:`impedance_path` from
     ``delay_s`` after push_start, its onset and push end found again on it by the
-    recorder's detectors (the measured hand, as in ``collection/episode.py``)."""
+    recorder's detectors (the measured hand, as in ``collection/episode.py``).
+    ``logged(positions)`` turns the path into what a log would hold (missed commands,
+    the wire's float32)."""
     episode, _ = limits_for(inputs)
     m = episode.motion
     start_ns = inputs.event_ns(EVENT_PUSH_START)
@@ -83,6 +89,8 @@ def with_hand_path(
     rest = episode.position_at(start_ns)
     push = np.asarray(m.push_displacement_m, dtype=float)
     positions = rest + impedance_path(t_s, push, m.push_duration_s, load_kg, plan_offset)
+    if logged is not None:
+        positions = logged(positions)
     detector = PushEndDetector(m.push_end_speed_m_s, m.push_end_hold_s, float(np.linalg.norm(push)))
     onset = PushOnsetDetector(start_ns, tuple(rest))
     for time_ns, position in zip(inputs.state_time_ns, positions, strict=True):
@@ -150,3 +158,94 @@ def test_push_end_is_found_on_the_executed_path_not_the_plan(clean_inputs) -> No
     episode = with_hand_path(clean_inputs)
     assert episode.push_end_ns is not None and episode.push_end_ns > plan_end_ns + int(0.1e9)
     assert CHECKS["motion.push_displacement"](episode).value < 0.002
+
+
+FULL_RATE_STEP_NS = 1_000_000
+"""franky's ``--state-rate full``: every 1 ms state of the robot's control loop."""
+
+
+def at_full_rate(inputs):
+    """The recorded episode's state arrays on the robot's 1 ms grid (the gripper's values
+    held from the nearest earlier 100 Hz sample), as a ``--state-rate full`` log has them."""
+    t = inputs.state_time_ns
+    grid = np.arange(int(t[0]), int(t[-1]) + 1, FULL_RATE_STEP_NS, dtype=np.int64)
+    earlier = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.size - 1)
+    return dataclasses.replace(
+        inputs,
+        state_time_ns=grid,
+        ee_position_m=inputs.ee_position_m[earlier],
+        gripper_width_m=inputs.gripper_width_m[earlier],
+        grasp_force_n=inputs.grasp_force_n[earlier],
+        grasped=inputs.grasped[earlier],
+    )
+
+
+def missed_commands(share: float, seed: int = 0) -> Callable[[np.ndarray], np.ndarray]:
+    """A 1 kHz pose as franky logs it on a machine without a real-time kernel: ``share``
+    of the control steps miss their command and the pose stands still for that 1 ms
+    (franky-sim holds the last command: franky_sim/franka_robot_server.py
+    ``_post_process_commands`` re-applies ``__current_control_command``), then is back on
+    its path; stored as the float32 the libfranka protocol carries
+    (franky_sim/franka_robot_state.py ``pack_state``, ``struct.pack("<16f", *O_T_EE)``)."""
+
+    def log(positions: np.ndarray) -> np.ndarray:
+        held = positions.copy()
+        for i in np.flatnonzero(np.random.default_rng(seed).random(len(held)) < share):
+            held[i] = held[i - 1]
+        return held.astype(np.float32).astype(np.float64)
+
+    return log
+
+
+def true_peaks(episode: Episode) -> tuple[float, float]:
+    """The simulated hand's own peak speed and acceleration during the push, from the
+    1 kHz integration itself (no log, nothing missed)."""
+    m = episode.motion
+    t_s = np.arange(0.0, 3.0 * m.push_duration_s, 1e-3)
+    path = impedance_path(t_s, np.asarray(m.push_displacement_m, dtype=float), m.push_duration_s)
+    velocity = np.gradient(path, t_s, axis=0)
+    acceleration = np.gradient(velocity, t_s, axis=0)
+    return (
+        float(np.linalg.norm(velocity, axis=1).max()),
+        float(np.linalg.norm(acceleration, axis=1).max()),
+    )
+
+
+def test_the_peaks_of_one_push_read_the_same_at_100_hz_and_at_full_rate(clean_inputs) -> None:
+    slow = with_hand_path(clean_inputs)
+    full = with_hand_path(at_full_rate(clean_inputs), logged=missed_commands(0.02))
+    assert np.diff(full.inputs.state_time_ns).max() == FULL_RATE_STEP_NS
+    speed_m_s, acceleration_m_s2 = true_peaks(slow)
+    for episode in (slow, full):
+        measures = motion_checks(episode)
+        assert all(m.ok for m in measures.values()), measures
+        speed = measures["motion.peak_speed"].value * _plan_speed(episode)
+        acceleration = measures["motion.peak_acceleration"].value * _plan_acceleration(episode)
+        assert speed == pytest.approx(speed_m_s, rel=0.02), measures["motion.peak_speed"]
+        assert acceleration == pytest.approx(acceleration_m_s2, rel=0.05), measures[
+            "motion.peak_acceleration"
+        ]
+
+
+def test_a_jerk_at_full_rate_still_fails_the_acceleration_check(clean_inputs) -> None:
+    # the hand stops dead for 30 ms mid-push and jumps back onto its path: no quantisation
+    def stall(positions: np.ndarray) -> np.ndarray:
+        held = positions.copy()
+        start_ns = clean_inputs.event_ns(EVENT_PUSH_START) + int(0.4e9)
+        index = int(np.searchsorted(full_rate.state_time_ns, start_ns))
+        held[index : index + 30] = held[index]
+        return held
+
+    full_rate = at_full_rate(clean_inputs)
+    measure = motion_checks(with_hand_path(full_rate, logged=stall))["motion.peak_acceleration"]
+    assert not measure.ok, measure
+
+
+def _plan_speed(episode: Episode) -> float:
+    m = episode.motion
+    return 1.875 * float(np.linalg.norm(m.push_displacement_m)) / m.push_duration_s
+
+
+def _plan_acceleration(episode: Episode) -> float:
+    m = episode.motion
+    return 10 / math.sqrt(3) * float(np.linalg.norm(m.push_displacement_m)) / m.push_duration_s**2

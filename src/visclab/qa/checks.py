@@ -75,14 +75,49 @@ def push_displacement(ep: Episode) -> Measure:
     return _at_most(round(abs(along - commanded), 6), limit, "m", detail)
 
 
-def _speeds_and_accelerations(ep: Episode, window: tuple[int, int]) -> tuple[float, float]:
-    mask = ep.state_mask(*window)
-    t = ep.inputs.state_time_ns[mask].astype(np.float64) * 1e-9
+MOTION_BANDWIDTH_HZ = 10.0
+"""The hand's path is judged up to this frequency, whatever the state rate (docs/qa.md,
+"Motion at any state rate"): a minimum-jerk push has its content well below it, a missed
+1 kHz command far above it."""
+RESAMPLE_STEP_NS = 1_000_000
+"""The uniform grid the path is put on before smoothing: as fine as the finest state rate
+(franky's 1 kHz), so no rate loses a sample to it."""
+
+
+def _smoothed_path(ep: Episode, window: tuple[int, int]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The hand's position on a uniform grid over ``window`` (linear between states), low-
+    passed by a Gaussian of −3 dB at :data:`MOTION_BANDWIDTH_HZ` (zero phase, no ringing);
+    the states up to 4 σ either side are used, beyond them the nearest is held. None with
+    fewer than 5 states in the window."""
+    sigma_ns = math.sqrt(math.log(2.0)) / (2.0 * math.pi * MOTION_BANDWIDTH_HZ) * 1e9
+    half = math.ceil(4.0 * sigma_ns / RESAMPLE_STEP_NS)
+    margin_ns = half * RESAMPLE_STEP_NS
+    if int(ep.state_mask(*window).sum()) < 5:
+        return None
+    mask = ep.state_mask(window[0] - margin_ns, window[1] + margin_ns)
+    t = ep.inputs.state_time_ns[mask]
     p = ep.inputs.ee_position_m[mask]
-    if t.size < 5:
+    grid = np.arange(window[0] - margin_ns, window[1] + margin_ns + 1, RESAMPLE_STEP_NS)
+    offsets = np.arange(-half, half + 1) * RESAMPLE_STEP_NS
+    kernel = np.exp(-0.5 * (offsets / sigma_ns) ** 2)
+    kernel /= kernel.sum()
+    rel_t, rel_grid = (t - grid[0]).astype(np.float64), (grid - grid[0]).astype(np.float64)
+    smoothed = np.stack(
+        [np.convolve(np.interp(rel_grid, rel_t, p[:, k]), kernel, mode="valid") for k in range(3)],
+        axis=1,
+    )
+    return grid[half:-half], smoothed
+
+
+def _speeds_and_accelerations(ep: Episode, window: tuple[int, int]) -> tuple[float, float]:
+    """Peak speed and acceleration of the low-passed path (:func:`_smoothed_path`) in the
+    window: the same push reads the same at 100 Hz and at 1 kHz."""
+    path = _smoothed_path(ep, window)
+    if path is None:
         return math.nan, math.nan
-    velocity = np.gradient(p, t, axis=0)
-    acceleration = np.gradient(velocity, t, axis=0)
+    step_s = RESAMPLE_STEP_NS * 1e-9
+    velocity = np.gradient(path[1], step_s, axis=0)
+    acceleration = np.gradient(velocity, step_s, axis=0)
     return float(np.linalg.norm(velocity, axis=1).max()), float(
         np.linalg.norm(acceleration[1:-1], axis=1).max()
     )

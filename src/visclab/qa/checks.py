@@ -247,10 +247,11 @@ def slip(ep: Episode) -> Measure:
     """
     limit = ep.limits.slip_cm
     window = _push_window(ep)
-    scale = ep.px_per_cm
+    image_scale = ep.image_scale
     before, after = ep.before_push_position(), ep.after_push_position()
-    if window is None or scale is None or before is None or after is None:
+    if window is None or image_scale is None or before is None or after is None:
         return _missing(f"≤ {limit:g} cm", "no fluid before or after the push")
+    scale = image_scale.px_per_cm
     hand_m = ep.position_at(window[1]) - ep.position_at(window[0])
     hand_x_cm, hand_up_cm = abs(float(hand_m[0])) * 100, float(hand_m[2]) * 100
     strip_x_cm = abs(after[0] - before[0]) / scale
@@ -258,7 +259,7 @@ def slip(ep: Episode) -> Measure:
     along_cm, vertical_cm = strip_x_cm - hand_x_cm, strip_up_cm - hand_up_cm
     detail = (
         f"fluid moved {strip_x_cm:.2f} cm along, {strip_up_cm:+.2f} cm up; hand {hand_x_cm:.2f} "
-        f"cm, {hand_up_cm:+.2f} cm ({scale:.2f} px/cm): slipped {abs(along_cm):.2f} cm "
+        f"cm, {hand_up_cm:+.2f} cm ({image_scale.describe()}): slipped {abs(along_cm):.2f} cm "
         f"{'ahead' if along_cm > 0 else 'behind'}, {abs(vertical_cm):.2f} cm "
         f"{'up' if vertical_cm > 0 else 'down'}"
     )

@@ -14,14 +14,20 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from google.protobuf.message import DecodeError
 from mcap.records import Attachment, Channel, Message, Metadata
 
 from visclab.episode_log import codec
 from visclab.episode_log.errors import LogError
+from visclab.episode_log.reader import CAMERA_POSE_SEARCH_MESSAGES, CameraCalibration
 from visclab.episode_log.scan import ScanState, scan_records
+from visclab.episode_log.scene_codec import decode_frame_transforms
 from visclab.episode_log.summary import scanned_metadata
 from visclab.formats.log_schema import (
+    BASE_FRAME,
+    CAMERA_FRAME,
     PROTOCOL_ATTACHMENT_NAME,
+    TOPIC_CALIBRATION,
     TOPIC_CAMERA,
     TOPIC_EE_POSE,
     TOPIC_EVENTS,
@@ -29,6 +35,7 @@ from visclab.formats.log_schema import (
     TOPIC_GRASPED,
     TOPIC_GRIPPER,
     TOPIC_GRIPPER_WIDTH,
+    TOPIC_TF,
     EpisodeEvent,
     EpisodeMetadata,
 )
@@ -40,6 +47,9 @@ MIN_DECODE_WIDTH_PX = 240
 is in benchmarks/README.md, the "episode QA" row."""
 _REDUCED = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4}
 _REDUCED[8] = cv2.IMREAD_REDUCED_COLOR_8
+
+
+CameraPose = tuple[tuple[float, float, float], tuple[float, float, float, float]]
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,6 +78,8 @@ class QaInputs:
     image_height_px: int = 0
     reduce: int = 1
     truncated: bool = False
+    calibration: CameraCalibration | None = None  # the first /camera/calibration
+    camera_pose: CameraPose | None = None  # /tf panda_link0 → camera: position m, xyzw
 
     def event_ns(self, name: str) -> int | None:
         return next((e.time_ns for e in self.events if e.name == name), None)
@@ -127,6 +139,9 @@ def read_qa_inputs(path: str | os.PathLike[str]) -> QaInputs:
     }
     frames: list[FrameStats] = []
     undecodable = 0
+    calibration: CameraCalibration | None = None
+    camera_pose: CameraPose | None = None
+    tf_messages = 0
     try:
         for record in scan_records(path, state, validate_crcs=False):
             if isinstance(record, Channel):
@@ -155,6 +170,12 @@ def read_qa_inputs(path: str | os.PathLike[str]) -> QaInputs:
                     gripper_parts[topic][int(record.publish_time)] = values[0]
                 elif topic == TOPIC_EVENTS:
                     events.append(codec.decode_event(record.data))
+                elif topic == TOPIC_CALIBRATION and calibration is None:
+                    calibration = _calibration(record.data)
+                elif topic == TOPIC_TF and camera_pose is None:
+                    tf_messages += 1
+                    if tf_messages <= CAMERA_POSE_SEARCH_MESSAGES:
+                        camera_pose = _camera_pose(record.data)
     except LogError as error:
         raise QaError(f"cannot check {path}: {error}") from None
     except (ValueError, IndexError) as error:  # a damaged message inside a whole chunk
@@ -188,7 +209,30 @@ def read_qa_inputs(path: str | os.PathLike[str]) -> QaInputs:
         image_height_px=decode.size[1],
         reduce=decode.reduce or 1,
         truncated=state.truncated,
+        calibration=calibration,
+        camera_pose=camera_pose,
     )
+
+
+def _calibration(data: bytes) -> CameraCalibration | None:
+    """The intrinsics; None for a damaged message (QA falls back to the strip's width)."""
+    try:
+        return CameraCalibration(*codec.decode_calibration(data))
+    except (DecodeError, ValueError):
+        return None
+
+
+def _camera_pose(tf_data: bytes) -> CameraPose | None:
+    """``panda_link0 → camera`` of one ``/tf`` message (in each once the pose is known);
+    None where it is not there or the message is damaged."""
+    try:
+        transforms = decode_frame_transforms(tf_data)
+    except (DecodeError, ValueError):
+        return None
+    for transform in transforms:
+        if transform.parent == BASE_FRAME and transform.child == CAMERA_FRAME:
+            return transform.translation_m, transform.rotation_xyzw
+    return None
 
 
 def _frame_stats(index: int, time_ns: int, image: np.ndarray) -> FrameStats:

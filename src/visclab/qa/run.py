@@ -22,19 +22,20 @@ DEFAULT_FPS = 30.0
 
 
 def limits_for(inputs: QaInputs, override: QaLimits | None = None) -> tuple[Episode, QaLimits]:
-    """The episode with its protocol's motion and ``qa:`` limits (``override`` wins)."""
+    """The episode with its protocol's motion, camera pose and ``qa:`` limits
+    (``override`` wins)."""
     from visclab.formats.protocol import MotionConfig, parse_protocol
 
-    motion, limits = MotionConfig(), QaLimits()
+    motion, limits, camera_pose = MotionConfig(), QaLimits(), None
     if inputs.protocol_yaml is not None:
         try:
             protocol = parse_protocol(inputs.protocol_yaml, f"attached to {inputs.path}")
         except FormatError as error:
             raise QaError(f"{inputs.path}: {error}") from None
-        motion, limits = protocol.motion, protocol.qa
+        motion, limits, camera_pose = protocol.motion, protocol.qa, protocol.camera.pose
     limits = override or limits
     fps = inputs.metadata.camera_fps or DEFAULT_FPS
-    return Episode(inputs, motion, limits, fps), limits
+    return Episode(inputs, motion, limits, fps, camera_pose), limits
 
 
 def check_inputs(inputs: QaInputs, override: QaLimits | None = None) -> tuple[QaReport, QaLimits]:

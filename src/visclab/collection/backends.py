@@ -18,7 +18,7 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -30,7 +30,7 @@ from visclab.collection.labels import SampleLabel
 from visclab.collection.plan import episode_seed
 from visclab.collection.robot import Robot, RobotError
 from visclab.errors import VisclabError
-from visclab.formats.protocol import GLYCEROL, Protocol
+from visclab.formats.protocol import GLYCEROL, SIM_CAMERA_VIEWS, CameraConfig, Protocol
 from visclab.formats.session_record import PlannedEpisode
 
 CameraFactory = Callable[[Clock, Protocol, tuple[int, int]], Camera]
@@ -61,11 +61,15 @@ def _frankapy_robot(clock: Clock, protocol: Protocol, options: RobotOptions) -> 
 
 
 def _opencv_camera(
-    source: str, clock: Clock, protocol: Protocol, resolution: tuple[int, int]
+    source: str,
+    clock: Clock,
+    protocol: Protocol,
+    resolution: tuple[int, int],
+    config: CameraConfig | None = None,
 ) -> Camera:
     from visclab.collection.opencv_camera import OpenCVCamera
 
-    c = protocol.camera
+    c = config or protocol.camera
     return OpenCVCamera(
         source,
         clock,
@@ -74,25 +78,29 @@ def _opencv_camera(
         height_px=resolution[1],
         exposure=c.exposure,
         exposure_value=c.exposure_value,
-        intrinsics=_intrinsics(protocol, resolution),
+        intrinsics=_intrinsics(c, resolution),
         pose=None if c.pose is None else (c.pose.position_m, c.pose.orientation_xyzw),
         encoding=c.encoding,
     )
 
 
 def _realsense_camera(
-    source: str, clock: Clock, protocol: Protocol, resolution: tuple[int, int]
+    source: str,
+    clock: Clock,
+    protocol: Protocol,
+    resolution: tuple[int, int],
+    config: CameraConfig | None = None,
 ) -> Camera:
     from visclab.collection.realsense_camera import RealSenseCamera
 
-    c = protocol.camera
+    c = config or protocol.camera
     return RealSenseCamera(
         source,
         clock,
         fps=c.fps,
         width_px=resolution[0],
         height_px=resolution[1],
-        intrinsics=_intrinsics(protocol, resolution),
+        intrinsics=_intrinsics(c, resolution),
         pose=None if c.pose is None else (c.pose.position_m, c.pose.orientation_xyzw),
     )
 
@@ -118,11 +126,13 @@ HARDWARE_ROBOTS: dict[str, RobotFactory] = {"frankapy": _frankapy_robot, "franky
 """Real robots by the kind in ``--robot KIND[:ADDRESS]`` (``sim`` is built in); factories
 import their drivers lazily."""
 
-CAMERAS: dict[str, CameraSourceFactory] = {
+CAMERAS: dict[str, Callable[..., Camera]] = {
     "opencv": _opencv_camera,
     "realsense": _realsense_camera,
 }
-"""Real cameras by the kind in ``--camera KIND:SOURCE`` (``sim`` is built in)."""
+"""Real cameras by the kind in ``--camera KIND:SOURCE`` (``sim`` is built in): each a
+:data:`CameraSourceFactory` that also takes ``config=``, the protocol's entry of the
+camera it makes (default: the primary camera's)."""
 
 ROBOT_BACKENDS = ("sim", *HARDWARE_ROBOTS)
 STATE_RATES = ("tick", "full")
@@ -132,18 +142,22 @@ HOME_TIMEOUT_S = 30.0
 
 @dataclass
 class EpisodeRig:
-    """What one episode records with."""
+    """What one episode records with: ``camera`` the primary one, ``further_cameras``
+    the protocol's further cameras by name."""
 
     clock: Clock
     robot: Robot
     camera: Camera
     is_virtual: bool
     sim_config: Any = None
+    further_cameras: dict[str, Camera] = field(default_factory=dict)
 
 
 def _parse_camera(spec: str) -> tuple[str, str | None]:
     if spec == "sim":
         return "sim", None
+    if spec.startswith("sim:") and spec[4:] in SIM_CAMERA_VIEWS:
+        return "sim", spec[4:]
     kind, _, source = spec.partition(":")
     if kind == "realsense":  # no source: the only RealSense connected
         return kind, source
@@ -152,16 +166,17 @@ def _parse_camera(spec: str) -> tuple[str, str | None]:
     raise CollectionError(
         f"unknown camera {spec!r}: use --camera sim, opencv:0 (device index), "
         "opencv:/path/to/video.mp4, opencv:rtsp://host/stream, realsense, "
-        "realsense:SERIAL or realsense:/path/to/recording.bag"
+        "realsense:SERIAL or realsense:/path/to/recording.bag (a protocol's further camera "
+        "also sim:wide)"
     )
 
 
-def _intrinsics(protocol: Protocol, resolution: tuple[int, int]) -> np.ndarray | None:
-    given = protocol.camera.intrinsics
+def _intrinsics(camera: CameraConfig, resolution: tuple[int, int]) -> np.ndarray | None:
+    given = camera.intrinsics
     if given is None:
         return None
-    scale_x = resolution[0] / protocol.camera.width_px
-    scale_y = resolution[1] / protocol.camera.height_px
+    scale_x = resolution[0] / camera.width_px
+    scale_y = resolution[1] / camera.height_px
     return np.array(
         [
             [given.fx * scale_x, 0.0, given.cx * scale_x],
@@ -198,7 +213,7 @@ class Station:
         protocol: Protocol,
         *,
         robot: str = "sim",
-        camera: str | CameraFactory = "sim",
+        camera: str | CameraFactory | None = "sim",
         resolution: tuple[int, int] | None = None,
         fast: bool = False,
         realtime: str = "enforce",
@@ -226,6 +241,8 @@ class Station:
                 "reports every state of a motion)"
             )
         self.robot_options = RobotOptions(address=address, realtime=realtime, state_rate=state_rate)
+        if camera is None:  # the protocol's first camera names its backend, or sim
+            camera = protocol.camera.backend or "sim"
         if callable(camera):
             self._camera_factory: CameraFactory | None = camera
             self.camera_kind, self._camera_source = "custom", None
@@ -233,17 +250,39 @@ class Station:
         else:
             self._camera_factory = None
             self.camera_kind, self._camera_source = _parse_camera(camera)
+            if self.camera_kind == "sim":
+                if self._camera_source not in (None, "side"):
+                    raise CollectionError(
+                        f"camera {camera!r}: the primary simulated camera is the side view "
+                        "(sim); give sim:wide to a further camera of the protocol's cameras:"
+                    )
+                self._camera_source, camera = None, "sim"
             self.camera_name = camera
         self.resolution = resolution or (protocol.camera.width_px, protocol.camera.height_px)
+        self.further = [
+            _FurtherSpec(c, *_parse_camera(c.backend or "")) for c in protocol.further_cameras
+        ]
+        self.camera_backends = {protocol.camera.name: self.camera_name}
+        for spec in self.further:
+            self.camera_backends[spec.config.name] = spec.config.backend or ""
+            if spec.kind == "sim" and self.camera_kind != "sim":
+                raise CollectionError(
+                    f"camera {spec.config.name!r} ({spec.config.backend}) is simulated: a "
+                    "further simulated camera films the simulated lab, so the primary camera "
+                    "must be --camera sim too"
+                )
         self.fast = fast
-        if fast and (robot != "sim" or self.camera_kind != "sim"):
+        all_sim = self.camera_kind == "sim" and all(s.kind == "sim" for s in self.further)
+        if fast and (robot != "sim" or not all_sim):
             raise CollectionError(
-                "--fast needs --robot sim and --camera sim: real devices run in real time"
+                "--fast needs --robot sim and --camera sim (and every camera of the protocol "
+                "simulated): real devices run in real time"
             )
         self.hardware = robot != "sim"
         self._wall_clock: Clock | None = None
         self._robot: Robot | None = None
         self._camera: Camera | None = None
+        self._further_cameras: dict[str, Camera] = {}
 
     # -- session lifecycle ------------------------------------------------------------------
 
@@ -260,6 +299,10 @@ class Station:
             if self.camera_kind != "sim":  # the simulated camera is built per episode
                 self._camera = self._make_camera(self._wall_clock)
                 self._camera.connect()
+            for spec in self._real_further():
+                camera = self._make_further(spec, self._wall_clock)
+                self._further_cameras[spec.config.name] = camera
+                camera.connect()
             m = self.protocol.motion
             self._robot.open_gripper(m.open_width_m, m.grasp_speed_m_s)
             self._robot.home()
@@ -288,6 +331,10 @@ class Station:
             from visclab.collection.franky_backend import check_host_answers
 
             check_host_answers(self.robot_options.address)
+        for spec in self._real_further():
+            camera = self._make_further(spec, WallClock())
+            camera.connect()
+            camera.disconnect()
         if self.camera_kind == "sim":
             return
         camera = self._make_camera(WallClock())
@@ -295,13 +342,14 @@ class Station:
         camera.disconnect()
 
     def close(self) -> None:
-        for device in (self._camera, self._robot):
+        for device in (*self._further_cameras.values(), self._camera, self._robot):
             if device is not None:
                 try:
                     device.disconnect()
                 except Exception:  # closing must not hide the error that got us here
                     continue
         self._camera = self._robot = None
+        self._further_cameras = {}
 
     def __enter__(self) -> Station:
         self.open()
@@ -325,6 +373,47 @@ class Station:
         assert self._camera_source is not None
         factory = CAMERAS[self.camera_kind]
         return factory(self._camera_source, clock, self.protocol, self.resolution)
+
+    def _real_further(self) -> list[_FurtherSpec]:
+        return [s for s in self.further if s.kind != "sim"]
+
+    def _make_further(self, spec: _FurtherSpec, clock: Clock) -> Camera:
+        c = spec.config
+        assert spec.source is not None
+        return CAMERAS[spec.kind](
+            spec.source, clock, self.protocol, (c.width_px, c.height_px), config=c
+        )
+
+    def _sim_views(self) -> list[Any]:
+        from visclab.collection.sim_backend import SimView
+
+        return [
+            SimView(
+                s.config.name,
+                s.source or "side",
+                s.config.fps,
+                s.config.width_px,
+                s.config.height_px,
+            )
+            for s in self.further
+            if s.kind == "sim"
+        ]
+
+    def _further_of(self, rig: Any, clock: Clock) -> dict[str, Camera]:
+        """The episode's further cameras: the rig's simulated views and the real ones
+        (the session's on hardware, else made on the episode's ``clock``)."""
+        from visclab.collection.sim_backend import SimCamera
+
+        cameras: dict[str, Camera] = {}
+        for spec in self.further:
+            name = spec.config.name
+            if spec.kind == "sim":
+                cameras[name] = SimCamera(rig, name)
+            elif self.hardware:
+                cameras[name] = self._further_cameras[name]
+            else:
+                cameras[name] = self._make_further(spec, clock)
+        return cameras
 
     def _sim_config(self, planned: PlannedEpisode, label: SampleLabel) -> Any:
         from visclab.sim.config import SimConfig
@@ -363,10 +452,15 @@ class Station:
             start_time_ns=self._wall_clock.now_ns(),
             home_position_m=tuple(float(v) for v in position),
         )
-        rig = SimRig(config, paced=False, render_frames=True)
+        rig = SimRig(config, paced=False, render_frames=True, views=self._sim_views())
         robot = FollowingRobot(self._robot, rig)
         return EpisodeRig(
-            self._wall_clock, robot, SimCamera(rig), is_virtual=False, sim_config=config
+            self._wall_clock,
+            robot,
+            SimCamera(rig),
+            is_virtual=False,
+            sim_config=config,
+            further_cameras=self._further_of(rig, self._wall_clock),
         )
 
     def _move_to_start(self, robot: Robot) -> None:
@@ -439,7 +533,10 @@ class Station:
         if self.hardware:
             assert self._robot is not None and self._camera is not None
             assert self._wall_clock is not None
-            yield EpisodeRig(self._wall_clock, self._robot, self._camera, is_virtual=False)
+            further = dict(self._further_cameras)
+            yield EpisodeRig(
+                self._wall_clock, self._robot, self._camera, False, further_cameras=further
+            )
             return
         from visclab.collection.sim_backend import SimCamera, SimRig, SimRobot
 
@@ -447,19 +544,38 @@ class Station:
         faults = [f for f in self.protocol.sim_faults if f.hits(planned.sample, planned.repetition)]
         config = with_fault_physics(config, faults)
         rig = SimRig(
-            config, paced=not self.fast, render_frames=self.camera_kind == "sim", faults=faults
+            config,
+            paced=not self.fast,
+            render_frames=self.camera_kind == "sim",
+            faults=faults,
+            views=self._sim_views(),
         )
         robot = SimRobot(rig)
         camera = SimCamera(rig) if self.camera_kind == "sim" else self._make_camera(rig.clock)
+        further = self._further_of(rig, rig.clock)
+        virtual = self.camera_kind == "sim" and not self._real_further()
         robot.connect()
-        camera.connect()
+        opened: list[Camera] = []
         try:
+            for device in (camera, *further.values()):
+                device.connect()
+                opened.append(device)
             yield EpisodeRig(
-                rig.clock, robot, camera, is_virtual=self.camera_kind == "sim", sim_config=config
+                rig.clock, robot, camera, virtual, sim_config=config, further_cameras=further
             )
         finally:
-            camera.disconnect()
+            for device in reversed(opened):
+                device.disconnect()
             robot.disconnect()
+
+
+@dataclass(frozen=True)
+class _FurtherSpec:
+    """A protocol's further camera with its backend parsed (kind, source or sim view)."""
+
+    config: CameraConfig
+    kind: str
+    source: str | None
 
 
 def with_fault_physics(config: Any, faults: list[Any]) -> Any:

@@ -40,6 +40,8 @@ class CapturedFrame:
     """The camera's own JPEG bytes (MJPEG pass-through), stored as they are."""
     timing: CameraTiming | None = None
     """Which clock the stamp came from and how it was mapped (real cameras)."""
+    camera: str | None = None
+    """The name of the camera it came from; None: the episode's primary camera."""
 
     def pixels(self, reduce: int = 1) -> np.ndarray:
         """The image as BGR ``uint8``: ``image``, or ``jpeg`` decoded at 1/``reduce``

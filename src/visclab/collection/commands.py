@@ -68,13 +68,15 @@ def record(
         str, typer.Option("--robot", help="sim | frankapy | franky:<host> (FCI address)")
     ] = "sim",
     camera: Annotated[
-        str,
+        str | None,
         typer.Option(
             "--camera",
             help="sim | opencv:<index> | opencv:<video file> | opencv:<url> | "
-            "realsense[:<serial> | :<recording.bag>]",
+            "realsense[:<serial> | :<recording.bag>]: the backend of the protocol's first "
+            "(primary) camera, overriding its backend: (default: that, else sim). A "
+            "protocol's further cameras (cameras: list) name their own backends.",
         ),
-    ] = "sim",
+    ] = None,
     out: Annotated[Path, typer.Option("--out", help="Folder holding sessions.")] = Path("sessions"),
     only: Annotated[
         str | None, typer.Option("--only", help="Record only these samples (comma-separated).")
@@ -199,7 +201,7 @@ def _record(
         from visclab.collection.inject import with_injected_faults
         from visclab.formats.protocol import load_protocol
 
-        if options.robot != "sim" or options.camera != "sim":
+        if options.robot != "sim" or options.camera not in (None, "sim"):
             raise CollectionError("--inject needs the simulated lab (--robot sim --camera sim)")
         loaded = with_injected_faults(
             load_protocol(protocol), inject, str(protocol), options.repetitions

@@ -18,6 +18,7 @@ stopped and the log is closed readable: nothing recorded before the fault is los
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -31,7 +32,7 @@ from visclab.collection.clock import Clock
 from visclab.collection.interrupts import CTRL_C
 from visclab.collection.push_end import PushEndDetector, PushOnsetDetector
 from visclab.collection.robot import Robot, RobotError
-from visclab.collection.sink import EpisodeSink
+from visclab.collection.sink import EpisodeSink, camera_detail
 from visclab.formats.log_schema import (
     EVENT_ABORTED,
     EVENT_FAULT,
@@ -137,10 +138,33 @@ class EpisodeOutcome:
     bug: Exception | None = None  # an unexpected exception, re-raised once the log is closed
 
 
+class _FurtherCamera:
+    """One further camera of the episode (the protocol's ``cameras:`` after the first):
+    its frames, drops, silence and frames after the push end, as the primary's."""
+
+    def __init__(self, name: str, camera: Camera, max_frame_gap_s: float) -> None:
+        self.name = name
+        self.camera = camera
+        self.max_frame_gap_s = max_frame_gap_s
+        self.frames = 0
+        self.frames_after_push_end = 0
+        self.last_frame_ns = 0
+        self.initial_drops = self.drops_seen = camera.dropped_frames
+        self.carry: list[CapturedFrame] = []
+
+    def tagged(self, frames: list[CapturedFrame]) -> list[CapturedFrame]:
+        return [
+            f if f.camera == self.name else dataclasses.replace(f, camera=self.name) for f in frames
+        ]
+
+
 class EpisodeRecorder:
     """Record one episode through ``sink`` with ``robot`` and ``camera`` on ``clock``.
 
     Args:
+        further_cameras: the episode's further cameras by name, with the protocol's
+            entries for them (each checked like ``camera``: drops, silence, the frames
+            after the push end); the live view shows ``camera``, the primary one.
         abort_requested: polled every tick; a reason (e.g. "interrupted by the operator
             (Ctrl-C)") turns into an ``aborted`` episode, None carries on.
         live: optional callable fed each frame and state sample (the Rerun live view);
@@ -160,8 +184,14 @@ class EpisodeRecorder:
         live: Any = None,
         sample_loaded_detail: str = "",
         before_finish: Callable[[Path], tuple[str, dict[str, str]] | None] | None = None,
+        further_cameras: dict[str, Camera] | None = None,
     ) -> None:
         self.protocol = protocol
+        gaps = {c.name: c.max_frame_gap_s for c in protocol.further_cameras}
+        self.further = [
+            _FurtherCamera(name, camera, gaps.get(name, protocol.camera.max_frame_gap_s))
+            for name, camera in (further_cameras or {}).items()
+        ]
         self.before_finish = before_finish  # the QA at close (see EpisodeSink.close)
         self.robot = robot
         self.camera = camera
@@ -230,6 +260,8 @@ class EpisodeRecorder:
         self.stats.frames_dropped = self.sink.frames_dropped + (
             self._camera_drops_seen - self._initial_camera_drops
         )
+        for further in self.further:
+            self._log_further(further, now_ns)
         if self._live is not None:
             self._live.state(state)
         gap_s = (now_ns - self._last_frame_ns) * 1e-9
@@ -249,6 +281,36 @@ class EpisodeRecorder:
         if self._next_tick_ns < now_ns:  # fell behind (hardware): no burst of catch-up ticks
             self._next_tick_ns = now_ns
         self.clock.sleep_until(self._next_tick_ns)
+
+    def _log_further(self, further: _FurtherCamera, now_ns: int) -> None:
+        """A further camera's new frames to the sink; its drops as events; a silent one
+        fails the episode as the primary does."""
+        frames = further.tagged(further.camera.drain())
+        if further.carry:
+            frames, further.carry = further.carry + frames, []
+        for frame in frames:
+            if self.sink.frame(frame):
+                further.frames += 1
+                if (
+                    self.stats.push_end_ns is not None
+                    and frame.capture_time_ns >= self.stats.push_end_ns
+                ):
+                    further.frames_after_push_end += 1
+            further.last_frame_ns = max(further.last_frame_ns, frame.capture_time_ns)
+        drops = further.camera.dropped_frames - further.drops_seen
+        if drops > 0:
+            further.drops_seen += drops
+            self._event(
+                "frame_dropped",
+                camera_detail(further.name, f"{drops} frame(s) dropped by the camera buffer"),
+            )
+        gap_s = (now_ns - further.last_frame_ns) * 1e-9
+        if gap_s > further.max_frame_gap_s:
+            raise EpisodeFailure(
+                f"camera {further.name} ({further.camera.name}) delivered no frame for "
+                f"{gap_s:.2f} s (limit {further.max_frame_gap_s} s); check the camera and "
+                "its cable"
+            )
 
     def _log_new_states(self) -> bool:
         """Log every state the robot reported since the last tick (streamed ones first,
@@ -313,17 +375,26 @@ class EpisodeRecorder:
         self._initial_state_drops = self.robot.states_dropped
         self._initial_camera_drops = self.camera.dropped_frames
         self._camera_drops_seen = self._initial_camera_drops
+        for further in self.further:
+            frames = further.tagged(further.camera.drain())
+            further.carry = [f for f in frames if f.capture_time_ns >= start_ns]
+            further.initial_drops = further.drops_seen = further.camera.dropped_frames
+            further.last_frame_ns = start_ns
         self.stats.start_ns = self.stats.now_ns = start_ns
         self._next_tick_ns = start_ns
         self._last_frame_ns = start_ns
-        self._event(EVENT_RECORD_START, f"{self.robot.name} robot, {self.camera.name} camera")
-        k = self.camera.intrinsics()
-        if k is not None:
-            width, height = self.camera.resolution
-            self.sink.calibration(start_ns, width, height, k)
-        pose = camera_pose_of(self.camera)
-        if pose is not None:
-            self.sink.camera_pose(start_ns, *pose)
+        cameras = "".join(f", camera {f.name}: {f.camera.name}" for f in self.further)
+        self._event(
+            EVENT_RECORD_START, f"{self.robot.name} robot, {self.camera.name} camera{cameras}"
+        )
+        for name, camera in [(None, self.camera), *((f.name, f.camera) for f in self.further)]:
+            k = camera.intrinsics()
+            if k is not None:
+                width, height = camera.resolution
+                self.sink.calibration(start_ns, width, height, k, camera=name)
+            pose = camera_pose_of(camera)
+            if pose is not None:
+                self.sink.camera_pose(start_ns, *pose, camera=name)
         self._tick()
         self._run_for(m.pre_roll_s)
         self._event(EVENT_SAMPLE_LOADED, self._sample_loaded_detail)
@@ -391,6 +462,13 @@ class EpisodeRecorder:
                 f"(processing needs {MIN_SETTLE_FRAMES}; {self.stats.frames_dropped} dropped): "
                 "redo the episode"
             )
+        for further in self.further:
+            if further.frames_after_push_end < MIN_SETTLE_FRAMES:
+                raise EpisodeFailure(
+                    f"only {further.frames_after_push_end} frames of camera {further.name} "
+                    f"after the push end (processing needs {MIN_SETTLE_FRAMES}): check the "
+                    "camera and redo the episode"
+                )
         self._event(EVENT_SETTLE_END, f"{self.stats.frames_after_push_end} frames after push end")
 
         self.robot.open_gripper(m.open_width_m, m.grasp_speed_m_s)
@@ -431,6 +509,10 @@ class EpisodeRecorder:
                 for frame in self.camera.drain():
                     if self.sink.frame(frame):
                         self.stats.frames += 1
+                for further in self.further:
+                    for frame in further.tagged(further.camera.drain()):
+                        if self.sink.frame(frame):
+                            further.frames += 1
                 self.clock.sleep_until(self.clock.now_ns() + self._period_ns)
             self._log_new_states()  # what the stream still held when the stop ended
         except Exception:  # the log is closed next whatever happened here

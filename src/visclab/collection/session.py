@@ -70,7 +70,9 @@ class SessionOptions:
     Attributes:
         robot: ``"sim"``, ``"frankapy"`` or ``"franky:<host>"``.
         camera: ``"sim"``, ``"opencv:<index|file|url>"``, ``"realsense[:serial]"`` or a
-            camera factory.
+            camera factory: the primary camera's backend; None (the default): the
+            protocol's first camera's ``backend``, else ``"sim"``. Further cameras of a
+            ``cameras:`` protocol name their own.
         out: the folder the session's folder goes into.
         only: record only these samples; repetitions: this many per sample.
         resume: continue the session with this id (skips recorded, redoes the rest).
@@ -95,7 +97,7 @@ class SessionOptions:
     """
 
     robot: str = "sim"
-    camera: str | CameraFactory = "sim"
+    camera: str | CameraFactory | None = None
     out: Path = Path("sessions")
     only: list[str] | None = None
     repetitions: int | None = None

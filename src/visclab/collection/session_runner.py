@@ -70,6 +70,10 @@ def episode_metadata(
         "push_duration_s": f"{protocol.motion.push_duration_s:g}",
         "fill_ml": f"{sample.fill_ml:g}",
     }
+    for camera in protocol.further_cameras:
+        extra[f"camera.{camera.name}.backend"] = station.camera_backends.get(camera.name, "")
+        extra[f"camera.{camera.name}.fps"] = f"{camera.fps:g}"
+        extra[f"camera.{camera.name}.resolution"] = f"{camera.width_px}x{camera.height_px}"
     if sim_config is not None:
         extra["sim_seed"] = str(sim_config.seed)
     if sample.notes:
@@ -93,6 +97,7 @@ def episode_metadata(
         software_version=__version__,
         clock=clock_description,
         camera_fps=float(protocol.camera.fps),
+        cameras=",".join(c.name for c in protocol.cameras or [protocol.camera]),
         extra=extra,
     )
 
@@ -366,6 +371,9 @@ class SessionRunner:
                 jpeg_quality=self.protocol.camera.jpeg_quality,
                 drop_when_full=not rig.is_virtual,
                 tap=live.log_tap(path, metadata) if live is not None else None,
+                camera_jpeg_quality={
+                    c.name: c.jpeg_quality for c in self.protocol.further_cameras
+                },
             )
             recorder = EpisodeRecorder(
                 self.protocol,
@@ -378,6 +386,7 @@ class SessionRunner:
                 live=live,
                 sample_loaded_detail=sample_loaded,
                 before_finish=session_qa_hook(manifest),
+                further_cameras=rig.further_cameras,
             )
             try:
                 with guard.section(DEFERRED):

@@ -8,11 +8,16 @@ itself: the clock does (real time by default, as fast as possible with ``--fast`
 
 Calibration: the sim camera is a pinhole model; its intrinsics come from
 ``SimLab.camera_intrinsics()`` and are logged on ``/camera/calibration``.
+
+Further simulated cameras (a protocol's ``cameras:`` entries with ``backend: sim:wide``)
+are views of the same lab (:meth:`SimLab.add_view`), each rendered at its own rate at its
+own frame boundaries of virtual time; the sim faults touch the primary camera only.
 """
 
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,6 +28,31 @@ from visclab.errors import VisclabError
 from visclab.formats.log_schema import RobotStateSample
 
 
+@dataclass(frozen=True)
+class SimView:
+    """A further simulated camera: its name, view (``side``, ``wide``), rate and size."""
+
+    name: str
+    view: str
+    fps: float
+    width_px: int
+    height_px: int
+
+
+class _ViewFrames:
+    """One further simulated camera's frame schedule and the frames not drained yet."""
+
+    def __init__(self, view: SimView, start_ns: int) -> None:
+        self.view = view
+        self.start_ns = start_ns
+        self.next_index = 0
+        self.frames: deque[CapturedFrame] = deque()
+        self.latest: CapturedFrame | None = None
+
+    def next_time_ns(self) -> int:
+        return self.start_ns + round(self.next_index * 1e9 / self.view.fps)
+
+
 class SimRig:
     """One episode's simulated lab and its virtual clock.
 
@@ -30,6 +60,7 @@ class SimRig:
         config: a ``visclab.sim.SimConfig``.
         paced: run at real-time speed (False: ``--fast``).
         render_frames: render camera frames (False when a real camera films instead).
+        views: further simulated cameras (rendered only with ``render_frames``).
     """
 
     def __init__(
@@ -39,6 +70,7 @@ class SimRig:
         paced: bool,
         render_frames: bool = True,
         faults: list[object] | None = None,
+        views: list[SimView] | None = None,
     ) -> None:
         from visclab.sim.faults import EpisodeFaults
         from visclab.sim.lab import SimLab
@@ -53,8 +85,14 @@ class SimRig:
         self._next_index = 0
         self.frames: deque[CapturedFrame] = deque()
         self.latest: CapturedFrame | None = None
+        self.views: dict[str, _ViewFrames] = {}
+        for view in (views or []) if render_frames else []:
+            self.lab.add_view(view.name, view.view, view.width_px, view.height_px)
+            self.views[view.name] = _ViewFrames(view, self._start_ns)
         if render_frames:
             self._capture()
+            for frames in self.views.values():
+                self._capture_view(frames)
 
     def _frame_time_ns(self, index: int) -> int:
         return self._start_ns + round(index * 1e9 / self._fps)
@@ -74,12 +112,43 @@ class SimRig:
         self.frames.append(frame)
         self.latest = frame
 
+    def _capture_view(self, frames: _ViewFrames) -> None:
+        index = frames.next_index
+        frames.next_index += 1
+        frame = CapturedFrame(
+            image=self.lab.render_view(frames.view.name, index),
+            capture_time_ns=self.lab.time_ns,
+            frame_index=index,
+            camera=frames.view.name,
+        )
+        frames.frames.append(frame)
+        frames.latest = frame
+
     def advance_to(self, time_ns: int) -> None:
-        """Step the lab to ``time_ns``, rendering every frame boundary on the way."""
-        if self._render_frames:
+        """Step the lab to ``time_ns``, rendering every frame boundary on the way (each
+        camera's, in time order)."""
+        if not self._render_frames:
+            self.lab.advance_to(time_ns)
+            return
+        if not self.views:  # one camera: the loop as it always was
             while self._frame_time_ns(self._next_index) <= time_ns:
                 self.lab.advance_to(self._frame_time_ns(self._next_index))
                 self._capture()
+            self.lab.advance_to(time_ns)
+            return
+        while True:
+            due = min(
+                [self._frame_time_ns(self._next_index)]
+                + [f.next_time_ns() for f in self.views.values()]
+            )
+            if due > time_ns:
+                break
+            self.lab.advance_to(due)
+            if self._frame_time_ns(self._next_index) == due:
+                self._capture()
+            for frames in self.views.values():
+                if frames.next_time_ns() == due:
+                    self._capture_view(frames)
         self.lab.advance_to(time_ns)
 
 
@@ -168,12 +237,16 @@ class SimRobot(Robot):
 
 
 class SimCamera(Camera):
-    """Frames rendered by the rig at each frame boundary of virtual time."""
+    """Frames rendered by the rig at each frame boundary of virtual time: the primary
+    camera's, or with ``view`` a further simulated camera's (:class:`SimView` name)."""
 
     name = "sim"
 
-    def __init__(self, rig: SimRig) -> None:
+    def __init__(self, rig: SimRig, view: str | None = None) -> None:
         self._rig = rig
+        self._view = None if view is None else rig.views[view]
+        if self._view is not None:
+            self.name = f"sim:{self._view.view.view}"
 
     def connect(self) -> None:
         pass
@@ -183,24 +256,33 @@ class SimCamera(Camera):
 
     @property
     def fps(self) -> float:
+        if self._view is not None:
+            return float(self._view.view.fps)
         return float(self._rig.config.fps)
 
     @property
     def resolution(self) -> tuple[int, int]:
+        if self._view is not None:
+            return (self._view.view.width_px, self._view.view.height_px)
         return (int(self._rig.config.width_px), int(self._rig.config.height_px))
 
     def drain(self) -> list[CapturedFrame]:
-        frames = list(self._rig.frames)
-        self._rig.frames.clear()
+        queue = self._rig.frames if self._view is None else self._view.frames
+        frames = list(queue)
+        queue.clear()
         return frames
 
     def latest(self) -> CapturedFrame | None:
-        return self._rig.latest
+        return self._rig.latest if self._view is None else self._view.latest
 
     def intrinsics(self) -> np.ndarray | None:
+        if self._view is not None:
+            return np.asarray(self._rig.lab.view_intrinsics(self._view.view.name), dtype=float)
         return np.asarray(self._rig.lab.camera_intrinsics(), dtype=float)
 
     def pose_in_base(
         self,
     ) -> tuple[tuple[float, float, float], tuple[float, float, float, float]] | None:
+        if self._view is not None:
+            return self._rig.lab.view_pose(self._view.view.name)
         return self._rig.lab.camera_pose()

@@ -44,6 +44,7 @@ class _Calibration:
     width: int
     height: int
     k: np.ndarray
+    camera: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,6 +52,13 @@ class _CameraPose:
     time_ns: int
     position_m: tuple[float, float, float]
     orientation_xyzw: tuple[float, float, float, float]
+    camera: str | None = None
+
+
+def camera_detail(camera: str | None, detail: str) -> str:
+    """An event's detail about camera ``camera``: as it is for the primary camera (None),
+    ``camera <name>: …`` for a further one (QA counts each camera's drops by it)."""
+    return detail if camera is None else f"camera {camera}: {detail}"
 
 
 def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
@@ -72,6 +80,8 @@ class EpisodeSink:
     tap: called on the writer thread with each frame (as written: its JPEG), state
         sample and event once it is in the log (the live estimate reads them); it must
         not block, and one that raises is dropped (the recording goes on).
+    camera_jpeg_quality: a further camera's own quality by name (``jpeg_quality`` is
+        the primary camera's).
     """
 
     def __init__(
@@ -83,8 +93,10 @@ class EpisodeSink:
         drop_when_full: bool = True,
         state_batch: int = 10,
         tap: Callable[[Any], None] | None = None,
+        camera_jpeg_quality: dict[str, int] | None = None,
     ) -> None:
         self._writer = writer
+        self._camera_quality = dict(camera_jpeg_quality or {})
         self._tap = tap
         self._quality = jpeg_quality
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
@@ -98,6 +110,8 @@ class EpisodeSink:
         self.frames_submitted = 0
         self.frames_written = 0
         self.frames_dropped = 0
+        self.frames_dropped_by_camera: dict[str | None, int] = {}
+        """Frames dropped per camera name (None: the primary camera)."""
         self.states_written = 0
         self.bytes_written = 0
         self._closed = False
@@ -112,12 +126,18 @@ class EpisodeSink:
         self.frames_submitted += 1
         if not self._frame_slots.acquire(blocking=not self._drop_when_full):
             self.frames_dropped += 1
+            self.frames_dropped_by_camera[frame.camera] = (
+                self.frames_dropped_by_camera.get(frame.camera, 0) + 1
+            )
             self.event(
                 EpisodeEvent(
                     frame.capture_time_ns,
                     EVENT_FRAME_DROPPED,
-                    f"frame {frame.frame_index} dropped: {self._max_pending} frames already "
-                    "waiting for the encoder",
+                    camera_detail(
+                        frame.camera,
+                        f"frame {frame.frame_index} dropped: {self._max_pending} frames "
+                        "already waiting for the encoder",
+                    ),
                 )
             )
             return False
@@ -132,16 +152,19 @@ class EpisodeSink:
     def event(self, event: EpisodeEvent) -> None:
         self._send(event)
 
-    def calibration(self, time_ns: int, width: int, height: int, k: np.ndarray) -> None:
-        self._send(_Calibration(time_ns, width, height, np.asarray(k, dtype=float)))
+    def calibration(
+        self, time_ns: int, width: int, height: int, k: np.ndarray, camera: str | None = None
+    ) -> None:
+        self._send(_Calibration(time_ns, width, height, np.asarray(k, dtype=float), camera))
 
     def camera_pose(
         self,
         time_ns: int,
         position_m: tuple[float, float, float],
         orientation_xyzw: tuple[float, float, float, float],
+        camera: str | None = None,
     ) -> None:
-        self._send(_CameraPose(time_ns, position_m, orientation_xyzw))
+        self._send(_CameraPose(time_ns, position_m, orientation_xyzw, camera))
 
     def _send(self, record: Any = None) -> None:
         """Queue the waiting batch, with ``record`` last."""
@@ -214,12 +237,20 @@ class EpisodeSink:
                 else:
                     image = item.pixels()
                     height, width = image.shape[:2]
-                    jpeg = encode_jpeg(image, self._quality)
+                    quality = self._camera_quality.get(item.camera or "", self._quality)
+                    jpeg = encode_jpeg(image, quality)
                 written = CameraFrame(
-                    jpeg, item.capture_time_ns, item.frame_index, width, height, item.timing
+                    jpeg,
+                    item.capture_time_ns,
+                    item.frame_index,
+                    width,
+                    height,
+                    item.timing,
+                    item.camera,
                 )
                 self._writer.write_frame(written)
-                self._tell(written)
+                if item.camera is None:  # the live estimate reads the primary camera
+                    self._tell(written)
                 if item.surface is not None:
                     x_m, height_m = item.surface
                     self._writer.write_fluid_surface(
@@ -239,9 +270,13 @@ class EpisodeSink:
             self._writer.write_event(item)
             self._tell(item)
         elif isinstance(item, _Calibration):
-            self._writer.write_calibration(item.time_ns, item.width, item.height, item.k)
+            self._writer.write_calibration(
+                item.time_ns, item.width, item.height, item.k, camera=item.camera
+            )
         elif isinstance(item, _CameraPose):
-            self._writer.write_camera_pose(item.time_ns, item.position_m, item.orientation_xyzw)
+            self._writer.write_camera_pose(
+                item.time_ns, item.position_m, item.orientation_xyzw, camera=item.camera
+            )
         else:  # pragma: no cover - a programming error
             raise TypeError(f"cannot write {type(item).__name__}")
 

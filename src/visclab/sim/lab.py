@@ -8,6 +8,7 @@ rate at the times it chooses, paced to real time or not.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -26,7 +27,7 @@ from visclab.sim.config import (
     SimConfig,
 )
 from visclab.sim.errors import SimError
-from visclab.sim.render import SceneRenderer
+from visclab.sim.render import VIEW_DISTANCE_M, SceneRenderer
 from visclab.sim.sloshing import DampingLaw, SloshModel, TankGeometry
 from visclab.sim.trajectory import BrakingMove, LinearMove, MeasuredSegment
 
@@ -81,6 +82,55 @@ class SimLab:
         self._bottle_accel = np.zeros(2)
         self._slosh_force_n = 0.0
         self._cache: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
+        self._views: dict[str, SceneRenderer] = {}
+        self._seed_words = seed_words
+
+    # ---- further cameras -----------------------------------------------------------
+    def add_view(self, name: str, view: str, width_px: int, height_px: int) -> None:
+        """A further simulated camera ``name``: ``view`` (``side`` or ``wide``,
+        :data:`visclab.sim.render.VIEW_DISTANCE_M`) at its own resolution. It sees the
+        same lab (lighting, noise level, bottle); its frames carry no faults and no
+        ground truth (those are the primary camera's)."""
+        if view not in VIEW_DISTANCE_M:
+            raise SimError(
+                f"unknown simulated camera view {view!r} (views: {', '.join(VIEW_DISTANCE_M)})"
+            )
+        config = dataclasses.replace(self.config, width_px=width_px, height_px=height_px)
+        self._views[name] = SceneRenderer(
+            config,
+            self.nuisances,
+            self.geometry.fill_depth_m,
+            seed=hash_seed([*self._seed_words, len(self._views) + 1]),
+            view=view,
+        )
+
+    @property
+    def view_names(self) -> list[str]:
+        return list(self._views)
+
+    def render_view(self, name: str, frame_index: int) -> np.ndarray:
+        """Camera ``name``'s image at :attr:`time_ns`, (H, W, 3) BGR uint8."""
+        renderer = self._views[name]
+        bottle = self.bodies.bottle.position
+        eta = self.slosh.elevation_m(renderer.surface_x_local_m)
+        image, _ = renderer.render(
+            self.elapsed_s(),
+            frame_index,
+            (bottle.x, bottle.y),
+            (float(self._hand_m[0]), float(self._hand_m[2])),
+            eta,
+        )
+        return image
+
+    def view_intrinsics(self, name: str) -> np.ndarray:
+        return self._views[name].camera.intrinsics()
+
+    def view_pose(
+        self, name: str
+    ) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+        """Camera ``name``'s optical frame in the base frame (position m, quaternion)."""
+        camera = self._views[name].camera
+        return scene.camera_pose(camera.center_x_m, camera.center_z_m, camera.distance_m)
 
     # ---- clock ---------------------------------------------------------------------
     @property

@@ -48,15 +48,23 @@ OUTLINE_JITTER_FRAMES = 997
 OUTLINE_WANDER_FRAMES = 3.0  # σ of the wander's smoothing in time, frames
 
 
+VIEW_DISTANCE_M = {"side": 1.0, "wide": 2.0}
+"""The simulated cameras (``--camera sim`` = ``sim:side``, and ``sim:wide``): the same side
+view of the x–z plane, its equivalent pinhole this far in front of the bottle's plane. The
+wide one, twice as far, sees twice the width (at its own resolution)."""
+
+
 @dataclass(frozen=True, slots=True)
 class Camera:
-    """A fixed orthographic side camera on the x–z plane (pixels per metre ``scale``)."""
+    """A fixed orthographic side camera on the x–z plane (pixels per metre ``scale``),
+    whose equivalent pinhole stands ``distance_m`` in front of the bottle's plane."""
 
     width_px: int
     height_px: int
     scale_px_per_m: float
     center_x_m: float
     center_z_m: float
+    distance_m: float = 1.0
 
     def to_px(self, x_m: float, z_m: float) -> tuple[float, float]:
         u = self.width_px / 2 + (x_m - self.center_x_m) * self.scale_px_per_m
@@ -64,8 +72,8 @@ class Camera:
         return u, v
 
     def intrinsics(self) -> np.ndarray:
-        """A pinhole K equivalent at the bottle's plane (focal = scale × 1 m distance)."""
-        f = self.scale_px_per_m * 1.0
+        """A pinhole K equivalent at the bottle's plane (focal = scale × distance)."""
+        f = self.scale_px_per_m * self.distance_m
         return np.array([[f, 0, self.width_px / 2], [0, f, self.height_px / 2], [0, 0, 1.0]])
 
 
@@ -87,8 +95,17 @@ class SceneRenderer:
     """Renders frames of one episode; all nuisance-dependent layers are built once."""
 
     def __init__(
-        self, config: SimConfig, nuisances: Nuisances, rest_depth_m: float, seed: int
+        self,
+        config: SimConfig,
+        nuisances: Nuisances,
+        rest_depth_m: float,
+        seed: int,
+        *,
+        view: str = "side",
     ) -> None:
+        """``view``: a key of :data:`VIEW_DISTANCE_M`; ``config``'s resolution is the
+        view's, its ``view_width_m`` the side view's (a farther view sees more)."""
+        distance_m = VIEW_DISTANCE_M[view]
         self.config = config
         self.nuisances = nuisances
         self.rest_depth_m = rest_depth_m
@@ -96,9 +113,10 @@ class SceneRenderer:
         self.camera = Camera(
             config.width_px,
             config.height_px,
-            config.width_px / config.view_width_m,
+            config.width_px / (config.view_width_m * distance_m),
             home[0] + CAMERA_AHEAD_OF_HOME_M,
             home[2] - CAMERA_BELOW_HOME_M,
+            distance_m,
         )
         self.table_height_m = home[2] - TABLE_BELOW_HOME_M
         self._seed = seed

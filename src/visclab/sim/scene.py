@@ -27,10 +27,12 @@ SURFACE_ACROSS = 7
 
 
 def camera_pose(
-    center_x_m: float, center_z_m: float
+    center_x_m: float, center_z_m: float, distance_m: float = CAMERA_DISTANCE_M
 ) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
-    """The camera's optical frame in the base frame: (position m, quaternion x y z w)."""
-    return (float(center_x_m), -CAMERA_DISTANCE_M, float(center_z_m)), CAMERA_ORIENTATION_XYZW
+    """The camera's optical frame in the base frame: (position m, quaternion x y z w);
+    ``distance_m`` in front of the bottle's plane (a further simulated camera's)."""
+    position = (float(center_x_m), -float(distance_m), float(center_z_m))
+    return position, CAMERA_ORIENTATION_XYZW
 
 
 def _ring_offsets() -> np.ndarray:

@@ -278,38 +278,104 @@ def settle_creep(ep: Episode) -> Measure:
     return _at_most(round(abs(last - after) / scale, 4), limit, "cm")
 
 
-def _frame_index_gaps(ep: Episode) -> tuple[np.ndarray, np.ndarray]:
-    indices = ep.inputs.frame_index
+def _index_gaps(indices: np.ndarray, times_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     order = np.argsort(indices, kind="stable")
-    times = ep.inputs.frame_time_ns[order].astype(np.float64)
+    times = times_ns[order].astype(np.float64)
     return np.diff(indices[order]), np.diff(times)
 
 
-def frames_dropped(ep: Episode) -> Measure:
-    steps, _ = _frame_index_gaps(ep)
+def _frame_index_gaps(ep: Episode) -> tuple[np.ndarray, np.ndarray]:
+    return _index_gaps(ep.inputs.frame_index, ep.inputs.frame_time_ns)
+
+
+def _dropped(indices: np.ndarray, times_ns: np.ndarray, reported: int, limit: int) -> Measure:
+    steps, _ = _index_gaps(indices, times_ns)
     missing = int(np.clip(steps - 1, 0, None).sum())
-    reported = sum(1 for e in ep.inputs.events if e.name == EVENT_FRAME_DROPPED)
     dropped = max(missing, reported)
     detail = f"{missing} frame numbers missing, {reported} frame_dropped events"
-    return _at_most(dropped, ep.limits.max_dropped_frames, "", detail)
+    return _at_most(dropped, limit, "", detail)
+
+
+def _jitter(indices: np.ndarray, times_ns: np.ndarray, period_ns: float, limit: float) -> Measure:
+    steps, intervals = _index_gaps(indices, times_ns)
+    if intervals.size < 2:
+        return _missing(f"≤ {limit:g} ms", "fewer than 3 frames")
+    deviation_ms = np.abs(intervals - steps * period_ns) * 1e-6
+    p99 = float(np.percentile(deviation_ms, 99))
+    detail = f"worst {deviation_ms.max():.2f} ms"
+    return _at_most(round(p99, 4), limit, "ms", detail)
+
+
+def _largest_gap(times_ns: np.ndarray, limit: float) -> Measure:
+    times = np.sort(times_ns)
+    if times.size < 2:
+        return _missing(f"≤ {limit:g} s", "fewer than 2 frames")
+    gap = float(np.diff(times).max()) * 1e-9
+    return _at_most(round(gap, 6), limit, "s")
+
+
+def _further_prefix(ep: Episode) -> tuple[str, ...]:
+    return tuple(f"camera {name}: " for name in ep.inputs.further_cameras)
+
+
+def frames_dropped(ep: Episode) -> Measure:
+    further = _further_prefix(ep)  # a further camera's drops are its own check's
+    reported = sum(
+        1
+        for e in ep.inputs.events
+        if e.name == EVENT_FRAME_DROPPED and not (further and e.detail.startswith(further))
+    )
+    indices = ep.inputs.frame_index
+    return _dropped(indices, ep.inputs.frame_time_ns, reported, ep.limits.max_dropped_frames)
 
 
 def frame_jitter(ep: Episode) -> Measure:
-    steps, intervals = _frame_index_gaps(ep)
-    if intervals.size < 2:
-        return _missing(f"≤ {ep.limits.frame_jitter_p99_ms:g} ms", "fewer than 3 frames")
-    deviation_ms = np.abs(intervals - steps * ep.period_ns) * 1e-6
-    p99 = float(np.percentile(deviation_ms, 99))
-    detail = f"worst {deviation_ms.max():.2f} ms"
-    return _at_most(round(p99, 4), ep.limits.frame_jitter_p99_ms, "ms", detail)
+    limit = ep.limits.frame_jitter_p99_ms
+    return _jitter(ep.inputs.frame_index, ep.inputs.frame_time_ns, ep.period_ns, limit)
 
 
 def largest_gap(ep: Episode) -> Measure:
-    times = np.sort(ep.inputs.frame_time_ns)
-    if times.size < 2:
-        return _missing(f"≤ {ep.limits.largest_gap_s:g} s", "fewer than 2 frames")
-    gap = float(np.diff(times).max()) * 1e-9
-    return _at_most(round(gap, 6), ep.limits.largest_gap_s, "s")
+    return _largest_gap(ep.inputs.frame_time_ns, ep.limits.largest_gap_s)
+
+
+FURTHER_CAMERA_CHECKS = (
+    "camera.frames_dropped",
+    "camera.frame_jitter",
+    "camera.largest_gap",
+    "timing.frames_after_push",
+)
+"""The checks each further camera of an episode gets, as ``<group>.<camera>.<check>``
+(``camera.wide.frames_dropped``…), judged with the primary camera's limit and severity
+of the same check."""
+
+
+def further_camera_checks(ep: Episode) -> list[tuple[str, str, Measure]]:
+    """Each further camera's timing checks: (its check name, the check whose limit and
+    severity it shares, the measure), camera by camera."""
+    results: list[tuple[str, str, Measure]] = []
+    limits = ep.limits
+    for name, frames in ep.inputs.further_cameras.items():
+        prefix = f"camera {name}: "
+        reported = sum(
+            1
+            for e in ep.inputs.events
+            if e.name == EVENT_FRAME_DROPPED and e.detail.startswith(prefix)
+        )
+        fps = ep.inputs.metadata.camera_fps_of(name) or ep.fps
+        measures = {
+            "camera.frames_dropped": _dropped(
+                frames.index, frames.time_ns, reported, limits.max_dropped_frames
+            ),
+            "camera.frame_jitter": _jitter(
+                frames.index, frames.time_ns, 1e9 / fps, limits.frame_jitter_p99_ms
+            ),
+            "camera.largest_gap": _largest_gap(frames.time_ns, limits.largest_gap_s),
+            "timing.frames_after_push": _frames_after_push(ep, frames.time_ns),
+        }
+        for check in FURTHER_CAMERA_CHECKS:
+            group, what = check.split(".", 1)
+            results.append((f"{group}.{name}.{what}", check, measures[check]))
+    return results
 
 
 def brightness_drift(ep: Episode) -> Measure:
@@ -366,11 +432,14 @@ def state_rate(ep: Episode) -> Measure:
 
 
 def frames_after_push(ep: Episode) -> Measure:
+    return _frames_after_push(ep, ep.inputs.frame_time_ns)
+
+
+def _frames_after_push(ep: Episode, times: np.ndarray) -> Measure:
     limit = ep.limits.min_frames_after_push
     end, settle = ep.push_end_ns, ep.settle_end_ns
     if end is None or settle is None:
         return _missing(f"≥ {limit}", "no push_end event")
-    times = ep.inputs.frame_time_ns
     count = int(((times >= end) & (times <= settle)).sum())
     return _at_least(count, limit, "frames")
 

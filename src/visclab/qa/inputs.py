@@ -9,7 +9,7 @@ reduced at once to a few numbers each (:class:`FrameStats`); nothing image-sized
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -60,6 +60,14 @@ class FrameStats:
     strip: FluidStrip | None  # None: no fluid found
 
 
+@dataclass(frozen=True)
+class CameraFrameTimes:
+    """A further camera's frames as QA's timing checks read them (no image decoded)."""
+
+    index: np.ndarray  # (N,) int64, frame numbers in time order
+    time_ns: np.ndarray  # (N,) int64, capture times, sorted
+
+
 @dataclass
 class QaInputs:
     """One episode's log as QA sees it (arrays sorted by time)."""
@@ -78,6 +86,8 @@ class QaInputs:
     image_height_px: int = 0
     reduce: int = 1
     truncated: bool = False
+    further_cameras: dict[str, CameraFrameTimes] = field(default_factory=dict)
+    """The episode's further cameras by name (the primary's frames are :attr:`frames`)."""
     calibration: CameraCalibration | None = None  # the first /camera/calibration
     camera_pose: CameraPose | None = None  # /tf panda_link0 → camera: position m, xyzw
 
@@ -138,6 +148,7 @@ def read_qa_inputs(path: str | os.PathLike[str]) -> QaInputs:
         TOPIC_GRASPED: {},
     }
     frames: list[FrameStats] = []
+    further: dict[str, list[tuple[int, int]]] = {}  # camera -> (time, index)
     undecodable = 0
     calibration: CameraCalibration | None = None
     camera_pose: CameraPose | None = None
@@ -159,6 +170,9 @@ def read_qa_inputs(path: str | os.PathLike[str]) -> QaInputs:
                         undecodable += 1
                         continue
                     frames.append(_frame_stats(record.sequence, capture_ns, image))
+                elif topic is not None and _is_further_color(topic):
+                    name = topic.split("/")[2]
+                    further.setdefault(name, []).append((record.publish_time, record.sequence))
                 elif topic == TOPIC_EE_POSE:
                     t, position, _ = codec.decode_pose(record.data)
                     poses[t] = position
@@ -194,6 +208,13 @@ def read_qa_inputs(path: str | os.PathLike[str]) -> QaInputs:
         raise QaError(f"{path} has {len(times)} robot state samples; QA needs the robot state")
     grip = np.asarray([grippers.get(t, (np.nan, np.nan, 0.0))[:3] for t in times], dtype=float)
     frames.sort(key=lambda f: f.time_ns)
+    further_cameras = {}
+    for name in meta.camera_names()[1:]:
+        rows = sorted(further.get(name, []))
+        further_cameras[name] = CameraFrameTimes(
+            index=np.asarray([i for _, i in rows], dtype=np.int64),
+            time_ns=np.asarray([t for t, _ in rows], dtype=np.int64),
+        )
     return QaInputs(
         path=path,
         metadata=meta,
@@ -211,7 +232,14 @@ def read_qa_inputs(path: str | os.PathLike[str]) -> QaInputs:
         truncated=state.truncated,
         calibration=calibration,
         camera_pose=camera_pose,
+        further_cameras=further_cameras,
     )
+
+
+def _is_further_color(topic: str) -> bool:
+    """``/camera/<name>/color``: a further camera's frames."""
+    parts = topic.split("/")
+    return len(parts) == 4 and parts[1] == "camera" and parts[3] == "color"
 
 
 def _calibration(data: bytes) -> CameraCalibration | None:

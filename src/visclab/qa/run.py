@@ -11,7 +11,7 @@ from pathlib import Path
 from visclab.formats.errors import FormatError
 from visclab.formats.qa_limits import QaLimits
 from visclab.formats.qa_record import QA_METADATA_NAME, QaCheck, QaReport
-from visclab.qa.checks import CHECKS, Measure
+from visclab.qa.checks import CHECKS, Measure, further_camera_checks
 from visclab.qa.episode import Episode
 from visclab.qa.errors import QaError
 from visclab.qa.inputs import QaInputs, read_qa_inputs
@@ -59,6 +59,7 @@ def check_inputs(inputs: QaInputs, override: QaLimits | None = None) -> tuple[Qa
                 detail=measure.detail,
             )
         )
+    checks += _further_camera_checks(episode, limits)
     meta = inputs.metadata
     report = QaReport(
         episode_id=meta.episode_id,
@@ -68,6 +69,20 @@ def check_inputs(inputs: QaInputs, override: QaLimits | None = None) -> tuple[Qa
         sloshing=sloshing_metrics(episode),
     )
     return with_outliers(report, [], limits), limits
+
+
+def _further_camera_checks(episode: Episode, limits: QaLimits) -> list[QaCheck]:
+    """Each further camera's timing checks (``camera.<name>.frames_dropped``…), with the
+    severity of the primary camera's check of the same kind."""
+    checks = []
+    for name, shared, measure in further_camera_checks(episode):
+        severity = limits.severity_of(shared)
+        if severity == "off":
+            continue
+        verdict = "pass" if measure.ok else severity
+        checks.append(QaCheck(name=name, value=measure.value, limit=measure.limit,
+                              verdict=verdict, detail=measure.detail))  # fmt: skip
+    return checks
 
 
 def check_episode(path: str | os.PathLike[str], limits: QaLimits | None = None) -> QaReport:

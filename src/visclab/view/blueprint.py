@@ -34,6 +34,7 @@ WALL_TIMELINE = "wall_clock"
 """The episode clock (epoch ns) as UTC timestamps."""
 
 CAMERA = "/camera/color"
+"""The primary camera's images (a further camera ``<name>``'s: :func:`camera_entity`)."""
 EVENTS = "/episode/events"
 LABELS = "/episode/labels"
 QA = "/episode/qa"
@@ -258,15 +259,25 @@ def log_state(rec: Any, state: StateColumns, start_ns: int) -> None:
         rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
 
 
+def camera_entity(name: str | None = None) -> str:
+    """Where a camera's images go: :data:`CAMERA` for the primary camera (None), else
+    ``/camera/<name>/color``, as the log's topics."""
+    return CAMERA if name is None else f"/camera/{name}/color"
+
+
 def log_jpeg_frames(
-    rec: Any, times_ns: Sequence[int], jpegs: Sequence[bytes], start_ns: int
+    rec: Any,
+    times_ns: Sequence[int],
+    jpegs: Sequence[bytes],
+    start_ns: int,
+    entity: str = CAMERA,
 ) -> None:
     import rerun as rr
 
     if not len(jpegs):
         return
     rec.send_columns(
-        CAMERA,
+        entity,
         indexes=time_columns(np.asarray(times_ns, dtype=np.int64), start_ns),
         columns=rr.EncodedImage.columns(blob=list(jpegs), media_type=["image/jpeg"] * len(jpegs)),
     )
@@ -390,12 +401,15 @@ def blueprint(
     *,
     duration_s: float | None = None,
     estimate: Sequence[str] = (),
+    cameras: Sequence[str] = (),
 ) -> Any:
     """The layout: camera and 3D scene side by side and the event log left, labels below,
     plots in a grid right.
 
     ``estimate`` names the estimate plots to add beside the camera (``record --live
-    --model``): any of :data:`ESTIMATE_CLASS`, :data:`ESTIMATE_VISCOSITY`.
+    --model``): any of :data:`ESTIMATE_CLASS`, :data:`ESTIMATE_VISCOSITY`. ``cameras``
+    names the further cameras of the episode: each gets its own view beside the primary
+    camera's.
     """
     import rerun.blueprint as rrb
 
@@ -419,8 +433,15 @@ def blueprint(
             plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
         )
 
+    if cameras:
+        images = rrb.Vertical(
+            rrb.Spatial2DView(origin=CAMERA, name="camera"),
+            *(rrb.Spatial2DView(origin=camera_entity(n), name=f"camera {n}") for n in cameras),
+        )
+    else:
+        images = rrb.Spatial2DView(origin=CAMERA, name="camera")
     camera = rrb.Horizontal(
-        rrb.Spatial2DView(origin=CAMERA, name="camera"),
+        images,
         rrb.Spatial3DView(origin=SCENE_3D, name="3D scene"),
         column_shares=[1, 1],
     )

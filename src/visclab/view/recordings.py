@@ -93,7 +93,28 @@ def record_start_ns(log: EpisodeReader) -> int:
 def episode_blueprint(log: EpisodeReader) -> Any:
     """The view definition's blueprint, with y ranges from this episode's data."""
     ranges, duration_s = episode_view_ranges(log)
-    return vd.blueprint(ranges, duration_s=duration_s)
+    return vd.blueprint(ranges, duration_s=duration_s, cameras=further_cameras(log))
+
+
+def further_cameras(log: EpisodeReader) -> list[str]:
+    """The episode's further cameras that have frames (each gets its own image view)."""
+    names = []
+    for name in log.cameras[1:]:
+        try:
+            topic = log.camera_topics(name).color
+        except LogError:  # named in the record, but no topic of its own
+            continue
+        if log.message_count(topic) > 0:
+            names.append(name)
+    return names
+
+
+def further_frame_counts(log: EpisodeReader) -> dict[str, int]:
+    """Frames of each further camera by its image entity (what a saved .rrd must hold)."""
+    return {
+        vd.camera_entity(name): log.message_count(log.camera_topics(name).color)
+        for name in further_cameras(log)
+    }
 
 
 def episode_view_ranges(log: EpisodeReader) -> tuple[dict[str, tuple[float, float]], float | None]:
@@ -129,14 +150,11 @@ def log_episode(rec: Any, log: EpisodeReader, *, blueprint: Any | None = None) -
     vd.log_styles(rec, surface=has_surface)
     vd.log_labels(rec, meta)
     vd.log_qa(rec, qa_markdown(log))
-    times, jpegs = [], []
-    for frame in log.jpeg_frames():
-        times.append(frame.capture_time_ns)
-        jpegs.append(frame.jpeg)
-        if len(jpegs) == 64:  # bounded memory for long episodes
-            vd.log_jpeg_frames(rec, times, jpegs, start_ns)
-            times, jpegs = [], []
-    vd.log_jpeg_frames(rec, times, jpegs, start_ns)
+    _log_camera_frames(rec, log, start_ns, vd.CAMERA)
+    for name in further_cameras(log):
+        _log_camera_frames(
+            rec, EpisodeReader(log.path, camera=name), start_ns, vd.camera_entity(name)
+        )
     state = vd.StateColumns.from_arrays(log.robot_state())
     vd.log_state(rec, state, start_ns)
     if has_surface:
@@ -149,6 +167,18 @@ def log_episode(rec: Any, log: EpisodeReader, *, blueprint: Any | None = None) -
         vd.log_event(rec, event, start_ns)
     log_scene(rec, log, start_ns)
     rec.send_blueprint(blueprint if blueprint is not None else episode_blueprint(log))
+
+
+def _log_camera_frames(rec: Any, log: EpisodeReader, start_ns: int, entity: str) -> None:
+    """The frames of ``log``'s camera, as logged (JPEG), to ``entity``."""
+    times, jpegs = [], []
+    for frame in log.jpeg_frames():
+        times.append(frame.capture_time_ns)
+        jpegs.append(frame.jpeg)
+        if len(jpegs) == 64:  # bounded memory for long episodes
+            vd.log_jpeg_frames(rec, times, jpegs, start_ns, entity)
+            times, jpegs = [], []
+    vd.log_jpeg_frames(rec, times, jpegs, start_ns, entity)
 
 
 def qa_markdown(log: EpisodeReader) -> str:
@@ -171,15 +201,20 @@ def log_scene(rec: Any, log: EpisodeReader, start_ns: int) -> None:
     scene_view.log_arm(
         rec, state.time_ns, state.joint_positions_rad, state.finger_positions_m, start_ns
     )
-    camera = log.camera_pose()
-    if camera is not None:
-        calibration = log.calibration()
+    views = [(None, log)]
+    views += [(n, EpisodeReader(log.path, camera=n)) for n in further_cameras(log)]
+    for name, camera_log in views:
+        camera = camera_log.camera_pose()
+        if camera is None:
+            continue
+        calibration = camera_log.calibration()
         scene_view.log_camera(
             rec,
             camera.translation_m,
             camera.rotation_xyzw,
             None if calibration is None else calibration.k,
             None if calibration is None else (calibration.width, calibration.height),
+            scene_view.camera_3d_entity(name),
         )
     for time_ns, points, colors in log.scene_points():
         scene_view.log_scene_points(rec, time_ns, points, colors, start_ns)
@@ -205,7 +240,13 @@ def rrd_row_counts(path: Path, recording_id: str | None = None) -> Counter[tuple
     return counts
 
 
-def verify_rrd(path: Path, episode_id: str, frames: int, state_samples: int) -> SavedRecording:
+def verify_rrd(
+    path: Path,
+    episode_id: str,
+    frames: int,
+    state_samples: int,
+    further_frames: dict[str, int] | None = None,
+) -> SavedRecording:
     """Re-open a saved .rrd with Rerun's reader and ``rerun rrd verify``, and check it
     holds what the log held.
 
@@ -223,7 +264,7 @@ def verify_rrd(path: Path, episode_id: str, frames: int, state_samples: int) -> 
     ids = [r.recording_id for r in recordings]
     if ids != [episode_id]:
         raise LogError(f"{path} holds recordings {ids}, expected exactly [{episode_id!r}]")
-    return _check_counts(path, episode_id, frames, state_samples)
+    return _check_counts(path, episode_id, frames, state_samples, further_frames)
 
 
 def _rrd_verify(path: Path) -> None:
@@ -239,7 +280,13 @@ def _rrd_verify(path: Path) -> None:
         raise LogError(f"`rerun rrd verify` rejects the saved {path}: {detail}")
 
 
-def _check_counts(path: Path, episode_id: str, frames: int, state_samples: int) -> SavedRecording:
+def _check_counts(
+    path: Path,
+    episode_id: str,
+    frames: int,
+    state_samples: int,
+    further_frames: dict[str, int] | None = None,
+) -> SavedRecording:
     try:
         counts = rrd_row_counts(path, episode_id)
     except LogError:
@@ -256,6 +303,10 @@ def _check_counts(path: Path, episode_id: str, frames: int, state_samples: int) 
         problems.append(f"{joint_rows} of {state_samples} joint-state rows")
     if wrench_rows != state_samples:
         problems.append(f"{wrench_rows} of {state_samples} wrench rows")
+    for entity, expected in (further_frames or {}).items():
+        got = counts[(entity, "EncodedImage:blob")]
+        if got != expected:
+            problems.append(f"{got} of {expected} frames of {entity}")
     if problems:
         raise LogError(
             f"the Rerun recording for {episode_id} is incomplete ({'; '.join(problems)}); "
@@ -500,6 +551,7 @@ def save_recordings(
                 reader.metadata.episode_id,
                 reader.frame_count,
                 reader.message_count("/robot/joint_states"),
+                further_frame_counts(reader),
             )
         except BaseException:
             partial.unlink(missing_ok=True)
@@ -615,6 +667,7 @@ def verify_session_rrd(
             reader.metadata.episode_id,
             reader.frame_count,
             reader.message_count("/robot/joint_states"),
+            further_frame_counts(reader),
         )
         frames, joints = frames + result.frames, joints + result.joint_rows
         wrenches += result.wrench_rows

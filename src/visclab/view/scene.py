@@ -128,18 +128,20 @@ def log_camera(
     orientation_xyzw: Sequence[float],
     k: np.ndarray | None,
     resolution: tuple[int, int] | None,
+    entity: str = CAMERA_3D,
 ) -> None:
-    """The camera's pose and, with its intrinsics, its frustum (static)."""
+    """The camera's pose and, with its intrinsics, its frustum (static); ``entity``: a
+    further camera's (:func:`camera_3d_entity`)."""
     import rerun as rr
 
     rec.log(
-        CAMERA_3D,
+        entity,
         rr.Transform3D(translation=list(position_m), quaternion=list(orientation_xyzw)),
         static=True,
     )
     if k is not None and resolution is not None:
         rec.log(
-            CAMERA_3D,
+            entity,
             rr.Pinhole(
                 image_from_camera=np.asarray(k, dtype=float),
                 resolution=list(resolution),
@@ -148,6 +150,12 @@ def log_camera(
             ),
             static=True,
         )
+
+
+def camera_3d_entity(name: str | None = None) -> str:
+    """The 3D entity of a camera: :data:`CAMERA_3D` for the primary (None), else
+    ``/world/camera_<name>`` (its ``/tf`` frame)."""
+    return CAMERA_3D if name is None else f"/world/camera_{name}"
 
 
 def log_scene_points(

@@ -359,14 +359,16 @@ def new_overview_recording(overview: SessionOverview) -> Any:
 def shared_blueprint(readers: Sequence[EpisodeReader]) -> Any:
     """The episode blueprint for several episodes at once: y ranges covering them all and
     the longest duration, so every episode recording has the same one."""
-    from visclab.view.recordings import episode_view_ranges
+    from visclab.view.recordings import episode_view_ranges, further_cameras
 
     ranges: dict[str, tuple[float, float]] = {}
     longest = 0.0
+    cameras: list[str] = []
     for reader in readers:
+        cameras += [n for n in further_cameras(reader) if n not in cameras]
         episode_ranges, duration_s = episode_view_ranges(reader)
         longest = max(longest, duration_s or 0.0)
         for entity, (lo, hi) in episode_ranges.items():
             old = ranges.get(entity)
             ranges[entity] = (lo, hi) if old is None else (min(old[0], lo), max(old[1], hi))
-    return vd.blueprint(ranges, duration_s=longest or None)
+    return vd.blueprint(ranges, duration_s=longest or None, cameras=cameras)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -31,6 +32,7 @@ def build_dataset(
     options: BuildOptions = DEFAULT_OPTIONS,
     *,
     reuse: Path | str | None = None,
+    camera: str | None = None,
 ) -> DatasetStore:
     """Process every log (``*.mcap`` found under folders, recursively) into ``out``.
 
@@ -45,6 +47,10 @@ def build_dataset(
     adopted when ``config`` leaves it open): logs whose sha256 it already holds are taken
     from it instead of being decoded and segmented again; the result is the same as a
     full build with that dataset's config (the ids reused are listed in ``build.json``).
+
+    ``camera``: the camera of each log whose frames make its clip (``build-dataset
+    --camera NAME``); None: each log's primary camera. A name no local log has is one
+    error listing the cameras they have; a log without it is skipped with that reason.
 
     Raises:
         ProcessingError: no logs found, ``out`` exists (without ``force``), no log usable,
@@ -69,12 +75,15 @@ def build_dataset(
     config = config or ProcessingConfig()
     check_segmenter(config)
     lookup, reused = None, []
+    if camera is not None:
+        _check_camera(camera, [s for s in sources if isinstance(s, Path)])
     if reuse is not None:
-        config, lookup, reused = _reuse_lookup(Path(reuse), config)
+        config, lookup, reused = _reuse_lookup(Path(reuse), config, camera)
+    worker = process_log if camera is None else functools.partial(process_log, camera=camera)
     return build_store(
         sources,
         Path(out),
-        process_log,
+        worker,
         config,
         options,
         kind="logs",
@@ -82,6 +91,25 @@ def build_dataset(
         reused_ids=lambda: list(reused),
         pre_skipped=[SkippedInput(source=str(p), reason=r) for p, r in excluded.items()],
     )
+
+
+def _check_camera(camera: str, logs: list[Path]) -> None:
+    """``--camera NAME`` that none of the (local) logs has: one error naming theirs."""
+    from visclab.episode_log import EpisodeReader
+    from visclab.episode_log.errors import LogError
+    from visclab.processing.from_logs import unknown_camera_message
+
+    cameras: dict[str, list[str]] = {}
+    for path in logs:
+        try:
+            names = EpisodeReader(path).cameras
+        except LogError:  # an unreadable log is skipped later, with its own reason
+            continue
+        if camera in names:
+            return
+        cameras[str(path)] = names
+    if cameras:
+        raise ProcessingError(unknown_camera_message(camera, cameras))
 
 
 def check_segmenter(config: ProcessingConfig) -> None:
@@ -98,7 +126,7 @@ def check_segmenter(config: ProcessingConfig) -> None:
 
 
 def _reuse_lookup(
-    path: Path, config: ProcessingConfig
+    path: Path, config: ProcessingConfig, camera: str | None = None
 ) -> tuple[ProcessingConfig, Reuse, list[str]]:
     """The config to build with, a sha256 lookup into the old dataset, the ids it reused."""
     old = DatasetStore.open(path)
@@ -125,6 +153,11 @@ def _reuse_lookup(
         index = by_sha.get(sha256)
         if index is None or _lacks_motion(old.videos[index], config):
             return None
+        backend = old.videos[index].details.camera_backend or ""
+        if backend.endswith(")") != (camera is not None) or (
+            camera is not None and not backend.endswith(f"(camera {camera})")
+        ):
+            return None  # built from another camera: processed again
         entry = VideoEntry.from_json(old.videos[index].to_json())
         entry.source = str(source)
         reused.append(entry.id)

@@ -166,6 +166,15 @@ def build_dataset_command(
     ] = None,
     engine: _Engine = "local",
     ray_address: _RayAddress = None,
+    camera: Annotated[
+        str | None,
+        typer.Option(
+            "--camera",
+            help="the camera whose frames the model reads, by its name in the protocol's "
+            "cameras: (default: each log's primary, its first camera; `visclab info` lists "
+            "a log's cameras)",
+        ),
+    ] = None,
 ) -> None:
     """Turn episode logs into a segmented, windowed dataset."""
     from rich.console import Console
@@ -195,7 +204,7 @@ def build_dataset_command(
             force=force,
         ),
         lambda cfg, options: build_dataset(
-            inputs, out, with_qa_mode(cfg, qa), reuse=reuse, options=options
+            inputs, out, with_qa_mode(cfg, qa), reuse=reuse, options=options, camera=camera
         ),
     )
     if reuse is not None:

@@ -40,7 +40,7 @@ def choose_reduce(image_width_px: int, config: ProcessingConfig) -> int:
     return 1
 
 
-def _check_log(path: Path) -> None:
+def _check_log(path: Path, camera: str | None = None) -> None:
     """Refuse truncated or frameless logs with a message that says what to do."""
     from visclab.episode_log import inspect_log
 
@@ -50,16 +50,44 @@ def _check_log(path: Path) -> None:
             f"{path} is truncated (the recording crashed); repair it with "
             f"`visclab recover {path} -o FIXED.mcap` and build from the repaired file"
         )
-    if summary.frames == 0:
-        raise ProcessingError(f"{path} has no camera frames; record the episode again")
+    names = summary.metadata.camera_names()
+    if camera is not None and camera not in names:
+        raise ProcessingError(unknown_camera_message(camera, {str(path): names}))
+    frames = summary.frames
+    if camera is not None and camera != names[0]:
+        found = summary.cameras.get(camera)
+        frames = found.frames if found is not None else 0
+    if frames == 0:
+        which = "" if camera is None else f" from camera {camera!r}"
+        raise ProcessingError(f"{path} has no camera frames{which}; record the episode again")
 
 
-def open_log(path: Path) -> EpisodeReader:
-    """Check the log (:func:`inspect_log` first: truncation, frames) and open it."""
+def camera_backend_of(meta: EpisodeMetadata, camera: str | None) -> str:
+    """The backend a dataset entry names: the primary camera's, or for a further camera
+    ``<its backend> (camera <name>)``."""
+    if camera is None or camera == meta.camera_names()[0]:
+        return meta.camera_backend
+    return f"{meta.extra.get(f'camera.{camera}.backend', '')} (camera {camera})".lstrip()
+
+
+def unknown_camera_message(camera: str, cameras: dict[str, list[str]]) -> str:
+    """One message for ``--camera NAME`` that logs lack: the cameras they have."""
+    have = sorted({name for names in cameras.values() for name in names})
+    where = next(iter(cameras)) if len(cameras) == 1 else f"{len(cameras)} logs"
+    return (
+        f"--camera {camera}: {where} {'has' if len(cameras) == 1 else 'have'} no camera "
+        f"{camera!r}; cameras: {', '.join(have)} (the default is each log's primary, its "
+        "first camera)"
+    )
+
+
+def open_log(path: Path, camera: str | None = None) -> EpisodeReader:
+    """Check the log (:func:`inspect_log` first: truncation, frames) and open it on
+    ``camera`` (None: the primary camera)."""
     from visclab.episode_log import EpisodeReader
 
-    _check_log(path)
-    return EpisodeReader(path)
+    _check_log(path, camera)
+    return EpisodeReader(path, camera=camera)
 
 
 def clip_positions(
@@ -147,11 +175,12 @@ class ClipFacts:
 
 
 def _process(
-    path: Path, config: ProcessingConfig, *, labelled: bool = False
+    path: Path, config: ProcessingConfig, *, labelled: bool = False, camera: str | None = None
 ) -> tuple[np.ndarray, ProcessingConfig, ClipFacts]:
     """Trim, segment, crop; ``labelled``: refuse a log whose label cannot go into a dataset
-    (checked first, before any frame is decoded)."""
-    reader = open_log(path)
+    (checked first, before any frame is decoded); ``camera``: whose frames (None: the
+    primary camera's)."""
+    reader = open_log(path, camera)
     if labelled:
         from visclab.episode_log.summary import label_problem
 
@@ -214,8 +243,9 @@ def _clip(processed: tuple[np.ndarray, ProcessingConfig, ClipFacts]) -> Processe
     return ProcessedClip(frames, facts.crop.surface_motion_percent, facts.crop.motion_problem)
 
 
-def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
-    """One input of :func:`build_dataset` (module-level, so a process pool can run it).
+def process_log(path: Path, config: ProcessingConfig, camera: str | None = None) -> ProcessedVideo:
+    """One input of :func:`build_dataset` (module-level, so a process pool can run it);
+    ``camera``: the camera whose frames the clip is cut from (None: the primary camera).
 
     Raises:
         QaExcluded: ``--qa strict`` and the log fails QA (checked first: it costs less).
@@ -223,7 +253,7 @@ def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
     from visclab.processing.qa_filter import apply_qa
 
     qa_failed = apply_qa(path, config)
-    frames, config, facts = _process(path, config, labelled=True)
+    frames, config, facts = _process(path, config, labelled=True, camera=camera)
     meta = facts.metadata
     warnings = []
     if facts.start_delay_s > 2.5 / 30:
@@ -246,7 +276,7 @@ def process_log(path: Path, config: ProcessingConfig) -> ProcessedVideo:
         temperature_c=meta.temperature_c,
         protocol_name=meta.protocol_name,
         robot_backend=meta.robot_backend,
-        camera_backend=meta.camera_backend,
+        camera_backend=camera_backend_of(meta, camera),
         push_end_ns=facts.push_end_ns,
         push_end_method=facts.push_end_method,
         first_frame_index=facts.first_frame_index,

@@ -263,6 +263,16 @@ class Station:
             _FurtherSpec(c, *_parse_camera(c.backend or "")) for c in protocol.further_cameras
         ]
         self.camera_backends = {protocol.camera.name: self.camera_name}
+        # --resolution scales every camera alike: a further camera keeps its size relative
+        # to the primary one
+        scale_x = self.resolution[0] / protocol.camera.width_px
+        scale_y = self.resolution[1] / protocol.camera.height_px
+        self.camera_resolutions = {protocol.camera.name: self.resolution}
+        for c in protocol.further_cameras:
+            self.camera_resolutions[c.name] = (
+                max(16, round(c.width_px * scale_x)),
+                max(16, round(c.height_px * scale_y)),
+            )
         for spec in self.further:
             self.camera_backends[spec.config.name] = spec.config.backend or ""
             if spec.kind == "sim" and self.camera_kind != "sim":
@@ -380,9 +390,8 @@ class Station:
     def _make_further(self, spec: _FurtherSpec, clock: Clock) -> Camera:
         c = spec.config
         assert spec.source is not None
-        return CAMERAS[spec.kind](
-            spec.source, clock, self.protocol, (c.width_px, c.height_px), config=c
-        )
+        resolution = self.camera_resolutions[c.name]
+        return CAMERAS[spec.kind](spec.source, clock, self.protocol, resolution, config=c)
 
     def _sim_views(self) -> list[Any]:
         from visclab.collection.sim_backend import SimView
@@ -392,8 +401,7 @@ class Station:
                 s.config.name,
                 s.source or "side",
                 s.config.fps,
-                s.config.width_px,
-                s.config.height_px,
+                *self.camera_resolutions[s.config.name],
             )
             for s in self.further
             if s.kind == "sim"

@@ -73,7 +73,8 @@ def episode_metadata(
     for camera in protocol.further_cameras:
         extra[f"camera.{camera.name}.backend"] = station.camera_backends.get(camera.name, "")
         extra[f"camera.{camera.name}.fps"] = f"{camera.fps:g}"
-        extra[f"camera.{camera.name}.resolution"] = f"{camera.width_px}x{camera.height_px}"
+        width, height = station.camera_resolutions[camera.name]
+        extra[f"camera.{camera.name}.resolution"] = f"{width}x{height}"
     if sim_config is not None:
         extra["sim_seed"] = str(sim_config.seed)
     if sample.notes:

@@ -108,6 +108,13 @@ def _summary_table(s: EpisodeSummary) -> Table:
         ("chunk CRCs", crcs),
         ("qa", _qa_line(s)),
     ]
+    if len(s.cameras) > 1:  # the frames rows above are the primary camera's
+        cameras = "; ".join(
+            f"{name}{' (primary)' if i == 0 else ''}: {c.frames} frames at {c.fps:.2f} fps, "
+            f"{c.dropped_frames} dropped, on {c.topic}"
+            for i, (name, c) in enumerate(s.cameras.items())
+        )
+        rows.insert(6, ("cameras", cameras))
     for name, value in rows:
         table.add_row(name, escape(value))
     for warning in s.warnings:

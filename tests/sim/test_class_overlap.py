@@ -23,12 +23,13 @@ from visclab.sim.class_overlap import (
 )
 
 REPETITIONS = 10
-# (fluid, well inside, well outside): the measured d′ at the inside point is ≤ 1.2, at
-# the outside point ≥ 2.4 (with 32 repetitions); the edge itself lies between them.
+# (fluid, well inside, well outside): d′ measured with 16 repetitions is ≤ 1.8 at or
+# beyond the inside point and ≥ 2.7 at or beyond the outside one (docs/sim.md, "Where the
+# classes meet"); the edge itself lies between them.
 PROBES = {
-    "coffee": (1.2, 2.0),
-    "mango_juice": (70.0, 57.5),
-    "dish_soap": (320.0, 420.0),
+    "coffee": (1.5, 3.5),
+    "mango_juice": (73.0, 57.5),
+    "dish_soap": (320.0, 520.0),
 }
 
 
@@ -84,6 +85,6 @@ def test_zone_of_names_only_a_zone_holding_the_draw(fluid: str, fraction: float)
 def test_zone_shares_are_the_log_uniform_fractions_of_each_range():
     shares = {z.fluid: z.share_of_draws for z in OVERLAP_ZONES}
     assert "water" not in shares
-    assert shares["coffee"] == pytest.approx(np.log10(1.6))
-    assert shares["mango_juice"] == pytest.approx(np.log(75 / 64) / np.log(75 / 55))
+    assert shares["coffee"] == pytest.approx(np.log10(2.5))
+    assert shares["mango_juice"] == pytest.approx(np.log(75 / 67.5) / np.log(75 / 55))
     assert all(0.0 < share <= 1.0 for share in shares.values())

@@ -74,9 +74,11 @@ def test_the_nominal_lab_draws_a_clean_outline():
     nominal = Nuisances.draw(SimConfig(nuisance_scale=0.0, start_time_ns=0))
     assert nominal.edge_softness_m == nominal.outline_bump_m == 0.0
     assert nominal.outline_jitter_m == nominal.outline_wander_m == 0.0
-    drawn = Nuisances.draw(SimConfig(nuisance_scale=1.0, outline_scale=1.0, start_time_ns=0))
-    assert Nuisances.draw(SimConfig(nuisance_scale=1.0, start_time_ns=0)).outline_bump_m == 0
+    drawn = Nuisances.draw(SimConfig(nuisance_scale=1.0, start_time_ns=0))  # on by default
     assert drawn.outline_bump_m > 0 and drawn.outline_wander_m > 0
+    clean = Nuisances.draw(SimConfig(nuisance_scale=1.0, outline_scale=0.0, start_time_ns=0))
+    assert clean.edge_softness_m == clean.outline_bump_m == 0.0
+    assert clean.exposure_gain == drawn.exposure_gain  # the other draws keep their values
 
 
 def _late_tilt_rms(viscosity_cp: float, density_kg_m3: float) -> float:

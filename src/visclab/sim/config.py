@@ -51,9 +51,8 @@ class SimConfig:
     ``nuisance_scale`` scales every per-repetition variation (0 = the nominal lab, used
     by calibration and physics tests; 1 = the variation the issue asks for).
     ``outline_scale`` scales the outline a real segmentation draws (rounded corners, a
-    bumpy, jittering, wandering surface; docs/sim.md, "Masks that look real"). It is off
-    by default: with it, QA's image scale reads a shallow fill's shortened strip as slip
-    (docs/sim.md, "Why the outline model is off").
+    bumpy, jittering, wandering surface; docs/sim.md, "Masks that look real") on top of
+    ``nuisance_scale``: 1 (the default) is the calibrated outline, 0 a clean one.
     ``physics_dt_s`` is the fixed internal step of :meth:`SimLab.advance_to`.
     ``fluid_class`` (a ``visclab.fluids`` class name, or "" for glycerol solutions) lets
     the sim apply the class's low-shear viscosity factor (non-Newtonian mango juice).
@@ -72,7 +71,7 @@ class SimConfig:
     temperature_c: float = 20.0
     start_time_ns: int = field(default_factory=_default_start_time_ns)
     nuisance_scale: float = 1.0
-    outline_scale: float = 0.0
+    outline_scale: float = 1.0
     physics_dt_s: float = 0.001
     friction_coefficient: float = FINGER_FRICTION_COEFFICIENT
     view_width_m: float = 0.64
@@ -147,7 +146,7 @@ class SimConfig:
 @dataclass(frozen=True, slots=True)
 class Nuisances:
     """One repetition's draws; all zero/one when ``nuisance_scale`` is 0 (the outline's
-    when ``outline_scale`` is 0)."""
+    also when ``outline_scale`` is 0)."""
 
     exposure_gain: float  # multiplies the whole image
     white_balance: tuple[float, float, float]  # per-channel BGR gain
@@ -171,7 +170,8 @@ class Nuisances:
     @classmethod
     def draw(cls, config: SimConfig) -> Nuisances:
         rng = np.random.default_rng(np.random.SeedSequence([config.seed, config.repetition, 3]))
-        s, o = config.nuisance_scale, config.outline_scale
+        s = config.nuisance_scale
+        o = s * config.outline_scale
 
         def u(limit: float) -> float:
             return float(rng.uniform(-limit, limit)) * s

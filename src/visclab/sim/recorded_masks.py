@@ -39,7 +39,7 @@ def simulate_recorded_masks(
 ) -> np.ndarray:
     """Segmented masks (frames, H, W) uint8 0/1 of a simulated default push of ``fluid``
     (a catalog class, or "glycerol"), from the push end; ``outline_scale`` 1: with the
-    outline model (off in the lab by default)."""
+    calibrated outline model (the lab's default)."""
     dye = GLYCEROL_DYE_BGR if fluid == "glycerol" else fluid_class(fluid).dye_bgr
     width, height = resolution
     config = SimConfig(

@@ -22,7 +22,16 @@ signal.signal(signal.SIGINT, _exit_quietly)  # until the commands are registered
 import typer  # noqa: E402
 from rich.console import Console  # noqa: E402
 
+from visclab import __version__, demo  # noqa: E402
+from visclab.collection import commands as collection_commands  # noqa: E402
+from visclab.episode_log import commands as episode_log_commands  # noqa: E402
 from visclab.errors import VisclabError  # noqa: E402
+from visclab.export import commands as export_commands  # noqa: E402
+from visclab.models import commands as models_commands  # noqa: E402
+from visclab.processing import commands as processing_commands  # noqa: E402
+from visclab.qa import commands as qa_commands  # noqa: E402
+from visclab.sim import commands as sim_commands  # noqa: E402
+from visclab.view import commands as view_commands  # noqa: E402
 
 if TYPE_CHECKING:
     from visclab.collection.live import LiveEstimateSource
@@ -40,21 +49,13 @@ _err = Console(stderr=True)
 
 def _live_estimate_for(run: Path) -> LiveEstimateSource:
     """``record --model RUN``: the models layer's live estimate, handed down to collection."""
+    # Lazy: `visclab --help` must not load torch.
     from visclab.models.live_estimate import source
 
     return source(run)
 
 
 def _register_all() -> None:
-    from visclab.collection import commands as collection_commands
-    from visclab.episode_log import commands as episode_log_commands
-    from visclab.export import commands as export_commands
-    from visclab.models import commands as models_commands
-    from visclab.processing import commands as processing_commands
-    from visclab.qa import commands as qa_commands
-    from visclab.sim import commands as sim_commands
-    from visclab.view import commands as view_commands
-
     for module in (
         episode_log_commands,
         view_commands,
@@ -69,10 +70,6 @@ def _register_all() -> None:
             module.register(app, live_estimate_for=_live_estimate_for)
         else:
             module.register(app)
-    try:
-        from visclab import demo
-    except ImportError:
-        return
     demo.register(app)
 
 
@@ -84,8 +81,6 @@ def _root() -> None:
 @app.command()
 def version() -> None:
     """Print visclab's version."""
-    from visclab import __version__
-
     typer.echo(__version__)
 
 

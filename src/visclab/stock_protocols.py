@@ -10,6 +10,7 @@ from __future__ import annotations
 from importlib.resources import files
 from pathlib import Path
 
+from visclab.atomic_file import write_text_atomic
 from visclab.errors import VisclabError
 
 
@@ -73,8 +74,6 @@ def copy_stock_protocol(name: str, destination: Path) -> Path:
         StockProtocolError: unknown name, or the target exists (never overwritten).
         FileWriteError: the destination cannot be written.
     """
-    from visclab.atomic_file import write_text_atomic
-
     source = stock_protocol(name)
     target = destination / source.name if destination.is_dir() else destination
     if target.exists():

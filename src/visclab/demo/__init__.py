@@ -19,6 +19,8 @@ import typer
 from rich.console import Console
 from rich.rule import Rule
 
+from visclab.atomic_file import check_writable, make_dirs, write_json_atomic
+from visclab.demo import stages
 from visclab.demo.plan import (
     DEADLINE_MIN_REPETITIONS,
     GIVEN_MAX_REPETITIONS,
@@ -29,6 +31,7 @@ from visclab.demo.plan import (
     repetitions_text,
     size_plan,
 )
+from visclab.demo.probe import probe_machine
 from visclab.demo.stages import DemoError, check_real_masks, holds_mask_videos
 
 __all__ = ["DemoError", "DemoPlan", "DemoResult", "register", "run_demo"]
@@ -92,10 +95,10 @@ class _Stopwatch:
 
 def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     """Run every stage of the demo; return where the report and the .rrd are."""
-    from visclab.atomic_file import check_writable, make_dirs, write_json_atomic
+    # Lazy: `visclab --help` must not load google or protobuf.
     from visclab.collection.session_runner import RoundDeadline
-    from visclab.demo import stages
-    from visclab.demo.probe import probe_machine
+
+    # Lazy: `visclab --help` must not load cv2 or safetensors etc..
     from visclab.demo.report import write_report
     from visclab.models import evaluate
     from visclab.models.architecture import named_architecture
@@ -185,6 +188,7 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     began = time.monotonic()
     rrd = stages.save_rrd(plan, sessions[plan.tasks[0].name], console)
     watch.record("save .rrd", began)
+    # Lazy: `visclab --help` must not load safetensors or scipy etc..
     from visclab.models.run import Run
 
     configs = {task.name: Run.open(plan.run_dir(task)).record for task in plan.tasks}

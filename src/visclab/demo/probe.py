@@ -10,14 +10,21 @@ gets a smaller plan instead of an overrun.
 
 from __future__ import annotations
 
+import io
 import math
+import multiprocessing
 import os
+import tempfile
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rich.console import Console
+
+from visclab.formats.protocol import load_protocol
+from visclab.processing.options import BuildOptions
 
 TRAIN_PROBE_S = 1.5
 # A setting whose first step alone takes this many times the fastest setting's step so far
@@ -87,8 +94,10 @@ def probe_machine(
     """Measure training speed (threads × precision × memory format) and what one episode
     of ``protocol`` costs to record and to rebuild, on the real code paths (in a folder
     made and removed under ``scratch``)."""
+    # Lazy: `visclab --help` must not load torch.
     import torch
 
+    # Lazy: `visclab --help` must not load torch.
     from visclab.models.device import resolve_device, thread_options
 
     started = time.perf_counter()
@@ -155,8 +164,10 @@ def _training_speed(
 ) -> TrainingSpeed:
     """Optimiser steps of the real model on random 0/1 windows for ~TRAIN_PROBE_S; only
     the warm-up step, its speed a lower bound, when that step took over ``give_up_after_s``."""
+    # Lazy: `visclab --help` must not load torch.
     import torch
 
+    # Lazy: `visclab --help` must not load torch.
     from visclab.models.architecture import Autoencoder
     from visclab.models.autoencoder_training import reconstruction_step
     from visclab.models.device import memory_format
@@ -196,6 +207,7 @@ def _training_speed(
 
 def _cpu_task() -> float:
     """A fixed amount of single-threaded image work; returns its wall seconds."""
+    # Lazy: `visclab --help` must not load cv2.
     import cv2
 
     cv2.setNumThreads(1)
@@ -216,8 +228,6 @@ def parallel_slowdown(processes: int) -> float:
     """How much slower the same work runs when ``processes`` processes do it at once than
     when one does it alone, on this machine as loaded as it is: ≈ 1 when that many cores
     are free, ≈ 2 for two processes when another job holds one of two cores."""
-    import multiprocessing
-
     if processes < 2:
         return 1.0
     context = multiprocessing.get_context("spawn")
@@ -243,15 +253,12 @@ def _episode_costs(
     """Seconds per episode to record (simulated lab, as fast as it runs, QA at close) and
     to rebuild into a dataset (one process, QA and all), from :data:`PROBE_EPISODES` real
     episodes of the protocol's first sample in a scratch folder."""
-    import io
-    import tempfile
 
-    from rich.console import Console
-
+    # Lazy: `visclab --help` must not load google or protobuf.
     from visclab.collection import SessionOptions, record_session
-    from visclab.formats.protocol import load_protocol
+
+    # Lazy: `visclab --help` must not load cv2.
     from visclab.processing import build_dataset
-    from visclab.processing.options import BuildOptions
 
     quiet = Console(file=io.StringIO())
     first_sample = load_protocol(protocol).samples[0].name

@@ -9,11 +9,25 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+from scipy.stats import spearmanr
+
 from visclab.atomic_file import write_text_atomic
 from visclab.demo.plan import DemoPlan, DemoSizing, repetitions_text
 from visclab.demo.probe import SLOW_SETTING_FACTOR, MachineProbe, TrainingSpeed
 from visclab.demo.stages import RealVideoResult
+from visclab.formats.range_verdict import answer_cell
 from visclab.masks.errors import MaskError
+from visclab.masks.surface import surface_asymmetry
+from visclab.models.architecture import (
+    ARCHITECTURES,
+    ArchitectureConfig,
+    Autoencoder,
+    multiply_accumulates,
+)
+from visclab.models.clip_head import choice_text
+from visclab.processing import DatasetStore
+from visclab.sim.class_overlap import OVERLAP_ZONES, SEPARABLE_D_PRIME, zone_of
 
 if TYPE_CHECKING:
     from visclab.formats.run_config import ClipHeadFigures
@@ -145,8 +159,6 @@ def real_rank_rho(real: list[RealVideoResult]) -> tuple[float | None, int]:
     """(Spearman ρ of the regression run's estimates against the catalogue viscosities,
     videos ranked) over the real videos that have both; ρ None below two distinct
     viscosities or for constant estimates."""
-    from scipy.stats import spearmanr
-
     pairs = [
         (r.label_cp, r.estimated_cp)
         for r in real
@@ -324,8 +336,6 @@ def _overlap_lines(clip: ClipHeadFigures) -> list[str]:
     """Which test videos were drawn where their class's range meets another's in the
     simulated lab (:mod:`visclab.sim.class_overlap`), and whether the clip head's misses
     lie there."""
-    from visclab.sim.class_overlap import OVERLAP_ZONES, SEPARABLE_D_PRIME, zone_of
-
     if clip.task != "classification" or not clip.outcomes:
         return []
     zoned = [(o, zone_of(o.fluid_class, o.viscosity_cp)) for o in clip.outcomes]
@@ -432,13 +442,6 @@ def _plan_section(
 
 
 def _model_section(plan: DemoPlan, configs: dict[str, RunConfig]) -> list[str]:
-    from visclab.models.architecture import (
-        ARCHITECTURES,
-        ArchitectureConfig,
-        Autoencoder,
-        multiply_accumulates,
-    )
-
     def describe(arch: ArchitectureConfig) -> tuple[int, dict[str, int]]:
         return sum(p.numel() for p in Autoencoder(arch).parameters()), multiply_accumulates(arch)
 
@@ -477,8 +480,6 @@ def _model_section(plan: DemoPlan, configs: dict[str, RunConfig]) -> list[str]:
 
 
 def _selection_section(configs: dict[str, RunConfig]) -> list[str]:
-    from visclab.models.clip_head import choice_text
-
     lines = ["## Splits and model selection", ""]
     for task, config in configs.items():
         dataset = config.dataset
@@ -566,8 +567,6 @@ def _range_cell(verdict) -> str:
 
 def _shown(answer: str | None, verdict) -> str:
     """A run's answer for a real video, in parentheses when out of its training range."""
-    from visclab.formats.range_verdict import answer_cell
-
     if answer is None or answer == "—":
         return "—"
     return answer_cell(answer, None if verdict is None else verdict.column)
@@ -598,10 +597,6 @@ def _separability_section(plan: DemoPlan) -> tuple[list[str], float | None]:
     the stored 40 × 100 frames of every video (train, validation and test alike): the
     surface asymmetry of ``visclab.sim.calibration`` over the first 50 clip frames and over
     the last 50. Samples whose ranges overlap cannot be told apart from that motion."""
-    import numpy as np
-
-    from visclab.masks.surface import surface_asymmetry
-    from visclab.processing import DatasetStore
 
     lines = [
         "## How far apart the simulated samples are",
@@ -652,8 +647,6 @@ def _separability_section(plan: DemoPlan) -> tuple[list[str], float | None]:
 def window_motion_percent(measurement, window: int):
     """Per window start, the std of the surface asymmetry over that window's frames, in %
     of the strip's length: how much the surface rocks within one window."""
-    import numpy as np
-
     frames = np.lib.stride_tricks.sliding_window_view(measurement.difference_px, window)
     return 100.0 * frames.std(axis=1) / measurement.strip_length_px
 
@@ -663,8 +656,6 @@ def window_reference(store, motion_of: dict) -> tuple[str, float] | None:
     only: per window start, the nearest class mean of the train videos' window motion at
     that start (so it is told where in the clip the window lies, which a window head is
     not), scored on every validation window. None for a dataset of one class."""
-    import numpy as np
-
     train = [i for i in store.indices("train") if i in motion_of]
     val = [i for i in store.indices("val") if i in motion_of]
     classes = sorted({store.videos[i].fluid_class for i in train})
@@ -703,8 +694,6 @@ def one_number_reference(store, early_of: dict[int, float]) -> str:
     """What the early asymmetry alone tells, on the train and validation videos only (the
     test videos stay the evaluation's): the nearest class mean fitted on the train videos,
     scored on the validation videos, or the rank correlation with viscosity."""
-    import numpy as np
-    from scipy.stats import spearmanr
 
     train = [i for i in store.indices("train") if i in early_of]
     val = [i for i in store.indices("val") if i in early_of]

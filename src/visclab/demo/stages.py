@@ -21,7 +21,10 @@ from visclab.demo.plan import (
     DemoTask,
 )
 from visclab.errors import VisclabError
+from visclab.formats.session_record import SessionManifest
 from visclab.processing.options import BuildOptions
+from visclab.processing.runner import expand_inputs
+from visclab.stock_protocols import stock_protocol
 
 if TYPE_CHECKING:
     from visclab.collection.session_runner import RoundDeadline
@@ -46,8 +49,6 @@ class DemoError(VisclabError):
 
 def protocol_path(name: str) -> Path:
     """A stock protocol shipped with visclab (package data)."""
-    from visclab.stock_protocols import stock_protocol
-
     return stock_protocol(name)
 
 
@@ -72,8 +73,8 @@ def record(
 ) -> Path:
     """Record (or continue) the task's session; with ``deadline`` it may stop between
     repetition rounds, the rest left planned."""
+    # Lazy: `visclab --help` must not load google or protobuf.
     from visclab.collection import SessionOptions, record_session
-    from visclab.formats.session_record import SessionManifest
 
     session_id = plan.session_id(task)
     session_dir = plan.sessions_dir / session_id
@@ -114,8 +115,6 @@ def record(
 def recording_note(task: DemoTask, session_dir: Path) -> str | None:
     """What the report says of a session left with planned episodes (the recording
     stopped at the data stages' time budget); None when every episode was recorded."""
-    from visclab.formats.session_record import SessionManifest
-
     counts = SessionManifest.load(session_dir).counts()
     total = sum(counts.values())
     if counts["recorded"] == total:
@@ -129,6 +128,7 @@ def recording_note(task: DemoTask, session_dir: Path) -> str | None:
 
 
 def build(plan: DemoPlan, task: DemoTask, session_dir: Path, console: Console) -> None:
+    # Lazy: `visclab --help` must not load cv2.
     from visclab.processing import DatasetStore, build_dataset
 
     out = plan.dataset_dir(task)
@@ -151,6 +151,7 @@ def training_config(plan: DemoPlan, sizing: DemoSizing, **overrides: Any):
     """The demo's CPU-sized training: small batches at a higher rate, a fresh draw of a few
     windows per video each epoch, the precision and threads the probe found fastest,
     stopped by the time budget or by the validation loss."""
+    # Lazy: `visclab --help` must not load torch.
     from visclab.models import TrainConfig
 
     base: dict[str, Any] = {
@@ -171,6 +172,7 @@ def training_config(plan: DemoPlan, sizing: DemoSizing, **overrides: Any):
 def train(
     plan: DemoPlan, task: DemoTask, sizing: DemoSizing, budget_s: float, console: Console
 ) -> None:
+    # Lazy: `visclab --help` must not load safetensors or scipy etc..
     from visclab.models import train_autoencoder, train_classifier, train_regressor
     from visclab.models.architecture import named_architecture
     from visclab.models.clip_head_training import train_clip_head
@@ -208,6 +210,7 @@ def train(
 
 
 def _autoencoder_finished(run: Path) -> bool:
+    # Lazy: `visclab --help` must not load safetensors or scipy etc..
     from visclab.models.run import Run
 
     return bool(Run.open(run).record.autoencoder.stopped_by)
@@ -246,8 +249,8 @@ class RealVideoResult:
 
 def holds_mask_videos(folder: Path) -> bool:
     """``folder`` holds at least one video the mask importer takes (its own listing)."""
+    # Lazy: `visclab --help` must not load cv2.
     from visclab.processing.mask_videos import MASK_PATTERNS
-    from visclab.processing.runner import expand_inputs
 
     return folder.is_dir() and bool(expand_inputs([folder], MASK_PATTERNS))
 
@@ -259,6 +262,7 @@ def check_real_masks(folder: Path) -> Path:
     Raises:
         DemoError: not a folder, or no mask video in it.
     """
+    # Lazy: `visclab --help` must not load cv2.
     from visclab.processing.mask_videos import MASK_PATTERNS
 
     if not folder.is_dir():
@@ -275,6 +279,7 @@ def real_videos(plan: DemoPlan, console: Console) -> list[RealVideoResult] | Non
     """The sim-trained classifier (and regressor, when the plan has one) on the real mask
     videos, imported at the simulated dataset's physical scale (same crop in cm, 40 × 100
     pixels); None without videos."""
+    # Lazy: `visclab --help` must not load cv2 or safetensors etc..
     from visclab.models.prediction import predict_clip
     from visclab.processing import DatasetStore, import_masks
 
@@ -351,6 +356,7 @@ def _answer_range(prediction) -> RangeVerdict | None:
 
 
 def save_rrd(plan: DemoPlan, session_dir: Path, console: Console) -> Path | None:
+    # Lazy: `visclab --help` must not load cv2 or google etc..
     from visclab.view.recordings import save_recordings
 
     episodes = sorted((session_dir / "episodes").glob("*.mcap"))

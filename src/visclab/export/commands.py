@@ -6,6 +6,8 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.console import Console
+from rich.markup import escape
 
 export_app = typer.Typer(
     name="export",
@@ -26,9 +28,8 @@ def lerobot(
     ] = False,
 ) -> None:
     """Write the sessions' episodes as one LeRobotDataset v3.0."""
-    from rich.console import Console
-    from rich.markup import escape
 
+    # Lazy: `visclab --help` must not load av or cv2 etc..
     from visclab.export.lerobot import export_lerobot
 
     console = Console(stderr=True)

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from visclab.episode_log import EpisodeReader
 from visclab.episode_log.errors import LogError
 from visclab.export.errors import ExportError
 from visclab.export.resample import ResampleQuality, resample, state_matrix
@@ -52,8 +53,6 @@ def read_episode(source: EpisodeSource, fps: int) -> EpisodeData:
         ExportError: the log is damaged, has no frames or no robot state, or its frame
             indices go backwards.
     """
-    from visclab.episode_log import EpisodeReader
-
     try:
         reader = EpisodeReader(source.path)
         indices = reader.frame_indices()
@@ -104,8 +103,6 @@ def slot_images(episode: EpisodeData) -> Iterator[np.ndarray]:
     Raises:
         ExportError: a frame cannot be read or decoded (damaged log).
     """
-    from visclab.episode_log import EpisodeReader
-
     try:
         frames = EpisodeReader(episode.source.path).frames()
         position, image = -1, None

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from visclab.episode_log import EpisodeReader
 from visclab.episode_log.errors import LogError
 from visclab.export.errors import ExportError
 from visclab.formats.errors import FormatError
@@ -117,8 +118,6 @@ def select_episodes(
 
 
 def _open(session_dir: Path, entry: EpisodeEntry, path: Path) -> EpisodeSource:
-    from visclab.episode_log import EpisodeReader
-
     try:
         reader = EpisodeReader(path)
         record = reader.metadata_record(QA_METADATA_NAME)

@@ -12,6 +12,8 @@ wrench topic, say) is left out of every statistic.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 QUANTILES = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
@@ -98,8 +100,6 @@ class _quiet:
     """All-NaN columns: numpy's RuntimeWarnings say what the NaN result already says."""
 
     def __enter__(self) -> None:
-        import warnings
-
         self._catch = warnings.catch_warnings()
         self._catch.__enter__()
         warnings.simplefilter("ignore", RuntimeWarning)

@@ -16,6 +16,7 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
+import av
 import numpy as np
 
 from visclab.export import lerobot_format as fmt
@@ -39,8 +40,6 @@ class CameraVideoWriter:
         return self.root / relative
 
     def _open(self, width: int, height: int) -> None:
-        import av
-
         path = self._path()
         path.parent.mkdir(parents=True, exist_ok=True)
         self._container = av.open(str(path), "w")
@@ -64,8 +63,6 @@ class CameraVideoWriter:
 
     def add_episode(self, images: Iterable[np.ndarray]) -> dict[str, float | int]:
         """Append one episode's RGB frames; its ``videos/<key>/…`` episode columns."""
-        import av
-
         if self._container is not None:
             size_mb = self._path().stat().st_size / (1024 * 1024)
             if size_mb >= fmt.VIDEO_FILES_SIZE_IN_MB:
@@ -106,8 +103,6 @@ def next_file(chunk_index: int, file_index: int) -> tuple[int, int]:
 
 def video_info(path: Path, fps: int) -> dict[str, Any]:
     """The ``info`` of a video feature, read back from its first file as LeRobot does."""
-    import av
-
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
         return {

@@ -31,6 +31,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from visclab.atomic_file import write_text_atomic
 from visclab.documents import MANIFEST_MAX_BYTES, DocumentError, load_json, read_text
 from visclab.formats.base import StrictRecord, record_problem
 from visclab.formats.errors import FormatError
@@ -297,8 +298,6 @@ def save_manifest(folder: Path, manifest: DatasetManifest) -> None:
     Raises:
         FileWriteError: the folder is full, read-only or not permitted (nothing changed).
     """
-    from visclab.atomic_file import write_text_atomic
-
     write_text_atomic(Path(folder) / MANIFEST_FILE, manifest.dumps())
 
 

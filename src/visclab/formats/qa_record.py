@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from visclab.formats.errors import FormatError
 from visclab.formats.log_schema import QA_METADATA_NAME
+from visclab.formats.qa_limits import CHECK_NAMES
 
 QA_FORMAT_VERSION = 1
 Verdict = Literal["pass", "warn", "fail"]
@@ -169,8 +170,6 @@ def finite_or_nan(value: float) -> float:
 
 
 def _report_order(name: str) -> tuple[int, str]:
-    from visclab.formats.qa_limits import CHECK_NAMES
-
     return (CHECK_NAMES.index(name) if name in CHECK_NAMES else len(CHECK_NAMES), name)
 
 

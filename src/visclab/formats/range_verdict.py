@@ -7,6 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from rich.markup import escape
+
 NO_RANGE = "unknown (no range stored; retrain)"
 
 
@@ -66,8 +68,6 @@ class RangeVerdict:
 def answer_markup(answer: str, verdict: RangeVerdict | None) -> str:
     """An answer as the console shows it (rich markup): bold only within the training
     range; outside it, marked as no sound answer."""
-    from rich.markup import escape
-
     if verdict is None or verdict.in_range:
         return f"[bold]{escape(answer)}[/]"
     if verdict.in_range is None:

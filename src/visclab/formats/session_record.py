@@ -40,11 +40,12 @@ from pydantic import (
     model_validator,
 )
 
-from visclab.atomic_file import DiskFullError, FileWriteError, write_text_atomic
+from visclab.atomic_file import DiskFullError, FileWriteError, make_dirs, write_text_atomic
 from visclab.documents import MANIFEST_MAX_BYTES, DocumentError, load_json, read_text
 from visclab.formats.base import StrictRecord, record_problem
 from visclab.formats.errors import FormatError
 from visclab.formats.protocol import Protocol, parse_protocol
+from visclab.formats.range_verdict import RangeVerdict
 
 MANIFEST_NAME = "session.json"
 PROTOCOL_COPY_NAME = "protocol.yaml"
@@ -195,8 +196,6 @@ class LiveEstimateRecord(_Record):
     @property
     def answer_range(self) -> str | None:
         """The final answer's training-range verdict in words (None: none recorded)."""
-        from visclab.formats.range_verdict import RangeVerdict
-
         if self.answer_head == "clip head":
             columns = (self.clip_head_in_range, self.clip_head_ood_distance)
             threshold = self.clip_head_ood_threshold
@@ -346,8 +345,6 @@ class SessionManifest:
             FormatError: the folder already holds a session (use ``--resume``) or other
                 files (never written over), or it cannot be written.
         """
-        from visclab.atomic_file import make_dirs
-
         if (session_dir / MANIFEST_NAME).exists():
             raise FormatError(
                 f"session {session_id!r} already exists in {session_dir.parent}; continue it "

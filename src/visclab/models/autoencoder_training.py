@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import json
 import shutil
 from collections.abc import Iterator
 from dataclasses import replace
@@ -58,8 +60,6 @@ the videos (docs/models.md, "Which encoder the regression clip head reads")."""
 
 def split_digest(store) -> str:
     """sha256 of every video's (id, split, fold): changes when the dataset is re-split."""
-    import hashlib
-    import json
 
     rows = sorted((v.id, v.split, v.fold) for v in store.videos)
     return hashlib.sha256(json.dumps(rows).encode()).hexdigest()[:16]

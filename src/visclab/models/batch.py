@@ -18,9 +18,12 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict
 
+from visclab.atomic_file import overwrite_refusal, write_bytes_atomic, write_text_atomic
 from visclab.errors import VisclabError
 from visclab.models.errors import ModelError
 from visclab.models.prediction import MASK_VIDEO_SUFFIXES, Prediction, predict
+from visclab.processing.engines import LostWork
+from visclab.storage import is_url, staged
 
 TABLE_SUFFIXES = (".csv", ".parquet")
 INPUT_PATTERNS = ("*.mcap", *(f"*{suffix}" for suffix in MASK_VIDEO_SUFFIXES))
@@ -112,8 +115,6 @@ def predict_source(
     source: Path | str, run: Path, sha: str, scheme: str | None, device: str
 ) -> PredictionRow:
     """One input's row; a user-fixable failure becomes the row's ``error``."""
-    from visclab.storage import is_url, staged
-
     local: Path | None = None
     try:
         if not is_url(source):
@@ -140,8 +141,6 @@ def predict_many(
     on_progress: Callable[[str, str | None], None] | None = None,
 ) -> list[PredictionRow]:
     """Rows in the order of ``sources`` (whatever order the engine finishes them in)."""
-    from visclab.processing.engines import LostWork
-
     sha = run_sha256(run)
     task = functools.partial(predict_source, run=Path(run), sha=sha, scheme=scheme, device=device)
     rows: dict[int, PredictionRow] = {}
@@ -159,8 +158,6 @@ def predict_many(
 def check_table_path(out: Path, force: bool = True) -> Path:
     """``out`` if it names a table this module writes (.csv or .parquet), and, unless
     ``force``, no file that exists already."""
-    from visclab.atomic_file import overwrite_refusal
-
     out = Path(out)
     if out.suffix.lower() not in TABLE_SUFFIXES:
         raise ModelError(f"--out {out}: give a .csv or .parquet file")
@@ -172,8 +169,6 @@ def check_table_path(out: Path, force: bool = True) -> Path:
 
 def write_table(rows: Sequence[PredictionRow], classes: Sequence[str], out: Path) -> None:
     """``out`` (.csv or .parquet) with one row per input, written atomically."""
-    from visclab.atomic_file import write_bytes_atomic, write_text_atomic
-
     out = check_table_path(out)
     suffix = out.suffix.lower()
     records = [row.flat(classes) for row in rows]

@@ -6,6 +6,24 @@ import json
 from pathlib import Path
 
 import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from visclab.formats.range_verdict import OUT_OF_RANGE_NOTE, answer_cell
+from visclab.masks.errors import MaskError
+from visclab.models.batch import (
+    INPUT_PATTERNS,
+    check_table_path,
+    predict_many,
+    write_table,
+)
+from visclab.models.errors import ModelError
+from visclab.models.run import CLASSIFIER_FILE, Run
+from visclab.processing.commands import run_with_progress
+from visclab.processing.engines import make_engine
+from visclab.processing.errors import ProcessingError
+from visclab.processing.runner import find_inputs
 
 
 def predict_batch(
@@ -22,23 +40,6 @@ def predict_batch(
     force: bool = False,
 ) -> None:
     """Predict every input (files, folders, URLs) on ``engine``; one row per input."""
-    from rich.console import Console
-    from rich.markup import escape
-    from rich.table import Table
-
-    from visclab.masks.errors import MaskError
-    from visclab.models.batch import (
-        INPUT_PATTERNS,
-        check_table_path,
-        predict_many,
-        write_table,
-    )
-    from visclab.models.errors import ModelError
-    from visclab.models.run import CLASSIFIER_FILE, Run
-    from visclab.processing.commands import run_with_progress
-    from visclab.processing.engines import make_engine
-    from visclab.processing.errors import ProcessingError
-    from visclab.processing.runner import find_inputs
 
     if out is not None:
         check_table_path(out, force)  # before any work
@@ -62,8 +63,6 @@ def predict_batch(
     if as_json:
         typer.echo(json.dumps([row.model_dump() for row in rows], indent=2))
     else:
-        from visclab.formats.range_verdict import OUT_OF_RANGE_NOTE, answer_cell
-
         clip_classes = any(row.clip_head_fluid_class is not None for row in rows)
         clip_cp = any(row.clip_head_viscosity_cp is not None for row in rows)
         clip_range = any(row.clip_head_in_range is not None for row in rows)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from pathlib import Path
 
 import torch
@@ -20,6 +21,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from visclab.atomic_file import write_via_path_atomic  # umask mode, fsync, rename
 from visclab.models.architecture import ArchitectureConfig
 from visclab.models.errors import ModelError
 
@@ -52,7 +54,6 @@ def save_tensors(
     if arch is not None:
         metadata[ARCH_KEY] = arch_json(arch)
     cpu = {name: t.detach().to("cpu").contiguous() for name, t in tensors.items()}
-    from visclab.atomic_file import write_via_path_atomic  # umask mode, fsync, rename
 
     def fill(tmp: Path) -> None:
         try:
@@ -68,8 +69,6 @@ def _as_os_error(error: SafetensorError) -> OSError | SafetensorError:
     """safetensors reports ``I/O error: ... (os error 28)`` (older releases:
     ``IoError(Os { code: 28, ... })``): the OSError it stands for, so
     the atomic writer names a full or read-only disk in one message."""
-    import re
-
     found = re.search(r"\(os error (\d+)\)|Os \{ code: (\d+)", str(error))
     if found is None:
         return error

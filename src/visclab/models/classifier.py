@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from sklearn.linear_model import LogisticRegression
+from sklearn.preprocessing import StandardScaler
 
 from visclab.models.checkpoint import load_tensors, save_tensors
 from visclab.models.errors import ModelError
@@ -58,8 +60,6 @@ class LatentClassifier:
         max_iter: int = 2000,
         seed: int = 0,
     ) -> LatentClassifier:
-        from sklearn.linear_model import LogisticRegression
-        from sklearn.preprocessing import StandardScaler
 
         present = np.unique(labels)
         if len(present) < 2:

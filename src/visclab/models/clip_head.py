@@ -31,6 +31,11 @@ from typing import Literal
 
 import numpy as np
 import torch
+from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
+from sklearn.isotonic import IsotonicRegression
+from sklearn.linear_model import Ridge
+from sklearn.model_selection import StratifiedKFold
+from sklearn.preprocessing import StandardScaler
 
 from visclab.formats.run_config import Regressor
 from visclab.masks.surface import MOTION_FRAMES, MOTION_SPAN_FRAMES, MOTION_STARTS
@@ -179,8 +184,6 @@ def fit_shrunk_lda(
     """Ledoit–Wolf-shrunk linear discriminant analysis on standardised ``features``, as a
     :class:`LatentClassifier` (its decision function is linear: coefficients and
     intercepts, argmax over classes; sklearn's binary form for two classes)."""
-    from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
-    from sklearn.preprocessing import StandardScaler
 
     present = np.unique(labels)
     if len(present) < 2:
@@ -219,8 +222,6 @@ def cross_validated(
     Raises:
         ModelError: a stratum with a single video (it could never be held out and learnt).
     """
-    from sklearn.model_selection import StratifiedKFold
-
     smallest = int(np.unique(strata, return_counts=True)[1].min())
     if smallest < 2:
         raise ModelError(
@@ -247,8 +248,6 @@ class ClipRegressor:
 
     @classmethod
     def fit(cls, features: np.ndarray, viscosity_cp: np.ndarray, alpha: float) -> ClipRegressor:
-        from sklearn.linear_model import Ridge
-        from sklearn.preprocessing import StandardScaler
 
         scaler = StandardScaler().fit(features)
         model = Ridge(alpha=alpha).fit(scaler.transform(features), np.log10(viscosity_cp))
@@ -291,8 +290,6 @@ class LevelRegressor:
         seed: int = 0,
         estimate: Estimate = "mean",
     ) -> LevelRegressor:
-        from sklearn.isotonic import IsotonicRegression
-        from sklearn.model_selection import StratifiedKFold
 
         values, labels, counts = np.unique(viscosity_cp, return_inverse=True, return_counts=True)
         if len(values) < 2 or counts.max() < 2:

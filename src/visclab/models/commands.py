@@ -9,8 +9,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
+from rich.console import Console
+from rich.markdown import Markdown
+from rich.table import Table
 
 from visclab.cli_bounds import LATENT_DIM_MAX, SEED_MAX, THREADS_MAX
+from visclab.formats.range_verdict import answer_markup
+from visclab.processing.info import resolve_dataset
 
 if TYPE_CHECKING:
     from visclab.models.training import TrainConfig
@@ -157,8 +162,7 @@ def _resume_config(
 ):  # type: ignore[no-untyped-def]
     """On --resume: the stored training config, with --epochs / --time-budget-s / --threads
     applied when given; None when nothing was stored (the trainer explains)."""
-    from dataclasses import replace
-
+    # Lazy: `visclab --help` must not load torch.
     from visclab.models.training import TrainConfig
 
     if stored is None:
@@ -210,15 +214,11 @@ def train_autoencoder_command(
 ) -> None:
     """Pretrain the 3D convolutional autoencoder (MSE, Adam, augmentation; the epoch best on
     the validation videos is kept)."""
-    from dataclasses import replace
-
-    from rich.console import Console
-
+    # Lazy: `visclab --help` must not load torch.
     from visclab.models.architecture import named_architecture
     from visclab.models.autoencoder_training import train_autoencoder
     from visclab.models.run import Run
     from visclab.models.training import TrainConfig
-    from visclab.processing.info import resolve_dataset
 
     config = _train_options({**locals(), "augment": not no_augment}).applied_to(TrainConfig())
     config = replace(config, fold=fold)
@@ -264,9 +264,8 @@ def train_classifier_command(
     threads: _Threads = None,
 ) -> None:
     """Fit multinomial logistic regression on the latents; window and video accuracy."""
-    from rich.console import Console
-    from rich.table import Table
 
+    # Lazy: `visclab --help` must not load safetensors or scipy etc..
     from visclab.models.window_heads import train_classifier
 
     metrics = train_classifier(
@@ -290,9 +289,8 @@ def train_classifier_command(
 def train_clip_head_command(run: _Run, device: _Device = "auto", threads: _Threads = None) -> None:
     """Fit the clip head: one prediction per video from its window latents' mean and std
     (classification or log10-cP regression, chosen by the run's classes)."""
-    from rich.console import Console
-    from rich.table import Table
 
+    # Lazy: `visclab --help` must not load safetensors or scipy etc..
     from visclab.models.clip_head import choice_text
     from visclab.models.clip_head_training import train_clip_head
     from visclab.models.run import Run
@@ -352,8 +350,7 @@ def train_regressor_command(
     quiet: _Quiet = False,
 ) -> None:
     """Train the fully connected viscosity head (the paper's three schemes)."""
-    from rich.console import Console
-
+    # Lazy: `visclab --help` must not load safetensors or scipy etc..
     from visclab.models.run import Run
     from visclab.models.window_heads import PAPER_REGRESSOR, train_regressor
 
@@ -388,8 +385,7 @@ def evaluate_command(
     threads: _EvaluateThreads = None,
 ) -> None:
     """Write report.md and plots/*.png for a run (test split)."""
-    from rich.console import Console
-
+    # Lazy: `visclab --help` must not load PIL or matplotlib etc..
     from visclab.models.evaluation import evaluate
 
     report = evaluate(run, window_stride=window_stride, device=device, num_threads=threads)
@@ -410,9 +406,7 @@ def compare_command(
 ) -> None:
     """Evaluated runs side by side with mean ± std (e.g. one run per fold)."""
 
-    from rich.console import Console
-    from rich.markdown import Markdown
-
+    # Lazy: `visclab --help` must not load safetensors or scipy etc..
     from visclab.models.comparison import (
         check_markdown_path,
         compare_runs,
@@ -458,9 +452,8 @@ def predict_command(
 ) -> None:
     """Fluid class and/or viscosity: for one video with the per-window series, or one row
     per input for many (folders, URLs, ``--out``)."""
-    from rich.console import Console
-    from rich.table import Table
 
+    # Lazy: `visclab --help` must not load cv2 or safetensors etc..
     from visclab.models.prediction import predict
     from visclab.models.run import check_scheme
 
@@ -468,6 +461,7 @@ def predict_command(
         check_scheme(scheme)  # before any work
     [source] = sources if len(sources) == 1 else [None]
     if out is not None or source is None or Path(source).is_dir() or "://" in source:
+        # Lazy: `visclab --help` must not load cv2 or safetensors etc..
         from visclab.models.batch_commands import predict_batch
 
         predict_batch(
@@ -487,7 +481,6 @@ def predict_command(
     if as_json:
         typer.echo(json.dumps(prediction.to_dict(), indent=2))
         return
-    from visclab.formats.range_verdict import answer_markup
 
     console = Console()
     window_range, clip_range = prediction.window_range, prediction.clip_head_range

@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from visclab.atomic_file import overwrite_refusal
+from visclab.atomic_file import FileWriteError, make_dirs, overwrite_refusal, write_text_atomic
+from visclab.models.checkpoint import file_sha256
 from visclab.models.clip_head import CLIP_HEAD_FILE
 from visclab.models.errors import ModelError
 from visclab.models.run import (
@@ -50,8 +51,6 @@ def evaluated_weights(run: Run) -> dict[str, str]:
 def changed_weight_files(run: Run, stamp: dict[str, str]) -> list[str]:
     """The stamped weight files whose bytes on disk no longer have the stamped sha256
     (re-hashed: an edit that bypassed ``config.json`` is caught too), or that vanished."""
-    from visclab.models.checkpoint import file_sha256
-
     changed = []
     for name, sha in sorted(stamp.items()):
         path = run.file(name)
@@ -251,8 +250,6 @@ def write_markdown(out: Path, text: str) -> None:
     Raises:
         ModelError: the folder cannot be created or written (full, read-only).
     """
-    from visclab.atomic_file import FileWriteError, make_dirs, write_text_atomic
-
     try:
         make_dirs(out.parent)
         write_text_atomic(out, text)

@@ -15,10 +15,11 @@ import numpy as np
 import torch
 
 from visclab.models.errors import ModelError
+from visclab.processing import DatasetStore
+from visclab.processing.errors import ProcessingError
 
 
 def open_store(path: Path | str):  # -> DatasetStore
-    from visclab.processing import DatasetStore
 
     return DatasetStore.open(path)
 
@@ -29,8 +30,6 @@ def split_rows(store, split: str, fold: int | None = None, stride: int = 1) -> n
     Raises:
         ModelError: a bad stride, or a fold the dataset does not have.
     """
-    from visclab.processing.errors import ProcessingError
-
     if stride < 1:
         raise ModelError(f"window stride must be ≥ 1, got {stride}")
     try:

@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 import torch
+from scipy.stats import spearmanr
+from sklearn.decomposition import PCA
 
 from visclab.atomic_file import check_writable, make_dirs, write_text_atomic
 from visclab.formats.range_verdict import RangeVerdict
@@ -174,8 +176,6 @@ def _by_clip_third(rows: np.ndarray, correct: np.ndarray) -> str:
 def _spearman(truth: np.ndarray, predicted: np.ndarray) -> float | None:
     """Spearman's rank correlation of the video predictions with the labels (None for
     fewer than two distinct labels or constant predictions)."""
-    from scipy.stats import spearmanr
-
     if len(np.unique(truth)) < 2 or len(np.unique(predicted)) < 2:
         return None
     return float(spearmanr(truth, predicted).statistic)
@@ -524,8 +524,6 @@ def evaluate(
     )
 
     # PCA of the test latents, and one video's trajectory.
-    from sklearn.decomposition import PCA
-
     pca = PCA(n_components=2, random_state=0).fit(latents)
     points = pca.transform(latents)
     several_classes = len({store.videos[int(v)].fluid_class for v in ae_rows[:, 0]}) > 1

@@ -29,9 +29,11 @@ from typing import Annotated, Literal
 import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from sklearn.covariance import LedoitWolf
 
 from visclab.formats.range_verdict import NO_RANGE, RangeVerdict
 from visclab.models.checkpoint import load_tensors, save_tensors
+from visclab.models.clip_head import FEATURE_STRIDE, clip_features
 from visclab.models.errors import ModelError
 
 RANGE_QUANTILE = 0.99  # docs/models.md, "The training range"
@@ -171,8 +173,6 @@ def fit_feature_range(
     Raises:
         ModelError: fewer than two train videos, or no validation video.
     """
-    from sklearn.covariance import LedoitWolf
-
     train = np.asarray(train, dtype=np.float64)
     val = np.asarray(val, dtype=np.float64)
     if len(train) < 2 or len(val) < 1:
@@ -259,7 +259,5 @@ def window_range_features(latents: np.ndarray, rows: np.ndarray) -> tuple[np.nda
     """(videos, (V, 2L) features) the window range reads: per video, the mean and the
     standard deviation of the best encoder's latents over every other window start of
     ``rows`` (video, start)."""
-    from visclab.models.clip_head import FEATURE_STRIDE, clip_features
-
     keep = rows[:, 1] % FEATURE_STRIDE == 0
     return clip_features(latents[keep], rows[keep], 0)

@@ -22,6 +22,7 @@ from visclab.models.device import resolve_device, set_threads
 from visclab.models.errors import ModelError
 from visclab.models.feature_range import (
     WINDOW_RANGE_FILE,
+    FeatureRange,
     fit_feature_range,
     save_range,
     window_range_features,
@@ -106,8 +107,6 @@ def save_window_range(
 def ensure_window_range(run: Run, store, device: torch.device) -> None:
     """The window range, fitted on the best encoder unless the run holds one fitted on it
     already (a run without an autoencoder has none: its verdicts stay unknown)."""
-    from visclab.models.feature_range import FeatureRange
-
     if not run.has(AUTOENCODER_FILE):
         return
     if run.has(WINDOW_RANGE_FILE):

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from visclab.collection.live import LiveEstimateSource
 from visclab.episode_log.written import WrittenLog
@@ -47,6 +48,12 @@ from visclab.formats.log_schema import (
     EpisodeMetadata,
 )
 from visclab.formats.session_record import LiveEstimateRecord
+from visclab.masks.segmenters import make_segmenter
+from visclab.models import OnlineEstimator
+from visclab.models.batch import prediction_row
+from visclab.models.prediction import Predictor
+from visclab.processing.crop import crop_box, crop_with_box
+from visclab.processing.from_logs import processed_clip_from_reader, segment_frames
 
 BEHIND_FRAMES = 16
 """Frames the provisional estimate may fall behind before it skips to the newest."""
@@ -74,9 +81,6 @@ class LiveEstimator:
     """
 
     def __init__(self, run: Path, on_update: Callable[[EstimateUpdate], None]) -> None:
-        from visclab.masks.segmenters import make_segmenter
-        from visclab.models import OnlineEstimator
-        from visclab.models.prediction import Predictor
 
         self.run = Path(run)
         self._predictor = Predictor(run, device="cpu")
@@ -171,8 +175,6 @@ class LiveEstimator:
     # -- the estimator thread ---------------------------------------------------------------
 
     def _run(self) -> None:
-        import torch
-
         torch.set_num_threads(1)
         self._current: tuple[str, WrittenLog] | None = None
         try:
@@ -226,8 +228,6 @@ class LiveEstimator:
 
     def _final_answer(self, log: WrittenLog, skipped: int) -> LiveEstimateRecord:
         """``predict`` on what the log holds at ``settle_end``."""
-        from visclab.models.batch import prediction_row
-        from visclab.processing.from_logs import processed_clip_from_reader
 
         written = log.snapshot()
         try:
@@ -286,8 +286,6 @@ class _Provisional:
         self.next = self.first
 
     def step(self) -> bool:
-        from visclab.processing.crop import crop_box, crop_with_box
-        from visclab.processing.from_logs import segment_frames
 
         if self.first is None or self.done:
             return False

@@ -11,6 +11,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from visclab.atomic_file import FileWriteError, make_dirs, write_atomic
+from visclab.models.errors import ModelError
+
 
 def _save(fig, path: Path) -> Path:
     """Write ``fig`` as a PNG atomically: a full or read-only disk leaves no half-written
@@ -19,8 +22,6 @@ def _save(fig, path: Path) -> Path:
     Raises:
         ModelError: the plot cannot be written.
     """
-    from visclab.atomic_file import FileWriteError, make_dirs, write_atomic
-    from visclab.models.errors import ModelError
 
     try:
         make_dirs(path.parent)

@@ -24,7 +24,9 @@ from visclab.models.feature_range import (
 )
 from visclab.models.inference import load_heads
 from visclab.models.latents import encode_windows
-from visclab.models.run import autoencoder_file
+from visclab.models.run import Run, autoencoder_file
+from visclab.path_problems import why_unusable
+from visclab.processing import processed_clip_from_log, processed_clip_from_mask_video
 
 MASK_VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov")
 
@@ -94,8 +96,6 @@ class Prediction:
 
 def _check_source(source: Path) -> None:
     """Say exactly what is wrong with a source that is not a readable file."""
-    from visclab.path_problems import why_unusable
-
     if source.is_dir():
         raise ModelError(
             f"{source} is a folder: predict takes one episode .mcap or one mask video "
@@ -114,8 +114,6 @@ def load_clip(source: Path, processing_config, *, dataset_kind: str | None = "lo
     the dataset's, so its crop scale is derived from its own fluid span (the same pixels
     per cm of scene), not taken over in the dataset camera's pixels.
     """
-    from visclab.processing import processed_clip_from_log, processed_clip_from_mask_video
-
     _check_source(source)
     suffix = source.suffix.lower()
     if suffix == ".mcap":
@@ -309,8 +307,6 @@ def predict(
     The source is processed with the run's dataset config (``clip_from_log`` for .mcap,
     ``clip_from_mask_video`` for mask videos), so it sees exactly the training pipeline.
     """
-    from visclab.models.run import Run
-
     source = Path(source)
     opened = Run.open(run)
     clip = load_clip(source, opened.processing_config(), dataset_kind=opened.record.dataset.kind)

@@ -28,12 +28,19 @@ if TYPE_CHECKING:
     from visclab.models.classifier import LatentClassifier
     from visclab.models.clip_head import ClipHead
     from visclab.models.targets import TargetNormalization
+from visclab.atomic_file import FileWriteError, make_dirs, names_format, write_text_atomic
+from visclab.formats.build_config import parse_config
 from visclab.formats.run_config import (
     FORMAT_NAME,
     FORMAT_VERSION,
     SCHEMES,
     RunConfig,
 )
+from visclab.models.architecture import Autoencoder, ViscosityRegressor
+from visclab.models.checkpoint import load_module_state, load_tensors
+from visclab.models.classifier import LatentClassifier
+from visclab.models.clip_head import CLIP_HEAD_FILE, ClipHead
+from visclab.models.targets import TargetNormalization
 
 CONFIG_FILE = "config.json"
 
@@ -79,8 +86,6 @@ def check_scheme(scheme: str) -> str:
 
 def is_run_folder(path: Path) -> bool:
     """``path/config.json`` is a visclab run config (valid or not: an edited one is ours)."""
-    from visclab.atomic_file import names_format
-
     return names_format(path / CONFIG_FILE, FORMAT_NAME)
 
 
@@ -145,8 +150,6 @@ class Run:
 
     @classmethod
     def create(cls, path: Path, record: RunConfig) -> Run:
-        from visclab.atomic_file import FileWriteError, make_dirs
-
         try:
             make_dirs(path)
         except FileWriteError as error:
@@ -200,8 +203,6 @@ class Run:
             ModelError: the record is invalid; FileWriteError: the folder is full or
                 read-only (the old file is kept).
         """
-        from visclab.atomic_file import write_text_atomic
-
         config_path = self.path / CONFIG_FILE
         self.record = validated_config(config_path, self.record)
         text = json.dumps(self.record.model_dump(mode="json"), indent=2, sort_keys=True) + "\n"
@@ -250,7 +251,6 @@ class Run:
         return [s for s in SCHEMES if self.has(regressor_file(s))]
 
     def processing_config(self):  # -> ProcessingConfig (lazy import keeps this module light)
-        from visclab.formats.build_config import parse_config
 
         return parse_config(self.record.dataset.config, source=str(self.path / CONFIG_FILE))
 
@@ -260,8 +260,6 @@ class Run:
     ) -> Autoencoder:
         """The run's best autoencoder (or the snapshot kept after ``epoch``), verified
         (:mod:`visclab.models.checkpoint`), eval mode."""
-        from visclab.models.architecture import Autoencoder
-        from visclab.models.checkpoint import load_module_state, load_tensors
 
         name = self._kept_autoencoder_file(epoch)
         arch = self.arch
@@ -305,8 +303,6 @@ class Run:
 
     def classifier(self) -> LatentClassifier:
         """The latent classifier, verified."""
-        from visclab.models.classifier import LatentClassifier
-
         if not self.has(CLASSIFIER_FILE):
             raise ModelError(
                 f"run {self.path} has no classifier: run `visclab train classifier {self.path}`"
@@ -319,14 +315,10 @@ class Run:
 
     @property
     def has_clip_head(self) -> bool:
-        from visclab.models.clip_head import CLIP_HEAD_FILE
-
         return self.has(CLIP_HEAD_FILE) and self.record.clip_head is not None
 
     def clip_head(self) -> ClipHead:
         """The clip head (:mod:`visclab.models.clip_head`), verified."""
-        from visclab.models.clip_head import CLIP_HEAD_FILE, ClipHead
-
         if not self.has_clip_head:
             raise ModelError(
                 f"run {self.path} has no clip head: run `visclab train clip-head {self.path}`"
@@ -352,9 +344,6 @@ class Run:
         self, scheme: str, device: torch.device | str = "cpu"
     ) -> tuple[ViscosityRegressor, TargetNormalization]:
         """One scheme's regressor (encoder + head), verified, with its target normalisation."""
-        from visclab.models.architecture import ViscosityRegressor
-        from visclab.models.checkpoint import load_module_state, load_tensors
-        from visclab.models.targets import TargetNormalization
 
         name = regressor_file(check_scheme(scheme))
         record = self.record.regressors.get(scheme)  # type: ignore[call-overload]

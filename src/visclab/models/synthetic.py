@@ -12,6 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from visclab.masks.surface import MOTION_FRAMES, surface_motion_percent
+from visclab.processing import ProcessingConfig, VideoEntry, write_store
+
 
 def sloshing_clip(
     viscosity_cp: float, rng: np.random.Generator, frames: int, height: int, width: int
@@ -46,8 +49,6 @@ def write_synthetic_dataset(
 
     Each entry carries the surface motion of its clip (the clips are the only masks there
     are), for clips long enough for it."""
-    from visclab.masks.surface import MOTION_FRAMES, surface_motion_percent
-    from visclab.processing import ProcessingConfig, VideoEntry, write_store
 
     rng = np.random.default_rng(seed)
     config = ProcessingConfig(frames=frames, window=window, height=height, width=width)

@@ -25,6 +25,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import torch
+from pydantic import ValidationError
 from rich.console import Console
 from rich.progress import (
     BarColumn,
@@ -35,7 +36,9 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+from visclab.atomic_file import write_text_atomic
 from visclab.cli_bounds import SEED_MAX, THREADS_MAX
+from visclab.formats.base import record_problem
 from visclab.formats.train_state import TrainStateRecord
 from visclab.models.data import batches
 from visclab.models.errors import ModelError
@@ -154,8 +157,6 @@ class LoopState:
 
     def save(self, path: Path) -> None:
         """Write ``train-state-*.json`` atomically (validated as :class:`TrainStateRecord`)."""
-        from visclab.atomic_file import write_text_atomic
-
         record = TrainStateRecord.model_validate(self.to_dict())
         write_text_atomic(path, record.model_dump_json(indent=2) + "\n")
 
@@ -167,10 +168,6 @@ class LoopState:
         Raises:
             ModelError: unreadable or invalid.
         """
-        from pydantic import ValidationError
-
-        from visclab.formats.base import record_problem
-
         try:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as error:

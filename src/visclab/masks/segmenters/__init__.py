@@ -15,9 +15,11 @@ from visclab.masks.segmenters.base import Segmenter
 
 def make_segmenter(config: ProcessingConfig) -> Segmenter:
     if config.segmenter == "color":
+        # Lazy: only the segmenter asked for is loaded (a model one brings torch or onnxruntime).
         from visclab.masks.segmenters.color import ColorSegmenter
 
         return ColorSegmenter(piece_fraction=config.color_piece_fraction)
+    # Lazy: only the segmenter asked for is loaded (a model one brings torch or onnxruntime).
     from visclab.masks.segmenters.model import ModelSegmenter
 
     return ModelSegmenter.from_config(config)

@@ -19,6 +19,7 @@ The mask then goes through the same strip clean-up as the colour segmenter.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -79,8 +80,8 @@ class ModelSegmenter(Segmenter):
         )
 
     def _torchscript(self):  # type: ignore[no-untyped-def]
-        import warnings
 
+        # Lazy: a TorchScript model only; colour-segmenting workers never load torch.
         import torch
 
         try:
@@ -108,6 +109,7 @@ class ModelSegmenter(Segmenter):
         return run
 
     def _onnx(self):  # type: ignore[no-untyped-def]
+        # Lazy: an ONNX model only.
         import onnxruntime
 
         try:

@@ -33,6 +33,7 @@ from visclab.formats.log_schema import (
     EVENT_PUSH_END,
     EVENT_PUSH_ONSET,
     EVENT_PUSH_START,
+    EVENT_SETTLE_END,
     EVENT_STATE_DROPPED,
 )
 from visclab.robot_model.kinematics import tcp_pose
@@ -95,9 +96,17 @@ def only_log(out: Path) -> Path:
     return logs[0]
 
 
+def hand_positions_m(joint_positions_rad: np.ndarray) -> np.ndarray:
+    """The simulated hand itself: the TCP of the logged joints. franky-sim's ``O_T_EE`` (the
+    log's ``ee_position_m``) is the TCP of its *desired* joints, ahead of the hand by up to
+    5 cm mid-motion (docs/franky.md, "franky-sim's O_T_EE is the desired pose")."""
+    return np.array([tcp_pose(q)[0] for q in joint_positions_rad])
+
+
 def push_figures(reader: EpisodeReader) -> dict[str, float]:
     """The push as logged: distance, duration of the best-fitting minimum-jerk profile
-    started at push_start, and peak speed."""
+    started at push_start, and peak speed. On franky-sim this is the profile the backend
+    commanded (its ``O_T_EE`` is the desired pose), not the simulated hand."""
     state = reader.robot_state()
     start_ns = reader.event_time_ns(EVENT_PUSH_START)
     end_ns = reader.event_time_ns(EVENT_PUSH_END)
@@ -129,8 +138,10 @@ qa:
 """
 """Without a real-time kernel (``--realtime ignore``) on a loaded CI machine franky's
 control loop misses a command now and then; franky-sim then holds the last one and the
-hand jerks for a tick, which QA's differentiated acceleration shows as a 3-8 × peak (seen
-in about one episode in four here). Every other check keeps its limit."""
+hand jerks for a tick, which QA's acceleration, differentiated from the raw 100 Hz states,
+read as a 3-8 × peak (about one episode in four here). QA now low-passes at 10 Hz, but a
+100 Hz sample that catches a held state still counts for 10 ms: kept, not re-measured
+(docs/franky.md, "Under load"). Every other check keeps its limit."""
 
 
 def test_smoke_episode_end_to_end(held_object_host: str, tmp_path: Path) -> None:
@@ -152,6 +163,17 @@ def test_smoke_episode_end_to_end(held_object_host: str, tmp_path: Path) -> None
     assert abs(figures["distance_m"] - 0.30) <= 0.002, figures
     assert abs(figures["duration_s"] - 1.0) <= 0.05, figures
     assert abs(figures["peak_speed_m_s"] - speed_m_s) <= 0.1 * speed_m_s, figures
+    # the simulated hand (the logged joints' TCP) trails that profile by franky-sim's joint
+    # controller lag and arrives: the whole 0.30 m by the end of the log, within 2 mm
+    state = reader.robot_state()
+    hand_m = hand_positions_m(state.joint_positions_rad)
+    start_ns = reader.event_time_ns(EVENT_PUSH_START)
+    assert start_ns is not None
+    rest_m = hand_m[state.time_ns <= start_ns][-1]
+    settled_ns = reader.event_time_ns(EVENT_SETTLE_END)
+    assert settled_ns is not None
+    settled_m = hand_m[state.time_ns <= settled_ns][-1]
+    assert abs(float(np.linalg.norm(settled_m - rest_m)) - 0.30) <= 0.002, settled_m - rest_m
     qa = subprocess.run([*VISCLAB, "qa", str(log)], capture_output=True, text=True, timeout=120)
     assert qa.returncode == 0, qa.stdout + qa.stderr
 
@@ -167,7 +189,11 @@ def test_robot_check_reads_the_rate_homes_the_gripper_and_moves_1_cm(
     rate_hz = float(out.split(" Hz measured")[0].rsplit(" ", 1)[1])
     assert rate_hz > 500  # franky-sim sends 1 kHz; a loaded machine runs it a little slower
     assert "gripper homed" in out and "holds something" in out
-    assert "moved up: +10.0 mm in z" in out and "moved back: -10.0 mm in z" in out
+    # franky-sim reports its desired pose, so the move reads exactly 10.0 mm there; a real
+    # hand reads its tracking error more or less: judged to 1 mm
+    up_mm = float(out.split("moved up: ")[1].split(" mm")[0])
+    back_mm = float(out.split("moved back: ")[1].split(" mm")[0])
+    assert abs(up_mm - 10.0) <= 1.0 and abs(back_mm + 10.0) <= 1.0, out
 
 
 def test_realtime_enforce_by_default_says_what_is_missing(held_object_host: str) -> None:
@@ -205,9 +231,14 @@ def test_ctrl_c_mid_push_stops_the_arm_and_closes_the_log(tmp_path: Path, state_
     assert (state.time_ns > aborted_ns).sum() >= 5  # the log kept receiving state
     if state_rate == "full":  # every state of the stop motion
         assert np.diff(state.time_ns[state.time_ns > aborted_ns]).max() <= 2_000_000
-    end_x = state.ee_position_m[-1, 0]
-    assert end_x < 0.31 + 0.25, end_x  # stopped, not pushed through
-    assert np.linalg.norm(state.ee_position_m[-1] - state.ee_position_m[-5]) < 0.002
+    # the stop motion has ended: franky-sim's O_T_EE, its desired pose, stands still ...
+    last_40_ms = state.time_ns >= state.time_ns[-1] - 40_000_000
+    assert np.ptp(state.ee_position_m[last_40_ms], axis=0).max() < 0.0005
+    # ... and the hand itself (not that pose) stopped short of the push end, closing in on
+    # where the stop ended: franky-sim's joint controller trails by 0.1 s (docs/franky.md)
+    hand_m = hand_positions_m(state.joint_positions_rad)
+    assert hand_m[:, 0].max() < 0.31 + 0.25, hand_m[:, 0].max()  # not pushed through
+    assert np.linalg.norm(hand_m[-1] - state.ee_position_m[-1]) < 0.02
 
 
 def test_server_killed_mid_push_fails_the_episode_readably(tmp_path: Path) -> None:
@@ -219,7 +250,8 @@ def test_server_killed_mid_push_fails_the_episode_readably(tmp_path: Path) -> No
     assert len(logs) == 1  # the second episode never started
     reader = EpisodeReader(logs[0])
     faults = [e.detail for e in reader.events() if e.name == EVENT_FAULT]
-    assert reader.robot_state().ee_position_m[:, 0].max() > 0.31 + 0.09
+    hand_m = hand_positions_m(reader.robot_state().joint_positions_rad)
+    assert hand_m[:, 0].max() > 0.31 + 0.09  # the hand was logged until the server died
     assert faults and "robot error" in faults[0], faults
     assert "not connected (or lost)" in result.stdout + result.stderr
 
@@ -257,8 +289,9 @@ def test_homing_from_franky_sims_pose_then_a_grasp_on_nothing_fails_before_the_p
     state = reader.robot_state()
     assert EVENT_PUSH_START not in names
     assert faults and "grasp failed" in faults[0], faults
-    assert np.ptp(state.ee_position_m[:, 0]) < 0.002  # the arm never moved in the episode
-    assert np.abs(state.ee_position_m[0] - (0.31, 0.0, 0.49)).max() < 0.005  # homed there
+    hand_m = hand_positions_m(state.joint_positions_rad)
+    assert np.ptp(hand_m[:, 0]) < 0.002  # the arm never moved in the episode
+    assert np.abs(hand_m[0] - (0.31, 0.0, 0.49)).max() < 0.005  # homed there
 
 
 def test_a_host_that_does_not_answer_is_one_message(tmp_path: Path) -> None:
@@ -298,6 +331,10 @@ def test_full_rate_state_logs_the_push_at_the_robots_1_khz_without_drops(
     assert np.diff(moving_ns).max() <= 2_000_000  # no stretch of the motion left out
     assert np.all(np.diff(state.time_ns) % 1_000_000 == 0)  # the robot's own stamps
     assert abs(push_figures(reader)["distance_m"] - 0.30) <= 0.002
+    # QA judges the 1 kHz log as it judges 100 Hz: its default limits, peaks included
+    log = only_log(tmp_path)
+    qa = subprocess.run([*VISCLAB, "qa", str(log)], capture_output=True, text=True, timeout=120)
+    assert qa.returncode == 0, qa.stdout + qa.stderr
 
 
 def test_a_full_state_stream_drops_and_counts_and_the_motion_runs_on(

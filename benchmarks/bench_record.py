@@ -32,8 +32,18 @@ recorder's CPU per frame.
     .venv/bin/python benchmarks/bench_record.py            # 3 rounds, ~7 min
     .venv/bin/python benchmarks/bench_record.py --encoding # pass-through vs re-encode
     .venv/bin/python benchmarks/bench_record.py --duration-s 10 --rounds 1 --resolution 640x480
+    .venv/bin/python benchmarks/bench_record.py --two-cameras     # two cameras at once, 60 s
+    .venv/bin/python benchmarks/bench_record.py --two-cameras --duration-s 5 --rounds 1
     .venv/bin/python benchmarks/bench_record.py --rounds 1 --live   # with the --live view
     .venv/bin/python benchmarks/bench_record.py --rounds 1 --live --model runs/NAME  # + estimate
+
+Two cameras at once (issue 41 items 4 and 5, ``--two-cameras``): one recording of
+``--duration-s`` (60 s by default) with two cameras, each on its own capture thread at the
+protocol's resolution and rate, both sending JPEG as MJPG cameras do (stored as sent:
+pass-through; ``--raw`` sends pixels instead, each frame then encoded by the writer
+thread). Dropped frames are counted per camera, three ways: by the sink (its queue
+full), in the log (frame numbers and times missing) and in the episode's stats. Target:
+0 dropped frames.
 """
 
 from __future__ import annotations
@@ -67,8 +77,16 @@ class PrerenderedCamera(Camera):
 
     name = "prerendered"
 
-    def __init__(self, images: list[np.ndarray], clock: Clock, fps: float) -> None:
+    def __init__(
+        self,
+        images: list[np.ndarray],
+        clock: Clock,
+        fps: float,
+        jpegs: list[bytes] | None = None,
+    ) -> None:
+        """``jpegs``: send these (the images as an MJPG camera sends them) instead."""
         self._images = images
+        self._jpegs = jpegs
         self._clock = clock
         self._fps = fps
         self._lock = threading.Lock()
@@ -89,9 +107,13 @@ class PrerenderedCamera(Camera):
             delay_s = start_s + index / self._fps - time.monotonic()
             if delay_s > 0:
                 time.sleep(delay_s)
-            frame = CapturedFrame(
-                self._images[index % len(self._images)], self._clock.now_ns(), index
-            )
+            if self._jpegs is not None:
+                jpeg = self._jpegs[index % len(self._jpegs)]
+                frame = CapturedFrame(None, self._clock.now_ns(), index, jpeg=jpeg)
+            else:
+                frame = CapturedFrame(
+                    self._images[index % len(self._images)], self._clock.now_ns(), index
+                )
             with self._lock:
                 self._buffer.append(frame)
                 self._latest = frame
@@ -209,7 +231,8 @@ camera: {{fps: {fps}, width_px: {width}, height_px: {height}, jpeg_quality: 90}}
     return parse_protocol(text, "bench")
 
 
-def _metadata(name: str) -> EpisodeMetadata:
+def _metadata(name: str, cameras: str | None = None, fps: float = 30.0) -> EpisodeMetadata:
+    extra = {"camera.second.fps": f"{fps:g}"} if cameras else {}
     return EpisodeMetadata(
         episode_id=f"bench/{name}",
         session_id="bench",
@@ -218,7 +241,113 @@ def _metadata(name: str) -> EpisodeMetadata:
         fluid_class="water",
         viscosity_cp=1.0,
         viscosity_provenance="benchmark",
-        camera_fps=30.0,
+        camera_fps=fps,
+        cameras=cameras,
+        extra=extra,
+    )
+
+
+def _two_camera_protocol(duration_s: float, width: int, height: int, fps: float):
+    fixed_s = 0.5 + 0.3 + 1.0 + 0.3  # pre-roll, grasp, push, release
+    settle_s = max(150 / fps + 0.2, duration_s - fixed_s)
+    camera = f"fps: {fps}, width_px: {width}, height_px: {height}, jpeg_quality: 90"
+    text = f"""
+name: bench-two-cameras
+samples: [{{name: water, fluid: water}}]
+motion: {{pre_roll_s: 0.5, settle_s: {settle_s}, return_to_start: false}}
+cameras:
+  - {{name: first, {camera}}}
+  - {{name: second, backend: "opencv:0", {camera}}}
+"""
+    return parse_protocol(text, "bench-two-cameras")
+
+
+def two_camera_run(
+    images: list[np.ndarray], duration_s: float, fps: float, path: Path, raw: bool
+) -> dict:
+    """One recording with two cameras at once (see the module docstring): frames and
+    drops per camera, CPU per frame of both."""
+    height, width = images[0].shape[:2]
+    protocol = _two_camera_protocol(duration_s, width, height, fps)
+    jpegs = None if raw else [encode_jpeg(image, 90) for image in images]
+    clock: Clock = WallClock()
+    robot = ScriptedRobot(clock)
+    first = PrerenderedCamera(images, clock, fps, jpegs)
+    second = PrerenderedCamera(images[::-1], clock, fps, jpegs[::-1] if jpegs else None)
+    writer = EpisodeWriter(path, _metadata(path.stem, "first,second", fps), clock=clock.now_ns)
+    sink = EpisodeSink(writer, jpeg_quality=90, drop_when_full=True)
+    recorder = EpisodeRecorder(
+        protocol, robot, first, clock, sink, further_cameras={"second": second}
+    )
+    first.connect()
+    second.connect()
+    start_cpu, start_wall = time.process_time(), time.monotonic()
+    outcome = record_episode(recorder)
+    cpu_s, wall_s = time.process_time() - start_cpu, time.monotonic() - start_wall
+    first.disconnect()
+    second.disconnect()
+    summary = inspect_log(outcome.path) if outcome.path else None
+    cameras = summary.cameras if summary else {}
+    by_sink = sink.frames_dropped_by_camera
+    per_camera = {
+        name: {
+            "frames": cameras[name].frames if name in cameras else 0,
+            "dropped_in_log": cameras[name].dropped_frames if name in cameras else -1,
+            "dropped_by_sink": by_sink.get(None if name == "first" else name, 0),
+            "largest_gap_s": cameras[name].largest_gap_s if name in cameras else math.nan,
+        }
+        for name in ("first", "second")
+    }
+    frames = sum(c["frames"] for c in per_camera.values())
+    dropped = sum(max(c["dropped_in_log"], 0) + c["dropped_by_sink"] for c in per_camera.values())
+    return {
+        "status": outcome.status,
+        "reason": outcome.reason,
+        "resolution": f"{width}x{height}",
+        "fps": fps,
+        "stored": "encoded from pixels" if raw else "as sent (pass-through)",
+        "duration_s": wall_s,
+        "cameras": per_camera,
+        "frames": frames,
+        "dropped": dropped + outcome.stats.frames_dropped,
+        "cpu_ms_per_frame": cpu_s * 1e3 / max(frames, 1),
+        "file_mb": (summary.file_bytes / 1e6) if summary else math.nan,
+    }
+
+
+def two_cameras(images: list[np.ndarray], args: argparse.Namespace) -> None:
+    """``--two-cameras``: ``args.rounds`` recordings, the verdict: 0 dropped frames."""
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for index in range(args.rounds):
+            print(
+                f"round {index + 1}/{args.rounds}: two cameras at once for "
+                f"~{args.duration_s:g} s at {args.fps:g} fps ...",
+                flush=True,
+            )
+            run = two_camera_run(
+                images, args.duration_s, args.fps, Path(tmp) / f"two-{index}.mcap", args.raw
+            )
+            runs.append(run)
+            cameras = "; ".join(
+                f"{name}: {c['frames']} frames, {c['dropped_in_log']} missing in the log, "
+                f"{c['dropped_by_sink']} dropped by the sink, largest gap "
+                f"{c['largest_gap_s']:.3f} s"
+                for name, c in run["cameras"].items()
+            )
+            print(
+                f"  {run['status']} ({run['stored']}): {cameras}; "
+                f"{run['cpu_ms_per_frame']:.2f} ms CPU per frame",
+                flush=True,
+            )
+    if args.json:
+        args.json.write_text(json.dumps({"two_cameras": runs}, indent=2))
+    dropped = sum(r["dropped"] for r in runs)
+    ok = all(r["status"] == "recorded" for r in runs) and dropped == 0
+    print(
+        f"{'PASS' if ok else 'FAIL'}: two cameras at once, {len(runs)} recording(s) of "
+        f"~{args.duration_s:g} s, {sum(r['frames'] for r in runs)} frames, {dropped} dropped "
+        "(target 0)"
     )
 
 
@@ -506,11 +635,26 @@ def main() -> None:
         action="store_true",
         help="only compare MJPEG pass-through with re-encode (an MJPG file as the camera)",
     )
+    parser.add_argument(
+        "--two-cameras",
+        action="store_true",
+        help="only record with two cameras at once (--duration-s each, default 60 s) and "
+        "count the dropped frames",
+    )
+    parser.add_argument(
+        "--raw",
+        action="store_true",
+        help="with --two-cameras: the cameras send pixels (encoded by the recorder) "
+        "instead of JPEG",
+    )
     args = parser.parse_args()
     width, height = (int(v) for v in args.resolution.split("x"))
     protocol = _protocol(args.duration_s, width, height, args.fps)
     print(f"pre-rendering {LOOP_FRAMES} sim frames at {width}x{height} ...", flush=True)
     images = _render_loop(width, height, args.fps)
+    if args.two_cameras:
+        two_cameras(images, args)
+        return
     if args.encoding:
         with tempfile.TemporaryDirectory() as tmp:
             figures = encoding_comparison(images, args.fps, args.rounds, Path(tmp))

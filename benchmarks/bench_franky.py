@@ -32,6 +32,7 @@ Prints one table; figures go to ``benchmarks/README.md`` with the date and the l
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import resource
 import select
@@ -181,13 +182,13 @@ def stream_at_real_rate(
 ) -> dict[str, float]:
     """Case 3: captured franky states offered at a wall-clock 1 kHz through the backend's
     callback, taken and logged by a recorder-like 100 Hz tick with frames at ``fps``."""
+    from bench_record import _metadata as bench_record_metadata  # this folder's sibling
     from visclab.collection.camera import CapturedFrame
     from visclab.collection.clock import WallClock
     from visclab.collection.franky_backend import FrankyRobot
     from visclab.collection.sink import EpisodeSink
     from visclab.episode_log import EpisodeWriter
     from visclab.episode_log.reader import EpisodeReader
-    from visclab.formats.log_schema import EpisodeMetadata
 
     count = max(int(seconds * 1000), 1)
     images = _frames(resolution)
@@ -209,16 +210,7 @@ def stream_at_real_rate(
                     late_ms.append(-wait_s * 1e3)
                 robot._on_step(state)
 
-        metadata = EpisodeMetadata(
-            episode_id="bench/stream",
-            session_id="bench",
-            sample="water",
-            repetition=0,
-            fluid_class="water",
-            viscosity_cp=1.0,
-            viscosity_provenance="benchmark",
-            camera_fps=fps,
-        )
+        metadata = dataclasses.replace(bench_record_metadata("stream"), camera_fps=fps)
         log = out / "stream.mcap"
         sink = EpisodeSink(EpisodeWriter(log, metadata), drop_when_full=True)
         producer = threading.Thread(target=offer, name="franky-callback-replay", daemon=True)

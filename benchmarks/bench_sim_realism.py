@@ -8,7 +8,9 @@ class's range. Per video the statistics of ``visclab.sim.mask_statistics``; the 
 is an L2 logistic regression on their standardised values, cross-validated leaving one
 fluid out (trained on four fluids' real and simulated videos, scored on the fifth's), and
 the figure is the AUC of the pooled held-out scores (0.5: indistinguishable; target
-≤ 0.65). Figures: benchmarks/README.md, "Real against simulated masks".
+≤ 0.65). What tells them apart: each statistic's own held-out AUC, and the standardised
+weights of the classifier fitted on every video. Figures: benchmarks/README.md, "Real
+against simulated masks", and docs/sim.md, "Masks that look real".
 
 Run: ``.venv/bin/python benchmarks/bench_sim_realism.py [--repetitions 4] [--videos DIR]``
 (~1 s per simulated video).
@@ -59,30 +61,52 @@ def simulated_statistics(fluids: list[str], repetitions: int, seed: int) -> dict
     return result
 
 
+def _classifier():
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    return make_pipeline(
+        StandardScaler(),
+        LogisticRegression(C=REGULARISATION_C, class_weight="balanced", max_iter=1000),
+    )
+
+
+def _features_and_labels(
+    real: dict[str, object], simulated: dict[str, list]
+) -> tuple[dict[str, list], dict[str, list]]:
+    features = {f: [real[f].features()] + [s.features() for s in simulated[f]] for f in real}
+    labels = {f: [1] + [0] * len(simulated[f]) for f in real}
+    return features, labels
+
+
+def standardised_weights(real: dict[str, object], simulated: dict[str, list]) -> np.ndarray:
+    """The classifier's weight per statistic, fitted on every video (standardised
+    statistics: a weight is how far one spread of that statistic moves the log-odds of
+    real; positive: the real videos have more of it)."""
+    features, labels = _features_and_labels(real, simulated)
+    x = np.array([row for rows in features.values() for row in rows])
+    y = np.array([label for rows in labels.values() for label in rows])
+    model = _classifier().fit(x, y)
+    return model[-1].coef_[0]
+
+
 def leave_one_fluid_out_auc(
     real: dict[str, object], simulated: dict[str, list], columns: list[int] | None = None
 ) -> tuple[float, dict[str, float]]:
     """The pooled held-out AUC and each real video's held-out score (P(real)), on the
     statistics ``columns`` (indices into ``FEATURE_NAMES``; all by default)."""
-    from sklearn.linear_model import LogisticRegression
     from sklearn.metrics import roc_auc_score
-    from sklearn.pipeline import make_pipeline
-    from sklearn.preprocessing import StandardScaler
 
     fluids = list(real)
-    features = {f: [real[f].features()] + [s.features() for s in simulated[f]] for f in fluids}
+    features, labels = _features_and_labels(real, simulated)
     if columns is not None:
         features = {f: [x[columns] for x in rows] for f, rows in features.items()}
-    labels = {f: [1] + [0] * len(simulated[f]) for f in fluids}
     scores, truth, real_scores = [], [], {}
     for held in fluids:
         train_x = np.array([x for f in fluids if f != held for x in features[f]])
         train_y = np.array([y for f in fluids if f != held for y in labels[f]])
-        model = make_pipeline(
-            StandardScaler(),
-            LogisticRegression(C=REGULARISATION_C, class_weight="balanced", max_iter=1000),
-        )
-        model.fit(train_x, train_y)
+        model = _classifier().fit(train_x, train_y)
         held_scores = model.predict_proba(np.array(features[held]))[:, 1]
         scores.extend(held_scores)
         truth.extend(labels[held])
@@ -122,6 +146,11 @@ def main() -> None:
     shape = [i for i, name in enumerate(FEATURE_NAMES) if not name.startswith("asymmetry")]
     shape_auc, _ = leave_one_fluid_out_auc(real, simulated, shape)
     print(f"AUC on the mask-shape statistics alone (no asymmetry spans): {shape_auc:.3f}")
+    weights = standardised_weights(real, simulated)
+    print("each statistic alone (held-out AUC) and its weight in the fit on every video:")
+    for i in np.argsort(-np.abs(weights)):
+        alone, _ = leave_one_fluid_out_auc(real, simulated, [int(i)])
+        print(f"  {FEATURE_NAMES[i]:<26} AUC {alone:.3f}   weight {weights[i]:+.2f}")
     print(
         f"AUC real vs simulated (leave one fluid out, {args.repetitions} simulated videos per "
         f"fluid): {auc:.3f}  (target ≤ 0.65; {time.perf_counter() - start:.0f} s)"

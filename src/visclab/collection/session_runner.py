@@ -55,7 +55,6 @@ def episode_metadata(
     clock_description: str,
     sim_config: Any,
 ) -> Any:
-
     """The ``visclab.episode`` metadata record of one episode."""
     from visclab import __version__
     from visclab.formats.log_schema import EpisodeMetadata
@@ -372,9 +371,7 @@ class SessionRunner:
                 jpeg_quality=self.protocol.camera.jpeg_quality,
                 drop_when_full=not rig.is_virtual,
                 tap=live.log_tap(path, metadata) if live is not None else None,
-                camera_jpeg_quality={
-                    c.name: c.jpeg_quality for c in self.protocol.further_cameras
-                },
+                camera_jpeg_quality={c.name: c.jpeg_quality for c in self.protocol.further_cameras},
             )
             recorder = EpisodeRecorder(
                 self.protocol,

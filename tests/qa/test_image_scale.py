@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from visclab.formats.protocol import CameraPose
-from visclab.qa.checks import slip
+from visclab.qa.checks import settle_creep, slip
 from visclab.qa.episode import BOTTLE_LENGTH_CM
 from visclab.qa.inputs import read_qa_inputs
 from visclab.qa.run import limits_for
@@ -32,6 +32,8 @@ def test_the_wrong_fill_passes_the_slip_check_and_a_weak_grasp_fails_it(fault_re
     assert wrong_fill is not None and wrong_fill.verdict == "pass", wrong_fill
     assert wrong_fill.value < 0.5
     assert "from the camera calibration" in wrong_fill.detail, wrong_fill.detail
+    creep = fault_reports["clean_004"].check("grasp.settle_creep")
+    assert creep is not None and creep.verdict == "pass", creep
     weak = fault_reports["weak_grasp_000"].check("grasp.slip")
     assert weak is not None and weak.verdict == "fail", weak
     assert weak.value > 1.0 and "from the camera calibration" in weak.detail, weak.detail
@@ -56,6 +58,7 @@ def test_without_calibration_the_strip_width_gives_the_scale(fault_session: Path
     widths = [s.width_px for t, s in bare.strips(0, start)]  # type: ignore[arg-type]
     assert scale.px_per_cm == pytest.approx(np.median(widths) / BOTTLE_LENGTH_CM)
     assert "from the strip width" in slip(bare).detail
+    assert settle_creep(bare).detail == scale.describe()
     no_pose, _ = limits_for(dataclasses.replace(inputs, camera_pose=None))
     assert no_pose.image_scale.source == "strip width"  # type: ignore[union-attr]
 

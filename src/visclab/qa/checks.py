@@ -268,14 +268,15 @@ def slip(ep: Episode) -> Measure:
 
 def settle_creep(ep: Episode) -> Measure:
     limit = ep.limits.settle_creep_cm
-    scale, end, settle = ep.px_per_cm, ep.push_end_ns, ep.settle_end_ns
+    scale, end, settle = ep.image_scale, ep.push_end_ns, ep.settle_end_ns
     after = ep.after_push_center()
     if scale is None or end is None or settle is None or after is None:
         return _missing(f"≤ {limit:g} cm", "no fluid after the push")
     last = ep.strip_center(settle - int(0.4e9), settle)
     if last is None:
         return _missing(f"≤ {limit:g} cm", "no fluid at the settle end")
-    return _at_most(round(abs(last - after) / scale, 4), limit, "cm")
+    creep_cm = round(abs(last - after) / scale.px_per_cm, 4)
+    return _at_most(creep_cm, limit, "cm", scale.describe())
 
 
 def _index_gaps(indices: np.ndarray, times_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -21,6 +21,7 @@ SLOW_MODULES = frozenset(
         "tests/episode_log/test_hostile_files.py",
         "tests/models/test_run_record.py",
         "tests/qa/test_faults.py",
+        "tests/qa/test_image_scale.py",
         "tests/processing/test_build_logs.py",
         "tests/collection/test_session_files.py",
         "tests/models/test_demo_report.py",

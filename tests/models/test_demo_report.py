@@ -135,7 +135,12 @@ def test_report_from_evaluated_runs(
 def test_one_number_reference_reads_train_and_validation_videos_only(tmp_path: Path) -> None:
     import re
 
-    from visclab.demo.report import one_number_reference
+    from visclab.demo.report import early_reference_text
+    from visclab.demo.separability import early_reference
+
+    def one_number_reference(store, early):
+        return early_reference_text(early_reference(store, early))
+
     from visclab.models.synthetic import write_synthetic_dataset
     from visclab.sim.calibration import surface_asymmetry
 
@@ -169,7 +174,14 @@ def test_one_number_reference_reads_train_and_validation_videos_only(tmp_path: P
 def test_window_reference_reads_train_and_validation_windows_only(tmp_path: Path) -> None:
     import numpy as np
 
-    from visclab.demo.report import window_motion_percent, window_reference
+    from visclab.demo.report import window_reference_text
+    from visclab.demo.separability import window_motion_percent
+    from visclab.demo.separability import window_reference as measure
+
+    def window_reference(store, motion):
+        reference = measure(store, motion)
+        return None if reference is None else (window_reference_text(reference), reference.accuracy)
+
     from visclab.models.synthetic import write_synthetic_dataset
     from visclab.sim.calibration import surface_asymmetry
 

@@ -9,16 +9,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
 from scipy.stats import spearmanr
 
 from visclab.atomic_file import write_text_atomic
 from visclab.demo.plan import DemoPlan, DemoSizing, repetitions_text
 from visclab.demo.probe import SLOW_SETTING_FACTOR, MachineProbe, TrainingSpeed
+from visclab.demo.separability import (
+    EarlyClassReference,
+    EarlyRankReference,
+    TaskSeparability,
+    WindowReference,
+    measure_separability,
+)
 from visclab.demo.stages import RealVideoResult
 from visclab.formats.range_verdict import answer_cell
-from visclab.masks.errors import MaskError
-from visclab.masks.surface import surface_asymmetry
 from visclab.models.architecture import (
     ARCHITECTURES,
     ArchitectureConfig,
@@ -219,7 +223,12 @@ def write_report(
     recording_notes: list[str] | None = None,
 ) -> Path:
     rows = targets(configs, real, elapsed_s)
-    separability, window_motion_accuracy = _separability_section(plan)
+    separability, window_motion_accuracy = _separability_section(
+        [
+            measure_separability(task.name, DatasetStore.open(plan.dataset_dir(task)))
+            for task in plan.tasks
+        ]
+    )
     main = [r for r in rows if not r.stretch and r.counted]
     met = sum(r.met for r in main)
     lines = [
@@ -592,12 +601,12 @@ def _cp(value: float | None) -> str:
     return "—" if value is None else f"{value:.3g}"
 
 
-def _separability_section(plan: DemoPlan) -> tuple[list[str], float | None]:
-    """How far apart the simulated samples are in the motion the masks show, measured on
-    the stored 40 × 100 frames of every video (train, validation and test alike): the
-    surface asymmetry of ``visclab.sim.calibration`` over the first 50 clip frames and over
-    the last 50. Samples whose ranges overlap cannot be told apart from that motion."""
-
+def _separability_section(
+    separability: list[TaskSeparability],
+) -> tuple[list[str], float | None]:
+    """How far apart the simulated samples are in the motion the masks show, from the
+    stored 40 × 100 frames of every video (train, validation and test alike); and what one
+    window's own motion names (None: no classification task)."""
     lines = [
         "## How far apart the simulated samples are",
         "",
@@ -608,118 +617,47 @@ def _separability_section(plan: DemoPlan) -> tuple[list[str], float | None]:
         "",
     ]
     window_motion_accuracy: float | None = None
-    for task in plan.tasks:
-        store = DatasetStore.open(plan.dataset_dir(task))
-        by_sample: dict[str, list[tuple[float, float, float]]] = {}
-        early_of: dict[int, float] = {}
-        window_motion_of: dict[int, np.ndarray] = {}
-        window = store.config.window
-        for index, video in enumerate(store.videos):
-            frames = store.video_frames(index)
-            try:
-                early = surface_asymmetry(frames, 0).percent
-                late = surface_asymmetry(frames, len(frames) - 50).percent
-                whole = surface_asymmetry(frames, 0, len(frames))
-            except MaskError:
-                continue
-            early_of[index] = early
-            if not whole.skipped_frames and len(frames) >= window:
-                window_motion_of[index] = window_motion_percent(whole, window)
-            by_sample.setdefault(video.sample, []).append((video.viscosity_cp, early, late))
+    for task in separability:
         lines += [
-            f"| {task.name} sample | videos | cP | early | late |",
+            f"| {task.task} sample | videos | cP | early | late |",
             "|---|---|---|---|---|",
+            *(
+                f"| {m.sample} | {m.videos} | {m.cp_min:.3g}–{m.cp_max:.3g} | "
+                f"{m.early_mean:.2f} ± {m.early_std:.2f} | {m.late_mean:.2f} ± {m.late_std:.2f} |"
+                for m in task.samples
+            ),
+            "",
+            early_reference_text(task.early),
+            "",
         ]
-        for sample, values in sorted(by_sample.items(), key=lambda kv: np.mean(kv[1], axis=0)[0]):
-            cp, early, late = (np.array(column) for column in zip(*values, strict=True))
-            lines.append(
-                f"| {sample} | {len(values)} | {cp.min():.3g}–{cp.max():.3g} | "
-                f"{early.mean():.2f} ± {early.std():.2f} | {late.mean():.2f} ± {late.std():.2f} |"
-            )
-        lines += ["", one_number_reference(store, early_of), ""]
-        per_window = window_reference(store, window_motion_of)
-        if per_window:
-            lines += [per_window[0], ""]
-            window_motion_accuracy = per_window[1]
+        if task.window is not None:
+            lines += [window_reference_text(task.window), ""]
+            window_motion_accuracy = task.window.accuracy
     return lines, window_motion_accuracy
 
 
-def window_motion_percent(measurement, window: int):
-    """Per window start, the std of the surface asymmetry over that window's frames, in %
-    of the strip's length: how much the surface rocks within one window."""
-    frames = np.lib.stride_tricks.sliding_window_view(measurement.difference_px, window)
-    return 100.0 * frames.std(axis=1) / measurement.strip_length_px
-
-
-def window_reference(store, motion_of: dict) -> tuple[str, float] | None:
-    """What one window's own surface motion tells, on the train and validation videos
-    only: per window start, the nearest class mean of the train videos' window motion at
-    that start (so it is told where in the clip the window lies, which a window head is
-    not), scored on every validation window. None for a dataset of one class."""
-    train = [i for i in store.indices("train") if i in motion_of]
-    val = [i for i in store.indices("val") if i in motion_of]
-    classes = sorted({store.videos[i].fluid_class for i in train})
-    if len(classes) < 2 or not val:
-        return None
-    starts = min(len(motion_of[i]) for i in train + val)
-    means = np.stack(
-        [
-            np.mean([motion_of[i][:starts] for i in train if store.videos[i].fluid_class == c], 0)
-            for c in classes
-        ]
-    )  # (classes, starts)
-    right = sum(
-        int(
-            (
-                np.abs(motion_of[i][:starts] - means).argmin(axis=0)
-                == classes.index(store.videos[i].fluid_class)
-            ).sum()
-        )
-        for i in val
-        if store.videos[i].fluid_class in classes
-    )
-    total = starts * sum(store.videos[i].fluid_class in classes for i in val)
-    if not total:
-        return None
-    text = (
+def window_reference_text(reference: WindowReference) -> str:
+    return (
         "One-number reference per window (not a model the demo uses): the surface "
-        f"asymmetry within one {store.config.window}-frame window, nearest class mean at its "
-        f"window start over the {len(train)} train videos, names {right / total:.1%} of "
-        f"{total} validation windows (chance {1 / len(classes):.0%})."
+        f"asymmetry within one {reference.window}-frame window, nearest class mean at its "
+        f"window start over the {reference.train_videos} train videos, names "
+        f"{reference.accuracy:.1%} of {reference.total} validation windows (chance "
+        f"{1 / reference.classes:.0%})."
     )
-    return text, right / total
 
 
-def one_number_reference(store, early_of: dict[int, float]) -> str:
-    """What the early asymmetry alone tells, on the train and validation videos only (the
-    test videos stay the evaluation's): the nearest class mean fitted on the train videos,
-    scored on the validation videos, or the rank correlation with viscosity."""
-
-    train = [i for i in store.indices("train") if i in early_of]
-    val = [i for i in store.indices("val") if i in early_of]
-    if len({store.videos[i].fluid_class for i in train}) > 1:
-        classes = sorted({store.videos[i].fluid_class for i in train})
-        means = {
-            c: float(np.mean([early_of[i] for i in train if store.videos[i].fluid_class == c]))
-            for c in classes
-        }
-        right = sum(
-            min(classes, key=lambda c: abs(early_of[i] - means[c])) == store.videos[i].fluid_class
-            for i in val
-        )
+def early_reference_text(reference: EarlyClassReference | EarlyRankReference) -> str:
+    if isinstance(reference, EarlyClassReference):
         return (
             f"One-number reference (not a model the demo uses): the early asymmetry alone, "
-            f"nearest class mean of the {len(train)} train videos, names {right} of "
-            f"{len(val)} validation videos."
+            f"nearest class mean of the {reference.train_videos} train videos, names "
+            f"{reference.right} of {reference.val_videos} validation videos."
         )
-    videos = train + val
-    cp = [store.videos[i].viscosity_cp for i in videos]
-    rho = spearmanr(cp, [-early_of[i] for i in videos]).statistic if len(set(cp)) > 1 else None
+    rho = "—" if reference.rho is None else f"{reference.rho:.3f}"
     return (
         "One-number reference (not a model the demo uses): Spearman ρ of the early "
-        f"asymmetry with viscosity over the {len(videos)} train and validation videos: "
-        + ("—" if rho is None else f"{float(rho):.3f}")
-        + " (more viscous, stiller)."
+        f"asymmetry with viscosity over the {reference.videos} train and validation videos: "
+        f"{rho} (more viscous, stiller)."
     )
 
 

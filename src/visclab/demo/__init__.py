@@ -27,12 +27,13 @@ from visclab.demo.plan import (
     MIN_TRAINING_S,
     OVERRUN_ALLOWANCE_S,
     DemoPlan,
+    DemoSizing,
     recording_time_s,
     repetitions_text,
     size_plan,
 )
-from visclab.demo.probe import probe_machine
-from visclab.demo.stages import DemoError, check_real_masks, holds_mask_videos
+from visclab.demo.probe import MachineProbe, probe_machine
+from visclab.demo.stages import DemoError, RealVideoResult, check_real_masks, holds_mask_videos
 
 __all__ = ["DemoError", "DemoPlan", "DemoResult", "register", "run_demo"]
 
@@ -95,17 +96,51 @@ class _Stopwatch:
 
 def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     """Run every stage of the demo; return where the report and the .rrd are."""
-    # Lazy: `visclab --help` must not load google or protobuf.
-    from visclab.collection.session_runner import RoundDeadline
-
-    # Lazy: `visclab --help` must not load cv2 or safetensors etc..
+    # Lazy: `visclab --help` must not load cv2 or safetensors etc.
     from visclab.demo.report import write_report
-    from visclab.models import evaluate
-    from visclab.models.architecture import named_architecture
-    from visclab.models.device import resolve_device
+    from visclab.models.run import Run
 
     console = console or Console()
     watch = _Stopwatch(plan.budget_s, plan.spent_before_s)
+    _check_before_work(plan, console)
+    probe, sizing = _probe(plan, watch, console)
+    sessions = _record_sessions(plan, probe, sizing, watch, console)
+    recording_notes = [
+        note for task in plan.tasks if (note := stages.recording_note(task, sessions[task.name]))
+    ]
+    for task in plan.tasks:
+        began = time.monotonic()
+        console.print(Rule(f"2 · build the {task.name} dataset from its logs"))
+        stages.build(plan, task, sessions[task.name], console)
+        watch.record(f"build {task.name}", began)
+    _train_models(plan, sizing, watch, console)
+    task_reports, real, rrd = _evaluate_and_show(plan, sessions, watch, console)
+    configs = {task.name: Run.open(plan.run_dir(task)).record for task in plan.tasks}
+    report = write_report(
+        plan,
+        probe,
+        sizing,
+        configs,
+        task_reports,
+        watch.stages,
+        watch.elapsed_s(),
+        real,
+        rrd,
+        recording_notes=recording_notes,
+    )
+    write_json_atomic(
+        plan.run_root / "plan.json", {"probe": probe.to_dict(), "sizing": sizing.__dict__}
+    )
+    _print_summary(plan, sessions, report, rrd, watch, console)
+    return DemoResult(report=report, rrd=rrd, stage_seconds=watch.stages)
+
+
+def _check_before_work(plan: DemoPlan, console: Console) -> None:
+    """Every check that can fail without any work done: the device, the root, the real
+    videos; then clear the outputs of a ``--fresh`` run."""
+    # Lazy: `visclab --help` must not load torch.
+    from visclab.models.device import resolve_device
+
     resolve_device(plan.device)  # an unusable --device fails before anything runs
     check_writable(plan.root)  # one message for a read-only or full --root, before any work
     if plan.real_masks is not None:
@@ -113,6 +148,12 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     if plan.fresh:
         stages.remove_outputs(plan, console)
     make_dirs(plan.run_root)
+
+
+def _probe(plan: DemoPlan, watch: _Stopwatch, console: Console) -> tuple[MachineProbe, DemoSizing]:
+    """Measure this machine and size the demo to its budget."""
+    # Lazy: `visclab --help` must not load torch.
+    from visclab.models.architecture import named_architecture
 
     began = time.monotonic()
     console.print(Rule("0 · probe this machine"))
@@ -134,9 +175,18 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
         f"{repetitions_text(sizing.repetitions)}, {sizing.training_s / 60:.1f} min of training",
         highlight=False,
     )
-
     if sizing.ends_late:
         console.print(f"[yellow]{sizing.ends_late}[/yellow]", highlight=False)
+    return probe, sizing
+
+
+def _record_sessions(
+    plan: DemoPlan, probe: MachineProbe, sizing: DemoSizing, watch: _Stopwatch, console: Console
+) -> dict[str, Path]:
+    """Record each task's session on the simulated lab, within the recording deadline."""
+    # Lazy: `visclab --help` must not load protobuf.
+    from visclab.collection.session_runner import RoundDeadline
+
     recording_s = recording_time_s(plan, sizing, probe)
     deadline = (
         None
@@ -151,18 +201,15 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
             plan, task, sizing.repetitions[task.name], console, deadline
         )
         watch.record(f"record {task.name}", began)
-    recording_notes = [
-        note for task in plan.tasks if (note := stages.recording_note(task, sessions[task.name]))
-    ]
-    for task in plan.tasks:
-        began = time.monotonic()
-        console.print(Rule(f"2 · build the {task.name} dataset from its logs"))
-        stages.build(plan, task, sessions[task.name], console)
-        watch.record(f"build {task.name}", began)
+    return sessions
 
-    # Training keeps the time the plan guaranteed it, or more when the data stages ran
-    # faster than estimated, but never so much that the run would pass the budget by more
-    # than the allowance; each task gets its share of it whatever the other one took.
+
+def _train_models(plan: DemoPlan, sizing: DemoSizing, watch: _Stopwatch, console: Console) -> None:
+    """Train each task's models on its share of the training time.
+
+    Training keeps the time the plan guaranteed it, or more when the data stages ran
+    faster than estimated, but never so much that the run would pass the budget by more
+    than the allowance; each task gets its share of it whatever the other one took."""
     training_s = min(
         max(sizing.training_s, watch.left_s() - sizing.reserve_s),
         max(watch.left_s() + OVERRUN_ALLOWANCE_S - sizing.reserve_s, MIN_TRAINING_S),
@@ -174,6 +221,15 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
         console.print(Rule(f"3 · train on {task.name} ({share_s / 60:.1f} min budget)"))
         stages.train(plan, task, sizing, share_s, console)
         watch.record(f"train {task.name}", began)
+
+
+def _evaluate_and_show(
+    plan: DemoPlan, sessions: dict[str, Path], watch: _Stopwatch, console: Console
+) -> tuple[dict[str, Path], list[RealVideoResult] | None, Path | None]:
+    """Evaluate each run on its test videos (once), run them on the real videos, and save
+    one episode as a Rerun recording."""
+    # Lazy: `visclab --help` must not load torch.
+    from visclab.models import evaluate
 
     began = time.monotonic()
     console.print(Rule("4 · evaluate on the test videos, once"))
@@ -188,27 +244,7 @@ def run_demo(plan: DemoPlan, console: Console | None = None) -> DemoResult:
     began = time.monotonic()
     rrd = stages.save_rrd(plan, sessions[plan.tasks[0].name], console)
     watch.record("save .rrd", began)
-    # Lazy: `visclab --help` must not load safetensors or scipy etc..
-    from visclab.models.run import Run
-
-    configs = {task.name: Run.open(plan.run_dir(task)).record for task in plan.tasks}
-    report = write_report(
-        plan,
-        probe,
-        sizing,
-        configs,
-        task_reports,
-        watch.stages,
-        watch.elapsed_s(),
-        real,
-        rrd,
-        recording_notes=recording_notes,
-    )
-    write_json_atomic(
-        plan.run_root / "plan.json", {"probe": probe.to_dict(), "sizing": sizing.__dict__}
-    )
-    _print_summary(plan, sessions, report, rrd, watch, console)
-    return DemoResult(report=report, rrd=rrd, stage_seconds=watch.stages)
+    return task_reports, real, rrd
 
 
 def _print_summary(

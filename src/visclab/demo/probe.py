@@ -254,7 +254,7 @@ def _episode_costs(
     to rebuild into a dataset (one process, QA and all), from :data:`PROBE_EPISODES` real
     episodes of the protocol's first sample in a scratch folder."""
 
-    # Lazy: `visclab --help` must not load google or protobuf.
+    # Lazy: `visclab --help` must not load protobuf.
     from visclab.collection import SessionOptions, record_session
 
     # Lazy: `visclab --help` must not load cv2.

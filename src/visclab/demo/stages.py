@@ -73,7 +73,7 @@ def record(
 ) -> Path:
     """Record (or continue) the task's session; with ``deadline`` it may stop between
     repetition rounds, the rest left planned."""
-    # Lazy: `visclab --help` must not load google or protobuf.
+    # Lazy: `visclab --help` must not load protobuf.
     from visclab.collection import SessionOptions, record_session
 
     session_id = plan.session_id(task)
@@ -172,7 +172,7 @@ def training_config(plan: DemoPlan, sizing: DemoSizing, **overrides: Any):
 def train(
     plan: DemoPlan, task: DemoTask, sizing: DemoSizing, budget_s: float, console: Console
 ) -> None:
-    # Lazy: `visclab --help` must not load safetensors or scipy etc..
+    # Lazy: `visclab --help` must not load safetensors or scipy etc.
     from visclab.models import train_autoencoder, train_classifier, train_regressor
     from visclab.models.architecture import named_architecture
     from visclab.models.clip_head_training import train_clip_head
@@ -210,7 +210,7 @@ def train(
 
 
 def _autoencoder_finished(run: Path) -> bool:
-    # Lazy: `visclab --help` must not load safetensors or scipy etc..
+    # Lazy: `visclab --help` must not load safetensors or scipy etc.
     from visclab.models.run import Run
 
     return bool(Run.open(run).record.autoencoder.stopped_by)
@@ -279,7 +279,7 @@ def real_videos(plan: DemoPlan, console: Console) -> list[RealVideoResult] | Non
     """The sim-trained classifier (and regressor, when the plan has one) on the real mask
     videos, imported at the simulated dataset's physical scale (same crop in cm, 40 × 100
     pixels); None without videos."""
-    # Lazy: `visclab --help` must not load cv2 or safetensors etc..
+    # Lazy: `visclab --help` must not load cv2 or safetensors etc.
     from visclab.models.prediction import predict_clip
     from visclab.processing import DatasetStore, import_masks
 
@@ -356,7 +356,7 @@ def _answer_range(prediction) -> RangeVerdict | None:
 
 
 def save_rrd(plan: DemoPlan, session_dir: Path, console: Console) -> Path | None:
-    # Lazy: `visclab --help` must not load cv2 or google etc..
+    # Lazy: `visclab --help` must not load cv2 or mcap etc.
     from visclab.view.recordings import save_recordings
 
     episodes = sorted((session_dir / "episodes").glob("*.mcap"))

@@ -29,7 +29,7 @@ def lerobot(
 ) -> None:
     """Write the sessions' episodes as one LeRobotDataset v3.0."""
 
-    # Lazy: `visclab --help` must not load av or cv2 etc..
+    # Lazy: `visclab --help` must not load av or cv2 etc.
     from visclab.export.lerobot import export_lerobot
 
     console = Console(stderr=True)

@@ -46,7 +46,7 @@ __all__ = ["ModelError", "train", *_LAZY]
 
 def train(*args: Any, **kwargs: Any) -> Any:
     """The subpackage's main entry: :func:`train_autoencoder`."""
-    # Lazy: `visclab --help` must not load safetensors or scipy etc..
+    # Lazy: `visclab --help` must not load safetensors or scipy etc.
     from visclab.models.autoencoder_training import train_autoencoder
 
     return train_autoencoder(*args, **kwargs)

@@ -265,7 +265,7 @@ def train_classifier_command(
 ) -> None:
     """Fit multinomial logistic regression on the latents; window and video accuracy."""
 
-    # Lazy: `visclab --help` must not load safetensors or scipy etc..
+    # Lazy: `visclab --help` must not load safetensors or scipy etc.
     from visclab.models.window_heads import train_classifier
 
     metrics = train_classifier(
@@ -290,7 +290,7 @@ def train_clip_head_command(run: _Run, device: _Device = "auto", threads: _Threa
     """Fit the clip head: one prediction per video from its window latents' mean and std
     (classification or log10-cP regression, chosen by the run's classes)."""
 
-    # Lazy: `visclab --help` must not load safetensors or scipy etc..
+    # Lazy: `visclab --help` must not load safetensors or scipy etc.
     from visclab.models.clip_head import choice_text
     from visclab.models.clip_head_training import train_clip_head
     from visclab.models.run import Run
@@ -350,7 +350,7 @@ def train_regressor_command(
     quiet: _Quiet = False,
 ) -> None:
     """Train the fully connected viscosity head (the paper's three schemes)."""
-    # Lazy: `visclab --help` must not load safetensors or scipy etc..
+    # Lazy: `visclab --help` must not load safetensors or scipy etc.
     from visclab.models.run import Run
     from visclab.models.window_heads import PAPER_REGRESSOR, train_regressor
 
@@ -385,7 +385,7 @@ def evaluate_command(
     threads: _EvaluateThreads = None,
 ) -> None:
     """Write report.md and plots/*.png for a run (test split)."""
-    # Lazy: `visclab --help` must not load PIL or matplotlib etc..
+    # Lazy: `visclab --help` must not load PIL or matplotlib etc.
     from visclab.models.evaluation import evaluate
 
     report = evaluate(run, window_stride=window_stride, device=device, num_threads=threads)
@@ -406,7 +406,7 @@ def compare_command(
 ) -> None:
     """Evaluated runs side by side with mean ± std (e.g. one run per fold)."""
 
-    # Lazy: `visclab --help` must not load safetensors or scipy etc..
+    # Lazy: `visclab --help` must not load safetensors or scipy etc.
     from visclab.models.comparison import (
         check_markdown_path,
         compare_runs,
@@ -453,7 +453,7 @@ def predict_command(
     """Fluid class and/or viscosity: for one video with the per-window series, or one row
     per input for many (folders, URLs, ``--out``)."""
 
-    # Lazy: `visclab --help` must not load cv2 or safetensors etc..
+    # Lazy: `visclab --help` must not load cv2 or safetensors etc.
     from visclab.models.prediction import predict
     from visclab.models.run import check_scheme
 
@@ -461,7 +461,7 @@ def predict_command(
         check_scheme(scheme)  # before any work
     [source] = sources if len(sources) == 1 else [None]
     if out is not None or source is None or Path(source).is_dir() or "://" in source:
-        # Lazy: `visclab --help` must not load cv2 or safetensors etc..
+        # Lazy: `visclab --help` must not load cv2 or safetensors etc.
         from visclab.models.batch_commands import predict_batch
 
         predict_batch(

@@ -18,6 +18,7 @@ from visclab.formats.range_verdict import answer_markup
 from visclab.processing.info import resolve_dataset
 
 if TYPE_CHECKING:
+    from visclab.models.prediction import Prediction
     from visclab.models.training import TrainConfig
 
 train_app = typer.Typer(
@@ -483,6 +484,12 @@ def predict_command(
         return
 
     console = Console()
+    _print_answers(console, prediction)
+    console.print(_window_table(prediction))
+
+
+def _print_answers(console: Console, prediction: Prediction) -> None:
+    """One video's answers, each with its training-range verdict."""
     window_range, clip_range = prediction.window_range, prediction.clip_head_range
     if prediction.fluid_class is not None:
         console.print(
@@ -519,6 +526,10 @@ def predict_command(
         console.print(f"clip head: {clip_range.text()}", highlight=False)
     if prediction.clip_head_skipped is not None:
         console.print(f"clip head: no call ({prediction.clip_head_skipped})", highlight=False)
+
+
+def _window_table(prediction: Prediction) -> Table:
+    """The per-window series: frames, class and its probability, cP."""
     table = Table(
         "window",
         "frames",
@@ -533,7 +544,7 @@ def predict_command(
         if prediction.window_viscosity_cp is not None:
             cells.append(f"{prediction.window_viscosity_cp[i]:.3f}")
         table.add_row(*cells)
-    console.print(table)
+    return table
 
 
 def register(app: typer.Typer) -> None:

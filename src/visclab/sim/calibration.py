@@ -20,6 +20,7 @@ oscillation; its frequency is reported as NaN.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -427,3 +428,58 @@ def log_decrement(signal: np.ndarray) -> float:
         if len(decrements) == 3:
             break
     return float(np.mean(decrements)) if decrements else math.inf
+
+
+def glycerol_sloshing(
+    damping=None, *, nuisance_scale: float = 0.0, seed: int = 0
+) -> list[tuple[float, float, SloshMeasurement]]:
+    """(wt %, viscosity cP, :func:`measure_sloshing`) of the sim's default push per
+    glycerol regression level (320 × 240 masks; ``nuisance_scale`` 1: the demo's masks,
+    the outline model included)."""
+    from visclab.fluids import label_for_glycerol
+
+    rows = []
+    for percent in GLYCEROL_REGRESSION_WT_PERCENT:
+        label = label_for_glycerol(percent, "wt", 20.0)
+        masks, fps = simulate_push_masks(
+            label.viscosity_cp,
+            label.density_kg_m3,
+            damping=damping,
+            seed=seed,
+            nuisance_scale=nuisance_scale,
+        )
+        rows.append((float(percent), label.viscosity_cp, measure_sloshing(masks, fps)))
+    return rows
+
+
+LEVEL_SEPARATION_RESOLUTION = (480, 360)
+LEVEL_SEPARATION_FRAMES = 150
+
+
+def glycerol_level_separations(
+    wt_percents: tuple[int, ...], damping=None, *, repetitions: int = 8
+) -> list[float]:
+    """d′ (``class_overlap.separation``) between neighbouring glycerol levels in
+    ``wt_percents``, on the clip's surface motion (the asymmetry over its five 50-frame
+    spans) of true 480 × 360 masks with the demo's nuisances, one seed per repetition."""
+    from visclab.fluids import label_for_glycerol
+    from visclab.masks.surface import surface_motion_percent
+    from visclab.sim.class_overlap import separation
+
+    features = []
+    for percent in wt_percents:
+        label = label_for_glycerol(percent, "wt", 20.0)
+        rows = []
+        for repetition in range(repetitions):
+            masks, _fps = simulate_push_masks(
+                label.viscosity_cp,
+                label.density_kg_m3,
+                seconds_after_push=(LEVEL_SEPARATION_FRAMES + 1) / 30.0,
+                resolution=LEVEL_SEPARATION_RESOLUTION,
+                damping=damping,
+                seed=repetition,
+                nuisance_scale=1.0,
+            )
+            rows.append(surface_motion_percent(masks))
+        features.append(np.asarray(rows))
+    return [separation(a, b) for a, b in itertools.pairwise(features)]

@@ -38,6 +38,19 @@ frequencies are taken over the depth the viscous bottom layer leaves moving,
 ω_n² = g k_n tanh(k_n (h − c_δ √(2ν/ω_n))): the real videos' frequency falls with
 viscosity (water 1.06 Hz, oil 0.97, 234.6 cP glycerol 0.94) more than damping alone gives.
 
+Optionally (``DampingLaw.womersley_gain`` c_W > 0, 0 in the calibrated lab) a mode whose
+Womersley number Wo = h √(ω_n/ν) lies below ``womersley_crossover`` Wo* leaves the thin-layer
+law: there the oscillating boundary layer fills the depth, the Stokes-layer (∝ √ν) and
+lubrication (∝ ν) terms, which are the two limits of one friction, would double count,
+and the mode takes the exact laminar friction of an oscillating layer (no slip at the
+wall, free surface), scaled by c_W, from the shallow-water dispersion relation
+
+    ω² (1 + c_W T / (1 − T)) = ω_n²,   T = tanh(x) / x,   x = h √(iω/ν),
+
+whose complex root λ gives the mode's natural frequency |λ| and damping Im λ / |λ|. The
+frequency and the damping are shifted so both are continuous at Wo*, and above Wo* the
+thin-layer law holds unchanged (numbers in docs/sim.md).
+
 The fluid's reaction on the bottle is minus the rate of change of its momentum; the part
 beyond the rigid-body term is −m_f · ẍ_cm with the centre-of-mass shift
 x_cm = −Σ 2 L a_n / (h n² π²).
@@ -61,6 +74,13 @@ STOKES_DEPTH_GAIN = 0.0
 law of docs/sim.md, "The fluid's late motion and the thick fluid's frequency"."""
 STOKES_ITERATIONS = 8
 STOKES_MIN_DEPTH_FRACTION = 0.25
+WOMERSLEY_GAIN = 0.0
+"""c_W of the Womersley-regime friction; 0 in the calibrated lab, 2 in the candidate of
+docs/sim.md, "The fluid's late motion and the thick fluid's frequency"."""
+WOMERSLEY_CROSSOVER = 24.0
+"""Wo* below which a mode takes the Womersley-regime friction (the 6 cP level's first mode
+lies at 24.4: the thin levels keep the thin-layer law; docs/sim.md, same section)."""
+WOMERSLEY_ITERATIONS = 30
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +92,26 @@ class DampingLaw:
     bulk_viscous_gain: float = BULK_VISCOUS_GAIN
     amplitude_gain: float = AMPLITUDE_GAIN
     stokes_depth_gain: float = STOKES_DEPTH_GAIN
+    womersley_gain: float = WOMERSLEY_GAIN
+    womersley_crossover: float = WOMERSLEY_CROSSOVER
+
+    def mode(self, geometry: TankGeometry, n: int, nu_m2_s: float) -> tuple[float, float]:
+        """(ω_n rad/s, linear ζ_n) of mode ``n``: the thin-layer law, or below the
+        Womersley crossover the Womersley-regime friction (module docstring)."""
+        k = geometry.wavenumber(n)
+        h = geometry.equivalent_depth_m
+        omega = self.omega_rad_s(geometry, n, nu_m2_s)
+        zeta = self.zeta(nu_m2_s, omega, k, h)
+        if self.womersley_gain <= 0.0 or womersley_number(h, omega, nu_m2_s) >= (
+            self.womersley_crossover
+        ):
+            return omega, zeta
+        # ν at the crossover for this mode: Wo* = h √(ω/ν*).
+        nu_star = omega * (h / self.womersley_crossover) ** 2
+        ratio, zeta_w = womersley_root(h, omega, nu_m2_s, self.womersley_gain)
+        ratio_star, zeta_w_star = womersley_root(h, omega, nu_star, self.womersley_gain)
+        zeta_star = self.zeta(nu_star, omega, k, h)
+        return omega * ratio / ratio_star, zeta_w + (zeta_star - zeta_w_star)
 
     def omega_rad_s(self, geometry: TankGeometry, n: int, nu_m2_s: float) -> float:
         """ω_n of the mode over the depth the viscous bottom layer leaves moving:
@@ -90,6 +130,26 @@ class DampingLaw:
         kh = k_per_m * depth_m
         bulk = nu_m2_s * k_per_m**2 / omega_rad_s * (2.0 + 1.5 / kh**2)
         return self.zeta_floor + self.boundary_layer_gain * boundary + self.bulk_viscous_gain * bulk
+
+
+def womersley_number(depth_m: float, omega_rad_s: float, nu_m2_s: float) -> float:
+    """Wo = h √(ω/ν): the depth over the oscillating boundary layer's thickness (× √2)."""
+    return depth_m * math.sqrt(omega_rad_s / nu_m2_s)
+
+
+def womersley_root(
+    depth_m: float, omega_rad_s: float, nu_m2_s: float, gain: float
+) -> tuple[float, float]:
+    """(|λ| / ω, Im λ / |λ|) of ω² (1 + c T/(1 − T)) = ω_n², T = tanh(x)/x,
+    x = h √(iω/ν): a shallow layer's mode with c × the exact laminar oscillatory friction."""
+    magnitude = omega_rad_s
+    root = complex(omega_rad_s)
+    for _ in range(WOMERSLEY_ITERATIONS):
+        x = np.sqrt(1j * magnitude / nu_m2_s) * depth_m
+        t = np.tanh(x) / x
+        root = omega_rad_s / np.sqrt(1.0 + gain * t / (1.0 - t))
+        magnitude = abs(root)
+    return magnitude / omega_rad_s, float(root.imag) / magnitude
 
 
 def segment_area_m2(radius_m: float, depth_m: float) -> float:
@@ -184,13 +244,9 @@ class SloshModel:
         length = geometry.length_m
         self.modes = geometry.mode_numbers(n_modes)
         self.k = [geometry.wavenumber(n) for n in self.modes]
-        self.omega = [
-            self.damping.omega_rad_s(geometry, n, kinematic_viscosity_m2_s) for n in self.modes
-        ]
-        self.zeta = [
-            self.damping.zeta(kinematic_viscosity_m2_s, w, k, h)
-            for w, k in zip(self.omega, self.k, strict=True)
-        ]
+        modes = [self.damping.mode(geometry, n, kinematic_viscosity_m2_s) for n in self.modes]
+        self.omega = [omega for omega, _zeta in modes]
+        self.zeta = [zeta for _omega, zeta in modes]
         self.gain = [
             w * w / GRAVITY_M_S2 * 4.0 * length / (n * n * math.pi**2)
             for w, n in zip(self.omega, self.modes, strict=True)

@@ -14,6 +14,7 @@ from visclab.formats.range_verdict import OUT_OF_RANGE_NOTE, answer_cell
 from visclab.masks.errors import MaskError
 from visclab.models.batch import (
     INPUT_PATTERNS,
+    PredictionRow,
     check_table_path,
     predict_many,
     write_table,
@@ -63,46 +64,8 @@ def predict_batch(
     if as_json:
         typer.echo(json.dumps([row.model_dump() for row in rows], indent=2))
     else:
-        clip_classes = any(row.clip_head_fluid_class is not None for row in rows)
-        clip_cp = any(row.clip_head_viscosity_cp is not None for row in rows)
-        clip_range = any(row.clip_head_in_range is not None for row in rows)
-        columns = ["source", "class", "share", "cP", "windows", "in range"]
-        columns += ["clip head class"] * clip_classes + ["clip head cP"] * clip_cp
-        columns += ["clip head in range"] * clip_range
-        table = Table(*columns)
-        for row in rows:
-            cp = "" if row.viscosity_cp is None else f"{row.viscosity_cp:.3f}"
-            cells = [
-                escape(row.source),
-                escape(
-                    answer_cell(row.fluid_class or "", row.in_range)
-                    or ("error" if row.error else "")
-                ),
-                "" if row.class_vote_share is None else f"{row.class_vote_share:.0%}",
-                answer_cell(cp, row.in_range),
-                "" if row.windows is None else str(row.windows),
-                escape(_range_cell(row.in_range, row.ood_distance, row.ood_threshold)),
-            ]
-            if clip_classes:
-                name = row.clip_head_fluid_class or ""
-                cells.append(escape(answer_cell(name, row.clip_head_in_range)))
-            if clip_cp:
-                value = row.clip_head_viscosity_cp
-                text = "" if value is None else f"{value:.3f}"
-                cells.append(answer_cell(text, row.clip_head_in_range))
-            if clip_range:
-                cells.append(
-                    escape(
-                        _range_cell(
-                            row.clip_head_in_range,
-                            row.clip_head_ood_distance,
-                            row.clip_head_ood_threshold,
-                        )
-                    )
-                )
-            table.add_row(*cells)
         console = Console()
-        console.print(table)
+        console.print(_rows_table(rows))
         verdicts = {row.in_range for row in rows} | {row.clip_head_in_range for row in rows}
         if verdicts - {None, "yes"}:
             console.print(OUT_OF_RANGE_NOTE, markup=False, highlight=False)
@@ -113,6 +76,48 @@ def predict_batch(
             console.print(f"wrote {len(rows)} rows to {out}", markup=False, highlight=False)
     if failed == len(rows):
         raise ModelError(f"none of the {len(rows)} inputs could be predicted: {rows[0].error}")
+
+
+def _rows_table(rows: list[PredictionRow]) -> Table:
+    """One row per input; the clip head's columns only where it answered."""
+    clip_classes = any(row.clip_head_fluid_class is not None for row in rows)
+    clip_cp = any(row.clip_head_viscosity_cp is not None for row in rows)
+    clip_range = any(row.clip_head_in_range is not None for row in rows)
+    columns = ["source", "class", "share", "cP", "windows", "in range"]
+    columns += ["clip head class"] * clip_classes + ["clip head cP"] * clip_cp
+    columns += ["clip head in range"] * clip_range
+    table = Table(*columns)
+    for row in rows:
+        cp = "" if row.viscosity_cp is None else f"{row.viscosity_cp:.3f}"
+        cells = [
+            escape(row.source),
+            escape(
+                answer_cell(row.fluid_class or "", row.in_range) or ("error" if row.error else "")
+            ),
+            "" if row.class_vote_share is None else f"{row.class_vote_share:.0%}",
+            answer_cell(cp, row.in_range),
+            "" if row.windows is None else str(row.windows),
+            escape(_range_cell(row.in_range, row.ood_distance, row.ood_threshold)),
+        ]
+        if clip_classes:
+            name = row.clip_head_fluid_class or ""
+            cells.append(escape(answer_cell(name, row.clip_head_in_range)))
+        if clip_cp:
+            value = row.clip_head_viscosity_cp
+            text = "" if value is None else f"{value:.3f}"
+            cells.append(answer_cell(text, row.clip_head_in_range))
+        if clip_range:
+            cells.append(
+                escape(
+                    _range_cell(
+                        row.clip_head_in_range,
+                        row.clip_head_ood_distance,
+                        row.clip_head_ood_threshold,
+                    )
+                )
+            )
+        table.add_row(*cells)
+    return table
 
 
 def _range_cell(in_range: str | None, distance: float | None, threshold: float | None) -> str:

@@ -306,19 +306,7 @@ def train_regressor(
     previous = run.record.regressors.get(scheme)  # type: ignore[call-overload]
     norm: TargetNormalization | None = None
     if resume:
-        if previous is None:
-            raise ModelError(
-                f"run {run.path} has no {scheme} regressor training to resume: start one "
-                f"without --resume"
-            )
-        if previous.pretrained and previous.autoencoder_sha256 != run.sha256(AUTOENCODER_FILE):
-            raise ModelError(
-                f"the autoencoder of {run.path} was retrained after this {scheme} regressor "
-                "was started: start the regressor again with --force"
-            )
-        config = resumed_config(TrainConfig.from_dict(previous.training.model_dump()), config)
-        target = previous.target or "cp"
-        norm = TargetNormalization.from_dict(previous.normalization.model_dump())
+        config, target, norm = _resumed_regressor(run, scheme, previous, config)
     elif previous is not None and not force:
         raise ModelError(
             f"run {run.path} already has a {scheme} regressor: pass --resume to continue its "
@@ -339,21 +327,7 @@ def train_regressor(
     arch = run.arch
     model = ViscosityRegressor(arch)
     if scheme != "unpretrained":
-        if not run.has(AUTOENCODER_FILE):
-            raise ModelError(
-                f"scheme {scheme!r} needs the pretrained autoencoder, and {run.path} has none: "
-                "train it first, or use --scheme unpretrained"
-            )
-        tensors, _ = load_tensors(
-            run.file(AUTOENCODER_FILE),
-            kind="autoencoder",
-            arch=arch,
-            sha256=run.sha256(AUTOENCODER_FILE),
-        )
-        encoder_state = {
-            k.removeprefix("encoder."): v for k, v in tensors.items() if k.startswith("encoder.")
-        }
-        load_module_state(model.encoder, encoder_state, run.file(AUTOENCODER_FILE))
+        _load_pretrained_encoder(run, scheme, model)
     memory_format(model.to(device), config.channels_last)
     if resume and previous is not None:
         previous.training.epochs = config.epochs
@@ -391,6 +365,45 @@ def train_regressor(
         raise ModelError("training stopped before one epoch finished: raise --time-budget-s")
     ensure_window_range(run, store, device)
     return run.record.regressors[scheme]  # type: ignore[index]
+
+
+def _resumed_regressor(
+    run: Run, scheme: str, previous: RegressorRecord | None, config: TrainConfig | None
+) -> tuple[TrainConfig, TargetSpace, TargetNormalization]:
+    """The stored config (``config`` may change only the epochs, the time budget and the
+    threads), target and normalisation of an interrupted training, checked resumable."""
+    if previous is None:
+        raise ModelError(
+            f"run {run.path} has no {scheme} regressor training to resume: start one "
+            f"without --resume"
+        )
+    if previous.pretrained and previous.autoencoder_sha256 != run.sha256(AUTOENCODER_FILE):
+        raise ModelError(
+            f"the autoencoder of {run.path} was retrained after this {scheme} regressor "
+            "was started: start the regressor again with --force"
+        )
+    resumed = resumed_config(TrainConfig.from_dict(previous.training.model_dump()), config)
+    norm = TargetNormalization.from_dict(previous.normalization.model_dump())
+    return resumed, previous.target or "cp", norm
+
+
+def _load_pretrained_encoder(run: Run, scheme: str, model: ViscosityRegressor) -> None:
+    """Start a pretrained scheme's encoder from the run's autoencoder."""
+    if not run.has(AUTOENCODER_FILE):
+        raise ModelError(
+            f"scheme {scheme!r} needs the pretrained autoencoder, and {run.path} has none: "
+            "train it first, or use --scheme unpretrained"
+        )
+    tensors, _ = load_tensors(
+        run.file(AUTOENCODER_FILE),
+        kind="autoencoder",
+        arch=run.arch,
+        sha256=run.sha256(AUTOENCODER_FILE),
+    )
+    encoder_state = {
+        k.removeprefix("encoder."): v for k, v in tensors.items() if k.startswith("encoder.")
+    }
+    load_module_state(model.encoder, encoder_state, run.file(AUTOENCODER_FILE))
 
 
 def load_regressor(

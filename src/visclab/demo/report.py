@@ -69,51 +69,7 @@ def targets(
     """
     rows: list[Target] = []
     for config in configs.values():
-        evaluation = config.evaluation
-        clip = evaluation.clip_head if evaluation else None
-        scores = evaluation.classification if evaluation else None
-        if clip is not None and clip.task == "classification" and clip.video_accuracy is not None:
-            rows.append(
-                Target(
-                    "video-level accuracy (clip head)",
-                    "100 %",
-                    f"{clip.video_accuracy:.1%} of {clip.videos} test videos "
-                    f"({_per_class(clip.videos_per_class)})",
-                    clip.video_accuracy >= 1.0,
-                )
-            )
-        if scores:
-            rows.append(
-                Target(
-                    "video-level accuracy (paper: majority vote of windows)"
-                    if clip is not None
-                    else "video-level accuracy",
-                    "100 %",
-                    f"{scores.video_accuracy:.1%} of {scores.videos} test videos "
-                    f"({_per_class(scores.videos_per_class)})",
-                    scores.video_accuracy >= 1.0,
-                    counted=clip is None,
-                )
-            )
-            rows.append(
-                Target(
-                    "window-level accuracy",
-                    f"≥ {PAPER_WINDOW_ACCURACY:.1%}",
-                    f"{scores.window_accuracy:.1%} of {scores.windows} windows",
-                    scores.window_accuracy >= PAPER_WINDOW_ACCURACY,
-                )
-            )
-        if clip is not None and clip.task == "regression":
-            rows += _regression_targets("clip head", clip.levels, clip.spearman_rho, clip.videos)
-        regression = (evaluation.regression if evaluation else None) or {}
-        for scheme, result in regression.items():
-            rows += _regression_targets(
-                f"{scheme} (paper's head)" if clip is not None else scheme,
-                result.levels,
-                result.spearman_rho,
-                result.videos,
-                counted=clip is None,
-            )
+        rows += _run_targets(config)
     rows.append(
         Target(
             "wall time",
@@ -123,39 +79,95 @@ def targets(
         )
     )
     if real is not None:
-        right = sum(r.named_right for r in real)
+        rows += _real_targets(real)
+    return rows
+
+
+def _run_targets(config: RunConfig) -> list[Target]:
+    """One run's targets from its stored evaluation: the clip head's counted where it has
+    one, the paper's heads beside them as references."""
+    rows: list[Target] = []
+    evaluation = config.evaluation
+    clip = evaluation.clip_head if evaluation else None
+    scores = evaluation.classification if evaluation else None
+    if clip is not None and clip.task == "classification" and clip.video_accuracy is not None:
         rows.append(
             Target(
-                "stretch: real mask videos named right",
-                f"{len(real)} of {len(real)}",
-                f"{right} of {len(real)}",
-                right == len(real),
-                stretch=True,
+                "video-level accuracy (clip head)",
+                "100 %",
+                f"{clip.video_accuracy:.1%} of {clip.videos} test videos "
+                f"({_per_class(clip.videos_per_class)})",
+                clip.video_accuracy >= 1.0,
             )
         )
-        wrong = [r for r in real if not r.named_right]
-        marked = sum(r.class_range is not None and r.class_range.in_range is False for r in wrong)
+    if scores:
         rows.append(
             Target(
-                "stretch: real mask videos named wrong, marked out of the training range",
-                "every one",
-                f"{marked} of {len(wrong)}",
-                marked == len(wrong),
-                stretch=True,
+                "video-level accuracy (paper: majority vote of windows)"
+                if clip is not None
+                else "video-level accuracy",
+                "100 %",
+                f"{scores.video_accuracy:.1%} of {scores.videos} test videos "
+                f"({_per_class(scores.videos_per_class)})",
+                scores.video_accuracy >= 1.0,
+                counted=clip is None,
             )
         )
-        rho, ranked = real_rank_rho(real)
-        if rho is not None:
-            rows.append(
-                Target(
-                    "real mask videos in order of viscosity (regression clip head, trained "
-                    "on glycerol only; Spearman ρ against the catalogue)",
-                    f"≥ {SPEARMAN_TARGET}",
-                    f"{rho:.3f} over {ranked} videos",
-                    rho >= SPEARMAN_TARGET,
-                    counted=False,
-                )
+        rows.append(
+            Target(
+                "window-level accuracy",
+                f"≥ {PAPER_WINDOW_ACCURACY:.1%}",
+                f"{scores.window_accuracy:.1%} of {scores.windows} windows",
+                scores.window_accuracy >= PAPER_WINDOW_ACCURACY,
             )
+        )
+    if clip is not None and clip.task == "regression":
+        rows += _regression_targets("clip head", clip.levels, clip.spearman_rho, clip.videos)
+    regression = (evaluation.regression if evaluation else None) or {}
+    for scheme, result in regression.items():
+        rows += _regression_targets(
+            f"{scheme} (paper's head)" if clip is not None else scheme,
+            result.levels,
+            result.spearman_rho,
+            result.videos,
+            counted=clip is None,
+        )
+    return rows
+
+
+def _real_targets(real: list[RealVideoResult]) -> list[Target]:
+    """The stretch rows on the real videos: named right, marked out of range, in order."""
+    right = sum(r.named_right for r in real)
+    wrong = [r for r in real if not r.named_right]
+    marked = sum(r.class_range is not None and r.class_range.in_range is False for r in wrong)
+    rows = [
+        Target(
+            "stretch: real mask videos named right",
+            f"{len(real)} of {len(real)}",
+            f"{right} of {len(real)}",
+            right == len(real),
+            stretch=True,
+        ),
+        Target(
+            "stretch: real mask videos named wrong, marked out of the training range",
+            "every one",
+            f"{marked} of {len(wrong)}",
+            marked == len(wrong),
+            stretch=True,
+        ),
+    ]
+    rho, ranked = real_rank_rho(real)
+    if rho is not None:
+        rows.append(
+            Target(
+                "real mask videos in order of viscosity (regression clip head, trained "
+                "on glycerol only; Spearman ρ against the catalogue)",
+                f"≥ {SPEARMAN_TARGET}",
+                f"{rho:.3f} over {ranked} videos",
+                rho >= SPEARMAN_TARGET,
+                counted=False,
+            )
+        )
     return rows
 
 

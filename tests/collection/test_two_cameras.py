@@ -216,3 +216,29 @@ def test_a_protocol_with_a_slow_further_camera_needs_its_settle() -> None:
 
     with pytest.raises(FormatError, match=r"150 frames at 15.0 fps \(camera 'wide'\)"):
         parse_protocol(yaml.safe_dump(data))
+
+
+def test_a_further_real_camera_films_beside_the_simulated_one(make_video, tmp_path: Path) -> None:
+    """A protocol's further camera on a real backend (an MJPG file through OpenCV) is made
+    per episode on the episode's clock; its frames, stored as the file holds them, and
+    their timing go to its own topics beside the simulated primary camera's."""
+    video = make_video(tmp_path / "ext.avi", 600, (160, 120), 30.0)
+    data = yaml.safe_load(SMOKE.read_text())
+    del data["camera"]
+    data["cameras"] = [
+        {"name": "side", "width_px": SIDE[0], "height_px": SIDE[1]},
+        {"name": "ext", "backend": f"opencv:{video}", "width_px": 160, "height_px": 120},
+    ]
+    protocol = parse_protocol(yaml.safe_dump(data, sort_keys=False), "with-a-file-camera")
+    options = SessionOptions(out=tmp_path / "s", only=["water"], repetitions=1, yes=True)
+    result = record_session(protocol, options)
+    assert list(result.statuses.values()) == ["recorded"]
+    (log,) = sorted((tmp_path / "s").glob("*/episodes/*.mcap"))
+    topics = _topics(log)
+    assert topics["/camera/ext/color"] > 150 and topics["/camera/color"] > 150
+    assert topics["/camera/ext/timing"] == topics["/camera/ext/color"]  # a real camera's clock
+    ext = EpisodeReader(log, camera="ext")
+    assert set(ext.camera_timing()) == set(ext.frame_indices().tolist())
+    first = next(ext.jpeg_frames())
+    assert (first.width, first.height) == (160, 120)
+    assert ext.metadata.extra["camera.ext.backend"] == f"opencv:{video}"

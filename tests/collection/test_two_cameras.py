@@ -242,3 +242,19 @@ def test_a_further_real_camera_films_beside_the_simulated_one(make_video, tmp_pa
     first = next(ext.jpeg_frames())
     assert (first.width, first.height) == (160, 120)
     assert ext.metadata.extra["camera.ext.backend"] == f"opencv:{video}"
+
+
+def test_the_live_view_shows_each_camera(tmp_path: Path) -> None:
+    """``record --live`` (to a folder of .rrd files: no viewer here) streams each camera's
+    images to its own entity and places each camera in the 3D scene."""
+    protocol = parse_protocol(_two_camera_protocol(tmp_path).read_text(), "two")
+    live = tmp_path / "live"
+    live.mkdir()
+    options = SessionOptions(out=tmp_path / "s", fast=True, yes=True, live=live)
+    result = record_session(protocol, options)
+    assert list(result.statuses.values()) == ["recorded"]
+    (rrd,) = sorted(live.glob("*.rrd"))
+    counts = rrd_row_counts(rrd)
+    assert counts[("/camera/color", "EncodedImage:blob")] > 10
+    assert counts[("/camera/wide/color", "EncodedImage:blob")] > 10
+    assert counts[("/world/camera_wide", "Pinhole:image_from_camera")] == 1

@@ -290,6 +290,8 @@ class EpisodeRecorder:
             frames, further.carry = further.carry + frames, []
         for frame in frames:
             if self.sink.frame(frame):
+                if self._live is not None:
+                    self._live.frame(frame)
                 further.frames += 1
                 if (
                     self.stats.push_end_ns is not None

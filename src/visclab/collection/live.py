@@ -133,6 +133,8 @@ class LiveView:
         self._thread: threading.Thread | None = None
         self._failed = False
         self._last_frame_ns: int | None = None
+        self._last_further_ns: dict[str, int] = {}  # each further camera's last frame
+        self._further: list[str] = []  # the episode's further cameras (one view each)
         self._last_state_ns: int | None = None
         self._estimate = estimate
         self.estimator: Any = None
@@ -224,6 +226,13 @@ class LiveView:
 
     def frame(self, frame: CapturedFrame) -> None:
         t = frame.capture_time_ns
+        if frame.camera is not None:  # a further camera: its own rate limit
+            last = self._last_further_ns.get(frame.camera)
+            if last is not None and t - last < 1e9 / LIVE_FRAME_RATE_HZ:
+                return
+            self._last_further_ns[frame.camera] = t
+            self._offer("frame", frame)
+            return
         if self._last_frame_ns is not None and t - self._last_frame_ns < 1e9 / LIVE_FRAME_RATE_HZ:
             return
         self._last_frame_ns = t
@@ -248,12 +257,15 @@ class LiveView:
         duration_s: float | None = None,
         ranges: dict[str, tuple[float, float]] | None = None,
         camera: Any = None,
+        further_cameras: dict[str, Any] | None = None,
     ) -> None:
         """A new episode starts (before its ``record_start``): a new recording.
         ``duration_s``: how long it should last (the plots' time axes); ``ranges``: y
         ranges known in advance (:func:`protocol_ranges`); ``camera``: the episode's
-        camera, whose pose and intrinsics (when known) place it in the 3D scene."""
+        camera, whose pose and intrinsics (when known) place it in the 3D scene;
+        ``further_cameras``: the episode's further cameras by name (a view each)."""
         self._last_frame_ns = self._last_state_ns = None
+        self._last_further_ns = {}
         if self.estimator is not None:
             self.estimator.episode(metadata.episode_id)
         if not self._failed:
@@ -261,7 +273,14 @@ class LiveView:
             pose = camera_pose_of(camera)
             if pose is not None:
                 model = (pose, camera.intrinsics(), camera.resolution)
-            self._control.put(("episode", (metadata, description, duration_s, ranges, model)))
+            further = {}
+            for name, device in (further_cameras or {}).items():
+                pose = camera_pose_of(device)
+                further[name] = (
+                    None if pose is None else (pose, device.intrinsics(), device.resolution)
+                )
+            item = (metadata, description, duration_s, ranges, model, further)
+            self._control.put(("episode", item))
 
     def log_tap(self, path: Path, metadata: EpisodeMetadata) -> Callable[[Any], None] | None:
         """The episode sink's tap that feeds the estimator the log's records (None: no
@@ -339,8 +358,10 @@ class LiveView:
         duration_s: float | None,
         ranges: dict[str, tuple[float, float]] | None,
         camera: Any = None,
+        further: dict[str, Any] | None = None,
     ) -> None:
         self._end_recording()
+        self._further = list(further or {})
         rec = vd.new_recording(meta.episode_id)
         if isinstance(self.target, Path):
             from visclab.view.recordings import rrd_file_name
@@ -375,6 +396,11 @@ class LiveView:
         if camera is not None:
             (position, orientation), k, resolution = camera
             scene_view.log_camera(rec, position, orientation, k, resolution)
+        for name, model in (further or {}).items():
+            if model is not None:
+                (position, orientation), k, resolution = model
+                entity = scene_view.camera_3d_entity(name)
+                scene_view.log_camera(rec, position, orientation, k, resolution, entity)
 
     def _end_recording(self) -> None:
         if self._rec is None:
@@ -407,7 +433,9 @@ class LiveView:
             image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
         ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, LIVE_JPEG_QUALITY])
         if ok:
-            vd.log_jpeg_frames(self._rec, [frame.capture_time_ns], [jpeg.tobytes()], self._start_ns)
+            entity = vd.camera_entity(frame.camera)
+            data = [jpeg.tobytes()]
+            vd.log_jpeg_frames(self._rec, [frame.capture_time_ns], data, self._start_ns, entity)
         if frame.surface is not None and len(frame.surface[1]) >= 2:  # the simulated lab
             self._log_surface(frame.capture_time_ns, np.asarray(frame.surface[1]))
         if frame.scene is not None:
@@ -450,6 +478,7 @@ class LiveView:
                     ),
                     duration_s=self._duration_s,
                     estimate=estimate_views,
+                    cameras=self._further,
                 )
             )
             self._blueprint_sent = True

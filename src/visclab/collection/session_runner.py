@@ -353,6 +353,7 @@ class SessionRunner:
                     expected_duration_s(self.protocol),
                     protocol_ranges(self.protocol.motion),
                     camera=rig.camera,
+                    further_cameras=rig.further_cameras,
                 )
             try:
                 writer = EpisodeWriter(

@@ -256,6 +256,71 @@ def test_server_killed_mid_push_fails_the_episode_readably(tmp_path: Path) -> No
     assert "not connected (or lost)" in result.stdout + result.stderr
 
 
+def connect_within(robot, timeout_s: float = 60.0) -> None:
+    """``robot.connect()`` on a helper thread, waited for at most ``timeout_s`` (franky's
+    connect waits without a limit for a server that does not take the client)."""
+    import threading
+
+    errors: list[BaseException] = []
+
+    def connect() -> None:
+        try:
+            robot.connect()
+        except BaseException as error:  # handed to the test thread
+            errors.append(error)
+
+    thread = threading.Thread(target=connect, daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    assert not thread.is_alive(), f"connect did not return within {timeout_s:g} s"
+    if errors:
+        raise errors[0]
+
+
+def test_a_reflex_mid_push_fails_the_episode_and_only_recovery_clears_it(tmp_path: Path) -> None:
+    from visclab.collection.clock import WallClock
+    from visclab.collection.errors import CollectionError
+    from visclab.collection.franky_backend import FrankyRobot
+
+    with franky_sim("--object", "--reflex-at", "0.1") as host:
+        result = record(host, tmp_path)
+        assert result.returncode == 1, result.stdout + result.stderr
+        assert "Traceback" not in result.stderr
+        reader = EpisodeReader(only_log(tmp_path))  # readable
+        faults = [e for e in reader.events() if e.name == EVENT_FAULT]
+        assert faults and "ControlException" in faults[0].detail, faults
+        assert "aborted by reflex" in faults[0].detail and "cartesian_reflex" in faults[0].detail
+        state = reader.robot_state()
+        # the robot braked by itself; the stop motion it refuses ends the stop at once,
+        # after the state at the fault has been logged
+        assert (state.time_ns >= faults[0].time_ns).sum() >= 1
+        hand_m = hand_positions_m(state.joint_positions_rad)
+        assert 0.31 + 0.09 < hand_m[:, 0].max() < 0.31 + 0.2  # stopped at the reflex
+        # the robot stays in its reflex: `robot check` says so in one line ...
+        command = [*VISCLAB, "robot", "check", "--robot", f"franky:{host}", "--realtime"]
+        check = subprocess.run(
+            [*command, "ignore"], capture_output=True, text=True, timeout=120, cwd=REPO
+        )
+        assert check.returncode != 0 and "Traceback" not in check.stderr
+        assert "in a reflex or has errors" in " ".join((check.stdout + check.stderr).split())
+        # ... a connect without motion.auto_error_recovery is refused and lets go of the
+        # robot (the refused backend still exists) ...
+        refused = FrankyRobot(WallClock(), host, realtime="ignore")
+        with pytest.raises(CollectionError, match="in a reflex or has errors"):
+            connect_within(refused)
+        # ... and one with it recovers at connect, and the arm moves again
+        robot = FrankyRobot(WallClock(), host, realtime="ignore", auto_error_recovery=True)
+        connect_within(robot)
+        try:
+            robot.move_linear((0.0, 0.0, 0.01), 0.5)
+            deadline = time.monotonic() + 60
+            while not robot.is_motion_done():
+                assert time.monotonic() < deadline
+                time.sleep(0.01)
+        finally:
+            robot.disconnect()
+
+
 def test_push_into_a_wall_stops_at_the_force_limit(tmp_path: Path) -> None:
     with franky_sim("--object", "--wall-at", "0.12") as host:
         result = record(host, tmp_path)

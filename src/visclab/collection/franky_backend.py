@@ -281,14 +281,27 @@ class FrankyRobot(Robot):
             self._gripper = franky.Gripper(self._host)
             self._read_gripper()
         except CollectionError:
-            self._robot = None
+            self._let_go()
+            robot = None  # the exception's traceback keeps this frame alive
             raise
         except Exception as error:
-            self._robot = None
+            self._let_go()
+            robot = None
             raise CollectionError(
                 f"the Franka Hand at {self._host} does not answer: {type(error).__name__}: "
                 f"{error}; check that the hand is attached and enabled in Desk"
             ) from None
+
+    def _let_go(self) -> None:
+        """Drop every reference to franky's robot after a refused connect (a reflex, a user
+        stop): the clock's, or a caller holding the exception (its traceback holds
+        ``connect``'s frame: it drops its own), would keep the connection open, and a robot
+        serves one client."""
+        self._robot = None
+        self._gripper = None
+        if self.episode_clock is not None:
+            self.episode_clock.detach()
+            self.episode_clock = None
 
     def _check_mode(self) -> None:
         mode = self._robot.state.robot_mode

@@ -141,7 +141,8 @@ def test_mapping_estimates_the_drift_and_the_smallest_latency() -> None:
 def test_a_recorded_mjpeg_file_episode_keeps_the_files_packets_and_passes_timing_qa(
     tmp_path: Path, make_video, make_protocol
 ) -> None:
-    video = make_video(tmp_path / "long.avi", frames=420)  # 14 s: longer than an episode
+    # 30 s: longer than an episode, even one that a loaded machine slows to twice its length
+    video = make_video(tmp_path / "long.avi", frames=900)
     result = record_session(
         make_protocol(repetitions=1, samples=[{"name": "water", "fluid": "water"}]),
         SessionOptions(

@@ -29,6 +29,11 @@ class Clock(abc.ABC):
     def sleep_until(self, time_ns: int) -> None:
         """Return once :meth:`now_ns` has reached ``time_ns`` (at once if it has)."""
 
+    def arrival_ns(self) -> int:
+        """When a real device's sample arrives, on this clock: the same as :meth:`now_ns`
+        for a clock that runs in real time."""
+        return self.now_ns()
+
 
 class WallClock(Clock):
     """Monotonic time expressed as epoch ns: immune to NTP steps, comparable across logs."""
@@ -85,6 +90,15 @@ class VirtualClock(Clock):
         self._now_ns = int(time_ns)
         if self.paced:
             self._wall.sleep_until(time_ns + self._wall_offset_ns)
+
+    def arrival_ns(self) -> int:
+        """Paced: the real time now, on the episode's epoch. A real device beside the
+        simulation (a camera) delivers in real time whether or not the simulation keeps
+        up, so its samples are stamped by the wall, not by the simulation's progress.
+        Unpaced (``--fast``, simulated devices only): :meth:`now_ns`."""
+        if self.paced:
+            return self._wall.now_ns() - self._wall_offset_ns
+        return self._now_ns
 
     def behind_real_time_s(self) -> float:
         """How far a paced clock lags the wall clock (the simulation is too slow)."""

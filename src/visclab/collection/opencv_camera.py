@@ -277,7 +277,7 @@ class OpenCVCamera(BufferedCamera):
                 delay_s = start_s + count * period_s - time.monotonic()
                 if delay_s > 0:
                     time.sleep(delay_s)
-            arrival_ns = self._clock.now_ns()
+            arrival_ns = self._clock.arrival_ns()
             if first_number is None:
                 first_number = number
             # the device's frame number where it advances (gaps = frames it dropped)

@@ -326,7 +326,7 @@ class RealSenseCamera(BufferedCamera):
                         return
                     continue
                 missed = 0
-            arrival_ns = self._clock.now_ns()
+            arrival_ns = self._clock.arrival_ns()
             image = np.asanyarray(frame.get_data()).copy()  # the frame's buffer is reused
             if frame.get_profile().format() == rs.format.rgb8:
                 image = image[:, :, ::-1].copy()

@@ -44,6 +44,7 @@ def __getattr__(name: str) -> Any:
     """Import the recording machinery on first use (keeps ``import visclab.collection``
     light for the CLI and for protocol checks)."""
     if name in _LAZY:
+        # Lazy: the package loads this part only when it is asked for.
         import importlib
 
         return getattr(importlib.import_module(_LAZY[name]), name)

@@ -14,6 +14,7 @@ lab per episode whose hand follows the robot's measured path (``sim_follow``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Iterator
@@ -26,12 +27,20 @@ import numpy as np
 from visclab.collection.camera import Camera
 from visclab.collection.clock import Clock, WallClock
 from visclab.collection.errors import CollectionError
+from visclab.collection.frankapy_backend import FrankapyRobot
+from visclab.collection.franky_backend import FrankyRobot, check_host_answers, parse_robot_spec
 from visclab.collection.labels import SampleLabel
+from visclab.collection.opencv_camera import OpenCVCamera
 from visclab.collection.plan import episode_seed
+from visclab.collection.realsense_camera import RealSenseCamera
 from visclab.collection.robot import Robot, RobotError
+from visclab.collection.sim_backend import SimCamera, SimRig, SimRobot, SimView
+from visclab.collection.sim_follow import FollowingRobot
 from visclab.errors import VisclabError
 from visclab.formats.protocol import GLYCEROL, SIM_CAMERA_VIEWS, CameraConfig, Protocol
 from visclab.formats.session_record import PlannedEpisode
+from visclab.sim.config import SimConfig
+from visclab.sim.faults import EpisodeFaults
 
 CameraFactory = Callable[[Clock, Protocol, tuple[int, int]], Camera]
 """A custom camera: built from the episode clock, the protocol and the resolution."""
@@ -51,8 +60,6 @@ class RobotOptions:
 
 
 def _frankapy_robot(clock: Clock, protocol: Protocol, options: RobotOptions) -> Robot:
-    from visclab.collection.frankapy_backend import FrankapyRobot
-
     m = protocol.motion
     moves = [("motion.push_duration_s", m.push_displacement_m, m.push_duration_s)]
     if m.return_to_start:
@@ -67,8 +74,6 @@ def _opencv_camera(
     resolution: tuple[int, int],
     config: CameraConfig | None = None,
 ) -> Camera:
-    from visclab.collection.opencv_camera import OpenCVCamera
-
     c = config or protocol.camera
     return OpenCVCamera(
         source,
@@ -91,8 +96,6 @@ def _realsense_camera(
     resolution: tuple[int, int],
     config: CameraConfig | None = None,
 ) -> Camera:
-    from visclab.collection.realsense_camera import RealSenseCamera
-
     c = config or protocol.camera
     return RealSenseCamera(
         source,
@@ -106,8 +109,6 @@ def _realsense_camera(
 
 
 def _franky_robot(clock: Clock, protocol: Protocol, options: RobotOptions) -> Robot:
-    from visclab.collection.franky_backend import FrankyRobot, parse_robot_spec
-
     m = protocol.motion
     return FrankyRobot(
         clock,
@@ -338,8 +339,6 @@ class Station:
                 address that does not answer.
         """
         if self.robot_kind == "franky":
-            from visclab.collection.franky_backend import check_host_answers
-
             check_host_answers(self.robot_options.address)
         for spec in self._real_further():
             camera = self._make_further(spec, WallClock())
@@ -394,8 +393,6 @@ class Station:
         return CAMERAS[spec.kind](spec.source, clock, self.protocol, resolution, config=c)
 
     def _sim_views(self) -> list[Any]:
-        from visclab.collection.sim_backend import SimView
-
         return [
             SimView(
                 s.config.name,
@@ -410,8 +407,6 @@ class Station:
     def _further_of(self, rig: Any, clock: Clock) -> dict[str, Camera]:
         """The episode's further cameras: the rig's simulated views and the real ones
         (the session's on hardware, else made on the episode's ``clock``)."""
-        from visclab.collection.sim_backend import SimCamera
-
         cameras: dict[str, Camera] = {}
         for spec in self.further:
             name = spec.config.name
@@ -424,8 +419,6 @@ class Station:
         return cameras
 
     def _sim_config(self, planned: PlannedEpisode, label: SampleLabel) -> Any:
-        from visclab.sim.config import SimConfig
-
         sample = self.protocol.sample(planned.sample)
         return SimConfig(
             width_px=self.resolution[0],
@@ -448,10 +441,6 @@ class Station:
     def _following_rig(self, planned: PlannedEpisode, label: SampleLabel) -> EpisodeRig:
         """A real robot filmed by the simulated camera: a fresh lab on the session's wall clock,
         its hand at the robot's measured position and then following it."""
-        import dataclasses
-
-        from visclab.collection.sim_backend import SimCamera, SimRig
-        from visclab.collection.sim_follow import FollowingRobot
 
         assert self._robot is not None and self._wall_clock is not None
         position = self._robot.read_state().ee_position_m
@@ -546,7 +535,6 @@ class Station:
                 self._wall_clock, self._robot, self._camera, False, further_cameras=further
             )
             return
-        from visclab.collection.sim_backend import SimCamera, SimRig, SimRobot
 
         config = self._sim_config(planned, label)
         faults = [f for f in self.protocol.sim_faults if f.hits(planned.sample, planned.repetition)]
@@ -589,10 +577,6 @@ class _FurtherSpec:
 def with_fault_physics(config: Any, faults: list[Any]) -> Any:
     """The sim config with a ``weak_grasp`` fault's lower fingertip friction and a
     ``wrong_fill`` fault's fill."""
-    import dataclasses
-
-    from visclab.sim.faults import EpisodeFaults
-
     episode = EpisodeFaults(faults)
     friction, fill = episode.friction_factor(), episode.fill_factor()
     if friction == 1.0 and fill == 1.0:

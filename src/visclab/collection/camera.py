@@ -13,9 +13,11 @@ import threading
 from collections import deque
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from visclab.collection.device import Device
+from visclab.episode_log.reader import REDUCE_FLAGS
 from visclab.formats.log_schema import CameraTiming
 
 
@@ -52,9 +54,6 @@ class CapturedFrame:
         """
         if self.image is not None:
             return self.image
-        import cv2
-
-        from visclab.episode_log.reader import REDUCE_FLAGS
 
         assert self.jpeg is not None, "a frame holds pixels or JPEG bytes"
         image = cv2.imdecode(np.frombuffer(self.jpeg, dtype=np.uint8), REDUCE_FLAGS[reduce])

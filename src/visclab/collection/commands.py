@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
 
 from visclab.collection.errors import CollectionError
 from visclab.formats.errors import FormatError
+from visclab.formats.protocol import load_protocol
+from visclab.formats.session_record import MANIFEST_NAME, SessionManifest
+from visclab.stock_protocols import copy_stock_protocol, resolve_protocol, stock_protocols
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -154,6 +161,7 @@ def record(
     are still failed or pending (continue with --resume ID), 130 after Ctrl-C, 143 after
     SIGTERM, 129 after SIGHUP.
     """
+    # Lazy: `visclab --help` loads only what lists the commands.
     from visclab.collection.interrupts import InterruptGuard
     from visclab.collection.session import SessionOptions
 
@@ -185,12 +193,8 @@ def _record(
     protocol: Path, options: SessionOptions, model: Path | None, inject: list[str] | None
 ) -> None:
     """The ``record`` command's work, under its signal guard."""
-    from dataclasses import replace
-
-    from rich.console import Console
-
+    # Lazy: `visclab --help` must not load cv2 or mcap etc.
     from visclab.collection.session import record_session
-    from visclab.stock_protocols import resolve_protocol
 
     console = Console()
     if model is not None and not options.live:
@@ -198,8 +202,8 @@ def _record(
     protocol = resolve_protocol(protocol)
     loaded: Path | Protocol = protocol
     if inject:
+        # Lazy: `visclab --help` loads only what lists the commands.
         from visclab.collection.inject import with_injected_faults
-        from visclab.formats.protocol import load_protocol
 
         if options.robot != "sim" or options.camera not in (None, "sim"):
             raise CollectionError("--inject needs the simulated lab (--robot sim --camera sim)")
@@ -233,6 +237,7 @@ def qa_failures(manifest: object) -> int:
 def session_row(folder: str, manifest: SessionManifest) -> tuple[str, ...]:
     """One listing row, named by its folder (what --resume takes). A recorded episode
     whose log is missing counts as to do, one whose log changed (size or end) as not recorded."""
+    # Lazy: `visclab --help` must not load cv2 or mcap etc.
     from visclab.collection.resume import check_recorded_logs
 
     counts, record = manifest.counts(), manifest.record
@@ -267,11 +272,6 @@ def sessions(
     again) or changed (its size or its last 64 KiB), and a session.json naming another
     session than its folder.
     """
-    from rich.console import Console
-    from rich.markup import escape
-    from rich.table import Table
-
-    from visclab.formats.session_record import MANIFEST_NAME, SessionManifest
 
     if not out.is_dir():
         raise CollectionError(f"no folder {out}; pass --out with the folder given to record")
@@ -347,8 +347,7 @@ def robot_check(
 ) -> None:
     """Check a real robot: connect, read state, open and close the gripper, print what was
     found. The arm moves only with --move-test."""
-    from rich.console import Console
-
+    # Lazy: `visclab --help` loads only what lists the commands.
     from visclab.collection.robot_check import check_robot
 
     console = Console()
@@ -367,8 +366,6 @@ def protocols(
     ] = Path("."),
 ) -> None:
     """List the stock protocols shipped with visclab, or copy one out to edit it."""
-    from visclab.formats.protocol import load_protocol
-    from visclab.stock_protocols import copy_stock_protocol, stock_protocols
 
     if name is None:
         for stem, path in stock_protocols().items():

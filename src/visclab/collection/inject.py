@@ -7,6 +7,7 @@ import yaml
 
 from visclab.collection.errors import CollectionError
 from visclab.formats.protocol import Protocol, parse_protocol
+from visclab.formats.sim_faults import parse_inject
 
 
 def with_injected_faults(
@@ -22,7 +23,6 @@ def with_injected_faults(
             repetition that is not planned.
     """
     planned = protocol.repetitions if repetitions is None else repetitions
-    from visclab.formats.sim_faults import parse_inject
 
     if not specs:
         return protocol

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from visclab import fluids
 from visclab.formats.protocol import GLYCEROL, SampleSpec
 
 
@@ -28,8 +29,6 @@ def sample_label(sample: SampleSpec, protocol_seed: int) -> SampleLabel:
     temperature. A ``viscosity_cp`` given in the protocol (a measurement) wins, and the
     provenance says so.
     """
-    from visclab import fluids
-
     if sample.fluid == GLYCEROL:
         assert sample.concentration_percent is not None  # checked by SampleSpec
         label = fluids.label_for_glycerol(

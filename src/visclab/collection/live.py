@@ -30,12 +30,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from visclab.collection.camera import CapturedFrame, camera_pose_of
 from visclab.formats.log_schema import EpisodeEvent, EpisodeMetadata, RobotStateSample
 from visclab.view import blueprint as vd
 from visclab.view import scene as scene_view
+from visclab.view.recordings import rrd_file_name
+from visclab.view.viewer import (
+    grpc_url,
+    has_display,
+    port_open,
+    ssh_hint,
+    start_viewer,
+    web_url,
+)
 
 
 @dataclass(frozen=True)
@@ -173,15 +183,6 @@ class LiveView:
         self._thread.start()
 
     def _find_or_start_viewer(self) -> str:
-        from visclab.view.viewer import (
-            grpc_url,
-            has_display,
-            port_open,
-            ssh_hint,
-            start_viewer,
-            web_url,
-        )
-
         if port_open(self._port):
             url = grpc_url(self._port)
             self._info(
@@ -364,8 +365,6 @@ class LiveView:
         self._further = list(further or {})
         rec = vd.new_recording(meta.episode_id)
         if isinstance(self.target, Path):
-            from visclab.view.recordings import rrd_file_name
-
             path = self.target / rrd_file_name(meta.episode_id)
             rec.save(path)
             self.recordings.append(path)
@@ -424,8 +423,6 @@ class LiveView:
         vd.log_event(self._rec, event, self._start_ns)
 
     def _log_frame(self, frame: CapturedFrame) -> None:
-        import cv2
-
         image = frame.pixels()  # a pass-through frame's JPEG is decoded here, at live rate
         height, width = image.shape[:2]
         if width > LIVE_IMAGE_WIDTH_PX:
@@ -445,6 +442,7 @@ class LiveView:
 
     def _log_surface(self, time_ns: int, height_m: np.ndarray) -> None:
         """The true surface at the walls and the middle, as the saved view shows it."""
+        # Lazy: rerun loads only where something is drawn (not to record).
         import rerun as rr
 
         walls = np.array([height_m[0], height_m[height_m.size // 2], height_m[-1]])
@@ -499,6 +497,7 @@ class LiveView:
         return {vd.SURFACE: vd.padded_range(middle - 0.02, middle + 0.02, 0.0)}
 
     def _log_estimate(self, item: Any) -> None:
+        # Lazy: rerun loads only where something is drawn (not to record).
         import rerun as rr
 
         if self._meta is None or item.episode_id != self._meta.episode_id:

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from visclab.collection.camera import BufferedCamera, CapturedFrame
@@ -118,8 +119,6 @@ class OpenCVCamera(BufferedCamera):
     # -- lifecycle --------------------------------------------------------------------------
 
     def _open(self) -> Any:
-        import cv2
-
         source: int | str
         if self.source.isdigit():
             source = int(self.source)
@@ -145,8 +144,6 @@ class OpenCVCamera(BufferedCamera):
 
     def _configure(self, capture: Any) -> None:
         """Ask a live device for MJPG at the protocol's size and rate, and set exposure."""
-        import cv2
-
         if self._is_file:
             return
         width, height = self._size
@@ -164,8 +161,6 @@ class OpenCVCamera(BufferedCamera):
     def _raw_mode(self, capture: Any, fourcc: str) -> bool:
         """Put the capture in raw mode when the camera sends JPEG and pass-through is
         wanted; True when ``read()`` now hands over the encoded packets."""
-        import cv2
-
         if self.encoding != "passthrough" or fourcc not in JPEG_FOURCCS:
             return False
         if capture.getBackendName() == "V4L2":
@@ -174,8 +169,6 @@ class OpenCVCamera(BufferedCamera):
 
     def _first_frame(self, capture: Any) -> tuple[Any, int, int]:
         """Read the first frame; -> (frame, width, height), checked against the protocol."""
-        import cv2
-
         fourcc = fourcc_text(capture.get(cv2.CAP_PROP_FOURCC))
         self.passthrough = self._raw_mode(capture, fourcc)
         ok, first = capture.read()
@@ -237,8 +230,6 @@ class OpenCVCamera(BufferedCamera):
 
     def _device_stamp(self) -> tuple[float, float]:
         """(``CAP_PROP_POS_MSEC``, ``CAP_PROP_POS_FRAMES``) of the frame just read."""
-        import cv2
-
         return (
             float(self._capture.get(cv2.CAP_PROP_POS_MSEC)),
             float(self._capture.get(cv2.CAP_PROP_POS_FRAMES)),

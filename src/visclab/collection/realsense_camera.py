@@ -20,6 +20,7 @@ time through ``rs.config.enable_device_from_file``. Tests also hand over a devic
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import threading
 from pathlib import Path
 from typing import Any
@@ -56,8 +57,6 @@ def import_pyrealsense2() -> Any:
 
 
 def _load_bundled_libusb(error: ImportError) -> None:
-    import ctypes
-
     try:
         import libusb_package
 

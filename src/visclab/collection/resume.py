@@ -22,6 +22,7 @@ from pathlib import Path
 from visclab.collection.errors import CollectionError
 from visclab.collection.plan import plan_episodes
 from visclab.collection.session_files import log_summary, log_tail_sha256
+from visclab.episode_log import EpisodeReader, LogError
 from visclab.formats.protocol import Protocol
 from visclab.formats.session_record import (
     TO_RECORD,
@@ -233,8 +234,6 @@ def plan_resume(
 def keep_closed_logs(manifest: SessionManifest) -> list[str]:
     """Mark recorded every pending episode whose final log is complete, closed and is
     this episode's (metadata ids match); return their stems. Saves when any changed."""
-    from visclab.episode_log import EpisodeReader, LogError
-
     kept: list[str] = []
     for entry in manifest.entries:
         if entry.status != EpisodeStatus.PENDING:

@@ -14,6 +14,8 @@ import numpy as np
 
 from visclab.collection.clock import WallClock
 from visclab.collection.errors import CollectionError
+from visclab.collection.frankapy_backend import FrankapyRobot
+from visclab.collection.franky_backend import FrankyRobot, parse_robot_spec
 from visclab.collection.robot import Robot, RobotError
 from visclab.robot_model.safety import MAX_GRIPPER_WIDTH_M
 
@@ -47,8 +49,6 @@ def _wait(robot: Robot, what: str, timeout_s: float = GRIPPER_WAIT_S) -> None:
 def _connect(robot_name: str, connect_timeout_s: float, realtime: str) -> tuple[Robot, str]:
     """The connected robot and the line that says what answered."""
     if robot_name.partition(":")[0] == "franky":
-        from visclab.collection.franky_backend import FrankyRobot, parse_robot_spec
-
         host = parse_robot_spec(robot_name)
         franky = FrankyRobot(WallClock(), host, realtime=realtime)
         franky.min_sample_spacing_ms = 0.0  # every new state: the rate the robot sends
@@ -58,7 +58,6 @@ def _connect(robot_name: str, connect_timeout_s: float, realtime: str) -> tuple[
         raise CollectionError(
             f"robot check supports --robot frankapy or franky:<host>, not {robot_name!r}"
         )
-    from visclab.collection.frankapy_backend import FrankapyRobot
 
     robot = FrankapyRobot(WallClock(), connect_timeout_s=connect_timeout_s)
     robot.connect()

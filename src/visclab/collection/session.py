@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 from rich.console import Console
 
+from visclab import __version__
 from visclab.atomic_file import FileWriteError
 from visclab.collection.backends import CameraFactory, Station
 from visclab.collection.errors import CollectionError
@@ -146,8 +147,6 @@ def _record_session(
     protocol: Path | str | Protocol, guard: InterruptGuard, options: SessionOptions
 ) -> SessionResult:
     """:func:`record_session` under its signal ``guard``."""
-    from visclab import __version__
-
     robot, camera, only, resume = options.robot, options.camera, options.only, options.resume
     repetitions, resolution = options.repetitions, options.resolution
     session_id = options.session_id

@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import shutil
 from collections.abc import Iterator
@@ -21,6 +22,7 @@ from pathlib import Path
 
 from visclab.atomic_file import FileWriteError, check_writable, make_dirs, write_text_atomic
 from visclab.collection.errors import CollectionError
+from visclab.episode_log import inspect_log, partial_path
 from visclab.formats.qa_record import qa_short
 from visclab.formats.session_record import (
     EPISODES_DIR,
@@ -104,8 +106,6 @@ def release_reserve(session_dir: Path) -> None:
 
 def move_to_attic(manifest: SessionManifest, stem: str) -> None:
     """Move the files of an earlier attempt out of the way (never overwrite, never delete)."""
-    from visclab.episode_log import partial_path
-
     final = manifest.episode_path(stem)
     entry = manifest.entry(stem)
     leftovers = [p for p in (final, partial_path(final)) if p.exists() or p.is_symlink()]
@@ -176,8 +176,6 @@ def log_tail_sha256(path: Path) -> str:
     Raises:
         OSError: the file cannot be opened or read.
     """
-    import hashlib
-
     with open(path, "rb") as log:
         size = log.seek(0, os.SEEK_END)
         log.seek(max(size - LOG_TAIL_BYTES, 0))
@@ -186,8 +184,6 @@ def log_tail_sha256(path: Path) -> str:
 
 def log_summary(path: Path) -> EpisodeLogSummary:
     """What session.json keeps of a log's summary (or why it could not be read)."""
-    from visclab.episode_log import inspect_log
-
     try:
         summary = inspect_log(path)
         events = {e.name: round(summary.event_time_s(e), 4) for e in summary.events}
@@ -209,4 +205,3 @@ def log_summary(path: Path) -> EpisodeLogSummary:
         )
     except Exception as error:  # the summary is informative; the log itself is on disk
         return EpisodeLogSummary(error=str(error))
-

@@ -5,12 +5,11 @@ from __future__ import annotations
 from visclab.formats.qa_record import QaReport
 from visclab.formats.session_record import EpisodeStatus, SessionManifest
 from visclab.qa.errors import QaError
+from visclab.qa.run import stored_report
 
 
 def stored_reports_of_sample(manifest: SessionManifest, sample: str) -> list[QaReport]:
     """The stored QA of every recorded episode of ``sample`` (unreadable ones left out)."""
-    from visclab.qa.run import stored_report
-
     reports = []
     for entry in manifest.entries:
         if entry.sample != sample or entry.status != EpisodeStatus.RECORDED:

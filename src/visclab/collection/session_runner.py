@@ -23,15 +23,29 @@ from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 
+from visclab import __version__
 from visclab.atomic_file import FileWriteError, is_disk_full
 from visclab.collection.backends import Station
-from visclab.collection.episode import EpisodeOutcome
+from visclab.collection.display import SessionDisplay
+from visclab.collection.episode import (
+    EpisodeInterrupted,
+    EpisodeOutcome,
+    EpisodeRecorder,
+    record_episode,
+)
 from visclab.collection.errors import CollectionError
 from visclab.collection.interrupts import DEFERRED, InterruptGuard, SessionInterrupted
 from visclab.collection.labels import SampleLabel
+from visclab.collection.live import LiveView, protocol_ranges
+from visclab.collection.operator import confirm_sample, review_episode
 from visclab.collection.session_files import check_free_space, log_summary, move_to_attic
+from visclab.collection.session_qa import stored_reports_of_sample
+from visclab.collection.sink import EpisodeSink
+from visclab.episode_log import EpisodeWriter, LogError
+from visclab.formats.log_schema import EpisodeMetadata
 from visclab.formats.protocol import Protocol
 from visclab.formats.session_record import EpisodeStatus, PlannedEpisode, SessionManifest
+from visclab.qa.run import qa_at_close
 
 if TYPE_CHECKING:
     from visclab.collection.live import LiveEstimateSource
@@ -56,8 +70,6 @@ def episode_metadata(
     sim_config: Any,
 ) -> Any:
     """The ``visclab.episode`` metadata record of one episode."""
-    from visclab import __version__
-    from visclab.formats.log_schema import EpisodeMetadata
 
     sample = protocol.sample(planned.sample)
     extra = {
@@ -174,8 +186,6 @@ class SessionRunner:
         live_estimate: LiveEstimateSource | None = None,
         deadline: RoundDeadline | None = None,
     ) -> None:
-        from visclab.collection.display import SessionDisplay
-
         self.protocol = protocol
         self.manifest = manifest
         self.station = station
@@ -197,8 +207,6 @@ class SessionRunner:
 
     def run(self, todo: list[PlannedEpisode], guard: InterruptGuard) -> None:
         """Record ``todo`` in order; ``guard`` (installed by the caller) stops the loop."""
-        from visclab.collection.live import LiveView
-
         self.display.total = len(todo)
         live = None
         if self.live_target:
@@ -322,10 +330,6 @@ class SessionRunner:
     ) -> tuple[EpisodeOutcome, bool]:
         """Record one episode's log and mark it in ``session.json``: (its outcome,
         whether a signal interrupted it). Runs shielded but for the episode itself."""
-        from visclab.collection.episode import EpisodeInterrupted, EpisodeRecorder, record_episode
-        from visclab.collection.live import protocol_ranges
-        from visclab.collection.sink import EpisodeSink
-        from visclab.episode_log import EpisodeWriter, LogError
 
         stem, manifest = planned.stem, self.manifest
         path = manifest.episode_path(stem)
@@ -421,19 +425,13 @@ class SessionRunner:
 
 def session_qa_hook(manifest: SessionManifest) -> Any:
     """QA at close, the outliers judged against the session's earlier episodes."""
-    from visclab.collection.session_qa import stored_reports_of_sample
-    from visclab.qa.run import qa_at_close
 
     return qa_at_close(lambda sample: stored_reports_of_sample(manifest, sample))
 
 
 def _confirm(console: Console, stem: str, description: str) -> str:
-    from visclab.collection.operator import confirm_sample
-
     return confirm_sample(console, stem, description)
 
 
 def _review(console: Console, stem: str, qa: str | None = None) -> str:
-    from visclab.collection.operator import review_episode
-
     return review_episode(console, stem, qa)

@@ -26,6 +26,8 @@ from visclab.collection.clock import VirtualClock
 from visclab.collection.robot import Robot, RobotError
 from visclab.errors import VisclabError
 from visclab.formats.log_schema import RobotStateSample
+from visclab.sim.faults import EpisodeFaults
+from visclab.sim.lab import SimLab
 
 
 @dataclass(frozen=True)
@@ -72,8 +74,6 @@ class SimRig:
         faults: list[object] | None = None,
         views: list[SimView] | None = None,
     ) -> None:
-        from visclab.sim.faults import EpisodeFaults
-        from visclab.sim.lab import SimLab
 
         self.faults = EpisodeFaults(list(faults or []))  # type: ignore[arg-type]
         self.lab = SimLab(config)  # type: ignore[arg-type]

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from visclab.collection.camera import CapturedFrame
@@ -62,8 +63,6 @@ def camera_detail(camera: str | None, detail: str) -> str:
 
 
 def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
-    import cv2
-
     ok, encoded = cv2.imencode(".jpg", image, [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
     if not ok:
         raise ValueError(f"OpenCV could not JPEG-encode an image of shape {image.shape}")

@@ -65,6 +65,7 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from google.protobuf.timestamp_pb2 import Timestamp
+from mcap_ros2._dynamic import serialize_dynamic
 
 from visclab.formats.log_schema import (
     ARM_JOINT_NAMES,
@@ -188,8 +189,6 @@ def reference_ros2_encoder(datatype: str) -> Callable[[Any], bytes]:
     faster); the tests check they produce byte-identical messages to this one, fed the
     dicts of :func:`joint_state_message` and friends.
     """
-    from mcap_ros2._dynamic import serialize_dynamic
-
     return serialize_dynamic(datatype, ROS2_MSGDEFS[datatype])[datatype]
 
 

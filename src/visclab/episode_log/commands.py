@@ -10,6 +10,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
 
 if TYPE_CHECKING:
     from rich.table import Table
@@ -26,9 +29,8 @@ def info(
     ] = False,
 ) -> None:
     """Summarise episode logs: sample, labels, duration, frames, drops, events, truncation."""
-    from rich.console import Console
-    from rich.markup import escape
 
+    # Lazy: `visclab --help` loads only what lists the commands.
     from visclab.episode_log.errors import LogError
     from visclab.episode_log.remote import expand_sources
     from visclab.episode_log.remote import inspect_source as inspect_log
@@ -69,8 +71,6 @@ def info(
 
 def _summary_table(s: EpisodeSummary) -> Table:
     """One log's summary as a two-column rich table (values are not parsed as markup)."""
-    from rich.markup import escape
-    from rich.table import Table
 
     m = s.metadata
     table = Table(title=escape(s.path), show_header=False, title_justify="left")
@@ -124,6 +124,7 @@ def _summary_table(s: EpisodeSummary) -> Table:
 
 def _qa_line(s: EpisodeSummary) -> str:
     """The stored QA verdict (recompute it with ``visclab qa``)."""
+    # Lazy: `visclab --help` loads only what lists the commands.
     from visclab.formats.qa_record import qa_short
 
     return qa_short(s.qa_record, Path(s.path)) or "not checked (run `visclab qa`)"
@@ -137,6 +138,7 @@ def recover(
     as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
 ) -> None:
     """Repair a truncated log (a crash), keeping every whole chunk."""
+    # Lazy: `visclab --help` must not load cv2 or mcap etc.
     from visclab.episode_log.recovery import recover as recover_log
 
     report = recover_log(log, output)

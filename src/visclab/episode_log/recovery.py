@@ -23,8 +23,10 @@ from typing import Any
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
+from visclab.atomic_file import FileWriteError, as_write_error, check_writable, file_mode
 from visclab.episode_log.errors import LogError, LogExistsError, NotEpisodeLogError
 from visclab.episode_log.inputs import output_folder_problem
+from visclab.episode_log.reader import EpisodeReader
 from visclab.episode_log.scan import ScanState, scan_records
 from visclab.formats.log_schema import METADATA_NAME, RECOVERY_METADATA_NAME
 
@@ -95,8 +97,6 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
         LogError: ``src`` is missing, ``dst`` equals ``src``, or nothing at all could be
             recovered (nothing is written).
     """
-    from visclab.atomic_file import as_write_error, file_mode
-
     src, dst = Path(src), Path(dst)
     _check_destination(src, dst)
     state = ScanState(src)
@@ -170,8 +170,6 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
 def _check_destination(src: Path, dst: Path) -> None:
     """Refuse, before anything is read, a destination that exists, is the source, or
     cannot be written (one message, no work lost)."""
-    from visclab.atomic_file import FileWriteError, check_writable
-
     if dst.exists():
         raise LogExistsError(f"{dst} already exists; recover never overwrites — choose another -o")
     try:
@@ -269,8 +267,6 @@ def _check_readable(partial: Path, src: Path) -> None:
     """What recover writes must open as an episode log: a damaged episode metadata record
     (a flipped byte in its format version, say) copied as it is would not. Then nothing is
     written."""
-    from visclab.episode_log.reader import EpisodeReader
-
     try:
         EpisodeReader(partial)
     except LogError as error:

@@ -8,14 +8,13 @@ from pathlib import Path
 from visclab.episode_log.errors import LogError
 from visclab.episode_log.inputs import episode_logs
 from visclab.episode_log.summary import EpisodeSummary, inspect_log
+from visclab.storage import StorageError, expand_url, is_url, staged
 
 PATTERNS = ("*.mcap", "*.mcap.partial")
 
 
 def expand_sources(inputs: list[str]) -> list[Path | str]:
     """Local inputs as :func:`episode_logs` expands them, then the URLs' logs, sorted."""
-    from visclab.storage import StorageError, expand_url, is_url
-
     local = episode_logs([Path(i) for i in inputs if not is_url(i)], include_partial=True)
     urls: set[str] = set()
     for url in (i for i in inputs if is_url(i)):
@@ -36,8 +35,6 @@ def inspect_source(source: Path | str) -> EpisodeSummary:
     Raises:
         LogError: as :func:`inspect_log`, or the object cannot be read.
     """
-    from visclab.storage import StorageError, is_url, staged
-
     if not is_url(source):
         return inspect_log(source)
     url = str(source)

@@ -33,6 +33,7 @@ from visclab.episode_log.errors import (
     UnsupportedVersionError,
 )
 from visclab.episode_log.scan import ScanState, scan_records
+from visclab.fluids import FLUID_CLASSES
 from visclab.formats.log_schema import (
     CLOSE_METADATA_NAME,
     EVENT_FRAME_DROPPED,
@@ -272,8 +273,6 @@ def label_problem(metadata: EpisodeMetadata) -> str | None:
     """Why the log's label cannot go into a dataset (None when it can): the viscosity must
     be a finite number in (0, 1e7] cP and the fluid class one of the catalog's (or
     ``glycerol``)."""
-    from visclab.fluids import FLUID_CLASSES
-
     viscosity = metadata.viscosity_cp
     try:
         value = float(viscosity)

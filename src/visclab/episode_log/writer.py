@@ -31,6 +31,12 @@ from types import TracebackType
 from typing import IO, Any, TypeVar
 
 import numpy as np
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
@@ -61,6 +67,7 @@ from visclab.formats.log_schema import (
     camera_topic_schemas,
     camera_topics,
 )
+from visclab.robot_model.urdf import shipped_urdf
 
 PARTIAL_SUFFIX = ".partial"
 MCAP_PROFILE = "visclab"
@@ -102,8 +109,6 @@ def check_metadata(path: Path, metadata: EpisodeMetadata) -> None:
 
 def robot_description() -> str:
     """The URDF every log carries (attachment and ``/robot_description``)."""
-    from visclab.robot_model.urdf import shipped_urdf
-
     return shipped_urdf()
 
 
@@ -221,12 +226,6 @@ class EpisodeWriter:
 
     def _register_channels(self) -> None:
         """All design-card channels are registered up front, so every log has them."""
-        from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
-        from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-        from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-        from foxglove_schemas_protobuf.Log_pb2 import Log
-        from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
-        from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
         protobuf_classes = {
             "foxglove.CompressedImage": CompressedImage,

@@ -152,6 +152,7 @@ def camera_topic_schemas(topics: CameraTopics) -> dict[str, tuple[str, str]]:
         topics.timing: TOPICS[TOPIC_CAMERA_TIMING],
     }
 
+
 # Event names of the recording protocol (phase markers), in the order they occur.
 EVENT_RECORD_START = "record_start"
 EVENT_SAMPLE_LOADED = "sample_loaded"

@@ -258,6 +258,7 @@ class SampleSpec(FrozenRecord):
                 f"sample name {short_repr(self.name)} must be 1-64 letters, digits, '_' or '-' "
                 "(it becomes a file name)"
             )
+        # Lazy: `visclab --help` loads only what lists the commands.
         from visclab.fluids import FLUID_CLASSES
 
         if self.fluid != GLYCEROL and self.fluid not in FLUID_CLASSES:

@@ -8,12 +8,19 @@ from pathlib import Path
 
 import numpy as np
 
+from visclab.episode_log import EpisodeReader
+from visclab.episode_log.errors import LogError
 from visclab.formats.build_config import ProcessingConfig
 from visclab.masks.errors import MaskError
+from visclab.masks.segmenters import make_segmenter
+from visclab.masks.surface import MOTION_FRAMES
+from visclab.processing.attempts import excluded_by_sessions
 from visclab.processing.errors import ProcessingError
-from visclab.processing.from_logs import process_log
+from visclab.processing.from_logs import process_log, unknown_camera_message
 from visclab.processing.options import DEFAULT_OPTIONS, BuildOptions
+from visclab.processing.remote_sessions import excluded_by_remote_sessions
 from visclab.processing.runner import (
+    MOTION_NOT_MEASURED,
     ProcessedVideo,
     Reuse,
     Source,
@@ -58,8 +65,6 @@ def build_dataset(
     """
     sources = find_inputs(inputs, LOG_PATTERNS, "episode logs (*.mcap)")
     # Of a session, only each episode's recorded attempt (visclab.processing.attempts).
-    from visclab.processing.attempts import excluded_by_sessions
-
     named = {str(item) for item in inputs}
     excluded: dict[Source, str] = {}
     local = [s for s in sources if isinstance(s, Path)]
@@ -68,8 +73,6 @@ def build_dataset(
     )
     urls = [s for s in sources if not isinstance(s, Path)]
     if urls:
-        from visclab.processing.remote_sessions import excluded_by_remote_sessions
-
         excluded.update(excluded_by_remote_sessions(urls, named))
     sources = [s for s in sources if s not in excluded]
     config = config or ProcessingConfig()
@@ -95,9 +98,6 @@ def build_dataset(
 
 def _check_camera(camera: str, logs: list[Path]) -> None:
     """``--camera NAME`` that none of the (local) logs has: one error naming theirs."""
-    from visclab.episode_log import EpisodeReader
-    from visclab.episode_log.errors import LogError
-    from visclab.processing.from_logs import unknown_camera_message
 
     cameras: dict[str, list[str]] = {}
     for path in logs:
@@ -117,7 +117,6 @@ def check_segmenter(config: ProcessingConfig) -> None:
     one error for the whole build, not the same skip reason for every log."""
     if config.segmenter == "color":
         return
-    from visclab.masks.segmenters import make_segmenter
 
     try:
         make_segmenter(config)
@@ -169,8 +168,6 @@ def _reuse_lookup(
 def _lacks_motion(entry: VideoEntry, config: ProcessingConfig) -> bool:
     """Whether an earlier dataset's entry misses the surface motion a build now measures
     (a dataset built before it was): such an input is processed again, not reused."""
-    from visclab.masks.surface import MOTION_FRAMES
-    from visclab.processing.runner import MOTION_NOT_MEASURED
 
     return (
         entry.surface_motion_percent is None

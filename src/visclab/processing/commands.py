@@ -2,16 +2,26 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, TypeVar
 
 import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+from rich.text import Text
 
 from visclab.cli_bounds import SEED_MAX
+from visclab.formats.build_config import load_config, parse_config
+from visclab.formats.dataset_manifest import load_build_record
+from visclab.processing.engines import make_engine
+from visclab.processing.info import dataset_info, resolve_dataset
 from visclab.processing.options import BuildOptions
-from visclab.processing.splits import DEFAULT_VAL_FRACTION
-from visclab.processing.store import SPLITS
+from visclab.processing.runner import expand_inputs
+from visclab.processing.splits import DEFAULT_VAL_FRACTION, check_fractions
+from visclab.processing.store import SPLITS, DatasetStore, check_can_write, resplit
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -71,8 +81,6 @@ def _build_with_progress(
     """Load ``config``, run ``build`` (given it and ``options`` with a progress callback
     and ``engine``, closed at the end) under a rich progress bar over the ``inputs``
     matching ``patterns``, then print the summary."""
-    from visclab.formats.build_config import load_config
-    from visclab.processing.runner import expand_inputs
 
     with engine:
         cfg = load_config(config)
@@ -89,7 +97,7 @@ def _build_with_progress(
 def run_with_progress(total: int, label: str, build: Callable[[ProgressCallback], T]) -> T:
     """Run ``build`` (given a progress callback) under a rich progress bar; a skip reason
     given to the callback is printed above the bar."""
-    from rich.markup import escape
+    # Lazy: `visclab --help` loads only what lists the commands.
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     with Progress(
@@ -112,10 +120,6 @@ def run_with_progress(total: int, label: str, build: Callable[[ProgressCallback]
 
 
 def _summary(store: DatasetStore, console: Console) -> None:
-    from rich.markup import escape
-
-    from visclab.processing.info import dataset_info
-
     info = dataset_info(store)
     console.print(
         f"[bold green]wrote[/] {escape(str(store.path))}: {info['videos']} videos "
@@ -137,7 +141,6 @@ def with_qa_mode(config: ProcessingConfig, qa: str | None) -> ProcessingConfig:
     """The config with ``--qa`` applied (validated as the config field is)."""
     if qa is None:
         return config
-    from visclab.formats.build_config import parse_config
 
     return parse_config({**config.model_dump(), "qa": qa}, source="--qa")
 
@@ -177,12 +180,8 @@ def build_dataset_command(
     ] = None,
 ) -> None:
     """Turn episode logs into a segmented, windowed dataset."""
-    from rich.console import Console
-
+    # Lazy: `visclab --help` must not load cv2 or mcap etc.
     from visclab.processing.build import LOG_PATTERNS, build_dataset
-    from visclab.processing.engines import make_engine
-    from visclab.processing.splits import check_fractions
-    from visclab.processing.store import check_can_write
 
     check_can_write(out, force)  # before any log is read: a read-only --out fails now
     check_fractions(test_fraction, val_fraction)
@@ -208,8 +207,6 @@ def build_dataset_command(
         ),
     )
     if reuse is not None:
-        from visclab.formats.dataset_manifest import load_build_record
-
         count = len(load_build_record(store.path).reused_videos)
         console.print(f"{count} videos taken unchanged from {reuse}", highlight=False, markup=False)
 
@@ -234,12 +231,8 @@ def import_masks_command(
     ray_address: _RayAddress = None,
 ) -> None:
     """Build a dataset from the paper authors' mask videos."""
-    from rich.console import Console
-
-    from visclab.processing.engines import make_engine
+    # Lazy: `visclab --help` must not load cv2.
     from visclab.processing.mask_videos import MASK_PATTERNS, import_masks
-    from visclab.processing.splits import check_fractions
-    from visclab.processing.store import check_can_write
 
     check_can_write(out, force)
     check_fractions(test_fraction, val_fraction)
@@ -294,15 +287,6 @@ def info_command(
     ] = False,
 ) -> None:
     """Videos, windows, shapes, bytes, config, per label and per video."""
-    import json
-
-    from rich.console import Console
-    from rich.markup import escape
-    from rich.table import Table
-    from rich.text import Text
-
-    from visclab.processing.info import dataset_info, resolve_dataset
-    from visclab.processing.store import DatasetStore
 
     info = dataset_info(DatasetStore.open(resolve_dataset(name), verify=verify))
     if as_json:
@@ -369,10 +353,6 @@ def split_command(
     folds: _Folds = None,
 ) -> None:
     """Re-split a dataset by video (no rebuild: only the manifest changes)."""
-    from rich.console import Console
-
-    from visclab.processing.info import resolve_dataset
-    from visclab.processing.store import resplit
 
     store = resplit(
         resolve_dataset(name),

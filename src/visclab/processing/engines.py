@@ -33,6 +33,7 @@ class LostWork:
 
 
 def init_worker() -> None:
+    # Lazy: `visclab --help` must not load cv2.
     import cv2
 
     cv2.setNumThreads(1)  # one process per core already

@@ -8,11 +8,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from visclab.episode_log import EpisodeReader, inspect_log
+from visclab.episode_log.summary import label_problem
 from visclab.formats.build_config import ProcessingConfig
 from visclab.formats.log_schema import EVENT_SETTLE_END
 from visclab.masks.segmenters import make_segmenter
 from visclab.processing.crop import crop_and_resize, resolve_scale
 from visclab.processing.errors import ProcessingError
+from visclab.processing.qa_filter import apply_qa
 from visclab.processing.runner import (
     CropFacts,
     ProcessedClip,
@@ -42,8 +45,6 @@ def choose_reduce(image_width_px: int, config: ProcessingConfig) -> int:
 
 def _check_log(path: Path, camera: str | None = None) -> None:
     """Refuse truncated or frameless logs with a message that says what to do."""
-    from visclab.episode_log import inspect_log
-
     summary = inspect_log(path)
     if summary.truncated:
         raise ProcessingError(
@@ -84,8 +85,6 @@ def unknown_camera_message(camera: str, cameras: dict[str, list[str]]) -> str:
 def open_log(path: Path, camera: str | None = None) -> EpisodeReader:
     """Check the log (:func:`inspect_log` first: truncation, frames) and open it on
     ``camera`` (None: the primary camera)."""
-    from visclab.episode_log import EpisodeReader
-
     _check_log(path, camera)
     return EpisodeReader(path, camera=camera)
 
@@ -182,8 +181,6 @@ def _process(
     primary camera's)."""
     reader = open_log(path, camera)
     if labelled:
-        from visclab.episode_log.summary import label_problem
-
         problem = label_problem(reader.metadata)
         if problem is not None:
             raise ProcessingError(f"{problem}; fix the episode's label and record it again")
@@ -250,8 +247,6 @@ def process_log(path: Path, config: ProcessingConfig, camera: str | None = None)
     Raises:
         QaExcluded: ``--qa strict`` and the log fails QA (checked first: it costs less).
     """
-    from visclab.processing.qa_filter import apply_qa
-
     qa_failed = apply_qa(path, config)
     frames, config, facts = _process(path, config, labelled=True, camera=camera)
     meta = facts.metadata

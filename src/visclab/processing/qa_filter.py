@@ -20,14 +20,14 @@ from pathlib import Path
 from visclab.formats.build_config import ProcessingConfig
 from visclab.processing.errors import ProcessingError
 from visclab.processing.store import SkippedInput
+from visclab.qa.errors import QaError
+from visclab.qa.inputs import read_qa_inputs
+from visclab.qa.outliers import OUTLIER_CHECK
+from visclab.qa.run import check_inputs, still_true_report
 
 
 def _failed_checks(source: Path, config: ProcessingConfig) -> list | None:
     """The failed checks of ``source`` (empty: it passes), None when QA does not judge it."""
-    from visclab.qa.errors import QaError
-    from visclab.qa.inputs import read_qa_inputs
-    from visclab.qa.outliers import OUTLIER_CHECK
-    from visclab.qa.run import check_inputs, still_true_report
 
     if source.name.endswith(".partial"):
         return None

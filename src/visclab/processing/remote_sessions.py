@@ -13,13 +13,14 @@ import tempfile
 from collections.abc import Collection
 from pathlib import Path
 
+from visclab.formats.session_record import MANIFEST_NAME
+from visclab.processing.attempts import excluded_by_sessions
+from visclab.storage import exists, read_bytes
+
 
 def excluded_by_remote_sessions(urls: list[str], named: Collection[str] = ()) -> dict[str, str]:
     """The URLs among ``urls`` that a dataset leaves out (``named``: the inputs named
     themselves), each with the reason to record."""
-    from visclab.formats.session_record import MANIFEST_NAME
-    from visclab.processing.attempts import excluded_by_sessions
-    from visclab.storage import exists, read_bytes
 
     mirrors: dict[str, Path | None] = {}  # folder URL → its manifest's mirror folder
     with tempfile.TemporaryDirectory(prefix="visclab-sessions-") as tmp:

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from visclab import __version__
 from visclab.errors import VisclabError
 from visclab.formats.build_config import ProcessingConfig
 from visclab.masks.errors import MaskError
@@ -92,6 +93,7 @@ class CropFacts:
 def crop_facts(masks: np.ndarray, crop) -> CropFacts:
     """The :class:`CropFacts` of ``crop`` (a :class:`~visclab.processing.crop.CropResult`)
     cut from the segmented ``masks`` (D, H, W)."""
+    # Lazy: `visclab --help` loads only what lists the commands.
     from visclab.masks.surface import MOTION_FRAMES, surface_motion_percent
 
     motion, problem = None, None
@@ -182,6 +184,7 @@ def _attempt(
     A URL is read into a local copy next to the worker first (:func:`staged`); the result
     and any message name the URL, not the copy.
     """
+    # Lazy: `visclab --help` must not load cv2 or mcap etc.
     from visclab.processing.qa_filter import QaExcluded
     from visclab.storage import is_url, staged
 
@@ -207,6 +210,7 @@ def _attempt(
 
 def source_sha256(source: Source) -> str | ProcessingError:
     """sha256 of a local file or a URL's object (an error is returned, for the engine)."""
+    # Lazy: `visclab --help` loads only what lists the commands.
     from visclab.storage import is_url, url_sha256
 
     try:
@@ -347,7 +351,6 @@ def build_store(
         reasons = "; ".join(f"{_name(s.source)}: {s.reason}" for s in skipped[:5])
         total = len(sources) + len(pre_skipped)
         raise ProcessingError(f"none of the {total} inputs could be processed ({reasons})")
-    from visclab import __version__
 
     build_info = {
         "built_at_unix_s": round(started, 3),
@@ -392,6 +395,7 @@ def _name(source: str) -> str:
 def expand_inputs(inputs: Sequence[Path | str], patterns: Sequence[str]) -> list[Source]:
     """Files and folders (searched recursively for ``patterns``) → sorted unique files;
     URLs (``s3://…``, ``file://…``, globs) are listed through :mod:`visclab.storage`."""
+    # Lazy: `visclab --help` loads only what lists the commands.
     from visclab.storage import StorageError, expand_mixed, is_url
 
     if any(is_url(item) for item in inputs):

@@ -14,6 +14,7 @@ the end, so an interrupted build never leaves a half dataset under ``<out>``.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import tempfile
@@ -23,6 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from visclab import __version__
 from visclab.atomic_file import (
     FileWriteError,
     as_write_error,
@@ -83,8 +85,6 @@ Encoding = Literal["packbits", "uint8"]
 
 
 def _dumps(data: Any) -> str:
-    import json
-
     return json.dumps(data, indent=2, sort_keys=True, allow_nan=False) + "\n"
 
 
@@ -147,8 +147,6 @@ def _manifest(
     kind: str,
     encoding: str,
 ) -> DatasetManifest:
-    from visclab import __version__
-
     try:
         return DatasetManifest(
             kind=kind,

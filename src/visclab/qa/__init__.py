@@ -23,10 +23,12 @@ __all__ = ["QaError", "QaLimits", "QaReport", "check_episode", "check_logs", "qa
 
 def __getattr__(name: str) -> Any:
     if name == "QaReport":
+        # Lazy: `visclab --help` loads only what lists the commands.
         from visclab.formats.qa_record import QaReport
 
         return QaReport
     if name in ("check_episode", "check_logs", "qa_at_close"):
+        # Lazy: `visclab --help` must not load cv2 or mcap etc.
         from visclab.qa import run
 
         return getattr(run, name)

@@ -7,6 +7,11 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from visclab.qa.errors import QaError
 
 
 def qa(
@@ -21,12 +26,11 @@ def qa(
 
     Exit code 0 when no episode fails, 1 when one fails or cannot be checked.
     """
-    from rich.console import Console
-    from rich.markup import escape
-    from rich.table import Table
 
+    # Lazy: `visclab --help` loads only what lists the commands.
     from visclab.episode_log.inputs import episode_logs
-    from visclab.qa.errors import QaError
+
+    # Lazy: `visclab --help` loads only what lists the commands.
     from visclab.qa.limits_file import load_limits
     from visclab.qa.run import check_logs
 

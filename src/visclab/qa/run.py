@@ -8,7 +8,10 @@ import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from visclab.episode_log import EpisodeReader
+from visclab.episode_log.errors import LogError
 from visclab.formats.errors import FormatError
+from visclab.formats.protocol import MotionConfig, parse_protocol
 from visclab.formats.qa_limits import QaLimits
 from visclab.formats.qa_record import QA_METADATA_NAME, QaCheck, QaReport
 from visclab.qa.checks import CHECKS, Measure, further_camera_checks
@@ -24,8 +27,6 @@ DEFAULT_FPS = 30.0
 def limits_for(inputs: QaInputs, override: QaLimits | None = None) -> tuple[Episode, QaLimits]:
     """The episode with its protocol's motion, camera pose and ``qa:`` limits
     (``override`` wins)."""
-    from visclab.formats.protocol import MotionConfig, parse_protocol
-
     motion, limits, camera_pose = MotionConfig(), QaLimits(), None
     if inputs.protocol_yaml is not None:
         try:
@@ -157,8 +158,6 @@ def still_true_report(path: str | os.PathLike[str]) -> QaReport | None:
 
 
 def _stored_record(path: str | os.PathLike[str]) -> tuple[dict[str, str], QaReport] | None:
-    from visclab.episode_log import EpisodeReader
-    from visclab.episode_log.errors import LogError
 
     try:
         record = EpisodeReader(path).metadata_record(QA_METADATA_NAME)

@@ -19,10 +19,12 @@ __all__ = ["SimConfig", "SimError", "SimLab"]
 
 def __getattr__(name: str) -> Any:
     if name == "SimConfig":
+        # Lazy: `visclab --help` loads only what lists the commands.
         from visclab.sim.config import SimConfig
 
         return SimConfig
     if name == "SimLab":
+        # Lazy: `visclab --help` must not load cv2 or pymunk.
         from visclab.sim.lab import SimLab
 
         return SimLab

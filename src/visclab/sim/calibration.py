@@ -29,12 +29,16 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from visclab.fluids import fluid_class, label_for_glycerol
 from visclab.masks.surface import (  # noqa: F401  (re-exported: the calibration's measure)
     ASYMMETRY_FRAMES,
     AsymmetryMeasurement,
     surface_asymmetry,
+    surface_motion_percent,
 )
+from visclab.sim.config import SimConfig
 from visclab.sim.errors import SimError
+from visclab.sim.lab import SimLab
 
 if TYPE_CHECKING:
     from visclab.sim.lab import SimLab
@@ -215,8 +219,6 @@ def simulate_push_masks(
     The episode: grasp at 60 N, 0.30 m minimum-jerk push along +x, then
     ``seconds_after_push`` of settling filmed at 30 fps (as the paper's trimmed clips).
     """
-    from visclab.sim.config import SimConfig
-    from visclab.sim.lab import SimLab
 
     width, height = resolution
     config = SimConfig(
@@ -254,8 +256,6 @@ EXEMPT_RATIO_GUARD_FACTOR = 3.0
 
 def representative_viscosity_cp(fluid: str) -> tuple[float, float]:
     """The viscosity (cP, the low end of the class range) and density a class is simulated at."""
-    from visclab.fluids import fluid_class
-
     entry = fluid_class(fluid)
     low, _high = entry.viscosity_range_cp
     return low, entry.density_kg_m3
@@ -385,8 +385,6 @@ GLYCEROL_REGRESSION_WT_PERCENT = (0, 20, 30, 40, 50, 60, 70, 90)
 
 def glycerol_asymmetry_percent(damping=None) -> list[tuple[float, float, float]]:
     """(wt %, viscosity cP, asymmetry %) of the sim's default push per regression level."""
-    from visclab.fluids import label_for_glycerol
-
     rows = []
     for percent in GLYCEROL_REGRESSION_WT_PERCENT:
         label = label_for_glycerol(percent, "wt", 20.0)
@@ -436,8 +434,6 @@ def glycerol_sloshing(
     """(wt %, viscosity cP, :func:`measure_sloshing`) of the sim's default push per
     glycerol regression level (320 × 240 masks; ``nuisance_scale`` 1: the demo's masks,
     the outline model included)."""
-    from visclab.fluids import label_for_glycerol
-
     rows = []
     for percent in GLYCEROL_REGRESSION_WT_PERCENT:
         label = label_for_glycerol(percent, "wt", 20.0)
@@ -462,8 +458,7 @@ def glycerol_level_separations(
     """d′ (``class_overlap.separation``) between neighbouring glycerol levels in
     ``wt_percents``, on the clip's surface motion (the asymmetry over its five 50-frame
     spans) of true 480 × 360 masks with the demo's nuisances, one seed per repetition."""
-    from visclab.fluids import label_for_glycerol
-    from visclab.masks.surface import surface_motion_percent
+    # Lazy: sim.class_overlap imports this module.
     from visclab.sim.class_overlap import separation
 
     features = []

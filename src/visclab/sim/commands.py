@@ -5,10 +5,16 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
+import numpy as np
 import typer
+from rich.console import Console
+from rich.table import Table
 
+from visclab import fluids as catalog
+from visclab.atomic_file import FileWriteError, overwrite_refusal, write_bytes_atomic
 from visclab.cli_bounds import SEED_MAX
 from visclab.formats.protocol import MAX_PUSH_DURATION_S
+from visclab.sim.errors import SimError
 
 if TYPE_CHECKING:
     import numpy as np
@@ -33,10 +39,6 @@ def fluids(
     Examples: `visclab fluids`, `visclab fluids oil`,
     `visclab fluids glycerol 60 --basis wt --temperature 20`.
     """
-    from rich.console import Console
-    from rich.table import Table
-
-    from visclab import fluids as catalog
 
     console = Console()
     if name is None:
@@ -104,8 +106,6 @@ def _image_path(text: str, force: bool = False) -> Path:
         SimError: another suffix, a folder, a folder that does not exist, or a file that
             exists (without ``force``).
     """
-    from visclab.atomic_file import overwrite_refusal
-    from visclab.sim.errors import SimError
 
     path = Path(text)
     if path.suffix.lower() not in IMAGE_SUFFIXES:
@@ -127,10 +127,8 @@ def _write_image(path: Path, image: np.ndarray) -> None:
     Raises:
         SimError: encoding failed, or the disk is full, read-only or not permitted.
     """
+    # Lazy: `visclab --help` must not load cv2.
     import cv2
-
-    from visclab.atomic_file import FileWriteError, write_bytes_atomic
-    from visclab.sim.errors import SimError
 
     encoded, data = cv2.imencode(path.suffix.lower(), image)
     if not encoded:
@@ -153,8 +151,6 @@ def _push_duration(value: float) -> float:
 
 def _glycerol_percent(fluid: str) -> float:
     """The PERCENT of ``glycerol:PERCENT`` (the catalog checks its range)."""
-    from visclab.sim.errors import SimError
-
     text = fluid.split(":", 1)[1]
     try:
         return float(text)
@@ -163,8 +159,6 @@ def _glycerol_percent(fluid: str) -> float:
 
 
 def _parse_resolution(text: str) -> tuple[int, int]:
-    from visclab.sim.errors import SimError
-
     try:
         width, height = (int(v) for v in text.lower().split("x"))
     except ValueError:
@@ -194,10 +188,10 @@ def preview(
     force: Annotated[bool, typer.Option("--force", help="replace an existing --out image")] = False,
 ) -> None:
     """Render a default push (grasp, 0.30 m push, settling) as a contact sheet of frames."""
+    # Lazy: `visclab --help` must not load cv2.
     import cv2
-    import numpy as np
 
-    from visclab import fluids as catalog
+    # Lazy: `visclab --help` loads only what lists the commands.
     from visclab.sim.config import SimConfig
     from visclab.sim.lab import SimLab
 
@@ -262,9 +256,8 @@ def calibrate(
     ] = "../shared/data/vid2visc-masks",
 ) -> None:
     """Measure the real mask videos and the sim's default push of the same fluids."""
-    from rich.console import Console
-    from rich.table import Table
 
+    # Lazy: `visclab --help` must not load cv2 or pymunk.
     from visclab.sim.calibration import (
         ASYMMETRY_TOLERANCE,
         EXEMPT_RATIO_GUARD_FACTOR,
@@ -274,7 +267,6 @@ def calibrate(
         glycerol_asymmetry_percent,
         real_asymmetry_percent,
     )
-    from visclab.sim.errors import SimError
 
     folder = Path(videos)
     if not folder.is_dir():
@@ -341,8 +333,7 @@ def calibrate(
 
 def _print_class_overlap(console) -> None:
     """Where the classification fluids' ranges meet (``visclab.sim.class_overlap``)."""
-    from rich.table import Table
-
+    # Lazy: `visclab --help` must not load cv2 or pymunk.
     from visclab.sim.class_overlap import OVERLAP_ZONES, SEPARABLE_D_PRIME, zone_edge_separation
 
     zones = Table(

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from visclab.fluids import GLYCEROL_DYE_BGR
+from visclab.fluids import FLUID_CLASSES, GLYCEROL_DYE_BGR
 from visclab.sim.errors import SimError
 
 BOTTLE_OUTER_LENGTH_M = 0.20
@@ -113,14 +113,11 @@ class SimConfig:
             math.isfinite(v) and abs(v) < 2.0 for v in self.home_position_m
         ):
             problems.append(f"home_position_m {self.home_position_m} (three numbers in m)")
-        if self.fluid_class:
-            from visclab.fluids import FLUID_CLASSES
-
-            if self.fluid_class not in FLUID_CLASSES:
-                problems.append(
-                    f"fluid_class {self.fluid_class!r} (use one of {', '.join(FLUID_CLASSES)}, "
-                    "or '' for a Newtonian fluid such as a glycerol solution)"
-                )
+        if self.fluid_class and self.fluid_class not in FLUID_CLASSES:
+            problems.append(
+                f"fluid_class {self.fluid_class!r} (use one of {', '.join(FLUID_CLASSES)}, "
+                "or '' for a Newtonian fluid such as a glycerol solution)"
+            )
         if problems:
             raise SimError("invalid SimConfig: " + "; ".join(problems))
 
@@ -129,8 +126,6 @@ class SimConfig:
         """The viscosity the sloshing feels: the label times the class's low-shear factor."""
         if not self.fluid_class:
             return self.viscosity_cp
-        from visclab.fluids import FLUID_CLASSES
-
         return self.viscosity_cp * FLUID_CLASSES[self.fluid_class].low_shear_viscosity_factor
 
     @property

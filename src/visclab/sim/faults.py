@@ -6,6 +6,7 @@ What each fault is, and its defaults, is the protocol's record
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from visclab.formats.sim_faults import SimFault
@@ -52,8 +53,6 @@ class EpisodeFaults:
         for f in self._faults:
             inside = f.active(elapsed_s)
             if f.kind == "dark_frames" and inside:
-                import cv2
-
                 image = cv2.convertScaleAbs(image, alpha=f.size)
             elif f.kind == "occluder" and inside:
                 image = _occlude(image, (elapsed_s - f.start) / f.duration)

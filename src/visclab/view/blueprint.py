@@ -123,6 +123,7 @@ def class_style(classes: Sequence[str]) -> SeriesStyle:
 
 def time_columns(times_ns: np.ndarray, start_ns: int) -> list[Any]:
     """Both timelines for a column of episode-clock times."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     times = np.asarray(times_ns, dtype=np.int64)
@@ -144,6 +145,7 @@ def start_recording(rec: Any, episode_id: str, record_start_ns: int) -> None:
 
 
 def new_recording(episode_id: str) -> Any:
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     return rr.RecordingStream(APPLICATION_ID, recording_id=episode_id, send_properties=False)
@@ -153,6 +155,7 @@ def new_recording(episode_id: str) -> Any:
 
 
 def series_lines(style: SeriesStyle) -> Any:
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     if style.step:
@@ -176,6 +179,7 @@ def log_styles(
     viscosity: bool = False,
 ) -> None:
     """The static series styles (names, colours, step mode) of every plot."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     for entity, style in STATE_SERIES.items():
@@ -250,6 +254,7 @@ class StateColumns:
 
 def log_state(rec: Any, state: StateColumns, start_ns: int) -> None:
     """Every plotted state series, as columns on both timelines."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     if not len(state):
@@ -272,6 +277,7 @@ def log_jpeg_frames(
     start_ns: int,
     entity: str = CAMERA,
 ) -> None:
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     if not len(jpegs):
@@ -289,6 +295,7 @@ def event_text(event: EpisodeEvent) -> str:
 
 def log_event(rec: Any, event: EpisodeEvent, start_ns: int) -> None:
     """One event in the event log and, for phase markers, one step of the phase plot."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     set_time(rec, event.time_ns, start_ns)
@@ -299,6 +306,7 @@ def log_event(rec: Any, event: EpisodeEvent, start_ns: int) -> None:
 
 
 def log_labels(rec: Any, meta: EpisodeMetadata, extra: Sequence[tuple[str, str]] = ()) -> None:
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     rec.log(
@@ -310,6 +318,7 @@ def log_labels(rec: Any, meta: EpisodeMetadata, extra: Sequence[tuple[str, str]]
 
 def log_qa(rec: Any, markdown: str) -> None:
     """The QA panel's text (``visclab.qa.QaReport.markdown``), static like the labels."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     rec.log(QA, rr.TextDocument(markdown, media_type="text/markdown"), static=True)
@@ -411,6 +420,7 @@ def blueprint(
     names the further cameras of the episode: each gets its own view beside the primary
     camera's.
     """
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun.blueprint as rrb
 
     ranges = ranges or {}

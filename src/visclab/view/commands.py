@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.console import Console
 
 from visclab.cli_bounds import PORT_MAX, PORT_MIN
 
@@ -62,8 +63,7 @@ def view(
 
     The viewer visclab starts (a window, or with --web a web server) ends with this
     command: close the window or press Ctrl-C."""
-    from rich.console import Console
-
+    # Lazy: `visclab --help` loads only what lists the commands.
     from visclab.episode_log.inputs import episode_logs, partial_logs
     from visclab.view.recordings import save_recordings, show_recordings
 

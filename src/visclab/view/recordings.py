@@ -32,10 +32,14 @@ either is ended when ``visclab view`` ends.
 from __future__ import annotations
 
 import contextlib
+import errno as errnos
 import os
 import re
+import shutil
 import signal
 import subprocess
+import sys
+import tempfile
 import threading
 import time
 import traceback
@@ -47,10 +51,18 @@ from typing import Any
 
 import numpy as np
 
+from visclab.atomic_file import (
+    FileWriteError,
+    as_write_error,
+    check_writable,
+    make_dirs,
+    overwrite_refusal,
+)
 from visclab.episode_log.errors import LogError, LogExistsError
 from visclab.episode_log.reader import EpisodeReader
 from visclab.formats.errors import FormatError
 from visclab.formats.log_schema import EVENT_RECORD_START, QA_METADATA_NAME
+from visclab.formats.qa_record import QaReport
 from visclab.view import blueprint as vd
 from visclab.view import scene as scene_view
 from visclab.view.viewer import ViewerProcess, rerun_binary, ssh_hint, start_viewer
@@ -140,6 +152,7 @@ def _surface_columns(surface: Any) -> np.ndarray:
 
 def log_episode(rec: Any, log: EpisodeReader, *, blueprint: Any | None = None) -> None:
     """Send one episode to ``rec`` through the view definition, blueprint included."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     meta = log.metadata
@@ -183,8 +196,6 @@ def _log_camera_frames(rec: Any, log: EpisodeReader, start_ns: int, entity: str)
 
 def qa_markdown(log: EpisodeReader) -> str:
     """The stored ``visclab.episode.qa`` record as the QA panel's text."""
-    from visclab.formats.qa_record import QaReport
-
     record = log.metadata_record(QA_METADATA_NAME)
     if record is None:
         return "No QA in this log: run `visclab qa` on it."
@@ -223,6 +234,7 @@ def log_scene(rec: Any, log: EpisodeReader, start_ns: int) -> None:
 def rrd_row_counts(path: Path, recording_id: str | None = None) -> Counter[tuple[str, str]]:
     """Rows per (entity, component) in a recording of an .rrd (the first one, or the one
     with this id), read with Rerun's own reader."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     from rerun.chunk import RrdReader
 
     reader = RrdReader(path)
@@ -254,6 +266,7 @@ def verify_rrd(
         LogError: the file is unreadable, belongs to another recording, or lacks frames
             or series.
     """
+    # Lazy: rerun loads only where something is drawn (not to record).
     from rerun.chunk import RrdReader
 
     try:
@@ -361,10 +374,6 @@ def rrd_write_error(target: Path, partial: Path, error: RuntimeError) -> LogErro
     """One message for a failed Rerun file write: the disk full, read-only or not
     permitted (its errno, or else the free space left beside ``partial``), or Rerun's own
     words."""
-    import errno as errnos
-    import shutil
-
-    from visclab.atomic_file import as_write_error
 
     found = _OS_ERROR.search(str(error))
     code = int(found.group(1)) if found else None
@@ -402,6 +411,7 @@ def write_rrd(
 def write_overview_rrd(overview: Any, target: Path, partial: Path) -> None:
     """Write the session overview recording (:mod:`visclab.view.session`) like
     :func:`write_rrd`."""
+    # Lazy: view.session imports this module.
     from visclab.view import session as session_view
 
     def make() -> tuple[Any, Any]:
@@ -452,8 +462,6 @@ class _HeldOutput:
 def _stderr_held() -> Iterator[_HeldOutput]:
     """Send file descriptor 2 to a temporary file for the block; afterwards copy it back
     to the real stderr unless the block called ``drop()``."""
-    import sys
-    import tempfile
 
     held = _HeldOutput()
     with contextlib.suppress(OSError, ValueError):
@@ -495,6 +503,7 @@ def save_recordings(
             ``visclab recover``), a target exists without ``overwrite``, or a saved file
             fails verification (it is then removed).
     """
+    # Lazy: view.session imports this module.
     from visclab.view import session as session_view
 
     readers = _open_viewable(logs)  # validate everything before writing anything
@@ -515,7 +524,6 @@ def save_recordings(
         overview_target = save / rrd_file_name(overview.recording_id)
         if overview_target in targets:
             raise LogError(f"an episode id maps to {overview_target.name}; view them apart")
-    from visclab.atomic_file import FileWriteError, check_writable, make_dirs, overwrite_refusal
 
     all_targets = targets + ([overview_target] if overview_target is not None else [])
     for target in all_targets:
@@ -578,8 +586,6 @@ def save_session_rrd(
     """Every episode's recording and the overview in one .rrd: each is written on its own
     into a scratch folder beside ``target``, merged with ``rerun rrd merge`` (which keeps
     the recordings apart), re-read and checked, then renamed to ``target``."""
-    import shutil
-    import tempfile
 
     partial = target.with_name(target.name + ".partial")
     partial.unlink(missing_ok=True)
@@ -628,6 +634,7 @@ def verify_overview(path: Path, recording_id: str) -> None:
     Raises:
         LogError: it is not, or ``path`` is unreadable.
     """
+    # Lazy: view.session imports this module.
     from visclab.view import session as session_view
 
     try:
@@ -649,6 +656,7 @@ def verify_session_rrd(
     Raises:
         LogError: a recording is missing, incomplete or the file is unreadable.
     """
+    # Lazy: rerun loads only where something is drawn (not to record).
     from rerun.chunk import RrdReader
 
     try:
@@ -690,6 +698,7 @@ def show_recordings(
     Raises:
         LogError: an unreadable log, no display without ``web``, or no viewer.
     """
+    # Lazy: view.session imports this module.
     from visclab.view import session as session_view
 
     readers = _open_viewable(logs)

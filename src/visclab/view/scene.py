@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from visclab.robot_model.geometry import VISUALS
-from visclab.robot_model.kinematics import joint_transforms, pose_matrix
+from visclab.robot_model.kinematics import joint_transforms, matrix_to_quaternion, pose_matrix
 from visclab.robot_model.panda import BASE_LINK
 from visclab.view import blueprint as vd
 
@@ -41,6 +41,7 @@ def link_entity(link: str) -> str:
 
 def log_robot_model(rec: Any) -> None:
     """The world's axes and every link's static geometry (once per recording)."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -78,8 +79,6 @@ def link_pose_columns(
     joint_positions_rad: np.ndarray, finger_positions_m: np.ndarray
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Every link's pose in the base frame per sample: link -> (N × 3 m, N × 4 xyzw)."""
-    from visclab.robot_model.kinematics import matrix_to_quaternion
-
     n = len(joint_positions_rad)
     translations = {link: np.zeros((n, 3)) for link in LINKS}
     quaternions = {link: np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)) for link in LINKS}
@@ -100,6 +99,7 @@ def log_arm(
     start_ns: int,
 ) -> None:
     """The links' poses over time, as columns on both timelines."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     if not len(times_ns):
@@ -132,6 +132,7 @@ def log_camera(
 ) -> None:
     """The camera's pose and, with its intrinsics, its frustum (static); ``entity``: a
     further camera's (:func:`camera_3d_entity`)."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     rec.log(
@@ -162,6 +163,7 @@ def log_scene_points(
     rec: Any, time_ns: int, points_m: np.ndarray, colors_rgba: np.ndarray, start_ns: int
 ) -> None:
     """One frame's bottle and fluid-surface points."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     vd.set_time(rec, time_ns, start_ns)

@@ -24,6 +24,7 @@ application: the episodes share theirs, the overview has its layout.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +35,12 @@ import numpy as np
 from visclab.episode_log.reader import EpisodeReader
 from visclab.formats.errors import FormatError
 from visclab.formats.log_schema import QA_METADATA_NAME
+from visclab.formats.qa_record import QaReport
+from visclab.formats.session_record import MANIFEST_NAME, SessionManifest
+from visclab.qa.errors import QaError
+from visclab.qa.inputs import read_qa_inputs
 from visclab.view import blueprint as vd
+from visclab.view.recordings import episode_view_ranges, further_cameras, record_start_ns
 
 OVERVIEW_APPLICATION_ID = "visclab-session"
 SURFACE = "/overview/surface"
@@ -114,8 +120,6 @@ def session_ids(readers: Sequence[EpisodeReader]) -> list[str]:
 
 def _qa_of(reader: EpisodeReader) -> tuple[str | None, bool, str]:
     """(QA verdict text, outlier?, the outlier check's detail) from the stored record."""
-    from visclab.formats.qa_record import QaReport
-
     record = reader.metadata_record(QA_METADATA_NAME)
     if record is None:
         return None, False, ""
@@ -130,8 +134,6 @@ def _qa_of(reader: EpisodeReader) -> tuple[str | None, bool, str]:
 
 def _session_entries(logs: Sequence[Path]) -> dict[Path, tuple[Any, Any]]:
     """Session folders of the logs -> (manifest, entries by resolved log path)."""
-    from visclab.formats.session_record import MANIFEST_NAME, SessionManifest
-
     found: dict[Path, tuple[Any, Any]] = {}
     for log in logs:
         folder = log.resolve().parent.parent
@@ -149,8 +151,6 @@ def _session_entries(logs: Sequence[Path]) -> dict[Path, tuple[Any, Any]]:
 def surface_curve(reader: EpisodeReader, start_ns: int) -> tuple[np.ndarray, np.ndarray]:
     """The fluid's top-edge slope per frame (QA's measure), against seconds since
     ``start_ns``; frames where no fluid was found are left out."""
-    from visclab.qa.errors import QaError
-    from visclab.qa.inputs import read_qa_inputs
 
     try:
         inputs = read_qa_inputs(reader.path)
@@ -165,8 +165,6 @@ def surface_curve(reader: EpisodeReader, start_ns: int) -> tuple[np.ndarray, np.
 
 def build_overview(readers: Sequence[EpisodeReader]) -> SessionOverview:
     """The overview of these episodes, with the rest of their sessions' plan."""
-    from visclab.view.recordings import record_start_ns
-
     logs = [r.path for r in readers]
     sessions = _session_entries(logs)
     rows: list[EpisodeRow] = []
@@ -269,13 +267,12 @@ def table_markdown(overview: SessionOverview) -> str:
 
 
 def _entity(episode_id: str) -> str:
-    import re
-
     return re.sub(r"[^A-Za-z0-9_.-]", "_", episode_id)
 
 
 def log_overview(rec: Any, overview: SessionOverview) -> None:
     """Send the overview's plot and table to ``rec``."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     rec.send_recording_name(f"overview: {overview.recording_id.removesuffix('/overview')}")
@@ -319,6 +316,7 @@ def log_overview(rec: Any, overview: SessionOverview) -> None:
 def overview_blueprint(overview: SessionOverview) -> Any:
     """The overview's layout: the plot above the table; the recordings list open, so every
     episode can be picked from it."""
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun.blueprint as rrb
 
     legend = len(overview.curves) <= 40
@@ -349,6 +347,7 @@ def overview_blueprint(overview: SessionOverview) -> Any:
 
 
 def new_overview_recording(overview: SessionOverview) -> Any:
+    # Lazy: rerun loads only where something is drawn (not to record).
     import rerun as rr
 
     return rr.RecordingStream(
@@ -359,8 +358,6 @@ def new_overview_recording(overview: SessionOverview) -> Any:
 def shared_blueprint(readers: Sequence[EpisodeReader]) -> Any:
     """The episode blueprint for several episodes at once: y ranges covering them all and
     the longest duration, so every episode recording has the same one."""
-    from visclab.view.recordings import episode_view_ranges, further_cameras
-
     ranges: dict[str, tuple[float, float]] = {}
     longest = 0.0
     cameras: list[str] = []

@@ -21,6 +21,7 @@ also lived :data:`NATIVE_SETTLE_S` without such an error.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import re
 import shutil
@@ -35,6 +36,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import quote
 
+import rerun_cli
+
 from visclab.episode_log.errors import LogError
 
 QUIET_ENV = {"RERUN_TELEMETRY_ENABLED": "false"}
@@ -45,8 +48,6 @@ FATAL_PREFIX = "Error:"
 def rerun_binary() -> str:
     """The real viewer binary (not the Python wrapper), or the wrapper as a last resort."""
     with contextlib.suppress(ImportError):
-        import rerun_cli
-
         real = Path(rerun_cli.__file__).parent / ("rerun.exe" if os.name == "nt" else "rerun")
         if real.is_file():
             return str(real)
@@ -97,8 +98,6 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
     os.setsid()
     if sys.platform == "linux":
         with contextlib.suppress(Exception):
-            import ctypes
-
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 

@@ -363,98 +363,21 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
     """
     path = Path(path)
     state = ScanState(path)
-    topic_of: dict[int, str] = {}
-    times: dict[str, list[int]] = {}
-    camera_seq: list[int] = []
-    sequences: dict[str, list[int]] = {}  # every camera's color topic
-    events: list[EpisodeEvent] = []
-    metadata: dict[str, dict[str, str]] = {}
-    bad_events = orphans = 0
-    for record in scan_records(path, state, validate_crcs=True):
-        if isinstance(record, Message):
-            topic = topic_of.get(record.channel_id)
-            if topic is None:
-                channel = state.channels.get(record.channel_id)
-                if channel is None:  # its channel record is damaged: the message is unusable
-                    orphans += 1
-                    continue
-                topic = topic_of[record.channel_id] = channel.topic
-            times.setdefault(topic, []).append(record.publish_time)
-            if topic.startswith("/camera/") and topic.endswith("/color"):
-                sequences.setdefault(topic, []).append(record.sequence)
-            elif topic == TOPIC_EVENTS:
-                try:
-                    events.append(codec.decode_event(record.data))
-                except DecodeError:
-                    bad_events += 1
-        elif isinstance(record, Metadata):
-            metadata.setdefault(record.name, dict(record.metadata))
+    scanned = _scan(path, state)
+    times, sequences, metadata = scanned.times, scanned.sequences, scanned.metadata
     meta = scanned_metadata(path, state, metadata)
-
     topic_names = {c.topic for c in state.channels.values()}
-    stats: dict[str, TopicStats] = {}
-    for topic in sorted(topic_names):
-        arr = np.asarray(times.get(topic, []), dtype=np.int64)
-        stats[topic] = TopicStats(
-            count=int(arr.size),
-            rate_hz=rate_hz(arr),
-            largest_gap_s=largest_gap_s(arr),
-            first_time_ns=int(arr.min()) if arr.size else None,
-            last_time_ns=int(arr.max()) if arr.size else None,
-        )
+    stats = _topic_stats(topic_names, times)
     all_times = [s for s in stats.values() if s.count]
     start = min((s.first_time_ns for s in all_times), default=None)  # type: ignore[type-var]
     end = max((s.last_time_ns for s in all_times), default=None)  # type: ignore[type-var]
-
     camera_seq = sequences.get(TOPIC_CAMERA, [])
     cam_t = np.asarray(times.get(TOPIC_CAMERA, []), dtype=np.int64)
     gaps = frame_gaps(np.asarray(camera_seq, dtype=np.int64), cam_t, _nominal_fps(meta))
-    cameras: dict[str, CameraSummary] = {}
-    for position, name in enumerate(meta.camera_names()):
-        topics = camera_topics(name, primary=position == 0)
-        if topics.color not in topic_names:
-            continue
-        t = np.asarray(times.get(topics.color, []), dtype=np.int64)
-        fps = _nominal_fps(meta) if position == 0 else meta.camera_fps_of(name)
-        missing_frames = frame_gaps(np.asarray(sequences.get(topics.color, [])), t, fps)
-        cameras[name] = CameraSummary(
-            topic=topics.color,
-            frames=int(t.size),
-            fps=rate_hz(t),
-            dropped_frames=sum(g.missing for g in missing_frames),
-            largest_gap_s=largest_gap_s(t),
-        )
-    events.sort(key=lambda e: e.time_ns)
+    events = sorted(scanned.events, key=lambda e: e.time_ns)
     close = metadata.get(CLOSE_METADATA_NAME)
     missing = [t for t in REQUIRED_TOPICS if t not in topic_names]
-
-    warnings: list[str] = []
-    if state.truncated:
-        warnings.append(
-            f"truncated: {state.stop_reason or 'no footer'}; repair with "
-            f"`visclab recover {path} -o FIXED.mcap`"
-        )
-    if missing:
-        warnings.append(f"missing required topic(s): {', '.join(missing)}")
-    if state.bad_chunk_spans_ns:
-        warnings.append(
-            f"{len(state.bad_chunk_spans_ns)} damaged chunk(s) skipped; repair with "
-            f"`visclab recover {path} -o FIXED.mcap`"
-        )
-    if bad_events:
-        warnings.append(f"{bad_events} event message(s) could not be decoded")
-    if orphans:
-        warnings.append(f"{orphans} message(s) name a channel the file does not define (damaged)")
-    if not state.truncated and not any(e.name == EVENT_RECORD_END for e in events):
-        warnings.append("no record_end event (the recording did not finish normally)")
-    if close is not None and close.get("status") not in (None, "complete"):
-        warnings.append(f"writer closed the log with status {close.get('status')!r}")
-    if camera_seq and np.any(np.diff(np.asarray(camera_seq)) <= 0):
-        warnings.append("camera frame indices are not strictly increasing")
-    bad_label = label_problem(meta)
-    if bad_label is not None:
-        warnings.append(f"{bad_label}: build-dataset leaves this log out")
-
+    warnings = _warnings(path, state, scanned, meta, missing)
     joint = stats.get(TOPIC_JOINT_STATES)
     camera = stats.get(TOPIC_CAMERA)
     return EpisodeSummary(
@@ -479,5 +402,114 @@ def inspect_log(path: str | os.PathLike[str]) -> EpisodeSummary:
         missing_topics=missing,
         warnings=warnings,
         damaged_chunks=len(state.bad_chunk_spans_ns),
-        cameras=cameras,
+        cameras=_camera_summaries(meta, topic_names, times, sequences),
     )
+
+
+@dataclass
+class _Scanned:
+    """What one pass over a log's records gathers."""
+
+    times: dict[str, list[int]] = field(default_factory=dict)  # publish times by topic
+    sequences: dict[str, list[int]] = field(default_factory=dict)  # every camera's color topic
+    events: list[EpisodeEvent] = field(default_factory=list)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    bad_events: int = 0
+    orphans: int = 0  # messages whose channel record is damaged
+
+
+def _scan(path: Path, state: ScanState) -> _Scanned:
+    scanned = _Scanned()
+    topic_of: dict[int, str] = {}
+    for record in scan_records(path, state, validate_crcs=True):
+        if isinstance(record, Message):
+            topic = topic_of.get(record.channel_id)
+            if topic is None:
+                channel = state.channels.get(record.channel_id)
+                if channel is None:  # its channel record is damaged: the message is unusable
+                    scanned.orphans += 1
+                    continue
+                topic = topic_of[record.channel_id] = channel.topic
+            scanned.times.setdefault(topic, []).append(record.publish_time)
+            if topic.startswith("/camera/") and topic.endswith("/color"):
+                scanned.sequences.setdefault(topic, []).append(record.sequence)
+            elif topic == TOPIC_EVENTS:
+                try:
+                    scanned.events.append(codec.decode_event(record.data))
+                except DecodeError:
+                    scanned.bad_events += 1
+        elif isinstance(record, Metadata):
+            scanned.metadata.setdefault(record.name, dict(record.metadata))
+    return scanned
+
+
+def _topic_stats(topic_names: set[str], times: dict[str, list[int]]) -> dict[str, TopicStats]:
+    stats: dict[str, TopicStats] = {}
+    for topic in sorted(topic_names):
+        arr = np.asarray(times.get(topic, []), dtype=np.int64)
+        stats[topic] = TopicStats(
+            count=int(arr.size),
+            rate_hz=rate_hz(arr),
+            largest_gap_s=largest_gap_s(arr),
+            first_time_ns=int(arr.min()) if arr.size else None,
+            last_time_ns=int(arr.max()) if arr.size else None,
+        )
+    return stats
+
+
+def _camera_summaries(
+    meta: EpisodeMetadata,
+    topic_names: set[str],
+    times: dict[str, list[int]],
+    sequences: dict[str, list[int]],
+) -> dict[str, CameraSummary]:
+    """Each camera's frames, rate and drops, the primary first."""
+    cameras: dict[str, CameraSummary] = {}
+    for position, name in enumerate(meta.camera_names()):
+        topics = camera_topics(name, primary=position == 0)
+        if topics.color not in topic_names:
+            continue
+        t = np.asarray(times.get(topics.color, []), dtype=np.int64)
+        fps = _nominal_fps(meta) if position == 0 else meta.camera_fps_of(name)
+        missing_frames = frame_gaps(np.asarray(sequences.get(topics.color, [])), t, fps)
+        cameras[name] = CameraSummary(
+            topic=topics.color,
+            frames=int(t.size),
+            fps=rate_hz(t),
+            dropped_frames=sum(g.missing for g in missing_frames),
+            largest_gap_s=largest_gap_s(t),
+        )
+    return cameras
+
+
+def _warnings(
+    path: Path, state: ScanState, scanned: _Scanned, meta: EpisodeMetadata, missing: list[str]
+) -> list[str]:
+    """What a reader of the summary should know: damage, missing topics, an unfinished
+    recording, a label build-dataset cannot use."""
+    warnings: list[str] = []
+    repair = f"repair with `visclab recover {path} -o FIXED.mcap`"
+    if state.truncated:
+        warnings.append(f"truncated: {state.stop_reason or 'no footer'}; {repair}")
+    if missing:
+        warnings.append(f"missing required topic(s): {', '.join(missing)}")
+    if state.bad_chunk_spans_ns:
+        warnings.append(f"{len(state.bad_chunk_spans_ns)} damaged chunk(s) skipped; {repair}")
+    if scanned.bad_events:
+        warnings.append(f"{scanned.bad_events} event message(s) could not be decoded")
+    if scanned.orphans:
+        warnings.append(
+            f"{scanned.orphans} message(s) name a channel the file does not define (damaged)"
+        )
+    if not state.truncated and not any(e.name == EVENT_RECORD_END for e in scanned.events):
+        warnings.append("no record_end event (the recording did not finish normally)")
+    close = scanned.metadata.get(CLOSE_METADATA_NAME)
+    if close is not None and close.get("status") not in (None, "complete"):
+        warnings.append(f"writer closed the log with status {close.get('status')!r}")
+    camera_seq = scanned.sequences.get(TOPIC_CAMERA, [])
+    if camera_seq and np.any(np.diff(np.asarray(camera_seq)) <= 0):
+        warnings.append("camera frame indices are not strictly increasing")
+    bad_label = label_problem(meta)
+    if bad_label is not None:
+        warnings.append(f"{bad_label}: build-dataset leaves this log out")
+    return warnings

@@ -21,7 +21,7 @@ from visclab.atomic_file import FileWriteError
 from visclab.collection.backends import CameraFactory, Station
 from visclab.collection.errors import CollectionError
 from visclab.collection.interrupts import InterruptGuard, SessionInterrupted
-from visclab.collection.labels import sample_label
+from visclab.collection.labels import SampleLabel, sample_label
 from visclab.collection.plan import plan_episodes
 from visclab.collection.resume import check_session_id, plan_resume
 from visclab.collection.session_files import (
@@ -32,7 +32,12 @@ from visclab.collection.session_files import (
 )
 from visclab.collection.session_runner import RoundDeadline, SessionRunner
 from visclab.formats.protocol import Protocol, load_protocol
-from visclab.formats.session_record import EpisodeStatus, RunRecord, SessionManifest
+from visclab.formats.session_record import (
+    EpisodeStatus,
+    PlannedEpisode,
+    RunRecord,
+    SessionManifest,
+)
 
 if TYPE_CHECKING:
     from visclab.collection.live import LiveEstimateSource
@@ -147,68 +152,19 @@ def _record_session(
     protocol: Path | str | Protocol, guard: InterruptGuard, options: SessionOptions
 ) -> SessionResult:
     """:func:`record_session` under its signal ``guard``."""
-    robot, camera, only, resume = options.robot, options.camera, options.only, options.resume
-    repetitions, resolution = options.repetitions, options.resolution
-    session_id = options.session_id
-    fast, realtime, state_rate = options.fast, options.realtime, options.state_rate
     console = options.console or Console()
     if not isinstance(protocol, Protocol):
         protocol = load_protocol(protocol)
     # Labels first: a sample whose label cannot be computed leaves no folder behind.
     labels = {s.name: sample_label(s, protocol.seed) for s in protocol.samples}
-    out = Path(options.out)
-    if resume is not None:
-        plan = plan_resume(
-            out, resume, protocol, only=only, repetitions=repetitions, resolution=resolution
-        )
-        manifest, todo, resolution, session_id = plan.manifest, plan.todo, plan.resolution, resume
-        session_dir = manifest.session_dir
-        check_session_writable(session_dir, session_id)
-        station = Station(
-            protocol, robot=robot, camera=camera, resolution=resolution, fast=fast,
-            realtime=realtime, state_rate=state_rate,
-        )  # fmt: skip
-        station.check_camera()
-        station.check_plan(todo, labels)
-        for stem in plan.kept:
-            console.print(
-                f"{stem}: its log is complete and closed; kept as recorded",
-                markup=False,
-                highlight=False,
-            )
-        for stem in plan.missing:
-            console.print(
-                f"{stem}: recorded, but its log {manifest.episode_path(stem)} is missing; "
-                "recording it again",
-                style="yellow",
-                markup=False,
-                highlight=False,
-            )
-    else:
-        session_id = session_id or f"{datetime.now(UTC):%Y%m%dT%H%M%SZ}-{protocol.name}"
-        check_session_id(session_id, "--session-id")
-        todo = plan_episodes(protocol, only=only, repetitions=repetitions)
-        # Built and its camera opened before the folder: a bad backend writes nothing.
-        station = Station(
-            protocol, robot=robot, camera=camera, resolution=resolution, fast=fast,
-            realtime=realtime, state_rate=state_rate,
-        )  # fmt: skip
-        station.check_camera()
-        station.check_plan(todo, labels)
-        session_dir = out / session_id
-        check_session_writable(out, session_id)
-        with guard.shielded():
-            manifest = SessionManifest.create(
-                session_dir,
-                session_id,
-                protocol,
-                todo,
-                robot=robot,
-                camera=station.camera_name,
-                resolution=station.resolution,
-                software_version=__version__,
-            )
-
+    opened = (
+        _resumed_session(protocol, labels, options, console)
+        if options.resume is not None
+        else _new_session(protocol, labels, options, guard)
+    )
+    manifest, todo, station = opened.manifest, opened.todo, opened.station
+    session_dir, session_id = manifest.session_dir, opened.session_id
+    out, fast = Path(options.out), options.fast
     prompt = options.prompt
     prompts = (not options.yes and station.hardware) if prompt is None else prompt
     result = SessionResult(session_dir=session_dir, session_id=session_id)
@@ -259,6 +215,92 @@ def _record_session(
                 _close_run(runner, manifest, result)
     guard.check()  # a signal while the run was closed: it stopped the session all the same
     return result
+
+
+@dataclass(frozen=True)
+class _OpenedSession:
+    """A session ready to record: its record, the episodes to do, the station to do them."""
+
+    manifest: SessionManifest
+    todo: list[PlannedEpisode]
+    station: Station
+    session_id: str
+
+
+def _station(
+    protocol: Protocol, options: SessionOptions, resolution: tuple[int, int] | None
+) -> Station:
+    """The robot and camera backends, built and their camera opened and closed once, so a
+    bad backend or camera fails before anything is written."""
+    station = Station(
+        protocol, robot=options.robot, camera=options.camera, resolution=resolution,
+        fast=options.fast, realtime=options.realtime, state_rate=options.state_rate,
+    )  # fmt: skip
+    station.check_camera()
+    return station
+
+
+def _resumed_session(
+    protocol: Protocol, labels: dict[str, SampleLabel], options: SessionOptions, console: Console
+) -> _OpenedSession:
+    """``--resume``: the session's record, the episodes it still lacks, and its station."""
+    assert options.resume is not None
+    plan = plan_resume(
+        Path(options.out),
+        options.resume,
+        protocol,
+        only=options.only,
+        repetitions=options.repetitions,
+        resolution=options.resolution,
+    )
+    manifest = plan.manifest
+    check_session_writable(manifest.session_dir, options.resume)
+    station = _station(protocol, options, plan.resolution)
+    station.check_plan(plan.todo, labels)
+    for stem in plan.kept:
+        console.print(
+            f"{stem}: its log is complete and closed; kept as recorded",
+            markup=False,
+            highlight=False,
+        )
+    for stem in plan.missing:
+        console.print(
+            f"{stem}: recorded, but its log {manifest.episode_path(stem)} is missing; "
+            "recording it again",
+            style="yellow",
+            markup=False,
+            highlight=False,
+        )
+    return _OpenedSession(manifest, plan.todo, station, options.resume)
+
+
+def _new_session(
+    protocol: Protocol,
+    labels: dict[str, SampleLabel],
+    options: SessionOptions,
+    guard: InterruptGuard,
+) -> _OpenedSession:
+    """A new session folder and its record, written only once everything checked out."""
+    session_id = options.session_id or f"{datetime.now(UTC):%Y%m%dT%H%M%SZ}-{protocol.name}"
+    check_session_id(session_id, "--session-id")
+    todo = plan_episodes(protocol, only=options.only, repetitions=options.repetitions)
+    # Built and its camera opened before the folder: a bad backend writes nothing.
+    station = _station(protocol, options, options.resolution)
+    station.check_plan(todo, labels)
+    out = Path(options.out)
+    check_session_writable(out, session_id)
+    with guard.shielded():
+        manifest = SessionManifest.create(
+            out / session_id,
+            session_id,
+            protocol,
+            todo,
+            robot=options.robot,
+            camera=station.camera_name,
+            resolution=station.resolution,
+            software_version=__version__,
+        )
+    return _OpenedSession(manifest, todo, station, session_id)
 
 
 def _close_run(runner: SessionRunner, manifest: SessionManifest, result: SessionResult) -> None:

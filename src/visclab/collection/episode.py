@@ -368,6 +368,14 @@ class EpisodeRecorder:
         """Run all phases. Raises EpisodeFailure, RobotError, AbortRequested,
         KeyboardInterrupt or WriterFailure; :func:`record_episode` turns them into an
         outcome."""
+        self._start()
+        grasped = self._grasp()
+        push_end_ns = self._push(grasped)
+        self._settle(push_end_ns)
+        self._release()
+
+    def _start(self) -> None:
+        """record_start: the cameras' calibration and pose, then the pre-roll."""
         m = self.protocol.motion
         start_ns = self.clock.now_ns()
         # Frames from before this episode are not part of it (a camera kept open between
@@ -401,6 +409,9 @@ class EpisodeRecorder:
         self._run_for(m.pre_roll_s)
         self._event(EVENT_SAMPLE_LOADED, self._sample_loaded_detail)
 
+    def _grasp(self) -> RobotStateSample:
+        """Close the fingers on the bottle; the state once they are closed."""
+        m = self.protocol.motion
         self.robot.grasp(m.grasp_width_m, m.grasp_force_n, m.grasp_speed_m_s)
         self._run_until_done("the grasp", m.grasp_timeout_s)
         state = self._last_state
@@ -414,7 +425,11 @@ class EpisodeRecorder:
             EVENT_GRASP_CLOSED,
             f"width {state.gripper_width_m:.4f} m, force {m.grasp_force_n:g} N",
         )
+        return state
 
+    def _push(self, state: RobotStateSample) -> int:
+        """Push from ``state`` until the hand has stopped; the push end's time."""
+        m = self.protocol.motion
         distance_m = math.sqrt(sum(v * v for v in m.push_displacement_m))
         self._detector = PushEndDetector(m.push_end_speed_m_s, m.push_end_hold_s, distance_m)
         self._detector.update(state.time_ns, state.ee_position_m)
@@ -454,6 +469,11 @@ class EpisodeRecorder:
             f"achieved ({achieved[0]:.4f}, {achieved[1]:.4f}, {achieved[2]:.4f}) m",
             time_ns=push_end_ns,
         )
+        return push_end_ns
+
+    def _settle(self, push_end_ns: int) -> None:
+        """Film the fluid settling; fail where a camera has too few frames for it."""
+        m = self.protocol.motion
         self._detector = None
         self._run_until_time(push_end_ns + int(m.settle_s * 1e9))
         self._run_until_done("the push", RETURN_MARGIN_S)  # the skill's buffer time
@@ -473,6 +493,9 @@ class EpisodeRecorder:
                 )
         self._event(EVENT_SETTLE_END, f"{self.stats.frames_after_push_end} frames after push end")
 
+    def _release(self) -> None:
+        """Open the fingers and, if the protocol says so, bring the hand back."""
+        m = self.protocol.motion
         self.robot.open_gripper(m.open_width_m, m.grasp_speed_m_s)
         self._run_until_done("opening the gripper", RELEASE_TIMEOUT_S)
         self._event(EVENT_RELEASED)

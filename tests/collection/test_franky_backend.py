@@ -433,8 +433,10 @@ def test_a_full_state_stream_drops_and_counts_and_the_motion_runs_on(
 
 
 def test_a_recorder_behind_the_stream_logs_state_dropped_and_records_on(
-    held_object_host: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    """On a server of its own: franky-sim serves one client at a time, and this test's
+    in-process connect must not wait on the previous test's in-process client."""
     import functools
     import io
 
@@ -446,21 +448,22 @@ def test_a_recorder_behind_the_stream_logs_state_dropped_and_records_on(
 
     # room for one state: the recorder takes the stream every 10 ms, franky offers every 1 ms
     monkeypatch.setattr(franky_backend, "StateStream", functools.partial(StateStream, capacity=1))
-    record_session(
-        SMOKE,
-        SessionOptions(
-            robot=f"franky:{held_object_host}",
-            camera="sim",
-            out=tmp_path,
-            only=["water"],
-            repetitions=1,
-            yes=True,
-            resolution=(160, 120),
-            realtime="ignore",
-            state_rate="full",
-            console=Console(file=io.StringIO()),
-        ),
-    )
+    with franky_sim("--object") as host:
+        record_session(
+            SMOKE,
+            SessionOptions(
+                robot=f"franky:{host}",
+                camera="sim",
+                out=tmp_path,
+                only=["water"],
+                repetitions=1,
+                yes=True,
+                resolution=(160, 120),
+                realtime="ignore",
+                state_rate="full",
+                console=Console(file=io.StringIO()),
+            ),
+        )
     reader = EpisodeReader(only_log(tmp_path))
     assert reader.close_status == "complete"
     drops = [e.detail for e in reader.events() if e.name == EVENT_STATE_DROPPED]

@@ -187,6 +187,7 @@ class Synth:
     state = staticmethod(state)
     jpeg = staticmethod(jpeg)
     edit_metadata = staticmethod(_edited_log_module().edit_episode_metadata)
+    rewrite_messages = staticmethod(_edited_log_module().rewrite_messages)
     t0_ns = T0_NS
     frame_period_ns = FRAME_PERIOD_NS
     state_period_ns = STATE_PERIOD_NS

@@ -1,10 +1,12 @@
 """A hand edit of an episode log: every record copied with mcap's own writer, some
-``visclab.episode`` fields changed (visclab's writer refuses such values, a text editor
-or a script does not). Loaded by path: tests are imported with ``--import-mode=importlib``.
+``visclab.episode`` fields or one topic's messages changed (visclab's writer refuses such
+values, a text editor or a script does not). Loaded by path: tests are imported with
+``--import-mode=importlib``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 from mcap.reader import make_reader
@@ -15,6 +17,17 @@ from visclab.formats.log_schema import METADATA_NAME
 
 def edit_episode_metadata(src: Path, dst: Path, **fields: str) -> Path:
     """Copy ``src`` to ``dst`` with ``fields`` (name → stored string) of its metadata set."""
+    return _copy(src, dst, fields, "", lambda data: data)
+
+
+def rewrite_messages(src: Path, dst: Path, topic: str, edit: Callable[[bytes], bytes]) -> Path:
+    """Copy ``src`` to ``dst`` with every message of ``topic`` replaced by ``edit(data)``."""
+    return _copy(src, dst, {}, topic, edit)
+
+
+def _copy(
+    src: Path, dst: Path, fields: dict[str, str], topic: str, edit: Callable[[bytes], bytes]
+) -> Path:
     with open(src, "rb") as source, open(dst, "wb") as out:
         reader = make_reader(source)
         summary = reader.get_summary()
@@ -50,7 +63,7 @@ def edit_episode_metadata(src: Path, dst: Path, **fields: str) -> Path:
             writer.add_message(
                 channel_ids[channel.id],
                 message.log_time,
-                message.data,
+                edit(message.data) if channel.topic == topic else message.data,
                 message.publish_time,
                 message.sequence,
             )

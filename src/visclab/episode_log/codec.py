@@ -64,6 +64,8 @@ from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from google.protobuf.message import DecodeError
 from google.protobuf.timestamp_pb2 import Timestamp
 from mcap_ros2._dynamic import serialize_dynamic
 
@@ -71,6 +73,7 @@ from visclab.formats.log_schema import (
     ARM_JOINT_NAMES,
     BASE_FRAME,
     CAMERA_FRAME,
+    DEPTH_ENCODING,
     EVENT_ABORTED,
     EVENT_FAULT,
     EVENT_FRAME_DROPPED,
@@ -631,6 +634,47 @@ def decode_calibration(data: bytes) -> tuple[int, int, int, np.ndarray]:
     msg.ParseFromString(data)
     k = np.asarray(msg.K, dtype=np.float64).reshape(3, 3)
     return msg.timestamp.ToNanoseconds(), msg.width, msg.height, k
+
+
+def encode_depth(depth_mm: np.ndarray, capture_time_ns: int, frame_id: str) -> bytes:
+    """``foxglove.RawImage`` of a ``uint16`` (H, W) depth image in millimetres
+    (:data:`DEPTH_ENCODING`, little-endian rows)."""
+    depth = np.ascontiguousarray(depth_mm, dtype="<u2")
+    if depth.ndim != 2:
+        raise ValueError(f"a depth image is (H, W), not {depth.shape}")
+    height, width = depth.shape
+    msg = RawImage(
+        frame_id=frame_id,
+        width=width,
+        height=height,
+        encoding=DEPTH_ENCODING,
+        step=2 * width,
+        data=depth.tobytes(),
+    )
+    msg.timestamp.CopyFrom(_timestamp(capture_time_ns))
+    return msg.SerializeToString()
+
+
+def decode_depth(data: bytes) -> tuple[int, np.ndarray]:
+    """-> (time ns, ``uint16`` (H, W) millimetres).
+
+    Raises:
+        ValueError: not a ``RawImage``, not :data:`DEPTH_ENCODING`, or its size and data
+            disagree.
+    """
+    msg = RawImage()
+    try:
+        msg.ParseFromString(data)
+    except DecodeError as error:
+        raise ValueError(f"not a RawImage ({error})") from None
+    if msg.encoding != DEPTH_ENCODING:
+        raise ValueError(f"a depth image is {DEPTH_ENCODING}, not {msg.encoding!r}")
+    if msg.step != 2 * msg.width or len(msg.data) != msg.step * msg.height:
+        raise ValueError(
+            f"a {msg.width}x{msg.height} depth image (step {msg.step}) holds {len(msg.data)} bytes"
+        )
+    depth = np.frombuffer(msg.data, dtype="<u2").reshape(msg.height, msg.width)
+    return msg.timestamp.ToNanoseconds(), depth.astype(np.uint16)
 
 
 def joint_state_message(sample: RobotStateSample) -> dict[str, Any]:

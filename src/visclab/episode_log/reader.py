@@ -57,6 +57,7 @@ from visclab.formats.log_schema import (
     CameraFrame,
     CameraTiming,
     CameraTopics,
+    DepthFrame,
     EpisodeEvent,
     EpisodeMetadata,
     RobotStateArrays,
@@ -341,6 +342,29 @@ class EpisodeReader:
                 ) from error
             timing[index] = record
         return timing
+
+    @property
+    def depth_count(self) -> int:
+        """Depth images of the camera (0 when it records no depth)."""
+        return self.message_count(self._camera_topics.depth)
+
+    def depth_frames(self) -> Iterator[DepthFrame]:
+        """The camera's depth images (``uint16`` mm), in log order; none when it records
+        no depth.
+
+        Raises:
+            CorruptLogError: a depth message is not a 16-bit depth image.
+        """
+        camera = None if self._camera_topics.primary else self._camera_topics.name
+        for message in self._messages(self._camera_topics.depth):
+            try:
+                capture_ns, depth_mm = codec.decode_depth(message.data)
+            except ValueError as error:
+                raise CorruptLogError(
+                    f"{self.path}: a {self._camera_topics.depth} message (log time "
+                    f"{message.log_time}) is not a depth image ({error}); the file is damaged"
+                ) from error
+            yield DepthFrame(depth_mm, capture_ns, message.sequence, camera)
 
     def calibration(self) -> CameraCalibration | None:
         for message in self._messages(self._camera_topics.calibration):

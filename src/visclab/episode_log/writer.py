@@ -37,6 +37,7 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
@@ -46,6 +47,7 @@ from visclab.episode_log.errors import LogError, LogExistsError
 from visclab.episode_log.inputs import output_folder_problem
 from visclab.formats.log_schema import (
     CLOSE_METADATA_NAME,
+    DEPTH_TOPIC_SCHEMA,
     METADATA_NAME,
     PROTOCOL_ATTACHMENT_NAME,
     ROBOT_DESCRIPTION_ATTACHMENT_NAME,
@@ -60,6 +62,7 @@ from visclab.formats.log_schema import (
     TOPICS,
     CameraFrame,
     CameraTopics,
+    DepthFrame,
     EpisodeEvent,
     EpisodeMetadata,
     MetadataValueError,
@@ -234,12 +237,15 @@ class EpisodeWriter:
             "foxglove.Log": Log,
             "foxglove.FrameTransforms": FrameTransforms,
             "foxglove.PointCloud": PointCloud,
+            "foxglove.RawImage": RawImage,
         }
         schema_ids: dict[str, int] = {}
         topics = dict(TOPICS)
         for camera in self._cameras.values():
             if not camera.primary:  # a further camera: its own color, calibration, timing
                 topics.update(camera_topic_schemas(camera))
+            if self.metadata.records_depth(camera.name):
+                topics[camera.depth] = DEPTH_TOPIC_SCHEMA
         for topic, (encoding, schema_name) in topics.items():
             if schema_name not in schema_ids:
                 if encoding == "protobuf":
@@ -340,6 +346,26 @@ class EpisodeWriter:
         if frame.timing is not None:
             timing = codec.encode_camera_timing(frame.frame_index, frame.timing)
             self._add(camera.timing, log_ns, frame.capture_time_ns, timing, frame.frame_index)
+
+    @_disk_errors_as_log_errors
+    def write_depth(self, frame: DepthFrame) -> None:
+        """Write one depth image on its camera's depth topic (``sequence`` = the depth
+        stream's frame number).
+
+        Raises:
+            LogError: the camera does not record depth (its metadata names no depth).
+        """
+        self._check_open()
+        camera = self._camera(frame.camera)
+        if camera.depth not in self._channels:
+            raise LogError(
+                f"{self.path}: camera {camera.name!r} records no depth; set its "
+                f"camera.{camera.name}.depth in the episode metadata"
+            )
+        log_ns = self._log_time(frame.capture_time_ns)
+        data = codec.encode_depth(frame.depth_mm, frame.capture_time_ns, camera.frame)
+        self._before_record(log_ns)
+        self._add(camera.depth, log_ns, frame.capture_time_ns, data, frame.frame_index)
 
     @_disk_errors_as_log_errors
     def write_state(self, sample: RobotStateSample) -> None:

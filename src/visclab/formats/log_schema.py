@@ -36,7 +36,10 @@ Foxglove's plot panel) plots in one unit:
 The new topics are ``std_msgs/msg/Float64MultiArray`` (the one generic float type Rerun's
 loader plots): one quantity each, its name and unit in ``layout.dim[0].label``, stamped
 by the message's ``publish_time`` (the sample's time, as on every robot topic). Version 1
-and 2 logs read as before (:data:`LEGACY_TOPICS`)."""
+and 2 logs read as before (:data:`LEGACY_TOPICS`).
+
+A camera that records depth adds a depth topic (:data:`TOPIC_CAMERA_DEPTH`) within
+version 3: a topic a reader does not know is one it does not read."""
 
 METADATA_NAME = "visclab.episode"
 PROTOCOL_ATTACHMENT_NAME = "protocol.yaml"
@@ -50,6 +53,12 @@ RECOVERY_METADATA_NAME = "visclab.recovery"
 TOPIC_CAMERA = "/camera/color"
 TOPIC_CALIBRATION = "/camera/calibration"
 TOPIC_CAMERA_TIMING = "/camera/timing"
+TOPIC_CAMERA_DEPTH = "/camera/depth"
+"""A camera's depth images (RealSense), only in logs whose camera records depth."""
+DEPTH_TOPIC_SCHEMA = ("protobuf", "foxglove.RawImage")
+DEPTH_ENCODING = "16UC1"
+"""Depth pixels: unsigned 16-bit millimetres, 0 where the sensor has no depth (the ROS
+convention for 16-bit depth, which Foxglove and Rerun read)."""
 TOPIC_JOINT_STATES = "/robot/joint_states"
 TOPIC_EE_POSE = "/robot/ee_pose"
 TOPIC_EE_WRENCH = "/robot/ee_wrench"
@@ -121,7 +130,8 @@ class CameraTopics:
     ``camera``), so every reader, the dataset build and the exports read it as they read
     any log; each further camera ``<name>`` has ``/camera/<name>/color``,
     ``/camera/<name>/calibration``, ``/camera/<name>/timing`` and the frame
-    ``camera_<name>``.
+    ``camera_<name>``. A camera that records depth adds ``/camera/depth`` (a further
+    camera's: ``/camera/<name>/depth``).
     """
 
     name: str
@@ -130,17 +140,30 @@ class CameraTopics:
     calibration: str
     timing: str
     frame: str
+    depth: str
 
 
 def camera_topics(name: str, *, primary: bool) -> CameraTopics:
     """The topics and ``/tf`` frame of camera ``name`` (see :class:`CameraTopics`)."""
     if primary:
         return CameraTopics(
-            name, True, TOPIC_CAMERA, TOPIC_CALIBRATION, TOPIC_CAMERA_TIMING, CAMERA_FRAME
+            name,
+            True,
+            TOPIC_CAMERA,
+            TOPIC_CALIBRATION,
+            TOPIC_CAMERA_TIMING,
+            CAMERA_FRAME,
+            TOPIC_CAMERA_DEPTH,
         )
     base = f"/camera/{name}"
     return CameraTopics(
-        name, False, f"{base}/color", f"{base}/calibration", f"{base}/timing", f"camera_{name}"
+        name,
+        False,
+        f"{base}/color",
+        f"{base}/calibration",
+        f"{base}/timing",
+        f"camera_{name}",
+        f"{base}/depth",
     )
 
 
@@ -219,6 +242,18 @@ class CameraFrame:
     width: int
     height: int
     timing: CameraTiming | None = None
+    camera: str | None = None
+    """The camera's name; None: the primary camera."""
+
+
+@dataclass(frozen=True, slots=True)
+class DepthFrame:
+    """One depth image (:data:`DEPTH_ENCODING`: ``uint16`` millimetres, (H, W)), stamped
+    on the episode clock; ``frame_index`` is the depth stream's own frame number."""
+
+    depth_mm: np.ndarray
+    capture_time_ns: int
+    frame_index: int
     camera: str | None = None
     """The camera's name; None: the primary camera."""
 
@@ -344,7 +379,9 @@ class EpisodeMetadata:
     """The episode's camera names, comma-separated, the primary first (``main`` for a
     one-camera protocol); absent in logs written before several cameras (one camera,
     :data:`DEFAULT_CAMERA_NAME`). A further camera ``<name>``'s backend, rate and
-    resolution are in ``extra`` as ``camera.<name>.backend``, ``.fps``, ``.resolution``."""
+    resolution are in ``extra`` as ``camera.<name>.backend``, ``.fps``, ``.resolution``;
+    a camera that records depth (the primary one too) has ``camera.<name>.depth``, the
+    depth stream's ``WxH``."""
     log_format_version: int = LOG_FORMAT_VERSION
     extra: dict[str, str] = field(default_factory=dict)
 
@@ -361,6 +398,10 @@ class EpisodeMetadata:
         """The cameras the episode recorded, the primary first."""
         names = [n.strip() for n in (self.cameras or "").split(",") if n.strip()]
         return names or [DEFAULT_CAMERA_NAME]
+
+    def records_depth(self, name: str) -> bool:
+        """Whether camera ``name`` records depth (its ``camera.<name>.depth`` is set)."""
+        return bool(self.extra.get(f"camera.{name}.depth"))
 
     def camera_fps_of(self, name: str) -> float | None:
         """The nominal rate of camera ``name`` (the primary's is :attr:`camera_fps`)."""

@@ -11,7 +11,6 @@ PROTOCOLS_DIR = REPO_ROOT / "protocols"
 MASK_VIDEOS_DIR = REPO_ROOT.parent / "shared" / "data" / "vid2visc-masks"
 
 
-
 SLOW_MODULES = frozenset(
     {
         "tests/collection/test_franky_backend.py",
@@ -55,6 +54,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if item.path.resolve().relative_to(root).as_posix() in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)
+
 
 @pytest.fixture
 def mask_videos_dir() -> Path:

@@ -73,7 +73,6 @@ def test_installed_package_runs_demo_help_and_a_smoke_recording_by_name(tmp_path
     record = visclab(
         "record",
         "smoke",  # the stock protocol by name
-
         "--fast",
         "--yes",
         "--resolution",

@@ -5,6 +5,8 @@ played back through ``rs.config.enable_device_from_file``. No camera, no fake.""
 from __future__ import annotations
 
 import io
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -14,10 +16,15 @@ import pytest
 from rich.console import Console
 
 from visclab.collection import CollectionError, record_session
+from visclab.collection.backends import Station
 from visclab.collection.clock import WallClock
 from visclab.collection.realsense_camera import RealSenseCamera, import_pyrealsense2
 from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader
+from visclab.formats.errors import FormatError
+from visclab.view.recordings import rrd_row_counts
+
+from .conftest import smoke_variant
 
 try:
     rs = import_pyrealsense2()
@@ -28,12 +35,22 @@ W, H, FPS = 160, 120, 30
 K = (150.0, 151.0, 80.5, 60.5)  # fx fy ppx ppy
 
 
-class SoftwareCamera:
-    """A librealsense ``software_device`` with one BGR8 colour stream; :meth:`push` sends a
-    frame with the given frame number, stamped ``1000 ms + number / fps`` on the hardware
-    clock (or another domain)."""
+DEPTH_UNITS_M = 0.0001  # an L515's units: depth counts of 0.1 mm, logged in mm
 
-    def __init__(self, serial: str = "012345678901") -> None:
+
+def depth_counts(number: int) -> np.ndarray:
+    """The depth image pushed with frame ``number``: ``10 * (number + x)`` counts of 0.1
+    mm at column ``x``, so ``number + x`` millimetres."""
+    return np.broadcast_to(10 * (number + np.arange(W, dtype=np.uint16)), (H, W)).copy()
+
+
+class SoftwareCamera:
+    """A librealsense ``software_device`` with one BGR8 colour stream (and, with
+    ``depth``, a Z16 depth stream on a sensor of its own); :meth:`push` sends a frame with
+    the given frame number, stamped ``1000 ms + number / fps`` on the hardware clock (or
+    another domain), the depth frame first."""
+
+    def __init__(self, serial: str = "012345678901", depth: bool = False) -> None:
         self.device = rs.software_device()
         self.device.register_info(rs.camera_info.serial_number, serial)
         self.device.register_info(rs.camera_info.name, "visclab software camera")
@@ -48,8 +65,26 @@ class SoftwareCamera:
         stream.width, stream.height, stream.fps, stream.bpp = W, H, FPS, 3
         stream.fmt, stream.intrinsics = rs.format.bgr8, intrinsics
         self.profile = self.sensor.add_video_stream(stream).as_video_stream_profile()
+        self.depth_sensor = self.depth_profile = None
+        if depth:
+            self.depth_sensor = self.device.add_sensor("Stereo Module")
+            z16 = rs.video_stream()
+            z16.type, z16.index, z16.uid = rs.stream.depth, 0, 2
+            z16.width, z16.height, z16.fps, z16.bpp = W, H, FPS, 2
+            z16.fmt, z16.intrinsics = rs.format.z16, intrinsics
+            added = self.depth_sensor.add_video_stream(z16)
+            self.depth_profile = added.as_video_stream_profile()
+            self.depth_sensor.add_read_only_option(rs.option.depth_units, DEPTH_UNITS_M)
 
-    def push(self, number: int, domain=None, sensor=None) -> None:
+    def push(self, number: int, domain=None, sensor=None, depth_sensor=None) -> None:
+        if self.depth_sensor is not None:
+            depth = rs.software_video_frame()
+            depth.pixels, depth.stride, depth.bpp = depth_counts(number), W * 2, 2
+            depth.timestamp = 1000.0 + number * 1000.0 / FPS
+            depth.domain = domain or rs.timestamp_domain.hardware_clock
+            depth.frame_number, depth.depth_units = number, DEPTH_UNITS_M
+            depth.profile = self.depth_profile
+            (depth_sensor or self.depth_sensor).on_video_frame(depth)
         image = np.full((H, W, 3), number % 256, np.uint8)
         frame = rs.software_video_frame()
         frame.pixels, frame.stride, frame.bpp = image, W * 3, 3
@@ -59,7 +94,9 @@ class SoftwareCamera:
         frame.profile = self.profile
         (sensor or self.sensor).on_video_frame(frame)
 
-    def feed(self, numbers, stop: threading.Event, sensor=None, domain=None) -> threading.Thread:
+    def feed(
+        self, numbers, stop: threading.Event, sensor=None, domain=None, depth_sensor=None
+    ) -> threading.Thread:
         """Push ``numbers`` from a thread, each at its time on the stream's rate (as the
         camera would), once the stream is open (frames pushed before are not delivered)."""
 
@@ -73,7 +110,7 @@ class SoftwareCamera:
                 delay_s = start_s + (number - numbers[0]) / FPS - time.monotonic()
                 if stop.wait(max(0.0, delay_s)):
                     return
-                self.push(number, domain=domain, sensor=sensor)
+                self.push(number, domain=domain, sensor=sensor, depth_sensor=depth_sensor)
 
         thread = threading.Thread(target=run, daemon=True)
         thread.start()
@@ -182,6 +219,24 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[int]
     return path, numbers
 
 
+def _record_water_episode(out: Path, recording: Path, make_protocol, **changes) -> Path:
+    """One water episode of the smoke protocol (with ``changes``), filmed by the
+    recording played back as the camera; -> its log."""
+    result = record_session(
+        make_protocol(repetitions=1, samples=[{"name": "water", "fluid": "water"}], **changes),
+        SessionOptions(
+            camera=f"realsense:{recording}",
+            out=out,
+            yes=True,
+            resolution=(W, H),
+            console=Console(file=io.StringIO()),
+            session_id="rs",
+        ),
+    )
+    assert result.statuses == {"water_000": "recorded"}
+    return out / "rs" / "episodes" / "water_000.mcap"
+
+
 def test_a_recording_plays_back_with_its_stamps_and_frame_numbers(recording) -> None:
     path, numbers = recording
     camera = RealSenseCamera(str(path), WallClock(), fps=FPS, width_px=W, height_px=H)
@@ -199,21 +254,9 @@ def test_an_episode_recorded_from_the_recording_logs_stamps_drops_and_calibratio
     tmp_path: Path, recording, make_protocol
 ) -> None:
     path, _ = recording
-    result = record_session(
-        make_protocol(  # a longer settle: the 2 missing frames may fall in it
-            repetitions=1, samples=[{"name": "water", "fluid": "water"}], motion__settle_s=6.0
-        ),
-        SessionOptions(
-            camera=f"realsense:{path}",
-            out=tmp_path,
-            yes=True,
-            resolution=(W, H),
-            console=Console(file=io.StringIO()),
-            session_id="rs",
-        ),
-    )
-    assert result.statuses == {"water_000": "recorded"}
-    reader = EpisodeReader(tmp_path / "rs" / "episodes" / "water_000.mcap")
+    # a longer settle: the 2 missing frames may fall in it
+    log = _record_water_episode(tmp_path, path, make_protocol, motion__settle_s=6.0)
+    reader = EpisodeReader(log)
     timing = reader.camera_timing()
     assert {t.clock for t in timing.values()} == {"realsense_hardware_clock"}
     indices = reader.frame_indices()
@@ -226,3 +269,104 @@ def test_an_episode_recorded_from_the_recording_logs_stamps_drops_and_calibratio
     calibration = reader.calibration()
     assert calibration is not None and (calibration.width, calibration.height) == (W, H)
     assert tuple(calibration.k[[0, 1, 0, 1], [0, 1, 2, 2]]) == K
+
+
+# -- depth -------------------------------------------------------------------------------
+
+
+def test_depth_comes_with_each_colour_frame_in_millimetres_stamped_on_its_own() -> None:
+    source = SoftwareCamera(depth=True)
+    stop = threading.Event()
+    camera = RealSenseCamera(
+        "", WallClock(), fps=FPS, width_px=W, height_px=H, depth_size=(W, H), device=source.device
+    )
+    source.feed(list(range(30)), stop)
+    try:
+        with camera:
+            frames = _collect(camera, 30)
+    finally:
+        stop.set()
+    assert len(frames) == 30
+    for frame in frames:
+        depth = frame.depth
+        assert depth is not None and depth.depth_mm.dtype == np.uint16
+        assert depth.depth_mm.shape == (H, W)
+        # 10 × (n + x) counts of 0.1 mm are n + x millimetres
+        np.testing.assert_array_equal(depth.depth_mm[H // 2], frame.frame_index + np.arange(W))
+        assert depth.frame_index == frame.frame_index
+        # the same device time, mapped through the depth stream's own mapping
+        assert abs(depth.capture_time_ns - frame.capture_time_ns) < 5_000_000
+
+
+def test_a_depth_mode_the_device_lacks_is_refused() -> None:
+    source = SoftwareCamera(depth=True)
+    camera = RealSenseCamera(
+        "", WallClock(), fps=FPS, width_px=W, height_px=H, depth_size=(2 * W, H),
+        device=source.device,
+    )  # fmt: skip
+    with pytest.raises(CollectionError, match=r"no Z16 depth stream at 320x120 @ 30 fps"):
+        camera.connect()
+    colour_only = RealSenseCamera(
+        "", WallClock(), fps=FPS, width_px=W, height_px=H, depth_size=(W, H),
+        device=SoftwareCamera().device,
+    )  # fmt: skip
+    with pytest.raises(CollectionError, match=r"no Z16 depth stream"):
+        colour_only.connect()
+
+
+@pytest.fixture(scope="module")
+def depth_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A recording of the software device with colour and depth, 330 frames of each."""
+    path = tmp_path_factory.mktemp("rs-depth") / "depth.db3"
+    source = SoftwareCamera(serial="111122223333", depth=True)
+    recorder = rs.recorder(str(path), source.device)
+    color_sensor, depth_sensor = recorder.query_sensors()
+    for sensor, profile in ((depth_sensor, source.depth_profile), (color_sensor, source.profile)):
+        sensor.open(profile)
+        sensor.start(rs.frame_queue(64, keep_frames=False))
+    source.feed(list(range(330)), threading.Event()).join()
+    time.sleep(0.2)
+    for sensor in (color_sensor, depth_sensor):
+        sensor.stop()
+        sensor.close()
+    del color_sensor, depth_sensor, recorder  # the recorder writes the file when released
+    return path
+
+
+def test_an_episode_with_depth_logs_it_on_its_own_topic_and_the_view_shows_it(
+    tmp_path: Path, depth_recording: Path, make_protocol
+) -> None:
+    depth = {"width_px": W, "height_px": H}
+    log = _record_water_episode(tmp_path, depth_recording, make_protocol, camera__depth=depth)
+    reader = EpisodeReader(log)
+    assert reader.metadata.extra["camera.main.depth"] == f"{W}x{H}"
+    assert "/camera/depth" in reader.topics
+    depths = list(reader.depth_frames())
+    assert len(depths) == reader.depth_count >= 0.9 * reader.frame_count > 0
+    numbers = [int(d.depth_mm[0, 0]) for d in depths]  # the pushed frame number, in mm
+    for depth, number in zip(depths, numbers, strict=True):
+        np.testing.assert_array_equal(depth.depth_mm[0], number + np.arange(W))
+        assert depth.frame_index == number - numbers[0]  # numbered from the first
+    times = np.array([d.capture_time_ns for d in depths])
+    assert np.all(np.diff(times) > 0)
+    frame_times = reader.frame_times_ns()
+    assert frame_times[0] - 1e9 / FPS <= times[0] and times[-1] <= frame_times[-1] + 1e9 / FPS
+
+    out = tmp_path / "depth.rrd"
+    viewed = subprocess.run(
+        [sys.executable, "-c", "from visclab.cli import main; main()", "view", str(log),
+         "--save", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert viewed.returncode == 0, viewed.stderr
+    counts = rrd_row_counts(out)
+    assert counts[("/camera/depth", "DepthImage:buffer")] == len(depths)
+    assert counts[("/camera/color", "EncodedImage:blob")] == reader.frame_count
+
+
+def test_depth_on_a_camera_without_it_is_one_clear_message() -> None:
+    with pytest.raises(FormatError, match=r"depth is recorded only by a RealSense camera"):
+        smoke_variant(camera__backend="opencv:0", camera__depth={"width_px": 8, "height_px": 8})
+    protocol = smoke_variant(camera__depth={"width_px": W, "height_px": H})
+    with pytest.raises(CollectionError, match=r"camera 'main' records depth.*RealSense"):
+        Station(protocol, camera="sim")

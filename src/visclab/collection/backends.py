@@ -105,6 +105,7 @@ def _realsense_camera(
         height_px=resolution[1],
         intrinsics=_intrinsics(c, resolution),
         pose=None if c.pose is None else (c.pose.position_m, c.pose.orientation_xyzw),
+        depth_size=None if c.depth is None else (c.depth.width_px, c.depth.height_px),
     )
 
 
@@ -281,6 +282,15 @@ class Station:
                     f"camera {spec.config.name!r} ({spec.config.backend}) is simulated: a "
                     "further simulated camera films the simulated lab, so the primary camera "
                     "must be --camera sim too"
+                )
+        kinds = {protocol.camera.name: self.camera_kind}
+        kinds.update((spec.config.name, spec.kind) for spec in self.further)
+        for c in protocol.cameras or ():
+            if c.depth is not None and kinds[c.name] not in ("realsense", "custom"):
+                raise CollectionError(
+                    f"camera {c.name!r} records depth, which only a RealSense camera has "
+                    f"(its backend is {kinds[c.name]}): give it realsense[:<serial|recording>] "
+                    "(--camera for the first camera) or drop its depth:"
                 )
         self.fast = fast
         all_sim = self.camera_kind == "sim" and all(s.kind == "sim" for s in self.further)

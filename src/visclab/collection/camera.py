@@ -18,7 +18,7 @@ import numpy as np
 
 from visclab.collection.device import Device
 from visclab.episode_log.reader import REDUCE_FLAGS
-from visclab.formats.log_schema import CameraTiming
+from visclab.formats.log_schema import CameraTiming, DepthFrame
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,6 +44,8 @@ class CapturedFrame:
     """Which clock the stamp came from and how it was mapped (real cameras)."""
     camera: str | None = None
     """The name of the camera it came from; None: the episode's primary camera."""
+    depth: DepthFrame | None = None
+    """RealSense with depth: the newest depth image that came since the last frame."""
 
     def pixels(self, reduce: int = 1) -> np.ndarray:
         """The image as BGR ``uint8``: ``image``, or ``jpeg`` decoded at 1/``reduce``

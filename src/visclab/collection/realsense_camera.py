@@ -1,17 +1,20 @@
 """An Intel RealSense camera through librealsense (``pyrealsense2``): ``--camera realsense``.
 
-The colour stream at the protocol's size and rate (BGR8, converted by librealsense);
-depth is not recorded. Each frame keeps the camera's own timestamp and its domain
-(``hardware_clock``: the camera's counter; ``global_time``: that counter mapped onto the
-host by librealsense), mapped onto the episode clock online like every device clock
-(:class:`~visclab.collection.device_clock.DeviceClockMapping`), and its frame number, so
-frames the camera dropped show as gaps. The stream's factory intrinsics become the
-calibration message unless the protocol gives its own.
+The colour stream at the protocol's size and rate (BGR8, converted by librealsense), and,
+when the protocol's camera has ``depth:``, the depth stream (Z16) at its own size and the
+same rate, converted to millimetres and stamped on its own: each colour frame carries the
+newest depth image that came since the one before. Each frame keeps the camera's own
+timestamp and its domain (``hardware_clock``: the camera's counter; ``global_time``:
+that counter mapped onto the host by librealsense), mapped onto the episode clock online
+like every device clock (:class:`~visclab.collection.device_clock.DeviceClockMapping`),
+and its frame number, so frames the camera dropped show as gaps. The stream's factory
+intrinsics become the calibration message unless the protocol gives its own.
 
 Sources: ``realsense`` (the only camera connected), ``realsense:SERIAL``, or
 ``realsense:/path/recording.bag`` (``.db3`` from librealsense 2.57 on) replayed in real
 time through ``rs.config.enable_device_from_file``. Tests also hand over a device object
-(librealsense's ``software_device``), whose colour sensor is opened directly.
+(librealsense's ``software_device``), whose colour (and depth) sensor is opened
+directly.
 
 ``pyrealsense2`` is imported only when this camera is chosen (``pip install
 'visclab[realsense]'``).
@@ -31,12 +34,23 @@ from visclab.collection.camera import BufferedCamera, CapturedFrame
 from visclab.collection.clock import Clock
 from visclab.collection.device_clock import DeviceClockMapping
 from visclab.collection.errors import CollectionError
+from visclab.formats.log_schema import DepthFrame
 
 RECORDING_SUFFIXES = (".bag", ".db3")
 FIRST_FRAME_TIMEOUT_MS = 5000
 POLL_TIMEOUT_MS = 200
 MISSED_POLLS_BEFORE_GIVING_UP = 25
 FPS_TOLERANCE = 0.01
+MM_PER_M = 1000.0
+
+
+def depth_in_mm(raw: np.ndarray, units_m: float) -> np.ndarray:
+    """A Z16 image in the sensor's ``units_m`` per count as ``uint16`` millimetres (0 stays
+    "no depth"; beyond 65.535 m saturates)."""
+    if abs(units_m * MM_PER_M - 1.0) < 1e-6:  # the D400 default: counts are millimetres
+        return raw.astype(np.uint16, copy=True)
+    mm = np.rint(raw.astype(np.float64) * (units_m * MM_PER_M))
+    return np.clip(mm, 0, np.iinfo(np.uint16).max).astype(np.uint16)
 
 
 def import_pyrealsense2() -> Any:
@@ -81,6 +95,7 @@ class RealSenseCamera(BufferedCamera):
     intrinsics: the protocol's own 3 × 3 matrix; None takes the camera's.
     pose: the optical frame in the robot base frame, when measured.
     buffer_frames: frames held between two ``drain()`` calls before the oldest drops.
+    depth_size: also record the depth stream at this (width, height); None: colour only.
     device: a librealsense device to open instead (``rs.software_device`` in tests).
     """
 
@@ -97,6 +112,7 @@ class RealSenseCamera(BufferedCamera):
         intrinsics: np.ndarray | None = None,
         pose: tuple[tuple[float, float, float], tuple[float, float, float, float]] | None = None,
         buffer_frames: int = 64,
+        depth_size: tuple[int, int] | None = None,
         device: Any = None,
     ) -> None:
         super().__init__(
@@ -118,6 +134,13 @@ class RealSenseCamera(BufferedCamera):
         self._pipeline: Any = None
         self._sensor: Any = None
         self._queue: Any = None
+        self._depth_size = depth_size
+        self._depth_sensor: Any = None
+        self._depth_queue: Any = None
+        self._pending_depth: Any = None
+        self._first_depth_number: int | None = None
+        self._last_depth_number: int | None = None
+        self._depth_mapping: DeviceClockMapping | None = None
         self._playback: Any = None
         self.timestamp_clock = ""
         """``realsense_<domain>`` of the stamps (known after connect)."""
@@ -177,14 +200,19 @@ class RealSenseCamera(BufferedCamera):
         else:
             config.enable_device(self._pick_device(rs))
         config.enable_stream(rs.stream.color, width, height, rs.format.bgr8, round(self._fps))
+        streams = f"colour at {width}x{height}"
+        if self._depth_size is not None:
+            depth_w, depth_h = self._depth_size
+            config.enable_stream(rs.stream.depth, depth_w, depth_h, rs.format.z16, round(self._fps))
+            streams += f" and depth at {depth_w}x{depth_h}"
         pipeline = rs.pipeline()
         try:
             started = pipeline.start(config)
         except RuntimeError as error:
             raise CollectionError(
-                f"RealSense camera {self._what()} cannot stream colour at {width}x{height} @ "
-                f"{self._fps:g} fps ({error}): use a mode it has (rs-enumerate-devices) and "
-                "set camera.width_px/height_px/fps"
+                f"RealSense camera {self._what()} cannot stream {streams} @ {self._fps:g} fps "
+                f"({error}): use modes it has (rs-enumerate-devices) and set "
+                "camera.width_px/height_px/fps (and camera.depth)"
             ) from None
         self._pipeline = pipeline
         device = started.get_device()
@@ -232,30 +260,50 @@ class RealSenseCamera(BufferedCamera):
             )
 
     def _start_sensor(self, rs: Any, device: Any) -> Any:
-        """Open the given device's colour stream directly (no pipeline)."""
+        """Open the given device's colour (and depth) stream directly (no pipeline)."""
         width, height = self._size
+        found = self._find_profile(rs, device, rs.stream.color, (width, height))
+        if found is None:
+            raise CollectionError(
+                f"RealSense device {self._what()} has no BGR8/RGB8 colour stream at {width}x"
+                f"{height} @ {self._fps:g} fps; set camera.width_px/height_px/fps to one it has"
+            )
+        if self._depth_size is not None:
+            depth = self._find_profile(rs, device, rs.stream.depth, self._depth_size)
+            if depth is None:
+                raise CollectionError(
+                    f"RealSense device {self._what()} has no Z16 depth stream at "
+                    f"{self._depth_size[0]}x{self._depth_size[1]} @ {self._fps:g} fps; set "
+                    "camera.depth to a mode it has (rs-enumerate-devices)"
+                )
+            self._depth_sensor, self._depth_queue = self._open(rs, *depth)
+        self._sensor, self._queue = self._open(rs, *found)
+        return found[1]
+
+    def _find_profile(
+        self, rs: Any, device: Any, stream: Any, size: tuple[int, int]
+    ) -> tuple[Any, Any] | None:
+        """(sensor, profile) of ``stream`` at ``size`` and the camera's rate, or None."""
+        depth = stream == rs.stream.depth
+        formats = (rs.format.z16,) if depth else (rs.format.bgr8, rs.format.rgb8)
         for sensor in device.query_sensors():
             for profile in sensor.get_stream_profiles():
-                if (
-                    profile.stream_type() != rs.stream.color
-                    or not profile.is_video_stream_profile()
-                ):
+                if profile.stream_type() != stream or not profile.is_video_stream_profile():
                     continue
                 video = profile.as_video_stream_profile()
                 if (
-                    (video.width(), video.height()) == (width, height)
+                    (video.width(), video.height()) == size
                     and abs(profile.fps() - self._fps) <= FPS_TOLERANCE * self._fps
-                    and profile.format() in (rs.format.bgr8, rs.format.rgb8)
+                    and profile.format() in formats
                 ):
-                    queue = rs.frame_queue(self._buffer_frames, keep_frames=True)
-                    sensor.open(profile)
-                    sensor.start(queue)
-                    self._sensor, self._queue = sensor, queue
-                    return profile
-        raise CollectionError(
-            f"RealSense device {self._what()} has no BGR8/RGB8 colour stream at {width}x"
-            f"{height} @ {self._fps:g} fps; set camera.width_px/height_px/fps to one it has"
-        )
+                    return sensor, profile
+        return None
+
+    def _open(self, rs: Any, sensor: Any, profile: Any) -> tuple[Any, Any]:
+        queue = rs.frame_queue(self._buffer_frames, keep_frames=True)
+        sensor.open(profile)
+        sensor.start(queue)
+        return sensor, queue
 
     def _set_intrinsics(self, profile: Any) -> None:
         if self._given_intrinsics is not None:
@@ -287,24 +335,50 @@ class RealSenseCamera(BufferedCamera):
             lambda: self._pipeline.stop(),
             lambda: self._sensor.stop(),
             lambda: self._sensor.close(),
+            lambda: self._depth_sensor.stop(),
+            lambda: self._depth_sensor.close(),
         ):
             with contextlib.suppress(AttributeError, RuntimeError):  # not started / stopped
                 stop()
         self._pipeline = self._sensor = self._queue = self._playback = None
+        self._depth_sensor = self._depth_queue = self._pending_depth = None
 
     # -- capture thread ---------------------------------------------------------------------
 
     def _next_frame(self, rs: Any, timeout_ms: int) -> Any:
-        """The next colour frame, or None when none came within ``timeout_ms``."""
-        if self._pipeline is not None:
+        """The next colour frame, or None when none came within ``timeout_ms``; a depth
+        frame that came meanwhile is kept in ``_pending_depth``."""
+        if self._pipeline is None:
+            self._poll_depth()
+            ok, frame = self._queue.try_wait_for_frame(timeout_ms)
+            return frame if ok else None
+        while True:  # with depth, a frame set may hold depth alone
             ok, frames = self._pipeline.try_wait_for_frames(timeout_ms)
-            return frames.get_color_frame() if ok else None
-        ok, frame = self._queue.try_wait_for_frame(timeout_ms)
-        return frame if ok else None
+            if not ok:
+                return None
+            if self._depth_size is not None:
+                depth = frames.get_depth_frame()
+                if depth:
+                    self._pending_depth = depth
+            color = frames.get_color_frame()
+            if color:
+                return color
+
+    def _poll_depth(self) -> None:
+        """Keep the newest depth frame the depth sensor's queue holds."""
+        if self._depth_queue is None:
+            return
+        while True:
+            ok, depth = self._depth_queue.try_wait_for_frame(0)
+            if not ok:
+                return
+            self._pending_depth = depth
 
     def _capture_loop(self, rs: Any, first: Any) -> None:
         domain = str(first.get_frame_timestamp_domain()).rsplit(".", 1)[-1]
         mapping = DeviceClockMapping(f"realsense_{domain}")
+        self._depth_mapping = DeviceClockMapping(f"realsense_{domain}")
+        self._first_depth_number = self._last_depth_number = None
         self.timestamp_clock = mapping.clock
         first_number = int(first.get_frame_number())
         last_index = -1
@@ -335,6 +409,28 @@ class RealSenseCamera(BufferedCamera):
             last_index = index
             device_ns = round(float(frame.get_timestamp()) * 1e6)
             capture_ns, timing = mapping.map(device_ns, arrival_ns)
-            captured = CapturedFrame(image, capture_ns, index, timing=timing)
+            depth = self._take_depth(arrival_ns)
+            captured = CapturedFrame(image, capture_ns, index, timing=timing, depth=depth)
             self._deliver(captured)
             frame = None
+
+    def _take_depth(self, arrival_ns: int) -> DepthFrame | None:
+        """The depth frame that came since the last colour frame, in millimetres, stamped
+        through its own clock mapping and numbered from the first depth frame; None when
+        none came (or the camera records no depth). The pipeline's frame sets repeat the
+        last depth frame beside a colour frame that has no new one: logged once."""
+        if self._pipeline is None:
+            self._poll_depth()
+        raw, self._pending_depth = self._pending_depth, None
+        if raw is None:
+            return None
+        number = int(raw.get_frame_number())
+        if number == self._last_depth_number:
+            return None
+        self._last_depth_number = number
+        if self._first_depth_number is None:
+            self._first_depth_number = number
+        device_ns = round(float(raw.get_timestamp()) * 1e6)
+        capture_ns, _ = self._depth_mapping.map(device_ns, arrival_ns)
+        depth_mm = depth_in_mm(np.asanyarray(raw.get_data()), raw.as_depth_frame().get_units())
+        return DepthFrame(depth_mm, capture_ns, number - self._first_depth_number)

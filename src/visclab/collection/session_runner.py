@@ -86,6 +86,10 @@ def episode_metadata(
         extra[f"camera.{camera.name}.fps"] = f"{camera.fps:g}"
         width, height = station.camera_resolutions[camera.name]
         extra[f"camera.{camera.name}.resolution"] = f"{width}x{height}"
+    for camera in protocol.cameras or ():
+        if camera.depth is not None:
+            depth = camera.depth
+            extra[f"camera.{camera.name}.depth"] = f"{depth.width_px}x{depth.height_px}"
     if sim_config is not None:
         extra["sim_seed"] = str(sim_config.seed)
     if sample.notes:

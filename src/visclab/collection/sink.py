@@ -20,7 +20,7 @@ from __future__ import annotations
 import queue
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -257,6 +257,8 @@ class EpisodeSink:
                     )
                 if item.scene is not None:
                     self._writer.write_scene(item.capture_time_ns, item.frame_index, *item.scene)
+                if item.depth is not None:
+                    self._writer.write_depth(replace(item.depth, camera=item.camera))
                 self.frames_written += 1
                 self.bytes_written += len(jpeg)
             finally:

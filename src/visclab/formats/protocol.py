@@ -154,6 +154,15 @@ class CameraPose(FrozenRecord):
         return self
 
 
+class DepthStream(FrozenRecord):
+    """A RealSense camera's depth stream, recorded beside its colour at the camera's rate:
+    its own mode (depth sensors have other sizes than colour), not scaled by
+    ``--resolution``."""
+
+    width_px: int = Field(gt=0, le=4096, strict=True)
+    height_px: int = Field(gt=0, le=4096, strict=True)
+
+
 CAMERA_NAME_PATTERN = re.compile(r"[a-z][a-z0-9_]{0,31}")
 """Camera names: they become topic segments (``/camera/<name>/color``), ``/tf`` frames
 (``camera_<name>``) and QA check names, so lower-case letters, digits and ``_``, starting
@@ -216,6 +225,8 @@ class CameraConfig(FrozenRecord):
     pose: CameraPose | None = None
     max_frame_gap_s: float = Field(0.5, gt=0.0, le=5.0)
     """An episode fails when the camera delivers no frame for this long."""
+    depth: DepthStream | None = None
+    """RealSense only: also record its depth stream (``/camera/depth``, millimetres)."""
 
     @model_validator(mode="after")
     def _check_name(self) -> CameraConfig:
@@ -233,6 +244,12 @@ class CameraConfig(FrozenRecord):
             problem = camera_backend_problem(self.backend)
             if problem is not None:
                 raise ValueError(f"camera {self.name!r}: {problem}")
+        kind = (self.backend or "realsense").partition(":")[0]
+        if self.depth is not None and kind != "realsense":
+            raise ValueError(
+                f"camera {self.name!r}: depth is recorded only by a RealSense camera "
+                f"(backend realsense[:<serial|recording>], not {short_repr(self.backend)})"
+            )
         return self
 
 

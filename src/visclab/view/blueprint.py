@@ -19,13 +19,13 @@ entities, same colours, same layout.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from visclab.formats.log_schema import PHASE_EVENTS, EpisodeEvent, EpisodeMetadata
+from visclab.formats.log_schema import PHASE_EVENTS, DepthFrame, EpisodeEvent, EpisodeMetadata
 
 APPLICATION_ID = "visclab"
 EPISODE_TIMELINE = "episode"
@@ -33,6 +33,7 @@ EPISODE_TIMELINE = "episode"
 WALL_TIMELINE = "wall_clock"
 """The episode clock (epoch ns) as UTC timestamps."""
 
+MM_PER_M = 1000.0
 CAMERA = "/camera/color"
 """The primary camera's images (a further camera ``<name>``'s: :func:`camera_entity`)."""
 EVENTS = "/episode/events"
@@ -270,6 +271,22 @@ def camera_entity(name: str | None = None) -> str:
     return CAMERA if name is None else f"/camera/{name}/color"
 
 
+def depth_entity(name: str | None = None) -> str:
+    """Where a camera's depth images go: ``/camera/depth`` for the primary camera (None),
+    else ``/camera/<name>/depth``, as the log's topics."""
+    return "/camera/depth" if name is None else f"/camera/{name}/depth"
+
+
+def log_depth_frames(rec: Any, frames: Iterable[DepthFrame], start_ns: int, entity: str) -> None:
+    """Depth images (``uint16`` mm) as Rerun depth images, each at its capture time."""
+    # Lazy: rerun loads only where something is drawn (not to record).
+    import rerun as rr
+
+    for frame in frames:
+        set_time(rec, frame.capture_time_ns, start_ns)
+        rec.log(entity, rr.DepthImage(frame.depth_mm, meter=MM_PER_M))
+
+
 def log_jpeg_frames(
     rec: Any,
     times_ns: Sequence[int],
@@ -411,6 +428,7 @@ def blueprint(
     duration_s: float | None = None,
     estimate: Sequence[str] = (),
     cameras: Sequence[str] = (),
+    depths: Sequence[str | None] = (),
 ) -> Any:
     """The layout: camera and 3D scene side by side and the event log left, labels below,
     plots in a grid right.
@@ -418,7 +436,8 @@ def blueprint(
     ``estimate`` names the estimate plots to add beside the camera (``record --live
     --model``): any of :data:`ESTIMATE_CLASS`, :data:`ESTIMATE_VISCOSITY`. ``cameras``
     names the further cameras of the episode: each gets its own view beside the primary
-    camera's.
+    camera's. ``depths`` names the cameras (None: the primary) whose depth images get a
+    view of their own.
     """
     # Lazy: rerun loads only where something is drawn (not to record).
     import rerun.blueprint as rrb
@@ -443,13 +462,15 @@ def blueprint(
             plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
         )
 
-    if cameras:
-        images = rrb.Vertical(
-            rrb.Spatial2DView(origin=CAMERA, name="camera"),
-            *(rrb.Spatial2DView(origin=camera_entity(n), name=f"camera {n}") for n in cameras),
-        )
-    else:
-        images = rrb.Spatial2DView(origin=CAMERA, name="camera")
+    image_views = [
+        rrb.Spatial2DView(origin=CAMERA, name="camera"),
+        *(rrb.Spatial2DView(origin=camera_entity(n), name=f"camera {n}") for n in cameras),
+        *(
+            rrb.Spatial2DView(origin=depth_entity(n), name="depth" if n is None else f"depth {n}")
+            for n in depths
+        ),
+    ]
+    images = rrb.Vertical(*image_views) if len(image_views) > 1 else image_views[0]
     camera = rrb.Horizontal(
         images,
         rrb.Spatial3DView(origin=SCENE_3D, name="3D scene"),

@@ -105,7 +105,20 @@ def record_start_ns(log: EpisodeReader) -> int:
 def episode_blueprint(log: EpisodeReader) -> Any:
     """The view definition's blueprint, with y ranges from this episode's data."""
     ranges, duration_s = episode_view_ranges(log)
-    return vd.blueprint(ranges, duration_s=duration_s, cameras=further_cameras(log))
+    return vd.blueprint(
+        ranges, duration_s=duration_s, cameras=further_cameras(log), depths=depth_cameras(log)
+    )
+
+
+def depth_cameras(log: EpisodeReader) -> list[str | None]:
+    """The cameras with depth images (None: the primary), each its own depth view."""
+    names: list[str | None] = []
+    if log.depth_count:
+        names.append(None)
+    for name in further_cameras(log):
+        if EpisodeReader(log.path, camera=name).depth_count:
+            names.append(name)
+    return names
 
 
 def further_cameras(log: EpisodeReader) -> list[str]:
@@ -168,6 +181,9 @@ def log_episode(rec: Any, log: EpisodeReader, *, blueprint: Any | None = None) -
         _log_camera_frames(
             rec, EpisodeReader(log.path, camera=name), start_ns, vd.camera_entity(name)
         )
+    for name in depth_cameras(log):
+        camera_log = log if name is None else EpisodeReader(log.path, camera=name)
+        vd.log_depth_frames(rec, camera_log.depth_frames(), start_ns, vd.depth_entity(name))
     state = vd.StateColumns.from_arrays(log.robot_state())
     vd.log_state(rec, state, start_ns)
     if has_surface:

@@ -124,6 +124,22 @@ class SimRig:
         frames.frames.append(frame)
         frames.latest = frame
 
+    def skip_to(self, time_ns: int) -> None:
+        """Step the lab to ``time_ns`` rendering nothing on the way, and drop the frames not
+        drained yet: each camera's next frame is its first boundary from ``time_ns`` on.
+
+        For a lab that follows a real robot: the time it took to build the lab and start
+        the episode is not filmed (the hand has not moved yet), so the first frames do not
+        come as one burst the recorder cannot encode in time."""
+        self.lab.advance_to(time_ns)
+        while self._frame_time_ns(self._next_index) < time_ns:
+            self._next_index += 1
+        self.frames.clear()
+        for frames in self.views.values():
+            while frames.next_time_ns() < time_ns:
+                frames.next_index += 1
+            frames.frames.clear()
+
     def advance_to(self, time_ns: int) -> None:
         """Step the lab to ``time_ns``, rendering every frame boundary on the way (each
         camera's, in time order)."""

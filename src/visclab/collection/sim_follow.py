@@ -24,6 +24,7 @@ class FollowingRobot(Robot):
         self._rig = rig
         self.name = robot.name
         self._last: RobotStateSample | None = None
+        self._filming = False
 
     def connect(self) -> None:
         """The wrapped robot is the session's, already connected."""
@@ -83,6 +84,10 @@ class FollowingRobot(Robot):
         return self._robot.states_dropped
 
     def _follow(self, sample: RobotStateSample) -> None:
-        if sample.time_ns > self._rig.lab.time_ns:
-            self._rig.lab.follow_hand(sample.time_ns, sample.ee_position_m)
-            self._rig.advance_to(sample.time_ns)
+        if sample.time_ns <= self._rig.lab.time_ns:  # from before the lab, or followed
+            return
+        if not self._filming:  # the camera films from the first state after the lab's start
+            self._filming = True
+            self._rig.skip_to(sample.time_ns - 1)  # the hand is still where the lab began
+        self._rig.lab.follow_hand(sample.time_ns, sample.ee_position_m)
+        self._rig.advance_to(sample.time_ns)

@@ -44,8 +44,8 @@ class CapturedFrame:
     """Which clock the stamp came from and how it was mapped (real cameras)."""
     camera: str | None = None
     """The name of the camera it came from; None: the episode's primary camera."""
-    depth: DepthFrame | None = None
-    """RealSense with depth: the newest depth image that came since the last frame."""
+    depth: tuple[DepthFrame, ...] = ()
+    """RealSense with depth: the depth images that came since the camera's last frame."""
 
     def pixels(self, reduce: int = 1) -> np.ndarray:
         """The image as BGR ``uint8``: ``image``, or ``jpeg`` decoded at 1/``reduce``

@@ -3,7 +3,7 @@
 The colour stream at the protocol's size and rate (BGR8, converted by librealsense), and,
 when the protocol's camera has ``depth:``, the depth stream (Z16) at its own size and the
 same rate, converted to millimetres and stamped on its own: each colour frame carries the
-newest depth image that came since the one before. Each frame keeps the camera's own
+depth images that came since the one before. Each frame keeps the camera's own
 timestamp and its domain (``hardware_clock``: the camera's counter; ``global_time``:
 that counter mapped onto the host by librealsense), mapped onto the episode clock online
 like every device clock (:class:`~visclab.collection.device_clock.DeviceClockMapping`),
@@ -137,10 +137,10 @@ class RealSenseCamera(BufferedCamera):
         self._depth_size = depth_size
         self._depth_sensor: Any = None
         self._depth_queue: Any = None
-        self._pending_depth: Any = None
+        self._depths: list[DepthFrame] = []
         self._first_depth_number: int | None = None
         self._last_depth_number: int | None = None
-        self._depth_mapping: DeviceClockMapping | None = None
+        self._depth_mapping = DeviceClockMapping("realsense_depth")
         self._playback: Any = None
         self.timestamp_clock = ""
         """``realsense_<domain>`` of the stamps (known after connect)."""
@@ -154,6 +154,8 @@ class RealSenseCamera(BufferedCamera):
         if self._thread is not None:
             return
         rs = import_pyrealsense2()
+        self._depths, self._depth_mapping = [], DeviceClockMapping("realsense_depth")
+        self._first_depth_number = self._last_depth_number = None
         try:
             profile = self._start(rs)
             self._set_intrinsics(profile)
@@ -341,13 +343,13 @@ class RealSenseCamera(BufferedCamera):
             with contextlib.suppress(AttributeError, RuntimeError):  # not started / stopped
                 stop()
         self._pipeline = self._sensor = self._queue = self._playback = None
-        self._depth_sensor = self._depth_queue = self._pending_depth = None
+        self._depth_sensor = self._depth_queue = None
 
     # -- capture thread ---------------------------------------------------------------------
 
     def _next_frame(self, rs: Any, timeout_ms: int) -> Any:
-        """The next colour frame, or None when none came within ``timeout_ms``; a depth
-        frame that came meanwhile is kept in ``_pending_depth``."""
+        """The next colour frame, or None when none came within ``timeout_ms``; the depth
+        frames that came meanwhile are kept (:meth:`_keep_depth`)."""
         if self._pipeline is None:
             self._poll_depth()
             ok, frame = self._queue.try_wait_for_frame(timeout_ms)
@@ -359,26 +361,39 @@ class RealSenseCamera(BufferedCamera):
             if self._depth_size is not None:
                 depth = frames.get_depth_frame()
                 if depth:
-                    self._pending_depth = depth
+                    self._keep_depth(depth)
             color = frames.get_color_frame()
             if color:
                 return color
 
     def _poll_depth(self) -> None:
-        """Keep the newest depth frame the depth sensor's queue holds."""
+        """Keep every depth frame the depth sensor's queue holds."""
         if self._depth_queue is None:
             return
         while True:
             ok, depth = self._depth_queue.try_wait_for_frame(0)
             if not ok:
                 return
-            self._pending_depth = depth
+            self._keep_depth(depth)
+
+    def _keep_depth(self, raw: Any) -> None:
+        """A depth frame as it arrives: in millimetres, stamped through its own clock
+        mapping and numbered from the first depth frame. The pipeline's frame sets repeat
+        the last depth frame beside a colour frame that has no new one: kept once."""
+        number = int(raw.get_frame_number())
+        if number == self._last_depth_number:
+            return
+        self._last_depth_number = number
+        if self._first_depth_number is None:
+            self._first_depth_number = number
+        device_ns = round(float(raw.get_timestamp()) * 1e6)
+        capture_ns, _ = self._depth_mapping.map(device_ns, self._clock.arrival_ns())
+        depth_mm = depth_in_mm(np.asanyarray(raw.get_data()), raw.as_depth_frame().get_units())
+        self._depths.append(DepthFrame(depth_mm, capture_ns, number - self._first_depth_number))
 
     def _capture_loop(self, rs: Any, first: Any) -> None:
         domain = str(first.get_frame_timestamp_domain()).rsplit(".", 1)[-1]
         mapping = DeviceClockMapping(f"realsense_{domain}")
-        self._depth_mapping = DeviceClockMapping(f"realsense_{domain}")
-        self._first_depth_number = self._last_depth_number = None
         self.timestamp_clock = mapping.clock
         first_number = int(first.get_frame_number())
         last_index = -1
@@ -409,28 +424,9 @@ class RealSenseCamera(BufferedCamera):
             last_index = index
             device_ns = round(float(frame.get_timestamp()) * 1e6)
             capture_ns, timing = mapping.map(device_ns, arrival_ns)
-            depth = self._take_depth(arrival_ns)
+            if self._pipeline is None:
+                self._poll_depth()
+            depth, self._depths = tuple(self._depths), []
             captured = CapturedFrame(image, capture_ns, index, timing=timing, depth=depth)
             self._deliver(captured)
             frame = None
-
-    def _take_depth(self, arrival_ns: int) -> DepthFrame | None:
-        """The depth frame that came since the last colour frame, in millimetres, stamped
-        through its own clock mapping and numbered from the first depth frame; None when
-        none came (or the camera records no depth). The pipeline's frame sets repeat the
-        last depth frame beside a colour frame that has no new one: logged once."""
-        if self._pipeline is None:
-            self._poll_depth()
-        raw, self._pending_depth = self._pending_depth, None
-        if raw is None:
-            return None
-        number = int(raw.get_frame_number())
-        if number == self._last_depth_number:
-            return None
-        self._last_depth_number = number
-        if self._first_depth_number is None:
-            self._first_depth_number = number
-        device_ns = round(float(raw.get_timestamp()) * 1e6)
-        capture_ns, _ = self._depth_mapping.map(device_ns, arrival_ns)
-        depth_mm = depth_in_mm(np.asanyarray(raw.get_data()), raw.as_depth_frame().get_units())
-        return DepthFrame(depth_mm, capture_ns, number - self._first_depth_number)

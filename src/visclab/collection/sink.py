@@ -257,8 +257,8 @@ class EpisodeSink:
                     )
                 if item.scene is not None:
                     self._writer.write_scene(item.capture_time_ns, item.frame_index, *item.scene)
-                if item.depth is not None:
-                    self._writer.write_depth(replace(item.depth, camera=item.camera))
+                for depth in item.depth:
+                    self._writer.write_depth(replace(depth, camera=item.camera))
                 self.frames_written += 1
                 self.bytes_written += len(jpeg)
             finally:

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from mcap.reader import make_reader
 
-from visclab.episode_log import EpisodeReader, EpisodeWriter, codec
+from visclab.episode_log import EpisodeReader, EpisodeWriter, codec, inspect_log
 from visclab.episode_log.errors import CorruptLogError, LogError
 from visclab.formats.log_schema import DepthFrame
 
@@ -93,3 +93,13 @@ def test_any_bytes_decode_as_a_depth_image_or_raise_a_value_error(data: bytes) -
     except ValueError:
         return
     assert depth.dtype == np.uint16 and depth.ndim == 2
+
+
+def test_info_counts_each_cameras_depth_images(synth, run_cli, tmp_path: Path) -> None:
+    log = _write(synth, tmp_path / "d.mcap", _frames(4), **WITH_DEPTH)
+    assert inspect_log(log).cameras["main"].depth_images == 4
+    printed = run_cli("info", log)
+    assert printed.returncode == 0, printed.stderr
+    assert "main: 4 images" in printed.stdout
+    plain = _write(synth, tmp_path / "plain.mcap", [])
+    assert "images" not in run_cli("info", plain).stdout

@@ -115,6 +115,10 @@ def _summary_table(s: EpisodeSummary) -> Table:
             for i, (name, c) in enumerate(s.cameras.items())
         )
         rows.insert(6, ("cameras", cameras))
+    depth = [(name, c) for name, c in s.cameras.items() if c.depth_images]
+    if depth:
+        text = "; ".join(f"{name}: {c.depth_images} images" for name, c in depth)
+        rows.insert(6, ("depth", text))
     for name, value in rows:
         table.add_row(name, escape(value))
     for warning in s.warnings:

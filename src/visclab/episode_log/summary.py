@@ -87,6 +87,8 @@ class CameraSummary:
     fps: float
     dropped_frames: int
     largest_gap_s: float
+    depth_images: int = 0
+    """Depth images on the camera's depth topic (0: it records no depth)."""
 
 
 @dataclass
@@ -478,6 +480,7 @@ def _camera_summaries(
             fps=rate_hz(t),
             dropped_frames=sum(g.missing for g in missing_frames),
             largest_gap_s=largest_gap_s(t),
+            depth_images=len(times.get(topics.depth, [])),
         )
     return cameras
 

@@ -76,15 +76,18 @@ class SoftwareCamera:
             self.depth_profile = added.as_video_stream_profile()
             self.depth_sensor.add_read_only_option(rs.option.depth_units, DEPTH_UNITS_M)
 
+    def push_depth(self, number: int, domain=None, depth_sensor=None) -> None:
+        depth = rs.software_video_frame()
+        depth.pixels, depth.stride, depth.bpp = depth_counts(number), W * 2, 2
+        depth.timestamp = 1000.0 + number * 1000.0 / FPS
+        depth.domain = domain or rs.timestamp_domain.hardware_clock
+        depth.frame_number, depth.depth_units = number, DEPTH_UNITS_M
+        depth.profile = self.depth_profile
+        (depth_sensor or self.depth_sensor).on_video_frame(depth)
+
     def push(self, number: int, domain=None, sensor=None, depth_sensor=None) -> None:
         if self.depth_sensor is not None:
-            depth = rs.software_video_frame()
-            depth.pixels, depth.stride, depth.bpp = depth_counts(number), W * 2, 2
-            depth.timestamp = 1000.0 + number * 1000.0 / FPS
-            depth.domain = domain or rs.timestamp_domain.hardware_clock
-            depth.frame_number, depth.depth_units = number, DEPTH_UNITS_M
-            depth.profile = self.depth_profile
-            (depth_sensor or self.depth_sensor).on_video_frame(depth)
+            self.push_depth(number, domain, depth_sensor)
         image = np.full((H, W, 3), number % 256, np.uint8)
         frame = rs.software_video_frame()
         frame.pixels, frame.stride, frame.bpp = image, W * 3, 3
@@ -297,6 +300,30 @@ def test_depth_comes_with_each_colour_frame_in_millimetres_stamped_on_its_own() 
         assert depth.frame_index == frame.frame_index
         # the same device time, mapped through the depth stream's own mapping
         assert abs(depth.capture_time_ns - frame.capture_time_ns) < 5_000_000
+
+
+def test_every_depth_frame_since_the_last_colour_frame_rides_with_the_next() -> None:
+    source = SoftwareCamera(depth=True)
+    camera = RealSenseCamera(
+        "", WallClock(), fps=FPS, width_px=W, height_px=H, depth_size=(W, H), device=source.device
+    )
+
+    def run() -> None:
+        while not source.sensor.get_active_streams():
+            time.sleep(0.01)
+        time.sleep(0.1)
+        source.push(0)
+        time.sleep(0.1)
+        source.push_depth(1)  # two depth frames and no colour frame between them
+        source.push_depth(2)
+        time.sleep(0.05)
+        source.push(3)
+
+    threading.Thread(target=run, daemon=True).start()
+    with camera:
+        frames = _collect(camera, 2, timeout_s=5)
+    assert [f.frame_index for f in frames] == [0, 3]
+    assert [[d.frame_index for d in f.depth] for f in frames] == [[0], [1, 2, 3]]
 
 
 def test_a_depth_mode_the_device_lacks_is_refused() -> None:

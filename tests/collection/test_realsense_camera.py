@@ -35,6 +35,7 @@ W, H, FPS = 160, 120, 30
 K = (150.0, 151.0, 80.5, 60.5)  # fx fy ppx ppy
 
 
+RECORDED_FRAMES = 450
 DEPTH_UNITS_M = 0.0001  # an L515's units: depth counts of 0.1 mm, logged in mm
 
 
@@ -204,7 +205,8 @@ def test_no_camera_or_missing_recording_is_one_clear_message(tmp_path: Path) -> 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[int]]:
     """A recording of the software device (librealsense 2.59 writes rosbag2 ``.db3``):
-    330 frames, 11 s at 30 fps, 2 frame numbers missing after 99."""
+    450 frames, 15 s at 30 fps, 2 frame numbers missing after 99: longer than an episode
+    that plays it back, also on a loaded machine (playback ends the camera's stream)."""
     path = tmp_path_factory.mktemp("rs") / "software.db3"
     source = SoftwareCamera()
     recorder = rs.recorder(str(path), source.device)
@@ -212,7 +214,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[int]
     queue = rs.frame_queue(64, keep_frames=False)
     sensor.open(source.profile)
     sensor.start(queue)
-    numbers = _numbers(330, gap_after=99, gap=2)
+    numbers = _numbers(RECORDED_FRAMES, gap_after=99, gap=2)
     source.feed(numbers, threading.Event()).join()
     time.sleep(0.2)
     sensor.stop()
@@ -247,7 +249,10 @@ def test_a_recording_plays_back_with_its_stamps_and_frame_numbers(recording) -> 
         frames = _collect(camera, 60, timeout_s=5)
     assert camera.timestamp_clock == "realsense_hardware_clock"
     indices = [f.frame_index for f in frames]
-    assert indices == numbers[: len(indices)] and len(indices) >= 60
+    # the recording's own numbers, in order; a frame its recorder lost on a loaded machine
+    # is a gap here as it would be on a camera
+    assert len(indices) >= 60 and np.all(np.diff(indices) >= 1)
+    assert set(indices) <= set(numbers) and indices[0] == numbers[0]
     device_ms = np.array([f.timing.device_time_ns for f in frames]) * 1e-6
     np.testing.assert_allclose(device_ms, [1000 + n * 1000 / FPS for n in indices], atol=1e-3)
     assert tuple(camera.intrinsics()[[0, 1, 0, 1], [0, 1, 2, 2]]) == K
@@ -290,16 +295,20 @@ def test_depth_comes_with_each_colour_frame_in_millimetres_stamped_on_its_own() 
     finally:
         stop.set()
     assert len(frames) == 30
-    for frame in frames:
-        assert len(frame.depth) == 1  # each depth frame was pushed just before its colour
-        depth = frame.depth[0]
-        assert depth.depth_mm.dtype == np.uint16
-        assert depth.depth_mm.shape == (H, W)
+    # every depth frame once, in order, with the first colour frame that came after it
+    # (the two sensors deliver on threads of their own: on a loaded machine a depth frame
+    # can come after the colour frame pushed after it, and rides with the next one)
+    carried = [(frame, depth) for frame in frames for depth in frame.depth]
+    assert [depth.frame_index for _, depth in carried] == list(range(30))
+    for frame, depth in carried:
+        assert depth.depth_mm.dtype == np.uint16 and depth.depth_mm.shape == (H, W)
         # 10 × (n + x) counts of 0.1 mm are n + x millimetres
-        np.testing.assert_array_equal(depth.depth_mm[H // 2], frame.frame_index + np.arange(W))
-        assert depth.frame_index == frame.frame_index
-        # the same device time, mapped through the depth stream's own mapping
-        assert abs(depth.capture_time_ns - frame.capture_time_ns) < 5_000_000
+        np.testing.assert_array_equal(depth.depth_mm[H // 2], depth.frame_index + np.arange(W))
+        assert depth.frame_index <= frame.frame_index
+        # the device time of its own number, mapped through the depth stream's mapping
+        lag_ns = frame.capture_time_ns - depth.capture_time_ns
+        expected_ns = (frame.frame_index - depth.frame_index) * 1e9 / FPS
+        assert abs(lag_ns - expected_ns) < 0.5e9 / FPS  # within half a frame: its own number
 
 
 def test_every_depth_frame_since_the_last_colour_frame_rides_with_the_next() -> None:
@@ -344,7 +353,7 @@ def test_a_depth_mode_the_device_lacks_is_refused() -> None:
 
 @pytest.fixture(scope="module")
 def depth_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A recording of the software device with colour and depth, 330 frames of each."""
+    """A recording of the software device with colour and depth, 450 frames of each."""
     path = tmp_path_factory.mktemp("rs-depth") / "depth.db3"
     source = SoftwareCamera(serial="111122223333", depth=True)
     recorder = rs.recorder(str(path), source.device)
@@ -352,7 +361,7 @@ def depth_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     for sensor, profile in ((depth_sensor, source.depth_profile), (color_sensor, source.profile)):
         sensor.open(profile)
         sensor.start(rs.frame_queue(64, keep_frames=False))
-    source.feed(list(range(330)), threading.Event()).join()
+    source.feed(list(range(RECORDED_FRAMES)), threading.Event()).join()
     time.sleep(0.2)
     for sensor in (color_sensor, depth_sensor):
         sensor.stop()

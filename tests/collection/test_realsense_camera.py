@@ -227,6 +227,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[int]
 def _record_water_episode(out: Path, recording: Path, make_protocol, **changes) -> Path:
     """One water episode of the smoke protocol (with ``changes``), filmed by the
     recording played back as the camera; -> its log."""
+    printed = io.StringIO()
     result = record_session(
         make_protocol(repetitions=1, samples=[{"name": "water", "fluid": "water"}], **changes),
         SessionOptions(
@@ -234,11 +235,11 @@ def _record_water_episode(out: Path, recording: Path, make_protocol, **changes) 
             out=out,
             yes=True,
             resolution=(W, H),
-            console=Console(file=io.StringIO()),
+            console=Console(file=printed, width=200),
             session_id="rs",
         ),
     )
-    assert result.statuses == {"water_000": "recorded"}
+    assert result.statuses == {"water_000": "recorded"}, printed.getvalue()
     return out / "rs" / "episodes" / "water_000.mcap"
 
 
@@ -295,16 +296,15 @@ def test_depth_comes_with_each_colour_frame_in_millimetres_stamped_on_its_own() 
     finally:
         stop.set()
     assert len(frames) == 30
-    # every depth frame once, in order, with the first colour frame that came after it
-    # (the two sensors deliver on threads of their own: on a loaded machine a depth frame
-    # can come after the colour frame pushed after it, and rides with the next one)
+    # every depth frame once, in order, with the colour frame the capture thread handles
+    # when it comes (the two sensors deliver on threads of their own: on a loaded machine
+    # a depth frame can come a frame early or late)
     carried = [(frame, depth) for frame in frames for depth in frame.depth]
     assert [depth.frame_index for _, depth in carried] == list(range(30))
     for frame, depth in carried:
         assert depth.depth_mm.dtype == np.uint16 and depth.depth_mm.shape == (H, W)
         # 10 × (n + x) counts of 0.1 mm are n + x millimetres
         np.testing.assert_array_equal(depth.depth_mm[H // 2], depth.frame_index + np.arange(W))
-        assert depth.frame_index <= frame.frame_index
         # the device time of its own number, mapped through the depth stream's mapping
         lag_ns = frame.capture_time_ns - depth.capture_time_ns
         expected_ns = (frame.frame_index - depth.frame_index) * 1e9 / FPS

@@ -229,7 +229,14 @@ def _record_water_episode(out: Path, recording: Path, make_protocol, **changes) 
     recording played back as the camera; -> its log."""
     printed = io.StringIO()
     result = record_session(
-        make_protocol(repetitions=1, samples=[{"name": "water", "fluid": "water"}], **changes),
+        make_protocol(
+            repetitions=1,
+            samples=[{"name": "water", "fluid": "water"}],
+            # librealsense's playback stalls for over 0.5 s on a loaded CI machine (seen:
+            # "delivered no frame for 0.51 s"); a camera's silence still fails at 2 s
+            camera__max_frame_gap_s=2.0,
+            **changes,
+        ),
         SessionOptions(
             camera=f"realsense:{recording}",
             out=out,

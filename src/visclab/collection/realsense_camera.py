@@ -34,22 +34,21 @@ from visclab.collection.camera import BufferedCamera, CapturedFrame
 from visclab.collection.clock import Clock
 from visclab.collection.device_clock import DeviceClockMapping
 from visclab.collection.errors import CollectionError
-from visclab.formats.log_schema import DepthFrame
+from visclab.formats.log_schema import DEPTH_MM_PER_M, DepthFrame
 
 RECORDING_SUFFIXES = (".bag", ".db3")
 FIRST_FRAME_TIMEOUT_MS = 5000
 POLL_TIMEOUT_MS = 200
 MISSED_POLLS_BEFORE_GIVING_UP = 25
 FPS_TOLERANCE = 0.01
-MM_PER_M = 1000.0
 
 
 def depth_in_mm(raw: np.ndarray, units_m: float) -> np.ndarray:
     """A Z16 image in the sensor's ``units_m`` per count as ``uint16`` millimetres (0 stays
     "no depth"; beyond 65.535 m saturates)."""
-    if abs(units_m * MM_PER_M - 1.0) < 1e-6:  # the D400 default: counts are millimetres
+    if abs(units_m * DEPTH_MM_PER_M - 1.0) < 1e-6:  # the D400 default: counts are millimetres
         return raw.astype(np.uint16, copy=True)
-    mm = np.rint(raw.astype(np.float64) * (units_m * MM_PER_M))
+    mm = np.rint(raw.astype(np.float64) * (units_m * DEPTH_MM_PER_M))
     return np.clip(mm, 0, np.iinfo(np.uint16).max).astype(np.uint16)
 
 

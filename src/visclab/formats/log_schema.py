@@ -59,6 +59,8 @@ DEPTH_TOPIC_SCHEMA = ("protobuf", "foxglove.RawImage")
 DEPTH_ENCODING = "16UC1"
 """Depth pixels: unsigned 16-bit millimetres, 0 where the sensor has no depth (the ROS
 convention for 16-bit depth, which Foxglove and Rerun read)."""
+DEPTH_MM_PER_M = 1000.0
+"""Depth counts per metre in :data:`DEPTH_ENCODING`."""
 TOPIC_JOINT_STATES = "/robot/joint_states"
 TOPIC_EE_POSE = "/robot/ee_pose"
 TOPIC_EE_WRENCH = "/robot/ee_wrench"

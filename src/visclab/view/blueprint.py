@@ -25,7 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from visclab.formats.log_schema import PHASE_EVENTS, DepthFrame, EpisodeEvent, EpisodeMetadata
+from visclab.formats.log_schema import (
+    DEPTH_MM_PER_M,
+    PHASE_EVENTS,
+    DepthFrame,
+    EpisodeEvent,
+    EpisodeMetadata,
+)
 
 APPLICATION_ID = "visclab"
 EPISODE_TIMELINE = "episode"
@@ -33,7 +39,6 @@ EPISODE_TIMELINE = "episode"
 WALL_TIMELINE = "wall_clock"
 """The episode clock (epoch ns) as UTC timestamps."""
 
-MM_PER_M = 1000.0
 CAMERA = "/camera/color"
 """The primary camera's images (a further camera ``<name>``'s: :func:`camera_entity`)."""
 EVENTS = "/episode/events"
@@ -284,7 +289,7 @@ def log_depth_frames(rec: Any, frames: Iterable[DepthFrame], start_ns: int, enti
 
     for frame in frames:
         set_time(rec, frame.capture_time_ns, start_ns)
-        rec.log(entity, rr.DepthImage(frame.depth_mm, meter=MM_PER_M))
+        rec.log(entity, rr.DepthImage(frame.depth_mm, meter=DEPTH_MM_PER_M))
 
 
 def log_jpeg_frames(

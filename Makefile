@@ -15,9 +15,11 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 # Two workers, one test file each at a time (module fixtures stay in one process): the
-# suite in ~10 min on 2 cores (benchmarks/README.md, "The test suite").
+# suite in ~10 min on 2 cores (benchmarks/README.md, "The test suite"). Then, alone, the
+# tests paced by the wall clock, which a loaded machine starves (pyproject's markers).
 test: setup
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not realtime"
+	$(BIN)/python -m pytest -q -m realtime
 
 # The fast loop while editing: every test not marked slow (tests/conftest.py), < 2 min.
 test-fast: setup

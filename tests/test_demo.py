@@ -223,36 +223,22 @@ def test_probe_measures_this_machine(tmp_path: Path) -> None:
     assert probe.parallel_slowdown >= 1.0
 
 
-def test_busy_cores_show_as_a_parallel_slowdown() -> None:
+def test_two_processes_on_one_core_show_as_a_parallel_slowdown() -> None:
+    """The probe sees a busy machine: with this process (and so every process it starts)
+    held to one core, two processes share it and each runs ≈ 2 × slower than one alone,
+    whatever else the machine runs beside it."""
     import os
-    import subprocess
-    import sys
-    import time
 
     from visclab.demo.probe import parallel_slowdown
 
-    cores = os.cpu_count() or 1
-    idle = parallel_slowdown(2)
-    # All cores but one kept busy: one process alone still has a core, two at once share
-    # one core with the spinners, (cores + 1) / cores × slower (1.5 × on 2 cores). The VM's
-    # scheduler is noisy (readings of one setting spread over 1.05–1.7), so the load is measured
-    # up to three times and the test asks that it shows once.
-    spinners = max(cores - 1, 1)
-    expected = (cores + 1) / cores if cores > 1 else 1.5  # 1 core: 1/2 of it, then 1/3
-    readings = []
-    for _ in range(3):
-        busy = [
-            subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(spinners)
-        ]
-        try:
-            time.sleep(1.0)  # the interpreters start before they spin
-            readings.append(parallel_slowdown(2))
-        finally:
-            for process in busy:
-                process.kill()
-        if readings[-1] > 1 + 0.3 * (expected - 1):
-            break
-    assert idle >= 1.0 and max(readings) > 1 + 0.3 * (expected - 1), (idle, readings)
+    cores = os.sched_getaffinity(0)
+    try:
+        os.sched_setaffinity(0, {min(cores)})
+        shared = parallel_slowdown(2)
+    finally:
+        os.sched_setaffinity(0, cores)
+    # 2 × on an idle core; one more job on that core makes it 1/2 vs 1/3 of it, 1.5 ×
+    assert shared > 1.3, shared
 
 
 def _configs(video_accuracy: float, window_accuracy: float, errors: list[float], rho: float):

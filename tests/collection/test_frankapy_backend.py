@@ -287,6 +287,7 @@ def test_a_virtual_wall_hit_is_a_fault_even_after_it_clears(control_pc, monkeypa
 # -- whole episodes ---------------------------------------------------------------------------
 
 
+@pytest.mark.realtime  # the Control PC's controllers are Python threads, paced by the clock
 def test_episode_on_the_simulated_control_pc_passes_qa(
     control_pc, tmp_path: Path, make_protocol
 ) -> None:

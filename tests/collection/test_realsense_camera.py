@@ -31,6 +31,9 @@ try:
 except CollectionError as error:  # the one reason to skip: the library is not installed
     pytest.skip(f"pyrealsense2 cannot be imported: {error}", allow_module_level=True)
 
+# librealsense plays a recording back in real time and skips what a starved reader misses
+pytestmark = pytest.mark.realtime
+
 W, H, FPS = 160, 120, 30
 K = (150.0, 151.0, 80.5, 60.5)  # fx fy ppx ppy
 

@@ -278,6 +278,8 @@ def test_predict_prints_the_verdict_and_its_table_has_the_columns(
         app, ["predict", str(ranged_run), str(tmp_path), "--out", str(table)]
     )
     assert batch.exit_code == 0, batch.output
+    # the console is 80 columns wide: the file name is shown whole, its folder below
+    assert "water_00_Masks.avi" in batch.output and "in " in batch.output
     [row] = list(csv.DictReader(table.open()))
     assert row["in_range"] in ("yes", "no") and row["clip_head_in_range"] in ("yes", "no")
     assert float(row["ood_threshold"]) > 0 and float(row["clip_head_ood_distance"]) >= 0

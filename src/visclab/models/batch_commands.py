@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import typer
 from rich.console import Console
@@ -78,46 +78,58 @@ def predict_batch(
         raise ModelError(f"none of the {len(rows)} inputs could be predicted: {rows[0].error}")
 
 
+SOURCE_WIDTH = 20
+
+
 def _rows_table(rows: list[PredictionRow]) -> Table:
-    """One row per input; the clip head's columns only where it answered."""
-    clip_classes = any(row.clip_head_fluid_class is not None for row in rows)
-    clip_cp = any(row.clip_head_viscosity_cp is not None for row in rows)
-    clip_range = any(row.clip_head_in_range is not None for row in rows)
-    columns = ["source", "class", "share", "cP", "windows", "in range"]
-    columns += ["clip head class"] * clip_classes + ["clip head cP"] * clip_cp
-    columns += ["clip head in range"] * clip_range
-    table = Table(*columns)
-    for row in rows:
-        cp = "" if row.viscosity_cp is None else f"{row.viscosity_cp:.3f}"
-        cells = [
-            escape(row.source),
-            escape(
-                answer_cell(row.fluid_class or "", row.in_range) or ("error" if row.error else "")
-            ),
-            "" if row.class_vote_share is None else f"{row.class_vote_share:.0%}",
-            answer_cell(cp, row.in_range),
-            "" if row.windows is None else str(row.windows),
-            escape(_range_cell(row.in_range, row.ood_distance, row.ood_threshold)),
-        ]
-        if clip_classes:
-            name = row.clip_head_fluid_class or ""
-            cells.append(escape(answer_cell(name, row.clip_head_in_range)))
-        if clip_cp:
-            value = row.clip_head_viscosity_cp
-            text = "" if value is None else f"{value:.3f}"
-            cells.append(answer_cell(text, row.clip_head_in_range))
-        if clip_range:
-            cells.append(
-                escape(
-                    _range_cell(
-                        row.clip_head_in_range,
-                        row.clip_head_ood_distance,
-                        row.clip_head_ood_threshold,
-                    )
-                )
-            )
-        table.add_row(*cells)
+    """One row per input; a column only where some input has a value in it (no cP for a
+    classifier, no clip head where none answered), so that 80 columns hold the table (the
+    windows per input are in ``--out``'s table)."""
+    columns = ["source", "class (share)", "cP", "in range"]
+    columns += ["clip head class", "clip head cP", "clip head in range"]
+    labels, folder = _source_labels([row.source for row in rows])
+    cells = [_row_cells(row, label) for row, label in zip(rows, labels, strict=True)]
+    shown = [i for i in range(len(columns)) if i == 0 or any(line[i] for line in cells)]
+    table = Table(
+        *(columns[i] for i in shown), caption=None if folder is None else f"in {escape(folder)}"
+    )
+    for column in table.columns:
+        column.overflow = "fold"  # wrapped whole, never cut to "…"
+    # A name up to SOURCE_WIDTH characters on one line (a fixed width: Rich's min_width
+    # pushes the table past the console instead of narrowing the other columns)
+    table.columns[0].width = max(min(max(map(len, labels), default=0), SOURCE_WIDTH), 6)
+    for line in cells:
+        table.add_row(*(line[i] for i in shown))
     return table
+
+
+def _row_cells(row: PredictionRow, label: str) -> list[str]:
+    """The console cells of one input, in :func:`_rows_table`'s column order."""
+    cp = "" if row.viscosity_cp is None else f"{row.viscosity_cp:.3f}"
+    clip_cp = "" if row.clip_head_viscosity_cp is None else f"{row.clip_head_viscosity_cp:.3f}"
+    clip_range = (row.clip_head_in_range, row.clip_head_ood_distance, row.clip_head_ood_threshold)
+    share = "" if row.class_vote_share is None else f" {row.class_vote_share:.0%}"
+    fluid_class = answer_cell(row.fluid_class or "", row.in_range)
+    return [
+        escape(label),
+        escape(fluid_class + share if fluid_class else ("error" if row.error else "")),
+        answer_cell(cp, row.in_range),
+        escape(_range_cell(row.in_range, row.ood_distance, row.ood_threshold)),
+        escape(answer_cell(row.clip_head_fluid_class or "", row.clip_head_in_range)),
+        answer_cell(clip_cp, row.clip_head_in_range),
+        escape(_range_cell(*clip_range)),
+    ]
+
+
+def _source_labels(sources: list[str]) -> tuple[list[str], str | None]:
+    """What the table shows of each input: its file name where all share one folder (and
+    the names differ), then that folder for the caption; else the sources as given."""
+    paths = [PurePosixPath(source) for source in sources]
+    folders = {str(path.parent) for path in paths}
+    names = [path.name for path in paths]
+    if len(folders) == 1 and len(set(names)) == len(names) and all(names):
+        return names, folders.pop()
+    return list(sources), None
 
 
 def _range_cell(in_range: str | None, distance: float | None, threshold: float | None) -> str:

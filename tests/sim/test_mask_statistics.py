@@ -66,3 +66,18 @@ def test_a_tilting_surface_shows_in_the_asymmetry_spans():
 def test_a_clip_shorter_than_the_paper_clips_is_refused():
     with pytest.raises(SimError, match="150 frames"):
         mask_statistics(_strip(frames=100))
+
+
+def test_a_raised_middle_and_a_rising_bottom_show_in_the_profile():
+    """A strip 200 px long and 30 deep, its top raised 6 px over 30–60 % of its length (wide
+    against the profile's smoothing) and its bottom 3 px higher from 60 % on: a bulge of
+    6/30 over the median height 30, a bottom rise of 3/30."""
+    masks = _strip()
+    masks[:, 44:50, 50 + 60 : 50 + 120] = 1  # 30-60 % of the length: the top 6 rows up
+    masks[:, 77:80, 50 + 120 : 50 + 200] = 0  # from 60 % on: the bottom 3 rows gone
+    stats = mask_statistics(masks)
+    assert stats.grasp_bulge == pytest.approx(6 / 30, abs=0.01)
+    assert stats.bottom_rise == pytest.approx(3 / 30, abs=0.01)
+    flat = mask_statistics(_strip())
+    assert flat.grasp_bulge == pytest.approx(0.0, abs=1e-6)
+    assert flat.bottom_rise == pytest.approx(0.0)

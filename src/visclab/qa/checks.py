@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from visclab.formats.log_schema import EVENT_FRAME_DROPPED
-from visclab.qa.episode import AFTER_PUSH_S, Episode
+from visclab.qa.episode import AFTER_PUSH_S, STRIP_WINDOW_S, Episode
+from visclab.qa.fluid import FluidStrip
 from visclab.robot_model.safety import min_jerk_fraction, min_jerk_peaks
 
 CLIP_FRAMES = 150
@@ -458,10 +459,24 @@ def _crossing_ns(times_ns: np.ndarray, travel: np.ndarray, level: float) -> floa
 
 
 def clock_alignment(ep: Episode) -> Measure:
-    """The push start as the robot state and as the image show it (see ONSET_FRACTION)."""
+    """The push start as the robot state and as the image show it (see ONSET_FRACTION).
+
+    The image follows the strip's trailing end, where the fluid piles while the hand
+    accelerates: a shallow fill's leading end (or one over a bottle narrowing towards
+    it) can run dry and drop out of the mask, which would move the span's middle back."""
     limit = ep.limits.clock_alignment_frames
-    window, scale, before = _push_window(ep), ep.px_per_cm, ep.before_push_center()
-    if window is None or scale is None or before is None:
+    window, scale = _push_window(ep), ep.px_per_cm
+    centre_before, centre_after = ep.before_push_center(), ep.after_push_center()
+    if window is None or scale is None or centre_before is None:
+        return _missing(f"≤ {limit:g} frames", "no push or no fluid before it")
+    forward = centre_after is None or centre_after >= centre_before
+
+    def trailing_px(strip: FluidStrip) -> float:
+        return float(strip.x_min if forward else strip.x_max)
+
+    still = ep.strips(window[0] - int(STRIP_WINDOW_S * 1e9), window[0])
+    before = float(np.median([trailing_px(s) for _, s in still])) if still else None
+    if before is None:
         return _missing(f"≤ {limit:g} frames", "no push or no fluid before it")
     start = ep.position_at(window[0])
     end_ns = window[1] + int(AFTER_PUSH_S * 1e9)
@@ -471,7 +486,7 @@ def clock_alignment(ep: Episode) -> Measure:
     hand_cm = np.linalg.norm(ep.inputs.ee_position_m[mask] - start, axis=1) * 100
     robot_ns = _crossing_ns(ep.inputs.state_time_ns[mask], hand_cm, level_cm)
     strips = ep.strips(window[0] - int(0.5e9), end_ns)
-    image_cm = np.asarray([abs(s.x_center - before) / scale for _, s in strips])
+    image_cm = np.asarray([abs(trailing_px(s) - before) / scale for _, s in strips])
     image_ns = _crossing_ns(np.asarray([t for t, _ in strips]), image_cm, level_cm)
     if robot_ns is None or level_cm <= 0:
         return _missing(f"≤ {limit:g} frames", "the push is not seen in the robot state")

@@ -35,9 +35,17 @@ GRAVITY_M_S2 = 9.81
 # The outline of the fluid a real segmentation draws, calibrated on the five real mask
 # videos with benchmarks/bench_sim_realism.py (docs/sim.md, "Masks that look real").
 EDGE_SOFTNESS_RANGE_M = (0.0025, 0.005)
-OUTLINE_BUMP_RANGE_M = (0.0035, 0.007)
+OUTLINE_BUMP_RANGE_M = (0.0015, 0.003)
 OUTLINE_JITTER_RANGE_M = (0.00012, 0.0005)
 OUTLINE_WANDER_RANGE_M = (0.00015, 0.0004)
+# The real bottle's profile as the segmentation draws it, the same in all five real videos
+# (docs/sim.md, "What the statistics above miss"): the fluid raised under the pads and
+# the bottom edge rising towards the shoulder.
+GRASP_BULGE_RANGE_M = (0.008, 0.016)
+GRASP_BULGE_SIGMA_RANGE_M = (0.011, 0.015)
+BOTTOM_RISE_RANGE_M = (0.002, 0.006)
+BOTTOM_RISE_FROM_FRACTION = 0.45
+"""Where along the inner length (from the base) the bottom edge starts to rise."""
 
 
 def _default_start_time_ns() -> int:
@@ -161,6 +169,11 @@ class Nuisances:
     outline_bump_m: float = 0.0
     outline_jitter_m: float = 0.0
     outline_wander_m: float = 0.0  # RMS of a slow end-to-end rocking of the outline
+    # The bottle's profile (see GRASP_BULGE_RANGE_M): a bulge of this height and σ under
+    # the pads, and a bottom edge rising by this much to the shoulder.
+    grasp_bulge_m: float = 0.0
+    grasp_bulge_sigma_m: float = GRASP_BULGE_SIGMA_RANGE_M[0]
+    bottom_rise_m: float = 0.0
 
     @classmethod
     def draw(cls, config: SimConfig) -> Nuisances:
@@ -188,4 +201,7 @@ class Nuisances:
             outline_bump_m=o * float(rng.uniform(*OUTLINE_BUMP_RANGE_M)),
             outline_jitter_m=o * float(rng.uniform(*OUTLINE_JITTER_RANGE_M)),
             outline_wander_m=o * float(rng.uniform(*OUTLINE_WANDER_RANGE_M)),
+            grasp_bulge_m=o * float(rng.uniform(*GRASP_BULGE_RANGE_M)),
+            grasp_bulge_sigma_m=float(rng.uniform(*GRASP_BULGE_SIGMA_RANGE_M)),
+            bottom_rise_m=o * float(rng.uniform(*BOTTOM_RISE_RANGE_M)),
         )

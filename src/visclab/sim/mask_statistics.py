@@ -15,7 +15,13 @@ whether the simulated lab's masks look real (``benchmarks/bench_sim_realism.py``
 - **fill ratio**: the largest component's area over its bounding box's; **aspect**: its
   area over the square of its length (how deep the fluid looks);
 - the **surface-asymmetry series** over the whole clip (:func:`surface_asymmetry` over
-  frames 0–149): its standard deviation over 0–49, 50–99 and 100–149, in % of the strip.
+  frames 0–149): its standard deviation over 0–49, 50–99 and 100–149, in % of the strip;
+- the strip's fixed **profile** at rest (the mean mask over frames 90–149): the **grasp
+  bulge**, the highest point over 30–75 % of the strip's length of its height profile
+  smoothed over 5 % of the length, over the median height of 10–90 %, minus 1 (the
+  squeezed bottle raises the fluid under the pads); and the **bottom rise**, how much
+  higher the bottom edge lies at 75–85 % of the length than at 10–33 %, as a share of
+  that median height (the bottle narrowing towards its shoulder).
 """
 
 from __future__ import annotations
@@ -52,6 +58,8 @@ class MaskStatistics:
     asymmetry_early_percent: float
     asymmetry_middle_percent: float
     asymmetry_late_percent: float
+    grasp_bulge: float
+    bottom_rise: float
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -140,6 +148,42 @@ def _surface_jitter_percent(masks: np.ndarray, length_px: float) -> float:
     return float(100.0 * np.std(residual) / np.sqrt(1.5) / length_px)
 
 
+PROFILE_SPAN = (0.10, 0.90)
+"""The stretch of the strip (fractions of its length from the left end) whose median
+height is the reference of :func:`_profile`: clear of the rounded ends."""
+PROFILE_BULGE_SPAN = (0.30, 0.75)
+"""Where the grasp bulge is looked for (the hand holds the bottle near its middle)."""
+PROFILE_SMOOTHING_FRACTION = 0.05
+"""σ of the height profile's smoothing before the bulge is read, a fraction of the
+length: the bulge is some 0.15 of the length wide, the outline's bumps far narrower."""
+PROFILE_BOTTOM = ((0.10, 0.33), (0.75, 0.85))
+
+
+def _profile(clip: np.ndarray) -> tuple[float, float]:
+    """(grasp bulge, bottom rise) of the mean mask over :data:`STILL_FRAMES`."""
+    mean = clip[STILL_FRAMES[0] : STILL_FRAMES[1]].mean(axis=0) > 0.5
+    present = mean.any(axis=0)
+    columns = np.nonzero(present)[0]
+    if columns.size < 20:
+        raise SimError("the still fluid's mean mask spans fewer than 20 columns")
+    start, length = columns[0], columns[-1] - columns[0] + 1
+    fraction = (np.arange(mean.shape[1]) - start) / length
+    height = mean.sum(axis=0).astype(np.float32)
+    bottom = np.where(present, mean.shape[0] - 1 - np.argmax(mean[::-1], axis=0), np.nan)
+
+    def where(span: tuple[float, float]) -> np.ndarray:
+        return present & (fraction >= span[0]) & (fraction < span[1])
+
+    reference = float(np.median(height[where(PROFILE_SPAN)]))
+    if reference <= 0:
+        raise SimError("the still fluid has no height clear of the strip's ends")
+    sigma = max(1.0, PROFILE_SMOOTHING_FRACTION * length)
+    smooth = cv2.GaussianBlur(height[None, :], (0, 0), sigma).ravel()
+    bulge = float(smooth[where(PROFILE_BULGE_SPAN)].max()) / reference - 1.0
+    near, far = (float(np.nanmedian(bottom[where(span)])) for span in PROFILE_BOTTOM)
+    return bulge, (near - far) / reference
+
+
 def mask_statistics(masks: np.ndarray) -> MaskStatistics:
     """The statistics of a mask video (T, H, W), fluid nonzero, frame 0 at the push end.
 
@@ -159,6 +203,7 @@ def mask_statistics(masks: np.ndarray) -> MaskStatistics:
     spans = [
         surface_asymmetry(clip, start, stop - start).percent for start, stop in ASYMMETRY_SPANS
     ]
+    bulge, rise = _profile(clip)
     return MaskStatistics(
         raggedness=float(np.median(table[:, 0])),
         surface_jitter_percent=_surface_jitter_percent(clip, length_px),
@@ -169,4 +214,6 @@ def mask_statistics(masks: np.ndarray) -> MaskStatistics:
         asymmetry_early_percent=spans[0],
         asymmetry_middle_percent=spans[1],
         asymmetry_late_percent=spans[2],
+        grasp_bulge=bulge,
+        bottom_rise=rise,
     )

@@ -25,6 +25,7 @@ from visclab.sim.config import (
     BOTTLE_INNER_RADIUS_M,
     BOTTLE_OUTER_DIAMETER_M,
     BOTTLE_OUTER_LENGTH_M,
+    BOTTOM_RISE_FROM_FRACTION,
     Nuisances,
     SimConfig,
 )
@@ -42,7 +43,7 @@ _SUBPIXEL = 1 << _SHIFT_BITS
 JITTER_REFERENCE_WIDTH_PX = 1920
 _JITTER_PAD_PX = 3
 _NOISE_ROWS_EXTRA = 64
-OUTLINE_BUMP_CORRELATION_M = 0.006
+OUTLINE_BUMP_CORRELATION_M = 0.003
 OUTLINE_JITTER_CORRELATION_M = 0.004
 OUTLINE_JITTER_FRAMES = 997
 OUTLINE_WANDER_FRAMES = 3.0  # σ of the wander's smoothing in time, frames
@@ -323,11 +324,29 @@ class SceneRenderer:
         wander *= n.outline_wander_m / max(float(wander.std()), 1e-12)
         shape = np.cos(math.pi * (self.surface_x_local_m / BOTTLE_INNER_LENGTH_M + 0.5))
         self._jitter_m += wander[:, None] * shape[None, :]
+        self._build_profile()
+
+    def _build_profile(self) -> None:
+        """The bottle's profile as the real segmentation draws it (``Nuisances``): the
+        fluid raised under the pads (at the hand, which holds the bottle at its home x),
+        and the bottom edge rising from :data:`BOTTOM_RISE_FROM_FRACTION` of the length to
+        the shoulder end."""
+        n = self.nuisances
+        x = self.surface_x_local_m
+        grasp_x_m = -n.placement_dx_m
+        self._bulge_m = n.grasp_bulge_m * np.exp(
+            -0.5 * ((x - grasp_x_m) / n.grasp_bulge_sigma_m) ** 2
+        )
+        rise_from_m = (BOTTOM_RISE_FROM_FRACTION - 0.5) * BOTTLE_INNER_LENGTH_M
+        ramp = np.clip((x - rise_from_m) / (BOTTLE_INNER_LENGTH_M / 2 - rise_from_m), 0, 1)
+        self._bottom_m = -BOTTLE_INNER_RADIUS_M + n.bottom_rise_m * ramp
+        self._profiled = n.bottom_rise_m > 0
 
     def drawn_elevation_m(self, eta_m: np.ndarray, frame_index: int) -> np.ndarray:
-        """The free surface as the outline draws it: η plus the outline's bumps."""
+        """The free surface as the outline draws it: η plus the outline's bumps and the
+        bulge under the pads."""
         jitter = self._jitter_m[frame_index % OUTLINE_JITTER_FRAMES]
-        return eta_m + self._bump_m + jitter
+        return eta_m + self._bump_m + self._bulge_m + jitter
 
     def _rounded(self, polygon: np.ndarray) -> np.ndarray:
         """The fluid region (uint8 0/1) with its corners rounded over the softness."""
@@ -419,6 +438,8 @@ class SceneRenderer:
         z_rest = -BOTTLE_INNER_RADIUS_M + self.rest_depth_m
         z = z_rest - x * math.tan(self._angle) + eta_m
         z = np.clip(z, -BOTTLE_INNER_RADIUS_M, BOTTLE_INNER_RADIUS_M)
+        if self._profiled:
+            return self._profiled_polygon_m(x, z)
         top = np.stack([x, z], axis=1)
         bottom = np.array(
             [
@@ -427,6 +448,13 @@ class SceneRenderer:
             ]
         )
         return np.concatenate([top, bottom], axis=0)
+
+    def _profiled_polygon_m(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """:meth:`surface_polygon_m` with the bottle's profile: the bottom follows its
+        rise and the surface stays on or above it."""
+        bottom = self._bottom_m
+        top = np.stack([x, np.maximum(z, bottom)], axis=1)
+        return np.concatenate([top, np.stack([x, bottom], axis=1)[::-1]], axis=0)
 
     def render(
         self,

@@ -20,7 +20,7 @@ from visclab.sim.calibration import (
     read_mask_video,
     simulate_push_masks,
 )
-from visclab.sim.config import Nuisances, SimConfig
+from visclab.sim.config import BOTTLE_INNER_LENGTH_M, Nuisances, SimConfig
 from visclab.sim.lab import SimLab
 from visclab.sim.mask_statistics import (
     CLIP_FRAMES,
@@ -141,3 +141,40 @@ def test_the_candidate_law_lets_the_thickest_glycerol_oscillate_as_the_real_one(
     assert measured.frequency_hz == pytest.approx(REAL_THICK_GLYCEROL_FREQUENCY_HZ, rel=0.15)
     calibrated, fps = simulate_push_masks(label.viscosity_cp, label.density_kg_m3)
     assert not measure_sloshing(calibrated, fps).oscillating
+
+
+def test_the_outline_draws_the_bulge_at_the_hand_and_the_rising_bottom(monkeypatch):
+    """The bottle's profile (docs/sim.md): against the same draws without it, the fluid at
+    rest stands higher by the drawn bulge at the hand's column, and its bottom edge rises
+    towards the cap end by the drawn rise; the base half of the bottom stays (to a pixel)."""
+    import visclab.sim.config as sim_config
+
+    config = SimConfig(width_px=640, height_px=480, seed=5, repetition=1, start_time_ns=0)
+    with_profile = SimLab(config)
+    monkeypatch.setattr(sim_config, "GRASP_BULGE_RANGE_M", (0.0, 0.0))
+    monkeypatch.setattr(sim_config, "BOTTOM_RISE_RANGE_M", (0.0, 0.0))
+    without = SimLab(config)
+    drawn = with_profile.nuisances
+    assert drawn.grasp_bulge_m > 0 and drawn.bottom_rise_m > 0
+    assert without.nuisances.exposure_gain == drawn.exposure_gain  # the same other draws
+    masks = [lab.true_fluid_mask() for lab in (with_profile, without)]
+    camera = with_profile.renderer.camera
+    px_per_m = camera.scale_px_per_m
+    top = [np.argmax(m, axis=0).astype(int) for m in masks]
+    bottom = [m.shape[0] - 1 - np.argmax(m[::-1], axis=0) for m in masks]
+    wet = masks[0].any(axis=0) & masks[1].any(axis=0)
+    raised = np.where(wet, top[1] - top[0], 0)  # rows the top stands higher
+    hand_u, _ = camera.to_px(config.home_position_m[0], 0.0)
+    centroid_u = float((np.arange(raised.size) * raised).sum() / raised.sum())
+    assert abs(centroid_u - hand_u) <= 0.005 * px_per_m
+    bulge_px = drawn.grasp_bulge_m * px_per_m
+    assert 0.7 * bulge_px <= raised.max() <= bulge_px + 1
+    centre_u, _ = camera.to_px(config.home_position_m[0] + drawn.placement_dx_m, 0.0)
+    half_px = 0.5 * BOTTLE_INNER_LENGTH_M * px_per_m
+    near_cap = round(centre_u + half_px - 0.01 * px_per_m)
+    base_end, middle = centre_u - half_px + 0.02 * px_per_m, centre_u - 0.04 * px_per_m
+    near_base = slice(round(base_end), round(middle))
+    rise_px = bottom[1][near_cap] - bottom[0][near_cap]
+    assert rise_px == pytest.approx(0.9 * drawn.bottom_rise_m * px_per_m, abs=1.5)
+    # within the pixel that a 64-point bottom edge rasterises apart from a straight one
+    assert np.abs(bottom[0][near_base] - bottom[1][near_base]).max() <= 1

@@ -123,7 +123,10 @@ def _row_cells(row: PredictionRow, label: str) -> list[str]:
 
 def _source_labels(sources: list[str]) -> tuple[list[str], str | None]:
     """What the table shows of each input: its file name where all share one folder (and
-    the names differ), then that folder for the caption; else the sources as given."""
+    the names differ), then that folder for the caption; else the sources as given (URLs
+    such as ``s3://`` ones always: a path would fold their ``//``)."""
+    if any("://" in source for source in sources):
+        return list(sources), None
     paths = [PurePosixPath(source) for source in sources]
     folders = {str(path.parent) for path in paths}
     names = [path.name for path in paths]

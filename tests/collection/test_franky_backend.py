@@ -39,6 +39,9 @@ from visclab.formats.log_schema import (
 from visclab.robot_model.kinematics import tcp_pose
 from visclab.robot_model.safety import min_jerk_fraction, min_jerk_peaks
 
+# franky-sim serves libfranka's 1 kHz protocol in real time: a starved server skips ticks
+pytestmark = pytest.mark.realtime
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 SERVER = HERE / "franky_sim_server.py"

@@ -465,19 +465,17 @@ def clock_alignment(ep: Episode) -> Measure:
     accelerates: a shallow fill's leading end (or one over a bottle narrowing towards
     it) can run dry and drop out of the mask, which would move the span's middle back."""
     limit = ep.limits.clock_alignment_frames
-    window, scale = _push_window(ep), ep.px_per_cm
-    centre_before, centre_after = ep.before_push_center(), ep.after_push_center()
-    if window is None or scale is None or centre_before is None:
+    window, scale, centre_before = _push_window(ep), ep.px_per_cm, ep.before_push_center()
+    still = [] if window is None else ep.strips(window[0] - int(STRIP_WINDOW_S * 1e9), window[0])
+    if window is None or scale is None or centre_before is None or not still:
         return _missing(f"≤ {limit:g} frames", "no push or no fluid before it")
+    centre_after = ep.after_push_center()
     forward = centre_after is None or centre_after >= centre_before
 
     def trailing_px(strip: FluidStrip) -> float:
         return float(strip.x_min if forward else strip.x_max)
 
-    still = ep.strips(window[0] - int(STRIP_WINDOW_S * 1e9), window[0])
-    before = float(np.median([trailing_px(s) for _, s in still])) if still else None
-    if before is None:
-        return _missing(f"≤ {limit:g} frames", "no push or no fluid before it")
+    before = float(np.median([trailing_px(s) for _, s in still]))
     start = ep.position_at(window[0])
     end_ns = window[1] + int(AFTER_PUSH_S * 1e9)
     achieved_m = float(np.linalg.norm(ep.position_at(window[1]) - start))

@@ -340,7 +340,6 @@ class SceneRenderer:
         rise_from_m = (BOTTOM_RISE_FROM_FRACTION - 0.5) * BOTTLE_INNER_LENGTH_M
         ramp = np.clip((x - rise_from_m) / (BOTTLE_INNER_LENGTH_M / 2 - rise_from_m), 0, 1)
         self._bottom_m = -BOTTLE_INNER_RADIUS_M + n.bottom_rise_m * ramp
-        self._profiled = n.bottom_rise_m > 0
 
     def drawn_elevation_m(self, eta_m: np.ndarray, frame_index: int) -> np.ndarray:
         """The free surface as the outline draws it: η plus the outline's bumps and the
@@ -438,7 +437,7 @@ class SceneRenderer:
         z_rest = -BOTTLE_INNER_RADIUS_M + self.rest_depth_m
         z = z_rest - x * math.tan(self._angle) + eta_m
         z = np.clip(z, -BOTTLE_INNER_RADIUS_M, BOTTLE_INNER_RADIUS_M)
-        if self._profiled:
+        if self.nuisances.bottom_rise_m > 0:
             return self._profiled_polygon_m(x, z)
         top = np.stack([x, z], axis=1)
         bottom = np.array(

@@ -396,7 +396,12 @@ def test_full_rate_state_logs_the_push_at_the_robots_1_khz_without_drops(
     onset_ns = reader.event_time_ns(EVENT_PUSH_ONSET)  # franky starts a motion ms after move()
     assert onset_ns is not None
     moving_ns = push_ns[push_ns >= onset_ns]
-    assert np.diff(moving_ns).max() <= 2_000_000  # no stretch of the motion left out
+    # Without a real-time kernel (--realtime ignore) a control cycle can run late, and
+    # libfranka then reads only the newest state: a rare 2–3 ms step on the robot's clock
+    # (docs/franky.md). What the recorder loses shows as a drop event (above) or a stretch.
+    steps_ns = np.diff(moving_ns)
+    assert steps_ns.max() <= 5_000_000  # no stretch of the motion left out
+    assert np.mean(steps_ns == 1_000_000) >= 0.99, np.unique(steps_ns, return_counts=True)
     assert np.all(np.diff(state.time_ns) % 1_000_000 == 0)  # the robot's own stamps
     assert abs(push_figures(reader)["distance_m"] - 0.30) <= 0.002
     # QA judges the 1 kHz log as it judges 100 Hz: its default limits, peaks included

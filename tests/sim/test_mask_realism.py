@@ -12,6 +12,7 @@ from scipy.stats import spearmanr
 
 from visclab.fluids import label_for_fluid, label_for_glycerol
 from visclab.masks.blobs import keep_fluid_strip_clip
+from visclab.masks.surface import surface_asymmetry
 from visclab.sim.calibration import (
     GLYCEROL_REGRESSION_WT_PERCENT,
     REAL_VIDEO_FLUIDS,
@@ -112,6 +113,29 @@ def test_late_motion_falls_with_viscosity_across_the_glycerol_levels():
     rho = spearmanr([label.viscosity_cp for label in levels], late)[0]
     assert rho <= -0.95, late
     assert late[0] >= 5 * late[-1], late
+
+
+MID_CLIP_TOLERANCE = 0.35
+"""The sim's mid-clip asymmetry within ±35 % of each real thin fluid's, as the calibration
+holds the early one (``ASYMMETRY_TOLERANCE``)."""
+
+
+def test_the_thin_fluids_rock_mid_clip_as_long_as_the_real_ones(mask_videos_dir):
+    """Frames 50–99 after the push: the sim's 1 cP fluid (water's viscosity and the low end
+    of coffee's range) rocks within ±35 % of the real water and coffee videos. Until the
+    bore loss and the floor were refitted on this decay it read half of theirs
+    (docs/sim.md, "The thin fluids' decay"). 640 × 480 gives the sim's strip about the real
+    strips' 275–320 px; at 320 × 240 the rounding of the surface to whole rows adds its own
+    rocking."""
+    start, frames = 50, 50
+    masks, _fps = simulate_push_masks(
+        1.0, 998.0, seconds_after_push=(start + frames + 1) / 30.0, resolution=(640, 480)
+    )
+    simulated = surface_asymmetry(masks, start, frames).percent
+    for fluid in ("water", "coffee"):
+        real_masks, _fps = read_mask_video(mask_videos_dir / REAL_VIDEO_FLUIDS[fluid], 150)
+        real = surface_asymmetry(keep_fluid_strip_clip(real_masks, 0.2), start, frames).percent
+        assert simulated == pytest.approx(real, rel=MID_CLIP_TOLERANCE), (fluid, real, simulated)
 
 
 CANDIDATE_LAW = DampingLaw(

@@ -17,7 +17,7 @@ the linear potential-flow result for a tank accelerated along x (the right-hand 
 
     ζ_n = ζ_0 + c_bl · √(ν / (2 ω_n)) / h + c_v · (ν k_n² / ω_n) · (2 + 1.5 / (k_n h)²),
 
-a floor ζ_0 (contact line and wall effects that real water shows), the laminar boundary
+a small floor ζ_0 (contact-line and wall losses beyond laminar theory), the laminar boundary
 layer term (∝ √ν, dominant for thin fluids) and the bulk viscous term (∝ ν: deep-water
 viscous decay plus the shallow-layer lubrication limit, dominant for very viscous fluids,
 driving them into the overdamped regime). On top of it every mode gets the
@@ -31,7 +31,8 @@ default push, i.e. the surface would touch the bore's top at one end and uncover
 at the other) the wave steepens into a bore whose dissipation per cycle grows with A/h.
 It limits thin fluids' amplitude during and after the push and vanishes for the small
 motions of viscous fluids. ζ_0, c_bl, c_v and c_nl are calibrated against the real videos
-(``visclab.sim.calibration``, numbers in docs/sim.md).
+(``visclab.sim.calibration``): ζ_0 and c_nl on how the thin fluids' rocking decays over the
+clip, c_v on the viscous classes' stillness (numbers in docs/sim.md).
 
 Optionally (``DampingLaw.stokes_depth_gain`` c_δ, 0 in the calibrated lab) the mode
 frequencies are taken over the depth the viscous bottom layer leaves moving,
@@ -65,10 +66,10 @@ import numpy as np
 
 GRAVITY_M_S2 = 9.81
 
-ZETA_FLOOR = 0.06
+ZETA_FLOOR = 0.01
 BOUNDARY_LAYER_GAIN = 2.0
 BULK_VISCOUS_GAIN = 8.0
-AMPLITUDE_GAIN = 0.35
+AMPLITUDE_GAIN = 0.4
 STOKES_DEPTH_GAIN = 0.0
 """c_δ of the Stokes-layer depth correction; 0 in the calibrated lab, 0.7 in the candidate
 law of docs/sim.md, "The fluid's late motion and the thick fluid's frequency"."""

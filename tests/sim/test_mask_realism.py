@@ -19,6 +19,7 @@ from visclab.sim.calibration import (
     measure_sloshing,
     pushed_lab,
     read_mask_video,
+    representative_viscosity_cp,
     simulate_push_masks,
 )
 from visclab.sim.config import BOTTLE_INNER_LENGTH_M, Nuisances, SimConfig
@@ -122,14 +123,17 @@ holds the early one (``ASYMMETRY_TOLERANCE``)."""
 
 def test_the_thin_fluids_rock_mid_clip_as_long_as_the_real_ones(mask_videos_dir):
     """Frames 50–99 after the push: the sim's 1 cP fluid (water's viscosity and the low end
-    of coffee's range) rocks within ±35 % of the real water and coffee videos. Until the
-    bore loss and the floor were refitted on this decay it read half of theirs
-    (docs/sim.md, "The thin fluids' decay"). 640 × 480 gives the sim's strip about the real
-    strips' 275–320 px; at 320 × 240 the rounding of the surface to whole rows adds its own
+    of coffee's range) rocks within ±35 % of the real water and coffee videos (docs/sim.md,
+    "The thin fluids' decay"). 640 × 480 gives the sim's strip about the real strips'
+    275–320 px; at 320 × 240 the rounding of the surface to whole rows adds its own
     rocking."""
     start, frames = 50, 50
+    viscosity_cp, density_kg_m3 = representative_viscosity_cp("water")
     masks, _fps = simulate_push_masks(
-        1.0, 998.0, seconds_after_push=(start + frames + 1) / 30.0, resolution=(640, 480)
+        viscosity_cp,
+        density_kg_m3,
+        seconds_after_push=(start + frames + 1) / 30.0,
+        resolution=(640, 480),
     )
     simulated = surface_asymmetry(masks, start, frames).percent
     for fluid in ("water", "coffee"):

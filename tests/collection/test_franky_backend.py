@@ -324,6 +324,31 @@ def test_a_reflex_mid_push_fails_the_episode_and_only_recovery_clears_it(tmp_pat
             robot.disconnect()
 
 
+def test_the_state_at_a_stop_is_logged_whatever_the_state_spacing() -> None:
+    """A stop takes the robot's newest state at once, inside the polling's spacing: after a
+    reflex the arm sends no newer one, and the episode must log the state it faulted in."""
+    from visclab.collection.clock import WallClock
+    from visclab.collection.franky_backend import FrankyRobot
+
+    with franky_sim() as host:
+        robot = FrankyRobot(WallClock(), host, realtime="ignore")
+        robot.min_sample_spacing_ms = 60_000.0  # the polling would take no second state
+        connect_within(robot)
+        try:
+            before = robot.read_state()
+            deadline = time.monotonic() + 5
+            while robot.episode_clock.now_ns() <= before.time_ns:  # the robot's time moves on
+                assert time.monotonic() < deadline
+                time.sleep(0.001)
+            assert robot.read_state().time_ns == before.time_ns  # the spacing holds ...
+            robot.stop()
+            at_stop = robot.read_state()
+            assert at_stop.time_ns > before.time_ns  # ... except for the state at the stop
+            assert robot.read_state().time_ns == at_stop.time_ns  # once
+        finally:
+            robot.disconnect()
+
+
 def test_push_into_a_wall_stops_at_the_force_limit(tmp_path: Path) -> None:
     with franky_sim("--object", "--wall-at", "0.12") as host:
         result = record(host, tmp_path)

@@ -235,6 +235,7 @@ class FrankyRobot(Robot):
         self._grasped = False
         self._last_time_ms: float | None = None
         self._last_sample: RobotStateSample | None = None
+        self._state_due = False  # a stop takes the next new state whatever the spacing
         self.last_achieved_m: tuple[float, float, float] | None = None
         """Measured displacement of the last finished move (m, base frame)."""
         self._stream: StateStream[Any] | None = StateStream() if full_rate_state else None
@@ -490,6 +491,7 @@ class FrankyRobot(Robot):
         robot, gripper = self._robot, self._gripper
         self._arm_busy, self._target_m = False, None
         self._gripper_future = None
+        self._state_due = True  # after a reflex the state at the fault may be the last one
         if robot is not None:
             try:
                 stop = self._streamed(self._franky.CartesianStopMotion())
@@ -582,12 +584,14 @@ class FrankyRobot(Robot):
         time_ms = float(state.time.to_msec())
         last_ms = self._last_time_ms
         spacing_ms = self.min_sample_spacing_ms
+        if self._state_due and last_ms is not None and time_ms > last_ms:
+            spacing_ms = 0.0
         if self._last_sample is not None and last_ms is not None and time_ms - last_ms < spacing_ms:
             return self._last_sample
         streamed_ms = self._newest_streamed_ms
         if self._last_sample is not None and time_ms < streamed_ms + STREAM_SILENCE_MS:
             return self._last_sample  # the stream runs: its states are the log
-        self._last_time_ms = time_ms
+        self._last_time_ms, self._state_due = time_ms, False
         sample = state_sample(
             state,
             self._stamp_ns(time_ms),

@@ -106,6 +106,9 @@ def hand_positions_m(joint_positions_rad: np.ndarray) -> np.ndarray:
     return np.array([tcp_pose(q)[0] for q in joint_positions_rad])
 
 
+SPEED_GRID_NS = 20_000_000
+
+
 def push_figures(reader: EpisodeReader) -> dict[str, float]:
     """The push as logged: distance, duration of the best-fitting minimum-jerk profile
     started at push_start, and peak speed. On franky-sim this is the profile the backend
@@ -127,11 +130,19 @@ def push_figures(reader: EpisodeReader) -> dict[str, float]:
         ).max()
         for d in durations
     ]
-    speed = np.linalg.norm(np.gradient(state.ee_position_m, state.time_ns * 1e-9, axis=0), axis=1)
+    # Speed on a 20 ms grid: a control cycle franky runs late holds the pose for 1 ms
+    # (docs/franky.md), which a difference over the 5–10 ms between states reads as a
+    # 10–20 % spike. Over ±20 ms the hold weighs ~1 %, the profile's curvature 0.1 %.
+    grid_ns = np.arange(state.time_ns[0], state.time_ns[-1], SPEED_GRID_NS)
+    grid_m = np.column_stack(
+        [np.interp(grid_ns, state.time_ns, state.ee_position_m[:, axis]) for axis in range(3)]
+    )
+    speed = np.linalg.norm(np.gradient(grid_m, grid_ns * 1e-9, axis=0), axis=1)
+    in_push = (grid_ns >= start_ns) & (grid_ns <= end_ns)
     return {
         "distance_m": distance_m,
         "duration_s": float(durations[int(np.argmin(errors))]),
-        "peak_speed_m_s": float(speed[window].max()),
+        "peak_speed_m_s": float(speed[in_push].max()),
     }
 
 

@@ -36,6 +36,7 @@ from visclab.formats.log_schema import (
     EVENT_SETTLE_END,
     EVENT_STATE_DROPPED,
 )
+from visclab.qa import check_episode
 from visclab.robot_model.kinematics import tcp_pose
 from visclab.robot_model.safety import min_jerk_fraction, min_jerk_peaks
 
@@ -106,12 +107,9 @@ def hand_positions_m(joint_positions_rad: np.ndarray) -> np.ndarray:
     return np.array([tcp_pose(q)[0] for q in joint_positions_rad])
 
 
-SPEED_GRID_NS = 20_000_000
-
-
 def push_figures(reader: EpisodeReader) -> dict[str, float]:
-    """The push as logged: distance, duration of the best-fitting minimum-jerk profile
-    started at push_start, and peak speed. On franky-sim this is the profile the backend
+    """The push as logged: distance and the duration of the best-fitting minimum-jerk
+    profile started at push_start. On franky-sim this is the profile the backend
     commanded (its ``O_T_EE`` is the desired pose), not the simulated hand."""
     state = reader.robot_state()
     start_ns = reader.event_time_ns(EVENT_PUSH_START)
@@ -130,19 +128,9 @@ def push_figures(reader: EpisodeReader) -> dict[str, float]:
         ).max()
         for d in durations
     ]
-    # Speed on a 20 ms grid: a control cycle franky runs late holds the pose for 1 ms
-    # (docs/franky.md), which a difference over the 5–10 ms between states reads as a
-    # 10–20 % spike. Over ±20 ms the hold weighs ~1 %, the profile's curvature 0.1 %.
-    grid_ns = np.arange(state.time_ns[0], state.time_ns[-1], SPEED_GRID_NS)
-    grid_m = np.column_stack(
-        [np.interp(grid_ns, state.time_ns, state.ee_position_m[:, axis]) for axis in range(3)]
-    )
-    speed = np.linalg.norm(np.gradient(grid_m, grid_ns * 1e-9, axis=0), axis=1)
-    in_push = (grid_ns >= start_ns) & (grid_ns <= end_ns)
     return {
         "distance_m": distance_m,
         "duration_s": float(durations[int(np.argmin(errors))]),
-        "peak_speed_m_s": float(speed[in_push].max()),
     }
 
 
@@ -174,6 +162,12 @@ def test_smoke_episode_end_to_end(held_object_host: str, tmp_path: Path) -> None
     assert np.all(steps_ns % 1_000_000 == 0)  # the robot's own 1 kHz clock, not arrival times
     assert steps_ns.min() >= 5_000_000  # at most one sample per 5 ms
     speed_m_s, _, _ = min_jerk_peaks(0.30, 1.0)
+    # The peak speed as QA reads it, over the plan's: on the low-passed path, since a control
+    # cycle franky runs late holds the pose for 1 ms, which a difference between the logged
+    # states reads as a spike (docs/franky.md).
+    peak = check_episode(log).check("motion.peak_speed")
+    assert peak is not None
+    figures["peak_speed_m_s"] = peak.value * speed_m_s
     assert abs(figures["distance_m"] - 0.30) <= 0.002, figures
     assert abs(figures["duration_s"] - 1.0) <= 0.05, figures
     assert abs(figures["peak_speed_m_s"] - speed_m_s) <= 0.1 * speed_m_s, figures

@@ -7,8 +7,9 @@ it) and of the nominal lab's default push at 640 × 480 at the class's low end, 
 calibrated damping law and, side by side, the previous one (ζ₀ 0.06, c_nl 0.35).
 
 ``--case nuisances``: d′ (``class_overlap.separation``) of 20 against 30 wt % glycerol on
-the five 50-frame spans, true 480 × 360 masks with the demo's nuisances, ``--repetitions``
-seeds per level, with each group of nuisances held at its nominal value in turn.
+the five 50-frame spans (``calibration.glycerol_level_separations``: true 480 × 360 masks
+with the demo's nuisances), ``--repetitions`` seeds per level, with each group of nuisances
+held at its nominal value in turn.
 
 Run: ``.venv/bin/python benchmarks/bench_sim_decay.py --case decay`` (~40 s) or
 ``--case nuisances [--repetitions 24]`` (~2 min).
@@ -108,10 +109,7 @@ def decay_case(videos: Path) -> None:
 
 def nuisances_case(repetitions: int) -> None:
     import visclab.sim.config as sim_config
-    from visclab.fluids import label_for_glycerol
-    from visclab.masks.surface import surface_motion_percent
-    from visclab.sim.calibration import simulate_push_masks
-    from visclab.sim.class_overlap import separation
+    from visclab.sim.calibration import glycerol_level_separations
 
     draw = sim_config.Nuisances.draw.__func__  # type: ignore[attr-defined]
     try:
@@ -121,22 +119,8 @@ def nuisances_case(repetitions: int) -> None:
                 return dataclasses.replace(draw(cls, config), **values)
 
             sim_config.Nuisances.draw = classmethod(held_draw)  # type: ignore[method-assign]
-            features = []
-            for percent in (20, 30):
-                label = label_for_glycerol(percent, "wt", 20.0)
-                rows = []
-                for seed in range(repetitions):
-                    masks, _fps = simulate_push_masks(
-                        label.viscosity_cp,
-                        label.density_kg_m3,
-                        seconds_after_push=251 / FPS,
-                        resolution=(480, 360),
-                        seed=seed,
-                        nuisance_scale=1.0,
-                    )
-                    rows.append(surface_motion_percent(masks))
-                features.append(np.asarray(rows))
-            print(f"held: {held:26s} d′ 20–30 wt % {separation(*features):.2f}", flush=True)
+            d_prime = glycerol_level_separations((20, 30), repetitions=repetitions)[0]
+            print(f"held: {held:26s} d′ 20–30 wt % {d_prime:.2f}", flush=True)
     finally:
         sim_config.Nuisances.draw = classmethod(draw)  # type: ignore[method-assign]
 

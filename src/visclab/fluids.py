@@ -49,10 +49,11 @@ class FluidClass:
 
     ``low_shear_viscosity_factor`` is the ratio of the fluid's apparent viscosity at the
     low shear rates of sloshing (~1–10 s⁻¹) to its nominal label. It is 1 for Newtonian
-    fluids; mango juice is a shear-thinning pulp suspension with a yield stress, and in
-    the real videos it barely moves after a push that leaves 25 cP oil sloshing, so the
-    simulated lab damps it as a fluid ``low_shear_viscosity_factor`` times thicker
-    (calibrated, see docs/sim.md). The label stays the nominal viscosity.
+    fluids. Mango juice (a pulp suspension with a yield stress) and dish soap (a
+    shear-thinning surfactant solution) barely move in the real videos, while a Newtonian
+    234.6 cP glycerol still sloshes; so the simulated lab damps them as fluids
+    ``low_shear_viscosity_factor`` times thicker (calibrated, see docs/sim.md). The label
+    stays the nominal viscosity.
     """
 
     name: str
@@ -92,10 +93,15 @@ FLUID_CLASSES: dict[str, FluidClass] = {
         1050.0,
         (20, 150, 245),
         "mango juice, orange (55–75 cP)",
-        low_shear_viscosity_factor=4.0,
+        low_shear_viscosity_factor=19.0,
     ),
     "dish_soap": FluidClass(
-        "dish_soap", (300.0, 1000.0), 1030.0, (60, 170, 40), "dish soap, green (300–1000 cP)"
+        "dish_soap",
+        (300.0, 1000.0),
+        1030.0,
+        (60, 170, 40),
+        "dish soap, green (300–1000 cP)",
+        low_shear_viscosity_factor=4.5,
     ),
 }
 

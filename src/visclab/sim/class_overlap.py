@@ -74,8 +74,8 @@ class OverlapZone:
 # (docs/sim.md, "Where the classes meet"); ``tests/sim/test_class_overlap.py`` holds the edges.
 OVERLAP_ZONES = (
     OverlapZone("coffee", 1.0, 2.5, "water", 1.0),
-    OverlapZone("mango_juice", 67.5, 75.0, "dish_soap", 300.0),
-    OverlapZone("dish_soap", 300.0, 410.0, "mango_juice", 75.0),
+    OverlapZone("mango_juice", 64.0, 75.0, "dish_soap", 300.0),
+    OverlapZone("dish_soap", 300.0, 850.0, "mango_juice", 75.0),
 )
 
 

@@ -39,10 +39,10 @@ frequencies are taken over the depth the viscous bottom layer leaves moving,
 ω_n² = g k_n tanh(k_n (h − c_δ √(2ν/ω_n))): the real videos' frequency falls with
 viscosity (water 1.06 Hz, oil 0.97, 234.6 cP glycerol 0.94) more than damping alone gives.
 
-Optionally (``DampingLaw.womersley_gain`` c_W > 0, 0 in the calibrated lab) a mode whose
-Womersley number Wo = h √(ω_n/ν) lies below ``womersley_crossover`` Wo* leaves the thin-layer
-law: there the oscillating boundary layer fills the depth, the Stokes-layer (∝ √ν) and
-lubrication (∝ ν) terms, which are the two limits of one friction, would double count,
+Below the Womersley crossover (``DampingLaw.womersley_gain`` c_W, ``womersley_crossover``
+Wo*) a mode leaves the thin-layer law. There, with Wo = h √(ω_n/ν), the oscillating
+boundary layer is no longer thin against the depth (δ/h = √2/Wo), the Stokes-layer (∝ √ν)
+and lubrication (∝ ν) terms, which are the two limits of one friction, would double count,
 and the mode takes the exact laminar friction of an oscillating layer (no slip at the
 wall, free surface), scaled by c_W, from the shallow-water dispersion relation
 
@@ -50,7 +50,9 @@ wall, free surface), scaled by c_W, from the shallow-water dispersion relation
 
 whose complex root λ gives the mode's natural frequency |λ| and damping Im λ / |λ|. The
 frequency and the damping are shifted so both are continuous at Wo*, and above Wo* the
-thin-layer law holds unchanged (numbers in docs/sim.md).
+thin-layer law holds unchanged. Wo* is set so every glycerol level up to 70 wt % keeps the
+thin-layer law, and the 224 cP level oscillates near the real 234.6 cP video's frequency
+(numbers in docs/sim.md, "The thick fluid oscillates").
 
 The fluid's reaction on the bottle is minus the rate of change of its momentum; the part
 beyond the rigid-body term is −m_f · ẍ_cm with the centre-of-mass shift
@@ -75,12 +77,13 @@ STOKES_DEPTH_GAIN = 0.0
 law of docs/sim.md, "The fluid's late motion and the thick fluid's frequency"."""
 STOKES_ITERATIONS = 8
 STOKES_MIN_DEPTH_FRACTION = 0.25
-WOMERSLEY_GAIN = 0.0
-"""c_W of the Womersley-regime friction; 0 in the calibrated lab, 2 in the candidate of
-docs/sim.md, "The fluid's late motion and the thick fluid's frequency"."""
-WOMERSLEY_CROSSOVER = 24.0
-"""Wo* below which a mode takes the Womersley-regime friction (the 6 cP level's first mode
-lies at 24.4: the thin levels keep the thin-layer law; docs/sim.md, same section)."""
+WOMERSLEY_GAIN = 2.0
+"""c_W of the Womersley-regime friction: the circular bore's wetted arc over the flat
+bottom's width (docs/sim.md, "The thick fluid oscillates")."""
+WOMERSLEY_CROSSOVER = 12.0
+"""Wo* below which a mode takes the Womersley-regime friction: the boundary layer is then
+thicker than 12 % of the depth (the 23 cP level's first mode lies at 12.7, the 224 cP
+level's at 4.2)."""
 WOMERSLEY_ITERATIONS = 30
 
 

@@ -89,7 +89,10 @@ def decay_case(videos: Path) -> None:
     )
     from visclab.sim.sloshing import DampingLaw
 
-    laws = {"now": DampingLaw(), "before": DampingLaw(zeta_floor=0.06, amplitude_gain=0.35)}
+    laws = {
+        "now": DampingLaw(),
+        "before": DampingLaw(zeta_floor=0.06, amplitude_gain=0.35, womersley_gain=0.0),
+    }
     print("fluid          real σ (1/s) / ζ    " + "    ".join(f"sim {n} σ / ζ" for n in laws))
     for fluid, name in REAL_VIDEO_FLUIDS.items():
         masks, _fps = read_mask_video(videos / name, FIT_FRAMES)

@@ -23,13 +23,13 @@ from visclab.sim.class_overlap import (
 )
 
 REPETITIONS = 10
-# (fluid, well inside, well outside): d′ measured with 16 repetitions is ≤ 1.8 at or
-# beyond the inside point and ≥ 2.7 at or beyond the outside one (docs/sim.md, "Where the
-# classes meet"); the edge itself lies between them.
+# (fluid, well inside, well outside): d′ measured with 16 repetitions at the inside point
+# is ≤ 1.8 and at the outside one ≥ 2.3 (docs/sim.md, "Where the classes meet" and "The
+# thick fluid oscillates"); the edge itself lies between them.
 PROBES = {
     "coffee": (1.5, 3.5),
-    "mango_juice": (73.0, 57.5),
-    "dish_soap": (320.0, 520.0),
+    "mango_juice": (70.0, 60.0),
+    "dish_soap": (350.0, 1000.0),
 }
 
 
@@ -86,5 +86,5 @@ def test_zone_shares_are_the_log_uniform_fractions_of_each_range():
     shares = {z.fluid: z.share_of_draws for z in OVERLAP_ZONES}
     assert "water" not in shares
     assert shares["coffee"] == pytest.approx(np.log10(2.5))
-    assert shares["mango_juice"] == pytest.approx(np.log(75 / 67.5) / np.log(75 / 55))
+    assert shares["mango_juice"] == pytest.approx(np.log(75 / 64) / np.log(75 / 55))
     assert all(0.0 < share <= 1.0 for share in shares.values())

@@ -62,7 +62,7 @@ def test_calibrate_prints_the_comparison(mask_videos_dir):
     assert result.stdout.count(" ok ") == 5 and "OFF" not in result.stdout
     assert "glycerol" in result.stdout
     assert "where the classification classes meet" in result.stdout
-    for row in (r"coffee\s*│\s*1–2\.5\s*│\s*40%", r"mango_juice\s*│\s*67\.5–75\s*│\s*34%"):
+    for row in (r"coffee\s*│\s*1–2\.5\s*│\s*40%", r"mango_juice\s*│\s*64–75\s*│\s*51%"):
         found = re.search(row + r".*│\s*(\d+\.\d\d)\s*│", result.stdout)
         assert found and 0.5 < float(found.group(1)) < 4.0, row  # d′ measured at the edge
 

@@ -143,7 +143,11 @@ def test_the_thin_fluids_rock_mid_clip_as_long_as_the_real_ones(mask_videos_dir)
 
 
 CANDIDATE_LAW = DampingLaw(
-    zeta_floor=0.078, boundary_layer_gain=0.8, bulk_viscous_gain=1.0, stokes_depth_gain=0.7
+    zeta_floor=0.078,
+    boundary_layer_gain=0.8,
+    bulk_viscous_gain=1.0,
+    stokes_depth_gain=0.7,
+    womersley_gain=0.0,
 )
 """The candidate damping law of docs/sim.md, "The fluid's late motion and the thick
 fluid's frequency" (not the calibrated lab's)."""
@@ -160,15 +164,13 @@ def test_the_stokes_layer_lowers_a_viscous_fluids_frequency():
 
 
 def test_the_candidate_law_lets_the_thickest_glycerol_oscillate_as_the_real_one():
-    """The issue's real 234.6 cP glycerol video oscillates at 0.94 Hz; the calibrated lab's
-    224 cP level is overdamped, the candidate law's is within 15 % of it."""
+    """The issue's real 234.6 cP glycerol video oscillates at 0.94 Hz; the Stokes-depth
+    candidate's 224 cP level is within 15 % of it (the calibrated lab's: test_womersley)."""
     label = label_for_glycerol(90, "wt", 20.0)
     masks, fps = simulate_push_masks(label.viscosity_cp, label.density_kg_m3, damping=CANDIDATE_LAW)
     measured = measure_sloshing(masks, fps)
     assert measured.oscillating
     assert measured.frequency_hz == pytest.approx(REAL_THICK_GLYCEROL_FREQUENCY_HZ, rel=0.15)
-    calibrated, fps = simulate_push_masks(label.viscosity_cp, label.density_kg_m3)
-    assert not measure_sloshing(calibrated, fps).oscillating
 
 
 def test_the_outline_draws_the_bulge_at_the_hand_and_the_rising_bottom(monkeypatch):

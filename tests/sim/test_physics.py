@@ -61,23 +61,32 @@ def test_water_first_mode_frequency_matches_analytic():
     assert measured_hz == pytest.approx(analytic_hz, rel=0.05)
 
 
-def _thirteen_samples() -> list[tuple[str, float, float]]:
-    samples = [("water", 1.0, fluids.FLUID_CLASSES["water"].density_kg_m3)]
+def _thirteen_samples() -> list[tuple[str, float, float, str]]:
+    """(name, label cP, density, fluid class) sorted by the kinematic viscosity the sim
+    damps with: the non-Newtonian classes' low-shear viscosity (``FluidClass``)."""
+    samples = [("water", 1.0, fluids.FLUID_CLASSES["water"].density_kg_m3, "water")]
     for percent in (0, 20, 30, 40, 50, 60, 70, 90):
         label = fluids.label_for_glycerol(percent, "wt", 20.0)
-        samples.append((f"glycerol {percent} wt %", label.viscosity_cp, label.density_kg_m3))
+        samples.append((f"glycerol {percent} wt %", label.viscosity_cp, label.density_kg_m3, ""))
     for name in ("coffee", "oil", "mango_juice", "dish_soap"):
         fluid = fluids.FLUID_CLASSES[name]
         low, high = fluid.viscosity_range_cp
-        samples.append((name, math.sqrt(low * high), fluid.density_kg_m3))
-    return sorted(samples, key=lambda s: s[1] / s[2])
+        samples.append((name, math.sqrt(low * high), fluid.density_kg_m3, name))
+    return sorted(samples, key=lambda s: _damped_nu(*s[1:]))
+
+
+def _damped_nu(viscosity_cp: float, density: float, fluid_class: str) -> float:
+    factor = fluids.FLUID_CLASSES[fluid_class].low_shear_viscosity_factor if fluid_class else 1
+    return viscosity_cp * factor / density
 
 
 def test_log_decrement_rises_with_viscosity_across_the_13_samples():
     decrements = []
-    for name, viscosity, density in _thirteen_samples():
-        signal = _wall_signal(_pushed_lab(viscosity, density), 5.0, rate_hz=1000.0)
-        decrements.append((name, viscosity / density, log_decrement(signal)))
+    for name, viscosity, density, fluid_class in _thirteen_samples():
+        lab = _pushed_lab(viscosity, density, fluid_class=fluid_class)
+        signal = _wall_signal(lab, 5.0, rate_hz=1000.0)
+        nu = _damped_nu(viscosity, density, fluid_class)
+        decrements.append((name, nu, log_decrement(signal)))
     for (name_a, nu_a, d_a), (name_b, nu_b, d_b) in itertools.pairwise(decrements):
         if math.isinf(d_a):
             assert math.isinf(d_b), f"{name_b} oscillates although less viscous {name_a} does not"
@@ -88,7 +97,10 @@ def test_log_decrement_rises_with_viscosity_across_the_13_samples():
     # water: under-damped, many periods visible (the first three periods carry the
     # large-amplitude bore losses, so the decrement is above the small-amplitude one)
     assert decrements[0][2] < 1.0
-    assert math.isinf(decrements[-1][2])  # dish soap: overdamped
+    # The Newtonian 224 cP glycerol still oscillates (the real 234.6 cP video does, at
+    # 0.94 Hz); dish soap, at its low-shear viscosity, returns to rest without a swing.
+    assert dict((n, d) for n, _nu, d in decrements)["glycerol 90 wt %"] < 3.0
+    assert math.isinf(decrements[-1][2]) and decrements[-1][0] == "dish_soap"
 
 
 def test_water_still_oscillates_4_s_after_push_and_dish_soap_settles_within_2_s():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import pytest
@@ -46,6 +47,14 @@ SLOW_MODULES = frozenset(
 )
 """The modules that take most of the suite's time (benchmarks/README.md, "The test
 suite"): ``make test-fast`` leaves them out, ``make test`` runs everything."""
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Run as from a terminal whatever launched the suite: a runner started under
+    ``nohup`` ignores SIGHUP, and the signal tests send it (the nohup case has its own
+    test, which sets it in its child)."""
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

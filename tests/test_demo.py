@@ -570,7 +570,7 @@ def test_clip_head_misses_are_told_apart_by_the_measured_class_overlap() -> None
             ],
         )
 
-    right = [("oil", 27.0, "oil"), ("dish_soap", 800.0, "dish_soap"), ("water", 1.0, "water")]
+    right = [("oil", 27.0, "oil"), ("dish_soap", 950.0, "dish_soap"), ("water", 1.0, "water")]
     [line] = _overlap_lines(figures(*right, ("coffee", 1.2, "water")))
     assert "1 of 4 test videos were drawn where" in line  # the coffee
     assert "coffee at 1.2 cP taken for water (in its zone)" in line

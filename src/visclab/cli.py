@@ -107,7 +107,7 @@ def main() -> None:
         sys.exit(getattr(interrupt, "exit_code", 130))
     finally:  # the command is over: a signal now ends the process as the signal's own
         for signum in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
-            if signum is not None:
+            if signum is not None and signal.getsignal(signum) is not signal.SIG_IGN:
                 signal.signal(signum, signal.SIG_DFL)
 
 

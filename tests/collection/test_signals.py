@@ -120,13 +120,16 @@ def _record_command(out: Path) -> list[str]:
     ]  # fmt: skip
 
 
-def _start(out: Path) -> subprocess.Popen[str]:
+def _start(out: Path, hangup: Any = signal.SIG_DFL) -> subprocess.Popen[str]:
+    """``visclab record`` as a shell starts it, SIGHUP at ``hangup`` (``nohup``: ignored)
+    whatever the test runner inherited."""
     return subprocess.Popen(
         _record_command(out),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
         env={**os.environ, "COLUMNS": "120"},
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, hangup),
     )
 
 
@@ -213,6 +216,25 @@ def test_a_signal_at_any_moment_stops_the_session(signum: int, fraction: float) 
         process.send_signal(signum)
         output, _ = process.communicate(timeout=120)
         _check_stopped(out, signum, sent_ns, output, process.returncode)
+
+
+def test_under_nohup_a_hangup_leaves_the_session_running_and_sigterm_still_stops_it() -> None:
+    """``nohup`` asks a command to outlive its terminal: the session goes on after SIGHUP
+    (it used to stop with 129), and SIGTERM still stops it, closed and readable."""
+    with tempfile.TemporaryDirectory() as folder:
+        out = Path(folder)
+        process = _start(out, hangup=signal.SIG_IGN)
+        manifest = out / "s" / "session.json"
+        while not manifest.exists() and process.poll() is None:
+            time.sleep(0.002)
+        process.send_signal(signal.SIGHUP)
+        time.sleep(0.5)
+        still_running = process.poll() is None
+        sent_ns = time.time_ns()
+        process.send_signal(signal.SIGTERM)
+        output, _ = process.communicate(timeout=120)
+        assert still_running, f"SIGHUP stopped a session started under nohup:\n{output}"
+        _check_stopped(out, signal.SIGTERM, sent_ns, output, process.returncode)
 
 
 @pytest.mark.parametrize("prompt", ["confirm", "review"])

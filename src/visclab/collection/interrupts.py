@@ -13,7 +13,9 @@ Where the main thread is, decides what a signal does:
 * anywhere else (a prompt, a move between episodes) a signal raises at once.
 
 A noted signal is never forgotten: :meth:`InterruptGuard.check` raises it at the next
-safe point, so the session stops before another episode begins.
+safe point, so the session stops before another episode begins. A SIGHUP the process was
+started to ignore (``nohup``: the operator asked to outlive the terminal) stays ignored;
+SIGINT and SIGTERM always stop the session.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ import threading
 from collections.abc import Iterator
 from types import FrameType
 from typing import Any
+
+from visclab.hangup import hangup_ignored
 
 CTRL_C = "interrupted by the operator (Ctrl-C)"
 
@@ -70,7 +74,10 @@ class InterruptGuard:
 
     def __enter__(self) -> InterruptGuard:
         if threading.current_thread() is threading.main_thread():
+            keep_ignored = hangup_ignored()
             for signum in STOP_SIGNALS:
+                if keep_ignored and signum == getattr(signal, "SIGHUP", None):
+                    continue
                 self._previous[signum] = signal.signal(signum, self._handler)
         return self
 

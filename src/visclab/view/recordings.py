@@ -63,6 +63,7 @@ from visclab.episode_log.reader import EpisodeReader
 from visclab.formats.errors import FormatError
 from visclab.formats.log_schema import EVENT_RECORD_START, QA_METADATA_NAME
 from visclab.formats.qa_record import QaReport
+from visclab.hangup import hangup_ignored
 from visclab.view import blueprint as vd
 from visclab.view import scene as scene_view
 from visclab.view.viewer import ViewerProcess, rerun_binary, ssh_hint, start_viewer
@@ -762,11 +763,12 @@ def show_recordings(
 @contextlib.contextmanager
 def _stop_signals() -> Iterator[threading.Event]:
     """An event that SIGTERM / SIGHUP set while the block runs (main thread only; the
-    previous handlers come back after it)."""
+    previous handlers come back after it). A SIGHUP ignored under ``nohup`` stays so."""
     stop = threading.Event()
     previous = {}
     if threading.current_thread() is threading.main_thread():
-        for signum in (signal.SIGTERM, signal.SIGHUP):
+        signals = (signal.SIGTERM,) if hangup_ignored() else (signal.SIGTERM, signal.SIGHUP)
+        for signum in signals:
             previous[signum] = signal.signal(signum, lambda *_: stop.set())
     try:
         yield stop

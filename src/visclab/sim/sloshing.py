@@ -78,8 +78,9 @@ law of docs/sim.md, "The fluid's late motion and the thick fluid's frequency".""
 STOKES_ITERATIONS = 8
 STOKES_MIN_DEPTH_FRACTION = 0.25
 WOMERSLEY_GAIN = 2.0
-"""c_W of the Womersley-regime friction: the circular bore's wetted arc over the flat
-bottom's width (docs/sim.md, "The thick fluid oscillates")."""
+"""c_W of the Womersley-regime friction: more wetted wall than a flat bottom (the circular
+bore's wetted arc is 1.67 × the surface width; docs/sim.md, "The Womersley-regime
+candidate")."""
 WOMERSLEY_CROSSOVER = 12.0
 """Wo* below which a mode takes the Womersley-regime friction: the boundary layer is then
 thicker than 12 % of the depth (the 23 cP level's first mode lies at 12.7, the 224 cP

@@ -51,6 +51,18 @@ def test_file_urls_folders_and_globs(logs: Path) -> None:
     assert len(url_sha256(f"{root}/a/one.mcap")) == 64
 
 
+def test_a_folder_is_searched_whatever_the_case_of_the_file_names(tmp_path: Path) -> None:
+    """A camera or a Windows export writes ``CLIP.AVI``: a folder of them is not empty."""
+    for name in ("CLIP.AVI", "run/Two.Mp4", "one.mcap", "NOTES.TXT", "three.mcap.partial"):
+        path = tmp_path / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"x")
+    found = expand_inputs([tmp_path], ("*.mcap", "*.avi", "*.mp4"))
+    assert found == sorted(
+        (tmp_path / name).resolve() for name in ("CLIP.AVI", "one.mcap", "run/Two.Mp4")
+    )
+
+
 def test_missing_and_unknown_urls_are_one_message(logs: Path) -> None:
     with pytest.raises(StorageError, match="does not exist"):
         expand_url(f"file://{logs}/missing/", PATTERNS)

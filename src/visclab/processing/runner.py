@@ -8,6 +8,7 @@ the bytes do not depend on the engine nor the number of workers.
 
 from __future__ import annotations
 
+import fnmatch
 import functools
 import hashlib
 import time
@@ -407,12 +408,19 @@ def expand_inputs(inputs: Sequence[Path | str], patterns: Sequence[str]) -> list
 
 
 def _expand_paths(inputs: Sequence[Path | str], patterns: Sequence[str]) -> list[Path]:
+    """A folder's files whose names match ``patterns`` whatever their case (a camera or a
+    Windows export writes ``.AVI``), searched recursively."""
+    lowered = [pattern.lower() for pattern in patterns]
     found: set[Path] = set()
     for item in inputs:
         path = Path(item)
         if path.is_dir():
-            for pattern in patterns:
-                found.update(p.resolve() for p in path.rglob(pattern) if p.is_file())
+            found.update(
+                p.resolve()
+                for p in path.rglob("*")
+                if any(fnmatch.fnmatchcase(p.name.lower(), pattern) for pattern in lowered)
+                and p.is_file()
+            )
         elif path.is_file():
             found.add(path.resolve())
         else:

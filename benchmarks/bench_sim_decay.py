@@ -11,8 +11,16 @@ the five 50-frame spans (``calibration.glycerol_level_separations``: true 480 ×
 with the demo's nuisances), ``--repetitions`` seeds per level, with each group of nuisances
 held at its nominal value in turn.
 
-Run: ``.venv/bin/python benchmarks/bench_sim_decay.py --case decay`` (~40 s) or
-``--case nuisances [--repetitions 24]`` (~2 min).
+``--case spans``: the clip head's surface motion (the asymmetry over the five spans of
+``MOTION_STARTS``) of each real mask video against ``--repetitions`` recordings of each
+class as the demo records them (``sim.recorded_masks``, drawn log-uniformly in the class's
+range), and the class whose simulated videos lie nearest each real one (Mahalanobis
+distance of the spans' logs under the classes' pooled covariance): what the motion alone
+names each real video.
+
+Run: ``.venv/bin/python benchmarks/bench_sim_decay.py --case decay`` (~40 s),
+``--case nuisances [--repetitions 24]`` (~2 min) or ``--case spans [--repetitions 10]``
+(~1 min).
 """
 
 from __future__ import annotations
@@ -128,14 +136,53 @@ def nuisances_case(repetitions: int) -> None:
         sim_config.Nuisances.draw = classmethod(draw)  # type: ignore[method-assign]
 
 
+def spans_case(videos: Path, repetitions: int) -> None:
+    from visclab.fluids import FLUID_CLASSES
+    from visclab.masks.blobs import keep_fluid_strip_clip
+    from visclab.masks.surface import surface_motion_percent
+    from visclab.sim.calibration import REAL_VIDEO_FLUIDS, read_mask_video
+    from visclab.sim.recorded_masks import simulate_recorded_masks
+
+    rng = np.random.default_rng(5)
+    simulated = {}
+    for fluid, entry in FLUID_CLASSES.items():
+        low, high = entry.viscosity_range_cp
+        rows = []
+        for repetition in range(repetitions):
+            viscosity_cp = float(np.exp(rng.uniform(np.log(low), np.log(high))))
+            masks = simulate_recorded_masks(
+                fluid, viscosity_cp, entry.density_kg_m3, seed=7, repetition=repetition
+            )
+            rows.append(np.log(surface_motion_percent(masks)))
+        simulated[fluid] = np.asarray(rows)
+    pooled = sum(np.cov(rows.T) for rows in simulated.values()) / len(simulated)
+    inverse = np.linalg.inv(pooled + 1e-6 * np.eye(pooled.shape[0]))
+    print("spans (asymmetry %, frames 0–49, 25–74, 50–99, 75–124, 100–149)")
+    for fluid, rows in simulated.items():
+        spans = " / ".join(f"{v:.2f}" for v in np.exp(rows.mean(axis=0)))
+        print(f"  sim  {fluid:12s} {spans}")
+    for fluid, name in REAL_VIDEO_FLUIDS.items():
+        masks, _fps = read_mask_video(videos / name, 150)
+        real = np.log(surface_motion_percent(keep_fluid_strip_clip(masks, REAL_PIECE_FRACTION)))
+        distance = {
+            other: float(np.sqrt((real - rows.mean(0)) @ inverse @ (real - rows.mean(0))))
+            for other, rows in simulated.items()
+        }
+        nearest = min(distance, key=distance.__getitem__)
+        spans = " / ".join(f"{v:.2f}" for v in np.exp(real))
+        print(f"  real {fluid:12s} {spans}   nearest: {nearest} ({distance[nearest]:.1f})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--case", choices=("decay", "nuisances"), required=True)
+    parser.add_argument("--case", choices=("decay", "nuisances", "spans"), required=True)
     parser.add_argument("--videos", type=Path, default=DEFAULT_VIDEOS)
     parser.add_argument("--repetitions", type=int, default=24)
     args = parser.parse_args()
     if args.case == "decay":
         decay_case(args.videos)
+    elif args.case == "spans":
+        spans_case(args.videos, args.repetitions)
     else:
         nuisances_case(args.repetitions)
 

@@ -164,10 +164,8 @@ def spans_case(videos: Path, repetitions: int) -> None:
     for fluid, name in REAL_VIDEO_FLUIDS.items():
         masks, _fps = read_mask_video(videos / name, 150)
         real = np.log(surface_motion_percent(keep_fluid_strip_clip(masks, REAL_PIECE_FRACTION)))
-        distance = {
-            other: float(np.sqrt((real - rows.mean(0)) @ inverse @ (real - rows.mean(0))))
-            for other, rows in simulated.items()
-        }
+        gaps = {other: real - rows.mean(axis=0) for other, rows in simulated.items()}
+        distance = {other: float(np.sqrt(gap @ inverse @ gap)) for other, gap in gaps.items()}
         nearest = min(distance, key=distance.__getitem__)
         spans = " / ".join(f"{v:.2f}" for v in np.exp(real))
         print(f"  real {fluid:12s} {spans}   nearest: {nearest} ({distance[nearest]:.1f})")

@@ -141,9 +141,11 @@ def _storage_errors(url: str) -> Iterator[None]:
         raise describe_failure(url, error) from None
 
 
-def _matches(path: str, patterns: Sequence[str]) -> bool:
-    name = path.rstrip("/").rsplit("/", 1)[-1]
-    return any(fnmatch.fnmatchcase(name, pattern) for pattern in patterns)
+def name_matches(path: str, patterns: Sequence[str]) -> bool:
+    """Whether the last part of ``path`` (a file path or a URL) matches one of ``patterns``,
+    whatever the case (a camera or a Windows export writes ``CLIP.AVI``)."""
+    name = path.rstrip("/").rsplit("/", 1)[-1].lower()
+    return any(fnmatch.fnmatchcase(name, pattern.lower()) for pattern in patterns)
 
 
 def expand_url(url: str, patterns: Sequence[str]) -> list[str]:
@@ -169,8 +171,8 @@ def expand_url(url: str, patterns: Sequence[str]) -> list[str]:
         found: set[str] = set()
         for root in roots:
             if fs.isdir(root):
-                found.update(p for p in fs.find(root) if _matches(p, patterns))
-            elif _matches(root, patterns):
+                found.update(p for p in fs.find(root) if name_matches(p, patterns))
+            elif name_matches(root, patterns):
                 found.add(root)
     return sorted(_full_url(fs, p) for p in found)
 

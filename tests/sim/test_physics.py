@@ -76,8 +76,8 @@ def _thirteen_samples() -> list[tuple[str, float, float, str]]:
 
 
 def _damped_nu(viscosity_cp: float, density: float, fluid_class: str) -> float:
-    factor = fluids.FLUID_CLASSES[fluid_class].low_shear_viscosity_factor if fluid_class else 1
-    return viscosity_cp * factor / density
+    config = SimConfig(viscosity_cp=viscosity_cp, density_kg_m3=density, fluid_class=fluid_class)
+    return config.kinematic_viscosity_m2_s
 
 
 def test_log_decrement_rises_with_viscosity_across_the_13_samples():
@@ -85,8 +85,7 @@ def test_log_decrement_rises_with_viscosity_across_the_13_samples():
     for name, viscosity, density, fluid_class in _thirteen_samples():
         lab = _pushed_lab(viscosity, density, fluid_class=fluid_class)
         signal = _wall_signal(lab, 5.0, rate_hz=1000.0)
-        nu = _damped_nu(viscosity, density, fluid_class)
-        decrements.append((name, nu, log_decrement(signal)))
+        decrements.append((name, lab.config.kinematic_viscosity_m2_s, log_decrement(signal)))
     for (name_a, nu_a, d_a), (name_b, nu_b, d_b) in itertools.pairwise(decrements):
         if math.isinf(d_a):
             assert math.isinf(d_b), f"{name_b} oscillates although less viscous {name_a} does not"

@@ -27,7 +27,7 @@ from collections.abc import Iterator
 from types import FrameType
 from typing import Any
 
-from visclab.hangup import hangup_ignored
+from visclab.hangup import signals_to_take
 
 CTRL_C = "interrupted by the operator (Ctrl-C)"
 
@@ -74,10 +74,7 @@ class InterruptGuard:
 
     def __enter__(self) -> InterruptGuard:
         if threading.current_thread() is threading.main_thread():
-            keep_ignored = hangup_ignored()
-            for signum in STOP_SIGNALS:
-                if keep_ignored and signum == getattr(signal, "SIGHUP", None):
-                    continue
+            for signum in signals_to_take(STOP_SIGNALS):
                 self._previous[signum] = signal.signal(signum, self._handler)
         return self
 

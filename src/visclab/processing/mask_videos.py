@@ -33,7 +33,7 @@ from visclab.processing.runner import (
 )
 from visclab.processing.store import DatasetStore
 
-MASK_PATTERNS = ("*_Masks.avi", "*_masks.avi")
+MASK_PATTERNS = ("*_Masks.avi",)  # any case: visclab.storage.name_matches
 MAX_GREY_FRACTION = 0.1
 """Most of a frame's pixels that may be grey (between the black and the white bands): the
 paper's mask videos have none; a camera or noise video has most."""

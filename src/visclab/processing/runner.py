@@ -8,7 +8,6 @@ the bytes do not depend on the engine nor the number of workers.
 
 from __future__ import annotations
 
-import fnmatch
 import functools
 import hashlib
 import time
@@ -408,9 +407,11 @@ def expand_inputs(inputs: Sequence[Path | str], patterns: Sequence[str]) -> list
 
 
 def _expand_paths(inputs: Sequence[Path | str], patterns: Sequence[str]) -> list[Path]:
-    """A folder's files whose names match ``patterns`` whatever their case (a camera or a
-    Windows export writes ``.AVI``), searched recursively."""
-    lowered = [pattern.lower() for pattern in patterns]
+    """Files, and a folder's files (recursively) whose names match ``patterns`` as
+    :func:`visclab.storage.name_matches` reads them."""
+    # Lazy: `visclab --help` loads only what lists the commands.
+    from visclab.storage import name_matches
+
     found: set[Path] = set()
     for item in inputs:
         path = Path(item)
@@ -418,8 +419,7 @@ def _expand_paths(inputs: Sequence[Path | str], patterns: Sequence[str]) -> list
             found.update(
                 p.resolve()
                 for p in path.rglob("*")
-                if any(fnmatch.fnmatchcase(p.name.lower(), pattern) for pattern in lowered)
-                and p.is_file()
+                if name_matches(p.name, patterns) and p.is_file()
             )
         elif path.is_file():
             found.add(path.resolve())

@@ -63,7 +63,7 @@ from visclab.episode_log.reader import EpisodeReader
 from visclab.formats.errors import FormatError
 from visclab.formats.log_schema import EVENT_RECORD_START, QA_METADATA_NAME
 from visclab.formats.qa_record import QaReport
-from visclab.hangup import hangup_ignored
+from visclab.hangup import signals_to_take
 from visclab.view import blueprint as vd
 from visclab.view import scene as scene_view
 from visclab.view.viewer import ViewerProcess, rerun_binary, ssh_hint, start_viewer
@@ -767,8 +767,7 @@ def _stop_signals() -> Iterator[threading.Event]:
     stop = threading.Event()
     previous = {}
     if threading.current_thread() is threading.main_thread():
-        signals = (signal.SIGTERM,) if hangup_ignored() else (signal.SIGTERM, signal.SIGHUP)
-        for signum in signals:
+        for signum in signals_to_take((signal.SIGTERM, signal.SIGHUP)):
             previous[signum] = signal.signal(signum, lambda *_: stop.set())
     try:
         yield stop

@@ -18,9 +18,15 @@ range), and the class whose simulated videos lie nearest each real one (Mahalano
 distance of the spans' logs under the classes' pooled covariance): what the motion alone
 names each real video.
 
+``--case crossover``: the choice of docs/sim.md, "The thick fluid oscillates": the 224 cP
+level on the calibration's masks (frequency, early RMS) for each Womersley crossover
+Wo*, and, at the calibrated Wo*, the still classes' asymmetry over frames 0–49 and whether
+they oscillate for each low-shear factor (``visclab.sim.calibration``'s measures at the
+class's low end).
+
 Run: ``.venv/bin/python benchmarks/bench_sim_decay.py --case decay`` (~40 s),
-``--case nuisances [--repetitions 24]`` (~2 min) or ``--case spans [--repetitions 10]``
-(~1 min).
+``--case nuisances [--repetitions 24]`` (~2 min), ``--case spans [--repetitions 10]``
+(~1 min) or ``--case crossover`` (~10 s).
 """
 
 from __future__ import annotations
@@ -35,6 +41,11 @@ DEFAULT_VIDEOS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" 
 FIT_FRAMES = 120
 FPS = 30.0
 REAL_PIECE_FRACTION = 0.2  # ProcessingConfig.mask_piece_fraction's default
+CROSSOVERS = (24.0, 16.0, 14.0, 12.0, 10.0)
+FACTORS = {
+    "dish_soap": (1.0, 2.0, 3.0, 3.5, 4.0, 4.5, 4.75, 5.0, 6.0),
+    "mango_juice": (4.0, 8.0, 12.0, 16.0, 18.0, 19.0, 20.0, 30.0),
+}
 HELD = {
     "none": {},
     "the fill": {"fill_factor": 1.0},
@@ -171,9 +182,52 @@ def spans_case(videos: Path, repetitions: int) -> None:
         print(f"  real {fluid:12s} {spans}   nearest: {nearest} ({distance[nearest]:.1f})")
 
 
+def crossover_case() -> None:
+    from visclab import fluids
+    from visclab.sim.calibration import (
+        measure_sloshing,
+        representative_viscosity_cp,
+        simulate_push_masks,
+        simulated_asymmetry_percent,
+    )
+    from visclab.sim.sloshing import DampingLaw
+
+    thick = fluids.label_for_glycerol(90, "wt", 20.0)
+    for crossover in CROSSOVERS:
+        law = DampingLaw(womersley_crossover=crossover)
+        masks, fps = simulate_push_masks(thick.viscosity_cp, thick.density_kg_m3, damping=law)
+        measured = measure_sloshing(masks, fps)
+        print(
+            f"Wo* {crossover:4g}: 224 cP f {measured.frequency_hz:.3f} Hz, "
+            f"early RMS {measured.early_rms:.4f}",
+            flush=True,
+        )
+    calibrated = dict(fluids.FLUID_CLASSES)
+    try:
+        for fluid, factors in FACTORS.items():
+            viscosity_cp, density = representative_viscosity_cp(fluid)
+            for factor in factors:
+                fluids.FLUID_CLASSES[fluid] = dataclasses.replace(
+                    calibrated[fluid], low_shear_viscosity_factor=factor
+                )
+                masks, fps = simulate_push_masks(viscosity_cp, density, fluid_class=fluid)
+                measured = measure_sloshing(masks, fps)
+                asymmetry = simulated_asymmetry_percent(viscosity_cp, density, fluid_class=fluid)
+                state = "oscillates" if measured.oscillating else "still"
+                print(
+                    f"{fluid} × {factor:g}: asymmetry {asymmetry:.2f} %, {state} "
+                    f"(early RMS {measured.early_rms:.4f})",
+                    flush=True,
+                )
+    finally:
+        fluids.FLUID_CLASSES.update(calibrated)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--case", choices=("decay", "nuisances", "spans"), required=True)
+    parser.add_argument(
+        "--case", choices=("decay", "nuisances", "spans", "crossover"), required=True
+    )
     parser.add_argument("--videos", type=Path, default=DEFAULT_VIDEOS)
     parser.add_argument("--repetitions", type=int, default=24)
     args = parser.parse_args()
@@ -181,6 +235,8 @@ def main() -> None:
         decay_case(args.videos)
     elif args.case == "spans":
         spans_case(args.videos, args.repetitions)
+    elif args.case == "crossover":
+        crossover_case()
     else:
         nuisances_case(args.repetitions)
 

@@ -24,15 +24,22 @@ Wo*, and, at the calibrated Wo*, the still classes' asymmetry over frames 0–49
 they oscillate for each low-shear factor (``visclab.sim.calibration``'s measures at the
 class's low end).
 
+``--case law``: the choice of docs/sim.md, "The first swing keeps its energy": for the
+former law (ζ₀ 0.01, c_nl 0.4, Wo* 12, a 1.0 s push) and the calibrated one, the share of
+the push's swing the next half-swing keeps (``calibration.first_swing_retention``) at 1 and
+25 cP, against the real water, coffee and oil videos, and d′ of neighbouring glycerol levels
+(``calibration.glycerol_level_separations``, ``--repetitions`` seeds per level).
+
 Run: ``.venv/bin/python benchmarks/bench_sim_decay.py --case decay`` (~40 s),
 ``--case nuisances [--repetitions 24]`` (~2 min), ``--case spans [--repetitions 10]``
-(~1 min) or ``--case crossover`` (~10 s).
+(~1 min), ``--case crossover`` (~10 s) or ``--case law [--repetitions 24]`` (~6 min).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +53,8 @@ FACTORS = {
     "dish_soap": (1.0, 2.0, 3.0, 3.5, 4.0, 4.5, 4.75, 5.0, 6.0),
     "mango_juice": (4.0, 8.0, 12.0, 16.0, 18.0, 19.0, 20.0, 30.0),
 }
+FORMER_LAW = {"zeta_floor": 0.01, "amplitude_gain": 0.4, "womersley_crossover": 12.0}
+FORMER_PUSH_DURATION_S = 1.0
 HELD = {
     "none": {},
     "the fill": {"fill_factor": 1.0},
@@ -223,10 +232,44 @@ def crossover_case() -> None:
         fluids.FLUID_CLASSES.update(calibrated)
 
 
+def law_case(videos: Path, repetitions: int) -> None:
+    from visclab.sim.calibration import (
+        CALIBRATION_PUSH_DURATION_S,
+        GLYCEROL_REGRESSION_WT_PERCENT,
+        first_swing_retention,
+        glycerol_level_separations,
+        measure_mask_video,
+        measure_sloshing,
+        simulate_push_masks,
+    )
+    from visclab.sim.sloshing import DampingLaw
+
+    for name in ("water_10_Masks.avi", "coffee_02_Masks.avi", "oil_04_Masks.avi"):
+        kept = first_swing_retention(measure_mask_video(videos / name).tilt)
+        print(f"real {name}: the first swing keeps {kept:.2f}", flush=True)
+    laws = (
+        ("former", DampingLaw(**FORMER_LAW), FORMER_PUSH_DURATION_S),
+        ("calibrated", DampingLaw(), CALIBRATION_PUSH_DURATION_S),
+    )
+    for label, law, push_s in laws:
+        for fluid, viscosity_cp, density in (("water", 1.0, 998.0), ("oil", 25.0, 915.0)):
+            masks, fps = simulate_push_masks(
+                viscosity_cp, density, push_duration_s=push_s, damping=law, fluid_class=fluid
+            )
+            kept = first_swing_retention(measure_sloshing(masks, fps).tilt)
+            print(f"{label} ({push_s:g} s push) {fluid}: the first swing keeps {kept:.2f}")
+        separations = glycerol_level_separations(
+            GLYCEROL_REGRESSION_WT_PERCENT, law, repetitions=repetitions, push_duration_s=push_s
+        )
+        pairs = itertools.pairwise(GLYCEROL_REGRESSION_WT_PERCENT)
+        cells = "  ".join(f"{a}–{b}: {d:.2f}" for (a, b), d in zip(pairs, separations, strict=True))
+        print(f"{label}: d′ {cells}", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument(
-        "--case", choices=("decay", "nuisances", "spans", "crossover"), required=True
+        "--case", choices=("decay", "nuisances", "spans", "crossover", "law"), required=True
     )
     parser.add_argument("--videos", type=Path, default=DEFAULT_VIDEOS)
     parser.add_argument("--repetitions", type=int, default=24)
@@ -237,6 +280,8 @@ def main() -> None:
         spans_case(args.videos, args.repetitions)
     elif args.case == "crossover":
         crossover_case()
+    elif args.case == "law":
+        law_case(args.videos, args.repetitions)
     else:
         nuisances_case(args.repetitions)
 

@@ -15,7 +15,7 @@ motion:
   grasp_speed_m_s: 0.1
   open_width_m: 0.08
   push_displacement_m: [0.30, 0.0, 0.0]
-  push_duration_s: 1.0
+  push_duration_s: 1.1
   profile: minimum_jerk
   pre_roll_s: 0.5
   settle_s: 5.5

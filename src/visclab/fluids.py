@@ -93,7 +93,7 @@ FLUID_CLASSES: dict[str, FluidClass] = {
         1050.0,
         (20, 150, 245),
         "mango juice, orange (55–75 cP)",
-        low_shear_viscosity_factor=19.0,
+        low_shear_viscosity_factor=19.5,
     ),
     "dish_soap": FluidClass(
         "dish_soap",

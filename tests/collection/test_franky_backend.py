@@ -36,6 +36,7 @@ from visclab.formats.log_schema import (
     EVENT_SETTLE_END,
     EVENT_STATE_DROPPED,
 )
+from visclab.formats.protocol import load_protocol
 from visclab.qa import check_episode
 from visclab.robot_model.kinematics import tcp_pose
 from visclab.robot_model.safety import min_jerk_fraction, min_jerk_peaks
@@ -161,7 +162,8 @@ def test_smoke_episode_end_to_end(held_object_host: str, tmp_path: Path) -> None
     steps_ns = np.diff(reader.robot_state().time_ns)
     assert np.all(steps_ns % 1_000_000 == 0)  # the robot's own 1 kHz clock, not arrival times
     assert steps_ns.min() >= 5_000_000  # at most one sample per 5 ms
-    speed_m_s, _, _ = min_jerk_peaks(0.30, 1.0)
+    planned_s = load_protocol(SMOKE).motion.push_duration_s
+    speed_m_s, _, _ = min_jerk_peaks(0.30, planned_s)
     # The peak speed as QA reads it, over the plan's: on the low-passed path, since a control
     # cycle franky runs late holds the pose for 1 ms, which a difference between the logged
     # states reads as a spike (docs/franky.md).
@@ -169,7 +171,7 @@ def test_smoke_episode_end_to_end(held_object_host: str, tmp_path: Path) -> None
     assert peak is not None
     figures["peak_speed_m_s"] = peak.value * speed_m_s
     assert abs(figures["distance_m"] - 0.30) <= 0.002, figures
-    assert abs(figures["duration_s"] - 1.0) <= 0.05, figures
+    assert abs(figures["duration_s"] - planned_s) <= 0.05, figures
     assert abs(figures["peak_speed_m_s"] - speed_m_s) <= 0.1 * speed_m_s, figures
     # the simulated hand (the logged joints' TCP) trails that profile by franky-sim's joint
     # controller lag and arrives: the whole 0.30 m by the end of the log, within 2 mm

@@ -27,9 +27,9 @@ REPETITIONS = 10
 # is ≤ 1.8 and at the outside one ≥ 2.3 (docs/sim.md, "Where the classes meet" and "The
 # thick fluid oscillates"); the edge itself lies between them.
 PROBES = {
-    "coffee": (1.5, 3.5),
-    "mango_juice": (70.0, 60.0),
-    "dish_soap": (350.0, 1000.0),
+    "coffee": (1.2, 2.0),
+    "mango_juice": (70.0, 55.0),
+    "dish_soap": (350.0, 1200.0),  # beyond the class's 1000 cP: d′ there is 2.29
 }
 
 
@@ -85,6 +85,6 @@ def test_zone_of_names_only_a_zone_holding_the_draw(fluid: str, fraction: float)
 def test_zone_shares_are_the_log_uniform_fractions_of_each_range():
     shares = {z.fluid: z.share_of_draws for z in OVERLAP_ZONES}
     assert "water" not in shares
-    assert shares["coffee"] == pytest.approx(np.log10(2.5))
-    assert shares["mango_juice"] == pytest.approx(np.log(75 / 64) / np.log(75 / 55))
+    assert shares["coffee"] == pytest.approx(np.log10(1.5))
+    assert shares["mango_juice"] == pytest.approx(np.log(75 / 62) / np.log(75 / 55))
     assert all(0.0 < share <= 1.0 for share in shares.values())

@@ -8,6 +8,8 @@ import sys
 
 import cv2
 
+from visclab.sim.class_overlap import OVERLAP_ZONES
+
 
 def _visclab(*args: str) -> subprocess.CompletedProcess[str]:
     code = "import sys; from visclab.cli import main; sys.argv = ['visclab', *sys.argv[1:]]; main()"
@@ -62,7 +64,11 @@ def test_calibrate_prints_the_comparison(mask_videos_dir):
     assert result.stdout.count(" ok ") == 5 and "OFF" not in result.stdout
     assert "glycerol" in result.stdout
     assert "where the classification classes meet" in result.stdout
-    for row in (r"coffee\s*│\s*1–2\.5\s*│\s*40%", r"mango_juice\s*│\s*64–75\s*│\s*51%"):
+    for zone in OVERLAP_ZONES[:2]:  # dish soap's row wraps its fluid name
+        row = (
+            rf"{zone.fluid}\s*│\s*{zone.low_cp:g}–{zone.high_cp:g}\s*│\s*"
+            rf"{zone.share_of_draws:.0%}"
+        )
         found = re.search(row + r".*│\s*(\d+\.\d\d)\s*│", result.stdout)
         assert found and 0.5 < float(found.group(1)) < 4.0, row  # d′ measured at the edge
 

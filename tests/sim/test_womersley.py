@@ -15,8 +15,10 @@ from visclab.fluids import label_for_glycerol
 from visclab.sim.calibration import (
     FREQUENCY_TOLERANCE,
     GLYCEROL_REGRESSION_WT_PERCENT,
+    first_swing_retention,
     glycerol_level_separations,
     glycerol_sloshing,
+    measure_mask_video,
     measure_sloshing,
     simulate_push_masks,
 )
@@ -58,7 +60,10 @@ def test_the_womersley_friction_rises_with_viscosity():
     assert all(b > a for a, b in itertools.pairwise(zetas))
 
 
-def test_the_calibrated_lab_keeps_the_thin_layer_law_up_to_70_wt_percent():
+def test_the_calibrated_lab_keeps_the_thin_layer_law_up_to_60_wt_percent():
+    """Up to 60 wt % the first mode keeps the thin-layer law bit for bit; the 70 wt % level
+    (Wo 12.7) and the 90 wt % one (Wo 4.2) take the Womersley friction, which drops the
+    thin-layer law's double count: less damping, the most at 90 wt %."""
     geometry = _geometry()
     h = geometry.equivalent_depth_m
     for percent in GLYCEROL_REGRESSION_WT_PERCENT:
@@ -66,9 +71,11 @@ def test_the_calibrated_lab_keeps_the_thin_layer_law_up_to_70_wt_percent():
         omega = THIN_LAYER.omega_rad_s(geometry, 1, nu)
         zeta = THIN_LAYER.zeta(nu, omega, geometry.wavenumber(1), h)
         assert THIN_LAYER.mode(geometry, 1, nu) == (omega, zeta)
-        if percent <= 70:
+        if percent <= 60:
             assert womersley_number(h, omega, nu) >= CALIBRATED.womersley_crossover
             assert CALIBRATED.mode(geometry, 1, nu) == (omega, zeta)
+        elif percent == 70:
+            assert zeta / 2 < CALIBRATED.mode(geometry, 1, nu)[1] < zeta
         else:
             assert CALIBRATED.mode(geometry, 1, nu)[1] < zeta / 2
 
@@ -124,4 +131,30 @@ def test_the_calibrated_lab_keeps_40_50_and_60_wt_percent_separable():
     pair fell below it once the outline drew the bottle's profile and rose above it again
     with the thin fluids' decay refitted (docs/sim.md)."""
     separations = glycerol_level_separations((40, 50, 60), repetitions=8)
+    assert min(separations) >= SEPARABLE_D_PRIME, separations
+
+
+FIRST_SWING_TOLERANCE = 0.3
+"""The sim's thin fluid may keep up to 30 % less of its first swing than the real ones."""
+
+
+def test_the_thin_fluids_first_swing_keeps_its_energy_as_the_real_ones(mask_videos_dir):
+    """Real water and coffee keep 0.75 and 0.72 of the push's swing in the next half-swing;
+    the 1 cP sim keeps 0.54 (docs/sim.md, "The first swing keeps its energy"). The former
+    law's bore damping (ζ₀ 0.01, c_nl 0.4, after a 1.0 s push) kept 0.39."""
+    real = [
+        first_swing_retention(measure_mask_video(mask_videos_dir / name).tilt)
+        for name in ("water_10_Masks.avi", "coffee_02_Masks.avi")
+    ]
+    assert all(0.7 <= r <= 0.8 for r in real), real
+    masks, fps = simulate_push_masks(1.0, 998.0, fluid_class="water")
+    simulated = first_swing_retention(measure_sloshing(masks, fps).tilt)
+    assert (1 - FIRST_SWING_TOLERANCE) * min(real) <= simulated <= max(real), (simulated, real)
+
+
+@pytest.mark.slow
+def test_the_thin_glycerol_levels_separate():
+    """0/20, 20/30 and 30/40 wt % are above SEPARABLE_D_PRIME (8 seeded repetitions; the
+    former law read 2.34 / 1.62 / 2.36, and 24 repetitions read 2.80 / 2.15 / 2.99 now)."""
+    separations = glycerol_level_separations((0, 20, 30, 40), repetitions=8)
     assert min(separations) >= SEPARABLE_D_PRIME, separations

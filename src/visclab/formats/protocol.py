@@ -51,6 +51,9 @@ MAX_SEED = 2**32 - 1
 
 Vector3 = tuple[float, float, float]
 MAX_PUSH_DURATION_S = 10.0
+DEFAULT_PUSH_DURATION_S = 1.1
+"""The default push's duration: with the sim's damping law, the push whose response matches
+the paper's real videos (docs/sim.md, "The first swing keeps its energy")."""
 MAX_REACH_M = 2.0
 """Bound on each coordinate of a position or displacement: a Panda reaches 0.855 m, so
 anything beyond is a typo, refused before the safety planner's finer checks."""
@@ -92,7 +95,7 @@ class MotionConfig(FrozenRecord):
     grasp_timeout_s: float = Field(4.0, gt=0.0, le=30.0)
 
     push_displacement_m: BoundedVector3 = (0.30, 0.0, 0.0)
-    push_duration_s: float = Field(1.0, gt=0.0, le=MAX_PUSH_DURATION_S)
+    push_duration_s: float = Field(DEFAULT_PUSH_DURATION_S, gt=0.0, le=MAX_PUSH_DURATION_S)
     profile: Literal["minimum_jerk"] = "minimum_jerk"
     pre_roll_s: float = Field(0.5, ge=0.0, le=10.0)
     settle_s: float = Field(5.5, gt=0.0, le=60.0)

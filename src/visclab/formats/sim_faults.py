@@ -15,8 +15,9 @@ left out) and its size. Each fault imitates one thing that goes wrong in a real 
 * ``occluder``: a grey board passes in front of the bottle from ``start_s`` (3 s) for
   ``duration_s`` (1 s).
 * ``clock_offset``: the camera's timestamps run ``value`` ms (100) ahead of the robot's.
-* ``wrong_fill``: the bottle holds ``value`` (0.4) of the protocol's fill: the outlier
-  check (``outlier.sloshing``) warns against the sample's other repetitions.
+* ``wrong_fill``: the bottle holds ``value`` (0.3) of the protocol's fill: the outlier
+  check (``outlier.sloshing``) warns against the sample's other repetitions (docs/qa.md,
+  "Faults to rehearse with", says which fills it catches).
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ DEFAULT_VALUES: dict[str, float] = {
     "dark_frames": 0.5,
     "occluder": 0.0,
     "clock_offset": 100.0,
-    "wrong_fill": 0.4,
+    "wrong_fill": 0.3,
 }
 DEFAULT_START_S = {"dropped_frames": 0.0, "dark_frames": 2.5, "occluder": 3.0}
 DEFAULT_DURATION_S = {"dropped_frames": 0.6, "dark_frames": 0.3, "occluder": 1.0}

@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from visclab.fluids import fluid_class, label_for_glycerol
+from visclab.formats.protocol import DEFAULT_PUSH_DURATION_S
 from visclab.masks.surface import (  # noqa: F401  (re-exported: the calibration's measure)
     ASYMMETRY_FRAMES,
     AsymmetryMeasurement,
@@ -185,7 +186,7 @@ def measure_mask_video(path: Path, frames: int = 150) -> SloshMeasurement:
     return measure_sloshing(masks, fps)
 
 
-CALIBRATION_PUSH_DURATION_S = 1.0  # the protocols' default push
+CALIBRATION_PUSH_DURATION_S = DEFAULT_PUSH_DURATION_S  # the protocols' default push
 CALIBRATION_GRASP_FORCE_N = 60.0
 CALIBRATION_RESOLUTION = (320, 240)
 
@@ -428,6 +429,29 @@ def log_decrement(signal: np.ndarray) -> float:
     return float(np.mean(decrements)) if decrements else math.inf
 
 
+FIRST_SWING_SEARCH_FRAMES = 20
+FIRST_SWING_PERIOD_FRAMES = 30
+
+
+def first_swing_retention(tilt: np.ndarray) -> float:
+    """How much of the push's swing the next half-swing keeps: the largest opposite-sign
+    tilt within one period (:data:`FIRST_SWING_PERIOD_FRAMES`, ~1 s at 30 fps) after the
+    largest tilt of the first :data:`FIRST_SWING_SEARCH_FRAMES` frames, over that tilt.
+
+    Searching a whole period, not up to the next sign change, keeps a real mask video's
+    segmentation noise from cutting the half-swing short. NaN for a series too short or
+    still (no tilt at all)."""
+    tilt = np.asarray(tilt, dtype=float)
+    if tilt.size < FIRST_SWING_SEARCH_FRAMES + FIRST_SWING_PERIOD_FRAMES:
+        return math.nan
+    first = int(np.argmax(np.abs(tilt[:FIRST_SWING_SEARCH_FRAMES])))
+    swing = float(tilt[first])
+    if swing == 0.0:
+        return math.nan
+    after = -math.copysign(1.0, swing) * tilt[first : first + FIRST_SWING_PERIOD_FRAMES]
+    return max(float(after.max()), 0.0) / abs(swing)
+
+
 def glycerol_sloshing(
     damping=None, *, nuisance_scale: float = 0.0, seed: int = 0
 ) -> list[tuple[float, float, SloshMeasurement]]:
@@ -453,7 +477,11 @@ LEVEL_SEPARATION_FRAMES = 150
 
 
 def glycerol_level_separations(
-    wt_percents: tuple[int, ...], damping=None, *, repetitions: int = 8
+    wt_percents: tuple[int, ...],
+    damping=None,
+    *,
+    repetitions: int = 8,
+    push_duration_s: float = CALIBRATION_PUSH_DURATION_S,
 ) -> list[float]:
     """d′ (``class_overlap.separation``) between neighbouring glycerol levels in
     ``wt_percents``, on the clip's surface motion (the asymmetry over its five 50-frame
@@ -470,6 +498,7 @@ def glycerol_level_separations(
                 label.viscosity_cp,
                 label.density_kg_m3,
                 seconds_after_push=(LEVEL_SEPARATION_FRAMES + 1) / 30.0,
+                push_duration_s=push_duration_s,
                 resolution=LEVEL_SEPARATION_RESOLUTION,
                 damping=damping,
                 seed=repetition,

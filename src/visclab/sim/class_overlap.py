@@ -1,10 +1,10 @@
 """Where two classification fluids' viscosity ranges meet in the simulated lab.
 
-The paper's ranges touch: coffee (1–10 cP) starts at water's 1 cP, and mango juice
-(55–75 cP, damped as a fluid 4 × thicker at the low shear rates of sloshing, so 220–300 cP)
-ends at dish soap's 300 cP. Near those edges the two fluids move alike, so no video model
-can tell them apart there; a video drawn inside such a zone is measured to be out of the
-lab's physical reach, not a model's miss.
+The paper's ranges touch: coffee (1–10 cP) starts at water's 1 cP, and mango juice (55–75
+cP, damped as a fluid 19.5 × thicker at the low shear rates of sloshing, so 1070–1460 cP)
+reaches dish soap's 300 cP (damped as 4.5 × thicker, so from 1350 cP). Near those edges the
+two fluids move alike, so no video model can tell them apart there; a video drawn inside
+such a zone is measured to be out of the lab's physical reach, not a model's miss.
 
 The measure: the surface asymmetry (:func:`~visclab.sim.calibration.surface_asymmetry`)
 over frames 0–49 and 50–99 after the push end, on true masks of the default push with the
@@ -73,9 +73,9 @@ class OverlapZone:
 # Each zone ends where d′ against the neighbour reaches SEPARABLE_D_PRIME, as measured
 # (docs/sim.md, "Where the classes meet"); ``tests/sim/test_class_overlap.py`` holds the edges.
 OVERLAP_ZONES = (
-    OverlapZone("coffee", 1.0, 2.5, "water", 1.0),
-    OverlapZone("mango_juice", 64.0, 75.0, "dish_soap", 300.0),
-    OverlapZone("dish_soap", 300.0, 850.0, "mango_juice", 75.0),
+    OverlapZone("coffee", 1.0, 1.5, "water", 1.0),
+    OverlapZone("mango_juice", 62.0, 75.0, "dish_soap", 300.0),
+    OverlapZone("dish_soap", 300.0, 800.0, "mango_juice", 75.0),
 )
 
 

@@ -13,7 +13,7 @@ from rich.table import Table
 from visclab import fluids as catalog
 from visclab.atomic_file import FileWriteError, overwrite_refusal, write_bytes_atomic
 from visclab.cli_bounds import SEED_MAX
-from visclab.formats.protocol import MAX_PUSH_DURATION_S
+from visclab.formats.protocol import DEFAULT_PUSH_DURATION_S, MAX_PUSH_DURATION_S
 from visclab.sim.errors import SimError
 
 if TYPE_CHECKING:
@@ -182,7 +182,7 @@ def preview(
             callback=_push_duration,
             help=f"seconds the 0.30 m push takes (at most {MAX_PUSH_DURATION_S:g})",
         ),
-    ] = 1.0,
+    ] = DEFAULT_PUSH_DURATION_S,
     grasp_force_n: Annotated[float, typer.Option("--grasp-force")] = 60.0,
     mask: Annotated[bool, typer.Option("--mask", help="add the true fluid masks")] = False,
     force: Annotated[bool, typer.Option("--force", help="replace an existing --out image")] = False,

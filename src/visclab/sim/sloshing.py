@@ -32,7 +32,8 @@ at the other) the wave steepens into a bore whose dissipation per cycle grows wi
 It limits thin fluids' amplitude during and after the push and vanishes for the small
 motions of viscous fluids. ζ_0, c_bl, c_v and c_nl are calibrated against the real videos
 (``visclab.sim.calibration``): ζ_0 and c_nl on how the thin fluids' rocking decays over the
-clip, c_v on the viscous classes' stillness (numbers in docs/sim.md).
+clip and how much of it the first swing after the push keeps, c_v on the viscous classes'
+stillness (numbers in docs/sim.md).
 
 Optionally (``DampingLaw.stokes_depth_gain`` c_δ, 0 in the calibrated lab) the mode
 frequencies are taken over the depth the viscous bottom layer leaves moving,
@@ -50,9 +51,10 @@ wall, free surface), scaled by c_W, from the shallow-water dispersion relation
 
 whose complex root λ gives the mode's natural frequency |λ| and damping Im λ / |λ|. The
 frequency and the damping are shifted so both are continuous at Wo*, and above Wo* the
-thin-layer law holds unchanged. Wo* is set so every glycerol level up to 70 wt % keeps the
-thin-layer law, and the 224 cP level oscillates near the real 234.6 cP video's frequency
-(numbers in docs/sim.md, "The thick fluid oscillates").
+thin-layer law holds unchanged. Wo* is set so every glycerol level up to 60 wt % keeps the
+thin-layer law, the 224 cP level oscillates near the real 234.6 cP video's frequency, and
+oil's comes nearest the real oil's (numbers in docs/sim.md, "The thick fluid oscillates"
+and "The first swing keeps its energy").
 
 The fluid's reaction on the bottle is minus the rate of change of its momentum; the part
 beyond the rigid-body term is −m_f · ẍ_cm with the centre-of-mass shift
@@ -68,10 +70,10 @@ import numpy as np
 
 GRAVITY_M_S2 = 9.81
 
-ZETA_FLOOR = 0.01
+ZETA_FLOOR = 0.04
 BOUNDARY_LAYER_GAIN = 2.0
 BULK_VISCOUS_GAIN = 8.0
-AMPLITUDE_GAIN = 0.4
+AMPLITUDE_GAIN = 0.22
 STOKES_DEPTH_GAIN = 0.0
 """c_δ of the Stokes-layer depth correction; 0 in the calibrated lab, 0.7 in the candidate
 law of docs/sim.md, "The fluid's late motion and the thick fluid's frequency"."""
@@ -81,10 +83,10 @@ WOMERSLEY_GAIN = 2.0
 """c_W of the Womersley-regime friction: more wetted wall than a flat bottom (the circular
 bore's wetted arc is 1.67 × the surface width; docs/sim.md, "The Womersley-regime
 candidate")."""
-WOMERSLEY_CROSSOVER = 12.0
+WOMERSLEY_CROSSOVER = 16.0
 """Wo* below which a mode takes the Womersley-regime friction: the boundary layer is then
-thicker than 12 % of the depth (the 23 cP level's first mode lies at 12.7, the 224 cP
-level's at 4.2)."""
+thicker than 9 % of the depth (the 10.9 cP level's first mode lies at 18.3, the 23 cP
+level's at 12.7, oil's at 10.8, the 224 cP level's at 4.2)."""
 WOMERSLEY_ITERATIONS = 30
 
 

@@ -6,12 +6,18 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from visclab.sim.calibration import (
     EXEMPT_RATIO_GUARD_FACTOR,
+    FIRST_SWING_PERIOD_FRAMES,
+    FIRST_SWING_SEARCH_FRAMES,
     FREQUENCY_TOLERANCE,
     RATIO_TOLERANCE_FACTOR,
     compare_with_real,
+    first_swing_retention,
     measure_sloshing,
 )
 
@@ -76,3 +82,37 @@ def test_mango_needs_its_low_shear_factor(mask_videos_dir):
     masks, fps = simulate_push_masks(55.0, 1050.0)
     newtonian = measure_sloshing(masks, fps)
     assert newtonian.oscillating and not real.oscillating
+
+
+def test_first_swing_retention_of_a_damped_cosine_is_its_half_period_decay():
+    """A mode released at its extreme: the next half-swing keeps e^(−ζπ/√(1−ζ²))."""
+    fps, frequency_hz, zeta = 30.0, 1.0, 0.1
+    t = np.arange(150) / fps
+    omega = 2 * np.pi * frequency_hz
+    tilt = np.exp(-zeta * omega * t) * np.cos(omega * np.sqrt(1 - zeta**2) * t)
+    expected = math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2))
+    assert first_swing_retention(tilt) == pytest.approx(expected, rel=0.03)
+
+
+FINITE_TILTS = arrays(
+    np.float64,
+    st.integers(FIRST_SWING_SEARCH_FRAMES + FIRST_SWING_PERIOD_FRAMES, 160),
+    elements=st.integers(-(10**6), 10**6).map(lambda k: k * 1e-6),  # no subnormals to scale
+)
+
+
+@given(tilt=FINITE_TILTS, scale=st.floats(1e-3, 1e3))
+def test_first_swing_retention_ignores_the_sign_and_the_scale_of_the_tilt(tilt, scale):
+    kept = first_swing_retention(tilt)
+    if math.isnan(kept):
+        assert not np.abs(tilt[:FIRST_SWING_SEARCH_FRAMES]).max() > 0
+        return
+    assert kept >= 0.0
+    assert first_swing_retention(-tilt) == pytest.approx(kept, rel=1e-9, abs=1e-12)
+    assert first_swing_retention(scale * tilt) == pytest.approx(kept, rel=1e-9, abs=1e-12)
+
+
+def test_first_swing_retention_is_nan_for_a_short_or_still_series():
+    short = np.ones(FIRST_SWING_SEARCH_FRAMES + FIRST_SWING_PERIOD_FRAMES - 1)
+    assert math.isnan(first_swing_retention(short))
+    assert math.isnan(first_swing_retention(np.zeros(150)))

@@ -26,7 +26,7 @@ def _log(session: Path, stem: str) -> Path:
 
 
 def test_the_wrong_fill_passes_the_slip_check_and_a_weak_grasp_fails_it(fault_reports) -> None:
-    # clean_004 holds 0.4 of the fill: with the real-segmentation outline its strip is
+    # clean_004 holds 0.3 of the fill: with the real-segmentation outline its strip is
     # shorter than the bottle, which the strip-width scale read as 2.7 cm of slip.
     wrong_fill = fault_reports["clean_004"].check("grasp.slip")
     assert wrong_fill is not None and wrong_fill.verdict == "pass", wrong_fill

@@ -233,8 +233,8 @@ def crossover_case() -> None:
 
 
 def law_case(videos: Path, repetitions: int) -> None:
+    from visclab.formats.protocol import DEFAULT_PUSH_DURATION_S
     from visclab.sim.calibration import (
-        CALIBRATION_PUSH_DURATION_S,
         GLYCEROL_REGRESSION_WT_PERCENT,
         first_swing_retention,
         glycerol_level_separations,
@@ -249,7 +249,7 @@ def law_case(videos: Path, repetitions: int) -> None:
         print(f"real {name}: the first swing keeps {kept:.2f}", flush=True)
     laws = (
         ("former", DampingLaw(**FORMER_LAW), FORMER_PUSH_DURATION_S),
-        ("calibrated", DampingLaw(), CALIBRATION_PUSH_DURATION_S),
+        ("calibrated", DampingLaw(), DEFAULT_PUSH_DURATION_S),
     )
     for label, law, push_s in laws:
         for fluid, viscosity_cp, density in (("water", 1.0, 998.0), ("oil", 25.0, 915.0)):

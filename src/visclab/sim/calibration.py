@@ -186,14 +186,11 @@ def measure_mask_video(path: Path, frames: int = 150) -> SloshMeasurement:
     return measure_sloshing(masks, fps)
 
 
-CALIBRATION_PUSH_DURATION_S = DEFAULT_PUSH_DURATION_S  # the protocols' default push
 CALIBRATION_GRASP_FORCE_N = 60.0
 CALIBRATION_RESOLUTION = (320, 240)
 
 
-def pushed_lab(
-    lab: SimLab, push_duration_s: float = CALIBRATION_PUSH_DURATION_S
-) -> tuple[SimLab, int]:
+def pushed_lab(lab: SimLab, push_duration_s: float = DEFAULT_PUSH_DURATION_S) -> tuple[SimLab, int]:
     """``lab`` (a fresh ``SimLab``) after the default push's grasp (60 N, 0.5 s) with the
     0.30 m minimum-jerk push along +x commanded; and the push's end time (ns)."""
     grasp_s = 0.5
@@ -207,7 +204,7 @@ def simulate_push_masks(
     viscosity_cp: float,
     density_kg_m3: float,
     *,
-    push_duration_s: float = CALIBRATION_PUSH_DURATION_S,
+    push_duration_s: float = DEFAULT_PUSH_DURATION_S,
     seconds_after_push: float = 5.0,
     resolution: tuple[int, int] = CALIBRATION_RESOLUTION,
     damping=None,
@@ -481,7 +478,7 @@ def glycerol_level_separations(
     damping=None,
     *,
     repetitions: int = 8,
-    push_duration_s: float = CALIBRATION_PUSH_DURATION_S,
+    push_duration_s: float = DEFAULT_PUSH_DURATION_S,
 ) -> list[float]:
     """d′ (``class_overlap.separation``) between neighbouring glycerol levels in
     ``wt_percents``, on the clip's surface motion (the asymmetry over its five 50-frame

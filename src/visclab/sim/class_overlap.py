@@ -1,10 +1,10 @@
 """Where two classification fluids' viscosity ranges meet in the simulated lab.
 
 The paper's ranges touch: coffee (1–10 cP) starts at water's 1 cP, and mango juice (55–75
-cP, damped as a fluid 19.5 × thicker at the low shear rates of sloshing, so 1070–1460 cP)
-reaches dish soap's 300 cP (damped as 4.5 × thicker, so from 1350 cP). Near those edges the
-two fluids move alike, so no video model can tell them apart there; a video drawn inside
-such a zone is measured to be out of the lab's physical reach, not a model's miss.
+cP) ends near dish soap's 300 cP once both are damped as the thicker fluids they are at the
+low shear rates of sloshing (``FluidClass.low_shear_viscosity_factor``). Near those edges
+the two fluids move alike, so no video model can tell them apart there; a video drawn
+inside such a zone is measured to be out of the lab's physical reach, not a model's miss.
 
 The measure: the surface asymmetry (:func:`~visclab.sim.calibration.surface_asymmetry`)
 over frames 0–49 and 50–99 after the push end, on true masks of the default push with the

@@ -2,9 +2,10 @@
 
 The demo records the simulated camera's frames as JPEG (the protocols' quality 90) and
 segments them with the colour segmenter; :func:`simulate_recorded_masks` does the same
-for the default push (60 N grasp, 0.30 m minimum-jerk push in 1.1 s) and returns the
-segmented masks from the push end, the clip the paper's trimmed real videos show. It is
-what ``benchmarks/bench_sim_realism.py`` sets against the real mask videos.
+for the default push (60 N grasp, 0.30 m minimum-jerk push of the protocols' default
+duration) and returns the segmented masks from the push end, the clip the paper's trimmed
+real videos show. It is what ``benchmarks/bench_sim_realism.py`` sets against the real
+mask videos.
 """
 
 from __future__ import annotations

@@ -51,7 +51,7 @@ REAL_PIECE_FRACTION = 0.2  # ProcessingConfig.mask_piece_fraction's default
 CROSSOVERS = (24.0, 16.0, 14.0, 12.0, 10.0)
 FACTORS = {
     "dish_soap": (1.0, 2.0, 3.0, 3.5, 4.0, 4.5, 4.75, 5.0, 6.0),
-    "mango_juice": (4.0, 8.0, 12.0, 16.0, 18.0, 19.0, 20.0, 30.0),
+    "mango_juice": (4.0, 8.0, 12.0, 16.0, 18.0, 19.0, 19.5, 20.0, 30.0),
 }
 FORMER_LAW = {"zeta_floor": 0.01, "amplitude_gain": 0.4, "womersley_crossover": 12.0}
 FORMER_PUSH_DURATION_S = 1.0

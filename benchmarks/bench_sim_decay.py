@@ -11,8 +11,8 @@ the five 50-frame spans (``calibration.glycerol_level_separations``: true 480 ×
 with the demo's nuisances), ``--repetitions`` seeds per level, with each group of nuisances
 held at its nominal value in turn.
 
-``--case spans``: the clip head's surface motion (the asymmetry over the five spans of
-``MOTION_STARTS``) of each real mask video against ``--repetitions`` recordings of each
+``--case spans``: the clip head's surface motion (``surface_motion_percent`` over the five
+spans of ``MOTION_STARTS``) of each real mask video against ``--repetitions`` recordings of each
 class as the demo records them (``sim.recorded_masks``, drawn log-uniformly in the class's
 range), and the class whose simulated videos lie nearest each real one (Mahalanobis
 distance of the spans' logs under the classes' pooled covariance): what the motion alone

@@ -480,7 +480,7 @@ def _rocking_clip(frames: int, rocking: range, height: int = 20, width: int = 60
     return masks
 
 
-def test_the_surface_motion_is_the_surface_asymmetry_of_each_span() -> None:
+def test_the_surface_motion_is_the_first_waves_rocking_in_each_span() -> None:
     from visclab.masks.errors import MaskError
     from visclab.masks.surface import MOTION_FRAMES, MOTION_STARTS, surface_motion_percent
 

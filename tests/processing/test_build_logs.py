@@ -15,6 +15,7 @@ import pytest
 from visclab.collection import record_session
 from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader, EpisodeWriter
+from visclab.formats.dataset_manifest import SURFACE_MOTION_MEASURE
 from visclab.formats.log_schema import (
     EVENT_PUSH_END,
     EVENT_PUSH_START,
@@ -427,19 +428,36 @@ def test_each_video_carries_its_surface_motion_measured_before_the_resize(
     assert min(early["water"]) > 3 * max(early["dish_soap"])  # water rocks, dish soap barely
 
 
+def _without_motion(video: dict) -> None:
+    """A dataset built before the surface motion was measured."""
+    video.pop("surface_motion_percent")
+    video.pop("surface_motion_measure")
+
+
+def _older_measure(video: dict) -> None:
+    """An older visclab's motion (the half-to-half asymmetry): figures, no measure."""
+    video.pop("surface_motion_measure")
+    video["surface_motion_percent"] = [9.0] * 5
+
+
+@pytest.mark.parametrize("age", [_without_motion, _older_measure], ids=lambda f: f.__name__)
 def test_reuse_measures_the_motion_an_older_dataset_lacks(
-    smoke_session: Path, tmp_path: Path
+    smoke_session: Path, tmp_path: Path, age: Callable[[dict], None]
 ) -> None:
-    """An entry from a dataset built before the surface motion was measured is processed
-    again rather than reused without it; entries that carry it are reused."""
+    """An entry from a dataset built before today's surface motion (none, or another
+    measure's figures) is processed again rather than reused: a head reading its figures
+    beside today's would be fed two scales. Entries that carry it are reused."""
     logs = _episodes(smoke_session)
     old = build_dataset(logs[:2], tmp_path / "old")
     manifest_path = old.path / "manifest.json"
     manifest = json.loads(manifest_path.read_text())
-    stripped = manifest["videos"][0]
-    del stripped["surface_motion_percent"]
+    aged = manifest["videos"][0]
+    age(aged)
     manifest_path.write_text(json.dumps(manifest, indent=2))
+    assert DatasetStore(old.path).videos[0].current_surface_motion() is None
     grown = build_dataset(logs, tmp_path / "grown", reuse=old.path)
     reused = json.loads((grown.path / "build.json").read_text())["reused_videos"]
-    assert sorted(reused) == sorted(v.id for v in old.videos if v.id != stripped["id"])
-    assert all(v.surface_motion_percent is not None for v in grown.videos)
+    assert sorted(reused) == sorted(v.id for v in old.videos if v.id != aged["id"])
+    for video in grown.videos:
+        assert video.surface_motion_measure == SURFACE_MOTION_MEASURE
+        assert video.current_surface_motion() not in (None, (9.0,) * 5)

@@ -91,6 +91,7 @@ EDITS = [
     ("motion of 4 spans", _set("surface_motion_percent", [1.0, 2.0, 3.0, 4.0]), "surface_motion"),
     ("negative motion", _set("surface_motion_percent", [1, 2, 3, 4, -0.5]), "surface_motion"),
     ("motion not a list", _set("surface_motion_percent", "lively"), "surface_motion"),
+    ("unknown motion measure", _set("surface_motion_measure", "tilt"), "surface_motion_measure"),
 ]
 
 
@@ -260,6 +261,7 @@ def _edits(draw):
         "details",
         "frames_sha256",
         "surface_motion_percent",
+        "surface_motion_measure",
     ]
     top = ["classes", "frames_total", "window", "frame_shape", "frames_file", "split", "kind"]
     picks = draw(

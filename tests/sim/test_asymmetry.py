@@ -11,8 +11,11 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from visclab.masks.errors import MaskError
+from visclab.masks.surface import MOTION_FRAMES, surface_motion_percent
 from visclab.sim.calibration import (
     ASYMMETRY_TOLERANCE,
     REAL_ASYMMETRY_PERCENT,
@@ -100,3 +103,41 @@ def test_glycerol_levels_move_less_strictly_as_they_thicken():
     rows = _cached("glycerol", glycerol_asymmetry_percent)
     for (wt_a, _cp_a, a), (wt_b, _cp_b, b) in itertools.pairwise(rows):
         assert b < 0.99 * a, f"{wt_b:g} wt % ({b:.3f} %) not below {wt_a:g} wt % ({a:.3f} %)"
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    rocking_px=st.floats(2.0, 8.0),
+    shorter_px=st.lists(st.floats(-4.0, 4.0), min_size=4, max_size=4),
+)
+def test_the_surface_motion_reads_the_rocking_and_not_the_shorter_waves(
+    rocking_px: float, shorter_px: list[float]
+):
+    """Frozen shorter waves (modes 2-5) moving with the rocking's phase change the
+    half-to-half asymmetry, but not the first wave the surface motion reads."""
+    frames = MOTION_FRAMES
+    phase = np.sin(2 * np.pi * np.arange(frames) / 30)
+    x = (np.arange(200) + 0.5) / 200
+
+    def surface(extra: list[float]) -> np.ndarray:
+        waves = [a * np.cos(n * np.pi * x) for a, n in zip(extra, (2, 3, 4, 5), strict=True)]
+        return rocking_px * np.cos(np.pi * x) + sum(waves)
+
+    def clip(extra: list[float]) -> np.ndarray:
+        masks = np.zeros((frames, 60, 240), np.uint8)
+        shape = surface(extra)
+        for t in range(frames):
+            for column, lift in enumerate(np.rint(phase[t] * shape).astype(int)):
+                masks[t, 25 - lift : 50, 20 + column] = 1
+        return masks
+
+    def half_to_half_px(shape: np.ndarray) -> float:
+        return float(shape[100:].mean() - shape[:100].mean())
+
+    plain, waved = clip([0.0] * 4), clip(shorter_px)
+    assert surface_motion_percent(waved) == pytest.approx(surface_motion_percent(plain), abs=0.2)
+    # The asymmetry moves by what modes 3 and 5 add to the half-to-half difference.
+    leak_px = abs(half_to_half_px(surface(shorter_px))) - abs(half_to_half_px(surface([0.0] * 4)))
+    expected = 100.0 * abs(leak_px) * phase[:50].std() / 200
+    moved = abs(surface_asymmetry(waved, 0, 50).percent - surface_asymmetry(plain, 0, 50).percent)
+    assert moved == pytest.approx(expected, abs=0.1)

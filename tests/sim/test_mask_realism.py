@@ -208,3 +208,47 @@ def test_the_outline_draws_the_bulge_at_the_hand_and_the_rising_bottom(monkeypat
     assert rise_px == pytest.approx(0.9 * drawn.bottom_rise_m * px_per_m, abs=1.5)
     # within the pixel that a 64-point bottom edge rasterises apart from a straight one
     assert np.abs(bottom[0][near_base] - bottom[1][near_base]).max() <= 1
+
+
+SHORT_WAVE_SPANS = (
+    "short_waves_early_percent",
+    "short_waves_middle_percent",
+    "short_waves_late_percent",
+)
+
+
+def test_recorded_sim_masks_have_the_real_short_waves(mask_videos_dir):
+    """The segmentation's wobble along the surface (modes 2-4), strongest right after the
+    push and calmer as the clip goes on: one recording per fluid as the demo records it,
+    against the five real videos, span by span (docs/sim.md, "The surface's short waves")."""
+    real, simulated = [], []
+    for index, (fluid, name) in enumerate(REAL_VIDEO_FLUIDS.items()):
+        masks, _fps = read_mask_video(mask_videos_dir / name, CLIP_FRAMES)
+        real.append(mask_statistics(keep_fluid_strip_clip(masks, 0.2)))
+        label = label_for_fluid(fluid, np.random.default_rng(index))
+        recorded = simulate_recorded_masks(
+            fluid, label.viscosity_cp, label.density_kg_m3, seed=index, repetition=index
+        )
+        simulated.append(mask_statistics(recorded))
+    for span in SHORT_WAVE_SPANS:
+        real_mean = np.mean([getattr(s, span) for s in real])
+        sim_mean = np.mean([getattr(s, span) for s in simulated])
+        assert sim_mean == pytest.approx(real_mean, rel=0.3), span
+    early, late = (np.mean([getattr(s, span) for s in simulated]) for span in SHORT_WAVE_SPANS[::2])
+    assert early > 2.5 * late
+
+
+def test_the_wobble_grows_when_the_bottle_moves_and_calms_after():
+    lab = SimLab(SimConfig(nuisance_scale=1.0, start_time_ns=0, width_px=160, height_px=120))
+    assert lab.still_for_s() == float("inf")  # nothing has moved yet: the calm wobble
+    lab, push_end_ns = pushed_lab(lab)
+    lab.advance_to(push_end_ns)
+    assert lab.still_for_s() < 0.2
+    lab.render()  # the renderer draws its outline on its first frame
+    eta = np.zeros_like(lab.renderer.surface_x_local_m)
+    just_stopped = lab.renderer.drawn_elevation_m(eta, 7, lab.still_for_s())
+    calm = lab.renderer.drawn_elevation_m(eta, 7, 10.0)
+    settled = lab.renderer.drawn_elevation_m(eta, 7, float("inf"))
+    fixed = settled - lab.renderer._waves_m[7]  # the same drawing without the waves
+    assert np.std(just_stopped - fixed) > 4 * np.std(settled - fixed) > 0
+    assert np.std(calm - fixed) == pytest.approx(np.std(settled - fixed), rel=0.01)

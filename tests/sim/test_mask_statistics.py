@@ -81,3 +81,31 @@ def test_a_raised_middle_and_a_rising_bottom_show_in_the_profile():
     flat = mask_statistics(_strip())
     assert flat.grasp_bulge == pytest.approx(0.0, abs=1e-6)
     assert flat.bottom_rise == pytest.approx(0.0)
+
+
+def _waved_strip(amplitudes_px: np.ndarray, modes: tuple[int, ...]) -> np.ndarray:
+    """A 200 px strip whose surface per frame is the sum of cos(nπx/L) waves of the given
+    (frames, modes) amplitudes, rounded to whole rows."""
+    masks = np.zeros((len(amplitudes_px), 120, 300), np.uint8)
+    x = (np.arange(200) + 0.5) / 200
+    for t, row in enumerate(amplitudes_px):
+        surface = sum(a * np.cos(n * np.pi * x) for a, n in zip(row, modes, strict=True))
+        for column, lift in enumerate(np.rint(surface).astype(int)):
+            masks[t, 50 - lift : 80, 50 + column] = 1
+    return masks
+
+
+def test_short_waves_read_what_changes_along_the_surface_and_not_the_rocking():
+    rng = np.random.default_rng(0)
+    rocking = 6 * np.sin(2 * np.pi * np.arange(CLIP_FRAMES) / 30)[:, None]
+    still = mask_statistics(_waved_strip(rocking, (1,)))
+    assert still.asymmetry_early_percent > 1.0  # the rocking is there...
+    assert still.short_waves_early_percent < 0.1  # ...and not read as short waves
+    waves = rng.normal(0.0, 3.0, (CLIP_FRAMES, 3))  # 3 px RMS in each of modes 2-4
+    waves[100:] *= 0.25  # calmer late in the clip
+    stats = mask_statistics(_waved_strip(np.hstack([rocking, waves]), (1, 2, 3, 4)))
+    # Each mode's RMS over the columns is 3/√2 px: 1.06 % of the 200 px strip.
+    assert stats.short_waves_early_percent == pytest.approx(100 * 3 / np.sqrt(2) / 200, rel=0.2)
+    assert stats.short_waves_late_percent == pytest.approx(
+        stats.short_waves_early_percent / 4, rel=0.3
+    )

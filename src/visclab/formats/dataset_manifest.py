@@ -65,8 +65,13 @@ def _plain_file_name(value: str) -> str:
 
 
 MOTION_STARTS = (0, 25, 50, 75, 100)
-"""A clip's surface motion (``surface_motion_percent``): the free surface's asymmetry over
-five overlapping 50-frame spans starting at these frames (:mod:`visclab.masks.surface`)."""
+"""A clip's surface motion (``surface_motion_percent``): the free surface's end-to-end
+rocking over five overlapping 50-frame spans starting at these frames
+(:mod:`visclab.masks.surface`)."""
+SURFACE_MOTION_MEASURE = "surface mode 1"
+"""What an entry's ``surface_motion_measure`` names: the surface's first standing wave
+(:func:`~visclab.masks.surface.surface_motion_percent`). An entry with motion and no
+measure was built by an older visclab, which took the half-to-half asymmetry instead."""
 
 Count = Annotated[int, Field(ge=0)]
 Positive = Annotated[int, Field(ge=1)]
@@ -119,7 +124,15 @@ class VideoEntry(_Record):
     is the clip's surface motion (:func:`~visclab.masks.surface.surface_motion_percent`)
     measured on the segmented masks inside the crop before the resize; None for a clip too
     short for it or one it could not be measured on (the warnings then say why).
+    ``surface_motion_measure`` says which measure that is (:data:`SURFACE_MOTION_MEASURE`;
+    None in a dataset built before it was recorded).
     """
+
+    def current_surface_motion(self) -> tuple[float, ...] | None:
+        """The surface motion if it was taken with today's measure, else None."""
+        if self.surface_motion_measure != SURFACE_MOTION_MEASURE:
+            return None
+        return self.surface_motion_percent
 
     id: Annotated[str, Field(min_length=1)]
     sample: str
@@ -137,6 +150,7 @@ class VideoEntry(_Record):
     crop_box: tuple[int, int, Positive, Positive] | None = None
     fluid_kept_fraction: Annotated[float, Field(ge=0, le=1)] | None = None
     surface_motion_percent: MotionPercent | None = None
+    surface_motion_measure: Literal["surface mode 1"] | None = None
     details: VideoDetails = Field(default_factory=VideoDetails)
     warnings: list[str] = Field(default_factory=list)
     frames_sha256: Digest | None = None
@@ -144,7 +158,7 @@ class VideoEntry(_Record):
     def to_json(self) -> dict[str, Any]:
         data = self.model_dump(mode="json")
         data["details"] = self.details.model_dump(mode="json", exclude_unset=True)
-        for optional in ("frames_sha256", "surface_motion_percent"):
+        for optional in ("frames_sha256", "surface_motion_percent", "surface_motion_measure"):
             if data[optional] is None:
                 del data[optional]  # old manifests stay byte-identical when rewritten
         return data

@@ -2,7 +2,7 @@
 
 A video is described by the mean and the standard deviation, latent by latent, of the
 latents of its first ``first_windows`` window starts (every other start), and, where the
-cross-validation chooses it, by its surface motion (the surface asymmetry over five
+cross-validation chooses it, by its surface motion (the surface's first-wave rocking over five
 50-frame spans, measured by processing before the resize, weighted :data:`MOTION_WEIGHT`):
 
 - classification: linear discriminant analysis with Ledoit–Wolf shrinkage of the shared
@@ -62,9 +62,10 @@ LEVEL_ARRAYS = ("score_means", "score_std", "level_log10_cp")
 MOTION_WEIGHT = 50  # docs/models.md, "The surface motion"
 MOTION_GRID = (0, MOTION_WEIGHT)  # 0: the latents alone
 MAX_MOTION_WEIGHT = 1000  # what a loaded head may claim
-MOTION_SOURCE = "segmented masks before the resize"
+MOTION_SOURCE = "segmented masks before the resize, surface mode 1"
 """What a head file says its surface motion was measured on; a motion head without it
-read the stored frames' (an older visclab) and is refused."""
+read another measure (an older visclab's: the stored frames, or the half-to-half
+asymmetry) and is refused."""
 CV_FOLDS = 5
 CV_REPEATS = 3
 Task = Literal["classification", "regression"]
@@ -143,8 +144,9 @@ MotionOf = Callable[[int], "tuple[float, ...] | None"]
 
 
 def dataset_motion(store) -> MotionOf:
-    """The surface motion the dataset's entries carry, by video index."""
-    return lambda video: store.videos[video].surface_motion_percent
+    """The surface motion the dataset's entries carry, by video index (None for an entry
+    measured the way an older visclab did)."""
+    return lambda video: store.videos[video].current_surface_motion()
 
 
 def motion_rows(

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from visclab.formats.dataset_manifest import SURFACE_MOTION_MEASURE
 from visclab.masks.surface import MOTION_FRAMES, surface_motion_percent
 from visclab.processing import ProcessingConfig, VideoEntry, write_store
 
@@ -67,6 +68,9 @@ def write_synthetic_dataset(
                     repetition=repetition,
                     surface_motion_percent=(
                         surface_motion_percent(clip) if frames >= MOTION_FRAMES else None
+                    ),
+                    surface_motion_measure=(
+                        SURFACE_MOTION_MEASURE if frames >= MOTION_FRAMES else None
                     ),
                 )
             )

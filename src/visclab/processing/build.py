@@ -167,10 +167,11 @@ def _reuse_lookup(
 
 def _lacks_motion(entry: VideoEntry, config: ProcessingConfig) -> bool:
     """Whether an earlier dataset's entry misses the surface motion a build now measures
-    (a dataset built before it was): such an input is processed again, not reused."""
+    (a dataset built before it was, or before today's measure): such an input is processed
+    again, not reused."""
 
     return (
-        entry.surface_motion_percent is None
+        entry.current_surface_motion() is None
         and config.frames >= MOTION_FRAMES
         and not any(w.startswith(MOTION_NOT_MEASURED) for w in entry.warnings)
     )

@@ -21,6 +21,7 @@ import numpy as np
 from visclab import __version__
 from visclab.errors import VisclabError
 from visclab.formats.build_config import ProcessingConfig
+from visclab.formats.dataset_manifest import SURFACE_MOTION_MEASURE
 from visclab.masks.errors import MaskError
 from visclab.path_problems import why_unusable
 from visclab.processing.engines import Engine, LocalEngine, LostWork
@@ -141,6 +142,9 @@ def processed_video(
             crop_box=facts.crop_box,
             fluid_kept_fraction=kept,
             surface_motion_percent=facts.surface_motion_percent,
+            surface_motion_measure=(
+                None if facts.surface_motion_percent is None else SURFACE_MOTION_MEASURE
+            ),
             details=details,
             warnings=[*crop_warnings, *warnings],
         )

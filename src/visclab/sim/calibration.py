@@ -481,8 +481,9 @@ def glycerol_level_separations(
     push_duration_s: float = DEFAULT_PUSH_DURATION_S,
 ) -> list[float]:
     """d′ (``class_overlap.separation``) between neighbouring glycerol levels in
-    ``wt_percents``, on the clip's surface motion (the asymmetry over its five 50-frame
-    spans) of true 480 × 360 masks with the demo's nuisances, one seed per repetition."""
+    ``wt_percents``, on the clip's surface motion (``surface_motion_percent``: the first
+    wave's rocking over its five 50-frame spans) of true 480 × 360 masks with the demo's
+    nuisances, one seed per repetition."""
     # Lazy: sim.class_overlap imports this module.
     from visclab.sim.class_overlap import separation
 

@@ -6,7 +6,8 @@ low shear rates of sloshing (``FluidClass.low_shear_viscosity_factor``). Near th
 the two fluids move alike, so no video model can tell them apart there; a video drawn
 inside such a zone is measured to be out of the lab's physical reach, not a model's miss.
 
-The measure: the surface asymmetry (:func:`~visclab.sim.calibration.surface_asymmetry`)
+The measure: the surface's end-to-end rocking as the clip head reads it (the standard
+deviation of the first standing wave, :func:`~visclab.masks.surface.surface_modes`)
 over frames 0–49 and 50–99 after the push end, on true masks of the default push with the
 demo's nuisances (480 × 360, ``nuisance_scale`` 1), over ``repetitions`` seeds per fluid;
 the separation d′ is the Mahalanobis distance of the two fluids' means under their pooled
@@ -21,7 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from visclab.fluids import fluid_class
-from visclab.sim.calibration import ASYMMETRY_FRAMES, simulate_push_masks, surface_asymmetry
+from visclab.masks.surface import surface_modes
+from visclab.sim.calibration import ASYMMETRY_FRAMES, simulate_push_masks
 
 SEPARABLE_D_PRIME = 2.0
 OVERLAP_RESOLUTION = (480, 360)
@@ -87,7 +89,8 @@ def zone_of(fluid: str, viscosity_cp: float) -> OverlapZone | None:
 def motion_features(
     fluid: str, viscosity_cp: float, *, repetitions: int = OVERLAP_REPETITIONS, seed: int = 0
 ) -> np.ndarray:
-    """(repetitions, 2) surface asymmetry (% of the strip) over frames 0–49 and 50–99."""
+    """(repetitions, 2) the first standing wave's standard deviation (% of the strip) over
+    frames 0–49 and 50–99."""
     density = fluid_class(fluid).density_kg_m3
     frames = _SPANS_START_FRAMES[-1] + ASYMMETRY_FRAMES
     rows = []
@@ -101,7 +104,8 @@ def motion_features(
             nuisance_scale=1.0,
             fluid_class=fluid,
         )
-        rows.append([surface_asymmetry(masks, start).percent for start in _SPANS_START_FRAMES])
+        first_wave = surface_modes(masks[:frames], (1,))[:, 0]
+        rows.append([np.nanstd(first_wave[s : s + ASYMMETRY_FRAMES]) for s in _SPANS_START_FRAMES])
     return np.asarray(rows)
 
 

@@ -36,8 +36,9 @@ GRAVITY_M_S2 = 9.81
 # videos with benchmarks/bench_sim_realism.py (docs/sim.md, "Masks that look real").
 EDGE_SOFTNESS_RANGE_M = (0.0025, 0.005)
 OUTLINE_BUMP_RANGE_M = (0.0015, 0.003)
-OUTLINE_JITTER_RANGE_M = (0.00012, 0.0005)
+OUTLINE_JITTER_RANGE_M = (0.0001, 0.0004)
 OUTLINE_WANDER_RANGE_M = (0.00015, 0.0004)
+OUTLINE_WAVES_RANGE_M = (0.0002, 0.0005)
 # The real bottle's profile as the segmentation draws it, the same in all five real videos
 # (docs/sim.md, "What the statistics above miss"): the fluid raised under the pads and
 # the bottom edge rising towards the shoulder.
@@ -174,6 +175,9 @@ class Nuisances:
     grasp_bulge_m: float = 0.0
     grasp_bulge_sigma_m: float = GRASP_BULGE_SIGMA_RANGE_M[0]
     bottom_rise_m: float = 0.0
+    # The segmentation's short waves along the surface (docs/sim.md, "The surface's short
+    # waves"): a per-frame profile of this RMS at rest, larger just after the bottle stops.
+    outline_waves_m: float = 0.0
 
     @classmethod
     def draw(cls, config: SimConfig) -> Nuisances:
@@ -204,4 +208,5 @@ class Nuisances:
             grasp_bulge_m=o * float(rng.uniform(*GRASP_BULGE_RANGE_M)),
             grasp_bulge_sigma_m=float(rng.uniform(*GRASP_BULGE_SIGMA_RANGE_M)),
             bottom_rise_m=o * float(rng.uniform(*BOTTOM_RISE_RANGE_M)),
+            outline_waves_m=o * float(rng.uniform(*OUTLINE_WAVES_RANGE_M)),
         )

@@ -27,7 +27,7 @@ from visclab.sim.config import (
     SimConfig,
 )
 from visclab.sim.errors import SimError
-from visclab.sim.render import VIEW_DISTANCE_M, SceneRenderer
+from visclab.sim.render import SETTLED_SPEED_M_S, VIEW_DISTANCE_M, SceneRenderer
 from visclab.sim.sloshing import DampingLaw, SloshModel, TankGeometry
 from visclab.sim.trajectory import BrakingMove, LinearMove, MeasuredSegment
 
@@ -80,6 +80,7 @@ class SimLab:
         self._grasped = False
         self._lost_grasp = False
         self._bottle_accel = np.zeros(2)
+        self._moved_s = -math.inf  # physics time the bottle last moved (never yet)
         self._slosh_force_n = 0.0
         self._cache: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
         self._views: dict[str, SceneRenderer] = {}
@@ -119,6 +120,7 @@ class SimLab:
             (bottle.x, bottle.y),
             (float(self._hand_m[0]), float(self._hand_m[2])),
             eta,
+            still_for_s=self.still_for_s(),
         )
         return image
 
@@ -147,6 +149,10 @@ class SimLab:
     def elapsed_s(self) -> float:
         """Virtual time since the episode started."""
         return (self._time_ns - self.config.start_time_ns) * 1e-9
+
+    def still_for_s(self) -> float:
+        """Seconds since the bottle last moved (its speed above ``SETTLED_SPEED_M_S``)."""
+        return self._physics_time_s() - self._moved_s
 
     def advance_to(self, time_ns: int) -> None:
         """Step the physics at the fixed internal step up to ``time_ns`` (never backwards)."""
@@ -248,6 +254,8 @@ class SimLab:
         self.bodies.space.step(dt)
         hand.position = (float(next_hand[0]), float(next_hand[2]))
         v_after = bottle.velocity
+        if math.hypot(v_after.x, v_after.y) > SETTLED_SPEED_M_S:
+            self._moved_s = t_next
         self._bottle_accel = np.array(
             [(v_after.x - v_before.x) / dt, (v_after.y - v_before.y) / dt]
         )
@@ -357,6 +365,7 @@ class SimLab:
             (bottle.x, bottle.y),
             (float(self._hand_m[0]), float(self._hand_m[2])),
             eta,
+            still_for_s=self.still_for_s(),
         )
         self._cache = (key, image, mask)
         return image, mask

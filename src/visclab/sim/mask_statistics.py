@@ -16,6 +16,11 @@ whether the simulated lab's masks look real (``benchmarks/bench_sim_realism.py``
   area over the square of its length (how deep the fluid looks);
 - the **surface-asymmetry series** over the whole clip (:func:`surface_asymmetry` over
   frames 0–149): its standard deviation over 0–49, 50–99 and 100–149, in % of the strip;
+- the surface's **short waves** over the same spans: the free surface's shape along the
+  strip's standing waves cos(nπx/L) of :data:`SHORT_WAVE_MODES`
+  (:func:`~visclab.masks.surface.surface_modes`), each one's standard deviation over the
+  span, their RMS in % of the strip — the shape changes along the surface that the
+  end-to-end asymmetry does not see;
 - the strip's fixed **profile** at rest (the mean mask over frames 90–149): the **grasp
   bulge**, the highest point over 30–75 % of the strip's length of its height profile
   smoothed over 5 % of the length, over the median height of 10–90 %, minus 1 (the
@@ -31,6 +36,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
+from visclab.masks.surface import surface_modes
 from visclab.sim.calibration import surface_asymmetry
 from visclab.sim.errors import SimError
 
@@ -39,6 +45,7 @@ CLIP_FRAMES = 150
 STILL_FRAMES = (90, 150)
 """Frames (3–5 s at 30 fps) where every fluid of the set has come to rest."""
 ASYMMETRY_SPANS = ((0, 50), (50, 100), (100, 150))
+SHORT_WAVE_MODES = (2, 3, 4)
 SMOOTHING_FRACTION = 0.03
 """σ of the smoothed outline, as a fraction of the strip's length."""
 FRAME_STEP = 3
@@ -58,6 +65,9 @@ class MaskStatistics:
     asymmetry_early_percent: float
     asymmetry_middle_percent: float
     asymmetry_late_percent: float
+    short_waves_early_percent: float
+    short_waves_middle_percent: float
+    short_waves_late_percent: float
     grasp_bulge: float
     bottom_rise: float
 
@@ -93,6 +103,9 @@ FEATURE_FLOORS = {
     "asymmetry_early_percent": 0.05,
     "asymmetry_middle_percent": 0.05,
     "asymmetry_late_percent": 0.05,
+    "short_waves_early_percent": 0.01,
+    "short_waves_middle_percent": 0.01,
+    "short_waves_late_percent": 0.01,
 }
 """Added before the log so a zero reads as a finite floor (about the smallest measurable)."""
 
@@ -203,6 +216,11 @@ def mask_statistics(masks: np.ndarray) -> MaskStatistics:
     spans = [
         surface_asymmetry(clip, start, stop - start).percent for start, stop in ASYMMETRY_SPANS
     ]
+    waves = surface_modes(clip, SHORT_WAVE_MODES)
+    short_waves = [
+        float(np.sqrt(np.mean(np.nanstd(waves[start:stop], axis=0) ** 2)))
+        for start, stop in ASYMMETRY_SPANS
+    ]
     bulge, rise = _profile(clip)
     return MaskStatistics(
         raggedness=float(np.median(table[:, 0])),
@@ -214,6 +232,9 @@ def mask_statistics(masks: np.ndarray) -> MaskStatistics:
         asymmetry_early_percent=spans[0],
         asymmetry_middle_percent=spans[1],
         asymmetry_late_percent=spans[2],
+        short_waves_early_percent=short_waves[0],
+        short_waves_middle_percent=short_waves[1],
+        short_waves_late_percent=short_waves[2],
         grasp_bulge=bulge,
         bottom_rise=rise,
     )

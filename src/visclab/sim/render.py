@@ -46,6 +46,17 @@ _NOISE_ROWS_EXTRA = 64
 OUTLINE_BUMP_CORRELATION_M = 0.003
 OUTLINE_JITTER_CORRELATION_M = 0.004
 OUTLINE_JITTER_FRAMES = 997
+OUTLINE_WAVES_MODES = tuple(range(2, 9))
+"""The standing waves cos(nπx/L) along the bottle that the short waves are drawn in; mode
+1, the end-to-end rocking the surface motion reads, is left to the wander."""
+OUTLINE_WAVES_FRAMES = 1.5  # σ of the short waves' smoothing in time, frames
+OUTLINE_SETTLING_GAIN = 8.0
+"""How much larger the short waves are while the bottle moves: ``outline_waves_m`` ×
+(1 + gain · e^(−t/τ)), t the time since the bottle last moved (docs/sim.md, "The
+surface's short waves")."""
+OUTLINE_SETTLING_S = 1.3  # τ above
+SETTLED_SPEED_M_S = 0.01
+"""The bottle counts as moving above this speed (the push-end detector's threshold)."""
 OUTLINE_WANDER_FRAMES = 3.0  # σ of the wander's smoothing in time, frames
 
 
@@ -304,26 +315,41 @@ class SceneRenderer:
         spacing_m = float(self.surface_x_local_m[1] - self.surface_x_local_m[0])
 
         def profiles(count: int, correlation_m: float, rms_m: float) -> np.ndarray:
-            white = rng.standard_normal((count, SURFACE_SAMPLES + 8))
             sigma = max(0.5, correlation_m / spacing_m)
             radius = math.ceil(3 * sigma)
+            white = rng.standard_normal((count, SURFACE_SAMPLES + 2 * radius))
             kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
-            smooth = np.array([np.convolve(row, kernel, mode="same") for row in white])[:, 4:-4]
+            smooth = np.array([np.convolve(row, kernel, mode="valid") for row in white])
             return smooth * (rms_m / max(float(smooth.std()), 1e-12))
+
+        def smooth_in_time(series: np.ndarray, sigma_frames: float) -> np.ndarray:
+            """``series`` (frames, ...) low-passed by a Gaussian of σ frames, cyclic over
+            the bank, rescaled to its former RMS."""
+            spectrum = np.fft.rfft(series, axis=0)
+            frequency = np.fft.rfftfreq(len(series))
+            gain = np.exp(-0.5 * (2 * math.pi * frequency * sigma_frames) ** 2)
+            gain = gain.reshape(-1, *[1] * (series.ndim - 1))
+            smooth = np.fft.irfft(spectrum * gain, len(series), axis=0)
+            return smooth * (float(series.std()) / max(float(smooth.std()), 1e-12))
 
         self._bump_m = profiles(1, OUTLINE_BUMP_CORRELATION_M, n.outline_bump_m)[0]
         self._jitter_m = profiles(OUTLINE_JITTER_FRAMES, OUTLINE_JITTER_CORRELATION_M, 1.0)
         self._jitter_m *= n.outline_jitter_m
         # The slow wander: the first sloshing mode's shape (rear up, front down) with a
         # random amplitude smooth over OUTLINE_WANDER_FRAMES, cyclic over the bank.
-        white = rng.standard_normal(OUTLINE_JITTER_FRAMES)
-        spectrum = np.fft.rfft(white)
-        frequency = np.fft.rfftfreq(OUTLINE_JITTER_FRAMES)
-        spectrum *= np.exp(-0.5 * (2 * math.pi * frequency * OUTLINE_WANDER_FRAMES) ** 2)
-        wander = np.fft.irfft(spectrum, OUTLINE_JITTER_FRAMES)
+        wander = smooth_in_time(rng.standard_normal(OUTLINE_JITTER_FRAMES), OUTLINE_WANDER_FRAMES)
         wander *= n.outline_wander_m / max(float(wander.std()), 1e-12)
         shape = np.cos(math.pi * (self.surface_x_local_m / BOTTLE_INNER_LENGTH_M + 0.5))
         self._jitter_m += wander[:, None] * shape[None, :]
+        # The short waves: each mode's amplitude a random series that changes over a
+        # frame or two, as strong as the real videos' up to mode 4 and weaker beyond.
+        modes = np.array(OUTLINE_WAVES_MODES, dtype=float)
+        weights = np.minimum(1.0, (4.0 / modes) ** 1.5)
+        along = self.surface_x_local_m / BOTTLE_INNER_LENGTH_M + 0.5
+        shapes = np.cos(math.pi * modes[:, None] * along[None, :])  # (modes, samples)
+        amplitudes = rng.standard_normal((OUTLINE_JITTER_FRAMES, len(modes)))
+        amplitudes = smooth_in_time(amplitudes, OUTLINE_WAVES_FRAMES) * weights
+        self._waves_m = amplitudes @ shapes * n.outline_waves_m
         self._build_profile()
 
     def _build_profile(self) -> None:
@@ -341,11 +367,18 @@ class SceneRenderer:
         ramp = np.clip((x - rise_from_m) / (BOTTLE_INNER_LENGTH_M / 2 - rise_from_m), 0, 1)
         self._bottom_m = -BOTTLE_INNER_RADIUS_M + n.bottom_rise_m * ramp
 
-    def drawn_elevation_m(self, eta_m: np.ndarray, frame_index: int) -> np.ndarray:
-        """The free surface as the outline draws it: η plus the outline's bumps and the
-        bulge under the pads."""
-        jitter = self._jitter_m[frame_index % OUTLINE_JITTER_FRAMES]
-        return eta_m + self._bump_m + self._bulge_m + jitter
+    def drawn_elevation_m(
+        self, eta_m: np.ndarray, frame_index: int, still_for_s: float
+    ) -> np.ndarray:
+        """The free surface as the outline draws it: η plus the outline's bumps, the
+        bulge under the pads, the per-frame jitter and the short waves, larger while the
+        bottle has only just stopped (``still_for_s``: seconds since it last moved)."""
+        settling = 1.0 + OUTLINE_SETTLING_GAIN * math.exp(
+            -max(still_for_s, 0.0) / OUTLINE_SETTLING_S
+        )
+        frame = frame_index % OUTLINE_JITTER_FRAMES
+        drawn = eta_m + self._bump_m + self._bulge_m + self._jitter_m[frame]
+        return drawn + settling * self._waves_m[frame]
 
     def _rounded(self, polygon: np.ndarray) -> np.ndarray:
         """The fluid region (uint8 0/1) with its corners rounded over the softness."""
@@ -463,9 +496,11 @@ class SceneRenderer:
         hand_xz_m: tuple[float, float],
         eta_m: np.ndarray,
         *,
+        still_for_s: float,
         with_noise: bool = True,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The image (H, W, 3) BGR uint8 and the visible-fluid mask (H, W) bool."""
+        """The image (H, W, 3) BGR uint8 and the visible-fluid mask (H, W) bool;
+        ``still_for_s``: seconds since the bottle last moved."""
         if not self._built:
             self._build()
         cfg = self.config
@@ -484,7 +519,7 @@ class SceneRenderer:
             fy, fx, sy, sx = where
             frame[fy, fx] = cv2.multiply(frame[fy, fx], self._shadow[sy, sx], scale=1 / 255)
             local = np.zeros(shape, np.uint8)
-            drawn = self.drawn_elevation_m(eta_m, frame_index)
+            drawn = self.drawn_elevation_m(eta_m, frame_index, still_for_s)
             outline = self._bottle_to_sprite(self.surface_polygon_m(drawn), self._bottle_anchor)
             cv2.fillPoly(local, [self._poly(outline)], 1, cv2.LINE_8, _SHIFT_BITS)
             local = self._rounded(local)

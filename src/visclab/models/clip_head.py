@@ -81,7 +81,7 @@ def motion_text(motion_weight: int) -> str:
     if not motion_weight:
         return ""
     return (
-        f", and the surface asymmetry over {len(MOTION_STARTS)} spans of "
+        f", and the surface's end-to-end rocking over {len(MOTION_STARTS)} spans of "
         f"{MOTION_SPAN_FRAMES} frames, measured on the masks before the resize "
         f"(weighted × {motion_weight})"
     )

@@ -15,7 +15,7 @@ import pytest
 from visclab.collection import record_session
 from visclab.collection.session import SessionOptions
 from visclab.episode_log import EpisodeReader, EpisodeWriter
-from visclab.formats.dataset_manifest import SURFACE_MOTION_MEASURE
+from visclab.formats.dataset_manifest import SURFACE_MOTION_MEASURE, load_manifest
 from visclab.formats.log_schema import (
     EVENT_PUSH_END,
     EVENT_PUSH_START,
@@ -454,7 +454,7 @@ def test_reuse_measures_the_motion_an_older_dataset_lacks(
     aged = manifest["videos"][0]
     age(aged)
     manifest_path.write_text(json.dumps(manifest, indent=2))
-    assert DatasetStore(old.path).videos[0].current_surface_motion() is None
+    assert load_manifest(old.path).videos[0].current_surface_motion() is None
     grown = build_dataset(logs, tmp_path / "grown", reuse=old.path)
     reused = json.loads((grown.path / "build.json").read_text())["reused_videos"]
     assert sorted(reused) == sorted(v.id for v in old.videos if v.id != aged["id"])

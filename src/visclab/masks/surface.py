@@ -119,16 +119,30 @@ def surface_motion_percent(masks: np.ndarray) -> tuple[float, ...]:
             f"the clip's {masks.shape[0]} frames are too short for the surface motion "
             f"({MOTION_FRAMES} frames)"
         )
-    first_wave = surface_modes(masks[:MOTION_FRAMES], (1,))[:, 0]
-    spans = []
-    for start in MOTION_STARTS:
-        span = first_wave[start : start + MOTION_SPAN_FRAMES]
-        if np.count_nonzero(~np.isnan(span)) < 2:
+    spans = wave_spans_percent(masks[:MOTION_FRAMES], (1,), MOTION_STARTS, MOTION_SPAN_FRAMES)
+    return tuple(round(float(v), 6) for v in spans[:, 0])
+
+
+def wave_spans_percent(
+    masks: np.ndarray, modes: tuple[int, ...], starts: tuple[int, ...], frames: int
+) -> np.ndarray:
+    """(len(starts), len(modes)) each of :func:`surface_modes`' waves' standard deviation
+    over the ``frames`` frames from each of ``starts``, % of the strip.
+
+    Raises:
+        MaskError: as :func:`surface_modes`, or a span with fewer than 2 frames that hold
+            fluid over half the strip.
+    """
+    waves = surface_modes(masks, modes)
+    rows = []
+    for start in starts:
+        span = waves[start : start + frames]
+        if np.count_nonzero(~np.isnan(span[:, 0])) < 2:
             raise MaskError(
                 f"fewer than 2 frames from frame {start} hold fluid over half the strip"
             )
-        spans.append(round(float(np.nanstd(span)), 6))
-    return tuple(spans)
+        rows.append(np.nanstd(span, axis=0))
+    return np.array(rows)
 
 
 def surface_modes(masks: np.ndarray, modes: tuple[int, ...]) -> np.ndarray:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from visclab.fluids import fluid_class
-from visclab.masks.surface import surface_modes
+from visclab.masks.surface import wave_spans_percent
 from visclab.sim.calibration import ASYMMETRY_FRAMES, simulate_push_masks
 
 SEPARABLE_D_PRIME = 2.0
@@ -104,8 +104,8 @@ def motion_features(
             nuisance_scale=1.0,
             fluid_class=fluid,
         )
-        first_wave = surface_modes(masks[:frames], (1,))[:, 0]
-        rows.append([np.nanstd(first_wave[s : s + ASYMMETRY_FRAMES]) for s in _SPANS_START_FRAMES])
+        spans = wave_spans_percent(masks[:frames], (1,), _SPANS_START_FRAMES, ASYMMETRY_FRAMES)
+        rows.append(spans[:, 0])
     return np.asarray(rows)
 
 

@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from visclab.masks.surface import surface_modes
+from visclab.masks.surface import wave_spans_percent
 from visclab.sim.calibration import surface_asymmetry
 from visclab.sim.errors import SimError
 
@@ -216,11 +216,10 @@ def mask_statistics(masks: np.ndarray) -> MaskStatistics:
     spans = [
         surface_asymmetry(clip, start, stop - start).percent for start, stop in ASYMMETRY_SPANS
     ]
-    waves = surface_modes(clip, SHORT_WAVE_MODES)
-    short_waves = [
-        float(np.sqrt(np.mean(np.nanstd(waves[start:stop], axis=0) ** 2)))
-        for start, stop in ASYMMETRY_SPANS
-    ]
+    starts = tuple(start for start, _stop in ASYMMETRY_SPANS)
+    span_frames = ASYMMETRY_SPANS[0][1] - ASYMMETRY_SPANS[0][0]
+    waves = wave_spans_percent(clip, SHORT_WAVE_MODES, starts, span_frames)
+    short_waves = [float(v) for v in np.sqrt(np.mean(waves**2, axis=1))]
     bulge, rise = _profile(clip)
     return MaskStatistics(
         raggedness=float(np.median(table[:, 0])),
